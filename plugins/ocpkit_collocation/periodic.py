@@ -1,0 +1,183 @@
+"""Periodicity constraints between the first and the last node: x_N = R·x_0 + t.
+
+:class:`AffinePeriodicity` covers the paper's two cases:
+
+* straight running: R = I, t = T·(v_x·e_fwd + v_z·e_side) (speeds and duration are NLP
+  parameters) — use ``translate``;
+* running on a circle: R rotates horizontal (X, Z) pairs about the vertical axis through the
+  global origin by θ and the heading coordinate advances by θ, where θ is either fixed
+  (``angle``) or follows from the chord, θ = 2·arcsin(‖v‖·T / (2r)) (``radius`` and ``speed``).
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from ocpkit.errors import TaskError
+from ocpkit.problem import Constraint, Problem
+from ocpkit.sparse import Pattern
+
+
+class AffinePeriodicity(Constraint):
+    """x_N − R(θ)·x_0 − t = 0 for all states, and u_N − u_0 = 0 for all controls.
+
+    Parameters
+    ----------
+    rotate_pairs : list of [str, str]
+        State pairs (X-component, Z-component) rotated by R(θ) = [[cos θ, sin θ], [−sin θ, cos θ]]
+        (rotation by +θ about +Y: a left turn for X forward, Z right).
+    heading : list of str
+        States advanced by +θ (e.g. ``pelvis_rotation``).
+    angle : float
+        Fixed θ in rad (used when ``radius`` is not given).
+    radius : float, optional
+        Circle radius r (m); θ = 2·arcsin(‖v‖·T/(2r)) with v the ``speed`` parameters.
+    speed : list of str
+        Names of the speed parameters (m/s).
+    translate : dict str → list of str
+        Parameter name → states advanced by ``T × parameter`` (straight periodicity).
+    controls : bool
+        Also require u_N = u_0.
+    """
+
+    name = "periodicity"
+
+    def __init__(self, rotate_pairs: Sequence[Sequence[str]] = (), heading: Sequence[str] = (),
+                 angle: float = 0.0, radius: float | None = None, speed: Sequence[str] = (),
+                 translate: dict | None = None, controls: bool = True, name: str | None = None):
+        self.rotate_pairs = [tuple(p) for p in rotate_pairs]
+        self.heading = list(heading)
+        self.angle = float(angle)
+        self.radius = None if radius is None else float(radius)
+        if self.radius is not None and self.radius <= 0:
+            raise TaskError(f"periodicity: radius must be > 0; got {radius}")
+        self.speed = list(speed)
+        self.translate = dict(translate or {})
+        self.controls = bool(controls)
+        if name:
+            self.name = name
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        m, lay = problem.model, problem.layout
+        if lay.n_nodes < 2:
+            raise TaskError(f"{self.name}: needs at least 2 nodes")
+        self.nx, self.nu = m.nx, m.nu
+        pos = {n: i for i, n in enumerate(m.state_names)}
+
+        def idx(n):
+            if n not in pos:
+                raise TaskError(f"{self.name}: unknown state {n!r} in model {m.name}")
+            return pos[n]
+        self._pairs = np.array([[idx(a), idx(b)] for a, b in self.rotate_pairs], dtype=int).reshape(-1, 2)
+        self._head = np.array([idx(n) for n in self.heading], dtype=int)
+        self._trans = [(k, np.array([idx(n) for n in v], dtype=int)) for k, v in self.translate.items()]
+        pnames = ["duration"] + self.speed + [k for k in self.translate if k not in self.speed]
+        self._pnames = list(dict.fromkeys(pnames))
+        self._pcol = {p: i for i, p in enumerate(self._pnames)}
+        if self.radius is not None and not self.speed:
+            raise TaskError(f"{self.name}: radius given but no speed parameters")
+        nu = self.nu if self.controls else 0
+        self._nu = nu
+        self.nl = 2 * self.nx + 2 * nu + len(self._pnames)
+        self._build_pattern()
+        cols = [lay.x[0], lay.u[0, :nu], lay.x[-1], lay.u[-1, :nu], [lay.param(p) for p in self._pnames]]
+        return np.concatenate([np.asarray(c, int) for c in cols])[None, :]
+
+    # local columns
+    def _cx0(self, j): return j
+    def _cu0(self, j): return self.nx + j
+    def _cxN(self, j): return self.nx + self._nu + j
+    def _cuN(self, j): return 2 * self.nx + self._nu + j
+    def _cp(self, p): return 2 * self.nx + 2 * self._nu + self._pcol[p]
+
+    def _theta_params(self):
+        return ["duration"] + self.speed if self.radius is not None else []
+
+    def _build_pattern(self):
+        nx = self.nx
+        rows, cols = [], []
+        for j in range(nx):
+            rows += [j, j]; cols += [self._cxN(j), self._cx0(j)]
+        for a, b in self._pairs:
+            rows += [a, b]; cols += [self._cx0(b), self._cx0(a)]
+            for p in self._theta_params():
+                rows += [a, b]; cols += [self._cp(p), self._cp(p)]
+        for h in self._head:
+            for p in self._theta_params():
+                rows.append(h); cols.append(self._cp(p))
+        for k, js in self._trans:
+            for j in js:
+                rows += [j, j]; cols += [self._cp("duration"), self._cp(k)]
+        for j in range(self._nu):
+            rows += [nx + j, nx + j]; cols += [self._cuN(j), self._cu0(j)]
+        keys = np.unique(np.array(rows) * self.nl + np.array(cols))
+        self._pattern = Pattern(keys // self.nl, keys % self.nl, (nx + self._nu, self.nl))
+
+    def n_rows(self) -> int:
+        return self.nx + self._nu
+
+    def local_pattern(self) -> Pattern:
+        return self._pattern
+
+    def theta(self, T: float, v: np.ndarray) -> tuple[float, np.ndarray]:
+        """Turning angle and its gradient w.r.t. [T, v...]."""
+        if self.radius is None:
+            return self.angle, np.zeros(1 + len(self.speed))
+        s = float(np.linalg.norm(v))
+        arg = s * T / (2 * self.radius)
+        if arg >= 1:
+            raise TaskError(f"{self.name}: chord ‖v‖·T = {s * T:.3f} m exceeds the diameter 2r = {2 * self.radius} m")
+        th = 2 * np.arcsin(arg)
+        dth_darg = 2 / np.sqrt(1 - arg ** 2)
+        dT = dth_darg * s / (2 * self.radius)
+        dv = dth_darg * T / (2 * self.radius) * (v / s if s > 0 else np.zeros_like(v))
+        return th, np.concatenate([[dT], dv])
+
+    def evaluate(self, V: np.ndarray, jac: bool):
+        nx, nu = self.nx, self._nu
+        vrow = V[0]
+        x0, u0 = vrow[:nx], vrow[nx:nx + nu]
+        xN, uN = vrow[nx + nu:2 * nx + nu], vrow[2 * nx + nu:2 * nx + 2 * nu]
+        P = {p: vrow[self._cp(p)] for p in self._pnames}
+        T = P["duration"]
+        v = np.array([P[p] for p in self.speed])
+        th, dth = self.theta(T, v)
+        c, s = np.cos(th), np.sin(th)
+        rx = xN - x0
+        D = np.zeros((nx + nu, self.nl))
+        D[np.arange(nx), [self._cxN(j) for j in range(nx)]] = 1.0
+        D[np.arange(nx), [self._cx0(j) for j in range(nx)]] = -1.0
+        for a, b in self._pairs:
+            rx[a] = xN[a] - (c * x0[a] + s * x0[b])
+            rx[b] = xN[b] - (-s * x0[a] + c * x0[b])
+            D[a, self._cx0(a)] = -c; D[a, self._cx0(b)] = -s
+            D[b, self._cx0(a)] = s; D[b, self._cx0(b)] = -c
+            da = -(-s * x0[a] + c * x0[b])   # ∂rx_a/∂θ
+            db = -(-c * x0[a] - s * x0[b])   # ∂rx_b/∂θ
+            for k, p in enumerate(self._theta_params()):
+                D[a, self._cp(p)] = da * dth[k]
+                D[b, self._cp(p)] = db * dth[k]
+        for h in self._head:
+            rx[h] -= th
+            for k, p in enumerate(self._theta_params()):
+                D[h, self._cp(p)] = -dth[k]
+        for k, js in self._trans:
+            rx[js] -= T * P[k]
+            D[js, self._cp("duration")] = -P[k]
+            D[js, self._cp(k)] = -T
+        ru = uN - u0
+        for j in range(nu):
+            D[nx + j, self._cuN(j)] = 1.0
+            D[nx + j, self._cu0(j)] = -1.0
+        r = np.concatenate([rx, ru])[None, :]
+        if not jac:
+            return r, None
+        return r, D[self._pattern.rows, self._pattern.cols][None, :]
+
+
+class TranslationPeriodicity(AffinePeriodicity):
+    """Straight periodicity: x_N = x_0 + T·(Σ_p v_p e_p), u_N = u_0 (``translate`` only)."""
+
+    def __init__(self, translate: dict, controls: bool = True, name: str | None = None):
+        super().__init__(translate=translate, controls=controls, name=name)

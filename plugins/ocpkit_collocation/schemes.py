@@ -1,0 +1,215 @@
+"""Collocation schemes for implicit dynamics f(x, ẋ, u) = 0.
+
+Node-local blocks and NLP assembly are kept apart: each defect is one
+:class:`ocpkit.Constraint` bound to every interval, with a local pattern derived once from the
+model's pattern and tiled by the bindings.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ocpkit.errors import TaskError
+from ocpkit.problem import Constraint, Problem
+from ocpkit.sparse import Merger, Pattern
+from ocpkit.transcription import Transcription
+
+
+class _LinearDefect(Constraint):
+    """f(a·x_i + b·x_{i+1}, (x_{i+1} − x_i)/h, c·u_i + d·u_{i+1}) = 0 with h = T/N.
+
+    Local variables per interval: ``[x_i (nx), x_{i+1} (nx), u_i (nu), u_{i+1} (nu), T]``.
+    """
+
+    def __init__(self, model, coef: tuple[float, float, float, float], name: str):
+        self.model, self.coef, self.name = model, coef, name
+        nx, nu = model.nx, model.nu
+        self.nl = 2 * nx + 2 * nu + 1
+        P = model.pattern
+        a, b, c, d = coef
+        r, col = P.rows, P.cols
+        ix = col < nx
+        ixd = (col >= nx) & (col < 2 * nx)
+        iu = col >= 2 * nx
+        pieces, self._src = [], []
+        # (entry mask, local column offset function, factor kind)
+        def add(mask, local_cols, kind):
+            pieces.append(Pattern(r[mask], local_cols, (model.nf, self.nl)))
+            self._src.append((np.nonzero(mask)[0], kind))
+        if a:
+            add(ix, col[ix], "a")
+        if b:
+            add(ix, nx + col[ix], "b")
+        add(ixd, col[ixd] - nx, "-h")
+        add(ixd, col[ixd], "+h")
+        add(ixd, np.full(ixd.sum(), self.nl - 1), "T")
+        if c:
+            add(iu, 2 * nx + (col[iu] - 2 * nx), "c")
+        if d:
+            add(iu, 2 * nx + nu + (col[iu] - 2 * nx), "d")
+        self._merger = Merger(pieces)
+        self._pattern = self._merger.pattern
+        self._xd_col = col[ixd] - nx  # which xdot component each xd entry multiplies
+
+    def n_rows(self) -> int:
+        return self.model.nf
+
+    def local_pattern(self) -> Pattern:
+        return self._pattern
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        lay = problem.layout
+        if lay.n_nodes < 2:
+            raise TaskError(f"{self.name}: needs at least 2 nodes; got {lay.n_nodes}")
+        T = np.full((lay.n_nodes - 1, 1), lay.param("duration"))
+        return np.hstack([lay.x[:-1], lay.x[1:], lay.u[:-1], lay.u[1:], T])
+
+    def evaluate(self, V: np.ndarray, jac: bool):
+        nx, nu = self.model.nx, self.model.nu
+        a, b, c, d = self.coef
+        x0, x1 = V[:, :nx], V[:, nx:2 * nx]
+        u0, u1 = V[:, 2 * nx:2 * nx + nu], V[:, 2 * nx + nu:2 * nx + 2 * nu]
+        T = V[:, -1:]
+        N = V.shape[0]
+        h = T / N
+        xd = (x1 - x0) / h
+        f, J = self.model.evaluate(a * x0 + b * x1, xd, c * u0 + d * u1, jac=jac)
+        if not jac:
+            return f, None
+        vals = []
+        for idx, kind in self._src:
+            v = J[:, idx]
+            if kind == "a":
+                vals.append(a * v)
+            elif kind == "b":
+                vals.append(b * v)
+            elif kind == "c":
+                vals.append(c * v)
+            elif kind == "d":
+                vals.append(d * v)
+            elif kind == "-h":
+                vals.append(-v / h)
+            elif kind == "+h":
+                vals.append(v / h)
+            else:  # ∂xd/∂T = −xd/T
+                vals.append(-v * xd[:, self._xd_col] / T)
+        return f, self._merger.merge(vals)
+
+
+class BackwardEuler(Transcription):
+    """Backward Euler: f(x_{i+1}, (x_{i+1} − x_i)/h, u_{i+1}) = 0 (Nitschke et al. 2020)."""
+
+    name = "backward-euler"
+
+    def dynamics(self, problem: Problem) -> list[Constraint]:
+        return [_LinearDefect(problem.model, (0.0, 1.0, 0.0, 1.0), "dynamics")]
+
+
+class Midpoint(Transcription):
+    """Implicit midpoint: f((x_i + x_{i+1})/2, (x_{i+1} − x_i)/h, (u_i + u_{i+1})/2) = 0."""
+
+    name = "midpoint"
+
+    def dynamics(self, problem: Problem) -> list[Constraint]:
+        return [_LinearDefect(problem.model, (0.5, 0.5, 0.5, 0.5), "dynamics")]
+
+
+class _NodeDynamics(Constraint):
+    """f(x_i, ẋ_i, u_i) = 0 with ẋ_i a decision variable (or zero for :class:`Static`)."""
+
+    def __init__(self, model, with_xdot: bool, name: str = "dynamics"):
+        self.model, self.with_xdot, self.name = model, with_xdot, name
+        nx, nu = model.nx, model.nu
+        P = model.pattern
+        if with_xdot:
+            self._pattern = P  # local = [x, xdot, u] = z
+            self._keep = np.arange(P.nnz)
+        else:
+            keep = (P.cols < nx) | (P.cols >= 2 * nx)
+            cols = np.where(P.cols[keep] < nx, P.cols[keep], P.cols[keep] - nx)
+            self._pattern = Pattern(P.rows[keep], cols, (model.nf, nx + nu))
+            self._keep = np.nonzero(keep)[0]
+
+    def n_rows(self) -> int:
+        return self.model.nf
+
+    def local_pattern(self) -> Pattern:
+        return self._pattern
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        lay = problem.layout
+        if self.with_xdot:
+            return np.hstack([lay.x, lay.xdot, lay.u])
+        return np.hstack([lay.x, lay.u])
+
+    def evaluate(self, V: np.ndarray, jac: bool):
+        nx = self.model.nx
+        x = V[:, :nx]
+        if self.with_xdot:
+            xd, u = V[:, nx:2 * nx], V[:, 2 * nx:]
+        else:
+            xd, u = np.zeros_like(x), V[:, nx:]
+        f, J = self.model.evaluate(x, xd, u, jac=jac)
+        return f, (J[:, self._keep] if jac else None)
+
+
+class _TrapezoidDefect(Constraint):
+    """x_{i+1} − x_i − h/2·(ẋ_i + ẋ_{i+1}) = 0; local ``[x_i, x_{i+1}, ẋ_i, ẋ_{i+1}, T]``."""
+
+    name = "trapezoid-defect"
+
+    def __init__(self, nx: int):
+        self.nx = nx
+        e = np.arange(nx)
+        rows = np.tile(e, 5)
+        cols = np.concatenate([e, nx + e, 2 * nx + e, 3 * nx + e, np.full(nx, 4 * nx)])
+        self._pattern = Pattern(rows, cols, (nx, 4 * nx + 1))
+
+    def n_rows(self) -> int:
+        return self.nx
+
+    def local_pattern(self) -> Pattern:
+        return self._pattern
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        lay = problem.layout
+        T = np.full((lay.n_nodes - 1, 1), lay.param("duration"))
+        return np.hstack([lay.x[:-1], lay.x[1:], lay.xdot[:-1], lay.xdot[1:], T])
+
+    def evaluate(self, V: np.ndarray, jac: bool):
+        nx = self.nx
+        N = V.shape[0]
+        x0, x1, d0, d1, T = V[:, :nx], V[:, nx:2 * nx], V[:, 2 * nx:3 * nx], V[:, 3 * nx:4 * nx], V[:, -1:]
+        h = T / N
+        r = x1 - x0 - 0.5 * h * (d0 + d1)
+        if not jac:
+            return r, None
+        one = np.ones_like(x0)
+        J = np.hstack([-one, one, -0.5 * h * one, -0.5 * h * one, -0.5 * (d0 + d1) / N])
+        return r, J
+
+
+class Trapezoid(Transcription):
+    """Implicit trapezoid: f(x_i, ẋ_i, u_i) = 0 at every node and x_{i+1} − x_i = h(ẋ_i + ẋ_{i+1})/2.
+
+    The state derivatives ẋ_i are extra decision variables (the layout's ``xdot`` block).
+    """
+
+    name = "trapezoid"
+    with_xdot = True
+
+    def dynamics(self, problem: Problem) -> list[Constraint]:
+        if problem.n_nodes < 2:
+            raise TaskError(f"trapezoid: needs at least 2 nodes; got {problem.n_nodes}")
+        return [_NodeDynamics(problem.model, True), _TrapezoidDefect(problem.model.nx)]
+
+
+class Static(Transcription):
+    """Static equilibrium f(x, 0, u) = 0 at every node (standing: one node)."""
+
+    name = "static"
+
+    def dynamics(self, problem: Problem) -> list[Constraint]:
+        return [_NodeDynamics(problem.model, False, "equilibrium")]
+
+    def state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
+        return np.zeros_like(z[problem.layout.x])

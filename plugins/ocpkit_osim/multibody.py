@@ -1,0 +1,180 @@
+"""Skeleton: generated, compiled multibody dynamics of an OpenSim model (tree, no constraints)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .build import build, load
+from .osim import OsimModel, read_osim
+
+
+def _c2(a, n, m):
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if a.shape != (n, m):
+        raise ValueError(f"expected shape ({n}, {m}), got {a.shape}")
+    return a
+
+
+class Skeleton:
+    """Multibody dynamics of the skeleton of an .osim model (forces ignored).
+
+    Generalised coordinates are the free (unlocked) coordinates in CoordinateSet order.
+    """
+
+    def __init__(self, model: OsimModel, libdir, meta, timings=None):
+        self.model = model
+        self.meta = meta
+        self.libdir = libdir
+        self.timings = timings or {}
+        self._ffi, self._lib = load(libdir, meta)
+        self.coordinate_names = [c.name for c in model.coordinates]
+        self.ndof = len(self.coordinate_names)
+        self.q_lower = np.array([c.range[0] for c in model.coordinates])
+        self.q_upper = np.array([c.range[1] for c in model.coordinates])
+        self.q_default = np.array([c.default_value for c in model.coordinates])
+        self.body_names = list(meta["body_names"])
+        self.loaded_bodies = list(meta["loaded_bodies"])
+        self.nwrench = int(meta["nwrench"])
+        self.gravity = np.array(model.gravity, float)
+        self.total_mass = float(model.total_mass)
+        self.id_pattern = {k: (np.array(v[0], dtype=np.intp), np.array(v[1], dtype=np.intp))
+                           for k, v in meta["patterns"].items()}
+        self._nnz = {k: len(v[0]) for k, v in self.id_pattern.items()}
+        self._bidx = {b: i for i, b in enumerate(self.body_names)}
+        self.markers = {mk.name: (mk.body, np.array(mk.location)) for mk in model.markers}
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_osim(cls, osim_model, loaded_bodies=(), cache_dir=None):
+        """osim_model: an OsimModel (from read_osim) or a path to an .osim file."""
+        if not isinstance(osim_model, OsimModel):
+            osim_model = read_osim(osim_model)
+        loaded_bodies = tuple(loaded_bodies)
+        for b in loaded_bodies:
+            if b not in [x.name for x in osim_model.bodies]:
+                raise KeyError(f"loaded body '{b}' not in model")
+        libdir, meta, timings = build(osim_model, loaded_bodies, cache_dir=cache_dir)
+        return cls(osim_model, libdir, meta, timings)
+
+    # ------------------------------------------------------------------ helpers
+    def _ptr(self, a):
+        return self._ffi.cast("double *", self._ffi.from_buffer(a))
+
+    def _prep(self, q, qdot=None, qddot=None, wrench=None):
+        q = np.asarray(q, dtype=np.float64)
+        single = q.ndim == 1
+        q2 = np.atleast_2d(q)
+        n = q2.shape[0]
+        nd = self.ndof
+        out = [_c2(q2, n, nd)]
+        for a in (qdot, qddot):
+            if a is None:
+                out.append(np.zeros((n, nd)))
+            else:
+                out.append(_c2(np.atleast_2d(a), n, nd))
+        if wrench is None or self.nwrench == 0:
+            out.append(np.zeros((n, max(self.nwrench, 1))))
+        else:
+            out.append(_c2(np.atleast_2d(wrench), n, self.nwrench))
+        return single, n, out
+
+    # ------------------------------------------------------------------ dynamics
+    def inverse_dynamics(self, q, qdot, qddot, wrench=None):
+        """tau = M(q) qdd + c(q, qd) - g(q) - Q_ext(wrench); (n, ndof) or (ndof,)."""
+        single, n, (q, qd, qdd, w) = self._prep(q, qdot, qddot, wrench)
+        tau = np.empty((n, self.ndof))
+        self._lib.ocp_tau(n, self._ptr(q), self._ptr(qd), self._ptr(qdd), self._ptr(w), self._ptr(tau))
+        return tau[0] if single else tau
+
+    def inverse_dynamics_jacobian(self, q, qdot, qddot, wrench=None):
+        """Returns (tau (n, ndof), {'q','qdot','qddot','wrench': values (n, nnz)}) with the
+        sparsity patterns in self.id_pattern[key] = (rows, cols)."""
+        single, n, (q, qd, qdd, w) = self._prep(q, qdot, qddot, wrench)
+        tau = np.empty((n, self.ndof))
+        J = {k: np.empty((n, max(self._nnz[k], 1))) for k in ("q", "qdot", "qddot", "wrench")}
+        self._lib.ocp_taujac(n, self._ptr(q), self._ptr(qd), self._ptr(qdd), self._ptr(w),
+                             self._ptr(tau), self._ptr(J["q"]), self._ptr(J["qdot"]),
+                             self._ptr(J["qddot"]), self._ptr(J["wrench"]))
+        J = {k: v[:, :self._nnz[k]] for k, v in J.items()}
+        if single:
+            return tau[0], {k: v[0] for k, v in J.items()}
+        return tau, J
+
+    def dense_jacobian(self, key, values):
+        """Scatter Jacobian values (n, nnz) or (nnz,) of block `key` into dense arrays."""
+        rows, cols = self.id_pattern[key]
+        ncol = self.ndof if key != "wrench" else self.nwrench
+        v = np.atleast_2d(values)
+        D = np.zeros((v.shape[0], self.ndof, ncol))
+        D[:, rows, cols] = v
+        return D[0] if np.ndim(values) == 1 else D
+
+    def mass_matrix(self, q):
+        q = np.asarray(q, float)
+        single = q.ndim == 1
+        q2 = np.atleast_2d(q)
+        n = q2.shape[0]
+        z = np.zeros_like(q2)
+        _, J = self.inverse_dynamics_jacobian(q2, z, z)
+        M = self.dense_jacobian("qddot", J["qddot"])
+        return M[0] if single else M
+
+    # ------------------------------------------------------------------ kinematics
+    def body_poses(self, q):
+        """O (n, nb, 3) origins in ground, R (n, nb, 3, 3) with p_ground = O + R p_local."""
+        q = _c2(np.atleast_2d(np.asarray(q, float)), np.atleast_2d(q).shape[0], self.ndof)
+        n = q.shape[0]
+        nb = len(self.body_names)
+        out = np.empty((n, nb, 12))
+        self._lib.ocp_pose(n, self._ptr(q), self._ptr(out))
+        return out[:, :, :3].copy(), out[:, :, 3:].reshape(n, nb, 3, 3).copy()
+
+    def forward_kinematics(self, q):
+        """dict body name -> (origin (3,), rotation (3, 3)) for a single q (1-D)."""
+        O, R = self.body_poses(np.asarray(q, float)[None, :])
+        return {b: (O[0, i], R[0, i]) for i, b in enumerate(self.body_names)}
+
+    def marker_positions(self, q):
+        """dict marker name -> ground position(s) (n, 3) (or (3,) for 1-D q)."""
+        single = np.ndim(q) == 1
+        O, R = self.body_poses(q)
+        out = {}
+        for nm, (b, loc) in self.markers.items():
+            if b == "ground":
+                p = np.broadcast_to(loc, (O.shape[0], 3)).copy()
+            else:
+                i = self._bidx[b]
+                p = O[:, i] + R[:, i] @ loc
+            out[nm] = p[0] if single else p
+        return out
+
+    def body_kinematics(self, q, qdot, bodies):
+        """Ground kinematics of the requested bodies and their Jacobians (dense in ndof).
+
+        Returns dict with O (n,k,3), R (n,k,3,3), v_O (n,k,3), omega (n,k,3),
+        dO_dq (n,k,3,ndof), dR_dq (n,k,3,3,ndof), dvO_dq, dvO_dqdot, domega_dq,
+        domega_dqdot (n,k,3,ndof)."""
+        _, n, (q, qd, _, _) = self._prep(q, qdot)
+        nb, nd = len(self.body_names), self.ndof
+        kin = np.empty((n, nb, 18))
+        Kq = np.zeros((n, nb, 18, nd))
+        Kqd = np.zeros((n, nb, 6, nd))
+        self._lib.ocp_kinjac(n, self._ptr(q), self._ptr(qd), self._ptr(kin), self._ptr(Kq), self._ptr(Kqd))
+        idx = [self._bidx[b] for b in bodies]
+        k = len(idx)
+        kin, Kq, Kqd = kin[:, idx], Kq[:, idx], Kqd[:, idx]
+        return {
+            "O": kin[:, :, 0:3], "R": kin[:, :, 3:12].reshape(n, k, 3, 3),
+            "v_O": kin[:, :, 12:15], "omega": kin[:, :, 15:18],
+            "dO_dq": Kq[:, :, 0:3], "dR_dq": Kq[:, :, 3:12].reshape(n, k, 3, 3, nd),
+            "dvO_dq": Kq[:, :, 12:15], "domega_dq": Kq[:, :, 15:18],
+            "dvO_dqdot": Kqd[:, :, 0:3], "domega_dqdot": Kqd[:, :, 3:6],
+        }
+
+    def ancestor_dofs(self, body):
+        """Sorted dof indices that can move `body` (support of its kinematic Jacobians)."""
+        return list(self.meta["ancestors"][body])
+
+    # ------------------------------------------------------------------ export
+    def to_osim(self, path):
+        """Write an OpenSim model of exactly this skeleton (overrides applied, forces removed)."""
+        self.model.write_skeleton_osim(path)

@@ -1,0 +1,89 @@
+"""A torque-driven pendulum (``g = 0`` gives the double integrator), as a small real model.
+
+States ``theta`` (rad), ``omega`` (rad/s); control ``torque`` (times ``max_torque`` N·m, default m·g·l, or m·l²
+when g = 0).  Implicit dynamics::
+
+    f_kin = omega − θ̇
+    f_dyn = (m l² ω̇ + m g l sin θ − τ_max·u) / s,  s = m g l (or m l² when g = 0)
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ocpkit import hookimpl
+from ocpkit.model import Component, Model, Output
+from ocpkit.sparse import Pattern
+from ocpkit.variables import Variable
+
+
+class Pendulum(Component):
+    name = "pendulum"
+
+    def __init__(self, mass=1.0, length=1.0, gravity=9.81, max_torque=None):
+        self.m, self.l, self.g = float(mass), float(length), float(gravity)
+        self.s = self.m * self.g * self.l if self.g > 0 else self.m * self.l ** 2
+        self.tmax = float(max_torque) if max_torque is not None else self.s
+
+    def states(self):
+        return [Variable("theta", -20.0, 20.0, 0.0, "rad"), Variable("omega", -50.0, 50.0, 0.0, "rad/s")]
+
+    def controls(self):
+        return [Variable("torque", -10.0, 10.0, 0.0, "1")]
+
+    def residual_names(self):
+        return ["kin_theta", "dyn_omega"]
+
+    def setup(self, ctx):
+        self.i_th, self.i_om = ctx.x("theta"), ctx.x("omega")
+        self.i_thd, self.i_omd = ctx.xdot("theta"), ctx.xdot("omega")
+        self.i_u = ctx.u("torque")
+        self.nz = ctx.nz
+
+    def residual_patterns(self):
+        rows = [0, 0, 1, 1, 1]
+        cols = [self.i_om, self.i_thd, self.i_th, self.i_omd, self.i_u]
+        return {"z": Pattern(rows, cols, (2, self.nz))}
+
+    def residual(self, data, inputs, jac):
+        z = data.z
+        th, om, thd, omd, u = (z[:, i] for i in (self.i_th, self.i_om, self.i_thd, self.i_omd, self.i_u))
+        ml2 = self.m * self.l ** 2
+        mgl = self.m * self.g * self.l
+        f = np.stack([om - thd, (ml2 * omd + mgl * np.sin(th) - self.tmax * u) / self.s], axis=1)
+        if not jac:
+            return f, {}
+        one = np.ones_like(th)
+        J = np.stack([one, -one, mgl * np.cos(th) / self.s, ml2 / self.s * one, -self.tmax / self.s * one], axis=1)
+        return f, {"z": J}
+
+    def outputs(self):
+        def tip(data, jac):
+            th = data.z[:, self.i_th]
+            y = np.stack([self.l * np.sin(th), -self.l * np.cos(th)], axis=1)
+            J = np.stack([self.l * np.cos(th), self.l * np.sin(th)], axis=1) if jac else None
+            return y, J
+        return {"tip": Output(["x", "y"], Pattern([0, 1], [self.i_th, self.i_th], (2, self.nz)), tip, "m")}
+
+
+def pendulum_model(mass: float = 1.0, length: float = 1.0, gravity: float = 9.81, max_torque=None) -> Model:
+    """The pendulum as a one-component model."""
+    return Model("pendulum", [Pendulum(mass, length, gravity, max_torque)],
+                 meta={"description": "torque-driven pendulum"})
+
+
+@hookimpl
+def ocpkit_models():
+    return {"pendulum": pendulum_model}
+
+
+@hookimpl
+def ocpkit_components():
+    return {"pendulum": Pendulum}
+
+
+@hookimpl
+def ocpkit_tasks():
+    here = Path(__file__).parent / "tasks"
+    return {p.stem: p for p in here.glob("*.toml")}

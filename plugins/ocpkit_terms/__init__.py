@@ -1,0 +1,12 @@
+"""Built-in objective terms: effort, regularisation, tracking of states and outputs."""
+from __future__ import annotations
+
+from ocpkit import hookimpl
+
+from .objectives import Effort, Regularization, TrackOutputs, TrackStates
+
+
+@hookimpl
+def ocpkit_objectives():
+    return {"effort": Effort, "regularization": Regularization, "track-states": TrackStates,
+            "track-outputs": TrackOutputs}

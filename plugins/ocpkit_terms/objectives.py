@@ -1,0 +1,247 @@
+"""Generic objective terms, vectorised over nodes.
+
+Node selection (option ``nodes``): ``"all"`` (every node), ``"intervals"`` (nodes 0 … N−1, i.e.
+without the last node of a periodic cycle — the paper's convention for effort and tracking), or
+a list of node indices.  Terms average over the selected nodes.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from ocpkit.errors import TaskError
+from ocpkit.problem import Objective, Problem
+
+
+def select_nodes(spec, n_nodes: int) -> np.ndarray:
+    """Resolve a node selection to indices."""
+    if spec == "all":
+        return np.arange(n_nodes)
+    if spec == "intervals":
+        return np.arange(max(n_nodes - 1, 1))
+    idx = np.asarray(spec, dtype=int)
+    if idx.size == 0 or idx.min() < -n_nodes or idx.max() >= n_nodes:
+        raise TaskError(f"nodes {spec!r} outside 0…{n_nodes - 1}")
+    return idx % n_nodes
+
+
+def _names(spec, all_names: Sequence[str], what: str, model: str) -> list[str]:
+    if spec in (None, "all"):
+        return list(all_names)
+    if isinstance(spec, str):
+        pref = [n for n in all_names if n.startswith(spec)]
+        if spec.endswith("*"):
+            pref = [n for n in all_names if n.startswith(spec[:-1])]
+            if not pref:
+                raise TaskError(f"no {what} of model {model} matches {spec!r}")
+            return pref
+        spec = [spec]
+    bad = [n for n in spec if n not in all_names]
+    if bad:
+        raise TaskError(f"unknown {what} {bad[0]!r} in model {model}")
+    return list(spec)
+
+
+class Effort(Objective):
+    """J = (1/n) Σ_i Σ_j w_j |u_ij|^e  [÷ ‖v‖^e].
+
+    Parameters
+    ----------
+    controls : list of str or "prefix*" or "all"
+        Controls to include.
+    weights : list of float or str, optional
+        Per-control weights (default 1 / n_controls); the string ``"volume"`` asks the model for
+        ``meta["effort_weights"][name]`` (e.g. muscle volume fractions).
+    exponent : float
+        e ≥ 1; |u|^e with a smooth derivative for e > 1.
+    nodes : "all" | "intervals" | list
+    speed : list of str, optional
+        Speed parameters v; divide by ‖v‖^e when given.
+    """
+
+    name = "effort"
+
+    def __init__(self, controls="all", weights=None, exponent: float = 2.0, nodes="all",
+                 speed: Sequence[str] = (), name: str | None = None):
+        self.controls, self.weights, self.e = controls, weights, float(exponent)
+        self.nodes, self.speed = nodes, list(speed)
+        if self.e < 1:
+            raise TaskError(f"effort: exponent must be ≥ 1; got {exponent}")
+        if name:
+            self.name = name
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        m, lay = problem.model, problem.layout
+        names = _names(self.controls, m.control_names, "control", m.name)
+        cols = np.array([m.control_names.index(n) for n in names])
+        if self.weights is None:
+            w = np.full(len(names), 1.0 / len(names))
+        elif isinstance(self.weights, str):
+            table = m.meta.get("effort_weights", {}).get(self.weights)
+            if table is None:
+                raise TaskError(f"effort: model {m.name} has no effort weights {self.weights!r}")
+            w = np.array([table[n] for n in names], float)
+        else:
+            w = np.asarray(self.weights, float)
+            if w.shape != (len(names),):
+                raise TaskError(f"effort: {len(w)} weights for {len(names)} controls")
+        self.w = w
+        nodes = select_nodes(self.nodes, lay.n_nodes)
+        self.n = nodes.size
+        idx = lay.u[nodes][:, cols]
+        if self.speed:
+            sp = np.array([lay.param(p) for p in self.speed])
+            idx = np.hstack([idx, np.tile(sp, (nodes.size, 1))])
+        self.nc = len(names)
+        return idx
+
+    def evaluate(self, V, grad):
+        U = V[:, :self.nc]
+        a = np.abs(U)
+        phi = (a ** self.e) @ self.w / self.n
+        total = float(phi.sum())
+        scale = 1.0
+        if self.speed:
+            v = V[0, self.nc:]
+            s = float(np.linalg.norm(v))
+            scale = s ** (-self.e)
+        val = total * scale
+        if not grad:
+            return val, None
+        G = np.zeros_like(V)
+        G[:, :self.nc] = self.e * a ** (self.e - 1) * np.sign(U) * self.w / self.n * scale
+        if self.speed:
+            # d(s^-e)/dv = -e s^(-e-2) v, assigned once (first binding) since value is global
+            G[0, self.nc:] = total * (-self.e) * s ** (-self.e - 2) * v
+        return val, G
+
+
+class Regularization(Objective):
+    """J = 1/((n−1)·k) Σ_i Σ_j ((z_{j,i+1} − z_{j,i})/h)², h = T/(n−1), over states and controls.
+
+    Parameters
+    ----------
+    variables : "all" or list of state/control names
+    """
+
+    name = "regularization"
+
+    def __init__(self, variables="all", name: str | None = None):
+        self.variables = variables
+        if name:
+            self.name = name
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        m, lay = problem.model, problem.layout
+        if lay.n_nodes < 2:
+            raise TaskError("regularization: needs at least 2 nodes")
+        allnames = m.state_names + m.control_names
+        names = _names(self.variables, allnames, "variable", m.name)
+        full = np.hstack([lay.x, lay.u])
+        cols = np.array([allnames.index(n) for n in names])
+        Z = full[:, cols]
+        self.k = cols.size
+        self.N = lay.n_nodes - 1
+        T = np.full((self.N, 1), lay.param("duration"))
+        return np.hstack([Z[:-1], Z[1:], T])
+
+    def evaluate(self, V, grad):
+        k, N = self.k, self.N
+        d = V[:, k:2 * k] - V[:, :k]
+        T = V[0, -1]
+        c = N / (k * T ** 2)   # (1/(N k)) Σ (d/h)^2 with h = T/N
+        val = float(c * np.sum(d * d))
+        if not grad:
+            return val, None
+        G = np.zeros_like(V)
+        G[:, :k] = -2 * c * d
+        G[:, k:2 * k] = 2 * c * d
+        G[0, -1] = -2 * val / T
+        return val, G
+
+
+class _Tracking(Objective):
+    """(1/(k·n)) Σ_i Σ_j (y_ij − μ_ij)² / σ²_ij on the selected nodes."""
+
+    def _set_data(self, mean, var, n_nodes_sel: int, k: int):
+        mean = np.asarray(mean, float)
+        var = np.ones_like(mean) if var is None else np.asarray(var, float)
+        if mean.shape != (n_nodes_sel, k) or var.shape != mean.shape:
+            raise TaskError(f"{self.name}: data shape {mean.shape} / {var.shape}; expected ({n_nodes_sel}, {k})")
+        if np.any(var <= 0) or not np.all(np.isfinite(var)):
+            raise TaskError(f"{self.name}: variances must be positive and finite")
+        self.mu, self.iv = mean, 1.0 / var
+
+
+class TrackStates(_Tracking):
+    """Track named states against data ``mean`` and ``var`` (arrays ``(n_selected_nodes, k)``)."""
+
+    name = "track-states"
+
+    def __init__(self, states: Sequence[str], mean, var=None, nodes="all", name: str | None = None):
+        self.states, self.mean, self.var, self.nodes = list(states), mean, var, nodes
+        if name:
+            self.name = name
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        m, lay = problem.model, problem.layout
+        names = _names(self.states, m.state_names, "state", m.name)
+        nodes = select_nodes(self.nodes, lay.n_nodes)
+        self._set_data(self.mean, self.var, nodes.size, len(names))
+        self.scale = 1.0 / (len(names) * nodes.size)
+        return lay.x[nodes][:, [m.state_names.index(n) for n in names]]
+
+    def evaluate(self, V, grad):
+        r = V - self.mu
+        val = float(self.scale * np.sum(r * r * self.iv))
+        return val, (2 * self.scale * r * self.iv if grad else None)
+
+
+class TrackOutputs(_Tracking):
+    """Track components of a model output (e.g. ``grf``) that depends on x and u only."""
+
+    name = "track-outputs"
+
+    def __init__(self, output: str, labels: Sequence[str] | None, mean, var=None, nodes="all",
+                 name: str | None = None):
+        self.output, self.labels, self.mean, self.var, self.nodes = output, labels, mean, var, nodes
+        if name:
+            self.name = name
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        m, lay = problem.model, problem.layout
+        if self.output not in m.outputs:
+            raise TaskError(f"{self.name}: model {m.name} has no output {self.output!r}")
+        o = m.outputs[self.output]
+        labels = list(o.labels) if self.labels is None else list(self.labels)
+        bad = [l for l in labels if l not in o.labels]
+        if bad:
+            raise TaskError(f"{self.name}: output {self.output} has no component {bad[0]!r}")
+        self.sel = np.array([o.labels.index(l) for l in labels])
+        p = o.pattern
+        if np.any((p.cols >= m.nx) & (p.cols < 2 * m.nx)):
+            raise TaskError(f"{self.name}: output {self.output} depends on state derivatives; cannot track it")
+        self.o, self.m = o, m
+        nodes = select_nodes(self.nodes, lay.n_nodes)
+        self._set_data(self.mean, self.var, nodes.size, len(labels))
+        self.scale = 1.0 / (len(labels) * nodes.size)
+        return np.hstack([lay.x[nodes], lay.u[nodes]])
+
+    def evaluate(self, V, grad):
+        from ocpkit.model import NodeData
+        nx = self.m.nx
+        X, U = V[:, :nx], V[:, nx:]
+        y, J = self.o.fn(NodeData(X, np.zeros_like(X), U), grad)
+        r = y[:, self.sel] - self.mu
+        val = float(self.scale * np.sum(r * r * self.iv))
+        if not grad:
+            return val, None
+        w = np.zeros_like(y)
+        w[:, self.sel] = 2 * self.scale * r * self.iv          # dval/dy  (n, dim)
+        p = self.o.pattern
+        gz = np.zeros((V.shape[0], self.m.nz))
+        contrib = J * w[:, p.rows]
+        np.add.at(gz, (slice(None), p.cols), contrib)
+        G = np.hstack([gz[:, :nx], gz[:, 2 * nx:]])
+        return val, G

@@ -1,0 +1,384 @@
+"""Model contract: components composed into an implicit-dynamics model f(x, ẋ, u) = 0.
+
+A :class:`Model` is a list of :class:`Component` objects.  Each component owns some states and
+controls, may contribute residual rows, and may contribute to *channels* (e.g. generalised
+forces or body wrenches) that another component consumes.  All evaluation is batched over
+nodes: arrays have one row per node.  Jacobians are sparse with patterns declared once, over the
+model's stacked node variables ``z = [x (nx) | ẋ (nx) | u (nu)]``.
+
+Composition rule: channel contributions depend on ``z`` only; residuals depend on ``z`` and on
+channel values.  The model applies the chain rule ``∂f/∂z = ∂f/∂z|direct + Σ_ch ∂f/∂ch · ∂ch/∂z``
+with precomputed batched sparse products, so no Python loop runs over nodes or entries.
+"""
+from __future__ import annotations
+
+from abc import ABC
+from dataclasses import dataclass, field
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from .sparse import Merger, Pattern, Product
+from .variables import Variable, bounds_arrays, index_map
+
+
+class NodeData:
+    """Batched node variables handed to components.
+
+    Attributes
+    ----------
+    x, xdot : ndarray, shape (n, nx)
+    u : ndarray, shape (n, nu)
+    z : ndarray, shape (n, 2*nx + nu)
+        ``[x | xdot | u]``; components index it with the global indices from
+        :class:`ModelContext`.
+    """
+
+    def __init__(self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray):
+        self.x, self.xdot, self.u = x, xdot, u
+        self.z = np.hstack([x, xdot, u])
+        self.n = x.shape[0]
+
+
+@dataclass
+class Output:
+    """A named model output y(z) with a sparse Jacobian (for objectives and reports).
+
+    Parameters
+    ----------
+    labels : list of str
+        Names of the output components (length ``dim``).
+    pattern : Pattern
+        Pattern of ∂y/∂z, shape ``(dim, nz)``.
+    fn : callable ``(NodeData, jac: bool) -> (values (n, dim), jac_values (n, nnz) | None)``
+    unit : str
+    """
+
+    labels: list[str]
+    pattern: Pattern
+    fn: Callable[[NodeData, bool], tuple[np.ndarray, np.ndarray | None]]
+    unit: str = ""
+
+    @property
+    def dim(self) -> int:
+        return len(self.labels)
+
+
+class ModelContext:
+    """What a component learns about the composed model during :meth:`Component.setup`."""
+
+    def __init__(self, states: list[Variable], controls: list[Variable], channels: dict[str, int],
+                 components: dict[str, "Component"]):
+        self.states, self.controls = states, controls
+        self.nx, self.nu = len(states), len(controls)
+        self.nz = 2 * self.nx + self.nu
+        self._xi = index_map(states)
+        self._ui = index_map(controls)
+        self.channels = channels
+        self.components = components
+
+    def x(self, names: str | Sequence[str]) -> np.ndarray | int:
+        """Global z index (or indices) of states by name."""
+        if isinstance(names, str):
+            return self._xi[names]
+        return np.array([self._xi[n] for n in names], dtype=int)
+
+    def xdot(self, names: str | Sequence[str]) -> np.ndarray | int:
+        """Global z index (or indices) of state derivatives by state name."""
+        i = self.x(names)
+        return i + self.nx
+
+    def u(self, names: str | Sequence[str]) -> np.ndarray | int:
+        """Global z index (or indices) of controls by name."""
+        if isinstance(names, str):
+            return 2 * self.nx + self._ui[names]
+        return 2 * self.nx + np.array([self._ui[n] for n in names], dtype=int)
+
+    def has_state(self, name: str) -> bool:
+        return name in self._xi
+
+    def component(self, name: str) -> "Component":
+        try:
+            return self.components[name]
+        except KeyError:
+            raise KeyError(f"model has no component {name!r}; it has {sorted(self.components)}") from None
+
+
+class Component(ABC):
+    """A piece of a model (skeleton, muscles, contact, actuators, ...).
+
+    Subclasses override what they need; every method has a neutral default.  Patterns are over
+    the model's ``z`` (columns ``0 … nz-1``) or over a channel (columns ``0 … dim-1``).
+    """
+
+    name: str = "component"
+
+    def states(self) -> list[Variable]:
+        """States this component owns, in order."""
+        return []
+
+    def controls(self) -> list[Variable]:
+        """Controls this component owns, in order."""
+        return []
+
+    def residual_names(self) -> list[str]:
+        """Names of the residual rows this component contributes."""
+        return []
+
+    def channels(self) -> dict[str, int]:
+        """Channels this component consumes (name → dimension); others may contribute to them."""
+        return {}
+
+    def setup(self, ctx: ModelContext) -> None:
+        """Learn global indices and look up other components; called once."""
+
+    # --- channel contributions -------------------------------------------------------------
+    def contribution_patterns(self) -> dict[str, Pattern]:
+        """Patterns of ∂(contribution)/∂z per channel, each of shape ``(dim, nz)``."""
+        return {}
+
+    def contribute(self, data: NodeData, jac: bool) -> dict[str, tuple[np.ndarray, np.ndarray | None]]:
+        """Contributions per channel: ``values (n, dim)`` and Jacobian values ``(n, nnz)``."""
+        return {}
+
+    # --- residual rows ---------------------------------------------------------------------
+    def residual_patterns(self) -> dict[str, Pattern]:
+        """Patterns of the residual Jacobian: key ``"z"`` → ``(nrows, nz)``; channel → ``(nrows, dim)``."""
+        return {}
+
+    def residual(self, data: NodeData, inputs: Mapping[str, np.ndarray], jac: bool
+                 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Residual values ``(n, nrows)`` and Jacobian values per key of :meth:`residual_patterns`."""
+        raise TypeError(f"component {self.name} declares residual rows but does not override residual()")
+
+    def outputs(self) -> dict[str, Output]:
+        """Named outputs for objectives and reports."""
+        return {}
+
+
+@dataclass
+class _Piece:
+    comp: int
+    kind: str  # "z" or channel name
+    row0: int
+
+
+class Model:
+    """A composed implicit-dynamics model.
+
+    Parameters
+    ----------
+    name : str
+    components : sequence of Component
+    meta : dict, optional
+        Free-form model facts (e.g. ``body_weight``) for terms and reports.
+    """
+
+    def __init__(self, name: str, components: Sequence[Component], meta: dict | None = None):
+        self.name = name
+        self.components = list(components)
+        self.meta = dict(meta or {})
+        names = [c.name for c in self.components]
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate component names in model {name}: {names}")
+        self.states: list[Variable] = [v for c in self.components for v in c.states()]
+        self.controls: list[Variable] = [v for c in self.components for v in c.controls()]
+        channels: dict[str, int] = {}
+        for c in self.components:
+            for ch, dim in c.channels().items():
+                if ch in channels:
+                    raise ValueError(f"channel {ch!r} consumed by two components")
+                channels[ch] = dim
+        self.ctx = ModelContext(self.states, self.controls, channels, dict(zip(names, self.components)))
+        for c in self.components:
+            c.setup(self.ctx)
+        self.nx, self.nu, self.nz = self.ctx.nx, self.ctx.nu, self.ctx.nz
+        self.residual_names: list[str] = [r for c in self.components for r in c.residual_names()]
+        self.nf = len(self.residual_names)
+        self._build_patterns()
+        self._outputs: dict[str, Output] = {}
+        for c in self.components:
+            for k, o in c.outputs().items():
+                if k in self._outputs:
+                    raise ValueError(f"output {k!r} defined twice")
+                self._outputs[k] = o
+
+    # -- names and bounds -------------------------------------------------------------------
+    @property
+    def state_names(self) -> list[str]:
+        return [v.name for v in self.states]
+
+    @property
+    def control_names(self) -> list[str]:
+        return [v.name for v in self.controls]
+
+    def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi, _ = bounds_arrays(self.states)
+        return lo, hi
+
+    def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi, _ = bounds_arrays(self.controls)
+        return lo, hi
+
+    def neutral_state(self) -> np.ndarray:
+        return bounds_arrays(self.states)[2]
+
+    def neutral_controls(self) -> np.ndarray:
+        return bounds_arrays(self.controls)[2]
+
+    def component(self, name: str) -> Component:
+        return self.ctx.component(name)
+
+    @property
+    def outputs(self) -> dict[str, Output]:
+        return self._outputs
+
+    # -- assembly ---------------------------------------------------------------------------
+    def _build_patterns(self) -> None:
+        nz = self.nz
+        # channel contribution mergers
+        self._contrib: dict[str, list[tuple[int, Pattern]]] = {ch: [] for ch in self.ctx.channels}
+        for ci, c in enumerate(self.components):
+            for ch, p in c.contribution_patterns().items():
+                if ch not in self._contrib:
+                    raise ValueError(f"component {c.name} contributes to unknown channel {ch!r}")
+                dim = self.ctx.channels[ch]
+                if p.shape != (dim, nz):
+                    raise ValueError(f"{c.name}: contribution pattern to {ch} has shape {p.shape}, expected {(dim, nz)}")
+                self._contrib[ch].append((ci, p))
+        self._contrib_merger = {
+            ch: Merger([p for _, p in lst] or [Pattern.empty(self.ctx.channels[ch], nz)])
+            for ch, lst in self._contrib.items()
+        }
+        pieces: list[Pattern] = []
+        self._pieces: list[_Piece] = []
+        self._products: dict[tuple[int, str], Product] = {}
+        self._row0: list[int] = []
+        row = 0
+        for ci, c in enumerate(self.components):
+            nr = len(c.residual_names())
+            self._row0.append(row)
+            if nr:
+                pats = c.residual_patterns()
+                for key, p in pats.items():
+                    if key == "z":
+                        if p.shape != (nr, nz):
+                            raise ValueError(f"{c.name}: residual pattern shape {p.shape}, expected {(nr, nz)}")
+                        pieces.append(Pattern(p.rows + row, p.cols, (self.nf, nz)))
+                    else:
+                        if key not in self.ctx.channels:
+                            raise ValueError(f"{c.name}: residual depends on unknown channel {key!r}")
+                        prod = Product(p, self._contrib_merger[key].pattern)
+                        self._products[(ci, key)] = prod
+                        pp = prod.pattern
+                        pieces.append(Pattern(pp.rows + row, pp.cols, (self.nf, nz)))
+                    self._pieces.append(_Piece(ci, key, row))
+            row += nr
+        self._merger = Merger(pieces or [Pattern.empty(self.nf, nz)])
+        self.pattern = self._merger.pattern
+        # split pattern into x / xdot / u blocks for the public API
+        cols = self.pattern.cols
+        self._blocks = {}
+        for key, lo, hi in (("x", 0, self.nx), ("xdot", self.nx, 2 * self.nx), ("u", 2 * self.nx, nz)):
+            m = (cols >= lo) & (cols < hi)
+            self._blocks[key] = (np.nonzero(m)[0], Pattern(self.pattern.rows[m], cols[m] - lo, (self.nf, hi - lo)))
+
+    def block_pattern(self, key: str) -> Pattern:
+        """Pattern of ∂f/∂x, ∂f/∂ẋ or ∂f/∂u (``key`` in ``"x"``, ``"xdot"``, ``"u"``)."""
+        return self._blocks[key][1]
+
+    # -- evaluation -------------------------------------------------------------------------
+    def _check(self, a: np.ndarray, n: int, what: str) -> np.ndarray:
+        a = np.asarray(a, dtype=float)
+        if a.ndim != 2 or a.shape[1] != n:
+            raise ValueError(f"{what} must have shape (nodes, {n}); got {a.shape}")
+        return a
+
+    def evaluate(self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray, jac: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Residual and Jacobian values for all nodes at once.
+
+        Parameters
+        ----------
+        x, xdot : ndarray, shape (n, nx)
+        u : ndarray, shape (n, nu)
+        jac : bool
+
+        Returns
+        -------
+        f : ndarray, shape (n, nf)
+        J : ndarray, shape (n, nnz) or None
+            Values on :attr:`pattern` (columns over ``z = [x | ẋ | u]``).
+        """
+        x = self._check(x, self.nx, "x")
+        xdot = self._check(xdot, self.nx, "xdot")
+        u = self._check(u, self.nu, "u")
+        data = NodeData(x, xdot, u)
+        n = data.n
+        inputs = {ch: np.zeros((n, d)) for ch, d in self.ctx.channels.items()}
+        cjac: dict[str, list] = {ch: [None] * len(lst) for ch, lst in self._contrib.items()}
+        pos = {ch: {ci: k for k, (ci, _) in enumerate(lst)} for ch, lst in self._contrib.items()}
+        for ci, c in enumerate(self.components):
+            if not c.contribution_patterns():
+                continue
+            for ch, (v, jv) in c.contribute(data, jac).items():
+                inputs[ch] += v
+                cjac[ch][pos[ch][ci]] = jv
+        merged = {ch: self._contrib_merger[ch].merge(cjac[ch]) if jac and any(v is not None for v in cjac[ch])
+                  else np.zeros((n, self._contrib_merger[ch].pattern.nnz)) for ch in cjac}
+        f = np.empty((n, self.nf))
+        vals: list[np.ndarray] = []
+        results: dict[int, dict[str, np.ndarray]] = {}
+        for ci, c in enumerate(self.components):
+            nr = len(c.residual_names())
+            if not nr:
+                continue
+            r, jd = c.residual(data, inputs, jac)
+            f[:, self._row0[ci]:self._row0[ci] + nr] = r
+            results[ci] = jd
+        if not jac:
+            return f, None
+        for pc in self._pieces:
+            jd = results[pc.comp]
+            if pc.kind == "z":
+                vals.append(jd["z"])
+            else:
+                vals.append(self._products[(pc.comp, pc.kind)](jd[pc.kind], merged[pc.kind]))
+        return f, self._merger.merge(vals)
+
+    def _batch(self, x, xdot, u):
+        x, xdot, u = (np.asarray(a, dtype=float) for a in (x, xdot, u))
+        single = x.ndim == 1
+        if single:
+            x, xdot, u = x[None], xdot[None], u[None]
+        return x, xdot, u, single
+
+    def residual(self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """f(x, ẋ, u) for one node (1-D arrays → ``(nf,)``) or many (2-D → ``(n, nf)``)."""
+        x, xdot, u, single = self._batch(x, xdot, u)
+        f, _ = self.evaluate(x, xdot, u, jac=False)
+        return f[0] if single else f
+
+    def jacobian(self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray
+                 ) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
+        """∂f/∂x, ∂f/∂ẋ, ∂f/∂u at one node as ``scipy.sparse`` CSR matrices."""
+        x, xdot, u, single = self._batch(x, xdot, u)
+        if x.shape[0] != 1:
+            raise ValueError("jacobian() takes one node; use evaluate() for batches")
+        _, J = self.evaluate(x, xdot, u, jac=True)
+        out = []
+        for key in ("x", "xdot", "u"):
+            idx, pat = self._blocks[key]
+            out.append(pat.to_csr(J[0, idx]))
+        return tuple(out)  # type: ignore[return-value]
+
+    def output(self, name: str, x: np.ndarray, xdot: np.ndarray, u: np.ndarray, jac: bool = False):
+        """Evaluate a named output; returns ``(values (n, dim), jac_values (n, nnz) | None)``."""
+        try:
+            o = self._outputs[name]
+        except KeyError:
+            raise KeyError(f"model {self.name} has no output {name!r}; it has {sorted(self._outputs)}") from None
+        x, xdot, u, single = self._batch(x, xdot, u)
+        v, j = o.fn(NodeData(x, xdot, u), jac)
+        return (v[0], None if j is None else j[0]) if single else (v, j)

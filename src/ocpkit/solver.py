@@ -1,0 +1,210 @@
+"""IPOPT through cyipopt: options, live progress, stop on request, Result."""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from .errors import OcpkitError
+from .problem import Problem
+from .results import Result, resample_nodes
+from .transcription import NLP, Transcription
+
+DEFAULT_OPTIONS: dict[str, Any] = {
+    "hessian_approximation": "limited-memory",
+    "linear_solver": "mumps",
+    "mu_strategy": "adaptive",
+    "print_level": 0,
+    "sb": "yes",
+}
+
+
+class SolverError(OcpkitError):
+    """IPOPT could not be set up (bad option, missing linear solver…)."""
+
+
+class Progress:
+    """Live progress printer: iteration, objective, primal/dual infeasibility, elapsed time."""
+
+    def __init__(self, stream=None, every: int = 10, label: str = ""):
+        self.stream = stream if stream is not None else sys.stderr
+        self.every, self.label = max(int(every), 1), label
+        self.t0 = time.perf_counter()
+
+    def __call__(self, it: int, obj: float, inf_pr: float, inf_du: float) -> None:
+        if it % self.every == 0:
+            el = time.perf_counter() - self.t0
+            print(f"{self.label}iter {it:5d}  obj {obj: .6e}  inf_pr {inf_pr:.2e}  inf_du {inf_du:.2e}  {el:7.1f} s",
+                  file=self.stream, flush=True)
+
+
+class _Callbacks:
+    def __init__(self, nlp: NLP, progress: Callable | None, stop: threading.Event):
+        self.nlp, self.progress, self.stop = nlp, progress, stop
+        self.iterations = 0
+        self.problem = None
+        self.last_z: np.ndarray | None = None
+        self.interrupted = False
+
+    def objective(self, z): return self.nlp.objective(z)
+    def gradient(self, z): return self.nlp.gradient(z)
+    def constraints(self, z): return self.nlp.constraints_fn(z)
+    def jacobian(self, z): return self.nlp.jacobian(z)
+    def jacobianstructure(self): return self.nlp.jacobian_structure()
+
+    def intermediate(self, alg_mod, iter_count, obj_value, inf_pr, inf_du, mu, d_norm,
+                     regularization_size, alpha_du, alpha_pr, ls_trials):
+        self.iterations = iter_count
+        try:
+            if self.problem is not None:
+                it = self.problem.get_current_iterate(scaled=False)
+                if it is not None and it.get("x") is not None:
+                    self.last_z = np.array(it["x"], dtype=float)
+        except Exception:  # older IPOPT: no iterate access
+            pass
+        if self.progress is not None:
+            self.progress(iter_count, obj_value, inf_pr, inf_du)
+        return not self.stop.is_set()
+
+
+def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.Generator | None = None,
+                  random: bool = False) -> np.ndarray:
+    """Build the NLP start vector.
+
+    Parameters
+    ----------
+    guess : Result or dict, optional
+        A previous result (trajectories resampled when node counts differ, variables matched by
+        name) or ``{"x": (n, nx), "u": (n, nu), "params": {...}}``.
+    random : bool
+        Uniformly random within the (finite) bounds, using ``rng``.
+    Otherwise the model's neutral state and controls at every node, parameters at their initial
+    (neutral) values.
+    """
+    lay, prob = nlp.layout, nlp.problem
+    m = prob.model
+    z = np.zeros(nlp.n)
+    z[lay.x] = m.neutral_state()[None, :]
+    z[lay.u] = m.neutral_controls()[None, :]
+    for p in prob.all_parameters():
+        z[lay.params[p.name]] = p.neutral
+    if random:
+        rng = rng if rng is not None else np.random.default_rng()
+        lo, hi = nlp.lb.copy(), nlp.ub.copy()
+        fin = np.isfinite(lo) & np.isfinite(hi)
+        z[fin] = lo[fin] + (hi[fin] - lo[fin]) * rng.random(int(fin.sum()))
+        z[lay.u] = np.clip(m.neutral_controls()[None, :], nlp.lb[lay.u], nlp.ub[lay.u])
+    elif guess is not None:
+        if isinstance(guess, Result):
+            gx, gu, gp = guess.x, guess.u, guess.params
+            sn, cn = guess.state_names, guess.control_names
+        else:
+            gx, gu, gp = guess.get("x"), guess.get("u"), guess.get("params", {})
+            sn, cn = guess.get("state_names", m.state_names), guess.get("control_names", m.control_names)
+        if gx is not None:
+            gx = resample_nodes(np.atleast_2d(gx), lay.n_nodes)
+            pos = {n: i for i, n in enumerate(sn)}
+            for j, n in enumerate(m.state_names):
+                if n in pos:
+                    z[lay.x[:, j]] = gx[:, pos[n]]
+        if gu is not None:
+            gu = resample_nodes(np.atleast_2d(gu), lay.n_nodes)
+            pos = {n: i for i, n in enumerate(cn)}
+            for j, n in enumerate(m.control_names):
+                if n in pos:
+                    z[lay.u[:, j]] = gu[:, pos[n]]
+        for k, v in (gp or {}).items():
+            if k in lay.params and v is not None:
+                z[lay.params[k]] = float(v)
+    if lay.xdot is not None:
+        z[lay.xdot] = nlp.transcription.state_derivatives(prob, z) if lay.n_nodes > 1 else 0.0
+    return np.clip(z, nlp.lb, nlp.ub)
+
+
+def solve(problem: Problem, transcription: Transcription, options: dict | None = None,
+          guess: dict | Result | np.ndarray | None = None, progress: Callable | None = None,
+          stop: threading.Event | None = None, task: str = "", handle_sigint: bool = True) -> Result:
+    """Transcribe and solve with IPOPT.
+
+    Parameters
+    ----------
+    options : dict
+        IPOPT options, merged over :data:`DEFAULT_OPTIONS` (L-BFGS, MUMPS, adaptive μ).
+    guess : Result, dict or ndarray (NLP vector), optional
+    progress : callable ``(iter, obj, inf_pr, inf_du)``, optional
+    stop : threading.Event, optional
+        Set it to stop after the current iteration (the result holds the last iterate).
+    handle_sigint : bool
+        Ctrl-C stops IPOPT cleanly and returns the current iterate (status ``-100``).
+    """
+    import cyipopt
+
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    nlp = transcription.assemble(problem)
+    if isinstance(guess, np.ndarray):
+        if guess.shape != (nlp.n,):
+            raise SolverError(f"initial guess vector has shape {guess.shape}; the NLP has {nlp.n} variables")
+        z0 = np.clip(guess, nlp.lb, nlp.ub)
+    else:
+        z0 = initial_guess(nlp, guess)
+    stop = stop if stop is not None else threading.Event()
+    cb = _Callbacks(nlp, progress, stop)
+    prob = cyipopt.Problem(n=nlp.n, m=nlp.m, problem_obj=cb, lb=nlp.lb, ub=nlp.ub, cl=nlp.cl, cu=nlp.cu)
+    cb.problem = prob
+    opts = dict(DEFAULT_OPTIONS)
+    opts.update(options or {})
+    for k, v in opts.items():
+        try:
+            prob.add_option(k, v)
+        except TypeError as e:
+            raise SolverError(f"IPOPT option {k!r} = {v!r}: {e}") from None
+    old = None
+    interrupted = {"flag": False}
+    if handle_sigint and threading.current_thread() is threading.main_thread():
+        def _on_sigint(sig, frame):
+            interrupted["flag"] = True
+            stop.set()
+        old = signal.signal(signal.SIGINT, _on_sigint)
+    try:
+        zs, info = prob.solve(z0)
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
+        prob.close()
+    status = int(info["status"])
+    msg = info["status_msg"].decode() if isinstance(info["status_msg"], bytes) else str(info["status_msg"])
+    if interrupted["flag"]:
+        status, msg = -100, "interrupted by the user (Ctrl-C); current iterate saved"
+        if cb.last_z is not None:
+            zs = cb.last_z
+    if status == 1 and "Invalid option" in msg:
+        raise SolverError(msg)
+    return make_result(nlp, np.asarray(zs, float), status, msg, cb.iterations,
+                       time.perf_counter() - wall0, time.process_time() - cpu0, task)
+
+
+def make_result(nlp: NLP, z: np.ndarray, status: int, message: str, iterations: int, wall: float, cpu: float,
+                task: str = "") -> Result:
+    prob, lay = nlp.problem, nlp.layout
+    m = prob.model
+    vals = nlp.term_values(z)
+    weights = [w for w, _ in prob.objectives]
+    terms = {}
+    for (k, v), w in zip(vals.items(), weights):
+        terms[k] = {"weight": w, "value": v, "weighted": w * v}
+    return Result(
+        status=status, message=message, iterations=int(iterations), objective=float(nlp.objective(z)),
+        terms=terms, constraint_violation=nlp.constraint_violation(z), wall_time=wall, cpu_time=cpu,
+        callback_time=float(sum(nlp.timing.values())), x=z[lay.x], u=z[lay.u],
+        xdot=nlp.transcription.state_derivatives(prob, z),
+        params={k: float(z[i]) for k, i in lay.params.items()}, state_names=m.state_names,
+        control_names=m.control_names, z=z, task=task or prob.name, model=m.name,
+        transcription=nlp.transcription.name,
+        extra={"constraint_blocks": nlp.constraint_blocks(z), "n_variables": nlp.n, "n_constraints": nlp.m,
+               "jacobian_nonzeros": nlp.pattern.nnz, "callback_calls": nlp.calls,
+               "callback_seconds": dict(nlp.timing)},
+    )

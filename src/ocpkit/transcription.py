@@ -1,0 +1,190 @@
+"""Transcription contract and the NLP it assembles.
+
+A :class:`Transcription` decides the variable layout and supplies the dynamics constraints; the
+generic :class:`NLP` binds every objective and constraint to the layout and offers the callbacks
+IPOPT needs, with one global sparse Jacobian built once from the bindings.
+"""
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from .problem import Constraint, Layout, Objective, Problem
+from .sparse import Merger, Pattern
+
+
+class Transcription(ABC):
+    """Turns a :class:`Problem` into an :class:`NLP`."""
+
+    name: str = "transcription"
+    #: whether the layout carries state-derivative variables per node
+    with_xdot: bool = False
+
+    def layout(self, problem: Problem) -> Layout:
+        return Layout(problem.model, problem.n_nodes, problem.all_parameters(), with_xdot=self.with_xdot)
+
+    @abstractmethod
+    def dynamics(self, problem: Problem) -> list[Constraint]:
+        """The constraints that impose f(x, ẋ, u) = 0 in this scheme."""
+
+    def state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
+        """ẋ per node ``(n_nodes, nx)`` implied by the solution (backward differences by default)."""
+        lay = problem.layout
+        X = z[lay.x]
+        if lay.xdot is not None:
+            return z[lay.xdot]
+        if X.shape[0] < 2:
+            return np.zeros_like(X)
+        T = z[lay.params["duration"]]
+        h = T / (X.shape[0] - 1)
+        xd = np.zeros_like(X)
+        xd[1:] = (X[1:] - X[:-1]) / h
+        xd[0] = xd[1]
+        return xd
+
+    def assemble(self, problem: Problem) -> "NLP":
+        return NLP(problem, self)
+
+
+class _Bound:
+    def __init__(self, term, index: np.ndarray, weight: float = 1.0):
+        self.term, self.index, self.weight = term, np.asarray(index, dtype=np.int64), float(weight)
+        if self.index.ndim != 2:
+            raise ValueError(f"term {term.name}: binding must be 2-D (n_bindings, n_local); got {self.index.shape}")
+
+
+class NLP:
+    """The nonlinear program: bounds, initial guess, objective, gradient, constraints, Jacobian.
+
+    Attributes
+    ----------
+    n, m : int
+        Numbers of variables and constraints.
+    lb, ub : ndarray (n,)
+    cl, cu : ndarray (m,)
+    pattern : Pattern
+        Global Jacobian pattern, shape ``(m, n)``.
+    timing : dict
+        Seconds spent in each callback kind (our code, not IPOPT's).
+    """
+
+    def __init__(self, problem: Problem, transcription: Transcription):
+        self.problem, self.transcription = problem, transcription
+        self.layout = transcription.layout(problem)
+        problem.layout = self.layout
+        self.n = self.layout.n
+        self.lb, self.ub = problem.variable_bounds(self.layout)
+        self.objectives = [_Bound(t, t.bind(problem), w) for w, t in problem.objectives]
+        cons: list[Constraint] = list(transcription.dynamics(problem)) + list(problem.constraints)
+        self.constraints = [_Bound(c, c.bind(problem)) for c in cons]
+        pieces, cl, cu, self._rows = [], [], [], []
+        row = 0
+        for b in self.constraints:
+            nb = b.index.shape[0]
+            nr = b.term.n_rows()
+            lp = b.term.local_pattern()
+            if lp.shape != (nr, b.index.shape[1]):
+                raise ValueError(f"constraint {b.term.name}: local pattern {lp.shape} vs ({nr}, {b.index.shape[1]})")
+            r = (row + np.arange(nb)[:, None] * nr + lp.rows[None, :]).ravel()
+            c = b.index[:, lp.cols].ravel()
+            pieces.append((r, c))
+            lo, hi = b.term.bounds()
+            cl.append(np.tile(np.asarray(lo, float), nb)); cu.append(np.tile(np.asarray(hi, float), nb))
+            self._rows.append((row, nb * nr))
+            row += nb * nr
+        self.m = row
+        self.cl = np.concatenate(cl) if cl else np.zeros(0)
+        self.cu = np.concatenate(cu) if cu else np.zeros(0)
+        self._merger = Merger([Pattern(r, c, (self.m, self.n)) for r, c in pieces] or [Pattern.empty(0, self.n)])
+        self.pattern = self._merger.pattern
+        self.timing = {"objective": 0.0, "gradient": 0.0, "constraints": 0.0, "jacobian": 0.0}
+        self.calls = {k: 0 for k in self.timing}
+        self._cache_key = None
+        self._cache = None
+
+    # -- objective --------------------------------------------------------------------------
+    def term_values(self, z: np.ndarray) -> dict[str, float]:
+        """Unweighted value of each objective term (keys: term names, deduplicated)."""
+        out: dict[str, float] = {}
+        for b in self.objectives:
+            v, _ = b.term.evaluate(z[b.index], False)
+            key = b.term.name
+            k = 2
+            while key in out:
+                key = f"{b.term.name}#{k}"; k += 1
+            out[key] = float(v)
+        return out
+
+    def objective(self, z: np.ndarray) -> float:
+        t0 = time.perf_counter()
+        total = 0.0
+        for b in self.objectives:
+            v, _ = b.term.evaluate(z[b.index], False)
+            total += b.weight * v
+        self.timing["objective"] += time.perf_counter() - t0
+        self.calls["objective"] += 1
+        return float(total)
+
+    def gradient(self, z: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        g = np.zeros(self.n)
+        for b in self.objectives:
+            _, gl = b.term.evaluate(z[b.index], True)
+            g += b.weight * np.bincount(b.index.ravel(), weights=np.asarray(gl).ravel(), minlength=self.n)
+        self.timing["gradient"] += time.perf_counter() - t0
+        self.calls["gradient"] += 1
+        return g
+
+    # -- constraints ------------------------------------------------------------------------
+    def _eval_constraints(self, z: np.ndarray, jac: bool):
+        key = (z.tobytes(), jac)
+        if self._cache_key is not None and self._cache_key[0] == key[0] and (self._cache_key[1] or not jac):
+            return self._cache
+        res, vals = [], []
+        for b in self.constraints:
+            r, j = b.term.evaluate(z[b.index], jac)
+            res.append(np.asarray(r).ravel())
+            if jac:
+                vals.append(np.asarray(j).reshape(1, -1))
+        g = np.concatenate(res) if res else np.zeros(0)
+        J = self._merger.merge(vals)[0] if (jac and vals) else None
+        self._cache_key, self._cache = key, (g, J)
+        return g, J
+
+    def constraints_fn(self, z: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        g, _ = self._eval_constraints(z, False)
+        self.timing["constraints"] += time.perf_counter() - t0
+        self.calls["constraints"] += 1
+        return g
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        _, J = self._eval_constraints(z, True)
+        self.timing["jacobian"] += time.perf_counter() - t0
+        self.calls["jacobian"] += 1
+        return J if J is not None else np.zeros(0)
+
+    def jacobian_structure(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.pattern.rows, self.pattern.cols
+
+    def constraint_violation(self, z: np.ndarray) -> float:
+        """Max violation of constraint and variable bounds."""
+        g, _ = self._eval_constraints(z, False)
+        v = 0.0
+        if g.size:
+            v = max(v, float(np.max(np.maximum(self.cl - g, 0.0))), float(np.max(np.maximum(g - self.cu, 0.0))))
+        v = max(v, float(np.max(np.maximum(self.lb - z, 0.0), initial=0.0)),
+                float(np.max(np.maximum(z - self.ub, 0.0), initial=0.0)))
+        return v
+
+    def constraint_blocks(self, z: np.ndarray) -> dict[str, float]:
+        """Max |violation| per constraint term."""
+        g, _ = self._eval_constraints(z, False)
+        out = {}
+        for b, (r0, nr) in zip(self.constraints, self._rows):
+            gg, lo, hi = g[r0:r0 + nr], self.cl[r0:r0 + nr], self.cu[r0:r0 + nr]
+            out[b.term.name] = float(np.max(np.maximum(lo - gg, 0) + np.maximum(gg - hi, 0), initial=0.0))
+        return out
