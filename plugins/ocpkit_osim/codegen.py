@@ -16,7 +16,7 @@ import sympy as sp
 
 from .osim import CubicSpline, Constant, LinearFunction, MultiplierFunction, PolynomialFunction, euler_xyz
 
-GENERATOR_VERSION = "ocpkit_osim-codegen-1"
+GENERATOR_VERSION = "ocpkit_osim-codegen-2"
 
 
 # ============================================================================ tape
@@ -543,14 +543,38 @@ class ModelTape:
         self.diff = Differentiator(t, self.splines)
 
     # -- jacobian of a list of outputs w.r.t. a list of input nodes
-    def jacobian(self, outputs, directions):
-        """Returns list of (row, col, node) of structural non-zeros (column-major creation)."""
+    def subtree_rows(self):
+        """rows[c] = dofs r with r in the subtree of dof c (same joint: r >= c)."""
+        parent = {j.child: j.parent for j in self.model.joints}
+        body_of = {}
+        for b, dofs in self.joint_dofs.items():
+            for d in dofs:
+                body_of[d] = b
+
+        def is_desc(b, a):
+            while b != "ground":
+                if b == a:
+                    return True
+                b = parent[b]
+            return False
+        rows = {}
+        for c in range(self.ndof):
+            rows[c] = [r for r in range(self.ndof)
+                       if (body_of[r] == body_of[c] and r >= c)
+                       or (body_of[r] != body_of[c] and is_desc(body_of[r], body_of[c]))]
+        return rows
+
+    def jacobian(self, outputs, directions, rows=None):
+        """Returns list of (row, col, node) of structural non-zeros (column-major creation).
+        rows: optional {col: iterable of rows} restricting the outputs differentiated."""
         t = self.tape
         t.mode_primal = False
         ent = []
         try:
             for c, dn in enumerate(directions):
                 for r, on in enumerate(outputs):
+                    if rows is not None and r not in rows[c]:
+                        continue
                     dn_ = self.diff.d(on, dn)
                     if dn_ != t.ZERO:
                         ent.append((r, c, dn_))
@@ -630,7 +654,7 @@ class CEmitter:
             return f"x{n}"
         return ref
 
-    def body(self, roots, assigns, store=None, save=None):
+    def body(self, roots, assigns, store=None, save=None, save_fmt="wk[{}]"):
         """C statements computing `assigns` = list of (lvalue, node).  store: node -> work
         index readable (wk[]); save: node -> work index to write."""
         t = self.t
@@ -641,9 +665,39 @@ class CEmitter:
         for n in nodes:
             lines.append(f"  const double x{n} = {self._expr(n, ref)};")
             if save is not None and n in save:
-                lines.append(f"  wk[{save[n]}] = x{n};")
+                lines.append(f"  {save_fmt.format(save[n])} = x{n};")
+        if save is not None:
+            for n, k in save.items():
+                if t.ops[n] == "in":
+                    lines.append(f"  {save_fmt.format(k)} = {ref(n)};")
         for lv, n in assigns:
             lines.append(f"  {lv} = {ref(n)};")
+        return lines
+
+    def body_vec(self, roots, assigns2, store):
+        """Two-lane (SSE2) version for tangent code: every primal value and input is read
+        from the interleaved work array (WK(k) = lanes k of node pair); assigns2 is a list of
+        (lvalue lane 0, lvalue lane 1, node)."""
+        t = self.t
+        nodes = self.needed(roots, stop=set(store))
+
+        def ref(n):
+            if n in t.val:
+                return f"VC({_lit(t.val[n])})"
+            if n in store:
+                return f"WK({store[n]})"
+            return f"x{n}"
+        lines = []
+        for n in nodes:
+            op = t.ops[n]
+            if op in ("sin", "cos", "spl", "in"):
+                raise RuntimeError("non-arithmetic node in tangent code")
+            lines.append(f"  const v2d x{n} = {self._expr(n, ref)};")
+        for lv0, lv1, n in assigns2:
+            if n in t.val:
+                lines.append(f"  {lv0} = {_lit(t.val[n])}; {lv1} = {_lit(t.val[n])};")
+            else:
+                lines.append(f"  {{ const v2d t_ = {ref(n)}; {lv0} = t_[0]; {lv1} = t_[1]; }}")
         return lines
 
     def spline_header(self):
@@ -697,14 +751,28 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     files = {"ocp_splines.h": em.spline_header()}
     SIG_IN = "const double *q, const double *qd, const double *qdd, const double *w"
     hdr = ['#include "ocp_splines.h"', ""]
+    vhdr = ['#include "ocp_splines.h"',
+            "typedef double v2d __attribute__((vector_size(16)));",
+            "#define VC(c) ((v2d){c, c})",
+            "#define WK(k) (*(const v2d *)(wk + 2 * (k)))", ""]
 
     # ---------------- tau Jacobian entries, by input block
     blocks = {"q": mt.qn, "qdot": mt.qdn, "qddot": mt.qddn, "wrench": mt.wn}
     jac = {}
+    lower = mt.subtree_rows()
     for key, dirs in blocks.items():
-        ent = mt.jacobian(mt.tau, dirs)
+        ent = mt.jacobian(mt.tau, dirs, rows=lower if key == "qddot" else None)
         ent.sort(key=lambda e: (e[0], e[1]))
         jac[key] = ent
+    # M = dtau/dqdd is symmetric: complete the pattern by transposition
+    have = {(e[0], e[1]) for e in jac["qddot"]}
+    full = sorted(have | {(c, r) for r, c in have})
+    pos = {rc: i for i, rc in enumerate(full)}
+    computed = [e for e in jac["qddot"]]
+    jac["qddot"] = [(r, c, None) for r, c in full]
+    mirrors = [(pos[(r, c)], pos[(c, r)]) for r, c in full if (r, c) not in have]
+    qdd_nodes = {(e[0], e[1]): e[2] for e in computed}
+    jac_qdd_computed = [(r, c, qdd_nodes[(r, c)]) for r, c in full if (r, c) in have]
     patterns = {k: ([e[0] for e in v], [e[1] for e in v]) for k, v in jac.items()}
 
     # ---------------- kinematics (ground) of all bodies
@@ -746,7 +814,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
 
     # ---------------- tau jacobian: primal with stores, then groups
     all_ent = [("Jq", e) for e in jac["q"]] + [("Jqd", e) for e in jac["qdot"]] + \
-              [("Jqdd", e) for e in jac["qddot"]] + [("Jw", e) for e in jac["wrench"]]
+              [("Jqdd", e) for e in jac_qdd_computed] + [("Jw", e) for e in jac["wrench"]]
     idx_in_block = {}
     for key, arr in (("q", "Jq"), ("qdot", "Jqd"), ("qddot", "Jqdd"), ("wrench", "Jw")):
         for k, e in enumerate(jac[key]):
@@ -821,26 +889,60 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
         prim.append("}")
         return gfiles, decls, prim, nwk
 
-    # tau jac
-    def tau_lv(arr, e):
-        return f"{arr}[{idx_in_block[(arr, e[0], e[1])]}]"
-    gfiles, decls, prim, nwk_tau = emit_jac_family(
-        "ocp_jt", tau_groups, colgroups, tau_lv, mt.tau,
-        [(f"pout[{i}]", n) for i, n in enumerate(mt.tau)],
-        "double *Jq, double *Jqd, double *Jqdd, double *Jw", None)
-    files.update(gfiles)
-    src += decls + prim
+    # tau jac: two nodes at a time (SSE2 lanes) in the tangent code
+    refs = primal_refs(tau_groups, colgroups)
+    for grp in tau_groups:   # inputs used directly by tangent code are also packed into wk
+        for n in em.needed([e[2] for k in grp for e in colgroups[k]], stop=primal_set):
+            a, b = t.args[n]
+            for x in ((a,) if t.ops[n] == "neg" else (a, b)):
+                if x is not None and not isinstance(x, tuple) and t.ops[x] == "in":
+                    refs.add(x)
+        for k in grp:
+            for e in colgroups[k]:
+                if t.ops[e[2]] == "in":
+                    refs.add(e[2])
+    store = {n: i for i, n in enumerate(sorted(refs))}
+    nwk_tau = max(1, len(store))
+    SIG_V = ("const double *wk, double *Jq0, double *Jqd0, double *Jqdd0, double *Jw0, "
+             "double *Jq1, double *Jqd1, double *Jqdd1, double *Jw1")
+    for gi, grp in enumerate(tau_groups):
+        assigns2, roots = [], []
+        for k in grp:
+            arr = k[0]
+            for e in colgroups[k]:
+                ix = idx_in_block[(arr, e[0], e[1])]
+                assigns2.append((f"{arr}0[{ix}]", f"{arr}1[{ix}]", e[2]))
+                roots.append(e[2])
+        lines = vhdr + [f"void ocp_jt_g{gi}({SIG_V}) {{"]
+        lines += em.body_vec(roots, assigns2, store)
+        lines.append("}")
+        files[f"ocp_jt_g{gi}.c"] = "\n".join(lines) + "\n"
+        src.append(f"void ocp_jt_g{gi}({SIG_V});")
+    src.append(f"static void ocp_jt_prim({SIG_IN}, double *wk, double *pout) {{")
+    src += em.body(list(store.keys()) + list(mt.tau), [(f"pout[{i}]", n) for i, n in enumerate(mt.tau)],
+                   save=store, save_fmt="wk[2 * {}]")
+    src.append("}")
+    mirror_lines = [f"    Jqdd{{L}}[{d}] = Jqdd{{L}}[{s_}];" for d, s_ in mirrors]
     src.append("void ocp_taujac(int n, const double *Q, const double *QD, const double *QDD, "
                "const double *W, double *TAU, double *JQ, double *JQD, double *JQDD, double *JW) {")
-    src.append(f"  double wk[{nwk_tau}];")
-    src.append("  for (int k = 0; k < n; ++k) {")
-    src.append(f"    const double *q = Q + k * {nd}, *qd = QD + k * {nd}, *qdd = QDD + k * {nd}, "
-               f"*w = W + k * {nw};")
-    src.append(f"    ocp_jt_prim(q, qd, qdd, w, wk, TAU + k * {nd});")
-    src.append(f"    double *Jq = JQ + k * {nnz['q']}, *Jqd = JQD + k * {nnz['qdot']}, "
-               f"*Jqdd = JQDD + k * {nnz['qddot']}, *Jw = JW + k * {nnz['wrench']};")
+    src.append(f"  double wk[2 * {nwk_tau}] __attribute__((aligned(16)));")
+    src.append(f"  double sT[{nd}], sJq[{max(1, nnz['q'])}], sJqd[{max(1, nnz['qdot'])}], "
+               f"sJqdd[{max(1, nnz['qddot'])}], sJw[{max(1, nnz['wrench'])}];")
+    src.append("  for (int k = 0; k < n; k += 2) {")
+    src.append("    const int k1 = (k + 1 < n) ? k + 1 : k;")
+    src.append(f"    ocp_jt_prim(Q + k * {nd}, QD + k * {nd}, QDD + k * {nd}, W + k * {nw}, wk, TAU + k * {nd});")
+    src.append(f"    ocp_jt_prim(Q + k1 * {nd}, QD + k1 * {nd}, QDD + k1 * {nd}, W + k1 * {nw}, wk + 1, "
+               f"(k1 > k) ? TAU + k1 * {nd} : sT);")
+    src.append(f"    double *Jq0 = JQ + k * {nnz['q']}, *Jqd0 = JQD + k * {nnz['qdot']}, "
+               f"*Jqdd0 = JQDD + k * {nnz['qddot']}, *Jw0 = JW + k * {nnz['wrench']};")
+    src.append(f"    double *Jq1 = (k1 > k) ? JQ + k1 * {nnz['q']} : sJq, "
+               f"*Jqd1 = (k1 > k) ? JQD + k1 * {nnz['qdot']} : sJqd, "
+               f"*Jqdd1 = (k1 > k) ? JQDD + k1 * {nnz['qddot']} : sJqdd, "
+               f"*Jw1 = (k1 > k) ? JW + k1 * {nnz['wrench']} : sJw;")
     for gi in range(len(tau_groups)):
-        src.append(f"    ocp_jt_g{gi}(q, qd, qdd, w, wk, Jq, Jqd, Jqdd, Jw);")
+        src.append(f"    ocp_jt_g{gi}(wk, Jq0, Jqd0, Jqdd0, Jw0, Jq1, Jqd1, Jqdd1, Jw1);")
+    for L in "01":
+        src += [ml.replace("{L}", L) for ml in mirror_lines]
     src.append("  }")
     src.append("}")
 

@@ -39,6 +39,8 @@ class NodeData:
         self.x, self.xdot, self.u = x, xdot, u
         self.z = np.hstack([x, xdot, u])
         self.n = x.shape[0]
+        #: per-evaluation scratch space shared by components (e.g. kinematics computed once)
+        self.cache: dict = {}
 
 
 @dataclass

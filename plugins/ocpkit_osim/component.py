@@ -1,0 +1,136 @@
+"""The skeleton as a model component: q, q̇ states, kinematic and equation-of-motion rows.
+
+Residual rows (per coordinate i)::
+
+    kin_i = q̇_state,i − dq_i/dt
+    eom_i = (τ_i − ID_i(q, q̇, q̈, W)) / scale
+
+where ``τ`` is the channel ``generalized_forces`` (everything other components apply: muscles,
+passive moments, actuators), ``W`` the channel ``wrench`` (per loaded body: force in ground and
+moment about the ground origin, N and N·m) and ``ID = M q̈ + c − g − Q_ext(W)``.  ``scale`` is the
+body weight for runMaD (EOM in BW).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ocpkit.model import Component, ModelContext, NodeData, Output
+from ocpkit.sparse import Pattern
+from ocpkit.variables import Variable
+
+from .multibody import Skeleton
+
+GENERALIZED_FORCES = "generalized_forces"
+WRENCH = "wrench"
+
+
+def speed_name(coordinate: str) -> str:
+    """Name of the generalised-velocity state of a coordinate."""
+    return f"{coordinate}_speed"
+
+
+class SkeletonComponent(Component):
+    """Multibody dynamics of a :class:`Skeleton` in implicit form.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    scale : float
+        Divisor of the EOM rows (e.g. body weight in N); 1 keeps N / N·m.
+    speed_bounds : float
+        Default bounds ±speed_bounds of the generalised velocities.
+    """
+
+    name = "skeleton"
+
+    def __init__(self, skeleton: Skeleton, scale: float = 1.0, speed_bounds: float = 30.0, bounds=None):
+        self.sk = skeleton
+        self.scale = float(scale)
+        self.vmax = float(speed_bounds)
+        self.q_bounds = bounds  # optional (lo, hi) arrays overriding the coordinate ranges
+
+    @property
+    def coordinate_names(self) -> list[str]:
+        return list(self.sk.coordinate_names)
+
+    def states(self):
+        lo, hi = (self.sk.q_lower, self.sk.q_upper) if self.q_bounds is None else self.q_bounds
+        q = [Variable(n, float(l), float(h), float(d), "") for n, l, h, d in
+             zip(self.sk.coordinate_names, lo, hi, self.sk.q_default)]
+        v = [Variable(speed_name(n), -self.vmax, self.vmax, 0.0, "") for n in self.sk.coordinate_names]
+        return q + v
+
+    def residual_names(self):
+        c = self.sk.coordinate_names
+        return [f"kin_{n}" for n in c] + [f"eom_{n}" for n in c]
+
+    def channels(self):
+        ch = {GENERALIZED_FORCES: self.sk.ndof}
+        if self.sk.nwrench:
+            ch[WRENCH] = self.sk.nwrench
+        return ch
+
+    def setup(self, ctx: ModelContext) -> None:
+        names = self.sk.coordinate_names
+        self.iq = ctx.x(names)
+        self.iu = ctx.x([speed_name(n) for n in names])
+        self.iqd = ctx.xdot(names)
+        self.iud = ctx.xdot([speed_name(n) for n in names])
+        self.nz = ctx.nz
+
+    def residual_patterns(self):
+        nd, nz = self.sk.ndof, self.nz
+        e = np.arange(nd)
+        rows = [e, e]
+        cols = [self.iu, self.iqd]
+        P = self.sk.id_pattern
+        for key, zc in (("q", self.iq), ("qdot", self.iu), ("qddot", self.iud)):
+            r, c = P[key]
+            rows.append(nd + r)
+            cols.append(zc[c])
+        pats = {"z": Pattern(np.concatenate(rows), np.concatenate(cols), (2 * nd, nz)),
+                GENERALIZED_FORCES: Pattern(nd + e, e, (2 * nd, nd))}
+        if self.sk.nwrench:
+            r, c = P["wrench"]
+            pats[WRENCH] = Pattern(nd + r, c, (2 * nd, self.sk.nwrench))
+        return pats
+
+    def residual(self, data: NodeData, inputs, jac: bool):
+        z = data.z
+        q, u, qd, ud = z[:, self.iq], z[:, self.iu], z[:, self.iqd], z[:, self.iud]
+        W = inputs.get(WRENCH) if self.sk.nwrench else None
+        tau_in = inputs[GENERALIZED_FORCES]
+        s = self.scale
+        if jac:
+            tau, J = self.sk.inverse_dynamics_jacobian(q, u, ud, W)
+        else:
+            tau = self.sk.inverse_dynamics(q, u, ud, W)
+        f = np.hstack([u - qd, (tau_in - tau) / s])
+        if not jac:
+            return f, {}
+        n, nd = q.shape
+        one = np.ones((n, nd))
+        Jz = np.hstack([one, -one, -J["q"] / s, -J["qdot"] / s, -J["qddot"] / s])
+        out = {"z": Jz, GENERALIZED_FORCES: one / s}
+        if self.sk.nwrench:
+            out[WRENCH] = -J["wrench"] / s
+        return f, out
+
+    def outputs(self):
+        return {}
+
+
+def body_kinematics_cached(data: NodeData, sk: Skeleton, iq, iu, bodies: tuple) -> dict:
+    """Kinematics of the skeleton's loaded bodies, computed once per model evaluation.
+
+    Returns the :meth:`Skeleton.body_kinematics` dictionary restricted to ``bodies`` (each
+    must be a loaded body).
+    """
+    key = "loaded_body_kinematics"
+    if key not in data.cache:
+        data.cache[key] = sk.body_kinematics(data.z[:, iq], data.z[:, iu], list(sk.loaded_bodies))
+    full = data.cache[key]
+    sel = [list(sk.loaded_bodies).index(b) for b in bodies]
+    if sel == list(range(len(sk.loaded_bodies))):
+        return full
+    return {k: v[:, sel] for k, v in full.items()}

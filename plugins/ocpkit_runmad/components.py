@@ -1,0 +1,387 @@
+"""runMaD model components around the vectorised numerics (spec §2.6–§4).
+
+All evaluations are batched over nodes; patterns are declared once in ``setup``.  Units: muscle
+rows in Fmax, contact forces in BW, contact positions in m; generalised forces in N·m / N.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ocpkit.model import Component, ModelContext, NodeData, Output
+from ocpkit.sparse import Pattern
+from ocpkit.variables import Variable
+from ocpkit_osim.component import GENERALIZED_FORCES, WRENCH, body_kinematics_cached, speed_name
+
+from .contact import contact_residuals, foot_wrench, grf_outputs
+from .muscles import (MuscleParams, MusclePaths, hill_residuals, moment_jacobian_pattern,
+                      muscle_generalized_forces, muscle_moment_jacobian)
+from .passive import air_drag, passive_moments
+
+
+class HillMuscles(Component):
+    """Hill-type muscles (spec §3): states s, a; controls u; rows f_con, f_act; joint moments.
+
+    Parameters
+    ----------
+    paths : MusclePaths
+        Length polynomials over the skeleton's coordinates (same order).
+    params : MuscleParams
+    """
+
+    name = "muscles"
+
+    def __init__(self, paths: MusclePaths, params: MuscleParams):
+        self.paths, self.p = paths, params
+        self.names = list(paths.names)
+        if list(params.names) != self.names:
+            raise ValueError("muscle parameter and path orders differ")
+        self.nm = len(self.names)
+        self.mj = moment_jacobian_pattern(paths.pairs, paths.triples, paths.ndof, self.nm)
+
+    def states(self):
+        return ([Variable(f"s_{m}", -1.0, 3.0, 2.0, "Lceopt") for m in self.names]
+                + [Variable(f"a_{m}", 0.0, 5.0, 0.0, "") for m in self.names])
+
+    def controls(self):
+        return [Variable(f"u_{m}", 0.0, 5.0, 0.0, "") for m in self.names]
+
+    def residual_names(self):
+        return [f"con_{m}" for m in self.names] + [f"act_{m}" for m in self.names]
+
+    def setup(self, ctx: ModelContext):
+        names = self.names
+        self.i_s, self.i_a = ctx.x([f"s_{m}" for m in names]), ctx.x([f"a_{m}" for m in names])
+        self.i_sd, self.i_ad = ctx.xdot([f"s_{m}" for m in names]), ctx.xdot([f"a_{m}" for m in names])
+        self.i_u = ctx.u([f"u_{m}" for m in names])
+        self.i_q = ctx.x(list(self.paths.coordinate_names))
+        self.nz = ctx.nz
+
+    def _eval(self, data: NodeData, jac: bool):
+        key = ("muscles", jac)
+        if key not in data.cache:
+            z = data.z
+            pe = self.paths.evaluate(z[:, self.i_q], order=2 if jac else 1)
+            h = hill_residuals(z[:, self.i_s], z[:, self.i_sd], z[:, self.i_a], z[:, self.i_ad],
+                               z[:, self.i_u], pe.L, self.p, jac=jac)
+            data.cache[key] = (pe, h)
+        return data.cache[key]
+
+    # residual rows ----------------------------------------------------------------------
+    def residual_patterns(self):
+        nm = self.nm
+        e = np.arange(nm)
+        pr, pd = self.paths.pairs[:, 0], self.paths.pairs[:, 1]
+        rows = np.concatenate([e, e, e, pr, nm + e, nm + e, nm + e])
+        cols = np.concatenate([self.i_s, self.i_sd, self.i_a, self.i_q[pd], self.i_a, self.i_ad, self.i_u])
+        return {"z": Pattern(rows, cols, (2 * nm, self.nz))}
+
+    def residual(self, data, inputs, jac):
+        pe, h = self._eval(data, jac)
+        f = np.hstack([h.f_con, h.f_act])
+        if not jac:
+            return f, {}
+        dq = h.dfcon_dL[:, self.paths.pairs[:, 0]] * pe.dLdq
+        J = np.hstack([h.dfcon_ds, h.dfcon_dsdot, h.dfcon_da, dq, h.dfact_da, h.dfact_dadot, h.dfact_du])
+        return f, {"z": J}
+
+    # joint moments ----------------------------------------------------------------------
+    def contribution_patterns(self):
+        mj, nd = self.mj, self.paths.ndof
+        rows = np.concatenate([mj.ds_rows, mj.dq_rows])
+        cols = np.concatenate([self.i_s[mj.ds_cols], self.i_q[mj.dq_cols]])
+        return {GENERALIZED_FORCES: Pattern(rows, cols, (nd, self.nz))}
+
+    def contribute(self, data, jac):
+        pe, h = self._eval(data, jac)
+        tau = muscle_generalized_forces(h.F_see, pe.dLdq, self.paths.pairs, self.paths.ndof)
+        if not jac:
+            return {GENERALIZED_FORCES: (tau, None)}
+        ds, dq = muscle_moment_jacobian(h.F_see, h.dFsee_ds, h.dFsee_dL, pe.dLdq, pe.d2Ldq2, self.mj)
+        return {GENERALIZED_FORCES: (tau, np.hstack([ds, dq]))}
+
+    def outputs(self):
+        nz, nm = self.nz, self.nm
+
+        def forces(data, jac):
+            _, h = self._eval(data, False)
+            return h.F_see, None
+
+        def power(data, jac):
+            _, h = self._eval(data, False)
+            return h.P_CE, None
+
+        def activations(data, jac):
+            a = data.z[:, self.i_a]
+            return a, (np.ones_like(a) if jac else None)
+        e = np.arange(nm)
+        return {
+            "muscle_forces": Output(self.names, Pattern.empty(nm, nz), forces, "N"),
+            "ce_power": Output(self.names, Pattern.empty(nm, nz), power, "W"),
+            "activations": Output(self.names, Pattern(e, self.i_a, (nm, nz)), activations, ""),
+        }
+
+
+class TorqueActuators(Component):
+    """Ideal torque actuators τ_j = scale·u_j on named coordinates (arm torques: scale 10 N·m)."""
+
+    name = "torques"
+
+    def __init__(self, coordinates, all_coordinates, scale: float = 10.0, bound: float = 5.0):
+        self.coords = list(coordinates)
+        self.dof = np.array([list(all_coordinates).index(c) for c in self.coords])
+        self.ndof = len(all_coordinates)
+        self.scale, self.bound = float(scale), float(bound)
+
+    def controls(self):
+        return [Variable(f"tau_{c}", -self.bound, self.bound, 0.0, f"{self.scale:g} N m") for c in self.coords]
+
+    def setup(self, ctx):
+        self.i_u = ctx.u([f"tau_{c}" for c in self.coords])
+        self.nz = ctx.nz
+
+    def contribution_patterns(self):
+        return {GENERALIZED_FORCES: Pattern(self.dof, self.i_u, (self.ndof, self.nz))}
+
+    def contribute(self, data, jac):
+        n = data.n
+        tau = np.zeros((n, self.ndof))
+        tau[:, self.dof] = self.scale * data.z[:, self.i_u]
+        return {GENERALIZED_FORCES: (tau, np.full((n, len(self.coords)), self.scale) if jac else None)}
+
+
+class PassiveJoints(Component):
+    """Passive joint moments (spec §2.7) on the named coordinates."""
+
+    name = "passive"
+
+    def __init__(self, coordinates, all_coordinates, q0, qlo, qhi, K1=1.0, K2=5000.0, B=1.0):
+        self.coords = list(coordinates)
+        self.dof = np.array([list(all_coordinates).index(c) for c in self.coords])
+        self.ndof = len(all_coordinates)
+        self.q0, self.qlo, self.qhi = (np.asarray(a, float) for a in (q0, qlo, qhi))
+        self.K1, self.K2, self.B = K1, K2, B
+
+    def setup(self, ctx):
+        self.i_q = ctx.x(self.coords)
+        self.i_u = ctx.x([speed_name(c) for c in self.coords])
+        self.nz = ctx.nz
+
+    def contribution_patterns(self):
+        return {GENERALIZED_FORCES: Pattern(np.concatenate([self.dof, self.dof]),
+                                            np.concatenate([self.i_q, self.i_u]), (self.ndof, self.nz))}
+
+    def contribute(self, data, jac):
+        r = passive_moments(data.z[:, self.i_q], data.z[:, self.i_u], self.q0, self.qlo, self.qhi,
+                            self.K1, self.K2, self.B, jac=jac)
+        tau = np.zeros((data.n, self.ndof))
+        tau[:, self.dof] = r.tau
+        return {GENERALIZED_FORCES: (tau, np.hstack([r.dtau_dq, r.dtau_dqdot]) if jac else None)}
+
+
+class AirDrag(Component):
+    """Air drag on a body's centre of mass (spec §2.6), applied as a wrench on that body."""
+
+    name = "drag"
+
+    def __init__(self, skeleton, body: str = "pelvis", cd: float = 0.2128, wind: float = 0.0):
+        self.sk, self.body, self.cd, self.wind = skeleton, body, float(cd), float(wind)
+        self.slot = list(skeleton.loaded_bodies).index(body)
+        b = next(b for b in skeleton.model.bodies if b.name == body)
+        self.com = np.asarray(b.com, float)
+        self.anc = np.asarray(skeleton.ancestor_dofs(body), int)
+
+    def setup(self, ctx):
+        names = self.sk.coordinate_names
+        self.iq = ctx.x(names)
+        self.iu = ctx.x([speed_name(n) for n in names])
+        self.nz = ctx.nz
+
+    def contribution_patterns(self):
+        rows = 6 * self.slot + np.repeat(np.arange(6), 2 * self.anc.size)
+        cols = np.tile(np.concatenate([self.iq[self.anc], self.iu[self.anc]]), 6)
+        return {WRENCH: Pattern(rows, cols, (self.sk.nwrench, self.nz))}
+
+    def contribute(self, data, jac):
+        k = body_kinematics_cached(data, self.sk, self.iq, self.iu, (self.body,))
+        O, R, vO, w = k["O"][:, 0], k["R"][:, 0], k["v_O"][:, 0], k["omega"][:, 0]
+        rc = np.einsum("nij,j->ni", R, self.com)
+        p = O + rc
+        v = vO + np.cross(w, rc)
+        F, dFdv = air_drag(v, self.cd, self.wind)
+        M = np.cross(p, F)
+        W = np.zeros((data.n, self.sk.nwrench))
+        W[:, 6 * self.slot:6 * self.slot + 3] = F
+        W[:, 6 * self.slot + 3:6 * self.slot + 6] = M
+        if not jac:
+            return {WRENCH: (W, None)}
+        a = self.anc
+        drc_dq = np.einsum("nijm,j->nim", k["dR_dq"][:, 0][..., a], self.com)       # (n,3,na)
+        dp_dq = k["dO_dq"][:, 0][..., a] + drc_dq
+        dv_dq = (k["dvO_dq"][:, 0][..., a] + np.cross(k["domega_dq"][:, 0][..., a], rc[:, :, None], axis=1)
+                 + np.cross(w[:, :, None], drc_dq, axis=1))
+        dv_du = k["dvO_dqdot"][:, 0][..., a] + np.cross(k["domega_dqdot"][:, 0][..., a], rc[:, :, None], axis=1)
+        dF_dq = np.einsum("nij,njm->nim", dFdv, dv_dq)
+        dF_du = np.einsum("nij,njm->nim", dFdv, dv_du)
+        dM_dq = np.cross(dp_dq, F[:, :, None], axis=1) + np.cross(p[:, :, None], dF_dq, axis=1)
+        dM_du = np.cross(p[:, :, None], dF_du, axis=1)
+        dq6 = np.concatenate([dF_dq, dM_dq], axis=1)   # (n, 6, na)
+        du6 = np.concatenate([dF_du, dM_du], axis=1)
+        J = np.concatenate([dq6, du6], axis=2).reshape(data.n, -1)
+        return {WRENCH: (W, J)}
+
+
+# entries of the force rows: (residual row, component) with structural non-zeros
+_F_ENTRIES = [(3, 1), (4, 0), (4, 1), (5, 2), (5, 1)]
+_R_ENTRIES = [(i, j) for i in range(3) for j in range(3)] + [(3, 1)]
+_RD_ENTRIES = [(3, 1), (4, 0), (5, 2)]
+CONTACT_COMPONENTS = ("Fx", "Fy", "Fz", "x", "y", "z")
+CONTACT_ROWS = ("px", "py", "pz", "normal", "fric_x", "fric_z")
+
+
+class PointContact(Component):
+    """Point contact with contact forces and positions as states (spec §4): 6 rows per point.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    points : list of (name, body, local position (3,))
+    body_weight : float
+        N per BW (forces are states in BW; the wrench on the skeleton is in N).
+    feet : dict side → list of point names, for the ``grf`` output (order right, left).
+    """
+
+    name = "contact"
+
+    def __init__(self, skeleton, points, body_weight: float, feet: dict, bounds=None):
+        self.sk, self.bw = skeleton, float(body_weight)
+        self.pnames = [p[0] for p in points]
+        self.pbody = [p[1] for p in points]
+        self.plocal = np.array([p[2] for p in points], float)
+        self.np = len(points)
+        self.bodies = tuple(dict.fromkeys(self.pbody))
+        self.pbi = np.array([self.bodies.index(b) for b in self.pbody])
+        for b in self.bodies:
+            if b not in skeleton.loaded_bodies:
+                raise ValueError(f"contact body {b} is not a loaded body of the skeleton")
+        self.slot = np.array([list(skeleton.loaded_bodies).index(b) for b in self.pbody])
+        self.feet = feet
+        self.bounds = bounds or {"Fx": (-2, 2), "Fy": (-0.5, 3), "Fz": (-2, 2), "x": (-1, 5), "y": (-0.5, 1),
+                                 "z": (-1, 5)}
+
+    def states(self):
+        return [Variable(f"{p}_{c}", *self.bounds[c], 0.0, "BW" if c.startswith("F") else "m")
+                for p in self.pnames for c in CONTACT_COMPONENTS]
+
+    def residual_names(self):
+        return [f"{p}_{r}" for p in self.pnames for r in CONTACT_ROWS]
+
+    def setup(self, ctx: ModelContext):
+        names = self.sk.coordinate_names
+        self.iq = ctx.x(names)
+        self.iu = ctx.x([speed_name(n) for n in names])
+        self.iF = np.array([ctx.x([f"{p}_{c}" for c in ("Fx", "Fy", "Fz")]) for p in self.pnames])  # (k,3)
+        self.ir = np.array([ctx.x([f"{p}_{c}" for c in ("x", "y", "z")]) for p in self.pnames])
+        self.ird = self.ir + ctx.nx
+        self.nz = ctx.nz
+        k = np.arange(self.np)
+        self._ent = {}
+        rows, cols = [], []
+        for kind, ents, idx in (("F", _F_ENTRIES, self.iF), ("r", _R_ENTRIES, self.ir), ("rd", _RD_ENTRIES, self.ird)):
+            kk = np.repeat(k, len(ents))
+            ii = np.tile([e[0] for e in ents], self.np)
+            jj = np.tile([e[1] for e in ents], self.np)
+            self._ent[kind] = (kk, ii, jj)
+            rows.append(6 * kk + ii)
+            cols.append(idx[kk, jj])
+        # q entries: position rows of point k w.r.t. ancestors of its body
+        kk, ii, mm = [], [], []
+        for kp in range(self.np):
+            anc = self.sk.ancestor_dofs(self.pbody[kp])
+            for i in range(3):
+                kk += [kp] * len(anc); ii += [i] * len(anc); mm += list(anc)
+        self._ent["q"] = (np.array(kk), np.array(ii), np.array(mm))
+        rows.append(6 * self._ent["q"][0] + self._ent["q"][1])
+        cols.append(self.iq[self._ent["q"][2]])
+        self._pattern = Pattern(np.concatenate(rows), np.concatenate(cols), (6 * self.np, self.nz))
+        # wrench contribution pattern: each point's F and r into its body's slot
+        wr, wc = [], []
+        for c in range(6):
+            for j in range(3):
+                wr.append(6 * self.slot + c); wc.append(self.iF[:, j])
+                wr.append(6 * self.slot + c); wc.append(self.ir[:, j])
+        self._wpattern = Pattern(np.concatenate(wr), np.concatenate(wc), (self.sk.nwrench, self.nz))
+        self._groups = [np.nonzero(self.pbi == g)[0].tolist() for g in range(len(self.bodies))]
+        right = [self.pnames.index(p) for p in self.feet["right"]]
+        left = [self.pnames.index(p) for p in self.feet["left"]]
+        self._right, self._left = right, left
+
+    def _states(self, data):
+        z = data.z
+        return z[:, self.iF], z[:, self.ir], z[:, self.ird]
+
+    def residual_patterns(self):
+        return {"z": self._pattern}
+
+    def residual(self, data, inputs, jac):
+        F, r, rd = self._states(data)
+        kin = body_kinematics_cached(data, self.sk, self.iq, self.iu, self.bodies)
+        O, R = kin["O"][:, self.pbi], kin["R"][:, self.pbi]
+        cr = contact_residuals(F, r, rd, O, R, self.plocal, jac=jac)
+        f = cr.res.reshape(data.n, -1)
+        if not jac:
+            return f, {}
+        vals = []
+        for kind, arr in (("F", cr.dF), ("r", cr.dr), ("rd", cr.drdot)):
+            kk, ii, jj = self._ent[kind]
+            vals.append(arr[:, kk, ii, jj])
+        dOq = kin["dO_dq"][:, self.pbi]          # (n,k,3,nd)
+        dRq = kin["dR_dq"][:, self.pbi]          # (n,k,3,3,nd)
+        dq = (np.einsum("nkij,nkjm->nkim", cr.dO[:, :, 0:3, :], dOq)
+              + np.einsum("nkijl,nkjlm->nkim", cr.dR, dRq))
+        kk, ii, mm = self._ent["q"]
+        vals.append(dq[:, kk, ii, mm])
+        return f, {"z": np.hstack(vals)}
+
+    def contribution_patterns(self):
+        return {WRENCH: self._wpattern}
+
+    def contribute(self, data, jac):
+        F, r, _ = self._states(data)
+        wr = foot_wrench(F, r, self._groups, jac=jac)
+        W = np.zeros((data.n, self.sk.nwrench))
+        slots = [list(self.sk.loaded_bodies).index(b) for b in self.bodies]
+        for g, s in enumerate(slots):   # one slice per loaded foot segment (4), not per point
+            W[:, 6 * s:6 * s + 6] = self.bw * wr.value[:, g]
+        if not jac:
+            return {WRENCH: (W, None)}
+        # order must follow the pattern construction: for c, for j: [F_j of all k], [r_j of all k]
+        dF = np.transpose(wr.dF, (0, 2, 3, 1))   # (n, 6, 3, k)
+        dr = np.transpose(wr.dr, (0, 2, 3, 1))
+        J = np.stack([dF, dr], axis=3)           # (n, 6, 3, 2, k)
+        return {WRENCH: (W, self.bw * J.reshape(data.n, -1))}
+
+    def outputs(self):
+        labels = [f"{q}_{c}_{s}" for s in ("r", "l") for q, c in
+                  (("GRF", "x"), ("GRF", "y"), ("GRF", "z"), ("GRM", "x"), ("GRM", "y"), ("GRM", "z"))]
+        rows, cols = [], []
+        groups = [self._right, self._left]
+        for g, pts in enumerate(groups):
+            for c in range(6):
+                for j in range(3):
+                    rows.append(np.full(len(pts), 6 * g + c)); cols.append(self.iF[pts, j])
+                    rows.append(np.full(len(pts), 6 * g + c)); cols.append(self.ir[pts, j])
+        pat = Pattern(np.concatenate(rows), np.concatenate(cols), (12, self.nz))
+        order = [(g, c, j, kind) for g in range(2) for c in range(6) for j in range(3) for kind in ("F", "r")]
+
+        def grf(data, jac):
+            F, r, _ = self._states(data)
+            w = foot_wrench(F, r, groups, jac=jac)
+            y = w.value.reshape(data.n, 12)
+            if not jac:
+                return y, None
+            parts = []
+            for g, c, j, kind in order:
+                arr = w.dF if kind == "F" else w.dr
+                parts.append(arr[:, groups[g], c, j])
+            return y, np.hstack(parts)
+        return {"grf": Output(labels, pat, grf, "BW, BW m")}

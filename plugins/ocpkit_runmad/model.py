@@ -1,0 +1,118 @@
+"""The composed runMaD model (spec §1): 346 states, 102 controls, 346 residuals.
+
+Component order gives the spec's vector order: skeleton (q, q̇; f_kin, f_eom), muscles
+(s, a; u_mus; f_con, f_act), arm torques (u_tor), contact (16 × [Fx, Fy, Fz, xc, yc, zc];
+16 × 6 rows), then passive joint moments and air drag (no states or rows of their own).
+
+Choices (see docs/runmad.md): talus bodies massless (BW = 735.15 N, spec §2.5); toes Izz 0.001
+kg m² (spec §12 item 7: the data-era value) — both parameters; knee translations evaluated
+with OpenSim's own spline functions (not the toolbox's quartic fit, spec §2.1), so the skeleton
+matches OpenSim exactly.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ocpkit.data import data_dir
+from ocpkit.errors import OcpkitError
+from ocpkit.model import Model
+from ocpkit_osim import OsimError, Skeleton, read_osim
+from ocpkit_osim.component import SkeletonComponent
+
+from .components import AirDrag, HillMuscles, PassiveJoints, PointContact, TorqueActuators
+from .muscles import ParamsError, PathsError, load_muscle_paths, read_muscle_params
+from .passive import passive_parameters
+
+FOOT_BODIES = ("calcn_r", "toes_r", "calcn_l", "toes_l")
+ARM_DOFS = ("arm_flex_r", "arm_add_r", "arm_rot_r", "elbow_flex_r", "pro_sup_r",
+            "arm_flex_l", "arm_add_l", "arm_rot_l", "elbow_flex_l", "pro_sup_l")
+MODEL_FILE = "runmad/runMaD.osim"
+PATHS_FILE = "runmad/muscle_paths.json"
+
+
+def runmad_model(data: str | None = None, osim: str | None = None, paths: str | None = None,
+                 massless_talus: bool = True, toes_izz: float = 0.001, drag: bool = True,
+                 cache_dir: str | None = None) -> Model:
+    """Build the runMaD model.
+
+    Parameters
+    ----------
+    data : str, optional
+        Data folder (default: ``$OCPKIT_DATA`` or ``../shared/data``).
+    osim, paths : str, optional
+        Model and muscle-path files (default: ``runmad/runMaD.osim``, ``runmad/muscle_paths.json``
+        inside the data folder).
+    massless_talus : bool
+        Treat talus_r/l as massless frames (the reference implementation; BW = 735.15 N).
+    toes_izz : float or None
+        Toes' vertical-axis inertia (kg m²); None keeps the .osim value (0.0001).
+    drag : bool
+        Air drag on the pelvis COM (on in all paper tasks).
+    """
+    root = data_dir(data)
+    osim_path = Path(osim) if osim else root / MODEL_FILE
+    paths_path = Path(paths) if paths else root / PATHS_FILE
+    for p in (osim_path, paths_path):
+        if not p.is_file():
+            raise OcpkitError(f"runmad: file {p} does not exist (data folder {root})")
+    overrides = {b: {"zz": toes_izz} for b in ("toes_r", "toes_l")} if toes_izz is not None else None
+    try:
+        om = read_osim(str(osim_path), massless_bodies=("talus_r", "talus_l") if massless_talus else (),
+                       inertia_overrides=overrides)
+    except OsimError as e:
+        raise OcpkitError(str(e)) from None
+    cps = [mk for mk in om.markers if mk.name.startswith("CP")]
+    if not cps:
+        raise OcpkitError(f"runmad: {osim_path} has no contact-point markers named CP*")
+    sk = Skeleton.from_osim(om, loaded_bodies=("pelvis",) + FOOT_BODIES, cache_dir=cache_dir)
+    g = float(np.linalg.norm(om.gravity))
+    bw = float(om.total_mass) * g
+    coords = list(sk.coordinate_names)
+    try:
+        mp = load_muscle_paths(str(paths_path), coords)
+        params = read_muscle_params(str(osim_path), mp.names)
+    except (PathsError, ParamsError) as e:
+        raise OcpkitError(str(e)) from None
+    osim_muscles = _osim_muscle_names(osim_path)
+    missing = [m for m in osim_muscles if m not in mp.names]
+    if missing:
+        raise OcpkitError(f"{paths_path}: muscle {missing[0]!r} of {osim_path.name} has no path polynomial")
+    skel = SkeletonComponent(sk, scale=bw)
+    muscles = HillMuscles(mp, params)
+    arms = TorqueActuators([c for c in ARM_DOFS if c in coords], coords, scale=10.0, bound=5.0)
+    points = []
+    for mk in cps:
+        if mk.body not in FOOT_BODIES:
+            raise OcpkitError(f"runmad: contact marker {mk.name} on body {mk.body}; expected a foot segment")
+        points.append((mk.name, mk.body, np.asarray(mk.location, float)))
+    feet = {"right": [p[0] for p in points if p[1].endswith("_r")],
+            "left": [p[0] for p in points if p[1].endswith("_l")]}
+    contact = PointContact(sk, points, bw, feet)
+    pdofs = coords[6:]
+    q0, qlo, qhi = passive_parameters(pdofs)
+    passive = PassiveJoints(pdofs, coords, q0, qlo, qhi)
+    comps = [skel, muscles, arms, contact, passive]
+    if drag:
+        comps.append(AirDrag(sk, "pelvis"))
+    w = params.Fmax * params.Lceopt
+    meta = {
+        "body_weight": bw, "body_mass": float(om.total_mass), "gravity": g,
+        "effort_weights": {"volume": {f"u_{m}": float(x) for m, x in zip(mp.names, w / w.sum())}},
+        "coordinates": coords, "muscles": list(mp.names), "contact_points": [p[0] for p in points],
+        "feet": feet, "osim": str(osim_path), "paths": str(paths_path),
+        "check_box": {"xdot": 10.0},
+    }
+    model = Model("runmad", comps, meta)
+    model.skeleton = sk
+    return model
+
+
+def _osim_muscle_names(path: Path) -> list[str]:
+    import xml.etree.ElementTree as ET
+    root = ET.parse(path).getroot()
+    fs = root.find("Model/ForceSet/objects")
+    if fs is None:
+        return []
+    return [e.get("name") for e in fs if e.tag.endswith("Muscle")]

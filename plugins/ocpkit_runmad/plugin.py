@@ -1,0 +1,18 @@
+"""Hook implementations of the built-in runMaD plugin."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ocpkit import hookimpl
+
+
+@hookimpl
+def ocpkit_models():
+    from .model import runmad_model
+    return {"runmad": runmad_model}
+
+
+@hookimpl
+def ocpkit_tasks():
+    here = Path(__file__).parent / "tasks"
+    return {p.stem: p for p in sorted(here.glob("*.toml"))}

@@ -1,0 +1,456 @@
+"""Derivative checks by central finite differences.
+
+Error measure (every check): ``err = |analytic − numeric| / max(|numeric|, 1)`` per entry, i.e.
+the absolute error for entries of magnitude ≤ 1 and the relative error above.  Entries outside
+the declared sparsity pattern count with ``analytic = 0``; those above the tolerance are reported
+as *pattern misses*.
+
+Step: ``h_j = step · max(1, |v_j|)`` with ``step = eps^(1/3) ≈ 6e-6`` by default, rounded so that
+``v_j ± h_j`` is exactly representable (the divisor is ``(v+h) − (v−h)``).  Central differences
+then carry an error of order ``1e-10`` for smooth, well-scaled functions, well below the default
+tolerance ``1e-6``.
+"""
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ..model import Model, NodeData
+from ..sparse import Pattern
+from .report import CheckReport, Entry, normalised_error
+
+DEFAULT_STEP = float(np.finfo(float).eps ** (1.0 / 3.0))
+N_WORST = 5
+#: above this many numbers in the perturbed batch, :func:`check_model` splits the nodes
+MAX_BATCH = 20_000_000
+
+
+def _pm(v: np.ndarray, step: float | None):
+    v = np.asarray(v, float)
+    h = (DEFAULT_STEP if step is None else float(step)) * np.maximum(1.0, np.abs(v))
+    vp, vm = v + h, v - h
+    return vp, vm, vp - vm
+
+
+def fd_batched(fun: Callable[[np.ndarray], np.ndarray], Z: np.ndarray, step: float | None = None) -> np.ndarray:
+    """Central differences of a row-wise function at every row of ``Z``, all columns at once.
+
+    Parameters
+    ----------
+    fun : callable ``(M, k) -> (M, m)``
+        Row-wise (each output row depends on its input row only), e.g. a batched model.
+    Z : ndarray, shape (B, k)
+
+    Returns
+    -------
+    ndarray, shape (B, m, k)
+        ``∂fun/∂z`` at every row.  The perturbed points are stacked into a single call of
+        ``fun`` with ``2·B·k`` rows.
+    """
+    Z = np.asarray(Z, float)
+    B, k = Z.shape
+    zp, zm, den = _pm(Z, step)
+    eye = np.eye(k, dtype=bool)[None]
+    P = np.where(eye, zp[:, None, :], Z[:, None, :]).reshape(B * k, k)   # row (b, j): Z[b] with z_j + h_j
+    M = np.where(eye, zm[:, None, :], Z[:, None, :]).reshape(B * k, k)
+    F = np.asarray(fun(np.concatenate([P, M])), float)
+    F = F.reshape(2, B, k, -1)
+    return ((F[0] - F[1]) / den[:, :, None]).transpose(0, 2, 1)
+
+
+def _dense(pattern: Pattern, values: np.ndarray, B: int) -> np.ndarray:
+    A = np.zeros((B,) + tuple(pattern.shape))
+    np.add.at(A, (slice(None), pattern.rows, pattern.cols), values)
+    return A
+
+
+def _mask(pattern: Pattern) -> np.ndarray:
+    m = np.zeros(pattern.shape, dtype=bool)
+    m[pattern.rows, pattern.cols] = True
+    return m
+
+
+def compare(name: str, A: np.ndarray, N: np.ndarray, mask: np.ndarray, row_name: Callable[[int, int], str],
+            col_name: Callable[[int, int], str], where: Callable[[int], str], rel_tol: float,
+            problems: Sequence[str] = ()) -> CheckReport:
+    """Compare analytic ``A`` with numeric ``N`` (both ``(B, m, k)``) given the pattern ``mask (m, k)``."""
+    err = normalised_error(A, N)
+    rep = CheckReport(name, rel_tol, problems=list(problems), n_checked=int(err.size))
+    if err.size == 0:
+        return rep
+    rep.max_error = float(err.max())
+    flat = err.ravel()
+    top = np.argsort(-flat, kind="stable")[:N_WORST]
+
+    def entry(i):
+        b, r, c = np.unravel_index(i, err.shape)
+        return Entry(row_name(b, r), col_name(b, c), float(A[b, r, c]), float(N[b, r, c]), float(err[b, r, c]),
+                     bool(mask[r, c]), where(b))
+    rep.worst = [entry(i) for i in top]
+    miss = np.nonzero(((~mask)[None] & (err > rel_tol)).ravel())[0]
+    miss = miss[np.argsort(-flat[miss], kind="stable")]
+    rep.missing = [entry(i) for i in miss]
+    return rep
+
+
+def _nodes(model: Model, x, xdot, u):
+    x, xdot, u = (np.atleast_2d(np.asarray(a, float)) for a in (x, xdot, u))
+    if x.shape[1] != model.nx or xdot.shape != x.shape or u.shape != (x.shape[0], model.nu):
+        raise ValueError(f"x, xdot must be (n, {model.nx}) and u (n, {model.nu}); got {x.shape}, {xdot.shape}, {u.shape}")
+    return x, xdot, u
+
+
+def z_names(model: Model) -> list[str]:
+    """Names of the node variables ``z = [x | ẋ | u]``: ``x.q``, ``xdot.q``, ``u.a``."""
+    return ([f"x.{n}" for n in model.state_names] + [f"xdot.{n}" for n in model.state_names]
+            + [f"u.{n}" for n in model.control_names])
+
+
+def _split(model: Model, Z: np.ndarray):
+    nx = model.nx
+    return Z[:, :nx], Z[:, nx:2 * nx], Z[:, 2 * nx:]
+
+
+def _fd_nodes(model: Model, fun, Z: np.ndarray, step) -> np.ndarray:
+    """fd_batched over nodes, chunked only when the perturbed batch would be huge."""
+    B, k = Z.shape
+    per_node = 2 * k * k
+    chunk = max(1, MAX_BATCH // max(per_node, 1))
+    if B <= chunk:
+        return fd_batched(fun, Z, step)
+    return np.concatenate([fd_batched(fun, Z[i:i + chunk], step) for i in range(0, B, chunk)])
+
+
+def check_model(model: Model, x, xdot, u, rel_tol: float = 1e-6, step: float | None = None) -> CheckReport:
+    """Check ``model.evaluate``'s Jacobian against central differences at every node.
+
+    Parameters
+    ----------
+    model : Model
+    x, xdot : ndarray, shape (n, nx) or (nx,)
+    u : ndarray, shape (n, nu) or (nu,)
+    rel_tol : float
+        Tolerance on the normalised error ``|a − n| / max(|n|, 1)``.
+    step : float, optional
+        Relative step (default ``eps^(1/3)``).
+
+    Returns
+    -------
+    CheckReport
+        Rows are residual names, columns ``x.<state>``, ``xdot.<state>``, ``u.<control>``.
+        All ``2·nz`` perturbations of all nodes go through one batched ``evaluate`` call.
+    """
+    x, xdot, u = _nodes(model, x, xdot, u)
+    B = x.shape[0]
+    problems = []
+    f, J = model.evaluate(x, xdot, u, jac=True)
+    f0, _ = model.evaluate(x, xdot, u, jac=False)
+    P = model.pattern
+    if J is None or np.shape(J) != (B, P.nnz):
+        problems.append(f"Jacobian values have shape {np.shape(J)}; expected {(B, P.nnz)}")
+        J = np.zeros((B, P.nnz))
+    if np.shape(f) != (B, model.nf):
+        problems.append(f"residual has shape {np.shape(f)}; expected {(B, model.nf)}")
+    elif not np.allclose(f, f0, rtol=1e-12, atol=1e-12):
+        problems.append("residual differs between jac=True and jac=False")
+    if not np.all(np.isfinite(f)):
+        problems.append("residual is not finite")
+
+    def fun(Z):
+        return model.evaluate(*_split(model, Z), jac=False)[0]
+    Z = np.hstack([x, xdot, u])
+    N = _fd_nodes(model, fun, Z, step)
+    names = z_names(model)
+    return compare(f"model {model.name}", _dense(P, J, B), N, _mask(P),
+                   lambda b, r: model.residual_names[r], lambda b, c: names[c], lambda b: f"node {b}",
+                   rel_tol, problems)
+
+
+def check_output(model: Model, name: str, x, xdot, u, rel_tol: float = 1e-6, step: float | None = None
+                 ) -> CheckReport:
+    """Check the Jacobian of the model output ``name`` (see :func:`check_model`)."""
+    x, xdot, u = _nodes(model, x, xdot, u)
+    o = model.outputs[name]
+    B = x.shape[0]
+    problems = []
+    y, J = o.fn(NodeData(x, xdot, u), True)
+    if J is None or np.shape(J) != (B, o.pattern.nnz):
+        problems.append(f"output Jacobian has shape {np.shape(J)}; expected {(B, o.pattern.nnz)}")
+        J = np.zeros((B, o.pattern.nnz))
+    if np.shape(y) != (B, o.dim):
+        problems.append(f"output has shape {np.shape(y)}; expected {(B, o.dim)}")
+
+    def fun(Z):
+        return o.fn(NodeData(*_split(model, Z)), False)[0]
+    N = _fd_nodes(model, fun, np.hstack([x, xdot, u]), step)
+    names = z_names(model)
+    return compare(f"output {model.name}.{name}", _dense(o.pattern, J, B), N, _mask(o.pattern),
+                   lambda b, r: f"{name}.{o.labels[r]}", lambda b, c: names[c], lambda b: f"node {b}",
+                   rel_tol, problems)
+
+
+# -- NLP-level names --------------------------------------------------------------------------
+
+def variable_names(layout) -> list[str]:
+    """Names of all NLP variables: ``x[i].q``, ``u[i].a``, ``xdot[i].q``, parameter names."""
+    m = layout.model
+    out = [""] * layout.n
+    for i in range(layout.n_nodes):
+        for j, s in enumerate(m.state_names):
+            out[layout.x[i, j]] = f"x[{i}].{s}"
+        for j, s in enumerate(m.control_names):
+            out[layout.u[i, j]] = f"u[{i}].{s}"
+        if layout.xdot is not None:
+            for j, s in enumerate(m.state_names):
+                out[layout.xdot[i, j]] = f"xdot[{i}].{s}"
+    for p, k in layout.params.items():
+        out[k] = p
+    return out
+
+
+def _row_labels(term, model: Model) -> list[str]:
+    nr = term.n_rows()
+    if callable(getattr(term, "row_names", None)):
+        return list(term.row_names())
+    if nr == model.nf and getattr(term, "model", None) is not None:
+        return list(model.residual_names)
+    if nr == model.nx + model.nu:
+        return model.state_names + model.control_names
+    if nr == model.nx:
+        return list(model.state_names)
+    return [str(k) for k in range(nr)]
+
+
+def _index(term, problem) -> np.ndarray:
+    if problem.layout is None:
+        raise ValueError("problem.layout is not set; assemble an NLP first (transcription.assemble(problem))")
+    idx = np.asarray(term.bind(problem), dtype=np.int64)
+    if idx.ndim != 2:
+        raise ValueError(f"term {term.name}: binding must be 2-D; got shape {idx.shape}")
+    return idx
+
+
+def check_objective(term, problem, z, rel_tol: float = 1e-6, step: float | None = None) -> CheckReport:
+    """Check an objective term's gradient against central differences.
+
+    The term is bound to ``problem`` (``problem.layout`` must be set) and evaluated on
+    ``V = z[index]`` for all bindings at once.  The assembled gradient
+    ``g = Σ_b scatter(G_b)`` (what the NLP uses) is compared, for every NLP variable the term
+    touches, with the central difference of the term value when that variable — i.e. every
+    ``V`` entry bound to it, in all bindings — is perturbed.  Terms whose value couples bindings
+    (shared parameters such as the duration) are thus checked correctly.
+    """
+    z = np.asarray(z, float)
+    idx = _index(term, problem)
+    V = z[idx]
+    problems = []
+    val, G = term.evaluate(V, True)
+    val0, _ = term.evaluate(V, False)
+    if not np.isfinite(val):
+        problems.append(f"value is not finite ({val})")
+    elif not np.isclose(val, val0, rtol=1e-12, atol=1e-12):
+        problems.append(f"value differs between grad=True ({val}) and grad=False ({val0})")
+    G = np.asarray(G, float) if G is not None else None
+    if G is None or G.shape != V.shape:
+        problems.append(f"gradient has shape {None if G is None else G.shape}; expected {V.shape}")
+        G = np.zeros(V.shape)
+    cols = np.unique(idx)
+    g = np.bincount(idx.ravel(), weights=G.ravel(), minlength=z.size)[cols]
+    zp, zm, den = _pm(z[cols], step)
+    num = np.empty(cols.size)
+    for k, c in enumerate(cols):
+        w = z.copy(); w[c] = zp[k]
+        fp = term.evaluate(w[idx], False)[0]
+        w[c] = zm[k]
+        fm = term.evaluate(w[idx], False)[0]
+        num[k] = (fp - fm) / den[k]
+    names = variable_names(problem.layout)
+    return compare(f"objective {term.name}", g[None, None, :], num[None, None, :],
+                   np.ones((1, cols.size), dtype=bool), lambda b, r: term.name,
+                   lambda b, c: names[cols[c]], lambda b: "", rel_tol, problems)
+
+
+def check_constraint(term, problem, z, rel_tol: float = 1e-6, step: float | None = None) -> CheckReport:
+    """Check a constraint's local Jacobian and local pattern against central differences on V.
+
+    For every local column ``j`` the entries ``V[:, j]`` of all bindings are perturbed together
+    (one ``evaluate`` call per sign, batched over bindings); since row block ``b`` depends on
+    ``V_b`` only, this gives ``∂g_b/∂V_bj`` for all ``b``.  FD entries above the tolerance that
+    :meth:`local_pattern` lacks are pattern misses.
+    """
+    z = np.asarray(z, float)
+    idx = _index(term, problem)
+    V = z[idx]
+    nb, nl = V.shape
+    nr = term.n_rows()
+    lp = term.local_pattern()
+    problems = []
+    if lp.shape != (nr, nl):
+        problems.append(f"local pattern has shape {lp.shape}; expected {(nr, nl)}")
+        lp = Pattern.empty(nr, nl)
+    r, J = term.evaluate(V, True)
+    r0, _ = term.evaluate(V, False)
+    r = np.asarray(r, float)
+    if r.shape != (nb, nr):
+        problems.append(f"residual has shape {r.shape}; expected {(nb, nr)}")
+    elif not np.allclose(r, np.asarray(r0, float), rtol=1e-12, atol=1e-12):
+        problems.append("residual differs between jac=True and jac=False")
+    if not np.all(np.isfinite(r)):
+        problems.append("residual is not finite")
+    J = None if J is None else np.asarray(J, float)
+    if J is None or J.shape != (nb, lp.nnz):
+        problems.append(f"Jacobian values have shape {None if J is None else J.shape}; expected {(nb, lp.nnz)}")
+        J = np.zeros((nb, lp.nnz))
+    lo, hi = term.bounds()
+    if np.shape(lo) != (nr,) or np.shape(hi) != (nr,):
+        problems.append(f"bounds have shapes {np.shape(lo)}, {np.shape(hi)}; expected ({nr},)")
+    vp, vm, den = _pm(V, step)
+    N = np.empty((nb, nr, nl))
+    for j in range(nl):
+        W = V.copy(); W[:, j] = vp[:, j]
+        fp = np.asarray(term.evaluate(W, False)[0], float)
+        W[:, j] = vm[:, j]
+        fm = np.asarray(term.evaluate(W, False)[0], float)
+        N[:, :, j] = (fp - fm) / den[:, j:j + 1]
+    rows = _row_labels(term, problem.model)
+    names = variable_names(problem.layout)
+    return compare(f"constraint {term.name}", _dense(lp, J, nb), N, _mask(lp),
+                   lambda b, k: f"{term.name}.{rows[k] if k < len(rows) else k}",
+                   lambda b, c: f"{names[idx[b, c]]} (local {c})", lambda b: f"binding {b}", rel_tol, problems)
+
+
+# -- whole NLP --------------------------------------------------------------------------------
+
+def colour_columns(pattern: Pattern) -> np.ndarray:
+    """Greedy column colouring: columns of one colour share no row.  Returns ``colour (ncols,)``."""
+    m, n = pattern.shape
+    order = np.argsort(pattern.cols, kind="stable")
+    rows_sorted, cols_sorted = pattern.rows[order], pattern.cols[order]
+    starts = np.searchsorted(cols_sorted, np.arange(n + 1))
+    degree = np.diff(starts)
+    colour = np.full(n, -1, dtype=np.int64)
+    used: list[np.ndarray] = []
+    for c in np.argsort(-degree, kind="stable"):
+        rr = rows_sorted[starts[c]:starts[c + 1]]
+        for k, mask in enumerate(used):
+            if not mask[rr].any():
+                break
+        else:
+            used.append(np.zeros(m, dtype=bool))
+            k = len(used) - 1
+        used[k][rr] = True
+        colour[c] = k
+    return colour
+
+
+def _nlp_row_names(nlp) -> Callable[[int], str]:
+    starts, labels = [], []
+    row = 0
+    for b in nlp.constraints:
+        starts.append(row)
+        labels.append((b.term, b.term.n_rows(), _row_labels(b.term, nlp.problem.model)))
+        row += b.index.shape[0] * b.term.n_rows()
+    starts = np.array(starts + [row])
+
+    def name(r: int) -> str:
+        t = int(np.searchsorted(starts, r, side="right") - 1)
+        term, nr, lab = labels[t]
+        local = r - starts[t]
+        b, k = divmod(local, nr)
+        return f"{term.name}[{b}].{lab[k] if k < len(lab) else k}"
+    return name
+
+
+def check_nlp(nlp, z, rel_tol: float = 1e-6, step: float | None = None, spot_columns: int = 20,
+              seed: int = 0, max_gradient_columns: int = 2000) -> CheckReport:
+    """Check the assembled NLP: objective gradient and constraint Jacobian.
+
+    * Gradient: central differences of ``nlp.objective`` per variable (all variables, or a
+      random subset of ``max_gradient_columns`` on large problems).
+    * Jacobian: columns grouped by a greedy colouring of the declared global pattern (columns
+      in one group share no row), one pair of ``constraints_fn`` calls per group.  Rows the
+      group does not touch but that change are reported as pattern misses of the group.
+    * Spot check: ``spot_columns`` random columns perturbed one by one and compared as full
+      columns, which names the exact row/column of a pattern miss.
+    """
+    z = np.asarray(z, float)
+    n, m = nlp.n, nlp.m
+    rng = np.random.default_rng(seed)
+    names = variable_names(nlp.layout)
+    row_name = _nlp_row_names(nlp)
+    zp, zm, den = _pm(z, step)
+    problems = []
+    rep = CheckReport(f"nlp {nlp.problem.name}", rel_tol)
+    entries: list[Entry] = []
+    # gradient
+    g = np.asarray(nlp.gradient(z), float)
+    if g.shape != (n,):
+        problems.append(f"gradient has shape {g.shape}; expected ({n},)")
+        g = np.zeros(n)
+    gcols = np.arange(n) if n <= max_gradient_columns else np.sort(rng.choice(n, max_gradient_columns, replace=False))
+    gnum = np.empty(gcols.size)
+    for k, c in enumerate(gcols):
+        w = z.copy(); w[c] = zp[c]
+        fp = nlp.objective(w)
+        w[c] = zm[c]
+        gnum[k] = (fp - nlp.objective(w)) / den[c]
+    gerr = normalised_error(g[gcols], gnum)
+    for k in range(gcols.size):
+        entries.append(Entry("objective", names[gcols[k]], float(g[gcols[k]]), float(gnum[k]), float(gerr[k])))
+    # Jacobian by groups
+    P = nlp.pattern
+    J = np.asarray(nlp.jacobian(z), float)
+    if J.shape != (P.nnz,):
+        problems.append(f"Jacobian values have shape {J.shape}; expected ({P.nnz},)")
+        J = np.zeros(P.nnz)
+    missing: list[Entry] = []
+    if m and P.nnz:
+        colour = colour_columns(P)
+        ecol = colour[P.cols]
+        for k in range(int(colour.max()) + 1 if colour.size else 0):
+            cols = np.nonzero(colour == k)[0]
+            if cols.size == 0:
+                continue
+            wp, wm = z.copy(), z.copy()
+            wp[cols], wm[cols] = zp[cols], zm[cols]
+            diff = np.asarray(nlp.constraints_fn(wp), float) - np.asarray(nlp.constraints_fn(wm), float)
+            sel = np.nonzero(ecol == k)[0]
+            num = diff[P.rows[sel]] / den[P.cols[sel]]
+            err = normalised_error(J[sel], num)
+            for i, e, v in zip(sel, err, num):
+                entries.append(Entry(row_name(int(P.rows[i])), names[P.cols[i]], float(J[i]), float(v), float(e)))
+            covered = np.zeros(m, dtype=bool)
+            covered[P.rows[sel]] = True
+            other = np.nonzero(~covered)[0]
+            onum = diff[other] / den[cols].min()
+            oerr = normalised_error(np.zeros(other.size), onum)
+            for r, e, v in zip(other[oerr > rel_tol], oerr[oerr > rel_tol], onum[oerr > rel_tol]):
+                missing.append(Entry(row_name(int(r)), f"group {k} ({cols.size} columns)", 0.0, float(v), float(e),
+                                     False))
+    # spot check of single columns (exact location of pattern misses)
+    if m:
+        scols = np.arange(n) if n <= spot_columns else np.sort(rng.choice(n, spot_columns, replace=False))
+        inpat = {}
+        for i, (r, c) in enumerate(zip(P.rows, P.cols)):
+            inpat.setdefault(int(c), {})[int(r)] = i
+        for c in scols:
+            wp, wm = z.copy(), z.copy()
+            wp[c], wm[c] = zp[c], zm[c]
+            num = (np.asarray(nlp.constraints_fn(wp), float) - np.asarray(nlp.constraints_fn(wm), float)) / den[c]
+            ana = np.zeros(m)
+            rows_c = inpat.get(int(c), {})
+            for r, i in rows_c.items():
+                ana[r] += J[i]
+            err = normalised_error(ana, num)
+            for r in np.nonzero(err > rel_tol)[0]:
+                if int(r) not in rows_c:
+                    missing.append(Entry(row_name(int(r)), names[c], 0.0, float(num[r]), float(err[r]), False,
+                                         "spot"))
+    allerr = [e.error for e in entries] + [e.error for e in missing]
+    rep.max_error = float(max(allerr)) if allerr else 0.0
+    rep.worst = sorted(entries + missing, key=lambda e: -e.error)[:N_WORST]
+    rep.missing = sorted(missing, key=lambda e: -e.error)
+    rep.problems = problems
+    rep.n_checked = len(entries)
+    return rep
