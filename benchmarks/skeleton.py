@@ -72,6 +72,9 @@ def main():
           f"(batched over {n} nodes, median of {args.repeats})")
     t_kin = median_time(lambda: sk.body_kinematics(q, qd, sk.body_names), 10) / n * 1e6
     print(f"body_kinematics (all {len(sk.body_names)} bodies, with Jacobians): {t_kin:.2f} us/node")
+    if loaded:
+        t_kin4 = median_time(lambda: sk.body_kinematics(q, qd, loaded), 20) / n * 1e6
+        print(f"body_kinematics (the {len(loaded)} loaded bodies, with Jacobians): {t_kin4:.2f} us/node")
 
     try:
         import opensim  # noqa: F401

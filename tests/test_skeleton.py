@@ -71,6 +71,10 @@ def test_shapes_and_batching(sk):
     for k in ("q", "qdot", "qddot", "wrench"):
         rows, cols = sk.id_pattern[k]
         assert J[k].shape == (5, len(rows))
+    for i in range(5):  # batched (two nodes per SIMD pass) equals node-by-node
+        _, Ji = sk.inverse_dynamics_jacobian(q[i], qd[i], qdd[i], w[i])
+        for k in J:
+            assert np.array_equal(Ji[k], J[k][i])
     M = sk.mass_matrix(q)
     assert M.shape == (5, sk.ndof, sk.ndof)
     assert np.allclose(M, np.transpose(M, (0, 2, 1)), atol=1e-10)
@@ -279,3 +283,115 @@ def test_compiler_error_reports_first_error_line(tmp_path, monkeypatch):
     m = read_osim(GAIT2D)
     with pytest.raises(BuildError, match="command failed: gcc.*nonexistent_header"):
         Skeleton.from_osim(m, loaded_bodies=(), cache_dir=tmp_path / "cache")
+
+
+# ----------------------------------------------------------------------------- synthetic model
+def _synthetic_osim(path, seed=0):
+    """A v4 model exercising what runMaD/2D_gait do not: oblique axes, offset frames with
+    non-zero orientations in parent and child, Polynomial/Multiplier/NaturalCubicSpline/SimmSpline
+    functions, a coordinate driving rotation and translation, a locked coordinate with a
+    non-zero default, Pin/Slider/Weld joints, products of inertia."""
+    rng = np.random.default_rng(seed)
+    v = lambda a: " ".join(repr(float(x)) for x in a)
+    bodies, joints = [], []
+
+    def body(name):
+        d = rng.uniform(0.05, 0.2, 3)
+        I = [d[0] + d[1], d[1] + d[2], d[0] + d[2]] + list(rng.uniform(-0.01, 0.01, 3))
+        bodies.append(f"<Body name='{name}'><mass>{rng.uniform(1, 5)}</mass>"
+                      f"<mass_center>{v(rng.normal(0, 0.1, 3))}</mass_center><inertia>{v(I)}</inertia></Body>")
+
+    def frames(jn, parent, child):
+        out = []
+        for nm, owner in ((f"{jn}_p", parent), (f"{jn}_c", child)):
+            sp = "/ground" if owner == "ground" else f"/bodyset/{owner}"
+            out.append(f"<PhysicalOffsetFrame name='{nm}'><socket_parent>{sp}</socket_parent>"
+                       f"<translation>{v(rng.normal(0, 0.2, 3))}</translation>"
+                       f"<orientation>{v(rng.uniform(-1, 1, 3))}</orientation></PhysicalOffsetFrame>")
+        return "<frames>" + "".join(out) + "</frames>"
+
+    def coord(nm, lo, hi, default=0.0, locked=False):
+        return (f"<Coordinate name='{nm}'><range>{lo} {hi}</range><default_value>{default}</default_value>"
+                f"<locked>{'true' if locked else 'false'}</locked></Coordinate>")
+
+    def axis(nm, ax, coords, func):
+        return (f"<TransformAxis name='{nm}'><coordinates>{coords}</coordinates><axis>{v(ax)}</axis>"
+                f"<function>{func}</function></TransformAxis>")
+    lin = lambda a, b: f"<LinearFunction><coefficients>{a} {b}</coefficients></LinearFunction>"
+    const = lambda c: f"<Constant><value>{c}</value></Constant>"
+    xs = np.linspace(-1, 1, 6)
+    simm = f"<SimmSpline><x>{v(xs)}</x><y>{v(0.05 * rng.normal(size=6))}</y></SimmSpline>"
+    nat = f"<NaturalCubicSpline><x>{v(xs)}</x><y>{v(0.05 * rng.normal(size=6))}</y></NaturalCubicSpline>"
+    poly = "<PolynomialFunction><coefficients>0.02 -0.1 0.7 0.05</coefficients></PolynomialFunction>"
+    mult = f"<MultiplierFunction><function>{simm}</function><scale>-1.7</scale></MultiplierFunction>"
+
+    for b in ("b1", "b2", "b3", "b4", "b5", "b6"):
+        body(b)
+    ax = lambda: rng.normal(size=3)
+    # b1: 6-dof custom joint from ground
+    joints.append(
+        "<CustomJoint name='j1'><socket_parent_frame>j1_p</socket_parent_frame><socket_child_frame>j1_c"
+        "</socket_child_frame><coordinates>" + coord("r1", -1.5, 1.5) + coord("r2", -1.5, 1.5) +
+        coord("r3", -1.5, 1.5) + coord("t1", -1, 1) + coord("t2", -1, 1) + coord("t3", -1, 1) +
+        "</coordinates>" + frames("j1", "ground", "b1") + "<SpatialTransform>" +
+        axis("rotation1", ax(), "r1", lin(1, 0)) + axis("rotation2", ax(), "r2", lin(-1, 0.1)) +
+        axis("rotation3", ax(), "r3", poly) + axis("translation1", ax(), "t1", lin(1, 0)) +
+        axis("translation2", ax(), "t2", lin(1, 0)) + axis("translation3", ax(), "t3", lin(1, 0)) +
+        "</SpatialTransform></CustomJoint>")
+    # b2: knee-like coupled joint, rotation + spline translations of the same coordinate
+    joints.append(
+        "<CustomJoint name='j2'><socket_parent_frame>j2_p</socket_parent_frame><socket_child_frame>j2_c"
+        "</socket_child_frame><coordinates>" + coord("k", -1.6, 1.6) + coord("lk", -1, 1, 0.4, True) +
+        "</coordinates>" + frames("j2", "b1", "b2") + "<SpatialTransform>" +
+        axis("rotation1", ax(), "k", lin(1, 0)) + axis("rotation2", ax(), "lk", lin(1, 0)) +
+        axis("rotation3", ax(), "", const(0.3)) + axis("translation1", [1, 0, 0], "k", simm) +
+        axis("translation2", [0, 1, 0], "k", nat) + axis("translation3", [0, 0, 1], "k", mult) +
+        "</SpatialTransform></CustomJoint>")
+    joints.append("<PinJoint name='j3'><socket_parent_frame>j3_p</socket_parent_frame><socket_child_frame>"
+                  "j3_c</socket_child_frame><coordinates>" + coord("p", -2, 2) + "</coordinates>" +
+                  frames("j3", "b2", "b3") + "</PinJoint>")
+    joints.append("<SliderJoint name='j4'><socket_parent_frame>j4_p</socket_parent_frame><socket_child_frame>"
+                  "j4_c</socket_child_frame><coordinates>" + coord("s", -0.5, 0.5) + "</coordinates>" +
+                  frames("j4", "b3", "b4") + "</SliderJoint>")
+    joints.append("<WeldJoint name='j5'><socket_parent_frame>j5_p</socket_parent_frame><socket_child_frame>"
+                  "j5_c</socket_child_frame>" + frames("j5", "b4", "b5") + "</WeldJoint>")
+    joints.append("<PlanarJoint name='j6'><socket_parent_frame>j6_p</socket_parent_frame><socket_child_frame>"
+                  "j6_c</socket_child_frame><coordinates>" + coord("pz", -2, 2) + coord("px", -1, 1) +
+                  coord("py", -1, 1) + "</coordinates>" + frames("j6", "b1", "b6") + "</PlanarJoint>")
+    xml = ("<?xml version='1.0' encoding='UTF-8'?><OpenSimDocument Version='40000'><Model name='synth'>"
+           "<gravity>0.3 -9.81 0.2</gravity><BodySet name='bodyset'><objects>" + "".join(bodies) +
+           "</objects></BodySet><JointSet name='jointset'><objects>" + "".join(joints) +
+           "</objects></JointSet></Model></OpenSimDocument>")
+    path.write_text(xml)
+    return path
+
+
+@pytest.mark.parametrize("seed", [0])
+def test_synthetic_model_vs_opensim(tmp_path, seed):
+    pytest.importorskip("opensim")
+    from ocpkit_osim.opensim_oracle import OpenSimOracle
+    src = _synthetic_osim(tmp_path / "synth.osim", seed)
+    m = read_osim(src)
+    assert m.coordinate_names == ["r1", "r2", "r3", "t1", "t2", "t3", "k", "p", "s", "pz", "px", "py"]
+    sk = Skeleton.from_osim(m, loaded_bodies=("b5", "b2"))
+    out = tmp_path / "skel.osim"
+    sk.to_osim(out)
+    orc = OpenSimOracle(out, sk.coordinate_names)
+    q, qd, qdd = _states(sk, 30, seed=seed + 10)
+    q[:5, 6] = np.array([-1.6, -1.2, 1.05, 1.3, 1.6])  # knee outside the spline knots
+    tau = sk.inverse_dynamics(q, qd, qdd)
+    ref = np.array([orc.inverse_dynamics(q[i], qd[i], qdd[i]) for i in range(len(q))])
+    assert np.abs(tau - ref).max() <= 1e-8 * np.abs(ref).max()
+    O, R = sk.body_poses(q)
+    for i in range(len(q)):
+        bp = orc.body_poses(q[i], sk.body_names)
+        for k, b in enumerate(sk.body_names):
+            assert np.abs(bp[b][0] - O[i, k]).max() <= 1e-9
+            assert np.abs(bp[b][1] - R[i, k]).max() <= 1e-9
+    # Jacobians on this model too (numpy-random states)
+    w = np.random.default_rng(seed).normal(0, 50, (3, sk.nwrench))
+    for i in range(3):
+        _, J = sk.inverse_dynamics_jacobian(q[i], qd[i], qdd[i], w[i])
+        f = lambda X: sk.inverse_dynamics(X, np.broadcast_to(qd[i], X.shape),
+                                          np.broadcast_to(qdd[i], X.shape), np.broadcast_to(w[i], (len(X), sk.nwrench)))
+        _check_block(sk.dense_jacobian("q", J["q"]), _fd(f, q[i], 1e-4), _dense_pattern(sk, "q", sk.ndof))

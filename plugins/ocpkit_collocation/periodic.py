@@ -10,6 +10,7 @@
 """
 from __future__ import annotations
 
+import fnmatch
 from typing import Sequence
 
 import numpy as np
@@ -42,6 +43,8 @@ class AffinePeriodicity(Constraint):
     """
 
     name = "periodicity"
+    check_example = {"nodes": 4, "duration": 1.5, "parameters": {"speed_x": 1.2, "speed_z": 0.5},
+                     "options": {"rotate_pairs": [["theta", "omega"]], "radius": 3.0, "speed": ["speed_x", "speed_z"]}}
 
     def __init__(self, rotate_pairs: Sequence[Sequence[str]] = (), heading: Sequence[str] = (),
                  angle: float = 0.0, radius: float | None = None, speed: Sequence[str] = (),
@@ -69,9 +72,25 @@ class AffinePeriodicity(Constraint):
             if n not in pos:
                 raise TaskError(f"{self.name}: unknown state {n!r} in model {m.name}")
             return pos[n]
-        self._pairs = np.array([[idx(a), idx(b)] for a, b in self.rotate_pairs], dtype=int).reshape(-1, 2)
-        self._head = np.array([idx(n) for n in self.heading], dtype=int)
-        self._trans = [(k, np.array([idx(n) for n in v], dtype=int)) for k, v in self.translate.items()]
+
+        def expand(names):  # fnmatch wildcards, e.g. "CP_*_x"
+            out = []
+            for n in names:
+                hits = fnmatch.filter(m.state_names, n) if any(ch in n for ch in "*?[") else [n]
+                if not hits:
+                    raise TaskError(f"{self.name}: no state of model {m.name} matches {n!r}")
+                out += hits
+            return out
+
+        pairs = []
+        for a, b in self.rotate_pairs:
+            ea, eb = expand([a]), expand([b])
+            if len(ea) != len(eb):
+                raise TaskError(f"{self.name}: rotate pair {a!r}/{b!r} matches {len(ea)} vs {len(eb)} states")
+            pairs += list(zip(ea, eb))
+        self._pairs = np.array([[idx(a), idx(b)] for a, b in pairs], dtype=int).reshape(-1, 2)
+        self._head = np.array([idx(n) for n in expand(self.heading)], dtype=int)
+        self._trans = [(k, np.array([idx(n) for n in expand(v)], dtype=int)) for k, v in self.translate.items()]
         pnames = ["duration"] + self.speed + [k for k in self.translate if k not in self.speed]
         self._pnames = list(dict.fromkeys(pnames))
         self._pcol = {p: i for i, p in enumerate(self._pnames)}
@@ -161,7 +180,7 @@ class AffinePeriodicity(Constraint):
         for h in self._head:
             rx[h] -= th
             for k, p in enumerate(self._theta_params()):
-                D[h, self._cp(p)] = -dth[k]
+                D[h, self._cp(p)] -= dth[k]
         for k, js in self._trans:
             rx[js] -= T * P[k]
             D[js, self._cp("duration")] = -P[k]
@@ -178,6 +197,9 @@ class AffinePeriodicity(Constraint):
 
 class TranslationPeriodicity(AffinePeriodicity):
     """Straight periodicity: x_N = x_0 + T·(Σ_p v_p e_p), u_N = u_0 (``translate`` only)."""
+
+    check_example = {"nodes": 4, "duration": 1.5, "parameters": {"speed_x": 1.2},
+                     "options": {"translate": {"speed_x": ["theta"]}}}
 
     def __init__(self, translate: dict, controls: bool = True, name: str | None = None):
         super().__init__(translate=translate, controls=controls, name=name)

@@ -60,6 +60,7 @@ class _LinearDefect(Constraint):
         lay = problem.layout
         if lay.n_nodes < 2:
             raise TaskError(f"{self.name}: needs at least 2 nodes; got {lay.n_nodes}")
+        self._N = lay.n_nodes - 1
         T = np.full((lay.n_nodes - 1, 1), lay.param("duration"))
         return np.hstack([lay.x[:-1], lay.x[1:], lay.u[:-1], lay.u[1:], T])
 
@@ -69,8 +70,7 @@ class _LinearDefect(Constraint):
         x0, x1 = V[:, :nx], V[:, nx:2 * nx]
         u0, u1 = V[:, 2 * nx:2 * nx + nu], V[:, 2 * nx + nu:2 * nx + 2 * nu]
         T = V[:, -1:]
-        N = V.shape[0]
-        h = T / N
+        h = T / self._N
         xd = (x1 - x0) / h
         f, J = self.model.evaluate(a * x0 + b * x1, xd, c * u0 + d * u1, jac=jac)
         if not jac:
@@ -172,12 +172,13 @@ class _TrapezoidDefect(Constraint):
 
     def bind(self, problem: Problem) -> np.ndarray:
         lay = problem.layout
+        self._N = lay.n_nodes - 1
         T = np.full((lay.n_nodes - 1, 1), lay.param("duration"))
         return np.hstack([lay.x[:-1], lay.x[1:], lay.xdot[:-1], lay.xdot[1:], T])
 
     def evaluate(self, V: np.ndarray, jac: bool):
         nx = self.nx
-        N = V.shape[0]
+        N = self._N
         x0, x1, d0, d1, T = V[:, :nx], V[:, nx:2 * nx], V[:, 2 * nx:3 * nx], V[:, 3 * nx:4 * nx], V[:, -1:]
         h = T / N
         r = x1 - x0 - 0.5 * h * (d0 + d1)

@@ -16,7 +16,7 @@ import sympy as sp
 
 from .osim import CubicSpline, Constant, LinearFunction, MultiplierFunction, PolynomialFunction, euler_xyz
 
-GENERATOR_VERSION = "ocpkit_osim-codegen-2"
+GENERATOR_VERSION = "ocpkit_osim-codegen-4"
 
 
 # ============================================================================ tape
@@ -639,10 +639,12 @@ class CEmitter:
                 stack.append(b)
         return sorted(seen)
 
-    def ref_factory(self, local, store=None):
+    def ref_factory(self, local, store=None, extra=None):
         t = self.t
 
         def ref(n):
+            if extra is not None and n in extra and n not in local:
+                return extra[n]
             if n in t.val:
                 v = t.val[n]
                 return f"({_lit(v)})" if v < 0 else _lit(v)
@@ -654,13 +656,16 @@ class CEmitter:
             return f"x{n}"
         return ref
 
-    def body(self, roots, assigns, store=None, save=None, save_fmt="wk[{}]"):
+    def body(self, roots, assigns, store=None, save=None, save_fmt="wk[{}]", extra=None):
         """C statements computing `assigns` = list of (lvalue, node).  store: node -> work
         index readable (wk[]); save: node -> work index to write."""
         t = self.t
-        nodes = self.needed(roots, stop=set(store) if store else None)
+        stop = set(store) if store else set()
+        if extra:
+            stop |= set(extra)
+        nodes = self.needed(roots, stop=stop or None)
         local = set(nodes)
-        ref = self.ref_factory(local, store)
+        ref = self.ref_factory(local, store, extra)
         lines = []
         for n in nodes:
             lines.append(f"  const double x{n} = {self._expr(n, ref)};")
@@ -798,8 +803,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     src.append(f"static void ocp_tau1({SIG_IN}, double *tau) {{")
     src += em.body(mt.tau, [(f"tau[{i}]", n) for i, n in enumerate(mt.tau)])
     src.append("}")
-    src.append(f"void ocp_tau(int n, {SIG_IN.replace('const double *', 'const double *A').replace('Aq', 'Aq')}, double *tau) {{")
-    src[-1] = ("void ocp_tau(int n, const double *Q, const double *QD, const double *QDD, "
+    src.append("void ocp_tau(int n, const double *Q, const double *QD, const double *QDD, "
                "const double *W, double *TAU) {")
     src.append(f"  for (int k = 0; k < n; ++k) ocp_tau1(Q + k * {nd}, QD + k * {nd}, QDD + k * {nd}, "
                f"W + k * {max(nw, 0)}, TAU + k * {nd});")
@@ -824,11 +828,11 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     colgroups = {}
     for arr, e in all_ent:
         colgroups.setdefault((arr, e[1]), []).append(e)
-    kin_groups = {}
+    kin_body = {b: [] for b in range(nb)}   # per body: (array, row within body, col, node)
     for e in kq:
-        kin_groups.setdefault(("Kq", e[1]), []).append(e)
+        kin_body[e[0] // 18].append(("Kq", e[0] % 18, e[1], e[2]))
     for e in kqd:
-        kin_groups.setdefault(("Kqd", e[1]), []).append(e)
+        kin_body[e[0] // 6].append(("Kqd", e[0] % 6, e[1], e[2]))
 
     def group_cost(ents):
         return max(1, len(em.needed([e[2] for e in ents], stop=primal_set)))
@@ -843,7 +847,6 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
         return [[items[i] for i in b] for b in _balance(costs, nb_)], total
 
     tau_groups, tau_cost = make_groups(colgroups, target_stmts)
-    kin_groups_l, kin_cost = make_groups(kin_groups, target_stmts)
 
     def primal_refs(groups, cg):
         refs = set()
@@ -859,35 +862,6 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
                 if e in primal_set and e not in t.val and t.ops[e] != "in":
                     refs.add(e)
         return refs
-
-    def emit_jac_family(prefix, groups, cg, out_arrays, primal_roots, primal_assign, sig_out,
-                        call_out):
-        refs = primal_refs(groups, cg)
-        store = {n: i for i, n in enumerate(sorted(refs))}
-        nwk = max(1, len(store))
-        gfiles = {}
-        decls = []
-        for gi, grp in enumerate(groups):
-            assigns = []
-            roots = []
-            for k in grp:
-                arr = k[0]
-                for e in cg[k]:
-                    lv = out_arrays(arr, e)
-                    assigns.append((lv, e[2]))
-                    roots.append(e[2])
-            lines = ['#include "ocp_splines.h"', "",
-                     f"void {prefix}_g{gi}({SIG_IN}, const double *wk, {sig_out}) {{"]
-            lines += em.body(roots, assigns, store=store)
-            lines.append("}")
-            gfiles[f"{prefix}_g{gi}.c"] = "\n".join(lines) + "\n"
-            decls.append(f"void {prefix}_g{gi}({SIG_IN}, const double *wk, {sig_out});")
-        # primal with stores
-        roots = list(store.keys()) + list(primal_roots)
-        prim = [f"static void {prefix}_prim({SIG_IN}, double *wk, double *pout) {{"]
-        prim += em.body(roots, primal_assign, save=store)
-        prim.append("}")
-        return gfiles, decls, prim, nwk
 
     # tau jac: two nodes at a time (SSE2 lanes) in the tangent code
     refs = primal_refs(tau_groups, colgroups)
@@ -946,27 +920,93 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     src.append("  }")
     src.append("}")
 
-    # kinematics jac (dense outputs: Kq (18*nb, nd) rows=body*18+comp; Kqd (6*nb, nd))
-    def kin_lv(arr, e):
-        r, c = e[0], e[1]
-        return f"{arr}[{r * nd + c}]"
-    gfiles, decls, prim, nwk_kin = emit_jac_family(
-        "ocp_jk", kin_groups_l, kin_groups, kin_lv, kin_out,
-        [(f"pout[{i}]", n) for i, n in enumerate(kin_out)], "double *Kq, double *Kqd", None)
-    files.update(gfiles)
-    src += decls + prim
-    src.append("void ocp_kinjac(int n, const double *Q, const double *QD, double *KIN, "
-               "double *KQ, double *KQD) {")
+    # kinematics jac: one function per body, evaluated in tree order for the requested bodies
+    # and their ancestors; a body reads its ancestors' derivative values from their blocks
+    # (output slot if requested, scratch otherwise).  Blocks are dense in ndof:
+    # Kq (18, nd) rows O, R (row-major), v, omega; Kqd (6, nd) rows v, omega.
+    parent_idx = []
+    pmap = {j.child: j.parent for j in model.joints}
+    for bn in mt.body_names:
+        pb = pmap[bn]
+        parent_idx.append(-1 if pb == "ground" else mt.body_names.index(pb))
+    anc_of = {}
+    for b in range(nb):
+        a, chain = parent_idx[b], []
+        while a >= 0:
+            chain.append(a)
+            a = parent_idx[a]
+        anc_of[b] = chain
+    refs = set()
+    loc = {}   # node -> C expression of an already computed derivative value, per body
+    extra_for = {}
+    for b in range(nb):
+        ex = {}
+        for a in reversed(anc_of[b]):
+            for arr, r, c, node in kin_body[a]:
+                if node not in t.val and t.ops[node] != "in" and not t.primal[node]:
+                    ex[node] = f"{'KQB' if arr == 'Kq' else 'KQDB'}[{a}][{r * nd + c}]"
+        extra_for[b] = ex
+        roots = [x[3] for x in kin_body[b]]
+        for n_ in em.needed(roots, stop=primal_set | set(ex)):
+            a_, b_ = t.args[n_]
+            for x in ((a_,) if t.ops[n_] == "neg" else (a_, b_)):
+                if x in primal_set and x not in t.val and t.ops[x] != "in":
+                    refs.add(x)
+        for x in roots:
+            if x in primal_set and x not in t.val and t.ops[x] != "in":
+                refs.add(x)
+    store = {n_: i for i, n_ in enumerate(sorted(refs))}
+    nwk_kin = max(1, len(store))
+    SIG_K = "const double *q, const double *qd, const double *wk, double *const *KQB, double *const *KQDB"
+    body_src = {}
+    for b in range(nb):
+        assigns = [(f"{'KQB' if arr == 'Kq' else 'KQDB'}[{b}][{r * nd + c}]", node)
+                   for arr, r, c, node in kin_body[b]]
+        lines = [f"void ocp_jk_b{b}({SIG_K}) {{"]
+        lines += em.body([a[1] for a in assigns], assigns, store=store, extra=extra_for[b])
+        lines.append("}")
+        body_src[b] = lines
+    costs = [(b, len(body_src[b])) for b in range(nb)]
+    total = sum(c for _, c in costs)
+    kin_files = _balance(costs, max(1, int(math.ceil(total / target_stmts))))
+    kin_cost = total
+    for fi, grp in enumerate(kin_files):
+        lines = list(hdr)
+        for b in grp:
+            lines += body_src[b]
+        files[f"ocp_jk_f{fi}.c"] = "\n".join(lines) + "\n"
+    for b in range(nb):
+        src.append(f"void ocp_jk_b{b}({SIG_K});")
+    src.append("static void ocp_jk_prim(const double *q, const double *qd, double *wk, double *pout) {")
+    src += em.body(list(store.keys()) + list(kin_out), [(f"pout[{i}]", n_) for i, n_ in enumerate(kin_out)],
+                   save=store)
+    src.append("}")
+    src.append(f"static const int ocp_parent[{nb}] = {{{', '.join(str(p_) for p_ in parent_idx)}}};")
+    src.append("void ocp_kinjac(int n, const double *Q, const double *QD, int nsel, const int *sel, "
+               "double *KIN, double *KQ, double *KQD) {")
     src.append(f"  double wk[{nwk_kin}];")
-    src.append("  const double *qdd = 0, *w = 0;")
+    src.append(f"  double scq[{nb * 18 * nd}], scqd[{nb * 6 * nd}];")
+    src.append(f"  double *kqb[{nb}], *kqdb[{nb}];")
+    src.append(f"  int need[{nb}] = {{0}}, slot[{nb}];")
+    src.append(f"  for (int b = 0; b < {nb}; ++b) slot[b] = -1;")
+    src.append("  for (int j = 0; j < nsel; ++j) { slot[sel[j]] = j;"
+               " for (int b = sel[j]; b >= 0; b = ocp_parent[b]) need[b] = 1; }")
     src.append("  for (int k = 0; k < n; ++k) {")
     src.append(f"    const double *q = Q + k * {nd}, *qd = QD + k * {nd};")
-    src.append(f"    ocp_jk_prim(q, qd, qdd, w, wk, KIN + k * {18 * nb});")
-    src.append(f"    double *Kq = KQ + (long)k * {18 * nb * nd}, *Kqd = KQD + (long)k * {6 * nb * nd};")
-    for gi in range(len(kin_groups_l)):
-        src.append(f"    ocp_jk_g{gi}(q, qd, qdd, w, wk, Kq, Kqd);")
+    src.append(f"    ocp_jk_prim(q, qd, wk, KIN + k * {18 * nb});")
+    src.append(f"    for (int b = 0; b < {nb}; ++b) {{")
+    src.append(f"      kqb[b] = slot[b] >= 0 ? KQ + ((long)k * nsel + slot[b]) * {18 * nd} : scq + b * {18 * nd};")
+    src.append(f"      kqdb[b] = slot[b] >= 0 ? KQD + ((long)k * nsel + slot[b]) * {6 * nd} : scqd + b * {6 * nd};")
+    src.append("    }")
+    src.append("    for (int b = 0; b < nb_; ++b) if (need[b]) ocp_jk_tab[b](q, qd, wk, kqb, kqdb);"
+               .replace("nb_", str(nb)))
     src.append("  }")
     src.append("}")
+    # dispatch table must precede ocp_kinjac
+    tab = (f"typedef void (*ocp_jk_fn)({SIG_K});\n"
+           f"static const ocp_jk_fn ocp_jk_tab[{nb}] = {{{', '.join(f'ocp_jk_b{b}' for b in range(nb))}}};")
+    ki = [i for i, l in enumerate(src) if l.startswith("void ocp_kinjac(")][0]
+    src.insert(ki, tab)
     files["ocp_main.c"] = "\n".join(src) + "\n"
 
     cdef = """
@@ -974,7 +1014,8 @@ void ocp_tau(int n, const double *Q, const double *QD, const double *QDD, const 
 void ocp_pose(int n, const double *Q, double *OUT);
 void ocp_taujac(int n, const double *Q, const double *QD, const double *QDD, const double *W,
                 double *TAU, double *JQ, double *JQD, double *JQDD, double *JW);
-void ocp_kinjac(int n, const double *Q, const double *QD, double *KIN, double *KQ, double *KQD);
+void ocp_kinjac(int n, const double *Q, const double *QD, int nsel, const int *sel, double *KIN,
+                double *KQ, double *KQD);
 """
     meta = {
         "generator": GENERATOR_VERSION,
@@ -983,7 +1024,7 @@ void ocp_kinjac(int n, const double *Q, const double *QD, double *KIN, double *K
         "ancestors": {bn: mt.anc[bn] for bn in mt.body_names},
         "cdef": cdef,
         "tape_nodes": len(t.ops),
-        "n_tau_groups": len(tau_groups), "n_kin_groups": len(kin_groups_l),
+        "n_tau_groups": len(tau_groups), "n_kin_groups": len(kin_files),
         "stmts_taujac": tau_cost, "stmts_kinjac": kin_cost,
     }
     return files, meta

@@ -155,13 +155,16 @@ class Skeleton:
         domega_dqdot (n,k,3,ndof)."""
         _, n, (q, qd, _, _) = self._prep(q, qdot)
         nb, nd = len(self.body_names), self.ndof
-        kin = np.empty((n, nb, 18))
-        Kq = np.zeros((n, nb, 18, nd))
-        Kqd = np.zeros((n, nb, 6, nd))
-        self._lib.ocp_kinjac(n, self._ptr(q), self._ptr(qd), self._ptr(kin), self._ptr(Kq), self._ptr(Kqd))
         idx = [self._bidx[b] for b in bodies]
         k = len(idx)
-        kin, Kq, Kqd = kin[:, idx], Kq[:, idx], Kqd[:, idx]
+        sel = np.array(idx, dtype=np.intc)
+        kin = np.empty((n, nb, 18))
+        Kq = np.zeros((n, k, 18, nd))
+        Kqd = np.zeros((n, k, 6, nd))
+        self._lib.ocp_kinjac(n, self._ptr(q), self._ptr(qd), k,
+                             self._ffi.cast("int *", self._ffi.from_buffer(sel)),
+                             self._ptr(kin), self._ptr(Kq), self._ptr(Kqd))
+        kin = kin[:, idx]
         return {
             "O": kin[:, :, 0:3], "R": kin[:, :, 3:12].reshape(n, k, 3, 3),
             "v_O": kin[:, :, 12:15], "omega": kin[:, :, 15:18],

@@ -367,7 +367,9 @@ def _parse_function(fe, ctx, owner):
         x = _floats(_child_text(fe, "x", ""), None, ctx, "x")
         y = _floats(_child_text(fe, "y", ""), None, ctx, "y")
         try:
-            return CubicSpline(x, y, "simm" if tag == "SimmSpline" else "natural")
+            # OpenSim 4.6 reads <NaturalCubicSpline> as a SimmSpline (measured: a joint using
+            # it moves exactly as with SimmSpline, not as a natural spline), so do the same.
+            return CubicSpline(x, y, "simm")
         except ValueError as exc:
             raise ctx.err(f"bad knots in <{tag}> of {owner}: {exc}") from None
     if tag == "MultiplierFunction":

@@ -4,14 +4,21 @@ from __future__ import annotations
 from ocpkit import hookimpl
 
 
-def osim_skeleton_model(path: str, scale: float | None = None, cache_dir: str | None = None):
-    """A skeleton-only model of any supported .osim file (q, q̇ states; EOM rows)."""
+def osim_skeleton_model(path: str = "runmad/runMaD.osim", scale: float | None = None,
+                        cache_dir: str | None = None):
+    """A skeleton-only model of any supported .osim file (q, q̇ states; EOM rows).
+
+    ``path`` is absolute or relative to the data folder; EOM rows are divided by ``scale``
+    (default: body weight).
+    """
     from ocpkit.errors import OcpkitError
     from ocpkit.model import Model
 
     from .component import SkeletonComponent
     from .multibody import Skeleton
     from .osim import OsimError, read_osim
+    from ocpkit.data import data_file
+    path = str(data_file(path))
     try:
         om = read_osim(path)
     except OsimError as e:
@@ -32,3 +39,9 @@ def ocpkit_models():
 def ocpkit_components():
     from .component import SkeletonComponent
     return {"skeleton": SkeletonComponent}
+
+
+@hookimpl
+def ocpkit_constraints():
+    from .constraints import MinDistance
+    return {"min-distance": MinDistance}

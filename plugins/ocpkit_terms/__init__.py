@@ -3,10 +3,10 @@ from __future__ import annotations
 
 from ocpkit import hookimpl
 
-from .objectives import Effort, Regularization, TrackOutputs, TrackStates
+from .objectives import Effort, Regularization, TrackData, TrackOutputs, TrackStates
 
 
 @hookimpl
 def ocpkit_objectives():
     return {"effort": Effort, "regularization": Regularization, "track-states": TrackStates,
-            "track-outputs": TrackOutputs}
+            "track-outputs": TrackOutputs, "track-data": TrackData}

@@ -6,6 +6,7 @@ a list of node indices.  Terms average over the selected nodes.
 """
 from __future__ import annotations
 
+import fnmatch
 from typing import Sequence
 
 import numpy as np
@@ -30,17 +31,19 @@ def _names(spec, all_names: Sequence[str], what: str, model: str) -> list[str]:
     if spec in (None, "all"):
         return list(all_names)
     if isinstance(spec, str):
-        pref = [n for n in all_names if n.startswith(spec)]
-        if spec.endswith("*"):
-            pref = [n for n in all_names if n.startswith(spec[:-1])]
-            if not pref:
-                raise TaskError(f"no {what} of model {model} matches {spec!r}")
-            return pref
         spec = [spec]
-    bad = [n for n in spec if n not in all_names]
-    if bad:
-        raise TaskError(f"unknown {what} {bad[0]!r} in model {model}")
-    return list(spec)
+    out: list[str] = []
+    for s in spec:
+        if any(ch in s for ch in "*?["):   # fnmatch wildcard, e.g. "u_*"
+            hits = fnmatch.filter(all_names, s)
+            if not hits:
+                raise TaskError(f"no {what} of model {model} matches {s!r}")
+            out += hits
+        elif s not in all_names:
+            raise TaskError(f"unknown {what} {s!r} in model {model}")
+        else:
+            out.append(s)
+    return out
 
 
 class Effort(Objective):
@@ -61,6 +64,7 @@ class Effort(Objective):
     """
 
     name = "effort"
+    check_example = {"nodes": 5, "options": {"exponent": 3.0, "speed": ["speed_x"]}, "parameters": {"speed_x": 1.3}}
 
     def __init__(self, controls="all", weights=None, exponent: float = 2.0, nodes="all",
                  speed: Sequence[str] = (), name: str | None = None):
@@ -126,6 +130,7 @@ class Regularization(Objective):
     """
 
     name = "regularization"
+    check_example = {"nodes": 5, "duration": 1.5}
 
     def __init__(self, variables="all", name: str | None = None):
         self.variables = variables
@@ -178,6 +183,8 @@ class TrackStates(_Tracking):
     """Track named states against data ``mean`` and ``var`` (arrays ``(n_selected_nodes, k)``)."""
 
     name = "track-states"
+    check_example = {"nodes": 5, "options": {"states": ["theta", "omega"],
+                     "mean": [[0.0, 1.0], [0.5, 0.5], [1.0, 0.0], [1.5, -0.5], [2.0, -1.0]], "var": [[1.0, 2.0]] * 5}}
 
     def __init__(self, states: Sequence[str], mean, var=None, nodes="all", name: str | None = None):
         self.states, self.mean, self.var, self.nodes = list(states), mean, var, nodes
@@ -202,6 +209,8 @@ class TrackOutputs(_Tracking):
     """Track components of a model output (e.g. ``grf``) that depends on x and u only."""
 
     name = "track-outputs"
+    check_example = {"nodes": 5, "options": {"output": "tip", "labels": ["x", "y"],
+                     "mean": [[0.0, -1.0], [0.3, -0.9], [0.6, -0.8], [0.8, -0.6], [1.0, 0.0]], "var": [[0.5, 0.25]] * 5}}
 
     def __init__(self, output: str, labels: Sequence[str] | None, mean, var=None, nodes="all",
                  name: str | None = None):
@@ -245,3 +254,70 @@ class TrackOutputs(_Tracking):
         np.add.at(gz, (slice(None), p.cols), contrib)
         G = np.hstack([gz[:, :nx], gz[:, 2 * nx:]])
         return val, G
+
+
+class TrackData(Objective):
+    """Track variables of a tracking-data file (CSV of the runMaD format, or .sto/.mot).
+
+    The data are resampled to the selected nodes (linear, spec §8.2 step 1) and their variance
+    floored (step 2) before use; J = (1/(k·n)) Σ (y − μ)²/σ².
+
+    Parameters
+    ----------
+    file : str
+        Path, absolute or relative to the data folder (``$OCPKIT_DATA``).
+    type : str
+        Data type to take the variables from (``angle``, ``GRF``, …).
+    variables : list of str or "all"
+        Data variable names (default all of ``type``).
+    output : str, optional
+        Model output whose labels are the data names (e.g. ``grf``); without it the data names
+        are state names.
+    nodes : "all" | "intervals" | list
+    min_var : float or dict, optional
+        Variance floor override (default per type, spec §8.2).
+    exclude : list of str
+        Data variables not to track.
+    """
+
+    name = "track-data"
+    check_example = {"model": "runmad", "nodes": 4, "options": {"file": "runmad/straight_running.csv", "type": "GRF",
+                     "output": "grf", "nodes": "all"}}
+
+    def __init__(self, file: str, type: str, variables="all", output: str | None = None,
+                 nodes="intervals", min_var=None, exclude=(), name: str | None = None):
+        self.file, self.type, self.variables = file, type, variables
+        self.exclude = list(exclude)
+        self.output, self.nodes, self.min_var = output, nodes, min_var
+        if name:
+            self.name = name
+        self._inner: Objective | None = None
+
+    def data(self, n_nodes: int):
+        """(names, mean (n_nodes, k), var (n_nodes, k)) after resampling and the variance floor."""
+        from ocpkit.data import data_file
+        from ocpkit.tracking import read_storage, read_tracking_csv, to_tracking
+        path = data_file(self.file)
+        if path.suffix.lower() in (".sto", ".mot"):
+            td = to_tracking(read_storage(path))
+        else:
+            td = read_tracking_csv(path)
+        names = td.names(self.type) if self.variables == "all" else list(self.variables)
+        names = [n for n in names if n not in self.exclude]
+        td = td.resample(n_nodes).apply_variance_floor(self.min_var)
+        mean, var = td.series(names, self.type)
+        return names, mean, var
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        nodes = select_nodes(self.nodes, problem.layout.n_nodes)
+        names, mean, var = self.data(nodes.size)
+        if self.output is None:
+            self._inner = TrackStates(names, mean, var, nodes=nodes.tolist(), name=self.name)
+        else:
+            self._inner = TrackOutputs(self.output, names, mean, var, nodes=nodes.tolist(), name=self.name)
+        self.tracked = names
+        self._binding = self._inner.bind(problem)
+        return self._binding
+
+    def evaluate(self, V, grad):
+        return self._inner.evaluate(V, grad)

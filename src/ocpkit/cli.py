@@ -47,12 +47,27 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("name", nargs="?", metavar="NAME")
     st.set_defaults(func=cmd_tasks)
 
-    try:
-        from . import cli_extra  # noqa: F401  (commands added by later modules)
-        cli_extra.add_commands(sub)
-    except ImportError:
-        pass
+    sp2 = sub.add_parser("paper", help="the paper's three tasks in one run",
+                         description="Standing from N random guesses, straight running from the best "
+                                     "standing, curved running from straight running (with and without "
+                                     "leg clearance), each in OUT/<task>/, then OUT/report.md.")
+    sp2.add_argument("--out", default="paper-results", metavar="DIR", help="output folder (default paper-results)")
+    sp2.add_argument("--starts", type=int, default=50, help="random standing starts (default 50)")
+    sp2.add_argument("--seed", type=int, default=0, help="seed of the first start (default 0)")
+    sp2.add_argument("--resume", action="store_true", help="continue an existing output folder")
+    sp2.add_argument("--tasks", nargs="*", metavar="TASK", help="run only these pipeline tasks")
+    sp2.add_argument("--quiet", action="store_true", help="no live progress")
+    sp2.set_defaults(func=cmd_paper)
     return p
+
+
+def cmd_paper(args) -> int:
+    from .paper import run_paper
+    if args.starts < 1:
+        raise OcpkitError(f"--starts must be ≥ 1; got {args.starts}")
+    failures = run_paper(Path(args.out), starts=args.starts, seed=args.seed, resume=args.resume,
+                         quiet=args.quiet, tasks=args.tasks)
+    return 1 if failures else 0
 
 
 def cmd_plugins(args) -> int:
@@ -90,33 +105,24 @@ def cmd_tasks(args) -> int:
 
 def cmd_solve(args) -> int:
     from .results import RESULT_JSON, Result, ensure_writable_dir
-    from .solver import Progress, solve
+    from .run import run_task
     from .task import load_task
     task = load_task(args.task)
     out = Path(args.out) if args.out else task.output
     if (out / RESULT_JSON).exists() and not args.overwrite:
         raise OcpkitError(f"output folder {out} already holds {RESULT_JSON}; use --overwrite or another --out")
     ensure_writable_dir(out)
-    opts = dict(task.solver_options)
-    if args.max_iter is not None:
-        opts["max_iter"] = args.max_iter
-    guess = None
-    g = task.guess
-    if args.guess:
-        guess = Result.load(args.guess)
-    elif g.get("type") == "result":
-        if "path" not in g:
-            raise OcpkitError(f"{task.source}: field initial_guess.path missing")
-        guess = Result.load(g["path"])
-    random = g.get("type") == "random"
-    progress = None if args.quiet else Progress(label=f"[{task.name}] ")
-    if random:
-        import numpy as np
-        from .solver import initial_guess
-        nlp = task.transcription.assemble(task.problem)
-        guess = initial_guess(nlp, random=True, rng=np.random.default_rng(int(g.get("seed", 0))))
-    res = solve(task.problem, task.transcription, opts, guess=guess, progress=progress, task=task.name)
-    res.save(out)
+    opts = {"max_iter": args.max_iter} if args.max_iter is not None else {}
+    guess = Result.load(args.guess) if args.guess else None
+
+    def solve_missing(name: str, folder: Path) -> Result:
+        print(f"{task.name}: initial guess from task {name!r}: solving it into {folder}", file=sys.stderr)
+        r = run_task(load_task(name), folder, quiet=args.quiet)
+        if not r.success:
+            raise OcpkitError(f"initial-guess task {name!r} did not converge (see {folder})")
+        return r
+
+    res = run_task(task, out, guess=guess, options=opts, quiet=args.quiet, solve_missing=solve_missing)
     print(f"{task.name}: {res.message} (status {res.status}, {res.iterations} iterations, "
           f"objective {res.objective:.6g}, {res.wall_time:.2f} s) -> {out}")
     if res.status == -100:

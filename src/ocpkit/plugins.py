@@ -58,12 +58,13 @@ def get_plugin_manager() -> pluggy.PluginManager:
     return _pm
 
 
-def register(plugin: Any, name: str | None = None) -> None:
-    """Register a plugin object (module or class with hookimpls) at run time."""
+def register(plugin: Any, name: str | None = None) -> str:
+    """Register a plugin object (module or class with hookimpls) at run time; returns its name."""
     pm = get_plugin_manager()
-    pm.register(plugin, name=name)
+    assigned = pm.register(plugin, name=name)
     global _registry
     _registry = None
+    return assigned if assigned is not None else (name or pm.get_name(plugin))
 
 
 def unregister(name: str) -> None:

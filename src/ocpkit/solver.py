@@ -105,6 +105,7 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
         else:
             gx, gu, gp = guess.get("x"), guess.get("u"), guess.get("params", {})
             sn, cn = guess.get("state_names", m.state_names), guess.get("control_names", m.control_names)
+        static_guess = gx is not None and np.atleast_2d(gx).shape[0] == 1 and lay.n_nodes > 1
         if gx is not None:
             gx = resample_nodes(np.atleast_2d(gx), lay.n_nodes)
             pos = {n: i for i, n in enumerate(sn)}
@@ -117,11 +118,46 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
             for j, n in enumerate(m.control_names):
                 if n in pos:
                     z[lay.u[:, j]] = gu[:, pos[n]]
-        for k, v in (gp or {}).items():
+        for k, v in ({} if static_guess else (gp or {})).items():
             if k in lay.params and v is not None:
                 z[lay.params[k]] = float(v)
     if lay.xdot is not None:
         z[lay.xdot] = nlp.transcription.state_derivatives(prob, z) if lay.n_nodes > 1 else 0.0
+    return np.clip(z, nlp.lb, nlp.ub)
+
+
+def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: dict | None = None) -> np.ndarray:
+    """Modify an initial guess in place of states matched by name (fnmatch patterns).
+
+    Parameters
+    ----------
+    offset : dict pattern → float
+        Add a constant to the matched states at every node (e.g. move a straight run onto a
+        circle: ``{"pelvis_tz": 3.7, "CP_*_z": 3.7}``).
+    advance : dict parameter → list of patterns
+        Add ``parameter × t_i`` at node time t_i (e.g. forward travel ``speed_x``).
+    """
+    import fnmatch
+    lay, m = nlp.layout, nlp.problem.model
+    names = m.state_names
+
+    def match(pat):
+        hits = [i for i, n in enumerate(names) if fnmatch.fnmatchcase(n, pat)]
+        if not hits:
+            raise OcpkitError(f"initial guess: no state matches {pat!r}")
+        return hits
+    z = z.copy()
+    for pat, val in (offset or {}).items():
+        for j in match(pat):
+            z[lay.x[:, j]] += float(val)
+    if advance:
+        T = z[lay.params["duration"]]
+        t = np.linspace(0.0, T, lay.n_nodes)
+        for par, pats in advance.items():
+            v = z[lay.param(par)]
+            for pat in pats:
+                for j in match(pat):
+                    z[lay.x[:, j]] += v * t
     return np.clip(z, nlp.lb, nlp.ub)
 
 

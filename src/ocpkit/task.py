@@ -43,6 +43,7 @@ A task file::
 """
 from __future__ import annotations
 
+import fnmatch
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -206,7 +207,10 @@ def build_task(task: Task, model=None) -> Task:
             raise TaskError(f"{src}: field {fld}.type missing")
         factory = reg.get("constraints", c["type"])
         try:
-            constraints.append(factory(**c.get("options", {})))
+            con = factory(**c.get("options", {}))
+            if "name" in c:
+                con.name = c["name"]
+            constraints.append(con)
         except TypeError as e:
             raise TaskError(f"{src}: field {fld}.options: {e}") from None
         except OcpkitError as e:
@@ -231,7 +235,16 @@ def build_task(task: Task, model=None) -> Task:
         nd = b.get("nodes")
         if nd is not None:
             nd = [int(i) % nodes for i in nd]
+        expanded = []
         for n in names:
+            if any(ch in n for ch in "*?["):
+                hits = fnmatch.filter(model.state_names, n) + fnmatch.filter(model.control_names, n)
+                if not hits:
+                    raise TaskError(f"{src}: field {fld}.variable: no variable of model {model.name} matches {n!r}")
+                expanded += hits
+            else:
+                expanded.append(n)
+        for n in expanded:
             if n in sn:
                 sb.setdefault(n, []).append((lo, hi, nd))
             elif n in cn:
@@ -248,8 +261,12 @@ def build_task(task: Task, model=None) -> Task:
         raise TaskError(f"{src}: field solver must be a table")
     task.solver_options = dict(solver)
     task.guess = dict(spec.get("initial_guess", {"type": "neutral"}))
-    if task.guess.get("type", "neutral") not in ("neutral", "random", "result"):
-        raise TaskError(f"{src}: field initial_guess.type must be neutral, random or result")
+    if task.guess.get("type", "neutral") not in ("neutral", "random", "result", "task"):
+        raise TaskError(f"{src}: field initial_guess.type must be neutral, random, result or task")
+    if task.guess.get("type") == "task" and "task" not in task.guess:
+        raise TaskError(f"{src}: field initial_guess.task missing")
+    if task.guess.get("type") == "result" and "path" not in task.guess:
+        raise TaskError(f"{src}: field initial_guess.path missing")
     out = spec.get("output", {}).get("folder")
     task.output = Path(out) if out else Path("results") / task.name
     return task

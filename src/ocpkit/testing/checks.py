@@ -5,10 +5,12 @@ the absolute error for entries of magnitude ≤ 1 and the relative error above. 
 the declared sparsity pattern count with ``analytic = 0``; those above the tolerance are reported
 as *pattern misses*.
 
-Step: ``h_j = step · max(1, |v_j|)`` with ``step = eps^(1/3) ≈ 6e-6`` by default, rounded so that
-``v_j ± h_j`` is exactly representable (the divisor is ``(v+h) − (v−h)``).  Central differences
-then carry an error of order ``1e-10`` for smooth, well-scaled functions, well below the default
-tolerance ``1e-6``.
+Step: ``h_j = step · max(1, |v_j|)``, with the divisor ``(v+h) − (v−h)`` (exactly representable).
+With the default ``step=None`` the central difference is taken at three relative steps
+``eps^(1/3)·{1, 1/10, 10}`` (``eps^(1/3) ≈ 6e-6``) and, per entry, the one closest to the analytic
+value is used: rounding noise grows as the step shrinks and truncation error as it grows, so a
+correct derivative agrees at some step (also for badly scaled residuals, e.g. 1e4 N forces),
+while a wrong one agrees at none.  Pass ``step`` to use a single step.
 """
 from __future__ import annotations
 
@@ -21,9 +23,10 @@ from ..sparse import Pattern
 from .report import CheckReport, Entry, normalised_error
 
 DEFAULT_STEP = float(np.finfo(float).eps ** (1.0 / 3.0))
+STEP_FACTORS = (1.0, 0.1, 10.0)
 N_WORST = 5
 #: above this many numbers in the perturbed batch, :func:`check_model` splits the nodes
-MAX_BATCH = 20_000_000
+MAX_BATCH = 8_000_000
 
 
 def _pm(v: np.ndarray, step: float | None):
@@ -57,6 +60,25 @@ def fd_batched(fun: Callable[[np.ndarray], np.ndarray], Z: np.ndarray, step: flo
     F = np.asarray(fun(np.concatenate([P, M])), float)
     F = F.reshape(2, B, k, -1)
     return ((F[0] - F[1]) / den[:, :, None]).transpose(0, 2, 1)
+
+
+def _steps(step: float | None) -> list[float]:
+    return [DEFAULT_STEP * f for f in STEP_FACTORS] if step is None else [float(step)]
+
+
+def best_of(A: np.ndarray, Ns) -> np.ndarray:
+    """Per entry, the numeric estimate among ``Ns`` (an iterable) closest to ``A``."""
+    best, dist = None, None
+    for N in Ns:
+        d = np.abs(N - A)
+        d[~np.isfinite(d)] = np.inf
+        if best is None:
+            best, dist = np.array(N, float, copy=True), d
+        else:
+            better = d < dist
+            best[better] = N[better]
+            dist[better] = d[better]
+    return best
 
 
 def _dense(pattern: Pattern, values: np.ndarray, B: int) -> np.ndarray:
@@ -160,9 +182,10 @@ def check_model(model: Model, x, xdot, u, rel_tol: float = 1e-6, step: float | N
     def fun(Z):
         return model.evaluate(*_split(model, Z), jac=False)[0]
     Z = np.hstack([x, xdot, u])
-    N = _fd_nodes(model, fun, Z, step)
+    A = _dense(P, J, B)
+    N = best_of(A, (_fd_nodes(model, fun, Z, h) for h in _steps(step)))
     names = z_names(model)
-    return compare(f"model {model.name}", _dense(P, J, B), N, _mask(P),
+    return compare(f"model {model.name}", A, N, _mask(P),
                    lambda b, r: model.residual_names[r], lambda b, c: names[c], lambda b: f"node {b}",
                    rel_tol, problems)
 
@@ -183,9 +206,11 @@ def check_output(model: Model, name: str, x, xdot, u, rel_tol: float = 1e-6, ste
 
     def fun(Z):
         return o.fn(NodeData(*_split(model, Z)), False)[0]
-    N = _fd_nodes(model, fun, np.hstack([x, xdot, u]), step)
+    A = _dense(o.pattern, J, B)
+    Z = np.hstack([x, xdot, u])
+    N = best_of(A, (_fd_nodes(model, fun, Z, h) for h in _steps(step)))
     names = z_names(model)
-    return compare(f"output {model.name}.{name}", _dense(o.pattern, J, B), N, _mask(o.pattern),
+    return compare(f"output {model.name}.{name}", A, N, _mask(o.pattern),
                    lambda b, r: f"{name}.{o.labels[r]}", lambda b, c: names[c], lambda b: f"node {b}",
                    rel_tol, problems)
 
@@ -257,14 +282,18 @@ def check_objective(term, problem, z, rel_tol: float = 1e-6, step: float | None 
         G = np.zeros(V.shape)
     cols = np.unique(idx)
     g = np.bincount(idx.ravel(), weights=G.ravel(), minlength=z.size)[cols]
-    zp, zm, den = _pm(z[cols], step)
-    num = np.empty(cols.size)
-    for k, c in enumerate(cols):
-        w = z.copy(); w[c] = zp[k]
-        fp = term.evaluate(w[idx], False)[0]
-        w[c] = zm[k]
-        fm = term.evaluate(w[idx], False)[0]
-        num[k] = (fp - fm) / den[k]
+    nums = []
+    for h in _steps(step):
+        zp, zm, den = _pm(z[cols], h)
+        num = np.empty(cols.size)
+        for k, c in enumerate(cols):
+            w = z.copy(); w[c] = zp[k]
+            fp = term.evaluate(w[idx], False)[0]
+            w[c] = zm[k]
+            fm = term.evaluate(w[idx], False)[0]
+            num[k] = (fp - fm) / den[k]
+        nums.append(num)
+    num = best_of(g, nums)
     names = variable_names(problem.layout)
     return compare(f"objective {term.name}", g[None, None, :], num[None, None, :],
                    np.ones((1, cols.size), dtype=bool), lambda b, r: term.name,
@@ -305,17 +334,22 @@ def check_constraint(term, problem, z, rel_tol: float = 1e-6, step: float | None
     lo, hi = term.bounds()
     if np.shape(lo) != (nr,) or np.shape(hi) != (nr,):
         problems.append(f"bounds have shapes {np.shape(lo)}, {np.shape(hi)}; expected ({nr},)")
-    vp, vm, den = _pm(V, step)
-    N = np.empty((nb, nr, nl))
-    for j in range(nl):
-        W = V.copy(); W[:, j] = vp[:, j]
-        fp = np.asarray(term.evaluate(W, False)[0], float)
-        W[:, j] = vm[:, j]
-        fm = np.asarray(term.evaluate(W, False)[0], float)
-        N[:, :, j] = (fp - fm) / den[:, j:j + 1]
+    A = _dense(lp, J, nb)
+    Ns = []
+    for h in _steps(step):
+        vp, vm, den = _pm(V, h)
+        N = np.empty((nb, nr, nl))
+        for j in range(nl):
+            W = V.copy(); W[:, j] = vp[:, j]
+            fp = np.asarray(term.evaluate(W, False)[0], float)
+            W[:, j] = vm[:, j]
+            fm = np.asarray(term.evaluate(W, False)[0], float)
+            N[:, :, j] = (fp - fm) / den[:, j:j + 1]
+        Ns.append(N)
+    N = best_of(A, Ns)
     rows = _row_labels(term, problem.model)
     names = variable_names(problem.layout)
-    return compare(f"constraint {term.name}", _dense(lp, J, nb), N, _mask(lp),
+    return compare(f"constraint {term.name}", A, N, _mask(lp),
                    lambda b, k: f"{term.name}.{rows[k] if k < len(rows) else k}",
                    lambda b, c: f"{names[idx[b, c]]} (local {c})", lambda b: f"binding {b}", rel_tol, problems)
 
@@ -379,78 +413,82 @@ def check_nlp(nlp, z, rel_tol: float = 1e-6, step: float | None = None, spot_col
     rng = np.random.default_rng(seed)
     names = variable_names(nlp.layout)
     row_name = _nlp_row_names(nlp)
-    zp, zm, den = _pm(z, step)
     problems = []
-    rep = CheckReport(f"nlp {nlp.problem.name}", rel_tol)
-    entries: list[Entry] = []
-    # gradient
     g = np.asarray(nlp.gradient(z), float)
     if g.shape != (n,):
         problems.append(f"gradient has shape {g.shape}; expected ({n},)")
         g = np.zeros(n)
-    gcols = np.arange(n) if n <= max_gradient_columns else np.sort(rng.choice(n, max_gradient_columns, replace=False))
-    gnum = np.empty(gcols.size)
-    for k, c in enumerate(gcols):
-        w = z.copy(); w[c] = zp[c]
-        fp = nlp.objective(w)
-        w[c] = zm[c]
-        gnum[k] = (fp - nlp.objective(w)) / den[c]
-    gerr = normalised_error(g[gcols], gnum)
-    for k in range(gcols.size):
-        entries.append(Entry("objective", names[gcols[k]], float(g[gcols[k]]), float(gnum[k]), float(gerr[k])))
-    # Jacobian by groups
     P = nlp.pattern
     J = np.asarray(nlp.jacobian(z), float)
     if J.shape != (P.nnz,):
         problems.append(f"Jacobian values have shape {J.shape}; expected ({P.nnz},)")
         J = np.zeros(P.nnz)
-    missing: list[Entry] = []
-    if m and P.nnz:
-        colour = colour_columns(P)
-        ecol = colour[P.cols]
-        for k in range(int(colour.max()) + 1 if colour.size else 0):
-            cols = np.nonzero(colour == k)[0]
-            if cols.size == 0:
-                continue
+    gcols = np.arange(n) if n <= max_gradient_columns else np.sort(rng.choice(n, max_gradient_columns, replace=False))
+    scols = np.arange(n) if n <= spot_columns else np.sort(rng.choice(n, spot_columns, replace=False))
+    colour = colour_columns(P) if P.nnz else np.zeros(n, dtype=np.int64)
+    groups = [np.nonzero(colour == k)[0] for k in range(int(colour.max()) + 1)] if (m and P.nnz) else []
+    ecol = colour[P.cols]
+    # analytic dense columns for the spot check
+    spot_ana = np.zeros((m, scols.size))
+    where_spot = {int(c): k for k, c in enumerate(scols)}
+    sel_spot = np.array([int(c) in where_spot for c in P.cols], dtype=bool)
+    if sel_spot.any():
+        np.add.at(spot_ana, (P.rows[sel_spot], [where_spot[int(c)] for c in P.cols[sel_spot]]), J[sel_spot])
+    spot_mask = np.zeros((m, scols.size), dtype=bool)
+    if sel_spot.any():
+        spot_mask[P.rows[sel_spot], [where_spot[int(c)] for c in P.cols[sel_spot]]] = True
+
+    gnums, jnums, onums, snums = [], [], [], []
+    for h in _steps(step):
+        zp, zm, den = _pm(z, h)
+        gnum = np.empty(gcols.size)
+        for k, c in enumerate(gcols):
+            w = z.copy(); w[c] = zp[c]
+            fp = nlp.objective(w)
+            w[c] = zm[c]
+            gnum[k] = (fp - nlp.objective(w)) / den[c]
+        gnums.append(gnum)
+        jnum = np.zeros(P.nnz)
+        onum = np.zeros((len(groups), m))   # changes in rows a group does not touch
+        for k, cols in enumerate(groups):
             wp, wm = z.copy(), z.copy()
             wp[cols], wm[cols] = zp[cols], zm[cols]
             diff = np.asarray(nlp.constraints_fn(wp), float) - np.asarray(nlp.constraints_fn(wm), float)
             sel = np.nonzero(ecol == k)[0]
-            num = diff[P.rows[sel]] / den[P.cols[sel]]
-            err = normalised_error(J[sel], num)
-            for i, e, v in zip(sel, err, num):
-                entries.append(Entry(row_name(int(P.rows[i])), names[P.cols[i]], float(J[i]), float(v), float(e)))
+            jnum[sel] = diff[P.rows[sel]] / den[P.cols[sel]]
             covered = np.zeros(m, dtype=bool)
             covered[P.rows[sel]] = True
-            other = np.nonzero(~covered)[0]
-            onum = diff[other] / den[cols].min()
-            oerr = normalised_error(np.zeros(other.size), onum)
-            for r, e, v in zip(other[oerr > rel_tol], oerr[oerr > rel_tol], onum[oerr > rel_tol]):
-                missing.append(Entry(row_name(int(r)), f"group {k} ({cols.size} columns)", 0.0, float(v), float(e),
-                                     False))
-    # spot check of single columns (exact location of pattern misses)
-    if m:
-        scols = np.arange(n) if n <= spot_columns else np.sort(rng.choice(n, spot_columns, replace=False))
-        inpat = {}
-        for i, (r, c) in enumerate(zip(P.rows, P.cols)):
-            inpat.setdefault(int(c), {})[int(r)] = i
-        for c in scols:
-            wp, wm = z.copy(), z.copy()
-            wp[c], wm[c] = zp[c], zm[c]
-            num = (np.asarray(nlp.constraints_fn(wp), float) - np.asarray(nlp.constraints_fn(wm), float)) / den[c]
-            ana = np.zeros(m)
-            rows_c = inpat.get(int(c), {})
-            for r, i in rows_c.items():
-                ana[r] += J[i]
-            err = normalised_error(ana, num)
-            for r in np.nonzero(err > rel_tol)[0]:
-                if int(r) not in rows_c:
-                    missing.append(Entry(row_name(int(r)), names[c], 0.0, float(num[r]), float(err[r]), False,
-                                         "spot"))
+            onum[k] = np.where(covered, 0.0, diff / den[cols].min())
+        jnums.append(jnum); onums.append(onum)
+        snum = np.zeros((m, scols.size))
+        if m:
+            for k, c in enumerate(scols):
+                wp, wm = z.copy(), z.copy()
+                wp[c], wm[c] = zp[c], zm[c]
+                snum[:, k] = (np.asarray(nlp.constraints_fn(wp), float)
+                              - np.asarray(nlp.constraints_fn(wm), float)) / den[c]
+        snums.append(snum)
+    gnum = best_of(g[gcols], gnums)
+    jnum = best_of(J, jnums)
+    onum = best_of(np.zeros_like(onums[0]), onums)
+    snum = best_of(spot_ana, snums)
+    entries = [Entry("objective", names[c], float(a), float(v), float(e))
+               for c, a, v, e in zip(gcols, g[gcols], gnum, normalised_error(g[gcols], gnum))]
+    jerr = normalised_error(J, jnum)
+    entries += [Entry(row_name(int(r)), names[c], float(a), float(v), float(e))
+                for r, c, a, v, e in zip(P.rows, P.cols, J, jnum, jerr)]
+    missing: list[Entry] = []
+    oerr = normalised_error(np.zeros_like(onum), onum)
+    for k, r in zip(*np.nonzero(oerr > rel_tol)):
+        missing.append(Entry(row_name(int(r)), f"group {k} ({groups[k].size} columns)", 0.0, float(onum[k, r]),
+                             float(oerr[k, r]), False, "group"))
+    serr = normalised_error(spot_ana, snum)
+    for r, k in zip(*np.nonzero((serr > rel_tol) & ~spot_mask)):
+        missing.append(Entry(row_name(int(r)), names[scols[k]], 0.0, float(snum[r, k]), float(serr[r, k]), False,
+                             "spot"))
+    rep = CheckReport(f"nlp {nlp.problem.name}", rel_tol, problems=problems, n_checked=len(entries))
     allerr = [e.error for e in entries] + [e.error for e in missing]
     rep.max_error = float(max(allerr)) if allerr else 0.0
     rep.worst = sorted(entries + missing, key=lambda e: -e.error)[:N_WORST]
     rep.missing = sorted(missing, key=lambda e: -e.error)
-    rep.problems = problems
-    rep.n_checked = len(entries)
     return rep

@@ -1,0 +1,29 @@
+# Everything a fresh machine needs: a local virtual environment, the package with its test
+# extras, then the command.  `make demo` runs the main job, `make test` the whole test suite.
+VENV   ?= .venv
+PYTHON ?= python3
+OUT    ?= paper-results
+STAMP  := $(VENV)/.installed
+
+.PHONY: setup demo paper test bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet -e '.[test,plots]'
+	touch $(STAMP)
+
+# The main job: the paper's three tasks (standing ×50 → straight running → curved running).
+demo: setup
+	$(VENV)/bin/ocpkit paper --out $(OUT)
+
+test: setup
+	$(VENV)/bin/python -m pytest -q
+
+bench: setup
+	for b in benchmarks/*.py; do $(VENV)/bin/python $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) results $(OUT) .pytest_cache .hypothesis

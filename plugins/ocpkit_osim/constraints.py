@@ -1,0 +1,101 @@
+"""Constraints on skeleton kinematics: minimum distance between body points (leg clearance)."""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from ocpkit.errors import TaskError
+from ocpkit.problem import Constraint, Problem
+from ocpkit.sparse import Pattern
+
+
+class MinDistance(Constraint):
+    """‖p_a(q) − p_b(q)‖ ≥ d for pairs of body points, at every selected node.
+
+    Formulated as ‖p_a − p_b‖² ≥ d² (smooth).  Points are ``[body, x, y, z]`` with the local
+    position in the body frame (m).
+
+    Parameters
+    ----------
+    pairs : list of [[body_a, xa, ya, za], [body_b, xb, yb, zb]]
+    distance : float
+        Minimum distance d (m), same for all pairs, or a list with one value per pair.
+    nodes : "all" | "intervals" | list of int
+    """
+
+    name = "min-distance"
+    check_example = {"model": "runmad", "nodes": 3, "options": {"distance": 0.1, "pairs": [
+        [["tibia_r", 0, 0, 0], ["tibia_l", 0, 0, 0]], [["calcn_r", 0.1, 0, 0], ["toes_l", 0, 0, 0]]]}}
+
+    def __init__(self, pairs: Sequence, distance=0.08, nodes="all", name: str | None = None):
+        self.pairs = [(self._point(a), self._point(b)) for a, b in pairs]
+        if not self.pairs:
+            raise TaskError("min-distance: no pairs given")
+        d = np.broadcast_to(np.asarray(distance, float), (len(self.pairs),)).copy()
+        if np.any(d <= 0):
+            raise TaskError(f"min-distance: distances must be > 0; got {distance}")
+        self.d = d
+        self.nodes = nodes
+        if name:
+            self.name = name
+
+    @staticmethod
+    def _point(p):
+        if len(p) != 4:
+            raise TaskError(f"min-distance: a point is [body, x, y, z]; got {p!r}")
+        return str(p[0]), np.array(p[1:], float)
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        from ocpkit_terms.objectives import select_nodes
+        m, lay = problem.model, problem.layout
+        sk = getattr(m, "skeleton", None)
+        if sk is None:
+            raise TaskError(f"min-distance: model {m.name} has no skeleton")
+        for (ba, _), (bb, _) in self.pairs:
+            for b in (ba, bb):
+                if b not in sk.body_names:
+                    raise TaskError(f"min-distance: model {m.name} has no body {b!r}")
+        self.sk = sk
+        self.bodies = sorted({b for pr in self.pairs for b, _ in pr})
+        self.ia = np.array([self.bodies.index(a[0]) for a, _ in self.pairs])
+        self.ib = np.array([self.bodies.index(b[0]) for _, b in self.pairs])
+        self.pa = np.array([a[1] for a, _ in self.pairs])
+        self.pb = np.array([b[1] for _, b in self.pairs])
+        # structural support: ancestors of either body
+        rows, cols = [], []
+        for k, ((ba, _), (bb, _)) in enumerate(self.pairs):
+            anc = sorted(set(sk.ancestor_dofs(ba)) | set(sk.ancestor_dofs(bb)))
+            rows += [k] * len(anc); cols += anc
+        self._pattern = Pattern(rows, cols, (len(self.pairs), sk.ndof))
+        qi = [m.state_names.index(c) for c in sk.coordinate_names]
+        nodes = select_nodes(self.nodes, lay.n_nodes)
+        return lay.x[nodes][:, qi]
+
+    def n_rows(self) -> int:
+        return len(self.pairs)
+
+    def local_pattern(self) -> Pattern:
+        return self._pattern
+
+    def bounds(self):
+        return self.d ** 2, np.full(self.d.size, np.inf)
+
+    def points(self, q: np.ndarray):
+        """Point positions and Jacobians: pa, pb (n, k, 3); dpa, dpb (n, k, 3, ndof)."""
+        kin = self.sk.body_kinematics(q, np.zeros_like(q), self.bodies)
+        O, R, dO, dR = kin["O"], kin["R"], kin["dO_dq"], kin["dR_dq"]
+        pa = O[:, self.ia] + np.einsum("nkij,kj->nki", R[:, self.ia], self.pa)
+        pb = O[:, self.ib] + np.einsum("nkij,kj->nki", R[:, self.ib], self.pb)
+        dpa = dO[:, self.ia] + np.einsum("nkijm,kj->nkim", dR[:, self.ia], self.pa)
+        dpb = dO[:, self.ib] + np.einsum("nkijm,kj->nkim", dR[:, self.ib], self.pb)
+        return pa, pb, dpa, dpb
+
+    def evaluate(self, V: np.ndarray, jac: bool):
+        pa, pb, dpa, dpb = self.points(V)
+        d = pa - pb
+        g = np.sum(d * d, axis=2)
+        if not jac:
+            return g, None
+        J = 2 * np.einsum("nki,nkim->nkm", d, dpa - dpb)
+        return g, J[:, self._pattern.rows, self._pattern.cols]

@@ -1,0 +1,83 @@
+"""``ocpkit paper``: the three tasks of Nitschke et al. (2020) in one command.
+
+standing × N random starts → straight running (from the best standing) → curved running (from
+straight running) → curved running with leg clearance, each into ``OUT/<task>/``, then
+``OUT/report.md``.  A task whose result already converged is skipped with ``--resume``; a task
+with an unconverged or interrupted result is continued from its saved iterate.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from .errors import OcpkitError
+from .results import RESULT_JSON, Result, ensure_writable_dir
+from .run import multistart, run_task
+from .task import load_task
+
+PIPELINE = [
+    ("standing", None),
+    ("straight-running", "standing"),
+    ("curved-running", "straight-running"),
+    ("curved-running-clear", "straight-running"),
+]
+
+
+def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, quiet: bool = False,
+              tasks: list[str] | None = None, stream=None) -> int:
+    """Run the pipeline; returns the number of tasks that did not converge."""
+    stream = stream or sys.stderr
+    out = Path(out)
+    marker = out / "paper.json"
+    if out.exists() and any(out.iterdir()) and not resume:
+        raise OcpkitError(f"output folder {out} is not empty; use --resume to continue it or choose another --out")
+    ensure_writable_dir(out)
+    selected = [t for t, _ in PIPELINE if tasks is None or t in tasks]
+    failures = 0
+    t0 = time.perf_counter()
+    log = {"starts": starts, "seed": seed, "tasks": {}}
+    for name, parent in PIPELINE:
+        if name not in selected:
+            continue
+        folder = out / name
+        prev = Result.load(folder) if (folder / RESULT_JSON).exists() else None
+        if prev is not None and prev.success and name != "standing":
+            print(f"[paper] {name}: already converged in {folder}, skipped", file=stream)
+            log["tasks"][name] = {"status": prev.status, "skipped": True}
+            continue
+        print(f"[paper] {name} …", file=stream, flush=True)
+        if name == "standing":
+            summary = multistart("standing", starts, folder, seed=seed, quiet=quiet, stream=stream)
+            ok = summary["best"] is not None
+            log["tasks"][name] = {"converged": summary["converged"], "starts": starts, "on_toes": summary["on_toes"]}
+            if not ok:
+                failures += 1
+                print(f"[paper] standing: none of {starts} starts converged", file=stream)
+                break
+            continue
+        task = load_task(name)
+        if parent is not None and not (out / parent / RESULT_JSON).exists():
+            raise OcpkitError(f"{name}: needs the result of {parent} in {out / parent}")
+        guess = prev if prev is not None else Result.load(out / parent)
+        if prev is not None:
+            # continue from the saved iterate: no offsets (they were applied the first time)
+            task.guess = {"type": "result"}
+        res = run_task(task, folder, guess=guess, quiet=quiet)
+        log["tasks"][name] = {"status": res.status, "iterations": res.iterations, "wall_time": res.wall_time}
+        print(f"[paper] {name}: {res.message} ({res.iterations} iterations, {res.wall_time:.1f} s)", file=stream)
+        if res.status == -100:
+            print(f"[paper] interrupted; iterate saved in {folder}; rerun with --resume", file=stream)
+            return failures + 1
+        if not res.success:
+            failures += 1
+            print(f"[paper] {name} did not converge; its best iterate is in {folder}", file=stream)
+    log["wall_time"] = time.perf_counter() - t0
+    (marker).write_text(json.dumps(log, indent=1) + "\n")
+    try:
+        from .report import write_report
+        write_report(out)
+    except ImportError:
+        pass
+    return failures

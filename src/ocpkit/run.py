@@ -1,0 +1,187 @@
+"""Running tasks end to end: initial guesses, solving, saving; multi-start batches.
+
+Shared by ``ocpkit solve``, ``ocpkit paper`` and studies.  Batches use the standard
+:class:`concurrent.futures.Executor` interface (a local process pool by default).
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .errors import OcpkitError
+from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
+from .solver import Progress, adjust_guess, initial_guess, solve
+from .task import Task, load_task
+
+
+def prepare_guess(task: Task, guess: Result | None = None, seed: int | None = None,
+                  solve_missing: Callable[[str, Path], Result] | None = None, out: Path | None = None):
+    """The initial guess a task asks for: neutral, random (seeded), a result, or another task's result.
+
+    Returns a Result, an NLP vector or None (neutral).
+    """
+    g = task.guess
+    kind = g.get("type", "neutral")
+    z: Any = guess
+    if guess is None:
+        if kind == "result":
+            z = Result.load(g["path"])
+        elif kind == "task":
+            if out is None:
+                raise OcpkitError(f"{task.source}: initial guess from task {g['task']!r} needs an output folder")
+            other = out.parent / g["task"]
+            if (other / RESULT_JSON).exists():
+                z = Result.load(other)
+            elif solve_missing is not None:
+                z = solve_missing(g["task"], other)
+            else:
+                raise OcpkitError(f"initial guess: no result of task {g['task']!r} in {other}")
+        elif kind == "random":
+            nlp = task.transcription.assemble(task.problem)
+            s = int(g.get("seed", 0)) if seed is None else int(seed)
+            z = initial_guess(nlp, random=True, rng=np.random.default_rng(s))
+    if g.get("offset") or g.get("advance"):
+        nlp = task.transcription.assemble(task.problem)
+        z0 = z if isinstance(z, np.ndarray) else initial_guess(nlp, z)
+        z = adjust_guess(nlp, z0, g.get("offset"), g.get("advance"))
+    return z
+
+
+def run_task(task: Task, out: Path, guess=None, options: dict | None = None, quiet: bool = False,
+             seed: int | None = None, solve_missing=None, stop=None, handle_sigint: bool = True) -> Result:
+    """Solve ``task`` and save the result (also when IPOPT did not converge)."""
+    out = ensure_writable_dir(Path(out))
+    z0 = prepare_guess(task, guess, seed=seed, solve_missing=solve_missing, out=out)
+    opts = dict(task.solver_options)
+    opts.update(options or {})
+    progress = None if quiet else Progress(label=f"[{task.name}] ")
+    res = solve(task.problem, task.transcription, opts, guess=z0, progress=progress, task=task.name,
+                stop=stop, handle_sigint=handle_sigint)
+    add_task_metrics(task, res)
+    res.save(out)
+    return res
+
+
+def add_task_metrics(task: Task, res: Result) -> None:
+    """Task-specific figures in ``res.extra``: tracking agreement (RMSE, ±1 SD share)."""
+    from .transcription import NLP  # noqa: F401
+    prob = task.problem
+    agreement = {}
+    inside, total = 0, 0
+    for w, term in prob.objectives:
+        inner = getattr(term, "_inner", None)
+        if inner is None or not hasattr(inner, "mu"):
+            continue
+        V = res.z[inner_binding(term)]
+        y = _tracked_values(inner, V)
+        mu, sd = inner.mu, np.sqrt(1.0 / inner.iv)
+        names = term.tracked
+        scale = 180 / np.pi if term.type == "angle" else 1.0
+        unit = "deg" if term.type == "angle" else ("BW" if term.type == "GRF" else "")
+        rmse = np.sqrt(np.mean((y - mu) ** 2, axis=0)) * scale
+        within = np.abs(y - mu) <= sd
+        inside += int(within.sum()); total += int(within.size)
+        agreement[term.name] = {"unit": unit, "rmse": dict(zip(names, rmse.tolist())),
+                                "within_1sd": float(within.mean())}
+    if agreement:
+        res.extra["agreement"] = agreement
+        res.extra["within_1sd_all"] = inside / max(total, 1)
+
+
+def inner_binding(term):
+    return term._binding
+
+
+def _tracked_values(inner, V):
+    from .model import NodeData
+    if hasattr(inner, "o"):
+        nx = inner.m.nx
+        X, U = V[:, :nx], V[:, nx:]
+        y, _ = inner.o.fn(NodeData(X, np.zeros_like(X), U), False)
+        return y[:, inner.sel]
+    return V
+
+
+# --------------------------------------------------------------------------- multi-start
+def _solve_start(task_ref: str, overrides: dict | None, seed: int, out: str, quiet: bool) -> dict:
+    """Worker: one random start (top-level so process pools can pickle it)."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    task = load_task(task_ref, overrides=overrides)
+    res = run_task(task, Path(out), seed=seed, quiet=True, handle_sigint=False)
+    return {"seed": seed, "folder": out, "status": res.status, "success": res.success,
+            "objective": res.objective, "iterations": res.iterations, "wall_time": res.wall_time,
+            "cpu_time": res.cpu_time, "callback_time": res.callback_time,
+            "on_toes": on_toes(res)}
+
+
+def on_toes(res: Result, threshold: float = 0.05) -> bool | None:
+    """True when the heel points (CP*CPM, CP*CPL) carry < ``threshold`` BW of vertical force."""
+    heel = [n for n in res.state_names if n.startswith("CP_") and n.endswith("_Fy")
+            and (n[5:8] in ("CPM", "CPL"))]
+    if not heel:
+        return None
+    return bool(sum(float(res.state(n)[0]) for n in heel) < threshold)
+
+
+def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Executor | None = None,
+               overrides: dict | None = None, quiet: bool = False, stream=None) -> dict:
+    """Solve ``task_ref`` from ``n`` random initial guesses (seeds ``seed … seed+n−1``).
+
+    Each start goes to ``out/starts/NNN``; the best converged start is copied to ``out`` and a
+    summary written to ``out/multistart.json``.  Finished starts (a result.json present) are
+    not solved again, so an interrupted batch resumes.
+    """
+    stream = stream or sys.stderr
+    out = ensure_writable_dir(Path(out))
+    starts = out / "starts"
+    starts.mkdir(exist_ok=True)
+    own = executor is None
+    ex = executor or cf.ProcessPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, n)))
+    rows: list[dict] = []
+    try:
+        futs = {}
+        for i in range(n):
+            folder = starts / f"{i:03d}"
+            if (folder / RESULT_JSON).exists():
+                r = Result.load(folder)
+                rows.append({"seed": seed + i, "folder": str(folder), "status": r.status, "success": r.success,
+                             "objective": r.objective, "iterations": r.iterations, "wall_time": r.wall_time,
+                             "cpu_time": r.cpu_time, "callback_time": r.callback_time, "on_toes": on_toes(r)})
+                continue
+            futs[ex.submit(_solve_start, task_ref, overrides, seed + i, str(folder), True)] = i
+        for f in cf.as_completed(futs):
+            i = futs[f]
+            try:
+                row = f.result()
+            except Exception as e:  # a crashed worker loses only its start
+                row = {"seed": seed + i, "folder": str(starts / f"{i:03d}"), "status": None, "success": False,
+                       "error": f"{type(e).__name__}: {e}"}
+            rows.append(row)
+            if not quiet:
+                print(f"[{task_ref} start {i:3d}] status {row.get('status')} obj {row.get('objective', float('nan')):.6g} "
+                      f"iters {row.get('iterations')} toes {row.get('on_toes')}", file=stream, flush=True)
+    finally:
+        if own:
+            ex.shutdown(wait=True, cancel_futures=True)
+    rows.sort(key=lambda r: r["seed"])
+    ok = [r for r in rows if r.get("success")]
+    best = min(ok, key=lambda r: r["objective"]) if ok else None
+    summary = {
+        "task": task_ref, "starts": n, "seed": seed, "converged": len(ok),
+        "on_toes": sum(1 for r in ok if r.get("on_toes")),
+        "best": best, "cpu_time_sum": float(sum(r.get("cpu_time", 0.0) or 0.0 for r in rows)),
+        "cpu_time_mean": float(np.mean([r.get("cpu_time", 0.0) or 0.0 for r in rows])) if rows else 0.0,
+        "iterations_sum": int(sum(r.get("iterations", 0) or 0 for r in rows)),
+        "iterations_mean": float(np.mean([r.get("iterations", 0) or 0 for r in rows])) if rows else 0.0,
+        "runs": rows,
+    }
+    if best is not None:
+        Result.load(best["folder"]).save(out)
+    atomic_write_bytes(out / "multistart.json", (json.dumps(summary, indent=1) + "\n").encode())
+    return summary
