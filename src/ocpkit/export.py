@@ -1,0 +1,104 @@
+"""Export a result as OpenSim 4 files: ``states.sto``, ``controls.sto`` and ``grf.mot``.
+
+* ``states.sto`` — time, every generalised coordinate of the model (the free ones from the
+  result; locked ones, e.g. the wrists of runMaD, at their default value) in rad / m with
+  ``inDegrees=no``, the speeds as ``<coord>_speed``, and muscle activations as
+  ``/forceset/<muscle>/activation``.
+* ``controls.sto`` — time and every control of the result under its own name
+  (``u_<muscle>``, ``tau_<coord>``).
+* ``grf.mot`` — per foot (``r``, ``l``) the ground reaction force in N
+  (``ground_force_<s>_vx/vy/vz``), its centre of pressure on the ground plane y = 0
+  (``ground_force_<s>_px/py/pz``, m) and the free torque about that point
+  (``ground_torque_<s>_x/y/z``, N·m), all in the ground frame.
+
+The CoP follows from the force F and the moment M about the origin (the model output
+``grf``): p = (M_z/F_y, 0, −M_x/F_y), torque T = M − p × F (only T_y is non-zero).  Where
+F_y < ``cop_threshold`` N (flight phase, swing leg) the CoP is set to the origin and T = M,
+so the file stays NaN-free and the wrench remains exactly the model's.
+
+Static (one-node) results are written as a single row at t = 0.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .results import Result, ensure_writable_dir
+from .tracking import write_mot, write_storage
+
+STATES_FILE = "states.sto"
+CONTROLS_FILE = "controls.sto"
+GRF_FILE = "grf.mot"
+SIDES = ("r", "l")
+
+
+def coordinate_columns(result: Result, model) -> dict[str, np.ndarray]:
+    """Coordinate values (rad / m) by coordinate name, free then locked ones."""
+    n = result.n_nodes
+    cols: dict[str, np.ndarray] = {}
+    coords = list(model.meta.get("coordinates") or model.skeleton.coordinate_names)
+    for c in coords:
+        cols[c] = np.asarray(result.state(c), float)
+    sk = getattr(model, "skeleton", None)
+    for lc in getattr(getattr(sk, "model", None), "locked_coordinates", []) or []:
+        if lc.name not in cols:
+            cols[lc.name] = np.full(n, float(lc.default_value))
+    return cols
+
+
+def ground_reactions(result: Result, model) -> dict[str, np.ndarray]:
+    """The model output ``grf`` of the result as a dict label → (n,) (BW and BW·m)."""
+    y, _ = model.output("grf", result.x, result.xdot, result.u)
+    y = np.atleast_2d(y)
+    labels = list(model.outputs["grf"].labels)
+    return {lab: y[:, i] for i, lab in enumerate(labels)}
+
+
+def grf_columns(result: Result, model, cop_threshold: float = 1.0) -> dict[str, np.ndarray]:
+    """Columns of ``grf.mot`` (N, m, N·m), see the module docstring."""
+    bw = float(model.meta["body_weight"])
+    g = ground_reactions(result, model)
+    cols: dict[str, np.ndarray] = {}
+    for s in SIDES:
+        F = bw * np.column_stack([g[f"GRF_{c}_{s}"] for c in "xyz"])
+        M = bw * np.column_stack([g[f"GRM_{c}_{s}"] for c in "xyz"])
+        p = np.zeros_like(F)
+        ok = F[:, 1] >= cop_threshold
+        p[ok, 0] = M[ok, 2] / F[ok, 1]
+        p[ok, 2] = -M[ok, 0] / F[ok, 1]
+        T = M - np.cross(p, F)
+        for j, c in enumerate("xyz"):
+            cols[f"ground_force_{s}_v{c}"] = F[:, j]
+        for j, c in enumerate("xyz"):
+            cols[f"ground_force_{s}_p{c}"] = p[:, j]
+        for j, c in enumerate("xyz"):
+            cols[f"ground_torque_{s}_{c}"] = T[:, j]
+    return cols
+
+
+def export_opensim(result: Result, model, folder: str | Path, cop_threshold: float = 1.0) -> dict[str, Path]:
+    """Write ``states.sto``, ``controls.sto`` and (if the model has a ``grf`` output) ``grf.mot``
+    into ``folder`` (created if needed), each atomically.  Returns name → path."""
+    folder = ensure_writable_dir(Path(folder))
+    t = result.time()
+    meta = {"DataType": "double"}
+    coords = coordinate_columns(result, model)
+    states: dict[str, np.ndarray] = dict(coords)
+    for c in coords:
+        sp = f"{c}_speed"
+        states[sp] = result.state(sp) if sp in result.state_names else np.zeros(result.n_nodes)
+    for m in model.meta.get("muscles", []):
+        a = f"a_{m}"
+        if a in result.state_names:
+            states[f"/forceset/{m}/activation"] = result.state(a)
+    out = {}
+    out["states"] = Path(write_storage(folder / STATES_FILE, t, states, in_degrees=False,
+                                       name=f"{result.task or 'ocpkit'}_states", metadata=meta))
+    controls = {c: result.control(c) for c in result.control_names}
+    out["controls"] = Path(write_storage(folder / CONTROLS_FILE, t, controls, in_degrees=False,
+                                         name=f"{result.task or 'ocpkit'}_controls", metadata=meta))
+    if "grf" in model.outputs:
+        out["grf"] = Path(write_mot(folder / GRF_FILE, t, grf_columns(result, model, cop_threshold),
+                                    in_degrees=False, metadata=meta))
+    return out

@@ -1,0 +1,286 @@
+"""OpenSim export, figures and report.md of real (small) runMaD results.
+
+One module-scoped fixture makes the results with the CLI: standing (5 iterations, plus a
+two-start multistart of 5 iterations each) and straight running from it (3 iterations — the
+forced failure: result.json is written, exit status 1), then writes the report.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ocpkit.data import data_dir
+from ocpkit.results import RESULT_JSON, Result
+
+try:
+    OSIM = data_dir() / "runmad" / "runMaD.osim"
+except Exception:  # pragma: no cover - no data folder
+    OSIM = Path("/nonexistent")
+
+pytestmark = pytest.mark.skipif(not OSIM.is_file(), reason="runMaD data not available")
+opensim = pytest.importorskip("opensim")
+
+_SCRIPT = Path(sys.executable).with_name("ocpkit")
+OCPKIT = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "ocpkit.cli"]
+
+
+def _cli(*args, cwd=None):
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
+    return subprocess.run(OCPKIT + list(args), capture_output=True, text=True, cwd=cwd, env=env, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    from ocpkit.report import write_report
+    from ocpkit.run import multistart
+    base = tmp_path_factory.mktemp("report")
+    out = base / "OUT"
+    stand = base / "standing5"
+    p1 = _cli("solve", "standing", "--out", str(stand), "--max-iter", "5", "--quiet")
+    assert (stand / RESULT_JSON).exists(), p1.stderr
+    p2 = _cli("solve", "straight-running", "--out", str(out / "straight-running"), "--max-iter", "3",
+              "--guess", str(stand), "--quiet")
+    # the pipeline's layout: OUT/standing holds multistart.json and (a copy of) a standing result
+    with cf.ThreadPoolExecutor(1) as ex:
+        ms = multistart("standing", 2, out / "standing", executor=ex, overrides={"solver": {"max_iter": 5}},
+                        quiet=True)
+    for f in ("result.json", "trajectories.npz"):
+        shutil.copy(stand / f, out / "standing" / f)
+    report = write_report(out)
+    import ocpkit
+    return {"out": out, "standing_cli": p1, "straight_cli": p2, "multistart": ms, "report": report,
+            "model": ocpkit.load_model("runmad")}
+
+
+def _osim_model():
+    m = opensim.Model(str(OSIM))
+    return m, m.initSystem()
+
+
+def _table(path):
+    t = opensim.TimeSeriesTable(str(path))
+    labels = list(t.getColumnLabels())
+    cols = {lab: t.getDependentColumn(lab).to_numpy() for lab in labels}
+    return np.asarray(t.getIndependentColumn()), cols
+
+
+# --------------------------------------------------------------------------- forced failure
+def test_forced_failure_writes_result_and_exits_nonzero(runs):
+    p = runs["straight_cli"]
+    assert p.returncode == 1, p.stdout + p.stderr
+    meta = json.loads((runs["out"] / "straight-running" / RESULT_JSON).read_text())
+    assert meta["success"] is False and meta["status"] not in (0, 1)
+    assert meta["iterations"] == 3
+    assert f"status {meta['status']}" in p.stdout
+    assert (runs["out"] / "straight-running" / "trajectories.npz").exists()
+
+
+# --------------------------------------------------------------------------- OpenSim files
+@pytest.mark.parametrize("task", ["straight-running", "standing"])
+def test_states_load_in_opensim_with_model_names_and_values(runs, task):
+    folder = runs["out"] / task
+    res = Result.load(folder)
+    sto = folder / "opensim" / "states.sto"
+    st = opensim.Storage(str(sto))
+    assert st.getSize() == res.n_nodes and not st.isInDegrees()
+    t, cols = _table(sto)
+    assert len(t) == res.n_nodes
+    np.testing.assert_allclose(t, res.time(), rtol=0, atol=1e-12)
+    m, _ = _osim_model()
+    coords = {m.getCoordinateSet().get(i).getName() for i in range(m.getCoordinateSet().getSize())}
+    muscles = {m.getMuscles().get(i).getName() for i in range(m.getMuscles().getSize())}
+    q_cols = [c for c in cols if not c.startswith("/") and not c.endswith("_speed")]
+    assert set(q_cols) == coords                      # every coordinate, nothing else
+    assert {c[:-6] for c in cols if c.endswith("_speed")} == coords
+    act = [c for c in cols if c.startswith("/forceset/")]
+    assert {c.split("/")[2] for c in act} == muscles and all(c.endswith("/activation") for c in act)
+    for name in res.state_names:
+        if name in cols:
+            np.testing.assert_array_equal(cols[name], res.state(name))
+        elif name.startswith("a_"):
+            np.testing.assert_array_equal(cols[f"/forceset/{name[2:]}/activation"], res.state(name))
+    ctl = folder / "opensim" / "controls.sto"
+    assert opensim.Storage(str(ctl)).getSize() == res.n_nodes
+    _, ccols = _table(ctl)
+    assert list(ccols) == res.control_names
+    for name in res.control_names:
+        np.testing.assert_array_equal(ccols[name], res.control(name))
+
+
+def test_opensim_kinematics_of_exported_coordinates_match_skeleton(runs):
+    """The exported q, set in OpenSim, put the bodies where ocpkit's skeleton puts them (rad, m)."""
+    res = Result.load(runs["out"] / "straight-running")
+    sk = runs["model"].skeleton
+    _, cols = _table(runs["out"] / "straight-running" / "opensim" / "states.sto")
+    m, s = _osim_model()
+    cs = m.getCoordinateSet()
+    q = np.column_stack([res.state(c) for c in sk.coordinate_names])
+    O, _ = sk.body_poses(q)
+    for node in (0, res.n_nodes // 2):
+        for i in range(cs.getSize()):
+            c = cs.get(i)
+            if not c.getLocked(s):
+                c.setValue(s, float(cols[c.getName()][node]), False)
+        m.realizePosition(s)
+        for b in ("pelvis", "tibia_r", "calcn_l", "toes_r", "hand_l"):
+            p = m.getBodySet().get(b).getPositionInGround(s)
+            got = np.array([p.get(0), p.get(1), p.get(2)])
+            np.testing.assert_allclose(got, O[node, sk.body_names.index(b)], atol=1e-9)
+
+
+def test_grf_mot_loads_and_is_the_model_wrench(runs):
+    from ocpkit.export import ground_reactions
+    model = runs["model"]
+    bw = model.meta["body_weight"]
+    for task in ("straight-running", "standing"):
+        folder = runs["out"] / task
+        res = Result.load(folder)
+        mot = folder / "opensim" / "grf.mot"
+        assert opensim.Storage(str(mot)).getSize() == res.n_nodes
+        _, cols = _table(mot)
+        assert all(np.all(np.isfinite(v)) for v in cols.values())
+        g = ground_reactions(res, model)
+        for s in ("r", "l"):
+            F = np.column_stack([cols[f"ground_force_{s}_v{c}"] for c in "xyz"])
+            p = np.column_stack([cols[f"ground_force_{s}_p{c}"] for c in "xyz"])
+            T = np.column_stack([cols[f"ground_torque_{s}_{c}"] for c in "xyz"])
+            np.testing.assert_allclose(F, bw * np.column_stack([g[f"GRF_{c}_{s}"] for c in "xyz"]), atol=1e-9)
+            M = bw * np.column_stack([g[f"GRM_{c}_{s}"] for c in "xyz"])
+            np.testing.assert_allclose(np.cross(p, F) + T, M, atol=1e-7)   # same wrench about the origin
+            assert np.all(p[:, 1] == 0.0)
+            assert np.all(p[F[:, 1] < 1.0] == 0.0)
+            on = F[:, 1] >= 1.0
+            np.testing.assert_allclose(T[on][:, [0, 2]], 0.0, atol=1e-7)   # free torque is vertical
+
+
+# --------------------------------------------------------------------------- figures
+def test_figures_exist_and_are_png(runs):
+    out = runs["out"]
+    expected = {"standing": ["stick", "activations"],
+                "straight-running": ["stick", "top", "activations", "angles", "grf"]}
+    import matplotlib.image as mpimg
+    for task, figs in expected.items():
+        for f in figs:
+            p = out / task / "figures" / f"{f}.png"
+            data = p.read_bytes()
+            assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000, p
+            img = mpimg.imread(p)
+            assert img.shape[0] > 100 and img.shape[1] > 100 and np.ptp(img) > 0
+    text = runs["report"].read_text()
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert len(links) == 7 and all((out / ln).is_file() for ln in links)
+    assert not list(out.rglob(".*.png"))   # no temporary files left
+
+
+def test_curved_figures(runs, tmp_path):
+    from ocpkit import figures as F
+    res = Result.load(runs["out"] / "straight-running")
+    for fn in (F.stick_figure, F.top_view):
+        p = fn(res, runs["model"], tmp_path / f"{fn.__name__}.png", radius=3.7)
+        assert p.stat().st_size > 5000
+
+
+# --------------------------------------------------------------------------- report.md
+def _rows(text, first_cell):
+    out = []
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("|") and cells[0] == first_cell:
+            out.append(cells)
+    return out
+
+
+def _section(text, title):
+    i = text.index(title)
+    j = text.find("\n**", i + len(title))
+    return text[i:j if j > 0 else None]
+
+
+def test_report_numbers_equal_result_json(runs):
+    out = runs["out"]
+    text = runs["report"].read_text()
+    meta = json.loads((out / "straight-running" / RESULT_JSON).read_text())
+    ms = json.loads((out / "standing" / "multistart.json").read_text())
+    assert ms["starts"] == 2 and len(ms["runs"]) == 2
+    # Table 1
+    (row,) = _rows(text, "straight-running")[:1]
+    assert row[2].startswith("NOT converged") and f"status {meta['status']}" in row[2]
+    assert int(row[3]) == meta["iterations"]
+    assert float(row[4]) == pytest.approx(meta["cpu_time"], abs=0.005)
+    mean_row, sum_row = _rows(text, "standing")[:2]
+    assert mean_row[1] == "mean of 2 starts" and sum_row[1] == "sum over 2 starts"
+    assert float(mean_row[3]) == pytest.approx(ms["iterations_mean"], abs=0.05)
+    assert float(mean_row[4]) == pytest.approx(ms["cpu_time_mean"], abs=0.005)
+    assert int(sum_row[3]) == ms["iterations_sum"]
+    assert float(sum_row[4]) == pytest.approx(ms["cpu_time_sum"], abs=0.005)
+    assert mean_row[2].startswith(f"{ms['converged']}/2 converged")
+    (tot,) = _rows(text, "**total**")
+    assert int(tot[3]) == ms["iterations_sum"] + meta["iterations"]
+    assert float(tot[4]) == pytest.approx(ms["cpu_time_sum"] + meta["cpu_time"], abs=0.005)
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["total"]["iterations"] == int(tot[3])
+    # agreement: RMSE per angle (deg), per GRF component (BW), share within ±1 SD
+    ag = meta["extra"]["agreement"]
+    angles = _section(text, "**RMSE of the tracked joint angles (deg)**")
+    header = _rows(angles, "Variable")[0]
+    col = header.index("straight-running")
+    for name, v in ag["track_angles"]["rmse"].items():
+        assert float(_rows(angles, name)[0][col]) == pytest.approx(v, abs=0.005), name
+    grf = _section(text, "**RMSE of the tracked GRF components (BW)**")
+    for name, v in ag["track_grf"]["rmse"].items():
+        assert float(_rows(grf, name)[0][col]) == pytest.approx(v, abs=0.0005), name
+    within = _section(text, "**Share of tracked samples within")
+    for term in ("track_angles", "track_grf"):
+        assert float(_rows(within, term)[0][col]) == pytest.approx(100 * ag[term]["within_1sd"], abs=0.05)
+    assert float(_rows(within, "all")[0][col]) == pytest.approx(100 * meta["extra"]["within_1sd_all"], abs=0.05)
+    # status lines and objective
+    assert f"**straight-running**: NOT converged (status {meta['status']}" in text
+
+
+def test_metrics_json_is_traceable_to_trajectories(runs):
+    out = runs["out"]
+    text = runs["report"].read_text()
+    m = json.loads((out / "straight-running" / "metrics.json").read_text())
+    res = Result.load(out / "straight-running")
+    fy_r = sum(res.state(f"{p}_Fy") for p in runs["model"].meta["feet"]["right"])
+    fy_l = sum(res.state(f"{p}_Fy") for p in runs["model"].meta["feet"]["left"])
+    assert m["peak_grf_y"]["right"] == pytest.approx(fy_r.max(), abs=1e-12)
+    assert m["peak_grf_y"]["left"] == pytest.approx(fy_l.max(), abs=1e-12)
+    row = _rows(_section(text, "## Curved running"), "straight-running")[0]
+    assert float(row[4]) == pytest.approx(m["peak_grf_y"]["right"], abs=0.0005)
+    assert float(row[5]) == pytest.approx(m["peak_grf_y"]["left"], abs=0.0005)
+    assert "radius" not in m                          # straight running: no circle
+
+
+def test_radius_metric_of_a_circle(runs):
+    from ocpkit.report import task_metrics
+    res = Result.load(runs["out"] / "straight-running")
+    n = res.n_nodes
+    th = np.linspace(0, 0.5, n)
+    x = res.x.copy()
+    x[:, res.state_names.index("pelvis_tx")] = 3.0 * np.sin(th)
+    x[:, res.state_names.index("pelvis_tz")] = 3.0 * np.cos(th)
+    res.x = x
+    m = task_metrics(res, runs["model"], radius=3.7)
+    assert m["radius"]["prescribed"] == 3.7
+    assert m["radius"]["fitted"] == pytest.approx(3.0, abs=1e-12)
+    assert m["radius"]["fitted_minus_prescribed"] == pytest.approx(-0.7, abs=1e-12)
+
+
+def test_report_of_empty_or_missing_folder_is_a_one_line_error(tmp_path):
+    from ocpkit.errors import OcpkitError
+    from ocpkit.report import write_report
+    with pytest.raises(OcpkitError, match="does not exist"):
+        write_report(tmp_path / "missing")
+    with pytest.raises(OcpkitError, match="no task results"):
+        write_report(tmp_path)
+    assert not (tmp_path / "report.md").exists()

@@ -1,0 +1,75 @@
+"""The paper's built-in tasks: sizes (spec A.2), a standing solve from a fixed seed, curved setup."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ocpkit
+from ocpkit.data import data_dir
+from ocpkit.run import on_toes, run_task
+from ocpkit.task import load_task
+
+pytestmark = pytest.mark.skipif(not (data_dir(must_exist=False) / "runmad").is_dir(), reason="no runMaD data")
+
+
+@pytest.mark.parametrize("name,n,m", [("standing", 448 + 1, 346),
+                                      ("straight-running", 51 * 448 + 3, 50 * 346 + 448),
+                                      ("curved-running", 51 * 448 + 2, 50 * 346 + 448),
+                                      ("curved-running-clear", 51 * 448 + 2, 50 * 346 + 448 + 51 * 6)])
+def test_task_sizes(name, n, m):
+    """Running: 22 851 variables (the reference's 22 953 less its 102 unused), 17 748 constraints."""
+    t = load_task(name)
+    nlp = t.transcription.assemble(t.problem)
+    assert (nlp.n, nlp.m) == (n, m)
+
+
+def test_standing_from_fixed_seed_converges(tmp_path):
+    t = load_task("standing")
+    res = run_task(t, tmp_path / "standing", seed=1, quiet=True)
+    assert res.success, res.message
+    m = t.problem.model
+    fy = sum(res.state(f"{p}_Fy")[0] for p in m.meta["contact_points"])
+    assert fy == pytest.approx(1.0, abs=1e-4)            # static: ground carries the body weight
+    fx = [res.state(f"{p}_Fx")[0] for p in m.meta["contact_points"]]
+    assert np.max(np.abs(fx)) < 1e-6                       # ẋ = 0 ⇒ no horizontal forces (spec §5.3)
+    assert np.allclose(res.x[0, 33:66], 0, atol=1e-6)      # q̇ = 0
+    i = m.state_names.index
+    a = res.x[0, i("a_glut_med1_r"):i("a_glut_med1_r") + 92]
+    np.testing.assert_allclose(a, res.u[0, :92], atol=1e-6)  # a = u in equilibrium
+    assert on_toes(res) in (True, False)
+    assert res.constraint_violation < 1e-6
+    assert 0 < res.objective < 0.1
+
+
+def test_curved_guess_moves_straight_run_onto_circle():
+    """The circle constraint is satisfied by a rigidly rotated straight cycle (hand-made)."""
+    t = load_task("curved-running")
+    prob = t.problem
+    nlp = t.transcription.assemble(prob)
+    lay, model = nlp.layout, prob.model
+    circle = [c for c in prob.constraints if c.name == "circle"][0]
+    idx = circle.bind(prob)
+    rng = np.random.default_rng(0)
+    z = np.zeros(nlp.n)
+    z[lay.x] = rng.normal(size=lay.x.shape)
+    z[lay.u] = rng.normal(size=lay.u.shape)
+    T, v, r = 0.7329, 2.7, 3.7
+    z[lay.params["duration"]] = T
+    z[lay.params["speed"]] = v
+    th = 2 * np.arcsin(v * T / (2 * r))
+    R = np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])
+    s = model.state_names
+    last = z[lay.x[0]].copy()
+    pairs = [("pelvis_tx", "pelvis_tz"), ("pelvis_tx_speed", "pelvis_tz_speed")]
+    pairs += [(f"{p}_x", f"{p}_z") for p in model.meta["contact_points"]]
+    pairs += [(f"{p}_Fx", f"{p}_Fz") for p in model.meta["contact_points"]]
+    for a, b in pairs:
+        last[[s.index(a), s.index(b)]] = R @ last[[s.index(a), s.index(b)]]
+    last[s.index("pelvis_rotation")] += th
+    z[lay.x[-1]] = last
+    z[lay.u[-1]] = z[lay.u[0]]
+    res, _ = circle.evaluate(z[idx], False)
+    assert np.abs(res).max() < 1e-12
+    z[lay.x[-1, s.index("pelvis_tz")]] += 1e-3
+    res, _ = circle.evaluate(z[idx], False)
+    assert np.abs(res).max() == pytest.approx(1e-3)
