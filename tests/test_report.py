@@ -28,6 +28,8 @@ except Exception:  # pragma: no cover - no data folder
 
 pytestmark = pytest.mark.skipif(not OSIM.is_file(), reason="runMaD data not available")
 opensim = pytest.importorskip("opensim")
+opensim.Logger.removeFileSink()        # no opensim.log in the working directory
+opensim.Logger.setLevelString("error")
 
 _SCRIPT = Path(sys.executable).with_name("ocpkit")
 OCPKIT = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "ocpkit.cli"]

@@ -286,6 +286,14 @@ def _as_range(name, rng, where):
     return float(rng[0]), float(rng[1])
 
 
+def _one_line(exc) -> str:
+    """The informative line of an OpenSim/SimTK exception message."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    keep = [ln for ln in lines if not ln.startswith(("std::exception in", "Thrown at", "(Required"))]
+    msg = (keep or lines or [type(exc).__name__])[0]
+    return msg if len(msg) <= 200 else msg[:197] + "..."
+
+
 def _atomic_write_json(path: Path, data):
     path = Path(path)
     d = path.parent if str(path.parent) else Path(".")
@@ -363,9 +371,7 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
         model = osim.Model(str(osim_path))
         state = model.initSystem()
     except Exception as exc:
-        msg = str(exc).strip().splitlines()
-        raise FitPathsError(f"{osim_path}: OpenSim cannot load the model: "
-                            f"{msg[-1] if msg else type(exc).__name__}") from None
+        raise FitPathsError(f"{osim_path}: OpenSim cannot load the model: {_one_line(exc)}") from None
 
     all_mus = {m.getName(): m for m in model.getMuscleList()}
     if not all_mus:

@@ -11,6 +11,7 @@ Only argparse is imported at module level (OpenSim is imported when the command 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 
@@ -57,6 +58,25 @@ def _read_ranges(path):
     return data
 
 
+@contextlib.contextmanager
+def _opensim_log_quiet(quiet):
+    """With --quiet, silence OpenSim's info/warning log for the run (level restored after)."""
+    log = None
+    if quiet:
+        try:
+            import opensim
+            log = opensim.Logger
+            level = log.getLevelString()
+            log.setLevelString("error")
+        except Exception:
+            log = None
+    try:
+        yield
+    finally:
+        if log is not None:
+            log.setLevelString(level)
+
+
 def main(args) -> int:
     """Run the command for parsed ``args``.  Returns 0, or 2 after a one-line error on stderr."""
     try:
@@ -68,9 +88,10 @@ def main(args) -> int:
                 raise OcpkitError("--muscles: no muscle names given")
         ranges = _read_ranges(args.ranges) if args.ranges else None
         progress = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-        res = fit_paths(args.model, args.out, muscles=muscles, coordinates_ranges=ranges,
-                        steps=args.steps, max_order=args.max_order, max_terms=args.max_terms,
-                        progress=progress)
+        with _opensim_log_quiet(args.quiet):
+            res = fit_paths(args.model, args.out, muscles=muscles, coordinates_ranges=ranges,
+                            steps=args.steps, max_order=args.max_order, max_terms=args.max_terms,
+                            progress=progress)
     except OcpkitError as exc:
         print(f"ocpkit: error: {exc}", file=sys.stderr)
         return 2

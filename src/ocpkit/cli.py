@@ -58,7 +58,19 @@ def _parser() -> argparse.ArgumentParser:
     sp2.add_argument("--tasks", nargs="*", metavar="TASK", help="run only these pipeline tasks")
     sp2.add_argument("--quiet", action="store_true", help="no live progress")
     sp2.set_defaults(func=cmd_paper)
+
+    sr = sub.add_parser("report", help="OpenSim files, figures and OUT/report.md of a results folder",
+                        description="Write OpenSim files (.sto/.mot), figures and OUT/report.md for the "
+                                    "task results in OUT/<task>/.")
+    sr.add_argument("out", metavar="OUT", help="folder holding <task>/result.json")
+    sr.set_defaults(func=cmd_report)
     return p
+
+
+def cmd_report(args) -> int:
+    from .report import write_report
+    print(write_report(Path(args.out)))
+    return 0
 
 
 def cmd_paper(args) -> int:

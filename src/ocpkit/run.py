@@ -123,7 +123,7 @@ def _solve_start(task_ref: str, overrides: dict | None, seed: int, out: str, qui
 def on_toes(res: Result, threshold: float = 0.05) -> bool | None:
     """True when the heel points (CP*CPM, CP*CPL) carry < ``threshold`` BW of vertical force."""
     heel = [n for n in res.state_names if n.startswith("CP_") and n.endswith("_Fy")
-            and (n[5:8] in ("CPM", "CPL"))]
+            and n[4:7] in ("CPM", "CPL")]
     if not heel:
         return None
     return bool(sum(float(res.state(n)[0]) for n in heel) < threshold)

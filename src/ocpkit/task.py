@@ -79,7 +79,7 @@ class Task:
 def find_task(name_or_path: str) -> Path:
     """A task file path: an existing file, or the name of a built-in task."""
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
+    if p.suffix == ".toml" or p.is_file():
         if not p.is_file():
             raise TaskError(f"task file {p} does not exist")
         return p
