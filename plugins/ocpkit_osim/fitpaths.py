@@ -36,7 +36,12 @@ Procedure (per muscle)
    not kept), or ``max_terms`` terms (constant included) are selected.  Coefficients are then
    re-solved by least squares on the selected terms.
 
-The output JSON is written atomically (temporary file + ``os.replace``).
+The output JSON is written atomically (temporary file + ``os.replace``).  Besides the fields of
+the reference file (format, description, source, validity_range, muscles{dofs, exp, coef}) it
+holds "settings" and per-muscle grid statistics under "fit" (ignored by the loader).
+``validity_range`` lists every free coordinate: [lo, hi] if some fitted muscle crosses it, else
+null.  Note: ``load_muscle_paths`` accepts at most 4 DOFs per muscle; muscles crossing more are
+still fitted and written.
 """
 from __future__ import annotations
 

@@ -11,7 +11,6 @@ Only argparse is imported at module level (OpenSim is imported when the command 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 
@@ -38,7 +37,8 @@ def add_parser(subparsers):
     p.add_argument("--steps", type=int, default=6, help="samples per crossed coordinate (default 6)")
     p.add_argument("--max-order", type=int, default=4, help="maximal total polynomial degree (default 4)")
     p.add_argument("--max-terms", type=int, default=40, help="maximal number of terms (default 40)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress lines; OpenSim log level 'error'")
     p.set_defaults(func=main)
     return p
 
@@ -58,23 +58,14 @@ def _read_ranges(path):
     return data
 
 
-@contextlib.contextmanager
-def _opensim_log_quiet(quiet):
-    """With --quiet, silence OpenSim's info/warning log for the run (level restored after)."""
-    log = None
-    if quiet:
-        try:
-            import opensim
-            log = opensim.Logger
-            level = log.getLevelString()
-            log.setLevelString("error")
-        except Exception:
-            log = None
+def _quiet_opensim_log():
+    """--quiet: set OpenSim's log level to "error" for the rest of the process (restoring it
+    would itself print an info line)."""
     try:
-        yield
-    finally:
-        if log is not None:
-            log.setLevelString(level)
+        import opensim
+        opensim.Logger.setLevelString("error")
+    except Exception:
+        pass
 
 
 def main(args) -> int:
@@ -88,10 +79,11 @@ def main(args) -> int:
                 raise OcpkitError("--muscles: no muscle names given")
         ranges = _read_ranges(args.ranges) if args.ranges else None
         progress = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-        with _opensim_log_quiet(args.quiet):
-            res = fit_paths(args.model, args.out, muscles=muscles, coordinates_ranges=ranges,
-                            steps=args.steps, max_order=args.max_order, max_terms=args.max_terms,
-                            progress=progress)
+        if args.quiet:
+            _quiet_opensim_log()
+        res = fit_paths(args.model, args.out, muscles=muscles, coordinates_ranges=ranges,
+                        steps=args.steps, max_order=args.max_order, max_terms=args.max_terms,
+                        progress=progress)
     except OcpkitError as exc:
         print(f"ocpkit: error: {exc}", file=sys.stderr)
         return 2

@@ -64,6 +64,9 @@ def _parser() -> argparse.ArgumentParser:
                                     "task results in OUT/<task>/.")
     sr.add_argument("out", metavar="OUT", help="folder holding <task>/result.json")
     sr.set_defaults(func=cmd_report)
+
+    from ocpkit_osim.fitpaths_cli import add_parser as add_fit_paths_parser
+    add_fit_paths_parser(sub)
     return p
 
 
