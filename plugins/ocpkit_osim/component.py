@@ -120,17 +120,10 @@ class SkeletonComponent(Component):
         return {}
 
 
-def body_kinematics_cached(data: NodeData, sk: Skeleton, iq, iu, bodies: tuple) -> dict:
-    """Kinematics of the skeleton's loaded bodies, computed once per model evaluation.
-
-    Returns the :meth:`Skeleton.body_kinematics` dictionary restricted to ``bodies`` (each
-    must be a loaded body).
-    """
+def loaded_body_kinematics(data: NodeData, sk: Skeleton, iq, iu) -> dict:
+    """:meth:`Skeleton.body_kinematics` of all loaded bodies (in ``sk.loaded_bodies`` order),
+    computed once per model evaluation and shared by the components that need it."""
     key = "loaded_body_kinematics"
     if key not in data.cache:
         data.cache[key] = sk.body_kinematics(data.z[:, iq], data.z[:, iu], list(sk.loaded_bodies))
-    full = data.cache[key]
-    sel = [list(sk.loaded_bodies).index(b) for b in bodies]
-    if sel == list(range(len(sk.loaded_bodies))):
-        return full
-    return {k: v[:, sel] for k, v in full.items()}
+    return data.cache[key]

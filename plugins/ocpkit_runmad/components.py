@@ -10,9 +10,9 @@ import numpy as np
 from ocpkit.model import Component, ModelContext, NodeData, Output
 from ocpkit.sparse import Pattern
 from ocpkit.variables import Variable
-from ocpkit_osim.component import GENERALIZED_FORCES, WRENCH, body_kinematics_cached, speed_name
+from ocpkit_osim.component import GENERALIZED_FORCES, WRENCH, loaded_body_kinematics, speed_name
 
-from .contact import contact_residuals, foot_wrench, grf_outputs
+from .contact import FORCE_ENTRIES_F, FORCE_ENTRIES_RDOT, contact_residuals, foot_wrench
 from .muscles import (MuscleParams, MusclePaths, hill_residuals, moment_jacobian_pattern,
                       muscle_generalized_forces, muscle_moment_jacobian)
 from .passive import air_drag, passive_moments
@@ -202,7 +202,9 @@ class AirDrag(Component):
         return {WRENCH: Pattern(rows, cols, (self.sk.nwrench, self.nz))}
 
     def contribute(self, data, jac):
-        k = body_kinematics_cached(data, self.sk, self.iq, self.iu, (self.body,))
+        kin = loaded_body_kinematics(data, self.sk, self.iq, self.iu)
+        b = self.slot
+        k = {key: v[:, b:b + 1] for key, v in kin.items()}
         O, R, vO, w = k["O"][:, 0], k["R"][:, 0], k["v_O"][:, 0], k["omega"][:, 0]
         rc = np.einsum("nij,j->ni", R, self.com)
         p = O + rc
@@ -230,10 +232,10 @@ class AirDrag(Component):
         return {WRENCH: (W, J)}
 
 
-# entries of the force rows: (residual row, component) with structural non-zeros
-_F_ENTRIES = [(3, 1), (4, 0), (4, 1), (5, 2), (5, 1)]
+# entries (residual row, component) with structural non-zeros
+_F_ENTRIES = list(FORCE_ENTRIES_F)
 _R_ENTRIES = [(i, j) for i in range(3) for j in range(3)] + [(3, 1)]
-_RD_ENTRIES = [(3, 1), (4, 0), (5, 2)]
+_RD_ENTRIES = list(FORCE_ENTRIES_RDOT)
 CONTACT_COMPONENTS = ("Fx", "Fy", "Fz", "x", "y", "z")
 CONTACT_ROWS = ("px", "py", "pz", "normal", "fric_x", "fric_z")
 
@@ -293,13 +295,23 @@ class PointContact(Component):
             self._ent[kind] = (kk, ii, jj)
             rows.append(6 * kk + ii)
             cols.append(idx[kk, jj])
-        # q entries: position rows of point k w.r.t. ancestors of its body
-        kk, ii, mm = [], [], []
-        for kp in range(self.np):
-            anc = self.sk.ancestor_dofs(self.pbody[kp])
-            for i in range(3):
-                kk += [kp] * len(anc); ii += [i] * len(anc); mm += list(anc)
-        self._ent["q"] = (np.array(kk), np.array(ii), np.array(mm))
+        # q entries: position rows of point k w.r.t. the ancestors of its body (padded table)
+        ancs = [self.sk.ancestor_dofs(b) for b in self.pbody]
+        A = max(len(a) for a in ancs)
+        self._anc = np.array([list(a) + [a[0]] * (A - len(a)) for a in ancs])      # (k, A)
+        amask = np.array([[j < len(a) for j in range(A)] for a in ancs])
+        self._qmask = np.repeat(amask[:, None, :], 3, axis=1)                        # (k, 3, A)
+        kk, ii, aa = np.nonzero(self._qmask)
+        mm = self._anc[kk, aa]
+        K, A3 = self.np, A
+        sl = self.slot[:, None, None]
+        self._gather = ((np.broadcast_to(sl, (K, 3, A3)), np.broadcast_to(np.arange(3)[None, :, None], (K, 3, A3)),
+                         np.broadcast_to(self._anc[:, None, :], (K, 3, A3))),
+                        (np.broadcast_to(sl[..., None], (K, 3, 3, A3)),
+                         np.broadcast_to(np.arange(3)[None, :, None, None], (K, 3, 3, A3)),
+                         np.broadcast_to(np.arange(3)[None, None, :, None], (K, 3, 3, A3)),
+                         np.broadcast_to(self._anc[:, None, None, :], (K, 3, 3, A3))))
+        self._ent["q"] = (kk, ii, mm)
         rows.append(6 * self._ent["q"][0] + self._ent["q"][1])
         cols.append(self.iq[self._ent["q"][2]])
         self._pattern = Pattern(np.concatenate(rows), np.concatenate(cols), (6 * self.np, self.nz))
@@ -324,22 +336,22 @@ class PointContact(Component):
 
     def residual(self, data, inputs, jac):
         F, r, rd = self._states(data)
-        kin = body_kinematics_cached(data, self.sk, self.iq, self.iu, self.bodies)
-        O, R = kin["O"][:, self.pbi], kin["R"][:, self.pbi]
-        cr = contact_residuals(F, r, rd, O, R, self.plocal, jac=jac)
-        f = cr.res.reshape(data.n, -1)
+        kin = loaded_body_kinematics(data, self.sk, self.iq, self.iu)
+        O, R = kin["O"][:, self.slot], kin["R"][:, self.slot]
+        cr = contact_residuals(F, r, rd, O, R, self.plocal, jac=jac, compact=True)
+        n = data.n
+        f = cr.res.reshape(n, -1)
         if not jac:
             return f, {}
-        vals = []
-        for kind, arr in (("F", cr.dF), ("r", cr.dr), ("rd", cr.drdot)):
-            kk, ii, jj = self._ent[kind]
-            vals.append(arr[:, kk, ii, jj])
-        dOq = kin["dO_dq"][:, self.pbi]          # (n,k,3,nd)
-        dRq = kin["dR_dq"][:, self.pbi]          # (n,k,3,3,nd)
-        dq = (np.einsum("nkij,nkjm->nkim", cr.dO[:, :, 0:3, :], dOq)
-              + np.einsum("nkijl,nkjlm->nkim", cr.dR, dRq))
-        kk, ii, mm = self._ent["q"]
-        vals.append(dq[:, kk, ii, mm])
+        sF, sr, srd, d = cr.compact
+        RT9 = np.swapaxes(R, -1, -2).reshape(n, self.np, 9)          # entries (i, j) of Rᵀ, row-major
+        vr = np.concatenate([RT9, sr[..., None]], axis=2)            # order of _R_ENTRIES
+        # position rows w.r.t. q (ancestors only): ∂/∂q_a = Σ_j dR[j,i]/dq_a d_j − Σ_j R[j,i] dO_j/dq_a
+        gO, gR = self._gather
+        dOg = kin["dO_dq"][(slice(None),) + gO]      # (n, k, 3, A): one gather, ancestors only
+        dRg = kin["dR_dq"][(slice(None),) + gR]      # (n, k, 3, 3, A)
+        dq = np.einsum("nkjia,nkj->nkia", dRg, d) - np.einsum("nkji,nkja->nkia", R, dOg)
+        vals = [sF.reshape(n, -1), vr.reshape(n, -1), srd.reshape(n, -1), dq[:, self._qmask]]
         return f, {"z": np.hstack(vals)}
 
     def contribution_patterns(self):

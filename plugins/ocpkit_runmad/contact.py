@@ -31,6 +31,11 @@ RIGHT_POINTS = tuple(range(0, 8))
 LEFT_POINTS = tuple(range(8, 16))
 
 
+#: (row, component) of the structural non-zeros of the force rows w.r.t. F and ṙ
+FORCE_ENTRIES_F = ((3, 1), (4, 0), (4, 1), (5, 2), (5, 1))
+FORCE_ENTRIES_RDOT = ((3, 1), (4, 0), (5, 2))
+
+
 def normal_force(y, ydot, k=CONTACT_STIFFNESS, c=CONTACT_DAMPING, eps=CONTACT_EPS):
     """Fy [BW] that zeroes the normal-force residual: k/2 (√(y²+ε²) − y)(1 − c ẏ)."""
     y = np.asarray(y, dtype=float)
@@ -57,11 +62,12 @@ class ContactResult:
     drdot: np.ndarray | None = None
     dO: np.ndarray | None = None
     dR: np.ndarray | None = None
+    compact: tuple | None = None
 
 
 def contact_residuals(F, r, rdot, O, R, p_local, jac: bool = True, *,
                       k=CONTACT_STIFFNESS, c=CONTACT_DAMPING, eps=CONTACT_EPS,
-                      veps=FRICTION_VEPS, mu=FRICTION_MU) -> ContactResult:
+                      veps=FRICTION_VEPS, mu=FRICTION_MU, compact: bool = False) -> ContactResult:
     """Contact residuals (spec §4.2) for all nodes and points.
 
       res[0:3] = Rᵀ (r − O) − p
@@ -70,6 +76,12 @@ def contact_residuals(F, r, rdot, O, R, p_local, jac: bool = True, *,
       res[5]   = Fz + μ Fy żc / √(żc² + v_ε²)
 
     with k = 100 BW/m, c = 0.75 s/m, ε = 1e-3 m, v_ε = 0.01 m/s, μ = 1.
+
+    With ``compact=True`` the derivatives are returned as ``ContactResult.compact = (sF, sr,
+    srd, d)``: the structural non-zeros of the force rows w.r.t. F (n, k, 5) in the order of
+    :data:`FORCE_ENTRIES_F`, ∂res[3]/∂yc (n, k), w.r.t. ṙ (n, k, 3) in the order of
+    :data:`FORCE_ENTRIES_RDOT`, and d = r − O (n, k, 3); the position rows' partials are
+    Rᵀ (w.r.t. r), −Rᵀ (w.r.t. O) and d (w.r.t. R).
     """
     F, r, rdot, O = (np.asarray(x, dtype=float) for x in (F, r, rdot, O))
     R = np.asarray(R, dtype=float)
@@ -89,21 +101,24 @@ def contact_residuals(F, r, rdot, O, R, p_local, jac: bool = True, *,
     res[..., 5] = F[..., 2] + mu * F[..., 1] * rdot[..., 2] / sz
     if not jac:
         return ContactResult(res=res)
-
+    # the structurally non-zero partials of the force rows, computed once
+    sF = np.stack([np.ones_like(y), np.ones_like(y), mu * rdot[..., 0] / sx, np.ones_like(y),
+                   mu * rdot[..., 2] / sz], axis=-1)                      # FORCE_ENTRIES_F
+    sr = half_k * (1.0 - y / sq) * damp                                  # (3, y)
+    srd = np.stack([-half_k * c * (y - sq), mu * F[..., 1] * veps ** 2 / sx ** 3,
+                    mu * F[..., 1] * veps ** 2 / sz ** 3], axis=-1)       # FORCE_ENTRIES_RDOT
+    if compact:
+        return ContactResult(res=res, compact=(sF, sr, srd, d))
     RT = np.swapaxes(R, -1, -2)
     dF = np.zeros((n, kk, 6, 3))
-    dF[..., 3, 1] = 1.0
-    dF[..., 4, 0] = 1.0
-    dF[..., 4, 1] = mu * rdot[..., 0] / sx
-    dF[..., 5, 2] = 1.0
-    dF[..., 5, 1] = mu * rdot[..., 2] / sz
+    for e, (i, j) in enumerate(FORCE_ENTRIES_F):
+        dF[..., i, j] = sF[..., e]
     dr = np.zeros((n, kk, 6, 3))
     dr[..., 0:3, :] = RT
-    dr[..., 3, 1] = half_k * (1.0 - y / sq) * damp
+    dr[..., 3, 1] = sr
     drdot = np.zeros((n, kk, 6, 3))
-    drdot[..., 3, 1] = -half_k * c * (y - sq)
-    drdot[..., 4, 0] = mu * F[..., 1] * veps ** 2 / sx ** 3
-    drdot[..., 5, 2] = mu * F[..., 1] * veps ** 2 / sz ** 3
+    for e, (i, j) in enumerate(FORCE_ENTRIES_RDOT):
+        drdot[..., i, j] = srd[..., e]
     dO = np.zeros((n, kk, 6, 3))
     dO[..., 0:3, :] = -RT
     # res_i = Σ_j R[j,i] d_j  →  ∂res_i/∂R[j,l] = δ_il d_j

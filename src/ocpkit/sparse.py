@@ -120,16 +120,16 @@ class Product:
         keys = rows * b.shape[1] + cols
         uniq, inv = np.unique(keys, return_inverse=True)
         self.pattern = Pattern(uniq // b.shape[1], uniq % b.shape[1], (a.shape[0], b.shape[1]))
-        self._ia, self._ib = ia, ib
-        self._sum = sp.csr_matrix(
-            (np.ones(ia.size), (np.arange(ia.size), inv)), shape=(ia.size, uniq.size)
-        )
+        # sort the products by output entry so that one reduceat sums each run
+        order = np.argsort(inv, kind="stable")
+        self._ia, self._ib = ia[order], ib[order]
+        self._starts = np.searchsorted(inv[order], np.arange(uniq.size)) if ia.size else np.zeros(0, int)
 
     def __call__(self, a_vals: np.ndarray, b_vals: np.ndarray) -> np.ndarray:
         if self._ia.size == 0:
             return np.zeros((a_vals.shape[0], 0))
         prod = a_vals[:, self._ia] * b_vals[:, self._ib]
-        return np.asarray(self._sum.T.dot(prod.T).T)
+        return np.add.reduceat(prod, self._starts, axis=1)
 
 
 def restrict_columns(p: Pattern, col_map: np.ndarray, ncols: int) -> Pattern:

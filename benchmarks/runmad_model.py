@@ -1,0 +1,71 @@
+"""Speed of the composed runMaD model: residual + all Jacobians for 50 nodes, split by component.
+
+Run:  .venv/bin/python benchmarks/runmad_model.py
+Prints µs per node (median of repeats) for the whole model and for each component's own work
+(the skeleton's compiled inverse dynamics and kinematics, muscles, contact, …), the non-zeros of
+the model Jacobian per node, and the share of the chain-rule assembly.
+"""
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+
+import ocpkit
+from ocpkit.model import NodeData
+from ocpkit.testing import sample_nodes
+
+N_NODES = 50
+REPEATS = 30
+
+
+def timeit(fn, repeats=REPEATS) -> float:
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def main() -> None:
+    t0 = time.perf_counter()
+    m = ocpkit.load_model("runmad")
+    print(f"model load (cached build): {time.perf_counter() - t0:.2f} s")
+    x, xd, u = sample_nodes(m, N_NODES, 0)
+    print(f"states {m.nx}, controls {m.nu}, residuals {m.nf}; Jacobian non-zeros per node: {m.pattern.nnz} "
+          f"(x {m.block_pattern('x').nnz}, xdot {m.block_pattern('xdot').nnz}, u {m.block_pattern('u').nnz})")
+    t_res = timeit(lambda: m.evaluate(x, xd, u, jac=False))
+    t_jac = timeit(lambda: m.evaluate(x, xd, u, jac=True))
+    per = 1e6 / N_NODES
+    print(f"residual only:              {t_res * per:8.1f} µs/node")
+    print(f"residual + all Jacobians:   {t_jac * per:8.1f} µs/node   (target ≤ 50)")
+    # split by component (each component's own evaluation on fresh node data)
+    parts = {}
+    for c in m.components:
+        def run(c=c):
+            data = NodeData(x, xd, u)
+            if c.contribution_patterns():
+                c.contribute(data, True)
+            if c.residual_names():
+                inputs = {ch: np.zeros((N_NODES, d)) for ch, d in m.ctx.channels.items()}
+                c.residual(data, inputs, True)
+        parts[c.name] = timeit(run)
+    # the skeleton's compiled kinematics is shared by contact and drag; time it on its own
+    sk = m.skeleton
+    q, qd = x[:, :sk.ndof], x[:, sk.ndof:2 * sk.ndof]
+    t_kin = timeit(lambda: sk.body_kinematics(q, qd, list(sk.loaded_bodies)))
+    t_id = timeit(lambda: sk.inverse_dynamics_jacobian(q, qd, xd[:, sk.ndof:2 * sk.ndof], np.zeros((N_NODES, sk.nwrench))))
+    print("split (µs/node, each component evaluated alone, residual + Jacobians):")
+    for k, v in parts.items():
+        print(f"  {k:10s} {v * per:8.1f}")
+    print(f"  of which compiled inverse dynamics + Jacobians {t_id * per:.1f}, body kinematics + Jacobians "
+          f"{t_kin * per:.1f} (used by contact and drag)")
+    rest = t_jac - sum(parts.values())
+    print(f"  assembly (channels, chain rule, merge) {rest * per:8.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,410 @@
+"""DeGrooteFregly2016 muscles with a rigid tendon, as OpenSim Moco's 2-D walking example uses them.
+
+Model (De Groote, Kinney, Rao & Fregly 2016, *Ann Biomed Eng* 44:2922; OpenSim 4.6
+``DeGrooteFregly2016Muscle`` with ``ignore_tendon_compliance = true``, which is what
+``2D_gait.osim`` sets for every muscle and what the Moco example keeps):
+
+* muscle–tendon length L(q) and its velocity V = Σ_j ∂L/∂q_j q̇_j from path polynomials
+  (:class:`ocpkit_runmad.muscles.MusclePaths`, fitted by :func:`ocpkit_osim.fitpaths.fit_paths`);
+* rigid tendon: fibre length along the tendon L − l_Ts, fibre width w = l_opt sin α_opt,
+  fibre length l_M = √((L − l_Ts)² + w²), cos α = (L − l_Ts)/l_M, fibre velocity
+  v_M = V cos α; normalised l̃ = l_M/l_opt, ṽ = v_M/(v_max l_opt);
+* active force–length: sum of three Gaussian-like curves
+  f_L(l̃) = Σ_i b1_i exp(−½ (l̃ − b2_i)² / (b3_i + b4_i l̃)²), evaluated at
+  (l̃ − 1)/s + 1 with s = ``active_force_width_scale``;
+* passive force–length (OpenSim's form, zero at l̃ = 0.2):
+  f_PE = (exp(k_PE (l̃ − 1)/e0) − exp(k_PE (0.2 − 1)/e0)) / (exp(k_PE) − exp(k_PE (0.2 − 1)/e0)),
+  k_PE = 4, e0 = ``passive_fiber_strain_at_one_norm_force`` (0.6);
+* force–velocity: f_V(ṽ) = d1 ln((d2 ṽ + d3) + √((d2 ṽ + d3)² + 1)) + d4;
+* fibre force F_M = F_iso (a f_L f_V + f_PE + β ṽ), β = ``fiber_damping``; tendon force
+  F_T = F_M cos α; generalised forces τ_j = −Σ_m ∂L_m/∂q_j F_T,m;
+* activation dynamics (smooth switch, b = ``activation_dynamics_smoothing``):
+  ȧ = [f/(τ_a (0.5 + 1.5 a)) + (1 − f)(0.5 + 1.5 a)/τ_d] (e − a), f = ½ + ½ tanh(b (e − a)).
+
+With a rigid tendon there is no contraction state: states are the activations ``a_<m>``,
+controls the excitations ``u_<m>``, one residual row ``act_<m>`` per muscle.
+"""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from ocpkit.errors import OcpkitError
+from ocpkit.model import Component, ModelContext, NodeData, Output
+from ocpkit.sparse import Pattern
+from ocpkit.variables import Variable
+from ocpkit_osim.component import GENERALIZED_FORCES, speed_name
+
+__all__ = ["DGFParams", "read_dgf_params", "active_force_length", "passive_force_length",
+           "force_velocity", "tendon_force", "activation_rate", "DGFMuscles"]
+
+# De Groote et al. 2016, active force-length (3 Gaussians): rows b1, b2, b3, b4
+B_ACT = np.array([[0.8150671134243542, 1.055033428970575, 0.162384573599574, 0.063303448465465],
+                  [0.433004984392647, 0.716775413397760, -0.029947116970696, 0.200356847296188],
+                  [0.1, 1.0, 0.353553390593274, 0.0]])
+# force-velocity
+D1, D2, D3, D4 = -0.3211346127989808, -8.149, -0.374, 0.8825327733249912
+KPE = 4.0
+MIN_NORM_FIBER_LENGTH = 0.2
+
+
+@dataclass(frozen=True, eq=False)
+class DGFParams:
+    """Per-muscle parameters, each (nmus,)."""
+
+    names: tuple
+    Fiso: np.ndarray
+    lopt: np.ndarray
+    lts: np.ndarray
+    alpha0: np.ndarray
+    vmax: np.ndarray
+    tau_a: np.ndarray
+    tau_d: np.ndarray
+    smoothing: np.ndarray
+    width_scale: np.ndarray
+    damping: np.ndarray
+    e0: np.ndarray
+    passive_on: np.ndarray
+    umin: np.ndarray
+    umax: np.ndarray
+
+    @property
+    def width(self) -> np.ndarray:
+        return self.lopt * np.sin(self.alpha0)
+
+
+_FIELDS = {  # attribute: (tag, default or None = required)
+    "Fiso": ("max_isometric_force", None), "lopt": ("optimal_fiber_length", None),
+    "lts": ("tendon_slack_length", None), "alpha0": ("pennation_angle_at_optimal", 0.0),
+    "vmax": ("max_contraction_velocity", 10.0), "tau_a": ("activation_time_constant", 0.015),
+    "tau_d": ("deactivation_time_constant", 0.060),
+    "smoothing": ("activation_dynamics_smoothing", 0.1),
+    "width_scale": ("active_force_width_scale", 1.0), "damping": ("fiber_damping", 0.0),
+    "e0": ("passive_fiber_strain_at_one_norm_force", 0.6),
+    "umin": ("min_control", 0.0), "umax": ("max_control", 1.0),
+}
+
+
+def read_dgf_params(osim_path, names: Sequence[str] | None = None) -> DGFParams:
+    """Parameters of the DeGrooteFregly2016Muscle elements of an .osim (file order by default).
+
+    Defaults are OpenSim 4.6's property defaults.  A muscle with compliant tendon or without
+    activation dynamics raises :class:`OcpkitError` (only the rigid-tendon form is implemented).
+    """
+    root = ET.parse(osim_path).getroot()
+    found = {}
+    for el in root.iter("DeGrooteFregly2016Muscle"):
+        found.setdefault(el.get("name"), el)
+    if names is None:
+        names = list(found)
+    vals = {k: [] for k in _FIELDS}
+    passive = []
+    for nm in names:
+        el = found.get(nm)
+        if el is None:
+            raise OcpkitError(f"{osim_path}: no DeGrooteFregly2016Muscle named {nm!r}")
+        if (el.findtext("ignore_tendon_compliance", "false").strip().lower() != "true"):
+            raise OcpkitError(f"{osim_path}: muscle {nm!r}: compliant tendon is not supported "
+                              "(ignore_tendon_compliance must be true)")
+        if el.findtext("ignore_activation_dynamics", "false").strip().lower() == "true":
+            raise OcpkitError(f"{osim_path}: muscle {nm!r}: ignore_activation_dynamics is not supported")
+        for key, (tag, default) in _FIELDS.items():
+            txt = el.findtext(tag)
+            if txt is None or not txt.strip():
+                if default is None:
+                    raise OcpkitError(f"{osim_path}: muscle {nm!r} field {tag!r} missing")
+                vals[key].append(float(default))
+            else:
+                try:
+                    vals[key].append(float(txt))
+                except ValueError:
+                    raise OcpkitError(f"{osim_path}: muscle {nm!r} field {tag!r}: not a number") from None
+        passive.append(el.findtext("ignore_passive_fiber_force", "false").strip().lower() != "true")
+    arr = {k: np.array(v, float) for k, v in vals.items()}
+    return DGFParams(names=tuple(names), passive_on=np.array(passive), **arr)
+
+
+# ---------------------------------------------------------------------------------------
+# curves (elementwise; value and first derivative)
+# ---------------------------------------------------------------------------------------
+
+def active_force_length(lt, scale=1.0):
+    """f_L(l̃) and df_L/dl̃."""
+    x = (lt - 1.0) / scale + 1.0
+    f = np.zeros_like(x)
+    df = np.zeros_like(x)
+    for b1, b2, b3, b4 in B_ACT:
+        den = b3 + b4 * x
+        d = x - b2
+        g = b1 * np.exp(-0.5 * d * d / (den * den))
+        # d/dx of -0.5 d²/den² = -d/den² + d² b4/den³
+        f = f + g
+        df = df + g * (-d / den ** 2 + d * d * b4 / den ** 3)
+    return f, df / scale
+
+
+def passive_force_length(lt, e0=0.6):
+    """OpenSim's f_PE(l̃) and its derivative."""
+    off = np.exp(KPE * (MIN_NORM_FIBER_LENGTH - 1.0) / e0)
+    den = np.exp(KPE) - off
+    ex = np.exp(KPE * (lt - 1.0) / e0)
+    return (ex - off) / den, ex * (KPE / e0) / den
+
+
+def force_velocity(vt):
+    """f_V(ṽ) and df_V/dṽ."""
+    y = D2 * vt + D3
+    r = np.sqrt(y * y + 1.0)
+    return D1 * np.log(y + r) + D4, D1 * D2 / r
+
+
+def activation_rate(a, e, p: DGFParams, jac: bool = True):
+    """ȧ(a, e) and its partials (∂/∂a, ∂/∂e)."""
+    b = p.smoothing
+    th = np.tanh(b * (e - a))
+    f = 0.5 + 0.5 * th
+    s = 0.5 + 1.5 * a
+    k = f / (p.tau_a * s) + (1.0 - f) * s / p.tau_d
+    adot = k * (e - a)
+    if not jac:
+        return adot, None, None
+    df = 0.5 * b * (1.0 - th * th)          # ∂f/∂e; ∂f/∂a = −df
+    dk_df = 1.0 / (p.tau_a * s) - s / p.tau_d
+    dk_ds = -f / (p.tau_a * s * s) + (1.0 - f) / p.tau_d
+    dk_de = dk_df * df
+    dk_da = -dk_df * df + dk_ds * 1.5
+    return adot, dk_da * (e - a) - k, dk_de * (e - a) + k
+
+
+def tendon_force(a, L, V, p: DGFParams, jac: bool = True):
+    """Rigid-tendon force F_T(a, L, V) [N] and ∂F_T/∂a, ∂F_T/∂L, ∂F_T/∂V (all (n, nmus))."""
+    w = p.width
+    la = L - p.lts                     # fibre length along tendon
+    lm = np.sqrt(la * la + w * w)
+    cos = la / lm
+    lt = lm / p.lopt
+    vnorm_fac = 1.0 / (p.vmax * p.lopt)
+    vt = V * cos * vnorm_fac
+    fl, dfl = active_force_length(lt, p.width_scale)
+    fpe, dfpe = passive_force_length(lt, p.e0)
+    fpe, dfpe = fpe * p.passive_on, dfpe * p.passive_on
+    fv, dfv = force_velocity(vt)
+    nf = a * fl * fv + fpe + p.damping * vt
+    FT = p.Fiso * nf * cos
+    if not jac:
+        return FT, None, None, None
+    dlm_dL = cos
+    dcos_dL = w * w / lm ** 3
+    dlt_dL = dlm_dL / p.lopt
+    dvt_dL = V * dcos_dL * vnorm_fac
+    dvt_dV = cos * vnorm_fac
+    dnf_dvt = a * fl * dfv + p.damping
+    dnf_dL = (a * dfl * fv + dfpe) * dlt_dL + dnf_dvt * dvt_dL
+    dFT_da = p.Fiso * fl * fv * cos
+    dFT_dL = p.Fiso * (dnf_dL * cos + nf * dcos_dL)
+    dFT_dV = p.Fiso * dnf_dvt * dvt_dV * cos
+    return FT, dFT_da, dFT_dL, dFT_dV
+
+
+# ---------------------------------------------------------------------------------------
+# component
+# ---------------------------------------------------------------------------------------
+
+class DGFMuscles(Component):
+    """Rigid-tendon DeGrooteFregly2016 muscles (see module docstring).
+
+    Parameters
+    ----------
+    paths : MusclePaths
+        Length polynomials over the skeleton's coordinates (same order as the skeleton).
+    params : DGFParams
+        In the order of ``paths.names``.
+    """
+
+    name = "muscles"
+
+    def __init__(self, paths, params: DGFParams):
+        if tuple(paths.names) != tuple(params.names):
+            raise ValueError("muscle parameter and path orders differ")
+        self.paths, self.p = paths, params
+        self.names = list(paths.names)
+        self.nm = len(self.names)
+        self.ndof = paths.ndof
+        S = max(len(d) for d in paths.muscle_dofs)
+        self.S = S
+        slot_dof = -np.ones((self.nm, S), int)
+        for m, d in enumerate(paths.muscle_dofs):
+            slot_dof[m, :len(d)] = d
+        self.slot_dof = slot_dof
+        slot_of = {(m, d): s for m in range(self.nm) for s, d in enumerate(paths.muscle_dofs[m])}
+        pr = paths.pairs
+        self._pair_slot = np.array([slot_of[(int(m), int(d))] for m, d in pr], int)
+        tr = paths.triples
+        self._tri_sa = np.array([slot_of[(int(m), int(a))] for m, a, b in tr], int)
+        self._tri_sb = np.array([slot_of[(int(m), int(b))] for m, a, b in tr], int)
+        valid = slot_dof >= 0
+        # (m, s) entries -> tau rows; (m, sa, sb) entries -> (dof, dof)
+        self._ms = np.argwhere(valid)                                  # (nms, 2)
+        mm, sa, sb = np.nonzero(valid[:, :, None] & valid[:, None, :])
+        self._mss = (mm, sa, sb)
+        rows = slot_dof[mm, sa]
+        cols = slot_dof[mm, sb]
+        keys = rows * self.ndof + cols
+        uk, inv = np.unique(keys, return_inverse=True)
+        self._qq_rows, self._qq_cols = uk // self.ndof, uk % self.ndof
+        self._qq_sum = sp.csr_matrix((np.ones(keys.size), (np.arange(keys.size), inv)),
+                                     shape=(keys.size, uk.size))
+        ms_rows = slot_dof[self._ms[:, 0], self._ms[:, 1]]
+        self._tau_sum = sp.csr_matrix((np.ones(len(ms_rows)), (np.arange(len(ms_rows)), ms_rows)),
+                                      shape=(len(ms_rows), self.ndof))
+        self._ms_rows = ms_rows
+
+    def states(self):
+        return [Variable(f"a_{m}", float(lo), float(hi), float(lo), "")
+                for m, lo, hi in zip(self.names, self.p.umin, self.p.umax)]
+
+    def controls(self):
+        return [Variable(f"u_{m}", float(lo), float(hi), float(lo), "")
+                for m, lo, hi in zip(self.names, self.p.umin, self.p.umax)]
+
+    def residual_names(self):
+        return [f"act_{m}" for m in self.names]
+
+    def setup(self, ctx: ModelContext):
+        self.i_a = ctx.x([f"a_{m}" for m in self.names])
+        self.i_ad = ctx.xdot([f"a_{m}" for m in self.names])
+        self.i_u = ctx.u([f"u_{m}" for m in self.names])
+        coords = list(self.paths.coordinate_names)
+        self.i_q = ctx.x(coords)
+        self.i_qd = ctx.x([speed_name(c) for c in coords])
+        self.nz = ctx.nz
+
+    # -- numerics ------------------------------------------------------------------------
+    def _padded(self, pe, n):
+        dL = np.zeros((n, self.nm, self.S))
+        dL[:, self.paths.pairs[:, 0], self._pair_slot] = pe.dLdq
+        d2 = None
+        if pe.d2Ldq2 is not None:
+            d2 = np.zeros((n, self.nm, self.S, self.S))
+            if self.paths.ntriples:
+                d2[:, self.paths.triples[:, 0], self._tri_sa, self._tri_sb] = pe.d2Ldq2
+        return dL, d2
+
+    def evaluate_forces(self, q, qdot, a, jac: bool = False):
+        """Tendon forces and everything needed for derivatives at nodes (q, q̇, a: (n, ·))."""
+        n = q.shape[0]
+        pe = self.paths.evaluate(q, order=2 if jac else 1)
+        dL, d2 = self._padded(pe, n)
+        qd_slot = np.where(self.slot_dof >= 0, qdot[:, np.maximum(self.slot_dof, 0)], 0.0)
+        V = np.einsum("nms,nms->nm", dL, qd_slot)
+        FT, dFa, dFL, dFV = tendon_force(a, pe.L, V, self.p, jac=jac)
+        return dict(L=pe.L, V=V, dL=dL, d2=d2, qd_slot=qd_slot, FT=FT, dFa=dFa, dFL=dFL, dFV=dFV)
+
+    def _eval(self, data: NodeData, jac: bool):
+        key = ("dgf", jac)
+        if key not in data.cache:
+            z = data.z
+            data.cache[key] = self.evaluate_forces(z[:, self.i_q], z[:, self.i_qd], z[:, self.i_a], jac)
+        return data.cache[key]
+
+    # -- residual rows -------------------------------------------------------------------
+    def residual_patterns(self):
+        e = np.arange(self.nm)
+        rows = np.concatenate([e, e, e])
+        cols = np.concatenate([self.i_ad, self.i_a, self.i_u])
+        return {"z": Pattern(rows, cols, (self.nm, self.nz))}
+
+    def residual(self, data, inputs, jac):
+        z = data.z
+        adot, da, du = activation_rate(z[:, self.i_a], z[:, self.i_u], self.p, jac)
+        f = z[:, self.i_ad] - adot
+        if not jac:
+            return f, {}
+        return f, {"z": np.hstack([np.ones_like(f), -da, -du])}
+
+    # -- generalised forces --------------------------------------------------------------
+    def contribution_patterns(self):
+        ms = self._ms
+        rows = np.concatenate([self._ms_rows, self._qq_rows, self._qq_rows])
+        cols = np.concatenate([self.i_a[ms[:, 0]], self.i_q[self._qq_cols], self.i_qd[self._qq_cols]])
+        return {GENERALIZED_FORCES: Pattern(rows, cols, (self.ndof, self.nz))}
+
+    def contribute(self, data, jac):
+        r = self._eval(data, jac)
+        ms0, ms1 = self._ms[:, 0], self._ms[:, 1]
+        dL, FT = r["dL"], r["FT"]
+        c = -dL[:, ms0, ms1] * FT[:, ms0]
+        tau = np.asarray(self._tau_sum.T.dot(c.T).T)
+        if not jac:
+            return {GENERALIZED_FORCES: (tau, None)}
+        n = data.n
+        d2, qd = r["d2"], r["qd_slot"]
+        dV_dq = np.einsum("nmbl,nml->nmb", d2, qd)          # ∂V_m/∂q at slot b
+        mm, sa, sb = self._mss
+        dLa, dLb = dL[:, mm, sa], dL[:, mm, sb]
+        dFL, dFV = r["dFL"][:, mm], r["dFV"][:, mm]
+        vq = -d2[:, mm, sa, sb] * FT[:, mm] - dLa * (dFL * dLb + dFV * dV_dq[:, mm, sb])
+        vqd = -dLa * dFV * dLb
+        Jq = np.asarray(self._qq_sum.T.dot(vq.T).T)
+        Jqd = np.asarray(self._qq_sum.T.dot(vqd.T).T)
+        Ja = -dL[:, ms0, ms1] * r["dFa"][:, ms0]
+        return {GENERALIZED_FORCES: (tau, np.hstack([Ja, Jq, Jqd]).reshape(n, -1))}
+
+    def outputs(self):
+        nz, nm = self.nz, self.nm
+
+        def forces(data, jac):
+            return self._eval(data, False)["FT"], None
+
+        def activations(data, jac):
+            a = data.z[:, self.i_a]
+            return a, (np.ones_like(a) if jac else None)
+        e = np.arange(nm)
+        return {"muscle_forces": Output(self.names, Pattern.empty(nm, nz), forces, "N"),
+                "activations": Output(self.names, Pattern(e, self.i_a, (nm, nz)), activations, "")}
+
+
+class CoordinateActuators(Component):
+    """Ideal actuators τ_j = F_opt·u on named coordinates (OpenSim CoordinateActuator)."""
+
+    name = "actuators"
+
+    def __init__(self, actuators, all_coordinates):
+        """actuators: list of (name, coordinate, optimal_force, min_control, max_control)."""
+        self.acts = list(actuators)
+        self.coords = [a[1] for a in self.acts]
+        self.dof = np.array([list(all_coordinates).index(c) for c in self.coords], int)
+        self.gain = np.array([a[2] for a in self.acts], float)
+        self.ndof = len(all_coordinates)
+
+    def controls(self):
+        return [Variable(f"tau_{c}", float(lo), float(hi), 0.0, f"{g:g} N m")
+                for (_, c, g, lo, hi) in self.acts]
+
+    def setup(self, ctx):
+        self.i_u = ctx.u([f"tau_{c}" for c in self.coords])
+        self.nz = ctx.nz
+
+    def contribution_patterns(self):
+        return {GENERALIZED_FORCES: Pattern(self.dof, self.i_u, (self.ndof, self.nz))}
+
+    def contribute(self, data, jac):
+        tau = np.zeros((data.n, self.ndof))
+        tau[:, self.dof] = self.gain * data.z[:, self.i_u]
+        return {GENERALIZED_FORCES: (tau, np.tile(self.gain, (data.n, 1)) if jac else None)}
+
+
+def read_coordinate_actuators(osim_path):
+    """(name, coordinate, optimal_force, min_control, max_control) of every CoordinateActuator."""
+    root = ET.parse(osim_path).getroot()
+    out = []
+    for el in root.iter("CoordinateActuator"):
+        out.append((el.get("name"), el.findtext("coordinate").strip(),
+                    float(el.findtext("optimal_force", "1")),
+                    float(el.findtext("min_control", "-inf")), float(el.findtext("max_control", "inf"))))
+    return out

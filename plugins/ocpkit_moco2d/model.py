@@ -1,0 +1,102 @@
+"""The model ``moco2d``: OpenSim Moco's 2-D walking model (``2D_gait.osim``) in ocpkit.
+
+Components: skeleton (10 DOF, EOM rows in body weights), 18 rigid-tendon DeGrooteFregly2016
+muscles (:mod:`.dgf`), the lumbar CoordinateActuator and four SmoothSphereHalfSpaceForce foot
+contacts (:mod:`.contact`).  Muscle–tendon lengths and moment arms come from polynomials fitted
+once with :func:`ocpkit_osim.fitpaths.fit_paths` (needs the ``opensim`` package) and cached in
+``$OCPKIT_CACHE/moco2d/paths-<sha1 of the .osim>.json`` (never inside the repository).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ocpkit.data import data_dir
+from ocpkit.errors import OcpkitError
+from ocpkit.model import Model
+from ocpkit_osim import OsimError, Skeleton, read_osim
+from ocpkit_osim.build import cache_root
+from ocpkit_osim.component import SkeletonComponent
+from ocpkit_runmad.muscles import PathsError, load_muscle_paths
+
+from .contact import SmoothSphereContact, read_spheres
+from .dgf import CoordinateActuators, DGFMuscles, read_coordinate_actuators, read_dgf_params
+
+MODEL_FILE = "moco2d/2D_gait.osim"
+#: fit settings of the cached path polynomials (part of the cache key)
+FIT_SETTINGS = dict(steps=12, max_order=6, rel_error=0.01, length_tol=5e-5, min_improvement=1e-3)
+FIT_VERSION = 1
+
+
+def paths_file(osim_path, cache_dir=None, fit: bool = True) -> Path:
+    """The cached path-polynomial JSON of ``osim_path`` (fitted now if missing and ``fit``)."""
+    h = hashlib.sha1(Path(osim_path).read_bytes())
+    h.update(repr((FIT_VERSION, sorted(FIT_SETTINGS.items()))).encode())
+    out = Path(cache_root(cache_dir)) / "moco2d" / f"paths-{h.hexdigest()[:20]}.json"
+    if out.is_file() or not fit:
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        import opensim
+        opensim.Logger.setLevelString("error")
+    except ImportError:
+        raise OcpkitError(f"moco2d: no cached muscle paths for {osim_path} and no opensim package "
+                          "to fit them (pip install opensim==4.6)") from None
+    from ocpkit_osim.fitpaths import fit_paths
+    fit_paths(str(osim_path), str(out), **FIT_SETTINGS)
+    return out
+
+
+def moco2d_model(data: str | None = None, osim: str | None = None, paths: str | None = None,
+                 cache_dir: str | None = None, speed_bounds: float = 50.0) -> Model:
+    """Build the ``moco2d`` model.
+
+    Parameters
+    ----------
+    data : str, optional
+        Data folder (default ``$OCPKIT_DATA`` or ``../shared/data``); the model is
+        ``moco2d/2D_gait.osim`` inside it.
+    osim : str, optional
+        Another .osim with the same kinds of forces.
+    paths : str, optional
+        A muscle_paths.json to use instead of the cached fit.
+    speed_bounds : float
+        Bounds ±speed_bounds of the generalised speeds (Moco's default: ±50).
+    """
+    osim_path = Path(osim) if osim else data_dir(data) / MODEL_FILE
+    if not osim_path.is_file():
+        raise OcpkitError(f"moco2d: model file {osim_path} does not exist")
+    try:
+        om = read_osim(str(osim_path))
+    except OsimError as e:
+        raise OcpkitError(str(e)) from None
+    spheres = read_spheres(osim_path)
+    bodies = tuple(dict.fromkeys(s.body for s in spheres))
+    sk = Skeleton.from_osim(om, loaded_bodies=bodies, cache_dir=cache_dir)
+    coords = list(sk.coordinate_names)
+    g = float(np.linalg.norm(om.gravity))
+    bw = float(om.total_mass) * g
+    params = read_dgf_params(osim_path)
+    pfile = Path(paths) if paths else paths_file(osim_path, cache_dir)
+    try:
+        mp = load_muscle_paths(str(pfile), coords, list(params.names))
+    except PathsError as e:
+        raise OcpkitError(str(e)) from None
+    muscles = DGFMuscles(mp, params)
+    acts = CoordinateActuators(read_coordinate_actuators(osim_path), coords)
+    feet = {}
+    for s in spheres:
+        side = "r" if s.body.endswith("_r") else ("l" if s.body.endswith("_l") else s.body)
+        feet.setdefault(side, []).append(s.name)
+    contact = SmoothSphereContact(sk, spheres, feet)
+    skel = SkeletonComponent(sk, scale=bw, speed_bounds=speed_bounds)
+    meta = {"body_weight": bw, "body_mass": float(om.total_mass), "gravity": g,
+            "coordinates": coords, "muscles": list(params.names), "osim": str(osim_path),
+            "paths": str(pfile), "spheres": [s.name for s in spheres], "feet": feet,
+            "check_box": {"xdot": 10.0}}
+    model = Model("moco2d", [skel, muscles, acts, contact], meta)
+    model.skeleton = sk
+    return model
