@@ -17,6 +17,7 @@ import numpy as np
 from ocpkit.data import data_dir
 from ocpkit.errors import OcpkitError
 from ocpkit.model import Model
+from ocpkit.variables import Variable
 from ocpkit_osim import OsimError, Skeleton, read_osim
 from ocpkit_osim.build import cache_root
 from ocpkit_osim.component import SkeletonComponent
@@ -29,6 +30,27 @@ MODEL_FILE = "moco2d/2D_gait.osim"
 #: fit settings of the cached path polynomials (part of the cache key)
 FIT_SETTINGS = dict(steps=12, max_order=6, rel_error=0.01, length_tol=5e-5, min_improvement=1e-3)
 FIT_VERSION = 1
+#: coordinate bounds of both Moco example problems (rad, m); the .osim ranges (pelvis_ty ±3 m)
+#: would let the feet sink metres into the floor
+MOCO_BOUNDS = {
+    "pelvis_tilt": (-20 * np.pi / 180, -10 * np.pi / 180), "pelvis_tx": (0.0, 1.0),
+    "pelvis_ty": (0.75, 1.25), "hip_flexion_l": (-10 * np.pi / 180, 60 * np.pi / 180),
+    "hip_flexion_r": (-10 * np.pi / 180, 60 * np.pi / 180), "knee_angle_l": (-50 * np.pi / 180, 0.0),
+    "knee_angle_r": (-50 * np.pi / 180, 0.0), "ankle_angle_l": (-15 * np.pi / 180, 25 * np.pi / 180),
+    "ankle_angle_r": (-15 * np.pi / 180, 25 * np.pi / 180), "lumbar": (0.0, 20 * np.pi / 180),
+}
+
+
+class MocoSkeleton(SkeletonComponent):
+    """The skeleton with given coordinate bounds and neutral values (``neutral`` name → value)."""
+
+    def __init__(self, skeleton, neutral: dict, **kw):
+        super().__init__(skeleton, **kw)
+        self.neutral = dict(neutral)
+
+    def states(self):
+        out = super().states()
+        return [Variable(v.name, v.lower, v.upper, self.neutral.get(v.name, v.neutral), v.unit) for v in out]
 
 
 def paths_file(osim_path, cache_dir=None, fit: bool = True) -> Path:
@@ -51,7 +73,8 @@ def paths_file(osim_path, cache_dir=None, fit: bool = True) -> Path:
 
 
 def moco2d_model(data: str | None = None, osim: str | None = None, paths: str | None = None,
-                 cache_dir: str | None = None, speed_bounds: float = 50.0) -> Model:
+                 cache_dir: str | None = None, speed_bounds: float = 50.0,
+                 bounds: str = "moco") -> Model:
     """Build the ``moco2d`` model.
 
     Parameters
@@ -64,7 +87,11 @@ def moco2d_model(data: str | None = None, osim: str | None = None, paths: str | 
     paths : str, optional
         A muscle_paths.json to use instead of the cached fit.
     speed_bounds : float
-        Bounds ±speed_bounds of the generalised speeds (Moco's default: ±50).
+        Bounds ±speed_bounds of the generalised speeds.
+    bounds : "moco" or "osim"
+        Default coordinate bounds: those of Moco's example problems (:data:`MOCO_BOUNDS`) or the
+        .osim coordinate ranges.  Neutral pose: the .osim default values clipped into the bounds,
+        pelvis height such that the lowest contact sphere just touches the floor.
     """
     osim_path = Path(osim) if osim else data_dir(data) / MODEL_FILE
     if not osim_path.is_file():
@@ -92,7 +119,22 @@ def moco2d_model(data: str | None = None, osim: str | None = None, paths: str | 
         side = "r" if s.body.endswith("_r") else ("l" if s.body.endswith("_l") else s.body)
         feet.setdefault(side, []).append(s.name)
     contact = SmoothSphereContact(sk, spheres, feet)
-    skel = SkeletonComponent(sk, scale=bw, speed_bounds=speed_bounds)
+    lo, hi = sk.q_lower.copy(), sk.q_upper.copy()
+    if bounds == "moco":
+        for j, c in enumerate(coords):
+            if c in MOCO_BOUNDS:
+                lo[j], hi[j] = MOCO_BOUNDS[c]
+    elif bounds != "osim":
+        raise OcpkitError(f"moco2d: bounds must be 'moco' or 'osim'; got {bounds!r}")
+    q0 = np.clip(sk.q_default, lo, hi)
+    neutral = dict(zip(coords, q0.tolist()))
+    if "pelvis_ty" in coords:
+        j = coords.index("pelvis_ty")
+        q0[j] = 0.0
+        fk = sk.forward_kinematics(q0)
+        low = min(float((fk[s.body][0] + fk[s.body][1] @ s.location) @ s.normal) - s.radius for s in spheres)
+        neutral["pelvis_ty"] = float(np.clip(-low, lo[j], hi[j]))
+    skel = MocoSkeleton(sk, neutral, scale=bw, speed_bounds=speed_bounds, bounds=(lo, hi))
     meta = {"body_weight": bw, "body_mass": float(om.total_mass), "gravity": g,
             "coordinates": coords, "muscles": list(params.names), "osim": str(osim_path),
             "paths": str(pfile), "spheres": [s.name for s in spheres], "feet": feet,

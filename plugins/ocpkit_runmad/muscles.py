@@ -171,25 +171,42 @@ class MusclePaths:
         n = q.shape[0]
         # stack derivative orders: (n, ndof, maxexp+1, 3)
         tabs = [P] + ([dP] if order >= 1 else []) + ([d2P] if order >= 2 else [])
-        T = np.stack(tabs, axis=-1)
-        tdof, texp = self._tdof, self._texp
+        # pad to 3 derivative orders so flat indices do not depend on `order`
+        while len(tabs) < 3:
+            tabs.append(np.zeros_like(P))
+        T = np.stack(tabs, axis=-1).reshape(n, -1)      # (n, ndof·(maxexp+1)·3)
+        flat = self._flat_indices()
 
-        def _reduce(term_idx, ordr, start):
-            # values (n, nentries) = coef * prod_slots T[:, dof, exp, ord]
-            vals = T[:, tdof[term_idx], texp[term_idx], ordr].prod(axis=-1)
-            vals = vals * self._tcoef[term_idx]
+        def _reduce(key, start):
+            # values (n, nentries) = coef * prod_slots T[:, dof, exp, ord]  (one flat gather)
+            idx, coef = flat[key]
+            vals = T[:, idx].prod(axis=-1) * coef
             return np.add.reduceat(vals, start, axis=1)
 
-        zero_ord = np.zeros_like(tdof)
-        L = _reduce(np.arange(tdof.shape[0]), zero_ord, self._tstart)
+        L = _reduce("L", self._tstart)
         dL = d2L = None
         if order >= 1:
-            dL = (_reduce(self._p_term, self._p_ord, self._p_start) if self.npairs
-                  else np.zeros((n, 0)))
+            dL = _reduce("dL", self._p_start) if self.npairs else np.zeros((n, 0))
         if order >= 2:
-            d2L = (_reduce(self._t_term, self._t_ord, self._t_start) if self.ntriples
-                   else np.zeros((n, 0)))
+            d2L = _reduce("d2L", self._t_start) if self.ntriples else np.zeros((n, 0))
         return PathEval(L=L, dLdq=dL, d2Ldq2=d2L)
+
+    def _flat_indices(self) -> dict:
+        """Flat gather indices into the stacked power table (built once)."""
+        cached = self.__dict__.get("_flat_cache")
+        if cached is not None:
+            return cached
+        E = self._maxexp + 1
+
+        def flat(term_idx, ordr):
+            return (self._tdof[term_idx] * E + self._texp[term_idx]) * 3 + ordr, self._tcoef[term_idx]
+        out = {"L": flat(np.arange(self._tdof.shape[0]), np.zeros_like(self._tdof))}
+        if self.npairs:
+            out["dL"] = flat(self._p_term, self._p_ord)
+        if self.ntriples:
+            out["d2L"] = flat(self._t_term, self._t_ord)
+        object.__setattr__(self, "_flat_cache", out)
+        return out
 
     def moment_arms(self, q: np.ndarray) -> np.ndarray:
         """Dense moment arms −∂L/∂q, shape (n, nmus, ndof) (convenience, tests/plots)."""

@@ -1,0 +1,385 @@
+"""Terms of OpenSim Moco's 2-D walking problems: left/right symmetry and integral objectives.
+
+* :class:`Symmetry` (constraint ``symmetry``): x_N[i] = x_0[σ(i)] (+ T·v for translated
+  states), u_N[j] = u_0[σ(j)], where σ swaps the side tokens of a name (``hip_flexion_r`` ↔
+  ``hip_flexion_l``, ``a_soleus_r_speed``-style names work token by token).  This is Moco's
+  ``MocoPeriodicityGoal`` with state pairs (r→l, l→r, others → themselves).  The existing
+  :class:`ocpkit_collocation.periodic.AffinePeriodicity` (x_N = R x_0 + t, R a rotation of
+  pairs) cannot express the permutation.
+* :class:`IntegralEffort` (objective ``integral-effort``): Moco's ``MocoControlGoal``,
+  ∫ Σ_j w_j |u_j|^p dt (trapezoidal rule over the nodes), optionally divided by the
+  displacement x_N − x_0 of a state (``divide_by_displacement``).
+* :class:`TrackStorage` (objective ``track-sto``): Moco's ``MocoStateTrackingGoal`` /
+  ``MocoContactTrackingGoal``, ∫ Σ_j w_j (y_j − r_j(t))² dt / norm, with the reference read
+  from an OpenSim .sto file, optionally low-pass filtered, interpolated with a quintic spline
+  (and differentiated for speeds).
+"""
+from __future__ import annotations
+
+import fnmatch
+from typing import Sequence
+
+import numpy as np
+
+from ocpkit.errors import TaskError
+from ocpkit.problem import Constraint, Objective, Problem
+from ocpkit.sparse import Pattern
+
+
+def _expand(patterns, names, what, model):
+    if patterns in (None, "all"):
+        return list(names)
+    if isinstance(patterns, str):
+        patterns = [patterns]
+    out = []
+    for p in patterns:
+        hits = fnmatch.filter(names, p) if any(c in p for c in "*?[") else ([p] if p in names else [])
+        if not hits:
+            raise TaskError(f"no {what} of model {model} matches {p!r}")
+        out += [h for h in hits if h not in out]
+    return out
+
+
+def swap_sides(name: str, swap: Sequence[Sequence[str]] = (("r", "l"),)) -> str:
+    """Swap side tokens of an underscore-separated name (``knee_angle_r_speed`` → ``knee_angle_l_speed``)."""
+    table = {}
+    for a, b in swap:
+        table[a], table[b] = b, a
+    return "_".join(table.get(t, t) for t in name.split("_"))
+
+
+def node_weights(n_nodes: int, rule: str = "trapezoid") -> np.ndarray:
+    """Quadrature weights c_i (Σ c_i = N = n_nodes − 1) so that ∫ f dt ≈ (T/N) Σ c_i f_i."""
+    N = n_nodes - 1
+    if rule == "trapezoid":
+        c = np.ones(n_nodes)
+        c[0] = c[-1] = 0.5
+    elif rule == "backward":        # right-endpoint rule (nodes 1..N), backward Euler's choice
+        c = np.ones(n_nodes)
+        c[0] = 0.0
+    elif rule == "forward":
+        c = np.ones(n_nodes)
+        c[-1] = 0.0
+    else:
+        raise TaskError(f"quadrature must be trapezoid, backward or forward; got {rule!r}")
+    if N < 1:
+        raise TaskError("integral terms need at least 2 nodes")
+    return c
+
+
+class Symmetry(Constraint):
+    """Half-cycle symmetry x_N = P x_0 (+ T·v), u_N = P u_0 with P a left/right permutation.
+
+    Parameters
+    ----------
+    states : list of patterns or "all"
+        States constrained (default all).
+    exclude : list of patterns
+        States left free at the ends (e.g. ``pelvis_tx``).
+    controls : list of patterns
+        Controls constrained (default none; Moco's example constrains only the lumbar actuator).
+    swap : list of [str, str]
+        Side tokens swapped (default ``[["r", "l"]]``).
+    translate : dict parameter → list of states
+        x_N = x_0[σ] + T·parameter for these states (average speed, e.g. ``pelvis_tx``).
+    """
+
+    name = "symmetry"
+    check_example = {"nodes": 4, "duration": 1.5, "parameters": {"speed_x": 1.2},
+                     "options": {"states": "all", "controls": "all", "translate": {"speed_x": ["theta"]}}}
+
+    def __init__(self, states="all", exclude: Sequence[str] = (), controls: Sequence[str] | str = (),
+                 swap: Sequence[Sequence[str]] = (("r", "l"),), translate: dict | None = None,
+                 name: str | None = None):
+        self.states, self.exclude, self.controls_sel = states, list(exclude), controls
+        self.swap = [tuple(s) for s in swap]
+        self.translate = dict(translate or {})
+        if name:
+            self.name = name
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        m, lay = problem.model, problem.layout
+        if lay.n_nodes < 2:
+            raise TaskError(f"{self.name}: needs at least 2 nodes")
+        sn, cn = m.state_names, m.control_names
+        sel = _expand(self.states, sn, "state", m.name)
+        excl = set(_expand(self.exclude, sn, "state", m.name)) if self.exclude else set()
+        sel = [s for s in sel if s not in excl]
+        csel = _expand(self.controls_sel, cn, "control", m.name) if self.controls_sel else []
+        spos = {n: i for i, n in enumerate(sn)}
+        cpos = {n: i for i, n in enumerate(cn)}
+        for nm in sel:
+            if swap_sides(nm, self.swap) not in spos:
+                raise TaskError(f"{self.name}: state {nm!r} has no mirror {swap_sides(nm, self.swap)!r}")
+        for nm in csel:
+            if swap_sides(nm, self.swap) not in cpos:
+                raise TaskError(f"{self.name}: control {nm!r} has no mirror {swap_sides(nm, self.swap)!r}")
+        self.rows_state = sel
+        self.rows_control = csel
+        self._xi = np.array([spos[n] for n in sel], int)
+        self._x0 = np.array([spos[swap_sides(n, self.swap)] for n in sel], int)
+        self._ui = np.array([cpos[n] for n in csel], int)
+        self._u0 = np.array([cpos[swap_sides(n, self.swap)] for n in csel], int)
+        self._pnames = list(self.translate)
+        self._trans = []
+        for k, p in enumerate(self._pnames):
+            sts = _expand(self.translate[p], sn, "state", m.name)
+            rows = [sel.index(s) for s in sts if s in sel]
+            if len(rows) != len(sts):
+                raise TaskError(f"{self.name}: translated states must be constrained states")
+            self._trans.append((k, np.array(rows, int)))
+        self.nx, self.nu = m.nx, m.nu
+        nr = len(sel) + len(csel)
+        self._nr = nr
+        nl = 2 * self.nx + 2 * self.nu + 1 + len(self._pnames)
+        self._nl = nl
+        cT = 2 * self.nx + 2 * self.nu
+        rows = [np.arange(len(sel)), np.arange(len(sel)),
+                len(sel) + np.arange(len(csel)), len(sel) + np.arange(len(csel))]
+        cols = [self.nx + self._xi, self._x0, 2 * self.nx + self.nu + self._ui, 2 * self.nx + self._u0]
+        for k, r in self._trans:
+            rows += [r, r]
+            cols += [np.full(r.size, cT), np.full(r.size, cT + 1 + k)]
+        self._pattern = Pattern(np.concatenate(rows), np.concatenate(cols), (nr, nl))
+        if not self._pattern.is_unique():
+            raise TaskError(f"{self.name}: a state is translated twice")
+        pidx = [lay.param(p) for p in self._pnames]
+        idx = np.concatenate([lay.x[0], lay.x[-1], lay.u[0], lay.u[-1], [lay.param("duration")], pidx])
+        return idx.astype(int)[None, :]
+
+    def n_rows(self) -> int:
+        return self._nr
+
+    def local_pattern(self) -> Pattern:
+        return self._pattern
+
+    def evaluate(self, V, jac):
+        nx, nu = self.nx, self.nu
+        x0, xN = V[:, :nx], V[:, nx:2 * nx]
+        u0, uN = V[:, 2 * nx:2 * nx + nu], V[:, 2 * nx + nu:2 * nx + 2 * nu]
+        T = V[:, 2 * nx + 2 * nu]
+        P = V[:, 2 * nx + 2 * nu + 1:]
+        rx = xN[:, self._xi] - x0[:, self._x0]
+        for k, r in self._trans:
+            rx[:, r] -= (T * P[:, k])[:, None]
+        g = np.hstack([rx, uN[:, self._ui] - u0[:, self._u0]])
+        if not jac:
+            return g, None
+        ns, nc = len(self._xi), len(self._ui)
+        parts = [np.ones((V.shape[0], ns)), -np.ones((V.shape[0], ns)),
+                 np.ones((V.shape[0], nc)), -np.ones((V.shape[0], nc))]
+        for k, r in self._trans:
+            parts += [np.repeat(-P[:, k:k + 1], r.size, axis=1), np.repeat(-T[:, None], r.size, axis=1)]
+        return g, np.hstack(parts)
+
+
+class IntegralEffort(Objective):
+    """J = (1/D) ∫ Σ_j w_j |u_j|^p dt ≈ (1/D)(T/N) Σ_i c_i Σ_j w_j |u_ij|^p.
+
+    Parameters
+    ----------
+    controls : patterns or "all"
+    weights : dict pattern → weight (default 1 for every control)
+    exponent : float (p ≥ 2 keeps it twice differentiable)
+    displacement : str, optional
+        D = x_N − x_0 of this state (Moco's ``divide_by_displacement``); else D = 1.
+    quadrature : "trapezoid" | "backward" | "forward"
+    """
+
+    name = "integral-effort"
+    check_example = {"nodes": 5, "duration": {"lower": 0.5, "upper": 2.0, "initial": 1.0},
+                     "options": {"exponent": 3.0}}
+
+    def __init__(self, controls="all", weights: dict | None = None, exponent: float = 2.0,
+                 displacement: str | None = None, quadrature: str = "trapezoid", name: str | None = None):
+        self.controls, self.weights, self.p = controls, dict(weights or {}), float(exponent)
+        self.displacement, self.quadrature = displacement, quadrature
+        if self.p < 1:
+            raise TaskError(f"integral-effort: exponent must be ≥ 1; got {exponent}")
+        if name:
+            self.name = name
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        m, lay = problem.model, problem.layout
+        names = _expand(self.controls, m.control_names, "control", m.name)
+        w = np.ones(len(names))
+        for pat, val in self.weights.items():
+            hit = fnmatch.filter(names, pat)
+            if not hit:
+                raise TaskError(f"integral-effort: weight pattern {pat!r} matches no selected control")
+            for h in hit:
+                w[names.index(h)] = float(val)
+        self.w = w
+        cols = np.array([m.control_names.index(n) for n in names], int)
+        self.c = node_weights(lay.n_nodes, self.quadrature)
+        self.N = lay.n_nodes - 1
+        self.nn, self.k = lay.n_nodes, cols.size
+        parts = [lay.u[:, cols].ravel(), [lay.param("duration")]]
+        if self.displacement is not None:
+            if self.displacement not in m.state_names:
+                raise TaskError(f"integral-effort: unknown state {self.displacement!r}")
+            j = m.state_names.index(self.displacement)
+            parts += [[lay.x[0, j]], [lay.x[-1, j]]]
+        return np.concatenate([np.asarray(p, int) for p in parts])[None, :]
+
+    def evaluate(self, V, grad):
+        v = V[0]
+        nk = self.nn * self.k
+        U = v[:nk].reshape(self.nn, self.k)
+        T = v[nk]
+        D = (v[nk + 2] - v[nk + 1]) if self.displacement is not None else 1.0
+        a = np.abs(U)
+        phi = (a ** self.p) @ self.w                     # (nn,)
+        I = T / self.N * float(self.c @ phi)
+        val = I / D
+        if not grad:
+            return val, None
+        G = np.zeros_like(V)
+        gU = (self.c[:, None] * self.p * a ** (self.p - 1) * np.sign(U) * self.w) * (T / self.N / D)
+        G[0, :nk] = gU.ravel()
+        G[0, nk] = val / T
+        if self.displacement is not None:
+            G[0, nk + 1] = val / D
+            G[0, nk + 2] = -val / D
+        return val, G
+
+
+def _lowpass(t, y, cutoff):
+    """Zero-phase 3rd-order Butterworth low-pass (forward–backward), odd-reflection padding."""
+    from scipy.signal import butter, filtfilt
+    dt = float(np.mean(np.diff(t)))
+    b, a = butter(3, cutoff / (0.5 / dt))
+    return filtfilt(b, a, y, axis=0, padtype="odd", padlen=min(len(t) - 1, 3 * max(len(a), len(b))))
+
+
+class TrackStorage(Objective):
+    """J = (1/norm) ∫ Σ_j w_j (y_j(t) − r_j(t))² dt over the nodes (duration must be fixed).
+
+    Parameters
+    ----------
+    file : str
+        OpenSim .sto/.mot, absolute or relative to the data folder.
+    columns : list of str or "all"
+        Column labels or short names (``pelvis_tilt`` for ``/jointset/.../pelvis_tilt/value``).
+    output : str, optional
+        Model output whose labels are the column names (e.g. ``grf``); default: states.
+    speeds : bool
+        Also track the time derivative of every reference (states ``<name>_speed``), as Moco's
+        ``track_reference_position_derivatives``.
+    lowpass : float, optional
+        Cut-off (Hz) of a zero-phase low-pass filter applied to the data first.
+    weights : dict name/pattern → weight (default 1)
+    normalize : "none" or "body_weight" (divide by the model's ``meta["body_weight"]``, as Moco's
+        MocoContactTrackingGoal does)
+    quadrature : "trapezoid" | "backward" | "forward"
+    """
+
+    name = "track-sto"
+
+    def __init__(self, file: str, columns="all", output: str | None = None, speeds: bool = False,
+                 lowpass: float | None = None, weights: dict | None = None, normalize: str = "none",
+                 quadrature: str = "trapezoid", name: str | None = None):
+        self.file, self.columns, self.output, self.speeds = file, columns, output, bool(speeds)
+        self.lowpass, self.weights, self.normalize = lowpass, dict(weights or {}), normalize
+        self.quadrature = quadrature
+        if normalize not in ("none", "body_weight"):
+            raise TaskError(f"track-sto: normalize must be none or body_weight; got {normalize!r}")
+        if speeds and output:
+            raise TaskError("track-sto: speeds only with state tracking")
+        if name:
+            self.name = name
+
+    def reference(self):
+        """(names, time (n,), values (n, k)) after the optional low-pass filter."""
+        from ocpkit.data import data_file
+        from ocpkit.tracking import coordinate_name, read_storage
+        tab = read_storage(data_file(self.file))
+        labels = [c for c in tab.columns] if self.columns == "all" else list(self.columns)
+        names, vals = [], []
+        for lab in labels:
+            col = tab.column(lab)
+            names.append(coordinate_name(lab) if lab in tab.columns else lab)
+            vals.append(col)
+        Y = np.array(vals, float).T
+        if tab.in_degrees:
+            raise TaskError(f"track-sto: {self.file}: inDegrees=yes is not supported")
+        if self.lowpass:
+            Y = _lowpass(tab.time, Y, float(self.lowpass))
+        return names, tab.time, Y
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        from scipy.interpolate import make_interp_spline
+        m, lay = problem.model, problem.layout
+        d = problem.duration
+        if d.lower != d.upper:
+            raise TaskError(f"{self.name}: needs a fixed duration")
+        T = float(d.lower)
+        names, t, Y = self.reference()
+        spl = make_interp_spline(t, Y, k=min(5, len(t) - 1))
+        tn = t[0] + np.linspace(0.0, T, lay.n_nodes)
+        if tn[-1] > t[-1] + 1e-9:
+            raise TaskError(f"{self.name}: duration {T} s beyond the data ({t[-1] - t[0]} s)")
+        R = spl(tn)
+        self.m = m
+        if self.output is None:
+            labels = list(names)
+            if self.speeds:
+                labels += [f"{nm}_speed" for nm in names]
+                R = np.hstack([R, spl.derivative()(tn)])
+            for lab in labels:
+                if lab not in m.state_names:
+                    raise TaskError(f"{self.name}: model {m.name} has no state {lab!r}")
+            self.sel_x = np.array([m.state_names.index(lab) for lab in labels], int)
+            self.o = None
+        else:
+            if self.output not in m.outputs:
+                raise TaskError(f"{self.name}: model {m.name} has no output {self.output!r}")
+            o = m.outputs[self.output]
+            labels = list(names)
+            bad = [lab for lab in labels if lab not in o.labels]
+            if bad:
+                raise TaskError(f"{self.name}: output {self.output} has no component {bad[0]!r}")
+            self.sel = np.array([o.labels.index(lab) for lab in labels], int)
+            self.o = o
+        w = np.ones(len(labels))
+        for pat, val in self.weights.items():
+            for h in fnmatch.filter(labels, pat):
+                w[labels.index(h)] = float(val)
+        norm = float(m.meta.get("body_weight", 1.0)) if self.normalize == "body_weight" else 1.0
+        c = node_weights(lay.n_nodes, self.quadrature)
+        self.qw = (c * T / (lay.n_nodes - 1))[:, None] * w[None, :] / norm     # (nn, k)
+        self.ref, self.tracked, self.times = R, labels, tn
+        return np.hstack([lay.x, lay.u])
+
+    def values(self, V):
+        from ocpkit.model import NodeData
+        nx = self.m.nx
+        X, U = V[:, :nx], V[:, nx:]
+        if self.o is None:
+            return X[:, self.sel_x], None
+        y, J = self.o.fn(NodeData(X, np.zeros_like(X), U), True)
+        return y[:, self.sel], J
+
+    def evaluate(self, V, grad):
+        from ocpkit.model import NodeData
+        nx = self.m.nx
+        if self.o is None:
+            r = V[:, self.sel_x] - self.ref
+            val = float(np.sum(self.qw * r * r))
+            if not grad:
+                return val, None
+            G = np.zeros_like(V)
+            G[:, self.sel_x] = 2.0 * self.qw * r
+            return val, G
+        X, U = V[:, :nx], V[:, nx:]
+        y, J = self.o.fn(NodeData(X, np.zeros_like(X), U), grad)
+        r = y[:, self.sel] - self.ref
+        val = float(np.sum(self.qw * r * r))
+        if not grad:
+            return val, None
+        wy = np.zeros_like(y)
+        wy[:, self.sel] = 2.0 * self.qw * r
+        p = self.o.pattern
+        gz = np.zeros((V.shape[0], self.m.nz))
+        np.add.at(gz, (slice(None), p.cols), J * wy[:, p.rows])
+        return val, np.hstack([gz[:, :nx], gz[:, 2 * nx:]])
