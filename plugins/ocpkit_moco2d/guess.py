@@ -1,0 +1,33 @@
+"""Initial guess of the tracking task as Moco builds it (``apply_tracked_states_to_guess``).
+
+Moco's default guess is the midpoint of every finite bound (activations and excitations 0.505,
+the lumbar control 0); MocoTrack then overwrites the tracked states with the reference.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .terms import TrackStorage
+
+
+def reference_guess(task) -> dict:
+    """``{"x", "u", "params"}`` for :func:`ocpkit.solver.solve`: bound midpoints, tracked states
+    (and speeds) from the task's ``track-sto`` state references at the node times."""
+    prob = task.problem
+    m = prob.model
+    nn = prob.n_nodes
+    xl, xh = m.state_bounds()
+    ul, uh = m.control_bounds()
+    mid = lambda lo, hi, neu: np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), neu)  # noqa: E731
+    x0 = mid(xl, xh, m.neutral_state())
+    u0 = mid(ul, uh, m.neutral_controls())
+    X = np.tile(x0, (nn, 1))
+    U = np.tile(u0, (nn, 1))
+    if prob.layout is None:
+        task.transcription.assemble(prob)
+    for _, term in prob.objectives:
+        if isinstance(term, TrackStorage) and term.output is None:
+            if not hasattr(term, "ref"):
+                term.bind(prob)
+            X[:, term.sel_x] = term.ref
+    return {"x": X, "u": U, "params": {p.name: p.neutral for p in prob.all_parameters()}}
