@@ -23,6 +23,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import expit
 
 from ocpkit.errors import OcpkitError
 from ocpkit.model import Component, ModelContext, NodeData, Output
@@ -127,12 +128,12 @@ def sphere_force(x, v, P: _P, jac: bool = True):
     k = 0.5 * P.E ** (2.0 / 3.0)
     s = x * x + P.cf
     fH = (4.0 / 3.0) * k * np.sqrt(P.R * k) * s ** 0.75
-    tH = np.tanh(P.bd * x)
-    gH = 0.5 + 0.5 * tH
+    # ½ + ½ tanh(z) written as the logistic 1/(1 + e^(−2z)): identical, without the
+    # cancellation of the tanh form far from contact (cleaner derivatives there)
+    gH = expit(2.0 * P.bd * x)
     xd = -np.einsum("nki,nki->nk", v, np.broadcast_to(nrm, v.shape))
     hc = 1.0 + 1.5 * P.c * xd
-    tV = np.tanh(P.bv * (xd + 2.0 / (3.0 * P.c)))
-    gV = 0.5 + 0.5 * tV
+    gV = expit(2.0 * P.bv * (xd + 2.0 / (3.0 * P.c)))
     fn = fH * gH * hc * gV
     vn = -xd
     vtan = v - vn[..., None] * nrm
@@ -147,8 +148,8 @@ def sphere_force(x, v, P: _P, jac: bool = True):
     if not jac:
         return F, None, None
     dfH = (4.0 / 3.0) * k * np.sqrt(P.R * k) * 0.75 * s ** (-0.25) * 2.0 * x
-    dgH = 0.5 * P.bd * (1.0 - tH * tH)
-    dgV = 0.5 * P.bv * (1.0 - tV * tV)
+    dgH = 2.0 * P.bd * gH * (1.0 - gH)
+    dgV = 2.0 * P.bv * gV * (1.0 - gV)
     dfn_dx = (dfH * gH + fH * dgH) * hc * gV
     dfn_dxd = fH * gH * (1.5 * P.c * gV + hc * dgV)
     base = nrm - hfun[..., None] * u                     # F = fn * base

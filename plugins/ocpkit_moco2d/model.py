@@ -28,8 +28,10 @@ from .dgf import CoordinateActuators, DGFMuscles, read_coordinate_actuators, rea
 
 MODEL_FILE = "moco2d/2D_gait.osim"
 #: fit settings of the cached path polynomials (part of the cache key)
-FIT_SETTINGS = dict(steps=12, max_order=6, rel_error=0.01, length_tol=5e-5, min_improvement=1e-3)
-FIT_VERSION = 1
+FIT_SETTINGS = dict(steps=12, max_order=8, rel_error=0.005, length_tol=2e-5, min_improvement=1e-4)
+FIT_VERSION = 2
+#: the fit covers the coordinate bounds widened by this margin (rad or m) on each side
+FIT_MARGIN = 0.1
 #: coordinate bounds of both Moco example problems (rad, m); the .osim ranges (pelvis_ty ±3 m)
 #: would let the feet sink metres into the floor
 MOCO_BOUNDS = {
@@ -53,10 +55,15 @@ class MocoSkeleton(SkeletonComponent):
         return [Variable(v.name, v.lower, v.upper, self.neutral.get(v.name, v.neutral), v.unit) for v in out]
 
 
-def paths_file(osim_path, cache_dir=None, fit: bool = True) -> Path:
-    """The cached path-polynomial JSON of ``osim_path`` (fitted now if missing and ``fit``)."""
+def paths_file(osim_path, cache_dir=None, fit: bool = True, ranges: dict | None = None) -> Path:
+    """The cached path-polynomial JSON of ``osim_path`` (fitted now if missing and ``fit``).
+
+    ``ranges``: {coordinate: [lo, hi]} validity ranges of the fit (default: the .osim ranges);
+    part of the cache key together with the .osim's SHA-1 and :data:`FIT_SETTINGS`.
+    """
+    ranges = {k: [float(v[0]), float(v[1])] for k, v in sorted((ranges or {}).items())}
     h = hashlib.sha1(Path(osim_path).read_bytes())
-    h.update(repr((FIT_VERSION, sorted(FIT_SETTINGS.items()))).encode())
+    h.update(repr((FIT_VERSION, sorted(FIT_SETTINGS.items()), ranges)).encode())
     out = Path(cache_root(cache_dir)) / "moco2d" / f"paths-{h.hexdigest()[:20]}.json"
     if out.is_file() or not fit:
         return out
@@ -68,7 +75,7 @@ def paths_file(osim_path, cache_dir=None, fit: bool = True) -> Path:
         raise OcpkitError(f"moco2d: no cached muscle paths for {osim_path} and no opensim package "
                           "to fit them (pip install opensim==4.6)") from None
     from ocpkit_osim.fitpaths import fit_paths
-    fit_paths(str(osim_path), str(out), **FIT_SETTINGS)
+    fit_paths(str(osim_path), str(out), coordinates_ranges=ranges or None, **FIT_SETTINGS)
     return out
 
 
@@ -107,12 +114,6 @@ def moco2d_model(data: str | None = None, osim: str | None = None, paths: str | 
     g = float(np.linalg.norm(om.gravity))
     bw = float(om.total_mass) * g
     params = read_dgf_params(osim_path)
-    pfile = Path(paths) if paths else paths_file(osim_path, cache_dir)
-    try:
-        mp = load_muscle_paths(str(pfile), coords, list(params.names))
-    except PathsError as e:
-        raise OcpkitError(str(e)) from None
-    muscles = DGFMuscles(mp, params)
     acts = CoordinateActuators(read_coordinate_actuators(osim_path), coords)
     feet = {}
     for s in spheres:
@@ -134,6 +135,14 @@ def moco2d_model(data: str | None = None, osim: str | None = None, paths: str | 
         fk = sk.forward_kinematics(q0)
         low = min(float((fk[s.body][0] + fk[s.body][1] @ s.location) @ s.normal) - s.radius for s in spheres)
         neutral["pelvis_ty"] = float(np.clip(-low, lo[j], hi[j]))
+    ranges = {c: [float(lo[j]) - FIT_MARGIN, float(hi[j]) + FIT_MARGIN] for j, c in enumerate(coords)
+              if bounds == "moco" and c in MOCO_BOUNDS}
+    pfile = Path(paths) if paths else paths_file(osim_path, cache_dir, ranges=ranges)
+    try:
+        mp = load_muscle_paths(str(pfile), coords, list(params.names))
+    except PathsError as e:
+        raise OcpkitError(str(e)) from None
+    muscles = DGFMuscles(mp, params)
     skel = MocoSkeleton(sk, neutral, scale=bw, speed_bounds=speed_bounds, bounds=(lo, hi))
     meta = {"body_weight": bw, "body_mass": float(om.total_mass), "gravity": g,
             "coordinates": coords, "muscles": list(params.names), "osim": str(osim_path),

@@ -383,7 +383,15 @@ class PointContact(Component):
                     rows.append(np.full(len(pts), 6 * g + c)); cols.append(self.iF[pts, j])
                     rows.append(np.full(len(pts), 6 * g + c)); cols.append(self.ir[pts, j])
         pat = Pattern(np.concatenate(rows), np.concatenate(cols), (12, self.nz))
-        order = [(g, c, j, kind) for g in range(2) for c in range(6) for j in range(3) for kind in ("F", "r")]
+        # one flat gather into stack([∂/∂F, ∂/∂r]) (n, k, 6, 3, 2), in the pattern's entry order
+        flat = []
+        for g, pts in enumerate(groups):
+            for c in range(6):
+                for j in range(3):
+                    for kind in (0, 1):
+                        flat.append(np.ravel_multi_index((np.array(pts), np.full(len(pts), c), np.full(len(pts), j),
+                                                          np.full(len(pts), kind)), (self.np, 6, 3, 2)))
+        flat = np.concatenate(flat)
 
         def grf(data, jac):
             F, r, _ = self._states(data)
@@ -391,9 +399,6 @@ class PointContact(Component):
             y = w.value.reshape(data.n, 12)
             if not jac:
                 return y, None
-            parts = []
-            for g, c, j, kind in order:
-                arr = w.dF if kind == "F" else w.dr
-                parts.append(arr[:, groups[g], c, j])
-            return y, np.hstack(parts)
+            S = np.stack([w.dF, w.dr], axis=-1).reshape(data.n, -1)
+            return y, S[:, flat]
         return {"grf": Output(labels, pat, grf, "BW, BW m")}

@@ -54,15 +54,52 @@ def prepare_guess(task: Task, guess: Result | None = None, seed: int | None = No
 
 
 def run_task(task: Task, out: Path, guess=None, options: dict | None = None, quiet: bool = False,
-             seed: int | None = None, solve_missing=None, stop=None, handle_sigint: bool = True) -> Result:
-    """Solve ``task`` and save the result (also when IPOPT did not converge)."""
+             seed: int | None = None, solve_missing=None, stop=None, handle_sigint: bool = True,
+             continuation: bool = True) -> Result:
+    """Solve ``task`` and save the result (also when IPOPT did not converge).
+
+    With a ``[continuation] nodes = [...]`` table in the task (and ``continuation=True``) the
+    task is first solved on each coarser mesh in turn, each solution (resampled to the next node
+    count) starting the next solve; the coarse results are saved in ``out/continuation/N``.
+    """
     out = ensure_writable_dir(Path(out))
     z0 = prepare_guess(task, guess, seed=seed, solve_missing=solve_missing, out=out)
     opts = dict(task.solver_options)
     opts.update(options or {})
+    coarse = [int(n) for n in task.spec.get("continuation", {}).get("nodes", [])] if continuation else []
+    t_extra = {"wall": 0.0, "cpu": 0.0, "iterations": 0, "callback": 0.0}
+    stages = []
+    if coarse and isinstance(z0, np.ndarray):   # an NLP vector of the fine mesh → named trajectories
+        lay = task.transcription.assemble(task.problem).layout
+        z0 = {"x": z0[lay.x], "u": z0[lay.u], "params": {k: float(z0[i]) for k, i in lay.params.items()}}
+    for n in coarse:
+        if n >= task.problem.n_nodes:
+            raise OcpkitError(f"{task.source}: continuation nodes {n} ≥ task nodes {task.problem.n_nodes}")
+        spec = dict(task.spec)
+        spec["nodes"] = n
+        sub = Task(name=f"{task.name}@{n}", spec=spec, source=task.source)
+        from .task import build_task
+        build_task(sub, model=task.problem.model)
+        progress = None if quiet else Progress(label=f"[{task.name} @ {n} nodes] ")
+        r = solve(sub.problem, sub.transcription, opts, guess=z0, progress=progress, task=sub.name, stop=stop, handle_sigint=handle_sigint)
+        r.save(out / "continuation" / str(n))
+        stages.append({"nodes": n, "status": r.status, "iterations": r.iterations, "wall_time": r.wall_time})
+        t_extra["wall"] += r.wall_time; t_extra["cpu"] += r.cpu_time
+        t_extra["iterations"] += r.iterations; t_extra["callback"] += r.callback_time
+        if r.status == -100:
+            r.save(out)
+            return r
+        z0 = r
     progress = None if quiet else Progress(label=f"[{task.name}] ")
     res = solve(task.problem, task.transcription, opts, guess=z0, progress=progress, task=task.name,
                 stop=stop, handle_sigint=handle_sigint)
+    if stages:
+        res.extra["continuation"] = stages
+        res.extra["final_stage"] = {"iterations": res.iterations, "wall_time": res.wall_time, "cpu_time": res.cpu_time}
+        res.iterations += t_extra["iterations"]
+        res.wall_time += t_extra["wall"]
+        res.cpu_time += t_extra["cpu"]
+        res.callback_time += t_extra["callback"]
     add_task_metrics(task, res)
     res.save(out)
     return res

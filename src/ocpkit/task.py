@@ -38,6 +38,9 @@ A task file::
     [solver]                           # IPOPT options
     max_iter = 500
 
+    [continuation]                     # optional: solve on coarser meshes first, then
+    nodes = [11]                       # interpolate each solution as the next initial guess
+
     [output]
     folder = "results/pendulum-swingup"
 """
@@ -59,7 +62,7 @@ from .variables import Variable
 
 TOP_KEYS = {"name", "description", "model", "model_options", "transcription", "transcription_options",
             "nodes", "duration", "parameters", "objectives", "constraints", "bounds", "initial_guess",
-            "solver", "output", "report"}
+            "solver", "output", "report", "continuation"}
 
 
 @dataclass
