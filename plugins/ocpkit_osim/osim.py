@@ -7,6 +7,8 @@ its name and the file.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import copy
 import math
 import os
@@ -29,15 +31,16 @@ class OsimError(ValueError):
 
 
 # ----------------------------------------------------------------------------- functions
-class Function:
+class Function(ABC):
     """Scalar function of one variable with value and derivatives up to order 3."""
 
-    def eval(self, x, deriv=0):  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def eval(self, x, deriv=0):
+        """Value (deriv = 0) or derivative of order ``deriv`` at x."""
 
+    @abstractmethod
     def key(self):
         """Hashable description (enters the code-generation cache key)."""
-        raise NotImplementedError
 
 
 @dataclass(frozen=True)
