@@ -40,6 +40,8 @@ def _parser() -> argparse.ArgumentParser:
     ss.add_argument("--max-iter", type=int, help="IPOPT max_iter override")
     ss.add_argument("--overwrite", action="store_true", help="replace an existing result in the output folder")
     ss.add_argument("--quiet", action="store_true", help="no live progress")
+    ss.add_argument("--no-continuation", action="store_true",
+                    help="ignore the task's [continuation] (solve on the task's mesh directly)")
     ss.set_defaults(func=cmd_solve)
 
     st = sub.add_parser("tasks", help="list built-in tasks or print one as a template",
@@ -57,6 +59,8 @@ def _parser() -> argparse.ArgumentParser:
     sp2.add_argument("--resume", action="store_true", help="continue an existing output folder")
     sp2.add_argument("--tasks", nargs="*", metavar="TASK", help="run only these pipeline tasks")
     sp2.add_argument("--quiet", action="store_true", help="no live progress")
+    sp2.add_argument("--no-continuation", action="store_true",
+                     help="paper-faithful: solve running tasks on 50 intervals directly")
     sp2.set_defaults(func=cmd_paper)
 
     sr = sub.add_parser("report", help="OpenSim files, figures and OUT/report.md of a results folder",
@@ -81,7 +85,7 @@ def cmd_paper(args) -> int:
     if args.starts < 1:
         raise OcpkitError(f"--starts must be ≥ 1; got {args.starts}")
     failures = run_paper(Path(args.out), starts=args.starts, seed=args.seed, resume=args.resume,
-                         quiet=args.quiet, tasks=args.tasks)
+                         quiet=args.quiet, tasks=args.tasks, continuation=not args.no_continuation)
     return 1 if failures else 0
 
 
@@ -132,12 +136,13 @@ def cmd_solve(args) -> int:
 
     def solve_missing(name: str, folder: Path) -> Result:
         print(f"{task.name}: initial guess from task {name!r}: solving it into {folder}", file=sys.stderr)
-        r = run_task(load_task(name), folder, quiet=args.quiet)
+        r = run_task(load_task(name), folder, quiet=args.quiet, continuation=not args.no_continuation)
         if not r.success:
             raise OcpkitError(f"initial-guess task {name!r} did not converge (see {folder})")
         return r
 
-    res = run_task(task, out, guess=guess, options=opts, quiet=args.quiet, solve_missing=solve_missing)
+    res = run_task(task, out, guess=guess, options=opts, quiet=args.quiet, solve_missing=solve_missing,
+                   continuation=not args.no_continuation)
     print(f"{task.name}: {res.message} (status {res.status}, {res.iterations} iterations, "
           f"objective {res.objective:.6g}, {res.wall_time:.2f} s) -> {out}")
     if res.status == -100:

@@ -26,7 +26,7 @@ PIPELINE = [
 
 
 def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, quiet: bool = False,
-              tasks: list[str] | None = None, stream=None) -> int:
+              tasks: list[str] | None = None, stream=None, continuation: bool = True) -> int:
     """Run the pipeline; returns the number of tasks that did not converge."""
     stream = stream or sys.stderr
     out = Path(out)
@@ -64,7 +64,7 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
         if prev is not None:
             # continue from the saved iterate: no offsets (they were applied the first time)
             task.guess = {"type": "result"}
-        res = run_task(task, folder, guess=guess, quiet=quiet)
+        res = run_task(task, folder, guess=guess, quiet=quiet, continuation=continuation and prev is None)
         log["tasks"][name] = {"status": res.status, "iterations": res.iterations, "wall_time": res.wall_time}
         print(f"[paper] {name}: {res.message} ({res.iterations} iterations, {res.wall_time:.1f} s)", file=stream)
         if res.status == -100:
