@@ -1,0 +1,742 @@
+"""Parameter studies: one task solved over a sweep of its fields, in parallel or chained.
+
+A study file (TOML)::
+
+    base = "curved-running"            # task name, or a task file (relative to the study file)
+    chain = false                      # true: each case starts from the previous case's result
+
+    [sweep]
+    mode = "grid"                      # "grid" (all combinations) | "list" (zipped, equal lengths)
+    "constraints.circle.options.radius" = [2.5, 3.7, 5.0, 10.0]
+    "parameters.speed.value" = [2.7, 3.0]
+
+    [overrides]                        # optional: deep-merged into the base task first
+    solver = { max_iter = 3000 }
+
+    [initial_guess]                    # optional
+    first = "straight-running"         # a result folder, or a task solved into OUT/first
+    set = { "initial_guess.offset.pelvis_tz" = 0.0 }   # dotted-path changes of that task
+
+    [output]
+    folder = "results/my-study"
+
+Swept parameters are dotted paths into the task spec (see :func:`resolve_field`); every path
+must exist in the base task (after ``[overrides]``).  Each case is written to
+``OUT/case_NNN_<label>=<value>…/`` (the task's ``result.json``, ``trajectories.npz`` and the
+``case.json`` it was run with); ``OUT/summary.csv`` has one row per case and
+``OUT/summary.png`` plots the objective and the duration against the first swept parameter.
+
+Unchained cases run in parallel through a :class:`concurrent.futures.Executor` (see
+:func:`make_executor`); chained cases run one after the other in sweep order.  Models are
+built inside the workers from the task file and plain-data overrides, so nothing unpicklable
+crosses the executor.  Converged cases are not solved again when a study is rerun.  A case
+whose worker process dies is retried once (alone) and otherwise recorded as ``failed``.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import copy
+import csv
+import importlib
+import importlib.util
+import io
+import itertools
+import json
+import math
+import os
+import re
+import sys
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import OcpkitError, TaskError
+from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
+from .task import find_task, merge, read_task
+
+STUDY_KEYS = {"name", "description", "base", "sweep", "chain", "initial_guess", "overrides", "output",
+              "plugins"}
+SUMMARY_CSV = "summary.csv"
+SUMMARY_PNG = "summary.png"
+CASE_JSON = "case.json"
+FIRST = "first"
+#: Seconds to wait for a remote Dask scheduler before giving up (``dask://HOST:PORT``).
+CONNECT_TIMEOUT = "5s"
+_GENERIC = {"value", "lower", "upper", "initial", "weight", "options"}
+
+
+# ------------------------------------------------------------------------------ dotted paths
+def _entry_name(entry: Any) -> str | None:
+    if isinstance(entry, dict):
+        for k in ("name", "term", "type", "variable"):
+            if isinstance(entry.get(k), str):
+                return entry[k]
+    return None
+
+
+def _step(node: Any, part: str, where: str) -> tuple[Any, Any]:
+    """One step into ``node``: returns (key or index, child); raises KeyError(message)."""
+    if isinstance(node, dict):
+        if part not in node:
+            known = ", ".join(sorted(map(str, node))) or "none"
+            raise KeyError(f"{where} has no field {part!r} (fields: {known})")
+        return part, node[part]
+    if isinstance(node, list):
+        if re.fullmatch(r"-?\d+", part):
+            i = int(part)
+            if not -len(node) <= i < len(node):
+                raise KeyError(f"{where} has {len(node)} entries; no entry {i}")
+            return i % len(node), node[i]
+        hits = [i for i, e in enumerate(node) if isinstance(e, dict) and e.get("name") == part]
+        if not hits:   # fall back to a unique term / type
+            hits = [i for i, e in enumerate(node) if isinstance(e, dict)
+                    and part in (e.get("term"), e.get("type"))]
+        if len(hits) != 1:
+            names = ", ".join(str(_entry_name(e)) for e in node)
+            why = "several entries" if hits else "no entry"
+            raise KeyError(f"{where}: {why} named {part!r} (entries: {names})")
+        return hits[0], node[hits[0]]
+    raise KeyError(f"{where} is a value, not a table or list; cannot select {part!r}")
+
+
+def resolve_field(spec: dict, path: str) -> tuple[list, str]:
+    """Resolve a dotted path in a task spec.
+
+    Parts are table keys or, in lists (``objectives``, ``constraints``, ``parameters``,
+    ``bounds``), an index (``constraints.0``) or an entry's ``name`` (``constraints.circle``;
+    failing that, a unique ``term``/``type``, e.g. ``objectives.effort``).  Returns the concrete
+    key path (indices as ints) and a short label for folder names and CSV columns.  Raises
+    ``KeyError`` with a readable message when a part does not exist.
+    """
+    parts = [p for p in str(path).split(".")]
+    if not parts or any(p == "" for p in parts):
+        raise KeyError(f"malformed field path {path!r}")
+    node: Any = spec
+    keys: list = []
+    names: list[str] = []
+    where = "the task"
+    for p in parts:
+        k, child = _step(node, p, where)
+        keys.append(k)
+        names.append(_entry_name(child) or p if isinstance(k, int) else p)
+        where = f"field {'.'.join(parts[:len(keys)])!r}"
+        node = child
+    last = names[-1]
+    if last in _GENERIC and len(names) > 1:
+        label = names[-2] if last == "value" else f"{names[-2]}_{last}"
+    else:
+        label = last
+    return keys, label
+
+
+def _set(spec: dict, keys: list, value: Any) -> None:
+    node = spec
+    for k in keys[:-1]:
+        node = node[k]
+    node[keys[-1]] = copy.deepcopy(value)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, float):
+        return "inf" if v == math.inf else ("-inf" if v == -math.inf else f"{v:g}")
+    if isinstance(v, (int, str)):
+        return str(v)
+    return json.dumps(v, sort_keys=True, separators=(",", ":"))
+
+
+def _safe(s: str, limit: int = 40) -> str:
+    s = re.sub(r"[^A-Za-z0-9._+=-]+", "-", s).strip("-")
+    return s[:limit]
+
+
+# ------------------------------------------------------------------------------ study files
+@dataclass
+class Case:
+    """One case of a study: its index, folder name, swept values (label → value) and task spec."""
+
+    index: int
+    name: str
+    values: dict
+    spec: dict
+
+
+@dataclass
+class Study:
+    """A parsed, validated study file (see the module docstring)."""
+
+    path: Path
+    name: str
+    base: str
+    base_path: Path
+    base_spec: dict
+    mode: str
+    params: list            # [(dotted path, keys, label, values)]
+    cases: list[Case]
+    chain: bool = False
+    first: str | None = None
+    first_set: dict = field(default_factory=dict)
+    plugins: list = field(default_factory=list)
+    output: Path | None = None
+
+
+def _relative(study_dir: Path, ref: str) -> str:
+    """A task/result reference: a path relative to the study file if one exists there."""
+    p = study_dir / ref
+    if not Path(ref).is_absolute() and p.exists():
+        return str(p)
+    return ref
+
+
+def load_study(study_path: str | Path) -> Study:
+    """Read and validate a study file; every error names the file and the field."""
+    path = Path(study_path)
+    if not path.is_file():
+        raise TaskError(f"study file {path} does not exist")
+    try:
+        with open(path, "rb") as fh:
+            d = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as e:
+        raise TaskError(f"{path}: malformed TOML: {e}") from None
+    unknown = set(d) - STUDY_KEYS
+    if unknown:
+        raise TaskError(f"{path}: unknown field {sorted(unknown)[0]!r}")
+    if not isinstance(d.get("base"), str):
+        raise TaskError(f"{path}: field base missing (a task name or task file)")
+    sweep = d.get("sweep")
+    if not isinstance(sweep, dict):
+        raise TaskError(f"{path}: table [sweep] missing")
+    sweep = dict(sweep)
+    mode = sweep.pop("mode", "grid")
+    if mode not in ("grid", "list"):
+        raise TaskError(f"{path}: field sweep.mode must be \"grid\" or \"list\"; got {mode!r}")
+    chain = sweep.pop("chain", d.get("chain", False))
+    if not isinstance(chain, bool):
+        raise TaskError(f"{path}: field chain must be true or false; got {chain!r}")
+    if not sweep:
+        raise TaskError(f"{path}: [sweep] has no parameter")
+    here = path.parent
+    base = _relative(here, d["base"])
+    base_path = find_task(base)
+    spec = read_task(base_path)
+    over = d.get("overrides", {})
+    if not isinstance(over, dict):
+        raise TaskError(f"{path}: field overrides must be a table")
+    spec = merge(spec, over)
+    params = []
+    labels = []
+    for fld, values in sweep.items():
+        if not isinstance(values, list) or not values:
+            raise TaskError(f"{path}: field sweep.{fld!r} must be a non-empty list of values")
+        try:
+            keys, label = resolve_field(spec, fld)
+        except KeyError as e:
+            raise TaskError(f"{path}: field sweep.{fld!r}: {e.args[0]} in base task {base_path}") from None
+        params.append([fld, keys, label, list(values)])
+        labels.append(label)
+    reserved = {"case", "attempts", "folder", "error", *BASE_COLUMNS, *RUNMAD_COLUMNS}
+    for p in params:   # ambiguous short labels (or summary column names) → the full dotted path
+        if labels.count(p[2]) > 1 or p[2] in reserved:
+            p[2] = p[0]
+    params = [tuple(p) for p in params]
+    if mode == "list":
+        n = {len(p[3]) for p in params}
+        if len(n) > 1:
+            lens = ", ".join(f"{p[0]}: {len(p[3])}" for p in params)
+            raise TaskError(f"{path}: [sweep] mode \"list\" needs lists of equal length ({lens})")
+        combos = list(zip(*[p[3] for p in params]))
+    else:
+        combos = list(itertools.product(*[p[3] for p in params]))
+    cases = []
+    for i, combo in enumerate(combos):
+        cs = copy.deepcopy(spec)
+        values = {}
+        for (fld, keys, label, _), v in zip(params, combo):
+            _set(cs, keys, v)
+            values[label] = v
+        tag = "_".join(_safe(f"{lab}={_fmt(v)}", 40) for lab, v in values.items())
+        cases.append(Case(i, _safe(f"case_{i:03d}_{tag}", 120), values, cs))
+    g = d.get("initial_guess", {})
+    if not isinstance(g, dict) or set(g) - {"first", "set"}:
+        raise TaskError(f"{path}: field initial_guess: only 'first' and 'set' are allowed")
+    first = g.get("first")
+    if first is not None and not isinstance(first, str):
+        raise TaskError(f"{path}: field initial_guess.first must be a result folder or a task")
+    first_set = g.get("set", {})
+    if not isinstance(first_set, dict):
+        raise TaskError(f"{path}: field initial_guess.set must be a table of dotted paths")
+    if first is not None:
+        first = _relative(here, first)
+    plugins = d.get("plugins", [])
+    if not isinstance(plugins, list) or not all(isinstance(p, str) for p in plugins):
+        raise TaskError(f"{path}: field plugins must be a list of module names or .py files")
+    plugins = [_relative(here, p) if p.endswith(".py") else p for p in plugins]
+    out = d.get("output", {}).get("folder") if isinstance(d.get("output"), dict) else None
+    st = Study(path=path, name=str(d.get("name", path.stem)), base=base, base_path=base_path, base_spec=spec,
+               mode=mode, params=params, cases=cases, chain=chain, first=first, first_set=first_set,
+               plugins=plugins, output=Path(out) if out else None)
+    if first is not None and not _is_result(first):
+        st.first_set = dict(first_set)
+        _first_spec(st)   # validate now
+    elif first_set:
+        raise TaskError(f"{path}: field initial_guess.set needs initial_guess.first to be a task")
+    return st
+
+
+def _is_result(ref: str) -> bool:
+    return (Path(ref) / RESULT_JSON).is_file()
+
+
+def _first_spec(st: Study) -> tuple[str, dict]:
+    ref = st.first
+    try:
+        fp = find_task(ref)
+    except OcpkitError as e:
+        raise TaskError(f"{st.path}: field initial_guess.first: {e} (nor a result folder)") from None
+    spec = read_task(fp)
+    for fld, v in st.first_set.items():
+        try:
+            keys, _ = resolve_field(spec, fld)
+        except KeyError as e:
+            raise TaskError(f"{st.path}: field initial_guess.set.{fld!r}: {e.args[0]} in task {fp}") from None
+        _set(spec, keys, v)
+    return str(fp), spec
+
+
+# ------------------------------------------------------------------------------ executors
+class DaskExecutor(cf.Executor):
+    """A Dask ``Client``'s executor that also closes the client (and its own cluster)."""
+
+    def __init__(self, client, cluster=None):
+        self.client, self.cluster = client, cluster
+        self._ex = client.get_executor(pure=False)
+
+    def submit(self, fn, /, *args, **kwargs):
+        return self._ex.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        try:
+            self._ex.shutdown(wait=wait and not cancel_futures)
+        finally:
+            self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
+
+
+def make_executor(spec: str | None = "local", max_workers: int | None = None) -> cf.Executor:
+    """An executor from a short spec.
+
+    * ``"local"`` (or None): :class:`concurrent.futures.ProcessPoolExecutor` (one process per core);
+    * ``"dask"``: a ``dask.distributed.LocalCluster`` with 2 worker processes, 1 thread each;
+    * ``"dask://HOST:PORT"``: the scheduler at that address (error after
+      :data:`CONNECT_TIMEOUT` if it cannot be reached).
+
+    Dask needs the optional dependency ``dask[distributed]`` (``pip install 'ocpkit[studies]'``).
+    """
+    spec = spec or "local"
+    if spec == "local":
+        return cf.ProcessPoolExecutor(max_workers=max_workers or max(1, os.cpu_count() or 1))
+    if spec == "dask" or spec.startswith("dask://"):
+        try:
+            import dask
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise OcpkitError(f"executor {spec!r} needs dask[distributed]: pip install 'ocpkit[studies]'") from None
+        import logging
+        if spec == "dask":
+            # a worker death is reported at once (the study retries it itself)
+            with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+                cluster = LocalCluster(n_workers=max_workers or 2, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=logging.ERROR)
+                return DaskExecutor(Client(cluster), cluster)
+        addr = spec[len("dask://"):]
+        if not addr:
+            raise OcpkitError("executor 'dask://' needs an address: dask://HOST:PORT")
+        addr = addr if "://" in addr else f"tcp://{addr}"
+        try:
+            client = Client(addr, timeout=CONNECT_TIMEOUT)
+        except (OSError, TimeoutError) as e:
+            msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise OcpkitError(f"cannot connect to the Dask scheduler at {addr} within {CONNECT_TIMEOUT} ({msg})") from None
+        return DaskExecutor(client)
+    raise OcpkitError(f"unknown executor {spec!r} (local, dask or dask://HOST:PORT)")
+
+
+_DIED = {"BrokenProcessPool", "BrokenExecutor", "KilledWorker", "CommClosedError", "StreamClosedError",
+         "CancelledError", "FutureCancelledError"}
+
+
+def _died(e: BaseException) -> bool:
+    """Whether an exception from a future means that the worker process died."""
+    return isinstance(e, (cf.BrokenExecutor, cf.CancelledError)) or any(c.__name__ in _DIED for c in type(e).__mro__)
+
+
+class _Pool:
+    """The study's executor; rebuilt after a broken process pool when the study owns it."""
+
+    def __init__(self, executor):
+        if executor is None or isinstance(executor, str):
+            self.spec, self.ex, self.own = executor or "local", make_executor(executor), True
+        else:
+            self.spec, self.ex, self.own = None, executor, False
+
+    def submit(self, fn, *args) -> cf.Future:
+        try:
+            return self.ex.submit(fn, *args)
+        except (cf.BrokenExecutor, RuntimeError):
+            if not self.own:
+                raise
+            self.renew()
+            return self.ex.submit(fn, *args)
+
+    def renew(self):
+        if self.own and isinstance(self.ex, cf.ProcessPoolExecutor):
+            self.ex.shutdown(wait=True, cancel_futures=True)
+            self.ex = make_executor(self.spec)
+
+    def close(self):
+        if self.own:
+            self.ex.shutdown(wait=True, cancel_futures=True)
+
+
+# ------------------------------------------------------------------------------ workers
+def _load_plugins(plugins: list[str]) -> None:
+    """Import and register extra plugin modules (names, or paths of .py files) once per process."""
+    if not plugins:
+        return
+    from .plugins import get_plugin_manager, register
+    pm = get_plugin_manager()
+    for ref in plugins:
+        name = f"study:{ref}"
+        if pm.has_plugin(name):
+            continue
+        if ref.endswith(".py"):
+            mod_name = "ocpkit_study_" + re.sub(r"\W", "_", Path(ref).stem)
+            spec = importlib.util.spec_from_file_location(mod_name, ref)
+            if spec is None or spec.loader is None:
+                raise OcpkitError(f"plugin file {ref}: cannot be imported")
+            mod = importlib.util.module_from_spec(spec)
+            sys.modules[mod_name] = mod
+            spec.loader.exec_module(mod)
+        else:
+            mod = importlib.import_module(ref)
+        register(mod, name=name)
+
+
+def _build(task_ref: str, spec: dict):
+    """The task of a case: the base file's validation, then exactly ``spec``."""
+    from .task import build_task, load_task
+    task = load_task(task_ref, overrides=spec, build=False)
+    task.spec = spec
+    task.name = str(spec.get("name", task.name))
+    return build_task(task)
+
+
+def _solve_case(task_ref: str, spec: dict, folder: str, plugins: list[str]) -> dict:
+    """Worker: solve one case into ``folder`` (top-level, plain arguments, so it pickles)."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from .run import run_task
+    from .task import load_task
+    _load_plugins(plugins)
+
+    def solve_missing(name: str, other: Path) -> Result:
+        return run_task(load_task(name), other, quiet=True, handle_sigint=False, solve_missing=solve_missing)
+
+    task = _build(task_ref, spec)
+    res = run_task(task, Path(folder), quiet=True, handle_sigint=False, solve_missing=solve_missing)
+    return {"status": res.status, "success": res.success}
+
+
+def _solve_named(task_ref: str, folder: str, plugins: list[str]) -> dict:
+    """Worker: solve a task (a prerequisite initial guess) into ``folder``."""
+    from .task import load_task
+    _load_plugins(plugins)
+    task = load_task(task_ref)
+    return _solve_case(task_ref, task.spec, folder, plugins)
+
+
+# ------------------------------------------------------------------------------ summary
+def derived(res: Result) -> dict:
+    """Figures of a result for the summary: duration (s) and, when the result has runMaD's
+    contact forces, peak vertical GRF per foot (BW, sum of the foot's ``CP_*_Fy`` states) and
+    the step frequency 2/T (steps/s)."""
+    out: dict[str, Any] = {"duration": res.params.get("duration")}
+    for side, tag in (("r", "CP_R"), ("l", "CP_L")):
+        cols = [n for n in res.state_names if n.startswith(tag) and n.endswith("_Fy")]
+        if cols:
+            fy = sum(res.state(n) for n in cols)
+            out[f"peak_vgrf_{side}"] = float(max(fy))
+    T = out["duration"]
+    if "peak_vgrf_r" in out and T:
+        out["step_frequency"] = 2.0 / float(T)
+    return out
+
+
+def _row_from_folder(folder: Path, state: str | None = None) -> dict:
+    r = Result.load(folder)
+    row = {"state": state or ("converged" if r.success else "not-converged"), "status": r.status,
+           "iterations": r.iterations, "objective": r.objective, "wall_time": r.wall_time}
+    row.update(derived(r))
+    return row
+
+
+def _converged(folder: Path) -> bool:
+    if not (folder / RESULT_JSON).is_file():
+        return False
+    try:
+        return bool(json.loads((folder / RESULT_JSON).read_text()).get("success"))
+    except (OSError, json.JSONDecodeError):
+        return False
+
+
+BASE_COLUMNS = ["state", "status", "iterations", "objective", "wall_time", "duration"]
+RUNMAD_COLUMNS = ["peak_vgrf_r", "peak_vgrf_l", "step_frequency"]
+
+
+def write_summary(out: Path, study: Study, rows: list[dict]) -> Path:
+    """``OUT/summary.csv``: one row per case (and the ``first`` run, if the study solved it)."""
+    labels = [p[2] for p in study.params]
+    cols = ["case"] + labels + BASE_COLUMNS
+    if any(k in r for r in rows for k in RUNMAD_COLUMNS):
+        cols += RUNMAD_COLUMNS
+    cols += ["attempts", "folder", "error"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        vals = r.get("values", {})
+        line = []
+        for c in cols:
+            v = vals.get(c, "") if c in labels else r.get(c, "")
+            if isinstance(v, float):
+                v = repr(v) if math.isfinite(v) else _fmt(v)
+            elif not isinstance(v, (str, int)):
+                v = "" if v is None else _fmt(v)
+            line.append(v)
+        w.writerow(line)
+    p = Path(out) / SUMMARY_CSV
+    atomic_write_bytes(p, buf.getvalue().encode())
+    return p
+
+
+def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
+    """``OUT/summary.png``: objective and duration vs the first swept parameter (numeric values
+    only; one line per combination of the other parameters; hollow markers: not converged)."""
+    try:
+        from .figures import plt, save_png
+    except ImportError:
+        return None
+    lab = study.params[0][2]
+    others = [p[2] for p in study.params[1:]]
+    cases = [r for r in rows if r.get("case") != FIRST and isinstance(r["values"].get(lab), (int, float))
+             and not isinstance(r["values"].get(lab), bool)]
+    if not cases:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.4))
+    groups: dict[tuple, list] = {}
+    for r in cases:
+        groups.setdefault(tuple(_fmt(r["values"][o]) for o in others), []).append(r)
+    first = next((r for r in rows if r.get("case") == FIRST), None)
+    for ax, key, ylab in ((axes[0], "objective", "objective"), (axes[1], "duration", "duration (s)")):
+        for gk, rs in groups.items():
+            rs = sorted(rs, key=lambda r: r["values"][lab])
+            xs = [r["values"][lab] for r in rs]
+            ys = [r.get(key) if isinstance(r.get(key), (int, float)) else math.nan for r in rs]
+            name = ", ".join(f"{o}={v}" for o, v in zip(others, gk)) or None
+            line, = ax.plot(xs, ys, "-", lw=1.2, label=name)
+            for x, y, r in zip(xs, ys, rs):
+                ok = r.get("state") in ("converged", "reused")
+                ax.plot([x], [y], "o", color=line.get_color(), mfc=line.get_color() if ok else "none", ms=5)
+        if first is not None and isinstance(first.get(key), (int, float)):
+            ax.axhline(first[key], color="0.5", ls="--", lw=1.0, label="first")
+        ax.set_xlabel(lab)
+        ax.set_ylabel(ylab)
+        if others or first is not None:
+            ax.legend(fontsize=7)
+    fig.suptitle(f"study {study.name}: {len(cases)} cases (hollow: not converged)", fontsize=9)
+    fig.tight_layout()
+    return save_png(fig, Path(out) / SUMMARY_PNG)
+
+
+# ------------------------------------------------------------------------------ running
+def _guess_table(spec: dict) -> dict:
+    g = spec.get("initial_guess", {})
+    return g if isinstance(g, dict) else {}
+
+
+def _offset(spec: dict) -> dict:
+    off = _guess_table(spec).get("offset") or {}
+    return {k: float(v) for k, v in off.items()}
+
+
+def _from_result(spec: dict, folder: Path, src_offset: dict | None) -> dict:
+    """``spec`` started from the result in ``folder``.  With ``src_offset`` (the offset the
+    source was itself started with) the offset is applied relative to it and ``advance`` is
+    dropped (the source already moves); without it (an outside result), unchanged."""
+    spec = copy.deepcopy(spec)
+    g = _guess_table(spec)
+    new = {"type": "result", "path": str(folder)}
+    if src_offset is None:
+        for k in ("offset", "advance"):
+            if g.get(k):
+                new[k] = g[k]
+    else:
+        mine = _offset(spec)
+        rel = {k: mine.get(k, 0.0) - src_offset.get(k, 0.0) for k in set(mine) | set(src_offset)}
+        rel = {k: v for k, v in rel.items() if v != 0.0}
+        if rel:
+            new["offset"] = rel
+    spec["initial_guess"] = new
+    return spec
+
+
+def run_study(study_path: str | Path, out: str | Path | None = None, executor: cf.Executor | str | None = None,
+              quiet: bool = False, stream=None) -> list[dict]:
+    """Run a study file; returns the summary rows (also in ``OUT/summary.csv``).
+
+    Parameters
+    ----------
+    out : folder, optional
+        Default: the study's ``[output] folder``, else ``results/<study name>``.
+    executor : Executor or spec string, optional
+        A :class:`concurrent.futures.Executor`, or a spec for :func:`make_executor` (default
+        ``"local"``).  Executors made here are shut down at the end.
+    """
+    stream = stream or sys.stderr
+    st = load_study(study_path)
+    _load_plugins(st.plugins)
+    out = ensure_writable_dir(Path(out) if out else (st.output or Path("results") / st.name))
+    atomic_write_bytes(out / "study.toml", Path(st.path).read_bytes())
+    pool = _Pool(executor)
+    rows: dict[Any, dict] = {}
+    base_ref = str(st.base_path)
+
+    def say(msg):
+        if not quiet:
+            print(f"[{st.name}] {msg}", file=stream, flush=True)
+
+    def record(key, case: Case | None, outcome: dict):
+        folder = out / (case.name if case else FIRST)
+        row = {"case": case.name if case else FIRST, "values": case.values if case else {},
+               "folder": str(folder), "attempts": outcome.get("attempts", 0)}
+        if outcome.get("ok") and (folder / RESULT_JSON).is_file():
+            row.update(_row_from_folder(folder, outcome.get("state")))
+        else:
+            row.update({"state": "failed", "error": outcome.get("error", "")})
+        rows[key] = row
+        say(f"{row['case']}: {row['state']}"
+            + (f" (status {row.get('status')}, {row.get('iterations')} iterations, objective {row.get('objective'):.6g})"
+               if row.get("objective") is not None else f" ({row.get('error')})"))
+        return row
+
+    def attempt(fn, *args) -> dict:
+        """One attempt: ok / error (not retried) / died (retry)."""
+        try:
+            fut = pool.submit(fn, *args)
+            fut.result()
+            return {"ok": True}
+        except Exception as e:
+            if _died(e):
+                pool.renew() if isinstance(e, cf.BrokenExecutor) else None
+                return {"ok": False, "died": True, "error": f"worker died ({type(e).__name__})"}
+            return {"ok": False, "died": False, "error": f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"}
+
+    def run_one(fn, *args, attempts_done: int = 0) -> dict:
+        o = attempt(fn, *args) if attempts_done == 0 else {"died": True}
+        n = 1 if attempts_done == 0 else attempts_done
+        if o.get("died"):
+            o = attempt(fn, *args)
+            n += 1
+        o["attempts"] = n
+        return o
+
+    def case_job(case: Case, spec: dict):
+        folder = out / case.name
+        ensure_writable_dir(folder)
+        atomic_write_bytes(folder / CASE_JSON, (json.dumps(
+            {"study": str(st.path), "base": base_ref, "values": case.values, "spec": spec},
+            indent=1, default=_fmt) + "\n").encode())
+        return (_solve_case, base_ref, spec, str(folder), st.plugins)
+
+    try:
+        # the seed: a result folder, or a task solved into OUT/first
+        seed_folder, seed_offset = None, None
+        if st.first is not None:
+            if _is_result(st.first):
+                seed_folder = Path(st.first)
+            else:
+                fref, fspec = _first_spec(st)
+                ff = out / FIRST
+                if _converged(ff):
+                    record(FIRST, None, {"ok": True, "state": "reused"})
+                else:
+                    say(f"first: solving {st.first} into {ff}")
+                    ensure_writable_dir(ff)
+                    record(FIRST, None, run_one(_solve_case, fref, fspec, str(ff), st.plugins))
+                if rows[FIRST]["state"] != "failed":
+                    seed_folder, seed_offset = ff, _offset(fspec)
+        todo = []
+        for case in st.cases:
+            if _converged(out / case.name):
+                record(case.index, case, {"ok": True, "state": "reused"})
+            else:
+                todo.append(case)
+        if st.chain:
+            src_folder, src_offset = seed_folder, seed_offset
+            for case in st.cases:
+                if case in todo:
+                    spec = case.spec if src_folder is None else _from_result(case.spec, src_folder, src_offset)
+                    record(case.index, case, run_one(*case_job(case, spec)))
+                if rows[case.index]["state"] == "converged" or rows[case.index]["state"] == "reused":
+                    src_folder, src_offset = out / case.name, _offset(case.spec)
+        else:
+            specs = {c.index: (c.spec if seed_folder is None else _from_result(c.spec, seed_folder, seed_offset))
+                     for c in todo}
+            # initial guesses from other tasks: solved once, before the cases, beside them
+            needed = []
+            for c in todo:
+                g = _guess_table(specs[c.index])
+                if g.get("type") == "task" and g.get("task") not in needed:
+                    needed.append(g["task"])
+            for name in needed:
+                if not (out / name / RESULT_JSON).is_file():
+                    say(f"initial guess: solving task {name!r} into {out / name}")
+                    o = run_one(_solve_named, name, str(out / name), st.plugins)
+                    if not o.get("ok"):
+                        say(f"initial guess task {name!r} failed: {o.get('error')}")
+            futs: dict[cf.Future, Case] = {}
+            retry: list[Case] = []
+            for c in todo:
+                try:
+                    futs[pool.submit(*case_job(c, specs[c.index]))] = c
+                except Exception as e:  # noqa: BLE001 - an unusable executor fails the case, loudly
+                    record(c.index, c, {"ok": False, "attempts": 1, "error": f"{type(e).__name__}: {e}"})
+            for f in cf.as_completed(futs):
+                c = futs[f]
+                try:
+                    f.result()
+                    record(c.index, c, {"ok": True, "attempts": 1})
+                except Exception as e:
+                    if _died(e):
+                        retry.append(c)
+                    else:
+                        record(c.index, c, {"ok": False, "attempts": 1,
+                                            "error": f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"})
+            if retry:
+                pool.renew()
+            for c in sorted(retry, key=lambda c: c.index):   # one at a time: a death is this case's
+                say(f"{c.name}: worker died; retrying")
+                record(c.index, c, run_one(*case_job(c, specs[c.index]), attempts_done=1))
+    finally:
+        pool.close()
+        ordered = ([rows[FIRST]] if FIRST in rows else []) + [rows[c.index] for c in st.cases if c.index in rows]
+        if ordered:
+            write_summary(out, st, ordered)
+    if ordered:
+        try:
+            plot_summary(out, st, ordered)
+        except Exception as e:  # noqa: BLE001 - a figure problem must not lose the study
+            say(f"summary plot not written: {type(e).__name__}: {e}")
+    return ordered
