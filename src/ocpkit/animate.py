@@ -1,0 +1,209 @@
+"""Animations of a result (matplotlib's animation machinery, Agg backend, nothing displayed).
+
+* models with a skeleton (runMaD, moco2d, …): a 3-D stick figure — lines between body origins,
+  parent → child, right side red, left blue — and, when the model has a ``grf`` output, the
+  ground reaction force of each foot as an arrow at its centre of pressure (0.5 m per body
+  weight; CoP p = (M_z/F_y, 0, −M_x/F_y) from :func:`ocpkit.export.ground_reactions`, drawn
+  while F_y ≥ 0.02 BW);
+* the pendulum: a 2-D pendulum with the applied torque.
+
+One frame per node.  ``.gif`` is written with ``PillowWriter``; ``.mp4`` with ``FFMpegWriter``
+(needs ``ffmpeg`` on the PATH).  The file is written to a temporary file beside the target and
+renamed into place.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import OcpkitError
+from .figures import LEFT, RIGHT, _q, _segments, _side, plt
+from .results import Result
+
+GRF_SCALE = 0.5          # m per body weight
+GRF_MIN = 0.02           # BW: no arrow below this vertical force
+
+
+def _model_options(folder: Path, result: Result) -> dict:
+    """The model options the result was solved with: from a study's case.json, else the task."""
+    case = folder / "case.json"
+    try:
+        if case.is_file():
+            return dict(json.loads(case.read_text())["spec"].get("model_options", {}))
+    except (OSError, KeyError, json.JSONDecodeError):
+        pass
+    try:
+        from .task import find_task, read_task
+        spec = read_task(find_task(result.task))
+        if spec.get("model") == result.model:
+            return dict(spec.get("model_options", {}))
+    except Exception:  # noqa: BLE001 - unknown task: the model's defaults
+        pass
+    return {}
+
+
+def _writer(out_path: Path, fps: int):
+    from matplotlib import animation
+    suf = out_path.suffix.lower()
+    if suf == ".gif":
+        return animation.PillowWriter(fps=fps)
+    if suf == ".mp4":
+        if shutil.which("ffmpeg") is None:
+            raise OcpkitError(f"{out_path}: writing .mp4 needs ffmpeg on the PATH (not found); write a .gif instead")
+        return animation.FFMpegWriter(fps=fps)
+    raise OcpkitError(f"{out_path}: animation file must end in .gif or .mp4")
+
+
+def _save(anim, fig, out_path: Path, writer) -> Path:
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out_path.stem}.", suffix=out_path.suffix, dir=out_path.parent)
+    os.close(fd)
+    try:
+        anim.save(tmp, writer=writer)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, out_path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    finally:
+        plt.close(fig)
+    return out_path
+
+
+def _pendulum(result: Result, model, fps: int):
+    from matplotlib.animation import FuncAnimation
+    comp = model.components[0] if getattr(model, "components", None) else None
+    L = float(getattr(comp, "l", 1.0))
+    th = result.state("theta")
+    tau = result.control("torque") if "torque" in result.control_names else np.zeros_like(th)
+    t = result.time()
+    fig, ax = plt.subplots(figsize=(4.0, 4.0))
+    ax.set_xlim(-1.25 * L, 1.25 * L)
+    ax.set_ylim(-1.25 * L, 1.25 * L)
+    ax.set_aspect("equal")
+    ax.plot([0], [0], "k+", ms=8)
+    rod, = ax.plot([], [], "-", color="0.25", lw=2.5)
+    bob, = ax.plot([], [], "o", color="tab:red", ms=12)
+    trail, = ax.plot([], [], "-", color="tab:red", lw=0.8, alpha=0.4)
+    text = ax.set_title("", fontsize=9)
+    xs, ys = L * np.sin(th), -L * np.cos(th)
+
+    def draw(i):
+        rod.set_data([0, xs[i]], [0, ys[i]])
+        bob.set_data([xs[i]], [ys[i]])
+        trail.set_data(xs[:i + 1], ys[:i + 1])
+        text.set_text(f"{result.task or 'pendulum'}: t = {t[i]:.2f} s, u = {tau[i]:+.2f}")
+        return rod, bob, trail, text
+    return fig, FuncAnimation(fig, draw, frames=result.n_nodes, interval=1000 / fps, blit=False)
+
+
+def _grf_arrows(result: Result, model) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
+    """side → (CoP (n, 3), force (n, 3)) in BW, ground frame; None without a ``grf`` output."""
+    if "grf" not in getattr(model, "outputs", {}):
+        return None
+    from .export import ground_reactions
+    g = ground_reactions(result, model)
+    out = {}
+    for s in ("r", "l"):
+        try:
+            F = np.column_stack([g[f"GRF_{c}_{s}"] for c in "xyz"])
+            M = np.column_stack([g[f"GRM_{c}_{s}"] for c in "xyz"])
+        except KeyError:
+            return None
+        p = np.zeros_like(F)
+        ok = F[:, 1] >= GRF_MIN
+        p[ok, 0] = M[ok, 2] / F[ok, 1]
+        p[ok, 2] = -M[ok, 0] / F[ok, 1]
+        F = np.where(ok[:, None], F, np.nan)
+        out[s] = (p, F)
+    return out
+
+
+def _plot_coords(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """OpenSim ground (X forward, Y up, Z right) → plot axes (X, −Z, Y), right-handed, z up."""
+    return P[..., 0], -P[..., 2], P[..., 1]
+
+
+def _skeleton(result: Result, model, fps: int):
+    from matplotlib.animation import FuncAnimation
+    O, _ = model.skeleton.body_poses(_q(result, model))
+    names = model.skeleton.body_names
+    segs = _segments(model)
+    arrows = _grf_arrows(result, model)
+    t = result.time()
+    X, Y, Z = _plot_coords(O)
+    fig = plt.figure(figsize=(6.0, 5.0))
+    ax = fig.add_subplot(projection="3d")
+    lo = np.array([np.nanmin(X), np.nanmin(Y), min(0.0, np.nanmin(Z))])
+    hi = np.array([np.nanmax(X), np.nanmax(Y), np.nanmax(Z)])
+    c, half = (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 0.6)
+    ax.set_xlim(c[0] - half, c[0] + half)
+    ax.set_ylim(c[1] - half, c[1] + half)
+    ax.set_zlim(0.0, 2 * half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("−z (m)")
+    ax.set_zlabel("y (m)")
+    gx = np.linspace(c[0] - half, c[0] + half, 5)
+    gy = np.linspace(c[1] - half, c[1] + half, 5)
+    for v in gx:
+        ax.plot([v, v], [gy[0], gy[-1]], [0, 0], color="0.85", lw=0.6)
+    for v in gy:
+        ax.plot([gx[0], gx[-1]], [v, v], [0, 0], color="0.85", lw=0.6)
+    lines = [ax.plot([], [], [], "-", color=_side(names[b]), lw=2.0)[0] for a, b in segs]
+    joints = ax.plot([], [], [], "o", color="k", ms=2.0)[0]
+    grf = {}
+    if arrows is not None:
+        for s, col in (("r", RIGHT), ("l", LEFT)):
+            grf[s] = (ax.plot([], [], [], "-", color=col, lw=1.5, alpha=0.8)[0],
+                      ax.plot([], [], [], "v", color=col, ms=4)[0])
+    title = ax.set_title("", fontsize=9)
+
+    def draw(i):
+        for ln, (a, b) in zip(lines, segs):
+            ln.set_data_3d([X[i, a], X[i, b]], [Y[i, a], Y[i, b]], [Z[i, a], Z[i, b]])
+        joints.set_data_3d(X[i], Y[i], Z[i])
+        for s, (shaft, tip) in grf.items():
+            p, F = arrows[s]
+            q = p[i] + GRF_SCALE * F[i]
+            px, py, pz = _plot_coords(np.stack([p[i], q]))
+            shaft.set_data_3d(px, py, pz)
+            tip.set_data_3d(px[1:], py[1:], pz[1:])
+        title.set_text(f"{result.task or result.model}: t = {t[i]:.3f} s (node {i})"
+                       + ("; GRF 0.5 m/BW" if grf else ""))
+        return [*lines, joints, title]
+    return fig, FuncAnimation(fig, draw, frames=result.n_nodes, interval=1000 / fps, blit=False)
+
+
+def animate(result_folder: str | Path, out_path: str | Path, fps: int = 20, model=None) -> Path:
+    """Animate the result in ``result_folder`` into ``out_path`` (``.gif`` or ``.mp4``).
+
+    Parameters
+    ----------
+    fps : int
+        Frames (nodes) per second of the file.
+    model : Model, optional
+        The model of the result; by default it is built from the result's model name with the
+        options of its study case (``case.json``) or of its task, if found.
+    """
+    folder, out_path = Path(result_folder), Path(out_path)
+    if int(fps) < 1:
+        raise OcpkitError(f"fps must be ≥ 1; got {fps}")
+    writer = _writer(out_path, int(fps))
+    result = Result.load(folder)
+    if model is None:
+        from .plugins import load_model
+        model = load_model(result.model, **_model_options(folder, result))
+    if getattr(model, "skeleton", None) is not None:
+        fig, anim = _skeleton(result, model, int(fps))
+    elif "theta" in result.state_names:
+        fig, anim = _pendulum(result, model, int(fps))
+    else:
+        raise OcpkitError(f"{folder}: no animation for model {result.model!r} (needs a skeleton or a pendulum)")
+    return _save(anim, fig, out_path, writer)
