@@ -61,6 +61,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     With a ``[continuation] nodes = [...]`` table in the task (and ``continuation=True``) the
     task is first solved on each coarser mesh in turn, each solution (resampled to the next node
     count) starting the next solve; the coarse results are saved in ``out/continuation/N``.
+    ``[continuation] options`` are IPOPT options for the coarse stages only (e.g. a looser tol).
     """
     out = ensure_writable_dir(Path(out))
     z0 = prepare_guess(task, guess, seed=seed, solve_missing=solve_missing, out=out)
@@ -81,7 +82,9 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         from .task import build_task
         build_task(sub, model=task.problem.model)
         progress = None if quiet else Progress(label=f"[{task.name} @ {n} nodes] ")
-        r = solve(sub.problem, sub.transcription, opts, guess=z0, progress=progress, task=sub.name, stop=stop, handle_sigint=handle_sigint)
+        sopts = dict(opts)
+        sopts.update(task.spec.get("continuation", {}).get("options", {}))
+        r = solve(sub.problem, sub.transcription, sopts, guess=z0, progress=progress, task=sub.name, stop=stop, handle_sigint=handle_sigint)
         r.save(out / "continuation" / str(n))
         stages.append({"nodes": n, "status": r.status, "iterations": r.iterations, "wall_time": r.wall_time})
         t_extra["wall"] += r.wall_time; t_extra["cpu"] += r.cpu_time
