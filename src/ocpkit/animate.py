@@ -4,7 +4,7 @@
   parent → child, right side red, left blue — and, when the model has a ``grf`` output, the
   ground reaction force of each foot as an arrow at its centre of pressure (0.5 m per body
   weight; CoP p = (M_z/F_y, 0, −M_x/F_y) from :func:`ocpkit.export.ground_reactions`, drawn
-  while F_y ≥ 0.02 BW);
+  while F_y ≥ 0.05 BW);
 * the pendulum: a 2-D pendulum with the applied torque.
 
 One frame per node.  ``.gif`` is written with ``PillowWriter``; ``.mp4`` with ``FFMpegWriter``
@@ -26,7 +26,7 @@ from .figures import LEFT, RIGHT, _q, _segments, _side, plt
 from .results import Result
 
 GRF_SCALE = 0.5          # m per body weight
-GRF_MIN = 0.02           # BW: no arrow below this vertical force
+GRF_MIN = 0.05           # BW: no arrow below this vertical force
 
 
 def _model_options(folder: Path, result: Result) -> dict:
@@ -140,32 +140,34 @@ def _skeleton(result: Result, model, fps: int):
     X, Y, Z = _plot_coords(O)
     fig = plt.figure(figsize=(6.0, 5.0))
     ax = fig.add_subplot(projection="3d")
-    lo = np.array([np.nanmin(X), np.nanmin(Y), min(0.0, np.nanmin(Z))])
-    hi = np.array([np.nanmax(X), np.nanmax(Y), np.nanmax(Z)])
-    c, half = (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 0.6)
-    ax.set_xlim(c[0] - half, c[0] + half)
-    ax.set_ylim(c[1] - half, c[1] + half)
+    ip = names.index("pelvis") if "pelvis" in names else 0
+    half = 1.1                      # the view follows the pelvis: ±1.1 m, 0 … 2.2 m high
     ax.set_zlim(0.0, 2 * half)
     ax.set_box_aspect((1, 1, 1))
     ax.set_xlabel("x (m)")
     ax.set_ylabel("−z (m)")
     ax.set_zlabel("y (m)")
-    gx = np.linspace(c[0] - half, c[0] + half, 5)
-    gy = np.linspace(c[1] - half, c[1] + half, 5)
-    for v in gx:
-        ax.plot([v, v], [gy[0], gy[-1]], [0, 0], color="0.85", lw=0.6)
+    kw = {"axlim_clip": True}
+    gx = np.arange(np.floor(np.nanmin(X)) - 2, np.ceil(np.nanmax(X)) + 2.01, 0.5)
+    gy = np.arange(np.floor(np.nanmin(Y)) - 2, np.ceil(np.nanmax(Y)) + 2.01, 0.5)
+    fx, fy = np.linspace(gx[0], gx[-1], 8 * len(gx)), np.linspace(gy[0], gy[-1], 8 * len(gy))
+    for v in gx:   # dense points: clipping to the moving view drops points, not whole lines
+        ax.plot(np.full_like(fy, v), fy, np.zeros_like(fy), color="0.85", lw=0.6, **kw)
     for v in gy:
-        ax.plot([gx[0], gx[-1]], [v, v], [0, 0], color="0.85", lw=0.6)
-    lines = [ax.plot([], [], [], "-", color=_side(names[b]), lw=2.0)[0] for a, b in segs]
-    joints = ax.plot([], [], [], "o", color="k", ms=2.0)[0]
+        ax.plot(fx, np.full_like(fx, v), np.zeros_like(fx), color="0.85", lw=0.6, **kw)
+    ax.plot(X[:, ip], Y[:, ip], np.zeros(len(X)), "--", color="0.6", lw=0.8, **kw)   # pelvis path
+    lines = [ax.plot([], [], [], "-", color=_side(names[b]), lw=2.0, **kw)[0] for a, b in segs]
+    joints = ax.plot([], [], [], "o", color="k", ms=2.0, **kw)[0]
     grf = {}
     if arrows is not None:
         for s, col in (("r", RIGHT), ("l", LEFT)):
-            grf[s] = (ax.plot([], [], [], "-", color=col, lw=1.5, alpha=0.8)[0],
-                      ax.plot([], [], [], "v", color=col, ms=4)[0])
+            grf[s] = (ax.plot([], [], [], "-", color=col, lw=1.5, alpha=0.8, **kw)[0],
+                      ax.plot([], [], [], "o", color=col, ms=3, **kw)[0])
     title = ax.set_title("", fontsize=9)
 
     def draw(i):
+        ax.set_xlim(X[i, ip] - half, X[i, ip] + half)
+        ax.set_ylim(Y[i, ip] - half, Y[i, ip] + half)
         for ln, (a, b) in zip(lines, segs):
             ln.set_data_3d([X[i, a], X[i, b]], [Y[i, a], Y[i, b]], [Z[i, a], Z[i, b]])
         joints.set_data_3d(X[i], Y[i], Z[i])
@@ -174,7 +176,7 @@ def _skeleton(result: Result, model, fps: int):
             q = p[i] + GRF_SCALE * F[i]
             px, py, pz = _plot_coords(np.stack([p[i], q]))
             shaft.set_data_3d(px, py, pz)
-            tip.set_data_3d(px[1:], py[1:], pz[1:])
+            tip.set_data_3d(px[:1], py[:1], pz[:1])   # the dot marks the CoP
         title.set_text(f"{result.task or result.model}: t = {t[i]:.3f} s (node {i})"
                        + ("; GRF 0.5 m/BW" if grf else ""))
         return [*lines, joints, title]

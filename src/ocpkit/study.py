@@ -89,9 +89,9 @@ def _step(node: Any, part: str, where: str) -> tuple[Any, Any]:
                 raise KeyError(f"{where} has {len(node)} entries; no entry {i}")
             return i % len(node), node[i]
         hits = [i for i, e in enumerate(node) if isinstance(e, dict) and e.get("name") == part]
-        if not hits:   # fall back to a unique term / type
+        if not hits:   # fall back to a unique term / type / variable
             hits = [i for i, e in enumerate(node) if isinstance(e, dict)
-                    and part in (e.get("term"), e.get("type"))]
+                    and part in (e.get("term"), e.get("type"), e.get("variable"))]
         if len(hits) != 1:
             names = ", ".join(str(_entry_name(e)) for e in node)
             why = "several entries" if hits else "no entry"
@@ -105,7 +105,8 @@ def resolve_field(spec: dict, path: str) -> tuple[list, str]:
 
     Parts are table keys or, in lists (``objectives``, ``constraints``, ``parameters``,
     ``bounds``), an index (``constraints.0``) or an entry's ``name`` (``constraints.circle``;
-    failing that, a unique ``term``/``type``, e.g. ``objectives.effort``).  Returns the concrete
+    failing that, a unique ``term``/``type``/``variable``, e.g. ``objectives.effort``,
+    ``bounds.pelvis_tz``).  Returns the concrete
     key path (indices as ints) and a short label for folder names and CSV columns.  Raises
     ``KeyError`` with a readable message when a part does not exist.
     """
@@ -119,7 +120,10 @@ def resolve_field(spec: dict, path: str) -> tuple[list, str]:
     for p in parts:
         k, child = _step(node, p, where)
         keys.append(k)
-        names.append(_entry_name(child) or p if isinstance(k, int) else p)
+        if isinstance(k, int):
+            names.append(_entry_name(child) or f"{parts[len(keys) - 2] if len(keys) > 1 else ''}{k}")
+        else:
+            names.append(p)
         where = f"field {'.'.join(parts[:len(keys)])!r}"
         node = child
     last = names[-1]
@@ -256,7 +260,8 @@ def load_study(study_path: str | Path) -> Study:
         for (fld, keys, label, _), v in zip(params, combo):
             _set(cs, keys, v)
             values[label] = v
-        tag = "_".join(_safe(f"{lab}={_fmt(v)}", 40) for lab, v in values.items())
+        shown = list(values.items()) if mode == "grid" else list(values.items())[:1]   # list: the first identifies
+        tag = "_".join(_safe(f"{lab}={_fmt(v)}", 40) for lab, v in shown)
         cases.append(Case(i, _safe(f"case_{i:03d}_{tag}", 120), values, cs))
     g = d.get("initial_guess", {})
     if not isinstance(g, dict) or set(g) - {"first", "set"}:
@@ -402,12 +407,14 @@ class _Pool:
 
 
 # ------------------------------------------------------------------------------ workers
-def _load_plugins(plugins: list[str]) -> None:
-    """Import and register extra plugin modules (names, or paths of .py files) once per process."""
+def _load_plugins(plugins: list[str]) -> list[str]:
+    """Import and register extra plugin modules (names, or paths of .py files) once per process;
+    returns the names registered now."""
     if not plugins:
-        return
+        return []
     from .plugins import get_plugin_manager, register
     pm = get_plugin_manager()
+    done = []
     for ref in plugins:
         name = f"study:{ref}"
         if pm.has_plugin(name):
@@ -423,6 +430,8 @@ def _load_plugins(plugins: list[str]) -> None:
         else:
             mod = importlib.import_module(ref)
         register(mod, name=name)
+        done.append(name)
+    return done
 
 
 def _build(task_ref: str, spec: dict):
@@ -606,10 +615,23 @@ def run_study(study_path: str | Path, out: str | Path | None = None, executor: c
     """
     stream = stream or sys.stderr
     st = load_study(study_path)
-    _load_plugins(st.plugins)
-    out = ensure_writable_dir(Path(out) if out else (st.output or Path("results") / st.name))
-    atomic_write_bytes(out / "study.toml", Path(st.path).read_bytes())
-    pool = _Pool(executor)
+    mine = _load_plugins(st.plugins)
+    try:
+        return _run(st, out, executor, quiet, stream)
+    finally:
+        from .plugins import unregister
+        for name in mine:
+            unregister(name)
+
+
+def _run(st: Study, out, executor, quiet, stream) -> list[dict]:
+    pool = _Pool(executor)          # first: a bad executor spec writes nothing
+    try:
+        out = ensure_writable_dir(Path(out) if out else (st.output or Path("results") / st.name)).resolve()
+        atomic_write_bytes(out / "study.toml", Path(st.path).read_bytes())
+    except BaseException:
+        pool.close()
+        raise
     rows: dict[Any, dict] = {}
     base_ref = str(st.base_path)
 
@@ -665,7 +687,7 @@ def run_study(study_path: str | Path, out: str | Path | None = None, executor: c
         seed_folder, seed_offset = None, None
         if st.first is not None:
             if _is_result(st.first):
-                seed_folder = Path(st.first)
+                seed_folder = Path(st.first).resolve()
             else:
                 fref, fspec = _first_spec(st)
                 ff = out / FIRST
@@ -707,7 +729,7 @@ def run_study(study_path: str | Path, out: str | Path | None = None, executor: c
                     if not o.get("ok"):
                         say(f"initial guess task {name!r} failed: {o.get('error')}")
             futs: dict[cf.Future, Case] = {}
-            retry: list[Case] = []
+            retry: list[tuple[Case, bool]] = []
             for c in todo:
                 try:
                     futs[pool.submit(*case_job(c, specs[c.index]))] = c
@@ -719,18 +741,22 @@ def run_study(study_path: str | Path, out: str | Path | None = None, executor: c
                     f.result()
                     record(c.index, c, {"ok": True, "attempts": 1})
                 except Exception as e:
-                    if _died(e):
-                        retry.append(c)
+                    if _died(e):   # a broken process pool cannot tell whose worker died
+                        retry.append((c, not isinstance(e, cf.BrokenExecutor)))
                     else:
                         record(c.index, c, {"ok": False, "attempts": 1,
                                             "error": f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"})
             if retry:
                 pool.renew()
-            for c in sorted(retry, key=lambda c: c.index):   # one at a time: a death is this case's
+            for c, own in sorted(retry, key=lambda r: r[0].index):   # alone: a death is this case's
                 say(f"{c.name}: worker died; retrying")
-                record(c.index, c, run_one(*case_job(c, specs[c.index]), attempts_done=1))
+                record(c.index, c, run_one(*case_job(c, specs[c.index]), attempts_done=1 if own else 0))
     finally:
         pool.close()
+        for c in st.cases:   # never drop a case: not run (interrupted, or an error above)
+            if c.index not in rows:
+                rows[c.index] = {"case": c.name, "values": c.values, "folder": str(out / c.name),
+                                 "state": "pending", "attempts": 0, "error": "not run"}
         ordered = ([rows[FIRST]] if FIRST in rows else []) + [rows[c.index] for c in st.cases if c.index in rows]
         if ordered:
             write_summary(out, st, ordered)
