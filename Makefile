@@ -12,7 +12,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(VENV)/bin/python -m pip install --quiet -e '.[test,plots]'
+	$(VENV)/bin/python -m pip install --quiet -e '.[test,plots,studies,docs]'
 	touch $(STAMP)
 
 # The main job: the paper's three tasks (standing ×50 → straight running → curved running).
@@ -21,6 +21,7 @@ demo: setup
 
 test: setup
 	$(VENV)/bin/python -m pytest -q
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir $(VENV)/site
 
 bench: setup
 	for b in benchmarks/*.py; do $(VENV)/bin/python $$b || exit 1; done

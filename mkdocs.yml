@@ -10,12 +10,14 @@ theme:
     - content.code.copy
 
 nav:
+  - Home: index.md
   - User guide: guide.md
   - Task files: tasks.md
   - Parameter studies: studies.md
   - Writing plugins: plugins.md
   - The runMaD model: runmad.md
   - Moco 2-D walking: moco2d.md
+  - Benchmarks: benchmarks.md
   - API reference: api.md
 
 markdown_extensions:

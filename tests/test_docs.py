@@ -22,10 +22,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 FENCE = re.compile(r"^```python([^\n`]*)\n(.*?)^```[ \t]*$", re.S | re.M)
 
-KNOWN_FAILURES = {
-    "docs/guide.md#0": "Result.load('results/standing') needs a solved standing result in the "
-                       "working directory; mark the snippet ```python skip (or solve first)",
-}
+KNOWN_FAILURES: dict[str, str] = {}
 
 
 def _snippets():

@@ -49,7 +49,7 @@ def runs(tmp_path_factory):
     stand = base / "standing5"
     p1 = _cli("solve", "standing", "--out", str(stand), "--max-iter", "5", "--quiet")
     assert (stand / RESULT_JSON).exists(), p1.stderr
-    p2 = _cli("solve", "straight-running", "--out", str(out / "straight-running"), "--max-iter", "3",
+    p2 = _cli("solve", "straight-running", "--out", str(out / "straight-running"), "--max-iter", "3", "--no-continuation",
               "--guess", str(stand), "--quiet")
     # the pipeline's layout: OUT/standing holds multistart.json and (a copy of) a standing result
     with cf.ThreadPoolExecutor(1) as ex:

@@ -71,6 +71,8 @@ def _parser() -> argparse.ArgumentParser:
 
     from ocpkit_osim.fitpaths_cli import add_parser as add_fit_paths_parser
     add_fit_paths_parser(sub)
+    from .study_cli import add_parsers as add_study_parsers
+    add_study_parsers(sub)
     return p
 
 

@@ -82,8 +82,9 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         from .task import build_task
         build_task(sub, model=task.problem.model)
         progress = None if quiet else Progress(label=f"[{task.name} @ {n} nodes] ")
-        sopts = dict(opts)
+        sopts = dict(task.solver_options)
         sopts.update(task.spec.get("continuation", {}).get("options", {}))
+        sopts.update(options or {})        # explicit options (e.g. --max-iter) win everywhere
         r = solve(sub.problem, sub.transcription, sopts, guess=z0, progress=progress, task=sub.name, stop=stop, handle_sigint=handle_sigint)
         r.save(out / "continuation" / str(n))
         stages.append({"nodes": n, "status": r.status, "iterations": r.iterations, "wall_time": r.wall_time})

@@ -75,6 +75,9 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
                   random: bool = False) -> np.ndarray:
     """Build the NLP start vector.
 
+    Without ``guess`` or ``random``: the model's neutral state and controls at every node and
+    the parameters at their initial (neutral) values.
+
     Parameters
     ----------
     guess : Result or dict, optional
@@ -82,8 +85,6 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
         name) or ``{"x": (n, nx), "u": (n, nu), "params": {...}}``.
     random : bool
         Uniformly random within the (finite) bounds, using ``rng``.
-    Otherwise the model's neutral state and controls at every node, parameters at their initial
-    (neutral) values.
     """
     lay, prob = nlp.layout, nlp.problem
     m = prob.model
