@@ -197,8 +197,15 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     for k, v in opts.items():
         try:
             prob.add_option(k, v)
-        except TypeError as e:
-            raise SolverError(f"IPOPT option {k!r} = {v!r}: {e}") from None
+        except (TypeError, ValueError) as e:
+            # TOML writes 100 for a real-valued option; IPOPT wants 100.0
+            if isinstance(v, int) and not isinstance(v, bool):
+                try:
+                    prob.add_option(k, float(v))
+                    continue
+                except (TypeError, ValueError):
+                    pass
+            raise SolverError(f"IPOPT option {k!r} = {v!r}: {e} (unknown option or wrong type)") from None
     old = None
     interrupted = {"flag": False}
     if handle_sigint and threading.current_thread() is threading.main_thread():
