@@ -142,20 +142,24 @@ class MusclePaths:
         P(q,1) = q everywhere.  (Spec §3.7.)
         """
         q = np.asarray(q, dtype=float)
-        p = np.arange(self._maxexp + 1, dtype=float)
-        qc = np.clip(q, self.lo, self.hi)[..., None]  # (n, ndof, 1)
-        dq = q[..., None] - qc
-        inside = dq == 0.0
-        pm1 = np.maximum(p - 1.0, 0.0)
-        pm2 = np.maximum(p - 2.0, 0.0)
-        qc_pm1 = qc ** pm1
-        P = qc ** p + p * qc_pm1 * dq
+        E = self._maxexp + 1
+        p = np.arange(E, dtype=float)
+        qc = np.clip(q, self.lo, self.hi)                  # (n, ndof)
+        dq = (q - qc)[..., None]
+        # powers qc^k, k = 0..E-1, by repeated multiplication (no float pow)
+        pw = np.empty(qc.shape + (E,))
+        pw[..., 0] = 1.0
+        for k in range(1, E):                              # E ≤ 5: loop over exponents only
+            pw[..., k] = pw[..., k - 1] * qc
+        pm1 = np.concatenate([np.zeros(qc.shape + (1,)), pw[..., :-1]], axis=-1)   # qc^(p−1), 0 for p = 0
+        P = pw + p * pm1 * dq
         if order < 1:
             return P, None, None
-        dP = p * qc_pm1
+        dP = p * pm1
         if order < 2:
             return P, dP, None
-        d2P = np.where(inside, p * (p - 1.0) * qc ** pm2, 0.0)
+        pm2 = np.concatenate([np.zeros(qc.shape + (2,)), pw[..., :-2]], axis=-1) if E > 2 else np.zeros_like(pw)
+        d2P = np.where(dq == 0.0, p * (p - 1.0) * pm2, 0.0)
         return P, dP, d2P
 
     def evaluate(self, q: np.ndarray, order: int = 2) -> PathEval:

@@ -120,16 +120,16 @@ class Product:
         keys = rows * b.shape[1] + cols
         uniq, inv = np.unique(keys, return_inverse=True)
         self.pattern = Pattern(uniq // b.shape[1], uniq % b.shape[1], (a.shape[0], b.shape[1]))
-        # sort the products by output entry so that one reduceat sums each run
-        order = np.argsort(inv, kind="stable")
-        self._ia, self._ib = ia[order], ib[order]
-        self._starts = np.searchsorted(inv[order], np.arange(uniq.size)) if ia.size else np.zeros(0, int)
+        self._ia, self._ib = ia, ib
+        # summation of the pairwise products into the output entries, as one sparse matrix
+        self._sum = sp.csr_matrix((np.ones(ia.size), (inv, np.arange(ia.size))), shape=(uniq.size, ia.size))
 
     def __call__(self, a_vals: np.ndarray, b_vals: np.ndarray) -> np.ndarray:
         if self._ia.size == 0:
             return np.zeros((a_vals.shape[0], 0))
-        prod = a_vals[:, self._ia] * b_vals[:, self._ib]
-        return np.add.reduceat(prod, self._starts, axis=1)
+        # node index last: gathers and the sparse sum run over contiguous rows
+        prod = np.ascontiguousarray(a_vals.T)[self._ia] * np.ascontiguousarray(b_vals.T)[self._ib]
+        return (self._sum @ prod).T
 
 
 def restrict_columns(p: Pattern, col_map: np.ndarray, ncols: int) -> Pattern:
