@@ -165,30 +165,33 @@ class AffinePeriodicity(Constraint):
         c, s = np.cos(th), np.sin(th)
         rx = xN - x0
         D = np.zeros((nx + nu, self.nl))
-        D[np.arange(nx), [self._cxN(j) for j in range(nx)]] = 1.0
-        D[np.arange(nx), [self._cx0(j) for j in range(nx)]] = -1.0
-        for a, b in self._pairs:
+        j = np.arange(nx)
+        D[j, self._cxN(j)] = 1.0
+        D[j, self._cx0(j)] = -1.0
+        tp = [self._cp(p) for p in self._theta_params()]
+        if self._pairs.size:
+            a, b = self._pairs[:, 0], self._pairs[:, 1]
             rx[a] = xN[a] - (c * x0[a] + s * x0[b])
             rx[b] = xN[b] - (-s * x0[a] + c * x0[b])
             D[a, self._cx0(a)] = -c; D[a, self._cx0(b)] = -s
             D[b, self._cx0(a)] = s; D[b, self._cx0(b)] = -c
             da = -(-s * x0[a] + c * x0[b])   # ∂rx_a/∂θ
             db = -(-c * x0[a] - s * x0[b])   # ∂rx_b/∂θ
-            for k, p in enumerate(self._theta_params()):
-                D[a, self._cp(p)] = da * dth[k]
-                D[b, self._cp(p)] = db * dth[k]
-        for h in self._head:
-            rx[h] -= th
-            for k, p in enumerate(self._theta_params()):
-                D[h, self._cp(p)] -= dth[k]
-        for k, js in self._trans:
+            if tp:
+                D[a[:, None], tp] += da[:, None] * dth[None, :]
+                D[b[:, None], tp] += db[:, None] * dth[None, :]
+        if self._head.size:
+            rx[self._head] -= th
+            if tp:
+                D[self._head[:, None], tp] -= dth[None, :]
+        for k, js in self._trans:          # one entry per translation parameter (≤ 2)
             rx[js] -= T * P[k]
             D[js, self._cp("duration")] = -P[k]
             D[js, self._cp(k)] = -T
         ru = uN - u0
-        for j in range(nu):
-            D[nx + j, self._cuN(j)] = 1.0
-            D[nx + j, self._cu0(j)] = -1.0
+        ju = np.arange(nu)
+        D[nx + ju, self._cuN(ju)] = 1.0
+        D[nx + ju, self._cu0(ju)] = -1.0
         r = np.concatenate([rx, ru])[None, :]
         if not jac:
             return r, None
