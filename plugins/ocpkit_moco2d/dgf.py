@@ -38,7 +38,7 @@ from ocpkit.errors import OcpkitError
 from ocpkit.model import Component, ModelContext, NodeData, Output
 from ocpkit.sparse import Pattern
 from ocpkit.variables import Variable
-from ocpkit_osim.component import GENERALIZED_FORCES, speed_name
+from ocpkit_osim.component import GENERALIZED_FORCES, speed_name, TorqueActuators
 
 __all__ = ["DGFParams", "read_dgf_params", "active_force_length", "passive_force_length",
            "force_velocity", "tendon_force", "activation_rate", "DGFMuscles"]
@@ -369,34 +369,14 @@ class DGFMuscles(Component):
                 "activations": Output(self.names, Pattern(e, self.i_a, (nm, nz)), activations, "")}
 
 
-class CoordinateActuators(Component):
-    """Ideal actuators τ_j = F_opt·u on named coordinates (OpenSim CoordinateActuator)."""
+def coordinate_actuators(actuators, all_coordinates):
+    """OpenSim CoordinateActuators as ideal torque actuators (τ = optimal_force · u).
 
-    name = "actuators"
-
-    def __init__(self, actuators, all_coordinates):
-        """actuators: list of (name, coordinate, optimal_force, min_control, max_control)."""
-        self.acts = list(actuators)
-        self.coords = [a[1] for a in self.acts]
-        self.dof = np.array([list(all_coordinates).index(c) for c in self.coords], int)
-        self.gain = np.array([a[2] for a in self.acts], float)
-        self.ndof = len(all_coordinates)
-
-    def controls(self):
-        return [Variable(f"tau_{c}", float(lo), float(hi), 0.0, f"{g:g} N m")
-                for (_, c, g, lo, hi) in self.acts]
-
-    def setup(self, ctx):
-        self.i_u = ctx.u([f"tau_{c}" for c in self.coords])
-        self.nz = ctx.nz
-
-    def contribution_patterns(self):
-        return {GENERALIZED_FORCES: Pattern(self.dof, self.i_u, (self.ndof, self.nz))}
-
-    def contribute(self, data, jac):
-        tau = np.zeros((data.n, self.ndof))
-        tau[:, self.dof] = self.gain * data.z[:, self.i_u]
-        return {GENERALIZED_FORCES: (tau, np.tile(self.gain, (data.n, 1)) if jac else None)}
+    ``actuators``: list of (name, coordinate, optimal_force, min_control, max_control).
+    """
+    acts = list(actuators)
+    return TorqueActuators([a[1] for a in acts], all_coordinates, gain=[a[2] for a in acts],
+                           lower=[a[3] for a in acts], upper=[a[4] for a in acts], name="actuators")
 
 
 def read_coordinate_actuators(osim_path):

@@ -24,7 +24,7 @@ from ocpkit_osim.component import SkeletonComponent
 from ocpkit_runmad.muscles import PathsError, load_muscle_paths
 
 from .contact import SmoothSphereContact, read_spheres
-from .dgf import CoordinateActuators, DGFMuscles, read_coordinate_actuators, read_dgf_params
+from .dgf import DGFMuscles, coordinate_actuators, read_coordinate_actuators, read_dgf_params
 
 MODEL_FILE = "moco2d/2D_gait.osim"
 #: fit settings of the cached path polynomials (part of the cache key)
@@ -114,7 +114,7 @@ def moco2d_model(data: str | None = None, osim: str | None = None, paths: str | 
     g = float(np.linalg.norm(om.gravity))
     bw = float(om.total_mass) * g
     params = read_dgf_params(osim_path)
-    acts = CoordinateActuators(read_coordinate_actuators(osim_path), coords)
+    acts = coordinate_actuators(read_coordinate_actuators(osim_path), coords)
     feet = {}
     for s in spheres:
         side = "r" if s.body.endswith("_r") else ("l" if s.body.endswith("_l") else s.body)

@@ -127,3 +127,47 @@ def loaded_body_kinematics(data: NodeData, sk: Skeleton, iq, iu) -> dict:
     if key not in data.cache:
         data.cache[key] = sk.body_kinematics(data.z[:, iq], data.z[:, iu], list(sk.loaded_bodies))
     return data.cache[key]
+
+
+class TorqueActuators(Component):
+    """Ideal actuators on named coordinates: τ_j = gain_j · u_j (N·m or N).
+
+    Parameters
+    ----------
+    coordinates : list of str
+    all_coordinates : list of str
+        The skeleton's coordinate order (rows of ``generalized_forces``).
+    gain : float or array (k,)
+        N·m (or N) per unit control (runMaD arms: 10; an OpenSim CoordinateActuator: its
+        optimal force).
+    lower, upper : float or array (k,)
+        Control bounds.
+    name : str
+        Component name.
+    """
+
+    def __init__(self, coordinates, all_coordinates, gain=1.0, lower=-1.0, upper=1.0, name: str = "torques"):
+        self.coords = list(coordinates)
+        self.dof = np.array([list(all_coordinates).index(c) for c in self.coords], dtype=int)
+        self.ndof = len(all_coordinates)
+        k = len(self.coords)
+        self.gain = np.broadcast_to(np.asarray(gain, float), (k,)).copy()
+        self.lower = np.broadcast_to(np.asarray(lower, float), (k,)).copy()
+        self.upper = np.broadcast_to(np.asarray(upper, float), (k,)).copy()
+        self.name = name
+
+    def controls(self):
+        return [Variable(f"tau_{c}", float(lo), float(hi), 0.0, f"{g:g} N m")
+                for c, g, lo, hi in zip(self.coords, self.gain, self.lower, self.upper)]
+
+    def setup(self, ctx):
+        self.i_u = ctx.u([f"tau_{c}" for c in self.coords])
+        self.nz = ctx.nz
+
+    def contribution_patterns(self):
+        return {GENERALIZED_FORCES: Pattern(self.dof, self.i_u, (self.ndof, self.nz))}
+
+    def contribute(self, data, jac):
+        tau = np.zeros((data.n, self.ndof))
+        tau[:, self.dof] = self.gain * data.z[:, self.i_u]
+        return {GENERALIZED_FORCES: (tau, np.tile(self.gain, (data.n, 1)) if jac else None)}

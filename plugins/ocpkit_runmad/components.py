@@ -121,34 +121,6 @@ class HillMuscles(Component):
         }
 
 
-class TorqueActuators(Component):
-    """Ideal torque actuators τ_j = scale·u_j on named coordinates (arm torques: scale 10 N·m)."""
-
-    name = "torques"
-
-    def __init__(self, coordinates, all_coordinates, scale: float = 10.0, bound: float = 5.0):
-        self.coords = list(coordinates)
-        self.dof = np.array([list(all_coordinates).index(c) for c in self.coords])
-        self.ndof = len(all_coordinates)
-        self.scale, self.bound = float(scale), float(bound)
-
-    def controls(self):
-        return [Variable(f"tau_{c}", -self.bound, self.bound, 0.0, f"{self.scale:g} N m") for c in self.coords]
-
-    def setup(self, ctx):
-        self.i_u = ctx.u([f"tau_{c}" for c in self.coords])
-        self.nz = ctx.nz
-
-    def contribution_patterns(self):
-        return {GENERALIZED_FORCES: Pattern(self.dof, self.i_u, (self.ndof, self.nz))}
-
-    def contribute(self, data, jac):
-        n = data.n
-        tau = np.zeros((n, self.ndof))
-        tau[:, self.dof] = self.scale * data.z[:, self.i_u]
-        return {GENERALIZED_FORCES: (tau, np.full((n, len(self.coords)), self.scale) if jac else None)}
-
-
 class PassiveJoints(Component):
     """Passive joint moments (spec §2.7) on the named coordinates."""
 

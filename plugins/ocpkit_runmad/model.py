@@ -21,7 +21,9 @@ from ocpkit.model import Model
 from ocpkit_osim import OsimError, Skeleton, read_osim
 from ocpkit_osim.component import SkeletonComponent
 
-from .components import AirDrag, HillMuscles, PassiveJoints, PointContact, TorqueActuators
+from ocpkit_osim.component import TorqueActuators
+
+from .components import AirDrag, HillMuscles, PassiveJoints, PointContact
 from .muscles import ParamsError, PathsError, load_muscle_paths, read_muscle_params
 from .passive import passive_parameters
 
@@ -81,7 +83,7 @@ def runmad_model(data: str | None = None, osim: str | None = None, paths: str | 
         raise OcpkitError(f"{paths_path}: muscle {missing[0]!r} of {osim_path.name} has no path polynomial")
     skel = SkeletonComponent(sk, scale=bw)
     muscles = HillMuscles(mp, params)
-    arms = TorqueActuators([c for c in ARM_DOFS if c in coords], coords, scale=10.0, bound=5.0)
+    arms = TorqueActuators([c for c in ARM_DOFS if c in coords], coords, gain=10.0, lower=-5.0, upper=5.0)
     points = []
     for mk in cps:
         if mk.body not in FOOT_BODIES:
