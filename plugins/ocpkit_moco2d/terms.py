@@ -24,20 +24,7 @@ import numpy as np
 from ocpkit.errors import TaskError
 from ocpkit.problem import Constraint, Objective, Problem
 from ocpkit.sparse import Pattern
-
-
-def _expand(patterns, names, what, model):
-    if patterns in (None, "all"):
-        return list(names)
-    if isinstance(patterns, str):
-        patterns = [patterns]
-    out = []
-    for p in patterns:
-        hits = fnmatch.filter(names, p) if any(c in p for c in "*?[") else ([p] if p in names else [])
-        if not hits:
-            raise TaskError(f"no {what} of model {model} matches {p!r}")
-        out += [h for h in hits if h not in out]
-    return out
+from ocpkit_terms.objectives import select_names
 
 
 def swap_sides(name: str, swap: Sequence[Sequence[str]] = (("r", "l"),)) -> str:
@@ -102,10 +89,10 @@ class Symmetry(Constraint):
         if lay.n_nodes < 2:
             raise TaskError(f"{self.name}: needs at least 2 nodes")
         sn, cn = m.state_names, m.control_names
-        sel = _expand(self.states, sn, "state", m.name)
-        excl = set(_expand(self.exclude, sn, "state", m.name)) if self.exclude else set()
+        sel = select_names(self.states, sn, "state", m.name)
+        excl = set(select_names(self.exclude, sn, "state", m.name)) if self.exclude else set()
         sel = [s for s in sel if s not in excl]
-        csel = _expand(self.controls_sel, cn, "control", m.name) if self.controls_sel else []
+        csel = select_names(self.controls_sel, cn, "control", m.name) if self.controls_sel else []
         spos = {n: i for i, n in enumerate(sn)}
         cpos = {n: i for i, n in enumerate(cn)}
         for nm in sel:
@@ -123,7 +110,7 @@ class Symmetry(Constraint):
         self._pnames = list(self.translate)
         self._trans = []
         for k, p in enumerate(self._pnames):
-            sts = _expand(self.translate[p], sn, "state", m.name)
+            sts = select_names(self.translate[p], sn, "state", m.name)
             rows = [sel.index(s) for s in sts if s in sel]
             if len(rows) != len(sts):
                 raise TaskError(f"{self.name}: translated states must be constrained states")
@@ -201,7 +188,7 @@ class IntegralEffort(Objective):
 
     def bind(self, problem: Problem) -> np.ndarray:
         m, lay = problem.model, problem.layout
-        names = _expand(self.controls, m.control_names, "control", m.name)
+        names = select_names(self.controls, m.control_names, "control", m.name)
         w = np.ones(len(names))
         for pat, val in self.weights.items():
             hit = fnmatch.filter(names, pat)

@@ -27,7 +27,11 @@ def select_nodes(spec, n_nodes: int) -> np.ndarray:
     return idx % n_nodes
 
 
-def _names(spec, all_names: Sequence[str], what: str, model: str) -> list[str]:
+def select_names(spec, all_names: Sequence[str], what: str, model: str) -> list[str]:
+    """Resolve names or fnmatch patterns (``"u_*"``) against ``all_names``; ``"all"``/None = all.
+
+    Raises TaskError naming the model for an unknown name or a pattern that matches nothing.
+    """
     if spec in (None, "all"):
         return list(all_names)
     if isinstance(spec, str):
@@ -38,7 +42,7 @@ def _names(spec, all_names: Sequence[str], what: str, model: str) -> list[str]:
             hits = fnmatch.filter(all_names, s)
             if not hits:
                 raise TaskError(f"no {what} of model {model} matches {s!r}")
-            out += hits
+            out += [h for h in hits if h not in out]
         elif s not in all_names:
             raise TaskError(f"unknown {what} {s!r} in model {model}")
         else:
@@ -77,7 +81,7 @@ class Effort(Objective):
 
     def bind(self, problem: Problem) -> np.ndarray:
         m, lay = problem.model, problem.layout
-        names = _names(self.controls, m.control_names, "control", m.name)
+        names = select_names(self.controls, m.control_names, "control", m.name)
         cols = np.array([m.control_names.index(n) for n in names])
         if self.weights is None:
             w = np.full(len(names), 1.0 / len(names))
@@ -142,7 +146,7 @@ class Regularization(Objective):
         if lay.n_nodes < 2:
             raise TaskError("regularization: needs at least 2 nodes")
         allnames = m.state_names + m.control_names
-        names = _names(self.variables, allnames, "variable", m.name)
+        names = select_names(self.variables, allnames, "variable", m.name)
         full = np.hstack([lay.x, lay.u])
         cols = np.array([allnames.index(n) for n in names])
         Z = full[:, cols]
@@ -193,7 +197,7 @@ class TrackStates(_Tracking):
 
     def bind(self, problem: Problem) -> np.ndarray:
         m, lay = problem.model, problem.layout
-        names = _names(self.states, m.state_names, "state", m.name)
+        names = select_names(self.states, m.state_names, "state", m.name)
         nodes = select_nodes(self.nodes, lay.n_nodes)
         self._set_data(self.mean, self.var, nodes.size, len(names))
         self.scale = 1.0 / (len(names) * nodes.size)
