@@ -150,7 +150,6 @@ class Problem:
     state_bounds: dict = field(default_factory=dict)
     control_bounds: dict = field(default_factory=dict)
     name: str = "problem"
-    periodic: bool = False
 
     def __post_init__(self) -> None:
         if self.n_nodes < 1:
@@ -159,9 +158,6 @@ class Problem:
 
     def all_parameters(self) -> list[Variable]:
         return [self.duration] + list(self.parameters)
-
-    def n_intervals(self) -> int:
-        return max(self.n_nodes - 1, 1)
 
     def variable_bounds(self, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
         """NLP bounds (model defaults, overrides applied); raises BoundsError if lo > hi."""

@@ -111,7 +111,6 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
 
 def add_task_metrics(task: Task, res: Result) -> None:
     """Task-specific figures in ``res.extra``: tracking agreement (RMSE, ±1 SD share)."""
-    from .transcription import NLP  # noqa: F401
     prob = task.problem
     agreement = {}
     inside, total = 0, 0
@@ -119,7 +118,7 @@ def add_task_metrics(task: Task, res: Result) -> None:
         inner = getattr(term, "_inner", None)
         if inner is None or not hasattr(inner, "mu"):
             continue
-        V = res.z[inner_binding(term)]
+        V = res.z[term._binding]
         y = _tracked_values(inner, V)
         mu, sd = inner.mu, np.sqrt(1.0 / inner.iv)
         names = term.tracked
@@ -133,10 +132,6 @@ def add_task_metrics(task: Task, res: Result) -> None:
     if agreement:
         res.extra["agreement"] = agreement
         res.extra["within_1sd_all"] = inside / max(total, 1)
-
-
-def inner_binding(term):
-    return term._binding
 
 
 def _tracked_values(inner, V):

@@ -130,8 +130,3 @@ class Product:
         # node index last: gathers and the sparse sum run over contiguous rows
         prod = np.ascontiguousarray(a_vals.T)[self._ia] * np.ascontiguousarray(b_vals.T)[self._ib]
         return (self._sum @ prod).T
-
-
-def restrict_columns(p: Pattern, col_map: np.ndarray, ncols: int) -> Pattern:
-    """Re-index the columns of ``p`` through ``col_map`` (old column -> new column)."""
-    return Pattern(p.rows, np.asarray(col_map)[p.cols], (p.shape[0], ncols))
