@@ -136,3 +136,18 @@ sys.exit(main(["check", "wrong-pendulum"]))
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.returncode == 1, p.stdout + p.stderr
     assert "FAIL" in p.stdout and "dyn_omega" in p.stdout
+
+
+def test_guess_time_scale_and_offset():
+    """time_scale stretches the guess in time (duration ×s, velocities ÷s); offset shifts states."""
+    from ocpkit.solver import adjust_guess, initial_guess
+    t = load_task("pendulum-swingup")
+    nlp = t.transcription.assemble(t.problem)
+    lay = nlp.layout
+    nlp.ub[lay.params["duration"]] = 10.0          # let the duration move
+    z = initial_guess(nlp)
+    z[lay.x[:, 1]] = 0.5
+    z2 = adjust_guess(nlp, z, offset={"theta": 0.25}, time_scale=2.0, rates=("omega",))
+    assert z2[lay.params["duration"]] == pytest.approx(6.0)
+    inner = slice(1, -1)      # first/last nodes are fixed by bounds
+    assert np.allclose(z2[lay.x[inner, 1]], 0.25) and np.allclose(z2[lay.x[inner, 0]], 0.25)

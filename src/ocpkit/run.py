@@ -46,10 +46,10 @@ def prepare_guess(task: Task, guess: Result | None = None, seed: int | None = No
             nlp = task.transcription.assemble(task.problem)
             s = int(g.get("seed", 0)) if seed is None else int(seed)
             z = initial_guess(nlp, random=True, rng=np.random.default_rng(s))
-    if g.get("offset") or g.get("advance"):
+    if g.get("offset") or g.get("advance") or g.get("time_scale"):
         nlp = task.transcription.assemble(task.problem)
         z0 = z if isinstance(z, np.ndarray) else initial_guess(nlp, z)
-        z = adjust_guess(nlp, z0, g.get("offset"), g.get("advance"))
+        z = adjust_guess(nlp, z0, g.get("offset"), g.get("advance"), g.get("time_scale"))
     return z
 
 

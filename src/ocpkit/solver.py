@@ -127,7 +127,8 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
     return np.clip(z, nlp.lb, nlp.ub)
 
 
-def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: dict | None = None) -> np.ndarray:
+def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: dict | None = None,
+                 time_scale: float | None = None, rates: tuple = ("*_speed",)) -> np.ndarray:
     """Modify an initial guess in place of states matched by name (fnmatch patterns).
 
     Parameters
@@ -137,6 +138,10 @@ def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: d
         circle: ``{"pelvis_tz": 3.7, "CP_*_z": 3.7}``).
     advance : dict parameter → list of patterns
         Add ``parameter × t_i`` at node time t_i (e.g. forward travel ``speed_x``).
+    time_scale : float, optional
+        Stretch the guess in time: the duration is multiplied by it and the rate states
+        (``rates`` patterns, e.g. generalised velocities) divided by it — the same motion,
+        slower (for a guess at a lower speed with the same stride).
     """
     import fnmatch
     lay, m = nlp.layout, nlp.problem.model
@@ -151,6 +156,14 @@ def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: d
     for pat, val in (offset or {}).items():
         for j in match(pat):
             z[lay.x[:, j]] += float(val)
+    if time_scale:
+        ts = float(time_scale)
+        if ts <= 0:
+            raise OcpkitError(f"initial guess: time_scale must be > 0; got {time_scale}")
+        z[lay.params["duration"]] *= ts
+        for pat in rates:
+            for j in match(pat):
+                z[lay.x[:, j]] /= ts
     if advance:
         T = z[lay.params["duration"]]
         t = np.linspace(0.0, T, lay.n_nodes)
