@@ -582,13 +582,14 @@ def _offset(spec: dict) -> dict:
 
 def _from_result(spec: dict, folder: Path, src_offset: dict | None) -> dict:
     """``spec`` started from the result in ``folder``.  With ``src_offset`` (the offset the
-    source was itself started with) the offset is applied relative to it and ``advance`` is
-    dropped (the source already moves); without it (an outside result), unchanged."""
+    source was itself started with) the offset is applied relative to it and ``advance`` and
+    ``time_scale`` are dropped (the source already moves at the case's speed); without it (an
+    outside result), unchanged."""
     spec = copy.deepcopy(spec)
     g = _guess_table(spec)
     new = {"type": "result", "path": str(folder)}
     if src_offset is None:
-        for k in ("offset", "advance"):
+        for k in ("offset", "advance", "time_scale"):
             if g.get(k):
                 new[k] = g[k]
     else:
