@@ -21,7 +21,7 @@ PIPELINE = [
     ("standing", None),
     ("straight-running", "standing"),
     ("curved-running", "straight-running"),
-    ("curved-running-clear", "straight-running"),
+    ("curved-running-clear", "curved-running"),
 ]
 
 
