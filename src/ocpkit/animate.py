@@ -14,9 +14,7 @@ renamed into place.
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -60,17 +58,10 @@ def _writer(out_path: Path, fps: int):
 
 
 def _save(anim, fig, out_path: Path, writer) -> Path:
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out_path.stem}.", suffix=out_path.suffix, dir=out_path.parent)
-    os.close(fd)
+    from .results import atomic_path
     try:
-        anim.save(tmp, writer=writer)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out_path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        with atomic_path(out_path) as tmp:
+            anim.save(tmp, writer=writer)
     finally:
         plt.close(fig)
     return out_path

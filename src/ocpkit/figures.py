@@ -9,8 +9,6 @@ Every PNG is saved to a temporary file in the target folder and renamed into pla
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -27,18 +25,11 @@ RIGHT, LEFT, CENTRE, DATA = "tab:red", "tab:blue", "0.25", "0.55"
 
 def save_png(fig, path: str | Path, dpi: int = 110) -> Path:
     """Save ``fig`` as PNG to ``path`` atomically and close it."""
+    from .results import atomic_path
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=dpi, format="png")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=dpi, format="png")
     finally:
         plt.close(fig)
     return path
