@@ -1,0 +1,69 @@
+"""Where an IPOPT iteration of a paper task spends its time (what dominates the pipeline).
+
+Run:  .venv/bin/python benchmarks/ipopt_split.py GUESS [--task straight-running] [--iters 30]
+
+GUESS is a result folder to start from (e.g. ``paper-results/straight-running`` or its
+``continuation/11`` stage).  Runs ``--iters`` IPOPT iterations of the task with the task's own
+options plus ``print_timing_statistics``, captures IPOPT's timing table and prints, per
+iteration: the whole algorithm, the linear solver (MUMPS factorisation + back-solves, i.e.
+``PDSystemSolverTotal``), its back-solves alone, and ocpkit's callbacks (``Function
+Evaluations``).  It also prints the KKT size IPOPT reports.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import tempfile
+
+from ocpkit.results import Result
+from ocpkit.solver import solve
+from ocpkit.task import load_task
+
+ROWS = {
+    "OverallAlgorithm": "whole IPOPT algorithm",
+    "PDSystemSolverTotal": "linear solver (MUMPS factorisation + solves)",
+    "LinearSystemBackSolve": "  of which back-solves",
+    "Function Evaluations": "ocpkit callbacks (model, objective, Jacobian)",
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("guess")
+    ap.add_argument("--task", default="straight-running")
+    ap.add_argument("--iters", type=int, default=30)
+    a = ap.parse_args()
+    task = load_task(a.task)
+    opts = dict(task.solver_options)
+    opts.update(max_iter=a.iters, print_level=5, print_timing_statistics="yes", sb="yes")
+    with tempfile.TemporaryFile(mode="w+") as tmp:
+        sys.stdout.flush()
+        saved = os.dup(1)
+        os.dup2(tmp.fileno(), 1)          # IPOPT prints from C to file descriptor 1
+        try:
+            r = solve(task.problem, task.transcription, opts, guess=Result.load(a.guess), task=a.task)
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+        tmp.seek(0)
+        text = tmp.read()
+    n = max(r.iterations, 1)
+    for key in ("Total number of variables", "Total number of equality constraints",
+                "Number of nonzeros in equality constraint Jacobian"):
+        m = re.search(re.escape(key) + r"\.*:\s*(\d+)", text)
+        if m:
+            print(f"{key}: {m.group(1)}")
+    print(f"{a.task}: {r.iterations} iterations from {a.guess}; seconds per iteration (wall):")
+    for key, label in ROWS.items():
+        m = re.search(re.escape(key) + r"\.*:\s*[\d.]+ \(sys:\s*[\d.]+ wall:\s*([\d.]+)\)", text)
+        if m:
+            print(f"  {label:48s} {float(m.group(1)) / n:7.3f}")
+        else:
+            print(f"  {label:48s}     n/a (IPOPT printed no {key!r} line)")
+
+
+if __name__ == "__main__":
+    main()
