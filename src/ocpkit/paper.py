@@ -27,7 +27,10 @@ PIPELINE = [
 
 def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, quiet: bool = False,
               tasks: list[str] | None = None, stream=None, continuation: bool = True) -> int:
-    """Run the pipeline; returns the number of tasks that did not converge."""
+    """Run the pipeline; returns the number of tasks that did not converge.
+
+    Raises KeyboardInterrupt after saving the current iterate when a solve was interrupted.
+    """
     stream = stream or sys.stderr
     out = Path(out)
     marker = out / "paper.json"
@@ -69,7 +72,7 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
         print(f"[paper] {name}: {res.message} ({res.iterations} iterations, {res.wall_time:.1f} s)", file=stream)
         if res.status == -100:
             print(f"[paper] interrupted; iterate saved in {folder}; rerun with --resume", file=stream)
-            return failures + 1
+            raise KeyboardInterrupt   # the CLI exits 130, as for an interrupted `ocpkit solve`
         if not res.success:
             failures += 1
             print(f"[paper] {name} did not converge; its best iterate is in {folder}", file=stream)
