@@ -1,10 +1,13 @@
-"""Compile generated C into a cached shared library and load it with cffi (ABI mode)."""
+"""Compile generated C into a cached shared library and load it with cffi (ABI mode).
+
+The cache root, compiler command, flags and :class:`BuildError` are shared with the small
+kernels of :mod:`ocpkit.cbuild`.
+"""
 from __future__ import annotations
 
 import hashlib
 import json
 import os
-import shlex
 import shutil
 import subprocess
 import tempfile
@@ -12,26 +15,13 @@ import time
 
 import cffi
 
+from ocpkit.cbuild import CFLAGS, BuildError, cache_root
+from ocpkit.cbuild import compiler as _compiler
+from ocpkit.cbuild import first_error_line as _first_error_line
+
 from .codegen import GENERATOR_VERSION, generate
 
-CFLAGS = ["-O2", "-fno-math-errno", "-fPIC"]
-
-
-class BuildError(RuntimeError):
-    """The C compiler is missing or failed."""
-
-
-def cache_root(cache_dir=None):
-    if cache_dir is not None:
-        return os.path.abspath(str(cache_dir))
-    env = os.environ.get("OCPKIT_CACHE")
-    if env:
-        return os.path.abspath(env)
-    return os.path.join(os.path.expanduser("~"), ".cache", "ocpkit")
-
-
-def _compiler():
-    return shlex.split(os.environ.get("CC", "gcc"))
+__all__ = ["BuildError", "CFLAGS", "build", "cache_root", "load", "model_key"]
 
 
 def model_key(model, loaded_bodies):
@@ -52,14 +42,6 @@ def model_key(model, loaded_bodies):
         "locked": [[c.name, repr(float(c.default_value))] for c in model.locked_coordinates],
     }
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
-
-
-def _first_error_line(text):
-    for line in text.splitlines():
-        if "error" in line.lower():
-            return line.strip()
-    lines = [l for l in text.splitlines() if l.strip()]
-    return lines[0].strip() if lines else "(no compiler output)"
 
 
 def _run_parallel(cmds, cwd, jobs):
