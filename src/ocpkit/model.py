@@ -19,7 +19,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 import scipy.sparse as sp
 
-from .sparse import Merger, Pattern, Product
+from .sparse import Merger, Pattern, Product, index_array, product_add, scatter_add
 from .variables import Variable, bounds_arrays, index_map
 
 
@@ -279,6 +279,17 @@ class Model:
             row += nr
         self._merger = Merger(pieces or [Pattern.empty(self.nf, nz)])
         self.pattern = self._merger.pattern
+        # One fixed plan per piece straight into the model pattern: a direct piece is a
+        # scatter-add, a chain-rule product accumulates its pairwise products at their final
+        # model entries (no intermediate product pattern).
+        self._plan: list[tuple] = []
+        for pc, m in zip(self._pieces, self._merger.maps):
+            if pc.kind == "z":
+                self._plan.append((pc.comp, "z", m))
+            else:
+                prod = self._products[(pc.comp, pc.kind)]
+                pos, ia, ib = prod.pairs
+                self._plan.append((pc.comp, pc.kind, (index_array(m[pos]), ia, ib, prod.runs)))
         # split pattern into x / xdot / u blocks for the public API
         cols = self.pattern.cols
         self._blocks = {}
@@ -330,7 +341,6 @@ class Model:
         merged = {ch: self._contrib_merger[ch].merge(cjac[ch]) if jac and any(v is not None for v in cjac[ch])
                   else np.zeros((n, self._contrib_merger[ch].pattern.nnz)) for ch in cjac}
         f = np.empty((n, self.nf))
-        vals: list[np.ndarray] = []
         results: dict[int, dict[str, np.ndarray]] = {}
         for ci, c in enumerate(self.components):
             nr = len(c.residual_names())
@@ -341,13 +351,14 @@ class Model:
             results[ci] = jd
         if not jac:
             return f, None
-        for pc in self._pieces:
-            jd = results[pc.comp]
-            if pc.kind == "z":
-                vals.append(jd["z"])
+        J = np.zeros((n, self.pattern.nnz))
+        for ci, kind, plan in self._plan:
+            if kind == "z":
+                scatter_add(J, plan, results[ci]["z"])
             else:
-                vals.append(self._products[(pc.comp, pc.kind)](jd[pc.kind], merged[pc.kind]))
-        return f, self._merger.merge(vals)
+                pos, ia, ib, runs = plan
+                product_add(J, pos, ia, ib, results[ci][kind], merged[kind], runs)
+        return f, J
 
     def _batch(self, x, xdot, u):
         x, xdot, u = (np.asarray(a, dtype=float) for a in (x, xdot, u))

@@ -5,13 +5,181 @@ together with values of shape ``(n_nodes, nnz)``.  Patterns are declared once; v
 computed per call for all nodes at once.  The helpers here merge patterns, scatter values into
 merged patterns and multiply batched sparse matrices (chain rule) without Python loops over
 nodes or entries.
+
+The per-call work of :class:`Merger` and :class:`Product` (scatter-add and
+gather-multiply-scatter over fixed index plans) runs in a small compiled C kernel (see
+:mod:`ocpkit.cbuild`; built once into the cache) with the node loop outside and the entry loop
+inside, on node-major ``(n, nnz)`` arrays.  Without a C compiler (or with
+``$OCPKIT_NO_CKERNELS`` set) the same plans are applied with numpy; both give the same sums in
+the same order.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+
+from .cbuild import BuildError, kernels_disabled, load_kernels
+
+_KERNEL_SOURCE = r"""
+#include <stdint.h>
+
+/* out[i*ldo + map[k]] += in[i*ldi + k]  for nodes i < n and entries k < m (in must not alias out) */
+void ocp_scatter_add(int64_t n, int64_t m, const double *restrict in, int64_t ldi,
+                     const int32_t *restrict map, double *restrict out, int64_t ldo)
+{
+    for (int64_t i = 0; i < n; ++i) {
+        const double *restrict a = in + i * ldi;
+        double *restrict o = out + i * ldo;
+        for (int64_t k = 0; k < m; ++k)
+            o[map[k]] += a[k];
+    }
+}
+
+/* C[i*ldc + pos[p]] += A[i*lda + ia[p]] * B[i*ldb + ib[p]]  for nodes i < n and pairs p < np
+   (A and B must not alias C) */
+void ocp_product_add(int64_t n, int64_t np, const int32_t *restrict ia, const int32_t *restrict ib,
+                     const int32_t *restrict pos, const double *restrict A, int64_t lda,
+                     const double *restrict B, int64_t ldb, double *restrict C, int64_t ldc)
+{
+    for (int64_t i = 0; i < n; ++i) {
+        const double *restrict a = A + i * lda, *restrict b = B + i * ldb;
+        double *restrict c = C + i * ldc;
+        for (int64_t p = 0; p < np; ++p)
+            c[pos[p]] += a[ia[p]] * b[ib[p]];
+    }
+}
+
+/* The same sum when the B entries of every A entry form one contiguous run (B sorted by row):
+   A entry e pairs with B entries bstart[e] … bstart[e]+count[e]-1, pairs in the order of e. */
+void ocp_product_runs_add(int64_t n, int64_t na, const int32_t *restrict bstart,
+                          const int32_t *restrict count, const int32_t *restrict pos,
+                          const double *restrict A, int64_t lda, const double *restrict B,
+                          int64_t ldb, double *restrict C, int64_t ldc)
+{
+    for (int64_t i = 0; i < n; ++i) {
+        const double *restrict a = A + i * lda, *restrict b = B + i * ldb;
+        double *restrict c = C + i * ldc;
+        const int32_t *restrict ps = pos;
+        for (int64_t e = 0; e < na; ++e) {
+            const int32_t cnt = count[e];
+            const double av = a[e];
+            const double *restrict bb = b + bstart[e];
+            for (int32_t k = 0; k < cnt; ++k)
+                c[ps[k]] += av * bb[k];
+            ps += cnt;
+        }
+    }
+}
+"""
+
+_KERNEL_CDEF = """
+void ocp_scatter_add(int64_t n, int64_t m, const double *in, int64_t ldi,
+                     const int32_t *map, double *out, int64_t ldo);
+void ocp_product_add(int64_t n, int64_t np, const int32_t *ia, const int32_t *ib,
+                     const int32_t *pos, const double *A, int64_t lda, const double *B,
+                     int64_t ldb, double *C, int64_t ldc);
+void ocp_product_runs_add(int64_t n, int64_t na, const int32_t *bstart, const int32_t *count,
+                          const int32_t *pos, const double *A, int64_t lda, const double *B,
+                          int64_t ldb, double *C, int64_t ldc);
+"""
+
+_kernels_state: list = []   # [] = not tried yet; [None] = unavailable; [(ffi, lib)]
+
+
+def _kernels():
+    """The compiled sparse kernels ``(ffi, lib)``, or None (numpy fallback)."""
+    if not _kernels_state:
+        k = None
+        if not kernels_disabled():
+            try:
+                k = load_kernels("ocpsparse", _KERNEL_SOURCE, _KERNEL_CDEF)
+            except BuildError as exc:  # pragma: no cover - depends on the machine
+                warnings.warn(f"ocpkit.sparse: C kernels unavailable, using numpy ({exc})")
+        _kernels_state.append(k)
+    return _kernels_state[0]
+
+
+def _rows(ffi, a: np.ndarray):
+    """Pointer and row stride (in elements) of a 2-D float64 array with contiguous rows."""
+    if a.dtype != np.float64 or a.ndim != 2 or (a.shape[1] > 1 and a.strides[1] != 8) or a.strides[0] % 8:
+        a = np.ascontiguousarray(a, dtype=np.float64).reshape(a.shape[0], -1)
+    return ffi.cast("double *", ffi.from_buffer(a)), a.strides[0] // 8, a
+
+
+def _index(ffi, a: np.ndarray):
+    if a.dtype != np.int32 or not a.flags.c_contiguous:
+        raise TypeError("sparse kernels take C-contiguous int32 index arrays (see index_array)")
+    return ffi.cast("int32_t *", ffi.from_buffer(a))
+
+
+def index_array(a) -> np.ndarray:
+    """An index plan as the kernels take it: C-contiguous int32 (checked to fit)."""
+    a = np.asarray(a)
+    if a.size and (a.min() < 0 or a.max() > np.iinfo(np.int32).max):
+        raise ValueError("index plan entry outside the int32 range")
+    return np.ascontiguousarray(a, dtype=np.int32)
+
+
+def scatter_add(out: np.ndarray, map_: np.ndarray, values: np.ndarray) -> None:
+    """``out[:, map_] += values`` with repeated ``map_`` entries summed (in entry order).
+
+    Parameters
+    ----------
+    out : ndarray, shape (n, nout), float64, C-contiguous rows; updated in place
+    map_ : ndarray of int32 (see :func:`index_array`), shape (m,)
+        Output column of each value column (entries in ``0 … nout-1``).
+    values : ndarray, shape (n, m)
+    """
+    k = _kernels()
+    if k is None:
+        np.add.at(out, (slice(None), map_), values)
+        return
+    ffi, lib = k
+    pv, ldv, _keep = _rows(ffi, values)
+    po, ldo, o = _rows(ffi, out)
+    if o is not out:
+        raise ValueError("scatter_add: out must be float64 with contiguous rows")
+    lib.ocp_scatter_add(out.shape[0], map_.size, pv, ldv, _index(ffi, map_), po, ldo)
+
+
+def product_add(out: np.ndarray, pos: np.ndarray, ia: np.ndarray, ib: np.ndarray,
+                a_vals: np.ndarray, b_vals: np.ndarray, runs: tuple | None = None) -> None:
+    """``out[:, pos[p]] += a_vals[:, ia[p]] * b_vals[:, ib[p]]`` for all pairs p (in order).
+
+    Parameters
+    ----------
+    out : ndarray, shape (n, nout), float64, C-contiguous rows; updated in place
+    pos, ia, ib : ndarray of int32 (see :func:`index_array`), shape (npairs,)
+    a_vals : ndarray, shape (n, nA)
+    b_vals : ndarray, shape (n, nB)
+    runs : (bstart, count), optional
+        int32 arrays ``(nA,)`` when the pairs are ``A`` entry by ``A`` entry (``ia`` sorted,
+        covering all ``nA`` entries) and each entry's ``ib`` is the contiguous run
+        ``bstart[e] … bstart[e] + count[e] - 1`` (see :attr:`Product.runs`); the kernel then
+        reads no ``ia``/``ib``.  Same sums in the same order.
+    """
+    k = _kernels()
+    if k is None:
+        np.add.at(out, (slice(None), pos), a_vals[:, ia] * b_vals[:, ib])
+        return
+    ffi, lib = k
+    pa, lda, _ka = _rows(ffi, a_vals)
+    pb, ldb, _kb = _rows(ffi, b_vals)
+    po, ldo, o = _rows(ffi, out)
+    if o is not out:
+        raise ValueError("product_add: out must be float64 with contiguous rows")
+    if runs is not None:
+        bstart, count = runs
+        if bstart.size != a_vals.shape[1]:
+            raise ValueError("product_add: runs must cover every A entry")
+        lib.ocp_product_runs_add(out.shape[0], bstart.size, _index(ffi, bstart), _index(ffi, count),
+                                 _index(ffi, pos), pa, lda, pb, ldb, po, ldo)
+        return
+    lib.ocp_product_add(out.shape[0], pos.size, _index(ffi, ia), _index(ffi, ib), _index(ffi, pos),
+                        pa, lda, pb, ldb, po, ldo)
 
 
 @dataclass(frozen=True)
@@ -76,14 +244,24 @@ class Merger:
         uniq, inv = np.unique(allk, return_inverse=True)
         self.pattern = Pattern(uniq // shape[1], uniq % shape[1], shape)
         offs = np.cumsum([0] + [k.size for k in keys])
-        self._maps = [inv[offs[i]:offs[i + 1]] for i in range(len(patterns))]
+        self._maps = [index_array(inv[offs[i]:offs[i + 1]]) for i in range(len(patterns))]
         # A piece whose entries are unique can be added with fancy indexing; otherwise np.add.at.
         self._unique = [np.unique(m).size == m.size for m in self._maps]
+
+    @property
+    def maps(self) -> list[np.ndarray]:
+        """Per input pattern, the union entry of each of its entries (int32, ``(nnz_i,)``)."""
+        return self._maps
 
     def merge(self, values: list[np.ndarray | None]) -> np.ndarray:
         """Sum batched values ``[(n, nnz_i)]`` into ``(n, nnz_union)``; ``None`` entries skipped."""
         n = next(v.shape[0] for v in values if v is not None)
         out = np.zeros((n, self.pattern.nnz))
+        if _kernels() is not None:
+            for v, m in zip(values, self._maps):
+                if v is not None and m.size:
+                    scatter_add(out, m, v)
+            return out
         for v, m, u in zip(values, self._maps, self._unique):
             if v is None or m.size == 0:
                 continue
@@ -120,13 +298,34 @@ class Product:
         keys = rows * b.shape[1] + cols
         uniq, inv = np.unique(keys, return_inverse=True)
         self.pattern = Pattern(uniq // b.shape[1], uniq % b.shape[1], (a.shape[0], b.shape[1]))
-        self._ia, self._ib = ia, ib
+        self._ia, self._ib = index_array(ia), index_array(ib)
+        #: output entry of each pairwise product, shape (npairs,)
+        self.pair_pos = index_array(inv)
+        # B sorted by row (e.g. a Merger's union): every A entry pairs with one contiguous run
+        run_b = starts[a.cols]
+        self.runs = None
+        if ia.size == 0 or np.array_equal(ib, run_b[ia] + within):
+            self.runs = (index_array(run_b), index_array(counts))
         # summation of the pairwise products into the output entries, as one sparse matrix
         self._sum = sp.csr_matrix((np.ones(ia.size), (inv, np.arange(ia.size))), shape=(uniq.size, ia.size))
 
+    #: ``(bstart, count)`` int32 ``(nnzA,)`` when every A entry's B partners are one contiguous
+    #: run of B entries (B's pattern sorted by row), else None; see :func:`product_add`.
+    runs: tuple | None
+
+    @property
+    def pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The fixed plan ``(pos, ia, ib)``: ``C[pos[p]] += A[ia[p]] · B[ib[p]]`` (int32, (npairs,))."""
+        return self.pair_pos, self._ia, self._ib
+
     def __call__(self, a_vals: np.ndarray, b_vals: np.ndarray) -> np.ndarray:
+        """Values of ``C`` ``(n, nnzC)`` from values of ``A`` ``(n, nnzA)`` and ``B`` ``(n, nnzB)``."""
         if self._ia.size == 0:
             return np.zeros((a_vals.shape[0], 0))
+        if _kernels() is not None:
+            out = np.zeros((a_vals.shape[0], self.pattern.nnz))
+            product_add(out, self.pair_pos, self._ia, self._ib, a_vals, b_vals, self.runs)
+            return out
         # node index last: gathers and the sparse sum run over contiguous rows
         prod = np.ascontiguousarray(a_vals.T)[self._ia] * np.ascontiguousarray(b_vals.T)[self._ib]
         return (self._sum @ prod).T
