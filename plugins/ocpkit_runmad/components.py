@@ -5,13 +5,17 @@ rows in Fmax, contact forces in BW, contact positions in m; generalised forces i
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
+from ocpkit.cbuild import BuildError, kernels_disabled
 from ocpkit.model import Component, ModelContext, NodeData, Output
 from ocpkit.sparse import Pattern
 from ocpkit.variables import Variable
 from ocpkit_osim.component import GENERALIZED_FORCES, WRENCH, loaded_body_kinematics, speed_name
 
+from .cmuscles import CompiledMuscles, MuscleEval
 from .contact import FORCE_ENTRIES_F, FORCE_ENTRIES_RDOT, contact_residuals, foot_wrench
 from .muscles import (MuscleParams, MusclePaths, hill_residuals, moment_jacobian_pattern,
                       muscle_generalized_forces, muscle_moment_jacobian)
@@ -26,12 +30,16 @@ class HillMuscles(Component):
     paths : MusclePaths
         Length polynomials over the skeleton's coordinates (same order).
     params : MuscleParams
+    compiled : bool
+        Evaluate with the compiled kernel of :mod:`.cmuscles` (default; falls back to the numpy
+        functions of :mod:`.muscles` when no C compiler works or ``$OCPKIT_NO_CKERNELS`` is set).
     """
 
     name = "muscles"
 
-    def __init__(self, paths: MusclePaths, params: MuscleParams):
+    def __init__(self, paths: MusclePaths, params: MuscleParams, compiled: bool = True):
         self.paths, self.p = paths, params
+        self.compiled = bool(compiled)
         self.names = list(paths.names)
         if list(params.names) != self.names:
             raise ValueError("muscle parameter and path orders differ")
@@ -55,16 +63,37 @@ class HillMuscles(Component):
         self.i_u = ctx.u([f"u_{m}" for m in names])
         self.i_q = ctx.x(list(self.paths.coordinate_names))
         self.nz = ctx.nz
+        self._ck = None
+        if self.compiled and not kernels_disabled():
+            try:
+                self._ck = CompiledMuscles(self.paths, self.p, self.mj, self.i_q, self.i_s, self.i_sd,
+                                           self.i_a, self.i_ad, self.i_u)
+            except BuildError as exc:  # pragma: no cover - depends on the machine
+                warnings.warn(f"muscles: compiled kernel unavailable, using numpy ({exc})")
 
-    def _eval(self, data: NodeData, jac: bool):
+    def _eval(self, data: NodeData, jac: bool) -> MuscleEval:
         key = ("muscles", jac)
         if key not in data.cache:
-            z = data.z
-            pe = self.paths.evaluate(z[:, self.i_q], order=2 if jac else 1)
-            h = hill_residuals(z[:, self.i_s], z[:, self.i_sd], z[:, self.i_a], z[:, self.i_ad],
-                               z[:, self.i_u], pe.L, self.p, jac=jac)
-            data.cache[key] = (pe, h)
+            if self._ck is not None:
+                data.cache[key] = self._ck.evaluate(data.z, jac)
+            else:
+                data.cache[key] = self._eval_numpy(data.z, jac)
         return data.cache[key]
+
+    def _eval_numpy(self, z: np.ndarray, jac: bool) -> MuscleEval:
+        """The reference evaluation with the numpy functions of :mod:`.muscles`."""
+        pe = self.paths.evaluate(z[:, self.i_q], order=2 if jac else 1)
+        h = hill_residuals(z[:, self.i_s], z[:, self.i_sd], z[:, self.i_a], z[:, self.i_ad],
+                           z[:, self.i_u], pe.L, self.p, jac=jac)
+        f = np.hstack([h.f_con, h.f_act])
+        tau = muscle_generalized_forces(h.F_see, pe.dLdq, self.paths.pairs, self.paths.ndof)
+        Jz = Jt = None
+        if jac:
+            dq = h.dfcon_dL[:, self.paths.pairs[:, 0]] * pe.dLdq
+            Jz = np.hstack([h.dfcon_ds, h.dfcon_dsdot, h.dfcon_da, dq, h.dfact_da, h.dfact_dadot, h.dfact_du])
+            ds, dqt = muscle_moment_jacobian(h.F_see, h.dFsee_ds, h.dFsee_dL, pe.dLdq, pe.d2Ldq2, self.mj)
+            Jt = np.hstack([ds, dqt])
+        return MuscleEval(f=f, Jz=Jz, tau=tau, Jtau=Jt, F_see=h.F_see, P_CE=h.P_CE)
 
     # residual rows ----------------------------------------------------------------------
     def residual_patterns(self):
@@ -76,13 +105,8 @@ class HillMuscles(Component):
         return {"z": Pattern(rows, cols, (2 * nm, self.nz))}
 
     def residual(self, data, inputs, jac):
-        pe, h = self._eval(data, jac)
-        f = np.hstack([h.f_con, h.f_act])
-        if not jac:
-            return f, {}
-        dq = h.dfcon_dL[:, self.paths.pairs[:, 0]] * pe.dLdq
-        J = np.hstack([h.dfcon_ds, h.dfcon_dsdot, h.dfcon_da, dq, h.dfact_da, h.dfact_dadot, h.dfact_du])
-        return f, {"z": J}
+        ev = self._eval(data, jac)
+        return ev.f, ({"z": ev.Jz} if jac else {})
 
     # joint moments ----------------------------------------------------------------------
     def contribution_patterns(self):
@@ -92,23 +116,17 @@ class HillMuscles(Component):
         return {GENERALIZED_FORCES: Pattern(rows, cols, (nd, self.nz))}
 
     def contribute(self, data, jac):
-        pe, h = self._eval(data, jac)
-        tau = muscle_generalized_forces(h.F_see, pe.dLdq, self.paths.pairs, self.paths.ndof)
-        if not jac:
-            return {GENERALIZED_FORCES: (tau, None)}
-        ds, dq = muscle_moment_jacobian(h.F_see, h.dFsee_ds, h.dFsee_dL, pe.dLdq, pe.d2Ldq2, self.mj)
-        return {GENERALIZED_FORCES: (tau, np.hstack([ds, dq]))}
+        ev = self._eval(data, jac)
+        return {GENERALIZED_FORCES: (ev.tau, ev.Jtau if jac else None)}
 
     def outputs(self):
         nz, nm = self.nz, self.nm
 
         def forces(data, jac):
-            _, h = self._eval(data, False)
-            return h.F_see, None
+            return self._eval(data, False).F_see, None
 
         def power(data, jac):
-            _, h = self._eval(data, False)
-            return h.P_CE, None
+            return self._eval(data, False).P_CE, None
 
         def activations(data, jac):
             a = data.z[:, self.i_a]

@@ -1,0 +1,135 @@
+"""Compiled kernels (sparse assembly, runMaD muscles and contact) agree with the numpy paths."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ocpkit
+from ocpkit import sparse
+from ocpkit.model import NodeData
+from ocpkit.sparse import Merger, Pattern, Product
+from ocpkit.testing import sample_nodes
+
+
+@pytest.fixture
+def numpy_sparse(monkeypatch):
+    """Force the numpy fallback of ocpkit.sparse for the duration of a test."""
+    monkeypatch.setattr(sparse, "_kernels_state", [None])
+
+
+def _random_pattern(rng, shape, nnz, dup=True):
+    r = rng.integers(0, shape[0], nnz)
+    c = rng.integers(0, shape[1], nnz)
+    if not dup:
+        k = np.unique(r * shape[1] + c)
+        r, c = k // shape[1], k % shape[1]
+    return Pattern(r, c, shape)
+
+
+def _dense(p, v):
+    D = np.zeros((v.shape[0],) + p.shape)
+    for i in range(v.shape[0]):
+        D[i] = p.to_csr(v[i]).toarray()
+    return D
+
+
+def test_sparse_kernels_compiled():
+    assert sparse._kernels() is not None
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_merger_matches_numpy_and_dense(seed, monkeypatch):
+    rng = np.random.default_rng(seed)
+    pats = [_random_pattern(rng, (7, 11), k, dup=(i == 1)) for i, k in enumerate((20, 30, 5))]
+    vals = [rng.standard_normal((4, p.nnz)) for p in pats]
+    vals[2] = None
+    m = Merger(pats)
+    got = m.merge(vals)
+    monkeypatch.setattr(sparse, "_kernels_state", [None])
+    ref = m.merge(vals)
+    np.testing.assert_array_equal(got, ref)
+    dense = sum(_dense(p, v) for p, v in zip(pats, vals) if v is not None)
+    np.testing.assert_allclose(_dense(m.pattern, got), dense, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_product_matches_numpy_and_dense(seed, monkeypatch):
+    rng = np.random.default_rng(seed)
+    a = _random_pattern(rng, (6, 9), 25, dup=False)
+    b_unsorted = _random_pattern(rng, (9, 13), 40, dup=False)
+    order = rng.permutation(b_unsorted.nnz)
+    b_perm = Pattern(b_unsorted.rows[order], b_unsorted.cols[order], b_unsorted.shape)
+    for b in (Merger([b_unsorted]).pattern, b_perm):
+        prod = Product(a, b)
+        av, bv = rng.standard_normal((3, a.nnz)), rng.standard_normal((3, b.nnz))
+        got = prod(av, bv)
+        with monkeypatch.context() as mp:
+            mp.setattr(sparse, "_kernels_state", [None])
+            ref = prod(av, bv)
+        np.testing.assert_allclose(got, ref, rtol=1e-14, atol=1e-14)
+        dense = np.einsum("nij,njk->nik", _dense(a, av), _dense(b, bv))
+        np.testing.assert_allclose(_dense(prod.pattern, got), dense, rtol=1e-13, atol=1e-13)
+    # a row-sorted B takes the run kernel, a permuted one the general kernel
+    assert Product(a, Merger([b_unsorted]).pattern).runs is not None
+
+
+def test_product_runs_equal_general_kernel():
+    rng = np.random.default_rng(5)
+    a = _random_pattern(rng, (8, 10), 40, dup=False)
+    b = Merger([_random_pattern(rng, (10, 12), 60)]).pattern
+    prod = Product(a, b)
+    av, bv = rng.standard_normal((5, a.nnz)), rng.standard_normal((5, b.nnz))
+    pos, ia, ib = prod.pairs
+    out1 = np.zeros((5, prod.pattern.nnz))
+    out2 = np.zeros((5, prod.pattern.nnz))
+    sparse.product_add(out1, pos, ia, ib, av, bv)
+    sparse.product_add(out2, pos, ia, ib, av, bv, prod.runs)
+    np.testing.assert_array_equal(out1, out2)
+
+
+def test_scatter_add_rejects_bad_out():
+    out = np.zeros((3, 4), dtype=np.float32)
+    with pytest.raises(ValueError):
+        sparse.scatter_add(out, sparse.index_array([0, 1]), np.ones((3, 2)))
+
+
+@pytest.fixture(scope="module")
+def runmad():
+    return ocpkit.load_model("runmad")
+
+
+def test_runmad_components_use_compiled_kernels(runmad):
+    assert runmad.component("muscles")._ck is not None
+
+
+@pytest.mark.parametrize("jac", [True, False])
+def test_compiled_muscles_match_numpy(runmad, jac):
+    mus = runmad.component("muscles")
+    x, xd, u = sample_nodes(runmad, 40, 3)
+    # some coordinates far outside the polynomial validity ranges (linear extrapolation)
+    x[:5, mus.i_q] *= 3.0
+    z = NodeData(x, xd, u).z
+    got = mus._ck.evaluate(z, jac)
+    ref = mus._eval_numpy(z, jac)
+    for k in ("f", "Jz", "tau", "Jtau", "F_see", "P_CE"):
+        g, r = getattr(got, k), getattr(ref, k)
+        if not jac and k in ("Jz", "Jtau"):
+            assert g is None and r is None
+            continue
+        assert g.shape == r.shape, k
+        np.testing.assert_allclose(g, r, rtol=1e-11, atol=1e-12 * max(1.0, np.abs(r).max()), err_msg=k)
+
+
+def test_runmad_evaluate_matches_numpy_paths(runmad, monkeypatch):
+    x, xd, u = sample_nodes(runmad, 20, 4)
+    f, J = runmad.evaluate(x, xd, u)
+    monkeypatch.setenv("OCPKIT_NO_CKERNELS", "1")
+    monkeypatch.setattr(sparse, "_kernels_state", [])
+    ref = ocpkit.load_model("runmad")
+    assert all(c._ck is None for c in ref.components if hasattr(c, "_ck"))
+    np.testing.assert_array_equal(ref.pattern.rows, runmad.pattern.rows)
+    np.testing.assert_array_equal(ref.pattern.cols, runmad.pattern.cols)
+    f2, J2 = ref.evaluate(x, xd, u)
+    scale = max(1.0, np.abs(J2).max())
+    np.testing.assert_allclose(f, f2, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(J, J2, rtol=1e-10, atol=1e-12 * scale)
