@@ -133,3 +133,36 @@ def test_runmad_evaluate_matches_numpy_paths(runmad, monkeypatch):
     scale = max(1.0, np.abs(J2).max())
     np.testing.assert_allclose(f, f2, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(J, J2, rtol=1e-10, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("name", ["contact", "drag"])
+@pytest.mark.parametrize("jac", [True, False])
+def test_compiled_contact_and_drag_match_numpy(runmad, name, jac, monkeypatch):
+    comp = runmad.component(name)
+    assert comp._ck is not None
+    x, xd, u = sample_nodes(runmad, 30, 6)
+    inputs = {ch: np.zeros((30, d)) for ch, d in runmad.ctx.channels.items()}
+
+    def run():
+        out = dict(comp.contribute(NodeData(x, xd, u), jac))
+        if comp.residual_names():
+            out["res"] = comp.residual(NodeData(x, xd, u), inputs, jac)
+        return out
+    got = run()
+    monkeypatch.setattr(comp, "_ck", None)
+    ref = run()
+    for key in ref:
+        (gv, gj), (rv, rj) = got[key], ref[key]
+        np.testing.assert_allclose(gv, rv, rtol=1e-13, atol=1e-13 * max(1.0, np.abs(rv).max()))
+        if key == "res":
+            gj, rj = gj.get("z"), rj.get("z")
+        if not jac:
+            assert gj is None and rj is None
+            continue
+        np.testing.assert_allclose(gj, rj, rtol=1e-12, atol=1e-13 * max(1.0, np.abs(rj).max()))
+
+
+def test_tune_malloc(monkeypatch):
+    from ocpkit.cbuild import tune_malloc
+    monkeypatch.setenv("OCPKIT_MALLOC_TUNE", "0")
+    assert tune_malloc() is False

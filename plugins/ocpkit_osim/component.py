@@ -105,19 +105,39 @@ class SkeletonComponent(Component):
             tau, J = self.sk.inverse_dynamics_jacobian(q, u, ud, W)
         else:
             tau = self.sk.inverse_dynamics(q, u, ud, W)
-        f = np.hstack([u - qd, (tau_in - tau) / s])
+        n, nd = q.shape
+        f = np.empty((n, 2 * nd))
+        np.subtract(u, qd, out=f[:, :nd])
+        np.subtract(tau_in, tau, out=f[:, nd:])
+        f[:, nd:] /= s
         if not jac:
             return f, {}
-        n, nd = q.shape
-        one = np.ones((n, nd))
-        Jz = np.hstack([one, -one, -J["q"] / s, -J["qdot"] / s, -J["qddot"] / s])
-        out = {"z": Jz, GENERALIZED_FORCES: one / s}
+        # [∂kin/∂u = 1, ∂kin/∂q̇ = −1, −∂ID/∂(q, u, u̇) / scale], written in place (no temporaries)
+        sizes = [J[k].shape[1] for k in ("q", "qdot", "qddot")]
+        Jz = np.empty((n, 2 * nd + sum(sizes)))
+        Jz[:, :nd] = 1.0
+        Jz[:, nd:2 * nd] = -1.0
+        c0 = 2 * nd
+        for k, w in zip(("q", "qdot", "qddot"), sizes):
+            np.divide(J[k], -s, out=Jz[:, c0:c0 + w])
+            c0 += w
+        out = {"z": Jz, GENERALIZED_FORCES: np.full((n, nd), 1.0 / s)}
         if self.sk.nwrench:
-            out[WRENCH] = -J["wrench"] / s
+            out[WRENCH] = np.divide(J["wrench"], -s)
         return f, out
 
     def outputs(self):
         return {}
+
+
+def loaded_body_kinematics_arrays(data: NodeData, sk: Skeleton, iq, iu) -> tuple:
+    """:meth:`Skeleton.body_kinematics_arrays` ``(pose, Kq, Kqd)`` of all loaded bodies (in
+    ``sk.loaded_bodies`` order), computed once per model evaluation and shared by the components
+    that need it."""
+    key = "loaded_body_kinematics_arrays"
+    if key not in data.cache:
+        data.cache[key] = sk.body_kinematics_arrays(data.z[:, iq], data.z[:, iu], list(sk.loaded_bodies))
+    return data.cache[key]
 
 
 def loaded_body_kinematics(data: NodeData, sk: Skeleton, iq, iu) -> dict:
@@ -125,7 +145,7 @@ def loaded_body_kinematics(data: NodeData, sk: Skeleton, iq, iu) -> dict:
     computed once per model evaluation and shared by the components that need it."""
     key = "loaded_body_kinematics"
     if key not in data.cache:
-        data.cache[key] = sk.body_kinematics(data.z[:, iq], data.z[:, iu], list(sk.loaded_bodies))
+        data.cache[key] = sk.kinematics_dict(*loaded_body_kinematics_arrays(data, sk, iq, iu))
     return data.cache[key]
 
 

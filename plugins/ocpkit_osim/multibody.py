@@ -147,12 +147,18 @@ class Skeleton:
             out[nm] = p[0] if single else p
         return out
 
-    def body_kinematics(self, q, qdot, bodies):
-        """Ground kinematics of the requested bodies and their Jacobians (dense in ndof).
+    def body_kinematics_arrays(self, q, qdot, bodies):
+        """Ground kinematics of the requested bodies as three C-contiguous arrays.
 
-        Returns dict with O (n,k,3), R (n,k,3,3), v_O (n,k,3), omega (n,k,3),
-        dO_dq (n,k,3,ndof), dR_dq (n,k,3,3,ndof), dvO_dq, dvO_dqdot, domega_dq,
-        domega_dqdot (n,k,3,ndof)."""
+        Returns
+        -------
+        pose : ndarray, shape (n, k, 18)
+            Per body ``[O (3), R (9, row-major), v_O (3), omega (3)]`` (m, –, m/s, rad/s).
+        Kq : ndarray, shape (n, k, 18, ndof)
+            ∂/∂q of ``[O, R, v_O, omega]`` (dense in ndof).
+        Kqd : ndarray, shape (n, k, 6, ndof)
+            ∂/∂q̇ of ``[v_O, omega]``.
+        """
         _, n, (q, qd, _, _) = self._prep(q, qdot)
         nb, nd = len(self.body_names), self.ndof
         idx = [self._bidx[b] for b in bodies]
@@ -164,14 +170,28 @@ class Skeleton:
         self._lib.ocp_kinjac(n, self._ptr(q), self._ptr(qd), k,
                              self._ffi.cast("int *", self._ffi.from_buffer(sel)),
                              self._ptr(kin), self._ptr(Kq), self._ptr(Kqd))
-        kin = kin[:, idx]
+        return np.take(kin, idx, axis=1), Kq, Kqd
+
+    @staticmethod
+    def kinematics_dict(pose, Kq, Kqd):
+        """The :meth:`body_kinematics` dict (views) of :meth:`body_kinematics_arrays` output."""
+        n, k = pose.shape[:2]
+        nd = Kq.shape[-1]
         return {
-            "O": kin[:, :, 0:3], "R": kin[:, :, 3:12].reshape(n, k, 3, 3),
-            "v_O": kin[:, :, 12:15], "omega": kin[:, :, 15:18],
+            "O": pose[:, :, 0:3], "R": pose[:, :, 3:12].reshape(n, k, 3, 3),
+            "v_O": pose[:, :, 12:15], "omega": pose[:, :, 15:18],
             "dO_dq": Kq[:, :, 0:3], "dR_dq": Kq[:, :, 3:12].reshape(n, k, 3, 3, nd),
             "dvO_dq": Kq[:, :, 12:15], "domega_dq": Kq[:, :, 15:18],
             "dvO_dqdot": Kqd[:, :, 0:3], "domega_dqdot": Kqd[:, :, 3:6],
         }
+
+    def body_kinematics(self, q, qdot, bodies):
+        """Ground kinematics of the requested bodies and their Jacobians (dense in ndof).
+
+        Returns dict with O (n,k,3), R (n,k,3,3), v_O (n,k,3), omega (n,k,3),
+        dO_dq (n,k,3,ndof), dR_dq (n,k,3,3,ndof), dvO_dq, dvO_dqdot, domega_dq,
+        domega_dqdot (n,k,3,ndof)."""
+        return self.kinematics_dict(*self.body_kinematics_arrays(q, qdot, bodies))
 
     def ancestor_dofs(self, body):
         """Sorted dof indices that can move `body` (support of its kinematic Jacobians)."""

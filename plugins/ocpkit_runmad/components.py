@@ -13,13 +13,27 @@ from ocpkit.cbuild import BuildError, kernels_disabled
 from ocpkit.model import Component, ModelContext, NodeData, Output
 from ocpkit.sparse import Pattern
 from ocpkit.variables import Variable
-from ocpkit_osim.component import GENERALIZED_FORCES, WRENCH, loaded_body_kinematics, speed_name
+from ocpkit_osim.component import (GENERALIZED_FORCES, WRENCH, loaded_body_kinematics,
+                                   loaded_body_kinematics_arrays, speed_name)
 
+from .ccontact import CompiledContact, CompiledDrag
 from .cmuscles import CompiledMuscles, MuscleEval
-from .contact import FORCE_ENTRIES_F, FORCE_ENTRIES_RDOT, contact_residuals, foot_wrench
+from .contact import (CONTACT_DAMPING, CONTACT_EPS, CONTACT_STIFFNESS, FORCE_ENTRIES_F, FORCE_ENTRIES_RDOT,
+                      FRICTION_MU, FRICTION_VEPS, contact_residuals, foot_wrench)
 from .muscles import (MuscleParams, MusclePaths, hill_residuals, moment_jacobian_pattern,
                       muscle_generalized_forces, muscle_moment_jacobian)
-from .passive import air_drag, passive_moments
+from .passive import DRAG_EPS2, air_drag, passive_moments
+
+
+def _compiled(what: str, make):
+    """``make()`` unless compiled kernels are disabled or cannot be built (then None)."""
+    if kernels_disabled():
+        return None
+    try:
+        return make()
+    except BuildError as exc:  # pragma: no cover - depends on the machine
+        warnings.warn(f"{what}: compiled kernel unavailable, using numpy ({exc})")
+        return None
 
 
 class HillMuscles(Component):
@@ -63,13 +77,9 @@ class HillMuscles(Component):
         self.i_u = ctx.u([f"u_{m}" for m in names])
         self.i_q = ctx.x(list(self.paths.coordinate_names))
         self.nz = ctx.nz
-        self._ck = None
-        if self.compiled and not kernels_disabled():
-            try:
-                self._ck = CompiledMuscles(self.paths, self.p, self.mj, self.i_q, self.i_s, self.i_sd,
-                                           self.i_a, self.i_ad, self.i_u)
-            except BuildError as exc:  # pragma: no cover - depends on the machine
-                warnings.warn(f"muscles: compiled kernel unavailable, using numpy ({exc})")
+        self._ck = _compiled("muscles", lambda: CompiledMuscles(
+            self.paths, self.p, self.mj, self.i_q, self.i_s, self.i_sd, self.i_a, self.i_ad, self.i_u)
+        ) if self.compiled else None
 
     def _eval(self, data: NodeData, jac: bool) -> MuscleEval:
         key = ("muscles", jac)
@@ -173,7 +183,9 @@ class AirDrag(Component):
 
     name = "drag"
 
-    def __init__(self, skeleton, body: str = "pelvis", cd: float = 0.2128, wind: float = 0.0):
+    def __init__(self, skeleton, body: str = "pelvis", cd: float = 0.2128, wind: float = 0.0,
+                 compiled: bool = True):
+        self.compiled = bool(compiled)
         self.sk, self.body, self.cd, self.wind = skeleton, body, float(cd), float(wind)
         self.slot = list(skeleton.loaded_bodies).index(body)
         b = next(b for b in skeleton.model.bodies if b.name == body)
@@ -185,6 +197,10 @@ class AirDrag(Component):
         self.iq = ctx.x(names)
         self.iu = ctx.x([speed_name(n) for n in names])
         self.nz = ctx.nz
+        sk = self.sk
+        self._ck = _compiled("drag", lambda: CompiledDrag(
+            self.slot, self.com, self.anc, len(sk.loaded_bodies), sk.ndof, sk.nwrench, self.cd, self.wind,
+            DRAG_EPS2)) if self.compiled else None
 
     def contribution_patterns(self):
         rows = 6 * self.slot + np.repeat(np.arange(6), 2 * self.anc.size)
@@ -192,6 +208,9 @@ class AirDrag(Component):
         return {WRENCH: Pattern(rows, cols, (self.sk.nwrench, self.nz))}
 
     def contribute(self, data, jac):
+        if self._ck is not None:
+            W, J = self._ck.wrench(*loaded_body_kinematics_arrays(data, self.sk, self.iq, self.iu), jac)
+            return {WRENCH: (W, J)}
         kin = loaded_body_kinematics(data, self.sk, self.iq, self.iu)
         b = self.slot
         k = {key: v[:, b:b + 1] for key, v in kin.items()}
@@ -244,8 +263,9 @@ class PointContact(Component):
 
     name = "contact"
 
-    def __init__(self, skeleton, points, body_weight: float, feet: dict, bounds=None):
+    def __init__(self, skeleton, points, body_weight: float, feet: dict, bounds=None, compiled: bool = True):
         self.sk, self.bw = skeleton, float(body_weight)
+        self.compiled = bool(compiled)
         self.pnames = [p[0] for p in points]
         self.pbody = [p[1] for p in points]
         self.plocal = np.array([p[2] for p in points], float)
@@ -316,6 +336,11 @@ class PointContact(Component):
         right = [self.pnames.index(p) for p in self.feet["right"]]
         left = [self.pnames.index(p) for p in self.feet["left"]]
         self._right, self._left = right, left
+        sk = self.sk
+        self._ck = _compiled("contact", lambda: CompiledContact(
+            self.iF, self.ir, self.ird, self.slot, self.plocal, self._anc, amask.sum(axis=1),
+            len(sk.loaded_bodies), sk.ndof, sk.nwrench, self.bw, CONTACT_STIFFNESS, CONTACT_DAMPING,
+            CONTACT_EPS, FRICTION_VEPS, FRICTION_MU)) if self.compiled else None
 
     def _states(self, data):
         z = data.z
@@ -325,6 +350,10 @@ class PointContact(Component):
         return {"z": self._pattern}
 
     def residual(self, data, inputs, jac):
+        if self._ck is not None:
+            pose, Kq, _ = loaded_body_kinematics_arrays(data, self.sk, self.iq, self.iu)
+            f, J = self._ck.residual(data.z, pose, Kq, jac)
+            return f, ({"z": J} if jac else {})
         F, r, rd = self._states(data)
         kin = loaded_body_kinematics(data, self.sk, self.iq, self.iu)
         O, R = kin["O"][:, self.slot], kin["R"][:, self.slot]
@@ -348,6 +377,9 @@ class PointContact(Component):
         return {WRENCH: self._wpattern}
 
     def contribute(self, data, jac):
+        if self._ck is not None:
+            W, J = self._ck.wrench(data.z, jac)
+            return {WRENCH: (W, J)}
         F, r, _ = self._states(data)
         wr = foot_wrench(F, r, self._groups, jac=jac)
         W = np.zeros((data.n, self.sk.nwrench))

@@ -124,3 +124,30 @@ def _compile(name, source, root, final, cflags):
 def kernels_disabled() -> bool:
     """True if ``$OCPKIT_NO_CKERNELS`` is set (non-empty, not ``0``): use the numpy paths."""
     return os.environ.get("OCPKIT_NO_CKERNELS", "") not in ("", "0")
+
+
+def tune_malloc(mmap_threshold: int = 16 << 20, trim_threshold: int = 256 << 20) -> bool:
+    """Let glibc keep freed memory for reuse instead of returning it to the system.
+
+    A batched model evaluation allocates and frees arrays of 0.1–2 MB every call.  With glibc's
+    defaults these are either ``mmap``-ed or trimmed off the top of the heap when freed, so every
+    call page-faults its memory in again, which costs about as much as the evaluation itself.
+    This raises ``M_MMAP_THRESHOLD`` (bytes; blocks below it come from the heap) and
+    ``M_TRIM_THRESHOLD`` (bytes of free heap top kept) for the whole process.  Called by
+    :func:`ocpkit.solver.solve`; set ``$OCPKIT_MALLOC_TUNE=0`` to leave malloc alone.
+
+    Returns
+    -------
+    bool
+        True if both settings were applied (glibc), False otherwise (no effect).
+    """
+    if os.environ.get("OCPKIT_MALLOC_TUNE", "1") == "0":
+        return False
+    import ctypes
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    m_trim_threshold, m_mmap_threshold = -1, -3   # <malloc.h>
+    return bool(mallopt(m_mmap_threshold, int(mmap_threshold))) and bool(mallopt(m_trim_threshold, int(trim_threshold)))
