@@ -4,6 +4,13 @@ Run:  .venv/bin/python benchmarks/runmad_model.py
 Prints µs per node (median of repeats) for the whole model and for each component's own work
 (the skeleton's compiled inverse dynamics and kinematics, muscles, contact, …), the non-zeros of
 the model Jacobian per node, and the share of the chain-rule assembly.
+
+The whole-model figures are printed twice: with glibc's default malloc settings, and after
+:func:`ocpkit.cbuild.tune_malloc` (what :func:`ocpkit.solver.solve` sets up for IPOPT's
+callbacks), where freed arrays are reused instead of page-faulted in again on every call.  The
+split is measured with the tuned settings.  Each time is the median wall time of the repeats;
+the CPU time (``process_time``) is printed next to it, which is the more stable figure when
+other jobs share the cores.
 """
 from __future__ import annotations
 
@@ -13,6 +20,7 @@ import time
 import numpy as np
 
 import ocpkit
+from ocpkit.cbuild import tune_malloc
 from ocpkit.model import NodeData
 from ocpkit.testing import sample_nodes
 
@@ -20,14 +28,27 @@ N_NODES = 50
 REPEATS = 30
 
 
-def timeit(fn, repeats=REPEATS) -> float:
+def timeit(fn, repeats=REPEATS, cpu=False) -> float:
     fn()
+    clock = time.process_time if cpu else time.perf_counter
     ts = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        ts.append(time.perf_counter() - t0)
+        ts.append(clock() - t0)
     return statistics.median(ts)
+
+
+def whole(m, x, xd, u, label):
+    per = 1e6 / N_NODES
+    t_res = timeit(lambda: m.evaluate(x, xd, u, jac=False))
+    t_jac = timeit(lambda: m.evaluate(x, xd, u, jac=True))
+    c_res = timeit(lambda: m.evaluate(x, xd, u, jac=False), cpu=True)
+    c_jac = timeit(lambda: m.evaluate(x, xd, u, jac=True), cpu=True)
+    print(f"[{label}]")
+    print(f"residual only:              {t_res * per:8.1f} µs/node   (CPU {c_res * per:.1f})")
+    print(f"residual + all Jacobians:   {t_jac * per:8.1f} µs/node   (CPU {c_jac * per:.1f}; target ≤ 50)")
+    return t_jac
 
 
 def main() -> None:
@@ -37,11 +58,10 @@ def main() -> None:
     x, xd, u = sample_nodes(m, N_NODES, 0)
     print(f"states {m.nx}, controls {m.nu}, residuals {m.nf}; Jacobian non-zeros per node: {m.pattern.nnz} "
           f"(x {m.block_pattern('x').nnz}, xdot {m.block_pattern('xdot').nnz}, u {m.block_pattern('u').nnz})")
-    t_res = timeit(lambda: m.evaluate(x, xd, u, jac=False))
-    t_jac = timeit(lambda: m.evaluate(x, xd, u, jac=True))
+    whole(m, x, xd, u, "default malloc")
+    tuned = tune_malloc()
+    t_jac = whole(m, x, xd, u, "tuned malloc" if tuned else "tune_malloc() had no effect")
     per = 1e6 / N_NODES
-    print(f"residual only:              {t_res * per:8.1f} µs/node")
-    print(f"residual + all Jacobians:   {t_jac * per:8.1f} µs/node   (target ≤ 50)")
     # split by component (each component's own evaluation on fresh node data)
     parts = {}
     for c in m.components:
@@ -58,7 +78,7 @@ def main() -> None:
     q, qd = x[:, :sk.ndof], x[:, sk.ndof:2 * sk.ndof]
     t_kin = timeit(lambda: sk.body_kinematics(q, qd, list(sk.loaded_bodies)))
     t_id = timeit(lambda: sk.inverse_dynamics_jacobian(q, qd, xd[:, sk.ndof:2 * sk.ndof], np.zeros((N_NODES, sk.nwrench))))
-    print("split (µs/node, each component evaluated alone, residual + Jacobians):")
+    print("split (µs/node, tuned malloc, each component evaluated alone, residual + Jacobians):")
     for k, v in parts.items():
         print(f"  {k:10s} {v * per:8.1f}")
     print(f"  of which compiled inverse dynamics + Jacobians {t_id * per:.1f}, body kinematics + Jacobians "

@@ -9,6 +9,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .cbuild import tune_malloc
 from .errors import OcpkitError
 from .problem import Problem
 from .results import Result, resample_nodes
@@ -190,9 +191,15 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
         Set it to stop after the current iteration (the result holds the last iterate).
     handle_sigint : bool
         Ctrl-C stops IPOPT cleanly and returns the current iterate (status ``-100``).
+
+    Notes
+    -----
+    Calls :func:`ocpkit.cbuild.tune_malloc` once (the model callbacks then reuse heap memory
+    instead of page-faulting it in on every call).
     """
     import cyipopt
 
+    tune_malloc()
     wall0, cpu0 = time.perf_counter(), time.process_time()
     nlp = transcription.assemble(problem)
     if isinstance(guess, np.ndarray):
