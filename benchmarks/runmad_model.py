@@ -8,7 +8,7 @@ the model Jacobian per node, and the share of the chain-rule assembly.
 The whole-model figures are printed twice: with glibc's default malloc settings, and after
 :func:`ocpkit.cbuild.tune_malloc` (what :func:`ocpkit.solver.solve` sets up for IPOPT's
 callbacks), where freed arrays are reused instead of page-faulted in again on every call.  The
-split is measured with the tuned settings.  Each time is the median wall time of the repeats;
+split is measured with the tuned settings, in CPU time.  Each time is the median wall time of the repeats;
 the CPU time (``process_time``) is printed next to it, which is the more stable figure when
 other jobs share the cores.
 """
@@ -48,7 +48,7 @@ def whole(m, x, xd, u, label):
     print(f"[{label}]")
     print(f"residual only:              {t_res * per:8.1f} µs/node   (CPU {c_res * per:.1f})")
     print(f"residual + all Jacobians:   {t_jac * per:8.1f} µs/node   (CPU {c_jac * per:.1f}; target ≤ 50)")
-    return t_jac
+    return c_jac
 
 
 def main() -> None:
@@ -72,13 +72,13 @@ def main() -> None:
             if c.residual_names():
                 inputs = {ch: np.zeros((N_NODES, d)) for ch, d in m.ctx.channels.items()}
                 c.residual(data, inputs, True)
-        parts[c.name] = timeit(run)
+        parts[c.name] = timeit(run, cpu=True)
     # the skeleton's compiled kinematics is shared by contact and drag; time it on its own
     sk = m.skeleton
     q, qd = x[:, :sk.ndof], x[:, sk.ndof:2 * sk.ndof]
-    t_kin = timeit(lambda: sk.body_kinematics(q, qd, list(sk.loaded_bodies)))
-    t_id = timeit(lambda: sk.inverse_dynamics_jacobian(q, qd, xd[:, sk.ndof:2 * sk.ndof], np.zeros((N_NODES, sk.nwrench))))
-    print("split (µs/node, tuned malloc, each component evaluated alone, residual + Jacobians):")
+    t_kin = timeit(lambda: sk.body_kinematics(q, qd, list(sk.loaded_bodies)), cpu=True)
+    t_id = timeit(lambda: sk.inverse_dynamics_jacobian(q, qd, xd[:, sk.ndof:2 * sk.ndof], np.zeros((N_NODES, sk.nwrench))), cpu=True)
+    print("split (CPU µs/node, tuned malloc, each component evaluated alone, residual + Jacobians):")
     for k, v in parts.items():
         print(f"  {k:10s} {v * per:8.1f}")
     print(f"  of which compiled inverse dynamics + Jacobians {t_id * per:.1f}, body kinematics + Jacobians "

@@ -166,3 +166,12 @@ def test_tune_malloc(monkeypatch):
     from ocpkit.cbuild import tune_malloc
     monkeypatch.setenv("OCPKIT_MALLOC_TUNE", "0")
     assert tune_malloc() is False
+
+
+def test_empty_plans_and_zero_nodes():
+    out = np.zeros((0, 3))
+    sparse.scatter_add(out, sparse.index_array([0, 2]), np.zeros((0, 2)))
+    out = np.ones((2, 3))
+    sparse.scatter_add(out, sparse.index_array([]), np.zeros((2, 0)))
+    sparse.product_add(out, *(sparse.index_array([]),) * 3, np.zeros((2, 0)), np.zeros((2, 0)))
+    np.testing.assert_array_equal(out, 1.0)

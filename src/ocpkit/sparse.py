@@ -133,6 +133,8 @@ def scatter_add(out: np.ndarray, map_: np.ndarray, values: np.ndarray) -> None:
         Output column of each value column (entries in ``0 … nout-1``).
     values : ndarray, shape (n, m)
     """
+    if map_.size == 0 or out.shape[0] == 0:
+        return
     k = _kernels()
     if k is None:
         np.add.at(out, (slice(None), map_), values)
@@ -161,6 +163,8 @@ def product_add(out: np.ndarray, pos: np.ndarray, ia: np.ndarray, ib: np.ndarray
         ``bstart[e] … bstart[e] + count[e] - 1`` (see :attr:`Product.runs`); the kernel then
         reads no ``ia``/``ib``.  Same sums in the same order.
     """
+    if pos.size == 0 or out.shape[0] == 0:
+        return
     k = _kernels()
     if k is None:
         np.add.at(out, (slice(None), pos), a_vals[:, ia] * b_vals[:, ib])
