@@ -5,17 +5,35 @@ rows in Fmax, contact forces in BW, contact positions in m; generalised forces i
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
+from ocpkit.cbuild import BuildError, kernels_disabled
 from ocpkit.model import Component, ModelContext, NodeData, Output
 from ocpkit.sparse import Pattern
 from ocpkit.variables import Variable
-from ocpkit_osim.component import GENERALIZED_FORCES, WRENCH, loaded_body_kinematics, speed_name
+from ocpkit_osim.component import (GENERALIZED_FORCES, WRENCH, loaded_body_kinematics,
+                                   loaded_body_kinematics_arrays, speed_name)
 
-from .contact import FORCE_ENTRIES_F, FORCE_ENTRIES_RDOT, contact_residuals, foot_wrench
+from .ccontact import CompiledContact, CompiledDrag
+from .cmuscles import CompiledMuscles, MuscleEval
+from .contact import (CONTACT_DAMPING, CONTACT_EPS, CONTACT_STIFFNESS, FORCE_ENTRIES_F, FORCE_ENTRIES_RDOT,
+                      FRICTION_MU, FRICTION_VEPS, contact_residuals, foot_wrench)
 from .muscles import (MuscleParams, MusclePaths, hill_residuals, moment_jacobian_pattern,
                       muscle_generalized_forces, muscle_moment_jacobian)
-from .passive import air_drag, passive_moments
+from .passive import DRAG_EPS2, air_drag, passive_moments
+
+
+def _compiled(what: str, make):
+    """``make()`` unless compiled kernels are disabled or cannot be built (then None)."""
+    if kernels_disabled():
+        return None
+    try:
+        return make()
+    except BuildError as exc:  # pragma: no cover - depends on the machine
+        warnings.warn(f"{what}: compiled kernel unavailable, using numpy ({exc})")
+        return None
 
 
 class HillMuscles(Component):
@@ -26,12 +44,16 @@ class HillMuscles(Component):
     paths : MusclePaths
         Length polynomials over the skeleton's coordinates (same order).
     params : MuscleParams
+    compiled : bool
+        Evaluate with the compiled kernel of :mod:`.cmuscles` (default; falls back to the numpy
+        functions of :mod:`.muscles` when no C compiler works or ``$OCPKIT_NO_CKERNELS`` is set).
     """
 
     name = "muscles"
 
-    def __init__(self, paths: MusclePaths, params: MuscleParams):
+    def __init__(self, paths: MusclePaths, params: MuscleParams, compiled: bool = True):
         self.paths, self.p = paths, params
+        self.compiled = bool(compiled)
         self.names = list(paths.names)
         if list(params.names) != self.names:
             raise ValueError("muscle parameter and path orders differ")
@@ -55,16 +77,33 @@ class HillMuscles(Component):
         self.i_u = ctx.u([f"u_{m}" for m in names])
         self.i_q = ctx.x(list(self.paths.coordinate_names))
         self.nz = ctx.nz
+        self._ck = _compiled("muscles", lambda: CompiledMuscles(
+            self.paths, self.p, self.mj, self.i_q, self.i_s, self.i_sd, self.i_a, self.i_ad, self.i_u)
+        ) if self.compiled else None
 
-    def _eval(self, data: NodeData, jac: bool):
+    def _eval(self, data: NodeData, jac: bool) -> MuscleEval:
         key = ("muscles", jac)
         if key not in data.cache:
-            z = data.z
-            pe = self.paths.evaluate(z[:, self.i_q], order=2 if jac else 1)
-            h = hill_residuals(z[:, self.i_s], z[:, self.i_sd], z[:, self.i_a], z[:, self.i_ad],
-                               z[:, self.i_u], pe.L, self.p, jac=jac)
-            data.cache[key] = (pe, h)
+            if self._ck is not None:
+                data.cache[key] = self._ck.evaluate(data.z, jac)
+            else:
+                data.cache[key] = self._eval_numpy(data.z, jac)
         return data.cache[key]
+
+    def _eval_numpy(self, z: np.ndarray, jac: bool) -> MuscleEval:
+        """The reference evaluation with the numpy functions of :mod:`.muscles`."""
+        pe = self.paths.evaluate(z[:, self.i_q], order=2 if jac else 1)
+        h = hill_residuals(z[:, self.i_s], z[:, self.i_sd], z[:, self.i_a], z[:, self.i_ad],
+                           z[:, self.i_u], pe.L, self.p, jac=jac)
+        f = np.hstack([h.f_con, h.f_act])
+        tau = muscle_generalized_forces(h.F_see, pe.dLdq, self.paths.pairs, self.paths.ndof)
+        Jz = Jt = None
+        if jac:
+            dq = h.dfcon_dL[:, self.paths.pairs[:, 0]] * pe.dLdq
+            Jz = np.hstack([h.dfcon_ds, h.dfcon_dsdot, h.dfcon_da, dq, h.dfact_da, h.dfact_dadot, h.dfact_du])
+            ds, dqt = muscle_moment_jacobian(h.F_see, h.dFsee_ds, h.dFsee_dL, pe.dLdq, pe.d2Ldq2, self.mj)
+            Jt = np.hstack([ds, dqt])
+        return MuscleEval(f=f, Jz=Jz, tau=tau, Jtau=Jt, F_see=h.F_see, P_CE=h.P_CE)
 
     # residual rows ----------------------------------------------------------------------
     def residual_patterns(self):
@@ -76,13 +115,8 @@ class HillMuscles(Component):
         return {"z": Pattern(rows, cols, (2 * nm, self.nz))}
 
     def residual(self, data, inputs, jac):
-        pe, h = self._eval(data, jac)
-        f = np.hstack([h.f_con, h.f_act])
-        if not jac:
-            return f, {}
-        dq = h.dfcon_dL[:, self.paths.pairs[:, 0]] * pe.dLdq
-        J = np.hstack([h.dfcon_ds, h.dfcon_dsdot, h.dfcon_da, dq, h.dfact_da, h.dfact_dadot, h.dfact_du])
-        return f, {"z": J}
+        ev = self._eval(data, jac)
+        return ev.f, ({"z": ev.Jz} if jac else {})
 
     # joint moments ----------------------------------------------------------------------
     def contribution_patterns(self):
@@ -92,23 +126,17 @@ class HillMuscles(Component):
         return {GENERALIZED_FORCES: Pattern(rows, cols, (nd, self.nz))}
 
     def contribute(self, data, jac):
-        pe, h = self._eval(data, jac)
-        tau = muscle_generalized_forces(h.F_see, pe.dLdq, self.paths.pairs, self.paths.ndof)
-        if not jac:
-            return {GENERALIZED_FORCES: (tau, None)}
-        ds, dq = muscle_moment_jacobian(h.F_see, h.dFsee_ds, h.dFsee_dL, pe.dLdq, pe.d2Ldq2, self.mj)
-        return {GENERALIZED_FORCES: (tau, np.hstack([ds, dq]))}
+        ev = self._eval(data, jac)
+        return {GENERALIZED_FORCES: (ev.tau, ev.Jtau if jac else None)}
 
     def outputs(self):
         nz, nm = self.nz, self.nm
 
         def forces(data, jac):
-            _, h = self._eval(data, False)
-            return h.F_see, None
+            return self._eval(data, False).F_see, None
 
         def power(data, jac):
-            _, h = self._eval(data, False)
-            return h.P_CE, None
+            return self._eval(data, False).P_CE, None
 
         def activations(data, jac):
             a = data.z[:, self.i_a]
@@ -155,7 +183,9 @@ class AirDrag(Component):
 
     name = "drag"
 
-    def __init__(self, skeleton, body: str = "pelvis", cd: float = 0.2128, wind: float = 0.0):
+    def __init__(self, skeleton, body: str = "pelvis", cd: float = 0.2128, wind: float = 0.0,
+                 compiled: bool = True):
+        self.compiled = bool(compiled)
         self.sk, self.body, self.cd, self.wind = skeleton, body, float(cd), float(wind)
         self.slot = list(skeleton.loaded_bodies).index(body)
         b = next(b for b in skeleton.model.bodies if b.name == body)
@@ -167,6 +197,10 @@ class AirDrag(Component):
         self.iq = ctx.x(names)
         self.iu = ctx.x([speed_name(n) for n in names])
         self.nz = ctx.nz
+        sk = self.sk
+        self._ck = _compiled("drag", lambda: CompiledDrag(
+            self.slot, self.com, self.anc, len(sk.loaded_bodies), sk.ndof, sk.nwrench, self.cd, self.wind,
+            DRAG_EPS2)) if self.compiled else None
 
     def contribution_patterns(self):
         rows = 6 * self.slot + np.repeat(np.arange(6), 2 * self.anc.size)
@@ -174,6 +208,9 @@ class AirDrag(Component):
         return {WRENCH: Pattern(rows, cols, (self.sk.nwrench, self.nz))}
 
     def contribute(self, data, jac):
+        if self._ck is not None:
+            W, J = self._ck.wrench(*loaded_body_kinematics_arrays(data, self.sk, self.iq, self.iu), jac)
+            return {WRENCH: (W, J)}
         kin = loaded_body_kinematics(data, self.sk, self.iq, self.iu)
         b = self.slot
         k = {key: v[:, b:b + 1] for key, v in kin.items()}
@@ -226,8 +263,9 @@ class PointContact(Component):
 
     name = "contact"
 
-    def __init__(self, skeleton, points, body_weight: float, feet: dict, bounds=None):
+    def __init__(self, skeleton, points, body_weight: float, feet: dict, bounds=None, compiled: bool = True):
         self.sk, self.bw = skeleton, float(body_weight)
+        self.compiled = bool(compiled)
         self.pnames = [p[0] for p in points]
         self.pbody = [p[1] for p in points]
         self.plocal = np.array([p[2] for p in points], float)
@@ -298,6 +336,11 @@ class PointContact(Component):
         right = [self.pnames.index(p) for p in self.feet["right"]]
         left = [self.pnames.index(p) for p in self.feet["left"]]
         self._right, self._left = right, left
+        sk = self.sk
+        self._ck = _compiled("contact", lambda: CompiledContact(
+            self.iF, self.ir, self.ird, self.slot, self.plocal, self._anc, amask.sum(axis=1),
+            len(sk.loaded_bodies), sk.ndof, sk.nwrench, self.bw, CONTACT_STIFFNESS, CONTACT_DAMPING,
+            CONTACT_EPS, FRICTION_VEPS, FRICTION_MU)) if self.compiled else None
 
     def _states(self, data):
         z = data.z
@@ -307,6 +350,10 @@ class PointContact(Component):
         return {"z": self._pattern}
 
     def residual(self, data, inputs, jac):
+        if self._ck is not None:
+            pose, Kq, _ = loaded_body_kinematics_arrays(data, self.sk, self.iq, self.iu)
+            f, J = self._ck.residual(data.z, pose, Kq, jac)
+            return f, ({"z": J} if jac else {})
         F, r, rd = self._states(data)
         kin = loaded_body_kinematics(data, self.sk, self.iq, self.iu)
         O, R = kin["O"][:, self.slot], kin["R"][:, self.slot]
@@ -330,6 +377,9 @@ class PointContact(Component):
         return {WRENCH: self._wpattern}
 
     def contribute(self, data, jac):
+        if self._ck is not None:
+            W, J = self._ck.wrench(data.z, jac)
+            return {WRENCH: (W, J)}
         F, r, _ = self._states(data)
         wr = foot_wrench(F, r, self._groups, jac=jac)
         W = np.zeros((data.n, self.sk.nwrench))
