@@ -14,7 +14,7 @@ from pathlib import Path
 
 from .errors import OcpkitError
 from .results import RESULT_JSON, Result, ensure_writable_dir
-from .run import multistart, run_task
+from .run import distinct_results, multistart, run_task
 from .task import load_task
 
 PIPELINE = [
@@ -67,7 +67,14 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
         if prev is not None:
             # continue from the saved iterate: no offsets (they were applied the first time)
             task.guess = {"type": "result"}
-        res = run_task(task, folder, guess=guess, quiet=quiet, continuation=continuation and prev is None)
+        guesses = None
+        k = int(task.spec.get("continuation", {}).get("starts", 1))
+        if prev is None and continuation and k > 1 and (out / parent / "multistart.json").exists():
+            guesses = distinct_results(out / parent, k)     # the best first
+            print(f"[paper] {name}: coarse stage from {len(guesses)} distinct {parent} solutions: "
+                  + ", ".join(g.extra["source"] for g in guesses), file=stream, flush=True)
+        res = run_task(task, folder, guess=guess if not guesses else None, guesses=guesses, quiet=quiet,
+                       continuation=continuation and prev is None)
         log["tasks"][name] = {"status": res.status, "iterations": res.iterations, "wall_time": res.wall_time}
         print(f"[paper] {name}: {res.message} ({res.iterations} iterations, {res.wall_time:.1f} s)", file=stream)
         if res.status == -100:

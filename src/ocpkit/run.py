@@ -55,25 +55,35 @@ def prepare_guess(task: Task, guess: Result | None = None, seed: int | None = No
 
 def run_task(task: Task, out: Path, guess=None, options: dict | None = None, quiet: bool = False,
              seed: int | None = None, solve_missing=None, stop=None, handle_sigint: bool = True,
-             continuation: bool = True) -> Result:
+             continuation: bool = True, guesses: list | None = None) -> Result:
     """Solve ``task`` and save the result (also when IPOPT did not converge).
 
     With a ``[continuation] nodes = [...]`` table in the task (and ``continuation=True``) the
     task is first solved on each coarser mesh in turn, each solution (resampled to the next node
     count) starting the next solve; the coarse results are saved in ``out/continuation/N``.
     ``[continuation] options`` are IPOPT options for the coarse stages only (e.g. a looser tol).
+
+    ``guesses`` (several initial guesses, e.g. :func:`distinct_results` of a multi-start): the
+    first coarse stage is solved from each (``out/continuation/N/start_K``) and the best of them
+    (converged first, then the lowest objective) continues; without coarse stages only the
+    first guess is used.
     """
     out = ensure_writable_dir(Path(out))
-    z0 = prepare_guess(task, guess, seed=seed, solve_missing=solve_missing, out=out)
+    coarse = [int(n) for n in task.spec.get("continuation", {}).get("nodes", [])] if continuation else []
+    if guesses and guess is None:
+        guess = guesses[0]
+    several = list(guesses) if guesses and len(guesses) > 1 and coarse else [guess]
+    starts_z = [prepare_guess(task, g, seed=seed, solve_missing=solve_missing, out=out) for g in several]
     opts = dict(task.solver_options)
     opts.update(options or {})
-    coarse = [int(n) for n in task.spec.get("continuation", {}).get("nodes", [])] if continuation else []
     t_extra = {"wall": 0.0, "cpu": 0.0, "iterations": 0, "callback": 0.0}
     stages = []
-    if coarse and isinstance(z0, np.ndarray):   # an NLP vector of the fine mesh → named trajectories
+    if coarse:   # an NLP vector of the fine mesh → named trajectories
         lay = task.transcription.assemble(task.problem).layout
-        z0 = {"x": z0[lay.x], "u": z0[lay.u], "params": {k: float(z0[i]) for k, i in lay.params.items()}}
-    for n in coarse:
+        starts_z = [{"x": z[lay.x], "u": z[lay.u], "params": {k: float(z[i]) for k, i in lay.params.items()}}
+                    if isinstance(z, np.ndarray) else z for z in starts_z]
+    z0 = starts_z[0]
+    for si, n in enumerate(coarse):
         if n >= task.problem.n_nodes:
             raise OcpkitError(f"{task.source}: continuation nodes {n} ≥ task nodes {task.problem.n_nodes}")
         spec = dict(task.spec)
@@ -85,14 +95,32 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         sopts = dict(task.solver_options)
         sopts.update(task.spec.get("continuation", {}).get("options", {}))
         sopts.update(options or {})        # explicit options (e.g. --max-iter) win everywhere
-        r = solve(sub.problem, sub.transcription, sopts, guess=z0, progress=progress, task=sub.name, stop=stop, handle_sigint=handle_sigint)
+        tried = []
+        for k, zk in enumerate(starts_z if si == 0 else [z0]):
+            if len(starts_z) > 1 and si == 0 and not quiet:
+                progress = Progress(label=f"[{task.name} @ {n} nodes, start {k}] ")
+            r = solve(sub.problem, sub.transcription, sopts, guess=zk, progress=progress, task=sub.name, stop=stop,
+                      handle_sigint=handle_sigint)
+            t_extra["wall"] += r.wall_time; t_extra["cpu"] += r.cpu_time
+            t_extra["iterations"] += r.iterations; t_extra["callback"] += r.callback_time
+            if r.status == -100:
+                r.save(out)
+                return r
+            tried.append(r)
+        best = min(range(len(tried)), key=lambda k: (not tried[k].success, tried[k].objective))
+        if len(tried) > 1:
+            for k, rk in enumerate(tried):
+                rk.save(out / "continuation" / str(n) / f"start_{k}")
+        r = tried[best]
         r.save(out / "continuation" / str(n))
-        stages.append({"nodes": n, "status": r.status, "iterations": r.iterations, "wall_time": r.wall_time})
-        t_extra["wall"] += r.wall_time; t_extra["cpu"] += r.cpu_time
-        t_extra["iterations"] += r.iterations; t_extra["callback"] += r.callback_time
-        if r.status == -100:
-            r.save(out)
-            return r
+        stage = {"nodes": n, "status": r.status, "iterations": sum(t.iterations for t in tried),
+                 "wall_time": sum(t.wall_time for t in tried)}
+        if len(tried) > 1:
+            stage["starts"] = [{"start": k, "status": t.status, "objective": t.objective, "iterations": t.iterations,
+                                "source": getattr(several[k], "extra", {}).get("source", "")}
+                               for k, t in enumerate(tried)]
+            stage["chosen"] = best
+        stages.append(stage)
         z0 = r
     progress = None if quiet else Progress(label=f"[{task.name}] ")
     res = solve(task.problem, task.transcription, opts, guess=z0, progress=progress, task=task.name,
@@ -154,6 +182,36 @@ def _solve_start(task_ref: str, overrides: dict | None, seed: int, out: str, qui
             "objective": res.objective, "iterations": res.iterations, "wall_time": res.wall_time,
             "cpu_time": res.cpu_time, "callback_time": res.callback_time,
             "on_toes": on_toes(res)}
+
+
+def distinct_results(folder: Path, k: int, min_ratio: float = 1.05) -> list[Result]:
+    """Up to ``k`` converged, not-on-the-toes results of a multi-start, best objective first,
+    each with an objective at least ``min_ratio`` × that of the one taken before — distinct
+    local optima, not the near-copies of the best that many starts reach.
+
+    ``folder`` holds ``multistart.json`` (see :func:`multistart`).  Each returned Result has
+    ``extra["source"]`` = its folder.
+    """
+    folder = Path(folder)
+    try:
+        summary = json.loads((folder / "multistart.json").read_text())
+    except FileNotFoundError:
+        raise OcpkitError(f"{folder}: no multistart.json (not a multi-start result folder)") from None
+    runs = sorted((r for r in summary.get("runs", []) if r.get("success") and not r.get("on_toes")),
+                  key=lambda r: r["objective"])
+    picked: list[Result] = []
+    last = None
+    for row in runs:
+        if len(picked) >= k:
+            break
+        if last is not None and abs(row["objective"]) < min_ratio * abs(last):
+            continue
+        f = Path(row["folder"])
+        res = Result.load(f if (f / RESULT_JSON).exists() else folder / "starts" / f.name)   # folder moved
+        res.extra["source"] = str(f if (f / RESULT_JSON).exists() else folder / "starts" / f.name)
+        picked.append(res)
+        last = row["objective"]
+    return picked
 
 
 def on_toes(res: Result, threshold: float = 0.05) -> bool | None:

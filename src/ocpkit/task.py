@@ -40,6 +40,8 @@ A task file::
 
     [continuation]                     # optional: solve on coarser meshes first, then
     nodes = [11]                       # interpolate each solution as the next initial guess
+    starts = 1                         # `ocpkit paper`: first stage from this many distinct
+                                       # multi-start results of the guess task, best kept
 
     [output]
     folder = "results/pendulum-swingup"
@@ -162,6 +164,14 @@ def build_task(task: Task, model=None) -> Task:
     nodes = spec["nodes"]
     if isinstance(nodes, bool) or not isinstance(nodes, int):
         raise TaskError(f"{src}: field nodes must be an integer; got {nodes!r}")
+    cont = spec.get("continuation", {})
+    if not isinstance(cont, dict) or set(cont) - {"nodes", "options", "starts"}:
+        raise TaskError(f"{src}: field continuation: unknown keys "
+                        f"{sorted(set(cont) - {'nodes', 'options', 'starts'}) if isinstance(cont, dict) else cont!r}"
+                        " (allowed: nodes, options, starts)")
+    st = cont.get("starts", 1)
+    if isinstance(st, bool) or not isinstance(st, int) or st < 1:
+        raise TaskError(f"{src}: field continuation.starts must be an integer ≥ 1; got {st!r}")
     tname = spec.get("transcription", "backward-euler")
     topts = spec.get("transcription_options", {})
     transcription = reg.get("transcriptions", tname)(**topts)

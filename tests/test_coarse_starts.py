@@ -1,0 +1,78 @@
+"""Coarse-stage multi-start: distinct multi-start results, and the best coarse solve continues."""
+from __future__ import annotations
+
+import copy
+import json
+
+import pytest
+
+from ocpkit.errors import OcpkitError, TaskError
+from ocpkit.run import distinct_results, run_task
+from ocpkit.task import load_task
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory):
+    """The pendulum swing-up on 26 nodes, solved (a cheap converged Result)."""
+    out = tmp_path_factory.mktemp("pend")
+    res = run_task(load_task("pendulum-swingup", overrides={"nodes": 26}), out / "p11", quiet=True)
+    assert res.success
+    return res
+
+
+def _fake_multistart(folder, solved, rows):
+    runs = []
+    for i, (obj, success, toes) in enumerate(rows):
+        r = copy.deepcopy(solved)
+        r.objective = obj
+        f = folder / "starts" / f"{i:03d}"
+        r.save(f)
+        runs.append({"seed": i, "folder": str(f), "success": success, "objective": obj, "on_toes": toes})
+    (folder / "multistart.json").write_text(json.dumps({"runs": runs}))
+
+
+def test_distinct_results_skips_near_copies_failures_and_toes(tmp_path, solved):
+    _fake_multistart(tmp_path, solved, [(2.0, True, False), (1.0, True, False), (1.01, True, False),
+                                        (0.5, False, False), (0.9, True, True), (1.2, True, False),
+                                        (5.0, True, False)])
+    got = distinct_results(tmp_path, 3)
+    assert [r.objective for r in got] == [1.0, 1.2, 2.0]
+    assert got[0].extra["source"].endswith("starts/001")
+    assert [r.objective for r in distinct_results(tmp_path, 10)] == [1.0, 1.2, 2.0, 5.0]
+
+
+def test_distinct_results_finds_moved_folders(tmp_path, solved):
+    _fake_multistart(tmp_path / "a", solved, [(1.0, True, False), (3.0, True, False)])
+    (tmp_path / "a").rename(tmp_path / "b")
+    assert [r.objective for r in distinct_results(tmp_path / "b", 2)] == [1.0, 3.0]
+
+
+def test_distinct_results_needs_a_multistart(tmp_path):
+    with pytest.raises(OcpkitError, match="multistart.json"):
+        distinct_results(tmp_path, 2)
+
+
+def test_coarse_stage_from_several_guesses_keeps_the_converged_best(tmp_path, solved):
+    """Start 0 (an unconverged 3-iteration iterate) cannot converge within the coarse stage's
+    iteration limit; start 1 (the solution) can: start 1 must be chosen and the fine solve
+    must converge from it."""
+    bad = run_task(load_task("pendulum-swingup", overrides={"nodes": 26, "solver": {"max_iter": 3}}),
+                   tmp_path / "bad", quiet=True)
+    assert not bad.success
+    task = load_task("pendulum-swingup", overrides={
+        "nodes": 51, "continuation": {"nodes": [26], "starts": 2, "options": {"max_iter": 25}}})
+    res = run_task(task, tmp_path / "fine", guesses=[bad, solved], quiet=True)
+    stage = res.extra["continuation"][0]
+    assert [s["status"] == 0 for s in stage["starts"]] == [False, True]
+    assert stage["chosen"] == 1
+    assert (tmp_path / "fine" / "continuation" / "26" / "start_0" / "result.json").exists()
+    assert (tmp_path / "fine" / "continuation" / "26" / "start_1" / "result.json").exists()
+    assert res.success
+    assert res.iterations == stage["iterations"] + res.extra["final_stage"]["iterations"]
+
+
+def test_continuation_fields_are_checked():
+    with pytest.raises(TaskError, match="continuation.starts"):
+        load_task("pendulum-swingup", overrides={"continuation": {"nodes": [11], "starts": 0}})
+    with pytest.raises(TaskError, match="unknown keys"):
+        load_task("pendulum-swingup", overrides={"continuation": {"nodes": [11], "start": 2}})
