@@ -53,6 +53,11 @@ def prepare_guess(task: Task, guess: Result | None = None, seed: int | None = No
     return z
 
 
+#: A coarse-stage iterate with at most this constraint violation counts as usable when the
+#: coarse stage is multi-started (it only starts the next stage).
+COARSE_FEASIBLE = 1e-2
+
+
 def run_task(task: Task, out: Path, guess=None, options: dict | None = None, quiet: bool = False,
              seed: int | None = None, solve_missing=None, stop=None, handle_sigint: bool = True,
              continuation: bool = True, guesses: list | None = None) -> Result:
@@ -65,8 +70,8 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
 
     ``guesses`` (several initial guesses, e.g. :func:`distinct_results` of a multi-start): the
     first coarse stage is solved from each (``out/continuation/N/start_K``) and the best of them
-    (converged first, then the lowest objective) continues; without coarse stages only the
-    first guess is used.
+    continues (converged or feasible to :data:`COARSE_FEASIBLE` first, then the lowest
+    objective); without coarse stages only the first guess is used.
     """
     out = ensure_writable_dir(Path(out))
     coarse = [int(n) for n in task.spec.get("continuation", {}).get("nodes", [])] if continuation else []
@@ -107,7 +112,9 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
                 r.save(out)
                 return r
             tried.append(r)
-        best = min(range(len(tried)), key=lambda k: (not tried[k].success, tried[k].objective))
+        # usable = converged, or an iterate feasible to COARSE_FEASIBLE (a starting point only)
+        best = min(range(len(tried)), key=lambda k: (
+            not (tried[k].success or tried[k].constraint_violation <= COARSE_FEASIBLE), tried[k].objective))
         if len(tried) > 1:
             for k, rk in enumerate(tried):
                 rk.save(out / "continuation" / str(n) / f"start_{k}")
