@@ -151,3 +151,23 @@ def test_guess_time_scale_and_offset():
     assert z2[lay.params["duration"]] == pytest.approx(6.0)
     inner = slice(1, -1)      # first/last nodes are fixed by bounds
     assert np.allclose(z2[lay.x[inner, 1]], 0.25) and np.allclose(z2[lay.x[inner, 0]], 0.25)
+
+
+def test_guess_as_is_skips_the_tasks_guess_offsets(tmp_path):
+    """`--guess R` applies the task's initial_guess offset; `--guess R --guess-as-is` does not
+    (checked on the first iterate: max_iter 0 returns the starting point)."""
+    task = tmp_path / "shifted.toml"
+    task.write_text((Path(load_task("pendulum-swingup").source).read_text()
+                     .replace('[solver]', '[initial_guess]\ntype = "neutral"\noffset = { omega = 0.25 }\n\n[solver]')))
+    p = run("solve", "pendulum-swingup", "--out", str(tmp_path / "a"), "--quiet")
+    assert p.returncode == 0, p.stderr
+    a = Result.load(tmp_path / "a")
+    for flag, shift in (([], 0.25), (["--guess-as-is"], 0.0)):
+        out = tmp_path / f"b{len(flag)}"
+        p = run("solve", str(task), "--guess", str(tmp_path / "a"), *flag, "--max-iter", "0", "--out", str(out), "--quiet")
+        assert p.returncode in (0, 1), p.stderr
+        b = Result.load(out)
+        inner = slice(1, -1)   # the end nodes are fixed by bounds
+        assert np.allclose(b.state("omega")[inner], a.state("omega")[inner] + shift, atol=1e-6)
+    p = run("solve", "pendulum-swingup", "--guess-as-is", "--out", str(tmp_path / "c"))
+    assert p.returncode == 2 and "--guess-as-is needs --guess" in p.stderr

@@ -36,7 +36,10 @@ def _parser() -> argparse.ArgumentParser:
                                     "result.json and trajectories.npz into the output folder.")
     ss.add_argument("task", metavar="TASK")
     ss.add_argument("--out", metavar="DIR", help="output folder (overrides the task's output.folder)")
-    ss.add_argument("--guess", metavar="RESULT_DIR", help="initial guess from a result folder")
+    ss.add_argument("--guess", metavar="RESULT_DIR", help="initial guess from a result folder (the task's "
+                    "initial_guess offset/advance/time_scale still apply)")
+    ss.add_argument("--guess-as-is", action="store_true",
+                    help="with --guess: use the result unchanged (no offset/advance/time_scale)")
     ss.add_argument("--max-iter", type=int, help="IPOPT max_iter override")
     ss.add_argument("--overwrite", action="store_true", help="replace an existing result in the output folder")
     ss.add_argument("--quiet", action="store_true", help="no live progress")
@@ -135,6 +138,10 @@ def cmd_solve(args) -> int:
     ensure_writable_dir(out)
     opts = {"max_iter": args.max_iter} if args.max_iter is not None else {}
     guess = Result.load(args.guess) if args.guess else None
+    if args.guess_as_is:
+        if guess is None:
+            raise OcpkitError("--guess-as-is needs --guess RESULT_DIR")
+        task.guess = {"type": "result"}
 
     def solve_missing(name: str, folder: Path) -> Result:
         print(f"{task.name}: initial guess from task {name!r}: solving it into {folder}", file=sys.stderr)
