@@ -1,9 +1,11 @@
 """``ocpkit paper``: the three tasks of Nitschke et al. (2020) in one command.
 
 standing × N random starts → straight running (from the best standing) → curved running (from
-straight running) → curved running with leg clearance, each into ``OUT/<task>/``, then
-``OUT/report.md``.  A task whose result already converged is skipped with ``--resume``; a task
-with an unconverged or interrupted result is continued from its saved iterate.
+straight running) → curved running with leg clearance, each into ``OUT/<task>/``; curved
+running is then solved once more from the clearance solution and the lower objective kept
+(:data:`RESTART`); then ``OUT/report.md``.  A task whose result already converged is skipped
+with ``--resume``; a task with an unconverged or interrupted result is continued from its saved
+iterate.
 """
 from __future__ import annotations
 
@@ -23,6 +25,44 @@ PIPELINE = [
     ("curved-running", "straight-running"),
     ("curved-running-clear", "curved-running"),
 ]
+
+
+#: Curved running has several local optima: after the pipeline, the task is solved once more
+#: from the converged clearance solution (feasible for it) and the lower objective is kept.
+RESTART = ("curved-running", "curved-running-clear")
+
+
+def restart_from(out: Path, name: str, parent: str, quiet: bool = False, stream=None) -> dict:
+    """Solve ``name`` again from ``parent``'s converged result (used as is) into
+    ``out/name/restart``; if it converges to a lower objective (by more than 1e-6 relative)
+    it replaces ``out/name``.
+
+    The kept result counts both solves (iterations, wall, CPU and callback time) and records
+    both in ``extra["solves"]``; a result that already has them is left alone (``--resume``).
+    """
+    stream = stream or sys.stderr
+    first = Result.load(out / name)
+    if "solves" in first.extra:
+        return {"skipped": True}
+    task = load_task(name)
+    task.guess = {"type": "result"}
+    print(f"[paper] {name}: solving again from {parent} …", file=stream, flush=True)
+    again = run_task(task, out / name / "restart", guess=Result.load(out / parent), quiet=quiet)
+    if again.status == -100:
+        raise KeyboardInterrupt
+    better = again.success and again.objective < first.objective - 1e-6 * abs(first.objective)   # not rounding
+    kept, other = (again, first) if better else (first, again)
+    kept.extra["solves"] = [
+        {"from": dict(PIPELINE).get(name) if s is first else parent, "status": s.status, "iterations": s.iterations,
+         "objective": s.objective, "wall_time": s.wall_time, "kept": s is kept} for s in (first, again)]
+    kept.iterations += other.iterations
+    kept.wall_time += other.wall_time
+    kept.cpu_time += other.cpu_time
+    kept.callback_time += other.callback_time
+    kept.save(out / name)
+    print(f"[paper] {name}: from {parent}: {again.message} objective {again.objective:.6g} "
+          f"(first {first.objective:.6g}); kept the {'restart' if better else 'first solve'}", file=stream)
+    return {"status": again.status, "objective": again.objective, "kept": "restart" if better else "first"}
 
 
 def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, quiet: bool = False,
@@ -83,6 +123,9 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
         if not res.success:
             failures += 1
             print(f"[paper] {name} did not converge; its best iterate is in {folder}", file=stream)
+    task_name, parent = RESTART
+    if task_name in selected and parent in selected and not failures:
+        log["tasks"][task_name + " restart"] = restart_from(out, task_name, parent, quiet=quiet, stream=stream)
     log["wall_time"] = time.perf_counter() - t0
     (marker).write_text(json.dumps(log, indent=1) + "\n")
     try:
