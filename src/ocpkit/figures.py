@@ -151,7 +151,8 @@ def top_view(result: Result, model, path, radius: float | None = None, title: st
         pass
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
+    ax.set_ylabel("z (m), pointing down: seen from above (y up)")
+    ax.invert_yaxis()   # x right, y towards the viewer ⇒ z points down the page
     ax.legend(fontsize=7, loc="best")
     ax.set_title(title or f"{result.task or 'result'}: top view", fontsize=9)
     fig.tight_layout()
