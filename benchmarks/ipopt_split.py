@@ -1,6 +1,7 @@
 """Where an IPOPT iteration of a paper task spends its time (what dominates the pipeline).
 
 Run:  .venv/bin/python benchmarks/ipopt_split.py GUESS [--task straight-running] [--iters 30]
+          [--option KEY=VALUE ...]   (extra IPOPT options, e.g. mumps_pivot_order=2)
 
 GUESS is a result folder to start from (e.g. ``paper-results/straight-running`` or its
 ``continuation/11`` stage).  Runs ``--iters`` IPOPT iterations of the task with the task's own
@@ -34,9 +35,19 @@ def main() -> None:
     ap.add_argument("guess")
     ap.add_argument("--task", default="straight-running")
     ap.add_argument("--iters", type=int, default=30)
+    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args()
     task = load_task(a.task)
     opts = dict(task.solver_options)
+    for kv in a.option:
+        key, _, val = kv.partition("=")
+        try:
+            opts[key] = int(val)
+        except ValueError:
+            try:
+                opts[key] = float(val)
+            except ValueError:
+                opts[key] = val
     opts.update(max_iter=a.iters, print_level=5, print_timing_statistics="yes", sb="yes")
     with tempfile.TemporaryFile(mode="w+") as tmp:
         sys.stdout.flush()

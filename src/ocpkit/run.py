@@ -214,8 +214,10 @@ def distinct_results(folder: Path, k: int, min_ratio: float = 1.05) -> list[Resu
         if last is not None and abs(row["objective"]) < min_ratio * abs(last):
             continue
         f = Path(row["folder"])
-        res = Result.load(f if (f / RESULT_JSON).exists() else folder / "starts" / f.name)   # folder moved
-        res.extra["source"] = str(f if (f / RESULT_JSON).exists() else folder / "starts" / f.name)
+        if not (f / RESULT_JSON).exists():      # the output folder was moved or copied
+            f = folder / "starts" / f.name
+        res = Result.load(f)
+        res.extra["source"] = str(f)
         picked.append(res)
         last = row["objective"]
     return picked
