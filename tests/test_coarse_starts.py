@@ -76,3 +76,21 @@ def test_continuation_fields_are_checked():
         load_task("pendulum-swingup", overrides={"continuation": {"nodes": [11], "starts": 0}})
     with pytest.raises(TaskError, match="unknown keys"):
         load_task("pendulum-swingup", overrides={"continuation": {"nodes": [11], "start": 2}})
+
+
+def test_parallel_coarse_starts_match_the_sequential_ones(tmp_path, solved):
+    """Forked workers solve the same coarse problems as the sequential loop: same statuses,
+    objectives and iterations, the same start chosen, the same fine solution."""
+    bad = run_task(load_task("pendulum-swingup", overrides={"nodes": 26, "solver": {"max_iter": 3}}),
+                   tmp_path / "bad", quiet=True)
+    spec = {"nodes": 51, "continuation": {"nodes": [26], "starts": 2, "options": {"max_iter": 25}}}
+    seq = run_task(load_task("pendulum-swingup", overrides=spec), tmp_path / "seq", guesses=[bad, solved],
+                   quiet=True)
+    par = run_task(load_task("pendulum-swingup", overrides=spec), tmp_path / "par", guesses=[bad, solved],
+                   quiet=True, workers=2)
+    a, b = seq.extra["continuation"][0], par.extra["continuation"][0]
+    assert [(s["status"], s["iterations"]) for s in a["starts"]] == [(s["status"], s["iterations"]) for s in b["starts"]]
+    assert [s["objective"] for s in a["starts"]] == pytest.approx([s["objective"] for s in b["starts"]], rel=1e-12)
+    assert a["chosen"] == b["chosen"] == 1
+    assert par.success and par.objective == pytest.approx(seq.objective, rel=1e-10)
+    assert (tmp_path / "par" / "continuation" / "26" / "start_0" / "result.json").exists()

@@ -10,6 +10,7 @@ iterate.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -114,7 +115,7 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
             print(f"[paper] {name}: coarse stage from {len(guesses)} distinct {parent} solutions: "
                   + ", ".join(g.extra["source"] for g in guesses), file=stream, flush=True)
         res = run_task(task, folder, guess=guess if not guesses else None, guesses=guesses, quiet=quiet,
-                       continuation=continuation and prev is None)
+                       continuation=continuation and prev is None, workers=os.cpu_count() or 1)
         log["tasks"][name] = {"status": res.status, "iterations": res.iterations, "wall_time": res.wall_time}
         print(f"[paper] {name}: {res.message} ({res.iterations} iterations, {res.wall_time:.1f} s)", file=stream)
         if res.status == -100:

@@ -60,7 +60,7 @@ COARSE_FEASIBLE = 1e-2
 
 def run_task(task: Task, out: Path, guess=None, options: dict | None = None, quiet: bool = False,
              seed: int | None = None, solve_missing=None, stop=None, handle_sigint: bool = True,
-             continuation: bool = True, guesses: list | None = None) -> Result:
+             continuation: bool = True, guesses: list | None = None, workers: int = 1) -> Result:
     """Solve ``task`` and save the result (also when IPOPT did not converge).
 
     With a ``[continuation] nodes = [...]`` table in the task (and ``continuation=True``) the
@@ -71,7 +71,10 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     ``guesses`` (several initial guesses, e.g. :func:`distinct_results` of a multi-start): the
     first coarse stage is solved from each (``out/continuation/N/start_K``) and the best of them
     continues (converged or feasible to :data:`COARSE_FEASIBLE` first, then the lowest
-    objective); without coarse stages only the first guess is used.
+    objective); without coarse stages only the first guess is used.  ``workers`` > 1 solves
+    these starts in that many forked processes at once (Linux; not inside daemonic workers
+    such as Dask's); Ctrl-C during them stops all and raises KeyboardInterrupt, with nothing of
+    that stage saved.
     """
     out = ensure_writable_dir(Path(out))
     coarse = [int(n) for n in task.spec.get("continuation", {}).get("nodes", [])] if continuation else []
@@ -101,7 +104,12 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         sopts.update(task.spec.get("continuation", {}).get("options", {}))
         sopts.update(options or {})        # explicit options (e.g. --max-iter) win everywhere
         tried = []
-        for k, zk in enumerate(starts_z if si == 0 else [z0]):
+        if si == 0 and len(starts_z) > 1 and workers > 1 and stop is None:
+            tried = _parallel_starts(sub, sopts, starts_z, workers, quiet)
+            for r in tried:
+                t_extra["wall"] += r.wall_time; t_extra["cpu"] += r.cpu_time
+                t_extra["iterations"] += r.iterations; t_extra["callback"] += r.callback_time
+        for k, zk in enumerate([] if tried else starts_z if si == 0 else [z0]):
             if len(starts_z) > 1 and si == 0 and not quiet:
                 progress = Progress(label=f"[{task.name} @ {n} nodes, start {k}] ")
             r = solve(sub.problem, sub.transcription, sopts, guess=zk, progress=progress, task=sub.name, stop=stop,
@@ -142,6 +150,45 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     add_task_metrics(task, res)
     res.save(out)
     return res
+
+
+#: What forked coarse-start workers solve: (task, options, guesses), set just before the fork.
+_FORKED: dict[str, Any] = {}
+
+
+def _forked_start(k: int) -> Result:
+    """Worker: coarse start ``k`` of :data:`_FORKED` (inherited by fork, so nothing is pickled in)."""
+    sub, sopts, starts_z = _FORKED["job"]
+    return solve(sub.problem, sub.transcription, sopts, guess=starts_z[k], task=sub.name, handle_sigint=False)
+
+
+def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int, quiet: bool) -> list[Result]:
+    """Solve ``sub`` from each of ``starts_z`` in ``workers`` forked processes; Results in order.
+
+    Wall times are each solve's own, so the stage's summed wall time is CPU-like (what one
+    core would have taken); the pipeline's own clock shows the saving.
+    """
+    import multiprocessing as mp
+    _FORKED["job"] = (sub, sopts, starts_z)
+    ex = cf.ProcessPoolExecutor(max_workers=min(workers, len(starts_z)), mp_context=mp.get_context("fork"))
+    try:
+        futs = {ex.submit(_forked_start, k): k for k in range(len(starts_z))}
+        tried: dict[int, Result] = {}
+        for f in cf.as_completed(futs):
+            k = futs[f]
+            tried[k] = f.result()
+            if not quiet:
+                r = tried[k]
+                print(f"[{sub.name}, start {k}] {r.message} objective {r.objective:.6g} "
+                      f"({r.iterations} iterations, {r.wall_time:.1f} s)", file=sys.stderr, flush=True)
+        return [tried[k] for k in range(len(starts_z))]
+    except KeyboardInterrupt:
+        print(f"[{sub.name}] interrupted during the coarse starts; nothing of this stage is saved",
+              file=sys.stderr, flush=True)
+        raise
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
+        _FORKED.clear()
 
 
 def add_task_metrics(task: Task, res: Result) -> None:
