@@ -175,3 +175,19 @@ def test_empty_plans_and_zero_nodes():
     sparse.scatter_add(out, sparse.index_array([]), np.zeros((2, 0)))
     sparse.product_add(out, *(sparse.index_array([]),) * 3, np.zeros((2, 0)), np.zeros((2, 0)))
     np.testing.assert_array_equal(out, 1.0)
+
+
+def test_native_code_is_keyed_by_cpu_and_can_be_turned_off():
+    """-march=native code is only reused on the same kind of CPU; OCPKIT_PORTABLE=1 drops it."""
+    import subprocess
+    import sys
+
+    from ocpkit import cbuild
+    generic = [f for f in cbuild.CFLAGS if f != "-march=native"]
+    native = generic + ["-march=native"]
+    assert cbuild.kernel_key("k", "int f(void){return 1;}", "int f(void);", native) != \
+        cbuild.kernel_key("k", "int f(void){return 1;}", "int f(void);", generic)
+    code = "from ocpkit import cbuild; print('-march=native' in cbuild.CFLAGS)"
+    env = {**__import__("os").environ, "OCPKIT_PORTABLE": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False"]

@@ -20,8 +20,34 @@ import threading
 
 import cffi
 
-#: flags for every compiled kernel (the generated skeleton code uses the same)
-CFLAGS = ["-O2", "-fno-math-errno", "-fPIC"]
+def portable() -> bool:
+    """True if ``$OCPKIT_PORTABLE`` is set (non-empty, not ``0``): no ``-march=native``."""
+    return os.environ.get("OCPKIT_PORTABLE", "") not in ("", "0")
+
+
+#: flags for every compiled kernel (the generated skeleton code uses the same).  By default the
+#: code is compiled for this CPU (``-march=native``: AVX2/FMA where present, ≈ 15 % faster model
+#: evaluations, docs/benchmarks.md); the cache key then includes :func:`cpu_id`, so a cache
+#: shared with another kind of CPU rebuilds instead of loading code it cannot run.
+#: ``$OCPKIT_PORTABLE=1`` compiles for the generic target instead.
+CFLAGS = ["-O2", "-fno-math-errno", "-fPIC"] + ([] if portable() else ["-march=native"])
+
+
+def cpu_id() -> str:
+    """What ``-march=native`` code depends on: the CPU's model and feature flags (hashed)."""
+    import platform
+    text = platform.machine() + platform.processor()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                k = line.split(":", 1)[0].strip()
+                if k in ("model name", "flags", "Features", "CPU part"):
+                    text += line
+                if k in ("flags", "Features") and text.count("\n") >= 2:
+                    break
+    except OSError:
+        pass
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 class BuildError(RuntimeError):
@@ -57,8 +83,10 @@ _lock = threading.Lock()
 
 
 def kernel_key(name: str, source: str, cdef: str, cflags=CFLAGS) -> str:
-    """SHA-256 (32 hex digits) of everything that enters the kernel library."""
-    d = {"name": name, "source": source, "cdef": cdef, "cc": compiler(), "cflags": list(cflags)}
+    """SHA-256 (32 hex digits) of everything that enters the kernel library (with
+    ``-march=native`` in ``cflags``, the CPU too: :func:`cpu_id`)."""
+    d = {"name": name, "source": source, "cdef": cdef, "cc": compiler(), "cflags": list(cflags),
+         "cpu": cpu_id() if "-march=native" in cflags else ""}
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
 
 
