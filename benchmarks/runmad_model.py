@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 import ocpkit
-from ocpkit.cbuild import tune_malloc
+from ocpkit.cbuild import CFLAGS, tune_malloc
 from ocpkit.model import NodeData
 from ocpkit.testing import sample_nodes
 
@@ -54,7 +54,8 @@ def whole(m, x, xd, u, label):
 def main() -> None:
     t0 = time.perf_counter()
     m = ocpkit.load_model("runmad")
-    print(f"model load (cached build): {time.perf_counter() - t0:.2f} s")
+    print(f"model load (cached build): {time.perf_counter() - t0:.2f} s; C flags: {' '.join(CFLAGS)}"
+          " (OCPKIT_PORTABLE=1: without -march=native)")
     x, xd, u = sample_nodes(m, N_NODES, 0)
     print(f"states {m.nx}, controls {m.nu}, residuals {m.nf}; Jacobian non-zeros per node: {m.pattern.nnz} "
           f"(x {m.block_pattern('x').nnz}, xdot {m.block_pattern('xdot').nnz}, u {m.block_pattern('u').nnz})")
