@@ -142,6 +142,9 @@ def test_chain_uses_previous_result_and_rerun_skips(tmp_path):
         assert case["spec"]["initial_guess"] == {"type": "result", "path": rc[i - 1]["folder"]}
         assert r["iterations"] < rf[i]["iterations"]
         assert r["objective"] == pytest.approx(rf[i]["objective"], rel=1e-4)
+    for r in rc:   # each case's live progress, one line per 10 IPOPT iterations
+        lines = (Path(r["folder"]) / "progress.log").read_text().splitlines()
+        assert len(lines) == r["iterations"] // 10 + 1 and all(" iter " in ln for ln in lines)
     before = {r["case"]: (Path(r["folder"]) / "result.json").stat().st_mtime_ns for r in rc}
     again = run_study(chained, tmp_path / "c", quiet=True)
     assert [r["state"] for r in again] == ["reused"] * 3

@@ -60,7 +60,8 @@ COARSE_FEASIBLE = 1e-2
 
 def run_task(task: Task, out: Path, guess=None, options: dict | None = None, quiet: bool = False,
              seed: int | None = None, solve_missing=None, stop=None, handle_sigint: bool = True,
-             continuation: bool = True, guesses: list | None = None, workers: int = 1) -> Result:
+             continuation: bool = True, guesses: list | None = None, workers: int = 1,
+             log: Path | None = None) -> Result:
     """Solve ``task`` and save the result (also when IPOPT did not converge).
 
     With a ``[continuation] nodes = [...]`` table in the task (and ``continuation=True``) the
@@ -74,9 +75,26 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     objective); without coarse stages only the first guess is used.  ``workers`` > 1 solves
     these starts in that many forked processes at once (Linux; not inside daemonic workers
     such as Dask's); Ctrl-C during them stops all and raises KeyboardInterrupt, with nothing of
-    that stage saved.
+    that stage saved.  ``log`` (a file, with ``quiet``): the live progress lines are appended
+    there instead (e.g. a study case's ``progress.log``, to follow with ``tail -f``).
     """
     out = ensure_writable_dir(Path(out))
+    log_fh = open(log, "a") if (quiet and log is not None) else None
+    try:
+        return _run_task(task, out, guess, options, quiet, seed, solve_missing, stop, handle_sigint,
+                         continuation, guesses, workers, log_fh)
+    finally:
+        if log_fh is not None:
+            log_fh.close()
+
+
+def _run_task(task, out, guess, options, quiet, seed, solve_missing, stop, handle_sigint, continuation,
+              guesses, workers, log_fh) -> Result:
+    def progress_for(label: str):
+        if not quiet:
+            return Progress(label=label)
+        return Progress(stream=log_fh, label=label) if log_fh is not None else None
+
     coarse = [int(n) for n in task.spec.get("continuation", {}).get("nodes", [])] if continuation else []
     if guesses and guess is None:
         guess = guesses[0]
@@ -99,7 +117,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         sub = Task(name=f"{task.name}@{n}", spec=spec, source=task.source)
         from .task import build_task
         build_task(sub, model=task.problem.model)
-        progress = None if quiet else Progress(label=f"[{task.name} @ {n} nodes] ")
+        progress = progress_for(f"[{task.name} @ {n} nodes] ")
         sopts = dict(task.solver_options)
         sopts.update(task.spec.get("continuation", {}).get("options", {}))
         sopts.update(options or {})        # explicit options (e.g. --max-iter) win everywhere
@@ -110,8 +128,8 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
                 t_extra["wall"] += r.wall_time; t_extra["cpu"] += r.cpu_time
                 t_extra["iterations"] += r.iterations; t_extra["callback"] += r.callback_time
         for k, zk in enumerate([] if tried else starts_z if si == 0 else [z0]):
-            if len(starts_z) > 1 and si == 0 and not quiet:
-                progress = Progress(label=f"[{task.name} @ {n} nodes, start {k}] ")
+            if len(starts_z) > 1 and si == 0:
+                progress = progress_for(f"[{task.name} @ {n} nodes, start {k}] ")
             r = solve(sub.problem, sub.transcription, sopts, guess=zk, progress=progress, task=sub.name, stop=stop,
                       handle_sigint=handle_sigint)
             t_extra["wall"] += r.wall_time; t_extra["cpu"] += r.cpu_time
@@ -137,7 +155,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
             stage["chosen"] = best
         stages.append(stage)
         z0 = r
-    progress = None if quiet else Progress(label=f"[{task.name}] ")
+    progress = progress_for(f"[{task.name}] ")
     res = solve(task.problem, task.transcription, opts, guess=z0, progress=progress, task=task.name,
                 stop=stop, handle_sigint=handle_sigint)
     if stages:

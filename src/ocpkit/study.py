@@ -60,6 +60,7 @@ STUDY_KEYS = {"name", "description", "base", "sweep", "chain", "initial_guess", 
 SUMMARY_CSV = "summary.csv"
 SUMMARY_PNG = "summary.png"
 CASE_JSON = "case.json"
+PROGRESS_LOG = "progress.log"   #: live IPOPT progress of a case (tail -f it)
 FIRST = "first"
 #: Seconds to wait for a remote Dask scheduler before giving up (``dask://HOST:PORT``).
 CONNECT_TIMEOUT = "5s"
@@ -454,7 +455,8 @@ def _solve_case(task_ref: str, spec: dict, folder: str, plugins: list[str]) -> d
         return run_task(load_task(name), other, quiet=True, handle_sigint=False, solve_missing=solve_missing)
 
     task = _build(task_ref, spec)
-    res = run_task(task, Path(folder), quiet=True, handle_sigint=False, solve_missing=solve_missing)
+    res = run_task(task, Path(folder), quiet=True, handle_sigint=False, solve_missing=solve_missing,
+                   log=Path(folder) / PROGRESS_LOG)
     return {"status": res.status, "success": res.success}
 
 
