@@ -121,11 +121,12 @@ def _run_task(task, out, guess, options, quiet, seed, solve_missing, stop, handl
         sopts = dict(task.solver_options)
         sopts.update(task.spec.get("continuation", {}).get("options", {}))
         sopts.update(options or {})        # explicit options (e.g. --max-iter) win everywhere
-        tried = []
+        tried, stage_wall = [], None
         if si == 0 and len(starts_z) > 1 and workers > 1 and stop is None:
-            tried = _parallel_starts(sub, sopts, starts_z, workers, quiet)
+            tried, stage_wall = _parallel_starts(sub, sopts, starts_z, workers, quiet)
+            t_extra["wall"] += stage_wall
             for r in tried:
-                t_extra["wall"] += r.wall_time; t_extra["cpu"] += r.cpu_time
+                t_extra["cpu"] += r.cpu_time
                 t_extra["iterations"] += r.iterations; t_extra["callback"] += r.callback_time
         for k, zk in enumerate([] if tried else starts_z if si == 0 else [z0]):
             if len(starts_z) > 1 and si == 0:
@@ -147,10 +148,10 @@ def _run_task(task, out, guess, options, quiet, seed, solve_missing, stop, handl
         r = tried[best]
         r.save(out / "continuation" / str(n))
         stage = {"nodes": n, "status": r.status, "iterations": sum(t.iterations for t in tried),
-                 "wall_time": sum(t.wall_time for t in tried)}
+                 "wall_time": stage_wall if stage_wall is not None else sum(t.wall_time for t in tried)}
         if len(tried) > 1:
             stage["starts"] = [{"start": k, "status": t.status, "objective": t.objective, "iterations": t.iterations,
-                                "source": getattr(several[k], "extra", {}).get("source", "")}
+                                "wall_time": t.wall_time, "source": getattr(several[k], "extra", {}).get("source", "")}
                                for k, t in enumerate(tried)]
             stage["chosen"] = best
         stages.append(stage)
@@ -180,13 +181,16 @@ def _forked_start(k: int) -> Result:
     return solve(sub.problem, sub.transcription, sopts, guess=starts_z[k], task=sub.name, handle_sigint=False)
 
 
-def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int, quiet: bool) -> list[Result]:
-    """Solve ``sub`` from each of ``starts_z`` in ``workers`` forked processes; Results in order.
+def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int,
+                     quiet: bool) -> tuple[list[Result], float]:
+    """Solve ``sub`` from each of ``starts_z`` in ``workers`` forked processes.
 
-    Wall times are each solve's own, so the stage's summed wall time is CPU-like (what one
-    core would have taken); the pipeline's own clock shows the saving.
+    Returns the Results in start order and the stage's wall time (s); each Result keeps its own
+    wall and CPU time.
     """
     import multiprocessing as mp
+    import time
+    t0 = time.perf_counter()
     _FORKED["job"] = (sub, sopts, starts_z)
     ex = cf.ProcessPoolExecutor(max_workers=min(workers, len(starts_z)), mp_context=mp.get_context("fork"))
     try:
@@ -199,7 +203,7 @@ def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int, quiet
                 r = tried[k]
                 print(f"[{sub.name}, start {k}] {r.message} objective {r.objective:.6g} "
                       f"({r.iterations} iterations, {r.wall_time:.1f} s)", file=sys.stderr, flush=True)
-        return [tried[k] for k in range(len(starts_z))]
+        return [tried[k] for k in range(len(starts_z))], time.perf_counter() - t0
     except KeyboardInterrupt:
         print(f"[{sub.name}] interrupted during the coarse starts; nothing of this stage is saved",
               file=sys.stderr, flush=True)
