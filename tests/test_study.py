@@ -126,6 +126,12 @@ def test_grid_and_list_local_vs_dask(tmp_path):
             "duration"} <= set(g[0])
     # the weight scales the objective and leaves the optimum alone
     assert float(g[1]["objective"]) == pytest.approx(2 * float(g[0]["objective"]), rel=1e-5)
+    # each term's unweighted value is a column, and the weighted terms sum to the objective
+    terms = json.loads((Path(g[1]["folder"]) / "result.json").read_text())["terms"]
+    assert {f"J_{t}" for t in terms} <= set(g[1])
+    assert sum(t["weight"] * float(g[1][f"J_{n}"]) for n, t in terms.items()) == \
+        pytest.approx(float(g[1]["objective"]), rel=1e-9)
+    assert float(g[1]["J_effort"]) == pytest.approx(float(g[0]["J_effort"]), rel=1e-4)
     assert (tmp_path / "grid-local" / "summary.png").stat().st_size > 1000
     for r in g:
         assert (Path(r["folder"]) / "result.json").is_file()

@@ -24,7 +24,8 @@ Swept parameters are dotted paths into the task spec (see :func:`resolve_field`)
 must exist in the base task (after ``[overrides]``).  Each case is written to
 ``OUT/case_NNN_<label>=<value>…/`` (the task's ``result.json``, ``trajectories.npz`` and the
 ``case.json`` it was run with); ``OUT/summary.csv`` has one row per case and
-``OUT/summary.png`` plots the objective and the duration against the first swept parameter.
+``OUT/summary.png`` plots the objective, the duration and (runMaD) peak GRF, step frequency and
+effort against the first swept parameter.
 
 Unchained cases run in parallel through a :class:`concurrent.futures.Executor` (see
 :func:`make_executor`); chained cases run one after the other in sweep order.  Models are
@@ -490,6 +491,9 @@ def _row_from_folder(folder: Path, state: str | None = None) -> dict:
     row = {"state": state or ("converged" if r.success else "not-converged"), "status": r.status,
            "iterations": r.iterations, "objective": r.objective, "wall_time": r.wall_time}
     row.update(derived(r))
+    for name, t in (r.terms or {}).items():     # each objective term's value (unweighted)
+        if isinstance(t, dict) and isinstance(t.get("value"), (int, float)):
+            row[TERM_PREFIX + name] = float(t["value"])
     return row
 
 
@@ -504,6 +508,8 @@ def _converged(folder: Path) -> bool:
 
 BASE_COLUMNS = ["state", "status", "iterations", "objective", "wall_time", "duration"]
 RUNMAD_COLUMNS = ["peak_vgrf_r", "peak_vgrf_l", "step_frequency"]
+#: summary columns ``J_<term>``: the unweighted value of each objective term
+TERM_PREFIX = "J_"
 
 
 def write_summary(out: Path, study: Study, rows: list[dict]) -> Path:
@@ -512,6 +518,7 @@ def write_summary(out: Path, study: Study, rows: list[dict]) -> Path:
     cols = ["case"] + labels + BASE_COLUMNS
     if any(k in r for r in rows for k in RUNMAD_COLUMNS):
         cols += RUNMAD_COLUMNS
+    cols += list(dict.fromkeys(k for r in rows for k in r if k.startswith(TERM_PREFIX)))
     cols += ["attempts", "folder", "error"]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -533,40 +540,64 @@ def write_summary(out: Path, study: Study, rows: list[dict]) -> Path:
 
 
 def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
-    """``OUT/summary.png``: objective and duration vs the first swept parameter (numeric values
-    only; one line per combination of the other parameters; hollow markers: not converged)."""
+    """``OUT/summary.png``: figures of each case against the first swept parameter (numeric
+    values only): objective, duration and, where the rows have them, peak vertical GRF per foot,
+    step frequency and the effort terms (``J_*effort*``).  Grid studies get one line per
+    combination of the other parameters; in list studies the other parameters move with the
+    first, so there is one line.  Hollow markers: not converged; dashed: the ``first`` run."""
     try:
         from .figures import plt, save_png
     except ImportError:
         return None
     lab = study.params[0][2]
-    others = [p[2] for p in study.params[1:]]
+    others = [p[2] for p in study.params[1:]] if study.mode == "grid" else []
     cases = [r for r in rows if r.get("case") != FIRST and isinstance(r["values"].get(lab), (int, float))
              and not isinstance(r["values"].get(lab), bool)]
     if not cases:
         return None
-    fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.4))
+    first = next((r for r in rows if r.get("case") == FIRST), None)
+    panels = [(("objective",), "objective"), (("duration",), "duration (s)")]
+    if any("peak_vgrf_r" in r for r in cases):
+        panels.append((("peak_vgrf_r", "peak_vgrf_l"), "peak vertical GRF (BW)"))
+    if any("step_frequency" in r for r in cases):
+        panels.append((("step_frequency",), "step frequency (1/s)"))
+    efforts = [k for k in dict.fromkeys(k for r in cases for k in r) if k.startswith(TERM_PREFIX) and "effort" in k]
+    panels += [((k,), k[len(TERM_PREFIX):].replace("_", " ")) for k in efforts]
+    ncol = min(3, len(panels))
+    nrow = -(-len(panels) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 3.0 * nrow), squeeze=False)
     groups: dict[tuple, list] = {}
     for r in cases:
         groups.setdefault(tuple(_fmt(r["values"][o]) for o in others), []).append(r)
-    first = next((r for r in rows if r.get("case") == FIRST), None)
-    for ax, key, ylab in ((axes[0], "objective", "objective"), (axes[1], "duration", "duration (s)")):
+    styles = {"peak_vgrf_r": ("right", "tab:red"), "peak_vgrf_l": ("left", "tab:blue")}
+
+    def num(v):
+        return v if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+
+    for ax, (keys, ylab) in zip(axes.flat, panels):
         for gk, rs in groups.items():
             rs = sorted(rs, key=lambda r: r["values"][lab])
             xs = [r["values"][lab] for r in rs]
-            ys = [r.get(key) if isinstance(r.get(key), (int, float)) else math.nan for r in rs]
-            name = ", ".join(f"{o}={v}" for o, v in zip(others, gk)) or None
-            line, = ax.plot(xs, ys, "-", lw=1.2, label=name)
-            for x, y, r in zip(xs, ys, rs):
-                ok = r.get("state") in ("converged", "reused")
-                ax.plot([x], [y], "o", color=line.get_color(), mfc=line.get_color() if ok else "none", ms=5)
-        if first is not None and isinstance(first.get(key), (int, float)):
-            ax.axhline(first[key], color="0.5", ls="--", lw=1.0, label="first")
+            group = ", ".join(f"{o}={v}" for o, v in zip(others, gk))
+            for key in keys:
+                side, color = styles.get(key, ("", None))
+                name = ", ".join(x for x in (group, side) if x) or None
+                ys = [num(r.get(key)) for r in rs]
+                line, = ax.plot(xs, ys, "-", lw=1.2, label=name, color=color if len(groups) == 1 else None)
+                for x, y, r in zip(xs, ys, rs):
+                    ok = r.get("state") in ("converged", "reused")
+                    ax.plot([x], [y], "o", color=line.get_color(), mfc=line.get_color() if ok else "none", ms=5)
+        for key in keys:
+            if first is not None and math.isfinite(num(first.get(key))):
+                ax.axhline(first[key], color=styles.get(key, ("", "0.5"))[1], ls="--", lw=1.0, alpha=0.6,
+                           label=f"{FIRST}" + (f" ({styles[key][0]})" if key in styles else ""))
         ax.set_xlabel(lab)
         ax.set_ylabel(ylab)
-        if others or first is not None:
-            ax.legend(fontsize=7)
-    fig.suptitle(f"study {study.name}: {len(cases)} cases (hollow: not converged)", fontsize=9)
+        if len(groups) > 1 or len(keys) > 1 or first is not None:
+            ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    fig.suptitle(f"study {study.name}: {len(cases)} cases (hollow: not converged; dashed: {FIRST})", fontsize=9)
     fig.tight_layout()
     return save_png(fig, Path(out) / SUMMARY_PNG)
 
