@@ -15,7 +15,7 @@ import time
 
 import cffi
 
-from ocpkit.cbuild import CFLAGS, BuildError, cache_root, cpu_id
+from ocpkit.cbuild import CFLAGS, BuildError, cache_root, cpu_key
 from ocpkit.cbuild import compiler as _compiler
 from ocpkit.cbuild import first_error_line as _first_error_line
 
@@ -31,7 +31,7 @@ def model_key(model, loaded_bodies):
     d = {
         "generator": GENERATOR_VERSION,
         "cc": _compiler(), "cflags": CFLAGS,
-        "cpu": cpu_id() if "-march=native" in CFLAGS else "",
+        "cpu": cpu_key(CFLAGS),
         "loaded": list(loaded_bodies),
         "gravity": fl(model.gravity),
         "bodies": [[b.name, repr(float(b.mass)), fl(b.com), fl(b.inertia)] for b in model.bodies],

@@ -9,6 +9,7 @@ milliseconds.  The cache root is ``$OCPKIT_CACHE`` or ``~/.cache/ocpkit``; the c
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -33,6 +34,7 @@ def portable() -> bool:
 CFLAGS = ["-O2", "-fno-math-errno", "-fPIC"] + ([] if portable() else ["-march=native"])
 
 
+@functools.lru_cache(maxsize=None)
 def cpu_id() -> str:
     """What ``-march=native`` code depends on: the CPU's model and feature flags (hashed)."""
     import platform
@@ -48,6 +50,11 @@ def cpu_id() -> str:
     except OSError:
         pass
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def cpu_key(cflags=CFLAGS) -> str:
+    """The CPU part of a cache key: :func:`cpu_id` when ``cflags`` has ``-march=native``, else ``""``."""
+    return cpu_id() if "-march=native" in cflags else ""
 
 
 class BuildError(RuntimeError):
@@ -86,7 +93,7 @@ def kernel_key(name: str, source: str, cdef: str, cflags=CFLAGS) -> str:
     """SHA-256 (32 hex digits) of everything that enters the kernel library (with
     ``-march=native`` in ``cflags``, the CPU too: :func:`cpu_id`)."""
     d = {"name": name, "source": source, "cdef": cdef, "cc": compiler(), "cflags": list(cflags),
-         "cpu": cpu_id() if "-march=native" in cflags else ""}
+         "cpu": cpu_key(cflags)}
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
 
 
