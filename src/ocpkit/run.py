@@ -76,24 +76,14 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     these starts in that many forked processes at once (Linux; not inside daemonic workers
     such as Dask's); Ctrl-C during them stops all and raises KeyboardInterrupt, with nothing of
     that stage saved.  ``log`` (a file, with ``quiet``): the live progress lines are appended
-    there instead (e.g. a study case's ``progress.log``, to follow with ``tail -f``).
+    there instead of printed (e.g. a study case's ``progress.log``, to follow with ``tail -f``).
     """
     out = ensure_writable_dir(Path(out))
-    log_fh = open(log, "a") if (quiet and log is not None) else None
-    try:
-        return _run_task(task, out, guess, options, quiet, seed, solve_missing, stop, handle_sigint,
-                         continuation, guesses, workers, log_fh)
-    finally:
-        if log_fh is not None:
-            log_fh.close()
 
-
-def _run_task(task, out, guess, options, quiet, seed, solve_missing, stop, handle_sigint, continuation,
-              guesses, workers, log_fh) -> Result:
     def progress_for(label: str):
         if not quiet:
             return Progress(label=label)
-        return Progress(stream=log_fh, label=label) if log_fh is not None else None
+        return Progress(label=label, path=log) if log is not None else None
 
     coarse = [int(n) for n in task.spec.get("continuation", {}).get("nodes", [])] if continuation else []
     if guesses and guess is None:
@@ -124,21 +114,21 @@ def _run_task(task, out, guess, options, quiet, seed, solve_missing, stop, handl
         tried, stage_wall = [], None
         if si == 0 and len(starts_z) > 1 and workers > 1 and stop is None:
             tried, stage_wall = _parallel_starts(sub, sopts, starts_z, workers, quiet)
-            t_extra["wall"] += stage_wall
-            for r in tried:
-                t_extra["cpu"] += r.cpu_time
-                t_extra["iterations"] += r.iterations; t_extra["callback"] += r.callback_time
-        for k, zk in enumerate([] if tried else starts_z if si == 0 else [z0]):
-            if len(starts_z) > 1 and si == 0:
-                progress = progress_for(f"[{task.name} @ {n} nodes, start {k}] ")
-            r = solve(sub.problem, sub.transcription, sopts, guess=zk, progress=progress, task=sub.name, stop=stop,
-                      handle_sigint=handle_sigint)
-            t_extra["wall"] += r.wall_time; t_extra["cpu"] += r.cpu_time
+        else:
+            for k, zk in enumerate(starts_z if si == 0 else [z0]):
+                if len(starts_z) > 1 and si == 0:
+                    progress = progress_for(f"[{task.name} @ {n} nodes, start {k}] ")
+                r = solve(sub.problem, sub.transcription, sopts, guess=zk, progress=progress, task=sub.name,
+                          stop=stop, handle_sigint=handle_sigint)
+                if r.status == -100:
+                    r.save(out)
+                    return r
+                tried.append(r)
+            stage_wall = sum(t.wall_time for t in tried)
+        t_extra["wall"] += stage_wall
+        for r in tried:
+            t_extra["cpu"] += r.cpu_time
             t_extra["iterations"] += r.iterations; t_extra["callback"] += r.callback_time
-            if r.status == -100:
-                r.save(out)
-                return r
-            tried.append(r)
         # usable = converged, or an iterate feasible to COARSE_FEASIBLE (a starting point only)
         best = min(range(len(tried)), key=lambda k: (
             not (tried[k].success or tried[k].constraint_violation <= COARSE_FEASIBLE), tried[k].objective))
@@ -148,7 +138,7 @@ def _run_task(task, out, guess, options, quiet, seed, solve_missing, stop, handl
         r = tried[best]
         r.save(out / "continuation" / str(n))
         stage = {"nodes": n, "status": r.status, "iterations": sum(t.iterations for t in tried),
-                 "wall_time": stage_wall if stage_wall is not None else sum(t.wall_time for t in tried)}
+                 "wall_time": stage_wall}
         if len(tried) > 1:
             stage["starts"] = [{"start": k, "status": t.status, "objective": t.objective, "iterations": t.iterations,
                                 "wall_time": t.wall_time, "source": getattr(several[k], "extra", {}).get("source", "")}

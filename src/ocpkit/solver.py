@@ -31,16 +31,22 @@ class SolverError(OcpkitError):
 class Progress:
     """Live progress printer: iteration, objective, primal/dual infeasibility, elapsed time."""
 
-    def __init__(self, stream=None, every: int = 10, label: str = ""):
+    def __init__(self, stream=None, every: int = 10, label: str = "", path=None):
+        """``path``: append the lines to this file instead of ``stream`` (stderr by default)."""
         self.stream = stream if stream is not None else sys.stderr
+        self.path = path
         self.every, self.label = max(int(every), 1), label
         self.t0 = time.perf_counter()
 
     def __call__(self, it: int, obj: float, inf_pr: float, inf_du: float) -> None:
         if it % self.every == 0:
             el = time.perf_counter() - self.t0
-            print(f"{self.label}iter {it:5d}  obj {obj: .6e}  inf_pr {inf_pr:.2e}  inf_du {inf_du:.2e}  {el:7.1f} s",
-                  file=self.stream, flush=True)
+            line = f"{self.label}iter {it:5d}  obj {obj: .6e}  inf_pr {inf_pr:.2e}  inf_du {inf_du:.2e}  {el:7.1f} s"
+            if self.path is not None:
+                with open(self.path, "a") as fh:
+                    print(line, file=fh)
+            else:
+                print(line, file=self.stream, flush=True)
 
 
 class _Callbacks:
