@@ -30,6 +30,25 @@ ROWS = {
 }
 
 
+def parse_value(val: str):
+    """A command-line value: int, else float, else the string (TOML-like booleans too)."""
+    for conv in (int, float):
+        try:
+            return conv(val)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(val, val)
+
+
+def parse_options(pairs: list[str]) -> dict:
+    """``["KEY=VALUE", …]`` → dict with :func:`parse_value` values."""
+    out = {}
+    for kv in pairs:
+        key, _, val = kv.partition("=")
+        out[key] = parse_value(val)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("guess")
@@ -39,15 +58,7 @@ def main() -> None:
     a = ap.parse_args()
     task = load_task(a.task)
     opts = dict(task.solver_options)
-    for kv in a.option:
-        key, _, val = kv.partition("=")
-        try:
-            opts[key] = int(val)
-        except ValueError:
-            try:
-                opts[key] = float(val)
-            except ValueError:
-                opts[key] = val
+    opts.update(parse_options(a.option))
     opts.update(max_iter=a.iters, print_level=5, print_timing_statistics="yes", sb="yes")
     with tempfile.TemporaryFile(mode="w+") as tmp:
         sys.stdout.flush()
