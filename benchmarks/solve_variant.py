@@ -5,9 +5,11 @@ Run:  .venv/bin/python benchmarks/solve_variant.py TASK GUESS_RESULT_DIR
           [--set DOTTED.PATH=VALUE ...]   (task fields, the study syntax: objectives.track_angles.weight=5.0)
           [--option KEY=VALUE ...]        (IPOPT options, e.g. mu_strategy=monotone)
           [--out DIR]                     (default: a temporary folder)
+          [--keep-guess-adjustments]      (apply the task's initial_guess offset/advance/time_scale)
 
-The task's [continuation] and initial-guess adjustments are not used: the 50-interval problem
-is solved straight from GUESS (e.g. ``OUT/straight-running/continuation/11`` or
+The task's [continuation] is not used, nor (without ``--keep-guess-adjustments``) its
+initial-guess adjustments: the 50-interval problem is solved straight from GUESS (e.g.
+``OUT/straight-running/continuation/11`` or
 ``OUT/straight-running``).  Prints iterations, wall time, objective, each term and, for
 tracking tasks, the share of tracked samples within ±1 SD of the data.
 """
@@ -32,6 +34,8 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="PATH=VALUE")
     ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--out")
+    ap.add_argument("--keep-guess-adjustments", action="store_true",
+                    help="move/stretch GUESS as the task's [initial_guess] says (e.g. onto the circle)")
     a = ap.parse_args()
     ref = str(find_task(a.task))
     spec = read_task(ref)
@@ -42,7 +46,8 @@ def main() -> None:
         _set(spec, keys, parse_value(val))
     spec.setdefault("solver", {}).update(parse_options(a.option))
     task = _build(ref, spec)
-    task.guess = {"type": "result"}
+    adjust = ("offset", "advance", "time_scale") if a.keep_guess_adjustments else ()
+    task.guess = {"type": "result", **{k: v for k, v in task.guess.items() if k in adjust}}
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="variant-"))
     res = run_task(task, out, guess=Result.load(a.guess), quiet=False, continuation=False)
     print(f"{a.task} {' '.join(a.set + a.option)}: {res.message}")

@@ -131,6 +131,7 @@ class AffinePeriodicity(Constraint):
         for j in range(self._nu):
             rows += [nx + j, nx + j]; cols += [self._cuN(j), self._cu0(j)]
         keys = np.unique(np.array(rows) * self.nl + np.array(cols))
+        self._keys = keys
         self._pattern = Pattern(keys // self.nl, keys % self.nl, (nx + self._nu, self.nl))
 
     def n_rows(self) -> int:
@@ -139,63 +140,85 @@ class AffinePeriodicity(Constraint):
     def local_pattern(self) -> Pattern:
         return self._pattern
 
-    def theta(self, T: float, v: np.ndarray) -> tuple[float, np.ndarray]:
-        """Turning angle and its gradient w.r.t. [T, v...]."""
+    def theta(self, T: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Turning angle per binding and its gradient w.r.t. ``[T, v…]``.
+
+        Parameters
+        ----------
+        T : ndarray, shape (n,)
+            Durations (s).
+        v : ndarray, shape (n, n_speed)
+            Speed parameters (m/s).
+
+        Returns
+        -------
+        theta : ndarray, shape (n,)
+        dtheta : ndarray, shape (n, 1 + n_speed)
+        """
+        n = T.shape[0]
         if self.radius is None:
-            return self.angle, np.zeros(1 + len(self.speed))
-        s = float(np.linalg.norm(v))
+            return np.full(n, self.angle), np.zeros((n, 1 + len(self.speed)))
+        s = np.linalg.norm(v, axis=1)
         arg = s * T / (2 * self.radius)
-        if arg >= 1:
-            raise TaskError(f"{self.name}: chord ‖v‖·T = {s * T:.3f} m exceeds the diameter 2r = {2 * self.radius} m")
+        if np.any(arg >= 1):
+            k = int(np.argmax(arg))
+            raise TaskError(f"{self.name}: chord ‖v‖·T = {s[k] * T[k]:.3f} m exceeds the diameter 2r = {2 * self.radius} m")
         th = 2 * np.arcsin(arg)
         dth_darg = 2 / np.sqrt(1 - arg ** 2)
         dT = dth_darg * s / (2 * self.radius)
-        dv = dth_darg * T / (2 * self.radius) * (v / s if s > 0 else np.zeros_like(v))
-        return th, np.concatenate([[dT], dv])
+        unit = np.divide(v, s[:, None], out=np.zeros_like(v), where=s[:, None] > 0)
+        dv = (dth_darg * T / (2 * self.radius))[:, None] * unit
+        return th, np.column_stack([dT, dv])
+
+    def _at(self, r, c) -> np.ndarray:
+        """Positions in the local pattern of the entries (r, c)."""
+        return np.searchsorted(self._keys, np.asarray(r) * self.nl + np.asarray(c))
 
     def evaluate(self, V: np.ndarray, jac: bool):
         nx, nu = self.nx, self._nu
-        vrow = V[0]
-        x0, u0 = vrow[:nx], vrow[nx:nx + nu]
-        xN, uN = vrow[nx + nu:2 * nx + nu], vrow[2 * nx + nu:2 * nx + 2 * nu]
-        P = {p: vrow[self._cp(p)] for p in self._pnames}
+        n = V.shape[0]
+        x0, u0 = V[:, :nx], V[:, nx:nx + nu]
+        xN, uN = V[:, nx + nu:2 * nx + nu], V[:, 2 * nx + nu:2 * nx + 2 * nu]
+        P = {p: V[:, self._cp(p)] for p in self._pnames}
         T = P["duration"]
-        v = np.array([P[p] for p in self.speed])
+        v = np.column_stack([P[p] for p in self.speed]) if self.speed else np.zeros((n, 0))
         th, dth = self.theta(T, v)
-        c, s = np.cos(th), np.sin(th)
+        c, s = np.cos(th)[:, None], np.sin(th)[:, None]
         rx = xN - x0
-        D = np.zeros((nx + nu, self.nl))
+        D = np.zeros((n, self._pattern.nnz))
         j = np.arange(nx)
-        D[j, self._cxN(j)] = 1.0
-        D[j, self._cx0(j)] = -1.0
-        tp = [self._cp(p) for p in self._theta_params()]
+        D[:, self._at(j, self._cxN(j))] = 1.0
+        D[:, self._at(j, self._cx0(j))] = -1.0
+        tp = self._theta_params()
         if self._pairs.size:
             a, b = self._pairs[:, 0], self._pairs[:, 1]
-            rx[a] = xN[a] - (c * x0[a] + s * x0[b])
-            rx[b] = xN[b] - (-s * x0[a] + c * x0[b])
-            D[a, self._cx0(a)] = -c; D[a, self._cx0(b)] = -s
-            D[b, self._cx0(a)] = s; D[b, self._cx0(b)] = -c
-            da = -(-s * x0[a] + c * x0[b])   # ∂rx_a/∂θ
-            db = -(-c * x0[a] - s * x0[b])   # ∂rx_b/∂θ
-            if tp:
-                D[a[:, None], tp] += da[:, None] * dth[None, :]
-                D[b[:, None], tp] += db[:, None] * dth[None, :]
+            rx[:, a] = xN[:, a] - (c * x0[:, a] + s * x0[:, b])
+            rx[:, b] = xN[:, b] - (-s * x0[:, a] + c * x0[:, b])
+            D[:, self._at(a, self._cx0(a))] = -c
+            D[:, self._at(a, self._cx0(b))] = -s
+            D[:, self._at(b, self._cx0(a))] = s
+            D[:, self._at(b, self._cx0(b))] = -c
+            da = -(-s * x0[:, a] + c * x0[:, b])   # ∂rx_a/∂θ
+            db = -(-c * x0[:, a] - s * x0[:, b])   # ∂rx_b/∂θ
+            for k, p in enumerate(tp):
+                D[:, self._at(a, self._cp(p))] += da * dth[:, k:k + 1]
+                D[:, self._at(b, self._cp(p))] += db * dth[:, k:k + 1]
         if self._head.size:
-            rx[self._head] -= th
-            if tp:
-                D[self._head[:, None], tp] -= dth[None, :]
+            rx[:, self._head] -= th[:, None]
+            for k, p in enumerate(tp):
+                D[:, self._at(self._head, self._cp(p))] -= dth[:, k:k + 1]
         for k, js in self._trans:          # one entry per translation parameter (≤ 2)
-            rx[js] -= T * P[k]
-            D[js, self._cp("duration")] = -P[k]
-            D[js, self._cp(k)] = -T
+            rx[:, js] -= (T * P[k])[:, None]
+            D[:, self._at(js, self._cp("duration"))] = -P[k][:, None]
+            D[:, self._at(js, self._cp(k))] = -T[:, None]
         ru = uN - u0
         ju = np.arange(nu)
-        D[nx + ju, self._cuN(ju)] = 1.0
-        D[nx + ju, self._cu0(ju)] = -1.0
-        r = np.concatenate([rx, ru])[None, :]
+        D[:, self._at(nx + ju, self._cuN(ju))] = 1.0
+        D[:, self._at(nx + ju, self._cu0(ju))] = -1.0
+        r = np.hstack([rx, ru])
         if not jac:
             return r, None
-        return r, D[self._pattern.rows, self._pattern.cols][None, :]
+        return r, D
 
 
 class TranslationPeriodicity(AffinePeriodicity):

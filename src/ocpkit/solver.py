@@ -63,6 +63,7 @@ class _Callbacks:
     def jacobian(self, z): return self.nlp.jacobian(z)
     def jacobianstructure(self): return self.nlp.jacobian_structure()
 
+
     def intermediate(self, alg_mod, iter_count, obj_value, inf_pr, inf_du, mu, d_norm,
                      regularization_size, alpha_du, alpha_pr, ls_trials):
         self.iterations = iter_count
@@ -76,6 +77,19 @@ class _Callbacks:
         if self.progress is not None:
             self.progress(iter_count, obj_value, inf_pr, inf_du)
         return not self.stop.is_set()
+
+
+class _ExactCallbacks(_Callbacks):
+    """Adds the Hessian of the Lagrangian (:mod:`ocpkit.hessian`) for ``hessian_approximation = exact``."""
+
+    def __init__(self, nlp: NLP, progress, stop, z0: np.ndarray):
+        super().__init__(nlp, progress, stop)
+        from .hessian import LagrangianHessian
+        self.hess = LagrangianHessian(nlp)
+        self.hess.setup(z0)
+
+    def hessianstructure(self): return self.hess.structure()
+    def hessian(self, z, lagrange, obj_factor): return self.hess(z, lagrange, obj_factor)
 
 
 def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.Generator | None = None,
@@ -215,11 +229,12 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     else:
         z0 = initial_guess(nlp, guess)
     stop = stop if stop is not None else threading.Event()
-    cb = _Callbacks(nlp, progress, stop)
-    prob = cyipopt.Problem(n=nlp.n, m=nlp.m, problem_obj=cb, lb=nlp.lb, ub=nlp.ub, cl=nlp.cl, cu=nlp.cu)
-    cb.problem = prob
     opts = dict(DEFAULT_OPTIONS)
     opts.update(options or {})
+    exact = opts.get("hessian_approximation") == "exact"
+    cb = _ExactCallbacks(nlp, progress, stop, z0) if exact else _Callbacks(nlp, progress, stop)
+    prob = cyipopt.Problem(n=nlp.n, m=nlp.m, problem_obj=cb, lb=nlp.lb, ub=nlp.ub, cl=nlp.cl, cu=nlp.cu)
+    cb.problem = prob
     for k, v in opts.items():
         try:
             prob.add_option(k, v)

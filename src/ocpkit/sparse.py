@@ -333,3 +333,25 @@ class Product:
         # node index last: gathers and the sparse sum run over contiguous rows
         prod = np.ascontiguousarray(a_vals.T)[self._ia] * np.ascontiguousarray(b_vals.T)[self._ib]
         return (self._sum @ prod).T
+
+
+def colour_columns(pattern: Pattern) -> np.ndarray:
+    """Greedy column colouring: columns of one colour share no row.  Returns ``colour (ncols,)``."""
+    m, n = pattern.shape
+    order = np.argsort(pattern.cols, kind="stable")
+    rows_sorted, cols_sorted = pattern.rows[order], pattern.cols[order]
+    starts = np.searchsorted(cols_sorted, np.arange(n + 1))
+    degree = np.diff(starts)
+    colour = np.full(n, -1, dtype=np.int64)
+    used: list[np.ndarray] = []
+    for c in np.argsort(-degree, kind="stable"):
+        rr = rows_sorted[starts[c]:starts[c + 1]]
+        for k, mask in enumerate(used):
+            if not mask[rr].any():
+                break
+        else:
+            used.append(np.zeros(m, dtype=bool))
+            k = len(used) - 1
+        used[k][rr] = True
+        colour[c] = k
+    return colour

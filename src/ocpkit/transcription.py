@@ -99,7 +99,7 @@ class NLP:
         self.cu = np.concatenate(cu) if cu else np.zeros(0)
         self._merger = Merger([Pattern(r, c, (self.m, self.n)) for r, c in pieces] or [Pattern.empty(0, self.n)])
         self.pattern = self._merger.pattern
-        self.timing = {"objective": 0.0, "gradient": 0.0, "constraints": 0.0, "jacobian": 0.0}
+        self.timing = {"objective": 0.0, "gradient": 0.0, "constraints": 0.0, "jacobian": 0.0, "hessian": 0.0}
         self.calls = {k: 0 for k in self.timing}
         self._cache_key = None
         self._cache = None

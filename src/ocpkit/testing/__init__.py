@@ -17,7 +17,8 @@ lazily, so ``ocpkit check`` works without Hypothesis installed.
 """
 from __future__ import annotations
 
-from .checks import (check_constraint, check_model, check_nlp, check_objective, check_output, colour_columns,
+from ..sparse import colour_columns
+from .checks import (check_constraint, check_model, check_nlp, check_objective, check_output,
                      fd_batched, variable_names, z_names)
 from .report import CheckReport, Entry, normalised_error
 from .runner import example_problem, run_checks

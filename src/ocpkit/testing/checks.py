@@ -19,7 +19,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..model import Model, NodeData
-from ..sparse import Pattern
+from ..sparse import Pattern, colour_columns
 from .report import CheckReport, Entry, normalised_error
 
 DEFAULT_STEP = float(np.finfo(float).eps ** (1.0 / 3.0))
@@ -355,28 +355,6 @@ def check_constraint(term, problem, z, rel_tol: float = 1e-6, step: float | None
 
 
 # -- whole NLP --------------------------------------------------------------------------------
-
-def colour_columns(pattern: Pattern) -> np.ndarray:
-    """Greedy column colouring: columns of one colour share no row.  Returns ``colour (ncols,)``."""
-    m, n = pattern.shape
-    order = np.argsort(pattern.cols, kind="stable")
-    rows_sorted, cols_sorted = pattern.rows[order], pattern.cols[order]
-    starts = np.searchsorted(cols_sorted, np.arange(n + 1))
-    degree = np.diff(starts)
-    colour = np.full(n, -1, dtype=np.int64)
-    used: list[np.ndarray] = []
-    for c in np.argsort(-degree, kind="stable"):
-        rr = rows_sorted[starts[c]:starts[c + 1]]
-        for k, mask in enumerate(used):
-            if not mask[rr].any():
-                break
-        else:
-            used.append(np.zeros(m, dtype=bool))
-            k = len(used) - 1
-        used[k][rr] = True
-        colour[c] = k
-    return colour
-
 
 def _nlp_row_names(nlp) -> Callable[[int], str]:
     starts, labels = [], []

@@ -1,0 +1,343 @@
+"""Hessian of the Lagrangian for IPOPT's ``hessian_approximation = "exact"`` mode.
+
+No term has to supply second derivatives.  For every bound term the Hessian of its share of
+the Lagrangian,
+
+    objective:   σ·w·Σ_b ∇²φ(V_b)              constraint:   Σ_b ∇²(λ_bᵀ g(V_b)),
+
+is obtained by **central differences of the term's analytic first derivatives** (its gradient,
+or its Jacobian contracted with the multipliers), in the term's node-local coordinates and for
+all bindings in one vectorised call per perturbation.  With the relative step
+:data:`STEP` ≈ ε^(1/3) the truncation and rounding errors are both ≈ 1e-10 relative, so IPOPT sees
+a Hessian that is exact to far below its tolerances (tests compare it with hand-derived second
+derivatives).
+
+Per term, once per NLP:
+
+1. **Pattern.** The local Hessian pattern is found numerically: each local column is perturbed
+   (structurally orthogonal Jacobian columns together) at two random points near the first
+   iterate, and the entries of the first derivatives that change (bitwise) mark the pattern.  Derivatives that do not depend on a variable are computed
+   by the same floating-point operations and do not change at all, so the test is exact.
+2. **Colouring.** Columns are grouped so that one perturbation per group recovers every entry.
+   "Hub" columns (large degree, e.g. the generalised coordinates that every muscle moment arm
+   depends on) are grouped so that their whole columns do not overlap; the remaining columns
+   only need to be disjoint on the non-hub rows, because their entries in hub rows are read from
+   the hub columns (symmetry).  The hub threshold minimising the number of groups is chosen.
+
+Per Hessian call: ``2 × n_groups`` evaluations of each term's first derivatives over all its
+bindings (each one vectorised call), no Python loop over nodes.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .sparse import Merger, Pattern, colour_columns
+
+#: relative central-difference step (≈ ε^(1/3)); the step is STEP·max(1, |v|)
+STEP = 6e-6
+
+
+def greedy_groups(conflict: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Greedy colouring of the vertices ``order`` of a symmetric boolean conflict matrix.
+
+    Returns the colour of every vertex in ``order`` (``(len(order),)``, 0-based).
+    """
+    colour = np.full(conflict.shape[0], -1, dtype=np.int64)
+    for v in order:
+        used = colour[conflict[v]]
+        used = np.unique(used[used >= 0])
+        c = 0
+        for u in used:  # used is sorted: the first gap is the smallest free colour
+            if u != c:
+                break
+            c += 1
+        colour[v] = c
+    return colour[order]
+
+
+def symmetric_groups(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Group the columns of a symmetric sparsity pattern for direct recovery.
+
+    Parameters
+    ----------
+    B : ndarray of bool, shape (n, n)
+        Symmetric Hessian pattern.
+
+    Returns
+    -------
+    group : ndarray of int, shape (n,)
+        Group of every column (−1 for empty columns).
+    hub : ndarray of bool, shape (n,)
+        Columns recovered whole from their group (the others are read on non-hub rows only).
+    """
+    n = B.shape[0]
+    deg = B.sum(axis=0)
+    active = deg > 0
+    group = np.full(n, -1, dtype=np.int64)
+    hub_best = np.zeros(n, bool)
+    if not active.any():
+        return group, hub_best
+    Bf = B.astype(np.float64)
+    cands = np.unique(deg[active])
+    if cands.size > 24:
+        cands = np.unique(np.quantile(deg[active], np.linspace(0, 1, 24), method="nearest"))
+    best = None
+    for t in list(cands) + [np.inf]:
+        hub = active & (deg >= t)
+        rest = active & ~hub
+        g = np.full(n, -1, dtype=np.int64)
+        nh = 0
+        if hub.any():
+            hi = np.nonzero(hub)[0]
+            conf = (Bf[:, hi].T @ Bf[:, hi]) > 0  # hub columns sharing any row
+            order = np.argsort(-deg[hi], kind="stable")
+            cg = greedy_groups(conf, order)
+            g[hi[order]] = cg
+            nh = int(cg.max()) + 1
+        if rest.any():
+            ri = np.nonzero(rest)[0]
+            sub = Bf[np.ix_(ri, ri)]
+            conf = (sub.T @ sub) > 0  # rest columns sharing a non-hub row
+            order = np.argsort(-deg[ri], kind="stable")
+            cg = greedy_groups(conf, order)
+            g[ri[order]] = nh + cg
+        ng = int(g.max()) + 1
+        if best is None or ng < best:
+            best, group, hub_best = ng, g, hub
+    return group, hub_best
+
+
+@dataclass
+class RecoveryPlan:
+    """How to read a symmetric matrix with pattern ``B`` from one difference per group.
+
+    Attributes
+    ----------
+    li, lj : ndarray of int, shape (nnz,)
+        Lower-triangle entries (``li ≥ lj``).
+    masks : ndarray of bool, shape (n_groups, n)
+        Columns perturbed together.
+    group, row, col : ndarray of int, shape (nnz,)
+        Entry e is ``D[group[e]][row[e]] / h[col[e]]``, with ``D[g] = H @ (h·masks[g])``.
+    """
+
+    li: np.ndarray
+    lj: np.ndarray
+    masks: np.ndarray
+    group: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+
+    @property
+    def n_groups(self) -> int:
+        return self.masks.shape[0]
+
+
+def recovery_plan(B: np.ndarray) -> RecoveryPlan:
+    """Groups (:func:`symmetric_groups`) and the read-out of every lower entry of pattern ``B``."""
+    B = np.asarray(B, bool)
+    B = B | B.T
+    group, hub = symmetric_groups(B)
+    li, lj = np.nonzero(np.tril(B))
+    use_i = ~hub[lj] & hub[li]  # a non-hub column's entry in a hub row is read from the hub column
+    ng = int(group.max()) + 1 if (group >= 0).any() else 0
+    masks = np.zeros((ng, B.shape[0]), bool)
+    act = group >= 0
+    masks[group[act], np.nonzero(act)[0]] = True
+    return RecoveryPlan(li, lj, masks, np.where(use_i, group[li], group[lj]),
+                        np.where(use_i, lj, li), np.where(use_i, li, lj))
+
+
+class TermHessian:
+    """Central-difference Hessian of one bound term's Lagrangian share, on local coordinates.
+
+    Parameters
+    ----------
+    bound : ocpkit.transcription._Bound
+        The term and its binding ``index`` ``(n_bindings, n_local)``.
+    constraint : bool
+        A constraint (contract the Jacobian with the multipliers) or an objective (gradient).
+    row0 : int
+        First NLP constraint row of the term (constraints only).
+    """
+
+    def __init__(self, bound, constraint: bool, row0: int = 0):
+        self.bound, self.constraint, self.row0 = bound, constraint, row0
+        self.nb, self.nl = bound.index.shape
+        if constraint:
+            lp = bound.term.local_pattern()
+            self._jrows, self._jcols = lp.rows, lp.cols
+            self._nr = bound.term.n_rows()
+            # (n_local, nnz) selector: (J ∘ λ[rows]) summed per column = Jᵀλ
+            self._selT = sp.csr_matrix((np.ones(lp.nnz), (lp.cols, np.arange(lp.nnz))), shape=(self.nl, lp.nnz))
+        self.li = self.lj = np.zeros(0, np.int64)
+
+    # -- first derivatives ---------------------------------------------------------------
+    def _first(self, V: np.ndarray) -> np.ndarray:
+        """Raw first derivatives: Jacobian values ``(n, nnz)`` or gradient ``(n, n_local)``."""
+        if self.constraint:
+            _, J = self.bound.term.evaluate(V, True)
+            return np.asarray(J, float).reshape(V.shape[0], -1)
+        _, g = self.bound.term.evaluate(V, True)
+        return np.asarray(g, float).reshape(V.shape[0], -1)
+
+    def _lag_grad(self, V: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """∇_V of the term's Lagrangian share per row of V: ``(n, n_local)``.
+
+        ``lam``: ``(n, n_rows)`` multipliers (constraints) or ``(n, 1)`` factors (objectives).
+        """
+        d = self._first(V)
+        if self.constraint:
+            W = d * lam[:, self._jrows]
+            return np.asarray((self._selT @ W.T).T)
+        return d * lam
+
+    # -- set-up ----------------------------------------------------------------------------
+    def _detection_groups(self) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
+        """Column groups perturbed together while detecting, and who owns each Jacobian row.
+
+        Constraints: structurally orthogonal columns of the Jacobian pattern (no common row), so
+        a changed entry in row r is due to the one column of the group that row r depends on.
+        Objectives: one column at a time.
+        """
+        nl = self.nl
+        if not self.constraint:
+            return [np.array([k]) for k in range(nl)], [None] * nl
+        colour = colour_columns(Pattern(self._jrows, self._jcols, (self._nr, nl)))
+        groups, owners = [], []
+        for g in range(int(colour.max()) + 1 if colour.size else 0):
+            members = np.nonzero(colour == g)[0]
+            owner = np.full(self._nr, -1, dtype=np.int64)
+            sel = colour[self._jcols] == g
+            owner[self._jrows[sel]] = self._jcols[sel]
+            groups.append(members)
+            owners.append(owner)
+        return groups, owners
+
+    def detect(self, V: np.ndarray, lb: np.ndarray, ub: np.ndarray, rng: np.random.Generator) -> None:
+        """Find the local Hessian pattern near the bindings ``V`` and group its columns.
+
+        Terms may hold per-binding data (e.g. tracking targets), so every evaluation is of the
+        full binding set in binding order.
+
+        Parameters
+        ----------
+        V : ndarray, shape (n_bindings, n_local)
+            Local variables at the current iterate.
+        lb, ub : ndarray, shape (n_bindings, n_local)
+            Their bounds (the random points are kept inside).
+        """
+        nl = self.nl
+        B = np.zeros((nl, nl), bool)
+        groups, owners = self._detection_groups()
+        for _ in range(2):
+            P = np.clip(V + 1e-2 * (1.0 + np.abs(V)) * rng.standard_normal(V.shape), lb, ub)
+            base = self._first(P)
+            hstep = STEP * np.maximum(1.0, np.abs(P))
+            for cols, owner in zip(groups, owners):
+                Vk = P.copy()
+                Vk[:, cols] += hstep[:, cols]
+                d = self._first(Vk)
+                changed = ((d != base) | ~np.isfinite(d)).any(axis=0)
+                e = np.nonzero(changed)[0]
+                if self.constraint:
+                    k = owner[self._jrows[e]]
+                    ok = k >= 0
+                    B[self._jcols[e[ok]], k[ok]] = True
+                else:
+                    B[e, cols[0]] = True
+        self.plan = recovery_plan(B)
+        self.li, self.lj = self.plan.li, self.plan.lj
+
+    # -- evaluation ------------------------------------------------------------------------
+    def values(self, V: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """Local lower-triangle Hessian values ``(n_bindings, len(li))``."""
+        if self.li.size == 0:
+            return np.zeros((V.shape[0], 0))
+        plan = self.plan
+        nb, nl, ng = V.shape[0], self.nl, plan.n_groups
+        h = STEP * np.maximum(1.0, np.abs(V))
+        comp = np.empty((ng, nb, nl))
+        two_h = np.empty((ng, nb, nl))
+        for g in range(ng):
+            step = h * plan.masks[g]
+            Vp, Vm = V + step, V - step
+            comp[g] = self._lag_grad(Vp, lam) - self._lag_grad(Vm, lam)
+            two_h[g] = Vp - Vm
+        denom = two_h[plan.group, :, plan.col]  # (nnz, nb)
+        return (comp[plan.group, :, plan.row] / np.where(denom == 0, 1.0, denom)).T
+
+
+class LagrangianHessian:
+    """Hessian of σ·f + λᵀg of an :class:`ocpkit.transcription.NLP`, lower triangle, sparse.
+
+    The pattern is found at the first call (see the module notes); :attr:`pattern` and
+    :meth:`structure` are available after :meth:`setup`.
+    """
+
+    def __init__(self, nlp, seed: int = 0):
+        self.nlp = nlp
+        self.rng = np.random.default_rng(seed)
+        self.terms: list[TermHessian] = []
+        row = 0
+        for b, (r0, nr) in zip(nlp.constraints, nlp._rows):
+            self.terms.append(TermHessian(b, True, r0))
+        for b in nlp.objectives:
+            self.terms.append(TermHessian(b, False))
+        self.ready = False
+        self.setup_time = 0.0
+        self.time = 0.0
+        self.calls = 0
+
+    def setup(self, z: np.ndarray) -> None:
+        """Detect every term's local pattern near ``z`` and build the global lower pattern."""
+        t0 = time.perf_counter()
+        nlp = self.nlp
+        pieces, self._factor = [], []
+        n = nlp.n
+        for t in self.terms:
+            idx = t.bound.index
+            t.detect(z[idx], nlp.lb[idx], nlp.ub[idx], self.rng)
+            gi, gj = idx[:, t.li], idx[:, t.lj]  # (nb, nnz)
+            r, c = np.maximum(gi, gj), np.minimum(gi, gj)
+            # an off-diagonal local pair landing on one NLP variable counts twice
+            self._factor.append(np.where((gi == gj) & (t.li != t.lj)[None, :], 2.0, 1.0))
+            pieces.append(Pattern(r.ravel(), c.ravel(), (n, n)))
+        if not pieces:
+            pieces = [Pattern.empty(n, n)]
+        self._merger = Merger(pieces)
+        self.pattern = self._merger.pattern
+        self.ready = True
+        self.setup_time = time.perf_counter() - t0
+        self.nlp.timing["hessian"] += self.setup_time
+
+    def structure(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.pattern.rows, self.pattern.cols
+
+    def __call__(self, z: np.ndarray, lagrange: np.ndarray, obj_factor: float) -> np.ndarray:
+        """Values on :attr:`pattern` of ``obj_factor·∇²f + Σ λ_i ∇²g_i`` at ``z``."""
+        if not self.ready:
+            self.setup(z)
+        t0 = time.perf_counter()
+        vals = []
+        for t, fac in zip(self.terms, self._factor):
+            if t.li.size == 0:
+                vals.append(None)
+                continue
+            V = z[t.bound.index]
+            if t.constraint:
+                lam = np.asarray(lagrange[t.row0:t.row0 + t.nb * t._nr], float).reshape(t.nb, t._nr)
+            else:
+                lam = np.full((t.nb, 1), obj_factor * t.bound.weight)
+            vals.append((t.values(V, lam) * fac).reshape(1, -1))
+        out = self._merger.merge(vals)[0] if any(v is not None for v in vals) else np.zeros(self.pattern.nnz)
+        dt = time.perf_counter() - t0
+        self.time += dt
+        self.calls += 1
+        self.nlp.timing["hessian"] += dt
+        self.nlp.calls["hessian"] += 1
+        return out
