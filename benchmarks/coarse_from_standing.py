@@ -1,7 +1,7 @@
 """How the straight-running coarse stage depends on which standing solution starts it.
 
 Run:  .venv/bin/python benchmarks/coarse_from_standing.py STANDING [STANDING ...] [--nodes 11]
-          [--duration T0] [--track-scale K] [--advance] [--max-iter 2000]
+          [--duration T0] [--track-scale K] [--advance] [--max-iter 2000] [--option KEY=VALUE ...]
 
 Each STANDING is a standing result folder (e.g. ``paper-results/standing`` for the best of the
 multi-start, or ``paper-results/standing/starts/041`` for one start).  For each, the
@@ -11,13 +11,16 @@ is printed: the standing objective, then the coarse status, iterations, objectiv
 and wall time.  This is the stage that decides which basin the 50-interval solve starts in.
 Variants: ``--duration`` sets the initial duration (task default 1.1 s), ``--track-scale``
 multiplies both tracking weights, ``--advance`` moves the replicated standing guess forward at
-the prescribed speed (pelvis and contact points, and the pelvis velocities).
+the prescribed speed (pelvis and contact points, and the pelvis velocities), ``--option`` sets
+IPOPT options of the coarse solve (e.g. ``nlp_scaling_max_gradient=10``).
 """
 from __future__ import annotations
 
 import argparse
 import tempfile
 from pathlib import Path
+
+from ipopt_split import parse_options
 
 from ocpkit.results import Result
 from ocpkit.run import run_task
@@ -32,12 +35,13 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--track-scale", type=float, default=None)
     ap.add_argument("--advance", action="store_true")
+    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args()
     print(f"{'standing result':40s} {'J stand':>10s} {'status':>6s} {'iters':>6s} {'J coarse':>9s} {'T s':>6s} {'wall s':>7s}")
     for ref in a.standing:
         st = Result.load(ref)
         ov = {"nodes": a.nodes, "continuation": {"nodes": []},
-              "solver": {"tol": 1e-2, "max_iter": a.max_iter}}
+              "solver": {"tol": 1e-2, "max_iter": a.max_iter, **parse_options(a.option)}}
         if a.duration is not None:
             ov["duration"] = {"initial": a.duration}
         if a.track_scale is not None:

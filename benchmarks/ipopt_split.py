@@ -7,8 +7,10 @@ GUESS is a result folder to start from (e.g. ``paper-results/straight-running`` 
 ``continuation/11`` stage).  Runs ``--iters`` IPOPT iterations of the task with the task's own
 options plus ``print_timing_statistics``, captures IPOPT's timing table and prints, per
 iteration: the whole algorithm, the linear solver (MUMPS factorisation + back-solves, i.e.
-``PDSystemSolverTotal``), its back-solves alone, and ocpkit's callbacks (``Function
-Evaluations``).  It also prints the KKT size IPOPT reports.
+``PDSystemSolverTotal``), its factorisations and back-solves alone, and ocpkit's callbacks
+(``Function Evaluations``).  It also prints the KKT size IPOPT reports and, from the iteration
+table, how many iterations needed Hessian regularisation (inertia correction), the mean number
+of line-search trials and the restoration-phase iterations.
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ from ocpkit.task import load_task
 ROWS = {
     "OverallAlgorithm": "whole IPOPT algorithm",
     "PDSystemSolverTotal": "linear solver (MUMPS factorisation + solves)",
+    "LinearSystemFactorization": "  of which factorisations",
     "LinearSystemBackSolve": "  of which back-solves",
     "Function Evaluations": "ocpkit callbacks (model, objective, Jacobian)",
 }
@@ -85,6 +88,14 @@ def main() -> None:
             print(f"  {label:48s} {float(m.group(1)) / n:7.3f}")
         else:
             print(f"  {label:48s}     n/a (IPOPT printed no {key!r} line)")
+    # the iteration table: regularised iterations (lg(rg) given), line-search trials, restoration
+    rows = re.findall(r"^\s*\d+(r?)\s+\S+\s+\S+\s+\S+\s+\S+\s+\S+\s+(\S+)\s+\S+\s+\S+\s+(\d+)\s*$", text, re.M)
+    if rows:
+        reg = sum(1 for _, rg, _ in rows if rg != "-")
+        ls = sum(int(t) for _, _, t in rows) / len(rows)
+        rest = sum(1 for r_, _, _ in rows if r_)
+        print(f"iterations with Hessian regularisation {reg}/{len(rows)}, mean line-search trials {ls:.2f}, "
+              f"restoration iterations {rest}")
 
 
 if __name__ == "__main__":

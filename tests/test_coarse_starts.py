@@ -94,3 +94,38 @@ def test_parallel_coarse_starts_match_the_sequential_ones(tmp_path, solved):
     assert a["chosen"] == b["chosen"] == 1
     assert par.success and par.objective == pytest.approx(seq.objective, rel=1e-10)
     assert (tmp_path / "par" / "continuation" / "26" / "start_0" / "result.json").exists()
+
+
+def _pid_after(delay):
+    import os
+    import time
+    time.sleep(delay)
+    return os.getpid()
+
+
+def _fail(msg):
+    raise ValueError(msg)
+
+
+def test_fork_executor_runs_every_call_in_its_own_process():
+    import concurrent.futures as cf
+    import os
+
+    import pytest
+
+    from ocpkit.forking import ForkExecutor
+    with ForkExecutor(max_workers=2) as ex:
+        futs = [ex.submit(_pid_after, 0.05) for _ in range(5)]
+        bad = ex.submit(_fail, "boom")
+        pids = [f.result() for f in futs]
+        with pytest.raises(ValueError, match="boom"):
+            bad.result()
+    assert len(set(pids)) == 5 and os.getpid() not in pids
+    ex2 = ForkExecutor(max_workers=1)
+    slow = [ex2.submit(_pid_after, 0.3) for _ in range(3)]
+    ex2.shutdown(wait=True, cancel_futures=True)
+    assert any(f.cancelled() for f in slow)
+    assert all(f.done() for f in slow)
+    with pytest.raises(RuntimeError):
+        ex2.submit(_pid_after, 0.0)
+    assert isinstance(ex2, cf.Executor)

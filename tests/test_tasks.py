@@ -76,18 +76,23 @@ def test_curved_guess_moves_straight_run_onto_circle():
 
 
 def test_multistart_is_seeded_reproducible_and_resumable(tmp_path):
-    """Two standing starts in a process pool; start k uses seed + k and gives the same optimum as
-    a direct solve with that seed; a rerun reuses the finished starts."""
-    from ocpkit.run import multistart
-    s1 = multistart("standing", 2, tmp_path / "ms", seed=5, quiet=True)
-    assert s1["starts"] == 2 and len(s1["runs"]) == 2
-    direct = run_task(load_task("standing"), tmp_path / "direct", seed=6, quiet=True)
+    """Three standing starts on two processes, twice: identical batches; start k is the solve
+    with seed + k; a rerun reuses the finished starts."""
+    from ocpkit.forking import ForkExecutor
+    from ocpkit.run import _solve_start, multistart
+    s1 = multistart("standing", 3, tmp_path / "ms", seed=5, quiet=True)
+    s1b = multistart("standing", 3, tmp_path / "ms_again", seed=5, quiet=True)
+    assert s1["starts"] == 3 and len(s1["runs"]) == 3
+    key = lambda s: [(r["seed"], r["status"], r["iterations"], r["objective"]) for r in s["runs"]]  # noqa: E731
+    assert key(s1) == key(s1b)
+    with ForkExecutor(1) as ex:
+        direct = ex.submit(_solve_start, "standing", None, 6, str(tmp_path / "direct"), True).result()
     run1 = [r for r in s1["runs"] if r["seed"] == 6][0]
-    assert run1["objective"] == direct.objective and run1["iterations"] == direct.iterations
+    assert run1["objective"] == direct["objective"] and run1["iterations"] == direct["iterations"]
     if s1["converged"]:
         assert s1["best"]["objective"] == min(r["objective"] for r in s1["runs"] if r["success"])
         assert (tmp_path / "ms" / "result.json").exists()
     mtime = (tmp_path / "ms" / "starts" / "000" / "result.json").stat().st_mtime
-    s2 = multistart("standing", 2, tmp_path / "ms", seed=5, quiet=True)
+    s2 = multistart("standing", 3, tmp_path / "ms", seed=5, quiet=True)
     assert (tmp_path / "ms" / "starts" / "000" / "result.json").stat().st_mtime == mtime
     assert [r["objective"] for r in s2["runs"]] == [r["objective"] for r in s1["runs"]]

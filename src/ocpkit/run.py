@@ -15,6 +15,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .errors import OcpkitError
+from .forking import ForkExecutor
 from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
 from .solver import Progress, adjust_guess, initial_guess, solve
 from .task import Task, load_task
@@ -173,16 +174,16 @@ def _forked_start(k: int) -> Result:
 
 def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int,
                      quiet: bool) -> tuple[list[Result], float]:
-    """Solve ``sub`` from each of ``starts_z`` in ``workers`` forked processes.
+    """Solve ``sub`` from each of ``starts_z``, each in its own forked process (:class:`ForkExecutor`),
+    ``workers`` at once.
 
     Returns the Results in start order and the stage's wall time (s); each Result keeps its own
     wall and CPU time.
     """
-    import multiprocessing as mp
     import time
     t0 = time.perf_counter()
     _FORKED["job"] = (sub, sopts, starts_z)
-    ex = cf.ProcessPoolExecutor(max_workers=min(workers, len(starts_z)), mp_context=mp.get_context("fork"))
+    ex = ForkExecutor(max_workers=min(workers, len(starts_z)))
     try:
         futs = {ex.submit(_forked_start, k): k for k in range(len(starts_z))}
         tried: dict[int, Result] = {}
@@ -304,7 +305,9 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
     starts = out / "starts"
     starts.mkdir(exist_ok=True)
     own = executor is None
-    ex = executor or cf.ProcessPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, n)))
+    # one forked process per start: a reused worker's heap would make a start's result depend on
+    # the starts it ran before (ocpkit.forking)
+    ex = executor or ForkExecutor(max_workers=max(1, min(os.cpu_count() or 1, n)))
     rows: list[dict] = []
     try:
         futs = {}

@@ -1,0 +1,57 @@
+"""A task's own IPOPT options against variants: iterations, wall time, objective per seed.
+
+Run:  .venv/bin/python benchmarks/option_sweep.py TASK [--seeds 0 1 2]
+          [--variant KEY=VALUE[,KEY=VALUE…] ...] [--max-iter N]
+
+TASK is a built-in task or a TOML file whose initial guess needs no other task (e.g. standing,
+pendulum-swingup, double-integrator, moco2d-tracking).  Every seed is solved with the task's
+own options and then once per ``--variant`` (those options changed), one solve after the other
+in this process.  With ``--seeds`` a random-guess task uses those seeds (standing's 50-start
+batch uses seeds 0–49).  Example, the exact-Hessian comparison in docs/benchmarks.md:
+
+    benchmarks/option_sweep.py standing --seeds 0 1 2 3 4 --variant hessian_approximation=exact
+
+For a warm-started 50-interval running solve use ``benchmarks/solve_variant.py``.
+"""
+from __future__ import annotations
+
+import argparse
+
+from ipopt_split import parse_options
+
+from ocpkit.run import prepare_guess
+from ocpkit.solver import solve
+from ocpkit.task import load_task
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("task")
+    ap.add_argument("--seeds", type=int, nargs="*", default=[None])
+    ap.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE[,KEY=VALUE]")
+    ap.add_argument("--max-iter", type=int)
+    a = ap.parse_args()
+    variants = [("task options", {})] + [(v, parse_options(v.split(","))) for v in a.variant]
+    print(f"{'seed':>4s} {'variant':32s} {'status':>6s} {'iter':>6s} {'wall s':>8s} {'hessian s':>9s} {'objective':>14s}")
+    totals = {name: [0, 0.0, 0] for name, _ in variants}
+    for seed in a.seeds:
+        for name, extra in variants:
+            task = load_task(a.task)
+            guess = prepare_guess(task, seed=seed)
+            opts = dict(task.solver_options, **extra)
+            if a.max_iter:
+                opts["max_iter"] = a.max_iter
+            r = solve(task.problem, task.transcription, opts, guess=guess, handle_sigint=False)
+            hs = r.extra["callback_seconds"].get("hessian", 0.0)
+            tot = totals[name]
+            tot[0] += r.iterations
+            tot[1] += r.wall_time
+            tot[2] += int(r.status == 0)
+            print(f"{'' if seed is None else seed:>4} {name:32s} {r.status:6d} {r.iterations:6d} "
+                  f"{r.wall_time:8.2f} {hs:9.2f} {r.objective:14.8g}", flush=True)
+    for name, (it, wall, ok) in totals.items():
+        print(f"total {name:32s} iterations {it}, wall {wall:.1f} s, status 0 in {ok}/{len(a.seeds)}")
+
+
+if __name__ == "__main__":
+    main()
