@@ -23,8 +23,11 @@ test: setup
 	$(VENV)/bin/python -m pytest -q
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir $(VENV)/site
 
+# The self-contained benchmarks; the others take a result folder or a task (see their docstrings:
+# coarse_from_standing, ipopt_split, option_sweep, solve_variant).
+BENCH := skeleton runmad_model tasks moco_2d
 bench: setup
-	for b in benchmarks/*.py; do $(VENV)/bin/python $$b || exit 1; done
+	for b in $(BENCH); do $(VENV)/bin/python benchmarks/$$b.py || exit 1; done
 
 clean:
 	rm -rf $(VENV) results $(OUT) .pytest_cache .hypothesis
