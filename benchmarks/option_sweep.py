@@ -2,6 +2,7 @@
 
 Run:  .venv/bin/python benchmarks/option_sweep.py TASK [--seeds 0 1 2]
           [--variant KEY=VALUE[,KEY=VALUE…] ...] [--max-iter N]
+      .venv/bin/python benchmarks/option_sweep.py TASK --batch 50 [--variant …]
 
 TASK is a built-in task or a TOML file whose initial guess needs no other task (e.g. standing,
 pendulum-swingup, double-integrator, moco2d-tracking).  Every seed is solved with the task's
@@ -11,15 +12,21 @@ batch uses seeds 0–49).  Example, the exact-Hessian comparison in docs/benchma
 
     benchmarks/option_sweep.py standing --seeds 0 1 2 3 4 --variant hessian_approximation=exact
 
+``--batch N`` instead runs the multi-start batch of ``ocpkit paper`` (seeds 0…N−1, all cores,
+one forked process per start) once per variant, into a temporary folder, and prints how many
+converged, how many stand on their toes, the best objective and the CPU time over all starts.
+
 For a warm-started 50-interval running solve use ``benchmarks/solve_variant.py``.
 """
 from __future__ import annotations
 
 import argparse
+import tempfile
+from pathlib import Path
 
 from ipopt_split import parse_options
 
-from ocpkit.run import prepare_guess
+from ocpkit.run import multistart, prepare_guess
 from ocpkit.solver import solve
 from ocpkit.task import load_task
 
@@ -30,8 +37,20 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="*", default=[None])
     ap.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE[,KEY=VALUE]")
     ap.add_argument("--max-iter", type=int)
+    ap.add_argument("--batch", type=int, metavar="N", help="multi-start batch of N seeds per variant")
     a = ap.parse_args()
     variants = [("task options", {})] + [(v, parse_options(v.split(","))) for v in a.variant]
+    if a.batch:
+        print(f"{'variant':32s} {'converged':>9s} {'toes':>4s} {'best':>12s} {'CPU s':>8s} {'mean iter':>9s}")
+        for name, extra in variants:
+            solver = dict(extra, **({"max_iter": a.max_iter} if a.max_iter else {}))
+            with tempfile.TemporaryDirectory() as tmp:
+                s = multistart(a.task, a.batch, Path(tmp) / "batch", overrides={"solver": solver} if solver else None,
+                               quiet=True)
+            best = s["best"]["objective"] if s["best"] else float("nan")
+            print(f"{name:32s} {s['converged']:>5d}/{a.batch:<3d} {s['on_toes']:4d} {best:12.6g} "
+                  f"{s['cpu_time_sum']:8.1f} {s['iterations_mean']:9.1f}", flush=True)
+        return
     print(f"{'seed':>4s} {'variant':32s} {'status':>6s} {'iter':>6s} {'wall s':>8s} {'hessian s':>9s} {'objective':>14s}")
     totals = {name: [0, 0.0, 0] for name, _ in variants}
     for seed in a.seeds:

@@ -41,22 +41,9 @@ from .sparse import Merger, Pattern, colour_columns
 STEP = 6e-6
 
 
-def greedy_groups(conflict: np.ndarray, order: np.ndarray) -> np.ndarray:
-    """Greedy colouring of the vertices ``order`` of a symmetric boolean conflict matrix.
-
-    Returns the colour of every vertex in ``order`` (``(len(order),)``, 0-based).
-    """
-    colour = np.full(conflict.shape[0], -1, dtype=np.int64)
-    for v in order:
-        used = colour[conflict[v]]
-        used = np.unique(used[used >= 0])
-        c = 0
-        for u in used:  # used is sorted: the first gap is the smallest free colour
-            if u != c:
-                break
-            c += 1
-        colour[v] = c
-    return colour[order]
+def _pattern(B: np.ndarray) -> Pattern:
+    r, c = np.nonzero(B)
+    return Pattern(r, c, B.shape)
 
 
 def symmetric_groups(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -81,7 +68,6 @@ def symmetric_groups(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     hub_best = np.zeros(n, bool)
     if not active.any():
         return group, hub_best
-    Bf = B.astype(np.float64)
     cands = np.unique(deg[active])
     if cands.size > 24:
         cands = np.unique(np.quantile(deg[active], np.linspace(0, 1, 24), method="nearest"))
@@ -91,20 +77,14 @@ def symmetric_groups(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         rest = active & ~hub
         g = np.full(n, -1, dtype=np.int64)
         nh = 0
-        if hub.any():
+        if hub.any():   # hub columns: no common row at all
             hi = np.nonzero(hub)[0]
-            conf = (Bf[:, hi].T @ Bf[:, hi]) > 0  # hub columns sharing any row
-            order = np.argsort(-deg[hi], kind="stable")
-            cg = greedy_groups(conf, order)
-            g[hi[order]] = cg
+            cg = colour_columns(_pattern(B[:, hi]))
+            g[hi] = cg
             nh = int(cg.max()) + 1
-        if rest.any():
+        if rest.any():  # the others: no common non-hub row
             ri = np.nonzero(rest)[0]
-            sub = Bf[np.ix_(ri, ri)]
-            conf = (sub.T @ sub) > 0  # rest columns sharing a non-hub row
-            order = np.argsort(-deg[ri], kind="stable")
-            cg = greedy_groups(conf, order)
-            g[ri[order]] = nh + cg
+            g[ri] = nh + colour_columns(_pattern(B[np.ix_(ri, ri)]))
         ng = int(g.max()) + 1
         if best is None or ng < best:
             best, group, hub_best = ng, g, hub
@@ -283,15 +263,12 @@ class LagrangianHessian:
         self.nlp = nlp
         self.rng = np.random.default_rng(seed)
         self.terms: list[TermHessian] = []
-        row = 0
-        for b, (r0, nr) in zip(nlp.constraints, nlp._rows):
+        for b, (r0, _) in zip(nlp.constraints, nlp._rows):
             self.terms.append(TermHessian(b, True, r0))
         for b in nlp.objectives:
             self.terms.append(TermHessian(b, False))
         self.ready = False
         self.setup_time = 0.0
-        self.time = 0.0
-        self.calls = 0
 
     def setup(self, z: np.ndarray) -> None:
         """Detect every term's local pattern near ``z`` and build the global lower pattern."""
@@ -335,9 +312,6 @@ class LagrangianHessian:
                 lam = np.full((t.nb, 1), obj_factor * t.bound.weight)
             vals.append((t.values(V, lam) * fac).reshape(1, -1))
         out = self._merger.merge(vals)[0] if any(v is not None for v in vals) else np.zeros(self.pattern.nnz)
-        dt = time.perf_counter() - t0
-        self.time += dt
-        self.calls += 1
-        self.nlp.timing["hessian"] += dt
+        self.nlp.timing["hessian"] += time.perf_counter() - t0
         self.nlp.calls["hessian"] += 1
         return out
