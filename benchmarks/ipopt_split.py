@@ -7,7 +7,8 @@ GUESS is a result folder to start from (e.g. ``paper-results/straight-running`` 
 ``continuation/11`` stage).  Runs ``--iters`` IPOPT iterations of the task with the task's own
 options plus ``print_timing_statistics``, captures IPOPT's timing table and prints, per
 iteration: the whole algorithm, the linear solver (MUMPS factorisation + back-solves, i.e.
-``PDSystemSolverTotal``), its factorisations and back-solves alone, and ocpkit's callbacks
+``PDSystemSolverTotal``), its back-solves alone (IPOPT's own factorisation timer stays at 0
+with MUMPS), and ocpkit's callbacks
 (``Function Evaluations``).  It also prints the KKT size IPOPT reports and, from the iteration
 table, how many iterations needed Hessian regularisation (inertia correction), the mean number
 of line-search trials and the restoration-phase iterations.
@@ -27,7 +28,6 @@ from ocpkit.task import load_task
 ROWS = {
     "OverallAlgorithm": "whole IPOPT algorithm",
     "PDSystemSolverTotal": "linear solver (MUMPS factorisation + solves)",
-    "LinearSystemFactorization": "  of which factorisations",
     "LinearSystemBackSolve": "  of which back-solves",
     "Function Evaluations": "ocpkit callbacks (model, objective, Jacobian)",
 }
