@@ -190,10 +190,9 @@ def test_worker_death_retried_once_then_failed(tmp_path, executor):
     assert states == ["converged", "converged", "failed", "converged"]
     assert "worker died" in csv_rows[2]["error"]
     assert (tmp_path / "log1").read_text().split() == ["attempt"] * 2      # died once, then solved
-    # died twice in a row, alone: failed.  A process pool breaks as a whole when one worker dies,
-    # so the cases running then are all rerun alone (with one retry each): one more attempt.
+    # died twice in a row: failed (each case has its own process, so a death is that case's)
     n = len((tmp_path / "log2").read_text().split())
-    assert n == 2 if executor == "dask" else n in (2, 3)
+    assert n == 2
     assert csv_rows[2]["attempts"] == str(n)
     # a rerun solves only the failed case again (and it dies again), rows stay unique
     rows2 = run_study(st, tmp_path / "out", executor=executor, quiet=True)

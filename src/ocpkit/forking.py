@@ -28,6 +28,10 @@ from typing import Any, Callable
 from .errors import OcpkitError
 
 
+class WorkerDied(OcpkitError):
+    """The process running a call ended without a result (killed, crashed, ``os._exit``)."""
+
+
 def _child(fn: Callable, args: tuple, kwargs: dict, conn) -> None:
     try:
         out = (True, fn(*args, **kwargs))
@@ -109,7 +113,7 @@ class ForkExecutor(cf.Executor):
                 try:
                     ok, val = pickle.loads(rd.recv_bytes())
                 except EOFError:
-                    ok, val = False, OcpkitError(f"worker process died (exit code {p.exitcode})")
+                    ok, val = False, WorkerDied(f"worker process died (exit code {p.exitcode})")
                 rd.close()
                 p.join()
                 self._start_more()

@@ -53,6 +53,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import OcpkitError, TaskError
+from .forking import ForkExecutor
 from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
 from .task import find_task, merge, read_task
 
@@ -335,7 +336,9 @@ class DaskExecutor(cf.Executor):
 def make_executor(spec: str | None = "local", max_workers: int | None = None) -> cf.Executor:
     """An executor from a short spec.
 
-    * ``"local"`` (or None): :class:`concurrent.futures.ProcessPoolExecutor` (one process per core);
+    * ``"local"`` (or None): :class:`ocpkit.forking.ForkExecutor`, one forked process per case,
+      one case per core at a time (a case's result then does not depend on the cases run before
+      it in the same worker);
     * ``"dask"``: a ``dask.distributed.LocalCluster`` with 2 worker processes, 1 thread each;
     * ``"dask://HOST:PORT"``: the scheduler at that address (error after
       :data:`CONNECT_TIMEOUT` if it cannot be reached).
@@ -344,7 +347,7 @@ def make_executor(spec: str | None = "local", max_workers: int | None = None) ->
     """
     spec = spec or "local"
     if spec == "local":
-        return cf.ProcessPoolExecutor(max_workers=max_workers or max(1, os.cpu_count() or 1))
+        return ForkExecutor(max_workers=max_workers or max(1, os.cpu_count() or 1))
     if spec == "dask" or spec.startswith("dask://"):
         try:
             import dask
@@ -371,7 +374,7 @@ def make_executor(spec: str | None = "local", max_workers: int | None = None) ->
     raise OcpkitError(f"unknown executor {spec!r} (local, dask or dask://HOST:PORT)")
 
 
-_DIED = {"BrokenProcessPool", "BrokenExecutor", "KilledWorker", "CommClosedError", "StreamClosedError",
+_DIED = {"BrokenProcessPool", "BrokenExecutor", "WorkerDied", "KilledWorker", "CommClosedError", "StreamClosedError",
          "CancelledError", "FutureCancelledError"}
 
 
@@ -381,7 +384,7 @@ def _died(e: BaseException) -> bool:
 
 
 class _Pool:
-    """The study's executor; rebuilt after a broken process pool when the study owns it."""
+    """The study's executor, and whether the study owns it (then it shuts it down)."""
 
     def __init__(self, executor):
         if executor is None or isinstance(executor, str):
@@ -390,18 +393,7 @@ class _Pool:
             self.spec, self.ex, self.own = None, executor, False
 
     def submit(self, fn, *args) -> cf.Future:
-        try:
-            return self.ex.submit(fn, *args)
-        except (cf.BrokenExecutor, RuntimeError):
-            if not self.own:
-                raise
-            self.renew()
-            return self.ex.submit(fn, *args)
-
-    def renew(self):
-        if self.own and isinstance(self.ex, cf.ProcessPoolExecutor):
-            self.ex.shutdown(wait=True, cancel_futures=True)
-            self.ex = make_executor(self.spec)
+        return self.ex.submit(fn, *args)
 
     def close(self):
         if self.own:
@@ -695,7 +687,6 @@ def _run(st: Study, out, executor, quiet, stream) -> list[dict]:
             return {"ok": True}
         except Exception as e:
             if _died(e):
-                pool.renew() if isinstance(e, cf.BrokenExecutor) else None
                 return {"ok": False, "died": True, "error": f"worker died ({type(e).__name__})"}
             return {"ok": False, "died": False, "error": f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"}
 
@@ -780,8 +771,6 @@ def _run(st: Study, out, executor, quiet, stream) -> list[dict]:
                     else:
                         record(c.index, c, {"ok": False, "attempts": 1,
                                             "error": f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"})
-            if retry:
-                pool.renew()
             for c, own in sorted(retry, key=lambda r: r[0].index):   # alone: a death is this case's
                 say(f"{c.name}: worker died; retrying")
                 record(c.index, c, run_one(*case_job(c, specs[c.index]), attempts_done=1 if own else 0))
