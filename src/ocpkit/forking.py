@@ -129,7 +129,9 @@ class ForkExecutor(cf.Executor):
                 while self._pending:
                     self._pending.popleft()[0].cancel()
             thread = self._thread
-        if self._thread is None:
+        if thread is None:
+            self._wake_r.close()
+            self._wake_w.close()
             return
         try:
             self._wake_w.send_bytes(b"x")
@@ -139,5 +141,7 @@ class ForkExecutor(cf.Executor):
             with self._lock:
                 for fut, p in self._running.values():
                     p.terminate()
-        if wait and thread is not None:
+        if wait:
             thread.join()
+            self._wake_r.close()
+            self._wake_w.close()

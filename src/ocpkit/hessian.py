@@ -154,7 +154,17 @@ class TermHessian:
             self._nr = bound.term.n_rows()
             # (n_local, nnz) selector: (J ∘ λ[rows]) summed per column = Jᵀλ
             self._selT = sp.csr_matrix((np.ones(lp.nnz), (lp.cols, np.arange(lp.nnz))), shape=(self.nl, lp.nnz))
-        self.li = self.lj = np.zeros(0, np.int64)
+        self.plan: RecoveryPlan | None = None
+
+    @property
+    def li(self) -> np.ndarray:
+        """Local rows of the lower-triangle entries (empty before :meth:`detect`)."""
+        return self.plan.li if self.plan is not None else np.zeros(0, np.int64)
+
+    @property
+    def lj(self) -> np.ndarray:
+        """Local columns of the lower-triangle entries."""
+        return self.plan.lj if self.plan is not None else np.zeros(0, np.int64)
 
     # -- first derivatives ---------------------------------------------------------------
     def _first(self, V: np.ndarray) -> np.ndarray:
@@ -231,7 +241,6 @@ class TermHessian:
                 else:
                     B[e, cols[0]] = True
         self.plan = recovery_plan(B)
-        self.li, self.lj = self.plan.li, self.plan.lj
 
     # -- evaluation ------------------------------------------------------------------------
     def values(self, V: np.ndarray, lam: np.ndarray) -> np.ndarray:

@@ -95,7 +95,8 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
         if name == "standing":
             summary = multistart("standing", starts, folder, seed=seed, quiet=quiet, stream=stream)
             ok = summary["best"] is not None
-            log["tasks"][name] = {"converged": summary["converged"], "starts": starts, "on_toes": summary["on_toes"]}
+            log["tasks"][name] = {"converged": summary["converged"], "starts": starts, "on_toes": summary["on_toes"],
+                                  "wall_time": summary["wall_time"]}
             if not ok:
                 failures += 1
                 print(f"[paper] standing: none of {starts} starts converged", file=stream)

@@ -9,6 +9,7 @@ import concurrent.futures as cf
 import json
 import os
 import sys
+import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -162,16 +163,6 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     return res
 
 
-#: What forked coarse-start workers solve: (task, options, guesses), set just before the fork.
-_FORKED: dict[str, Any] = {}
-
-
-def _forked_start(k: int) -> Result:
-    """Worker: coarse start ``k`` of :data:`_FORKED` (inherited by fork, so nothing is pickled in)."""
-    sub, sopts, starts_z = _FORKED["job"]
-    return solve(sub.problem, sub.transcription, sopts, guess=starts_z[k], task=sub.name, handle_sigint=False)
-
-
 def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int,
                      quiet: bool) -> tuple[list[Result], float]:
     """Solve ``sub`` from each of ``starts_z``, each in its own forked process (:class:`ForkExecutor`),
@@ -180,12 +171,11 @@ def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int,
     Returns the Results in start order and the stage's wall time (s); each Result keeps its own
     wall and CPU time.
     """
-    import time
     t0 = time.perf_counter()
-    _FORKED["job"] = (sub, sopts, starts_z)
     ex = ForkExecutor(max_workers=min(workers, len(starts_z)))
-    try:
-        futs = {ex.submit(_forked_start, k): k for k in range(len(starts_z))}
+    try:   # forked: the task and guesses are inherited, not pickled
+        futs = {ex.submit(solve, sub.problem, sub.transcription, sopts, guess=zk, task=sub.name,
+                          handle_sigint=False): k for k, zk in enumerate(starts_z)}
         tried: dict[int, Result] = {}
         for f in cf.as_completed(futs):
             k = futs[f]
@@ -201,7 +191,6 @@ def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int,
         raise
     finally:
         ex.shutdown(wait=True, cancel_futures=True)
-        _FORKED.clear()
 
 
 def add_task_metrics(task: Task, res: Result) -> None:
@@ -297,10 +286,12 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
     """Solve ``task_ref`` from ``n`` random initial guesses (seeds ``seed … seed+n−1``).
 
     Each start goes to ``out/starts/NNN``; the best converged start is copied to ``out`` and a
-    summary written to ``out/multistart.json``.  Finished starts (a result.json present) are
+    summary written to ``out/multistart.json`` (``wall_time``: this call's seconds, reused
+    starts included at no cost).  Finished starts (a result.json present) are
     not solved again, so an interrupted batch resumes.
     """
     stream = stream or sys.stderr
+    t0 = time.perf_counter()
     out = ensure_writable_dir(Path(out))
     starts = out / "starts"
     starts.mkdir(exist_ok=True)
@@ -339,6 +330,7 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
     best = min(ok, key=lambda r: r["objective"]) if ok else None
     summary = {
         "task": task_ref, "starts": n, "seed": seed, "converged": len(ok),
+        "wall_time": time.perf_counter() - t0,
         "on_toes": sum(1 for r in ok if r.get("on_toes")),
         "best": best, "cpu_time_sum": float(sum(r.get("cpu_time", 0.0) or 0.0 for r in rows)),
         "cpu_time_mean": float(np.mean([r.get("cpu_time", 0.0) or 0.0 for r in rows])) if rows else 0.0,

@@ -63,7 +63,6 @@ class _Callbacks:
     def jacobian(self, z): return self.nlp.jacobian(z)
     def jacobianstructure(self): return self.nlp.jacobian_structure()
 
-
     def intermediate(self, alg_mod, iter_count, obj_value, inf_pr, inf_du, mu, d_norm,
                      regularization_size, alpha_du, alpha_pr, ls_trials):
         self.iterations = iter_count

@@ -388,9 +388,9 @@ class _Pool:
 
     def __init__(self, executor):
         if executor is None or isinstance(executor, str):
-            self.spec, self.ex, self.own = executor or "local", make_executor(executor), True
+            self.ex, self.own = make_executor(executor), True
         else:
-            self.spec, self.ex, self.own = None, executor, False
+            self.ex, self.own = executor, False
 
     def submit(self, fn, *args) -> cf.Future:
         return self.ex.submit(fn, *args)
