@@ -5,9 +5,22 @@ PYTHON ?= python3
 OUT    ?= paper-results
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo paper test bench clean
+.PHONY: setup system-libs demo paper test bench clean
 
 setup: $(STAMP)
+
+# Optional, Debian/Ubuntu as root (or with password-less sudo): MUMPS 5.5.1 with SCOTCH on
+# OpenBLAS, which IPOPT then uses instead of the wheel's MUMPS — about twice as fast per
+# 50-interval iteration (docs/benchmarks.md, "The linear algebra").  Without it, or anywhere
+# else, the wheel's MUMPS is used (OCPKIT_MUMPS=wheel forces that).
+SYSTEM_LIBS := libmumps-seq-5.5 libopenblas0-pthread
+system-libs:
+	@if ! command -v apt-get >/dev/null; then echo "system-libs: no apt-get; IPOPT uses the wheel's MUMPS"; \
+	elif dpkg -s $(SYSTEM_LIBS) >/dev/null 2>&1; then :; \
+	else SUDO=; [ "$$(id -u)" = 0 ] || SUDO="sudo -n"; \
+	  $$SUDO apt-get install -y -qq --no-install-recommends $(SYSTEM_LIBS) >/dev/null 2>&1 || \
+	  { $$SUDO apt-get update -qq >/dev/null 2>&1 && $$SUDO apt-get install -y -qq --no-install-recommends $(SYSTEM_LIBS) >/dev/null 2>&1; } || \
+	  echo "system-libs: could not install $(SYSTEM_LIBS); IPOPT uses the wheel's MUMPS"; fi
 
 $(STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -16,17 +29,17 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 # The main job: the paper's three tasks (standing ×50 → straight running → curved running).
-demo: setup
+demo: setup system-libs
 	$(VENV)/bin/ocpkit paper --out $(OUT)
 
-test: setup
+test: setup system-libs
 	$(VENV)/bin/python -m pytest -q
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir $(VENV)/site
 
 # The self-contained benchmarks; the others take a result folder or a task (see their docstrings:
 # coarse_from_standing, ipopt_split, option_sweep, solve_variant).
 BENCH := skeleton runmad_model tasks moco_2d
-bench: setup
+bench: setup system-libs
 	for b in $(BENCH); do $(VENV)/bin/python benchmarks/$$b.py || exit 1; done
 
 clean:

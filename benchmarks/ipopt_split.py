@@ -2,6 +2,11 @@
 
 Run:  .venv/bin/python benchmarks/ipopt_split.py GUESS [--task straight-running] [--iters 30]
           [--option KEY=VALUE ...]   (extra IPOPT options, e.g. mumps_pivot_order=2)
+          [--blas LIB]               (load this BLAS globally first: its dgemm_ & co. replace
+                                      the ones MUMPS links, e.g. Debian's OpenBLAS)
+
+Which MUMPS runs follows ``OCPKIT_MUMPS`` (:mod:`ocpkit.linsolve`; ``OCPKIT_MUMPS=wheel`` for
+the wheel's, the default takes a compatible system MUMPS with the SCOTCH ordering).
 
 GUESS is a result folder to start from (e.g. ``paper-results/straight-running`` or its
 ``continuation/11`` stage).  Runs ``--iters`` IPOPT iterations of the task with the task's own
@@ -11,11 +16,15 @@ iteration: the whole algorithm, the linear solver (MUMPS factorisation + back-so
 with MUMPS), and ocpkit's callbacks
 (``Function Evaluations``).  It also prints the KKT size IPOPT reports and, from the iteration
 table, how many iterations needed Hessian regularisation (inertia correction), the mean number
-of line-search trials and the restoration-phase iterations.
+of line-search trials and the restoration-phase iterations.  From IPOPT's detailed output
+(``file_print_level = 7``, written to a temporary file) it prints the MUMPS ordering used and
+the size of the factors (MUMPS ``INFO(9)``, doubles), and it names the BLAS that MUMPS runs on,
+with its build configuration (threaded or not).
 """
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import re
 import sys
@@ -52,17 +61,39 @@ def parse_options(pairs: list[str]) -> dict:
     return out
 
 
+def blas_config() -> str:
+    """Path and ``openblas_get_config()`` of each OpenBLAS with plain (unprefixed) symbols mapped
+    into this process: the one the IPOPT wheel's MUMPS calls."""
+    with open("/proc/self/maps") as f:
+        paths = sorted({line.split()[-1] for line in f if "openblas" in line.rsplit("/", 1)[-1]})
+    out = []
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+            lib.openblas_get_config.restype = ctypes.c_char_p
+            out.append(f"{path}: {lib.openblas_get_config().decode()}, {lib.openblas_get_num_threads()} thread(s)")
+        except (OSError, AttributeError):     # numpy's and scipy's carry prefixed symbols
+            continue
+    return "; ".join(out) or "no OpenBLAS with plain symbols mapped"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("guess")
     ap.add_argument("--task", default="straight-running")
     ap.add_argument("--iters", type=int, default=30)
     ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--blas", metavar="LIB", help="a BLAS library to load with global scope before IPOPT")
     a = ap.parse_args()
+    if a.blas:
+        ctypes.CDLL(a.blas, mode=ctypes.RTLD_GLOBAL)      # before cyipopt: its symbols win
     task = load_task(a.task)
     opts = dict(task.solver_options)
     opts.update(parse_options(a.option))
     opts.update(max_iter=a.iters, print_level=5, print_timing_statistics="yes", sb="yes")
+    detail = tempfile.NamedTemporaryFile(suffix=".ipopt", delete=False)
+    detail.close()
+    opts.update(output_file=detail.name, file_print_level=7)
     with tempfile.TemporaryFile(mode="w+") as tmp:
         sys.stdout.flush()
         saved = os.dup(1)
@@ -75,12 +106,22 @@ def main() -> None:
             os.close(saved)
         tmp.seek(0)
         text = tmp.read()
+    with open(detail.name) as f:
+        more = f.read()
+    os.unlink(detail.name)
     n = max(r.iterations, 1)
     for key in ("Total number of variables", "Total number of equality constraints",
                 "Number of nonzeros in equality constraint Jacobian"):
         m = re.search(re.escape(key) + r"\.*:\s*(\d+)", text)
         if m:
             print(f"{key}: {m.group(1)}")
+    order = re.search(r"MUMPS used permuting_scaling (\d+) and pivot_order (\d+)", more)
+    sizes = [int(v) for v in re.findall(r"INFO\(9\)\) = (\d+)", more)]
+    if order:
+        print(f"MUMPS pivot_order {order.group(2)} (permuting_scaling {order.group(1)}); "
+              f"factors {max(sizes) if sizes else 'n/a'} doubles (INFO(9), largest of {len(sizes)} reports)")
+    print(f"MUMPS: {r.extra['linear_solver']['kind']} {r.extra['linear_solver']['path']}")
+    print(f"BLAS: {blas_config()}")
     print(f"{a.task}: {r.iterations} iterations from {a.guess}; seconds per iteration (wall):")
     for key, label in ROWS.items():
         m = re.search(re.escape(key) + r"\.*:\s*[\d.]+ \(sys:\s*[\d.]+ wall:\s*([\d.]+)\)", text)

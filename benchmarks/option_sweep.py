@@ -1,7 +1,7 @@
 """A task's own IPOPT options against variants: iterations, wall time, objective per seed.
 
 Run:  .venv/bin/python benchmarks/option_sweep.py TASK [--seeds 0 1 2]
-          [--variant KEY=VALUE[,KEY=VALUE…] ...] [--max-iter N]
+          [--variant KEY=VALUE[,KEY=VALUE…] ...] [--max-iter N] [--variants-only]
       .venv/bin/python benchmarks/option_sweep.py TASK --batch 50 [--variant …]
 
 TASK is a built-in task or a TOML file whose initial guess needs no other task (e.g. standing,
@@ -38,8 +38,9 @@ def main() -> None:
     ap.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE[,KEY=VALUE]")
     ap.add_argument("--max-iter", type=int)
     ap.add_argument("--batch", type=int, metavar="N", help="multi-start batch of N seeds per variant")
+    ap.add_argument("--variants-only", action="store_true", help="skip the run with the task's own options")
     a = ap.parse_args()
-    variants = [("task options", {})] + [(v, parse_options(v.split(","))) for v in a.variant]
+    variants = ([] if a.variants_only else [("task options", {})]) + [(v, parse_options(v.split(","))) for v in a.variant]
     if a.batch:
         print(f"{'variant':32s} {'converged':>9s} {'toes':>4s} {'best':>12s} {'CPU s':>8s} {'mean iter':>9s}")
         for name, extra in variants:

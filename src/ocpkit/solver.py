@@ -11,12 +11,17 @@ import numpy as np
 
 from .cbuild import tune_malloc
 from .errors import OcpkitError
+from .linsolve import ipopt_defaults, select_mumps
 from .problem import Problem
 from .results import Result, resample_nodes
 from .transcription import NLP, Transcription
 
 DEFAULT_OPTIONS: dict[str, Any] = {
     "hessian_approximation": "limited-memory",
+    # the L-BFGS low-rank term goes into one extended KKT matrix instead of Sherman-Morrison
+    # back-solves: the same steps, ≈ 20 % cheaper iterations on runMaD and fewer standing
+    # iterations (docs/benchmarks.md, "The linear algebra"); ignored with exact Hessians
+    "limited_memory_aug_solver": "extended",
     "linear_solver": "mumps",
     "mu_strategy": "adaptive",
     "print_level": 0,
@@ -203,7 +208,9 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     Parameters
     ----------
     options : dict
-        IPOPT options, merged over :data:`DEFAULT_OPTIONS` (L-BFGS, MUMPS, adaptive μ).
+        IPOPT options, merged over :data:`DEFAULT_OPTIONS` (L-BFGS in an extended KKT system,
+        MUMPS, adaptive μ) and, with
+        a system MUMPS (:mod:`ocpkit.linsolve`), its SCOTCH ordering.
     guess : Result, dict or ndarray (NLP vector), optional
     progress : callable ``(iter, obj, inf_pr, inf_du)``, optional
     stop : threading.Event, optional
@@ -214,8 +221,10 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     Notes
     -----
     Calls :func:`ocpkit.cbuild.tune_malloc` once (the model callbacks then reuse heap memory
-    instead of page-faulting it in on every call).
+    instead of page-faulting it in on every call), and :func:`ocpkit.linsolve.select_mumps`
+    before cyipopt is first imported; the result's ``extra["linear_solver"]`` says which MUMPS ran.
     """
+    mumps = select_mumps()
     import cyipopt
 
     tune_malloc()
@@ -229,6 +238,7 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
         z0 = initial_guess(nlp, guess)
     stop = stop if stop is not None else threading.Event()
     opts = dict(DEFAULT_OPTIONS)
+    opts.update(ipopt_defaults(mumps))
     opts.update(options or {})
     exact = opts.get("hessian_approximation") == "exact"
     cb = _ExactCallbacks(nlp, progress, stop, z0) if exact else _Callbacks(nlp, progress, stop)
@@ -267,8 +277,10 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
             zs = cb.last_z
     if status == 1 and "Invalid option" in msg:
         raise SolverError(msg)
-    return make_result(nlp, np.asarray(zs, float), status, msg, cb.iterations,
-                       time.perf_counter() - wall0, time.process_time() - cpu0, task)
+    res = make_result(nlp, np.asarray(zs, float), status, msg, cb.iterations,
+                      time.perf_counter() - wall0, time.process_time() - cpu0, task)
+    res.extra["linear_solver"] = {**mumps.as_dict(), "pivot_order": opts.get("mumps_pivot_order")}
+    return res
 
 
 def make_result(nlp: NLP, z: np.ndarray, status: int, message: str, iterations: int, wall: float, cpu: float,

@@ -1,0 +1,103 @@
+"""Which MUMPS IPOPT runs on (ocpkit.linsolve): the wheel's, or a compatible system library.
+
+The choice is made once per process, before cyipopt is imported, so each case runs in its own
+interpreter."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from ocpkit.errors import OcpkitError
+from ocpkit import linsolve
+
+SOLVE = """
+import json
+from ocpkit.task import load_task
+from ocpkit.solver import solve
+t = load_task("pendulum-swingup")
+r = solve(t.problem, t.transcription, t.solver_options)
+print(json.dumps({"status": r.status, "objective": r.objective, "iterations": r.iterations,
+                  "mumps": r.extra["linear_solver"]}))
+"""
+
+
+def _run(code: str, mode: str | None) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env.pop(linsolve.ENV, None)
+    if mode is not None:
+        env[linsolve.ENV] = mode
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+
+
+def _compatible_system_mumps() -> str:
+    wanted = linsolve.versions_in(linsolve.wheel_mumps())
+    for path in linsolve.system_candidates():
+        if wanted & linsolve.versions_in(path) and linsolve._blas_of(path)[0]:
+            return path
+    return ""
+
+
+def test_version_strings_are_read_from_binaries(tmp_path):
+    lib = tmp_path / "libdmumps_seq-5.5.so"
+    lib.write_bytes(b"\x7fELF junk\x00" + b"H\xb85.5.1\x00\x00\x00" + b"more 15.5.12\x00 5.6.0\x00")
+    assert linsolve.versions_in(lib) == {"5.5.1", "5.6.0"}      # "15.5.12" is not a MUMPS version
+    assert linsolve.versions_in(tmp_path / "missing.so") == set()
+    assert "5.5.1" in linsolve.versions_in(linsolve.wheel_mumps())   # the wheel this project pins
+
+
+def test_wheel_and_system_mumps_reach_the_same_optimum():
+    wheel = _run(SOLVE, "wheel")
+    assert wheel.returncode == 0, wheel.stderr
+    w = json.loads(wheel.stdout.strip().splitlines()[-1])
+    assert w["status"] == 0 and w["mumps"]["kind"] == "wheel" and w["mumps"]["pivot_order"] is None
+    auto = _run(SOLVE, None)
+    assert auto.returncode == 0, auto.stderr
+    a = json.loads(auto.stdout.strip().splitlines()[-1])
+    assert a["status"] == 0
+    assert a["objective"] == pytest.approx(w["objective"], rel=1e-8)
+    system = _compatible_system_mumps()
+    if system:
+        assert a["mumps"]["kind"] == "system" and a["mumps"]["pivot_order"] == linsolve.SYSTEM_PIVOT_ORDER
+        assert os.path.realpath(a["mumps"]["path"]) == os.path.realpath(system)
+        assert a["mumps"]["blas"].startswith("OpenBLAS")
+    else:
+        assert a["mumps"]["kind"] == "wheel" and a["mumps"]["reason"]
+
+
+def test_incompatible_or_missing_library_is_a_one_line_error(tmp_path):
+    bad = tmp_path / "libdmumps_seq-9.9.so"
+    bad.write_bytes(b"\x00" + b"H\xb89.9.9\x00")
+    for mode, words in ((str(tmp_path / "nope.so"), "no such library file"), (str(bad), "incompatible MUMPS")):
+        r = subprocess.run([sys.executable, "-m", "ocpkit.cli", "solve", "pendulum-swingup", "--out",
+                            str(tmp_path / "out")], capture_output=True, text=True,
+                           env={**os.environ, linsolve.ENV: mode}, timeout=300)
+        assert r.returncode == 2
+        err = r.stderr.strip().splitlines()
+        assert len(err) == 1 and linsolve.ENV in err[0] and words in err[0], r.stderr
+        assert not (tmp_path / "out" / "result.json").exists()
+
+
+def test_cyipopt_imported_first_keeps_the_wheel():
+    code = ("import cyipopt\nfrom ocpkit.linsolve import select_mumps\nc = select_mumps()\n"
+            "print(c.kind, '|', c.reason)")
+    r = _run(code, None)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("wheel |") and "imported before" in r.stdout
+    if linsolve.system_candidates():
+        r = _run(code, linsolve.system_candidates()[0])
+        assert r.returncode != 0 and "cyipopt was imported before" in r.stderr
+
+
+def test_choice_is_cached_per_process(monkeypatch):
+    monkeypatch.setattr(linsolve, "_choice", linsolve.MumpsChoice("wheel", reason="test"))
+    monkeypatch.setenv(linsolve.ENV, "/does/not/matter")
+    assert linsolve.select_mumps().reason == "test"      # no second choice, no error
+    with pytest.raises(OcpkitError):
+        monkeypatch.setattr(linsolve, "_choice", None)
+        monkeypatch.setitem(sys.modules, "cyipopt", sys.modules.get("cyipopt", object()))
+        linsolve.select_mumps()
+
