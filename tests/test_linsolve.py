@@ -11,8 +11,9 @@ import sys
 
 import pytest
 
-from ocpkit.errors import OcpkitError
 from ocpkit import linsolve
+from ocpkit.data import data_dir
+from ocpkit.errors import OcpkitError
 
 SOLVE = """
 import json
@@ -101,3 +102,32 @@ def test_choice_is_cached_per_process(monkeypatch):
         monkeypatch.setitem(sys.modules, "cyipopt", sys.modules.get("cyipopt", object()))
         linsolve.select_mumps()
 
+
+
+ORDER = """
+import os, re, tempfile
+from ocpkit.task import load_task
+from ocpkit.solver import solve
+t = load_task("straight-running")
+f = tempfile.NamedTemporaryFile(suffix=".out", delete=False).name
+r = solve(t.problem, t.transcription, {**t.solver_options, "max_iter": 0, "output_file": f, "file_print_level": 7})
+text = open(f).read()
+os.unlink(f)
+print(r.extra["linear_solver"]["kind"], re.findall(r"INFO\\(9\\)\\) = (\\d+)", text))
+"""
+
+
+@pytest.mark.skipif(not (data_dir(must_exist=False) / "runmad").is_dir(), reason="no runMaD data")
+def test_system_mumps_orders_the_same_way_in_every_process(monkeypatch):
+    """SCOTCH 7 orders with several threads by default and then differently in every run (the
+    factor of runMaD's 50-interval KKT matrix: 6.89, 6.93 … M doubles); ocpkit pins it to one
+    thread, so one command gives one IPOPT path."""
+    if not _compatible_system_mumps():
+        pytest.skip("no compatible system MUMPS")
+    monkeypatch.delenv("SCOTCH_PTHREAD_NUMBER", raising=False)
+    runs = [_run(ORDER, None) for _ in range(3)]
+    assert all(r.returncode == 0 for r in runs), runs[0].stderr
+    outs = {r.stdout.strip().splitlines()[-1] for r in runs}
+    assert len(outs) == 1, outs
+    kind, sizes = outs.pop().split(" ", 1)
+    assert kind == "system" and sizes != "[]"

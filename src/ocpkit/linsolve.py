@@ -23,6 +23,9 @@ Environment
 ``OPENBLAS_NUM_THREADS``
     If set, the system OpenBLAS keeps that thread count; otherwise it gets one thread.  The
     wheel's OpenBLAS is single-threaded whatever is set.
+``SCOTCH_PTHREAD_NUMBER``
+    Set to 1 unless already set: SCOTCH's multi-threaded ordering differs from run to run,
+    which would make solves irreproducible.
 """
 from __future__ import annotations
 
@@ -186,6 +189,10 @@ def select_mumps() -> MumpsChoice:
         if not blas and not explicit:
             reasons.append(f"{path}: its BLAS is not OpenBLAS (reference BLAS would be slower)")
             continue
+        # SCOTCH 7 orders with several threads by default, and then not the same way twice:
+        # the factor of one KKT matrix varied between 6.79 and 6.99 M doubles from run to run,
+        # so two runs of one command took different IPOPT paths.  One thread is deterministic.
+        os.environ.setdefault("SCOTCH_PTHREAD_NUMBER", "1")
         try:
             ctypes.CDLL(path, mode=ctypes.RTLD_GLOBAL)
         except OSError as e:
@@ -201,11 +208,11 @@ def select_mumps() -> MumpsChoice:
     return _choice
 
 
-def _one_blas_thread(lib: ctypes.CDLL) -> None:
+def _one_blas_thread(lib: ctypes.CDLL | None) -> None:
     """One BLAS thread unless ``OPENBLAS_NUM_THREADS`` says otherwise: with the extended L-BFGS
     system a second thread gains nothing per iteration (docs/benchmarks.md), and the
     multi-start batches already run one process per core."""
-    if "OPENBLAS_NUM_THREADS" in os.environ:
+    if lib is None or "OPENBLAS_NUM_THREADS" in os.environ:
         return
     try:
         fn = lib.openblas_set_num_threads
