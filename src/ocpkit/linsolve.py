@@ -72,13 +72,8 @@ class MumpsChoice:
     blas: str = ""
     reason: str = ""
 
-    def describe(self) -> str:
-        """One line for logs and result.json."""
-        where = f" ({self.path})" if self.path else ""
-        extra = f"; {self.reason}" if self.reason else ""
-        return f"MUMPS {self.version or '?'} from the {self.kind}{where}{extra}"
-
     def as_dict(self) -> dict:
+        """For ``result.json`` (``extra.linear_solver``)."""
         return asdict(self)
 
 
