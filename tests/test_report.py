@@ -246,6 +246,10 @@ def test_report_numbers_equal_result_json(runs):
     assert float(_rows(within, "all")[0][col]) == pytest.approx(100 * meta["extra"]["within_1sd_all"], abs=0.05)
     # status lines and objective
     assert f"**straight-running**: NOT converged (status {meta['status']}" in text
+    ls = meta["extra"]["linear_solver"]          # which MUMPS ran, as recorded by solve()
+    status_line = next(line for line in text.splitlines() if line.startswith("- **straight-running**"))
+    assert f"MUMPS {ls['version']} ({ls['kind']}, " in status_line
+    assert ("SCOTCH ordering" in status_line) == (ls["pivot_order"] == 3)
 
 
 def test_metrics_json_is_traceable_to_trajectories(runs):

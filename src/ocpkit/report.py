@@ -249,6 +249,20 @@ def _checks(infos: list[dict]) -> list[str]:
     return lines
 
 
+_ORDERINGS = {0: "AMD", 2: "AMF", 3: "SCOTCH", 4: "PORD", 5: "METIS", 6: "QAMD", 7: "automatic"}
+
+
+def _mumps(meta: dict) -> str:
+    """``; MUMPS 5.5.1 (system, SCOTCH ordering)`` from ``extra.linear_solver`` (timings depend
+    on it: docs/benchmarks.md), or ``""`` for results written before it was recorded."""
+    ls = meta.get("extra", {}).get("linear_solver")
+    if not ls:
+        return ""
+    order = ls.get("pivot_order")
+    how = f"{_ORDERINGS.get(order, order)} ordering" if order is not None else "IPOPT's default ordering"
+    return f"; MUMPS {ls.get('version') or '?'} ({ls.get('kind')}, {how})"
+
+
 def render(out: Path, infos: list[dict], summary: dict, paper: dict | None) -> str:
     L = ["# ocpkit paper report", "",
          "Reproduction of the tasks of Nitschke et al. (2020); all numbers below are read from "
@@ -264,7 +278,8 @@ def render(out: Path, infos: list[dict], summary: dict, paper: dict | None) -> s
                 L.append(f"- **{inf['name']}**: no converged start (see `{inf['name']}/multistart.json`)")
             continue
         L.append(f"- **{inf['name']}**: {_status(meta)}; {meta.get('iterations')} iterations; objective "
-                 f"{_f(meta.get('objective'), '.6g')}; constraint violation {_f(meta.get('constraint_violation'), '.3g')}")
+                 f"{_f(meta.get('objective'), '.6g')}; constraint violation {_f(meta.get('constraint_violation'), '.3g')}"
+                 + _mumps(meta))
         for e in inf["errors"]:
             L.append(f"  - report problem: {e}")
     L += ["", "## Agreement with the tracking data", ""] + _agreement(infos)
