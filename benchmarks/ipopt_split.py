@@ -30,6 +30,7 @@ import re
 import sys
 import tempfile
 
+from ocpkit.linsolve import openblas_config
 from ocpkit.results import Result
 from ocpkit.solver import solve
 from ocpkit.task import load_task
@@ -62,18 +63,15 @@ def parse_options(pairs: list[str]) -> dict:
 
 
 def blas_config() -> str:
-    """Path and ``openblas_get_config()`` of each OpenBLAS with plain (unprefixed) symbols mapped
-    into this process: the one the IPOPT wheel's MUMPS calls."""
+    """Path and build of each OpenBLAS with plain (unprefixed) symbols mapped into this process:
+    the one the IPOPT wheel's MUMPS calls."""
     with open("/proc/self/maps") as f:
         paths = sorted({line.split()[-1] for line in f if "openblas" in line.rsplit("/", 1)[-1]})
     out = []
     for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-            lib.openblas_get_config.restype = ctypes.c_char_p
-            out.append(f"{path}: {lib.openblas_get_config().decode()}, {lib.openblas_get_num_threads()} thread(s)")
-        except (OSError, AttributeError):     # numpy's and scipy's carry prefixed symbols
-            continue
+        config, lib = openblas_config(path)
+        if lib is not None:
+            out.append(f"{path}: {config}, {lib.openblas_get_num_threads()} thread(s)")
     return "; ".join(out) or "no OpenBLAS with plain symbols mapped"
 
 
@@ -126,7 +124,7 @@ def main() -> None:
     for key, label in ROWS.items():
         m = re.search(re.escape(key) + r"\.*:\s*[\d.]+ \(sys:\s*[\d.]+ wall:\s*([\d.]+)\)", text)
         if m:
-            print(f"  {label:48s} {float(m.group(1)) / n:7.3f}")
+            print(f"  {label:48s} {float(m.group(1)) / n:8.4f}")
         else:
             print(f"  {label:48s}     n/a (IPOPT printed no {key!r} line)")
     # the iteration table: regularised iterations (lg(rg) given), line-search trials, restoration

@@ -103,7 +103,6 @@ def test_choice_is_cached_per_process(monkeypatch):
         linsolve.select_mumps()
 
 
-
 ORDER = """
 import os, re, tempfile
 from ocpkit.task import load_task
@@ -131,3 +130,14 @@ def test_system_mumps_orders_the_same_way_in_every_process(monkeypatch):
     assert len(outs) == 1, outs
     kind, sizes = outs.pop().split(" ", 1)
     assert kind == "system" and sizes != "[]"
+
+
+def test_fork_executor_chooses_once_and_its_calls_inherit(monkeypatch):
+    from ocpkit.forking import ForkExecutor
+    monkeypatch.setattr(linsolve, "_choice", None)
+    monkeypatch.setenv(linsolve.ENV, "wheel")
+    with ForkExecutor(max_workers=2) as ex:
+        parent = linsolve._choice
+        assert parent is not None and parent.kind == "wheel"        # chosen before any fork
+        inherited = ex.submit(lambda: linsolve._choice).result()
+    assert inherited == parent

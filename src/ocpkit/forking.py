@@ -55,6 +55,10 @@ class ForkExecutor(cf.Executor):
     """
 
     def __init__(self, max_workers: int | None = None):
+        # choose (and load) IPOPT's MUMPS once here, so every call inherits it instead of
+        # choosing again (≈ 0.1 s of reading libraries per process) — and all choose alike
+        from .linsolve import select_mumps
+        select_mumps()
         self.max_workers = max(1, int(max_workers or os.cpu_count() or 1))
         self._ctx = mp.get_context("fork")
         self._pending: deque = deque()

@@ -4,8 +4,9 @@ IPOPT from ``cyipopt-wheels`` carries MUMPS 5.5.1 built with MUMPS's own orderin
 AMF, QAMD; asking for PORD, SCOTCH or METIS silently falls back to QAMD) on a single-threaded
 OpenBLAS 0.3.15.  On runMaD's 50-interval KKT system that costs ≈ 1 s per iteration.  Debian's
 ``libmumps-seq-5.5`` is the same MUMPS release built with SCOTCH; with its nested-dissection
-ordering an iteration costs about half (docs/benchmarks.md, "The linear algebra").  Both give
-the same optima; the iterates differ in their last bits, so long solves can take other paths.
+ordering an iteration costs about half (docs/benchmarks.md, "The linear algebra").  The two
+agree to rounding on the same matrix, but the last bits differ, so a long solve can take another
+path and end in another local optimum.
 
 IPOPT reaches MUMPS through one C symbol, ``dmumps_c``.  Loading a compatible MUMPS library
 with ``RTLD_GLOBAL`` *before* cyipopt is imported puts its ``dmumps_c`` first in the process's
@@ -42,7 +43,9 @@ from pathlib import Path
 from .errors import OcpkitError
 
 ENV = "OCPKIT_MUMPS"
-#: MUMPS ordering (ICNTL(7)) used with a system MUMPS unless the task sets one: SCOTCH.
+#: MUMPS's orderings by ``mumps_pivot_order`` (ICNTL(7)); 1 (given by the caller) IPOPT cannot use.
+ORDERINGS = {0: "AMD", 2: "AMF", 3: "SCOTCH", 4: "PORD", 5: "METIS", 6: "QAMD", 7: "automatic"}
+#: MUMPS ordering used with a system MUMPS unless the task sets one: SCOTCH.
 SYSTEM_PIVOT_ORDER = 3
 _VERSION = re.compile(rb"(?<![0-9.])(5\.\d{1,2}\.\d{1,2})\x00")
 _SEARCH = ("/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib64", "/usr/lib", "/usr/local/lib")
@@ -123,22 +126,26 @@ def system_candidates() -> list[str]:
     return out_
 
 
+def openblas_config(path: str) -> tuple[str, ctypes.CDLL | None]:
+    """``openblas_get_config()`` of the library at ``path`` and the library, or ``("", None)``
+    if it is not an OpenBLAS with plain symbols (numpy's and scipy's are prefixed).  Opened with
+    local scope: nothing is interposed."""
+    try:
+        lib = ctypes.CDLL(path, mode=ctypes.RTLD_LOCAL)
+        lib.openblas_get_config.restype = ctypes.c_char_p
+        return lib.openblas_get_config().decode(), lib
+    except (OSError, AttributeError):
+        return "", None
+
+
 def _blas_of(path: str) -> tuple[str, ctypes.CDLL | None]:
-    """``openblas_get_config()`` of the BLAS a library links, and that BLAS (``("", None)`` if
-    it is not an OpenBLAS).  It is opened with local scope, so nothing is interposed yet."""
+    """:func:`openblas_config` of the BLAS the library at ``path`` links."""
     try:
         ldd = subprocess.run(["ldd", path], capture_output=True, text=True, timeout=10).stdout
     except (OSError, subprocess.SubprocessError):
         return "", None
     m = re.search(r"libblas\.so\.3 => (\S+)", ldd) or re.search(r"\S*openblas\S*\.so\S* => (\S+)", ldd)
-    if not m:
-        return "", None
-    try:
-        lib = ctypes.CDLL(m.group(1), mode=ctypes.RTLD_LOCAL)
-        lib.openblas_get_config.restype = ctypes.c_char_p
-        return lib.openblas_get_config().decode(), lib
-    except (OSError, AttributeError):
-        return "", None
+    return openblas_config(m.group(1)) if m else ("", None)
 
 
 def select_mumps() -> MumpsChoice:

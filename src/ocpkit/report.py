@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from .linsolve import ORDERINGS
 from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
 
 TASKS = ("standing", "straight-running", "curved-running", "curved-running-clear")
@@ -249,9 +250,6 @@ def _checks(infos: list[dict]) -> list[str]:
     return lines
 
 
-_ORDERINGS = {0: "AMD", 2: "AMF", 3: "SCOTCH", 4: "PORD", 5: "METIS", 6: "QAMD", 7: "automatic"}
-
-
 def _mumps(meta: dict) -> str:
     """``; MUMPS 5.5.1 (system, SCOTCH ordering)`` from ``extra.linear_solver`` (timings depend
     on it: docs/benchmarks.md), or ``""`` for results written before it was recorded."""
@@ -259,7 +257,7 @@ def _mumps(meta: dict) -> str:
     if not ls:
         return ""
     order = ls.get("pivot_order")
-    how = f"{_ORDERINGS.get(order, order)} ordering" if order is not None else "IPOPT's default ordering"
+    how = f"{ORDERINGS.get(order, order)} ordering" if order is not None else "IPOPT's default ordering"
     return f"; MUMPS {ls.get('version') or '?'} ({ls.get('kind')}, {how})"
 
 

@@ -19,8 +19,9 @@ from .transcription import NLP, Transcription
 DEFAULT_OPTIONS: dict[str, Any] = {
     "hessian_approximation": "limited-memory",
     # the L-BFGS low-rank term goes into one extended KKT matrix instead of Sherman-Morrison
-    # back-solves: the same steps, ≈ 20 % cheaper iterations on runMaD and fewer standing
-    # iterations (docs/benchmarks.md, "The linear algebra"); ignored with exact Hessians
+    # back-solves: the same quasi-Newton model; standing's 50 starts took half the CPU time,
+    # 50-interval iterations are 2-6 % cheaper (docs/benchmarks.md, "The linear algebra");
+    # ignored with exact Hessians
     "limited_memory_aug_solver": "extended",
     "linear_solver": "mumps",
     "mu_strategy": "adaptive",
@@ -209,8 +210,7 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     ----------
     options : dict
         IPOPT options, merged over :data:`DEFAULT_OPTIONS` (L-BFGS in an extended KKT system,
-        MUMPS, adaptive μ) and, with
-        a system MUMPS (:mod:`ocpkit.linsolve`), its SCOTCH ordering.
+        MUMPS, adaptive μ) and, with a system MUMPS (:mod:`ocpkit.linsolve`), its SCOTCH ordering.
     guess : Result, dict or ndarray (NLP vector), optional
     progress : callable ``(iter, obj, inf_pr, inf_du)``, optional
     stop : threading.Event, optional
