@@ -23,6 +23,37 @@ def test_task_sizes(name, n, m):
     assert (nlp.n, nlp.m) == (n, m)
 
 
+@pytest.mark.parametrize("name", ["standing", "straight-running", "curved-running", "curved-running-clear"])
+def test_task_bounds_leave_speeds_at_model_defaults(name):
+    """Spec §7 bounds coordinates only: every generalised speed keeps the model's ±30 rad/s.
+
+    (Until session 6 the running tasks' "arm_flex_*" also matched "arm_flex_r_speed": the arm
+    speeds were held to ±40 deg/s and the elbow and forearm speeds to [0, 150] deg/s, so the
+    periodic elbows could not move at all.)"""
+    t = load_task(name)
+    nlp = t.transcription.assemble(t.problem)
+    m = t.problem.model
+    lo, hi = m.state_bounds()
+    speeds = [i for i, n in enumerate(m.state_names) if n.endswith("_speed")]
+    assert len(speeds) == 33
+    lay = nlp.layout
+    np.testing.assert_array_equal(nlp.lb[lay.x[:, speeds]], np.broadcast_to(lo[speeds], (lay.n_nodes, 33)))
+    np.testing.assert_array_equal(nlp.ub[lay.x[:, speeds]], np.broadcast_to(hi[speeds], (lay.n_nodes, 33)))
+
+
+def test_angle_bound_on_a_speed_is_an_error(tmp_path):
+    """A deg bound whose pattern also matches speeds names the field and the variable."""
+    from ocpkit.errors import TaskError
+    from ocpkit.task import find_task, read_task
+    src = find_task("straight-running")
+    k = len(read_task(src)["bounds"])
+    p = tmp_path / "bad.toml"
+    p.write_text(src.read_text() + '\n[[bounds]]\nvariable = ["elbow_flex_*"]\nunit = "deg"\nlower = 0\nupper = 150\n')
+    with pytest.raises(TaskError, match=rf"bad.toml: field bounds\[{k}\]: unit deg given, but variable "
+                                        r"'elbow_flex_r_speed' is in rad/s"):
+        load_task(p)
+
+
 def test_standing_from_fixed_seed_converges(tmp_path):
     t = load_task("standing")
     res = run_task(t, tmp_path / "standing", seed=1, quiet=True)

@@ -55,9 +55,12 @@ class SkeletonComponent(Component):
 
     def states(self):
         lo, hi = (self.sk.q_lower, self.sk.q_upper) if self.q_bounds is None else self.q_bounds
-        q = [Variable(n, float(l), float(h), float(d), "") for n, l, h, d in
-             zip(self.sk.coordinate_names, lo, hi, self.sk.q_default)]
-        v = [Variable(speed_name(n), -self.vmax, self.vmax, 0.0, "") for n in self.sk.coordinate_names]
+        unit = [{"rotational": "rad", "translational": "m"}.get(c.motion_type, "")
+                for c in self.sk.model.coordinates]
+        q = [Variable(n, float(l), float(h), float(d), un) for n, l, h, d, un in
+             zip(self.sk.coordinate_names, lo, hi, self.sk.q_default, unit)]
+        v = [Variable(speed_name(n), -self.vmax, self.vmax, 0.0, f"{un}/s" if un else "")
+             for n, un in zip(self.sk.coordinate_names, unit)]
         return q + v
 
     def residual_names(self):

@@ -230,6 +230,7 @@ def build_task(task: Task, model=None) -> Task:
             raise TaskError(f"{src}: field {fld}: {e}") from None
     sb, cb = {}, {}
     sn, cn = set(model.state_names), set(model.control_names)
+    units = {v.name: v.unit for v in list(getattr(model, "states", [])) + list(getattr(model, "controls", []))}
     for k, b in enumerate(spec.get("bounds", [])):
         fld = f"bounds[{k}]"
         names = b.get("variable")
@@ -257,6 +258,14 @@ def build_task(task: Task, model=None) -> Task:
                 expanded += hits
             else:
                 expanded.append(n)
+        if b.get("unit", "") in ("deg", "rad"):
+            # an angle bound on a speed or a translation is a unit error, most often a pattern such
+            # as "arm_flex_*" that also matches "arm_flex_r_speed"
+            for n in expanded:
+                un = units.get(n, "")
+                if un not in ("", "rad"):
+                    raise TaskError(f"{src}: field {fld}: unit {b['unit']} given, but variable {n!r} is in "
+                                    f"{un} (a pattern matching it too? name the coordinates, e.g. 'arm_flex_[rl]')")
         for n in expanded:
             if n in sn:
                 sb.setdefault(n, []).append((lo, hi, nd))
