@@ -57,7 +57,7 @@ class Skeleton:
 
     # ------------------------------------------------------------------ helpers
     def _ptr(self, a):
-        return self._ffi.cast("double *", self._ffi.from_buffer(a))
+        return self._ffi.from_buffer("double[]", a)
 
     def _prep(self, q, qdot=None, qddot=None, wrench=None):
         q = np.asarray(q, dtype=np.float64)

@@ -247,7 +247,7 @@ def _kernels():
 
 
 def _ptr(ffi, a):
-    return ffi.cast("double *", ffi.from_buffer(a)) if a is not None else ffi.NULL
+    return ffi.from_buffer("double[]", a) if a is not None else ffi.NULL
 
 
 def _rows(z):

@@ -307,7 +307,7 @@ class CompiledMuscles:
         Jt = np.empty((n, self.npairs + self.nq)) if jac else None
 
         def ptr(a):
-            return ffi.cast("double *", ffi.from_buffer(a)) if a is not None else ffi.NULL
+            return ffi.from_buffer("double[]", a) if a is not None else ffi.NULL
         rc = self.lib.ocp_muscles(self._t, n, ptr(z), z.strides[0] // 8, int(bool(jac)), ptr(f), ptr(Jz),
                                   ptr(tau), ptr(Jt), ptr(Fsee), ptr(Pce))
         if rc != 0:

@@ -290,6 +290,11 @@ class Model:
                 prod = self._products[(pc.comp, pc.kind)]
                 pos, ia, ib = prod.pairs
                 self._plan.append((pc.comp, pc.kind, (index_array(m[pos]), ia, ib, prod.runs)))
+        # static per-call plan of evaluate(): who contributes, who has residual rows where
+        self._contributors = [(ci, c) for ci, c in enumerate(self.components) if c.contribution_patterns()]
+        self._residual_rows = [(ci, c, self._row0[ci], len(c.residual_names()))
+                               for ci, c in enumerate(self.components) if c.residual_names()]
+        self._contrib_pos = {ch: {ci: k for k, (ci, _) in enumerate(lst)} for ch, lst in self._contrib.items()}
         # split pattern into x / xdot / u blocks for the public API
         cols = self.pattern.cols
         self._blocks = {}
@@ -331,10 +336,8 @@ class Model:
         n = data.n
         inputs = {ch: np.zeros((n, d)) for ch, d in self.ctx.channels.items()}
         cjac: dict[str, list] = {ch: [None] * len(lst) for ch, lst in self._contrib.items()}
-        pos = {ch: {ci: k for k, (ci, _) in enumerate(lst)} for ch, lst in self._contrib.items()}
-        for ci, c in enumerate(self.components):
-            if not c.contribution_patterns():
-                continue
+        pos = self._contrib_pos
+        for ci, c in self._contributors:
             for ch, (v, jv) in c.contribute(data, jac).items():
                 inputs[ch] += v
                 cjac[ch][pos[ch][ci]] = jv
@@ -342,12 +345,9 @@ class Model:
                   else np.zeros((n, self._contrib_merger[ch].pattern.nnz)) for ch in cjac}
         f = np.empty((n, self.nf))
         results: dict[int, dict[str, np.ndarray]] = {}
-        for ci, c in enumerate(self.components):
-            nr = len(c.residual_names())
-            if not nr:
-                continue
+        for ci, c, row0, nr in self._residual_rows:
             r, jd = c.residual(data, inputs, jac)
-            f[:, self._row0[ci]:self._row0[ci] + nr] = r
+            f[:, row0:row0 + nr] = r
             results[ci] = jd
         if not jac:
             return f, None

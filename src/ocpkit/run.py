@@ -299,6 +299,11 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
     # one forked process per start: a reused worker's heap would make a start's result depend on
     # the starts it ran before (ocpkit.forking)
     ex = executor or ForkExecutor(max_workers=max(1, min(os.cpu_count() or 1, n)))
+    if own:
+        # warm the parent once: every forked start inherits the imported plugins, the loaded
+        # model libraries and IPOPT, instead of loading them itself (≈ 0.9 s a start)
+        load_task(task_ref, overrides=overrides)
+        import cyipopt  # noqa: F401  (after ForkExecutor chose the MUMPS)
     rows: list[dict] = []
     try:
         futs = {}

@@ -106,13 +106,13 @@ def _rows(ffi, a: np.ndarray):
     """Pointer and row stride (in elements) of a 2-D float64 array with contiguous rows."""
     if a.dtype != np.float64 or a.ndim != 2 or (a.shape[1] > 1 and a.strides[1] != 8) or a.strides[0] % 8:
         a = np.ascontiguousarray(a, dtype=np.float64).reshape(a.shape[0], -1)
-    return ffi.cast("double *", ffi.from_buffer(a)), a.strides[0] // 8, a
+    return ffi.from_buffer("double[]", a), a.strides[0] // 8, a
 
 
 def _index(ffi, a: np.ndarray):
     if a.dtype != np.int32 or not a.flags.c_contiguous:
         raise TypeError("sparse kernels take C-contiguous int32 index arrays (see index_array)")
-    return ffi.cast("int32_t *", ffi.from_buffer(a))
+    return ffi.from_buffer("int32_t[]", a)
 
 
 def index_array(a) -> np.ndarray:
