@@ -107,3 +107,44 @@ def test_ctrl_c_during_forked_standing_batch_exits_130_and_resumes(tmp_path):
     summary = json.loads((out / "standing" / "multistart.json").read_text())
     assert [r["seed"] for r in summary["runs"]] == [0, 1, 2, 3]
     assert all(r["status"] is not None for r in summary["runs"])
+
+
+@pytest.mark.skipif(not (data_dir(must_exist=False) / "runmad").is_dir(), reason="no runMaD data")
+def test_ctrl_c_to_the_parent_stops_both_concurrent_curved_solves_and_saves_them(tmp_path):
+    """``ocpkit paper`` solves curved running with and without the clearance at once, in two
+    forked processes.  A SIGINT sent to the parent alone is passed on: both solves stop, save
+    their iterates (status -100) and the command exits 130 with no process left behind."""
+    out = tmp_path / "paper"
+    # a stand-in parent result: any runMaD result starts the curved tasks (here a standing one)
+    st = load_task("standing")
+    from ocpkit.run import run_task
+    assert run_task(st, out / "straight-running", seed=1, quiet=True).success
+    cmd = [sys.executable, "-m", "ocpkit.cli", "paper", "--out", str(out), "--resume",
+           "--tasks", "curved-running", "curved-running-clear"]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(p.stderr.readline, "")), daemon=True)
+    reader.start()
+    try:
+        t0 = time.time()
+        iterating = lambda name: any(ln.startswith(f"[{name}] iter") for ln in list(lines))
+        while time.time() - t0 < 180 and not (iterating("curved-running") and iterating("curved-running-clear")):
+            assert p.poll() is None, "".join(lines)
+            time.sleep(0.2)
+        assert iterating("curved-running") and iterating("curved-running-clear"), "".join(lines)
+        p.send_signal(signal.SIGINT)                      # to the parent only
+        p.wait(timeout=120)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    reader.join(timeout=10)
+    assert p.returncode == 130, "".join(lines)
+    t0 = time.time()
+    while _group_pids(p.pid) and time.time() - t0 < 10:
+        time.sleep(0.1)
+    assert _group_pids(p.pid) == [], "a forked solve outlived the interrupted command"
+    for name in ("curved-running", "curved-running-clear"):
+        meta = json.loads((out / name / "result.json").read_text())
+        assert meta["status"] == -100 and "interrupted" in meta["message"], name
+        assert Result.load(out / name).iterations > 0
+    assert "rerun with --resume" in "".join(lines)

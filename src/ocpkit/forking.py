@@ -126,6 +126,23 @@ class ForkExecutor(cf.Executor):
                 else:
                     fut.set_exception(val)
 
+    def send_signal(self, sig: int) -> int:
+        """Send signal ``sig`` to the process of every running call; returns how many got it.
+
+        E.g. ``SIGINT`` after the caller's own Ctrl-C, so that calls which handle it (an IPOPT
+        solve saving its iterate) stop the same way even if the signal reached only the caller.
+        """
+        with self._lock:
+            procs = [p for _, p in self._running.values()]
+        n = 0
+        for p in procs:
+            try:
+                os.kill(p.pid, sig)
+                n += 1
+            except (ProcessLookupError, TypeError):   # already gone, or not started
+                pass
+        return n
+
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         with self._lock:
             self._shutdown = True

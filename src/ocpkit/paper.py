@@ -1,21 +1,24 @@
 """``ocpkit paper``: the three tasks of Nitschke et al. (2020) in one command.
 
-standing × N random starts → straight running (from the best standing) → curved running (from
-straight running) → curved running with leg clearance, each into ``OUT/<task>/``; curved
-running is then solved once more from the clearance solution and the lower objective kept
-(:data:`RESTART`); then ``OUT/report.md``.  A task whose result already converged is skipped
-with ``--resume``; a task with an unconverged or interrupted result is continued from its saved
-iterate.
+standing × N random starts → straight running (from the best standing) → curved running and
+curved running with leg clearance (both from straight running, solved at once in two forked
+processes), each into ``OUT/<task>/``; if the clearance solution has the lower objective,
+curved running is solved once more from it (:data:`RESTART`); then ``OUT/report.md``.  A task
+whose result already converged is skipped with ``--resume``; a task with an unconverged or
+interrupted result is continued from its saved iterate.
 """
 from __future__ import annotations
 
+import concurrent.futures as cf
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
 
 from .errors import OcpkitError
+from .forking import ForkExecutor
 from .results import RESULT_JSON, Result, ensure_writable_dir
 from .run import distinct_results, multistart, run_task
 from .task import load_task
@@ -24,12 +27,13 @@ PIPELINE = [
     ("standing", None),
     ("straight-running", "standing"),
     ("curved-running", "straight-running"),
-    ("curved-running-clear", "curved-running"),
+    ("curved-running-clear", "straight-running"),
 ]
 
 
-#: Curved running has several local optima: after the pipeline, the task is solved once more
-#: from the converged clearance solution (feasible for it) and the lower objective is kept.
+#: Curved running has several local optima.  The clearance solution is feasible for curved
+#: running, so when its objective is the lower one, curved running sits in a worse optimum and
+#: is solved once more from it (the lower objective is kept; see :func:`restart_from`).
 RESTART = ("curved-running", "curved-running-clear")
 
 
@@ -66,11 +70,82 @@ def restart_from(out: Path, name: str, parent: str, quiet: bool = False, stream=
     return {"status": again.status, "objective": again.objective, "kept": "restart" if better else "first"}
 
 
+def _solve_task(out: Path, name: str, parent: str, quiet: bool, continuation: bool, workers: int,
+                stream) -> Result:
+    """Solve pipeline task ``name`` into ``out/name`` from ``out/parent`` (or continue its saved
+    unconverged iterate)."""
+    folder = out / name
+    prev = Result.load(folder) if (folder / RESULT_JSON).exists() else None
+    task = load_task(name)
+    if parent is not None and not (out / parent / RESULT_JSON).exists():
+        raise OcpkitError(f"{name}: needs the result of {parent} in {out / parent}")
+    guess = prev if prev is not None else Result.load(out / parent)
+    if prev is not None:
+        # continue from the saved iterate: no offsets (they were applied the first time)
+        task.guess = {"type": "result"}
+    guesses = None
+    k = int(task.spec.get("continuation", {}).get("starts", 1))
+    if prev is None and continuation and k > 1 and (out / parent / "multistart.json").exists():
+        guesses = distinct_results(out / parent, k)     # the best first
+        print(f"[paper] {name}: coarse stage from {len(guesses)} distinct {parent} solutions: "
+              + ", ".join(g.extra["source"] for g in guesses), file=stream, flush=True)
+    return run_task(task, folder, guess=guess if not guesses else None, guesses=guesses, quiet=quiet,
+                    continuation=continuation and prev is None, workers=workers)
+
+
+def _task_child(out: str, name: str, parent: str, quiet: bool, continuation: bool) -> dict:
+    """Forked worker of :func:`solve_together`: one task, its result saved by itself."""
+    # Ctrl-C is handled by the IPOPT solve (it stops and saves the iterate); outside the solve
+    # (loading, saving) it is ignored, so a second signal cannot break a result being written
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    res = _solve_task(Path(out), name, parent, quiet, continuation, 1, sys.stderr)
+    return {"status": res.status, "success": res.success, "message": res.message,
+            "iterations": res.iterations, "wall_time": res.wall_time}
+
+
+def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, continuation: bool = True,
+                   stream=None) -> dict[str, dict]:
+    """Solve the pipeline tasks ``jobs`` (``(name, parent)`` pairs, independent of each other)
+    at once, each in its own forked process (:class:`~ocpkit.forking.ForkExecutor`).
+
+    Returns ``{name: {"status", "success", "message", "iterations", "wall_time"}}``.  On Ctrl-C
+    every solve stops after its current iteration and saves its iterate (status ``-100``), as a
+    solve in the caller's process would; then KeyboardInterrupt is raised.
+    """
+    stream = stream or sys.stderr
+    ex = ForkExecutor(max_workers=len(jobs))
+    done: dict[str, dict] = {}
+    interrupted = False
+    try:
+        futs = {ex.submit(_task_child, str(out), n, p, quiet, continuation): n for n, p in jobs}
+        pending = set(futs)
+        while pending:
+            try:
+                finished, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+            except KeyboardInterrupt:
+                # the terminal's Ctrl-C reaches the whole process group; a signal sent to this
+                # process alone is passed on (repeated until each solve has seen one)
+                interrupted = True
+                ex.send_signal(signal.SIGINT)
+                finished, pending = cf.wait(pending, timeout=1.0)
+            for f in finished:
+                done[futs[f]] = f.result()
+            if interrupted and pending:
+                ex.send_signal(signal.SIGINT)
+    finally:
+        ex.shutdown(wait=True)
+    if interrupted or any(r["status"] == -100 for r in done.values()):
+        raise KeyboardInterrupt
+    return done
+
+
 def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, quiet: bool = False,
               tasks: list[str] | None = None, stream=None, continuation: bool = True) -> int:
     """Run the pipeline; returns the number of tasks that did not converge.
 
-    Raises KeyboardInterrupt after saving the current iterate when a solve was interrupted.
+    Consecutive tasks with the same parent (curved running, with and without the clearance)
+    are solved at once in forked processes when there are two or more CPUs.  Raises
+    KeyboardInterrupt after saving the current iterates when a solve was interrupted.
     """
     stream = stream or sys.stderr
     out = Path(out)
@@ -82,52 +157,77 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
     failures = 0
     t0 = time.perf_counter()
     log = {"starts": starts, "seed": seed, "tasks": {}}
+    cpus = os.cpu_count() or 1
+    # stages: consecutive pipeline tasks with the same parent
+    stages: list[list[tuple[str, str | None]]] = []
     for name, parent in PIPELINE:
         if name not in selected:
             continue
-        folder = out / name
-        prev = Result.load(folder) if (folder / RESULT_JSON).exists() else None
-        if prev is not None and prev.success and name != "standing":
-            print(f"[paper] {name}: already converged in {folder}, skipped", file=stream)
-            log["tasks"][name] = {"status": prev.status, "skipped": True}
+        if stages and parent is not None and stages[-1][0][1] == parent:
+            stages[-1].append((name, parent))
+        else:
+            stages.append([(name, parent)])
+    for stage in stages:
+        todo = []
+        for name, parent in stage:
+            folder = out / name
+            prev = Result.load(folder) if (folder / RESULT_JSON).exists() else None
+            if prev is not None and prev.success and name != "standing":
+                print(f"[paper] {name}: already converged in {folder}, skipped", file=stream)
+                log["tasks"][name] = {"status": prev.status, "skipped": True}
+                continue
+            todo.append((name, parent))
+        if not todo:
             continue
-        print(f"[paper] {name} …", file=stream, flush=True)
-        if name == "standing":
-            summary = multistart("standing", starts, folder, seed=seed, quiet=quiet, stream=stream)
-            ok = summary["best"] is not None
-            log["tasks"][name] = {"converged": summary["converged"], "starts": starts, "on_toes": summary["on_toes"],
-                                  "wall_time": summary["wall_time"]}
-            if not ok:
+        if todo[0][0] == "standing":
+            print("[paper] standing …", file=stream, flush=True)
+            summary = multistart("standing", starts, out / "standing", seed=seed, quiet=quiet, stream=stream)
+            log["tasks"]["standing"] = {"converged": summary["converged"], "starts": starts,
+                                        "on_toes": summary["on_toes"], "wall_time": summary["wall_time"]}
+            if summary["best"] is None:
                 failures += 1
                 print(f"[paper] standing: none of {starts} starts converged", file=stream)
                 break
             continue
-        task = load_task(name)
-        if parent is not None and not (out / parent / RESULT_JSON).exists():
-            raise OcpkitError(f"{name}: needs the result of {parent} in {out / parent}")
-        guess = prev if prev is not None else Result.load(out / parent)
-        if prev is not None:
-            # continue from the saved iterate: no offsets (they were applied the first time)
-            task.guess = {"type": "result"}
-        guesses = None
-        k = int(task.spec.get("continuation", {}).get("starts", 1))
-        if prev is None and continuation and k > 1 and (out / parent / "multistart.json").exists():
-            guesses = distinct_results(out / parent, k)     # the best first
-            print(f"[paper] {name}: coarse stage from {len(guesses)} distinct {parent} solutions: "
-                  + ", ".join(g.extra["source"] for g in guesses), file=stream, flush=True)
-        res = run_task(task, folder, guess=guess if not guesses else None, guesses=guesses, quiet=quiet,
-                       continuation=continuation and prev is None, workers=os.cpu_count() or 1)
-        log["tasks"][name] = {"status": res.status, "iterations": res.iterations, "wall_time": res.wall_time}
-        print(f"[paper] {name}: {res.message} ({res.iterations} iterations, {res.wall_time:.1f} s)", file=stream)
-        if res.status == -100:
-            print(f"[paper] interrupted; iterate saved in {folder}; rerun with --resume", file=stream)
-            raise KeyboardInterrupt   # the CLI exits 130, as for an interrupted `ocpkit solve`
-        if not res.success:
-            failures += 1
-            print(f"[paper] {name} did not converge; its best iterate is in {folder}", file=stream)
+        for name, parent in todo:
+            if not (out / parent / RESULT_JSON).exists():
+                raise OcpkitError(f"{name}: needs the result of {parent} in {out / parent}")
+        if len(todo) > 1 and cpus > 1:
+            print(f"[paper] {' and '.join(n for n, _ in todo)} at once …", file=stream, flush=True)
+            try:
+                rows = solve_together(out, todo, quiet=quiet, continuation=continuation, stream=stream)
+            except KeyboardInterrupt:
+                print(f"[paper] interrupted; iterates saved in "
+                      + ", ".join(str(out / n) for n, _ in todo) + "; rerun with --resume", file=stream)
+                raise
+        else:
+            rows = {}
+            for name, parent in todo:
+                print(f"[paper] {name} …", file=stream, flush=True)
+                res = _solve_task(out, name, parent, quiet, continuation, cpus, stream)
+                rows[name] = {"status": res.status, "success": res.success, "message": res.message,
+                              "iterations": res.iterations, "wall_time": res.wall_time}
+                if res.status == -100:
+                    print(f"[paper] interrupted; iterate saved in {out / name}; rerun with --resume", file=stream)
+                    raise KeyboardInterrupt   # the CLI exits 130, as for an interrupted `ocpkit solve`
+        for name, _ in todo:
+            r = rows[name]
+            log["tasks"][name] = {"status": r["status"], "iterations": r["iterations"], "wall_time": r["wall_time"]}
+            print(f"[paper] {name}: {r['message']} ({r['iterations']} iterations, {r['wall_time']:.1f} s)",
+                  file=stream)
+            if not r["success"]:
+                failures += 1
+                print(f"[paper] {name} did not converge; its best iterate is in {out / name}", file=stream)
     task_name, parent = RESTART
     if task_name in selected and parent in selected and not failures:
-        log["tasks"][task_name + " restart"] = restart_from(out, task_name, parent, quiet=quiet, stream=stream)
+        first, other = Result.load(out / task_name), Result.load(out / parent)
+        if "solves" in first.extra:
+            log["tasks"][task_name + " restart"] = {"skipped": True}
+        elif other.objective < first.objective:
+            log["tasks"][task_name + " restart"] = restart_from(out, task_name, parent, quiet=quiet, stream=stream)
+        else:
+            print(f"[paper] {task_name}: objective {first.objective:.6g} ≤ {parent}'s {other.objective:.6g}; "
+                  "no restart", file=stream)
     log["wall_time"] = time.perf_counter() - t0
     (marker).write_text(json.dumps(log, indent=1) + "\n")
     try:

@@ -1,0 +1,34 @@
+"""``ocpkit.paper.solve_together``: independent pipeline tasks solved at once in forked processes."""
+from __future__ import annotations
+
+import pytest
+
+from ocpkit.paper import PIPELINE, solve_together
+from ocpkit.results import Result
+from ocpkit.run import run_task
+from ocpkit.task import load_task
+
+
+def test_solve_together_gives_each_task_the_result_of_a_solve_on_its_own(tmp_path):
+    out = tmp_path
+    # parents: one solution per task, each started from a perturbed copy of it below
+    for name, parent in (("pendulum-swingup", "pend0"), ("double-integrator", "di0")):
+        r = run_task(load_task(name), out / parent, quiet=True)
+        assert r.success
+        r.x = 0.8 * r.x
+        r.u = 0.5 * r.u
+        r.save(out / parent)
+    rows = solve_together(out, [("pendulum-swingup", "pend0"), ("double-integrator", "di0")], quiet=True)
+    assert set(rows) == {"pendulum-swingup", "double-integrator"}
+    for name, parent in (("pendulum-swingup", "pend0"), ("double-integrator", "di0")):
+        assert rows[name]["success"], rows[name]
+        got = Result.load(out / name)
+        alone = run_task(load_task(name), out / "alone" / name, guess=Result.load(out / parent), quiet=True)
+        assert got.iterations == alone.iterations == rows[name]["iterations"] > 3
+        assert got.objective == pytest.approx(alone.objective, rel=1e-12)
+
+
+def test_the_two_curved_tasks_share_their_parent():
+    """The pipeline can solve them at once only because neither starts from the other."""
+    parent = dict(PIPELINE)
+    assert parent["curved-running"] == parent["curved-running-clear"] == "straight-running"
