@@ -46,6 +46,9 @@ def test_solve_cli_writes_result(tmp_path):
     meta = json.loads((out / "result.json").read_text())
     assert meta["terms"]["effort"]["value"] == pytest.approx(res.objective)
     assert set(os.listdir(out)) == {"result.json", "trajectories.npz"}
+    # written atomically, yet readable by others (a temp file is created with mode 600)
+    assert {f: (out / f).stat().st_mode & 0o777 for f in os.listdir(out)} == {"result.json": 0o644,
+                                                                            "trajectories.npz": 0o644}
     # refusing to overwrite
     p = run("solve", "pendulum-swingup", "--out", str(out), "--quiet")
     assert p.returncode == 2 and "already holds result.json" in p.stderr
