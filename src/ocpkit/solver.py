@@ -72,6 +72,11 @@ class _Callbacks:
     def intermediate(self, alg_mod, iter_count, obj_value, inf_pr, inf_du, mu, d_norm,
                      regularization_size, alpha_du, alpha_pr, ls_trials):
         self.iterations = iter_count
+        if self.progress is not None:
+            self.progress(iter_count, obj_value, inf_pr, inf_du)
+        if not self.stop.is_set():
+            return True
+        # stopping: keep this iterate (copied only now, not at every iteration)
         try:
             if self.problem is not None:
                 it = self.problem.get_current_iterate(scaled=False)
@@ -79,9 +84,7 @@ class _Callbacks:
                     self.last_z = np.array(it["x"], dtype=float)
         except Exception:  # older IPOPT: no iterate access
             pass
-        if self.progress is not None:
-            self.progress(iter_count, obj_value, inf_pr, inf_du)
-        return not self.stop.is_set()
+        return False
 
 
 class _ExactCallbacks(_Callbacks):
