@@ -18,7 +18,9 @@ def test_solve_together_gives_each_task_the_result_of_a_solve_on_its_own(tmp_pat
         r.x = 0.8 * r.x
         r.u = 0.5 * r.u
         r.save(out / parent)
-    rows = solve_together(out, [("pendulum-swingup", "pend0"), ("double-integrator", "di0")], quiet=True)
+    rows = solve_together(out, [("pendulum-swingup", "pend0"), ("double-integrator", "di0")], quiet=True,
+                          background=[("power", pow, 2, 10), ("fails", divmod, 1, 0)])
+    assert rows.pop("background") == {"power": 1024}      # a failing background call is left out
     assert set(rows) == {"pendulum-swingup", "double-integrator"}
     for name, parent in (("pendulum-swingup", "pend0"), ("double-integrator", "di0")):
         assert rows[name]["success"], rows[name]

@@ -290,3 +290,18 @@ def test_report_of_empty_or_missing_folder_is_a_one_line_error(tmp_path):
     with pytest.raises(OcpkitError, match="no task results"):
         write_report(tmp_path)
     assert not (tmp_path / "report.md").exists()
+
+
+def test_report_parts_made_earlier_give_the_same_report(runs, tmp_path):
+    """``ocpkit paper`` makes the report parts of finished tasks while later tasks are solved
+    (``write_report(done=…)``); the report is the one made from scratch."""
+    from ocpkit.report import process_task, write_report
+    out = tmp_path / "OUT"
+    shutil.copytree(runs["out"], out)
+    (out / "report.md").unlink()
+    early = {"standing": process_task(out, "standing", {})}
+    (out / "standing" / "metrics.json").unlink()
+    text = write_report(out, done=early).read_text()
+    assert text == runs["report"].read_text().replace(str(runs["out"]), str(out))
+    assert not (out / "standing" / "metrics.json").exists()        # not made a second time
+    assert (out / "straight-running" / "metrics.json").exists()

@@ -104,20 +104,26 @@ def _task_child(out: str, name: str, parent: str, quiet: bool, continuation: boo
 
 
 def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, continuation: bool = True,
-                   stream=None) -> dict[str, dict]:
+                   stream=None, background: list[tuple] = ()) -> dict[str, dict]:
     """Solve the pipeline tasks ``jobs`` (``(name, parent)`` pairs, independent of each other)
     at once, each in its own forked process (:class:`~ocpkit.forking.ForkExecutor`).
 
     Returns ``{name: {"status", "success", "message", "iterations", "wall_time"}}``.  On Ctrl-C
     every solve stops after its current iteration and saves its iterate (status ``-100``), as a
     solve in the caller's process would; then KeyboardInterrupt is raised.
+
+    ``background``: ``(key, fn, *args)`` calls run, in forked processes too, once a solve has
+    left a core free (e.g. the report of tasks already done); their results are returned under
+    ``"background"`` as ``{key: result}`` (a call that fails is left out).
     """
     stream = stream or sys.stderr
     ex = ForkExecutor(max_workers=len(jobs))
     done: dict[str, dict] = {}
     interrupted = False
+    bg: dict = {}
     try:
         futs = {ex.submit(_task_child, str(out), n, p, quiet, continuation): n for n, p in jobs}
+        bg = {job[0]: ex.submit(*job[1:]) for job in background}     # queued behind the solves
         pending = set(futs)
         while pending:
             try:
@@ -132,10 +138,21 @@ def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, 
                 done[futs[f]] = f.result()
             if interrupted and pending:
                 ex.send_signal(signal.SIGINT)
+        if interrupted:
+            for f in bg.values():
+                f.cancel()
+        extra = {}
+        for key, f in bg.items():
+            try:
+                extra[key] = f.result()
+            except (Exception, cf.CancelledError):
+                pass
     finally:
-        ex.shutdown(wait=True)
+        ex.shutdown(wait=True, cancel_futures=interrupted)
     if interrupted or any(r["status"] == -100 for r in done.values()):
         raise KeyboardInterrupt
+    if bg:
+        done["background"] = extra
     return done
 
 
@@ -158,6 +175,7 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
     t0 = time.perf_counter()
     log = {"starts": starts, "seed": seed, "tasks": {}}
     cpus = os.cpu_count() or 1
+    reported: dict = {}     # report parts of finished tasks, made on a core a solve left free
     # stages: consecutive pipeline tasks with the same parent
     stages: list[list[tuple[str, str | None]]] = []
     for name, parent in PIPELINE:
@@ -194,8 +212,12 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
                 raise OcpkitError(f"{name}: needs the result of {parent} in {out / parent}")
         if len(todo) > 1 and cpus > 1:
             print(f"[paper] {' and '.join(n for n, _ in todo)} at once …", file=stream, flush=True)
+            from .report import process_task
+            ready = [n for n, _ in PIPELINE if (out / n / RESULT_JSON).exists() and n not in dict(todo)]
             try:
-                rows = solve_together(out, todo, quiet=quiet, continuation=continuation, stream=stream)
+                rows = solve_together(out, todo, quiet=quiet, continuation=continuation, stream=stream,
+                                      background=[(n, process_task, out, n, {}) for n in ready])
+                reported.update(rows.pop("background", {}))
             except KeyboardInterrupt:
                 print(f"[paper] interrupted; iterates saved in "
                       + ", ".join(str(out / n) for n, _ in todo) + "; rerun with --resume", file=stream)
@@ -219,12 +241,14 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
                 failures += 1
                 print(f"[paper] {name} did not converge; its best iterate is in {out / name}", file=stream)
     task_name, parent = RESTART
+    restarted = set()
     if task_name in selected and parent in selected and not failures:
         first, other = Result.load(out / task_name), Result.load(out / parent)
         if "solves" in first.extra:
             log["tasks"][task_name + " restart"] = {"skipped": True}
         elif other.objective < first.objective:
             log["tasks"][task_name + " restart"] = restart_from(out, task_name, parent, quiet=quiet, stream=stream)
+            restarted.add(task_name)
         else:
             print(f"[paper] {task_name}: objective {first.objective:.6g} ≤ {parent}'s {other.objective:.6g}; "
                   "no restart", file=stream)
@@ -232,7 +256,7 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
     (marker).write_text(json.dumps(log, indent=1) + "\n")
     try:
         from .report import write_report
-        write_report(out)
+        write_report(out, done={n: i for n, i in reported.items() if n not in restarted})
     except ImportError:
         pass
     return failures

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -295,19 +296,33 @@ def render(out: Path, infos: list[dict], summary: dict, paper: dict | None) -> s
     return "\n".join(L).rstrip() + "\n"
 
 
-def write_report(out: Path, tasks: tuple[str, ...] = TASKS, stream=None) -> Path:
-    """Write the per-task exports, figures and metrics and ``OUT/report.md``; returns its path."""
+def write_report(out: Path, tasks: tuple[str, ...] = TASKS, stream=None, done: dict | None = None) -> Path:
+    """Write the per-task exports, figures and metrics and ``OUT/report.md``; returns its path.
+
+    ``done``: ``{task: info}`` from :func:`process_task` calls already made for these results
+    (``ocpkit paper`` makes them while later tasks are solved); those tasks are not redone.
+    """
+    done = done or {}
     from .errors import OcpkitError
     if not Path(out).is_dir():
         raise OcpkitError(f"report: results folder {out} does not exist")
     out = ensure_writable_dir(Path(out))
     models: dict = {}
-    infos = []
-    for name in tasks:
-        folder = out / name
-        if not ((folder / RESULT_JSON).exists() or (folder / "multistart.json").exists()):
-            continue
-        infos.append(process_task(out, name, models, stream=stream))
+    names = [n for n in tasks if (out / n / RESULT_JSON).exists() or (out / n / "multistart.json").exists()]
+    todo = [n for n in names if n not in done]
+    workers = min(len(todo), os.cpu_count() or 1)
+    if workers > 1 and stream is None:
+        # the figures of each task in their own forked process (matplotlib is single-threaded)
+        from .forking import ForkExecutor
+        ex = ForkExecutor(max_workers=workers)
+        try:
+            futs = {n: ex.submit(process_task, out, n, {}) for n in todo}
+            made = {n: f.result() for n, f in futs.items()}
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
+    else:
+        made = {n: process_task(out, n, models, stream=stream) for n in todo}
+    infos = [done[n] if n in done else made[n] for n in names]
     if not infos:
         raise OcpkitError(f"report: no task results in {out} (expected {', '.join(f'{t}/{RESULT_JSON}' for t in tasks)})")
     summary = summary_rows(infos)
