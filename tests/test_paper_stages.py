@@ -34,3 +34,10 @@ def test_the_two_curved_tasks_share_their_parent():
     """The pipeline can solve them at once only because neither starts from the other."""
     parent = dict(PIPELINE)
     assert parent["curved-running"] == parent["curved-running-clear"] == "straight-running"
+
+
+def test_solve_together_raises_a_failing_solve_error(tmp_path):
+    from ocpkit.errors import OcpkitError
+    assert run_task(load_task("double-integrator"), tmp_path / "di0", quiet=True).success
+    with pytest.raises(OcpkitError, match="pendulum-swingup: needs the result of missing"):
+        solve_together(tmp_path, [("pendulum-swingup", "missing"), ("double-integrator", "di0")], quiet=True)

@@ -104,7 +104,7 @@ def _task_child(out: str, name: str, parent: str, quiet: bool, continuation: boo
 
 
 def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, continuation: bool = True,
-                   stream=None, background: list[tuple] = ()) -> dict[str, dict]:
+                   background: list[tuple] = ()) -> dict[str, dict]:
     """Solve the pipeline tasks ``jobs`` (``(name, parent)`` pairs, independent of each other)
     at once, each in its own forked process (:class:`~ocpkit.forking.ForkExecutor`).
 
@@ -114,9 +114,9 @@ def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, 
 
     ``background``: ``(key, fn, *args)`` calls run, in forked processes too, once a solve has
     left a core free (e.g. the report of tasks already done); their results are returned under
-    ``"background"`` as ``{key: result}`` (a call that fails is left out).
+    ``"background"`` as ``{key: result}`` (a call that fails is left out).  If a solve raises,
+    the others are stopped (they save their iterates) and the exception is raised.
     """
-    stream = stream or sys.stderr
     ex = ForkExecutor(max_workers=len(jobs))
     done: dict[str, dict] = {}
     interrupted = False
@@ -135,7 +135,11 @@ def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, 
                 ex.send_signal(signal.SIGINT)
                 finished, pending = cf.wait(pending, timeout=1.0)
             for f in finished:
-                done[futs[f]] = f.result()
+                try:
+                    done[futs[f]] = f.result()
+                except BaseException:
+                    ex.send_signal(signal.SIGINT)     # stop the others; they save their iterates
+                    raise
             if interrupted and pending:
                 ex.send_signal(signal.SIGINT)
         if interrupted:
@@ -207,15 +211,16 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
                 print(f"[paper] standing: none of {starts} starts converged", file=stream)
                 break
             continue
-        for name, parent in todo:
+        for name, parent in todo:     # fail before forking, not in a child beside a running solve
             if not (out / parent / RESULT_JSON).exists():
                 raise OcpkitError(f"{name}: needs the result of {parent} in {out / parent}")
         if len(todo) > 1 and cpus > 1:
             print(f"[paper] {' and '.join(n for n, _ in todo)} at once …", file=stream, flush=True)
             from .report import process_task
+            # report parts of the tasks finished before this stage (nothing later changes them)
             ready = [n for n, _ in PIPELINE if (out / n / RESULT_JSON).exists() and n not in dict(todo)]
             try:
-                rows = solve_together(out, todo, quiet=quiet, continuation=continuation, stream=stream,
+                rows = solve_together(out, todo, quiet=quiet, continuation=continuation,
                                       background=[(n, process_task, out, n, {}) for n in ready])
                 reported.update(rows.pop("background", {}))
             except KeyboardInterrupt:
@@ -241,14 +246,12 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
                 failures += 1
                 print(f"[paper] {name} did not converge; its best iterate is in {out / name}", file=stream)
     task_name, parent = RESTART
-    restarted = set()
     if task_name in selected and parent in selected and not failures:
         first, other = Result.load(out / task_name), Result.load(out / parent)
         if "solves" in first.extra:
             log["tasks"][task_name + " restart"] = {"skipped": True}
         elif other.objective < first.objective:
             log["tasks"][task_name + " restart"] = restart_from(out, task_name, parent, quiet=quiet, stream=stream)
-            restarted.add(task_name)
         else:
             print(f"[paper] {task_name}: objective {first.objective:.6g} ≤ {parent}'s {other.objective:.6g}; "
                   "no restart", file=stream)
@@ -256,7 +259,7 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
     (marker).write_text(json.dumps(log, indent=1) + "\n")
     try:
         from .report import write_report
-        write_report(out, done={n: i for n, i in reported.items() if n not in restarted})
+        write_report(out, done=reported)
     except ImportError:
         pass
     return failures
