@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from ocpkit.paper import PIPELINE, solve_together
+from ocpkit.paper import PIPELINE, solve_together, stages
 from ocpkit.results import Result
 from ocpkit.run import run_task
 from ocpkit.task import load_task
@@ -30,10 +30,13 @@ def test_solve_together_gives_each_task_the_result_of_a_solve_on_its_own(tmp_pat
         assert got.objective == pytest.approx(alone.objective, rel=1e-12)
 
 
-def test_the_two_curved_tasks_share_their_parent():
-    """The pipeline can solve them at once only because neither starts from the other."""
-    parent = dict(PIPELINE)
-    assert parent["curved-running"] == parent["curved-running-clear"] == "straight-running"
+def test_stages_put_the_two_curved_tasks_together():
+    """Tasks with the same parent form one stage; a selection keeps the grouping of what is left."""
+    assert stages([t for t, _ in PIPELINE]) == [
+        [("standing", None)], [("straight-running", "standing")],
+        [("curved-running", "straight-running"), ("curved-running-clear", "straight-running")]]
+    assert stages(["standing", "curved-running-clear"]) == [
+        [("standing", None)], [("curved-running-clear", "straight-running")]]
 
 
 def test_solve_together_raises_a_failing_solve_error(tmp_path):

@@ -93,14 +93,32 @@ def _solve_task(out: Path, name: str, parent: str, quiet: bool, continuation: bo
                     continuation=continuation and prev is None, workers=workers)
 
 
+def _row(res: Result) -> dict:
+    """What the pipeline keeps of a task's solve (and what a forked solve sends back)."""
+    return {"status": res.status, "success": res.success, "message": res.message,
+            "iterations": res.iterations, "wall_time": res.wall_time}
+
+
+def stages(selected: list[str]) -> list[list[tuple[str, str | None]]]:
+    """The :data:`PIPELINE` tasks in ``selected``, grouped into stages: consecutive tasks with the
+    same parent form one stage (solved at once by :func:`run_paper` on two or more CPUs)."""
+    out: list[list[tuple[str, str | None]]] = []
+    for name, parent in PIPELINE:
+        if name not in selected:
+            continue
+        if out and parent is not None and out[-1][0][1] == parent:
+            out[-1].append((name, parent))
+        else:
+            out.append([(name, parent)])
+    return out
+
+
 def _task_child(out: str, name: str, parent: str, quiet: bool, continuation: bool) -> dict:
     """Forked worker of :func:`solve_together`: one task, its result saved by itself."""
     # Ctrl-C is handled by the IPOPT solve (it stops and saves the iterate); outside the solve
     # (loading, saving) it is ignored, so a second signal cannot break a result being written
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    res = _solve_task(Path(out), name, parent, quiet, continuation, 1, sys.stderr)
-    return {"status": res.status, "success": res.success, "message": res.message,
-            "iterations": res.iterations, "wall_time": res.wall_time}
+    return _row(_solve_task(Path(out), name, parent, quiet, continuation, 1, sys.stderr))
 
 
 def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, continuation: bool = True,
@@ -180,16 +198,7 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
     log = {"starts": starts, "seed": seed, "tasks": {}}
     cpus = os.cpu_count() or 1
     reported: dict = {}     # report parts of finished tasks, made on a core a solve left free
-    # stages: consecutive pipeline tasks with the same parent
-    stages: list[list[tuple[str, str | None]]] = []
-    for name, parent in PIPELINE:
-        if name not in selected:
-            continue
-        if stages and parent is not None and stages[-1][0][1] == parent:
-            stages[-1].append((name, parent))
-        else:
-            stages.append([(name, parent)])
-    for stage in stages:
+    for stage in stages(selected):
         todo = []
         for name, parent in stage:
             folder = out / name
@@ -232,8 +241,7 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
             for name, parent in todo:
                 print(f"[paper] {name} …", file=stream, flush=True)
                 res = _solve_task(out, name, parent, quiet, continuation, cpus, stream)
-                rows[name] = {"status": res.status, "success": res.success, "message": res.message,
-                              "iterations": res.iterations, "wall_time": res.wall_time}
+                rows[name] = _row(res)
                 if res.status == -100:
                     print(f"[paper] interrupted; iterate saved in {out / name}; rerun with --resume", file=stream)
                     raise KeyboardInterrupt   # the CLI exits 130, as for an interrupted `ocpkit solve`
