@@ -44,3 +44,46 @@ def test_solve_together_raises_a_failing_solve_error(tmp_path):
     assert run_task(load_task("double-integrator"), tmp_path / "di0", quiet=True).success
     with pytest.raises(OcpkitError, match="pendulum-swingup: needs the result of missing"):
         solve_together(tmp_path, [("pendulum-swingup", "missing"), ("double-integrator", "di0")], quiet=True)
+
+
+def test_early_start_solves_the_dependent_task_from_the_settled_iterate(tmp_path):
+    """An :class:`EarlyStart` watching a solve starts the dependent task from the first iterate
+    that is feasible and whose objective has stopped falling, while the watched solve goes on;
+    the watched solve ends as it would alone, and the started one as a solve from that iterate."""
+    from ocpkit.paper import EARLY_FOLDER, EarlyStart, solve_together
+    out = tmp_path
+    seen: list = []
+
+    class Recording(EarlyStart):
+        def __call__(self, it, obj, inf_pr, inf_du, iterate):
+            if self.future is None:
+                seen.append((it, obj, inf_pr))
+            super().__call__(it, obj, inf_pr, inf_du, iterate)
+
+    early = Recording(out, "pendulum-swingup", "parent", quiet=True, window=5, settle=1e-2, feasible=1e-4)
+    parent = run_task(load_task("pendulum-swingup"), out / "parent", quiet=True, watch=early)
+    try:
+        assert early.future is not None, seen
+        rows = solve_together(out, [], quiet=True, running={"pendulum-swingup": early.future},
+                              executor=early.executor)
+    finally:
+        early.stop()
+    k = early.iteration
+    objs = {it: obj for it, obj, _ in seen}
+    # the trigger: the first iterate feasible to 1e-4 whose objective fell < 1 % in 5 iterations
+    first = next(it for it, obj, pr in seen if it - 5 in objs and pr <= 1e-4 and objs[it - 5] - obj <= 1e-2 * abs(obj))
+    assert k == first == seen[-1][0] and 5 <= k < parent.iterations
+    snap = Result.load(out / "parent" / EARLY_FOLDER)
+    assert snap.status == 5 and not snap.success and snap.iterations == k
+    assert snap.objective == pytest.approx(objs[k], rel=1e-9)
+    alone = run_task(load_task("pendulum-swingup"), out / "alone-parent", quiet=True)
+    assert (parent.iterations, parent.objective) == (alone.iterations, pytest.approx(alone.objective, rel=1e-12))
+    got = Result.load(out / "pendulum-swingup")
+    assert rows["pendulum-swingup"]["success"] and got.extra["initial_guess"]["iteration"] == k
+    import json
+    from ocpkit.report import _started_from
+    meta = json.loads((out / "pendulum-swingup" / "result.json").read_text())
+    assert f"started from parent's iterate {k} " in _started_from(meta)     # what report.md says
+    from_snap = run_task(load_task("pendulum-swingup"), out / "from-snapshot", guess=snap, quiet=True)
+    assert got.iterations == from_snap.iterations
+    assert got.objective == pytest.approx(from_snap.objective, rel=1e-12)

@@ -64,6 +64,9 @@ def _parser() -> argparse.ArgumentParser:
     sp2.add_argument("--quiet", action="store_true", help="no live progress")
     sp2.add_argument("--no-continuation", action="store_true",
                      help="paper-faithful: solve running tasks on 50 intervals directly")
+    sp2.add_argument("--no-early-start", action="store_true",
+                     help="start curved running from the converged straight-running solution, not from "
+                          "its settled iterate while straight running is still being solved")
     sp2.set_defaults(func=cmd_paper)
 
     sr = sub.add_parser("report", help="OpenSim files, figures and OUT/report.md of a results folder",
@@ -90,7 +93,8 @@ def cmd_paper(args) -> int:
     if args.starts < 1:
         raise OcpkitError(f"--starts must be ≥ 1; got {args.starts}")
     failures = run_paper(Path(args.out), starts=args.starts, seed=args.seed, resume=args.resume,
-                         quiet=args.quiet, tasks=args.tasks, continuation=not args.no_continuation)
+                         quiet=args.quiet, tasks=args.tasks, continuation=not args.no_continuation,
+                         early_start=not args.no_early_start)
     return 1 if failures else 0
 
 

@@ -1,11 +1,16 @@
 """``ocpkit paper``: the three tasks of Nitschke et al. (2020) in one command.
 
 standing × N random starts → straight running (from the best standing) → curved running and
-curved running with leg clearance (both from straight running, solved at once in two forked
-processes), each into ``OUT/<task>/``; if the clearance solution has the lower objective,
-curved running is solved once more from it (:data:`RESTART`); then ``OUT/report.md``.  A task
-whose result already converged is skipped with ``--resume``; a task with an unconverged or
-interrupted result is continued from its saved iterate.
+curved running with leg clearance (both from straight running, each in its own forked process),
+each into ``OUT/<task>/``; if the clearance solution has the lower objective, curved running is
+solved once more from it (:data:`RESTART`); then ``OUT/report.md``.  A task whose result
+already converged is skipped with ``--resume``; a task with an unconverged or interrupted
+result is continued from its saved iterate.
+
+With two or more CPUs, curved running does not wait for straight running to meet its
+tolerance: it starts from straight running's iterate once that has settled (:class:`EarlyStart`,
+:data:`EARLY`), on the core the 50-interval straight solve leaves idle; the clearance task
+starts from the converged straight-running solution.
 """
 from __future__ import annotations
 
@@ -29,6 +34,14 @@ PIPELINE = [
     ("curved-running", "straight-running"),
     ("curved-running-clear", "straight-running"),
 ]
+
+
+#: ``(task, parent)``: with two or more CPUs ``task`` starts from ``parent``'s settled iterate
+#: while ``parent`` is still being solved (see :class:`EarlyStart`); ``ocpkit paper
+#: --no-early-start`` waits for the converged ``parent`` instead.
+EARLY = ("curved-running", "straight-running")
+#: Where the iterate that started :data:`EARLY`'s task is saved, inside the parent's folder.
+EARLY_FOLDER = "early-iterate"
 
 
 #: Curved running has several local optima.  The clearance solution is feasible for curved
@@ -71,7 +84,7 @@ def restart_from(out: Path, name: str, parent: str, quiet: bool = False, stream=
 
 
 def _solve_task(out: Path, name: str, parent: str, quiet: bool, continuation: bool, workers: int,
-                stream) -> Result:
+                stream, watch=None) -> Result:
     """Solve pipeline task ``name`` into ``out/name`` from ``out/parent`` (or continue its saved
     unconverged iterate)."""
     folder = out / name
@@ -89,8 +102,79 @@ def _solve_task(out: Path, name: str, parent: str, quiet: bool, continuation: bo
         guesses = distinct_results(out / parent, k)     # the best first
         print(f"[paper] {name}: coarse stage from {len(guesses)} distinct {parent} solutions: "
               + ", ".join(g.extra["source"] for g in guesses), file=stream, flush=True)
-    return run_task(task, folder, guess=guess if not guesses else None, guesses=guesses, quiet=quiet,
-                    continuation=continuation and prev is None, workers=workers)
+    res = run_task(task, folder, guess=guess if not guesses else None, guesses=guesses, quiet=quiet,
+                   continuation=continuation and prev is None, workers=workers, watch=watch)
+    if prev is None and parent is not None and Path(parent).name == EARLY_FOLDER:
+        g = Result.load(out / parent)      # say where the initial guess came from
+        res.extra["initial_guess"] = {"task": str(Path(parent).parent), "iteration": g.iterations,
+                                      "objective": g.objective, "constraint_violation": g.constraint_violation,
+                                      "folder": str(out / parent)}
+        res.save(folder)
+    return res
+
+
+class EarlyStart:
+    """Start a dependent task from a running solve's iterate once that iterate has settled.
+
+    Passed as ``watch`` to the parent's final solve (:func:`ocpkit.solver.solve`).  After each
+    iteration it checks whether the iterate is feasible to ``feasible`` (IPOPT's ``inf_pr``)
+    and the objective fell by less than ``settle`` (relative) over the last ``window``
+    iterations.  The first iterate that is saves itself into ``out/parent/EARLY_FOLDER`` and
+    ``name`` is solved from it in a forked process (:class:`~ocpkit.forking.ForkExecutor`,
+    :attr:`executor`, two workers), while the parent's solve goes on.  The fork happens inside
+    IPOPT's callback; the child runs only its own solve and exits.
+
+    The criterion depends only on the parent's iterations, so the same run starts the task
+    from the same iterate.  For straight running → curved running in ``ocpkit paper``: the
+    iterate within 0.5 % of an objective that no longer falls, and feasible to the tolerance
+    the converged solution meets (``constr_viol_tol`` 1e-3), differs from the solution by less
+    than the move onto the circle changes it (docs/runmad.md).
+    """
+
+    def __init__(self, out: Path, name: str, parent: str, quiet: bool = False, continuation: bool = True,
+                 window: int = 50, settle: float = 5e-3, feasible: float = 1e-3, stream=None):
+        self.out, self.name, self.parent = Path(out), name, parent
+        self.quiet, self.continuation, self.stream = quiet, continuation, stream or sys.stderr
+        self.window, self.settle, self.feasible = int(window), float(settle), float(feasible)
+        self.objectives: dict[int, float] = {}
+        self.executor: ForkExecutor | None = None
+        self.future: cf.Future | None = None
+        self.iteration: int | None = None
+
+    def __call__(self, it: int, obj: float, inf_pr: float, inf_du: float, iterate) -> None:
+        if self.future is not None:
+            return
+        self.objectives[it] = obj
+        back = self.objectives.get(it - self.window)
+        if back is None or inf_pr > self.feasible or (back - obj) > self.settle * abs(obj):
+            return
+        res = iterate()
+        res.message = (f"iterate {it} of {self.parent}, taken while it went on (settled: objective fell "
+                       f"{(back - obj) / abs(obj):.2%} in {self.window} iterations, inf_pr {inf_pr:.1e}); "
+                       f"{self.name} started from it")
+        res.save(self.out / self.parent / EARLY_FOLDER)
+        self.iteration = it
+        print(f"[paper] {self.name}: starting from {self.parent}'s iterate {it} (objective {obj:.6g}, "
+              f"inf_pr {inf_pr:.1e}) while {self.parent} goes on", file=self.stream, flush=True)
+        self.executor = ForkExecutor(max_workers=2)
+        self.future = self.executor.submit(_task_child, str(self.out), self.name,
+                                           f"{self.parent}/{EARLY_FOLDER}", self.quiet, self.continuation)
+
+    def stop(self) -> None:
+        """Interrupt the started solve (it saves its iterate) and wait for it."""
+        if self.executor is None:
+            return
+        try:
+            while self.future is not None and not self.future.done():
+                self.executor.send_signal(signal.SIGINT)
+                try:
+                    self.future.result(timeout=1.0)
+                except (cf.TimeoutError, KeyboardInterrupt):
+                    continue
+                except Exception:
+                    break
+        finally:
+            self.executor.shutdown(wait=True, cancel_futures=True)
 
 
 def _row(res: Result) -> dict:
@@ -122,7 +206,8 @@ def _task_child(out: str, name: str, parent: str, quiet: bool, continuation: boo
 
 
 def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, continuation: bool = True,
-                   background: list[tuple] = ()) -> dict[str, dict]:
+                   background: list[tuple] = (), running: dict[str, cf.Future] | None = None,
+                   executor: ForkExecutor | None = None) -> dict[str, dict]:
     """Solve the pipeline tasks ``jobs`` (``(name, parent)`` pairs, independent of each other)
     at once, each in its own forked process (:class:`~ocpkit.forking.ForkExecutor`).
 
@@ -134,13 +219,19 @@ def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, 
     left a core free (e.g. the report of tasks already done); their results are returned under
     ``"background"`` as ``{key: result}`` (a call that fails is left out).  If a solve raises,
     the others are stopped (they save their iterates) and the exception is raised.
+
+    ``running`` (``{name: future}``) are solves already started in ``executor`` (an
+    :class:`EarlyStart`'s); ``jobs`` are then submitted to the same executor and all are waited
+    for together.
     """
-    ex = ForkExecutor(max_workers=len(jobs))
+    running = dict(running or {})
+    ex = executor if executor is not None else ForkExecutor(max_workers=len(jobs) + len(running))
     done: dict[str, dict] = {}
     interrupted = False
     bg: dict = {}
     try:
         futs = {ex.submit(_task_child, str(out), n, p, quiet, continuation): n for n, p in jobs}
+        futs.update({f: n for n, f in running.items()})
         bg = {job[0]: ex.submit(*job[1:]) for job in background}     # queued behind the solves
         pending = set(futs)
         while pending:
@@ -179,12 +270,16 @@ def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, 
 
 
 def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, quiet: bool = False,
-              tasks: list[str] | None = None, stream=None, continuation: bool = True) -> int:
+              tasks: list[str] | None = None, stream=None, continuation: bool = True,
+              early_start: bool = True) -> int:
     """Run the pipeline; returns the number of tasks that did not converge.
 
     Consecutive tasks with the same parent (curved running, with and without the clearance)
-    are solved at once in forked processes when there are two or more CPUs.  Raises
-    KeyboardInterrupt after saving the current iterates when a solve was interrupted.
+    are solved at once in forked processes when there are two or more CPUs.  With
+    ``early_start`` (and two or more CPUs), the task of :data:`EARLY` starts from its parent's
+    settled iterate while the parent is still being solved (:class:`EarlyStart`); only for a
+    fresh parent solve (not one continued with ``--resume``).  Raises KeyboardInterrupt after
+    saving the current iterates when a solve was interrupted.
     """
     stream = stream or sys.stderr
     out = Path(out)
@@ -198,9 +293,14 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
     log = {"starts": starts, "seed": seed, "tasks": {}}
     cpus = os.cpu_count() or 1
     reported: dict = {}     # report parts of finished tasks, made on a core a solve left free
+    early: EarlyStart | None = None
     for stage in stages(selected):
         todo = []
+        running = {}    # tasks of this stage an EarlyStart has already started
         for name, parent in stage:
+            if early is not None and early.future is not None and name == early.name:
+                running[name] = early.future
+                continue
             folder = out / name
             prev = Result.load(folder) if (folder / RESULT_JSON).exists() else None
             if prev is not None and prev.success and name != "standing":
@@ -208,9 +308,9 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
                 log["tasks"][name] = {"status": prev.status, "skipped": True}
                 continue
             todo.append((name, parent))
-        if not todo:
+        if not todo and not running:
             continue
-        if todo[0][0] == "standing":
+        if todo and todo[0][0] == "standing":
             print("[paper] standing …", file=stream, flush=True)
             summary = multistart("standing", starts, out / "standing", seed=seed, quiet=quiet, stream=stream)
             log["tasks"]["standing"] = {"converged": summary["converged"], "starts": starts,
@@ -222,28 +322,47 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
             continue
         for name, parent in todo:     # fail before forking, not in a child beside a running solve
             if not (out / parent / RESULT_JSON).exists():
+                if running:
+                    early.stop()
                 raise OcpkitError(f"{name}: needs the result of {parent} in {out / parent}")
-        if len(todo) > 1 and cpus > 1:
-            print(f"[paper] {' and '.join(n for n, _ in todo)} at once …", file=stream, flush=True)
+        if running or (len(todo) > 1 and cpus > 1):
+            names = [n for n, _ in stage if n in running or n in dict(todo)]
+            print(f"[paper] {' and '.join(names)} at once"
+                  + (f" ({', '.join(running)} already started)" if running else "") + " …", file=stream, flush=True)
             from .report import process_task
             # report parts of the tasks finished before this stage (nothing later changes them)
-            ready = [n for n, _ in PIPELINE if (out / n / RESULT_JSON).exists() and n not in dict(todo)]
+            ready = [n for n, _ in PIPELINE if (out / n / RESULT_JSON).exists() and n not in names]
             try:
                 rows = solve_together(out, todo, quiet=quiet, continuation=continuation,
-                                      background=[(n, process_task, out, n, {}) for n in ready])
+                                      background=[(n, process_task, out, n, {}) for n in ready],
+                                      running=running, executor=early.executor if running else None)
                 reported.update(rows.pop("background", {}))
             except KeyboardInterrupt:
                 print(f"[paper] interrupted; iterates saved in "
-                      + ", ".join(str(out / n) for n, _ in todo) + "; rerun with --resume", file=stream)
+                      + ", ".join(str(out / n) for n in names) + "; rerun with --resume", file=stream)
                 raise
+            todo = [(n, p) for n, p in stage if n in names]
         else:
             rows = {}
             for name, parent in todo:
                 print(f"[paper] {name} …", file=stream, flush=True)
-                res = _solve_task(out, name, parent, quiet, continuation, cpus, stream)
+                if (early_start and cpus > 1 and name == EARLY[1] and EARLY[0] in selected
+                        and not (out / name / RESULT_JSON).exists() and not (out / EARLY[0] / RESULT_JSON).exists()):
+                    early = EarlyStart(out, EARLY[0], name, quiet=quiet, continuation=continuation, stream=stream)
+                try:
+                    res = _solve_task(out, name, parent, quiet, continuation, cpus, stream,
+                                      watch=early if name == EARLY[1] else None)
+                except BaseException:
+                    if early is not None:
+                        early.stop()
+                    raise
                 rows[name] = _row(res)
                 if res.status == -100:
-                    print(f"[paper] interrupted; iterate saved in {out / name}; rerun with --resume", file=stream)
+                    saved = [out / name] + ([out / early.name] if early is not None and early.future else [])
+                    if early is not None:
+                        early.stop()
+                    print(f"[paper] interrupted; iterate saved in {', '.join(map(str, saved))}; "
+                          "rerun with --resume", file=stream)
                     raise KeyboardInterrupt   # the CLI exits 130, as for an interrupted `ocpkit solve`
         for name, _ in todo:
             r = rows[name]

@@ -262,6 +262,17 @@ def _mumps(meta: dict) -> str:
     return f"; MUMPS {ls.get('version') or '?'} ({ls.get('kind')}, {how})"
 
 
+def _started_from(meta: dict) -> str:
+    """``; started from straight-running's iterate 224 (objective 12.5415)`` from
+    ``extra.initial_guess`` (written by :class:`ocpkit.paper.EarlyStart`), or ``""``."""
+    g = meta.get("extra", {}).get("initial_guess")
+    if not g:
+        return ""
+    return (f"; started from {g.get('task')}'s iterate {g.get('iteration')} (objective "
+            f"{_f(g.get('objective'), '.6g')}, constraint violation {_f(g.get('constraint_violation'), '.2g')}), "
+            "taken while that solve went on")
+
+
 def render(out: Path, infos: list[dict], summary: dict, paper: dict | None) -> str:
     L = ["# ocpkit paper report", "",
          "Reproduction of the tasks of Nitschke et al. (2020); all numbers below are read from "
@@ -278,7 +289,7 @@ def render(out: Path, infos: list[dict], summary: dict, paper: dict | None) -> s
             continue
         L.append(f"- **{inf['name']}**: {_status(meta)}; {meta.get('iterations')} iterations; objective "
                  f"{_f(meta.get('objective'), '.6g')}; constraint violation {_f(meta.get('constraint_violation'), '.3g')}"
-                 + _mumps(meta))
+                 + _mumps(meta) + _started_from(meta))
         for e in inf["errors"]:
             L.append(f"  - report problem: {e}")
     L += ["", "## Agreement with the tracking data", ""] + _agreement(infos)

@@ -63,7 +63,7 @@ COARSE_FEASIBLE = 1e-2
 def run_task(task: Task, out: Path, guess=None, options: dict | None = None, quiet: bool = False,
              seed: int | None = None, solve_missing=None, stop=None, handle_sigint: bool = True,
              continuation: bool = True, guesses: list | None = None, workers: int = 1,
-             log: Path | None = None) -> Result:
+             log: Path | None = None, watch=None) -> Result:
     """Solve ``task`` and save the result (also when IPOPT did not converge).
 
     With a ``[continuation] nodes = [...]`` table in the task (and ``continuation=True``) the
@@ -79,6 +79,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     such as Dask's); Ctrl-C during them stops all and raises KeyboardInterrupt, with nothing of
     that stage saved.  ``log`` (a file, with ``quiet``): the live progress lines are appended
     there instead of printed (e.g. a study case's ``progress.log``, to follow with ``tail -f``).
+    ``watch``: passed to :func:`~ocpkit.solver.solve` for the final (finest) solve only.
     """
     out = ensure_writable_dir(Path(out))
 
@@ -150,7 +151,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         z0 = r
     progress = progress_for(f"[{task.name}] ")
     res = solve(task.problem, task.transcription, opts, guess=z0, progress=progress, task=task.name,
-                stop=stop, handle_sigint=handle_sigint)
+                stop=stop, handle_sigint=handle_sigint, watch=watch)
     if stages:
         res.extra["continuation"] = stages
         res.extra["final_stage"] = {"iterations": res.iterations, "wall_time": res.wall_time, "cpu_time": res.cpu_time}

@@ -62,6 +62,16 @@ class _Callbacks:
         self.problem = None
         self.last_z: np.ndarray | None = None
         self.interrupted = False
+        self.watch: Callable | None = None
+        self.task = ""
+        self.clock = (time.perf_counter(), time.process_time())
+
+    def iterate_result(self) -> Result:
+        """The current iterate as a Result (status 5, IPOPT's "user requested stop": not a solution)."""
+        it = self.problem.get_current_iterate(scaled=False)
+        z = np.clip(np.array(it["x"], dtype=float), self.nlp.lb, self.nlp.ub)
+        return make_result(self.nlp, z, 5, f"iterate {self.iterations} of a solve that went on", self.iterations,
+                           time.perf_counter() - self.clock[0], time.process_time() - self.clock[1], self.task)
 
     def objective(self, z): return self.nlp.objective(z)
     def gradient(self, z): return self.nlp.gradient(z)
@@ -74,6 +84,8 @@ class _Callbacks:
         self.iterations = iter_count
         if self.progress is not None:
             self.progress(iter_count, obj_value, inf_pr, inf_du)
+        if self.watch is not None:
+            self.watch(iter_count, obj_value, inf_pr, inf_du, self.iterate_result)
         if not self.stop.is_set():
             return True
         # stopping: keep this iterate (copied only now, not at every iteration)
@@ -206,7 +218,8 @@ def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: d
 
 def solve(problem: Problem, transcription: Transcription, options: dict | None = None,
           guess: dict | Result | np.ndarray | None = None, progress: Callable | None = None,
-          stop: threading.Event | None = None, task: str = "", handle_sigint: bool = True) -> Result:
+          stop: threading.Event | None = None, task: str = "", handle_sigint: bool = True,
+          watch: Callable | None = None) -> Result:
     """Transcribe and solve with IPOPT.
 
     Parameters
@@ -220,6 +233,10 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
         Set it to stop after the current iteration (the result holds the last iterate).
     handle_sigint : bool
         Ctrl-C stops IPOPT cleanly and returns the current iterate (status ``-100``).
+    watch : callable ``(iter, obj, inf_pr, inf_du, iterate)``, optional
+        Called after every iteration; ``iterate()`` returns the current iterate as a Result
+        (status 5), e.g. to start a dependent solve from it while this one goes on
+        (:class:`ocpkit.paper.EarlyStart`).
 
     Notes
     -----
@@ -245,6 +262,7 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     opts.update(options or {})
     exact = opts.get("hessian_approximation") == "exact"
     cb = _ExactCallbacks(nlp, progress, stop, z0) if exact else _Callbacks(nlp, progress, stop)
+    cb.watch, cb.task, cb.clock = watch, task, (wall0, cpu0)
     prob = cyipopt.Problem(n=nlp.n, m=nlp.m, problem_obj=cb, lb=nlp.lb, ub=nlp.ub, cl=nlp.cl, cu=nlp.cu)
     cb.problem = prob
     for k, v in opts.items():
