@@ -87,3 +87,25 @@ def test_early_start_solves_the_dependent_task_from_the_settled_iterate(tmp_path
     from_snap = run_task(load_task("pendulum-swingup"), out / "from-snapshot", guess=snap, quiet=True)
     assert got.iterations == from_snap.iterations
     assert got.objective == pytest.approx(from_snap.objective, rel=1e-12)
+
+
+def test_early_start_stop_interrupts_the_started_solve_which_saves_its_iterate(tmp_path):
+    """``EarlyStart.stop`` (used when the watched solve is interrupted or fails) stops the
+    solve it started; that solve saves its iterate as an interrupted one (status -100)."""
+    from ocpkit.paper import EarlyStart
+
+    class StopLater(EarlyStart):
+        def __call__(self, it, obj, inf_pr, inf_du, iterate):
+            super().__call__(it, obj, inf_pr, inf_du, iterate)
+            if self.iteration is not None and it == self.iteration + 15 and not self.future.done():
+                self.stop()          # from inside the watched solve, as Ctrl-C handling would
+
+    early = StopLater(out := tmp_path, "moco2d-tracking", "parent", quiet=True, window=3, settle=1e9,
+                      feasible=float("inf"))
+    parent = run_task(load_task("moco2d-tracking"), out / "parent", quiet=True, watch=early)
+    assert parent.success and early.iteration == 3
+    row = early.future.result(timeout=60)
+    assert row["status"] == -100, row
+    got = Result.load(out / "moco2d-tracking")
+    assert got.status == -100 and 0 < got.iterations < parent.iterations
+    assert got.extra["initial_guess"]["iteration"] == 3
