@@ -42,6 +42,8 @@ PIPELINE = [
 EARLY = ("curved-running", "straight-running")
 #: Where the iterate that started :data:`EARLY`'s task is saved, inside the parent's folder.
 EARLY_FOLDER = "early-iterate"
+#: When :data:`EARLY`'s parent iterate has settled (:class:`EarlyStart`'s keyword arguments).
+EARLY_CRITERION = {"window": 50, "settle": 5e-3, "feasible": 1e-3}
 
 
 #: Curved running has several local optima.  The clearance solution is feasible for curved
@@ -348,7 +350,8 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
                 print(f"[paper] {name} …", file=stream, flush=True)
                 if (early_start and cpus > 1 and name == EARLY[1] and EARLY[0] in selected
                         and not (out / name / RESULT_JSON).exists() and not (out / EARLY[0] / RESULT_JSON).exists()):
-                    early = EarlyStart(out, EARLY[0], name, quiet=quiet, continuation=continuation, stream=stream)
+                    early = EarlyStart(out, EARLY[0], name, quiet=quiet, continuation=continuation, stream=stream,
+                                       **EARLY_CRITERION)
                 try:
                     res = _solve_task(out, name, parent, quiet, continuation, cpus, stream,
                                       watch=early if name == EARLY[1] else None)
