@@ -66,11 +66,23 @@ class _Callbacks:
         self.task = ""
         self.clock = (time.perf_counter(), time.process_time())
 
+    def current_z(self) -> np.ndarray | None:
+        """A copy of IPOPT's current iterate (unscaled), or None where IPOPT gives no access."""
+        try:
+            it = self.problem.get_current_iterate(scaled=False) if self.problem is not None else None
+        except Exception:  # older IPOPT: no iterate access
+            return None
+        if it is None or it.get("x") is None:
+            return None
+        return np.array(it["x"], dtype=float)
+
     def iterate_result(self) -> Result:
         """The current iterate as a Result (status 5, IPOPT's "user requested stop": not a solution)."""
-        it = self.problem.get_current_iterate(scaled=False)
-        z = np.clip(np.array(it["x"], dtype=float), self.nlp.lb, self.nlp.ub)
-        return make_result(self.nlp, z, 5, f"iterate {self.iterations} of a solve that went on", self.iterations,
+        z = self.current_z()
+        if z is None:
+            raise SolverError("IPOPT gives no access to the current iterate (cyipopt ≥ 1.4 / IPOPT ≥ 3.14 needed)")
+        return make_result(self.nlp, np.clip(z, self.nlp.lb, self.nlp.ub), 5,
+                           f"iterate {self.iterations} of a solve that went on", self.iterations,
                            time.perf_counter() - self.clock[0], time.process_time() - self.clock[1], self.task)
 
     def objective(self, z): return self.nlp.objective(z)
@@ -89,13 +101,9 @@ class _Callbacks:
         if not self.stop.is_set():
             return True
         # stopping: keep this iterate (copied only now, not at every iteration)
-        try:
-            if self.problem is not None:
-                it = self.problem.get_current_iterate(scaled=False)
-                if it is not None and it.get("x") is not None:
-                    self.last_z = np.array(it["x"], dtype=float)
-        except Exception:  # older IPOPT: no iterate access
-            pass
+        z = self.current_z()
+        if z is not None:
+            self.last_z = z
         return False
 
 
