@@ -100,8 +100,8 @@ def test_early_start_stop_interrupts_the_started_solve_which_saves_its_iterate(t
             if self.iteration is not None and it == self.iteration + 15 and not self.future.done():
                 self.stop()          # from inside the watched solve, as Ctrl-C handling would
 
-    early = StopLater(out := tmp_path, "moco2d-tracking", "parent", quiet=True, window=3, settle=1e9,
-                      feasible=float("inf"))
+    out = tmp_path
+    early = StopLater(out, "moco2d-tracking", "parent", quiet=True, window=3, settle=1e9, feasible=float("inf"))
     parent = run_task(load_task("moco2d-tracking"), out / "parent", quiet=True, watch=early)
     assert parent.success and early.iteration == 3
     row = early.future.result(timeout=60)
@@ -109,3 +109,16 @@ def test_early_start_stop_interrupts_the_started_solve_which_saves_its_iterate(t
     got = Result.load(out / "moco2d-tracking")
     assert got.status == -100 and 0 < got.iterations < parent.iterations
     assert got.extra["initial_guess"]["iteration"] == 3
+
+
+def test_solve_together_stops_the_other_solves_when_one_raises(tmp_path):
+    """A failing solve (here: its parent result is missing) stops the solves beside it; they save
+    their iterates as interrupted ones instead of running on."""
+    from ocpkit.errors import OcpkitError
+    seed = run_task(load_task("moco2d-tracking"), tmp_path / "seed", quiet=True)
+    seed.x = 0.9 * seed.x
+    seed.save(tmp_path / "seed")
+    with pytest.raises(OcpkitError, match="needs the result of missing"):
+        solve_together(tmp_path, [("moco2d-tracking", "seed"), ("pendulum-swingup", "missing")], quiet=True)
+    got = Result.load(tmp_path / "moco2d-tracking")      # solved for ≈ 10 s when left alone
+    assert got.status == -100 and got.iterations < seed.iterations

@@ -230,6 +230,7 @@ def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, 
     ex = executor if executor is not None else ForkExecutor(max_workers=len(jobs) + len(running))
     done: dict[str, dict] = {}
     interrupted = False
+    failed: BaseException | None = None
     bg: dict = {}
     try:
         futs = {ex.submit(_task_child, str(out), n, p, quiet, continuation): n for n, p in jobs}
@@ -237,22 +238,26 @@ def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, 
         bg = {job[0]: ex.submit(*job[1:]) for job in background}     # queued behind the solves
         pending = set(futs)
         while pending:
+            stopping = interrupted or failed is not None
             try:
-                finished, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+                finished, pending = cf.wait(pending, timeout=1.0 if stopping else None,
+                                            return_when=cf.FIRST_COMPLETED)
             except KeyboardInterrupt:
                 # the terminal's Ctrl-C reaches the whole process group; a signal sent to this
-                # process alone is passed on (repeated until each solve has seen one)
+                # process alone is passed on
                 interrupted = True
-                ex.send_signal(signal.SIGINT)
-                finished, pending = cf.wait(pending, timeout=1.0)
+                finished = set()
             for f in finished:
                 try:
                     done[futs[f]] = f.result()
-                except BaseException:
-                    ex.send_signal(signal.SIGINT)     # stop the others; they save their iterates
-                    raise
-            if interrupted and pending:
+                except BaseException as exc:      # stop the others; they save their iterates
+                    failed = failed or exc
+            if (interrupted or failed is not None) and pending:
+                # repeated every second until each solve has seen one: a child still loading
+                # its task ignores SIGINT (see _task_child)
                 ex.send_signal(signal.SIGINT)
+        if failed is not None:
+            raise failed
         if interrupted:
             for f in bg.values():
                 f.cancel()
@@ -263,7 +268,7 @@ def solve_together(out: Path, jobs: list[tuple[str, str]], quiet: bool = False, 
             except (Exception, cf.CancelledError):
                 pass
     finally:
-        ex.shutdown(wait=True, cancel_futures=interrupted)
+        ex.shutdown(wait=True, cancel_futures=interrupted or failed is not None)
     if interrupted or any(r["status"] == -100 for r in done.values()):
         raise KeyboardInterrupt
     if bg:
@@ -322,11 +327,16 @@ def run_paper(out: Path, starts: int = 50, seed: int = 0, resume: bool = False, 
                 print(f"[paper] standing: none of {starts} starts converged", file=stream)
                 break
             continue
-        for name, parent in todo:     # fail before forking, not in a child beside a running solve
-            if not (out / parent / RESULT_JSON).exists():
-                if running:
-                    early.stop()
-                raise OcpkitError(f"{name}: needs the result of {parent} in {out / parent}")
+        try:
+            for name, parent in todo:     # fail before forking, not in a child beside a running solve
+                if not (out / parent / RESULT_JSON).exists():
+                    raise OcpkitError(f"{name}: needs the result of {parent} in {out / parent}")
+            if running:
+                from .report import process_task     # (an ImportError here must not orphan the solve)
+        except BaseException:
+            if running:
+                early.stop()          # an early-started solve not yet handed to solve_together
+            raise
         if running or (len(todo) > 1 and cpus > 1):
             names = [n for n, _ in stage if n in running or n in dict(todo)]
             print(f"[paper] {' and '.join(names)} at once"
