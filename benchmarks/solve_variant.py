@@ -57,7 +57,7 @@ def main() -> None:
         print(f"  {name:16s} weight {t['weight']:<8g} value {t['value']:.6g}")
     ag = res.extra.get("agreement")
     if ag:
-        parts = ", ".join(f"{k} {100 * v['within_1sd']:.1f} %" for k, v in ag.items())
+        parts = ", ".join(f"{k} {100 * v['within_1sd']:.1f} %" for k, v in ag.items() if 'within_1sd' in v)
         print(f"within ±1 SD: {parts}, all {100 * res.extra['within_1sd_all']:.1f} %")
     print(f"result: {out}")
 

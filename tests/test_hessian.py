@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ocpkit.hessian import LagrangianHessian, recovery_plan
-from ocpkit.problem import Constraint, Objective, Problem
+from ocpkit.problem import Binding, Constraint, Objective, Problem
 from ocpkit.solver import initial_guess, solve
 from ocpkit.sparse import Pattern
 from ocpkit.task import load_task
@@ -68,20 +68,14 @@ class _Cons(Constraint):
     def __init__(self, c):
         self.c = np.asarray(c, float)
 
-    def n_rows(self):
-        return 2
-
-    def local_pattern(self):
-        return Pattern(np.array([0, 0, 0, 1, 1]), np.array([0, 1, 2, 0, 3]), (2, 4))
-
     def bind(self, problem):
         lay = problem.layout
         # node i's (a, b, c) and the control of node i+1; the last binding repeats a variable
         idx = np.hstack([lay.x[:-1], lay.u[1:]])
         idx[-1, 2] = idx[-1, 0]
-        return idx
+        return Binding(self, idx, pattern=Pattern(np.array([0, 0, 0, 1, 1]), np.array([0, 1, 2, 0, 3]), (2, 4)))
 
-    def evaluate(self, V, jac):
+    def evaluate(self, binding, V, jac):
         x0, x1, x2, x3 = V.T
         r = np.column_stack([x0 * x1 * x2 + self.c, np.sin(x0) * x3])
         if not jac:
@@ -105,9 +99,9 @@ class _Obj(Objective):
     name = "toy-objective"
 
     def bind(self, problem):
-        return problem.layout.x[:, :2]
+        return Binding(self, problem.layout.x[:, :2])
 
-    def evaluate(self, V, grad):
+    def evaluate(self, binding, V, grad):
         v = float(np.sum(np.exp(V[:, 0]) * V[:, 1] ** 2))
         if not grad:
             return v, None
@@ -146,11 +140,11 @@ def test_lagrangian_hessian_matches_hand_derived_second_derivatives():
     got = sp.coo_matrix((vals, (rows, cols)), shape=(nlp.n, nlp.n)).toarray()
     got = got + np.tril(got, -1).T
     want = np.zeros((nlp.n, nlp.n))
-    ci = cons.bind(prob)
+    ci = cons.bind(prob).index
     for b in range(ci.shape[0]):
         Hl = cons.hess(z[ci[b]], lam[2 * b:2 * b + 2])
         np.add.at(want, (ci[b][:, None], ci[b][None, :]), Hl)  # a repeated variable sums its entries
-    oi = obj.bind(prob)
+    oi = obj.bind(prob).index
     for b in range(oi.shape[0]):
         np.add.at(want, (oi[b][:, None], oi[b][None, :]), sigma * 2.5 * obj.hess(z[oi[b]]))
     np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-8)
@@ -207,8 +201,8 @@ def test_periodicity_evaluates_a_batch_of_bindings_row_by_row():
     rng = np.random.default_rng(0)
     zs = [initial_guess(nlp, random=True, rng=rng) for _ in range(3)]
     V = np.vstack([z[b.index] for z in zs])
-    r, J = b.term.evaluate(V, True)
+    r, J = b.term.evaluate(b, V, True)
     for k, z in enumerate(zs):
-        rk, Jk = b.term.evaluate(z[b.index], True)
+        rk, Jk = b.term.evaluate(b, z[b.index], True)
         np.testing.assert_array_equal(r[k], rk[0])
         np.testing.assert_array_equal(J[k], Jk[0])

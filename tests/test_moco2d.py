@@ -251,7 +251,7 @@ def test_swap_and_symmetry(model, plugin):
     nlp = task.transcription.assemble(task.problem)
     con = next(b for b in nlp.constraints if b.term.name == "symmetry")
     term = con.term
-    assert "pelvis_tx" in term.rows_state and "tau_lumbar" in term.rows_control
+    assert "pelvis_tx" in con.names and "tau_lumbar" in con.names
     # a mirrored state pair satisfies the constraint
     z = np.zeros(nlp.n)
     lay = nlp.layout
@@ -261,7 +261,7 @@ def test_swap_and_symmetry(model, plugin):
     z[lay.x[0, sn.index("hip_flexion_r")]] = 0.3
     z[lay.x[-1, sn.index("hip_flexion_l")]] = 0.3
     z[lay.x[-1, sn.index("pelvis_tx")]] = 0.6
-    g, _ = term.evaluate(z[con.index], False)
+    g, _ = term.evaluate(con, z[con.index], False)
     assert np.abs(g).max() < 1e-14
 
 

@@ -58,8 +58,8 @@ class Crash(Objective):
         if mode == "always" or (mode == "once" and len(Path(log).read_text().split()) == 1):
             os._exit(1)
     def bind(self, problem):
-        return problem.layout.x[:1, :1]
-    def evaluate(self, V, grad):
+        return ocpkit.Binding(self, problem.layout.x[:1, :1])
+    def evaluate(self, binding, V, grad):
         return 0.0, (np.zeros_like(V) if grad else None)
 
 @ocpkit.hookimpl

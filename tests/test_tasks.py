@@ -79,7 +79,8 @@ def test_curved_guess_moves_straight_run_onto_circle():
     nlp = t.transcription.assemble(prob)
     lay, model = nlp.layout, prob.model
     circle = [c for c in prob.constraints if c.name == "circle"][0]
-    idx = circle.bind(prob)
+    cb = circle.bind(prob)
+    idx = cb.index
     rng = np.random.default_rng(0)
     z = np.zeros(nlp.n)
     z[lay.x] = rng.normal(size=lay.x.shape)
@@ -99,10 +100,10 @@ def test_curved_guess_moves_straight_run_onto_circle():
     last[s.index("pelvis_rotation")] += th
     z[lay.x[-1]] = last
     z[lay.u[-1]] = z[lay.u[0]]
-    res, _ = circle.evaluate(z[idx], False)
+    res, _ = circle.evaluate(cb, z[idx], False)
     assert np.abs(res).max() < 1e-12
     z[lay.x[-1, s.index("pelvis_tz")]] += 1e-3
-    res, _ = circle.evaluate(z[idx], False)
+    res, _ = circle.evaluate(cb, z[idx], False)
     assert np.abs(res).max() == pytest.approx(1e-3)
 
 

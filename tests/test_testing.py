@@ -8,7 +8,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import ocpkit
-from ocpkit import Component, Constraint, Model, Output, Pattern, Problem, Variable
+from ocpkit import Binding, Component, Constraint, Model, Output, Pattern, Problem, Variable
 from ocpkit.testing import (CheckReport, check_constraint, check_model, check_nlp, check_objective, check_output,
                             colour_columns, example_problem, node_batches, nlp_points, run_checks, sample_nodes,
                             sample_point, states, controls)
@@ -385,35 +385,41 @@ def test_circle_periodicity_satisfied_by_rotated_straight_segment():
     z = np.zeros(nlp.n)
     z[lay.x], z[lay.u] = X, U
     z[lay.param("duration")], z[lay.param("speed_x")], z[lay.param("speed_z")] = T, *v
-    res, _ = term.evaluate(z[term.bind(problem)], False)
+    b = term.bind(problem)
+    res, _ = term.evaluate(b, z[b.index], False)
     assert np.max(np.abs(res)) < 1e-12
     # the wrong turning direction, or a different radius, violates it
     X2 = X.copy(); X2[N, 0:2] = R.T @ X[0, 0:2]
     z2 = z.copy(); z2[lay.x] = X2
-    assert np.max(np.abs(term.evaluate(z2[term.bind(problem)], False)[0])) > 0.1
+    assert np.max(np.abs(term.evaluate(b, z2[b.index], False)[0])) > 0.1
     t3 = circle(radius=2 * r)
-    assert np.max(np.abs(t3.evaluate(z[t3.bind(problem)], False)[0])) > 0.1
+    b3 = t3.bind(problem)
+    assert np.max(np.abs(t3.evaluate(b3, z[b3.index], False)[0])) > 0.1
 
 
 class BadEffort(Effort):
-    def evaluate(self, V, grad):
-        v, G = super().evaluate(V, grad)
+    def evaluate(self, binding, V, grad):
+        v, G = super().evaluate(binding, V, grad)
         return v, (None if G is None else G * 1.001)
 
 
 class LeakyPeriodicity(TranslationPeriodicity):
     """Declares no duration column (∂(x_N − x_0 − T·v)/∂T = −v is left out of pattern and values)."""
 
-    def _keep(self):
-        return self._pattern.cols != self._cp("duration")
+    @staticmethod
+    def _keep(binding):
+        return binding.data["full"].cols != binding.plan.cp("duration")
 
-    def local_pattern(self):
-        p = self._pattern
-        return Pattern(p.rows[self._keep()], p.cols[self._keep()], p.shape)
+    def bind(self, problem):
+        b = super().bind(problem)
+        p = b.pattern
+        keep = p.cols != b.plan.cp("duration")
+        return Binding(self, b.index, pattern=Pattern(p.rows[keep], p.cols[keep], p.shape), full=p,
+                       **{k: v for k, v in b.data.items()})
 
-    def evaluate(self, V, jac):
-        r, J = super().evaluate(V, jac)
-        return r, (J[:, self._keep()] if jac else None)
+    def evaluate(self, binding, V, jac):
+        r, J = super().evaluate(binding, V, jac)
+        return r, (J[:, self._keep(binding)] if jac else None)
 
 
 def test_wrong_objective_gradient_fails():

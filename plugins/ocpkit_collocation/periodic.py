@@ -16,8 +16,52 @@ from typing import Sequence
 import numpy as np
 
 from ocpkit.errors import TaskError
-from ocpkit.problem import Constraint, Problem
+from ocpkit.problem import Binding, Constraint, Problem
 from ocpkit.sparse import Pattern
+
+
+class _PeriodicPlan:
+    """Local layout and Jacobian pattern of one :class:`AffinePeriodicity` binding.
+
+    Local variables: ``[x_0 (nx), u_0 (nu), x_N (nx), u_N (nu), parameters (pnames)]``; rows:
+    ``[states (nx), controls (nu)]``.
+    """
+
+    def __init__(self, nx: int, nu: int, pairs: np.ndarray, head: np.ndarray, trans: list,
+                 pnames: list, theta_params: list):
+        self.nx, self.nu, self.pairs, self.head, self.trans = nx, nu, pairs, head, trans
+        self.pnames, self.theta_params = list(pnames), list(theta_params)
+        self.pcol = {p: i for i, p in enumerate(self.pnames)}
+        self.nl = 2 * nx + 2 * nu + len(self.pnames)
+        rows, cols = [], []
+        for j in range(nx):
+            rows += [j, j]; cols += [self.cxN(j), self.cx0(j)]
+        for a, b in pairs:
+            rows += [a, b]; cols += [self.cx0(b), self.cx0(a)]
+            for p in self.theta_params:
+                rows += [a, b]; cols += [self.cp(p), self.cp(p)]
+        for h in head:
+            for p in self.theta_params:
+                rows.append(h); cols.append(self.cp(p))
+        for k, js in trans:
+            for j in js:
+                rows += [j, j]; cols += [self.cp("duration"), self.cp(k)]
+        for j in range(nu):
+            rows += [nx + j, nx + j]; cols += [self.cuN(j), self.cu0(j)]
+        keys = np.unique(np.array(rows) * self.nl + np.array(cols))
+        self.keys = keys
+        self.pattern = Pattern(keys // self.nl, keys % self.nl, (nx + nu, self.nl))
+
+    # local columns
+    def cx0(self, j): return j
+    def cu0(self, j): return self.nx + j
+    def cxN(self, j): return self.nx + self.nu + j
+    def cuN(self, j): return 2 * self.nx + self.nu + j
+    def cp(self, p): return 2 * self.nx + 2 * self.nu + self.pcol[p]
+
+    def at(self, r, c) -> np.ndarray:
+        """Positions in the local pattern of the entries (r, c)."""
+        return np.searchsorted(self.keys, np.asarray(r) * self.nl + np.asarray(c))
 
 
 class AffinePeriodicity(Constraint):
@@ -61,11 +105,10 @@ class AffinePeriodicity(Constraint):
         if name:
             self.name = name
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
         if lay.n_nodes < 2:
             raise TaskError(f"{self.name}: needs at least 2 nodes")
-        self.nx, self.nu = m.nx, m.nu
         pos = {n: i for i, n in enumerate(m.state_names)}
 
         def idx(n):
@@ -88,57 +131,23 @@ class AffinePeriodicity(Constraint):
             if len(ea) != len(eb):
                 raise TaskError(f"{self.name}: rotate pair {a!r}/{b!r} matches {len(ea)} vs {len(eb)} states")
             pairs += list(zip(ea, eb))
-        self._pairs = np.array([[idx(a), idx(b)] for a, b in pairs], dtype=int).reshape(-1, 2)
-        self._head = np.array([idx(n) for n in expand(self.heading)], dtype=int)
-        self._trans = [(k, np.array([idx(n) for n in expand(v)], dtype=int)) for k, v in self.translate.items()]
-        pnames = ["duration"] + self.speed + [k for k in self.translate if k not in self.speed]
-        self._pnames = list(dict.fromkeys(pnames))
-        self._pcol = {p: i for i, p in enumerate(self._pnames)}
         if self.radius is not None and not self.speed:
             raise TaskError(f"{self.name}: radius given but no speed parameters")
-        nu = self.nu if self.controls else 0
-        self._nu = nu
-        self.nl = 2 * self.nx + 2 * nu + len(self._pnames)
-        self._build_pattern()
-        cols = [lay.x[0], lay.u[0, :nu], lay.x[-1], lay.u[-1, :nu], [lay.param(p) for p in self._pnames]]
-        return np.concatenate([np.asarray(c, int) for c in cols])[None, :]
+        pnames = list(dict.fromkeys(["duration"] + self.speed + [k for k in self.translate if k not in self.speed]))
+        plan = _PeriodicPlan(
+            nx=m.nx, nu=m.nu if self.controls else 0,
+            pairs=np.array([[idx(a), idx(b)] for a, b in pairs], dtype=int).reshape(-1, 2),
+            head=np.array([idx(n) for n in expand(self.heading)], dtype=int),
+            trans=[(k, np.array([idx(n) for n in expand(v)], dtype=int)) for k, v in self.translate.items()],
+            pnames=pnames, theta_params=(["duration"] + self.speed) if self.radius is not None else [])
+        nu = plan.nu
+        cols = [lay.x[0], lay.u[0, :nu], lay.x[-1], lay.u[-1, :nu], [lay.param(p) for p in pnames]]
+        index = np.concatenate([np.asarray(c, int) for c in cols])[None, :]
+        names = list(m.state_names) + list(m.control_names[:nu])
+        return Binding(self, index, pattern=plan.pattern, plan=plan, names=names)
 
-    # local columns
-    def _cx0(self, j): return j
-    def _cu0(self, j): return self.nx + j
-    def _cxN(self, j): return self.nx + self._nu + j
-    def _cuN(self, j): return 2 * self.nx + self._nu + j
-    def _cp(self, p): return 2 * self.nx + 2 * self._nu + self._pcol[p]
-
-    def _theta_params(self):
-        return ["duration"] + self.speed if self.radius is not None else []
-
-    def _build_pattern(self):
-        nx = self.nx
-        rows, cols = [], []
-        for j in range(nx):
-            rows += [j, j]; cols += [self._cxN(j), self._cx0(j)]
-        for a, b in self._pairs:
-            rows += [a, b]; cols += [self._cx0(b), self._cx0(a)]
-            for p in self._theta_params():
-                rows += [a, b]; cols += [self._cp(p), self._cp(p)]
-        for h in self._head:
-            for p in self._theta_params():
-                rows.append(h); cols.append(self._cp(p))
-        for k, js in self._trans:
-            for j in js:
-                rows += [j, j]; cols += [self._cp("duration"), self._cp(k)]
-        for j in range(self._nu):
-            rows += [nx + j, nx + j]; cols += [self._cuN(j), self._cu0(j)]
-        keys = np.unique(np.array(rows) * self.nl + np.array(cols))
-        self._keys = keys
-        self._pattern = Pattern(keys // self.nl, keys % self.nl, (nx + self._nu, self.nl))
-
-    def n_rows(self) -> int:
-        return self.nx + self._nu
-
-    def local_pattern(self) -> Pattern:
-        return self._pattern
+    def row_names(self, binding):
+        return list(binding.names)
 
     def theta(self, T: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Turning angle per binding and its gradient w.r.t. ``[T, v…]``.
@@ -170,51 +179,48 @@ class AffinePeriodicity(Constraint):
         dv = (dth_darg * T / (2 * self.radius))[:, None] * unit
         return th, np.column_stack([dT, dv])
 
-    def _at(self, r, c) -> np.ndarray:
-        """Positions in the local pattern of the entries (r, c)."""
-        return np.searchsorted(self._keys, np.asarray(r) * self.nl + np.asarray(c))
-
-    def evaluate(self, V: np.ndarray, jac: bool):
-        nx, nu = self.nx, self._nu
+    def evaluate(self, binding, V: np.ndarray, jac: bool):
+        pl = binding.plan
+        nx, nu = pl.nx, pl.nu
         n = V.shape[0]
         x0, u0 = V[:, :nx], V[:, nx:nx + nu]
         xN, uN = V[:, nx + nu:2 * nx + nu], V[:, 2 * nx + nu:2 * nx + 2 * nu]
-        P = {p: V[:, self._cp(p)] for p in self._pnames}
+        P = {p: V[:, pl.cp(p)] for p in pl.pnames}
         T = P["duration"]
         v = np.column_stack([P[p] for p in self.speed]) if self.speed else np.zeros((n, 0))
         th, dth = self.theta(T, v)
         c, s = np.cos(th)[:, None], np.sin(th)[:, None]
         rx = xN - x0
-        D = np.zeros((n, self._pattern.nnz))
+        D = np.zeros((n, pl.pattern.nnz))
         j = np.arange(nx)
-        D[:, self._at(j, self._cxN(j))] = 1.0
-        D[:, self._at(j, self._cx0(j))] = -1.0
-        tp = self._theta_params()
-        if self._pairs.size:
-            a, b = self._pairs[:, 0], self._pairs[:, 1]
+        D[:, pl.at(j, pl.cxN(j))] = 1.0
+        D[:, pl.at(j, pl.cx0(j))] = -1.0
+        tp = pl.theta_params
+        if pl.pairs.size:
+            a, b = pl.pairs[:, 0], pl.pairs[:, 1]
             rx[:, a] = xN[:, a] - (c * x0[:, a] + s * x0[:, b])
             rx[:, b] = xN[:, b] - (-s * x0[:, a] + c * x0[:, b])
-            D[:, self._at(a, self._cx0(a))] = -c
-            D[:, self._at(a, self._cx0(b))] = -s
-            D[:, self._at(b, self._cx0(a))] = s
-            D[:, self._at(b, self._cx0(b))] = -c
+            D[:, pl.at(a, pl.cx0(a))] = -c
+            D[:, pl.at(a, pl.cx0(b))] = -s
+            D[:, pl.at(b, pl.cx0(a))] = s
+            D[:, pl.at(b, pl.cx0(b))] = -c
             da = -(-s * x0[:, a] + c * x0[:, b])   # ∂rx_a/∂θ
             db = -(-c * x0[:, a] - s * x0[:, b])   # ∂rx_b/∂θ
             for k, p in enumerate(tp):
-                D[:, self._at(a, self._cp(p))] += da * dth[:, k:k + 1]
-                D[:, self._at(b, self._cp(p))] += db * dth[:, k:k + 1]
-        if self._head.size:
-            rx[:, self._head] -= th[:, None]
+                D[:, pl.at(a, pl.cp(p))] += da * dth[:, k:k + 1]
+                D[:, pl.at(b, pl.cp(p))] += db * dth[:, k:k + 1]
+        if pl.head.size:
+            rx[:, pl.head] -= th[:, None]
             for k, p in enumerate(tp):
-                D[:, self._at(self._head, self._cp(p))] -= dth[:, k:k + 1]
-        for k, js in self._trans:          # one entry per translation parameter (≤ 2)
+                D[:, pl.at(pl.head, pl.cp(p))] -= dth[:, k:k + 1]
+        for k, js in pl.trans:          # one entry per translation parameter (≤ 2)
             rx[:, js] -= (T * P[k])[:, None]
-            D[:, self._at(js, self._cp("duration"))] = -P[k][:, None]
-            D[:, self._at(js, self._cp(k))] = -T[:, None]
+            D[:, pl.at(js, pl.cp("duration"))] = -P[k][:, None]
+            D[:, pl.at(js, pl.cp(k))] = -T[:, None]
         ru = uN - u0
         ju = np.arange(nu)
-        D[:, self._at(nx + ju, self._cuN(ju))] = 1.0
-        D[:, self._at(nx + ju, self._cu0(ju))] = -1.0
+        D[:, pl.at(nx + ju, pl.cuN(ju))] = 1.0
+        D[:, pl.at(nx + ju, pl.cu0(ju))] = -1.0
         r = np.hstack([rx, ru])
         if not jac:
             return r, None

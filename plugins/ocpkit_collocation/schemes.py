@@ -9,19 +9,15 @@ from __future__ import annotations
 import numpy as np
 
 from ocpkit.errors import TaskError
-from ocpkit.problem import Constraint, Problem
+from ocpkit.problem import Binding, Constraint, Problem
 from ocpkit.sparse import Merger, Pattern
 from ocpkit.transcription import Transcription
 
 
-class _LinearDefect(Constraint):
-    """f(a·x_i + b·x_{i+1}, (x_{i+1} − x_i)/h, c·u_i + d·u_{i+1}) = 0 with h = T/N.
+class _DefectPlan:
+    """The local pattern of a :class:`_LinearDefect` for one model, derived from its pattern."""
 
-    Local variables per interval: ``[x_i (nx), x_{i+1} (nx), u_i (nu), u_{i+1} (nu), T]``.
-    """
-
-    def __init__(self, model, coef: tuple[float, float, float, float], name: str):
-        self.model, self.coef, self.name = model, coef, name
+    def __init__(self, model, coef: tuple[float, float, float, float]):
         nx, nu = model.nx, model.nu
         self.nl = 2 * nx + 2 * nu + 1
         P = model.pattern
@@ -30,11 +26,11 @@ class _LinearDefect(Constraint):
         ix = col < nx
         ixd = (col >= nx) & (col < 2 * nx)
         iu = col >= 2 * nx
-        pieces, self._src = [], []
-        # (entry mask, local column offset function, factor kind)
-        def add(mask, local_cols, kind):
+        pieces, self.src = [], []
+
+        def add(mask, local_cols, kind):   # entries of the model pattern → local columns, factor kind
             pieces.append(Pattern(r[mask], local_cols, (model.nf, self.nl)))
-            self._src.append((np.nonzero(mask)[0], kind))
+            self.src.append((np.nonzero(mask)[0], kind))
         if a:
             add(ix, col[ix], "a")
         if b:
@@ -46,37 +42,47 @@ class _LinearDefect(Constraint):
             add(iu, 2 * nx + (col[iu] - 2 * nx), "c")
         if d:
             add(iu, 2 * nx + nu + (col[iu] - 2 * nx), "d")
-        self._merger = Merger(pieces)
-        self._pattern = self._merger.pattern
-        self._xd_col = col[ixd] - nx  # which xdot component each xd entry multiplies
+        self.merger = Merger(pieces)
+        self.pattern = self.merger.pattern
+        self.xd_col = col[ixd] - nx  # which xdot component each xd entry multiplies
 
-    def n_rows(self) -> int:
-        return self.model.nf
 
-    def local_pattern(self) -> Pattern:
-        return self._pattern
+class _LinearDefect(Constraint):
+    """f(a·x_i + b·x_{i+1}, (x_{i+1} − x_i)/h, c·u_i + d·u_{i+1}) = 0 with h = T/N.
 
-    def bind(self, problem: Problem) -> np.ndarray:
-        lay = problem.layout
+    Local variables per interval: ``[x_i (nx), x_{i+1} (nx), u_i (nu), u_{i+1} (nu), T]``.
+    The binding carries the model, N and the local pattern plan.
+    """
+
+    def __init__(self, coef: tuple[float, float, float, float], name: str):
+        self.coef, self.name = tuple(float(c) for c in coef), name
+
+    def bind(self, problem: Problem) -> Binding:
+        lay, m = problem.layout, problem.model
         if lay.n_nodes < 2:
             raise TaskError(f"{self.name}: needs at least 2 nodes; got {lay.n_nodes}")
-        self._N = lay.n_nodes - 1
+        plan = _DefectPlan(m, self.coef)
         T = np.full((lay.n_nodes - 1, 1), lay.param("duration"))
-        return np.hstack([lay.x[:-1], lay.x[1:], lay.u[:-1], lay.u[1:], T])
+        return Binding(self, np.hstack([lay.x[:-1], lay.x[1:], lay.u[:-1], lay.u[1:], T]),
+                       pattern=plan.pattern, model=m, N=lay.n_nodes - 1, plan=plan)
 
-    def evaluate(self, V: np.ndarray, jac: bool):
-        nx, nu = self.model.nx, self.model.nu
+    def row_names(self, binding):
+        return list(binding.model.residual_names)
+
+    def evaluate(self, binding, V: np.ndarray, jac: bool):
+        model, plan = binding.model, binding.plan
+        nx, nu = model.nx, model.nu
         a, b, c, d = self.coef
         x0, x1 = V[:, :nx], V[:, nx:2 * nx]
         u0, u1 = V[:, 2 * nx:2 * nx + nu], V[:, 2 * nx + nu:2 * nx + 2 * nu]
         T = V[:, -1:]
-        h = T / self._N
+        h = T / binding.N
         xd = (x1 - x0) / h
-        f, J = self.model.evaluate(a * x0 + b * x1, xd, c * u0 + d * u1, jac=jac)
+        f, J = model.evaluate(a * x0 + b * x1, xd, c * u0 + d * u1, jac=jac)
         if not jac:
             return f, None
         vals = []
-        for idx, kind in self._src:
+        for idx, kind in plan.src:
             v = J[:, idx]
             if kind == "a":
                 vals.append(a * v)
@@ -91,8 +97,8 @@ class _LinearDefect(Constraint):
             elif kind == "+h":
                 vals.append(v / h)
             else:  # ∂xd/∂T = −xd/T
-                vals.append(-v * xd[:, self._xd_col] / T)
-        return f, self._merger.merge(vals)
+                vals.append(-v * xd[:, plan.xd_col] / T)
+        return f, plan.merger.merge(vals)
 
 
 class BackwardEuler(Transcription):
@@ -101,7 +107,7 @@ class BackwardEuler(Transcription):
     name = "backward-euler"
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
-        return [_LinearDefect(problem.model, (0.0, 1.0, 0.0, 1.0), "dynamics")]
+        return [_LinearDefect((0.0, 1.0, 0.0, 1.0), "dynamics")]
 
 
 class Midpoint(Transcription):
@@ -110,46 +116,44 @@ class Midpoint(Transcription):
     name = "midpoint"
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
-        return [_LinearDefect(problem.model, (0.5, 0.5, 0.5, 0.5), "dynamics")]
+        return [_LinearDefect((0.5, 0.5, 0.5, 0.5), "dynamics")]
 
 
 class _NodeDynamics(Constraint):
     """f(x_i, ẋ_i, u_i) = 0 with ẋ_i a decision variable (or zero for :class:`Static`)."""
 
-    def __init__(self, model, with_xdot: bool, name: str = "dynamics"):
-        self.model, self.with_xdot, self.name = model, with_xdot, name
+    def __init__(self, with_xdot: bool, name: str = "dynamics"):
+        self.with_xdot, self.name = bool(with_xdot), name
+
+    def bind(self, problem: Problem) -> Binding:
+        lay, model = problem.layout, problem.model
         nx, nu = model.nx, model.nu
         P = model.pattern
-        if with_xdot:
-            self._pattern = P  # local = [x, xdot, u] = z
-            self._keep = np.arange(P.nnz)
-        else:
-            keep = (P.cols < nx) | (P.cols >= 2 * nx)
-            cols = np.where(P.cols[keep] < nx, P.cols[keep], P.cols[keep] - nx)
-            self._pattern = Pattern(P.rows[keep], cols, (model.nf, nx + nu))
-            self._keep = np.nonzero(keep)[0]
-
-    def n_rows(self) -> int:
-        return self.model.nf
-
-    def local_pattern(self) -> Pattern:
-        return self._pattern
-
-    def bind(self, problem: Problem) -> np.ndarray:
-        lay = problem.layout
         if self.with_xdot:
-            return np.hstack([lay.x, lay.xdot, lay.u])
-        return np.hstack([lay.x, lay.u])
+            if lay.xdot is None:
+                raise TaskError(f"{self.name}: the layout has no state-derivative variables")
+            pattern, keep = P, np.arange(P.nnz)   # local = [x, xdot, u] = z
+            idx = np.hstack([lay.x, lay.xdot, lay.u])
+        else:
+            k = (P.cols < nx) | (P.cols >= 2 * nx)
+            cols = np.where(P.cols[k] < nx, P.cols[k], P.cols[k] - nx)
+            pattern, keep = Pattern(P.rows[k], cols, (model.nf, nx + nu)), np.nonzero(k)[0]
+            idx = np.hstack([lay.x, lay.u])
+        return Binding(self, idx, pattern=pattern, model=model, keep=keep)
 
-    def evaluate(self, V: np.ndarray, jac: bool):
-        nx = self.model.nx
+    def row_names(self, binding):
+        return list(binding.model.residual_names)
+
+    def evaluate(self, binding, V: np.ndarray, jac: bool):
+        model = binding.model
+        nx = model.nx
         x = V[:, :nx]
         if self.with_xdot:
             xd, u = V[:, nx:2 * nx], V[:, 2 * nx:]
         else:
             xd, u = np.zeros_like(x), V[:, nx:]
-        f, J = self.model.evaluate(x, xd, u, jac=jac)
-        return f, (J[:, self._keep] if jac else None)
+        f, J = model.evaluate(x, xd, u, jac=jac)
+        return f, (J[:, binding.keep] if jac else None)
 
 
 class _TrapezoidDefect(Constraint):
@@ -157,28 +161,25 @@ class _TrapezoidDefect(Constraint):
 
     name = "trapezoid-defect"
 
-    def __init__(self, nx: int):
-        self.nx = nx
+    def bind(self, problem: Problem) -> Binding:
+        lay = problem.layout
+        if lay.xdot is None or lay.n_nodes < 2:
+            raise TaskError(f"{self.name}: needs state-derivative variables and at least 2 nodes")
+        nx = problem.model.nx
         e = np.arange(nx)
         rows = np.tile(e, 5)
         cols = np.concatenate([e, nx + e, 2 * nx + e, 3 * nx + e, np.full(nx, 4 * nx)])
-        self._pattern = Pattern(rows, cols, (nx, 4 * nx + 1))
-
-    def n_rows(self) -> int:
-        return self.nx
-
-    def local_pattern(self) -> Pattern:
-        return self._pattern
-
-    def bind(self, problem: Problem) -> np.ndarray:
-        lay = problem.layout
-        self._N = lay.n_nodes - 1
         T = np.full((lay.n_nodes - 1, 1), lay.param("duration"))
-        return np.hstack([lay.x[:-1], lay.x[1:], lay.xdot[:-1], lay.xdot[1:], T])
+        return Binding(self, np.hstack([lay.x[:-1], lay.x[1:], lay.xdot[:-1], lay.xdot[1:], T]),
+                       pattern=Pattern(rows, cols, (nx, 4 * nx + 1)), nx=nx, N=lay.n_nodes - 1,
+                       names=list(problem.model.state_names))
 
-    def evaluate(self, V: np.ndarray, jac: bool):
-        nx = self.nx
-        N = self._N
+    def row_names(self, binding):
+        return list(binding.names)
+
+    def evaluate(self, binding, V: np.ndarray, jac: bool):
+        nx = binding.nx
+        N = binding.N
         x0, x1, d0, d1, T = V[:, :nx], V[:, nx:2 * nx], V[:, 2 * nx:3 * nx], V[:, 3 * nx:4 * nx], V[:, -1:]
         h = T / N
         r = x1 - x0 - 0.5 * h * (d0 + d1)
@@ -201,7 +202,7 @@ class Trapezoid(Transcription):
     def dynamics(self, problem: Problem) -> list[Constraint]:
         if problem.n_nodes < 2:
             raise TaskError(f"trapezoid: needs at least 2 nodes; got {problem.n_nodes}")
-        return [_NodeDynamics(problem.model, True), _TrapezoidDefect(problem.model.nx)]
+        return [_NodeDynamics(True), _TrapezoidDefect()]
 
 
 class Static(Transcription):
@@ -210,7 +211,7 @@ class Static(Transcription):
     name = "static"
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
-        return [_NodeDynamics(problem.model, False, "equilibrium")]
+        return [_NodeDynamics(False, "equilibrium")]
 
     def state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
         return np.zeros_like(z[problem.layout.x])

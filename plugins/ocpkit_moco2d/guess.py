@@ -23,11 +23,10 @@ def reference_guess(task) -> dict:
     u0 = mid(ul, uh, m.neutral_controls())
     X = np.tile(x0, (nn, 1))
     U = np.tile(u0, (nn, 1))
-    if prob.layout is None:
-        task.transcription.assemble(prob)
+    if prob.layout is None:   # binding needs the layout only (no NLP assembly)
+        prob.layout = task.transcription.layout(prob)
     for _, term in prob.objectives:
         if isinstance(term, TrackStorage) and term.output is None:
-            if not hasattr(term, "ref"):
-                term.bind(prob)
-            X[:, term.sel_x] = term.ref
+            b = term.bind(prob)
+            X[:, b.sel_x] = b.ref
     return {"x": X, "u": U, "params": {p.name: p.neutral for p in prob.all_parameters()}}

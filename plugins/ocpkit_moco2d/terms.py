@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from ocpkit.errors import TaskError
-from ocpkit.problem import Constraint, Objective, Problem
+from ocpkit.problem import Binding, Constraint, Objective, Problem, Tracked
 from ocpkit.sparse import Pattern
 from ocpkit_terms.objectives import select_names
 
@@ -84,7 +84,7 @@ class Symmetry(Constraint):
         if name:
             self.name = name
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
         if lay.n_nodes < 2:
             raise TaskError(f"{self.name}: needs at least 2 nodes")
@@ -101,61 +101,56 @@ class Symmetry(Constraint):
         for nm in csel:
             if swap_sides(nm, self.swap) not in cpos:
                 raise TaskError(f"{self.name}: control {nm!r} has no mirror {swap_sides(nm, self.swap)!r}")
-        self.rows_state = sel
-        self.rows_control = csel
-        self._xi = np.array([spos[n] for n in sel], int)
-        self._x0 = np.array([spos[swap_sides(n, self.swap)] for n in sel], int)
-        self._ui = np.array([cpos[n] for n in csel], int)
-        self._u0 = np.array([cpos[swap_sides(n, self.swap)] for n in csel], int)
-        self._pnames = list(self.translate)
-        self._trans = []
-        for k, p in enumerate(self._pnames):
+        xi = np.array([spos[n] for n in sel], int)
+        x0 = np.array([spos[swap_sides(n, self.swap)] for n in sel], int)
+        ui = np.array([cpos[n] for n in csel], int)
+        u0 = np.array([cpos[swap_sides(n, self.swap)] for n in csel], int)
+        pnames = list(self.translate)
+        trans = []
+        for k, p in enumerate(pnames):
             sts = select_names(self.translate[p], sn, "state", m.name)
             rows = [sel.index(s) for s in sts if s in sel]
             if len(rows) != len(sts):
                 raise TaskError(f"{self.name}: translated states must be constrained states")
-            self._trans.append((k, np.array(rows, int)))
-        self.nx, self.nu = m.nx, m.nu
+            trans.append((k, np.array(rows, int)))
+        nx, nu = m.nx, m.nu
         nr = len(sel) + len(csel)
-        self._nr = nr
-        nl = 2 * self.nx + 2 * self.nu + 1 + len(self._pnames)
-        self._nl = nl
-        cT = 2 * self.nx + 2 * self.nu
+        nl = 2 * nx + 2 * nu + 1 + len(pnames)
+        cT = 2 * nx + 2 * nu
         rows = [np.arange(len(sel)), np.arange(len(sel)),
                 len(sel) + np.arange(len(csel)), len(sel) + np.arange(len(csel))]
-        cols = [self.nx + self._xi, self._x0, 2 * self.nx + self.nu + self._ui, 2 * self.nx + self._u0]
-        for k, r in self._trans:
+        cols = [nx + xi, x0, 2 * nx + nu + ui, 2 * nx + u0]
+        for k, r in trans:
             rows += [r, r]
             cols += [np.full(r.size, cT), np.full(r.size, cT + 1 + k)]
-        self._pattern = Pattern(np.concatenate(rows), np.concatenate(cols), (nr, nl))
-        if not self._pattern.is_unique():
+        pattern = Pattern(np.concatenate(rows), np.concatenate(cols), (nr, nl))
+        if not pattern.is_unique():
             raise TaskError(f"{self.name}: a state is translated twice")
-        pidx = [lay.param(p) for p in self._pnames]
+        pidx = [lay.param(p) for p in pnames]
         idx = np.concatenate([lay.x[0], lay.x[-1], lay.u[0], lay.u[-1], [lay.param("duration")], pidx])
-        return idx.astype(int)[None, :]
+        return Binding(self, idx.astype(int)[None, :], pattern=pattern, nx=nx, nu=nu, xi=xi, x0=x0,
+                       ui=ui, u0=u0, trans=trans, names=sel + csel)
 
-    def n_rows(self) -> int:
-        return self._nr
+    def row_names(self, binding):
+        return list(binding.names)
 
-    def local_pattern(self) -> Pattern:
-        return self._pattern
-
-    def evaluate(self, V, jac):
-        nx, nu = self.nx, self.nu
+    def evaluate(self, binding, V, jac):
+        b = binding
+        nx, nu = b.nx, b.nu
         x0, xN = V[:, :nx], V[:, nx:2 * nx]
         u0, uN = V[:, 2 * nx:2 * nx + nu], V[:, 2 * nx + nu:2 * nx + 2 * nu]
         T = V[:, 2 * nx + 2 * nu]
         P = V[:, 2 * nx + 2 * nu + 1:]
-        rx = xN[:, self._xi] - x0[:, self._x0]
-        for k, r in self._trans:
+        rx = xN[:, b.xi] - x0[:, b.x0]
+        for k, r in b.trans:
             rx[:, r] -= (T * P[:, k])[:, None]
-        g = np.hstack([rx, uN[:, self._ui] - u0[:, self._u0]])
+        g = np.hstack([rx, uN[:, b.ui] - u0[:, b.u0]])
         if not jac:
             return g, None
-        ns, nc = len(self._xi), len(self._ui)
+        ns, nc = len(b.xi), len(b.ui)
         parts = [np.ones((V.shape[0], ns)), -np.ones((V.shape[0], ns)),
                  np.ones((V.shape[0], nc)), -np.ones((V.shape[0], nc))]
-        for k, r in self._trans:
+        for k, r in b.trans:
             parts += [np.repeat(-P[:, k:k + 1], r.size, axis=1), np.repeat(-T[:, None], r.size, axis=1)]
         return g, np.hstack(parts)
 
@@ -186,7 +181,7 @@ class IntegralEffort(Objective):
         if name:
             self.name = name
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
         names = select_names(self.controls, m.control_names, "control", m.name)
         w = np.ones(len(names))
@@ -196,33 +191,32 @@ class IntegralEffort(Objective):
                 raise TaskError(f"integral-effort: weight pattern {pat!r} matches no selected control")
             for h in hit:
                 w[names.index(h)] = float(val)
-        self.w = w
         cols = np.array([m.control_names.index(n) for n in names], int)
-        self.c = node_weights(lay.n_nodes, self.quadrature)
-        self.N = lay.n_nodes - 1
-        self.nn, self.k = lay.n_nodes, cols.size
+        c = node_weights(lay.n_nodes, self.quadrature)
         parts = [lay.u[:, cols].ravel(), [lay.param("duration")]]
         if self.displacement is not None:
             if self.displacement not in m.state_names:
                 raise TaskError(f"integral-effort: unknown state {self.displacement!r}")
             j = m.state_names.index(self.displacement)
             parts += [[lay.x[0, j]], [lay.x[-1, j]]]
-        return np.concatenate([np.asarray(p, int) for p in parts])[None, :]
+        return Binding(self, np.concatenate([np.asarray(p, int) for p in parts])[None, :], w=w, c=c,
+                       N=lay.n_nodes - 1, nn=lay.n_nodes, k=cols.size)
 
-    def evaluate(self, V, grad):
+    def evaluate(self, binding, V, grad):
+        b = binding
         v = V[0]
-        nk = self.nn * self.k
-        U = v[:nk].reshape(self.nn, self.k)
+        nk = b.nn * b.k
+        U = v[:nk].reshape(b.nn, b.k)
         T = v[nk]
         D = (v[nk + 2] - v[nk + 1]) if self.displacement is not None else 1.0
         a = np.abs(U)
-        phi = (a ** self.p) @ self.w                     # (nn,)
-        I = T / self.N * float(self.c @ phi)
+        phi = (a ** self.p) @ b.w                     # (nn,)
+        I = T / b.N * float(b.c @ phi)
         val = I / D
         if not grad:
             return val, None
         G = np.zeros_like(V)
-        gU = (self.c[:, None] * self.p * a ** (self.p - 1) * np.sign(U) * self.w) * (T / self.N / D)
+        gU = (b.c[:, None] * self.p * a ** (self.p - 1) * np.sign(U) * b.w) * (T / b.N / D)
         G[0, :nk] = gU.ravel()
         G[0, nk] = val / T
         if self.displacement is not None:
@@ -294,7 +288,9 @@ class TrackStorage(Objective):
             Y = _lowpass(tab.time, Y, float(self.lowpass))
         return names, tab.time, Y
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
+        """Interpolate the reference at this problem's node times; the binding carries the
+        reference ``ref`` (n_nodes, k), the quadrature weights ``qw``, ``names`` and ``times``."""
         from scipy.interpolate import make_interp_spline
         m, lay = problem.model, problem.layout
         d = problem.duration
@@ -307,7 +303,7 @@ class TrackStorage(Objective):
         if tn[-1] > t[-1] + 1e-9:
             raise TaskError(f"{self.name}: duration {T} s beyond the data ({t[-1] - t[0]} s)")
         R = spl(tn)
-        self.m = m
+        sel_x = sel = o = None
         if self.output is None:
             labels = list(names)
             if self.speeds:
@@ -316,8 +312,7 @@ class TrackStorage(Objective):
             for lab in labels:
                 if lab not in m.state_names:
                     raise TaskError(f"{self.name}: model {m.name} has no state {lab!r}")
-            self.sel_x = np.array([m.state_names.index(lab) for lab in labels], int)
-            self.o = None
+            sel_x = np.array([m.state_names.index(lab) for lab in labels], int)
         else:
             if self.output not in m.outputs:
                 raise TaskError(f"{self.name}: model {m.name} has no output {self.output!r}")
@@ -326,47 +321,52 @@ class TrackStorage(Objective):
             bad = [lab for lab in labels if lab not in o.labels]
             if bad:
                 raise TaskError(f"{self.name}: output {self.output} has no component {bad[0]!r}")
-            self.sel = np.array([o.labels.index(lab) for lab in labels], int)
-            self.o = o
+            sel = np.array([o.labels.index(lab) for lab in labels], int)
         w = np.ones(len(labels))
         for pat, val in self.weights.items():
             for h in fnmatch.filter(labels, pat):
                 w[labels.index(h)] = float(val)
         norm = float(m.meta.get("body_weight", 1.0)) if self.normalize == "body_weight" else 1.0
         c = node_weights(lay.n_nodes, self.quadrature)
-        self.qw = (c * T / (lay.n_nodes - 1))[:, None] * w[None, :] / norm     # (nn, k)
-        self.ref, self.tracked, self.times = R, labels, tn
-        return np.hstack([lay.x, lay.u])
+        qw = (c * T / (lay.n_nodes - 1))[:, None] * w[None, :] / norm     # (nn, k)
+        return Binding(self, np.hstack([lay.x, lay.u]), model=m, output=o, sel=sel, sel_x=sel_x,
+                       qw=qw, ref=R, names=labels, times=tn)
 
-    def values(self, V):
+    def values(self, binding, V):
+        """Tracked model values ``(n_nodes, k)`` and, for an output, its Jacobian values."""
         from ocpkit.model import NodeData
-        nx = self.m.nx
+        nx = binding.model.nx
         X, U = V[:, :nx], V[:, nx:]
-        if self.o is None:
-            return X[:, self.sel_x], None
-        y, J = self.o.fn(NodeData(X, np.zeros_like(X), U), True)
-        return y[:, self.sel], J
+        if binding.output is None:
+            return X[:, binding.sel_x], None
+        y, J = binding.output.fn(NodeData(X, np.zeros_like(X), U), True)
+        return y[:, binding.sel], J
 
-    def evaluate(self, V, grad):
+    def tracked(self, binding, z):
+        y, _ = self.values(binding, np.asarray(z)[binding.index])
+        return Tracked(list(binding.names), y, np.asarray(binding.ref))
+
+    def evaluate(self, binding, V, grad):
         from ocpkit.model import NodeData
-        nx = self.m.nx
-        if self.o is None:
-            r = V[:, self.sel_x] - self.ref
-            val = float(np.sum(self.qw * r * r))
+        b = binding
+        nx = b.model.nx
+        if b.output is None:
+            r = V[:, b.sel_x] - b.ref
+            val = float(np.sum(b.qw * r * r))
             if not grad:
                 return val, None
             G = np.zeros_like(V)
-            G[:, self.sel_x] = 2.0 * self.qw * r
+            G[:, b.sel_x] = 2.0 * b.qw * r
             return val, G
         X, U = V[:, :nx], V[:, nx:]
-        y, J = self.o.fn(NodeData(X, np.zeros_like(X), U), grad)
-        r = y[:, self.sel] - self.ref
-        val = float(np.sum(self.qw * r * r))
+        y, J = b.output.fn(NodeData(X, np.zeros_like(X), U), grad)
+        r = y[:, b.sel] - b.ref
+        val = float(np.sum(b.qw * r * r))
         if not grad:
             return val, None
         wy = np.zeros_like(y)
-        wy[:, self.sel] = 2.0 * self.qw * r
-        p = self.o.pattern
-        gz = np.zeros((V.shape[0], self.m.nz))
+        wy[:, b.sel] = 2.0 * b.qw * r
+        p = b.output.pattern
+        gz = np.zeros((V.shape[0], b.model.nz))
         np.add.at(gz, (slice(None), p.cols), J * wy[:, p.rows])
         return val, np.hstack([gz[:, :nx], gz[:, 2 * nx:]])

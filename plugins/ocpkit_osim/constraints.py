@@ -6,7 +6,7 @@ from typing import Sequence
 import numpy as np
 
 from ocpkit.errors import TaskError
-from ocpkit.problem import Constraint, Problem
+from ocpkit.problem import Binding, Constraint, Problem
 from ocpkit.sparse import Pattern
 
 
@@ -46,7 +46,7 @@ class MinDistance(Constraint):
             raise TaskError(f"min-distance: a point is [body, x, y, z]; got {p!r}")
         return str(p[0]), np.array(p[1:], float)
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         from ocpkit_terms.objectives import select_nodes
         m, lay = problem.model, problem.layout
         sk = getattr(m, "skeleton", None)
@@ -56,46 +56,36 @@ class MinDistance(Constraint):
             for b in (ba, bb):
                 if b not in sk.body_names:
                     raise TaskError(f"min-distance: model {m.name} has no body {b!r}")
-        self.sk = sk
-        self.bodies = sorted({b for pr in self.pairs for b, _ in pr})
-        self.ia = np.array([self.bodies.index(a[0]) for a, _ in self.pairs])
-        self.ib = np.array([self.bodies.index(b[0]) for _, b in self.pairs])
-        self.pa = np.array([a[1] for a, _ in self.pairs])
-        self.pb = np.array([b[1] for _, b in self.pairs])
+        bodies = sorted({b for pr in self.pairs for b, _ in pr})
         # structural support: ancestors of either body
         rows, cols = [], []
         for k, ((ba, _), (bb, _)) in enumerate(self.pairs):
             anc = sorted(set(sk.ancestor_dofs(ba)) | set(sk.ancestor_dofs(bb)))
             rows += [k] * len(anc); cols += anc
-        self._pattern = Pattern(rows, cols, (len(self.pairs), sk.ndof))
         qi = [m.state_names.index(c) for c in sk.coordinate_names]
         nodes = select_nodes(self.nodes, lay.n_nodes)
-        return lay.x[nodes][:, qi]
+        return Binding(self, lay.x[nodes][:, qi], pattern=Pattern(rows, cols, (len(self.pairs), sk.ndof)),
+                       lower=self.d ** 2, upper=np.full(self.d.size, np.inf), skeleton=sk, bodies=bodies,
+                       ia=np.array([bodies.index(a[0]) for a, _ in self.pairs]),
+                       ib=np.array([bodies.index(b[0]) for _, b in self.pairs]),
+                       pa=np.array([a[1] for a, _ in self.pairs]), pb=np.array([b[1] for _, b in self.pairs]))
 
-    def n_rows(self) -> int:
-        return len(self.pairs)
-
-    def local_pattern(self) -> Pattern:
-        return self._pattern
-
-    def bounds(self):
-        return self.d ** 2, np.full(self.d.size, np.inf)
-
-    def points(self, q: np.ndarray):
+    def points(self, binding, q: np.ndarray):
         """Point positions and Jacobians: pa, pb (n, k, 3); dpa, dpb (n, k, 3, ndof)."""
-        kin = self.sk.body_kinematics(q, np.zeros_like(q), self.bodies)
+        b = binding
+        kin = b.skeleton.body_kinematics(q, np.zeros_like(q), b.bodies)
         O, R, dO, dR = kin["O"], kin["R"], kin["dO_dq"], kin["dR_dq"]
-        pa = O[:, self.ia] + np.einsum("nkij,kj->nki", R[:, self.ia], self.pa)
-        pb = O[:, self.ib] + np.einsum("nkij,kj->nki", R[:, self.ib], self.pb)
-        dpa = dO[:, self.ia] + np.einsum("nkijm,kj->nkim", dR[:, self.ia], self.pa)
-        dpb = dO[:, self.ib] + np.einsum("nkijm,kj->nkim", dR[:, self.ib], self.pb)
+        pa = O[:, b.ia] + np.einsum("nkij,kj->nki", R[:, b.ia], b.pa)
+        pb = O[:, b.ib] + np.einsum("nkij,kj->nki", R[:, b.ib], b.pb)
+        dpa = dO[:, b.ia] + np.einsum("nkijm,kj->nkim", dR[:, b.ia], b.pa)
+        dpb = dO[:, b.ib] + np.einsum("nkijm,kj->nkim", dR[:, b.ib], b.pb)
         return pa, pb, dpa, dpb
 
-    def evaluate(self, V: np.ndarray, jac: bool):
-        pa, pb, dpa, dpb = self.points(V)
+    def evaluate(self, binding, V: np.ndarray, jac: bool):
+        pa, pb, dpa, dpb = self.points(binding, V)
         d = pa - pb
         g = np.sum(d * d, axis=2)
         if not jac:
             return g, None
         J = 2 * np.einsum("nki,nkim->nkm", d, dpa - dpb)
-        return g, J[:, self._pattern.rows, self._pattern.cols]
+        return g, J[:, binding.pattern.rows, binding.pattern.cols]

@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from ocpkit.errors import TaskError
-from ocpkit.problem import Objective, Problem
+from ocpkit.problem import Binding, Objective, Problem, Tracked
 
 
 def select_nodes(spec, n_nodes: int) -> np.ndarray:
@@ -79,7 +79,7 @@ class Effort(Objective):
         if name:
             self.name = name
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
         names = select_names(self.controls, m.control_names, "control", m.name)
         cols = np.array([m.control_names.index(n) for n in names])
@@ -94,34 +94,32 @@ class Effort(Objective):
             w = np.asarray(self.weights, float)
             if w.shape != (len(names),):
                 raise TaskError(f"effort: {len(w)} weights for {len(names)} controls")
-        self.w = w
         nodes = select_nodes(self.nodes, lay.n_nodes)
-        self.n = nodes.size
         idx = lay.u[nodes][:, cols]
         if self.speed:
             sp = np.array([lay.param(p) for p in self.speed])
             idx = np.hstack([idx, np.tile(sp, (nodes.size, 1))])
-        self.nc = len(names)
-        return idx
+        return Binding(self, idx, w=w, n=nodes.size, nc=len(names))
 
-    def evaluate(self, V, grad):
-        U = V[:, :self.nc]
+    def evaluate(self, binding, V, grad):
+        nc, w, n = binding.nc, binding.w, binding.n
+        U = V[:, :nc]
         a = np.abs(U)
-        phi = (a ** self.e) @ self.w / self.n
+        phi = (a ** self.e) @ w / n
         total = float(phi.sum())
         scale = 1.0
         if self.speed:
-            v = V[0, self.nc:]
+            v = V[0, nc:]
             s = float(np.linalg.norm(v))
             scale = s ** (-self.e)
         val = total * scale
         if not grad:
             return val, None
         G = np.zeros_like(V)
-        G[:, :self.nc] = self.e * a ** (self.e - 1) * np.sign(U) * self.w / self.n * scale
+        G[:, :nc] = self.e * a ** (self.e - 1) * np.sign(U) * w / n * scale
         if self.speed:
             # d(s^-e)/dv = -e s^(-e-2) v, assigned once (first binding) since value is global
-            G[0, self.nc:] = total * (-self.e) * s ** (-self.e - 2) * v
+            G[0, nc:] = total * (-self.e) * s ** (-self.e - 2) * v
         return val, G
 
 
@@ -141,7 +139,7 @@ class Regularization(Objective):
         if name:
             self.name = name
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
         if lay.n_nodes < 2:
             raise TaskError("regularization: needs at least 2 nodes")
@@ -150,13 +148,12 @@ class Regularization(Objective):
         full = np.hstack([lay.x, lay.u])
         cols = np.array([allnames.index(n) for n in names])
         Z = full[:, cols]
-        self.k = cols.size
-        self.N = lay.n_nodes - 1
-        T = np.full((self.N, 1), lay.param("duration"))
-        return np.hstack([Z[:-1], Z[1:], T])
+        N = lay.n_nodes - 1
+        T = np.full((N, 1), lay.param("duration"))
+        return Binding(self, np.hstack([Z[:-1], Z[1:], T]), k=cols.size, N=N)
 
-    def evaluate(self, V, grad):
-        k, N = self.k, self.N
+    def evaluate(self, binding, V, grad):
+        k, N = binding.k, binding.N
         d = V[:, k:2 * k] - V[:, :k]
         T = V[0, -1]
         c = N / (k * T ** 2)   # (1/(N k)) Σ (d/h)^2 with h = T/N
@@ -171,16 +168,32 @@ class Regularization(Objective):
 
 
 class _Tracking(Objective):
-    """(1/(k·n)) Σ_i Σ_j (y_ij − μ_ij)² / σ²_ij on the selected nodes."""
+    """(1/(k·n)) Σ_i Σ_j (y_ij − μ_ij)² / σ²_ij on the selected nodes.
 
-    def _set_data(self, mean, var, n_nodes_sel: int, k: int):
+    Bindings carry ``mu`` (n, k), ``iv`` = 1/σ² (n, k), ``scale`` = 1/(k·n), ``names`` (k),
+    and the report ``unit``/``unit_scale``.
+    """
+
+    #: unit and factor of the tracked values in reports (set per instance by TrackData)
+    unit, unit_scale = "", 1.0
+
+    def _data(self, mean, var, n_nodes_sel: int, k: int) -> dict:
         mean = np.asarray(mean, float)
         var = np.ones_like(mean) if var is None else np.asarray(var, float)
         if mean.shape != (n_nodes_sel, k) or var.shape != mean.shape:
             raise TaskError(f"{self.name}: data shape {mean.shape} / {var.shape}; expected ({n_nodes_sel}, {k})")
         if np.any(var <= 0) or not np.all(np.isfinite(var)):
             raise TaskError(f"{self.name}: variances must be positive and finite")
-        self.mu, self.iv = mean, 1.0 / var
+        return {"mu": mean, "iv": 1.0 / var, "scale": 1.0 / (k * n_nodes_sel)}
+
+    def values(self, binding, V) -> np.ndarray:
+        """The tracked model values ``(n, k)`` at the local variables ``V``."""
+        return V
+
+    def tracked(self, binding, z):
+        V = np.asarray(z)[binding.index]
+        return Tracked(list(binding.names), self.values(binding, V), np.asarray(binding.mu),
+                       np.sqrt(1.0 / binding.iv), self.unit, self.unit_scale)
 
 
 class TrackStates(_Tracking):
@@ -190,23 +203,25 @@ class TrackStates(_Tracking):
     check_example = {"nodes": 5, "options": {"states": ["theta", "omega"],
                      "mean": [[0.0, 1.0], [0.5, 0.5], [1.0, 0.0], [1.5, -0.5], [2.0, -1.0]], "var": [[1.0, 2.0]] * 5}}
 
-    def __init__(self, states: Sequence[str], mean, var=None, nodes="all", name: str | None = None):
+    def __init__(self, states: Sequence[str], mean, var=None, nodes="all", name: str | None = None,
+                 unit: str = "", unit_scale: float = 1.0):
         self.states, self.mean, self.var, self.nodes = list(states), mean, var, nodes
+        self.unit, self.unit_scale = unit, float(unit_scale)
         if name:
             self.name = name
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
         names = select_names(self.states, m.state_names, "state", m.name)
         nodes = select_nodes(self.nodes, lay.n_nodes)
-        self._set_data(self.mean, self.var, nodes.size, len(names))
-        self.scale = 1.0 / (len(names) * nodes.size)
-        return lay.x[nodes][:, [m.state_names.index(n) for n in names]]
+        d = self._data(self.mean, self.var, nodes.size, len(names))
+        return Binding(self, lay.x[nodes][:, [m.state_names.index(n) for n in names]], names=names, **d)
 
-    def evaluate(self, V, grad):
-        r = V - self.mu
-        val = float(self.scale * np.sum(r * r * self.iv))
-        return val, (2 * self.scale * r * self.iv if grad else None)
+    def evaluate(self, binding, V, grad):
+        r = V - binding.mu
+        c, iv = binding.scale, binding.iv
+        val = float(c * np.sum(r * r * iv))
+        return val, (2 * c * r * iv if grad else None)
 
 
 class TrackOutputs(_Tracking):
@@ -217,12 +232,13 @@ class TrackOutputs(_Tracking):
                      "mean": [[0.0, -1.0], [0.3, -0.9], [0.6, -0.8], [0.8, -0.6], [1.0, 0.0]], "var": [[0.5, 0.25]] * 5}}
 
     def __init__(self, output: str, labels: Sequence[str] | None, mean, var=None, nodes="all",
-                 name: str | None = None):
+                 name: str | None = None, unit: str = "", unit_scale: float = 1.0):
         self.output, self.labels, self.mean, self.var, self.nodes = output, labels, mean, var, nodes
+        self.unit, self.unit_scale = unit, float(unit_scale)
         if name:
             self.name = name
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
         if self.output not in m.outputs:
             raise TaskError(f"{self.name}: model {m.name} has no output {self.output!r}")
@@ -231,29 +247,37 @@ class TrackOutputs(_Tracking):
         bad = [l for l in labels if l not in o.labels]
         if bad:
             raise TaskError(f"{self.name}: output {self.output} has no component {bad[0]!r}")
-        self.sel = np.array([o.labels.index(l) for l in labels])
+        sel = np.array([o.labels.index(l) for l in labels])
         p = o.pattern
         if np.any((p.cols >= m.nx) & (p.cols < 2 * m.nx)):
             raise TaskError(f"{self.name}: output {self.output} depends on state derivatives; cannot track it")
-        self.o, self.m = o, m
         nodes = select_nodes(self.nodes, lay.n_nodes)
-        self._set_data(self.mean, self.var, nodes.size, len(labels))
-        self.scale = 1.0 / (len(labels) * nodes.size)
-        return np.hstack([lay.x[nodes], lay.u[nodes]])
+        d = self._data(self.mean, self.var, nodes.size, len(labels))
+        return Binding(self, np.hstack([lay.x[nodes], lay.u[nodes]]), sel=sel, output=o, model=m,
+                       names=labels, **d)
 
-    def evaluate(self, V, grad):
+    def values(self, binding, V):
         from ocpkit.model import NodeData
-        nx = self.m.nx
+        nx = binding.model.nx
         X, U = V[:, :nx], V[:, nx:]
-        y, J = self.o.fn(NodeData(X, np.zeros_like(X), U), grad)
-        r = y[:, self.sel] - self.mu
-        val = float(self.scale * np.sum(r * r * self.iv))
+        y, _ = binding.output.fn(NodeData(X, np.zeros_like(X), U), False)
+        return y[:, binding.sel]
+
+    def evaluate(self, binding, V, grad):
+        from ocpkit.model import NodeData
+        m, o, sel = binding.model, binding.output, binding.sel
+        c, mu, iv = binding.scale, binding.mu, binding.iv
+        nx = m.nx
+        X, U = V[:, :nx], V[:, nx:]
+        y, J = o.fn(NodeData(X, np.zeros_like(X), U), grad)
+        r = y[:, sel] - mu
+        val = float(c * np.sum(r * r * iv))
         if not grad:
             return val, None
         w = np.zeros_like(y)
-        w[:, self.sel] = 2 * self.scale * r * self.iv          # dval/dy  (n, dim)
-        p = self.o.pattern
-        gz = np.zeros((V.shape[0], self.m.nz))
+        w[:, sel] = 2 * c * r * iv          # dval/dy  (n, dim)
+        p = o.pattern
+        gz = np.zeros((V.shape[0], m.nz))
         contrib = J * w[:, p.rows]
         np.add.at(gz, (slice(None), p.cols), contrib)
         G = np.hstack([gz[:, :nx], gz[:, 2 * nx:]])
@@ -295,7 +319,6 @@ class TrackData(Objective):
         self.output, self.nodes, self.min_var = output, nodes, min_var
         if name:
             self.name = name
-        self._inner: Objective | None = None
 
     def data(self, n_nodes: int):
         """(names, mean (n_nodes, k), var (n_nodes, k)) after resampling and the variance floor."""
@@ -312,16 +335,22 @@ class TrackData(Objective):
         mean, var = td.series(names, self.type)
         return names, mean, var
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
+        """Read and resample the data for this problem's nodes; the binding holds the inner
+        :class:`TrackStates`/:class:`TrackOutputs` binding (``inner``) and the tracked ``names``."""
         nodes = select_nodes(self.nodes, problem.layout.n_nodes)
         names, mean, var = self.data(nodes.size)
+        unit, scale = {"angle": ("deg", 180 / np.pi), "GRF": ("BW", 1.0)}.get(self.type, ("", 1.0))
         if self.output is None:
-            self._inner = TrackStates(names, mean, var, nodes=nodes.tolist(), name=self.name)
+            inner = TrackStates(names, mean, var, nodes=nodes.tolist(), name=self.name, unit=unit, unit_scale=scale)
         else:
-            self._inner = TrackOutputs(self.output, names, mean, var, nodes=nodes.tolist(), name=self.name)
-        self.tracked = names
-        self._binding = self._inner.bind(problem)
-        return self._binding
+            inner = TrackOutputs(self.output, names, mean, var, nodes=nodes.tolist(), name=self.name,
+                                 unit=unit, unit_scale=scale)
+        ib = inner.bind(problem)
+        return Binding(self, ib.index, inner=ib, names=names)
 
-    def evaluate(self, V, grad):
-        return self._inner.evaluate(V, grad)
+    def evaluate(self, binding, V, grad):
+        return binding.inner.evaluate(V, grad)
+
+    def tracked(self, binding, z):
+        return binding.inner.term.tracked(binding.inner, z)

@@ -137,21 +137,23 @@ class TermHessian:
 
     Parameters
     ----------
-    bound : ocpkit.transcription._Bound
-        The term and its binding ``index`` ``(n_bindings, n_local)``.
+    binding : ocpkit.Binding
+        The bound term: its ``index`` ``(n_bindings, n_local)`` and per-binding data.
     constraint : bool
         A constraint (contract the Jacobian with the multipliers) or an objective (gradient).
     row0 : int
         First NLP constraint row of the term (constraints only).
+    weight : float
+        The objective's weight (objectives only).
     """
 
-    def __init__(self, bound, constraint: bool, row0: int = 0):
-        self.bound, self.constraint, self.row0 = bound, constraint, row0
-        self.nb, self.nl = bound.index.shape
+    def __init__(self, binding, constraint: bool, row0: int = 0, weight: float = 1.0):
+        self.binding, self.constraint, self.row0, self.weight = binding, constraint, row0, float(weight)
+        self.nb, self.nl = binding.index.shape
         if constraint:
-            lp = bound.term.local_pattern()
+            lp = binding.pattern
             self._jrows, self._jcols = lp.rows, lp.cols
-            self._nr = bound.term.n_rows()
+            self._nr = binding.n_rows
             # (n_local, nnz) selector: (J ∘ λ[rows]) summed per column = Jᵀλ
             self._selT = sp.csr_matrix((np.ones(lp.nnz), (lp.cols, np.arange(lp.nnz))), shape=(self.nl, lp.nnz))
         self.plan: RecoveryPlan | None = None
@@ -170,9 +172,9 @@ class TermHessian:
     def _first(self, V: np.ndarray) -> np.ndarray:
         """Raw first derivatives: Jacobian values ``(n, nnz)`` or gradient ``(n, n_local)``."""
         if self.constraint:
-            _, J = self.bound.term.evaluate(V, True)
+            _, J = self.binding.evaluate(V, True)
             return np.asarray(J, float).reshape(V.shape[0], -1)
-        _, g = self.bound.term.evaluate(V, True)
+        _, g = self.binding.evaluate(V, True)
         return np.asarray(g, float).reshape(V.shape[0], -1)
 
     def _lag_grad(self, V: np.ndarray, lam: np.ndarray) -> np.ndarray:
@@ -272,10 +274,10 @@ class LagrangianHessian:
         self.nlp = nlp
         self.rng = np.random.default_rng(seed)
         self.terms: list[TermHessian] = []
-        for b, (r0, _) in zip(nlp.constraints, nlp._rows):
-            self.terms.append(TermHessian(b, True, r0))
-        for b in nlp.objectives:
-            self.terms.append(TermHessian(b, False))
+        for b, r0 in zip(nlp.constraints, nlp.row0):
+            self.terms.append(TermHessian(b, True, int(r0)))
+        for b, w in zip(nlp.objectives, nlp.weights):
+            self.terms.append(TermHessian(b, False, weight=w))
         self.ready = False
         self.setup_time = 0.0
 
@@ -286,7 +288,7 @@ class LagrangianHessian:
         pieces, self._factor = [], []
         n = nlp.n
         for t in self.terms:
-            idx = t.bound.index
+            idx = t.binding.index
             t.detect(z[idx], nlp.lb[idx], nlp.ub[idx], self.rng)
             gi, gj = idx[:, t.li], idx[:, t.lj]  # (nb, nnz)
             r, c = np.maximum(gi, gj), np.minimum(gi, gj)
@@ -314,11 +316,11 @@ class LagrangianHessian:
             if t.li.size == 0:
                 vals.append(None)
                 continue
-            V = z[t.bound.index]
+            V = z[t.binding.index]
             if t.constraint:
                 lam = np.asarray(lagrange[t.row0:t.row0 + t.nb * t._nr], float).reshape(t.nb, t._nr)
             else:
-                lam = np.full((t.nb, 1), obj_factor * t.bound.weight)
+                lam = np.full((t.nb, 1), obj_factor * t.weight)
             vals.append((t.values(V, lam) * fac).reshape(1, -1))
         out = self._merger.merge(vals)[0] if any(v is not None for v in vals) else np.zeros(self.pattern.nnz)
         self.nlp.timing["hessian"] += time.perf_counter() - t0

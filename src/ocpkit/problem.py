@@ -1,15 +1,19 @@
 """Objective and Constraint contracts, the variable layout and the optimal control problem.
 
-Terms follow the binding idea of Drake's ``DirectCollocationConstraint``: one term object is bound
-to many slices of the NLP variable vector.  A binding is an int array ``index`` of shape
-``(n_bindings, n_local)`` holding global NLP variable indices; the term evaluates all bindings in
-one vectorised call on ``V = z[index]``.  The global gradient and Jacobian pattern follow from the
-bindings, so a term declares its sparsity once, on its node-local variables.
+Terms follow the binding idea of Drake's ``Binding<Constraint>``: one term object is bound to many
+slices of the NLP variable vector.  ``term.bind(problem)`` returns an immutable :class:`Binding`:
+an int array ``index`` of shape ``(n_bindings, n_local)`` holding global NLP variable indices plus
+whatever per-problem data the term needs (data resampled to the nodes, resolved columns, the
+model); the term evaluates all bindings in one vectorised call ``term.evaluate(binding, V, …)`` on
+``V = z[binding.index]``.  The term object itself keeps no per-problem state, so one term can be
+bound to several problems.  The global gradient and Jacobian pattern follow from the bindings, so
+a term declares its sparsity once, on its node-local variables.
 """
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, Sequence
 
 import numpy as np
@@ -23,9 +27,17 @@ from .variables import Variable
 class Layout:
     """Where every variable of a transcribed problem sits in the NLP vector.
 
-    Node-major: states of node 0, then node 1, …; then controls per node; then optional
-    state-derivative variables per node (some transcriptions); then named parameters
-    (``duration`` always, plus task parameters such as ``speed_x``).
+    With N = ``n_nodes``, nx states, nu controls and P parameters, the free vector is, in order::
+
+        z = [x_0, x_1, …, x_{N−1},           states, node-major        x[i, j] = i·nx + j
+             u_0, u_1, …, u_{N−1},           controls, node-major      u[i, j] = N·nx + i·nu + j
+             ẋ_0, …, ẋ_{N−1}  (if with_xdot) state derivatives       xdot[i, j] = N·(nx + nu) + i·nx + j
+             duration, p_1, …, p_{P−1}]      parameters                params[name] = n₀ + k
+
+    (n₀ = N·(nx + nu) [+ N·nx]; ``duration`` is always parameter 0, then the task's parameters
+    such as ``speed_x`` in declaration order).  The inverse, NLP index k → (block, node, column):
+    k < N·nx gives ``("x", k // nx, k % nx)``; then ``("u", (k − N·nx) // nu, (k − N·nx) % nu)``;
+    then ``("xdot", …)`` alike; then ``("param", None, name)`` — see :meth:`locate`.
 
     Attributes
     ----------
@@ -60,6 +72,32 @@ class Layout:
         except KeyError:
             raise TaskError(f"problem has no parameter {name!r}; it has {sorted(self.params)}") from None
 
+    def locate(self, k: int) -> tuple[str, int | None, int | str]:
+        """Inverse of the layout: NLP index ``k`` → ``(block, node, column)``.
+
+        ``block`` is ``"x"``, ``"u"``, ``"xdot"`` (column: state/control position) or ``"param"``
+        (node None, column: the parameter's name).
+
+        Raises
+        ------
+        IndexError
+            If ``k`` is outside ``0 … n − 1``.
+        """
+        k = int(k)
+        if not 0 <= k < self.n:
+            raise IndexError(f"NLP index {k} outside 0…{self.n - 1}")
+        N, nx, nu = self.n_nodes, self.model.nx, self.model.nu
+        if k < N * nx:
+            return "x", k // nx, k % nx
+        k2 = k - N * nx
+        if k2 < N * nu:
+            return "u", k2 // nu, k2 % nu
+        k2 -= N * nu
+        if self.xdot is not None and k2 < N * nx:
+            return "xdot", k2 // nx, k2 % nx
+        name = next(p for p, i in self.params.items() if i == k)
+        return "param", None, name
+
     def unpack(self, z: np.ndarray) -> dict[str, Any]:
         """Split an NLP vector into ``{"x": (n_nodes, nx), "u": …, "params": {...}}``."""
         out = {"x": z[self.x], "u": z[self.u], "params": {k: float(z[i]) for k, i in self.params.items()}}
@@ -68,26 +106,175 @@ class Layout:
         return out
 
 
+class Binding:
+    """A term bound to one problem: global NLP indices plus per-binding data (read-only).
+
+    Made by :meth:`Term.bind` and handed back to the term's :meth:`~Objective.evaluate`; the term
+    object itself keeps no per-problem state, so one term object can be bound to several
+    problems (as Drake's ``Binding<Constraint>`` pairs one evaluator with its variables).
+
+    Parameters
+    ----------
+    term : Term
+        The term that made the binding.
+    index : array_like of int, shape (n_bindings, n_local)
+        Global NLP variable indices; row b is the local vector ``V_b = z[index[b]]``.
+    pattern : Pattern, optional
+        Constraints only (required there): pattern of ∂g/∂V_b, shape ``(n_rows, n_local)``,
+        identical for all bindings.
+    lower, upper : array_like, shape (n_rows,), optional
+        Constraints only: bounds of each row (default: equality to 0).
+    **data
+        Anything the term needs at evaluation time (data arrays, column selections, the model),
+        read as attributes: ``binding.mu``.  Arrays are stored as read-only copies.
+
+    Raises
+    ------
+    ValueError
+        If ``index`` is not 2-D, or ``pattern`` does not have ``n_local`` columns.
+    """
+
+    __slots__ = ("term", "index", "pattern", "lower", "upper", "_data")
+
+    def __init__(self, term: "Term", index, *, pattern: Pattern | None = None, lower=None, upper=None,
+                 **data: Any):
+        idx = np.array(index, dtype=np.int64)
+        name = getattr(term, "name", type(term).__name__)
+        if idx.ndim != 2:
+            raise ValueError(f"term {name}: binding index must be 2-D (n_bindings, n_local); got shape {idx.shape}")
+        idx.flags.writeable = False
+        set_ = object.__setattr__
+        set_(self, "term", term)
+        set_(self, "index", idx)
+        set_(self, "pattern", pattern)
+        if pattern is not None:
+            if pattern.shape[1] != idx.shape[1]:
+                raise ValueError(f"term {name}: local pattern {pattern.shape} does not have {idx.shape[1]} columns")
+            nr = pattern.shape[0]
+            lo = np.zeros(nr) if lower is None else np.array(np.broadcast_to(np.asarray(lower, float), (nr,)))
+            hi = np.zeros(nr) if upper is None else np.array(np.broadcast_to(np.asarray(upper, float), (nr,)))
+            lo.flags.writeable = hi.flags.writeable = False
+            set_(self, "lower", lo)
+            set_(self, "upper", hi)
+        else:
+            set_(self, "lower", None)
+            set_(self, "upper", None)
+        frozen = {}
+        for k, v in data.items():
+            if isinstance(v, np.ndarray):
+                v = v.copy()
+                v.flags.writeable = False
+            frozen[k] = v
+        set_(self, "_data", MappingProxyType(frozen))
+
+    def __getattr__(self, name: str) -> Any:
+        data = object.__getattribute__(self, "_data")
+        try:
+            return data[name]
+        except KeyError:
+            raise AttributeError(f"binding of term {self.term.name!r} has no data {name!r}") from None
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"a binding is immutable (tried to set {name!r})")
+
+    def __reduce__(self):
+        return (_make_binding, (self.term, self.index, self.pattern, self.lower, self.upper, dict(self._data)))
+
+    @property
+    def data(self) -> MappingProxyType:
+        """The per-binding data (read-only mapping)."""
+        return self._data
+
+    @property
+    def n_bindings(self) -> int:
+        return int(self.index.shape[0])
+
+    @property
+    def n_local(self) -> int:
+        return int(self.index.shape[1])
+
+    @property
+    def n_rows(self) -> int:
+        """Rows per binding (constraints); 0 for objectives."""
+        return 0 if self.pattern is None else int(self.pattern.shape[0])
+
+    def evaluate(self, V: np.ndarray, derivative: bool):
+        """``term.evaluate(self, V, derivative)``; ``V`` of shape ``(n_bindings, n_local)``."""
+        return self.term.evaluate(self, V, derivative)
+
+    def __repr__(self) -> str:
+        return (f"Binding({self.term.name!r}, index {self.index.shape}, "
+                f"data {sorted(self._data)})")
+
+
+def _make_binding(term, index, pattern, lower, upper, data):
+    return Binding(term, index, pattern=pattern, lower=lower, upper=upper, **data)
+
+
+@dataclass(frozen=True)
+class Tracked:
+    """What a tracking objective compares at a solution: model values against data.
+
+    Returned by :meth:`Objective.tracked` for reports (RMSE, share within ±1 SD).
+
+    Attributes
+    ----------
+    names : list of str, length k
+        Names of the tracked quantities.
+    model : ndarray, shape (n, k)
+        The solution's values at the tracked nodes.
+    data : ndarray, shape (n, k)
+        The data (target) values.
+    sd : ndarray, shape (n, k) or None
+        Standard deviation of the data, if known.
+    unit : str
+        Unit of ``model × scale`` in reports (e.g. ``"deg"``).
+    scale : float
+        Factor from model units to ``unit`` (e.g. 180/π for angles in rad).
+    """
+
+    names: list
+    model: np.ndarray
+    data: np.ndarray
+    sd: np.ndarray | None = None
+    unit: str = ""
+    scale: float = 1.0
+
+
 class Term(ABC):
-    """Common base of objectives and constraints: a name, a binding and local evaluation."""
+    """Common base of objectives and constraints: a name, ``bind`` and local evaluation.
+
+    A term is configured once (``__init__``) and is immutable afterwards: everything that
+    depends on a problem (indices, resolved names, data resampled to the nodes, the model) goes
+    into the :class:`Binding` that :meth:`bind` returns, and :meth:`evaluate` reads it from there.
+    """
 
     name: str = "term"
 
     @abstractmethod
-    def bind(self, problem: "Problem") -> np.ndarray:
-        """Return the binding: global NLP indices, int array ``(n_bindings, n_local)``."""
+    def bind(self, problem: "Problem") -> Binding:
+        """Bind the term to ``problem`` (``problem.layout`` is set).
+
+        Returns
+        -------
+        Binding
+            Global NLP indices ``(n_bindings, n_local)`` and the per-binding data.
+        """
 
 
 class Objective(Term):
     """An objective term J = Σ_b φ(V_b).  Weighted by the task; weights are not part of the term."""
 
     @abstractmethod
-    def evaluate(self, V: np.ndarray, grad: bool) -> tuple[float, np.ndarray | None]:
+    def evaluate(self, binding: Binding, V: np.ndarray, grad: bool) -> tuple[float, np.ndarray | None]:
         """Value and gradient.
 
         Parameters
         ----------
+        binding : Binding
+            What :meth:`bind` returned for this problem.
         V : ndarray, shape (n_bindings, n_local)
+            ``z[binding.index]`` (possibly perturbed, e.g. for finite differences).
         grad : bool
 
         Returns
@@ -97,26 +284,29 @@ class Objective(Term):
         gradient : ndarray, shape (n_bindings, n_local) or None
         """
 
+    def tracked(self, binding: Binding, z: np.ndarray) -> Tracked | None:
+        """Model and data values a tracking term compares at the NLP vector ``z`` ``(n,)``.
+
+        None (the default) for terms that track nothing.
+        """
+        return None
+
 
 class Constraint(Term):
-    """A constraint lo ≤ g(V_b) ≤ hi for every binding b, with a local sparse Jacobian."""
+    """A constraint lo ≤ g(V_b) ≤ hi for every binding b, with a local sparse Jacobian.
+
+    :meth:`bind` returns a :class:`Binding` with ``pattern`` (the pattern of ∂g/∂V_b, shape
+    ``(n_rows, n_local)``, identical for all bindings) and optionally ``lower``/``upper`` (per
+    row; default equality to 0).
+    """
 
     @abstractmethod
-    def n_rows(self) -> int:
-        """Rows per binding."""
+    def evaluate(self, binding: Binding, V: np.ndarray, jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """Residual ``(n_bindings, n_rows)`` and Jacobian values ``(n_bindings, binding.pattern.nnz)``."""
 
-    @abstractmethod
-    def local_pattern(self) -> Pattern:
-        """Pattern of ∂g/∂V_b, shape ``(n_rows, n_local)``; identical for all bindings."""
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper bounds per row, each ``(n_rows,)`` (default: equality to 0)."""
-        z = np.zeros(self.n_rows())
-        return z, z.copy()
-
-    @abstractmethod
-    def evaluate(self, V: np.ndarray, jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        """Residual ``(n_bindings, n_rows)`` and Jacobian values ``(n_bindings, nnz_local)``."""
+    def row_names(self, binding: Binding) -> list[str] | None:
+        """Names of the ``binding.n_rows`` rows, for check reports (default: none)."""
+        return None
 
 
 @dataclass

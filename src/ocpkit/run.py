@@ -194,39 +194,30 @@ def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int,
         ex.shutdown(wait=True, cancel_futures=True)
 
 
-def add_task_metrics(task: Task, res: Result) -> None:
-    """Task-specific figures in ``res.extra``: tracking agreement (RMSE, ±1 SD share)."""
-    prob = task.problem
+def add_task_metrics(task: Task, res: Result, nlp=None) -> None:
+    """Tracking agreement in ``res.extra``: per tracking term (:meth:`ocpkit.Objective.tracked`)
+    the RMSE per tracked quantity (in the term's report unit) and the share of samples within
+    ±1 SD of the data; ``within_1sd_all`` over all terms that know their data's SD.
+
+    ``nlp``: the solve's NLP (its bindings are reused); assembled from the task when None.
+    """
+    if nlp is None:
+        nlp = task.transcription.assemble(task.problem)
     agreement = {}
     inside, total = 0, 0
-    for w, term in prob.objectives:
-        inner = getattr(term, "_inner", None)
-        if inner is None or not hasattr(inner, "mu"):
-            continue
-        V = res.z[term._binding]
-        y = _tracked_values(inner, V)
-        mu, sd = inner.mu, np.sqrt(1.0 / inner.iv)
-        names = term.tracked
-        scale = 180 / np.pi if term.type == "angle" else 1.0
-        unit = "deg" if term.type == "angle" else ("BW" if term.type == "GRF" else "")
-        rmse = np.sqrt(np.mean((y - mu) ** 2, axis=0)) * scale
-        within = np.abs(y - mu) <= sd
-        inside += int(within.sum()); total += int(within.size)
-        agreement[term.name] = {"unit": unit, "rmse": dict(zip(names, rmse.tolist())),
-                                "within_1sd": float(within.mean())}
+    for name, t in nlp.tracked(res.z).items():
+        y, mu = np.asarray(t.model, float), np.asarray(t.data, float)
+        rmse = np.sqrt(np.mean((y - mu) ** 2, axis=0)) * t.scale
+        entry = {"unit": t.unit, "rmse": dict(zip(t.names, rmse.tolist()))}
+        if t.sd is not None:
+            within = np.abs(y - mu) <= np.asarray(t.sd, float)
+            inside += int(within.sum()); total += int(within.size)
+            entry["within_1sd"] = float(within.mean())
+        agreement[name] = entry
     if agreement:
         res.extra["agreement"] = agreement
-        res.extra["within_1sd_all"] = inside / max(total, 1)
-
-
-def _tracked_values(inner, V):
-    from .model import NodeData
-    if hasattr(inner, "o"):
-        nx = inner.m.nx
-        X, U = V[:, :nx], V[:, nx:]
-        y, _ = inner.o.fn(NodeData(X, np.zeros_like(X), U), False)
-        return y[:, inner.sel]
-    return V
+        if total:
+            res.extra["within_1sd_all"] = inside / total
 
 
 # --------------------------------------------------------------------------- multi-start

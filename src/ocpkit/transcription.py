@@ -11,7 +11,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from .problem import Constraint, Layout, Objective, Problem
+from .problem import Binding, Constraint, Layout, Problem, Tracked
 from .sparse import Merger, Pattern
 
 
@@ -48,15 +48,18 @@ class Transcription(ABC):
         return NLP(problem, self)
 
 
-class _Bound:
-    def __init__(self, term, index: np.ndarray, weight: float = 1.0):
-        self.term, self.index, self.weight = term, np.asarray(index, dtype=np.int64), float(weight)
-        if self.index.ndim != 2:
-            raise ValueError(f"term {term.name}: binding must be 2-D (n_bindings, n_local); got {self.index.shape}")
-
-
 class NLP:
     """The nonlinear program: bounds, initial guess, objective, gradient, constraints, Jacobian.
+
+    Every objective and constraint is bound once, here (:meth:`ocpkit.problem.Term.bind`); the
+    NLP keeps the :class:`~ocpkit.problem.Binding` objects.  The variable order is that of
+    :class:`~ocpkit.problem.Layout`.  The constraint rows are, in order: the transcription's
+    dynamics constraints (in the order :meth:`Transcription.dynamics` returns them), then the
+    problem's constraints (task order); within one constraint term the rows are binding-major::
+
+        row = row0[t] + b · n_rows[t] + r      (term t, binding b, local row r)
+
+    and the inverse, row → (term, binding, local row), is :meth:`locate_row`.
 
     Attributes
     ----------
@@ -64,37 +67,46 @@ class NLP:
         Numbers of variables and constraints.
     lb, ub : ndarray (n,)
     cl, cu : ndarray (m,)
+    objectives : list of Binding
+        Bound objective terms, in task order; ``weights`` holds their weights.
+    weights : ndarray, shape (n_objectives,)
+    constraints : list of Binding
+        Bound constraint terms, in row order.
+    row0 : ndarray of int, shape (n_constraints + 1,)
+        First row of each constraint term (and ``m`` at the end).
     pattern : Pattern
         Global Jacobian pattern, shape ``(m, n)``.
     timing : dict
         Seconds spent in each callback kind (our code, not IPOPT's).
     """
 
+    #: number of NLPs assembled in this process (tests check that a solve assembles one)
+    assembled = 0
+
     def __init__(self, problem: Problem, transcription: Transcription):
+        NLP.assembled += 1
         self.problem, self.transcription = problem, transcription
         self.layout = transcription.layout(problem)
         problem.layout = self.layout
         self.n = self.layout.n
         self.lb, self.ub = problem.variable_bounds(self.layout)
-        self.objectives = [_Bound(t, t.bind(problem), w) for w, t in problem.objectives]
+        self.objectives = [self._bind(t, False) for _, t in problem.objectives]
+        self.weights = np.array([float(w) for w, _ in problem.objectives], float)
         cons: list[Constraint] = list(transcription.dynamics(problem)) + list(problem.constraints)
-        self.constraints = [_Bound(c, c.bind(problem)) for c in cons]
-        pieces, cl, cu, self._rows = [], [], [], []
+        self.constraints = [self._bind(c, True) for c in cons]
+        pieces, cl, cu, row0 = [], [], [], []
         row = 0
         for b in self.constraints:
-            nb = b.index.shape[0]
-            nr = b.term.n_rows()
-            lp = b.term.local_pattern()
-            if lp.shape != (nr, b.index.shape[1]):
-                raise ValueError(f"constraint {b.term.name}: local pattern {lp.shape} vs ({nr}, {b.index.shape[1]})")
+            nb, nr, lp = b.n_bindings, b.n_rows, b.pattern
             r = (row + np.arange(nb)[:, None] * nr + lp.rows[None, :]).ravel()
             c = b.index[:, lp.cols].ravel()
             pieces.append((r, c))
-            lo, hi = b.term.bounds()
-            cl.append(np.tile(np.asarray(lo, float), nb)); cu.append(np.tile(np.asarray(hi, float), nb))
-            self._rows.append((row, nb * nr))
+            cl.append(np.tile(b.lower, nb)); cu.append(np.tile(b.upper, nb))
+            row0.append(row)
             row += nb * nr
         self.m = row
+        self.row0 = np.array(row0 + [row], dtype=np.int64)
+        self._rows = [(int(r0), int(r1 - r0)) for r0, r1 in zip(self.row0[:-1], self.row0[1:])]
         self.cl = np.concatenate(cl) if cl else np.zeros(0)
         self.cu = np.concatenate(cu) if cu else np.zeros(0)
         self._merger = Merger([Pattern(r, c, (self.m, self.n)) for r, c in pieces] or [Pattern.empty(0, self.n)])
@@ -104,12 +116,34 @@ class NLP:
         self._cache_key = None
         self._cache = None
 
+    def _bind(self, term, constraint: bool) -> Binding:
+        b = term.bind(self.problem)
+        if not isinstance(b, Binding):
+            raise TypeError(f"term {term.name}: bind() must return an ocpkit.problem.Binding; got {type(b).__name__}")
+        if b.term is not term:
+            raise TypeError(f"term {term.name}: bind() returned a binding of another term ({b.term.name})")
+        if constraint and b.pattern is None:
+            raise ValueError(f"constraint {term.name}: its binding has no local pattern")
+        if b.index.size and (b.index.min() < 0 or b.index.max() >= self.n):
+            raise ValueError(f"term {term.name}: binding indices outside 0…{self.n - 1}")
+        return b
+
+    def locate_row(self, r: int) -> tuple[Binding, int, int]:
+        """Inverse of the row order: constraint row ``r`` → ``(binding, binding number, local row)``."""
+        r = int(r)
+        if not 0 <= r < self.m:
+            raise IndexError(f"constraint row {r} outside 0…{self.m - 1}")
+        t = int(np.searchsorted(self.row0, r, side="right") - 1)
+        b = self.constraints[t]
+        k, local = divmod(r - int(self.row0[t]), b.n_rows)
+        return b, k, local
+
     # -- objective --------------------------------------------------------------------------
     def term_values(self, z: np.ndarray) -> dict[str, float]:
         """Unweighted value of each objective term (keys: term names, deduplicated)."""
         out: dict[str, float] = {}
         for b in self.objectives:
-            v, _ = b.term.evaluate(z[b.index], False)
+            v, _ = b.evaluate(z[b.index], False)
             key = b.term.name
             k = 2
             while key in out:
@@ -117,12 +151,21 @@ class NLP:
             out[key] = float(v)
         return out
 
+    def tracked(self, z: np.ndarray) -> dict[str, "Tracked"]:
+        """What each tracking objective compares at ``z`` (:meth:`ocpkit.Objective.tracked`), by term name."""
+        out = {}
+        for b in self.objectives:
+            t = b.term.tracked(b, z)
+            if t is not None:
+                out[b.term.name] = t
+        return out
+
     def objective(self, z: np.ndarray) -> float:
         t0 = time.perf_counter()
         total = 0.0
-        for b in self.objectives:
-            v, _ = b.term.evaluate(z[b.index], False)
-            total += b.weight * v
+        for b, w in zip(self.objectives, self.weights):
+            v, _ = b.evaluate(z[b.index], False)
+            total += w * v
         self.timing["objective"] += time.perf_counter() - t0
         self.calls["objective"] += 1
         return float(total)
@@ -130,9 +173,9 @@ class NLP:
     def gradient(self, z: np.ndarray) -> np.ndarray:
         t0 = time.perf_counter()
         g = np.zeros(self.n)
-        for b in self.objectives:
-            _, gl = b.term.evaluate(z[b.index], True)
-            g += b.weight * np.bincount(b.index.ravel(), weights=np.asarray(gl).ravel(), minlength=self.n)
+        for b, w in zip(self.objectives, self.weights):
+            _, gl = b.evaluate(z[b.index], True)
+            g += w * np.bincount(b.index.ravel(), weights=np.asarray(gl).ravel(), minlength=self.n)
         self.timing["gradient"] += time.perf_counter() - t0
         self.calls["gradient"] += 1
         return g
@@ -144,7 +187,7 @@ class NLP:
             return self._cache
         res, vals = [], []
         for b in self.constraints:
-            r, j = b.term.evaluate(z[b.index], jac)
+            r, j = b.evaluate(z[b.index], jac)
             res.append(np.asarray(r).ravel())
             if jac:
                 vals.append(np.asarray(j).reshape(1, -1))

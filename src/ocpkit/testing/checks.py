@@ -14,7 +14,7 @@ while a wrong one agrees at none.  Pass ``step`` to use a single step.
 """
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -234,12 +234,11 @@ def variable_names(layout) -> list[str]:
     return out
 
 
-def _row_labels(term, model: Model) -> list[str]:
-    nr = term.n_rows()
-    if callable(getattr(term, "row_names", None)):
-        return list(term.row_names())
-    if nr == model.nf and getattr(term, "model", None) is not None:
-        return list(model.residual_names)
+def _row_labels(binding, model: Model) -> list[str]:
+    nr = binding.n_rows
+    names = binding.term.row_names(binding) if callable(getattr(binding.term, "row_names", None)) else None
+    if names is not None and len(names) == nr:
+        return list(names)
     if nr == model.nx + model.nu:
         return model.state_names + model.control_names
     if nr == model.nx:
@@ -247,13 +246,42 @@ def _row_labels(term, model: Model) -> list[str]:
     return [str(k) for k in range(nr)]
 
 
-def _index(term, problem) -> np.ndarray:
+def _fingerprint(value) -> Any:
+    """A comparable snapshot of an attribute value (arrays by content, other objects by identity)."""
+    if isinstance(value, np.ndarray):
+        return ("array", value.shape, str(value.dtype), value.tobytes())
+    if isinstance(value, (list, tuple)):
+        return (type(value).__name__, tuple(_fingerprint(v) for v in value))
+    if isinstance(value, dict):
+        return ("dict", tuple((k, _fingerprint(v)) for k, v in value.items()))
+    if isinstance(value, (str, int, float, bool, type(None))):
+        return value
+    return ("object", id(value))
+
+
+def term_state(term) -> dict:
+    """Snapshot of a term object's attributes, to check that bind/evaluate leave it unchanged."""
+    return {k: _fingerprint(v) for k, v in vars(term).items()}
+
+
+def _state_problems(term, before: dict) -> list[str]:
+    after = term_state(term)
+    changed = sorted(k for k in set(before) | set(after) if before.get(k, "<absent>") != after.get(k, "<absent>"))
+    if not changed:
+        return []
+    return [f"term object changed by bind/evaluate (attributes {', '.join(changed)}); per-problem data "
+            "belongs in the Binding"]
+
+
+def _bind(term, problem):
+    """Bind ``term`` and return ``(binding, index)``; the binding must be an :class:`ocpkit.Binding`."""
+    from ..problem import Binding
     if problem.layout is None:
         raise ValueError("problem.layout is not set; assemble an NLP first (transcription.assemble(problem))")
-    idx = np.asarray(term.bind(problem), dtype=np.int64)
-    if idx.ndim != 2:
-        raise ValueError(f"term {term.name}: binding must be 2-D; got shape {idx.shape}")
-    return idx
+    b = term.bind(problem)
+    if not isinstance(b, Binding):
+        raise ValueError(f"term {term.name}: bind() must return an ocpkit.Binding; got {type(b).__name__}")
+    return b, b.index
 
 
 def check_objective(term, problem, z, rel_tol: float = 1e-6, step: float | None = None) -> CheckReport:
@@ -267,11 +295,12 @@ def check_objective(term, problem, z, rel_tol: float = 1e-6, step: float | None 
     (shared parameters such as the duration) are thus checked correctly.
     """
     z = np.asarray(z, float)
-    idx = _index(term, problem)
+    before = term_state(term)
+    b, idx = _bind(term, problem)
     V = z[idx]
     problems = []
-    val, G = term.evaluate(V, True)
-    val0, _ = term.evaluate(V, False)
+    val, G = term.evaluate(b, V, True)
+    val0, _ = term.evaluate(b, V, False)
     if not np.isfinite(val):
         problems.append(f"value is not finite ({val})")
     elif not np.isclose(val, val0, rtol=1e-12, atol=1e-12):
@@ -288,11 +317,12 @@ def check_objective(term, problem, z, rel_tol: float = 1e-6, step: float | None 
         num = np.empty(cols.size)
         for k, c in enumerate(cols):
             w = z.copy(); w[c] = zp[k]
-            fp = term.evaluate(w[idx], False)[0]
+            fp = term.evaluate(b, w[idx], False)[0]
             w[c] = zm[k]
-            fm = term.evaluate(w[idx], False)[0]
+            fm = term.evaluate(b, w[idx], False)[0]
             num[k] = (fp - fm) / den[k]
         nums.append(num)
+    problems += _state_problems(term, before)
     num = best_of(g, nums)
     names = variable_names(problem.layout)
     return compare(f"objective {term.name}", g[None, None, :], num[None, None, :],
@@ -309,17 +339,18 @@ def check_constraint(term, problem, z, rel_tol: float = 1e-6, step: float | None
     :meth:`local_pattern` lacks are pattern misses.
     """
     z = np.asarray(z, float)
-    idx = _index(term, problem)
+    before = term_state(term)
+    b, idx = _bind(term, problem)
     V = z[idx]
     nb, nl = V.shape
-    nr = term.n_rows()
-    lp = term.local_pattern()
     problems = []
-    if lp.shape != (nr, nl):
-        problems.append(f"local pattern has shape {lp.shape}; expected {(nr, nl)}")
-        lp = Pattern.empty(nr, nl)
-    r, J = term.evaluate(V, True)
-    r0, _ = term.evaluate(V, False)
+    lp = b.pattern
+    if lp is None:
+        problems.append("the binding has no local pattern (Binding(..., pattern=...))")
+        lp = Pattern.empty(0, nl)
+    nr = lp.shape[0]
+    r, J = term.evaluate(b, V, True)
+    r0, _ = term.evaluate(b, V, False)
     r = np.asarray(r, float)
     if r.shape != (nb, nr):
         problems.append(f"residual has shape {r.shape}; expected {(nb, nr)}")
@@ -331,9 +362,11 @@ def check_constraint(term, problem, z, rel_tol: float = 1e-6, step: float | None
     if J is None or J.shape != (nb, lp.nnz):
         problems.append(f"Jacobian values have shape {None if J is None else J.shape}; expected {(nb, lp.nnz)}")
         J = np.zeros((nb, lp.nnz))
-    lo, hi = term.bounds()
+    lo, hi = b.lower, b.upper
     if np.shape(lo) != (nr,) or np.shape(hi) != (nr,):
         problems.append(f"bounds have shapes {np.shape(lo)}, {np.shape(hi)}; expected ({nr},)")
+    elif np.any(lo > hi):
+        problems.append("a row has lower bound > upper bound")
     A = _dense(lp, J, nb)
     Ns = []
     for h in _steps(step):
@@ -341,13 +374,14 @@ def check_constraint(term, problem, z, rel_tol: float = 1e-6, step: float | None
         N = np.empty((nb, nr, nl))
         for j in range(nl):
             W = V.copy(); W[:, j] = vp[:, j]
-            fp = np.asarray(term.evaluate(W, False)[0], float)
+            fp = np.asarray(term.evaluate(b, W, False)[0], float)
             W[:, j] = vm[:, j]
-            fm = np.asarray(term.evaluate(W, False)[0], float)
+            fm = np.asarray(term.evaluate(b, W, False)[0], float)
             N[:, :, j] = (fp - fm) / den[:, j:j + 1]
         Ns.append(N)
+    problems += _state_problems(term, before)
     N = best_of(A, Ns)
-    rows = _row_labels(term, problem.model)
+    rows = _row_labels(b, problem.model)
     names = variable_names(problem.layout)
     return compare(f"constraint {term.name}", A, N, _mask(lp),
                    lambda b, k: f"{term.name}.{rows[k] if k < len(rows) else k}",
@@ -361,8 +395,8 @@ def _nlp_row_names(nlp) -> Callable[[int], str]:
     row = 0
     for b in nlp.constraints:
         starts.append(row)
-        labels.append((b.term, b.term.n_rows(), _row_labels(b.term, nlp.problem.model)))
-        row += b.index.shape[0] * b.term.n_rows()
+        labels.append((b.term, b.n_rows, _row_labels(b, nlp.problem.model)))
+        row += b.n_bindings * b.n_rows
     starts = np.array(starts + [row])
 
     def name(r: int) -> str:

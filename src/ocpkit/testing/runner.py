@@ -118,7 +118,11 @@ def check_term_by_name(kind: str, name: str, samples: int, rng, rel_tol: float) 
             raise
         raise Skip(f"no example; default construction failed: {e}") from None
     fn = check_objective if kind == "objectives" else check_constraint
-    reps = [fn(term, problem, sample_point(nlp, rng), rel_tol=rel_tol) for _ in range(max(1, samples // 4))]
+    # a fresh term object, first bound inside the check: bind/evaluate must leave it unchanged
+    ex = getattr(factory, "check_example", None) or {}
+    fresh = factory(**ex.get("options", {}))
+    reps = [fn(fresh if k == 0 else term, problem, sample_point(nlp, rng), rel_tol=rel_tol)
+            for k in range(max(1, samples // 4))]
     return [_merge(f"{kind[:-1]} {name}", reps)]
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 import ocpkit
-from ocpkit import Objective, TaskError
+from ocpkit import Binding, Objective, TaskError
 
 __version__ = "0.1.0"
 
@@ -36,15 +36,16 @@ class FinalState(Objective):
         if name:
             self.name = name
 
-    def bind(self, problem) -> np.ndarray:
+    def bind(self, problem) -> Binding:
         m, lay = problem.model, problem.layout
         if self.state not in m.state_names:
             raise TaskError(f"{self.name}: unknown state {self.state!r} in model {m.name}")
         if not -lay.n_nodes <= self.node < lay.n_nodes:
             raise TaskError(f"{self.name}: node {self.node} outside 0…{lay.n_nodes - 1}")
-        return lay.x[[self.node]][:, [m.state_names.index(self.state)]]   # (1 binding, 1 variable)
+        index = lay.x[[self.node]][:, [m.state_names.index(self.state)]]   # (1 binding, 1 variable)
+        return Binding(self, index)
 
-    def evaluate(self, V: np.ndarray, grad: bool):
+    def evaluate(self, binding: Binding, V: np.ndarray, grad: bool):
         r = V - self.target
         return float(np.sum(r * r)), (2.0 * r if grad else None)
 
