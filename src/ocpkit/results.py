@@ -212,16 +212,3 @@ def _jsonable(o: Any) -> Any:
     if isinstance(o, float) and not np.isfinite(o):
         return None if np.isnan(o) else ("inf" if o > 0 else "-inf")
     return o
-
-
-def resample_nodes(a: np.ndarray, n_new: int) -> np.ndarray:
-    """Linearly resample a node trajectory ``(n_old, k)`` to ``(n_new, k)`` over normalised time."""
-    a = np.asarray(a, float)
-    n_old = a.shape[0]
-    if n_old == n_new:
-        return a.copy()
-    if n_old == 1:
-        return np.repeat(a, n_new, axis=0)
-    t_old = np.linspace(0, 1, n_old)
-    t_new = np.linspace(0, 1, n_new) if n_new > 1 else np.zeros(1)
-    return np.stack([np.interp(t_new, t_old, a[:, j]) for j in range(a.shape[1])], axis=1)

@@ -11,48 +11,15 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable
 
 import numpy as np
 
 from .errors import OcpkitError
 from .forking import ForkExecutor
 from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
-from .solver import Progress, adjust_guess, initial_guess, solve
+from .guess import as_trajectories, prepare_guess  # noqa: F401  (prepare_guess: public here too)
+from .solver import Progress, solve
 from .task import Task, load_task
-
-
-def prepare_guess(task: Task, guess: Result | None = None, seed: int | None = None,
-                  solve_missing: Callable[[str, Path], Result] | None = None, out: Path | None = None):
-    """The initial guess a task asks for: neutral, random (seeded), a result, or another task's result.
-
-    Returns a Result, an NLP vector or None (neutral).
-    """
-    g = task.guess
-    kind = g.get("type", "neutral")
-    z: Any = guess
-    if guess is None:
-        if kind == "result":
-            z = Result.load(g["path"])
-        elif kind == "task":
-            if out is None:
-                raise OcpkitError(f"{task.source}: initial guess from task {g['task']!r} needs an output folder")
-            other = out.parent / g["task"]
-            if (other / RESULT_JSON).exists():
-                z = Result.load(other)
-            elif solve_missing is not None:
-                z = solve_missing(g["task"], other)
-            else:
-                raise OcpkitError(f"initial guess: no result of task {g['task']!r} in {other}")
-        elif kind == "random":
-            nlp = task.transcription.assemble(task.problem)
-            s = int(g.get("seed", 0)) if seed is None else int(seed)
-            z = initial_guess(nlp, random=True, rng=np.random.default_rng(s))
-    if g.get("offset") or g.get("advance") or g.get("time_scale"):
-        nlp = task.transcription.assemble(task.problem)
-        z0 = z if isinstance(z, np.ndarray) else initial_guess(nlp, z)
-        z = adjust_guess(nlp, z0, g.get("offset"), g.get("advance"), g.get("time_scale"))
-    return z
 
 
 #: A coarse-stage iterate with at most this constraint violation counts as usable when the
@@ -92,15 +59,14 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     if guesses and guess is None:
         guess = guesses[0]
     several = list(guesses) if guesses and len(guesses) > 1 and coarse else [guess]
-    starts_z = [prepare_guess(task, g, seed=seed, solve_missing=solve_missing, out=out) for g in several]
+    nlp = task.transcription.assemble(task.problem)     # the task's one NLP: guesses, final solve, metrics
+    starts_z = [prepare_guess(task, g, seed=seed, solve_missing=solve_missing, out=out, nlp=nlp) for g in several]
     opts = dict(task.solver_options)
     opts.update(options or {})
     t_extra = {"wall": 0.0, "cpu": 0.0, "iterations": 0, "callback": 0.0}
     stages = []
     if coarse:   # an NLP vector of the fine mesh → named trajectories
-        lay = task.transcription.assemble(task.problem).layout
-        starts_z = [{"x": z[lay.x], "u": z[lay.u], "params": {k: float(z[i]) for k, i in lay.params.items()}}
-                    if isinstance(z, np.ndarray) else z for z in starts_z]
+        starts_z = [as_trajectories(nlp.layout, z) if isinstance(z, np.ndarray) else z for z in starts_z]
     z0 = starts_z[0]
     for si, n in enumerate(coarse):
         if n >= task.problem.n_nodes:
@@ -151,7 +117,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         z0 = r
     progress = progress_for(f"[{task.name}] ")
     res = solve(task.problem, task.transcription, opts, guess=z0, progress=progress, task=task.name,
-                stop=stop, handle_sigint=handle_sigint, watch=watch)
+                stop=stop, handle_sigint=handle_sigint, watch=watch, nlp=nlp)
     if stages:
         res.extra["continuation"] = stages
         res.extra["final_stage"] = {"iterations": res.iterations, "wall_time": res.wall_time, "cpu_time": res.cpu_time}
@@ -159,7 +125,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         res.wall_time += t_extra["wall"]
         res.cpu_time += t_extra["cpu"]
         res.callback_time += t_extra["callback"]
-    add_task_metrics(task, res)
+    add_task_metrics(task, res, nlp)
     res.save(out)
     return res
 

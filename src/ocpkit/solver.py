@@ -13,8 +13,9 @@ from .cbuild import tune_malloc
 from .errors import OcpkitError
 from .linsolve import ipopt_defaults, select_mumps
 from .problem import Problem
-from .results import Result, resample_nodes
+from .results import Result
 from .transcription import NLP, Transcription
+from .guess import adjust_guess, initial_guess  # noqa: F401  (public here too)
 
 DEFAULT_OPTIONS: dict[str, Any] = {
     "hessian_approximation": "limited-memory",
@@ -120,114 +121,10 @@ class _ExactCallbacks(_Callbacks):
     def hessian(self, z, lagrange, obj_factor): return self.hess(z, lagrange, obj_factor)
 
 
-def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.Generator | None = None,
-                  random: bool = False) -> np.ndarray:
-    """Build the NLP start vector.
-
-    Without ``guess`` or ``random``: the model's neutral state and controls at every node and
-    the parameters at their initial (neutral) values.
-
-    Parameters
-    ----------
-    guess : Result or dict, optional
-        A previous result (trajectories resampled when node counts differ, variables matched by
-        name) or ``{"x": (n, nx), "u": (n, nu), "params": {...}}``.
-    random : bool
-        Uniformly random within the (finite) bounds, using ``rng``.
-    """
-    lay, prob = nlp.layout, nlp.problem
-    m = prob.model
-    z = np.zeros(nlp.n)
-    z[lay.x] = m.neutral_state()[None, :]
-    z[lay.u] = m.neutral_controls()[None, :]
-    for p in prob.all_parameters():
-        z[lay.params[p.name]] = p.neutral
-    if random:
-        rng = rng if rng is not None else np.random.default_rng()
-        lo, hi = nlp.lb.copy(), nlp.ub.copy()
-        fin = np.isfinite(lo) & np.isfinite(hi)
-        z[fin] = lo[fin] + (hi[fin] - lo[fin]) * rng.random(int(fin.sum()))
-        z[lay.u] = np.clip(m.neutral_controls()[None, :], nlp.lb[lay.u], nlp.ub[lay.u])
-    elif guess is not None:
-        if isinstance(guess, Result):
-            gx, gu, gp = guess.x, guess.u, guess.params
-            sn, cn = guess.state_names, guess.control_names
-        else:
-            gx, gu, gp = guess.get("x"), guess.get("u"), guess.get("params", {})
-            sn, cn = guess.get("state_names", m.state_names), guess.get("control_names", m.control_names)
-        static_guess = gx is not None and np.atleast_2d(gx).shape[0] == 1 and lay.n_nodes > 1
-        if gx is not None:
-            gx = resample_nodes(np.atleast_2d(gx), lay.n_nodes)
-            pos = {n: i for i, n in enumerate(sn)}
-            for j, n in enumerate(m.state_names):
-                if n in pos:
-                    z[lay.x[:, j]] = gx[:, pos[n]]
-        if gu is not None:
-            gu = resample_nodes(np.atleast_2d(gu), lay.n_nodes)
-            pos = {n: i for i, n in enumerate(cn)}
-            for j, n in enumerate(m.control_names):
-                if n in pos:
-                    z[lay.u[:, j]] = gu[:, pos[n]]
-        for k, v in ({} if static_guess else (gp or {})).items():
-            if k in lay.params and v is not None:
-                z[lay.params[k]] = float(v)
-    if lay.xdot is not None:
-        z[lay.xdot] = nlp.transcription.state_derivatives(prob, z) if lay.n_nodes > 1 else 0.0
-    return np.clip(z, nlp.lb, nlp.ub)
-
-
-def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: dict | None = None,
-                 time_scale: float | None = None, rates: tuple = ("*_speed",)) -> np.ndarray:
-    """Modify an initial guess in place of states matched by name (fnmatch patterns).
-
-    Parameters
-    ----------
-    offset : dict pattern → float
-        Add a constant to the matched states at every node (e.g. move a straight run onto a
-        circle: ``{"pelvis_tz": 3.7, "CP_*_z": 3.7}``).
-    advance : dict parameter → list of patterns
-        Add ``parameter × t_i`` at node time t_i (e.g. forward travel ``speed_x``).
-    time_scale : float, optional
-        Stretch the guess in time: the duration is multiplied by it and the rate states
-        (``rates`` patterns, e.g. generalised velocities) divided by it — the same motion,
-        slower (for a guess at a lower speed with the same stride).
-    """
-    import fnmatch
-    lay, m = nlp.layout, nlp.problem.model
-    names = m.state_names
-
-    def match(pat):
-        hits = [i for i, n in enumerate(names) if fnmatch.fnmatchcase(n, pat)]
-        if not hits:
-            raise OcpkitError(f"initial guess: no state matches {pat!r}")
-        return hits
-    z = z.copy()
-    for pat, val in (offset or {}).items():
-        for j in match(pat):
-            z[lay.x[:, j]] += float(val)
-    if time_scale:
-        ts = float(time_scale)
-        if ts <= 0:
-            raise OcpkitError(f"initial guess: time_scale must be > 0; got {time_scale}")
-        z[lay.params["duration"]] *= ts
-        for pat in rates:
-            for j in match(pat):
-                z[lay.x[:, j]] /= ts
-    if advance:
-        T = z[lay.params["duration"]]
-        t = np.linspace(0.0, T, lay.n_nodes)
-        for par, pats in advance.items():
-            v = z[lay.param(par)]
-            for pat in pats:
-                for j in match(pat):
-                    z[lay.x[:, j]] += v * t
-    return np.clip(z, nlp.lb, nlp.ub)
-
-
 def solve(problem: Problem, transcription: Transcription, options: dict | None = None,
           guess: dict | Result | np.ndarray | None = None, progress: Callable | None = None,
           stop: threading.Event | None = None, task: str = "", handle_sigint: bool = True,
-          watch: Callable | None = None) -> Result:
+          watch: Callable | None = None, nlp: NLP | None = None) -> Result:
     """Transcribe and solve with IPOPT.
 
     Parameters
@@ -245,6 +142,9 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
         Called after every iteration; ``iterate()`` returns the current iterate as a Result
         (status 5), e.g. to start a dependent solve from it while this one goes on
         (:class:`ocpkit.paper.EarlyStart`).
+    nlp : NLP, optional
+        ``problem`` already assembled with ``transcription`` (e.g. to build the guess): used
+        as is (its call counters and timings are reset), instead of assembling it again.
 
     Notes
     -----
@@ -257,7 +157,12 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
 
     tune_malloc()
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    nlp = transcription.assemble(problem)
+    if nlp is None:
+        nlp = transcription.assemble(problem)
+    else:
+        if nlp.problem is not problem or nlp.transcription is not transcription:
+            raise SolverError("solve: the NLP given was assembled from another problem or transcription")
+        nlp.reset_counters()
     if isinstance(guess, np.ndarray):
         if guess.shape != (nlp.n,):
             raise SolverError(f"initial guess vector has shape {guess.shape}; the NLP has {nlp.n} variables")

@@ -116,6 +116,12 @@ class NLP:
         self._cache_key = None
         self._cache = None
 
+    def reset_counters(self) -> None:
+        """Zero :attr:`timing` and :attr:`calls` and drop the constraint cache (a new solve)."""
+        self.timing = {k: 0.0 for k in self.timing}
+        self.calls = {k: 0 for k in self.timing}
+        self._cache_key = self._cache = None
+
     def _bind(self, term, constraint: bool) -> Binding:
         b = term.bind(self.problem)
         if not isinstance(b, Binding):

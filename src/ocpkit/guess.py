@@ -1,0 +1,226 @@
+"""Initial guesses, in one place: load, resample, adjust (offset, advance), time-scale.
+
+* :func:`initial_guess` — an NLP start vector from a Result or named trajectories (resampled to
+  the node count, variables matched by name), the model's neutral values, or uniform random
+  values within the bounds;
+* :func:`adjust_guess` — offsets, forward travel and time scaling of such a vector;
+* :func:`prepare_guess` — what a task's ``[initial_guess]`` table asks for;
+* :func:`as_trajectories` — an NLP vector as named trajectories (to start another mesh);
+* :func:`resample_nodes` — linear resampling of node trajectories;
+* :func:`spec_from_result` — a task spec changed to start from a result folder (studies).
+"""
+from __future__ import annotations
+
+import copy
+import fnmatch
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .errors import OcpkitError
+from .results import RESULT_JSON, Result
+from .transcription import NLP
+
+
+def resample_nodes(a: np.ndarray, n_new: int) -> np.ndarray:
+    """Linearly resample a node trajectory ``(n_old, k)`` to ``(n_new, k)`` over normalised time."""
+    a = np.asarray(a, float)
+    n_old = a.shape[0]
+    if n_old == n_new:
+        return a.copy()
+    if n_old == 1:
+        return np.repeat(a, n_new, axis=0)
+    t_old = np.linspace(0, 1, n_old)
+    t_new = np.linspace(0, 1, n_new) if n_new > 1 else np.zeros(1)
+    return np.stack([np.interp(t_new, t_old, a[:, j]) for j in range(a.shape[1])], axis=1)
+
+
+def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.Generator | None = None,
+                  random: bool = False) -> np.ndarray:
+    """Build the NLP start vector.
+
+    Without ``guess`` or ``random``: the model's neutral state and controls at every node and
+    the parameters at their initial (neutral) values.
+
+    Parameters
+    ----------
+    guess : Result or dict, optional
+        A previous result (trajectories resampled when node counts differ, variables matched by
+        name) or ``{"x": (n, nx), "u": (n, nu), "params": {...}}``.
+    random : bool
+        Uniformly random within the (finite) bounds, using ``rng``.
+    """
+    lay, prob = nlp.layout, nlp.problem
+    m = prob.model
+    z = np.zeros(nlp.n)
+    z[lay.x] = m.neutral_state()[None, :]
+    z[lay.u] = m.neutral_controls()[None, :]
+    for p in prob.all_parameters():
+        z[lay.params[p.name]] = p.neutral
+    if random:
+        rng = rng if rng is not None else np.random.default_rng()
+        lo, hi = nlp.lb.copy(), nlp.ub.copy()
+        fin = np.isfinite(lo) & np.isfinite(hi)
+        z[fin] = lo[fin] + (hi[fin] - lo[fin]) * rng.random(int(fin.sum()))
+        z[lay.u] = np.clip(m.neutral_controls()[None, :], nlp.lb[lay.u], nlp.ub[lay.u])
+    elif guess is not None:
+        if isinstance(guess, Result):
+            gx, gu, gp = guess.x, guess.u, guess.params
+            sn, cn = guess.state_names, guess.control_names
+        else:
+            gx, gu, gp = guess.get("x"), guess.get("u"), guess.get("params", {})
+            sn, cn = guess.get("state_names", m.state_names), guess.get("control_names", m.control_names)
+        static_guess = gx is not None and np.atleast_2d(gx).shape[0] == 1 and lay.n_nodes > 1
+        if gx is not None:
+            gx = resample_nodes(np.atleast_2d(gx), lay.n_nodes)
+            pos = {n: i for i, n in enumerate(sn)}
+            for j, n in enumerate(m.state_names):
+                if n in pos:
+                    z[lay.x[:, j]] = gx[:, pos[n]]
+        if gu is not None:
+            gu = resample_nodes(np.atleast_2d(gu), lay.n_nodes)
+            pos = {n: i for i, n in enumerate(cn)}
+            for j, n in enumerate(m.control_names):
+                if n in pos:
+                    z[lay.u[:, j]] = gu[:, pos[n]]
+        for k, v in ({} if static_guess else (gp or {})).items():
+            if k in lay.params and v is not None:
+                z[lay.params[k]] = float(v)
+    if lay.xdot is not None:
+        z[lay.xdot] = nlp.transcription.state_derivatives(prob, z) if lay.n_nodes > 1 else 0.0
+    return np.clip(z, nlp.lb, nlp.ub)
+
+
+def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: dict | None = None,
+                 time_scale: float | None = None, rates: tuple = ("*_speed",)) -> np.ndarray:
+    """Modify an initial guess in place of states matched by name (fnmatch patterns).
+
+    Parameters
+    ----------
+    offset : dict pattern → float
+        Add a constant to the matched states at every node (e.g. move a straight run onto a
+        circle: ``{"pelvis_tz": 3.7, "CP_*_z": 3.7}``).
+    advance : dict parameter → list of patterns
+        Add ``parameter × t_i`` at node time t_i (e.g. forward travel ``speed_x``).
+    time_scale : float, optional
+        Stretch the guess in time: the duration is multiplied by it and the rate states
+        (``rates`` patterns, e.g. generalised velocities) divided by it — the same motion,
+        slower (for a guess at a lower speed with the same stride).
+    """
+    lay, m = nlp.layout, nlp.problem.model
+    names = m.state_names
+
+    def match(pat):
+        hits = [i for i, n in enumerate(names) if fnmatch.fnmatchcase(n, pat)]
+        if not hits:
+            raise OcpkitError(f"initial guess: no state matches {pat!r}")
+        return hits
+    z = z.copy()
+    for pat, val in (offset or {}).items():
+        for j in match(pat):
+            z[lay.x[:, j]] += float(val)
+    if time_scale:
+        ts = float(time_scale)
+        if ts <= 0:
+            raise OcpkitError(f"initial guess: time_scale must be > 0; got {time_scale}")
+        z[lay.params["duration"]] *= ts
+        for pat in rates:
+            for j in match(pat):
+                z[lay.x[:, j]] /= ts
+    if advance:
+        T = z[lay.params["duration"]]
+        t = np.linspace(0.0, T, lay.n_nodes)
+        for par, pats in advance.items():
+            v = z[lay.param(par)]
+            for pat in pats:
+                for j in match(pat):
+                    z[lay.x[:, j]] += v * t
+    return np.clip(z, nlp.lb, nlp.ub)
+
+
+def prepare_guess(task, guess: Result | None = None, seed: int | None = None,
+                  solve_missing: Callable[[str, Path], Result] | None = None, out: Path | None = None,
+                  nlp: NLP | None = None):
+    """The initial guess a task's ``[initial_guess]`` asks for: neutral, random (seeded), a
+    result folder, or another task's result (solved by ``solve_missing`` when missing), then
+    ``offset``/``advance``/``time_scale`` (:func:`adjust_guess`).
+
+    Parameters
+    ----------
+    task : ocpkit.task.Task
+    guess : Result, optional
+        Use this result instead of the one the task names.
+    nlp : NLP, optional
+        The task's NLP, if already assembled (random and adjusted guesses need one; without it
+        one is assembled here).
+
+    Returns
+    -------
+    Result, ndarray (an NLP vector) or None (neutral)
+    """
+    g = task.guess
+    kind = g.get("type", "neutral")
+    z: Any = guess
+    if guess is None:
+        if kind == "result":
+            z = Result.load(g["path"])
+        elif kind == "task":
+            if out is None:
+                raise OcpkitError(f"{task.source}: initial guess from task {g['task']!r} needs an output folder")
+            other = out.parent / g["task"]
+            if (other / RESULT_JSON).exists():
+                z = Result.load(other)
+            elif solve_missing is not None:
+                z = solve_missing(g["task"], other)
+            else:
+                raise OcpkitError(f"initial guess: no result of task {g['task']!r} in {other}")
+        elif kind == "random":
+            nlp = nlp or task.transcription.assemble(task.problem)
+            s = int(g.get("seed", 0)) if seed is None else int(seed)
+            z = initial_guess(nlp, random=True, rng=np.random.default_rng(s))
+    if g.get("offset") or g.get("advance") or g.get("time_scale"):
+        nlp = nlp or task.transcription.assemble(task.problem)
+        z0 = z if isinstance(z, np.ndarray) else initial_guess(nlp, z)
+        z = adjust_guess(nlp, z0, g.get("offset"), g.get("advance"), g.get("time_scale"))
+    return z
+
+
+def as_trajectories(layout, z: np.ndarray) -> dict:
+    """Named trajectories ``{"x": (n_nodes, nx), "u": (n_nodes, nu), "params": {...}}`` of the
+    NLP vector ``z`` ``(n,)`` (a start for a problem with another node count)."""
+    return {"x": z[layout.x], "u": z[layout.u], "params": {k: float(z[i]) for k, i in layout.params.items()}}
+
+
+def guess_table(spec: dict) -> dict:
+    """The ``[initial_guess]`` table of a task spec (empty when absent)."""
+    g = spec.get("initial_guess", {})
+    return g if isinstance(g, dict) else {}
+
+
+def guess_offset(spec: dict) -> dict:
+    """``initial_guess.offset`` of a task spec as ``{pattern: float}``."""
+    off = guess_table(spec).get("offset") or {}
+    return {k: float(v) for k, v in off.items()}
+
+
+def spec_from_result(spec: dict, folder: Path, src_offset: dict | None) -> dict:
+    """``spec`` started from the result in ``folder``.  With ``src_offset`` (the offset the
+    source was itself started with) the offset is applied relative to it and ``advance`` and
+    ``time_scale`` are dropped (the source already moves at the case's speed); without it (an
+    outside result), unchanged."""
+    spec = copy.deepcopy(spec)
+    g = guess_table(spec)
+    new = {"type": "result", "path": str(folder)}
+    if src_offset is None:
+        for k in ("offset", "advance", "time_scale"):
+            if g.get(k):
+                new[k] = g[k]
+    else:
+        mine = guess_offset(spec)
+        rel = {k: mine.get(k, 0.0) - src_offset.get(k, 0.0) for k in set(mine) | set(src_offset)}
+        rel = {k: v for k, v in rel.items() if v != 0.0}
+        if rel:
+            new["offset"] = rel
+    spec["initial_guess"] = new
+    return spec
