@@ -14,7 +14,9 @@ nav:
   - User guide: guide.md
   - Task files: tasks.md
   - Parameter studies: studies.md
+  - Pipelines: pipelines.md
   - Writing plugins: plugins.md
+  - Hooks: hooks.md
   - The runMaD model: runmad.md
   - Moco 2-D walking: moco2d.md
   - Benchmarks: benchmarks.md
