@@ -33,7 +33,7 @@ def _data_dir() -> Path:
 
 def reference():
     """Unfiltered reference: (time, coords {name: (n,)}), (time, grf {label: (n,)})."""
-    from ocpkit.tracking import coordinate_name, read_storage
+    from ocpkit_osim.storage import coordinate_name, read_storage
     d = _data_dir()
     c = read_storage(d / "referenceCoordinates.sto")
     g = read_storage(d / "referenceGRF.sto")

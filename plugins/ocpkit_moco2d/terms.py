@@ -279,7 +279,7 @@ class TrackStorage(Objective):
     def reference(self):
         """(names, time (n,), values (n, k)) after the optional low-pass filter."""
         from ocpkit.data import data_file
-        from ocpkit.tracking import coordinate_name, read_storage
+        from ocpkit_osim.storage import coordinate_name, read_storage
         tab = read_storage(data_file(self.file))
         labels = [c for c in tab.columns] if self.columns == "all" else list(self.columns)
         names, vals = [], []

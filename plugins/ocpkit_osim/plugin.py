@@ -1,6 +1,8 @@
 """Hook implementations of the built-in OpenSim-reader plugin."""
 from __future__ import annotations
 
+from pathlib import Path
+
 from ocpkit import hookimpl
 
 
@@ -45,3 +47,42 @@ def ocpkit_components():
 def ocpkit_constraints():
     from .constraints import MinDistance
     return {"min-distance": MinDistance}
+
+
+@hookimpl
+def ocpkit_add_commands(subparsers):
+    from .fitpaths_cli import add_parser
+    add_parser(subparsers)
+
+
+def _read_storage_tracking(path):
+    from .storage import read_storage_tracking
+    return read_storage_tracking(path)
+
+
+@hookimpl
+def ocpkit_data_readers():
+    return {".sto": _read_storage_tracking, ".mot": _read_storage_tracking}
+
+
+@hookimpl
+def ocpkit_result_files(result, folder):
+    """OpenSim files (states.sto, controls.sto, grf.mot) of a skeleton model's result in
+    ``folder/opensim``."""
+    from ocpkit.postprocess import model_for
+    model = model_for(result)
+    if getattr(model, "skeleton", None) is None:
+        return None
+    from .export import export_opensim
+    return list(export_opensim(result, model, Path(folder) / "opensim").values())
+
+
+@hookimpl
+def ocpkit_animation(result, path, fps=20):
+    """The 3-D stick figure of a skeleton model's result."""
+    from ocpkit.postprocess import model_for
+    model = model_for(result)
+    if getattr(model, "skeleton", None) is None:
+        return None
+    from .animate import animate_skeleton
+    return animate_skeleton(result, model, path, fps)

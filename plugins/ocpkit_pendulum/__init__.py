@@ -87,3 +87,13 @@ def ocpkit_components():
 def ocpkit_tasks():
     here = Path(__file__).parent / "tasks"
     return {p.stem: p for p in here.glob("*.toml")}
+
+
+@hookimpl
+def ocpkit_animation(result, path, fps=20):
+    if result.model != "pendulum" or "theta" not in result.state_names:
+        return None
+    from ocpkit.postprocess import model_for
+
+    from .animate import animate_pendulum
+    return animate_pendulum(result, model_for(result), path, fps)

@@ -16,3 +16,13 @@ def ocpkit_models():
 def ocpkit_tasks():
     here = Path(__file__).parent / "tasks"
     return {p.stem: p for p in sorted(here.glob("*.toml"))}
+
+
+def _read_tracking_csv(path):
+    from .trackingcsv import read_tracking_csv
+    return read_tracking_csv(path)
+
+
+@hookimpl
+def ocpkit_data_readers():
+    return {".csv": _read_tracking_csv}

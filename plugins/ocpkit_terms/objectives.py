@@ -261,7 +261,8 @@ class TrackOutputs(_Tracking):
 
 
 class TrackData(Objective):
-    """Track variables of a tracking-data file (CSV of the runMaD format, or .sto/.mot).
+    """Track variables of a tracking-data file (any suffix with a registered reader,
+    ``ocpkit_data_readers``: e.g. OpenSim .sto/.mot, the runMaD data set's .csv).
 
     The data are resampled to the selected nodes (linear, spec §8.2 step 1) and their variance
     floored (step 2) before use; J = (1/(k·n)) Σ (y − μ)²/σ².
@@ -300,12 +301,8 @@ class TrackData(Objective):
     def data(self, n_nodes: int):
         """(names, mean (n_nodes, k), var (n_nodes, k)) after resampling and the variance floor."""
         from ocpkit.data import data_file
-        from ocpkit.tracking import read_storage, read_tracking_csv, to_tracking
-        path = data_file(self.file)
-        if path.suffix.lower() in (".sto", ".mot"):
-            td = to_tracking(read_storage(path))
-        else:
-            td = read_tracking_csv(path)
+        from ocpkit.tracking import read_tracking
+        td = read_tracking(data_file(self.file))      # the reader registered for its suffix
         names = td.names(self.type) if self.variables == "all" else list(self.variables)
         names = [n for n in names if n not in self.exclude]
         td = td.resample(n_nodes).apply_variance_floor(self.min_var)

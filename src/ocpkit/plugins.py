@@ -10,7 +10,12 @@ import pluggy
 from . import hookspecs
 from .errors import PluginError
 
-KINDS = ("models", "components", "objectives", "constraints", "transcriptions", "tasks")
+KINDS = ("models", "components", "objectives", "constraints", "transcriptions", "tasks", "pipelines",
+         "data_readers")
+
+
+#: Name of the core's internal plugin (:mod:`ocpkit.commands`) in the plugin manager.
+INTERNAL = "ocpkit.commands"
 
 
 @dataclass
@@ -33,7 +38,8 @@ class Registry:
             return self.entries[kind][name].factory
         except KeyError:
             known = ", ".join(sorted(self.entries[kind])) or "none"
-            raise PluginError(f"unknown {kind[:-1]} {name!r} (registered: {known})") from None
+            what = {"data_readers": "data reader for files"}.get(kind, kind[:-1])
+            raise PluginError(f"unknown {what} {name!r} (registered: {known})") from None
 
     def names(self, kind: str) -> list[str]:
         return sorted(self.entries[kind])
@@ -50,6 +56,8 @@ def get_plugin_manager() -> pluggy.PluginManager:
     if _pm is None:
         pm = pluggy.PluginManager("ocpkit")
         pm.add_hookspecs(hookspecs)
+        from . import commands           # the core's own commands, through the same hook (tox-4 style)
+        pm.register(commands, name=INTERNAL)
         pm.load_setuptools_entrypoints("ocpkit")
         for plugin, dist in pm.list_plugin_distinfo():
             _dists[pm.get_name(plugin)] = (dist.project_name if hasattr(dist, "project_name") else dist.metadata["name"],

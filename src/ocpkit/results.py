@@ -95,6 +95,10 @@ class Result:
         The NLP vector (for an exact restart).
     extra : dict
         Task-specific figures (e.g. tracking RMSE).
+    task_spec : dict
+        The resolved task the result was solved from (:func:`ocpkit.task.task_spec`: model
+        and options, transcription, objectives, constraints, bounds, solver options, initial
+        guess); empty for a result not solved from a task.
     """
 
     status: int
@@ -117,6 +121,7 @@ class Result:
     model: str = ""
     transcription: str = ""
     extra: dict = field(default_factory=dict)
+    task_spec: dict = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -155,6 +160,7 @@ class Result:
             "ipopt_time": max(self.wall_time - self.callback_time, 0.0),
             "n_nodes": self.n_nodes, "params": self.params,
             "state_names": self.state_names, "control_names": self.control_names, "extra": self.extra,
+            "task_spec": self.task_spec,
         }
 
     def save(self, folder: str | Path) -> Path:
@@ -193,7 +199,7 @@ class Result:
                        params=meta["params"], state_names=meta["state_names"],
                        control_names=meta["control_names"], z=z, task=meta.get("task", ""),
                        model=meta.get("model", ""), transcription=meta.get("transcription", ""),
-                       extra=meta.get("extra", {}))
+                       extra=meta.get("extra", {}), task_spec=meta.get("task_spec") or {})
         except KeyError as e:
             raise ResultError(f"{jp}: missing field {e}") from None
 

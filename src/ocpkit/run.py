@@ -17,9 +17,10 @@ import numpy as np
 
 from .errors import OcpkitError
 from .forking import ForkExecutor
+from .postprocess import result_metrics
 from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
 from .solver import Progress, adjust_guess, initial_guess, solve
-from .task import Task, load_task
+from .task import Task, load_task, task_spec
 
 
 def prepare_guess(task: Task, guess: Result | None = None, seed: int | None = None,
@@ -124,10 +125,13 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
                 r = solve(sub.problem, sub.transcription, sopts, guess=zk, progress=progress, task=sub.name,
                           stop=stop, handle_sigint=handle_sigint)
                 if r.status == -100:
+                    r.task_spec = task_spec(sub)
                     r.save(out)
                     return r
                 tried.append(r)
             stage_wall = sum(t.wall_time for t in tried)
+        for r in tried:
+            r.task_spec = task_spec(sub)
         t_extra["wall"] += stage_wall
         for r in tried:
             t_extra["cpu"] += r.cpu_time
@@ -150,6 +154,8 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         stages.append(stage)
         z0 = r
     progress = progress_for(f"[{task.name}] ")
+    if watch is not None and hasattr(watch, "task_spec"):
+        watch.task_spec = task_spec(task)     # for the iterates it saves
     res = solve(task.problem, task.transcription, opts, guess=z0, progress=progress, task=task.name,
                 stop=stop, handle_sigint=handle_sigint, watch=watch)
     if stages:
@@ -160,6 +166,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         res.cpu_time += t_extra["cpu"]
         res.callback_time += t_extra["callback"]
     add_task_metrics(task, res)
+    res.task_spec = task_spec(task)
     res.save(out)
     return res
 
@@ -238,23 +245,25 @@ def _solve_start(task_ref: str, overrides: dict | None, seed: int, out: str, qui
     return {"seed": seed, "folder": out, "status": res.status, "success": res.success,
             "objective": res.objective, "iterations": res.iterations, "wall_time": res.wall_time,
             "cpu_time": res.cpu_time, "callback_time": res.callback_time,
-            "on_toes": on_toes(res)}
+            "metrics": result_metrics(res)}
 
 
-def distinct_results(folder: Path, k: int, min_ratio: float = 1.05) -> list[Result]:
-    """Up to ``k`` converged, not-on-the-toes results of a multi-start, best objective first,
-    each with an objective at least ``min_ratio`` × that of the one taken before — distinct
-    local optima, not the near-copies of the best that many starts reach.
+def distinct_results(folder: Path, k: int, min_ratio: float = 1.05, exclude=()) -> list[Result]:
+    """Up to ``k`` converged results of a multi-start, best objective first, each with an
+    objective at least ``min_ratio`` × that of the one taken before — distinct local optima,
+    not the near-copies of the best that many starts reach.
 
-    ``folder`` holds ``multistart.json`` (see :func:`multistart`).  Each returned Result has
-    ``extra["source"]`` = its folder.
+    ``folder`` holds ``multistart.json`` (see :func:`multistart`).  ``exclude``: metric names
+    (:func:`ocpkit.postprocess.result_metrics`, recorded per start); a start for which one of
+    them is true is left out.  Each returned Result has ``extra["source"]`` = its folder.
     """
     folder = Path(folder)
     try:
         summary = json.loads((folder / "multistart.json").read_text())
     except FileNotFoundError:
         raise OcpkitError(f"{folder}: no multistart.json (not a multi-start result folder)") from None
-    runs = sorted((r for r in summary.get("runs", []) if r.get("success") and not r.get("on_toes")),
+    runs = sorted((r for r in summary.get("runs", []) if r.get("success")
+                   and not any((r.get("metrics") or {}).get(m) is True for m in exclude)),
                   key=lambda r: r["objective"])
     picked: list[Result] = []
     last = None
@@ -271,15 +280,6 @@ def distinct_results(folder: Path, k: int, min_ratio: float = 1.05) -> list[Resu
         picked.append(res)
         last = row["objective"]
     return picked
-
-
-def on_toes(res: Result, threshold: float = 0.05) -> bool | None:
-    """True when the heel points (CP*CPM, CP*CPL) carry < ``threshold`` BW of vertical force."""
-    heel = [n for n in res.state_names if n.startswith("CP_") and n.endswith("_Fy")
-            and n[4:7] in ("CPM", "CPL")]
-    if not heel:
-        return None
-    return bool(sum(float(res.state(n)[0]) for n in heel) < threshold)
 
 
 def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Executor | None = None,
@@ -314,7 +314,8 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
                 r = Result.load(folder)
                 rows.append({"seed": seed + i, "folder": str(folder), "status": r.status, "success": r.success,
                              "objective": r.objective, "iterations": r.iterations, "wall_time": r.wall_time,
-                             "cpu_time": r.cpu_time, "callback_time": r.callback_time, "on_toes": on_toes(r)})
+                             "cpu_time": r.cpu_time, "callback_time": r.callback_time,
+                             "metrics": result_metrics(r)})
                 continue
             futs[ex.submit(_solve_start, task_ref, overrides, seed + i, str(folder), True)] = i
         for f in cf.as_completed(futs):
@@ -326,8 +327,10 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
                        "error": f"{type(e).__name__}: {e}"}
             rows.append(row)
             if not quiet:
+                flags = [k for k, v in (row.get("metrics") or {}).items() if v is True]
                 print(f"[{task_ref} start {i:3d}] status {row.get('status')} obj {row.get('objective', float('nan')):.6g} "
-                      f"iters {row.get('iterations')} toes {row.get('on_toes')}", file=stream, flush=True)
+                      f"iters {row.get('iterations')}" + (f" ({', '.join(flags)})" if flags else ""),
+                      file=stream, flush=True)
     finally:
         if own:
             ex.shutdown(wait=True, cancel_futures=True)
@@ -337,7 +340,6 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
     summary = {
         "task": task_ref, "starts": n, "seed": seed, "converged": len(ok),
         "wall_time": time.perf_counter() - t0,
-        "on_toes": sum(1 for r in ok if r.get("on_toes")),
         "best": best, "cpu_time_sum": float(sum(r.get("cpu_time", 0.0) or 0.0 for r in rows)),
         "cpu_time_mean": float(np.mean([r.get("cpu_time", 0.0) or 0.0 for r in rows])) if rows else 0.0,
         "iterations_sum": int(sum(r.get("iterations", 0) or 0 for r in rows)),

@@ -244,7 +244,7 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     watch : callable ``(iter, obj, inf_pr, inf_du, iterate)``, optional
         Called after every iteration; ``iterate()`` returns the current iterate as a Result
         (status 5), e.g. to start a dependent solve from it while this one goes on
-        (:class:`ocpkit.paper.EarlyStart`).
+        (:class:`ocpkit.pipeline.EarlyStart`).
 
     Notes
     -----

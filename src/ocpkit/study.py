@@ -538,7 +538,8 @@ def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
     combination of the other parameters; in list studies the other parameters move with the
     first, so there is one line.  Hollow markers: not converged; dashed: the ``first`` run."""
     try:
-        from .figures import plt, save_png
+        from .plotting import pyplot, save_png
+        plt = pyplot()
     except ImportError:
         return None
     lab = study.params[0][2]

@@ -297,3 +297,34 @@ def build_task(task: Task, model=None) -> Task:
 def _flatten_bounds(d: dict) -> dict:
     """name → list of (lo, hi, nodes), applied in file order."""
     return {name: list(lst) for name, lst in d.items()}
+
+
+def task_spec(task: Task) -> dict:
+    """The resolved task, as saved in ``result.json`` (``task_spec``): the task file's fields
+    after overrides, with the solver options and initial guess the task was built with.
+
+    Reports, animations and metrics read this instead of the task file, so a result folder
+    stays self-contained (docs/pipelines.md).  Keys: ``name``, ``source`` (the task file),
+    ``model``, ``model_options``, ``transcription``, ``transcription_options``, ``nodes``,
+    ``duration``, ``parameters``, ``objectives``, ``constraints``, ``bounds``, ``solver``,
+    ``initial_guess``, ``continuation``.
+    """
+    s = task.spec
+    copy = json_copy
+    return {"name": task.name, "source": task.source, "model": s.get("model"),
+            "model_options": copy(s.get("model_options", {})), "transcription": s.get("transcription"),
+            "transcription_options": copy(s.get("transcription_options", {})), "nodes": s.get("nodes"),
+            "duration": copy(s.get("duration", {})), "parameters": copy(s.get("parameters", [])),
+            "objectives": copy(s.get("objectives", [])), "constraints": copy(s.get("constraints", [])),
+            "bounds": copy(s.get("bounds", [])), "solver": copy(task.solver_options or s.get("solver", {})),
+            "initial_guess": copy(task.guess or s.get("initial_guess", {})),
+            "continuation": copy(s.get("continuation", {}))}
+
+
+def json_copy(o: Any) -> Any:
+    """A deep copy of TOML data (dicts, lists, scalars)."""
+    if isinstance(o, dict):
+        return {str(k): json_copy(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [json_copy(v) for v in o]
+    return o

@@ -16,7 +16,9 @@ The CoP follows from the force F and the moment M about the origin (the model ou
 F_y < ``cop_threshold`` N (flight phase, swing leg) the CoP is set to the origin and T = M,
 so the file stays NaN-free and the wrench remains exactly the model's.
 
-Static (one-node) results are written as a single row at t = 0.
+Static (one-node) results are written as a single row at t = 0.  The plugin's
+``ocpkit_result_files`` hook writes these files into ``<result>/opensim/`` for every result of
+a model with a skeleton.
 """
 from __future__ import annotations
 
@@ -24,8 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .results import Result, ensure_writable_dir
-from .tracking import write_mot, write_storage
+from ocpkit.results import Result, ensure_writable_dir
+
+from .storage import write_mot, write_storage
 
 STATES_FILE = "states.sto"
 CONTROLS_FILE = "controls.sto"

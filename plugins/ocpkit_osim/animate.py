@@ -1,28 +1,25 @@
-"""Animations of a result (matplotlib's animation machinery, Agg backend, nothing displayed).
+"""Animation of a skeleton model's result: a 3-D stick figure (matplotlib's animation machinery,
+Agg backend, nothing displayed), for any model with a ``skeleton`` (runMaD, moco2d, any .osim).
 
-* models with a skeleton (runMaD, moco2d, …): a 3-D stick figure — lines between body origins,
-  parent → child, right side red, left blue — and, when the model has a ``grf`` output, the
-  ground reaction force of each foot as an arrow at its centre of pressure (0.5 m per body
-  weight; CoP p = (M_z/F_y, 0, −M_x/F_y) from :func:`ocpkit.export.ground_reactions`, drawn
-  while F_y ≥ 0.05 BW);
-* the pendulum: a 2-D pendulum with the applied torque.
-
-One frame per node.  ``.gif`` is written with ``PillowWriter``; ``.mp4`` with ``FFMpegWriter``
-(needs ``ffmpeg`` on the PATH).  The file is written to a temporary file beside the target and
-renamed into place.
+Lines between body origins, parent → child, right side red, left blue; when the model has a
+``grf`` output, the ground reaction force of each foot as an arrow at its centre of pressure
+(0.5 m per body weight; CoP p = (M_z/F_y, 0, −M_x/F_y) from
+:func:`ocpkit_osim.export.ground_reactions`, drawn while F_y ≥ 0.05 BW).  One frame per node.
+``.gif`` is written with ``PillowWriter``; ``.mp4`` with ``FFMpegWriter`` (needs ``ffmpeg`` on
+the PATH).  The file is written to a temporary file beside the target and renamed into place.
+The plugin's ``ocpkit_animation`` hook uses :func:`animate_skeleton` for such models.
 """
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 
 import numpy as np
 
-from .errors import OcpkitError
-from .figures import LEFT, RIGHT, _q, _segments, _side, plt
-from .results import Result
+from ocpkit.errors import OcpkitError
+from ocpkit.results import Result
 
+RIGHT, LEFT, CENTRE = "tab:red", "tab:blue", "0.25"
 GRF_SCALE = 0.5          # m per body weight
 GRF_MIN = 0.05           # BW: no arrow below this vertical force
 
@@ -45,7 +42,38 @@ def _model_options(folder: Path, result: Result) -> dict:
     return {}
 
 
-def _writer(out_path: Path, fps: int):
+from ocpkit.plotting import pyplot  # noqa: E402
+
+
+def coordinates(result: Result, model) -> np.ndarray:
+    """The skeleton's coordinates of every node, shape (n_nodes, n_coordinates)."""
+    return np.column_stack([result.state(c) for c in model.skeleton.coordinate_names])
+
+
+def segments(model) -> list[tuple[int, int]]:
+    """(parent index, child index) of the skeleton's tree (joints to ground left out)."""
+    sk = model.skeleton
+    idx = {b: i for i, b in enumerate(sk.body_names)}
+    return [(idx[j.parent], idx[j.child]) for j in sk.model.joints
+            if j.parent in idx and j.child in idx]
+
+
+def side_colour(name: str) -> str:
+    """Red for a name ending in ``_r``, blue for ``_l``, dark grey otherwise."""
+    return RIGHT if name.endswith("_r") else (LEFT if name.endswith("_l") else CENTRE)
+
+
+def root_body(model) -> int:
+    """Index of the skeleton's root body (the child of the joint to ground, else body 0)."""
+    sk = model.skeleton
+    names = list(sk.body_names)
+    for j in sk.model.joints:
+        if j.child in names and j.parent not in names:
+            return names.index(j.child)
+    return 0
+
+
+def writer(out_path: Path, fps: int):
     from matplotlib import animation
     suf = out_path.suffix.lower()
     if suf == ".gif":
@@ -57,41 +85,16 @@ def _writer(out_path: Path, fps: int):
     raise OcpkitError(f"{out_path}: animation file must end in .gif or .mp4")
 
 
-def _save(anim, fig, out_path: Path, writer) -> Path:
-    from .results import atomic_path
+def save_animation(anim, fig, out_path: Path, writer) -> Path:
+    """Save a FuncAnimation atomically and close its figure."""
+    from ocpkit.results import atomic_path
+    plt = pyplot()
     try:
         with atomic_path(out_path) as tmp:
             anim.save(tmp, writer=writer)
     finally:
         plt.close(fig)
     return out_path
-
-
-def _pendulum(result: Result, model, fps: int):
-    from matplotlib.animation import FuncAnimation
-    comp = model.components[0] if getattr(model, "components", None) else None
-    L = float(getattr(comp, "l", 1.0))
-    th = result.state("theta")
-    tau = result.control("torque") if "torque" in result.control_names else np.zeros_like(th)
-    t = result.time()
-    fig, ax = plt.subplots(figsize=(4.0, 4.0))
-    ax.set_xlim(-1.25 * L, 1.25 * L)
-    ax.set_ylim(-1.25 * L, 1.25 * L)
-    ax.set_aspect("equal")
-    ax.plot([0], [0], "k+", ms=8)
-    rod, = ax.plot([], [], "-", color="0.25", lw=2.5)
-    bob, = ax.plot([], [], "o", color="tab:red", ms=12)
-    trail, = ax.plot([], [], "-", color="tab:red", lw=0.8, alpha=0.4)
-    text = ax.set_title("", fontsize=9)
-    xs, ys = L * np.sin(th), -L * np.cos(th)
-
-    def draw(i):
-        rod.set_data([0, xs[i]], [0, ys[i]])
-        bob.set_data([xs[i]], [ys[i]])
-        trail.set_data(xs[:i + 1], ys[:i + 1])
-        text.set_text(f"{result.task or 'pendulum'}: t = {t[i]:.2f} s, u = {tau[i]:+.2f}")
-        return rod, bob, trail, text
-    return fig, FuncAnimation(fig, draw, frames=result.n_nodes, interval=1000 / fps, blit=False)
 
 
 def _grf_arrows(result: Result, model) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
@@ -123,16 +126,17 @@ def _plot_coords(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _skeleton(result: Result, model, fps: int):
     from matplotlib.animation import FuncAnimation
-    O, _ = model.skeleton.body_poses(_q(result, model))
+    plt = pyplot()
+    O, _ = model.skeleton.body_poses(coordinates(result, model))
     names = model.skeleton.body_names
-    segs = _segments(model)
+    segs = segments(model)
     arrows = _grf_arrows(result, model)
     t = result.time()
     X, Y, Z = _plot_coords(O)
     fig = plt.figure(figsize=(6.0, 5.0))
     ax = fig.add_subplot(projection="3d")
-    ip = names.index("pelvis") if "pelvis" in names else 0
-    half = 1.1                      # the view follows the pelvis: ±1.1 m, 0 … 2.2 m high
+    ip = root_body(model)
+    half = 1.1                      # the view follows the root body: ±1.1 m, 0 … 2.2 m high
     ax.set_zlim(0.0, 2 * half)
     ax.set_box_aspect((1, 1, 1))
     ax.set_xlabel("x (m)")
@@ -146,8 +150,8 @@ def _skeleton(result: Result, model, fps: int):
         ax.plot(np.full_like(fy, v), fy, np.zeros_like(fy), color="0.85", lw=0.6, **kw)
     for v in gy:
         ax.plot(fx, np.full_like(fx, v), np.zeros_like(fx), color="0.85", lw=0.6, **kw)
-    ax.plot(X[:, ip], Y[:, ip], np.zeros(len(X)), "--", color="0.6", lw=0.8, **kw)   # pelvis path
-    lines = [ax.plot([], [], [], "-", color=_side(names[b]), lw=2.0, **kw)[0] for a, b in segs]
+    ax.plot(X[:, ip], Y[:, ip], np.zeros(len(X)), "--", color="0.6", lw=0.8, **kw)   # root path
+    lines = [ax.plot([], [], [], "-", color=side_colour(names[b]), lw=2.0, **kw)[0] for a, b in segs]
     joints = ax.plot([], [], [], "o", color="k", ms=2.0, **kw)[0]
     grf = {}
     if arrows is not None:
@@ -174,29 +178,11 @@ def _skeleton(result: Result, model, fps: int):
     return fig, FuncAnimation(fig, draw, frames=result.n_nodes, interval=1000 / fps, blit=False)
 
 
-def animate(result_folder: str | Path, out_path: str | Path, fps: int = 20, model=None) -> Path:
-    """Animate the result in ``result_folder`` into ``out_path`` (``.gif`` or ``.mp4``).
-
-    Parameters
-    ----------
-    fps : int
-        Frames (nodes) per second of the file.
-    model : Model, optional
-        The model of the result; by default it is built from the result's model name with the
-        options of its study case (``case.json``) or of its task, if found.
-    """
-    folder, out_path = Path(result_folder), Path(out_path)
+def animate_skeleton(result: Result, model, out_path: str | Path, fps: int = 20) -> Path:
+    """Animate ``result`` of the skeleton ``model`` into ``out_path`` (``.gif`` or ``.mp4``)."""
+    out_path = Path(out_path)
     if int(fps) < 1:
         raise OcpkitError(f"fps must be ≥ 1; got {fps}")
-    writer = _writer(out_path, int(fps))
-    result = Result.load(folder)
-    if model is None:
-        from .plugins import load_model
-        model = load_model(result.model, **_model_options(folder, result))
-    if getattr(model, "skeleton", None) is not None:
-        fig, anim = _skeleton(result, model, int(fps))
-    elif "theta" in result.state_names:
-        fig, anim = _pendulum(result, model, int(fps))
-    else:
-        raise OcpkitError(f"{folder}: no animation for model {result.model!r} (needs a skeleton or a pendulum)")
-    return _save(anim, fig, out_path, writer)
+    w = writer(out_path, int(fps))
+    fig, anim = _skeleton(result, model, int(fps))
+    return save_animation(anim, fig, out_path, w)

@@ -1,9 +1,11 @@
-"""Figures of a result (matplotlib, Agg backend, nothing is displayed).
+"""Figures of the paper's results (matplotlib, Agg backend, nothing is displayed).
 
 * :func:`stick_figure` — sagittal stick figures at several nodes (Nitschke et al. 2020, Fig. 4);
 * :func:`top_view` — the pelvis path seen from above, with the prescribed circle;
-* :func:`angles_figure`, :func:`grf_figure` — simulation vs data mean ± 1 SD (Fig. 5);
-* :func:`activations_figure` — activations of the largest muscles (Fig. 6).
+* :func:`angles_figure`, :func:`grf_figure` — simulation vs data mean ± 1 SD (Fig. 5 for
+  straight running; Fig. 6 for curved running: against the straight-running data it tracks and
+  against the curved-running data of the same motion, never tracked);
+* :func:`activations_figure` — activations of the largest muscles.
 
 Every PNG is saved to a temporary file in the target folder and renamed into place.
 """
@@ -13,45 +15,20 @@ from pathlib import Path
 
 import numpy as np
 
-import matplotlib
+from ocpkit.plotting import pyplot, save_png
+from ocpkit.results import Result
+from ocpkit_osim.animate import CENTRE, LEFT, RIGHT
+from ocpkit_osim.animate import coordinates as _q
+from ocpkit_osim.animate import segments as _segments
+from ocpkit_osim.animate import side_colour as _side
 
-matplotlib.use("Agg", force=True)
-import matplotlib.pyplot as plt  # noqa: E402
-
-from .results import Result  # noqa: E402
-
-RIGHT, LEFT, CENTRE, DATA = "tab:red", "tab:blue", "0.25", "0.55"
-
-
-def save_png(fig, path: str | Path, dpi: int = 110) -> Path:
-    """Save ``fig`` as PNG to ``path`` atomically and close it."""
-    from .results import atomic_path
-    path = Path(path)
-    try:
-        with atomic_path(path, suffix=".png") as tmp:
-            fig.savefig(tmp, dpi=dpi, format="png")
-    finally:
-        plt.close(fig)
-    return path
+plt = pyplot()
+DATA = "0.55"
+#: Band colours of the data sets of one figure, in order (the first: the tracked data).
+DATA_COLOURS = (DATA, "tab:green")
 
 
 # ------------------------------------------------------------------------------ helpers
-def _q(result: Result, model) -> np.ndarray:
-    return np.column_stack([result.state(c) for c in model.skeleton.coordinate_names])
-
-
-def _segments(model) -> list[tuple[int, int]]:
-    """(parent index, child index) of the skeleton's tree (joints to ground left out)."""
-    sk = model.skeleton
-    idx = {b: i for i, b in enumerate(sk.body_names)}
-    return [(idx[j.parent], idx[j.child]) for j in sk.model.joints
-            if j.parent in idx and j.child in idx]
-
-
-def _side(name: str) -> str:
-    return RIGHT if name.endswith("_r") else (LEFT if name.endswith("_l") else CENTRE)
-
-
 def _cycle(n: int) -> np.ndarray:
     """Percent of the cycle at each node."""
     return np.linspace(0.0, 100.0, n) if n > 1 else np.zeros(1)
@@ -59,10 +36,10 @@ def _cycle(n: int) -> np.ndarray:
 
 def _data(data_file, n_nodes: int):
     """Tracking data resampled to the tracked nodes (0 … N−1 of N+1 nodes), percent of cycle."""
-    from .data import data_file as resolve
-    from .tracking import read_tracking_csv
+    from ocpkit.data import data_file as resolve
+    from ocpkit.tracking import read_tracking
     p = Path(data_file)
-    td = read_tracking_csv(p if p.is_absolute() and p.is_file() else resolve(data_file))
+    td = read_tracking(p if p.is_absolute() and p.is_file() else resolve(data_file))
     k = max(n_nodes - 1, 1)
     td = td.resample(k)
     pct = np.arange(k) / k * 100.0
@@ -79,12 +56,24 @@ def _grid(n: int, ncols: int):
     return fig, flat[:n]
 
 
-def _band(ax, pct, mean, sd):
+def _band(ax, pct, mean, sd, colour=DATA):
     # close the periodic cycle: the data sample at 0 % repeats at 100 %
     x = np.append(pct, 100.0)
     m, s = np.append(mean, mean[0]), np.append(sd, sd[0])
-    ax.fill_between(x, m - s, m + s, color=DATA, alpha=0.35, lw=0)
-    ax.plot(x, m, color=DATA, lw=1.0)
+    ax.fill_between(x, m - s, m + s, color=colour, alpha=0.3, lw=0)
+    ax.plot(x, m, color=colour, lw=1.0)
+
+
+def _datasets(data_file) -> list[tuple[str, str]]:
+    """``[(label, file)]``: one file (label "data") or a list of ``(label, file)`` pairs."""
+    if isinstance(data_file, (str, Path)):
+        return [("data", str(data_file))]
+    return [(str(lab), str(f)) for lab, f in data_file]
+
+
+def _legend(sets) -> str:
+    names = ("grey", "green")
+    return "; ".join(f"{names[i]}: {lab} mean ± 1 SD" for i, (lab, _) in enumerate(sets))
 
 
 # ------------------------------------------------------------------------------ figures
@@ -109,7 +98,8 @@ def stick_figure(result: Result, model, path, n_frames: int = 8, radius: float |
         h = sgn * radius * (phi - phi[0, 0])
     else:
         h = O[..., 0]
-    ip = names.index("pelvis") if "pelvis" in names else 0
+    from ocpkit_osim.animate import root_body
+    ip = root_body(model)
     h = h - h[:, ip:ip + 1]
     v = O[..., 1]
     h = h.copy()
@@ -160,43 +150,54 @@ def top_view(result: Result, model, path, radius: float | None = None, title: st
 
 
 def angles_figure(result: Result, model, data_file, path, names=None, ncols: int = 6) -> Path:
-    """Joint angles (deg) of the simulation vs the data mean ± 1 SD over the cycle."""
-    td, pct = _data(data_file, result.n_nodes)
+    """Joint angles (deg) of the simulation vs the data mean ± 1 SD over the cycle.
+
+    ``data_file``: one file, or ``[(label, file), …]`` (up to two data sets, each drawn as a band)."""
+    sets = _datasets(data_file)
+    loaded = [(_data(f, result.n_nodes), DATA_COLOURS[i]) for i, (_, f) in enumerate(sets)]
+    td, pct = loaded[0][0]
     avail = [nm for nm in td.names("angle") if nm in result.state_names]
     names = [nm for nm in (names or avail) if nm in avail]
     fig, axes = _grid(len(names), ncols)
     x = _cycle(result.n_nodes)
     k = 180.0 / np.pi
     for ax, nm in zip(axes, names):
-        v = td.get("angle", nm)
-        _band(ax, pct, v.mean * k, np.sqrt(v.var) * k)
+        for (tdi, pcti), colour in loaded:
+            if nm in tdi.names("angle"):
+                v = tdi.get("angle", nm)
+                _band(ax, pcti, v.mean * k, np.sqrt(v.var) * k, colour)
         ax.plot(x, result.state(nm) * k, color=_side(nm) if _side(nm) != CENTRE else "k", lw=1.3)
         ax.set_title(nm, fontsize=8)
         ax.tick_params(labelsize=6)
     for ax in axes[-ncols:]:
         ax.set_xlabel("% cycle", fontsize=7)
-    fig.suptitle(f"{result.task or 'result'}: joint angles (deg); grey: data mean ± 1 SD", fontsize=9)
+    fig.suptitle(f"{result.task or 'result'}: joint angles (deg); {_legend(sets)}", fontsize=9)
     fig.tight_layout()
     return save_png(fig, path)
 
 
 def grf_figure(result: Result, model, data_file, path, ncols: int = 3) -> Path:
-    """Ground reaction forces (BW) of the simulation vs the data mean ± 1 SD."""
-    from .export import ground_reactions
-    td, pct = _data(data_file, result.n_nodes)
+    """Ground reaction forces (BW) of the simulation vs the data mean ± 1 SD (``data_file`` as
+    for :func:`angles_figure`)."""
+    from ocpkit_osim.export import ground_reactions
+    sets = _datasets(data_file)
+    loaded = [(_data(f, result.n_nodes), DATA_COLOURS[i]) for i, (_, f) in enumerate(sets)]
+    td, pct = loaded[0][0]
     g = ground_reactions(result, model)
     names = [nm for nm in td.names("GRF") if nm in g]
     fig, axes = _grid(len(names), ncols)
     x = _cycle(result.n_nodes)
     for ax, nm in zip(axes, names):
-        v = td.get("GRF", nm)
-        _band(ax, pct, v.mean, np.sqrt(v.var))
+        for (tdi, pcti), colour in loaded:
+            if nm in tdi.names("GRF"):
+                v = tdi.get("GRF", nm)
+                _band(ax, pcti, v.mean, np.sqrt(v.var), colour)
         ax.plot(x, g[nm], color=_side(nm), lw=1.3)
         ax.set_title(nm, fontsize=8)
         ax.tick_params(labelsize=6)
     for ax in axes[-ncols:]:
         ax.set_xlabel("% cycle", fontsize=7)
-    fig.suptitle(f"{result.task or 'result'}: GRF (BW); grey: data mean ± 1 SD", fontsize=9)
+    fig.suptitle(f"{result.task or 'result'}: GRF (BW); {_legend(sets)}", fontsize=9)
     fig.tight_layout()
     return save_png(fig, path)
 

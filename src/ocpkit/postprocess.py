@@ -1,0 +1,117 @@
+"""What plugins derive from a saved result: metrics, extra files, report sections, animations.
+
+Each function calls one result hook of :mod:`ocpkit.hookspecs` over every registered plugin:
+
+* :func:`result_metrics` — ``ocpkit_result_metrics``, merged;
+* :func:`result_files` — ``ocpkit_result_files``, every plugin's files (a failing plugin is
+  reported, the others still run);
+* :func:`report_sections` — ``ocpkit_report_sections``;
+* :func:`animate` — ``ocpkit_animation``, the first plugin that can animate the result.
+
+:func:`model_for` builds the model of a result from its ``task_spec`` (cached per process),
+for plugins that need it.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from .errors import OcpkitError, PluginError
+from .results import Result
+
+_models: dict[tuple[str, str], Any] = {}
+
+
+def _pm():
+    from .plugins import get_plugin_manager
+    return get_plugin_manager()
+
+
+def model_for(result: Result):
+    """The model of ``result``: its ``task_spec``'s model with the model options it was solved
+    with (or the registered model's defaults for a result without ``task_spec``); one build per
+    model and options in a process."""
+    from .plugins import load_model
+    spec = result.task_spec or {}
+    name = spec.get("model") or result.model
+    options = dict(spec.get("model_options") or {})
+    key = (name, json.dumps(options, sort_keys=True))
+    if key not in _models:
+        _models[key] = load_model(name, **options)
+    return _models[key]
+
+
+def result_metrics(result: Result) -> dict[str, float | bool | None]:
+    """Every plugin's metrics of ``result`` (``ocpkit_result_metrics``), merged; a metric name
+    given by two plugins is a :class:`~ocpkit.errors.PluginError`."""
+    out: dict[str, float | bool | None] = {}
+    owner: dict[str, str] = {}
+    spec = result.task_spec or {}
+    for impl in _pm().hook.ocpkit_result_metrics.get_hookimpls():
+        got = impl.function(result=result, spec=spec)
+        if not got:
+            continue
+        if not isinstance(got, dict):
+            raise PluginError(f"plugin {impl.plugin_name}: ocpkit_result_metrics must return a dict, "
+                              f"got {type(got).__name__}")
+        for k, v in got.items():
+            if k in owner:
+                raise PluginError(f"metric {k!r} given by both {owner[k]} and {impl.plugin_name}")
+            if v is not None and not isinstance(v, (bool, int, float)):
+                raise PluginError(f"plugin {impl.plugin_name}: metric {k!r} must be a number, a bool or "
+                                  f"None; got {type(v).__name__}")
+            if isinstance(v, float) and not math.isfinite(v):
+                v = None
+            owner[k] = impl.plugin_name
+            out[k] = v
+    return out
+
+
+def result_files(result: Result, folder: Path) -> tuple[list[Path], list[str]]:
+    """Every plugin's extra files for ``result`` (``ocpkit_result_files``) in ``folder``.
+
+    Returns the files written and one problem line per plugin that raised (``"plugin:
+    ExceptionType: message"``); a failing plugin does not stop the others.
+    """
+    files: list[Path] = []
+    problems: list[str] = []
+    for impl in _pm().hook.ocpkit_result_files.get_hookimpls():
+        try:
+            got = impl.function(result=result, folder=Path(folder))
+        except Exception as e:  # noqa: BLE001 - reported in the report, the other plugins go on
+            problems.append(f"{impl.plugin_name}: {type(e).__name__}: {e}")
+            continue
+        files += [Path(p) for p in got or []]
+    return files, problems
+
+
+def report_sections(out: Path, results: dict[str, Result]) -> tuple[list, list[str]]:
+    """Every plugin's report sections (``ocpkit_report_sections``), in plugin order, and one
+    problem line per plugin that raised."""
+    sections: list = []
+    problems: list[str] = []
+    for impl in _pm().hook.ocpkit_report_sections.get_hookimpls():      # registration order
+        try:
+            got = impl.function(out=Path(out), results=results)
+        except Exception as e:  # noqa: BLE001
+            problems.append(f"{impl.plugin_name}: {type(e).__name__}: {e}")
+            continue
+        sections += list(got or [])
+    return sections, problems
+
+
+def animate(result_folder: str | Path, out_path: str | Path, fps: int = 20) -> Path:
+    """Animate the result in ``result_folder`` into ``out_path`` with the first plugin that can
+    (``ocpkit_animation``)."""
+    folder, out_path = Path(result_folder), Path(out_path)
+    if int(fps) < 1:
+        raise OcpkitError(f"fps must be ≥ 1; got {fps}")
+    if out_path.suffix.lower() not in (".gif", ".mp4"):
+        raise OcpkitError(f"{out_path}: animation file must end in .gif or .mp4")
+    result = Result.load(folder)
+    got = _pm().hook.ocpkit_animation(result=result, path=out_path, fps=int(fps))
+    if got is None:
+        raise OcpkitError(f"{folder}: no plugin can animate a result of model {result.model!r}")
+    return Path(got)
