@@ -62,10 +62,37 @@ class Crash(Objective):
     def evaluate(self, binding, V, grad):
         return 0.0, (np.zeros_like(V) if grad else None)
 
+class Slow(Crash):
+    """Zero objective that sleeps on every evaluation (a solve that takes seconds; test only)."""
+    name = "slow"
+    def __init__(self, seconds=0.01):
+        self.seconds = float(seconds)
+    def evaluate(self, binding, V, grad):
+        import time
+        time.sleep(self.seconds)
+        return super().evaluate(binding, V, grad)
+
 @ocpkit.hookimpl
 def ocpkit_objectives():
-    return {"crash": Crash}
+    return {"crash": Crash, "slow": Slow}
 '''
+
+
+def install_test_plugin(root: Path, monkeypatch) -> None:
+    """Install CRASH_PLUGIN as the entry point ``crashplugin`` (group ``ocpkit``) of a
+    distribution in ``root``, put ``root`` on the path of this process and of processes it
+    starts (Dask workers), and reload the plugin manager."""
+    import ocpkit.plugins as plugins
+    (root / "crashplugin.py").write_text(CRASH_PLUGIN)
+    di = root / "crashplugin-0.1.dist-info"
+    di.mkdir()
+    (di / "METADATA").write_text("Metadata-Version: 2.1\nName: crashplugin\nVersion: 0.1\n")
+    (di / "entry_points.txt").write_text("[ocpkit]\ncrashplugin = crashplugin\n")
+    monkeypatch.syspath_prepend(str(root))
+    import os
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+    monkeypatch.setattr(plugins, "_pm", None)
+    monkeypatch.setattr(plugins, "_registry", None)
 
 
 def main(argv):
@@ -159,19 +186,19 @@ def test_chain_uses_previous_result_and_rerun_skips(tmp_path):
     assert len(_rows(tmp_path / "c")) == 3
 
 
-def _crash_study(tmp_path: Path) -> Path:
+def _crash_study(tmp_path: Path, monkeypatch) -> Path:
     base = (Path(__file__).parents[1] / "plugins/ocpkit_pendulum/tasks/pendulum-swingup.toml").read_text()
     base = base.replace("nodes = 101", "nodes = 31")
     base += '\n[[objectives]]\nterm = "crash"\nweight = 0.0\noptions = { mode = "never", log = "" }\n'
     _write(tmp_path / "crashbase.toml", base)
-    _write(tmp_path / "crash_plugin.py", CRASH_PLUGIN)
+    install_test_plugin(tmp_path, monkeypatch)
     modes = ["never", "once", "always", "never"]
     logs = [str(tmp_path / f"log{i}") for i in range(4)]
     for p in logs:
         Path(p).write_text("")
     return _write(tmp_path / "crash.toml", f"""
 base = "crashbase.toml"
-plugins = ["crash_plugin.py"]
+plugins = ["crashplugin"]
 [sweep]
 mode = "list"
 "objectives.crash.options.mode" = {json.dumps(modes)}
@@ -180,8 +207,8 @@ mode = "list"
 
 
 @pytest.mark.parametrize("executor", ["local", pytest.param("dask", marks=needs_dask)])
-def test_worker_death_retried_once_then_failed(tmp_path, executor):
-    st = _crash_study(tmp_path)
+def test_worker_death_retried_once_then_failed(tmp_path, executor, monkeypatch):
+    st = _crash_study(tmp_path, monkeypatch)
     rows = run_study(st, tmp_path / "out", executor=executor, quiet=True)
     csv_rows = _rows(tmp_path / "out")
     assert [r["case"] for r in csv_rows] == [r["case"] for r in rows]
@@ -215,7 +242,7 @@ def test_unknown_swept_field_names_file_and_field(tmp_path, capsys):
 
 @needs_dask
 def test_unreachable_scheduler_is_a_quick_clear_error(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(studymod, "CONNECT_TIMEOUT", "2s")
+    monkeypatch.setattr(studymod.executors, "CONNECT_TIMEOUT", "2s")
     st = _write(tmp_path / "grid.toml", GRID_STUDY)
     t0 = time.perf_counter()
     with pytest.raises(OcpkitError, match=r"cannot connect to the Dask scheduler at tcp://127\.0\.0\.1:9"):
@@ -242,7 +269,7 @@ def test_cli_study_and_animate(tmp_path, capsys):
 
 def test_shipped_example_study_is_valid():
     from importlib.resources import files
-    p = Path(str(files("ocpkit") / "tasks" / "studies" / "curved-radius.toml"))
+    p = Path(str(files("ocpkit_nitschke2020") / "studies" / "curved-radius.toml"))
     st = load_study(p)
     assert st.chain and st.mode == "list" and st.first == "curved-running"
     radii = [c.values.get("radius") for c in st.cases]
@@ -251,3 +278,101 @@ def test_shipped_example_study_is_valid():
         circle = [k for k in c.spec["constraints"] if k.get("name") == "circle"][0]
         assert circle["options"]["radius"] == c.spec["initial_guess"]["offset"]["pelvis_tz"]
         assert c.spec["parameters"][0]["value"] == 2.7
+
+
+def test_study_files_run_no_code_and_name_installed_plugins(tmp_path, monkeypatch):
+    """``plugins`` names installed entry points; a .py file is refused, never executed."""
+    marker = tmp_path / "executed"
+    _write(tmp_path / "evil.py", f"open({str(marker)!r}, 'w').write('x')\n")
+    bad = _write(tmp_path / "bad.toml", 'plugins = ["evil.py"]\n' + GRID_STUDY)
+    with pytest.raises(TaskError, match=r"bad\.toml: field plugins: 'evil\.py' is a file; .*installed packages"):
+        load_study(bad)
+    assert not marker.exists()
+    missing = _write(tmp_path / "missing.toml", 'plugins = ["nosuchplugin"]\n' + GRID_STUDY)
+    with pytest.raises(TaskError, match=r"missing\.toml: field plugins: plugin 'nosuchplugin' is not installed"):
+        load_study(missing)
+    assert main(["study", str(missing), "--out", str(tmp_path / "o")]) == 2
+    ok = _write(tmp_path / "ok.toml", 'plugins = ["pendulum", "ocpkit"]\n' + GRID_STUDY)  # entry point, distribution
+    assert load_study(ok).plugins == ["pendulum", "ocpkit"]
+    install_test_plugin(tmp_path, monkeypatch)
+    assert "crashplugin" in studymod.installed_plugins()
+    assert load_study(_write(tmp_path / "crash.toml", 'plugins = ["crashplugin"]\n' + GRID_STUDY)).plugins
+
+
+SLOW_STUDY = """
+base = "slowbase.toml"
+plugins = ["crashplugin"]
+[sweep]
+mode = "list"
+"duration.value" = [3.0, 3.1]
+"""
+
+
+def test_sigterm_saves_running_cases_and_a_rerun_resumes_each(tmp_path, monkeypatch):
+    """SIGTERM to ``ocpkit study``: both running cases stop after their current iteration and
+    save their iterates (exit 130, summary rows ``interrupted``); the rerun continues each case
+    from its own iterate and converges to the optimum of an uninterrupted solve."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    install_test_plugin(tmp_path, monkeypatch)
+    base = (Path(__file__).parents[1] / "plugins/ocpkit_pendulum/tasks/pendulum-swingup.toml").read_text()
+    base = base.replace("nodes = 101", "nodes = 31")
+    base += '\n[[objectives]]\nterm = "slow"\nweight = 0.0\noptions = { seconds = 0.05 }\n'
+    _write(tmp_path / "slowbase.toml", base)
+    st = _write(tmp_path / "slow.toml", SLOW_STUDY)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-c", "import sys; from ocpkit.cli import main; sys.exit(main(sys.argv[1:]))",
+           "study", str(st), "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, env=os.environ.copy(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    logs = [out / f"case_00{i}_duration.value={d}" / "progress.log" for i, d in ((0, "3"), (1, "3.1"))]
+    t0 = time.time()
+    while not all(p.is_file() and "iter    10" in p.read_text() for p in logs):   # both cases solving
+        assert proc.poll() is None, proc.communicate()
+        assert time.time() - t0 < 120
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    rows = _rows(out)
+    assert [r["state"] for r in rows] == ["interrupted", "interrupted"], err
+    for r in rows:
+        res = json.loads((Path(r["folder"]) / "result.json").read_text())
+        assert res["status"] == -100 and 10 <= res["iterations"] < 60
+    again = run_study(st, out, quiet=True)
+    assert [r["state"] for r in again] == ["converged", "converged"]
+    for r in again:
+        case = json.loads((Path(r["folder"]) / "case.json").read_text())
+        assert case["resumed"] and case["spec"]["initial_guess"] == {"type": "result", "path": r["folder"]}
+    fresh = run_study(st, tmp_path / "fresh", quiet=True)
+    for a, b in zip(again, fresh):
+        assert a["objective"] == pytest.approx(b["objective"], rel=1e-6)
+
+
+def test_summary_rows_take_metrics_from_the_result_metrics_hook(tmp_path):
+    """No metric is built into the study engine: the summary has what plugins' hooks return."""
+    import ocpkit
+    from ocpkit.study import row_from_folder
+
+    class Swing:
+        @ocpkit.hookimpl
+        def ocpkit_result_metrics(self, result, spec):
+            th = result.state("theta")
+            return {"max_theta": float(th.max()), "reached_top": bool(abs(th[-1] - 3.141592653589793) < 1e-6)}
+
+    st = _write(tmp_path / "list.toml", LIST_STUDY.format(chain="false"))
+    name = ocpkit.register(Swing(), name="test-swing-metrics")
+    try:
+        rows = run_study(st, tmp_path / "o", quiet=True)
+        row = row_from_folder(Path(rows[0]["folder"]))
+    finally:
+        ocpkit.unregister(name)
+    assert row["metrics"] == ["max_theta", "reached_top"] and row["reached_top"] is True
+    assert row["max_theta"] == pytest.approx(3.141592653589793, rel=1e-6)
+    csv_rows = _rows(tmp_path / "o")
+    assert [r["reached_top"] for r in csv_rows] == ["true"] * 3
+    assert float(csv_rows[0]["max_theta"]) == pytest.approx(row["max_theta"], rel=1e-12)
+    assert "peak_vgrf_r" not in csv_rows[0]
+    plain = row_from_folder(Path(rows[0]["folder"]))    # without the plugin: no metric columns
+    assert plain["metrics"] == [] and "max_theta" not in plain

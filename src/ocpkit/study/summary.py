@@ -1,0 +1,155 @@
+"""Study summaries: one row per case (``summary.csv``) and the figure (``summary.png``).
+
+A row holds the case's state, IPOPT's status, iterations, objective and wall time, the
+duration, the metrics every plugin derives from the result (the hook
+``ocpkit_result_metrics``, e.g. peak forces for a musculoskeletal model) and each objective
+term's unweighted value (``J_<term>``).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+
+from ..results import RESULT_JSON, Result, atomic_write_bytes
+from .files import BASE_COLUMNS, FIRST, Study, _fmt
+
+SUMMARY_CSV = "summary.csv"
+SUMMARY_PNG = "summary.png"
+#: summary columns ``J_<term>``: the unweighted value of each objective term
+TERM_PREFIX = "J_"
+#: IPOPT status of a solve stopped by Ctrl-C / SIGTERM (its iterate saved)
+INTERRUPTED = -100
+
+
+def case_state(r: Result) -> str:
+    """``converged``, ``interrupted`` (stopped by Ctrl-C/SIGTERM, iterate saved) or ``not-converged``."""
+    if r.success:
+        return "converged"
+    return "interrupted" if r.status == INTERRUPTED else "not-converged"
+
+
+def row_from_folder(folder: Path, state: str | None = None) -> dict:
+    """The summary row of the result in ``folder``: state, status, iterations, objective, wall
+    time, duration, every plugin's metrics (hook ``ocpkit_result_metrics``, names listed under
+    ``"metrics"``) and each objective term's unweighted value (``J_<term>``)."""
+    from ..postprocess import result_metrics
+    r = Result.load(folder)
+    row = {"state": state or case_state(r), "status": r.status,
+           "iterations": r.iterations, "objective": r.objective, "wall_time": r.wall_time,
+           "duration": r.params.get("duration")}
+    names = []
+    for k, v in result_metrics(r).items():
+        key = k if k not in row and not k.startswith(TERM_PREFIX) else f"metric_{k}"
+        row[key] = v
+        names.append(key)
+    row["metrics"] = names
+    for name, t in (r.terms or {}).items():     # each objective term's value (unweighted)
+        if isinstance(t, dict) and isinstance(t.get("value"), (int, float)):
+            row[TERM_PREFIX + name] = float(t["value"])
+    return row
+
+
+def converged(folder: Path) -> bool:
+    """Whether ``folder`` holds a converged result."""
+    if not (folder / RESULT_JSON).is_file():
+        return False
+    try:
+        return bool(json.loads((folder / RESULT_JSON).read_text()).get("success"))
+    except (OSError, json.JSONDecodeError):
+        return False
+
+
+
+
+def write_summary(out: Path, study: Study, rows: list[dict]) -> Path:
+    """``OUT/summary.csv``: one row per case (and the ``first`` run, if the study solved it)."""
+    labels = [p[2] for p in study.params]
+    cols = ["case"] + labels + BASE_COLUMNS
+    cols += list(dict.fromkeys(k for r in rows for k in r.get("metrics", ())))
+    cols += list(dict.fromkeys(k for r in rows for k in r if k.startswith(TERM_PREFIX)))
+    cols += ["attempts", "folder", "error"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        vals = r.get("values", {})
+        line = []
+        for c in cols:
+            v = vals.get(c, "") if c in labels else r.get(c, "")
+            if isinstance(v, bool):
+                v = _fmt(v)
+            elif isinstance(v, float):
+                v = repr(v) if math.isfinite(v) else _fmt(v)
+            elif not isinstance(v, (str, int)):
+                v = "" if v is None else _fmt(v)
+            line.append(v)
+        w.writerow(line)
+    p = Path(out) / SUMMARY_CSV
+    atomic_write_bytes(p, buf.getvalue().encode())
+    return p
+
+
+def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
+    """``OUT/summary.png``: figures of each case against the first swept parameter (numeric
+    values only): objective, duration, every numeric metric the plugins give
+    (``ocpkit_result_metrics``) and the effort terms (``J_*effort*``).  Grid studies get one line per
+    combination of the other parameters; in list studies the other parameters move with the
+    first, so there is one line.  Hollow markers: not converged; dashed: the ``first`` run."""
+    try:
+        from .plotting import pyplot, save_png
+        plt = pyplot()
+    except ImportError:
+        return None
+    lab = study.params[0][2]
+    others = [p[2] for p in study.params[1:]] if study.mode == "grid" else []
+    cases = [r for r in rows if r.get("case") != FIRST and isinstance(r["values"].get(lab), (int, float))
+             and not isinstance(r["values"].get(lab), bool)]
+    if not cases:
+        return None
+    first = next((r for r in rows if r.get("case") == FIRST), None)
+    panels = [(("objective",), "objective"), (("duration",), "duration (s)")]
+    numeric = [k for k in dict.fromkeys(k for r in cases for k in r.get("metrics", ()))
+               if any(isinstance(r.get(k), (int, float)) and not isinstance(r.get(k), bool) for r in cases)]
+    panels += [((k,), k.replace("_", " ")) for k in numeric]
+    efforts = [k for k in dict.fromkeys(k for r in cases for k in r) if k.startswith(TERM_PREFIX) and "effort" in k]
+    panels += [((k,), k[len(TERM_PREFIX):].replace("_", " ")) for k in efforts]
+    ncol = min(3, len(panels))
+    nrow = -(-len(panels) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 3.0 * nrow), squeeze=False)
+    groups: dict[tuple, list] = {}
+    for r in cases:
+        groups.setdefault(tuple(_fmt(r["values"][o]) for o in others), []).append(r)
+    styles: dict[str, tuple[str, str]] = {}
+
+    def num(v):
+        return v if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+
+    for ax, (keys, ylab) in zip(axes.flat, panels):
+        for gk, rs in groups.items():
+            rs = sorted(rs, key=lambda r: r["values"][lab])
+            xs = [r["values"][lab] for r in rs]
+            group = ", ".join(f"{o}={v}" for o, v in zip(others, gk))
+            for key in keys:
+                side, color = styles.get(key, ("", None))
+                name = ", ".join(x for x in (group, side) if x) or None
+                ys = [num(r.get(key)) for r in rs]
+                line, = ax.plot(xs, ys, "-", lw=1.2, label=name, color=color if len(groups) == 1 else None)
+                for x, y, r in zip(xs, ys, rs):
+                    ok = r.get("state") in ("converged", "reused")
+                    ax.plot([x], [y], "o", color=line.get_color(), mfc=line.get_color() if ok else "none", ms=5)
+        for key in keys:
+            if first is not None and math.isfinite(num(first.get(key))):
+                ax.axhline(first[key], color=styles.get(key, ("", "0.5"))[1], ls="--", lw=1.0, alpha=0.6,
+                           label=f"{FIRST}" + (f" ({styles[key][0]})" if key in styles else ""))
+        ax.set_xlabel(lab)
+        ax.set_ylabel(ylab)
+        if len(groups) > 1 or len(keys) > 1 or first is not None:
+            ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    fig.suptitle(f"study {study.name}: {len(cases)} cases (hollow: not converged; dashed: {FIRST})", fontsize=9)
+    fig.tight_layout()
+    return save_png(fig, Path(out) / SUMMARY_PNG)
