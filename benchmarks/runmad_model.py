@@ -21,7 +21,6 @@ import numpy as np
 
 import ocpkit
 from ocpkit.cbuild import CFLAGS, tune_malloc
-from ocpkit.model import NodeData
 from ocpkit.testing import sample_nodes
 
 N_NODES = 50
@@ -67,7 +66,7 @@ def main() -> None:
     parts = {}
     for c in m.components:
         def run(c=c):
-            data = NodeData(x, xd, u)
+            data = m.node_data(x, xd, u)
             if c.contribution_patterns():
                 c.contribute(data, True)
             if c.residual_names():

@@ -144,9 +144,9 @@ def test_compiled_contact_and_drag_match_numpy(runmad, name, jac, monkeypatch):
     inputs = {ch: np.zeros((30, d)) for ch, d in runmad.ctx.channels.items()}
 
     def run():
-        out = dict(comp.contribute(NodeData(x, xd, u), jac))
+        out = dict(comp.contribute(runmad.node_data(x, xd, u), jac))
         if comp.residual_names():
-            out["res"] = comp.residual(NodeData(x, xd, u), inputs, jac)
+            out["res"] = comp.residual(runmad.node_data(x, xd, u), inputs, jac)
         return out
     got = run()
     monkeypatch.setattr(comp, "_ck", None)

@@ -83,7 +83,7 @@ def test_contact_matches_opensim(model, osim_model):
     con = model.component("contact")
     coords = model.skeleton.coordinate_names
     x, iq, iu, _ = _random_nodes(model, 12, 1)
-    data = NodeData(x, np.zeros_like(x), np.zeros((12, model.nu)))
+    data = model.node_data(x, np.zeros_like(x), np.zeros((12, model.nu)))
     r = con.forces(data, False)
     M = np.cross(r["pc"], r["F"])
     n_loaded = 0
@@ -237,7 +237,7 @@ def test_model_sizes_and_neutral(model):
     # neutral pose: the lowest sphere touches the floor
     con = model.component("contact")
     x = model.neutral_state()[None]
-    r = con.forces(NodeData(x, np.zeros_like(x), np.zeros((1, model.nu))), False)
+    r = con.forces(model.node_data(x, np.zeros_like(x), np.zeros((1, model.nu))), False)
     assert np.abs(r["F"]).max() < 50.0          # f_H(0) > 0 through c_f = 1e-5
 
 

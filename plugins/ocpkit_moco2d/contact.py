@@ -28,7 +28,7 @@ from scipy.special import expit
 from ocpkit.errors import OcpkitError
 from ocpkit.model import Component, ModelContext, NodeData, Output
 from ocpkit.sparse import Pattern
-from ocpkit_osim.component import WRENCH, speed_name
+from ocpkit_osim.component import BODY_KINEMATICS, WRENCH, skeleton_of, speed_name
 from ocpkit_osim.osim import euler_xyz
 
 __all__ = ["Sphere", "read_spheres", "sphere_force", "SmoothSphereContact"]
@@ -96,13 +96,10 @@ def read_spheres(osim_path) -> list[Sphere]:
     return out
 
 
-def _body_kinematics(data: NodeData, sk, iq, iu, bodies) -> dict:
-    """:meth:`Skeleton.body_kinematics` of the loaded bodies, once per evaluation (shared cache
-    key with the skeleton plugin's helper), restricted to ``bodies``."""
-    key = "loaded_body_kinematics"
-    if key not in data.cache:
-        data.cache[key] = sk.body_kinematics(data.z[:, iq], data.z[:, iu], list(sk.loaded_bodies))
-    full = data.cache[key]
+def _body_kinematics(data: NodeData, sk, bodies) -> dict:
+    """The skeleton's shared body kinematics (:data:`~ocpkit_osim.component.BODY_KINEMATICS`,
+    computed once per evaluation by the skeleton component), restricted to ``bodies``."""
+    full = data.shared(BODY_KINEMATICS)
     sel = [list(sk.loaded_bodies).index(b) for b in bodies]
     return {k: v[:, sel] for k, v in full.items()}
 
@@ -196,7 +193,11 @@ class SmoothSphereContact(Component):
         self.feet = dict(feet or {})
         self.anc = {b: np.asarray(skeleton.ancestor_dofs(b), int) for b in self.bodies}
 
+    def requires(self):
+        return (BODY_KINEMATICS,)
+
     def setup(self, ctx: ModelContext):
+        skeleton_of(ctx, self.sk, self.name)
         names = self.sk.coordinate_names
         self.iq = ctx.x(names)
         self.iu = ctx.x([speed_name(n) for n in names])
@@ -229,7 +230,7 @@ class SmoothSphereContact(Component):
         key = ("ssc", jac)
         if key in data.cache:
             return data.cache[key]
-        kin = _body_kinematics(data, self.sk, self.iq, self.iu, self.bodies)
+        kin = _body_kinematics(data, self.sk, self.bodies)
         b = self.sbi
         O, R, vO, w = kin["O"][:, b], kin["R"][:, b], kin["v_O"][:, b], kin["omega"][:, b]
         P = self.P

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ocpkit.model import Component, ModelContext, NodeData, Output
+from ocpkit.model import Component, ModelContext, ModelError, NodeData, Output
 from ocpkit.sparse import Pattern
 from ocpkit.variables import Variable
 
@@ -22,6 +22,12 @@ from .multibody import Skeleton
 
 GENERALIZED_FORCES = "generalized_forces"
 WRENCH = "wrench"
+#: Shared quantities a :class:`SkeletonComponent` provides (:meth:`ocpkit.Component.provides`):
+#: :meth:`Skeleton.body_kinematics_arrays` ``(pose, Kq, Kqd)`` and the dict form
+#: :meth:`Skeleton.body_kinematics` of all loaded bodies, in ``sk.loaded_bodies`` order, at the
+#: nodes' q and q̇.  A component that reads one lists it in :meth:`~ocpkit.Component.requires`.
+BODY_KINEMATICS_ARRAYS = "skeleton.loaded_body_kinematics_arrays"
+BODY_KINEMATICS = "skeleton.loaded_body_kinematics"
 
 
 def speed_name(coordinate: str) -> str:
@@ -81,6 +87,16 @@ class SkeletonComponent(Component):
         self.iud = ctx.xdot([speed_name(n) for n in names])
         self.nz = ctx.nz
 
+    def provides(self):
+        sk = self.sk
+
+        def arrays(data: NodeData):
+            return sk.body_kinematics_arrays(data.z[:, self.iq], data.z[:, self.iu], list(sk.loaded_bodies))
+
+        def kinematics(data: NodeData):
+            return sk.kinematics_dict(*data.shared(BODY_KINEMATICS_ARRAYS))
+        return {BODY_KINEMATICS_ARRAYS: arrays, BODY_KINEMATICS: kinematics}
+
     def residual_patterns(self):
         nd, nz = self.sk.ndof, self.nz
         e = np.arange(nd)
@@ -133,23 +149,19 @@ class SkeletonComponent(Component):
         return {}
 
 
-def loaded_body_kinematics_arrays(data: NodeData, sk: Skeleton, iq, iu) -> tuple:
-    """:meth:`Skeleton.body_kinematics_arrays` ``(pose, Kq, Kqd)`` of all loaded bodies (in
-    ``sk.loaded_bodies`` order), computed once per model evaluation and shared by the components
-    that need it."""
-    key = "loaded_body_kinematics_arrays"
-    if key not in data.cache:
-        data.cache[key] = sk.body_kinematics_arrays(data.z[:, iq], data.z[:, iu], list(sk.loaded_bodies))
-    return data.cache[key]
+def skeleton_of(ctx: ModelContext, skeleton: Skeleton, who: str) -> "SkeletonComponent":
+    """The component providing the body kinematics (:data:`BODY_KINEMATICS`), checked to be
+    built on ``skeleton`` — the one the component ``who`` was built for.
 
-
-def loaded_body_kinematics(data: NodeData, sk: Skeleton, iq, iu) -> dict:
-    """:meth:`Skeleton.body_kinematics` of all loaded bodies (in ``sk.loaded_bodies`` order),
-    computed once per model evaluation and shared by the components that need it."""
-    key = "loaded_body_kinematics"
-    if key not in data.cache:
-        data.cache[key] = sk.kinematics_dict(*loaded_body_kinematics_arrays(data, sk, iq, iu))
-    return data.cache[key]
+    Raises
+    ------
+    ModelError
+        If the provider is not a :class:`SkeletonComponent` of the same skeleton.
+    """
+    prov = ctx.provider(BODY_KINEMATICS)
+    if not isinstance(prov, SkeletonComponent) or prov.sk is not skeleton:
+        raise ModelError(f"component {who!r} was built for another skeleton than the model's {prov.name!r}")
+    return prov
 
 
 class TorqueActuators(Component):

@@ -13,8 +13,8 @@ from ocpkit.cbuild import BuildError, kernels_disabled
 from ocpkit.model import Component, ModelContext, NodeData, Output
 from ocpkit.sparse import Pattern
 from ocpkit.variables import Variable
-from ocpkit_osim.component import (GENERALIZED_FORCES, WRENCH, loaded_body_kinematics,
-                                   loaded_body_kinematics_arrays, speed_name)
+from ocpkit_osim.component import (BODY_KINEMATICS, BODY_KINEMATICS_ARRAYS, GENERALIZED_FORCES, WRENCH,
+                                   skeleton_of, speed_name)
 
 from .ccontact import CompiledContact, CompiledDrag
 from .cmuscles import CompiledMuscles, MuscleEval
@@ -192,7 +192,11 @@ class AirDrag(Component):
         self.com = np.asarray(b.com, float)
         self.anc = np.asarray(skeleton.ancestor_dofs(body), int)
 
+    def requires(self):
+        return (BODY_KINEMATICS_ARRAYS, BODY_KINEMATICS)
+
     def setup(self, ctx):
+        skeleton_of(ctx, self.sk, self.name)
         names = self.sk.coordinate_names
         self.iq = ctx.x(names)
         self.iu = ctx.x([speed_name(n) for n in names])
@@ -209,9 +213,9 @@ class AirDrag(Component):
 
     def contribute(self, data, jac):
         if self._ck is not None:
-            W, J = self._ck.wrench(*loaded_body_kinematics_arrays(data, self.sk, self.iq, self.iu), jac)
+            W, J = self._ck.wrench(*data.shared(BODY_KINEMATICS_ARRAYS), jac)
             return {WRENCH: (W, J)}
-        kin = loaded_body_kinematics(data, self.sk, self.iq, self.iu)
+        kin = data.shared(BODY_KINEMATICS)
         b = self.slot
         k = {key: v[:, b:b + 1] for key, v in kin.items()}
         O, R, vO, w = k["O"][:, 0], k["R"][:, 0], k["v_O"][:, 0], k["omega"][:, 0]
@@ -287,7 +291,11 @@ class PointContact(Component):
     def residual_names(self):
         return [f"{p}_{r}" for p in self.pnames for r in CONTACT_ROWS]
 
+    def requires(self):
+        return (BODY_KINEMATICS_ARRAYS, BODY_KINEMATICS)
+
     def setup(self, ctx: ModelContext):
+        skeleton_of(ctx, self.sk, self.name)
         names = self.sk.coordinate_names
         self.iq = ctx.x(names)
         self.iu = ctx.x([speed_name(n) for n in names])
@@ -351,11 +359,11 @@ class PointContact(Component):
 
     def residual(self, data, inputs, jac):
         if self._ck is not None:
-            pose, Kq, _ = loaded_body_kinematics_arrays(data, self.sk, self.iq, self.iu)
+            pose, Kq, _ = data.shared(BODY_KINEMATICS_ARRAYS)
             f, J = self._ck.residual(data.z, pose, Kq, jac)
             return f, ({"z": J} if jac else {})
         F, r, rd = self._states(data)
-        kin = loaded_body_kinematics(data, self.sk, self.iq, self.iu)
+        kin = data.shared(BODY_KINEMATICS)
         O, R = kin["O"][:, self.slot], kin["R"][:, self.slot]
         cr = contact_residuals(F, r, rd, O, R, self.plocal, jac=jac, compact=True)
         n = data.n

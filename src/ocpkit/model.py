@@ -9,18 +9,30 @@ model's stacked node variables ``z = [x (nx) | ẋ (nx) | u (nu)]``.
 Composition rule: channel contributions depend on ``z`` only; residuals depend on ``z`` and on
 channel values.  The model applies the chain rule ``∂f/∂z = ∂f/∂z|direct + Σ_ch ∂f/∂ch · ∂ch/∂z``
 with precomputed batched sparse products, so no Python loop runs over nodes or entries.
+
+Components may also share intermediate quantities computed from ``z`` (e.g. the skeleton's body
+kinematics, which contact, drag and the skeleton itself all need): a component *declares* what
+it provides (:meth:`Component.provides`, name → function of the node data) and what it needs
+(:meth:`Component.requires`); the model checks at construction that every need has exactly one
+provider (:class:`ModelError` naming the component and the quantity otherwise), and
+:meth:`NodeData.shared` computes each quantity once per evaluation.
 """
 from __future__ import annotations
 
 from abc import ABC
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
 import scipy.sparse as sp
 
+from .errors import OcpkitError
 from .sparse import Merger, Pattern, Product, index_array, product_add, scatter_add
 from .variables import Variable, bounds_arrays, index_map
+
+
+class ModelError(OcpkitError, ValueError):
+    """A model cannot be composed from its components (e.g. a required shared quantity has no provider)."""
 
 
 class NodeData:
@@ -33,14 +45,51 @@ class NodeData:
     z : ndarray, shape (n, 2*nx + nu)
         ``[x | xdot | u]``; components index it with the global indices from
         :class:`ModelContext`.
+    cache : dict
+        Per-evaluation scratch space of one component (its own memo, e.g. ``("muscles", jac)``);
+        quantities several components use are declared and read with :meth:`shared`.
+    providers : dict or None
+        Set by the model: shared-quantity name → function ``(NodeData) -> value``.
     """
 
-    def __init__(self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray):
+    def __init__(self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray, providers: Mapping | None = None):
         self.x, self.xdot, self.u = x, xdot, u
         self.z = np.hstack([x, xdot, u])
         self.n = x.shape[0]
-        #: per-evaluation scratch space shared by components (e.g. kinematics computed once)
         self.cache: dict = {}
+        self.providers = providers
+        self._shared: dict = {}
+        #: (component name, its requires()) while the model calls that component, else None
+        self.reader: tuple[str, frozenset] | None = None
+
+    def shared(self, name: str):
+        """A shared quantity declared by a component's :meth:`Component.provides`, computed
+        once per evaluation.
+
+        Raises
+        ------
+        ModelError
+            If no component of the model provides ``name``, or the component asking has not
+            declared it in :meth:`Component.requires`.
+        """
+        if self.reader is not None and name not in self.reader[1]:
+            raise ModelError(f"component {self.reader[0]!r} reads the shared quantity {name!r} without "
+                             "declaring it in requires()")
+        try:
+            return self._shared[name]
+        except KeyError:
+            pass
+        fn = (self.providers or {}).get(name)
+        if fn is None:
+            have = ", ".join(sorted(self.providers or {})) or "none"
+            raise ModelError(f"no component provides the shared quantity {name!r} (provided: {have}); "
+                             "declare it in Component.requires()")
+        reader, self.reader = self.reader, None      # a provider may read other quantities
+        try:
+            value = self._shared[name] = fn(self)
+        finally:
+            self.reader = reader
+        return value
 
 
 @dataclass
@@ -71,8 +120,10 @@ class ModelContext:
     """What a component learns about the composed model during :meth:`Component.setup`."""
 
     def __init__(self, states: list[Variable], controls: list[Variable], channels: dict[str, int],
-                 components: dict[str, "Component"]):
+                 components: dict[str, "Component"], providers: dict[str, str] | None = None):
         self.states, self.controls = states, controls
+        #: shared quantity → name of the component that provides it (:meth:`Component.provides`)
+        self.providers = dict(providers or {})
         self.nx, self.nu = len(states), len(controls)
         self.nz = 2 * self.nx + self.nu
         self._xi = index_map(states)
@@ -99,6 +150,12 @@ class ModelContext:
 
     def has_state(self, name: str) -> bool:
         return name in self._xi
+
+    def provider(self, quantity: str) -> "Component":
+        """The component that provides the shared ``quantity`` (:class:`ModelError` if none)."""
+        if quantity not in self.providers:
+            raise ModelError(f"no component provides the shared quantity {quantity!r}")
+        return self.components[self.providers[quantity]]
 
     def component(self, name: str) -> "Component":
         try:
@@ -131,6 +188,19 @@ class Component(ABC):
     def channels(self) -> dict[str, int]:
         """Channels this component consumes (name → dimension); others may contribute to them."""
         return {}
+
+    def provides(self) -> dict[str, Callable[["NodeData"], object]]:
+        """Shared quantities this component computes for others: name → ``fn(data)``.
+
+        ``fn`` is called at most once per model evaluation (after :meth:`setup`), the first
+        time a component asks :meth:`NodeData.shared` for it.
+        """
+        return {}
+
+    def requires(self) -> Sequence[str]:
+        """Names of the shared quantities this component reads (:meth:`NodeData.shared`); the
+        model refuses to compose without a provider of each."""
+        return ()
 
     def setup(self, ctx: ModelContext) -> None:
         """Learn global indices and look up other components; called once."""
@@ -192,7 +262,23 @@ class Model:
                 if ch in channels:
                     raise ValueError(f"channel {ch!r} consumed by two components")
                 channels[ch] = dim
-        self.ctx = ModelContext(self.states, self.controls, channels, dict(zip(names, self.components)))
+        self._providers: dict[str, Callable] = {}
+        self.providers_by: dict[str, str] = {}      #: shared quantity → name of the providing component
+        for c in self.components:
+            for q, fn in c.provides().items():
+                if q in self._providers:
+                    raise ModelError(f"model {name}: shared quantity {q!r} provided by both "
+                                     f"{self.providers_by[q]!r} and {c.name!r}")
+                self._providers[q], self.providers_by[q] = fn, c.name
+        for c in self.components:
+            for q in c.requires():
+                if q not in self._providers:
+                    have = ", ".join(f"{k} ({v})" for k, v in sorted(self.providers_by.items())) or "none"
+                    raise ModelError(f"model {name}: component {c.name!r} requires {q!r}, which no component "
+                                     f"provides (provided: {have})")
+        self._readers = [(c.name, frozenset(c.requires())) for c in self.components]
+        self.ctx = ModelContext(self.states, self.controls, channels, dict(zip(names, self.components)),
+                                dict(self.providers_by))
         for c in self.components:
             c.setup(self.ctx)
         self.nx, self.nu, self.nz = self.ctx.nx, self.ctx.nu, self.ctx.nz
@@ -204,7 +290,22 @@ class Model:
             for k, o in c.outputs().items():
                 if k in self._outputs:
                     raise ValueError(f"output {k!r} defined twice")
-                self._outputs[k] = o
+                self._outputs[k] = replace(o, fn=self._with_providers(o.fn, c))
+
+    def _with_providers(self, fn: Callable, comp: Component) -> Callable:
+        """``fn(data, jac)`` with the model's shared-quantity providers attached to ``data``
+        (outputs are also called on node data made outside the model, e.g. by objectives)."""
+        providers, reader = self._providers, (comp.name, frozenset(comp.requires()))
+
+        def output_fn(data: NodeData, jac: bool):
+            if data.providers is None:
+                data.providers = providers
+            data.reader = reader
+            try:
+                return fn(data, jac)
+            finally:
+                data.reader = None
+        return output_fn
 
     # -- names and bounds -------------------------------------------------------------------
     @property
@@ -313,6 +414,11 @@ class Model:
             raise ValueError(f"{what} must have shape (nodes, {n}); got {a.shape}")
         return a
 
+    def node_data(self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray) -> NodeData:
+        """Node data ``(n, nx)``, ``(n, nx)``, ``(n, nu)`` with the model's shared-quantity
+        providers, for calling a component's methods directly (tests, reports)."""
+        return NodeData(np.asarray(x, float), np.asarray(xdot, float), np.asarray(u, float), self._providers)
+
     def evaluate(self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray, jac: bool = True
                  ) -> tuple[np.ndarray, np.ndarray | None]:
         """Residual and Jacobian values for all nodes at once.
@@ -332,12 +438,14 @@ class Model:
         x = self._check(x, self.nx, "x")
         xdot = self._check(xdot, self.nx, "xdot")
         u = self._check(u, self.nu, "u")
-        data = NodeData(x, xdot, u)
+        data = NodeData(x, xdot, u, self._providers)
         n = data.n
         inputs = {ch: np.zeros((n, d)) for ch, d in self.ctx.channels.items()}
         cjac: dict[str, list] = {ch: [None] * len(lst) for ch, lst in self._contrib.items()}
         pos = self._contrib_pos
+        readers = self._readers
         for ci, c in self._contributors:
+            data.reader = readers[ci]
             for ch, (v, jv) in c.contribute(data, jac).items():
                 inputs[ch] += v
                 cjac[ch][pos[ch][ci]] = jv
@@ -346,6 +454,7 @@ class Model:
         f = np.empty((n, self.nf))
         results: dict[int, dict[str, np.ndarray]] = {}
         for ci, c, row0, nr in self._residual_rows:
+            data.reader = readers[ci]
             r, jd = c.residual(data, inputs, jac)
             f[:, row0:row0 + nr] = r
             results[ci] = jd
