@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from ocpkit.paper import restart_from
+from ocpkit.pipeline import PipelineTask, restart_from
 from ocpkit.results import Result
 from ocpkit.run import run_task
 from ocpkit.task import load_task
@@ -34,9 +34,10 @@ def test_restart_replaces_a_worse_result(two_results):
     worse = Result.load(out / "double-integrator")
     worse.objective = a.objective + 1.0          # pretend the first solve found a worse optimum
     worse.save(out / "double-integrator")
-    info = restart_from(out, "double-integrator", "other", quiet=True)
+    info = restart_from(out, PipelineTask("double-integrator", parent="first"), "other", quiet=True)
     kept = Result.load(out / "double-integrator")
     assert info["kept"] == "restart"
+    assert kept.extra["solves"][0]["from"] == "first"
     assert kept.objective == pytest.approx(a.objective)
     assert [s["kept"] for s in kept.extra["solves"]] == [False, True]
     assert kept.extra["solves"][1]["from"] == "other"

@@ -1,5 +1,6 @@
-"""``run_paper`` with an :class:`ocpkit.paper.EarlyStart`: the dependent task is started from the
-watched task's settled iterate, the pipeline waits for both, and Ctrl-C stops both.
+"""``run_pipeline`` with an ``early`` task (:class:`ocpkit.pipeline.EarlyStart`): the dependent task
+is started from the watched task's settled iterate, the pipeline waits for both, and Ctrl-C stops
+both.
 
 A two-task pipeline on the Moco 2-D model stands in for straight → curved running (the
 runMaD tasks take minutes): moco2d-prediction starts from moco2d-tracking.
@@ -14,8 +15,7 @@ import time
 
 import pytest
 
-import ocpkit.paper as paper
-import ocpkit.report as report
+import ocpkit.pipeline as pipeline
 from ocpkit.results import Result
 from ocpkit.run import run_task
 from ocpkit.task import load_task
@@ -29,41 +29,40 @@ def two_task_pipeline(tmp_path, monkeypatch):
     assert seed.success
     seed.x = 0.9 * seed.x
     seed.save(out / "seed")
-    monkeypatch.setattr(paper, "PIPELINE", [("moco2d-tracking", "seed"), ("moco2d-prediction", "moco2d-tracking")])
-    monkeypatch.setattr(paper, "EARLY", ("moco2d-prediction", "moco2d-tracking"))
-    monkeypatch.setattr(paper, "RESTART", ("none", "none"))
     # this tracking solve settles only at its end: start the dependent task at iteration 5
-    monkeypatch.setattr(paper, "EARLY_CRITERION", {"window": 5, "settle": 1e9, "feasible": float("inf")})
-    monkeypatch.setattr(report, "write_report", lambda *a, **k: None)
-    monkeypatch.setattr(report, "process_task", lambda *a, **k: {})
+    pl = pipeline.parse_pipeline({"name": "two", "tasks": [
+        {"name": "seed"},
+        {"name": "moco2d-tracking", "from": "seed"},
+        {"name": "moco2d-prediction", "from": "moco2d-tracking",
+         "early": {"window": 5, "settle": 1e9, "feasible": float("inf")}}]})
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
-    return out
+    return out, pl
 
 
 def test_run_paper_starts_the_early_task_from_the_settled_iterate(two_task_pipeline):
-    out = two_task_pipeline
+    out, pl = two_task_pipeline
     lines: list[str] = []
 
     class Stream:
         def write(self, s): lines.append(s)
         def flush(self): pass
 
-    assert paper.run_paper(out, resume=True, quiet=True, stream=Stream()) == 0
+    assert pipeline.run_pipeline(pl, out, resume=True, quiet=True, stream=Stream()) == 0
     text = "".join(lines)
     assert "moco2d-prediction: starting from moco2d-tracking's iterate" in text, text
-    snap = Result.load(out / "moco2d-tracking" / paper.EARLY_FOLDER)
+    snap = Result.load(out / "moco2d-tracking" / pipeline.EARLY_FOLDER)
     tracking, pred = Result.load(out / "moco2d-tracking"), Result.load(out / "moco2d-prediction")
     assert tracking.success and pred.success and snap.status == 5
     assert snap.iterations == 5 < tracking.iterations
     assert pred.extra["initial_guess"]["iteration"] == snap.iterations
-    log = json.loads((out / "paper.json").read_text())
+    log = json.loads((out / pipeline.PIPELINE_JSON).read_text())
     assert log["tasks"]["moco2d-prediction"]["iterations"] == pred.iterations
     # the started task ends as a solve from the saved iterate (its extra names that iterate)
     assert pred.extra["initial_guess"]["objective"] == pytest.approx(snap.objective, rel=1e-12)
 
 
 def test_ctrl_c_while_the_early_task_runs_stops_both_and_saves_both(two_task_pipeline):
-    out = two_task_pipeline
+    out, pl = two_task_pipeline
     started = threading.Event()
 
     class Stream:
@@ -80,7 +79,7 @@ def test_ctrl_c_while_the_early_task_runs_stops_both_and_saves_both(two_task_pip
     t = threading.Thread(target=interrupt, daemon=True)
     t.start()
     with pytest.raises(KeyboardInterrupt):
-        paper.run_paper(out, resume=True, quiet=True, stream=Stream())
+        pipeline.run_pipeline(pl, out, resume=True, quiet=True, stream=Stream())
     t.join(timeout=5)
     for name in ("moco2d-tracking", "moco2d-prediction"):
         meta = json.loads((out / name / "result.json").read_text())

@@ -1,9 +1,10 @@
-"""``ocpkit.paper.solve_together``: independent pipeline tasks solved at once in forked processes."""
+"""``ocpkit.pipeline.solve_together``: independent pipeline tasks solved at once in forked processes;
+stages of a pipeline file; :class:`EarlyStart`."""
 from __future__ import annotations
 
 import pytest
 
-from ocpkit.paper import PIPELINE, solve_together, stages
+from ocpkit.pipeline import find_pipeline, load_pipeline, parse_pipeline, solve_together
 from ocpkit.results import Result
 from ocpkit.run import run_task
 from ocpkit.task import load_task
@@ -30,13 +31,22 @@ def test_solve_together_gives_each_task_the_result_of_a_solve_on_its_own(tmp_pat
         assert got.objective == pytest.approx(alone.objective, rel=1e-12)
 
 
+def _stages(pl, selected=None):
+    return [[(t.name, t.parent) for t in st] for st in pl.stages(selected)]
+
+
 def test_stages_put_the_two_curved_tasks_together():
-    """Tasks with the same parent form one stage; a selection keeps the grouping of what is left."""
-    assert stages([t for t, _ in PIPELINE]) == [
+    """The paper's curved tasks share a group and form one stage; a selection keeps the grouping
+    of what is left."""
+    pl = load_pipeline(find_pipeline("nitschke2020"))
+    assert _stages(pl) == [
         [("standing", None)], [("straight-running", "standing")],
         [("curved-running", "straight-running"), ("curved-running-clear", "straight-running")]]
-    assert stages(["standing", "curved-running-clear"]) == [
+    assert _stages(pl, ["standing", "curved-running-clear"]) == [
         [("standing", None)], [("curved-running-clear", "straight-running")]]
+    # without the group, each task is a stage of its own
+    spec = {"name": "p", "tasks": [{"name": "a"}, {"name": "b", "from": "a"}, {"name": "c", "from": "a"}]}
+    assert _stages(parse_pipeline(spec)) == [[("a", None)], [("b", "a")], [("c", "a")]]
 
 
 def test_solve_together_raises_a_failing_solve_error(tmp_path):
@@ -50,7 +60,7 @@ def test_early_start_solves_the_dependent_task_from_the_settled_iterate(tmp_path
     """An :class:`EarlyStart` watching a solve starts the dependent task from the first iterate
     that is feasible and whose objective has stopped falling, while the watched solve goes on;
     the watched solve ends as it would alone, and the started one as a solve from that iterate."""
-    from ocpkit.paper import EARLY_FOLDER, EarlyStart, solve_together
+    from ocpkit.pipeline import EARLY_FOLDER, EarlyStart, solve_together
     out = tmp_path
     seen: list = []
 
@@ -92,7 +102,7 @@ def test_early_start_solves_the_dependent_task_from_the_settled_iterate(tmp_path
 def test_early_start_stop_interrupts_the_started_solve_which_saves_its_iterate(tmp_path):
     """``EarlyStart.stop`` (used when the watched solve is interrupted or fails) stops the
     solve it started; that solve saves its iterate as an interrupted one (status -100)."""
-    from ocpkit.paper import EarlyStart
+    from ocpkit.pipeline import EarlyStart
 
     class StopLater(EarlyStart):
         def __call__(self, it, obj, inf_pr, inf_du, iterate):
