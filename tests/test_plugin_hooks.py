@@ -31,8 +31,24 @@ def test_every_hook_has_a_test():
     assert not missing, f"hooks without a test_hook_<name> test in tests/: {missing}"
 
 
+#: Hooks that are not registries of names (tests/test_hooks_results.py covers them).
+CALL_HOOKS = {"ocpkit_add_commands", "ocpkit_result_metrics", "ocpkit_result_files", "ocpkit_report_sections",
+              "ocpkit_animation"}
+
+
 def test_hookspecs_match_registry_kinds():
-    assert hook_names() == sorted(f"ocpkit_{k}" for k in KINDS)
+    assert sorted(set(hook_names()) - CALL_HOOKS) == sorted(f"ocpkit_{k}" for k in KINDS)
+
+
+def test_every_hookspec_documents_its_return():
+    """pytest-style hookspecs: each one has a docstring; those with arguments document them."""
+    for name in hook_names():
+        fn = getattr(hookspecs, name)
+        doc = inspect.getdoc(fn) or ""
+        assert doc, name
+        if inspect.signature(fn).parameters:
+            assert "Parameters" in doc and "Returns" in doc, name
+    assert get_plugin_manager().hook.ocpkit_animation.spec.opts["firstresult"] is True
 
 
 # --- helpers ---------------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""OpenSim export, figures and report.md of real (small) runMaD results.
+"""OpenSim export (ocpkit_osim), the paper's figures and sections (ocpkit_nitschke2020) and the
+generic report.md of real (small) runMaD results.
 
 One module-scoped fixture makes the results with the CLI: standing (5 iterations, plus a
 two-start multistart of 5 iterations each) and straight running from it (3 iterations — the
@@ -140,7 +141,7 @@ def test_opensim_kinematics_of_exported_coordinates_match_skeleton(runs):
 
 
 def test_grf_mot_loads_and_is_the_model_wrench(runs):
-    from ocpkit.export import ground_reactions
+    from ocpkit_osim.export import ground_reactions
     model = runs["model"]
     bw = model.meta["body_weight"]
     for task in ("straight-running", "standing"):
@@ -184,7 +185,7 @@ def test_figures_exist_and_are_png(runs):
 
 
 def test_curved_figures(runs, tmp_path):
-    from ocpkit import figures as F
+    from ocpkit_nitschke2020 import figures as F
     res = Result.load(runs["out"] / "straight-running")
     for fn in (F.stick_figure, F.top_view):
         p = fn(res, runs["model"], tmp_path / f"{fn.__name__}.png", radius=3.7)
@@ -232,12 +233,12 @@ def test_report_numbers_equal_result_json(runs):
     assert rep["total"]["iterations"] == int(tot[3])
     # agreement: RMSE per angle (deg), per GRF component (BW), share within ±1 SD
     ag = meta["extra"]["agreement"]
-    angles = _section(text, "**RMSE of the tracked joint angles (deg)**")
+    angles = _section(text, "**RMSE of the tracked angles (deg)**")
     header = _rows(angles, "Variable")[0]
     col = header.index("straight-running")
     for name, v in ag["track_angles"]["rmse"].items():
         assert float(_rows(angles, name)[0][col]) == pytest.approx(v, abs=0.005), name
-    grf = _section(text, "**RMSE of the tracked GRF components (BW)**")
+    grf = _section(text, "**RMSE (BW)**")
     for name, v in ag["track_grf"]["rmse"].items():
         assert float(_rows(grf, name)[0][col]) == pytest.approx(v, abs=0.0005), name
     within = _section(text, "**Share of tracked samples within")
@@ -255,20 +256,22 @@ def test_report_numbers_equal_result_json(runs):
 def test_metrics_json_is_traceable_to_trajectories(runs):
     out = runs["out"]
     text = runs["report"].read_text()
-    m = json.loads((out / "straight-running" / "metrics.json").read_text())
+    m = json.loads((out / "straight-running" / "metrics.json").read_text())["metrics"]
     res = Result.load(out / "straight-running")
     fy_r = sum(res.state(f"{p}_Fy") for p in runs["model"].meta["feet"]["right"])
     fy_l = sum(res.state(f"{p}_Fy") for p in runs["model"].meta["feet"]["left"])
-    assert m["peak_grf_y"]["right"] == pytest.approx(fy_r.max(), abs=1e-12)
-    assert m["peak_grf_y"]["left"] == pytest.approx(fy_l.max(), abs=1e-12)
+    assert m["peak_vgrf_r"] == pytest.approx(fy_r.max(), abs=1e-12)
+    assert m["peak_vgrf_l"] == pytest.approx(fy_l.max(), abs=1e-12)
     row = _rows(_section(text, "## Curved running"), "straight-running")[0]
-    assert float(row[4]) == pytest.approx(m["peak_grf_y"]["right"], abs=0.0005)
-    assert float(row[5]) == pytest.approx(m["peak_grf_y"]["left"], abs=0.0005)
-    assert "radius" not in m                          # straight running: no circle
+    assert float(row[4]) == pytest.approx(m["peak_vgrf_r"], abs=0.0005)
+    assert float(row[5]) == pytest.approx(m["peak_vgrf_l"], abs=0.0005)
+    assert "radius_fitted" not in m                   # straight running: no circle
+    stand = json.loads((out / "standing" / "metrics.json").read_text())["metrics"]
+    assert isinstance(stand["on_toes"], bool)
 
 
 def test_radius_metric_of_a_circle(runs):
-    from ocpkit.report import task_metrics
+    from ocpkit_nitschke2020.metrics import runmad_metrics
     res = Result.load(runs["out"] / "straight-running")
     n = res.n_nodes
     th = np.linspace(0, 0.5, n)
@@ -276,10 +279,32 @@ def test_radius_metric_of_a_circle(runs):
     x[:, res.state_names.index("pelvis_tx")] = 3.0 * np.sin(th)
     x[:, res.state_names.index("pelvis_tz")] = 3.0 * np.cos(th)
     res.x = x
-    m = task_metrics(res, runs["model"], radius=3.7)
-    assert m["radius"]["prescribed"] == 3.7
-    assert m["radius"]["fitted"] == pytest.approx(3.0, abs=1e-12)
-    assert m["radius"]["fitted_minus_prescribed"] == pytest.approx(-0.7, abs=1e-12)
+    m = runmad_metrics(res, {"constraints": [{"type": "periodic", "options": {"radius": 3.7}}]})
+    assert m["radius_prescribed"] == 3.7
+    assert m["radius_fitted"] == pytest.approx(3.0, abs=1e-12)
+    assert m["radius_fitted_minus_prescribed"] == pytest.approx(-0.7, abs=1e-12)
+
+
+def test_curved_running_is_compared_with_both_data_sets(runs, tmp_path):
+    """Fig. 6: a curved run (a result whose task_spec has a circle) is drawn and reported
+    against the straight-running data it tracks and the curved-running data (never tracked)."""
+    from ocpkit.report import write_report
+    from ocpkit_nitschke2020.metrics import data_comparison
+    out = tmp_path / "OUT"
+    res = Result.load(runs["out"] / "straight-running")
+    res.task_spec = dict(res.task_spec, constraints=[{"type": "periodic", "options": {"radius": 3.7}}])
+    res.save(out / "curved")
+    text = write_report(out).read_text()
+    comp = json.loads((out / "curved" / "data_comparison.json").read_text())
+    assert [k.split(" ")[0] for k in comp] == ["straight_running", "curved_running"]
+    assert comp["curved_running (not tracked)"] == data_comparison(res, "runmad/curved_running.csv")
+    assert "pelvis_rotation" not in comp["curved_running (not tracked)"]["angle"]
+    rows = _rows(_section(text, "## Agreement with the straight- and curved-running data"), "curved")
+    assert [r[1] for r in rows] == list(comp)
+    for r, d in zip(rows, comp.values()):
+        assert float(r[2]) == pytest.approx(d["angle_mean"], abs=0.005)
+        assert float(r[3]) == pytest.approx(d["GRF"]["GRF_y_r"], abs=0.0005)
+    assert (out / "curved" / "figures" / "angles.png").stat().st_size > 5000
 
 
 def test_report_of_empty_or_missing_folder_is_a_one_line_error(tmp_path):
@@ -293,13 +318,13 @@ def test_report_of_empty_or_missing_folder_is_a_one_line_error(tmp_path):
 
 
 def test_report_parts_made_earlier_give_the_same_report(runs, tmp_path):
-    """``ocpkit paper`` makes the report parts of finished tasks while later tasks are solved
+    """A pipeline makes the report parts of finished tasks while later tasks are solved
     (``write_report(done=…)``); the report is the one made from scratch."""
-    from ocpkit.report import process_task, write_report
+    from ocpkit.report import process_result, write_report
     out = tmp_path / "OUT"
     shutil.copytree(runs["out"], out)
     (out / "report.md").unlink()
-    early = {"standing": process_task(out, "standing", {})}
+    early = {"standing": process_result(out, "standing")}
     (out / "standing" / "metrics.json").unlink()
     text = write_report(out, done=early).read_text()
     assert text == runs["report"].read_text().replace(str(runs["out"]), str(out))

@@ -1,4 +1,5 @@
-"""Tests for ocpkit.tracking (runMaD CSV tracking data, preprocessing, OpenSim storage I/O)."""
+"""Tests for the tracking data: the container and preprocessing (ocpkit.tracking), the runMaD CSV
+reader (ocpkit_runmad.trackingcsv) and OpenSim storage I/O (ocpkit_osim.storage)."""
 
 from __future__ import annotations
 
@@ -10,18 +11,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from ocpkit.tracking import (
-    DEFAULT_MIN_VAR,
-    DataError,
-    Scalar,
-    TrackingData,
-    Variable,
-    read_storage,
-    read_tracking_csv,
-    to_tracking,
-    write_mot,
-    write_storage,
-)
+from ocpkit.tracking import DataError, Scalar, TrackingData, Variable, read_tracking
+from ocpkit_osim.storage import DEFAULT_MIN_VAR, read_storage, to_tracking, write_mot, write_storage
+from ocpkit_runmad.trackingcsv import read_tracking_csv
 
 DATA = Path(os.environ.get("OCPKIT_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 STRAIGHT = DATA / "runmad" / "straight_running.csv"
@@ -154,7 +146,7 @@ def test_variance_floor_spec_values(straight):
 def _td(var, type="angle", scalars=None):
     var = np.asarray(var, dtype=float)
     v = Variable(type, "q", "rad", np.zeros(len(var)), var)
-    return TrackingData("mem.csv", {(type, "q"): v}, scalars or {}, len(var))
+    return TrackingData("mem.csv", {(type, "q"): v}, scalars or {}, len(var), DEFAULT_MIN_VAR)
 
 
 def test_variance_floor_minvar_branch():
@@ -436,3 +428,25 @@ def test_opensim_loads_written_file(tmp_path):
     np.testing.assert_allclose(back.time, src.time, rtol=0, atol=1e-12)
     for k in src.columns:
         np.testing.assert_allclose(back.columns[k], src.columns[k], rtol=1e-12, atol=1e-15)
+
+
+def test_read_tracking_picks_the_reader_by_suffix(tmp_path):
+    """``read_tracking`` dispatches on the registered data readers: .csv → the runMaD reader,
+    .sto/.mot → the OpenSim reader; an unknown suffix is a one-line DataError naming them."""
+    p = _write(tmp_path, HEADER + _good_rows(), "ok.csv")
+    a, b = read_tracking(p), read_tracking_csv(p)
+    assert a.variables.keys() == b.variables.keys() and a.min_var == DEFAULT_MIN_VAR
+    sto = tmp_path / "q.sto"
+    write_storage(sto, [0.0, 0.5], {"hip_flexion_r": [0.1, 0.2]})
+    td = read_tracking(sto)
+    np.testing.assert_allclose(td.get("angle", "hip_flexion_r").mean, [0.1, 0.2])
+    bad = tmp_path / "x.xyz"
+    bad.write_text("1")
+    with pytest.raises(DataError, match=r"x.xyz: no reader for .xyz files \(readers for: .*\.csv.*\.sto"):
+        read_tracking(bad)
+
+
+def test_a_container_without_floors_is_left_alone():
+    v = Variable("angle", "q", "rad", np.zeros(3), np.zeros(3))
+    td = TrackingData("mem", {("angle", "q"): v}, {}, 3)       # no reader, no minimum variances
+    np.testing.assert_array_equal(td.apply_variance_floor().get("angle", "q").var, np.zeros(3))

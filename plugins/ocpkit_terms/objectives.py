@@ -307,6 +307,7 @@ class TrackData(Objective):
         names = [n for n in names if n not in self.exclude]
         td = td.resample(n_nodes).apply_variance_floor(self.min_var)
         mean, var = td.series(names, self.type)
+        self.unit = td.get(self.type, names[0]).unit if names else ""      # of the data, e.g. "BW"
         return names, mean, var
 
     def bind(self, problem: Problem) -> np.ndarray:

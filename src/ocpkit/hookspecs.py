@@ -118,6 +118,10 @@ def ocpkit_add_commands(subparsers: "argparse._SubParsersAction") -> None:
         exit status (0 success, 1 not converged, 2 bad input: raise
         :class:`ocpkit.OcpkitError` for a one-line error).
 
+    Returns
+    -------
+    None
+
     Called every time the parser is built, also for ``ocpkit --help``: import heavy modules
     inside the handler, not at module level.  A command name added twice is an error.
     """

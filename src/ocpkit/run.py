@@ -215,7 +215,7 @@ def add_task_metrics(task: Task, res: Result) -> None:
         mu, sd = inner.mu, np.sqrt(1.0 / inner.iv)
         names = term.tracked
         scale = 180 / np.pi if term.type == "angle" else 1.0
-        unit = "deg" if term.type == "angle" else ("BW" if term.type == "GRF" else "")
+        unit = "deg" if term.type == "angle" else getattr(term, "unit", "")
         rmse = np.sqrt(np.mean((y - mu) ** 2, axis=0)) * scale
         within = np.abs(y - mu) <= sd
         inside += int(within.sum()); total += int(within.size)

@@ -243,7 +243,7 @@ def load_study(study_path: str | Path) -> Study:
             raise TaskError(f"{path}: field sweep.{fld!r}: {e.args[0]} in base task {base_path}") from None
         params.append([fld, keys, label, list(values)])
         labels.append(label)
-    reserved = {"case", "attempts", "folder", "error", *BASE_COLUMNS, *RUNMAD_COLUMNS}
+    reserved = {"case", "attempts", "folder", "error", *BASE_COLUMNS}
     for p in params:   # ambiguous short labels (or summary column names) → the full dotted path
         if labels.count(p[2]) > 1 or p[2] in reserved:
             p[2] = p[0]
@@ -463,18 +463,11 @@ def _solve_named(task_ref: str, folder: str, plugins: list[str]) -> dict:
 
 # ------------------------------------------------------------------------------ summary
 def derived(res: Result) -> dict:
-    """Figures of a result for the summary: duration (s) and, when the result has runMaD's
-    contact forces, peak vertical GRF per foot (BW, sum of the foot's ``CP_*_Fy`` states) and
-    the step frequency 2/T (steps/s)."""
-    out: dict[str, Any] = {"duration": res.params.get("duration")}
-    for side, tag in (("r", "CP_R"), ("l", "CP_L")):
-        cols = [n for n in res.state_names if n.startswith(tag) and n.endswith("_Fy")]
-        if cols:
-            fy = sum(res.state(n) for n in cols)
-            out[f"peak_vgrf_{side}"] = float(max(fy))
-    T = out["duration"]
-    if "peak_vgrf_r" in out and T:
-        out["step_frequency"] = 2.0 / float(T)
+    """Figures of a result for the summary: duration (s) and every plugin's metrics
+    (:func:`ocpkit.postprocess.result_metrics`; their names under :data:`METRIC_NAMES`)."""
+    from .postprocess import result_metrics
+    metrics = {k: v for k, v in result_metrics(res).items() if k not in BASE_COLUMNS}
+    out: dict[str, Any] = {"duration": res.params.get("duration"), **metrics, METRIC_NAMES: list(metrics)}
     return out
 
 
@@ -499,7 +492,9 @@ def _converged(folder: Path) -> bool:
 
 
 BASE_COLUMNS = ["state", "status", "iterations", "objective", "wall_time", "duration"]
-RUNMAD_COLUMNS = ["peak_vgrf_r", "peak_vgrf_l", "step_frequency"]
+#: the row key listing the plugins' metrics of a result (``ocpkit_result_metrics``), one summary
+#: column each
+METRIC_NAMES = "metric_names"
 #: summary columns ``J_<term>``: the unweighted value of each objective term
 TERM_PREFIX = "J_"
 
@@ -508,8 +503,7 @@ def write_summary(out: Path, study: Study, rows: list[dict]) -> Path:
     """``OUT/summary.csv``: one row per case (and the ``first`` run, if the study solved it)."""
     labels = [p[2] for p in study.params]
     cols = ["case"] + labels + BASE_COLUMNS
-    if any(k in r for r in rows for k in RUNMAD_COLUMNS):
-        cols += RUNMAD_COLUMNS
+    cols += list(dict.fromkeys(k for r in rows for k in r.get(METRIC_NAMES, [])))
     cols += list(dict.fromkeys(k for r in rows for k in r if k.startswith(TERM_PREFIX)))
     cols += ["attempts", "folder", "error"]
     buf = io.StringIO()
@@ -550,10 +544,14 @@ def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
         return None
     first = next((r for r in rows if r.get("case") == FIRST), None)
     panels = [(("objective",), "objective"), (("duration",), "duration (s)")]
-    if any("peak_vgrf_r" in r for r in cases):
-        panels.append((("peak_vgrf_r", "peak_vgrf_l"), "peak vertical GRF (BW)"))
-    if any("step_frequency" in r for r in cases):
-        panels.append((("step_frequency",), "step frequency (1/s)"))
+    # numeric metrics, a right/left pair (names ending in _r and _l) in one panel
+    metrics = [k for k in dict.fromkeys(k for r in cases for k in r.get(METRIC_NAMES, []))
+               if any(isinstance(r.get(k), (int, float)) and not isinstance(r.get(k), bool) for r in cases)]
+    for k in metrics:
+        if k.endswith("_l") and k[:-2] + "_r" in metrics:
+            continue
+        pair = (k, k[:-2] + "_l") if k.endswith("_r") and k[:-2] + "_l" in metrics else (k,)
+        panels.append((pair, (k[:-2] if len(pair) == 2 else k).replace("_", " ")))
     efforts = [k for k in dict.fromkeys(k for r in cases for k in r) if k.startswith(TERM_PREFIX) and "effort" in k]
     panels += [((k,), k[len(TERM_PREFIX):].replace("_", " ")) for k in efforts]
     ncol = min(3, len(panels))
@@ -562,7 +560,8 @@ def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
     groups: dict[tuple, list] = {}
     for r in cases:
         groups.setdefault(tuple(_fmt(r["values"][o]) for o in others), []).append(r)
-    styles = {"peak_vgrf_r": ("right", "tab:red"), "peak_vgrf_l": ("left", "tab:blue")}
+    styles = {k: (("right", "tab:red") if k.endswith("_r") else ("left", "tab:blue"))
+              for keys, _ in panels if len(keys) == 2 for k in keys}
 
     def num(v):
         return v if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan

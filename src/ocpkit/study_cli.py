@@ -24,9 +24,10 @@ def add_parsers(subparsers) -> None:
     sp.set_defaults(func=cmd_study)
 
     sa = subparsers.add_parser(
-        "animate", help="animate a result (stick figure with GRF, or the pendulum)",
-        description="Write an animation of the result folder RESULT: a 3-D stick figure with "
-                    "ground reaction forces for skeleton models, a 2-D pendulum for the pendulum.")
+        "animate", help="animate a result (with the first plugin that can)",
+        description="Write an animation of the result folder RESULT, made by the first plugin that "
+                    "can animate its model (hook ocpkit_animation): e.g. a 3-D stick figure for "
+                    "skeleton models, a 2-D pendulum for the pendulum.")
     sa.add_argument("result", metavar="RESULT", help="result folder (result.json + trajectories.npz)")
     sa.add_argument("--out", metavar="FILE", help="FILE.gif (default RESULT/animation.gif) or FILE.mp4 (needs ffmpeg)")
     sa.add_argument("--fps", type=int, default=20, help="frames per second (default 20)")
