@@ -323,6 +323,10 @@ class TrackData(Objective):
 
     def data(self, n_nodes: int):
         """(names, mean (n_nodes, k), var (n_nodes, k)) after resampling and the variance floor."""
+        return self._load(n_nodes)[:3]
+
+    def _load(self, n_nodes: int):
+        """:meth:`data` and the unit of the data (e.g. ``"BW"``, from its reader)."""
         from ocpkit.data import data_file
         from ocpkit.tracking import read_tracking
         td = read_tracking(data_file(self.file))      # the reader registered for its suffix
@@ -330,14 +334,16 @@ class TrackData(Objective):
         names = [n for n in names if n not in self.exclude]
         td = td.resample(n_nodes).apply_variance_floor(self.min_var)
         mean, var = td.series(names, self.type)
-        return names, mean, var
+        unit = td.get(self.type, names[0]).unit if names else ""
+        return names, mean, var, unit
 
     def bind(self, problem: Problem) -> Binding:
         """Read and resample the data for this problem's nodes; the binding holds the inner
         :class:`TrackStates`/:class:`TrackOutputs` binding (``inner``) and the tracked ``names``."""
         nodes = select_nodes(self.nodes, problem.layout.n_nodes)
-        names, mean, var = self.data(nodes.size)
-        unit, scale = {"angle": ("deg", 180 / np.pi), "GRF": ("BW", 1.0)}.get(self.type, ("", 1.0))
+        names, mean, var, unit = self._load(nodes.size)
+        # angles are reported in degrees, everything else in the data's own unit
+        unit, scale = ("deg", 180 / np.pi) if self.type == "angle" else (unit, 1.0)
         if self.output is None:
             inner = TrackStates(names, mean, var, nodes=nodes.tolist(), name=self.name, unit=unit, unit_scale=scale)
         else:

@@ -111,9 +111,14 @@ def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
         return None
     first = next((r for r in rows if r.get("case") == FIRST), None)
     panels = [(("objective",), "objective"), (("duration",), "duration (s)")]
+    # numeric metrics, a right/left pair (names ending in _r and _l) in one panel
     numeric = [k for k in dict.fromkeys(k for r in cases for k in r.get("metrics", ()))
                if any(isinstance(r.get(k), (int, float)) and not isinstance(r.get(k), bool) for r in cases)]
-    panels += [((k,), k.replace("_", " ")) for k in numeric]
+    for k in numeric:
+        if k.endswith("_l") and k[:-2] + "_r" in numeric:
+            continue
+        pair = (k, k[:-2] + "_l") if k.endswith("_r") and k[:-2] + "_l" in numeric else (k,)
+        panels.append((pair, (k[:-2] if len(pair) == 2 else k).replace("_", " ")))
     efforts = [k for k in dict.fromkeys(k for r in cases for k in r) if k.startswith(TERM_PREFIX) and "effort" in k]
     panels += [((k,), k[len(TERM_PREFIX):].replace("_", " ")) for k in efforts]
     ncol = min(3, len(panels))
@@ -122,7 +127,8 @@ def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
     groups: dict[tuple, list] = {}
     for r in cases:
         groups.setdefault(tuple(_fmt(r["values"][o]) for o in others), []).append(r)
-    styles: dict[str, tuple[str, str]] = {}
+    styles = {k: (("right", "tab:red") if k.endswith("_r") else ("left", "tab:blue"))
+              for keys, _ in panels if len(keys) == 2 for k in keys}
 
     def num(v):
         return v if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
