@@ -302,16 +302,19 @@ def test_study_files_run_no_code_and_name_installed_plugins(tmp_path, monkeypatc
 SLOW_STUDY = """
 base = "slowbase.toml"
 plugins = ["crashplugin"]
+chain = {chain}
 [sweep]
 mode = "list"
 "duration.value" = [3.0, 3.1]
 """
 
 
-def test_sigterm_saves_running_cases_and_a_rerun_resumes_each(tmp_path, monkeypatch):
-    """SIGTERM to ``ocpkit study``: both running cases stop after their current iteration and
-    save their iterates (exit 130, summary rows ``interrupted``); the rerun continues each case
-    from its own iterate and converges to the optimum of an uninterrupted solve."""
+@pytest.mark.parametrize("chain", [False, True])
+def test_sigterm_saves_running_cases_and_a_rerun_resumes_each(tmp_path, monkeypatch, chain):
+    """SIGTERM to ``ocpkit study``: every running case (both unchained; the first when
+    chained) stops after its current iteration and saves its iterate (exit 130, rows
+    ``interrupted``, the case not started ``pending``); the rerun continues each interrupted
+    case from its own iterate and reaches the optimum of an uninterrupted study."""
     import os
     import signal
     import subprocess
@@ -321,14 +324,15 @@ def test_sigterm_saves_running_cases_and_a_rerun_resumes_each(tmp_path, monkeypa
     base = base.replace("nodes = 101", "nodes = 31")
     base += '\n[[objectives]]\nterm = "slow"\nweight = 0.0\noptions = { seconds = 0.05 }\n'
     _write(tmp_path / "slowbase.toml", base)
-    st = _write(tmp_path / "slow.toml", SLOW_STUDY)
+    st = _write(tmp_path / "slow.toml", SLOW_STUDY.format(chain=str(chain).lower()))
     out = tmp_path / "out"
     cmd = [sys.executable, "-c", "import sys; from ocpkit.cli import main; sys.exit(main(sys.argv[1:]))",
            "study", str(st), "--out", str(out), "--quiet"]
     proc = subprocess.Popen(cmd, env=os.environ.copy(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     logs = [out / f"case_00{i}_duration.value={d}" / "progress.log" for i, d in ((0, "3"), (1, "3.1"))]
+    running = logs[:1] if chain else logs
     t0 = time.time()
-    while not all(p.is_file() and "iter    10" in p.read_text() for p in logs):   # both cases solving
+    while not all(p.is_file() and "iter    10" in p.read_text() for p in running):   # the cases are solving
         assert proc.poll() is None, proc.communicate()
         assert time.time() - t0 < 120
         time.sleep(0.2)
@@ -336,15 +340,17 @@ def test_sigterm_saves_running_cases_and_a_rerun_resumes_each(tmp_path, monkeypa
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     rows = _rows(out)
-    assert [r["state"] for r in rows] == ["interrupted", "interrupted"], err
-    for r in rows:
+    assert [r["state"] for r in rows] == (["interrupted", "pending"] if chain else ["interrupted"] * 2), err
+    for r in rows[:1 if chain else 2]:
         res = json.loads((Path(r["folder"]) / "result.json").read_text())
         assert res["status"] == -100 and 10 <= res["iterations"] < 60
     again = run_study(st, out, quiet=True)
     assert [r["state"] for r in again] == ["converged", "converged"]
-    for r in again:
-        case = json.loads((Path(r["folder"]) / "case.json").read_text())
+    cases = [json.loads((Path(r["folder"]) / "case.json").read_text()) for r in again]
+    for r, case in zip(again, cases if not chain else cases[:1]):
         assert case["resumed"] and case["spec"]["initial_guess"] == {"type": "result", "path": r["folder"]}
+    if chain:      # the second case was never started: it chains from the resumed first
+        assert not cases[1]["resumed"] and cases[1]["spec"]["initial_guess"]["path"] == again[0]["folder"]
     fresh = run_study(st, tmp_path / "fresh", quiet=True)
     for a, b in zip(again, fresh):
         assert a["objective"] == pytest.approx(b["objective"], rel=1e-6)

@@ -197,9 +197,13 @@ def _run(st: Study, out, executor, quiet, stream) -> list[dict]:
                 if converged(ff):
                     record(FIRST, None, {"ok": True, "state": "reused"})
                 else:
-                    say(f"first: solving {st.first} into {ff}")
+                    run_spec = fspec
+                    if interrupted_in(ff):      # continue its saved iterate
+                        run_spec = copy.deepcopy(fspec)
+                        run_spec["initial_guess"] = {"type": "result", "path": str(ff)}
+                    say(f"first: solving {st.first} into {ff}" + (" (resumed)" if run_spec is not fspec else ""))
                     ensure_writable_dir(ff)
-                    record(FIRST, None, run_one(_solve_case, fref, fspec, str(ff), st.plugins))
+                    record(FIRST, None, run_one(_solve_case, fref, run_spec, str(ff), st.plugins))
                     if interrupted:
                         raise KeyboardInterrupt
                 if rows[FIRST]["state"] != "failed":
