@@ -256,6 +256,8 @@ class TrackStorage(Objective):
     """
 
     name = "track-sto"
+    check_example = {"model": "moco2d", "nodes": 4, "duration": 0.47,
+                     "options": {"file": "moco2d/referenceCoordinates.sto", "speeds": True, "lowpass": 6.0}}
 
     def __init__(self, file: str, columns="all", output: str | None = None, speeds: bool = False,
                  lowpass: float | None = None, weights: dict | None = None, normalize: str = "none",
