@@ -149,6 +149,18 @@ class SkeletonComponent(Component):
         return {}
 
 
+def loaded_body_kinematics_arrays(data: NodeData, sk: Skeleton = None, iq=None, iu=None) -> tuple:
+    """``data.shared(BODY_KINEMATICS_ARRAYS)`` (the former helper's name; ``sk``, ``iq``, ``iu``
+    are no longer used): the calling component must list the quantity in ``requires()``."""
+    return data.shared(BODY_KINEMATICS_ARRAYS)
+
+
+def loaded_body_kinematics(data: NodeData, sk: Skeleton = None, iq=None, iu=None) -> dict:
+    """``data.shared(BODY_KINEMATICS)`` (the former helper's name; ``sk``, ``iq``, ``iu`` are no
+    longer used): the calling component must list the quantity in ``requires()``."""
+    return data.shared(BODY_KINEMATICS)
+
+
 def skeleton_of(ctx: ModelContext, skeleton: Skeleton, who: str) -> "SkeletonComponent":
     """The component providing the body kinematics (:data:`BODY_KINEMATICS`), checked to be
     built on ``skeleton`` — the one the component ``who`` was built for.
