@@ -49,7 +49,8 @@ def main() -> None:
                 s = multistart(a.task, a.batch, Path(tmp) / "batch", overrides={"solver": solver} if solver else None,
                                quiet=True)
             best = s["best"]["objective"] if s["best"] else float("nan")
-            print(f"{name:32s} {s['converged']:>5d}/{a.batch:<3d} {s['on_toes']:4d} {best:12.6g} "
+            toes = sum(1 for r in s["runs"] if r.get("success") and (r.get("metrics") or {}).get("on_toes"))
+            print(f"{name:32s} {s['converged']:>5d}/{a.batch:<3d} {toes:4d} {best:12.6g} "
                   f"{s['cpu_time_sum']:8.1f} {s['iterations_mean']:9.1f}", flush=True)
         return
     print(f"{'seed':>4s} {'variant':32s} {'status':>6s} {'iter':>6s} {'wall s':>8s} {'hessian s':>9s} {'objective':>14s}")

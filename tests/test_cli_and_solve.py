@@ -104,7 +104,8 @@ def test_unwritable_output_folder(tmp_path):
 
 
 def test_every_command_has_help():
-    for cmd in ([], ["plugins"], ["check"], ["solve"], ["tasks"], ["paper"]):
+    for cmd in ([], ["plugins"], ["check"], ["solve"], ["tasks"], ["paper"], ["run"], ["report"], ["study"],
+                ["animate"], ["fit-paths"]):
         p = run(*cmd, "--help")
         assert p.returncode == 0 and "usage:" in p.stdout
 

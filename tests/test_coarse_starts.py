@@ -27,7 +27,8 @@ def _fake_multistart(folder, solved, rows):
         r.objective = obj
         f = folder / "starts" / f"{i:03d}"
         r.save(f)
-        runs.append({"seed": i, "folder": str(f), "success": success, "objective": obj, "on_toes": toes})
+        runs.append({"seed": i, "folder": str(f), "success": success, "objective": obj,
+                     "metrics": {"on_toes": toes}})
     (folder / "multistart.json").write_text(json.dumps({"runs": runs}))
 
 
@@ -35,10 +36,12 @@ def test_distinct_results_skips_near_copies_failures_and_toes(tmp_path, solved):
     _fake_multistart(tmp_path, solved, [(2.0, True, False), (1.0, True, False), (1.01, True, False),
                                         (0.5, False, False), (0.9, True, True), (1.2, True, False),
                                         (5.0, True, False)])
-    got = distinct_results(tmp_path, 3)
+    got = distinct_results(tmp_path, 3, exclude=["on_toes"])
     assert [r.objective for r in got] == [1.0, 1.2, 2.0]
     assert got[0].extra["source"].endswith("starts/001")
-    assert [r.objective for r in distinct_results(tmp_path, 10)] == [1.0, 1.2, 2.0, 5.0]
+    assert [r.objective for r in distinct_results(tmp_path, 10, exclude=["on_toes"])] == [1.0, 1.2, 2.0, 5.0]
+    # without the exclusion the start flagged by the metric is a distinct start too
+    assert [r.objective for r in distinct_results(tmp_path, 2)] == [0.9, 1.0]
 
 
 def test_distinct_results_finds_moved_folders(tmp_path, solved):

@@ -152,3 +152,32 @@ def test_solve_task_using_the_term(example_plugin, tmp_path):
     assert "final-state" in held.terms and "final-state" not in free.terms
     assert held.terms["effort"]["value"] > free.terms["effort"]["value"]
     assert np.isfinite(held.objective)
+
+
+def test_metric_report_section_and_command_of_the_example(example_plugin, tmp_path):
+    """The example adds a metric, a report section and a command through the hooks, as a third
+    party would: all three read the solved result (the metric and section its task_spec)."""
+    import json
+    import shutil
+    from ocpkit.results import Result
+    f = tmp_path / "swing-stop.toml"
+    f.write_text(TASK.format(name="swing-stop", extra=TERM))
+    out = tmp_path / "OUT"
+    r = run("solve", str(f), "--out", str(out / "swing-stop"), "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    res = Result.load(out / "swing-stop")
+    omega = float(res.state("omega")[-1])
+    f.unlink()                                   # the report does not need the task file
+    shutil.copytree(out / "swing-stop", out / "copy")
+    rep = run("report", str(out))
+    assert rep.returncode == 0, rep.stderr
+    for name in ("swing-stop", "copy"):
+        m = json.loads((out / name / "metrics.json").read_text())["metrics"]
+        assert m["final_state_error"] == pytest.approx(omega, abs=1e-12)   # target 0
+    text = (out / "report.md").read_text()
+    assert "## Final-state targets" in text
+    assert f"| swing-stop | omega | 0 | {omega:.6g} |" in text
+    cmd = run("final-state", str(out / "swing-stop"), "--state", "omega")
+    assert cmd.returncode == 0 and cmd.stdout.split() == ["omega", f"{omega:.12g}"]
+    bad = run("final-state", str(out / "swing-stop"), "--state", "nope")
+    assert bad.returncode == 2 and "no state 'nope'" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1

@@ -6,7 +6,8 @@ import pytest
 
 import ocpkit
 from ocpkit.data import data_dir
-from ocpkit.run import on_toes, run_task
+from ocpkit.run import run_task
+from ocpkit_nitschke2020.metrics import on_toes
 from ocpkit.task import load_task
 
 pytestmark = pytest.mark.skipif(not (data_dir(must_exist=False) / "runmad").is_dir(), reason="no runMaD data")

@@ -47,7 +47,7 @@ def cmd_study(args) -> int:
 
 
 def cmd_animate(args) -> int:
-    from .postprocess import animate
+    from .animate import animate
     if args.fps < 1:
         raise OcpkitError(f"--fps must be ≥ 1; got {args.fps}")
     out = Path(args.out) if args.out else Path(args.result) / "animation.gif"

@@ -52,3 +52,7 @@ class FinalState(Objective):
 @ocpkit.hookimpl
 def ocpkit_objectives():
     return {"final-state": FinalState}
+
+
+# the result hooks (a metric, a report section, a command) live in their own module
+from .results import ocpkit_add_commands, ocpkit_report_sections, ocpkit_result_metrics  # noqa: E402,F401
