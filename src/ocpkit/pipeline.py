@@ -494,8 +494,16 @@ def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int |
                                 f"(tasks: {', '.join(pl.names())})")
     if out.exists() and any(out.iterdir()) and not resume:
         raise OcpkitError(f"output folder {out} is not empty; use --resume to continue it or choose another --out")
-    ensure_writable_dir(out)
     selected = [t.name for t in pl.tasks if not tasks or t.name in tasks]
+    for pt in pl.tasks:           # every task file readable before anything is solved
+        if pt.name not in selected:
+            continue
+        spec = pt.load(build=False).spec
+        kind = spec.get("initial_guess", {}).get("type", "neutral")
+        if pt.starts is not None and kind != "random":
+            raise PipelineError(f"{pl.source}: task {pt.name!r}: starts needs initial_guess.type = \"random\" "
+                                f"(the task has {kind!r}; set it in overrides)")
+    ensure_writable_dir(out)
     failures = 0
     t0 = time.perf_counter()
     log: dict[str, Any] = {"pipeline": pl.name, "source": pl.source, "starts": starts, "seed": seed, "tasks": {}}
@@ -529,10 +537,6 @@ def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int |
             pt = todo[0]
             n = starts if starts is not None else pt.starts
             s = seed if seed is not None else pt.seed
-            kind = pt.load(build=False).spec.get("initial_guess", {}).get("type", "neutral")
-            if kind != "random":
-                raise PipelineError(f"{pl.source}: task {pt.name!r}: starts needs initial_guess.type = \"random\" "
-                                    f"(the task has {kind!r}; set it in overrides)")
             print(f"[{label}] {pt.name}: {n} random starts …", file=stream, flush=True)
             summary = multistart(pt.task, n, out / pt.name, seed=s, quiet=quiet, stream=stream,
                                  overrides=pt.overrides or None)
