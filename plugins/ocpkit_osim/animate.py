@@ -74,6 +74,8 @@ def root_body(model) -> int:
 
 
 def writer(out_path: Path, fps: int):
+    """The matplotlib writer for ``out_path``'s suffix (``.gif``: Pillow; ``.mp4``: ffmpeg)."""
+    pyplot()                     # matplotlib, or a one-line error naming the extra
     from matplotlib import animation
     suf = out_path.suffix.lower()
     if suf == ".gif":
