@@ -242,7 +242,7 @@ def test_cli_study_and_animate(tmp_path, capsys):
 
 def test_shipped_example_study_is_valid():
     from importlib.resources import files
-    p = Path(str(files("ocpkit") / "tasks" / "studies" / "curved-radius.toml"))
+    p = Path(str(files("ocpkit_nitschke2020") / "studies" / "curved-radius.toml"))
     st = load_study(p)
     assert st.chain and st.mode == "list" and st.first == "curved-running"
     radii = [c.values.get("radius") for c in st.cases]
