@@ -325,8 +325,9 @@ def test_report_parts_made_earlier_give_the_same_report(runs, tmp_path):
     shutil.copytree(runs["out"], out)
     (out / "report.md").unlink()
     early = {"standing": process_result(out, "standing")}
-    (out / "standing" / "metrics.json").unlink()
+    made = {p: p.stat().st_mtime_ns for p in (out / "standing").rglob("*") if p.is_file()}
+    (out / "straight-running" / "metrics.json").unlink()
     text = write_report(out, done=early).read_text()
     assert text == runs["report"].read_text().replace(str(runs["out"]), str(out))
-    assert not (out / "standing" / "metrics.json").exists()        # not made a second time
+    assert {p: p.stat().st_mtime_ns for p in made} == made        # standing's parts not made a second time
     assert (out / "straight-running" / "metrics.json").exists()

@@ -244,6 +244,14 @@ def load_pipeline(path: str | os.PathLike) -> Pipeline:
     return parse_pipeline(spec, str(path), base=path.parent)
 
 
+def _converged(folder: Path) -> bool:
+    """Whether ``folder`` holds a converged result (read from its result.json only)."""
+    try:
+        return bool(json.loads((folder / RESULT_JSON).read_text()).get("success"))
+    except (OSError, ValueError):
+        return False
+
+
 def _as_task(t: PipelineTask | str) -> PipelineTask:
     return t if isinstance(t, PipelineTask) else PipelineTask(str(t))
 
@@ -495,8 +503,8 @@ def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int |
     if out.exists() and any(out.iterdir()) and not resume:
         raise OcpkitError(f"output folder {out} is not empty; use --resume to continue it or choose another --out")
     selected = [t.name for t in pl.tasks if not tasks or t.name in tasks]
-    for pt in pl.tasks:           # every task file readable before anything is solved
-        if pt.name not in selected:
+    for pt in pl.tasks:           # every task file to solve readable before anything is solved
+        if pt.name not in selected or (pt.starts is None and _converged(out / pt.name)):
             continue
         spec = pt.load(build=False).spec
         kind = spec.get("initial_guess", {}).get("type", "neutral")

@@ -134,7 +134,7 @@ def _agreement(infos: list[dict]) -> list[str]:
         lines += ["", f"**{title.get(unit, f'RMSE ({unit})')}**", "",
                   "| Variable | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
         for var in vars_:
-            cells = [_f(values.get((n, unit, var)), fmt.get(unit, ".4g")) for n in names]
+            cells = [_f(values.get((n, unit, var)), fmt.get(unit, ".3f")) for n in names]
             lines.append(f"| {var} | " + " | ".join(cells) + " |")
     terms = list(dict.fromkeys(t for (_, t) in within))
     lines += ["", "**Share of tracked samples within ±1 SD of the data (%)**", "",
