@@ -92,11 +92,14 @@ def assert_appears_and_disappears(plugin, kind: str, name: str, factory):
 
 
 def assert_duplicate_raises(plugin, kind: str, name: str, factory):
+    """A plugin registering a name another plugin has is disabled (and listed), the original kept."""
+    original = registry().entries[kind][name].plugin
     plugin(**{kind: {name: factory}})
-    with pytest.raises(ocpkit.PluginError, match=f"{kind[:-1]} '{name}' registered by both"):
-        registry()
+    reg = registry()
+    assert f"{kind[:-1]} '{name}' registered by both" in reg.broken["toy-runtime"]
+    assert reg.entries[kind][name].plugin == original
     ocpkit.unregister("toy-runtime")
-    assert name in registry().entries[kind]   # the original is back
+    assert name in registry().entries[kind] and "toy-runtime" not in registry().broken
 
 
 # --- one test per hook -----------------------------------------------------------------------
@@ -175,6 +178,9 @@ def test_hook_ocpkit_tasks(plugin, tmp_path):
 
 
 def test_hook_returning_non_dict_is_rejected(plugin):
-    plugin(objectives=["not", "a", "dict"])
-    with pytest.raises(ocpkit.PluginError, match="must return a dict"):
-        registry()
+    """A hook returning a non-dict disables its plugin only (with a warning), not the registry."""
+    plugin(objectives=["not", "a", "dict"], models={"toy-model-of-broken": object})
+    reg = registry()
+    assert "must return a dict" in reg.broken["toy-runtime"]
+    assert "toy-model-of-broken" not in reg.entries["models"]     # the whole plugin is disabled
+    assert "effort" in reg.entries["objectives"]

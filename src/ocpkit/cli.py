@@ -110,6 +110,10 @@ def cmd_plugins(args) -> int:
             e = entries[name]
             ver = f" {e.version}" if e.version else ""
             print(f"  {name:28s} plugin {e.plugin} ({e.distribution}{ver})")
+    if reg.broken:   # disabled plugins (ocpkit.plugins): listed, not fatal
+        print("broken:")
+        for name in sorted(reg.broken):
+            print(f"  {name:28s} {reg.broken[name]}")
     return 0
 
 
@@ -164,16 +168,13 @@ def cmd_solve(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _parser()
-    args = parser.parse_args(argv)
-    try:
+    """Run one ``ocpkit`` command; returns the exit status (see :mod:`ocpkit.exits`)."""
+    from .exits import run_command
+
+    def dispatch(args_list: list[str]) -> int:
+        args = _parser().parse_args(args_list)
         return int(args.func(args) or 0)
-    except OcpkitError as e:
-        print(f"ocpkit: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("ocpkit: interrupted", file=sys.stderr)
-        return 130
+    return run_command(dispatch, list(sys.argv[1:] if argv is None else argv))
 
 
 if __name__ == "__main__":

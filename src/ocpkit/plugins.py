@@ -1,6 +1,13 @@
-"""Plugin manager and the registry of everything plugins provide."""
+"""Plugin manager and the registry of everything plugins provide.
+
+A plugin that fails (its entry point raises on import, its hook raises or returns something
+other than a dict, or it registers a name another plugin already has) is disabled on its own:
+a one-line warning on stderr names it, ``ocpkit plugins`` lists it under ``broken``
+(:attr:`Registry.broken`), and everything else keeps working.
+"""
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Any
@@ -24,16 +31,21 @@ class Entry:
 
 @dataclass
 class Registry:
-    """All registered names per kind (``models``, ``objectives``, …)."""
+    """All registered names per kind (``models``, ``objectives``, …); ``broken``: plugin name →
+    why it is disabled."""
 
     entries: dict[str, dict[str, Entry]] = field(default_factory=lambda: {k: {} for k in KINDS})
+    broken: dict[str, str] = field(default_factory=dict)
 
     def get(self, kind: str, name: str) -> Any:
         try:
             return self.entries[kind][name].factory
         except KeyError:
             known = ", ".join(sorted(self.entries[kind])) or "none"
-            raise PluginError(f"unknown {kind[:-1]} {name!r} (registered: {known})") from None
+            hint = ""
+            if self.broken:
+                hint = f"; disabled plugins: {', '.join(sorted(self.broken))} (see `ocpkit plugins`)"
+            raise PluginError(f"unknown {kind[:-1]} {name!r} (registered: {known}){hint}") from None
 
     def names(self, kind: str) -> list[str]:
         return sorted(self.entries[kind])
@@ -42,18 +54,49 @@ class Registry:
 _pm: pluggy.PluginManager | None = None
 _registry: Registry | None = None
 _dists: dict[str, tuple[str, str]] = {}
+#: plugins whose entry point failed to load or register: name → reason
+_load_failures: dict[str, str] = {}
+_warned: set[tuple[str, str]] = set()
+
+
+def _reason(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return f"{type(e).__name__}: {text}" if text else type(e).__name__
+
+
+def _warn(name: str, reason: str) -> None:
+    """One line on stderr per broken plugin and process."""
+    if (name, reason) in _warned:
+        return
+    _warned.add((name, reason))
+    print(f"ocpkit: warning: plugin {name!r} is disabled: {reason}", file=sys.stderr, flush=True)
+
+
+def _load_entry_points(pm: pluggy.PluginManager, group: str = "ocpkit") -> None:
+    """Load and register every entry point of ``group``; one that fails is recorded, not raised."""
+    for dist in list(metadata.distributions()):
+        for ep in dist.entry_points:
+            if ep.group != group or pm.has_plugin(ep.name) or pm.is_blocked(ep.name) or ep.name in _load_failures:
+                continue
+            dname = dist.metadata["name"] if dist.metadata is not None else "?"
+            try:
+                plugin = ep.load()
+                pm.register(plugin, name=ep.name)
+            except Exception as e:  # noqa: BLE001 - any failure of third-party code disables only it
+                _load_failures[ep.name] = f"entry point {ep.value} ({dname}) failed to load: {_reason(e)}"
+                _warn(ep.name, _load_failures[ep.name])
+                continue
+            _dists[ep.name] = (dname, dist.version)
 
 
 def get_plugin_manager() -> pluggy.PluginManager:
-    """The process-wide plugin manager with every ``ocpkit`` entry point loaded."""
+    """The process-wide plugin manager with every ``ocpkit`` entry point loaded (one that fails
+    to import or register is left out and reported, see :attr:`Registry.broken`)."""
     global _pm
     if _pm is None:
         pm = pluggy.PluginManager("ocpkit")
         pm.add_hookspecs(hookspecs)
-        pm.load_setuptools_entrypoints("ocpkit")
-        for plugin, dist in pm.list_plugin_distinfo():
-            _dists[pm.get_name(plugin)] = (dist.project_name if hasattr(dist, "project_name") else dist.metadata["name"],
-                                           dist.version)
+        _load_entry_points(pm)
         _pm = pm
     return _pm
 
@@ -75,26 +118,55 @@ def unregister(name: str) -> None:
 
 
 def registry() -> Registry:
-    """Collect every hook's contributions (cached until plugins change)."""
+    """Collect every hook's contributions (cached until plugins change).
+
+    A plugin whose hook raises, returns something other than a dict, or registers a name that
+    an earlier plugin has is disabled as a whole (all its contributions are left out) with a
+    warning; the others are unaffected.
+    """
     global _registry
     if _registry is not None:
         return _registry
     pm = get_plugin_manager()
     reg = Registry()
+    reg.broken.update(_load_failures)
+    order: list[str] = []
+    offered: dict[str, dict[str, dict]] = {}
     for kind in KINDS:
         hook = getattr(pm.hook, f"ocpkit_{kind}")
         for impl in hook.get_hookimpls():
-            result = impl.function()
+            pname = impl.plugin_name
+            if pname not in offered:
+                offered[pname] = {}
+                order.append(pname)
+            if pname in reg.broken:
+                continue
+            try:
+                result = impl.function()
+            except Exception as e:  # noqa: BLE001
+                reg.broken[pname] = f"hook ocpkit_{kind} raised {_reason(e)}"
+                continue
             if not result:
                 continue
             if not isinstance(result, dict):
-                raise PluginError(f"plugin {impl.plugin_name}: ocpkit_{kind} must return a dict, got {type(result).__name__}")
-            dist, ver = _dists.get(impl.plugin_name, ("(runtime)", ""))
-            for name, factory in result.items():
-                if name in reg.entries[kind]:
-                    other = reg.entries[kind][name].plugin
-                    raise PluginError(f"{kind[:-1]} {name!r} registered by both {other} and {impl.plugin_name}")
-                reg.entries[kind][name] = Entry(name, factory, impl.plugin_name, dist, ver)
+                reg.broken[pname] = f"ocpkit_{kind} must return a dict, got {type(result).__name__}"
+                continue
+            offered[pname][kind] = result
+    for pname in order:
+        if pname in reg.broken:
+            continue
+        clash = [(kind, n) for kind, d in offered[pname].items() for n in d if n in reg.entries[kind]]
+        if clash:
+            kind, n = clash[0]
+            other = reg.entries[kind][n].plugin
+            reg.broken[pname] = f"{kind[:-1]} {n!r} registered by both {other} and {pname}"
+            continue
+        dist, ver = _dists.get(pname, ("(runtime)", ""))
+        for kind, d in offered[pname].items():
+            for name, factory in d.items():
+                reg.entries[kind][str(name)] = Entry(str(name), factory, pname, dist, ver)
+    for pname, why in reg.broken.items():
+        _warn(pname, why)
     _registry = reg
     return reg
 

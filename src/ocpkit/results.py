@@ -2,14 +2,25 @@
 
 Never pickle: arrays go to ``trajectories.npz`` saved with ``allow_pickle=False``; everything
 else to ``result.json``.  Each file is written to a temporary file in the target folder and
-renamed into place, so a reader never sees a half-written file.
+renamed into place, so a reader never sees a half-written file.  Both files carry the same
+``run_id`` (a new one at every save; ``trajectories.npz`` is renamed first, ``result.json``
+last): :meth:`Result.load` rejects a pair from two different saves, e.g. after a crash between
+the two renames.  A save that fails (disk full) keeps the result in a recovery folder and
+says where (:func:`recovery_root`).  :func:`output_lock` locks an output folder for the run
+writing it (``docs/errors.md``).
 """
 from __future__ import annotations
 
 import contextlib
+import functools
+import inspect
 import json
+import math
 import os
 import tempfile
+import time
+import uuid
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +31,13 @@ from .errors import ResultError
 
 RESULT_JSON = "result.json"
 RESULT_NPZ = "trajectories.npz"
+LOCK_FILE = ".ocpkit.lock"
+
+#: run ids of the results this process saved (a result.json with another id that appeared
+#: after the command started was written by a concurrent run: :func:`output_lock`)
+_saved_ids: set[str] = set()
+#: when this process started its command (``time.time()``), set by :func:`mark_command_start`
+_command_start: float | None = None
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -57,16 +75,132 @@ def atomic_path(path: Path, suffix: str = ""):
 
 
 def ensure_writable_dir(path: Path) -> Path:
-    """Create ``path`` if needed and check that files can be written there (one-line error)."""
+    """Create ``path`` if needed and check that files can be written there (one-line error).
+
+    Folders it creates are recorded (:func:`ocpkit.exits.note_created`): a command that then
+    fails removes them again if they are still empty.
+    """
+    from .exits import note_created
     path = Path(path)
     try:
+        missing = [p for p in [path, *path.parents] if not p.exists()]
         path.mkdir(parents=True, exist_ok=True)
+        for p in missing:
+            note_created(p)
         fd, tmp = tempfile.mkstemp(prefix=".probe.", dir=path)
         os.close(fd)
         os.unlink(tmp)
     except OSError as e:
         raise ResultError(f"output folder {path}: not writable ({e.strerror or e})") from None
     return path
+
+
+def mark_command_start() -> None:
+    """Note when the current command started (see :func:`output_lock`)."""
+    global _command_start
+    _command_start = time.time()
+
+
+_held: dict[tuple[int, str], list] = {}
+
+
+@contextlib.contextmanager
+def output_lock(folder: Path):
+    """Hold an exclusive lock on the output folder ``folder`` while a run writes it.
+
+    A second run on the same folder (another process) fails at once with a one-line
+    :class:`ResultError` naming the process holding it; the lock file ``.ocpkit.lock`` is
+    removed on release.  Re-entrant within one process.  After the lock is taken, a
+    ``result.json`` that another run wrote since this command started is an error too (the
+    other run finished between this command's "already holds a result" check and the lock).
+    """
+    import fcntl
+    folder = ensure_writable_dir(Path(folder))
+    key = (os.getpid(), str(folder.resolve()))
+    if key in _held:
+        _held[key][1] += 1
+        try:
+            yield folder
+        finally:
+            _held[key][1] -= 1
+        return
+    lock = folder / LOCK_FILE
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise ResultError(f"output folder {folder}: cannot create its lock file ({e.strerror or e})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            try:
+                other = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            except OSError:
+                other = "?"
+            os.close(fd)
+            raise ResultError(f"output folder {folder} is being written by another ocpkit run (pid {other}); "
+                              "wait for it or use another --out") from None
+        try:   # the holder before us may have removed the file between our open and our lock
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        _check_no_foreign_result(folder)
+        _held[key] = [fd, 1]
+        try:
+            yield folder
+        finally:
+            del _held[key]
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lock)
+        os.close(fd)
+
+
+def _check_no_foreign_result(folder: Path) -> None:
+    if _command_start is None:
+        return
+    jp = folder / RESULT_JSON
+    try:
+        if jp.stat().st_mtime < _command_start - 1e-3:
+            return
+        rid = json.loads(jp.read_text()).get("run_id")
+    except (OSError, ValueError, AttributeError):
+        return
+    if rid not in _saved_ids:
+        raise ResultError(f"output folder {folder}: another ocpkit run wrote {RESULT_JSON} while this one "
+                          "started; not overwriting it (use --overwrite or another --out)")
+
+
+def locks_output(fn):
+    """Decorator: hold :func:`output_lock` on the call's ``out`` argument while ``fn`` runs."""
+    sig = inspect.signature(fn)
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        out = sig.bind_partial(*args, **kwargs).arguments.get("out")
+        if out is None:
+            return fn(*args, **kwargs)
+        with output_lock(Path(out)):
+            return fn(*args, **kwargs)
+    return wrapper
+
+
+def recovery_root() -> list[Path]:
+    """Where a result that cannot be saved in its own folder is kept, in order of preference:
+    ``$OCPKIT_RECOVERY``, the system temporary folder, the cache (``$OCPKIT_CACHE``)."""
+    from .cbuild import cache_root
+    roots = []
+    if os.environ.get("OCPKIT_RECOVERY"):
+        roots.append(Path(os.environ["OCPKIT_RECOVERY"]))
+    roots.append(Path(tempfile.gettempdir()) / "ocpkit-recovered")
+    roots.append(Path(cache_root()) / "recovered")
+    return roots
 
 
 @dataclass
@@ -158,44 +292,177 @@ class Result:
         }
 
     def save(self, folder: str | Path) -> Path:
-        """Write ``result.json`` and ``trajectories.npz`` into ``folder`` atomically."""
-        folder = ensure_writable_dir(Path(folder))
+        """Write ``result.json`` and ``trajectories.npz`` into ``folder`` atomically, both
+        naming one new run id (``trajectories.npz`` first, ``result.json`` last).
+
+        Raises
+        ------
+        ResultError
+            The folder cannot be written (disk full, permissions): the result is then kept in a
+            recovery folder (:func:`recovery_root`) and the message says where.
+        """
+        run_id = uuid.uuid4().hex
+        try:
+            folder = ensure_writable_dir(Path(folder))
+            self._write(folder, run_id)
+        except (OSError, ResultError) as e:
+            why = (e.strerror or str(e)) if isinstance(e, OSError) else str(e)
+            kept = self._rescue(run_id)
+            where = (f"the result is kept in {kept} (use it with --guess {kept} --guess-as-is)" if kept
+                     else "it could not be kept anywhere else either")
+            raise ResultError(f"cannot save the result in {folder}: {why}; {where}") from None
+        _saved_ids.add(run_id)
+        return folder
+
+    def _write(self, folder: Path, run_id: str) -> None:
         import io
         buf = io.BytesIO()
-        np.savez(buf, x=self.x, u=self.u, xdot=self.xdot, z=self.z, time=self.time())
+        np.savez(buf, x=self.x, u=self.u, xdot=self.xdot, z=self.z, time=self.time(), run_id=np.array(run_id))
         atomic_write_bytes(folder / RESULT_NPZ, buf.getvalue())
-        atomic_write_bytes(folder / RESULT_JSON, (json.dumps(_jsonable(self.summary()), indent=1) + "\n").encode())
-        return folder
+        meta = {"run_id": run_id, **self.summary()}
+        atomic_write_bytes(folder / RESULT_JSON, (json.dumps(_jsonable(meta), indent=1) + "\n").encode())
+
+    def _rescue(self, run_id: str) -> Path | None:
+        """Write the result into the first writable recovery folder; its path, or None."""
+        for root in recovery_root():
+            dest = root / f"{self.task or 'result'}-{run_id[:12]}"
+            try:
+                dest.mkdir(parents=True, exist_ok=True)
+                self._write(dest, run_id)
+                return dest
+            except OSError:
+                continue
+        return None
 
     @classmethod
     def load(cls, folder: str | Path) -> "Result":
-        """Read a result folder written by :meth:`save`."""
+        """Read a result folder written by :meth:`save`, checking every field's type and every
+        array's shape, and that both files come from the same save (one-line :class:`ResultError`)."""
         folder = Path(folder)
         jp, npz = folder / RESULT_JSON, folder / RESULT_NPZ
         try:
-            meta = json.loads(jp.read_text())
+            meta = json.loads(jp.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise ResultError(f"{jp}: no such result file") from None
         except json.JSONDecodeError as e:
             raise ResultError(f"{jp}: not valid JSON ({e.msg}, line {e.lineno})") from None
+        except UnicodeDecodeError:
+            raise ResultError(f"{jp}: not UTF-8 text") from None
+        except OSError as e:
+            raise ResultError(f"{jp}: cannot read ({e.strerror or e})") from None
+        if not isinstance(meta, dict):
+            raise ResultError(f"{jp}: not a result (a JSON {type(meta).__name__}, not an object)")
         try:
             with np.load(npz, allow_pickle=False) as arr:
                 x, u, xdot, z = arr["x"], arr["u"], arr["xdot"], arr["z"]
+                npz_id = str(arr["run_id"]) if "run_id" in arr.files else None
         except FileNotFoundError:
             raise ResultError(f"{npz}: no such file") from None
         except KeyError as e:
             raise ResultError(f"{npz}: missing array {e}") from None
+        except (zipfile.BadZipFile, ValueError, EOFError, OSError) as e:
+            raise ResultError(f"{npz}: not a readable trajectories file ({type(e).__name__}: "
+                              f"{str(e).splitlines()[0] if str(e) else 'truncated'})") from None
+        json_id = meta.get("run_id")
+        if (json_id is not None or npz_id is not None) and json_id != npz_id:
+            raise ResultError(f"{folder}: {RESULT_JSON} (run {json_id}) and {RESULT_NPZ} (run {npz_id}) "
+                              "come from different saves")
         try:
-            return cls(status=meta["status"], message=meta["message"], iterations=meta["iterations"],
-                       objective=meta["objective"], terms=meta["terms"],
-                       constraint_violation=meta["constraint_violation"], wall_time=meta["wall_time"],
-                       cpu_time=meta["cpu_time"], callback_time=meta["callback_time"], x=x, u=u, xdot=xdot,
-                       params=meta["params"], state_names=meta["state_names"],
-                       control_names=meta["control_names"], z=z, task=meta.get("task", ""),
-                       model=meta.get("model", ""), transcription=meta.get("transcription", ""),
-                       extra=meta.get("extra", {}))
+            f = _Fields(jp, meta)
+            r = cls(status=f.int("status"), message=f.str("message"), iterations=f.int("iterations"),
+                    objective=f.num("objective"), terms=f.dict("terms"),
+                    constraint_violation=f.num("constraint_violation"), wall_time=f.num("wall_time"),
+                    cpu_time=f.num("cpu_time"), callback_time=f.num("callback_time"), x=x, u=u, xdot=xdot,
+                    params=f.params("params"), state_names=f.names("state_names"),
+                    control_names=f.names("control_names"), z=z, task=f.str("task", ""),
+                    model=f.str("model", ""), transcription=f.str("transcription", ""),
+                    extra=f.dict("extra", {}))
         except KeyError as e:
             raise ResultError(f"{jp}: missing field {e}") from None
+        _check_arrays(npz, r)
+        r.source = str(folder)
+        return r
+
+
+class _Fields:
+    """Typed access to result.json's fields (one-line errors naming file, field and value)."""
+
+    def __init__(self, path, meta):
+        self.path, self.meta = path, meta
+
+    def _bad(self, k, what):
+        v = self.meta[k]
+        return ResultError(f"{self.path}: field {k} must be {what}; got {_short(v)}")
+
+    def int(self, k):
+        v = self.meta[k]
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self._bad(k, "an integer")
+        return v
+
+    def num(self, k):
+        v = self.meta[k]
+        if v is None:
+            return math.nan          # NaN is written as null
+        if v in ("inf", "-inf"):
+            return float(v)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self._bad(k, "a number")
+        return float(v)
+
+    def str(self, k, default=None):
+        if default is not None and k not in self.meta:
+            return default
+        v = self.meta[k]
+        if not isinstance(v, str):
+            raise self._bad(k, "a string")
+        return v
+
+    def dict(self, k, default=None):
+        if default is not None and k not in self.meta:
+            return default
+        v = self.meta[k]
+        if not isinstance(v, dict):
+            raise self._bad(k, "an object")
+        return v
+
+    def names(self, k):
+        v = self.meta[k]
+        if not isinstance(v, list) or not all(isinstance(n, str) for n in v):
+            raise self._bad(k, "a list of names")
+        return v
+
+    def params(self, k):
+        v = self.dict(k)
+        out = {}
+        for name, p in v.items():
+            if p is not None and p not in ("inf", "-inf") and (isinstance(p, bool) or not isinstance(p, (int, float))):
+                raise ResultError(f"{self.path}: field {k}.{name} must be a number; got {_short(p)}")
+            out[name] = math.nan if p is None else float(p)
+        return out
+
+
+def _short(v) -> str:
+    t = repr(v)
+    return t if len(t) <= 60 else t[:57] + "..."
+
+
+def _check_arrays(npz: Path, r: "Result") -> None:
+    """The arrays of a loaded result: numeric, x/u/xdot 2-D with one row per node and one
+    column per name, z 1-D."""
+    nx, nu = len(r.state_names), len(r.control_names)
+    for name, a in (("x", r.x), ("u", r.u), ("xdot", r.xdot), ("z", r.z)):
+        if a.dtype.kind not in "fiu":
+            raise ResultError(f"{npz}: array {name} is not numeric (dtype {a.dtype})")
+    if r.x.ndim != 2 or r.x.shape[1] != nx or r.x.shape[0] < 1:
+        raise ResultError(f"{npz}: array x has shape {r.x.shape}; expected (nodes, {nx}) for {nx} states")
+    n = r.x.shape[0]
+    if r.u.ndim != 2 or r.u.shape != (n, nu):
+        raise ResultError(f"{npz}: array u has shape {r.u.shape}; expected ({n}, {nu})")
+    if r.xdot.shape != r.x.shape:
+        raise ResultError(f"{npz}: array xdot has shape {r.xdot.shape}; expected {r.x.shape}")
+    if r.z.ndim != 1:
+        raise ResultError(f"{npz}: array z has shape {r.z.shape}; expected a vector")
 
 
 def _jsonable(o: Any) -> Any:

@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import OcpkitError
 from .forking import ForkExecutor
-from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
+from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir, locks_output
 from .solver import Progress, adjust_guess, initial_guess, solve
 from .task import Task, load_task
 
@@ -60,6 +60,7 @@ def prepare_guess(task: Task, guess: Result | None = None, seed: int | None = No
 COARSE_FEASIBLE = 1e-2
 
 
+@locks_output   # one run at a time writes an output folder (ocpkit.results.output_lock)
 def run_task(task: Task, out: Path, guess=None, options: dict | None = None, quiet: bool = False,
              seed: int | None = None, solve_missing=None, stop=None, handle_sigint: bool = True,
              continuation: bool = True, guesses: list | None = None, workers: int = 1,

@@ -155,7 +155,8 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
         else:
             gx, gu, gp = guess.get("x"), guess.get("u"), guess.get("params", {})
             sn, cn = guess.get("state_names", m.state_names), guess.get("control_names", m.control_names)
-        static_guess = gx is not None and np.atleast_2d(gx).shape[0] == 1 and lay.n_nodes > 1
+        gx, gu, gp = check_guess(guess, gx, gu, gp, sn, cn)
+        static_guess = gx is not None and gx.shape[0] == 1 and lay.n_nodes > 1
         if gx is not None:
             gx = resample_nodes(np.atleast_2d(gx), lay.n_nodes)
             pos = {n: i for i, n in enumerate(sn)}
@@ -174,6 +175,51 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
     if lay.xdot is not None:
         z[lay.xdot] = nlp.transcription.state_derivatives(prob, z) if lay.n_nodes > 1 else 0.0
     return np.clip(z, nlp.lb, nlp.ub)
+
+
+def check_guess(guess, gx, gu, gp, state_names, control_names):
+    """Validate the trajectories of an initial guess; returns ``(x, u, params)`` as float arrays.
+
+    ``x`` must be ``(n_nodes, len(state_names))``, ``u`` ``(n_nodes, len(control_names))`` (the
+    same node count), every value finite; ``params`` a dict of finite numbers (None skipped).
+
+    Raises
+    ------
+    OcpkitError
+        One line naming the guess (its result folder when it was loaded from one) and what is wrong.
+    """
+    src = str(getattr(guess, "source", "") or "initial guess")
+    arrays = []
+    n = None
+    for what, a, names in (("x", gx, state_names), ("u", gu, control_names)):
+        if a is None:
+            arrays.append(None)
+            continue
+        try:
+            a = np.asarray(a, dtype=float)
+        except (TypeError, ValueError) as e:
+            raise OcpkitError(f"{src}: guess {what} is not a numeric array ({e})") from None
+        if a.ndim != 2 or a.shape[0] < 1:
+            raise OcpkitError(f"{src}: guess {what} has shape {a.shape}; expected (nodes, {len(names)})")
+        if a.shape[1] != len(names):
+            raise OcpkitError(f"{src}: guess {what} has {a.shape[1]} columns but {len(names)} names")
+        if n is not None and a.shape[0] != n:
+            raise OcpkitError(f"{src}: guess x has {n} nodes but u has {a.shape[0]}")
+        n = a.shape[0]
+        bad = ~np.isfinite(a)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            raise OcpkitError(f"{src}: guess {what} is not finite at node {i}, {names[j] if j < len(names) else j!r} "
+                              f"({int(bad.sum())} of {a.size} values)")
+        arrays.append(a)
+    if gp is not None and not isinstance(gp, dict):
+        raise OcpkitError(f"{src}: guess params must be a table of numbers; got {type(gp).__name__}")
+    for k, v in (gp or {}).items():
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v):
+            raise OcpkitError(f"{src}: guess parameter {k!r} = {v!r} is not a finite number")
+    return arrays[0], arrays[1], gp
 
 
 def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: dict | None = None,
@@ -205,9 +251,9 @@ def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: d
     for pat, val in (offset or {}).items():
         for j in match(pat):
             z[lay.x[:, j]] += float(val)
-    if time_scale:
+    if time_scale is not None:
         ts = float(time_scale)
-        if ts <= 0:
+        if not ts > 0 or not np.isfinite(ts):
             raise OcpkitError(f"initial guess: time_scale must be > 0; got {time_scale}")
         z[lay.params["duration"]] *= ts
         for pat in rates:
@@ -240,7 +286,8 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     stop : threading.Event, optional
         Set it to stop after the current iteration (the result holds the last iterate).
     handle_sigint : bool
-        Ctrl-C stops IPOPT cleanly and returns the current iterate (status ``-100``).
+        Ctrl-C or SIGTERM stops IPOPT cleanly and returns the current iterate (status ``-100``;
+        :func:`ocpkit.exits.last_signal` tells which signal).
     watch : callable ``(iter, obj, inf_pr, inf_du, iterate)``, optional
         Called after every iteration; ``iterate()`` returns the current iterate as a Result
         (status 5), e.g. to start a dependent solve from it while this one goes on
@@ -261,6 +308,9 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     if isinstance(guess, np.ndarray):
         if guess.shape != (nlp.n,):
             raise SolverError(f"initial guess vector has shape {guess.shape}; the NLP has {nlp.n} variables")
+        if not np.all(np.isfinite(guess)):
+            raise SolverError(f"initial guess vector: {int((~np.isfinite(guess)).sum())} of {nlp.n} values "
+                              "are not finite")
         z0 = np.clip(guess, nlp.lb, nlp.ub)
     else:
         z0 = initial_guess(nlp, guess)
@@ -285,23 +335,27 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
                 except (TypeError, ValueError):
                     pass
             raise SolverError(f"IPOPT option {k!r} = {v!r}: {e} (unknown option or wrong type)") from None
-    old = None
-    interrupted = {"flag": False}
+    old: dict = {}
+    interrupted = {"flag": False, "signal": None}
     if handle_sigint and threading.current_thread() is threading.main_thread():
-        def _on_sigint(sig, frame):
-            interrupted["flag"] = True
+        def _on_signal(sig, frame):     # SIGTERM (timeout, batch schedulers) is handled like Ctrl-C
+            interrupted["flag"], interrupted["signal"] = True, sig
             stop.set()
-        old = signal.signal(signal.SIGINT, _on_sigint)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, _on_signal)
     try:
         zs, info = prob.solve(z0)
     finally:
-        if old is not None:
-            signal.signal(signal.SIGINT, old)
+        for sig, h in old.items():
+            signal.signal(sig, h)
         prob.close()
     status = int(info["status"])
     msg = info["status_msg"].decode() if isinstance(info["status_msg"], bytes) else str(info["status_msg"])
     if interrupted["flag"]:
-        status, msg = -100, "interrupted by the user (Ctrl-C); current iterate saved"
+        from .exits import note_signal
+        note_signal(interrupted["signal"])
+        how = "SIGTERM" if interrupted["signal"] == signal.SIGTERM else "the user (Ctrl-C)"
+        status, msg = -100, f"interrupted by {how}; current iterate saved"
         if cb.last_z is not None:
             zs = cb.last_z
     if status == 1 and "Invalid option" in msg:

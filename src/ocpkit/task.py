@@ -101,31 +101,134 @@ def read_task(path: Path) -> dict:
             spec = tomllib.load(fh)
     except tomllib.TOMLDecodeError as e:
         raise TaskError(f"{path}: malformed TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise TaskError(f"{path}: not UTF-8 text (byte {e.object[e.start:e.start + 1]!r} at offset {e.start})") from None
     except OSError as e:
-        raise TaskError(f"{path}: cannot read ({e.strerror})") from None
+        raise TaskError(f"{path}: cannot read ({e.strerror or e})") from None
     return spec
 
 
-def _num(path, field, v, cond=None) -> float:
+def _num(path, field, v, finite: bool = False, positive: bool = False, lower_bound: bool = False,
+         upper_bound: bool = False) -> float:
+    """A number from a task file (TOML int or float); one-line error naming file, field and value.
+
+    ``finite``: ±inf rejected; ``positive``: must be > 0; ``lower_bound``/``upper_bound``: a
+    lower bound may be −inf but not +inf, an upper bound +inf but not −inf.
+    """
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise TaskError(f"{path}: field {field} must be a number; got {v!r}")
     v = float(v)
     if math.isnan(v):
         raise TaskError(f"{path}: field {field} is NaN")
+    if math.isinf(v) and (finite or positive or (lower_bound and v > 0) or (upper_bound and v < 0)):
+        raise TaskError(f"{path}: field {field} must be finite; got {v}")
+    if positive and v <= 0:
+        raise TaskError(f"{path}: field {field} must be > 0; got {v:g}")
     return v
 
 
-def _var(path, field, d: dict, name: str, unit: str = "") -> Variable:
+def _table(path, field, v) -> dict:
+    if not isinstance(v, dict):
+        raise TaskError(f"{path}: field {field} must be a table; got {v!r}")
+    return v
+
+
+def _tables(path, field, v) -> list:
+    """An array of tables (``[[objectives]]`` …)."""
+    if not isinstance(v, list):
+        raise TaskError(f"{path}: field {field} must be an array of tables; got {v!r}")
+    for k, t in enumerate(v):
+        _table(path, f"{field}[{k}]", t)
+    return v
+
+
+def _str(path, field, v) -> str:
+    if not isinstance(v, str) or not v:
+        raise TaskError(f"{path}: field {field} must be a non-empty string; got {v!r}")
+    return v
+
+
+def _int(path, field, v, minimum: int | None = None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise TaskError(f"{path}: field {field} must be an integer; got {v!r}")
+    if minimum is not None and v < minimum:
+        raise TaskError(f"{path}: field {field} must be ≥ {minimum}; got {v}")
+    return v
+
+
+def _registered(path, field, reg, kind: str, name):
+    """A registered factory; an unknown name is an error naming the task file and field."""
+    _str(path, field, name)
+    try:
+        return reg.get(kind, name)
+    except PluginError as e:
+        raise TaskError(f"{path}: field {field}: {e}") from None
+
+
+def _build(path, field, factory, options):
+    """``factory(**options)``; a bad option (wrong name, type or value) names the file and field."""
+    _table(path, field, options)
+    try:
+        return factory(**options)
+    except OcpkitError as e:
+        raise TaskError(f"{path}: field {field}: {e}") from None
+    except (TypeError, ValueError, OverflowError, KeyError) as e:
+        raise TaskError(f"{path}: field {field}: bad option value ({type(e).__name__}: {e})") from None
+
+
+def _var(path, field, d: dict, name: str, unit: str = "", positive: bool = False) -> Variable:
+    """A fixed (``value``) or free (``lower``/``upper``/``initial``) scalar; ``positive``: > 0."""
+    unknown = set(d) - {"value", "lower", "upper", "initial", "name", "unit"}
+    if unknown:
+        raise TaskError(f"{path}: field {field}: unknown key {sorted(unknown)[0]!r} "
+                        "(allowed: value, lower, upper, initial)")
     if "value" in d:
-        v = _num(path, f"{field}.value", d["value"])
+        v = _num(path, f"{field}.value", d["value"], finite=True, positive=positive)
         return Variable(name, v, v, v, unit)
-    lo = _num(path, f"{field}.lower", d.get("lower", -np.inf)) if "lower" in d else -np.inf
-    hi = _num(path, f"{field}.upper", d.get("upper", np.inf)) if "upper" in d else np.inf
+    if positive and "lower" not in d:
+        raise TaskError(f"{path}: field {field}: a free {name} needs lower > 0 (or a fixed value)")
+    lo = _num(path, f"{field}.lower", d["lower"], lower_bound=True, positive=positive) if "lower" in d else -np.inf
+    hi = _num(path, f"{field}.upper", d["upper"], upper_bound=True) if "upper" in d else np.inf
     if lo > hi:
         raise TaskError(f"{path}: field {field}: lower {lo} > upper {hi}")
-    init = d.get("initial", 0.5 * (lo + hi) if np.isfinite(lo) and np.isfinite(hi) else 0.0)
-    init = _num(path, f"{field}.initial", init)
+    init = d.get("initial", 0.5 * (lo + hi) if np.isfinite(lo) and np.isfinite(hi) else max(lo, 0.0) if np.isfinite(lo) else 0.0)
+    init = _num(path, f"{field}.initial", init, finite=True)
+    if not lo <= init <= hi:
+        raise TaskError(f"{path}: field {field}.initial {init:g} outside [{lo:g}, {hi:g}]")
     return Variable(name, lo, hi, init, unit)
+
+
+GUESS_KEYS = {"type", "seed", "path", "task", "offset", "advance", "time_scale"}
+
+
+def _check_guess(src: str, g) -> dict:
+    """Validate the ``[initial_guess]`` table (types and ranges of every key)."""
+    g = dict(_table(src, "initial_guess", g))
+    unknown = set(g) - GUESS_KEYS
+    if unknown:
+        raise TaskError(f"{src}: field initial_guess: unknown key {sorted(unknown)[0]!r} "
+                        f"(allowed: {', '.join(sorted(GUESS_KEYS))})")
+    kind = g.get("type", "neutral")
+    if kind not in ("neutral", "random", "result", "task"):
+        raise TaskError(f"{src}: field initial_guess.type must be neutral, random, result or task; got {kind!r}")
+    if "seed" in g:
+        _int(src, "initial_guess.seed", g["seed"], minimum=0)
+    if kind == "task":
+        if "task" not in g:
+            raise TaskError(f"{src}: field initial_guess.task missing")
+        _str(src, "initial_guess.task", g["task"])
+    if kind == "result":
+        if "path" not in g:
+            raise TaskError(f"{src}: field initial_guess.path missing")
+        _str(src, "initial_guess.path", g["path"])
+    if "time_scale" in g:
+        _num(src, "initial_guess.time_scale", g["time_scale"], positive=True)
+    for k, v in _table(src, "initial_guess.offset", g.get("offset", {})).items():
+        _num(src, f"initial_guess.offset.{k}", v, finite=True)
+    for k, v in _table(src, "initial_guess.advance", g.get("advance", {})).items():
+        if not isinstance(v, list) or not all(isinstance(p, str) and p for p in v):
+            raise TaskError(f"{src}: field initial_guess.advance.{k} must be a list of state-name patterns; got {v!r}")
+    return g
 
 
 def load_task(name_or_path: str | Path, overrides: dict | None = None, build: bool = True) -> Task:
@@ -141,6 +244,8 @@ def load_task(name_or_path: str | Path, overrides: dict | None = None, build: bo
     for req in ("model", "nodes"):
         if req not in spec:
             raise TaskError(f"{src}: missing field {req!r}")
+    if "name" in spec:
+        _str(src, "name", spec["name"])
     task = Task(name=str(spec.get("name", path.stem)), spec=spec, source=src)
     if build:
         build_task(task)
@@ -161,9 +266,7 @@ def merge(base: dict, over: dict) -> dict:
 def build_task(task: Task, model=None) -> Task:
     spec, src = task.spec, task.source
     reg = registry()
-    nodes = spec["nodes"]
-    if isinstance(nodes, bool) or not isinstance(nodes, int):
-        raise TaskError(f"{src}: field nodes must be an integer; got {nodes!r}")
+    nodes = _int(src, "nodes", spec["nodes"])
     cont = spec.get("continuation", {})
     if not isinstance(cont, dict) or set(cont) - {"nodes", "options", "starts"}:
         raise TaskError(f"{src}: field continuation: unknown keys "
@@ -172,83 +275,86 @@ def build_task(task: Task, model=None) -> Task:
     st = cont.get("starts", 1)
     if isinstance(st, bool) or not isinstance(st, int) or st < 1:
         raise TaskError(f"{src}: field continuation.starts must be an integer ≥ 1; got {st!r}")
+    cn_ = cont.get("nodes", [])
+    if not isinstance(cn_, list):
+        raise TaskError(f"{src}: field continuation.nodes must be a list of integers; got {cn_!r}")
+    for k, n in enumerate(cn_):
+        _int(src, f"continuation.nodes[{k}]", n, minimum=2)
+    _table(src, "continuation.options", cont.get("options", {}))
     tname = spec.get("transcription", "backward-euler")
-    topts = spec.get("transcription_options", {})
-    transcription = reg.get("transcriptions", tname)(**topts)
+    transcription = _build(src, "transcription_options",
+                           _registered(src, "transcription", reg, "transcriptions", tname),
+                           spec.get("transcription_options", {}))
     if tname != "static" and nodes < 2:
         raise TaskError(f"{src}: field nodes must be ≥ 2 for transcription {tname!r}; got {nodes}")
     if nodes < 1:
         raise TaskError(f"{src}: field nodes must be ≥ 1; got {nodes}")
     if model is None:
-        mopts = spec.get("model_options", {})
-        if not isinstance(mopts, dict):
-            raise TaskError(f"{src}: field model_options must be a table")
-        factory = reg.get("models", spec["model"])
-        try:
-            model = factory(**mopts)
-        except TypeError as e:
-            raise TaskError(f"{src}: field model_options: {e}") from None
-    dur = spec.get("duration", {"value": 1.0})
-    if not isinstance(dur, dict):
-        raise TaskError(f"{src}: field duration must be a table")
-    duration = _var(src, "duration", dur, "duration", "s")
+        model = _build(src, "model_options", _registered(src, "model", reg, "models", spec["model"]),
+                       spec.get("model_options", {}))
+    dur = _table(src, "duration", spec.get("duration", {"value": 1.0}))
+    duration = _var(src, "duration", dur, "duration", "s", positive=True)
     params = []
-    for k, p in enumerate(spec.get("parameters", [])):
+    for k, p in enumerate(_tables(src, "parameters", spec.get("parameters", []))):
         if "name" not in p:
             raise TaskError(f"{src}: field parameters[{k}].name missing")
+        _str(src, f"parameters[{k}].name", p["name"])
         params.append(_var(src, f"parameters[{k}]", p, p["name"], p.get("unit", "")))
     objectives = []
-    for k, o in enumerate(spec.get("objectives", [])):
+    for k, o in enumerate(_tables(src, "objectives", spec.get("objectives", []))):
         fld = f"objectives[{k}]"
         if "term" not in o:
             raise TaskError(f"{src}: field {fld}.term missing")
-        factory = reg.get("objectives", o["term"])
-        w = _num(src, f"{fld}.weight", o.get("weight", 1.0))
-        try:
-            term = factory(**o.get("options", {}))
-        except TypeError as e:
-            raise TaskError(f"{src}: field {fld}.options: {e}") from None
-        except OcpkitError as e:
-            raise TaskError(f"{src}: field {fld}: {e}") from None
+        factory = _registered(src, f"{fld}.term", reg, "objectives", o["term"])
+        w = _num(src, f"{fld}.weight", o.get("weight", 1.0), finite=True)
+        term = _build(src, f"{fld}.options", factory, o.get("options", {}))
         if "name" in o:
-            term.name = o["name"]
+            term.name = _str(src, f"{fld}.name", o["name"])
         objectives.append((w, term))
     constraints = []
-    for k, c in enumerate(spec.get("constraints", [])):
+    for k, c in enumerate(_tables(src, "constraints", spec.get("constraints", []))):
         fld = f"constraints[{k}]"
         if "type" not in c:
             raise TaskError(f"{src}: field {fld}.type missing")
-        factory = reg.get("constraints", c["type"])
-        try:
-            con = factory(**c.get("options", {}))
-            if "name" in c:
-                con.name = c["name"]
-            constraints.append(con)
-        except TypeError as e:
-            raise TaskError(f"{src}: field {fld}.options: {e}") from None
-        except OcpkitError as e:
-            raise TaskError(f"{src}: field {fld}: {e}") from None
+        factory = _registered(src, f"{fld}.type", reg, "constraints", c["type"])
+        con = _build(src, f"{fld}.options", factory, c.get("options", {}))
+        if "name" in c:
+            con.name = _str(src, f"{fld}.name", c["name"])
+        constraints.append(con)
     sb, cb = {}, {}
     sn, cn = set(model.state_names), set(model.control_names)
     units = {v.name: v.unit for v in list(getattr(model, "states", [])) + list(getattr(model, "controls", []))}
-    for k, b in enumerate(spec.get("bounds", [])):
+    for k, b in enumerate(_tables(src, "bounds", spec.get("bounds", []))):
         fld = f"bounds[{k}]"
+        unknown = set(b) - {"variable", "nodes", "lower", "upper", "value", "unit"}
+        if unknown:
+            raise TaskError(f"{src}: field {fld}: unknown key {sorted(unknown)[0]!r} "
+                            "(allowed: variable, nodes, lower, upper, value, unit)")
         names = b.get("variable")
         if names is None:
             raise TaskError(f"{src}: field {fld}.variable missing")
-        names = [names] if isinstance(names, str) else list(names)
+        names = [names] if isinstance(names, str) else names
+        if not isinstance(names, list) or not names or not all(isinstance(n, str) and n for n in names):
+            raise TaskError(f"{src}: field {fld}.variable must be a name or a list of names; got {b['variable']!r}")
         f = math.pi / 180 if b.get("unit", "") == "deg" else 1.0
         if b.get("unit", "") not in ("", "deg", "rad"):
             raise TaskError(f"{src}: field {fld}.unit must be deg or rad; got {b['unit']!r}")
-        lo = _num(src, f"{fld}.lower", b.get("lower", -np.inf)) * f if "lower" in b else -np.inf
-        hi = _num(src, f"{fld}.upper", b.get("upper", np.inf)) * f if "upper" in b else np.inf
+        lo = _num(src, f"{fld}.lower", b["lower"], lower_bound=True) * f if "lower" in b else -np.inf
+        hi = _num(src, f"{fld}.upper", b["upper"], upper_bound=True) * f if "upper" in b else np.inf
         if "value" in b:
-            lo = hi = _num(src, f"{fld}.value", b["value"]) * f
+            lo = hi = _num(src, f"{fld}.value", b["value"], finite=True) * f
         if lo > hi:
             raise TaskError(f"{src}: field {fld}: lower {lo} > upper {hi} for {names[0]!r}")
         nd = b.get("nodes")
         if nd is not None:
-            nd = [int(i) % nodes for i in nd]
+            if not isinstance(nd, list):
+                raise TaskError(f"{src}: field {fld}.nodes must be a list of node indices; got {nd!r}")
+            for j, i in enumerate(nd):
+                _int(src, f"{fld}.nodes[{j}]", i)
+                if not -nodes <= i < nodes:
+                    raise TaskError(f"{src}: field {fld}.nodes[{j}]: node {i} out of range for {nodes} nodes "
+                                    f"(0 … {nodes - 1}, or −{nodes} … −1 from the end)")
+            nd = [i % nodes for i in nd]
         expanded = []
         for n in names:
             if any(ch in n for ch in "*?["):
@@ -278,18 +384,18 @@ def build_task(task: Task, model=None) -> Task:
     problem.state_bounds = _flatten_bounds(sb)
     problem.control_bounds = _flatten_bounds(cb)
     task.problem, task.transcription = problem, transcription
-    solver = spec.get("solver", {})
-    if not isinstance(solver, dict):
-        raise TaskError(f"{src}: field solver must be a table")
+    solver = _table(src, "solver", spec.get("solver", {}))
+    for k, v in list(solver.items()) + [(f"continuation.options.{k}", v)
+                                        for k, v in cont.get("options", {}).items()]:
+        if not isinstance(v, (str, int, float)) or (isinstance(v, float) and not math.isfinite(v)):
+            raise TaskError(f"{src}: field {k if k.startswith('continuation') else 'solver.' + k} must be a "
+                            f"string or a finite number; got {v!r}")
     task.solver_options = dict(solver)
-    task.guess = dict(spec.get("initial_guess", {"type": "neutral"}))
-    if task.guess.get("type", "neutral") not in ("neutral", "random", "result", "task"):
-        raise TaskError(f"{src}: field initial_guess.type must be neutral, random, result or task")
-    if task.guess.get("type") == "task" and "task" not in task.guess:
-        raise TaskError(f"{src}: field initial_guess.task missing")
-    if task.guess.get("type") == "result" and "path" not in task.guess:
-        raise TaskError(f"{src}: field initial_guess.path missing")
-    out = spec.get("output", {}).get("folder")
+    task.guess = _check_guess(src, spec.get("initial_guess", {"type": "neutral"}))
+    output = _table(src, "output", spec.get("output", {}))
+    out = output.get("folder")
+    if out is not None:
+        _str(src, "output.folder", out)
     task.output = Path(out) if out else Path("results") / task.name
     return task
 
