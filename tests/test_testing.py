@@ -504,10 +504,10 @@ def test_run_checks_reports_failure_and_skip(monkeypatch):
     finally:
         ocpkit.unregister("toy-bad")
     text = out.getvalue()
-    assert n == 1, text
+    assert n == 3, text     # an item that cannot be built is not checked: a failure, not a skip
     assert "FAIL  model toy-wrong" in text and "dyn_omega" in text
-    assert "SKIP  model toy-nodata" in text and "no data here" in text
-    assert "SKIP  objective toy-needs-args" in text and "no example" in text
+    assert "FAIL  model toy-nodata" in text and "cannot be built" in text and "no data here" in text
+    assert "FAIL  objective toy-needs-args" in text and "no example" in text
 
 
 def _raise():

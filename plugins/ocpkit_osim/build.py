@@ -15,7 +15,7 @@ import time
 
 import cffi
 
-from ocpkit.cbuild import CFLAGS, BuildError, cache_root, cpu_key
+from ocpkit.cbuild import CFLAGS, BuildError, cache_root, cpu_key, discard, ensure_cache_dir, record_hash, verified
 from ocpkit.cbuild import compiler as _compiler
 from ocpkit.cbuild import first_error_line as _first_error_line
 
@@ -73,10 +73,15 @@ def build(model, loaded_bodies=(), cache_dir=None, jobs=None, verbose=False):
     key = model_key(model, loaded_bodies)
     final = os.path.join(root, key)
     meta_path = os.path.join(final, "meta.json")
-    if os.path.exists(meta_path) and os.path.exists(os.path.join(final, "libocp.so")):
-        with open(meta_path) as fh:
-            return final, json.load(fh), {"cached": True}
-    os.makedirs(root, exist_ok=True)
+    ensure_cache_dir(root)
+    if os.path.exists(meta_path) and verified(os.path.join(final, "libocp.so")):
+        try:
+            with open(meta_path) as fh:
+                return final, json.load(fh), {"cached": True}
+        except (OSError, ValueError):
+            pass
+    # missing, truncated or altered (its hash is not the one recorded at build time): rebuild
+    discard(final)
     timings = {"cached": False}
     t0 = time.perf_counter()
     files, meta = generate(model, loaded_bodies)
@@ -96,6 +101,7 @@ def build(model, loaded_bodies=(), cache_dir=None, jobs=None, verbose=False):
         _run_parallel([cc + ["-shared", "-o", "libocp.so"] + [n[:-2] + ".o" for n in csrc] + ["-lm"]],
                       tmp, 1)
         timings["compile_s"] = time.perf_counter() - t1
+        record_hash(os.path.join(tmp, "libocp.so"))
         meta["timings"] = timings
         with open(os.path.join(tmp, "meta.json"), "w") as fh:
             json.dump(meta, fh)
@@ -116,7 +122,15 @@ def build(model, loaded_bodies=(), cache_dir=None, jobs=None, verbose=False):
 
 
 def load(libdir, meta):
+    """Load ``libdir/libocp.so`` with cffi after checking it against its recorded SHA-256."""
+    path = os.path.join(libdir, "libocp.so")
+    if not verified(path):
+        raise BuildError(f"{path} does not match the hash recorded when it was built (truncated or altered); "
+                         f"delete {libdir} to rebuild it")
     ffi = cffi.FFI()
     ffi.cdef(meta["cdef"])
-    lib = ffi.dlopen(os.path.join(libdir, "libocp.so"))
+    try:
+        lib = ffi.dlopen(path)
+    except OSError as e:
+        raise BuildError(f"{path} cannot be loaded ({' '.join(str(e).split())}); delete {libdir} to rebuild it") from None
     return ffi, lib

@@ -410,6 +410,7 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
     free = [n for n in coord if n not in locked and n not in coupler]
 
     ranges = {n: (coord[n].getRangeMin(), coord[n].getRangeMax()) for n in free}
+    overridden: set = set()
     for n, rng in (coordinates_ranges or {}).items():
         if n not in coord:
             raise FitPathsError(f"coordinates_ranges: no coordinate named {n!r} in {osim_path.name}")
@@ -417,6 +418,7 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
             continue
         if n in ranges:
             ranges[n] = _as_range(n, rng, "coordinates_ranges")
+            overridden.add(n)
 
     def set_zero():
         for n in free:
@@ -453,6 +455,12 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
         if not out:
             raise FitPathsError(f"{osim_path}: muscle {nm!r} crosses no free coordinate")
         mdofs[nm] = tuple(out)
+    for n in dict.fromkeys(d for dofs in mdofs.values() for d in dofs):
+        # a crossed coordinate's own range (not overridden) becomes a validity range: it must be lo < hi
+        lo, hi = ranges[n]
+        if n not in overridden and not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise FitPathsError(f"{osim_path}: coordinate {n!r}: range [{lo:g}, {hi:g}] is not lo < hi "
+                                "(fix the model or give --ranges)")
 
     # group muscles by crossed-coordinate tuple, sample each grid once
     groups = {}

@@ -6,6 +6,10 @@ is keyed by a SHA-256 of everything that enters the library (kernel name, source
 compiler command and flags), so a changed kernel is rebuilt and an unchanged one is loaded in
 milliseconds.  The cache root is ``$OCPKIT_CACHE`` or ``~/.cache/ocpkit``; the compiler is
 ``$CC`` (default ``gcc``).
+
+Every library is recorded with its own SHA-256 (``<lib>.sha256`` beside it) when it is built,
+and checked against it before it is loaded (:func:`verified`): a truncated or altered library
+in the cache is rebuilt, never loaded.
 """
 from __future__ import annotations
 
@@ -20,6 +24,8 @@ import tempfile
 import threading
 
 import cffi
+
+from .errors import OcpkitError
 
 def portable() -> bool:
     """True if ``$OCPKIT_PORTABLE`` is set (non-empty, not ``0``): no ``-march=native``."""
@@ -61,6 +67,11 @@ class BuildError(RuntimeError):
     """The C compiler is missing or failed."""
 
 
+class CacheError(OcpkitError):
+    """The cache folder cannot be used (``$OCPKIT_CACHE`` names a file, no permission…): a
+    configuration error, reported on one line (not a reason to fall back to slower code)."""
+
+
 def cache_root(cache_dir=None) -> str:
     """Absolute cache directory: ``cache_dir``, else ``$OCPKIT_CACHE``, else ``~/.cache/ocpkit``."""
     if cache_dir is not None:
@@ -83,6 +94,75 @@ def first_error_line(text: str) -> str:
             return line.strip()
     lines = [ln for ln in text.splitlines() if ln.strip()]
     return lines[0].strip() if lines else "(no compiler output)"
+
+
+def file_sha256(path: str) -> str:
+    """SHA-256 (hex) of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def record_hash(libpath: str) -> None:
+    """Write ``libpath``'s SHA-256 to ``libpath.sha256`` (done at build time, before the build
+    folder is renamed into the cache)."""
+    with open(libpath + ".sha256", "w") as fh:
+        fh.write(file_sha256(libpath) + "\n")
+
+
+def verified(libpath: str) -> bool:
+    """True if ``libpath`` exists and its SHA-256 equals the one recorded when it was built.
+
+    A library in the cache without a record (built by an ocpkit that did not record hashes) is
+    adopted: its hash is recorded now and it is loaded (one that is truncated then fails to
+    load and is rebuilt).  Every library built since is checked against its build-time hash.
+    """
+    if not os.path.isfile(libpath):
+        return False
+    rec = libpath + ".sha256"
+    try:
+        with open(rec) as fh:
+            want = fh.read().strip()
+    except FileNotFoundError:
+        try:
+            record_hash(libpath)
+        except OSError:
+            pass
+        return True
+    except OSError:
+        return False
+    try:
+        return bool(want) and file_sha256(libpath) == want
+    except OSError:
+        return False
+
+
+def discard(folder: str) -> None:
+    """Move a bad cache entry out of the way (renamed first, so a concurrent reader never sees
+    it half-deleted) and delete it."""
+    if not os.path.exists(folder):
+        return
+    trash = f"{folder}.bad-{os.getpid()}-{threading.get_ident()}"
+    try:
+        os.rename(folder, trash)
+    except OSError:
+        trash = folder
+    shutil.rmtree(trash, ignore_errors=True)
+
+
+def ensure_cache_dir(path: str) -> str:
+    """Create the cache folder ``path`` (one-line :class:`CacheError` if it cannot be one, e.g.
+    ``$OCPKIT_CACHE`` names a file)."""
+    try:
+        os.makedirs(path, exist_ok=True)
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise PermissionError(13, "not writable")
+    except OSError as e:
+        raise CacheError(f"cache folder {path} (OCPKIT_CACHE or ~/.cache/ocpkit) cannot be used: "
+                         f"{e.strerror or e}") from None
+    return path
 
 
 _loaded: dict[str, tuple[cffi.FFI, object]] = {}
@@ -125,17 +205,30 @@ def load_kernels(name: str, source: str, cdef: str, cflags=CFLAGS, cache_dir=Non
     with _lock:
         if libpath in _loaded:
             return _loaded[libpath]
-        if not os.path.exists(libpath):
+        ensure_cache_dir(root)
+        if not verified(libpath):      # missing, truncated, altered or unrecorded: build it anew
+            discard(final)
             _compile(name, source, root, final, cflags)
+            if not verified(libpath):
+                raise BuildError(f"kernel library {libpath} does not match its recorded hash after a rebuild")
         ffi = cffi.FFI()
         ffi.cdef(cdef)
-        lib = ffi.dlopen(libpath)
+        try:
+            lib = ffi.dlopen(libpath)
+        except OSError:                # not a loadable library (an adopted, truncated file)
+            discard(final)
+            _compile(name, source, root, final, cflags)
+            if not verified(libpath):
+                raise BuildError(f"kernel library {libpath} does not match its recorded hash after a rebuild") from None
+            ffi = cffi.FFI()
+            ffi.cdef(cdef)
+            lib = ffi.dlopen(libpath)
         _loaded[libpath] = (ffi, lib)
         return ffi, lib
 
 
 def _compile(name, source, root, final, cflags):
-    os.makedirs(root, exist_ok=True)
+    ensure_cache_dir(root)
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(final)}.", dir=root)
     try:
         src = os.path.join(tmp, f"{name}.c")
@@ -148,6 +241,7 @@ def _compile(name, source, root, final, cflags):
             raise BuildError(f"command failed: {' '.join(cmd)}: {exc}") from None
         if p.returncode != 0:
             raise BuildError(f"command failed: {' '.join(cmd)}: {first_error_line(p.stdout)}")
+        record_hash(os.path.join(tmp, f"lib{name}.so"))
         try:
             os.rename(tmp, final)
         except OSError:

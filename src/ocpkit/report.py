@@ -320,6 +320,9 @@ def write_report(out: Path, tasks: tuple[str, ...] = TASKS, stream=None, done: d
     out = ensure_writable_dir(Path(out))
     models: dict = {}
     names = [n for n in tasks if (out / n / RESULT_JSON).exists() or (out / n / "multistart.json").exists()]
+    for n in names:   # an unreadable or mismatched result is an error, not a silently empty row
+        if (out / n / RESULT_JSON).exists() and n not in done:
+            Result.load(out / n)
     todo = [n for n in names if n not in done]
     workers = min(len(todo), os.cpu_count() or 1)
     if workers > 1 and stream is None:

@@ -200,8 +200,10 @@ def run_checks(names: Sequence[str] | None = None, samples: int = 20, seed: int 
         label = f"{kind[:-1]} {name}"
         try:
             reports = dispatch[kind](name)
-        except Skip as e:
-            print(f"SKIP  {label:<40s} skipped ({e})", file=stream, flush=True)
+        except Skip as e:   # not checked is not passed: a failure (exit 1), with the reason
+            failures += 1
+            print(f"FAIL  {label:<40s} cannot be built for a check ({e}); give it a check_example",
+                  file=stream, flush=True)
             continue
         except Exception as e:  # a crash is a failure, reported on one line
             failures += 1
