@@ -308,6 +308,10 @@ class TrackData(Objective):
             td = read_tracking_csv(path)
         names = td.names(self.type) if self.variables == "all" else list(self.variables)
         names = [n for n in names if n not in self.exclude]
+        if not names:
+            from ocpkit.tracking import DataError
+            raise DataError(f"{path.name}: no variables of type {self.type!r} to track "
+                            f"(types in the file: {', '.join(td.types()) or 'none'})")
         td = td.resample(n_nodes).apply_variance_floor(self.min_var)
         mean, var = td.series(names, self.type)
         return names, mean, var

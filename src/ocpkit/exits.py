@@ -100,8 +100,10 @@ def run_command(func: Callable[[list[str]], int], argv: list[str]) -> int:
     code = INTERNAL
     try:
         code = int(func(argv) or 0)
-        if code == SIGINT_EXIT:
+        if code == SIGINT_EXIT:     # a solve stopped by a signal saved its iterate and returned
             code = interrupted_code()
+            name = "SIGTERM" if code == SIGTERM_EXIT else "SIGINT"
+            print(f"ocpkit: interrupted ({name}); the current iterate is saved", file=sys.stderr)
         return code
     except OcpkitError as e:
         code = BAD_INPUT

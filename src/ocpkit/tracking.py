@@ -65,6 +65,10 @@ def _err(path, what: str) -> DataError:
     return DataError(f"{os.path.basename(str(path)) if path else '<data>'}: {what}")
 
 
+def _not_utf8(exc: UnicodeDecodeError) -> str:
+    return f"not UTF-8 text (byte {exc.object[exc.start:exc.start + 1]!r} at offset {exc.start})"
+
+
 def _short(value) -> str:
     """repr of a bad value, single line and bounded in length."""
     s = repr(value)
@@ -329,7 +333,11 @@ def read_tracking_csv(path: str | os.PathLike) -> TrackingData:
     have the same number of samples 0..n-1 without gaps or duplicates."""
     path = os.fspath(path)
     try:
+        with open(path, "rb") as bf:
+            bf.read().decode("utf-8-sig")
         fh = open(path, newline="", encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise _err(path, _not_utf8(exc)) from None
     except OSError as exc:
         raise _err(path, f"cannot open file ({exc.strerror})") from None
     with fh:
@@ -503,6 +511,8 @@ def read_storage(path: str | os.PathLike) -> Table:
     try:
         with open(path, encoding="utf-8-sig") as fh:
             lines = fh.read().splitlines()
+    except UnicodeDecodeError as exc:
+        raise _err(path, _not_utf8(exc)) from None
     except OSError as exc:
         raise _err(path, f"cannot open file ({exc.strerror})") from None
 
@@ -577,6 +587,8 @@ def read_storage(path: str | os.PathLike) -> Table:
         if nc != ncol:
             raise _err(path, f"header nColumns={nc} but {ncol} column labels")
 
+    if data.shape[0] == 0:
+        raise _err(path, "no data rows (header and column labels only)")
     ti = labels.index("time")
     time = data[:, ti].copy()
     if len(time) > 1 and np.any(np.diff(time) < 0):
