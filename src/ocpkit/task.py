@@ -198,6 +198,9 @@ def _var(path, field, d: dict, name: str, unit: str = "", positive: bool = False
     return Variable(name, lo, hi, init, unit)
 
 
+#: node counts above this are refused as a typo (runMaD's tasks use 51, Moco's 2-D gait 50)
+MAX_NODES = 100_000
+
 GUESS_KEYS = {"type", "seed", "path", "task", "offset", "advance", "time_scale"}
 
 
@@ -267,6 +270,8 @@ def build_task(task: Task, model=None) -> Task:
     spec, src = task.spec, task.source
     reg = registry()
     nodes = _int(src, "nodes", spec["nodes"])
+    if nodes > MAX_NODES:
+        raise TaskError(f"{src}: field nodes must be ≤ {MAX_NODES}; got {nodes}")
     cont = spec.get("continuation", {})
     if not isinstance(cont, dict) or set(cont) - {"nodes", "options", "starts"}:
         raise TaskError(f"{src}: field continuation: unknown keys "
