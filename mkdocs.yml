@@ -15,6 +15,7 @@ nav:
   - Task files: tasks.md
   - Parameter studies: studies.md
   - Writing plugins: plugins.md
+  - Errors and recovery: errors.md
   - The runMaD model: runmad.md
   - Moco 2-D walking: moco2d.md
   - Benchmarks: benchmarks.md
