@@ -444,3 +444,42 @@ def test_osim_library_with_wrong_hash_is_refused(tmp_path):
     cbuild.record_hash(str(so))
     with pytest.raises(BuildError, match="cannot be loaded"):      # recorded, but not a library
         load(str(tmp_path), {"cdef": "int f(int);"})
+
+
+def test_forked_workers_keep_the_default_sigterm():
+    """Inside a command SIGTERM stops a solve like Ctrl-C; a forked worker keeps the default
+    (ForkExecutor.shutdown(cancel_futures=True) ends its calls with SIGTERM)."""
+    from ocpkit import exits
+    from ocpkit.forking import ForkExecutor
+    assert not exits.sigterm_is_ours()
+    old = signal.signal(signal.SIGTERM, exits._on_sigterm)
+    try:
+        assert exits.sigterm_is_ours()
+        ex = ForkExecutor(max_workers=1)
+        try:
+            assert ex.submit(signal.getsignal, signal.SIGTERM).result() == signal.SIG_DFL
+        finally:
+            ex.shutdown()
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def test_fit_paths_rejects_an_inverted_coordinate_range(tmp_path, capsys):
+    """A crossed coordinate whose range in the .osim is min > max: a one-line error, not an
+    inverted validity range written to the output."""
+    opensim = pytest.importorskip("opensim")
+    from ocpkit.data import data_dir
+    src = data_dir() / "moco2d" / "2D_gait.osim"
+    if not src.is_file():
+        pytest.skip("2D_gait.osim missing")
+    model = opensim.Model(str(src))
+    knee = model.getCoordinateSet().get("knee_angle_r")
+    lo, hi = knee.getRangeMin(), knee.getRangeMax()
+    knee.setRangeMin(hi)
+    knee.setRangeMax(lo)
+    bad = tmp_path / "inverted.osim"
+    model.printToXML(str(bad))
+    out = tmp_path / "paths.json"
+    rc, err, _ = run_main(capsys, "fit-paths", bad, "-o", out, "--muscles", "vasti_r", "--quiet")
+    assert rc == 2 and "knee_angle_r" in err[-1] and "not lo < hi" in err[-1], err
+    assert not out.exists()

@@ -82,6 +82,13 @@ def _on_sigterm(sig, frame):
     raise Terminated()
 
 
+def sigterm_is_ours() -> bool:
+    """True in the process of an ``ocpkit`` command (:func:`run_command` handles SIGTERM): a solve
+    there stops on SIGTERM like on Ctrl-C.  Elsewhere (a library caller, a forked worker)
+    SIGTERM keeps its default meaning."""
+    return signal.getsignal(signal.SIGTERM) is _on_sigterm
+
+
 def run_command(func: Callable[[list[str]], int], argv: list[str]) -> int:
     """Run ``func(argv)`` (which parses and dispatches) under the exit-code contract.
 

@@ -20,6 +20,7 @@ import concurrent.futures as cf
 import multiprocessing as mp
 import os
 import pickle
+import signal
 import threading
 from collections import deque
 from multiprocessing.connection import wait
@@ -33,6 +34,10 @@ class WorkerDied(OcpkitError):
 
 
 def _child(fn: Callable, args: tuple, kwargs: dict, conn) -> None:
+    # SIGTERM is how the parent stops a call it gave up on (shutdown(cancel_futures=True)): it
+    # ends the process, whatever handler the command line installed in the parent
+    # (ocpkit.exits handles SIGTERM like Ctrl-C only in the command's own process)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
         out = (True, fn(*args, **kwargs))
     except BaseException as e:  # noqa: BLE001 - sent to the parent and raised there

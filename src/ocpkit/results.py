@@ -438,7 +438,7 @@ class _Fields:
         for name, p in v.items():
             if p is not None and p not in ("inf", "-inf") and (isinstance(p, bool) or not isinstance(p, (int, float))):
                 raise ResultError(f"{self.path}: field {k}.{name} must be a number; got {_short(p)}")
-            out[name] = math.nan if p is None else float(p)
+            out[name] = None if p is None else float(p)     # None: NaN when saved, as before
         return out
 
 

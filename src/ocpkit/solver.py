@@ -286,7 +286,8 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     stop : threading.Event, optional
         Set it to stop after the current iteration (the result holds the last iterate).
     handle_sigint : bool
-        Ctrl-C or SIGTERM stops IPOPT cleanly and returns the current iterate (status ``-100``;
+        Ctrl-C stops IPOPT cleanly and returns the current iterate (status ``-100``); so does
+        SIGTERM inside an ``ocpkit`` command (:func:`ocpkit.exits.sigterm_is_ours`;
         :func:`ocpkit.exits.last_signal` tells which signal).
     watch : callable ``(iter, obj, inf_pr, inf_du, iterate)``, optional
         Called after every iteration; ``iterate()`` returns the current iterate as a Result
@@ -341,7 +342,8 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
         def _on_signal(sig, frame):     # SIGTERM (timeout, batch schedulers) is handled like Ctrl-C
             interrupted["flag"], interrupted["signal"] = True, sig
             stop.set()
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        from .exits import sigterm_is_ours
+        for sig in (signal.SIGINT, signal.SIGTERM) if sigterm_is_ours() else (signal.SIGINT,):
             old[sig] = signal.signal(sig, _on_signal)
     try:
         zs, info = prob.solve(z0)
