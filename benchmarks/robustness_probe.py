@@ -202,6 +202,10 @@ IMPORT_FAILS = "raise RuntimeError('this plugin is broken')\n"
 HOOK_FAILS = "import ocpkit\n@ocpkit.hookimpl\ndef ocpkit_models():\n    raise ValueError('hook broken')\n"
 
 
+NEEDS_OPTIONS = ("import ocpkit\nclass NeedsFile:\n    def __init__(self, file):\n        self.file = file\n"
+                 "@ocpkit.hookimpl\ndef ocpkit_objectives():\n    return {'probe-needs-file': NeedsFile}\n")
+
+
 def c_tampered_so(d):
     cache = d / "cache"
     subprocess.run(ocpkit("solve", "double-integrator", "--out", d / "first", "--quiet"), check=True,
@@ -241,7 +245,7 @@ CASES = {
     "data type absent": (c_track(STO_HEAD + "0\t0.1\n0.5\t0.2\n1\t0.3\n", typ="GRF"), {2}),
     "OCPKIT_CACHE is a file": (c_cache_file, {2}),
     "report on truncated result.json": (c_report_truncated, {2}),
-    "check item it cannot build": (lambda d: ocpkit("check", "track-sto"), {1}),
+    "check item it cannot build": (c_plugin(["check", "probe-needs-file"], NEEDS_OPTIONS), {1}),
     "second solve on a locked --out": (c_locked, {2}),
     "SIGTERM during a solve": (c_signal(signal.SIGTERM), {143}),
     "SIGINT during a solve": (c_signal(signal.SIGINT), {130}),

@@ -271,8 +271,23 @@ def test_signal_saves_the_iterate(tmp_path, sig, code):
 
 
 def test_check_item_it_cannot_build_fails(capsys):
-    rc, _, out = run_main(capsys, "check", "track-sto", "--samples", "2")
-    assert rc == 1 and "FAIL  objective track-sto" in out and "cannot be built" in out
+    """Not checked is not passed: an objective that needs options and has no check_example."""
+    class NeedsFile(ocpkit.Objective if hasattr(ocpkit, "Objective") else object):
+        name = "toy-needs-file"
+
+        def __init__(self, file):
+            self.file = file
+
+    class Plugin:
+        @ocpkit.hookimpl
+        def ocpkit_objectives(self):
+            return {"toy-needs-file": NeedsFile}
+    ocpkit.register(Plugin(), name="toy-needs-file-plugin")
+    try:
+        rc, _, out = run_main(capsys, "check", "toy-needs-file", "--samples", "2")
+    finally:
+        ocpkit.unregister("toy-needs-file-plugin")
+    assert rc == 1 and "FAIL  objective toy-needs-file" in out and "cannot be built" in out, out
 
 
 def test_report_on_truncated_result_fails(tmp_path, capsys, solved):

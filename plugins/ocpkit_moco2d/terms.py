@@ -262,6 +262,9 @@ class TrackStorage(Objective):
     """
 
     name = "track-sto"
+    # `ocpkit check`: Moco's 2-D gait reference (in the data folder) on a short fixed-duration mesh
+    check_example = {"model": "moco2d", "nodes": 4, "duration": 0.47008941,
+                     "options": {"file": "moco2d/referenceCoordinates.sto", "speeds": True}}
 
     def __init__(self, file: str, columns="all", output: str | None = None, speeds: bool = False,
                  lowpass: float | None = None, weights: dict | None = None, normalize: str = "none",
