@@ -17,6 +17,7 @@ nav:
   - Pipelines: pipelines.md
   - Writing plugins: plugins.md
   - Hooks: hooks.md
+  - Errors and recovery: errors.md
   - The runMaD model: runmad.md
   - Moco 2-D walking: moco2d.md
   - Benchmarks: benchmarks.md

@@ -21,6 +21,7 @@ import numpy as np
 
 from ocpkit.tracking import DataError, TrackingData, Variable
 from ocpkit.tracking import data_error as _err
+from ocpkit.tracking import not_utf8
 from ocpkit.tracking import short_repr as _short
 
 __all__ = ["DataError", "Table", "DEFAULT_MIN_VAR", "read_storage", "read_storage_tracking", "to_tracking",
@@ -104,6 +105,8 @@ def read_storage(path: str | os.PathLike) -> Table:
     try:
         with open(path, encoding="utf-8-sig") as fh:
             lines = fh.read().splitlines()
+    except UnicodeDecodeError as exc:
+        raise _err(path, not_utf8(exc)) from None
     except OSError as exc:
         raise _err(path, f"cannot open file ({exc.strerror})") from None
 
@@ -178,6 +181,8 @@ def read_storage(path: str | os.PathLike) -> Table:
         if nc != ncol:
             raise _err(path, f"header nColumns={nc} but {ncol} column labels")
 
+    if data.shape[0] == 0:
+        raise _err(path, "no data rows (header and column labels only)")
     ti = labels.index("time")
     time = data[:, ti].copy()
     if len(time) > 1 and np.any(np.diff(time) < 0):

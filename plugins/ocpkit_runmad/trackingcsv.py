@@ -17,6 +17,7 @@ import numpy as np
 
 from ocpkit.tracking import Scalar, TrackingData, Variable
 from ocpkit.tracking import data_error as _err
+from ocpkit.tracking import not_utf8
 from ocpkit.tracking import short_repr as _short
 from ocpkit_osim.storage import DEFAULT_MIN_VAR
 
@@ -78,7 +79,11 @@ def read_tracking_csv(path: str | os.PathLike) -> TrackingData:
     have the same number of samples 0..n-1 without gaps or duplicates."""
     path = os.fspath(path)
     try:
+        with open(path, "rb") as bf:
+            bf.read().decode("utf-8-sig")
         fh = open(path, newline="", encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise _err(path, not_utf8(exc)) from None
     except OSError as exc:
         raise _err(path, f"cannot open file ({exc.strerror})") from None
     with fh:

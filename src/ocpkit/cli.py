@@ -32,16 +32,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _parser()
-    args = parser.parse_args(argv)
-    try:
+    """Run one ``ocpkit`` command; returns the exit status (see :mod:`ocpkit.exits`)."""
+    from .exits import run_command
+
+    def dispatch(args_list: list[str]) -> int:
+        args = _parser().parse_args(args_list)
         return int(args.func(args) or 0)
-    except OcpkitError as e:
-        print(f"ocpkit: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("ocpkit: interrupted", file=sys.stderr)
-        return 130
+    return run_command(dispatch, list(sys.argv[1:] if argv is None else argv))
 
 
 if __name__ == "__main__":

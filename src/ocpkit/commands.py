@@ -134,6 +134,10 @@ def cmd_plugins(args) -> int:
             e = entries[name]
             ver = f" {e.version}" if e.version else ""
             print(f"  {name:28s} plugin {e.plugin} ({e.distribution}{ver})")
+    if reg.broken:   # disabled plugins (ocpkit.plugins): listed, not fatal
+        print("broken:")
+        for name in sorted(reg.broken):
+            print(f"  {name:28s} {reg.broken[name]}")
     return 0
 
 

@@ -71,7 +71,8 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
         else:
             gx, gu, gp = guess.get("x"), guess.get("u"), guess.get("params", {})
             sn, cn = guess.get("state_names", m.state_names), guess.get("control_names", m.control_names)
-        static_guess = gx is not None and np.atleast_2d(gx).shape[0] == 1 and lay.n_nodes > 1
+        gx, gu, gp = check_guess(guess, gx, gu, gp, sn, cn)
+        static_guess = gx is not None and gx.shape[0] == 1 and lay.n_nodes > 1
         if gx is not None:
             gx = resample_nodes(np.atleast_2d(gx), lay.n_nodes)
             pos = {n: i for i, n in enumerate(sn)}
@@ -90,6 +91,51 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
     if lay.xdot is not None:
         z[lay.xdot] = nlp.transcription.state_derivatives(prob, z) if lay.n_nodes > 1 else 0.0
     return np.clip(z, nlp.lb, nlp.ub)
+
+
+def check_guess(guess, gx, gu, gp, state_names, control_names):
+    """Validate the trajectories of an initial guess; returns ``(x, u, params)`` as float arrays.
+
+    ``x`` must be ``(n_nodes, len(state_names))``, ``u`` ``(n_nodes, len(control_names))`` (the
+    same node count), every value finite; ``params`` a dict of finite numbers (None skipped).
+
+    Raises
+    ------
+    OcpkitError
+        One line naming the guess (its result folder when it was loaded from one) and what is wrong.
+    """
+    src = str(getattr(guess, "source", "") or "initial guess")
+    arrays = []
+    n = None
+    for what, a, names in (("x", gx, state_names), ("u", gu, control_names)):
+        if a is None:
+            arrays.append(None)
+            continue
+        try:
+            a = np.asarray(a, dtype=float)
+        except (TypeError, ValueError) as e:
+            raise OcpkitError(f"{src}: guess {what} is not a numeric array ({e})") from None
+        if a.ndim != 2 or a.shape[0] < 1:
+            raise OcpkitError(f"{src}: guess {what} has shape {a.shape}; expected (nodes, {len(names)})")
+        if a.shape[1] != len(names):
+            raise OcpkitError(f"{src}: guess {what} has {a.shape[1]} columns but {len(names)} names")
+        if n is not None and a.shape[0] != n:
+            raise OcpkitError(f"{src}: guess x has {n} nodes but u has {a.shape[0]}")
+        n = a.shape[0]
+        bad = ~np.isfinite(a)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            raise OcpkitError(f"{src}: guess {what} is not finite at node {i}, {names[j] if j < len(names) else j!r} "
+                              f"({int(bad.sum())} of {a.size} values)")
+        arrays.append(a)
+    if gp is not None and not isinstance(gp, dict):
+        raise OcpkitError(f"{src}: guess params must be a table of numbers; got {type(gp).__name__}")
+    for k, v in (gp or {}).items():
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v):
+            raise OcpkitError(f"{src}: guess parameter {k!r} = {v!r} is not a finite number")
+    return arrays[0], arrays[1], gp
 
 
 def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: dict | None = None,
@@ -120,9 +166,9 @@ def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: d
     for pat, val in (offset or {}).items():
         for j in match(pat):
             z[lay.x[:, j]] += float(val)
-    if time_scale:
+    if time_scale is not None:
         ts = float(time_scale)
-        if ts <= 0:
+        if not ts > 0 or not np.isfinite(ts):
             raise OcpkitError(f"initial guess: time_scale must be > 0; got {time_scale}")
         z[lay.params["duration"]] *= ts
         for pat in rates:
@@ -179,7 +225,7 @@ def prepare_guess(task, guess: Result | None = None, seed: int | None = None,
             nlp = nlp or task.transcription.assemble(task.problem)
             s = int(g.get("seed", 0)) if seed is None else int(seed)
             z = initial_guess(nlp, random=True, rng=np.random.default_rng(s))
-    if g.get("offset") or g.get("advance") or g.get("time_scale"):
+    if g.get("offset") or g.get("advance") or g.get("time_scale") is not None:
         nlp = nlp or task.transcription.assemble(task.problem)
         z0 = z if isinstance(z, np.ndarray) else initial_guess(nlp, z)
         z = adjust_guess(nlp, z0, g.get("offset"), g.get("advance"), g.get("time_scale"))

@@ -271,6 +271,9 @@ def write_report(out: Path, tasks=None, stream=None, done: dict | None = None) -
     names = _task_names(out, tasks)
     if not names:
         raise OcpkitError(f"report: no task results in {out} (expected <task>/{RESULT_JSON})")
+    for n in names:   # an unreadable or mismatched result is an error, not a silently empty row
+        if (out / n / RESULT_JSON).exists() and n not in done:
+            Result.load(out / n)
     todo = [n for n in names if n not in done]
     workers = min(len(todo), os.cpu_count() or 1)
     if workers > 1 and stream is None:

@@ -137,7 +137,9 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     stop : threading.Event, optional
         Set it to stop after the current iteration (the result holds the last iterate).
     handle_sigint : bool
-        Ctrl-C stops IPOPT cleanly and returns the current iterate (status ``-100``).
+        Ctrl-C stops IPOPT cleanly and returns the current iterate (status ``-100``); so does
+        SIGTERM inside an ``ocpkit`` command (:func:`ocpkit.exits.sigterm_is_ours`;
+        :func:`ocpkit.exits.last_signal` tells which signal).
     watch : callable ``(iter, obj, inf_pr, inf_du, iterate)``, optional
         Called after every iteration; ``iterate()`` returns the current iterate as a Result
         (status 5), e.g. to start a dependent solve from it while this one goes on
@@ -166,6 +168,9 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     if isinstance(guess, np.ndarray):
         if guess.shape != (nlp.n,):
             raise SolverError(f"initial guess vector has shape {guess.shape}; the NLP has {nlp.n} variables")
+        if not np.all(np.isfinite(guess)):
+            raise SolverError(f"initial guess vector: {int((~np.isfinite(guess)).sum())} of {nlp.n} values "
+                              "are not finite")
         z0 = np.clip(guess, nlp.lb, nlp.ub)
     else:
         z0 = initial_guess(nlp, guess)
@@ -190,23 +195,28 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
                 except (TypeError, ValueError):
                     pass
             raise SolverError(f"IPOPT option {k!r} = {v!r}: {e} (unknown option or wrong type)") from None
-    old = None
-    interrupted = {"flag": False}
+    old: dict = {}
+    interrupted = {"flag": False, "signal": None}
     if handle_sigint and threading.current_thread() is threading.main_thread():
-        def _on_sigint(sig, frame):
-            interrupted["flag"] = True
+        def _on_signal(sig, frame):     # SIGTERM (timeout, batch schedulers) is handled like Ctrl-C
+            interrupted["flag"], interrupted["signal"] = True, sig
             stop.set()
-        old = signal.signal(signal.SIGINT, _on_sigint)
+        from .exits import sigterm_is_ours
+        for sig in (signal.SIGINT, signal.SIGTERM) if sigterm_is_ours() else (signal.SIGINT,):
+            old[sig] = signal.signal(sig, _on_signal)
     try:
         zs, info = prob.solve(z0)
     finally:
-        if old is not None:
-            signal.signal(signal.SIGINT, old)
+        for sig, h in old.items():
+            signal.signal(sig, h)
         prob.close()
     status = int(info["status"])
     msg = info["status_msg"].decode() if isinstance(info["status_msg"], bytes) else str(info["status_msg"])
     if interrupted["flag"]:
-        status, msg = -100, "interrupted by the user (Ctrl-C); current iterate saved"
+        from .exits import note_signal
+        note_signal(interrupted["signal"])
+        how = "SIGTERM" if interrupted["signal"] == signal.SIGTERM else "the user (Ctrl-C)"
+        status, msg = -100, f"interrupted by {how}; current iterate saved"
         if cb.last_z is not None:
             zs = cb.last_z
     if status == 1 and "Invalid option" in msg:

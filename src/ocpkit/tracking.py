@@ -42,6 +42,11 @@ def data_error(path, what: str) -> DataError:
     return DataError(f"{os.path.basename(str(path)) if path else '<data>'}: {what}")
 
 
+def not_utf8(exc: UnicodeDecodeError) -> str:
+    """What to say of a data file that is not UTF-8 text (the first bad byte and its offset)."""
+    return f"not UTF-8 text (byte {exc.object[exc.start:exc.start + 1]!r} at offset {exc.start})"
+
+
 def short_repr(value) -> str:
     """repr of a bad value, single line and bounded in length."""
     s = repr(value)
