@@ -334,7 +334,7 @@ class TrackData(Objective):
         names = [n for n in names if n not in self.exclude]
         if not names:
             from ocpkit.tracking import DataError
-            raise DataError(f"{path.name}: no variables of type {self.type!r} to track "
+            raise DataError(f"{data_file(self.file).name}: no variables of type {self.type!r} to track "
                             f"(types in the file: {', '.join(td.types()) or 'none'})")
         td = td.resample(n_nodes).apply_variance_floor(self.min_var)
         mean, var = td.series(names, self.type)
