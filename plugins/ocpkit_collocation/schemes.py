@@ -208,6 +208,7 @@ class Static(Transcription):
     """Static equilibrium f(x, 0, u) = 0 at every node (standing: one node)."""
 
     name = "static"
+    min_nodes = 1
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
         return [_NodeDynamics(problem.model, False, "equilibrium")]

@@ -36,7 +36,7 @@ PATHS_FILE = "runmad/muscle_paths.json"
 
 def runmad_model(data: str | None = None, osim: str | None = None, paths: str | None = None,
                  massless_talus: bool = True, toes_izz: float = 0.001, drag: bool = True,
-                 cache_dir: str | None = None) -> Model:
+                 cp_offset: float = 0.0, cache_dir: str | None = None) -> Model:
     """Build the runMaD model.
 
     Parameters
@@ -45,17 +45,20 @@ def runmad_model(data: str | None = None, osim: str | None = None, paths: str | 
         Data folder (default: ``$OCPKIT_DATA`` or ``../shared/data``).
     osim, paths : str, optional
         Model and muscle-path files (default: ``runmad/runMaD.osim``, ``runmad/muscle_paths.json``
-        inside the data folder).
+        inside the data folder); a relative path that is not a file is taken inside the data folder.
     massless_talus : bool
         Treat talus_r/l as massless frames (the reference implementation; BW = 735.15 N).
     toes_izz : float or None
         Toes' vertical-axis inertia (kg m²); None keeps the .osim value (0.0001).
     drag : bool
         Air drag on the pelvis COM (on in all paper tasks).
+    cp_offset : float
+        Shift of every contact point along its foot segment's y axis (m): the contact-point
+        height offset found by the marker-tracking standing problems (Nitschke et al. 2023).
     """
     root = data_dir(data)
-    osim_path = Path(osim) if osim else root / MODEL_FILE
-    paths_path = Path(paths) if paths else root / PATHS_FILE
+    osim_path = _in_data(osim, root) if osim else root / MODEL_FILE
+    paths_path = _in_data(paths, root) if paths else root / PATHS_FILE
     for p in (osim_path, paths_path):
         if not p.is_file():
             raise OcpkitError(f"runmad: file {p} does not exist (data folder {root})")
@@ -88,7 +91,7 @@ def runmad_model(data: str | None = None, osim: str | None = None, paths: str | 
     for mk in cps:
         if mk.body not in FOOT_BODIES:
             raise OcpkitError(f"runmad: contact marker {mk.name} on body {mk.body}; expected a foot segment")
-        points.append((mk.name, mk.body, np.asarray(mk.location, float)))
+        points.append((mk.name, mk.body, np.asarray(mk.location, float) + [0.0, float(cp_offset), 0.0]))
     feet = {"right": [p[0] for p in points if p[1].endswith("_r")],
             "left": [p[0] for p in points if p[1].endswith("_l")]}
     contact = PointContact(sk, points, bw, feet)
@@ -104,11 +107,16 @@ def runmad_model(data: str | None = None, osim: str | None = None, paths: str | 
         "effort_weights": {"volume": {f"u_{m}": float(x) for m, x in zip(mp.names, w / w.sum())}},
         "coordinates": coords, "muscles": list(mp.names), "contact_points": [p[0] for p in points],
         "feet": feet, "osim": str(osim_path), "paths": str(paths_path),
-        "check_box": {"xdot": 10.0},
+        "check_box": {"xdot": 10.0}, "cp_offset": float(cp_offset),
     }
     model = Model("runmad", comps, meta)
     model.skeleton = sk
     return model
+
+
+def _in_data(name: str, root: Path) -> Path:
+    p = Path(name)
+    return p if p.is_absolute() or p.is_file() else root / p
 
 
 def _osim_muscle_names(path: Path) -> list[str]:

@@ -175,8 +175,9 @@ def build_task(task: Task, model=None) -> Task:
     tname = spec.get("transcription", "backward-euler")
     topts = spec.get("transcription_options", {})
     transcription = reg.get("transcriptions", tname)(**topts)
-    if tname != "static" and nodes < 2:
-        raise TaskError(f"{src}: field nodes must be ≥ 2 for transcription {tname!r}; got {nodes}")
+    if nodes < getattr(transcription, "min_nodes", 2):
+        raise TaskError(f"{src}: field nodes must be ≥ {transcription.min_nodes} for transcription {tname!r}; "
+                        f"got {nodes}")
     if nodes < 1:
         raise TaskError(f"{src}: field nodes must be ≥ 1; got {nodes}")
     if model is None:

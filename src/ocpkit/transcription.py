@@ -21,6 +21,8 @@ class Transcription(ABC):
     name: str = "transcription"
     #: whether the layout carries state-derivative variables per node
     with_xdot: bool = False
+    #: fewest nodes a problem of this scheme may have (static schemes: 1)
+    min_nodes: int = 2
 
     def layout(self, problem: Problem) -> Layout:
         return Layout(problem.model, problem.n_nodes, problem.all_parameters(), with_xdot=self.with_xdot)

@@ -1,0 +1,135 @@
+"""Constraints of the non-periodic and standing problems of marker tracking (Nitschke et al. 2023).
+
+* :class:`FirstNodeDynamics` — the motions are not periodic, so the first node gets its own
+  dynamics: f(x_0, (x_1 − x_0)/h, u_0) = 0 (a forward difference; backward Euler constrains
+  nodes 1 … N−1).  The kinematic rows q̇ − dq/dt of the six pelvis coordinates are left out: the
+  pelvis speeds of the first node are free.
+* :class:`StaticContactOffset` — the standing transcription: f(x, 0, u) = 0 with every contact
+  point shifted by a parameter (m) along its foot segment's y axis, the contact-point height
+  offset that the motions then use (model option ``cp_offset`` of ``runmad``).
+"""
+from __future__ import annotations
+
+import fnmatch
+
+import numpy as np
+
+from ocpkit.errors import TaskError
+from ocpkit.problem import Constraint, Problem
+from ocpkit.sparse import Pattern
+from ocpkit.transcription import Transcription
+from ocpkit_collocation.schemes import _LinearDefect, _NodeDynamics
+
+
+class FirstNodeDynamics(Constraint):
+    """f(x_0, (x_1 − x_0)/h, u_0) = 0, h = T/(N−1), without the rows ``free`` (fnmatch patterns).
+
+    Parameters
+    ----------
+    free : list of str
+        Residual rows left out (default the kinematic rows of the six pelvis coordinates).
+    """
+
+    name = "first-node-dynamics"
+    check_example = {"model": "pendulum", "nodes": 3, "duration": 1.2, "options": {"free": []}}
+
+    def __init__(self, free=("kin_pelvis_*",), name: str | None = None):
+        self.free = list(free)
+        if name:
+            self.name = name
+        self._inner = None
+
+    def _setup(self, model):
+        if self._inner is not None and self._inner.model is model:
+            return
+        inner = _LinearDefect(model, (1.0, 0.0, 1.0, 0.0), self.name)
+        drop = set()
+        for pat in self.free:
+            hits = fnmatch.filter(model.residual_names, pat)
+            if not hits:
+                raise TaskError(f"{self.name}: no residual of model {model.name} matches {pat!r}")
+            drop |= {model.residual_names.index(h) for h in hits}
+        self.keep = np.array([i for i in range(model.nf) if i not in drop], dtype=int)
+        newrow = np.full(model.nf, -1)
+        newrow[self.keep] = np.arange(self.keep.size)
+        P = inner.local_pattern()
+        self._ent = np.nonzero(newrow[P.rows] >= 0)[0]
+        self._pattern = Pattern(newrow[P.rows[self._ent]], P.cols[self._ent], (self.keep.size, P.shape[1]))
+        self._inner = inner
+
+    def n_rows(self) -> int:
+        return int(self.keep.size)
+
+    def local_pattern(self) -> Pattern:
+        return self._pattern
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        lay = problem.layout
+        if lay.n_nodes < 2:
+            raise TaskError(f"{self.name}: needs at least 2 nodes; got {lay.n_nodes}")
+        self._setup(problem.model)
+        self._inner.bind(problem)                  # sets h = T/(N−1)
+        T = np.array([[lay.param("duration")]])
+        return np.hstack([lay.x[:1], lay.x[1:2], lay.u[:1], lay.u[1:2], T])
+
+    def evaluate(self, V, jac):
+        f, J = self._inner.evaluate(V, jac)
+        return f[:, self.keep], (J[:, self._ent] if jac else None)
+
+
+class _OffsetEquilibrium(_NodeDynamics):
+    """f(x, 0, u) − δ·e_rows = 0; local variables ``[x, u, δ]``."""
+
+    def __init__(self, model, rows: np.ndarray, parameter: str):
+        super().__init__(model, False, "equilibrium")
+        self.rows, self.parameter = rows, parameter
+        P = self._pattern
+        self._pattern = Pattern(np.concatenate([P.rows, rows]),
+                                np.concatenate([P.cols, np.full(rows.size, P.shape[1])]),
+                                (P.shape[0], P.shape[1] + 1))
+        self._n0 = P.nnz
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        lay = problem.layout
+        p = np.full((lay.n_nodes, 1), lay.param(self.parameter))
+        return np.hstack([lay.x, lay.u, p])
+
+    def evaluate(self, V, jac):
+        f, J = super().evaluate(V[:, :-1], jac)
+        f = f.copy()
+        f[:, self.rows] -= V[:, -1:]
+        if not jac:
+            return f, None
+        return f, np.hstack([J, -np.ones((V.shape[0], self.rows.size))])
+
+
+class StaticContactOffset(Transcription):
+    """Static equilibrium f(x, 0, u) = 0 with the contact points shifted by a parameter.
+
+    The rows ``rows`` (default every contact point's local-y position row ``CP_*_py``) become
+    f − δ: the point sits δ (m) further along its segment's y axis.
+
+    Parameters
+    ----------
+    parameter : str
+        Name of the task parameter δ (m), e.g. bounded to ±0.1 m.
+    rows : str
+        fnmatch pattern of the shifted residual rows.
+    """
+
+    name = "static-cp-offset"
+    min_nodes = 1
+
+    def __init__(self, parameter: str = "cp_offset", rows: str = "CP_*_py"):
+        self.parameter, self.rows = parameter, rows
+
+    def dynamics(self, problem: Problem):
+        m = problem.model
+        hits = fnmatch.filter(m.residual_names, self.rows)
+        if not hits:
+            raise TaskError(f"{self.name}: no residual of model {m.name} matches {self.rows!r}")
+        rows = np.array([m.residual_names.index(h) for h in hits], dtype=int)
+        return [_OffsetEquilibrium(m, rows, self.parameter)]
+
+    def state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
+        return np.zeros_like(z[problem.layout.x])

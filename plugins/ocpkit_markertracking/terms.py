@@ -1,0 +1,262 @@
+"""Tracking terms of marker and GRF tracking (Nitschke et al. 2023, PeerJ 11:e14852).
+
+Each term reads one trial of the data set (``<data>/<trial>_<kind>.csv.gz``) and the samples of
+its ``window``: ``"cycle"`` (10 frames before the first right initial contact up to the frame
+before the second, from ``events.csv``) or one 0-based sample index (standing).  Node i of the
+problem is sample ``start + i``; the node count must equal the window length.
+
+Residuals are in the data units (mm, deg, BW%), as in the reference implementation, so the task
+weights are tied to these units.  Every term is the mean of the squared residuals over nodes
+and signals (the data variance is 1: one trial per condition).
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from ocpkit.data import data_file
+from ocpkit.errors import TaskError
+from ocpkit.problem import Objective, Problem
+
+from .data import MarkerDataError, motion_window, read_trial_csv, trial_path
+
+DATA = "markertracking/Participant_02"
+#: model value × factor = data value
+UNIT_FACTOR = {"mm": 1000.0, "m": 1.0, "deg": 180.0 / math.pi, "rad": 1.0, "BW%": 100.0, "BW": 1.0}
+
+
+def _window(data: str, trial: str, kind: str, window, n_nodes: int, who: str) -> tuple[int, int]:
+    if window == "cycle":
+        start, stop = motion_window(data_file(f"{data}/events.csv"), trial, kind)
+    elif isinstance(window, int) and not isinstance(window, bool):
+        start, stop = window, window + 1
+    else:
+        raise TaskError(f"{who}: window must be 'cycle' or a sample index; got {window!r}")
+    if stop - start != n_nodes:
+        raise TaskError(f"{who}: trial {trial!r} window has {stop - start} samples, the problem {n_nodes} nodes")
+    return start, stop
+
+
+class _TrialTerm(Objective):
+    """Shared options: data folder, trial, kind, window."""
+
+    kind_default = "measured"
+
+    def _load(self, problem: Problem):
+        path = data_file(trial_path(f"{self.data}", self.trial, self.kind))
+        td = read_trial_csv(path)
+        start, stop = _window(self.data, self.trial, self.kind, self.window, problem.layout.n_nodes, self.name)
+        return td, start, stop
+
+    def _factor(self, td, cols) -> float:
+        units = {td.signals[c].unit for c in cols}
+        if len(units) != 1 or next(iter(units)) not in UNIT_FACTOR:
+            raise TaskError(f"{self.name}: {td.path}: signals in units {sorted(units)}; expected one of "
+                            f"{sorted(UNIT_FACTOR)}")
+        return UNIT_FACTOR[units.pop()]
+
+
+class TrackMarkers(_TrialTerm):
+    """J = (1/(N·3m)) Σ_i Σ_k (f·p_k(q_i) − y_ik)², p = O_b(q) + R_b(q) r: the model's markers.
+
+    Marker positions come from the skeleton's compiled forward kinematics of the marker bodies
+    (origins, rotations and their exact derivatives with respect to q), the local positions r
+    from the model's MarkerSet; f converts m to the data unit (mm: 1000).
+
+    Parameters
+    ----------
+    data : str
+        Data folder relative to ``$OCPKIT_DATA`` (or absolute).
+    trial : str
+        ``npose``, ``straight_running``, ``curved_running``, ``vcut``.
+    kind : str
+        ``measured`` (default) or ``inverse`` (the inverse-kinematics markers).
+    window : "cycle" or int
+    markers : list of str or "all"
+        Tracked markers (default all markers of the trial).
+    exclude : list of str
+    """
+
+    name = "track-markers"
+    check_example = {"model": "runmad", "model_options": {"osim": f"{DATA}/Participant_02.osim",
+                                                          "paths": f"{DATA}/muscle_paths.json", "toes_izz": None},
+                     "nodes": 1, "options": {"trial": "npose", "window": 9}}
+
+    def __init__(self, data: str = DATA, trial: str = "vcut", kind: str = "measured", window="cycle",
+                 markers="all", exclude: Sequence[str] = (), name: str | None = None):
+        self.data, self.trial, self.kind, self.window = data, trial, kind, window
+        self.markers, self.exclude = markers, list(exclude)
+        if name:
+            self.name = name
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        m, lay = problem.model, problem.layout
+        sk = getattr(m, "skeleton", None)
+        if sk is None:
+            raise TaskError(f"{self.name}: model {m.name} has no skeleton")
+        td, start, stop = self._load(problem)
+        names = td.names("marker") if self.markers == "all" else list(self.markers)
+        names = [n for n in names if n not in self.exclude]
+        for n in names:
+            if n not in sk.markers:
+                raise TaskError(f"{self.name}: marker {n!r} of {td.path} is not in the model's MarkerSet")
+        cols = td.select("marker", names)
+        # columns come in x, y, z order per marker
+        dirs = [td.signals[c].direction for c in cols]
+        if dirs != list("xyz") * len(names):
+            raise MarkerDataError(f"{td.path}: marker axes are not x, y, z for every marker")
+        self.f = self._factor(td, cols)
+        self.y = td.window(start, stop, cols)                     # (N, 3m)
+        self.tracked = names
+        bodies = list(dict.fromkeys(sk.markers[n][0] for n in names))
+        if "ground" in bodies:
+            raise TaskError(f"{self.name}: marker on ground cannot be tracked")
+        self.sk, self.bodies = sk, bodies
+        self.mb = np.array([bodies.index(sk.markers[n][0]) for n in names])
+        self.r = np.array([sk.markers[n][1] for n in names], float)         # (m, 3)
+        self.A = np.zeros((len(bodies), len(names)))
+        self.A[self.mb, np.arange(len(names))] = 1.0
+        self.scale = 1.0 / self.y.size
+        iq = [m.state_names.index(c) for c in sk.coordinate_names]
+        return lay.x[:, iq]
+
+    def positions(self, q: np.ndarray) -> np.ndarray:
+        """Model marker positions (m) ``(n, m, 3)`` at coordinates ``q`` ``(n, ndof)``."""
+        O, R = self.sk.body_poses(q)
+        bi = [self.sk.body_names.index(b) for b in self.bodies]
+        O, R = O[:, bi][:, self.mb], R[:, bi][:, self.mb]
+        return O + np.einsum("nmij,mj->nmi", R, self.r)
+
+    def evaluate(self, V, grad):
+        n = V.shape[0]
+        if not grad:
+            res = self.f * self.positions(V).reshape(n, -1) - self.y
+            return float(self.scale * np.sum(res * res)), None
+        pose, Kq, _ = self.sk.body_kinematics_arrays(V, np.zeros_like(V), self.bodies)
+        k = len(self.bodies)
+        O, R = pose[:, :, 0:3], pose[:, :, 3:12].reshape(n, k, 3, 3)
+        P = O[:, self.mb] + np.einsum("nmij,mj->nmi", R[:, self.mb], self.r)
+        res = self.f * P.reshape(n, -1) - self.y
+        val = float(self.scale * np.sum(res * res))
+        w = (2 * self.scale * self.f) * res.reshape(n, -1, 3)                # dJ/dp (n, m, 3)
+        Wb = np.einsum("nmi,km->nki", w, self.A)                             # Σ over a body's markers
+        Mb = np.einsum("nmi,mj,km->nkij", w, self.r, self.A)
+        G = (np.einsum("nki,nkid->nd", Wb, Kq[:, :, 0:3])
+             + np.einsum("nkij,nkijd->nd", Mb, Kq[:, :, 3:12].reshape(n, k, 3, 3, -1)))
+        return val, G
+
+
+class TrackCoordinates(_TrialTerm):
+    """J = (1/(N·k)) Σ_i Σ_j (f·q_j,i − y_ij)²: inverse-kinematics angles (deg) or translations (mm).
+
+    Parameters
+    ----------
+    data, trial, window : see :class:`TrackMarkers`
+    kind : str
+        ``inverse`` (default).
+    type : str
+        ``angle`` or ``translation``.
+    coordinates : list of str or "all"
+        Data names (= model coordinates); default all of ``type``.
+    exclude : list of str
+        Data names not tracked (e.g. the wrist angles the model lacks). Any other data name that
+        is not a model coordinate is an error.
+    """
+
+    name = "track-coordinates"
+    check_example = {"model": "runmad", "model_options": {"osim": f"{DATA}/Participant_02.osim",
+                                                          "paths": f"{DATA}/muscle_paths.json", "toes_izz": None},
+                     "nodes": 1, "options": {"trial": "npose", "window": 9, "type": "angle",
+                                             "exclude": ["wrist_flex_r", "wrist_dev_r", "wrist_flex_l", "wrist_dev_l"]}}
+
+    def __init__(self, data: str = DATA, trial: str = "vcut", kind: str = "inverse", window="cycle",
+                 type: str = "angle", coordinates="all", exclude: Sequence[str] = (), name: str | None = None):
+        self.data, self.trial, self.kind, self.window, self.type = data, trial, kind, window, type
+        self.coordinates, self.exclude = coordinates, list(exclude)
+        if name:
+            self.name = name
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        m, lay = problem.model, problem.layout
+        td, start, stop = self._load(problem)
+        names = td.names(self.type) if self.coordinates == "all" else list(self.coordinates)
+        names = [n for n in names if n not in self.exclude]
+        if not names:
+            raise TaskError(f"{self.name}: no {self.type} to track in {td.path}")
+        for n in names:
+            if n not in m.state_names:
+                raise TaskError(f"{self.name}: {self.type} {n!r} of {td.path} is not a coordinate of model "
+                                f"{m.name} (add it to exclude)")
+        cols = td.select(self.type, names)
+        self.f = self._factor(td, cols)
+        self.y = td.window(start, stop, cols)
+        self.tracked = names
+        self.scale = 1.0 / self.y.size
+        return lay.x[:, [m.state_names.index(n) for n in names]]
+
+    def evaluate(self, V, grad):
+        res = self.f * V - self.y
+        val = float(self.scale * np.sum(res * res))
+        return val, (2 * self.scale * self.f * res if grad else None)
+
+
+class TrackGRF(_TrialTerm):
+    """J = (1/(N·k)) Σ_i Σ_j (f·G_j(x_i) − y_ij)², G = per-foot sums of the contact-point forces.
+
+    The model's GRF components (BW) are the sums of the force states of one foot's contact
+    points (``meta["feet"]``); f converts BW to the data unit (BW%: 100).
+
+    Parameters
+    ----------
+    data, trial, kind, window : see :class:`TrackMarkers`
+    components : list of str or "all"
+        ``GRF_{x,y,z}_{r,l}`` (default all of the trial).
+    """
+
+    name = "track-grf"
+    check_example = {"model": "runmad", "model_options": {"osim": f"{DATA}/Participant_02.osim",
+                                                          "paths": f"{DATA}/muscle_paths.json", "toes_izz": None},
+                     "nodes": 1, "options": {"trial": "npose", "window": 9, "components": ["GRF_y_r", "GRF_y_l"]}}
+
+    def __init__(self, data: str = DATA, trial: str = "vcut", kind: str = "measured", window="cycle",
+                 components="all", name: str | None = None):
+        self.data, self.trial, self.kind, self.window = data, trial, kind, window
+        self.components = components
+        if name:
+            self.name = name
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        m, lay = problem.model, problem.layout
+        feet = m.meta.get("feet")
+        if not feet:
+            raise TaskError(f"{self.name}: model {m.name} has no contact feet (meta['feet'])")
+        td, start, stop = self._load(problem)
+        names = td.names("GRF") if self.components == "all" else list(self.components)
+        cols = td.select("GRF", names)
+        self.f = self._factor(td, cols)
+        self.y = td.window(start, stop, cols)
+        idx, A = [], []
+        for j, nm in enumerate(names):
+            parts = nm.split("_")
+            if len(parts) != 3 or parts[0] != "GRF" or parts[1] not in "xyz" or parts[2] not in ("r", "l"):
+                raise TaskError(f"{self.name}: GRF component {nm!r} (expected GRF_<x|y|z>_<r|l>)")
+            side = "right" if parts[2] == "r" else "left"
+            for p in feet[side]:
+                idx.append(m.state_names.index(f"{p}_F{parts[1]}"))
+                A.append(j)
+        self.A = np.zeros((len(names), len(idx)))
+        self.A[A, np.arange(len(idx))] = 1.0
+        self.tracked = names
+        self.scale = 1.0 / self.y.size
+        return lay.x[:, idx]
+
+    def grf(self, V: np.ndarray) -> np.ndarray:
+        """Model GRF components (BW) ``(n, k)`` from the bound force states."""
+        return V @ self.A.T
+
+    def evaluate(self, V, grad):
+        res = self.f * self.grf(V) - self.y
+        val = float(self.scale * np.sum(res * res))
+        return val, ((2 * self.scale * self.f) * res @ self.A if grad else None)
