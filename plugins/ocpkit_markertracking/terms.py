@@ -82,7 +82,7 @@ class TrackMarkers(_TrialTerm):
     name = "track-markers"
     check_example = {"model": "runmad", "model_options": {"osim": f"{DATA}/Participant_02.osim",
                                                           "paths": f"{DATA}/muscle_paths.json", "toes_izz": None},
-                     "nodes": 1, "options": {"trial": "npose", "window": 9}}
+                     "nodes": 1, "transcription": "static", "options": {"trial": "npose", "window": 9}}
 
     def __init__(self, data: str = DATA, trial: str = "vcut", kind: str = "measured", window="cycle",
                  markers="all", exclude: Sequence[str] = (), name: str | None = None):
@@ -168,7 +168,7 @@ class TrackCoordinates(_TrialTerm):
     name = "track-coordinates"
     check_example = {"model": "runmad", "model_options": {"osim": f"{DATA}/Participant_02.osim",
                                                           "paths": f"{DATA}/muscle_paths.json", "toes_izz": None},
-                     "nodes": 1, "options": {"trial": "npose", "window": 9, "type": "angle",
+                     "nodes": 1, "transcription": "static", "options": {"trial": "npose", "window": 9, "type": "angle",
                                              "exclude": ["wrist_flex_r", "wrist_dev_r", "wrist_flex_l", "wrist_dev_l"]}}
 
     def __init__(self, data: str = DATA, trial: str = "vcut", kind: str = "inverse", window="cycle",
@@ -218,7 +218,7 @@ class TrackGRF(_TrialTerm):
     name = "track-grf"
     check_example = {"model": "runmad", "model_options": {"osim": f"{DATA}/Participant_02.osim",
                                                           "paths": f"{DATA}/muscle_paths.json", "toes_izz": None},
-                     "nodes": 1, "options": {"trial": "npose", "window": 9, "components": ["GRF_y_r", "GRF_y_l"]}}
+                     "nodes": 1, "transcription": "static", "options": {"trial": "npose", "window": 9, "components": ["GRF_y_r", "GRF_y_l"]}}
 
     def __init__(self, data: str = DATA, trial: str = "vcut", kind: str = "measured", window="cycle",
                  components="all", name: str | None = None):

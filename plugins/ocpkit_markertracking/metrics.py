@@ -1,0 +1,129 @@
+"""Agreement of marker- and angle-tracking results with the measured data (Nitschke et al. 2023).
+
+For any result of the eight simulations, whatever it tracked, :func:`simulation_errors` gives
+the RMSE against the measured markers (mm), the measured GRF (BW%), the inverse-kinematics
+angles (deg) and pelvis translations (mm) of the same trial window — so the marker error of
+angle tracking and the angle error of marker tracking are reported too, as the paper compares
+them.  :func:`ik_marker_error` gives the inverse-kinematics reference (IK markers vs measured).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ocpkit.data import data_file
+from ocpkit.errors import OcpkitError
+
+from .data import read_trial_csv, trial_path
+from .terms import DATA, TrackCoordinates, TrackGRF, TrackMarkers
+
+WRIST = ("wrist_flex_r", "wrist_dev_r", "wrist_flex_l", "wrist_dev_l")
+GRF_STANDING = ("GRF_y_r", "GRF_y_l")
+
+
+def trial_of(task) -> tuple[str, str, object]:
+    """(data folder, trial, window) of a marker-tracking task, from its tracking terms."""
+    for _, t in task.problem.objectives:
+        if isinstance(t, (TrackMarkers, TrackCoordinates, TrackGRF)):
+            return t.data, t.trial, t.window
+    raise OcpkitError(f"task {task.name}: no marker, coordinate or GRF tracking term")
+
+
+def _rmse(res: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(res * res)))
+
+
+def evaluation_terms(task) -> dict[str, object]:
+    """Tracking terms of every kind on ``task``'s trial window, bound to its problem."""
+    data, trial, window = trial_of(task)
+    standing = not (window == "cycle")
+    terms = {
+        "marker": TrackMarkers(data=data, trial=trial, window=window),
+        "grf": TrackGRF(data=data, trial=trial, window=window,
+                        components=list(GRF_STANDING) if standing else "all"),
+        "angle": TrackCoordinates(data=data, trial=trial, window=window, type="angle", exclude=WRIST),
+        "translation": TrackCoordinates(data=data, trial=trial, window=window, type="translation"),
+    }
+    prob = task.problem
+    if prob.layout is None:
+        task.transcription.assemble(prob)
+    for t in terms.values():
+        t._index = t.bind(prob)
+    return terms
+
+
+def residuals(terms: dict, z: np.ndarray) -> dict[str, np.ndarray]:
+    """Simulated minus measured, in the data units, per kind: ``(n_nodes, n_signals)``."""
+    out = {}
+    for k, t in terms.items():
+        V = z[t._index]
+        if k == "marker":
+            out[k] = t.f * t.positions(V).reshape(V.shape[0], -1) - t.y
+        elif k == "grf":
+            out[k] = t.f * t.grf(V) - t.y
+        else:
+            out[k] = t.f * V - t.y
+    return out
+
+
+def simulation_errors(task, result) -> dict:
+    """RMSE of ``result`` (of ``task``) against all data of its trial window.
+
+    Returns
+    -------
+    dict
+        ``marker_mm``, ``grf_bw_percent``, ``angle_deg``, ``translation_mm`` (RMSE over nodes and
+        signals) and ``marker_mm_per_marker`` (mean and SD over markers of each marker's 3-D
+        RMS distance, mm).
+    """
+    terms = evaluation_terms(task)
+    r = residuals(terms, np.asarray(result.z, float))
+    m = r["marker"].reshape(r["marker"].shape[0], -1, 3)
+    dist = np.sqrt(np.mean(np.sum(m * m, axis=2), axis=0))           # per marker, mm
+    return {"marker_mm": _rmse(r["marker"]), "grf_bw_percent": _rmse(r["grf"]),
+            "angle_deg": _rmse(r["angle"]), "translation_mm": _rmse(r["translation"]),
+            "marker_mm_per_marker": {"mean": float(dist.mean()), "sd": float(dist.std())},
+            "per_angle_deg": dict(zip(terms["angle"].tracked, np.sqrt(np.mean(r["angle"] ** 2, axis=0)).tolist()))}
+
+
+def ik_marker_error(data: str, trial: str, window) -> dict:
+    """Inverse-kinematics markers against the measured ones on the same window (mm)."""
+    meas = read_trial_csv(data_file(trial_path(data, trial, "measured")))
+    inv = read_trial_csv(data_file(trial_path(data, trial, "inverse")))
+    names = meas.names("marker")
+    if window == "cycle":
+        a, b = _cycle(data, trial)
+    else:
+        a, b = window, window + 1
+    d = inv.window(a, b, inv.select("marker", names)) - meas.window(a, b, meas.select("marker", names))
+    m = d.reshape(d.shape[0], -1, 3)
+    dist = np.sqrt(np.mean(np.sum(m * m, axis=2), axis=0))
+    return {"marker_mm": _rmse(d), "marker_mm_per_marker": {"mean": float(dist.mean()), "sd": float(dist.std())}}
+
+
+def _cycle(data, trial):
+    from .data import motion_window
+    return motion_window(data_file(f"{data}/events.csv"), trial, "measured")
+
+
+COLUMNS = (("marker_mm", "markers (mm)"), ("grf_bw_percent", "GRF (BW%)"), ("angle_deg", "angles (deg)"),
+           ("translation_mm", "pelvis translations (mm)"))
+
+
+def report_table(rows: list[dict]) -> str:
+    """Markdown table: one row per simulation (``name``, ``status``, ``iterations``, ``wall_time``,
+    ``objective`` and the :func:`simulation_errors` keys)."""
+    head = ("| simulation | status | iterations | wall (s) | objective | " + " | ".join(c for _, c in COLUMNS)
+            + " | marker distance mean ± SD (mm) |")
+    lines = [head, "|" + "---|" * (6 + len(COLUMNS))]
+    for r in rows:
+        pm = r.get("marker_mm_per_marker", {})
+        vals = [f"{r[k]:.2f}" if isinstance(r.get(k), (int, float)) and not math.isnan(r[k]) else "–"
+                for k, _ in COLUMNS]
+        lines.append(f"| {r['name']} | {r.get('status', '–')} | {r.get('iterations', '–')} | "
+                     f"{r['wall_time']:.0f} | {r['objective']:.4g} | " if 'wall_time' in r else
+                     f"| {r['name']} | – | – | – | – | ")
+        lines[-1] += " | ".join(vals) + (f" | {pm['mean']:.1f} ± {pm['sd']:.1f} |" if pm else " | – |")
+    return "\n".join(lines) + "\n"
