@@ -11,48 +11,15 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable
 
 import numpy as np
 
 from .errors import OcpkitError
 from .forking import ForkExecutor
 from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
-from .solver import Progress, adjust_guess, initial_guess, solve
+from .guess import as_trajectories, prepare_guess  # noqa: F401  (prepare_guess: public here too)
+from .solver import Progress, solve
 from .task import Task, load_task
-
-
-def prepare_guess(task: Task, guess: Result | None = None, seed: int | None = None,
-                  solve_missing: Callable[[str, Path], Result] | None = None, out: Path | None = None):
-    """The initial guess a task asks for: neutral, random (seeded), a result, or another task's result.
-
-    Returns a Result, an NLP vector or None (neutral).
-    """
-    g = task.guess
-    kind = g.get("type", "neutral")
-    z: Any = guess
-    if guess is None:
-        if kind == "result":
-            z = Result.load(g["path"])
-        elif kind == "task":
-            if out is None:
-                raise OcpkitError(f"{task.source}: initial guess from task {g['task']!r} needs an output folder")
-            other = out.parent / g["task"]
-            if (other / RESULT_JSON).exists():
-                z = Result.load(other)
-            elif solve_missing is not None:
-                z = solve_missing(g["task"], other)
-            else:
-                raise OcpkitError(f"initial guess: no result of task {g['task']!r} in {other}")
-        elif kind == "random":
-            nlp = task.transcription.assemble(task.problem)
-            s = int(g.get("seed", 0)) if seed is None else int(seed)
-            z = initial_guess(nlp, random=True, rng=np.random.default_rng(s))
-    if g.get("offset") or g.get("advance") or g.get("time_scale"):
-        nlp = task.transcription.assemble(task.problem)
-        z0 = z if isinstance(z, np.ndarray) else initial_guess(nlp, z)
-        z = adjust_guess(nlp, z0, g.get("offset"), g.get("advance"), g.get("time_scale"))
-    return z
 
 
 #: A coarse-stage iterate with at most this constraint violation counts as usable when the
@@ -92,15 +59,14 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     if guesses and guess is None:
         guess = guesses[0]
     several = list(guesses) if guesses and len(guesses) > 1 and coarse else [guess]
-    starts_z = [prepare_guess(task, g, seed=seed, solve_missing=solve_missing, out=out) for g in several]
+    nlp = task.transcription.assemble(task.problem)     # the task's one NLP: guesses, final solve, metrics
+    starts_z = [prepare_guess(task, g, seed=seed, solve_missing=solve_missing, out=out, nlp=nlp) for g in several]
     opts = dict(task.solver_options)
     opts.update(options or {})
     t_extra = {"wall": 0.0, "cpu": 0.0, "iterations": 0, "callback": 0.0}
     stages = []
     if coarse:   # an NLP vector of the fine mesh → named trajectories
-        lay = task.transcription.assemble(task.problem).layout
-        starts_z = [{"x": z[lay.x], "u": z[lay.u], "params": {k: float(z[i]) for k, i in lay.params.items()}}
-                    if isinstance(z, np.ndarray) else z for z in starts_z]
+        starts_z = [as_trajectories(nlp.layout, z) if isinstance(z, np.ndarray) else z for z in starts_z]
     z0 = starts_z[0]
     for si, n in enumerate(coarse):
         if n >= task.problem.n_nodes:
@@ -151,7 +117,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         z0 = r
     progress = progress_for(f"[{task.name}] ")
     res = solve(task.problem, task.transcription, opts, guess=z0, progress=progress, task=task.name,
-                stop=stop, handle_sigint=handle_sigint, watch=watch)
+                stop=stop, handle_sigint=handle_sigint, watch=watch, nlp=nlp)
     if stages:
         res.extra["continuation"] = stages
         res.extra["final_stage"] = {"iterations": res.iterations, "wall_time": res.wall_time, "cpu_time": res.cpu_time}
@@ -159,7 +125,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         res.wall_time += t_extra["wall"]
         res.cpu_time += t_extra["cpu"]
         res.callback_time += t_extra["callback"]
-    add_task_metrics(task, res)
+    add_task_metrics(task, res, nlp)
     res.save(out)
     return res
 
@@ -194,39 +160,30 @@ def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int,
         ex.shutdown(wait=True, cancel_futures=True)
 
 
-def add_task_metrics(task: Task, res: Result) -> None:
-    """Task-specific figures in ``res.extra``: tracking agreement (RMSE, ±1 SD share)."""
-    prob = task.problem
+def add_task_metrics(task: Task, res: Result, nlp=None) -> None:
+    """Tracking agreement in ``res.extra``: per tracking term (:meth:`ocpkit.Objective.tracked`)
+    the RMSE per tracked quantity (in the term's report unit) and the share of samples within
+    ±1 SD of the data; ``within_1sd_all`` over all terms that know their data's SD.
+
+    ``nlp``: the solve's NLP (its bindings are reused); assembled from the task when None.
+    """
+    if nlp is None:
+        nlp = task.transcription.assemble(task.problem)
     agreement = {}
     inside, total = 0, 0
-    for w, term in prob.objectives:
-        inner = getattr(term, "_inner", None)
-        if inner is None or not hasattr(inner, "mu"):
-            continue
-        V = res.z[term._binding]
-        y = _tracked_values(inner, V)
-        mu, sd = inner.mu, np.sqrt(1.0 / inner.iv)
-        names = term.tracked
-        scale = 180 / np.pi if term.type == "angle" else 1.0
-        unit = "deg" if term.type == "angle" else ("BW" if term.type == "GRF" else "")
-        rmse = np.sqrt(np.mean((y - mu) ** 2, axis=0)) * scale
-        within = np.abs(y - mu) <= sd
-        inside += int(within.sum()); total += int(within.size)
-        agreement[term.name] = {"unit": unit, "rmse": dict(zip(names, rmse.tolist())),
-                                "within_1sd": float(within.mean())}
+    for name, t in nlp.tracked(res.z).items():
+        y, mu = np.asarray(t.model, float), np.asarray(t.data, float)
+        rmse = np.sqrt(np.mean((y - mu) ** 2, axis=0)) * t.scale
+        entry = {"unit": t.unit, "rmse": dict(zip(t.names, rmse.tolist()))}
+        if t.sd is not None:
+            within = np.abs(y - mu) <= np.asarray(t.sd, float)
+            inside += int(within.sum()); total += int(within.size)
+            entry["within_1sd"] = float(within.mean())
+        agreement[name] = entry
     if agreement:
         res.extra["agreement"] = agreement
-        res.extra["within_1sd_all"] = inside / max(total, 1)
-
-
-def _tracked_values(inner, V):
-    from .model import NodeData
-    if hasattr(inner, "o"):
-        nx = inner.m.nx
-        X, U = V[:, :nx], V[:, nx:]
-        y, _ = inner.o.fn(NodeData(X, np.zeros_like(X), U), False)
-        return y[:, inner.sel]
-    return V
+        if total:
+            res.extra["within_1sd_all"] = inside / total
 
 
 # --------------------------------------------------------------------------- multi-start
