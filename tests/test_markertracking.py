@@ -161,7 +161,8 @@ def test_marker_positions_match_opensim(model):
     term = TrackMarkers(trial="npose", window=9)
     prob = Problem(model=model, n_nodes=1, objectives=[(1.0, term)])
     registry().get("transcriptions", "static")().assemble(prob)
-    names = term.tracked
+    b = term.bind(prob)
+    names = b.names
     om = osim.Model(str(P02 / "Participant_02.osim"))
     s = om.initSystem()
     cs = om.getCoordinateSet()
@@ -169,7 +170,7 @@ def test_marker_positions_match_opensim(model):
     rng = np.random.default_rng(3)
     Q = sk.q_lower + (sk.q_upper - sk.q_lower) * rng.random((4, sk.ndof))
     Q[:, 3:6] = rng.uniform(-1, 1, (4, 3))
-    P = term.positions(Q)
+    P = term.positions(b, Q)
     ms = om.getMarkerSet()
     for k, q in enumerate(Q):
         for j, c in enumerate(sk.coordinate_names):
@@ -202,7 +203,6 @@ def test_motion_terms_on_a_trial_window(model):
     from ocpkit.model import NodeData
     from ocpkit.problem import Problem
     from ocpkit.plugins import registry
-    from ocpkit.testing.checks import check_objective
     from ocpkit.testing.sampling import sample_point
     from ocpkit_markertracking.data import read_trial_csv
     from ocpkit_markertracking.terms import TrackGRF, TrackMarkers
@@ -211,12 +211,22 @@ def test_motion_terms_on_a_trial_window(model):
     nlp = registry().get("transcriptions", "backward-euler")().assemble(prob)
     z = sample_point(nlp, np.random.default_rng(0))
     td = read_trial_csv(P02 / "vcut_measured.csv.gz")
-    np.testing.assert_array_equal(g.y[:, 1], td.mean[99:274, td.select("GRF", ["GRF_y_r"])[0]])
-    assert mk.y.shape == (175, 126)
+    gb, mb = g.bind(prob), mk.bind(prob)
+    np.testing.assert_array_equal(gb.y[:, 1], td.mean[99:274, td.select("GRF", ["GRF_y_r"])[0]])
+    assert mb.y.shape == (175, 126) and len(mb.names) == 42
     X = z[prob.layout.x]
     y, _ = model.outputs["grf"].fn(NodeData(X, np.zeros_like(X), z[prob.layout.u]), False)
     labels = model.outputs["grf"].labels
-    np.testing.assert_allclose(g.grf(z[g.bind(prob)]), y[:, [labels.index(n) for n in g.tracked]], atol=1e-12)
+    np.testing.assert_allclose(g.grf(gb, z[gb.index]), y[:, [labels.index(n) for n in gb.names]], atol=1e-12)
+    t = g.tracked(gb, z)
+    np.testing.assert_allclose(t.scale * t.data, gb.y)
+    # gradient on the whole window: directional derivative against a central difference
+    V = z[mb.index]
+    v, G = mk.evaluate(mb, V, True)
+    d = np.random.default_rng(5).standard_normal(V.shape)
+    eps = 1e-6
+    fd = (mk.evaluate(mb, V + eps * d, False)[0] - mk.evaluate(mb, V - eps * d, False)[0]) / (2 * eps)
+    assert abs(fd - np.sum(G * d)) <= 1e-6 * abs(fd)
     with pytest.raises(Exception, match="window has 175 samples, the problem 10 nodes"):
         p2 = Problem(model=model, n_nodes=10, objectives=[(1.0, TrackMarkers(trial="vcut"))])
         registry().get("transcriptions", "backward-euler")().assemble(p2)
@@ -236,7 +246,8 @@ def test_first_node_dynamics_jacobian():
     lay, m = prob.layout, prob.model
     h = z[lay.params["duration"]] / (lay.n_nodes - 1)
     f, _ = m.evaluate(z[lay.x[:1]], (z[lay.x[1:2]] - z[lay.x[:1]]) / h, z[lay.u[:1]], jac=False)
-    r, _ = term.evaluate(z[term.bind(prob)], False)
+    b = term.bind(prob)
+    r, _ = term.evaluate(b, z[b.index], False)
     np.testing.assert_allclose(r, f, rtol=1e-12)
 
 
@@ -251,7 +262,7 @@ def test_first_node_frees_pelvis_rows_and_offset_transcription(model):
     c = FirstNodeDynamics()
     prob = Problem(model=model, n_nodes=3, constraints=[c], duration=Variable("duration", 0.02, 0.02, 0.02))
     nlp = registry().get("transcriptions", "backward-euler")().assemble(prob)
-    kept = [model.residual_names[i] for i in c.keep]
+    kept = c.row_names(c.bind(prob))
     assert len(kept) == 340 and not any(k.startswith("kin_pelvis") for k in kept)
     # static-cp-offset: the CP y-rows shifted by the parameter, Jacobian checked by finite differences
     sp = Problem(model=model, n_nodes=1, parameters=[Variable("cp_offset", -0.1, 0.1, 0.0, "m")])

@@ -15,7 +15,7 @@ import fnmatch
 import numpy as np
 
 from ocpkit.errors import TaskError
-from ocpkit.problem import Constraint, Problem
+from ocpkit.problem import Binding, Constraint, Problem
 from ocpkit.sparse import Pattern
 from ocpkit.transcription import Transcription
 from ocpkit_collocation.schemes import _LinearDefect, _NodeDynamics
@@ -37,65 +37,60 @@ class FirstNodeDynamics(Constraint):
         self.free = list(free)
         if name:
             self.name = name
-        self._inner = None
+        self._defect = _LinearDefect((1.0, 0.0, 1.0, 0.0), self.name)
 
-    def _setup(self, model):
-        if self._inner is not None and self._inner.model is model:
-            return
-        inner = _LinearDefect(model, (1.0, 0.0, 1.0, 0.0), self.name)
+    def bind(self, problem: Problem) -> Binding:
+        lay, model = problem.layout, problem.model
+        if lay.n_nodes < 2:
+            raise TaskError(f"{self.name}: needs at least 2 nodes; got {lay.n_nodes}")
         drop = set()
         for pat in self.free:
             hits = fnmatch.filter(model.residual_names, pat)
             if not hits:
                 raise TaskError(f"{self.name}: no residual of model {model.name} matches {pat!r}")
             drop |= {model.residual_names.index(h) for h in hits}
-        self.keep = np.array([i for i in range(model.nf) if i not in drop], dtype=int)
+        keep = np.array([i for i in range(model.nf) if i not in drop], dtype=int)
         newrow = np.full(model.nf, -1)
-        newrow[self.keep] = np.arange(self.keep.size)
-        P = inner.local_pattern()
-        self._ent = np.nonzero(newrow[P.rows] >= 0)[0]
-        self._pattern = Pattern(newrow[P.rows[self._ent]], P.cols[self._ent], (self.keep.size, P.shape[1]))
-        self._inner = inner
+        newrow[keep] = np.arange(keep.size)
+        inner = self._defect.bind(problem)        # all intervals; only the first is used
+        P = inner.pattern
+        ent = np.nonzero(newrow[P.rows] >= 0)[0]
+        pattern = Pattern(newrow[P.rows[ent]], P.cols[ent], (keep.size, P.shape[1]))
+        return Binding(self, inner.index[:1], pattern=pattern, inner=inner, keep=keep, ent=ent,
+                       names=[model.residual_names[i] for i in keep])
 
-    def n_rows(self) -> int:
-        return int(self.keep.size)
+    def row_names(self, binding):
+        return list(binding.names)
 
-    def local_pattern(self) -> Pattern:
-        return self._pattern
-
-    def bind(self, problem: Problem) -> np.ndarray:
-        lay = problem.layout
-        if lay.n_nodes < 2:
-            raise TaskError(f"{self.name}: needs at least 2 nodes; got {lay.n_nodes}")
-        self._setup(problem.model)
-        self._inner.bind(problem)                  # sets h = T/(N−1)
-        T = np.array([[lay.param("duration")]])
-        return np.hstack([lay.x[:1], lay.x[1:2], lay.u[:1], lay.u[1:2], T])
-
-    def evaluate(self, V, jac):
-        f, J = self._inner.evaluate(V, jac)
-        return f[:, self.keep], (J[:, self._ent] if jac else None)
+    def evaluate(self, binding, V, jac):
+        f, J = self._defect.evaluate(binding.inner, V, jac)
+        return f[:, binding.keep], (J[:, binding.ent] if jac else None)
 
 
-class _OffsetEquilibrium(_NodeDynamics):
+class _OffsetEquilibrium(Constraint):
     """f(x, 0, u) − δ·e_rows = 0; local variables ``[x, u, δ]``."""
 
-    def __init__(self, model, rows: np.ndarray, parameter: str):
-        super().__init__(model, False, "equilibrium")
-        self.rows, self.parameter = rows, parameter
-        P = self._pattern
-        self._pattern = Pattern(np.concatenate([P.rows, rows]),
-                                np.concatenate([P.cols, np.full(rows.size, P.shape[1])]),
-                                (P.shape[0], P.shape[1] + 1))
-        self._n0 = P.nnz
+    def __init__(self, rows: np.ndarray, parameter: str):
+        self.name = "equilibrium"
+        self.rows, self.parameter = np.asarray(rows, int), parameter
+        self._static = _NodeDynamics(False, "equilibrium")
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         lay = problem.layout
+        inner = self._static.bind(problem)
+        P = inner.pattern
+        pattern = Pattern(np.concatenate([P.rows, self.rows]),
+                          np.concatenate([P.cols, np.full(self.rows.size, P.shape[1])]),
+                          (P.shape[0], P.shape[1] + 1))
         p = np.full((lay.n_nodes, 1), lay.param(self.parameter))
-        return np.hstack([lay.x, lay.u, p])
+        return Binding(self, np.hstack([inner.index, p]), pattern=pattern, inner=inner,
+                       names=list(problem.model.residual_names))
 
-    def evaluate(self, V, jac):
-        f, J = super().evaluate(V[:, :-1], jac)
+    def row_names(self, binding):
+        return list(binding.names)
+
+    def evaluate(self, binding, V, jac):
+        f, J = self._static.evaluate(binding.inner, V[:, :-1], jac)
         f = f.copy()
         f[:, self.rows] -= V[:, -1:]
         if not jac:
@@ -129,7 +124,7 @@ class StaticContactOffset(Transcription):
         if not hits:
             raise TaskError(f"{self.name}: no residual of model {m.name} matches {self.rows!r}")
         rows = np.array([m.residual_names.index(h) for h in hits], dtype=int)
-        return [_OffsetEquilibrium(m, rows, self.parameter)]
+        return [_OffsetEquilibrium(rows, self.parameter)]
 
     def state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
         return np.zeros_like(z[problem.layout.x])

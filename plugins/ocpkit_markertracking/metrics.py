@@ -36,7 +36,7 @@ def _rmse(res: np.ndarray) -> float:
 
 
 def evaluation_terms(task) -> dict[str, object]:
-    """Tracking terms of every kind on ``task``'s trial window, bound to its problem."""
+    """Bindings of tracking terms of every kind on ``task``'s trial window, bound to its problem."""
     data, trial, window = trial_of(task)
     standing = not (window == "cycle")
     terms = {
@@ -49,22 +49,15 @@ def evaluation_terms(task) -> dict[str, object]:
     prob = task.problem
     if prob.layout is None:
         task.transcription.assemble(prob)
-    for t in terms.values():
-        t._index = t.bind(prob)
-    return terms
+    return {k: t.bind(prob) for k, t in terms.items()}
 
 
-def residuals(terms: dict, z: np.ndarray) -> dict[str, np.ndarray]:
+def residuals(bindings: dict, z: np.ndarray) -> dict[str, np.ndarray]:
     """Simulated minus measured, in the data units, per kind: ``(n_nodes, n_signals)``."""
     out = {}
-    for k, t in terms.items():
-        V = z[t._index]
-        if k == "marker":
-            out[k] = t.f * t.positions(V).reshape(V.shape[0], -1) - t.y
-        elif k == "grf":
-            out[k] = t.f * t.grf(V) - t.y
-        else:
-            out[k] = t.f * V - t.y
+    for k, b in bindings.items():
+        t = b.term.tracked(b, z)
+        out[k] = t.scale * (t.model - t.data)
     return out
 
 
@@ -85,7 +78,7 @@ def simulation_errors(task, result) -> dict:
     return {"marker_mm": _rmse(r["marker"]), "grf_bw_percent": _rmse(r["grf"]),
             "angle_deg": _rmse(r["angle"]), "translation_mm": _rmse(r["translation"]),
             "marker_mm_per_marker": {"mean": float(dist.mean()), "sd": float(dist.std())},
-            "per_angle_deg": dict(zip(terms["angle"].tracked, np.sqrt(np.mean(r["angle"] ** 2, axis=0)).tolist()))}
+            "per_angle_deg": dict(zip(terms["angle"].names, np.sqrt(np.mean(r["angle"] ** 2, axis=0)).tolist()))}
 
 
 def ik_marker_error(data: str, trial: str, window) -> dict:

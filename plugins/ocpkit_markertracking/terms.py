@@ -18,7 +18,7 @@ import numpy as np
 
 from ocpkit.data import data_file
 from ocpkit.errors import TaskError
-from ocpkit.problem import Objective, Problem
+from ocpkit.problem import Binding, Objective, Problem, Tracked
 
 from .data import MarkerDataError, motion_window, read_trial_csv, trial_path
 
@@ -91,7 +91,7 @@ class TrackMarkers(_TrialTerm):
         if name:
             self.name = name
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
         sk = getattr(m, "skeleton", None)
         if sk is None:
@@ -103,49 +103,51 @@ class TrackMarkers(_TrialTerm):
             if n not in sk.markers:
                 raise TaskError(f"{self.name}: marker {n!r} of {td.path} is not in the model's MarkerSet")
         cols = td.select("marker", names)
-        # columns come in x, y, z order per marker
-        dirs = [td.signals[c].direction for c in cols]
-        if dirs != list("xyz") * len(names):
+        if [td.signals[c].direction for c in cols] != list("xyz") * len(names):
             raise MarkerDataError(f"{td.path}: marker axes are not x, y, z for every marker")
-        self.f = self._factor(td, cols)
-        self.y = td.window(start, stop, cols)                     # (N, 3m)
-        self.tracked = names
+        y = td.window(start, stop, cols)                                   # (N, 3m)
         bodies = list(dict.fromkeys(sk.markers[n][0] for n in names))
         if "ground" in bodies:
-            raise TaskError(f"{self.name}: marker on ground cannot be tracked")
-        self.sk, self.bodies = sk, bodies
-        self.mb = np.array([bodies.index(sk.markers[n][0]) for n in names])
-        self.r = np.array([sk.markers[n][1] for n in names], float)         # (m, 3)
-        self.A = np.zeros((len(bodies), len(names)))
-        self.A[self.mb, np.arange(len(names))] = 1.0
-        self.scale = 1.0 / self.y.size
+            raise TaskError(f"{self.name}: a marker on ground cannot be tracked")
+        mb = np.array([bodies.index(sk.markers[n][0]) for n in names])
+        A = np.zeros((len(bodies), len(names)))
+        A[mb, np.arange(len(names))] = 1.0
         iq = [m.state_names.index(c) for c in sk.coordinate_names]
-        return lay.x[:, iq]
+        return Binding(self, lay.x[:, iq], names=names, y=y, f=self._factor(td, cols), sk=sk, bodies=bodies,
+                       body_index=np.array([sk.body_names.index(b) for b in bodies]), mb=mb,
+                       r=np.array([sk.markers[n][1] for n in names], float), A=A, scale=1.0 / y.size)
 
-    def positions(self, q: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def positions(binding, q: np.ndarray) -> np.ndarray:
         """Model marker positions (m) ``(n, m, 3)`` at coordinates ``q`` ``(n, ndof)``."""
-        O, R = self.sk.body_poses(q)
-        bi = [self.sk.body_names.index(b) for b in self.bodies]
-        O, R = O[:, bi][:, self.mb], R[:, bi][:, self.mb]
-        return O + np.einsum("nmij,mj->nmi", R, self.r)
+        O, R = binding.sk.body_poses(q)
+        sel = binding.body_index[binding.mb]
+        return O[:, sel] + np.einsum("nmij,mj->nmi", R[:, sel], binding.r)
 
-    def evaluate(self, V, grad):
+    def evaluate(self, binding, V, grad):
+        b = binding
         n = V.shape[0]
         if not grad:
-            res = self.f * self.positions(V).reshape(n, -1) - self.y
-            return float(self.scale * np.sum(res * res)), None
-        pose, Kq, _ = self.sk.body_kinematics_arrays(V, np.zeros_like(V), self.bodies)
-        k = len(self.bodies)
+            res = b.f * self.positions(b, V).reshape(n, -1) - b.y
+            return float(b.scale * np.sum(res * res)), None
+        pose, Kq, _ = b.sk.body_kinematics_arrays(V, np.zeros_like(V), b.bodies)
+        k = len(b.bodies)
         O, R = pose[:, :, 0:3], pose[:, :, 3:12].reshape(n, k, 3, 3)
-        P = O[:, self.mb] + np.einsum("nmij,mj->nmi", R[:, self.mb], self.r)
-        res = self.f * P.reshape(n, -1) - self.y
-        val = float(self.scale * np.sum(res * res))
-        w = (2 * self.scale * self.f) * res.reshape(n, -1, 3)                # dJ/dp (n, m, 3)
-        Wb = np.einsum("nmi,km->nki", w, self.A)                             # Σ over a body's markers
-        Mb = np.einsum("nmi,mj,km->nkij", w, self.r, self.A)
+        P = O[:, b.mb] + np.einsum("nmij,mj->nmi", R[:, b.mb], b.r)
+        res = b.f * P.reshape(n, -1) - b.y
+        val = float(b.scale * np.sum(res * res))
+        w = (2 * b.scale * b.f) * res.reshape(n, -1, 3)                    # dJ/dp (n, m, 3)
+        Wb = np.einsum("nmi,km->nki", w, b.A)                               # Σ over a body's markers
+        Mb = np.einsum("nmi,mj,km->nkij", w, b.r, b.A)
         G = (np.einsum("nki,nkid->nd", Wb, Kq[:, :, 0:3])
              + np.einsum("nkij,nkijd->nd", Mb, Kq[:, :, 3:12].reshape(n, k, 3, 3, -1)))
         return val, G
+
+    def tracked(self, binding, z):
+        q = np.asarray(z)[binding.index]
+        names = [f"{m}_{a}" for m in binding.names for a in "xyz"]
+        return Tracked(names, self.positions(binding, q).reshape(q.shape[0], -1), binding.y / binding.f,
+                       None, "mm" if binding.f == 1000.0 else "", binding.f)
 
 
 class TrackCoordinates(_TrialTerm):
@@ -178,7 +180,7 @@ class TrackCoordinates(_TrialTerm):
         if name:
             self.name = name
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
         td, start, stop = self._load(problem)
         names = td.names(self.type) if self.coordinates == "all" else list(self.coordinates)
@@ -190,16 +192,20 @@ class TrackCoordinates(_TrialTerm):
                 raise TaskError(f"{self.name}: {self.type} {n!r} of {td.path} is not a coordinate of model "
                                 f"{m.name} (add it to exclude)")
         cols = td.select(self.type, names)
-        self.f = self._factor(td, cols)
-        self.y = td.window(start, stop, cols)
-        self.tracked = names
-        self.scale = 1.0 / self.y.size
-        return lay.x[:, [m.state_names.index(n) for n in names]]
+        y = td.window(start, stop, cols)
+        f = self._factor(td, cols)
+        return Binding(self, lay.x[:, [m.state_names.index(n) for n in names]], names=names, y=y, f=f,
+                       unit=td.signals[cols[0]].unit, scale=1.0 / y.size)
 
-    def evaluate(self, V, grad):
-        res = self.f * V - self.y
-        val = float(self.scale * np.sum(res * res))
-        return val, (2 * self.scale * self.f * res if grad else None)
+    def evaluate(self, binding, V, grad):
+        b = binding
+        res = b.f * V - b.y
+        val = float(b.scale * np.sum(res * res))
+        return val, (2 * b.scale * b.f * res if grad else None)
+
+    def tracked(self, binding, z):
+        V = np.asarray(z)[binding.index]
+        return Tracked(list(binding.names), V, binding.y / binding.f, None, binding.unit, binding.f)
 
 
 class TrackGRF(_TrialTerm):
@@ -227,7 +233,7 @@ class TrackGRF(_TrialTerm):
         if name:
             self.name = name
 
-    def bind(self, problem: Problem) -> np.ndarray:
+    def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
         feet = m.meta.get("feet")
         if not feet:
@@ -235,28 +241,32 @@ class TrackGRF(_TrialTerm):
         td, start, stop = self._load(problem)
         names = td.names("GRF") if self.components == "all" else list(self.components)
         cols = td.select("GRF", names)
-        self.f = self._factor(td, cols)
-        self.y = td.window(start, stop, cols)
-        idx, A = [], []
+        y = td.window(start, stop, cols)
+        idx, which = [], []
         for j, nm in enumerate(names):
             parts = nm.split("_")
-            if len(parts) != 3 or parts[0] != "GRF" or parts[1] not in "xyz" or parts[2] not in ("r", "l"):
+            if len(parts) != 3 or parts[0] != "GRF" or parts[1] not in ("x", "y", "z") or parts[2] not in ("r", "l"):
                 raise TaskError(f"{self.name}: GRF component {nm!r} (expected GRF_<x|y|z>_<r|l>)")
             side = "right" if parts[2] == "r" else "left"
             for p in feet[side]:
                 idx.append(m.state_names.index(f"{p}_F{parts[1]}"))
-                A.append(j)
-        self.A = np.zeros((len(names), len(idx)))
-        self.A[A, np.arange(len(idx))] = 1.0
-        self.tracked = names
-        self.scale = 1.0 / self.y.size
-        return lay.x[:, idx]
+                which.append(j)
+        A = np.zeros((len(names), len(idx)))
+        A[which, np.arange(len(idx))] = 1.0
+        return Binding(self, lay.x[:, idx], names=names, y=y, f=self._factor(td, cols), A=A,
+                       unit=td.signals[cols[0]].unit, scale=1.0 / y.size)
 
-    def grf(self, V: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def grf(binding, V: np.ndarray) -> np.ndarray:
         """Model GRF components (BW) ``(n, k)`` from the bound force states."""
-        return V @ self.A.T
+        return V @ binding.A.T
 
-    def evaluate(self, V, grad):
-        res = self.f * self.grf(V) - self.y
-        val = float(self.scale * np.sum(res * res))
-        return val, ((2 * self.scale * self.f) * res @ self.A if grad else None)
+    def evaluate(self, binding, V, grad):
+        b = binding
+        res = b.f * self.grf(b, V) - b.y
+        val = float(b.scale * np.sum(res * res))
+        return val, ((2 * b.scale * b.f) * res @ b.A if grad else None)
+
+    def tracked(self, binding, z):
+        V = np.asarray(z)[binding.index]
+        return Tracked(list(binding.names), self.grf(binding, V), binding.y / binding.f, None, binding.unit, binding.f)
