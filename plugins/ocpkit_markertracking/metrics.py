@@ -120,3 +120,21 @@ def report_table(rows: list[dict]) -> str:
                      f"| {r['name']} | – | – | – | – | ")
         lines[-1] += " | ".join(vals) + (f" | {pm['mean']:.1f} ± {pm['sd']:.1f} |" if pm else " | – |")
     return "\n".join(lines) + "\n"
+
+
+MT_TERMS = ("track-markers", "track-coordinates", "track-grf")
+
+
+def metrics_from_spec(result, spec: dict) -> dict | None:
+    """:func:`simulation_errors` of ``result`` from its resolved task ``spec`` (a task-file dict,
+    e.g. ``result.task_spec``, with the ``cp_offset`` model option of a motion); None when the
+    task tracks no marker-tracking data.  Flat ``name → float`` for a result-metrics hook."""
+    from ocpkit.task import Task, build_task
+    if not spec or not any(o.get("term") in MT_TERMS for o in spec.get("objectives", [])):
+        return None
+    task = build_task(Task(name=str(spec.get("name", result.task)), spec=spec, source=f"result {result.task}"))
+    e = simulation_errors(task, result)
+    return {"rmse_marker_mm": e["marker_mm"], "rmse_grf_bw_percent": e["grf_bw_percent"],
+            "rmse_angle_deg": e["angle_deg"], "rmse_translation_mm": e["translation_mm"],
+            "marker_distance_mean_mm": e["marker_mm_per_marker"]["mean"],
+            "marker_distance_sd_mm": e["marker_mm_per_marker"]["sd"]}
