@@ -278,3 +278,44 @@ def test_first_node_frees_pelvis_rows_and_offset_transcription(model):
     assert len(rows) == 16
     np.testing.assert_allclose(d[rows], -z[sp.layout.params["cp_offset"]])
     assert np.count_nonzero(np.delete(d, rows)) == 0
+
+
+# --------------------------------------------------------------------------- guess and pipeline
+@needs_data
+def test_data_guess_follows_the_trial():
+    """The motion guess: IK coordinates at every node, contact points where the kinematics put
+    them (contact position rows satisfied), each foot's measured GRF over its points."""
+    from ocpkit.results import Result
+    from ocpkit.task import load_task
+    from ocpkit_markertracking.data import read_trial_csv
+    from ocpkit_markertracking.guess import data_guess
+    task = load_task("vcut-angle", overrides={"model_options": {"cp_offset": 0.01}})
+    nlp = task.transcription.assemble(task.problem)
+    m, lay = task.problem.model, nlp.layout
+    from ocpkit.guess import initial_guess
+    z0 = initial_guess(nlp)
+    standing = Result(0, "", 0, 0.0, {}, 0.0, 0.0, 0.0, 0.0, z0[lay.x][:1], z0[lay.u][:1], np.zeros((1, m.nx)),
+                      {"cp_offset": 0.01}, m.state_names, m.control_names, z0)
+    z = data_guess(task, standing, nlp)
+    inv = read_trial_csv(P02 / "vcut_inverse.csv.gz")
+    knee = inv.window(99, 274, inv.select("angle", ["knee_angle_r"]))[:, 0]
+    np.testing.assert_allclose(z[lay.x[:, m.state_names.index("knee_angle_r")]], np.radians(knee), atol=1e-12)
+    X = z[lay.x]
+    f, _ = m.evaluate(X, np.zeros_like(X), z[lay.u], jac=False)
+    rows = [i for i, n in enumerate(m.residual_names) if n.startswith("CP_") and n[-3:] in ("_px", "_py", "_pz")]
+    assert np.abs(f[:, rows]).max() < 1e-12
+    meas = read_trial_csv(P02 / "vcut_measured.csv.gz")
+    fy = meas.window(99, 274, meas.select("GRF", ["GRF_y_r"]))[:, 0] / 100
+    right = m.meta["feet"]["right"]
+    np.testing.assert_allclose(sum(X[:, m.state_names.index(f"{p}_Fy")] for p in right), np.clip(fy, None, 3 * 8))
+
+
+def test_pipeline_rejects_bad_input(tmp_path):
+    from ocpkit.errors import OcpkitError
+    from ocpkit_markertracking.pipeline import run, solve_motion
+    with pytest.raises(OcpkitError, match="unknown simulation 'hopping'"):
+        run(tmp_path / "o", tasks=["hopping"])
+    with pytest.raises(OcpkitError, match="guess must be one of"):
+        run(tmp_path / "o", guess="zero")
+    with pytest.raises(OcpkitError, match="no standing-marker result"):
+        solve_motion("vcut-marker", tmp_path)
