@@ -308,6 +308,13 @@ def test_data_guess_follows_the_trial():
     fy = meas.window(99, 274, meas.select("GRF", ["GRF_y_r"]))[:, 0] / 100
     right = m.meta["feet"]["right"]
     np.testing.assert_allclose(sum(X[:, m.state_names.index(f"{p}_Fy")] for p in right), np.clip(fy, None, 3 * 8))
+    # tendons at slack length: the contraction residual has no series-elastic force
+    con = [i for i, n in enumerate(m.residual_names) if n.startswith("con_")]
+    mus = m.component("muscles")
+    slack = ~((X[:, mus.i_s] <= -1 + 1e-12) | (X[:, mus.i_s] >= 3 - 1e-12))
+    assert slack.mean() > 0.95
+    e = mus.paths.evaluate(X[:, mus.i_q], order=0).L - X[:, mus.i_s] * mus.p.Lceopt - mus.p.Lslack
+    assert np.abs(e[slack]).max() < 1e-12 and len(con) == 92
 
 
 def test_pipeline_rejects_bad_input(tmp_path):

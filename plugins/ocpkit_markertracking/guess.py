@@ -3,10 +3,10 @@
 The reference replicates the standing solution at every node (Nitschke et al. 2023); the
 motion then has to travel 1.5–1.9 m from a pose with zero speeds, and IPOPT needs thousands of
 iterations ("a couple of hours per simulation").  :func:`data_guess` keeps the standing
-solution's muscle states, activations and controls and replaces the kinematics by the trial's:
+solution's activations and controls and replaces the kinematics by the trial's:
 coordinates from the inverse-kinematics file (speeds by central differences), contact-point
-positions from the skeleton's kinematics at those coordinates, and each foot's measured GRF
-spread evenly over its contact points.  It is only a starting point: the tracked data and the
+positions from the skeleton's kinematics at those coordinates, each foot's measured GRF spread
+evenly over its contact points, and fibre lengths that leave every tendon at its slack length.  It is only a starting point: the tracked data and the
 problem are unchanged (docs/markertracking.md).
 """
 from __future__ import annotations
@@ -75,5 +75,10 @@ def data_guess(task, standing, nlp=None) -> np.ndarray:
     for k, p in enumerate(contact.pnames):
         for j, a in enumerate("xyz"):
             X[:, names.index(f"{p}_{a}")] = P[:, k, j]
+    # fibre lengths with every tendon at its slack length (no tendon force): the standing
+    # fibre lengths would stretch the tendons of the moving limbs to thousands of N
+    mus = m.component("muscles")
+    L = mus.paths.evaluate(X[:, mus.i_q], order=0).L
+    X[:, mus.i_s] = (L - mus.p.Lslack) / mus.p.Lceopt
     z[lay.x] = X
     return np.clip(z, nlp.lb, nlp.ub)
