@@ -29,3 +29,23 @@ def ocpkit_transcriptions():
 @hookimpl
 def ocpkit_tasks():
     return {p.stem: p for p in sorted((HERE / "tasks").glob("*.toml"))}
+
+
+# Result hooks of the application split (ocpkit.hookspecs ocpkit_result_metrics/_files): inert
+# until those specifications are present; they need the resolved task (result.task_spec).
+@hookimpl
+def ocpkit_result_metrics(result, spec):
+    from .metrics import metrics_from_spec
+    return metrics_from_spec(result, spec or getattr(result, "task_spec", None) or {})
+
+
+@hookimpl
+def ocpkit_result_files(result, folder):
+    from .metrics import MT_TERMS
+    spec = getattr(result, "task_spec", None) or {}
+    if not any(o.get("term") in MT_TERMS for o in spec.get("objectives", [])):
+        return None
+    from ocpkit.task import Task, build_task
+    from .report import _exporter
+    task = build_task(Task(name=str(spec.get("name", result.task)), spec=spec, source=f"result {result.task}"))
+    return list(_exporter()(result, task.problem.model, Path(folder) / "opensim").values())

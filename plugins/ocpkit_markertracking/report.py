@@ -47,10 +47,18 @@ def result_metrics(out: Path, name: str) -> dict | None:
 
 def result_files(out: Path, name: str) -> dict:
     """OpenSim files (states.sto, controls.sto, grf.mot) of ``out/name`` in ``out/name/opensim``."""
-    from ocpkit.export import export_opensim
+    export_opensim = _exporter()
     res = Result.load(out / name)
     task = result_task(out, name, res)
     return export_opensim(res, task.problem.model, out / name / "opensim")
+
+
+def _exporter():
+    try:                                   # the OpenSim export lives in ocpkit_osim after the split
+        from ocpkit_osim.export import export_opensim
+    except ImportError:
+        from ocpkit.export import export_opensim
+    return export_opensim
 
 
 def figures(out: Path, motion: str) -> list[Path]:
