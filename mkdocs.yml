@@ -20,6 +20,7 @@ nav:
   - Errors and recovery: errors.md
   - The runMaD model: runmad.md
   - Moco 2-D walking: moco2d.md
+  - Marker and GRF tracking: markertracking.md
   - Benchmarks: benchmarks.md
   - API reference: api.md
 

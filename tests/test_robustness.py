@@ -226,7 +226,7 @@ def test_good_data_file_tracks(tmp_path, capsys):
 
 # --------------------------------------------------------------------------- exit codes
 def test_internal_error_exit_3_one_line_and_debug_traceback(monkeypatch, capsys):
-    import ocpkit.cli as cli
+    import ocpkit.commands as cli   # the core commands (internal plugin)
 
     def boom(args):
         raise RuntimeError("a bug\nover two lines")

@@ -1,0 +1,51 @@
+"""Hook implementations of the marker-tracking plugin."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ocpkit import hookimpl
+
+HERE = Path(__file__).parent
+
+
+@hookimpl
+def ocpkit_objectives():
+    from .terms import TrackCoordinates, TrackGRF, TrackMarkers
+    return {"track-markers": TrackMarkers, "track-coordinates": TrackCoordinates, "track-grf": TrackGRF}
+
+
+@hookimpl
+def ocpkit_constraints():
+    from .constraints import FirstNodeDynamics
+    return {"first-node-dynamics": FirstNodeDynamics}
+
+
+@hookimpl
+def ocpkit_transcriptions():
+    from .constraints import StaticContactOffset
+    return {"static-cp-offset": StaticContactOffset}
+
+
+@hookimpl
+def ocpkit_tasks():
+    return {p.stem: p for p in sorted((HERE / "tasks").glob("*.toml"))}
+
+
+# Result hooks of the application split (ocpkit.hookspecs ocpkit_result_metrics/_files): inert
+# until those specifications are present; they need the resolved task (result.task_spec).
+@hookimpl
+def ocpkit_result_metrics(result, spec):
+    from .metrics import metrics_from_spec
+    return metrics_from_spec(result, spec or getattr(result, "task_spec", None) or {})
+
+
+@hookimpl
+def ocpkit_result_files(result, folder):
+    from .metrics import MT_TERMS
+    spec = getattr(result, "task_spec", None) or {}
+    if not any(o.get("term") in MT_TERMS for o in spec.get("objectives", [])):
+        return None
+    from ocpkit.task import Task, build_task
+    from .report import _exporter
+    task = build_task(Task(name=str(spec.get("name", result.task)), spec=spec, source=f"result {result.task}"))
+    return list(_exporter()(result, task.problem.model, Path(folder) / "opensim").values())
