@@ -8,8 +8,6 @@ once with :func:`ocpkit_osim.fitpaths.fit_paths` (needs the ``opensim`` package)
 """
 from __future__ import annotations
 
-import hashlib
-import os
 from pathlib import Path
 
 import numpy as np
@@ -19,17 +17,14 @@ from ocpkit.errors import OcpkitError
 from ocpkit.model import Model
 from ocpkit.variables import Variable
 from ocpkit_osim import OsimError, Skeleton, read_osim
-from ocpkit_osim.build import cache_root
 from ocpkit_osim.component import SkeletonComponent
+from ocpkit_osim.paths import FIT_SETTINGS, FIT_VERSION, fitted_paths_file  # noqa: F401
 from ocpkit_runmad.muscles import PathsError, load_muscle_paths
 
 from .contact import SmoothSphereContact, read_spheres
 from .dgf import DGFMuscles, coordinate_actuators, read_coordinate_actuators, read_dgf_params
 
 MODEL_FILE = "moco2d/2D_gait.osim"
-#: fit settings of the cached path polynomials (part of the cache key)
-FIT_SETTINGS = dict(steps=12, max_order=8, rel_error=0.005, length_tol=2e-5, min_improvement=1e-4)
-FIT_VERSION = 2
 #: the fit covers the coordinate bounds widened by this margin (rad or m) on each side
 FIT_MARGIN = 0.1
 #: coordinate bounds of both Moco example problems (rad, m); the .osim ranges (pelvis_ty ±3 m)
@@ -56,27 +51,9 @@ class MocoSkeleton(SkeletonComponent):
 
 
 def paths_file(osim_path, cache_dir=None, fit: bool = True, ranges: dict | None = None) -> Path:
-    """The cached path-polynomial JSON of ``osim_path`` (fitted now if missing and ``fit``).
-
-    ``ranges``: {coordinate: [lo, hi]} validity ranges of the fit (default: the .osim ranges);
-    part of the cache key together with the .osim's SHA-1 and :data:`FIT_SETTINGS`.
-    """
-    ranges = {k: [float(v[0]), float(v[1])] for k, v in sorted((ranges or {}).items())}
-    h = hashlib.sha1(Path(osim_path).read_bytes())
-    h.update(repr((FIT_VERSION, sorted(FIT_SETTINGS.items()), ranges)).encode())
-    out = Path(cache_root(cache_dir)) / "moco2d" / f"paths-{h.hexdigest()[:20]}.json"
-    if out.is_file() or not fit:
-        return out
-    out.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        import opensim
-        opensim.Logger.setLevelString("error")
-    except ImportError:
-        raise OcpkitError(f"moco2d: no cached muscle paths for {osim_path} and no opensim package "
-                          "to fit them (pip install opensim==4.6)") from None
-    from ocpkit_osim.fitpaths import fit_paths
-    fit_paths(str(osim_path), str(out), coordinates_ranges=ranges or None, **FIT_SETTINGS)
-    return out
+    """The cached path-polynomial JSON of ``osim_path`` (fitted now if missing and ``fit``), in
+    ``$OCPKIT_CACHE/moco2d`` (:func:`ocpkit_osim.paths.fitted_paths_file`)."""
+    return fitted_paths_file(osim_path, cache_dir, fit=fit, ranges=ranges, folder="moco2d")
 
 
 def moco2d_model(data: str | None = None, osim: str | None = None, paths: str | None = None,
