@@ -60,40 +60,70 @@ def _strip(path):
     return (path or "").strip().split("/")[-1]
 
 
-def read_spheres(osim_path) -> list[Sphere]:
-    """Every SmoothSphereHalfSpaceForce of an .osim (half-space must be fixed to ground)."""
-    root = ET.parse(osim_path).getroot()
+def read_spheres(osim_path, extra=(), offset=None) -> list[Sphere]:
+    """Every SmoothSphereHalfSpaceForce of an .osim and of extra set files.
+
+    Parameters
+    ----------
+    osim_path : str
+        The model file.
+    extra : sequence of str
+        More files holding ContactGeometrySet / ForceSet elements (e.g. Moco's
+        ``subject_walk_scaled_ContactGeometrySet.xml`` and ``_ContactForceSet.xml``); geometry is
+        looked up by name in all files.
+    offset : array (3,), optional
+        Added to every sphere's location (body frame, m); Moco's 3-D example raises its spheres
+        by ``[0, 0.02, 0]``.
+
+    The half-space must be fixed to ground; a missing geometry raises :class:`OcpkitError`.
+    """
+    roots = []
+    for f in [osim_path, *extra]:
+        try:
+            roots.append((str(f), ET.parse(f).getroot()))
+        except (ET.ParseError, OSError) as exc:
+            raise OcpkitError(f"{f}: cannot read ({exc})") from None
     geoms = {}
-    for tag in ("ContactSphere", "ContactHalfSpace"):
-        for el in root.iter(tag):
-            geoms[el.get("name")] = el
+    for _, root in roots:
+        for tag in ("ContactSphere", "ContactHalfSpace"):
+            for el in root.iter(tag):
+                geoms[el.get("name")] = el
+    off = np.zeros(3) if offset is None else np.asarray(offset, float).reshape(3)
     out = []
-    for el in root.iter("SmoothSphereHalfSpaceForce"):
-        nm = el.get("name")
-        s = geoms.get(_strip(el.findtext("socket_sphere")))
-        h = geoms.get(_strip(el.findtext("socket_half_space")))
-        if s is None or h is None:
-            raise OcpkitError(f"{osim_path}: contact {nm!r}: sphere or half-space geometry not found")
-        if _strip(h.findtext("socket_frame")) != "ground":
-            raise OcpkitError(f"{osim_path}: contact {nm!r}: half-space must be fixed to ground")
-
-        def vec(e, tag):
-            t = e.findtext(tag)
-            return np.array([float(v) for v in t.split()]) if t and t.strip() else np.zeros(3)
-
-        def num(tag, default):
-            t = el.findtext(tag)
-            return float(t) if t is not None and t.strip() else float(default)
-        Rh = euler_xyz(vec(h, "orientation"))
-        out.append(Sphere(
-            name=nm, body=_strip(s.findtext("socket_frame")), location=vec(s, "location"),
-            radius=float(s.findtext("radius")), stiffness=num("stiffness", 1.0),
-            dissipation=num("dissipation", 0.0), static_friction=num("static_friction", 0.0),
-            dynamic_friction=num("dynamic_friction", 0.0), viscous_friction=num("viscous_friction", 0.0),
-            transition_velocity=num("transition_velocity", 0.01), cf=num("derivative_smoothing", 1e-5),
-            bd=num("hertz_smoothing", 300.0), bv=num("hunt_crossley_smoothing", 50.0),
-            normal=Rh @ np.array([-1.0, 0.0, 0.0]), origin=vec(h, "location")))
+    for file, root in roots:
+        for el in root.iter("SmoothSphereHalfSpaceForce"):
+            out.append(_sphere(el, geoms, file, off))
     return out
+
+
+def _sphere(el, geoms, osim_path, off) -> Sphere:
+    nm = el.get("name")
+    s = geoms.get(_strip(el.findtext("socket_sphere")))
+    h = geoms.get(_strip(el.findtext("socket_half_space")))
+    if s is None or h is None:
+        raise OcpkitError(f"{osim_path}: SmoothSphereHalfSpaceForce {nm!r}: sphere or half-space geometry not found")
+    if s.tag != "ContactSphere" or h.tag != "ContactHalfSpace":
+        raise OcpkitError(f"{osim_path}: SmoothSphereHalfSpaceForce {nm!r}: needs a ContactSphere and a "
+                          f"ContactHalfSpace (got {s.tag}, {h.tag})")
+    if _strip(h.findtext("socket_frame")) != "ground":
+        raise OcpkitError(f"{osim_path}: SmoothSphereHalfSpaceForce {nm!r}: half-space must be fixed to ground")
+
+    def vec(e, tag):
+        t = e.findtext(tag)
+        return np.array([float(v) for v in t.split()]) if t and t.strip() else np.zeros(3)
+
+    def num(tag, default):
+        t = el.findtext(tag)
+        return float(t) if t is not None and t.strip() else float(default)
+    Rh = euler_xyz(vec(h, "orientation"))
+    return Sphere(
+        name=nm, body=_strip(s.findtext("socket_frame")), location=vec(s, "location") + off,
+        radius=float(s.findtext("radius")), stiffness=num("stiffness", 1.0),
+        dissipation=num("dissipation", 0.0), static_friction=num("static_friction", 0.0),
+        dynamic_friction=num("dynamic_friction", 0.0), viscous_friction=num("viscous_friction", 0.0),
+        transition_velocity=num("transition_velocity", 0.01), cf=num("derivative_smoothing", 1e-5),
+        bd=num("hertz_smoothing", 300.0), bv=num("hunt_crossley_smoothing", 50.0),
+        normal=Rh @ np.array([-1.0, 0.0, 0.0]), origin=vec(h, "location"))
 
 
 def _body_kinematics(data: NodeData, sk, iq, iu, bodies) -> dict:

@@ -32,7 +32,8 @@ def osim_skeleton_model(path: str = "runmad/runMaD.osim", scale: float | None = 
 
 @hookimpl
 def ocpkit_models():
-    return {"osim-skeleton": osim_skeleton_model}
+    from .model import osim_model
+    return {"osim-skeleton": osim_skeleton_model, "osim": osim_model}
 
 
 @hookimpl

@@ -1,0 +1,316 @@
+"""The generic model factory ``osim``: a complete muscle-driven model from an OpenSim model file.
+
+``ocpkit.load_model("osim", file="model.osim", ...)`` or, in a task file, ``model = "osim"`` with
+``[model.options]``.  What is built (see docs/own-model.md):
+
+* skeleton (:class:`ocpkit_osim.component.SkeletonComponent`, EOM rows in body weights);
+* muscles of the types in :data:`ocpkit_osim.muscles.MUSCLE_TYPES` as DeGrooteFregly2016 muscles
+  (converted as Moco's ``ModOpReplaceMusclesWithDeGrooteFregly2016``), rigid or implicit
+  compliant tendon, with Moco's options; paths from FunctionBasedPaths (in the model or a
+  FunctionBasedPathSet file) or fitted (:mod:`ocpkit_osim.paths`);
+* CoordinateActuators and reserves (Moco's ``ModOpAddReserves``);
+* ExpressionBasedCoordinateForces (:mod:`ocpkit_osim.forces`);
+* SmoothSphereHalfSpaceForce contacts (:mod:`ocpkit_osim.contact`);
+* ExternalLoads (:mod:`ocpkit_osim.external`).
+
+Every force element of the model and of the extra files must be one of these types; anything
+else raises :class:`OcpkitError` naming the element type, its name and the file.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from ocpkit.data import data_file
+from ocpkit.errors import OcpkitError
+from ocpkit.model import Model
+
+from .component import SkeletonComponent, TorqueActuators
+from .contact import SmoothSphereContact, read_spheres
+from .external import ExternalLoads, read_external_loads
+from .forces import ExpressionCoordinateForces, read_expression_forces
+from .multibody import Skeleton
+from .muscles import MUSCLE_TYPES, CompliantDGFMuscles, DGFMuscles, read_muscles
+from .osim import OsimError, read_osim
+from .paths import fitted_paths_file, function_based_path_elements, read_function_based_paths, write_paths_json
+
+__all__ = ["osim_model", "SUPPORTED_FORCES"]
+
+#: force element types the factory builds (anything else is an error)
+SUPPORTED_FORCES = MUSCLE_TYPES + ("CoordinateActuator", "ExpressionBasedCoordinateForce",
+                                   "SmoothSphereHalfSpaceForce")
+#: set elements of extra files that hold no forces and are read by name where needed
+_PASSIVE_SETS = ("ContactGeometrySet", "Set_FunctionBasedPath_")
+
+
+def _resolve(path, what) -> Path:
+    p = Path(path).expanduser()
+    if p.is_absolute() or p.is_file():
+        if not p.is_file():
+            raise OcpkitError(f"osim model: {what} {p} does not exist")
+        return p
+    return data_file(p)
+
+
+def _parse(path) -> ET.Element:
+    try:
+        return ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise OcpkitError(f"{path}: cannot read XML ({exc})") from None
+
+
+def _force_elements(file, root):
+    """(file, element) of every force: the model's ForceSet, or a ForceSet file's objects."""
+    model = root.find("Model")
+    if model is not None:
+        fs = model.find("ForceSet/objects")
+        return [(file, e) for e in (list(fs) if fs is not None else [])]
+    if root.find("ForceSet") is not None or root.tag == "ForceSet":
+        fs = root if root.tag == "ForceSet" else root.find("ForceSet")
+        objs = fs.find("objects")
+        return [(file, e) for e in (list(objs) if objs is not None else [])]
+    top = [c.tag for c in root]
+    if any(t in _PASSIVE_SETS for t in top):
+        return []
+    raise OcpkitError(f"{file}: not a model, ForceSet, ContactGeometrySet or FunctionBasedPathSet file "
+                      f"(top elements: {', '.join(top) or 'none'})")
+
+
+def _coordinate_actuators(elements, coords, om):
+    """(coordinate, optimal force, min, max) of the CoordinateActuators; ones on locked or
+    coupled coordinates (which cannot move) are reported and left out."""
+    out, seen, skipped = [], {}, []
+    locked = {c.name for c in om.locked_coordinates}
+    for file, el in elements:
+        nm = el.get("name")
+        c = (el.findtext("coordinate") or "").strip()
+        where = f"{file}: CoordinateActuator {nm!r}"
+        if c in locked or (c not in coords and c in _all_coordinate_names(om)):
+            skipped.append(nm)
+            continue
+        if c not in coords:
+            raise OcpkitError(f"{where}: coordinate {c!r} is not in the model")
+        if c in seen:
+            raise OcpkitError(f"{where}: coordinate {c!r} already has CoordinateActuator {seen[c]!r}")
+        seen[c] = nm
+
+        def num(tag, default):
+            t = el.findtext(tag)
+            return float(t) if t is not None and t.strip() else float(default)
+        out.append((c, num("optimal_force", 1.0), num("min_control", -math.inf), num("max_control", math.inf)))
+    if skipped:
+        warnings.warn(f"osim model: CoordinateActuators on locked or coupled coordinates left out: "
+                      f"{', '.join(skipped)}", stacklevel=3)
+    return out, skipped
+
+
+def _all_coordinate_names(om):
+    return {c.name for c in om.coordinates} | {c.name for c in om.locked_coordinates} | set(
+        getattr(om, "dependent_coordinates", {}) or {})
+
+
+def osim_model(file: str | None = None, extra=(), paths: str | None = None, muscles: str = "dgf",
+               tendon: str = "rigid", ignore_passive_fiber_force: bool | None = None,
+               active_force_width_scale: float | None = None, reserves: float | None = None,
+               reserve_bound: float = math.inf, external_loads: str | None = None,
+               time_range=None, sphere_offset=None, speed_bounds: float = 30.0,
+               bounds: dict | None = None, fit_ranges: dict | None = None,
+               cache_dir: str | None = None) -> Model:
+    """Build a muscle-driven model from an OpenSim model file.
+
+    Parameters
+    ----------
+    file : str
+        The .osim file (absolute, relative to the working directory, or to the data folder).
+    extra : list of str
+        More files with force or geometry sets (ForceSet of ExpressionBasedCoordinateForces or
+        SmoothSphereHalfSpaceForces, ContactGeometrySet, FunctionBasedPathSet), as Moco's 3-D
+        example adds them.
+    paths : str, optional
+        Muscle paths: a FunctionBasedPathSet ``.xml`` or a ``muscle_paths.json``.  Default: the
+        FunctionBasedPathSets among ``extra`` and the model's own FunctionBasedPaths; else
+        polynomials fitted with ``fit-paths`` (cached; needs ``opensim`` once).
+    muscles : "dgf" or "none"
+        DeGrooteFregly2016 muscles, or no muscles (a torque-driven model: the muscles of the file
+        are removed, as Moco's ``ModOpRemoveMuscles``; listed in ``meta["removed_muscles"]``).
+    tendon : "rigid", "compliant" or "file"
+        Every tendon rigid (Moco's ``ModOpIgnoreTendonCompliance``), every tendon compliant
+        (implicit, Moco's ``ModOpTendonComplianceDynamicsModeDGF("implicit")``), or per the
+        file's ``ignore_tendon_compliance`` (all muscles must agree).
+    ignore_passive_fiber_force : bool, optional
+        Moco's ``ModOpIgnorePassiveFiberForcesDGF`` (default: the file's flags).
+    active_force_width_scale : float, optional
+        Moco's ``ModOpScaleActiveFiberForceCurveWidthDGF``.
+    reserves : float, optional
+        Optimal force (N·m or N per unit control) of reserve actuators added to every free
+        coordinate without a CoordinateActuator (Moco's ``ModOpAddReserves``); controls
+        ``tau_<coordinate>`` bounded by ±``reserve_bound``.
+    external_loads : str, optional
+        An ExternalLoads ``.xml`` (its datafile relative to it): known body forces driven by the
+        clock state ``time`` (:mod:`ocpkit_osim.external`), bounded by ``time_range``.
+    sphere_offset : array (3,), optional
+        Added to every contact sphere's location (m, body frame).
+    speed_bounds : float
+        Bounds ±speed_bounds of the generalised speeds.
+    bounds : dict, optional
+        ``{coordinate: [lo, hi]}`` overriding the file's coordinate ranges.
+    fit_ranges : dict, optional
+        ``{coordinate: [lo, hi]}`` validity ranges for fitted paths (default: the coordinate
+        ranges of the file).
+    cache_dir : str, optional
+        Cache of generated code and fitted paths (default ``$OCPKIT_CACHE``).
+
+    Returns
+    -------
+    Model
+        Components ``skeleton``, ``muscles``, ``actuators``, ``expression_forces``, ``contact``,
+        ``external_loads`` (those present); ``model.skeleton`` is the :class:`Skeleton`.
+    """
+    if file is None:
+        raise OcpkitError("osim model: the option 'file' (an .osim file) is required")
+    if muscles not in ("dgf", "none"):
+        raise OcpkitError(f"osim model: muscles must be 'dgf' or 'none'; got {muscles!r}")
+    if tendon not in ("rigid", "compliant", "file"):
+        raise OcpkitError(f"osim model: tendon must be 'rigid', 'compliant' or 'file'; got {tendon!r}")
+    osim_path = _resolve(file, "file")
+    extra_paths = [_resolve(e, "extra file") for e in ([extra] if isinstance(extra, str) else list(extra))]
+    roots = [(str(osim_path), _parse(osim_path))] + [(str(p), _parse(p)) for p in extra_paths]
+
+    # -- classify every force element ---------------------------------------------------
+    by_type: dict[str, list] = {t: [] for t in SUPPORTED_FORCES}
+    for f, root in roots:
+        for file_, el in _force_elements(f, root):
+            if el.tag not in by_type:
+                raise OcpkitError(f"{file_}: {el.tag} {el.get('name')!r}: force type not supported by the "
+                                  f"osim model (supported: {', '.join(SUPPORTED_FORCES)})")
+            by_type[el.tag].append((file_, el))
+    mus_elems = [(f, e) for t in MUSCLE_TYPES for f, e in by_type[t]]
+    order = {id(e): k for k, (_, e) in enumerate(
+        [(f, e) for f, root in roots for f2, e in _force_elements(f, root)])}
+    mus_elems.sort(key=lambda fe: order[id(fe[1])])
+
+    # -- skeleton -------------------------------------------------------------------------
+    try:
+        om = read_osim(str(osim_path))
+    except OsimError as e:
+        raise OcpkitError(str(e)) from None
+    spheres = read_spheres(osim_path, extra_paths, offset=sphere_offset) if by_type["SmoothSphereHalfSpaceForce"] else []
+    ext = read_external_loads(_resolve(external_loads, "external_loads")) if external_loads else None
+    loaded = list(dict.fromkeys([s.body for s in spheres] + ([f.body for f in ext[0]] if ext else [])))
+    bnames = {b.name for b in om.bodies}
+    for b in loaded:
+        if b not in bnames:
+            raise OcpkitError(f"{osim_path}: contact sphere or external force on unknown body {b!r}")
+    sk = Skeleton.from_osim(om, loaded_bodies=loaded, cache_dir=cache_dir)
+    coords = list(sk.coordinate_names)
+    g = float(np.linalg.norm(om.gravity))
+    bw = float(om.total_mass) * g
+    lo, hi = sk.q_lower.copy(), sk.q_upper.copy()
+    for c, rng in (bounds or {}).items():
+        if c not in coords:
+            raise OcpkitError(f"osim model: bounds: {c!r} is not a free coordinate of {osim_path.name}")
+        lo[coords.index(c)], hi[coords.index(c)] = float(rng[0]), float(rng[1])
+    comps = [SkeletonComponent(sk, scale=bw, speed_bounds=speed_bounds, bounds=(lo, hi))]
+    meta = {"body_weight": bw, "body_mass": float(om.total_mass), "gravity": g, "coordinates": coords,
+            "osim": str(osim_path), "extra": [str(p) for p in extra_paths], "check_box": {"xdot": 10.0}}
+
+    # -- muscles --------------------------------------------------------------------------
+    names = [e.get("name") for _, e in mus_elems]
+    if muscles == "none":
+        meta["removed_muscles"] = names
+    elif mus_elems:
+        file_of = {e.get("name"): f for f, e in mus_elems}
+        p = read_muscles([e for _, e in mus_elems], str(osim_path),
+                         ignore_passive_fiber_force=ignore_passive_fiber_force,
+                         active_force_width_scale=active_force_width_scale)
+        pfile = _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coords,
+                              fit_ranges, cache_dir)
+        from ocpkit_runmad.muscles import PathsError, load_muscle_paths
+        try:
+            mp = load_muscle_paths(str(pfile), coords, names)
+        except PathsError as e:
+            raise OcpkitError(f"osim model {osim_path.name}: {e}") from None
+        if tendon == "file":
+            if p.rigid.all() or not p.rigid.any():
+                rigid = bool(p.rigid.all())
+            else:
+                mixed = [n for n, r in zip(p.names, p.rigid) if not r][:3]
+                raise OcpkitError(f"{osim_path}: muscles differ in ignore_tendon_compliance (compliant: "
+                                  f"{', '.join(mixed)}, ...); choose tendon = 'rigid' or 'compliant'")
+        else:
+            rigid = tendon == "rigid"
+        comps.append(DGFMuscles(mp, p) if rigid else CompliantDGFMuscles(mp, p))
+        meta.update(muscles=names, paths=str(pfile), tendon="rigid" if rigid else "compliant")
+
+    # -- actuators --------------------------------------------------------------------------
+    acts, skipped = _coordinate_actuators(by_type["CoordinateActuator"], coords, om)
+    if skipped:
+        meta["actuators_left_out"] = skipped
+    if reserves is not None:
+        have = {a[0] for a in acts}
+        b = float(reserve_bound)
+        acts += [(c, float(reserves), -b, b) for c in coords if c not in have]
+    if acts:
+        comps.append(TorqueActuators([a[0] for a in acts], coords, gain=[a[1] for a in acts],
+                                     lower=[a[2] for a in acts], upper=[a[3] for a in acts], name="actuators"))
+    # -- passive expression forces -------------------------------------------------------------
+    if by_type["ExpressionBasedCoordinateForce"]:
+        ef = read_expression_forces([(f, _wrap(e)) for f, e in by_type["ExpressionBasedCoordinateForce"]])
+        comps.append(ExpressionCoordinateForces(ef, coords))
+    # -- contact and external loads --------------------------------------------------------------
+    if spheres:
+        feet: dict = {}
+        for s in spheres:
+            side = "r" if s.body.endswith("_r") else ("l" if s.body.endswith("_l") else s.body)
+            feet.setdefault(side, []).append(s.name)
+        comps.append(SmoothSphereContact(sk, spheres, feet))
+        meta.update(spheres=[s.name for s in spheres], feet=feet)
+    if ext:
+        comps.append(ExternalLoads(sk, ext[0], ext[1], time_range=time_range))
+        meta["external_loads"] = str(external_loads)
+    model = Model(f"osim:{om.name or osim_path.stem}", comps, meta)
+    model.skeleton = sk
+    return model
+
+
+def _wrap(el):
+    """An element as the root of a one-element tree (for readers that iterate a root)."""
+    r = ET.Element("root")
+    r.append(el)
+    return r
+
+
+def _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coords, fit_ranges, cache_dir):
+    """The muscle_paths.json to load (module :mod:`ocpkit_osim.paths`)."""
+    names = [e.get("name") for _, e in mus_elems]
+    if paths is not None:
+        pp = _resolve(paths, "paths")
+        if pp.suffix.lower() == ".json":
+            return pp
+        fbp_sets = [pp]
+    else:
+        fbp_sets = [p for p in extra_paths if _parse(p).find("Set_FunctionBasedPath_") is not None
+                    or _parse(p).tag == "Set_FunctionBasedPath_"]
+    fbp = {}
+    for _, e in mus_elems:
+        inline = e.find("FunctionBasedPath")
+        if inline is not None:
+            fbp[e.get("name")] = inline
+    for s in fbp_sets:
+        for nm, el in function_based_path_elements(s):
+            fbp[nm] = el
+            file_of.setdefault(nm, str(s))
+    if fbp:
+        missing = [n for n in names if n not in fbp]
+        if missing:
+            raise OcpkitError(f"{osim_path}: muscle {missing[0]!r} has no FunctionBasedPath "
+                              f"(in {', '.join(map(str, fbp_sets)) or 'the model'}); {len(missing)} missing")
+        polys = read_function_based_paths([(n, fbp[n]) for n in names], lambda n: file_of.get(n, str(osim_path)))
+        return write_paths_json(polys, str(osim_path), cache_dir)
+    ranges = {c: [float(lo[j]), float(hi[j])] for j, c in enumerate(coords)}
+    ranges.update({k: [float(v[0]), float(v[1])] for k, v in (fit_ranges or {}).items()})
+    return fitted_paths_file(osim_path, cache_dir, ranges=ranges)
