@@ -132,9 +132,14 @@ class ExpressionCoordinateForces(Component):
         self.nz = ctx.nz
 
     def _eval(self, z):
-        n = z.shape[0]
-        Q, QD = z[:, self.iq].T, z[:, self.iu].T
-        return np.array(self._fn(Q, QD, np.ones(n))).T
+        return self.evaluate(z[:, self.iq], z[:, self.iu])
+
+    def evaluate(self, q, qdot):
+        """Values (n, k), then the nonzero ∂F/∂q and ∂F/∂q̇ of every force, as one (n, ·) array.
+
+        ``q``, ``qdot``: (n, k) values and speeds of each force's coordinate.
+        """
+        return np.array(self._fn(q.T, qdot.T, np.ones(q.shape[0]))).T
 
     def contribution_patterns(self):
         rows = np.concatenate([self.dof[self.depends_q], self.dof[self.depends_qd]])
@@ -145,12 +150,6 @@ class ExpressionCoordinateForces(Component):
         v = self._eval(data.z)
         tau = v[:, :self.k] @ self._scatter
         return {GENERALIZED_FORCES: (tau, v[:, self.k:] if jac else None)}
-
-    def values(self, q, qdot):
-        """Force values (n, k) at the forces' coordinate values and speeds (each (n, k))."""
-        z = np.zeros((q.shape[0], int(max(self.iq.max(), self.iu.max())) + 1))
-        z[:, self.iq], z[:, self.iu] = q, qdot
-        return self._eval(z)[:, :self.k]
 
     def outputs(self):
         pat = Pattern(np.concatenate([np.arange(self.k)[self.depends_q], np.arange(self.k)[self.depends_qd]]),

@@ -20,7 +20,7 @@ Model (De Groote, Kinney, Rao & Fregly 2016, *Ann Biomed Eng* 44:2922; OpenSim 4
 * rigid tendon: tendon force F_T = F_iso G;
 * compliant tendon (Moco's implicit mode): the normalised tendon force f̃_T is a state, its
   derivative is the state derivative; tendon force–length f̃_T = c1 exp(k_T (l̃_T − c2)) − c3
-  (c1 = 0.2, c2 = 0.995, c3 = 0.25, k_T = ln((1 + c3)/c1)/(1 + ε_T0 − c2), ε_T0 =
+  (c1 = 0.2, c2 = 1, c3 = 0.2, k_T = ln((1 + c3)/c1)/(1 + ε_T0 − c2), ε_T0 =
   ``tendon_strain_at_one_norm_force``), inverted: l_T = l_Ts (ln((f̃_T + c3)/c1)/k_T + c2),
   v_T = l_Ts ḟ̃_T /(k_T (f̃_T + c3)); residual row ``eq_<m>`` = G − f̃_T (fibre–tendon
   equilibrium, in units of F_iso); F_T = F_iso f̃_T;
@@ -227,7 +227,9 @@ def read_muscles(elements, file, ignore_passive_fiber_force: bool | None = None,
         cols["vmax"].append(_num(el, "max_contraction_velocity", 10.0, where))
         cols["tau_a"].append(_num(el, "activation_time_constant", d["tau_a"], where))
         cols["tau_d"].append(_num(el, "deactivation_time_constant", d["tau_d"], where))
-        cols["umin"].append(_num(el, "min_control", 0.0, where))
+        # Millard and Thelen muscles start their min_control at their minimum_activation
+        umin0 = 0.0 if typ == "DeGrooteFregly2016Muscle" else _num(el, "minimum_activation", 0.01, where)
+        cols["umin"].append(_num(el, "min_control", umin0, where))
         cols["umax"].append(_num(el, "max_control", 1.0, where))
         cols["a0"].append(_num(el, "default_activation", 0.05, where))
         if typ == "DeGrooteFregly2016Muscle":
@@ -345,7 +347,7 @@ def tendon_force(a, L, V, p: DGFParams, jac: bool = True):
 
 
 # De Groote et al. 2016 tendon force-length curve constants
-TC1, TC2, TC3 = 0.200, 0.995, 0.250
+TC1, TC2, TC3 = 0.2, 1.0, 0.2
 
 
 def _kT(p: DGFParams):
