@@ -42,6 +42,9 @@ def model_key(model, loaded_bodies):
         "free": [c.name for c in model.coordinates],
         "locked": [[c.name, repr(float(c.default_value))] for c in model.locked_coordinates],
     }
+    dep = getattr(model, "dependent_coordinates", [])
+    if dep:  # (absent otherwise: the keys of models without couplers are unchanged)
+        d["dependent"] = [[x.name, x.independent, repr(x.function.key())] for x in dep]
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
 
 

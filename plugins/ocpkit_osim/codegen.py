@@ -309,27 +309,44 @@ def _rot_sym(axis, th):
     return R.applyfunc(sp.expand), sp.Matrix([sp.Float(v) for v in a])
 
 
-def joint_symbolic(joint, free_index, locked_values, splines):
-    """SymPy pieces of one joint.  Returns (coords_free (list of dof indices), symbols, exprs)
-    where exprs is an ordered dict name -> list of sympy expressions."""
-    qs, qds, qdds, dofs = [], [], [], []
-    subs_val = {}
-    for cn in joint.coordinates:
+def joint_symbolic(joint, free_index, locked_values, splines, dependent=None):
+    """SymPy pieces of one joint.  Returns (dofs, exprs): the free coordinate indices the joint
+    depends on and an ordered dict name -> list of sympy expressions.
+
+    dependent: {coordinate: (independent coordinate, Function)} of eliminated coordinates
+    (CoordinateCouplerConstraint): a dependent coordinate is replaced by the function of its
+    independent one, so the joint moves with (and its partial velocities are taken w.r.t.) the
+    independent coordinate."""
+    dependent = dependent or {}
+
+    def coord_sym(cn, depth=0):
         if cn in free_index:
-            k = free_index[cn]
-            dofs.append(k)
-            qs.append(sp.Symbol(f"q{k}"))
-            qds.append(sp.Symbol(f"qd{k}"))
-            qdds.append(sp.Symbol(f"qdd{k}"))
-    qsym = {cn: sp.Symbol(f"q{free_index[cn]}") for cn in joint.coordinates if cn in free_index}
+            return sp.Symbol(f"q{free_index[cn]}")
+        if cn in dependent and depth < 8:
+            ind, f = dependent[cn]
+            return _sym_function(f, coord_sym(ind, depth + 1), splines)
+        return sp.Float(locked_values[cn])
+
+    def free_of(cn, depth=0):
+        if cn in free_index:
+            return [free_index[cn]]
+        if cn in dependent and depth < 8:
+            return free_of(dependent[cn][0], depth + 1)
+        return []
+
+    dofs = []
+    for cn in joint.coordinates:
+        for k in free_of(cn):
+            if k not in dofs:
+                dofs.append(k)
+    qs = [sp.Symbol(f"q{k}") for k in dofs]
+    qds = [sp.Symbol(f"qd{k}") for k in dofs]
+    qdds = [sp.Symbol(f"qdd{k}") for k in dofs]
 
     def coord_expr(ax):
         if not ax.coordinates:
             return sp.Float(0.0)  # function of nothing: evaluate at 0
-        cn = ax.coordinates[0]
-        if cn in qsym:
-            return qsym[cn]
-        return sp.Float(locked_values[cn])
+        return coord_sym(ax.coordinates[0])
 
     # rotation of M w.r.t. F and angular velocity of M in M
     Rs, axes, ths = [], [], []
@@ -441,6 +458,8 @@ class ModelTape:
         nd = self.ndof = len(model.coordinates)
         free_index = {c.name: i for i, c in enumerate(model.coordinates)}
         locked = {c.name: c.default_value for c in model.locked_coordinates}
+        dependent = {d.name: (d.independent, d.function)
+                     for d in getattr(model, "dependent_coordinates", [])}
         self.body_names = [b.name for b in model.bodies]
         self.loaded = list(loaded_bodies)
         for b in self.loaded:
@@ -461,7 +480,7 @@ class ModelTape:
         J = {}
         self.joint_dofs = {}
         for j in model.joints:
-            dofs, ex = joint_symbolic(j, free_index, locked, self.splines)
+            dofs, ex = joint_symbolic(j, free_index, locked, self.splines, dependent)
             names, flat = [], []
             for k, v in ex.items():
                 names.append((k, len(v)))
@@ -530,8 +549,8 @@ class ModelTape:
         for b in reversed(model.bodies):
             j, dofs, d = J[b.name]
             F, N = f_[b.name], n_[b.name]
-            for k, dof in enumerate(dofs):
-                tau[dof] = t.add(t.dot(d[f"Sw{k}"], N), t.dot(d[f"Sv{k}"], F))
+            for k, dof in enumerate(dofs):   # a coupled dof may move several joints: sum
+                tau[dof] = t.add(tau[dof], t.add(t.dot(d[f"Sw{k}"], N), t.dot(d[f"Sv{k}"], F)))
             if j.parent != "ground":
                 R = d["R"]
                 Fp = t.matvec(R, F)
@@ -544,12 +563,15 @@ class ModelTape:
 
     # -- jacobian of a list of outputs w.r.t. a list of input nodes
     def subtree_rows(self):
-        """rows[c] = dofs r with r in the subtree of dof c (same joint: r >= c)."""
+        """rows[c]: the dofs r whose entries M[r, c] are computed (the others by symmetry):
+        every structurally non-zero (r, c) with r moving a joint in the subtree of a joint moved
+        by c (same joint: r >= c).  A dof moves several joints when a coupled (eliminated)
+        coordinate depends on it."""
         parent = {j.child: j.parent for j in self.model.joints}
-        body_of = {}
+        bodies_of = {d: [] for d in range(self.ndof)}
         for b, dofs in self.joint_dofs.items():
             for d in dofs:
-                body_of[d] = b
+                bodies_of[d].append(b)
 
         def is_desc(b, a):
             while b != "ground":
@@ -557,11 +579,24 @@ class ModelTape:
                     return True
                 b = parent[b]
             return False
+
+        def below(r, c):
+            for br in bodies_of[r]:
+                for bc in bodies_of[c]:
+                    if br == bc and r >= c:
+                        return True
+                    if br != bc and is_desc(br, bc):
+                        return True
+            return False
+        together = set()   # structurally non-zero M entries: dofs moving a common body
+        for anc in self.anc.values():
+            for r in anc:
+                for c in anc:
+                    together.add((r, c))
         rows = {}
         for c in range(self.ndof):
-            rows[c] = [r for r in range(self.ndof)
-                       if (body_of[r] == body_of[c] and r >= c)
-                       or (body_of[r] != body_of[c] and is_desc(body_of[r], body_of[c]))]
+            rows[c] = [r for r in range(self.ndof) if (r, c) in together
+                       and (below(r, c) or not below(c, r))]
         return rows
 
     def jacobian(self, outputs, directions, rows=None):

@@ -9,9 +9,15 @@ class OpenSimOracle:
 
     prescribed: optional list of (body, force (3,) ground, point (3,) body frame,
     torque (3,) ground) constant PrescribedForces added to the model.
+    dependent: the eliminated coordinates (:class:`ocpkit_osim.osim.CoupledCoordinate`, e.g.
+    ``skeleton.model.dependent_coordinates``).  Their values, speeds and accelerations are set
+    from the independent coordinates, and OpenSim's per-mobility results are projected onto the
+    free coordinates: ``tau_i = tau_i + f'(q_i) tau_dep`` (virtual work), ``M = Φᵀ M Φ``.
+    OpenSim's InverseDynamicsSolver ignores constraints, so this is the inverse dynamics of the
+    eliminated system.
     """
 
-    def __init__(self, path, coordinate_names, prescribed=()):
+    def __init__(self, path, coordinate_names, prescribed=(), dependent=()):
         import opensim as osim
         self.osim = osim
         m = self.model = osim.Model(str(path))
@@ -27,41 +33,85 @@ class OpenSimOracle:
             m.addForce(pf)
         self.state = s = m.initSystem()
         cs = m.getCoordinateSet()
-        self.coords = [cs.get(nm) for nm in coordinate_names]
+        names = list(coordinate_names)
+        self.coords = [cs.get(nm) for nm in names]
+        self.dep = [(cs.get(d.name), d.independent, d.function) for d in dependent]
         self.nu = s.getNU()
         # locate every coordinate's mobility index by probing speeds
-        self.uidx = []
-        for c in self.coords:
-            for cc in self.coords:
+        allc = self.coords + [c for c, _, _ in self.dep]
+        idx = []
+        for c in allc:
+            for cc in allc:
                 cc.setSpeedValue(s, 0.0)
             c.setSpeedValue(s, 1.0)
             u = np.array([s.getU().get(i) for i in range(self.nu)])
-            self.uidx.append(int(np.argmax(np.abs(u))))
+            idx.append(int(np.argmax(np.abs(u))))
             c.setSpeedValue(s, 0.0)
+        self.uidx = idx[:len(self.coords)]
+        self.dep_uidx = idx[len(self.coords):]
+        # independent coordinate of each dependent one: index among the free ones, or the
+        # (locked) coordinate object
+        self.dep_ind = [names.index(ind) if ind in names else cs.get(ind) for _, ind, _ in self.dep]
         self.solver = osim.InverseDynamicsSolver(m)
+
+    def _dependent(self, q, qd, qdd=None):
+        """[(index or None, value, speed, acceleration, f'(x))] of the dependent coordinates."""
+        out = []
+        for (c, _, f), ind in zip(self.dep, self.dep_ind):
+            if isinstance(ind, int):
+                x, xd = float(q[ind]), 0.0 if qd is None else float(qd[ind])
+                xdd = 0.0 if qdd is None else float(qdd[ind])
+                k = ind
+            else:
+                x, xd, xdd, k = ind.getValue(self.state), 0.0, 0.0, None
+            d1, d2 = float(f.eval(x, 1)), float(f.eval(x, 2))
+            out.append((k, float(f.eval(x)), d1 * xd, d2 * xd * xd + d1 * xdd, d1))
+        return out
 
     def set_state(self, q, qd=None):
         s = self.state
         for i, c in enumerate(self.coords):
             c.setValue(s, float(q[i]), False)
             c.setSpeedValue(s, 0.0 if qd is None else float(qd[i]))
+        for (c, _, _), (_, v, vd, _, _) in zip(self.dep, self._dependent(q, qd)):
+            c.setValue(s, v, False)
+            c.setSpeedValue(s, vd)
         self.model.realizeVelocity(s)
 
     def inverse_dynamics(self, q, qd, qdd):
+        """OpenSim's generalised forces (ndof,) at (q, q̇, q̈) of the free coordinates."""
         self.set_state(q, qd)
         udot = self.osim.Vector(self.nu, 0.0)
         for i, k in enumerate(self.uidx):
             udot.set(k, float(qdd[i]))
+        dep = self._dependent(q, qd, qdd)
+        for k, (_, _, _, vdd, _) in zip(self.dep_uidx, dep):
+            udot.set(k, vdd)
         tau = self.solver.solve(self.state, udot)
-        return np.array([tau.get(k) for k in self.uidx])
+        out = np.array([tau.get(k) for k in self.uidx])
+        for k, (i, _, _, _, d1) in zip(self.dep_uidx, dep):
+            if i is not None:
+                out[i] += d1 * tau.get(k)
+        return out
+
+    def _phi(self, q):
+        """∂u_all/∂q̇ (nu, ndof): the mobilities' speeds per free-coordinate speed."""
+        P = np.zeros((self.nu, len(self.coords)))
+        P[self.uidx, np.arange(len(self.coords))] = 1.0
+        for k, (i, _, _, _, d1) in zip(self.dep_uidx, self._dependent(q, None)):
+            if i is not None:
+                P[k, i] += d1
+        return P
 
     def mass_matrix(self, q):
+        """OpenSim's mass matrix projected onto the free coordinates, (ndof, ndof)."""
         self.set_state(q)
         self.model.realizeVelocity(self.state)
         M = self.osim.Matrix()
         self.model.getMatterSubsystem().calcM(self.state, M)
-        ix = self.uidx
-        return np.array([[M.get(a, b) for b in ix] for a in ix])
+        Mf = np.array([[M.get(a, b) for b in range(self.nu)] for a in range(self.nu)])
+        P = self._phi(q)
+        return P.T @ Mf @ P
 
     def body_poses(self, q, bodies):
         self.set_state(q)

@@ -2,6 +2,17 @@
 (JointSet with PhysicalOffsetFrames), restricted to what the multibody code generator
 supports.  Only xml.etree.ElementTree is used for parsing.
 
+Supported: joints CustomJoint (any SpatialTransform: every TransformAxis a function of at most
+one coordinate; one coordinate may drive several rotations and translations, as in the walker
+knee of Rajagopal et al. 2016), PinJoint, SliderJoint, PlanarJoint, UniversalJoint,
+GimbalJoint, WeldJoint; functions Constant, LinearFunction, PolynomialFunction, SimmSpline,
+NaturalCubicSpline (read as OpenSim 4.6 reads it: as a SimmSpline), PiecewiseLinearFunction and
+MultiplierFunction (of any of these); constraints CoordinateCouplerConstraint with one
+independent coordinate.  An enforced coupler *eliminates* its dependent coordinate (e.g. the
+patella angle ``knee_angle_r_beta``): the dependent coordinate is replaced in the kinematics by
+``scale_factor * f(independent)`` and is not a generalised coordinate (not a state) of the
+skeleton; see :attr:`OsimModel.dependent_coordinates`.
+
 Unsupported content raises :class:`OsimError` with a one-line message naming the element,
 its name and the file.
 """
@@ -20,7 +31,7 @@ import numpy as np
 __all__ = [
     "OsimError", "OsimModel", "Body", "Joint", "Coordinate", "TransformAxis", "Marker",
     "Constant", "LinearFunction", "PolynomialFunction", "CubicSpline", "MultiplierFunction",
-    "read_osim",
+    "PiecewiseLinear", "CoupledCoordinate", "read_osim",
 ]
 
 DEFAULT_GRAVITY = (0.0, -9.80665, 0.0)
@@ -198,6 +209,29 @@ class CubicSpline(Function):
         return f"CubicSpline(kind={self.kind!r}, n={len(self.x)})"
 
 
+class PiecewiseLinear(CubicSpline):
+    """OpenSim PiecewiseLinearFunction: straight segments between knots (x_i, y_i), extended
+    linearly with the end segments' slopes outside the knots.  Stored in the cubic-spline
+    representation (c = d = 0), so the code generator treats it like a spline; its first
+    derivative jumps at interior knots and higher derivatives are zero."""
+
+    def __init__(self, x, y):
+        x = np.asarray(x, float)
+        y = np.asarray(y, float)
+        if x.ndim != 1 or x.shape != y.shape or len(x) < 2 or np.any(np.diff(x) <= 0):
+            raise ValueError("knots must be >= 2 strictly increasing x with matching y")
+        self.kind = "linear"
+        self.x, self.y = x, y
+        slope = np.diff(y) / np.diff(x)
+        self.m = np.zeros(len(x))
+        self.b = np.append(slope, slope[-1])
+        self.c = np.zeros(len(x))
+        self.d = np.zeros(len(x))
+
+    def __repr__(self):
+        return f"PiecewiseLinear(n={len(self.x)})"
+
+
 # ----------------------------------------------------------------------------- model parts
 @dataclass
 class Body:
@@ -224,6 +258,18 @@ class Coordinate:
     default_value: float
     locked: bool
     clamped: bool
+
+
+@dataclass
+class CoupledCoordinate:
+    """A coordinate eliminated by an enforced CoordinateCouplerConstraint:
+    ``value = function(independent)`` (the constraint's scale factor is folded into
+    ``function``).  ``independent`` is a free or a locked coordinate."""
+    name: str
+    independent: str
+    function: Function
+    constraint: str
+    coordinate: Coordinate
 
 
 @dataclass
@@ -260,6 +306,7 @@ class OsimModel:
     version: int
     massless_bodies: tuple = ()
     inertia_overrides: dict = field(default_factory=dict)
+    dependent_coordinates: list = field(default_factory=list)  # CoupledCoordinate, file order
 
     def body(self, name):
         for b in self.bodies:
@@ -318,9 +365,11 @@ def _set_text(parent, tag, value):
 
 
 # ----------------------------------------------------------------------------- parsing
-SUPPORTED_JOINTS = ("CustomJoint", "PinJoint", "PlanarJoint", "WeldJoint", "SliderJoint")
+SUPPORTED_JOINTS = ("CustomJoint", "PinJoint", "PlanarJoint", "WeldJoint", "SliderJoint",
+                    "UniversalJoint", "GimbalJoint")
 SUPPORTED_FUNCTIONS = ("Constant", "LinearFunction", "PolynomialFunction", "SimmSpline",
-                       "NaturalCubicSpline", "MultiplierFunction")
+                       "NaturalCubicSpline", "PiecewiseLinearFunction", "MultiplierFunction")
+SUPPORTED_CONSTRAINTS = ("CoordinateCouplerConstraint",)
 
 
 class _Ctx:
@@ -366,6 +415,13 @@ def _parse_function(fe, ctx, owner):
     if tag == "PolynomialFunction":
         c = _floats(_child_text(fe, "coefficients", "0"), None, ctx, "coefficients")
         return PolynomialFunction(tuple(c))
+    if tag == "PiecewiseLinearFunction":
+        x = _floats(_child_text(fe, "x", ""), None, ctx, "x")
+        y = _floats(_child_text(fe, "y", ""), None, ctx, "y")
+        try:
+            return PiecewiseLinear(x, y)
+        except ValueError as exc:
+            raise ctx.err(f"bad knots in <{tag}> of {owner}: {exc}") from None
     if tag in ("SimmSpline", "NaturalCubicSpline"):
         x = _floats(_child_text(fe, "x", ""), None, ctx, "x")
         y = _floats(_child_text(fe, "y", ""), None, ctx, "y")
@@ -432,10 +488,17 @@ def _std_axes(jtype, coords):
         axes[2] = TransformAxis("rotation3", ez, [coords[0]], L)
         axes[3] = TransformAxis("translation1", ex, [coords[1]], L)
         axes[4] = TransformAxis("translation2", ey, [coords[2]], L)
+    elif jtype == "UniversalJoint":   # about x, then about the new y (body-fixed X-Y)
+        axes[0] = TransformAxis("rotation1", ex, [coords[0]], L)
+        axes[1] = TransformAxis("rotation2", ey, [coords[1]], L)
+    elif jtype == "GimbalJoint":      # body-fixed X-Y-Z
+        for k, e in enumerate((ex, ey, ez)):
+            axes[k] = TransformAxis(f"rotation{k + 1}", e, [coords[k]], L)
     return axes
 
 
-_NCOORD = {"PinJoint": 1, "SliderJoint": 1, "PlanarJoint": 3, "WeldJoint": 0}
+_NCOORD = {"PinJoint": 1, "SliderJoint": 1, "PlanarJoint": 3, "WeldJoint": 0, "UniversalJoint": 2,
+           "GimbalJoint": 3}
 
 
 def _parse_coordinates(container, ctx, joint_name):
@@ -596,10 +659,7 @@ def read_osim(path, massless_bodies=(), inertia_overrides=None):
                                         cori, jc, ctx, je.find("SpatialTransform")))
             coords.extend(jc)
 
-    cs = model.find("ConstraintSet")
-    if cs is not None and cs.find("objects") is not None:
-        for ce in cs.find("objects"):
-            raise ctx.err(f"unsupported constraint <{ce.tag}> name '{ce.get('name')}'")
+    dependent = _read_constraints(model.find("ConstraintSet"), coords, ctx)
 
     # tree checks and topological order
     bnames = {b.name for b in bodies}
@@ -664,12 +724,61 @@ def read_osim(path, massless_bodies=(), inertia_overrides=None):
             a, b_ = idx[c]
             bmap[bn].inertia[a, b_] = bmap[bn].inertia[b_, a] = float(val)
 
-    free = [c for c in coords if not c.locked]
-    locked = [c for c in coords if c.locked]
+    dep_names = {d.name for d in dependent}
+    free = [c for c in coords if not c.locked and c.name not in dep_names]
+    locked = [c for c in coords if c.locked and c.name not in dep_names]
     return OsimModel(name=model.get("name", ""), path=str(path), gravity=gravity, bodies=bodies,
                      joints=joints, coordinates=free, locked_coordinates=locked, markers=markers,
                      version=version, massless_bodies=massless_bodies,
-                     inertia_overrides=inertia_overrides)
+                     inertia_overrides=inertia_overrides, dependent_coordinates=dependent)
+
+
+def _read_constraints(cs, coords, ctx):
+    """Enforced CoordinateCouplerConstraints as CoupledCoordinate (dependent eliminated);
+    any other (enforced) constraint is an error."""
+    out = []
+    objs = cs.find("objects") if cs is not None else None
+    by_name = {c.name: c for c in coords}
+    for ce in (list(objs) if objs is not None else []):
+        tag, nm = ce.tag, ce.get("name")
+        if _child_text(ce, "isEnforced") is not None:
+            enforced = _bool(_child_text(ce, "isEnforced"))
+        else:  # format 3.x
+            enforced = not _bool(_child_text(ce, "isDisabled"), False)
+        if not enforced:
+            continue  # a disabled constraint does nothing in OpenSim either
+        if tag not in SUPPORTED_CONSTRAINTS:
+            raise ctx.err(f"unsupported constraint <{tag}> name '{nm}'")
+        ind = (_child_text(ce, "independent_coordinate_names", "") or "").split()
+        dep = _child_text(ce, "dependent_coordinate_name")
+        if len(ind) != 1:
+            raise ctx.err(f"<{tag}> name '{nm}' with {len(ind)} independent coordinates is "
+                          f"unsupported (exactly one is)")
+        for cn in ind + [dep]:
+            if cn not in by_name:
+                raise ctx.err(f"<{tag}> name '{nm}' uses unknown coordinate '{cn}'")
+        holder = ce.find("coupled_coordinates_function")
+        fes = list(holder) if holder is not None else []
+        if not fes:
+            raise ctx.err(f"<{tag}> name '{nm}' without <coupled_coordinates_function>")
+        owner = f"<{tag}> '{nm}'"
+        func = _parse_function(fes[0], ctx, owner)
+        scale = float(_child_text(ce, "scale_factor", "1"))
+        if scale != 1.0:
+            func = MultiplierFunction(scale, func)
+        if by_name[dep].locked:
+            raise ctx.err(f"<{tag}> name '{nm}': dependent coordinate '{dep}' is locked")
+        out.append(CoupledCoordinate(dep, ind[0], func, nm, by_name[dep]))
+    deps = [d.name for d in out]
+    for d in out:
+        if deps.count(d.name) > 1:
+            raise ctx.err(f"coordinate '{d.name}' is the dependent coordinate of two "
+                          f"CoordinateCouplerConstraints")
+        if d.independent in deps:
+            raise ctx.err(f"<CoordinateCouplerConstraint> name '{d.constraint}': independent "
+                          f"coordinate '{d.independent}' is itself a dependent coordinate "
+                          f"(chained couplers are unsupported)")
+    return out
 
 
 def euler_xyz(angles):
