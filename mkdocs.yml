@@ -16,6 +16,7 @@ nav:
   - Parameter studies: studies.md
   - Writing plugins: plugins.md
   - The runMaD model: runmad.md
+  - Your own model: own-model.md
   - Moco 2-D walking: moco2d.md
   - Benchmarks: benchmarks.md
   - API reference: api.md

@@ -109,8 +109,8 @@ def _coordinate_actuators(elements, coords, om):
 
 
 def _all_coordinate_names(om):
-    return {c.name for c in om.coordinates} | {c.name for c in om.locked_coordinates} | set(
-        getattr(om, "dependent_coordinates", {}) or {})
+    return ({c.name for c in om.coordinates} | {c.name for c in om.locked_coordinates}
+            | {c.name for c in om.dependent_coordinates})
 
 
 def osim_model(file: str | None = None, extra=(), paths: str | None = None, muscles: str = "dgf",

@@ -1,0 +1,84 @@
+"""Per-node cost of the ``osim`` model of Moco's 3-D walking model (subject_walk_scaled).
+
+Builds the model as Moco's muscle-driven 3-D example does (80 DeGrooteFregly2016 muscles with
+rigid tendons, passive fibre forces off, active force–length width × 1.5, the
+FunctionBasedPathSet, the ExpressionBasedCoordinateForces, 12 contact spheres raised by 2 cm,
+reserves) and times ``Model.evaluate`` (residual + every Jacobian, batched over the nodes) at
+random states near the default pose; prints the time per node, total and per component.
+
+    .venv/bin/python benchmarks/osim_model.py [--nodes 100] [--repeat 50] [--compliant]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+
+def build(compliant: bool = False):
+    import ocpkit
+    from ocpkit.data import data_dir
+    d = data_dir() / "moco3d"
+    extra = [d / f"subject_walk_scaled_{s}.xml" for s in
+             ("FunctionBasedPathSet", "ContactGeometrySet", "ContactForceSet", "ExpressionBasedCoordinateForceSet")]
+    return ocpkit.load_model("osim", file=str(d / "subject_walk_scaled.osim"), extra=[str(e) for e in extra],
+                             tendon="compliant" if compliant else "rigid", ignore_passive_fiber_force=True,
+                             active_force_width_scale=1.5, reserves=1.0, sphere_offset=[0, 0.02, 0])
+
+
+def sample(model, n, rng):
+    x0 = model.neutral_state()
+    lo, hi = model.state_bounds()
+    x = np.clip(x0 + rng.normal(0, 0.1, (n, model.nx)), lo, hi)
+    xd = rng.normal(0, 1.0, (n, model.nx))
+    ulo, uhi = model.control_bounds()
+    u = np.clip(rng.uniform(0, 1, (n, model.nu)), ulo, uhi)
+    return x, xd, u
+
+
+def best(fn, repeat):
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return min(ts), float(np.median(ts))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--nodes", type=int, default=100)
+    ap.add_argument("--repeat", type=int, default=50)
+    ap.add_argument("--compliant", action="store_true", help="compliant tendons (implicit)")
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    model = build(a.compliant)
+    print(f"model {model.name}: nx {model.nx}, nu {model.nu}, nf {model.nf}, Jacobian nnz/node "
+          f"{model.pattern.nnz}; muscles {len(model.meta['muscles'])} ({model.meta['tendon']} tendon); "
+          f"built in {time.perf_counter() - t0:.1f} s (includes cached code)")
+    rng = np.random.default_rng(0)
+    x, xd, u = sample(model, a.nodes, rng)
+    model.evaluate(x, xd, u, jac=True)
+    n = a.nodes
+    tb, tm = best(lambda: model.evaluate(x, xd, u, jac=True), a.repeat)
+    fb, fm = best(lambda: model.evaluate(x, xd, u, jac=False), a.repeat)
+    print(f"residual + all Jacobians, {n} nodes: {tb * 1e6 / n:.1f} us/node (best of {a.repeat}; "
+          f"median {tm * 1e6 / n:.1f})")
+    print(f"residual only,            {n} nodes: {fb * 1e6 / n:.1f} us/node (median {fm * 1e6 / n:.1f})")
+    # per component (contributions and residual rows, with Jacobians)
+    from ocpkit.model import NodeData
+    zeros = {ch: np.zeros((n, d)) for ch, d in model.ctx.channels.items()}
+    for c in model.components:
+        def run(c=c):
+            data = NodeData(x, xd, u)
+            if c.contribution_patterns():
+                c.contribute(data, True)
+            if c.residual_names():
+                c.residual(data, zeros, True)
+        cb, _ = best(run, max(5, a.repeat // 5))
+        print(f"  {c.name:<18s} {cb * 1e6 / n:7.1f} us/node")
+
+
+if __name__ == "__main__":
+    main()
