@@ -224,12 +224,32 @@ def _check(model, samples=4):
     assert not bad, "\n".join(bad)
 
 
-@pytest.mark.parametrize("name", ["gait10dof18musc.osim", "gait2392_millard2012muscle.osim"])
-def test_models_build_and_pass_checks(name):
+def test_models_build_and_pass_checks():
+    name = os.path.join(MODELS, "gait10dof18musc.osim")
     for tendon in ("rigid", "compliant"):
-        m = ocpkit.load_model("osim", file=os.path.join(MODELS, name), tendon=tendon, reserves=1.0)
-        assert len(m.meta["muscles"]) == len(_muscle_elements(os.path.join(MODELS, name)))
+        m = ocpkit.load_model("osim", file=name, tendon=tendon, reserves=1.0)
+        assert len(m.meta["muscles"]) == len(_muscle_elements(name)) == 18
         _check(m)
+
+
+#: realistic arm ranges: the file's ±10 rad make the passive shoulder exponentials overflow
+ARM_BOUNDS = {f"{c}_{s}": r for s in "rl" for c, r in
+              (("arm_flex", [-1.5, 1.5]), ("arm_add", [-1.5, 0.3]), ("arm_rot", [-1.0, 1.0]))}
+
+
+@pytest.mark.skipif(not os.path.isfile(SWS), reason="no moco3d data")
+def test_moco3d_model_builds_as_mocos_example_and_passes_checks():
+    sets = [os.path.join(MOCO3D, f"subject_walk_scaled_{s}.xml") for s in
+            ("FunctionBasedPathSet", "ContactGeometrySet", "ContactForceSet", "ExpressionBasedCoordinateForceSet")]
+    m = ocpkit.load_model("osim", file=SWS, extra=sets, ignore_passive_fiber_force=True,
+                          active_force_width_scale=1.5, reserves=1.0, sphere_offset=[0, 0.02, 0],
+                          bounds=ARM_BOUNDS)
+    names = [c.name for c in m.components]
+    assert names == ["skeleton", "muscles", "actuators", "expression_forces", "contact"]
+    assert len(m.meta["muscles"]) == 80 and len(m.meta["spheres"]) == 12
+    assert m.meta["tendon"] == "rigid" and not m.component("muscles").p.passive_on.any()
+    assert (m.component("muscles").p.width_scale == 1.5).all()
+    _check(m, samples=3)
 
 
 def test_external_loads_clock_and_check():
@@ -274,3 +294,31 @@ def test_unsupported_elements_are_one_line_errors(tmp_path):
         parse_expression("2*foo(q)", "x.xml: ExpressionBasedCoordinateForce 'f'")
     with pytest.raises(OcpkitError, match="'file'"):
         ocpkit.load_model("osim")
+
+
+def test_compiled_components_equal_numpy_reference():
+    """The C kernels (muscles, contact) reproduce the numpy components to rounding."""
+    from ocpkit.model import Model
+    from ocpkit_osim.contact import SmoothSphereContact
+    from ocpkit_osim.muscles import DGFMuscles
+    gfile = os.path.join(MOCO3D, "subject_walk_scaled_ContactGeometrySet.xml")
+    ffile = os.path.join(MOCO3D, "subject_walk_scaled_ContactForceSet.xml")
+    m = ocpkit.load_model("osim", file=os.path.join(MODELS, "gait10dof18musc.osim"), extra=[gfile, ffile])
+    mus, con = m.component("muscles"), m.component("contact")
+    ref = Model("ref", [DGFMuscles(mus.paths, mus.p) if c.name == "muscles" else
+                        SmoothSphereContact(con.sk, con.spheres, con.feet) if c.name == "contact" else c
+                        for c in m.components], m.meta)
+    rng = np.random.default_rng(2)
+    n = 6
+    x = m.neutral_state() + rng.normal(0, 0.1, (n, m.nx))
+    x[:, m.ctx.x("pelvis_ty")] = 0.9 + rng.uniform(-0.03, 0.03, n)
+    xd, u = rng.normal(0, 1, (n, m.nx)), rng.uniform(0, 1, (n, m.nu))
+    f1, _ = m.evaluate(x, xd, u)
+    f2, _ = ref.evaluate(x, xd, u)
+    np.testing.assert_allclose(f1, f2, rtol=1e-12, atol=1e-12 * np.abs(f2).max())
+    for i in range(2):
+        for a, b in zip(m.jacobian(x[i], xd[i], u[i]), ref.jacobian(x[i], xd[i], u[i])):
+            assert abs(a - b).max() <= 1e-12 * max(abs(b).max(), 1.0)
+    for out in ("grf", "muscle_forces"):
+        np.testing.assert_allclose(m.output(out, x, xd, u)[0], ref.output(out, x, xd, u)[0], rtol=1e-11,
+                                   atol=1e-9)

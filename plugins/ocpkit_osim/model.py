@@ -30,11 +30,13 @@ from ocpkit.errors import OcpkitError
 from ocpkit.model import Model
 
 from .component import SkeletonComponent, TorqueActuators
-from .contact import SmoothSphereContact, read_spheres
+from .ccontact import CompiledSphereContact
+from .contact import read_spheres
 from .external import ExternalLoads, read_external_loads
 from .forces import ExpressionCoordinateForces, read_expression_forces
 from .multibody import Skeleton
-from .muscles import MUSCLE_TYPES, CompliantDGFMuscles, DGFMuscles, read_muscles
+from .cmuscles import CompiledDGFMuscles
+from .muscles import MUSCLE_TYPES, CompliantDGFMuscles, read_muscles
 from .osim import OsimError, read_osim
 from .paths import fitted_paths_file, function_based_path_elements, read_function_based_paths, write_paths_json
 
@@ -243,7 +245,7 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
                                   f"{', '.join(mixed)}, ...); choose tendon = 'rigid' or 'compliant'")
         else:
             rigid = tendon == "rigid"
-        comps.append(DGFMuscles(mp, p) if rigid else CompliantDGFMuscles(mp, p))
+        comps.append(CompiledDGFMuscles(mp, p) if rigid else CompliantDGFMuscles(mp, p))
         meta.update(muscles=names, paths=str(pfile), tendon="rigid" if rigid else "compliant")
 
     # -- actuators --------------------------------------------------------------------------
@@ -267,7 +269,7 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
         for s in spheres:
             side = "r" if s.body.endswith("_r") else ("l" if s.body.endswith("_l") else s.body)
             feet.setdefault(side, []).append(s.name)
-        comps.append(SmoothSphereContact(sk, spheres, feet))
+        comps.append(CompiledSphereContact(sk, spheres, feet))
         meta.update(spheres=[s.name for s in spheres], feet=feet)
     if ext:
         comps.append(ExternalLoads(sk, ext[0], ext[1], time_range=time_range))

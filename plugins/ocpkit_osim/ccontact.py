@@ -1,0 +1,241 @@
+"""Compiled SmoothSphereHalfSpaceForce contact: sphere forces, body wrenches and Jacobians in C.
+
+One C call per model evaluation computes, node by node and sphere by sphere, exactly the
+equations of :func:`ocpkit_osim.contact.sphere_force` and
+:meth:`ocpkit_osim.contact.SmoothSphereContact.forces` / ``contribute`` from the skeleton's body
+kinematics (:meth:`Skeleton.body_kinematics_arrays`, shared with other components through the
+evaluation cache): the wrench on every contact body (force, moment about the ground origin) and
+its Jacobian in the entry order of the contact's wrench pattern, plus the per-sphere forces and
+their dense q / q̇ derivatives for the ``grf`` output.  The numpy component is the reference;
+both agree to rounding (tests/test_osim_model.py).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ocpkit.cbuild import load_kernels
+
+from .component import WRENCH, loaded_body_kinematics_arrays
+from .contact import CONTACT_POINT_FRACTION, SmoothSphereContact
+
+__all__ = ["CompiledSphereContact"]
+
+_CDEF = """
+typedef struct {
+    int32_t k, nd, nlb, nw, nJ;
+    const int32_t *body, *slot, *anc_off, *anc_n, *anc, *joff;
+    const double *loc, *nrm, *h, *R, *E, *c, *us, *ud, *uv, *vt, *cf, *bd, *bv;
+    double alpha;
+} ocp_ssc_tables;
+
+int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double *Kq, const double *Kqd,
+            int jac, double *W, double *JW, double *F, double *dFq, double *dFu);
+"""
+
+_SOURCE = r"""
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+""" + _CDEF + r"""
+static inline double expit(double x) { return 1.0 / (1.0 + exp(-x)); }
+static inline void cross(const double *a, const double *b, double *o) {
+    o[0] = a[1] * b[2] - a[2] * b[1]; o[1] = a[2] * b[0] - a[0] * b[2]; o[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* pose (n, nlb, 18) = [O, R (row-major), v_O, omega]; Kq (n, nlb, 18, nd); Kqd (n, nlb, 6, nd).
+   W (n, nw); JW (n, nJ): per contact body, 6 rows x [q ancestors | q̇ ancestors] from joff[body];
+   F (n, k, 3); dFq, dFu (n, k, 3, nd) when not NULL. */
+int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double *Kq, const double *Kqd,
+            int jac, double *W, double *JW, double *F, double *dFq, double *dFu)
+{
+    const int k = t->k, nd = t->nd, nlb = t->nlb;
+    double dFdq[3 * 64], dFdu[3 * 64];
+    if (nd > 64) return -1;
+    for (int64_t i = 0; i < n; ++i) {
+        double *Wi = W + i * t->nw, *Ji = jac ? JW + i * t->nJ : 0;
+        memset(Wi, 0, sizeof(double) * (size_t)t->nw);
+        if (jac) memset(Ji, 0, sizeof(double) * (size_t)t->nJ);
+        for (int s = 0; s < k; ++s) {
+            const int b = t->body[s];
+            const double *P = pose + (i * nlb + b) * 18;
+            const double *O = P, *Rb = P + 3, *vO = P + 12, *w = P + 15;
+            const double *L = t->loc + 3 * s, *nv = t->nrm + 3 * s, *hv = t->h + 3 * s;
+            const double Rad = t->R[s], al = t->alpha;
+            double rc0[3], p[3], rc[3], pc[3], v[3], wr[3];
+            for (int r = 0; r < 3; ++r) rc0[r] = Rb[3 * r] * L[0] + Rb[3 * r + 1] * L[1] + Rb[3 * r + 2] * L[2];
+            for (int r = 0; r < 3; ++r) p[r] = O[r] + rc0[r];
+            const double x = Rad - ((p[0] - hv[0]) * nv[0] + (p[1] - hv[1]) * nv[1] + (p[2] - hv[2]) * nv[2]);
+            for (int r = 0; r < 3; ++r) { rc[r] = rc0[r] - (Rad - al * x) * nv[r]; pc[r] = O[r] + rc[r]; }
+            cross(w, rc, wr);
+            for (int r = 0; r < 3; ++r) v[r] = vO[r] + wr[r];
+            /* sphere_force */
+            const double kk = 0.5 * pow(t->E[s], 2.0 / 3.0), cf = t->cf[s], cc = t->c[s];
+            const double ss = x * x + cf, A = (4.0 / 3.0) * kk * sqrt(Rad * kk);
+            const double fH = A * pow(ss, 0.75), gH = expit(2.0 * t->bd[s] * x);
+            const double vn = v[0] * nv[0] + v[1] * nv[1] + v[2] * nv[2], xd = -vn;
+            const double hc = 1.0 + 1.5 * cc * xd, gV = expit(2.0 * t->bv[s] * (xd + 2.0 / (3.0 * cc)));
+            const double fn = fH * gH * hc * gV;
+            double vtan[3], u[3], base[3], Fs[3];
+            for (int r = 0; r < 3; ++r) vtan[r] = v[r] - vn * nv[r];
+            const double vs = sqrt(vtan[0] * vtan[0] + vtan[1] * vtan[1] + vtan[2] * vtan[2] + cf);
+            const double vr = vs / t->vt[s];
+            const int sat = vr >= 1.0;
+            const double m = sat ? 1.0 : vr, us = t->us[s], ud = t->ud[s];
+            const double qf = ud + 2.0 * (us - ud) / (1.0 + vr * vr), hf = m * qf + t->uv[s] * vs;
+            for (int r = 0; r < 3; ++r) { u[r] = vtan[r] / vs; base[r] = nv[r] - hf * u[r]; Fs[r] = fn * base[r]; }
+            double M[3];
+            cross(pc, Fs, M);
+            const int sl = t->slot[s];
+            for (int r = 0; r < 3; ++r) { Wi[6 * sl + r] += Fs[r]; Wi[6 * sl + 3 + r] += M[r]; }
+            if (F) memcpy(F + (i * k + s) * 3, Fs, sizeof(double) * 3);
+            if (!jac) continue;
+            const double dfH = A * 0.75 * pow(ss, -0.25) * 2.0 * x;
+            const double dgH = 2.0 * t->bd[s] * gH * (1.0 - gH), dgV = 2.0 * t->bv[s] * gV * (1.0 - gV);
+            const double dfn_dx = (dfH * gH + fH * dgH) * hc * gV;
+            const double dfn_dxd = fH * gH * (1.5 * cc * gV + hc * dgV);
+            const double dm = sat ? 0.0 : 1.0 / t->vt[s];
+            const double dq = -4.0 * (us - ud) * vr / ((1.0 + vr * vr) * (1.0 + vr * vr)) / t->vt[s];
+            const double dh = dm * qf + m * dq + t->uv[s];
+            double dFx[3], dFv[9];
+            for (int a = 0; a < 3; ++a) {
+                dFx[a] = dfn_dx * base[a];
+                for (int c = 0; c < 3; ++c) {
+                    const double Pn = (a == c ? 1.0 : 0.0) - nv[a] * nv[c];
+                    const double du = Pn / vs - vtan[a] * vtan[c] / (vs * vs * vs);
+                    dFv[3 * a + c] = base[a] * (dfn_dxd * -nv[c]) + fn * (-(dh * u[a] * (vtan[c] / vs)) - hf * du);
+                }
+            }
+            const double *Kb = Kq + (i * nlb + b) * 18 * nd, *Kd = Kqd + (i * nlb + b) * 6 * nd;
+            const int na = t->anc_n[s], *anc = t->anc + t->anc_off[s];
+            double *Jb = Ji + t->joff[s];
+            for (int aa = 0; aa < na; ++aa) {
+                const int j = anc[aa];
+                double dO[3], drc0[3], drc[3], dvq[3], dvu[3], dw[3], dwu[3], tmp[3], tmp2[3];
+                for (int r = 0; r < 3; ++r) {
+                    dO[r] = Kb[r * nd + j];
+                    drc0[r] = Kb[(3 + 3 * r) * nd + j] * L[0] + Kb[(4 + 3 * r) * nd + j] * L[1]
+                              + Kb[(5 + 3 * r) * nd + j] * L[2];
+                    dw[r] = Kb[(15 + r) * nd + j];
+                    dwu[r] = Kd[(3 + r) * nd + j];
+                }
+                const double dx = -((dO[0] + drc0[0]) * nv[0] + (dO[1] + drc0[1]) * nv[1] + (dO[2] + drc0[2]) * nv[2]);
+                for (int r = 0; r < 3; ++r) drc[r] = drc0[r] + al * nv[r] * dx;
+                cross(dw, rc, tmp);
+                cross(w, drc, tmp2);
+                for (int r = 0; r < 3; ++r) dvq[r] = Kb[(12 + r) * nd + j] + tmp[r] + tmp2[r];
+                cross(dwu, rc, tmp);
+                for (int r = 0; r < 3; ++r) dvu[r] = Kd[r * nd + j] + tmp[r];
+                double gq[3], gu[3], dpc[3], Mq[3], Mu[3];
+                for (int r = 0; r < 3; ++r) {
+                    gq[r] = dFx[r] * dx + dFv[3 * r] * dvq[0] + dFv[3 * r + 1] * dvq[1] + dFv[3 * r + 2] * dvq[2];
+                    gu[r] = dFv[3 * r] * dvu[0] + dFv[3 * r + 1] * dvu[1] + dFv[3 * r + 2] * dvu[2];
+                    dpc[r] = dO[r] + drc[r];
+                }
+                cross(dpc, Fs, tmp);
+                cross(pc, gq, tmp2);
+                for (int r = 0; r < 3; ++r) Mq[r] = tmp[r] + tmp2[r];
+                cross(pc, gu, Mu);
+                for (int r = 0; r < 3; ++r) {
+                    Jb[r * 2 * na + aa] += gq[r];
+                    Jb[r * 2 * na + na + aa] += gu[r];
+                    Jb[(3 + r) * 2 * na + aa] += Mq[r];
+                    Jb[(3 + r) * 2 * na + na + aa] += Mu[r];
+                }
+                dFdq[aa * 3 + 0] = gq[0]; dFdq[aa * 3 + 1] = gq[1]; dFdq[aa * 3 + 2] = gq[2];
+                dFdu[aa * 3 + 0] = gu[0]; dFdu[aa * 3 + 1] = gu[1]; dFdu[aa * 3 + 2] = gu[2];
+            }
+            if (dFq) {
+                double *q3 = dFq + (i * k + s) * 3 * nd, *u3 = dFu + (i * k + s) * 3 * nd;
+                memset(q3, 0, sizeof(double) * 3 * (size_t)nd);
+                memset(u3, 0, sizeof(double) * 3 * (size_t)nd);
+                for (int aa = 0; aa < na; ++aa)
+                    for (int r = 0; r < 3; ++r) {
+                        q3[r * nd + anc[aa]] = dFdq[aa * 3 + r];
+                        u3[r * nd + anc[aa]] = dFdu[aa * 3 + r];
+                    }
+            }
+        }
+    }
+    return 0;
+}
+"""
+
+
+def _i32(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.int32)
+
+
+def _f64(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+class CompiledSphereContact(SmoothSphereContact):
+    """:class:`~ocpkit_osim.contact.SmoothSphereContact` with forces and wrenches in one C call."""
+
+    def __init__(self, skeleton, spheres, feet=None):
+        super().__init__(skeleton, spheres, feet)
+        self.ffi, self.lib = load_kernels("ocpssc", _SOURCE, _CDEF)
+        lb = list(skeleton.loaded_bodies)
+        P = self.P
+        # Jacobian block of each contact body in the wrench pattern: 6 rows x 2 na ancestors
+        joff_body, off = [], 0
+        for b in self.bodies:
+            joff_body.append(off)
+            off += 6 * 2 * self.anc[b].size
+        self._nJ = off
+        anc_list = [self.anc[self.bodies[i]] for i in self.sbi]
+        anc_off = np.cumsum([0] + [a.size for a in anc_list])[:-1]
+        self._keep = {
+            "body": _i32([lb.index(s.body) for s in self.spheres]),
+            "slot": _i32([lb.index(s.body) for s in self.spheres]),
+            "anc_off": _i32(anc_off), "anc_n": _i32([a.size for a in anc_list]),
+            "anc": _i32(np.concatenate(anc_list)), "joff": _i32([joff_body[i] for i in self.sbi]),
+            "loc": _f64(self.loc), "nrm": _f64(P.n), "h": _f64(P.h), "R": _f64(P.R), "E": _f64(P.E),
+            "c": _f64(P.c), "us": _f64(P.us), "ud": _f64(P.ud), "uv": _f64(P.uv), "vt": _f64(P.vt),
+            "cf": _f64(P.cf), "bd": _f64(P.bd), "bv": _f64(P.bv),
+        }
+        ffi = self.ffi
+        t = ffi.new("ocp_ssc_tables *")
+        for key, a in self._keep.items():
+            ctype = "int32_t *" if a.dtype == np.int32 else "double *"
+            setattr(t, key, ffi.cast(ctype, ffi.from_buffer(a)))
+        t.k, t.nd, t.nlb, t.nw, t.nJ = self.k, skeleton.ndof, len(lb), skeleton.nwrench, self._nJ
+        t.alpha = CONTACT_POINT_FRACTION
+        self._t = t
+
+    def compiled(self, data, jac: bool, dense: bool = False):
+        """W (n, nwrench), its Jacobian values (n, nnz) or None, F (n, k, 3) and, with ``dense``,
+        dF/dq, dF/dq̇ (n, k, 3, ndof)."""
+        key = ("ssc-c", jac, dense)
+        if key in data.cache:
+            return data.cache[key]
+        pose, Kq, Kqd = loaded_body_kinematics_arrays(data, self.sk, self.iq, self.iu)
+        pose, Kq, Kqd = (np.ascontiguousarray(a) for a in (pose, Kq, Kqd))
+        n = data.n
+        nd = self.sk.ndof
+        W = np.empty((n, self.sk.nwrench))
+        JW = np.empty((n, self._nJ)) if jac else None
+        F = np.empty((n, self.k, 3))
+        dFq = np.empty((n, self.k, 3, nd)) if (jac and dense) else None
+        dFu = np.empty((n, self.k, 3, nd)) if (jac and dense) else None
+        ffi = self.ffi
+
+        def ptr(a):
+            return ffi.from_buffer("double[]", a) if a is not None else ffi.NULL
+        if self.lib.ocp_ssc(self._t, n, ptr(pose), ptr(Kq), ptr(Kqd), int(bool(jac)), ptr(W), ptr(JW),
+                            ptr(F), ptr(dFq), ptr(dFu)) != 0:
+            raise ValueError("ocp_ssc: more than 64 coordinates")
+        out = (W, JW, F, dFq, dFu)
+        data.cache[key] = out
+        return out
+
+    def forces(self, data, jac: bool):
+        W, JW, F, dFq, dFu = self.compiled(data, jac, dense=True)
+        out = {"F": F}
+        if jac:
+            out.update(dF_dq=dFq, dF_du=dFu)
+        return out
+
+    def contribute(self, data, jac):
+        W, JW, *_ = self.compiled(data, jac)
+        return {WRENCH: (W, JW)}

@@ -1,0 +1,266 @@
+"""Compiled rigid-tendon DeGrooteFregly2016 muscles: paths, forces, τ and ∂τ for all nodes in C.
+
+One C call per model evaluation computes, node by node, exactly the equations of
+:meth:`ocpkit_runmad.muscles.MusclePaths.evaluate` (length polynomials, first and second
+q-derivatives on the ``pairs`` / ``triples`` tables), :func:`ocpkit_osim.muscles.tendon_force`
+and the generalised forces τ_j = −Σ_m ∂L_m/∂q_j F_T,m with ∂τ/∂a, ∂τ/∂q, ∂τ/∂q̇.  Tables and
+parameters are passed as arrays, so the C source is fixed and compiled once into the cache
+(:func:`ocpkit.cbuild.load_kernels`).  The numpy :class:`~ocpkit_osim.muscles.DGFMuscles` is the
+reference; both agree to rounding (tests/test_osim_model.py).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ocpkit.cbuild import load_kernels
+from ocpkit.model import NodeData, Output
+from ocpkit.sparse import Pattern
+
+from .component import GENERALIZED_FORCES
+from .muscles import B_ACT, D1, D2, D3, D4, KPE, MIN_NORM_FIBER_LENGTH, DGFMuscles
+
+__all__ = ["CompiledDGFMuscles"]
+
+_SLOTS = 4
+
+_CDEF = """
+typedef struct {
+    int32_t nm, ndof, nexp, npairs, ntriples;
+    const int32_t *iq, *iqd, *ia;
+    const double *lo, *hi;
+    int32_t nL, nP, nT;
+    const int32_t *Lidx, *Lout, *Pidx, *Pout, *Tidx, *Tout;
+    const double *Lcoef, *Pcoef, *Tcoef;
+    const int32_t *pair_m, *pair_d, *tri_pa, *tri_b, *tri_pos;
+    int32_t ne, nqq;
+    const int32_t *e_pa, *e_pb, *e_pos;
+    const double *Fiso, *lopt, *lts, *w, *vmax, *wscale, *damping, *e0, *passive;
+    const double *bact, *dfv;
+} ocp_dgf_tables;
+
+int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
+            double *tau, double *J, double *FT);
+"""
+
+_SOURCE = r"""
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+""" + _CDEF + r"""
+/* J per node: [∂τ/∂a (npairs) | ∂τ/∂q (nqq) | ∂τ/∂q̇ (nqq)] in the CompiledDGFMuscles pattern. */
+int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
+            double *tau, double *J, double *FT)
+{
+    const int nm = t->nm, nd = t->ndof, E = t->nexp, np = t->npairs, nt = t->ntriples;
+    const int nJ = np + 2 * t->nqq;
+    double *T = calloc((size_t)(nd * E * 3), sizeof(double));
+    double *buf = malloc(sizeof(double) * (size_t)(2 * nm + 2 * np + nt + 4 * nm + 1));
+    double pw[16];
+    if (!T || !buf || E > 16) { free(T); free(buf); return -1; }
+    double *L = buf, *V = L + nm, *dL = V + nm, *dV = dL + np, *d2L = dV + np;
+    double *F = d2L + nt, *Fa = F + nm, *FL = Fa + nm, *FV = FL + nm;
+    const double off_c = 0.0;
+    (void)off_c;
+    for (int64_t i = 0; i < n; ++i) {
+        const double *zi = z + i * ldz;
+        for (int j = 0; j < nd; ++j) {
+            const double q = zi[t->iq[j]];
+            const double qc = q < t->lo[j] ? t->lo[j] : (q > t->hi[j] ? t->hi[j] : q);
+            const double dq = q - qc;
+            double *Tj = T + j * E * 3;
+            pw[0] = 1.0;
+            for (int k = 1; k < E; ++k) pw[k] = pw[k - 1] * qc;
+            for (int p = 0; p < E; ++p) {
+                const double pp = (double)p, pm1 = p >= 1 ? pw[p - 1] : 0.0;
+                Tj[3 * p] = pw[p] + pp * pm1 * dq;
+                Tj[3 * p + 1] = pp * pm1;
+                if (jac) Tj[3 * p + 2] = dq == 0.0 ? pp * (pp - 1.0) * (p >= 2 ? pw[p - 2] : 0.0) : 0.0;
+            }
+        }
+        memset(L, 0, sizeof(double) * (size_t)nm);
+        memset(dL, 0, sizeof(double) * (size_t)np);
+        for (int e = 0; e < t->nL; ++e) {
+            const int32_t *ix = t->Lidx + 4 * e;
+            L[t->Lout[e]] += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * t->Lcoef[e];
+        }
+        for (int e = 0; e < t->nP; ++e) {
+            const int32_t *ix = t->Pidx + 4 * e;
+            dL[t->Pout[e]] += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * t->Pcoef[e];
+        }
+        memset(V, 0, sizeof(double) * (size_t)nm);
+        for (int p = 0; p < np; ++p) V[t->pair_m[p]] += dL[p] * zi[t->iqd[t->pair_d[p]]];
+        if (jac) {
+            memset(d2L, 0, sizeof(double) * (size_t)nt);
+            memset(dV, 0, sizeof(double) * (size_t)np);
+            for (int e = 0; e < t->nT; ++e) {
+                const int32_t *ix = t->Tidx + 4 * e;
+                d2L[t->Tout[e]] += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * t->Tcoef[e];
+            }
+            for (int k = 0; k < nt; ++k) dV[t->tri_pa[k]] += d2L[k] * zi[t->iqd[t->tri_b[k]]];
+        }
+        /* muscles (ocpkit_osim.muscles.tendon_force) */
+        for (int m = 0; m < nm; ++m) {
+            const double a = zi[t->ia[m]], w = t->w[m], lopt = t->lopt[m], s = t->wscale[m];
+            const double la = L[m] - t->lts[m];
+            const double lm = sqrt(la * la + w * w), cs = la / lm, lt = lm / lopt;
+            const double vf = 1.0 / (t->vmax[m] * lopt), vt = V[m] * cs * vf;
+            const double x = (lt - 1.0) / s + 1.0;
+            double fl = 0.0, dfl = 0.0;
+            for (int g = 0; g < 3; ++g) {
+                const double *b = t->bact + 4 * g;
+                const double den = b[2] + b[3] * x, d = x - b[1];
+                const double gg = b[0] * exp(-0.5 * d * d / (den * den));
+                fl += gg;
+                dfl += gg * (-d / (den * den) + d * d * b[3] / (den * den * den));
+            }
+            dfl /= s;
+            const double e0 = t->e0[m], kpe = t->dfv[4];
+            const double offp = exp(kpe * (t->dfv[5] - 1.0) / e0), denp = exp(kpe) - offp;
+            const double ex = exp(kpe * (lt - 1.0) / e0);
+            const double fpe = t->passive[m] * (ex - offp) / denp, dfpe = t->passive[m] * ex * (kpe / e0) / denp;
+            const double y = t->dfv[1] * vt + t->dfv[2], r = sqrt(y * y + 1.0);
+            const double fv = t->dfv[0] * log(y + r) + t->dfv[3], dfv = t->dfv[0] * t->dfv[1] / r;
+            const double beta = t->damping[m], Fi = t->Fiso[m];
+            const double nf = a * fl * fv + fpe + beta * vt;
+            F[m] = Fi * nf * cs;
+            if (jac) {
+                const double dcos = w * w / (lm * lm * lm);
+                const double dlt = cs / lopt, dvtL = V[m] * dcos * vf, dvtV = cs * vf;
+                const double dnfv = a * fl * dfv + beta;
+                const double dnfL = (a * dfl * fv + dfpe) * dlt + dnfv * dvtL;
+                Fa[m] = Fi * fl * fv * cs;
+                FL[m] = Fi * (dnfL * cs + nf * dcos);
+                FV[m] = Fi * dnfv * dvtV * cs;
+            }
+        }
+        double *ti = tau + i * nd;
+        memset(ti, 0, sizeof(double) * (size_t)nd);
+        for (int p = 0; p < np; ++p) ti[t->pair_d[p]] -= dL[p] * F[t->pair_m[p]];
+        if (FT) memcpy(FT + i * nm, F, sizeof(double) * (size_t)nm);
+        if (!jac) continue;
+        double *Ji = J + i * nJ, *Jq = Ji + np, *Jqd = Jq + t->nqq;
+        for (int p = 0; p < np; ++p) Ji[p] = -dL[p] * Fa[t->pair_m[p]];
+        memset(Jq, 0, sizeof(double) * (size_t)(2 * t->nqq));
+        for (int e = 0; e < t->ne; ++e) {
+            const int pa = t->e_pa[e], pb = t->e_pb[e], m = t->pair_m[pa], pos = t->e_pos[e];
+            Jq[pos] -= dL[pa] * (FL[m] * dL[pb] + FV[m] * dV[pb]);
+            Jqd[pos] -= dL[pa] * FV[m] * dL[pb];
+        }
+        for (int k = 0; k < nt; ++k) Jq[t->tri_pos[k]] -= d2L[k] * F[t->pair_m[t->tri_pa[k]]];
+    }
+    free(T);
+    free(buf);
+    return 0;
+}
+"""
+
+
+def _i32(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.int32)
+
+
+def _f64(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+class CompiledDGFMuscles(DGFMuscles):
+    """:class:`~ocpkit_osim.muscles.DGFMuscles` with the path and force part in one C call.
+
+    Same states, controls, residual rows (activation dynamics, numpy) and outputs; the
+    ``generalized_forces`` contribution has its own pattern (pairs and their dof products).
+    """
+
+    def __init__(self, paths, params):
+        super().__init__(paths, params)
+        self.ffi, self.lib = load_kernels("ocpdgf", _SOURCE, _CDEF)
+        E = paths._maxexp + 1
+        if E > 16:
+            raise ValueError("polynomial exponents above 15 are not supported by the compiled kernel")
+        pr, tr = paths.pairs, paths.triples
+        pair_of = {(int(m), int(d)): k for k, (m, d) in enumerate(pr)}
+        # pair-pair products of one muscle -> unique (dof_a, dof_b) entries
+        by_m: dict = {}
+        for k, (m, d) in enumerate(pr):
+            by_m.setdefault(int(m), []).append(k)
+        e_pa, e_pb = [], []
+        for ks in by_m.values():
+            for a in ks:
+                for b in ks:
+                    e_pa.append(a)
+                    e_pb.append(b)
+        e_pa, e_pb = np.array(e_pa, int), np.array(e_pb, int)
+        keys = pr[e_pa, 1] * self.ndof + pr[e_pb, 1]
+        uk, e_pos = np.unique(keys, return_inverse=True)
+        self._qq_a, self._qq_b = uk // self.ndof, uk % self.ndof
+        tkeys = tr[:, 1] * self.ndof + tr[:, 2] if len(tr) else np.zeros(0, int)
+        tri_pos = np.searchsorted(uk, tkeys)
+        tri_pa = np.array([pair_of[(int(m), int(a))] for m, a, _ in tr], int)
+
+        def table(term_idx, ordr, start, nout):
+            idx = (paths._tdof[term_idx] * E + paths._texp[term_idx]) * 3 + ordr
+            out = np.repeat(np.arange(nout), np.diff(np.append(start, term_idx.size)))
+            return _i32(idx.reshape(-1, _SLOTS)), _i32(out), _f64(paths._tcoef[term_idx])
+        nterm = paths._tdof.shape[0]
+        empty = (_i32(np.zeros((0, 4))), _i32([]), _f64([]))
+        Lt = table(np.arange(nterm), np.zeros_like(paths._tdof), paths._tstart, paths.nmus)
+        Pt = table(paths._p_term, paths._p_ord, paths._p_start, paths.npairs) if paths.npairs else empty
+        Tt = table(paths._t_term, paths._t_ord, paths._t_start, paths.ntriples) if paths.ntriples else empty
+        p = params
+        self._keep = {
+            "lo": _f64(paths.lo), "hi": _f64(paths.hi),
+            "Lidx": Lt[0], "Lout": Lt[1], "Lcoef": Lt[2], "Pidx": Pt[0], "Pout": Pt[1], "Pcoef": Pt[2],
+            "Tidx": Tt[0], "Tout": Tt[1], "Tcoef": Tt[2],
+            "pair_m": _i32(pr[:, 0]), "pair_d": _i32(pr[:, 1]), "tri_pa": _i32(tri_pa),
+            "tri_b": _i32(tr[:, 2] if len(tr) else []), "tri_pos": _i32(tri_pos),
+            "e_pa": _i32(e_pa), "e_pb": _i32(e_pb), "e_pos": _i32(e_pos),
+            "Fiso": _f64(p.Fiso), "lopt": _f64(p.lopt), "lts": _f64(p.lts), "w": _f64(p.width),
+            "vmax": _f64(p.vmax), "wscale": _f64(p.width_scale), "damping": _f64(p.damping),
+            "e0": _f64(p.e0), "passive": _f64(np.asarray(p.passive_on, float)),
+            "bact": _f64(B_ACT), "dfv": _f64([D1, D2, D3, D4, KPE, MIN_NORM_FIBER_LENGTH]),
+        }
+        self._tab = dict(nm=self.nm, ndof=self.ndof, nexp=E, npairs=paths.npairs, ntriples=paths.ntriples,
+                         nL=Lt[1].size, nP=Pt[1].size, nT=Tt[1].size, ne=e_pa.size, nqq=uk.size)
+
+    def setup(self, ctx):
+        super().setup(ctx)
+        ffi = self.ffi
+        self._keep.update(iq=_i32(self.i_q), iqd=_i32(self.i_qd), ia=_i32(self.i_a))
+        t = ffi.new("ocp_dgf_tables *")
+        for k, a in self._keep.items():
+            ctype = "int32_t *" if a.dtype == np.int32 else "double *"
+            setattr(t, k, ffi.cast(ctype, ffi.from_buffer(a)) if a.size else ffi.NULL)
+        for k, v in self._tab.items():
+            setattr(t, k, int(v))
+        self._t = t
+
+    def compiled(self, z, jac: bool, forces: bool = False):
+        """τ (n, ndof), Jacobian values (n, nnz) or None, tendon forces (n, nm) or None."""
+        ffi = self.ffi
+        z = np.ascontiguousarray(z, dtype=np.float64)
+        n = z.shape[0]
+        tau = np.empty((n, self.ndof))
+        J = np.empty((n, self.paths.npairs + 2 * self._tab["nqq"])) if jac else None
+        FT = np.empty((n, self.nm)) if forces else None
+
+        def ptr(a):
+            return ffi.from_buffer("double[]", a) if a is not None else ffi.NULL
+        if self.lib.ocp_dgf(self._t, n, ptr(z), z.shape[1], int(bool(jac)), ptr(tau), ptr(J), ptr(FT)) != 0:
+            raise MemoryError("ocp_dgf: out of memory")
+        return tau, J, FT
+
+    def contribution_patterns(self):
+        pr = self.paths.pairs
+        rows = np.concatenate([pr[:, 1], self._qq_a, self._qq_a])
+        cols = np.concatenate([self.i_a[pr[:, 0]], self.i_q[self._qq_b], self.i_qd[self._qq_b]])
+        return {GENERALIZED_FORCES: Pattern(rows, cols, (self.ndof, self.nz))}
+
+    def contribute(self, data: NodeData, jac):
+        tau, J, _ = self.compiled(data.z, jac)
+        return {GENERALIZED_FORCES: (tau, J)}
+
+    def outputs(self):
+        out = super().outputs()
+        f = out["muscle_forces"]
+        out["muscle_forces"] = Output(f.labels, f.pattern, lambda data, jac: (self.compiled(data.z, False, True)[2], None), "N")
+        return out
