@@ -38,12 +38,15 @@ def sample(model, n, rng):
 
 
 def best(fn, repeat):
-    ts = []
+    """Best wall time and best CPU time of ``repeat`` calls (s); CPU time is what a loaded
+    machine does not inflate by time-slicing."""
+    ts, cs = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
-    return min(ts), float(np.median(ts))
+        cs.append(time.process_time() - c0)
+    return min(ts), min(cs)
 
 
 def main(argv=None):
@@ -61,11 +64,11 @@ def main(argv=None):
     x, xd, u = sample(model, a.nodes, rng)
     model.evaluate(x, xd, u, jac=True)
     n = a.nodes
-    tb, tm = best(lambda: model.evaluate(x, xd, u, jac=True), a.repeat)
-    fb, fm = best(lambda: model.evaluate(x, xd, u, jac=False), a.repeat)
-    print(f"residual + all Jacobians, {n} nodes: {tb * 1e6 / n:.1f} us/node (best of {a.repeat}; "
-          f"median {tm * 1e6 / n:.1f})")
-    print(f"residual only,            {n} nodes: {fb * 1e6 / n:.1f} us/node (median {fm * 1e6 / n:.1f})")
+    tb, tc = best(lambda: model.evaluate(x, xd, u, jac=True), a.repeat)
+    fb, fc = best(lambda: model.evaluate(x, xd, u, jac=False), a.repeat)
+    print(f"residual + all Jacobians, {n} nodes: {tb * 1e6 / n:.1f} us/node wall, {tc * 1e6 / n:.1f} us/node "
+          f"CPU (best of {a.repeat})")
+    print(f"residual only,            {n} nodes: {fb * 1e6 / n:.1f} us/node wall, {fc * 1e6 / n:.1f} us/node CPU")
     # per component (contributions and residual rows, with Jacobians)
     from ocpkit.model import NodeData
     zeros = {ch: np.zeros((n, d)) for ch, d in model.ctx.channels.items()}
@@ -76,8 +79,8 @@ def main(argv=None):
                 c.contribute(data, True)
             if c.residual_names():
                 c.residual(data, zeros, True)
-        cb, _ = best(run, max(5, a.repeat // 5))
-        print(f"  {c.name:<18s} {cb * 1e6 / n:7.1f} us/node")
+        cb, cc = best(run, max(5, a.repeat // 5))
+        print(f"  {c.name:<18s} {cb * 1e6 / n:7.1f} us/node wall {cc * 1e6 / n:7.1f} CPU")
 
 
 if __name__ == "__main__":
