@@ -74,7 +74,7 @@ def main(argv=None):
     zeros = {ch: np.zeros((n, d)) for ch, d in model.ctx.channels.items()}
     for c in model.components:
         def run(c=c):
-            data = NodeData(x, xd, u)
+            data = NodeData(x, xd, u, providers=model._providers)
             if c.contribution_patterns():
                 c.contribute(data, True)
             if c.residual_names():

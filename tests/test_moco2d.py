@@ -83,7 +83,7 @@ def test_contact_matches_opensim(model, osim_model):
     con = model.component("contact")
     coords = model.skeleton.coordinate_names
     x, iq, iu, _ = _random_nodes(model, 12, 1)
-    data = NodeData(x, np.zeros_like(x), np.zeros((12, model.nu)))
+    data = model.node_data(x, np.zeros_like(x), np.zeros((12, model.nu)))
     r = con.forces(data, False)
     M = np.cross(r["pc"], r["F"])
     n_loaded = 0
@@ -237,7 +237,7 @@ def test_model_sizes_and_neutral(model):
     # neutral pose: the lowest sphere touches the floor
     con = model.component("contact")
     x = model.neutral_state()[None]
-    r = con.forces(NodeData(x, np.zeros_like(x), np.zeros((1, model.nu))), False)
+    r = con.forces(model.node_data(x, np.zeros_like(x), np.zeros((1, model.nu))), False)
     assert np.abs(r["F"]).max() < 50.0          # f_H(0) > 0 through c_f = 1e-5
 
 
@@ -251,7 +251,7 @@ def test_swap_and_symmetry(model, plugin):
     nlp = task.transcription.assemble(task.problem)
     con = next(b for b in nlp.constraints if b.term.name == "symmetry")
     term = con.term
-    assert "pelvis_tx" in term.rows_state and "tau_lumbar" in term.rows_control
+    assert "pelvis_tx" in con.names and "tau_lumbar" in con.names
     # a mirrored state pair satisfies the constraint
     z = np.zeros(nlp.n)
     lay = nlp.layout
@@ -261,7 +261,7 @@ def test_swap_and_symmetry(model, plugin):
     z[lay.x[0, sn.index("hip_flexion_r")]] = 0.3
     z[lay.x[-1, sn.index("hip_flexion_l")]] = 0.3
     z[lay.x[-1, sn.index("pelvis_tx")]] = 0.6
-    g, _ = term.evaluate(z[con.index], False)
+    g, _ = term.evaluate(con, z[con.index], False)
     assert np.abs(g).max() < 1e-14
 
 

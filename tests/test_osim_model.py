@@ -211,7 +211,8 @@ def test_sphere_contact_matches_opensim():
         x = np.zeros((1, model.nx))
         x[0, model.ctx.x(sk.coordinate_names)] = q
         x[0, model.ctx.x([f"{c}_speed" for c in sk.coordinate_names])] = u
-        F = contact.forces(NodeData(x, np.zeros_like(x), np.zeros((1, model.nu))), False)["F"][0]
+        F = contact.forces(NodeData(x, np.zeros_like(x), np.zeros((1, model.nu)), providers=model._providers),
+                           False)["F"][0]
         want = np.array([np.array(osim.SmoothSphereHalfSpaceForce.safeDownCast(om.getForceSet().get(sp.name))
                                   .getRecordValues(s).getAsVector().to_numpy())[:3] for sp in contact.spheres])
         assert np.abs(want).max() > 10.0
@@ -257,7 +258,7 @@ def test_external_loads_clock_and_check():
     xml = os.path.join(MOCO3D, "grf_walk.xml")
     m = ocpkit.load_model("osim", file=path, external_loads=xml, time_range=[0.5, 1.5])
     ext = m.component("external_loads")
-    from ocpkit.tracking import read_storage
+    from ocpkit_osim.storage import read_storage
     tab = read_storage(os.path.join(MOCO3D, "grf_walk.mot"))
     k = int(np.argmin(np.abs(tab.time - 1.0)))
     t = np.array([tab.time[k]])

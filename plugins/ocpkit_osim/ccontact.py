@@ -15,7 +15,7 @@ import numpy as np
 
 from ocpkit.cbuild import load_kernels
 
-from .component import WRENCH, loaded_body_kinematics_arrays
+from .component import BODY_KINEMATICS_ARRAYS, WRENCH
 from .contact import CONTACT_POINT_FRACTION, SmoothSphereContact
 
 __all__ = ["CompiledSphereContact"]
@@ -209,7 +209,7 @@ class CompiledSphereContact(SmoothSphereContact):
         key = ("ssc-c", jac, dense)
         if key in data.cache:
             return data.cache[key]
-        pose, Kq, Kqd = loaded_body_kinematics_arrays(data, self.sk, self.iq, self.iu)
+        pose, Kq, Kqd = data.shared(BODY_KINEMATICS_ARRAYS)
         pose, Kq, Kqd = (np.ascontiguousarray(a) for a in (pose, Kq, Kqd))
         n = data.n
         nd = self.sk.ndof
@@ -228,6 +228,9 @@ class CompiledSphereContact(SmoothSphereContact):
         out = (W, JW, F, dFq, dFu)
         data.cache[key] = out
         return out
+
+    def requires(self):
+        return (BODY_KINEMATICS_ARRAYS,)
 
     def forces(self, data, jac: bool):
         W, JW, F, dFq, dFu = self.compiled(data, jac, dense=True)

@@ -40,13 +40,13 @@ class ExternalForce:
 
 
 def read_external_loads(xml_path, data_file=None):
-    """ExternalForces of an ExternalLoads file and its data table (``ocpkit.tracking.Table``).
+    """ExternalForces of an ExternalLoads file and its data table (``ocpkit_osim.storage.Table``).
 
     ``data_file`` overrides the file's ``datafile`` (relative paths: to the .xml's folder).
     Anything not representable (a force or point expressed in a body frame, a missing column)
     raises :class:`OcpkitError` naming the file and the ExternalForce.
     """
-    from ocpkit.tracking import read_storage
+    from .storage import read_storage
     xml_path = Path(xml_path)
     try:
         root = ET.parse(xml_path).getroot()
@@ -96,7 +96,7 @@ class ExternalLoads(Component):
     skeleton : Skeleton
         Every force's body must be one of its loaded bodies.
     forces : list of ExternalForce
-    table : ocpkit.tracking.Table
+    table : ocpkit_osim.storage.Table
     time_range : (t0, t1), optional
         Bounds of the clock state (default: the table's time span).
     """

@@ -11,48 +11,16 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable
 
 import numpy as np
 
 from .errors import OcpkitError
 from .forking import ForkExecutor
+from .postprocess import result_metrics
 from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
-from .solver import Progress, adjust_guess, initial_guess, solve
-from .task import Task, load_task
-
-
-def prepare_guess(task: Task, guess: Result | None = None, seed: int | None = None,
-                  solve_missing: Callable[[str, Path], Result] | None = None, out: Path | None = None):
-    """The initial guess a task asks for: neutral, random (seeded), a result, or another task's result.
-
-    Returns a Result, an NLP vector or None (neutral).
-    """
-    g = task.guess
-    kind = g.get("type", "neutral")
-    z: Any = guess
-    if guess is None:
-        if kind == "result":
-            z = Result.load(g["path"])
-        elif kind == "task":
-            if out is None:
-                raise OcpkitError(f"{task.source}: initial guess from task {g['task']!r} needs an output folder")
-            other = out.parent / g["task"]
-            if (other / RESULT_JSON).exists():
-                z = Result.load(other)
-            elif solve_missing is not None:
-                z = solve_missing(g["task"], other)
-            else:
-                raise OcpkitError(f"initial guess: no result of task {g['task']!r} in {other}")
-        elif kind == "random":
-            nlp = task.transcription.assemble(task.problem)
-            s = int(g.get("seed", 0)) if seed is None else int(seed)
-            z = initial_guess(nlp, random=True, rng=np.random.default_rng(s))
-    if g.get("offset") or g.get("advance") or g.get("time_scale"):
-        nlp = task.transcription.assemble(task.problem)
-        z0 = z if isinstance(z, np.ndarray) else initial_guess(nlp, z)
-        z = adjust_guess(nlp, z0, g.get("offset"), g.get("advance"), g.get("time_scale"))
-    return z
+from .guess import as_trajectories, prepare_guess  # noqa: F401  (prepare_guess: public here too)
+from .solver import Progress, solve
+from .task import Task, load_task, task_spec
 
 
 #: A coarse-stage iterate with at most this constraint violation counts as usable when the
@@ -92,15 +60,14 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     if guesses and guess is None:
         guess = guesses[0]
     several = list(guesses) if guesses and len(guesses) > 1 and coarse else [guess]
-    starts_z = [prepare_guess(task, g, seed=seed, solve_missing=solve_missing, out=out) for g in several]
+    nlp = task.transcription.assemble(task.problem)     # the task's one NLP: guesses, final solve, metrics
+    starts_z = [prepare_guess(task, g, seed=seed, solve_missing=solve_missing, out=out, nlp=nlp) for g in several]
     opts = dict(task.solver_options)
     opts.update(options or {})
     t_extra = {"wall": 0.0, "cpu": 0.0, "iterations": 0, "callback": 0.0}
     stages = []
     if coarse:   # an NLP vector of the fine mesh → named trajectories
-        lay = task.transcription.assemble(task.problem).layout
-        starts_z = [{"x": z[lay.x], "u": z[lay.u], "params": {k: float(z[i]) for k, i in lay.params.items()}}
-                    if isinstance(z, np.ndarray) else z for z in starts_z]
+        starts_z = [as_trajectories(nlp.layout, z) if isinstance(z, np.ndarray) else z for z in starts_z]
     z0 = starts_z[0]
     for si, n in enumerate(coarse):
         if n >= task.problem.n_nodes:
@@ -124,10 +91,13 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
                 r = solve(sub.problem, sub.transcription, sopts, guess=zk, progress=progress, task=sub.name,
                           stop=stop, handle_sigint=handle_sigint)
                 if r.status == -100:
+                    r.task_spec = task_spec(sub)
                     r.save(out)
                     return r
                 tried.append(r)
             stage_wall = sum(t.wall_time for t in tried)
+        for r in tried:
+            r.task_spec = task_spec(sub)
         t_extra["wall"] += stage_wall
         for r in tried:
             t_extra["cpu"] += r.cpu_time
@@ -150,8 +120,10 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         stages.append(stage)
         z0 = r
     progress = progress_for(f"[{task.name}] ")
+    if watch is not None and hasattr(watch, "task_spec"):
+        watch.task_spec = task_spec(task)     # for the iterates it saves
     res = solve(task.problem, task.transcription, opts, guess=z0, progress=progress, task=task.name,
-                stop=stop, handle_sigint=handle_sigint, watch=watch)
+                stop=stop, handle_sigint=handle_sigint, watch=watch, nlp=nlp)
     if stages:
         res.extra["continuation"] = stages
         res.extra["final_stage"] = {"iterations": res.iterations, "wall_time": res.wall_time, "cpu_time": res.cpu_time}
@@ -159,7 +131,8 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         res.wall_time += t_extra["wall"]
         res.cpu_time += t_extra["cpu"]
         res.callback_time += t_extra["callback"]
-    add_task_metrics(task, res)
+    add_task_metrics(task, res, nlp)
+    res.task_spec = task_spec(task)
     res.save(out)
     return res
 
@@ -194,39 +167,30 @@ def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int,
         ex.shutdown(wait=True, cancel_futures=True)
 
 
-def add_task_metrics(task: Task, res: Result) -> None:
-    """Task-specific figures in ``res.extra``: tracking agreement (RMSE, ±1 SD share)."""
-    prob = task.problem
+def add_task_metrics(task: Task, res: Result, nlp=None) -> None:
+    """Tracking agreement in ``res.extra``: per tracking term (:meth:`ocpkit.Objective.tracked`)
+    the RMSE per tracked quantity (in the term's report unit) and the share of samples within
+    ±1 SD of the data; ``within_1sd_all`` over all terms that know their data's SD.
+
+    ``nlp``: the solve's NLP (its bindings are reused); assembled from the task when None.
+    """
+    if nlp is None:
+        nlp = task.transcription.assemble(task.problem)
     agreement = {}
     inside, total = 0, 0
-    for w, term in prob.objectives:
-        inner = getattr(term, "_inner", None)
-        if inner is None or not hasattr(inner, "mu"):
-            continue
-        V = res.z[term._binding]
-        y = _tracked_values(inner, V)
-        mu, sd = inner.mu, np.sqrt(1.0 / inner.iv)
-        names = term.tracked
-        scale = 180 / np.pi if term.type == "angle" else 1.0
-        unit = "deg" if term.type == "angle" else ("BW" if term.type == "GRF" else "")
-        rmse = np.sqrt(np.mean((y - mu) ** 2, axis=0)) * scale
-        within = np.abs(y - mu) <= sd
-        inside += int(within.sum()); total += int(within.size)
-        agreement[term.name] = {"unit": unit, "rmse": dict(zip(names, rmse.tolist())),
-                                "within_1sd": float(within.mean())}
+    for name, t in nlp.tracked(res.z).items():
+        y, mu = np.asarray(t.model, float), np.asarray(t.data, float)
+        rmse = np.sqrt(np.mean((y - mu) ** 2, axis=0)) * t.scale
+        entry = {"unit": t.unit, "rmse": dict(zip(t.names, rmse.tolist()))}
+        if t.sd is not None:
+            within = np.abs(y - mu) <= np.asarray(t.sd, float)
+            inside += int(within.sum()); total += int(within.size)
+            entry["within_1sd"] = float(within.mean())
+        agreement[name] = entry
     if agreement:
         res.extra["agreement"] = agreement
-        res.extra["within_1sd_all"] = inside / max(total, 1)
-
-
-def _tracked_values(inner, V):
-    from .model import NodeData
-    if hasattr(inner, "o"):
-        nx = inner.m.nx
-        X, U = V[:, :nx], V[:, nx:]
-        y, _ = inner.o.fn(NodeData(X, np.zeros_like(X), U), False)
-        return y[:, inner.sel]
-    return V
+        if total:
+            res.extra["within_1sd_all"] = inside / total
 
 
 # --------------------------------------------------------------------------- multi-start
@@ -238,23 +202,25 @@ def _solve_start(task_ref: str, overrides: dict | None, seed: int, out: str, qui
     return {"seed": seed, "folder": out, "status": res.status, "success": res.success,
             "objective": res.objective, "iterations": res.iterations, "wall_time": res.wall_time,
             "cpu_time": res.cpu_time, "callback_time": res.callback_time,
-            "on_toes": on_toes(res)}
+            "metrics": result_metrics(res)}
 
 
-def distinct_results(folder: Path, k: int, min_ratio: float = 1.05) -> list[Result]:
-    """Up to ``k`` converged, not-on-the-toes results of a multi-start, best objective first,
-    each with an objective at least ``min_ratio`` × that of the one taken before — distinct
-    local optima, not the near-copies of the best that many starts reach.
+def distinct_results(folder: Path, k: int, min_ratio: float = 1.05, exclude=()) -> list[Result]:
+    """Up to ``k`` converged results of a multi-start, best objective first, each with an
+    objective at least ``min_ratio`` × that of the one taken before — distinct local optima,
+    not the near-copies of the best that many starts reach.
 
-    ``folder`` holds ``multistart.json`` (see :func:`multistart`).  Each returned Result has
-    ``extra["source"]`` = its folder.
+    ``folder`` holds ``multistart.json`` (see :func:`multistart`).  ``exclude``: metric names
+    (:func:`ocpkit.postprocess.result_metrics`, recorded per start); a start for which one of
+    them is true is left out.  Each returned Result has ``extra["source"]`` = its folder.
     """
     folder = Path(folder)
     try:
         summary = json.loads((folder / "multistart.json").read_text())
     except FileNotFoundError:
         raise OcpkitError(f"{folder}: no multistart.json (not a multi-start result folder)") from None
-    runs = sorted((r for r in summary.get("runs", []) if r.get("success") and not r.get("on_toes")),
+    runs = sorted((r for r in summary.get("runs", []) if r.get("success")
+                   and not any((r.get("metrics") or {}).get(m) is True for m in exclude)),
                   key=lambda r: r["objective"])
     picked: list[Result] = []
     last = None
@@ -271,15 +237,6 @@ def distinct_results(folder: Path, k: int, min_ratio: float = 1.05) -> list[Resu
         picked.append(res)
         last = row["objective"]
     return picked
-
-
-def on_toes(res: Result, threshold: float = 0.05) -> bool | None:
-    """True when the heel points (CP*CPM, CP*CPL) carry < ``threshold`` BW of vertical force."""
-    heel = [n for n in res.state_names if n.startswith("CP_") and n.endswith("_Fy")
-            and n[4:7] in ("CPM", "CPL")]
-    if not heel:
-        return None
-    return bool(sum(float(res.state(n)[0]) for n in heel) < threshold)
 
 
 def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Executor | None = None,
@@ -314,7 +271,8 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
                 r = Result.load(folder)
                 rows.append({"seed": seed + i, "folder": str(folder), "status": r.status, "success": r.success,
                              "objective": r.objective, "iterations": r.iterations, "wall_time": r.wall_time,
-                             "cpu_time": r.cpu_time, "callback_time": r.callback_time, "on_toes": on_toes(r)})
+                             "cpu_time": r.cpu_time, "callback_time": r.callback_time,
+                             "metrics": result_metrics(r)})
                 continue
             futs[ex.submit(_solve_start, task_ref, overrides, seed + i, str(folder), True)] = i
         for f in cf.as_completed(futs):
@@ -326,8 +284,10 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
                        "error": f"{type(e).__name__}: {e}"}
             rows.append(row)
             if not quiet:
+                flags = [k for k, v in (row.get("metrics") or {}).items() if v is True]
                 print(f"[{task_ref} start {i:3d}] status {row.get('status')} obj {row.get('objective', float('nan')):.6g} "
-                      f"iters {row.get('iterations')} toes {row.get('on_toes')}", file=stream, flush=True)
+                      f"iters {row.get('iterations')}" + (f" ({', '.join(flags)})" if flags else ""),
+                      file=stream, flush=True)
     finally:
         if own:
             ex.shutdown(wait=True, cancel_futures=True)
@@ -337,7 +297,6 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
     summary = {
         "task": task_ref, "starts": n, "seed": seed, "converged": len(ok),
         "wall_time": time.perf_counter() - t0,
-        "on_toes": sum(1 for r in ok if r.get("on_toes")),
         "best": best, "cpu_time_sum": float(sum(r.get("cpu_time", 0.0) or 0.0 for r in rows)),
         "cpu_time_mean": float(np.mean([r.get("cpu_time", 0.0) or 0.0 for r in rows])) if rows else 0.0,
         "iterations_sum": int(sum(r.get("iterations", 0) or 0 for r in rows)),
