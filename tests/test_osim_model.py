@@ -323,3 +323,12 @@ def test_compiled_components_equal_numpy_reference():
     for out in ("grf", "muscle_forces"):
         np.testing.assert_allclose(m.output(out, x, xd, u)[0], ref.output(out, x, xd, u)[0], rtol=1e-11,
                                    atol=1e-9)
+
+
+def test_cli_check_takes_model_options(capsys):
+    from ocpkit.cli import main
+    opts = '{"file": "%s", "tendon": "compliant"}' % os.path.join(MODELS, "gait10dof18musc.osim").replace("\\", "/")
+    assert main(["check", "osim", "--samples", "3", "--model-options", opts]) == 0
+    out = capsys.readouterr().out
+    assert "PASS  model osim " in out
+    assert main(["check", "osim", "--model-options", "[1]"]) == 2

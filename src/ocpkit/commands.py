@@ -31,6 +31,9 @@ def ocpkit_add_commands(subparsers) -> None:
     sc.add_argument("names", nargs="*", metavar="NAME", help="registered model/objective/constraint names")
     sc.add_argument("--samples", type=int, default=20, help="random points per item (default 20)")
     sc.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    sc.add_argument("--model-options", metavar="JSON", default=None,
+                    help='options of the named models\' factories, a JSON object, e.g. '
+                         '\'{"file": "osim-models/gait10dof18musc.osim"}\' for the model osim')
     sc.set_defaults(func=cmd_check)
 
     ss = sub.add_parser("solve", help="solve a task file or a built-in task",
@@ -138,8 +141,19 @@ def cmd_plugins(args) -> int:
 
 
 def cmd_check(args) -> int:
+    import json
+
     from .testing import run_checks
-    failures = run_checks(args.names or None, samples=args.samples, seed=args.seed, stream=sys.stdout)
+    opts = None
+    if args.model_options is not None:
+        try:
+            opts = json.loads(args.model_options)
+        except json.JSONDecodeError as e:
+            raise OcpkitError(f"ocpkit check: --model-options is not valid JSON ({e.msg} at column {e.colno})") from None
+        if not isinstance(opts, dict):
+            raise OcpkitError("ocpkit check: --model-options must be a JSON object")
+    failures = run_checks(args.names or None, samples=args.samples, seed=args.seed, stream=sys.stdout,
+                          model_options=opts)
     return 1 if failures else 0
 
 

@@ -83,8 +83,11 @@ def _merge(name: str, reports: list[CheckReport]) -> CheckReport:
     return out
 
 
-def check_model_by_name(name: str, samples: int, rng, rel_tol: float) -> list[CheckReport]:
+def check_model_by_name(name: str, samples: int, rng, rel_tol: float,
+                        options: dict | None = None) -> list[CheckReport]:
     factory = registry().get("models", name)
+    if options:                       # explicit options: a model that cannot be built is a failure
+        return _check_built_model(factory(**options), samples, rng, rel_tol, f"model {name}")
     try:
         model = factory()
     except OcpkitError as e:
@@ -175,7 +178,7 @@ def _items(names: Sequence[str] | None) -> list[tuple[str, str]]:
 
 
 def run_checks(names: Sequence[str] | None = None, samples: int = 20, seed: int = 0, stream=None,
-               rel_tol: float = 1e-6) -> int:
+               rel_tol: float = 1e-6, model_options: dict | None = None) -> int:
     """Run derivative checks and print one line per item; returns the number of failures.
 
     Parameters
@@ -188,12 +191,14 @@ def run_checks(names: Sequence[str] | None = None, samples: int = 20, seed: int 
         random NLP points.
     seed : int
     stream : file, default ``sys.stdout``
+    model_options : dict, optional
+        Options passed to the factories of the named models (``ocpkit check --model-options``).
     """
     stream = sys.stdout if stream is None else stream
     rng = np.random.default_rng(seed)
     failures = 0
     dispatch = {
-        "models": lambda n: check_model_by_name(n, samples, rng, rel_tol),
+        "models": lambda n: check_model_by_name(n, samples, rng, rel_tol, model_options),
         "components": lambda n: check_component_by_name(n, samples, rng, rel_tol),
         "objectives": lambda n: check_term_by_name("objectives", n, samples, rng, rel_tol),
         "constraints": lambda n: check_term_by_name("constraints", n, samples, rng, rel_tol),
