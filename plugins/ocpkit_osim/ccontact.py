@@ -24,7 +24,7 @@ _CDEF = """
 typedef struct {
     int32_t k, nd, nlb, nw, nJ;
     const int32_t *body, *slot, *anc_off, *anc_n, *anc, *joff;
-    const double *loc, *nrm, *h, *R, *E, *c, *us, *ud, *uv, *vt, *cf, *bd, *bv;
+    const double *loc, *nrm, *h, *R, *A, *c, *us, *ud, *uv, *vt, *cf, *bd, *bv;
     double alpha;
 } ocp_ssc_tables;
 
@@ -69,9 +69,9 @@ int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double
             cross(w, rc, wr);
             for (int r = 0; r < 3; ++r) v[r] = vO[r] + wr[r];
             /* sphere_force */
-            const double kk = 0.5 * pow(t->E[s], 2.0 / 3.0), cf = t->cf[s], cc = t->c[s];
-            const double ss = x * x + cf, A = (4.0 / 3.0) * kk * sqrt(Rad * kk);
-            const double fH = A * pow(ss, 0.75), gH = expit(2.0 * t->bd[s] * x);
+            const double cf = t->cf[s], cc = t->c[s], A = t->A[s];   /* A = (4/3) k sqrt(R k) */
+            const double ss = x * x + cf, r4 = sqrt(sqrt(ss));         /* ss^(1/4) */
+            const double fH = A * ss / r4, gH = expit(2.0 * t->bd[s] * x);
             const double vn = v[0] * nv[0] + v[1] * nv[1] + v[2] * nv[2], xd = -vn;
             const double hc = 1.0 + 1.5 * cc * xd, gV = expit(2.0 * t->bv[s] * (xd + 2.0 / (3.0 * cc)));
             const double fn = fH * gH * hc * gV;
@@ -89,7 +89,7 @@ int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double
             for (int r = 0; r < 3; ++r) { Wi[6 * sl + r] += Fs[r]; Wi[6 * sl + 3 + r] += M[r]; }
             if (F) memcpy(F + (i * k + s) * 3, Fs, sizeof(double) * 3);
             if (!jac) continue;
-            const double dfH = A * 0.75 * pow(ss, -0.25) * 2.0 * x;
+            const double dfH = A * 0.75 / r4 * 2.0 * x;
             const double dgH = 2.0 * t->bd[s] * gH * (1.0 - gH), dgV = 2.0 * t->bv[s] * gV * (1.0 - gV);
             const double dfn_dx = (dfH * gH + fH * dgH) * hc * gV;
             const double dfn_dxd = fH * gH * (1.5 * cc * gV + hc * dgV);
@@ -190,7 +190,8 @@ class CompiledSphereContact(SmoothSphereContact):
             "slot": _i32([lb.index(s.body) for s in self.spheres]),
             "anc_off": _i32(anc_off), "anc_n": _i32([a.size for a in anc_list]),
             "anc": _i32(np.concatenate(anc_list)), "joff": _i32([joff_body[i] for i in self.sbi]),
-            "loc": _f64(self.loc), "nrm": _f64(P.n), "h": _f64(P.h), "R": _f64(P.R), "E": _f64(P.E),
+            "loc": _f64(self.loc), "nrm": _f64(P.n), "h": _f64(P.h), "R": _f64(P.R),
+            "A": _f64((4.0 / 3.0) * (0.5 * P.E ** (2.0 / 3.0)) * np.sqrt(P.R * 0.5 * P.E ** (2.0 / 3.0))),
             "c": _f64(P.c), "us": _f64(P.us), "ud": _f64(P.ud), "uv": _f64(P.uv), "vt": _f64(P.vt),
             "cf": _f64(P.cf), "bd": _f64(P.bd), "bv": _f64(P.bv),
         }

@@ -60,8 +60,6 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
     if (!T || !buf || E > 16) { free(T); free(buf); return -1; }
     double *L = buf, *V = L + nm, *dL = V + nm, *dV = dL + np, *d2L = dV + np;
     double *F = d2L + nt, *Fa = F + nm, *FL = Fa + nm, *FV = FL + nm;
-    const double off_c = 0.0;
-    (void)off_c;
     for (int64_t i = 0; i < n; ++i) {
         const double *zi = z + i * ldz;
         for (int j = 0; j < nd; ++j) {
@@ -115,10 +113,14 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
                 dfl += gg * (-d / (den * den) + d * d * b[3] / (den * den * den));
             }
             dfl /= s;
-            const double e0 = t->e0[m], kpe = t->dfv[4];
-            const double offp = exp(kpe * (t->dfv[5] - 1.0) / e0), denp = exp(kpe) - offp;
-            const double ex = exp(kpe * (lt - 1.0) / e0);
-            const double fpe = t->passive[m] * (ex - offp) / denp, dfpe = t->passive[m] * ex * (kpe / e0) / denp;
+            double fpe = 0.0, dfpe = 0.0;
+            if (t->passive[m] != 0.0) {
+                const double e0 = t->e0[m], kpe = t->dfv[4];
+                const double offp = exp(kpe * (t->dfv[5] - 1.0) / e0), denp = exp(kpe) - offp;
+                const double ex = exp(kpe * (lt - 1.0) / e0);
+                fpe = (ex - offp) / denp;
+                dfpe = ex * (kpe / e0) / denp;
+            }
             const double y = t->dfv[1] * vt + t->dfv[2], r = sqrt(y * y + 1.0);
             const double fv = t->dfv[0] * log(y + r) + t->dfv[3], dfv = t->dfv[0] * t->dfv[1] / r;
             const double beta = t->damping[m], Fi = t->Fiso[m];
