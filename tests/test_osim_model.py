@@ -332,3 +332,17 @@ def test_cli_check_takes_model_options(capsys):
     out = capsys.readouterr().out
     assert "PASS  model osim " in out
     assert main(["check", "osim", "--model-options", "[1]"]) == 2
+
+
+def test_runmad_hill_muscles_are_a_choice(tmp_path):
+    """muscles = 'hill': runMaD's Hill model from Thelen2003Muscle parameters (here: gait10dof18musc
+    with its muscles relabelled Thelen2003Muscle, paths from the Millard model's fit)."""
+    src = os.path.join(MODELS, "gait10dof18musc.osim")
+    paths = ocpkit.load_model("osim", file=src).meta["paths"]
+    text = open(src).read().replace("Millard2012EquilibriumMuscle", "Thelen2003Muscle")
+    f = _write(tmp_path, text, "thelen10.osim")
+    m = ocpkit.load_model("osim", file=f, muscles="hill", paths=paths)
+    assert m.meta["tendon"] == "hill" and "s_soleus_r" in m.state_names
+    _check(m, samples=3)
+    with pytest.raises(OcpkitError, match="Millard2012EquilibriumMuscle 'hamstrings_r': muscles = 'hill'"):
+        ocpkit.load_model("osim", file=src, muscles="hill")

@@ -136,9 +136,11 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
         Muscle paths: a FunctionBasedPathSet ``.xml`` or a ``muscle_paths.json``.  Default: the
         FunctionBasedPathSets among ``extra`` and the model's own FunctionBasedPaths; else
         polynomials fitted with ``fit-paths`` (cached; needs ``opensim`` once).
-    muscles : "dgf" or "none"
-        DeGrooteFregly2016 muscles, or no muscles (a torque-driven model: the muscles of the file
-        are removed, as Moco's ``ModOpRemoveMuscles``; listed in ``meta["removed_muscles"]``).
+    muscles : "dgf", "hill" or "none"
+        DeGrooteFregly2016 muscles; runMaD's Hill model (van den Bogert et al.; Nitschke et al.
+        2020, from Thelen2003Muscle parameters — :class:`ocpkit_runmad.components.HillMuscles`,
+        states ``s_<m>``, ``a_<m>``); or no muscles (a torque-driven model: the muscles of the
+        file are removed, as Moco's ``ModOpRemoveMuscles``; listed in ``meta["removed_muscles"]``).
     tendon : "rigid", "compliant" or "file"
         Every tendon rigid (Moco's ``ModOpIgnoreTendonCompliance``), every tendon compliant
         (implicit, Moco's ``ModOpTendonComplianceDynamicsModeDGF("implicit")``), or per the
@@ -174,8 +176,8 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
     """
     if file is None:
         raise OcpkitError("osim model: the option 'file' (an .osim file) is required")
-    if muscles not in ("dgf", "none"):
-        raise OcpkitError(f"osim model: muscles must be 'dgf' or 'none'; got {muscles!r}")
+    if muscles not in ("dgf", "hill", "none"):
+        raise OcpkitError(f"osim model: muscles must be 'dgf', 'hill' or 'none'; got {muscles!r}")
     if tendon not in ("rigid", "compliant", "file"):
         raise OcpkitError(f"osim model: tendon must be 'rigid', 'compliant' or 'file'; got {tendon!r}")
     osim_path = _resolve(file, "file")
@@ -236,7 +238,10 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
             mp = load_muscle_paths(str(pfile), coords, names)
         except PathsError as e:
             raise OcpkitError(f"osim model {osim_path.name}: {e}") from None
-        if tendon == "file":
+        if muscles == "hill":
+            comps.append(_hill_muscles(osim_path, mus_elems, mp))
+            meta.update(muscles=names, paths=str(pfile), tendon="hill")
+        elif tendon == "file":
             if p.rigid.all() or not p.rigid.any():
                 rigid = bool(p.rigid.all())
             else:
@@ -245,8 +250,9 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
                                   f"{', '.join(mixed)}, ...); choose tendon = 'rigid' or 'compliant'")
         else:
             rigid = tendon == "rigid"
-        comps.append(CompiledDGFMuscles(mp, p) if rigid else CompliantDGFMuscles(mp, p))
-        meta.update(muscles=names, paths=str(pfile), tendon="rigid" if rigid else "compliant")
+        if muscles == "dgf":
+            comps.append(CompiledDGFMuscles(mp, p) if rigid else CompliantDGFMuscles(mp, p))
+            meta.update(muscles=names, paths=str(pfile), tendon="rigid" if rigid else "compliant")
 
     # -- actuators --------------------------------------------------------------------------
     acts, skipped = _coordinate_actuators(by_type["CoordinateActuator"], coords, om)
@@ -277,6 +283,22 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
     model = Model(f"osim:{om.name or osim_path.stem}", comps, meta)
     model.skeleton = sk
     return model
+
+
+def _hill_muscles(osim_path, mus_elems, mp):
+    """runMaD's Hill muscles (Thelen2003Muscle elements only)."""
+    from ocpkit_runmad.components import HillMuscles
+    from ocpkit_runmad.muscles import ParamsError, read_muscle_params
+    other = [(f, e) for f, e in mus_elems if e.tag != "Thelen2003Muscle"]
+    if other:
+        f, e = other[0]
+        raise OcpkitError(f"{f}: {e.tag} {e.get('name')!r}: muscles = 'hill' (runMaD's Hill model) reads "
+                          "Thelen2003Muscle parameters only; use muscles = 'dgf'")
+    try:
+        params = read_muscle_params(osim_path, [e.get("name") for _, e in mus_elems])
+    except ParamsError as exc:
+        raise OcpkitError(str(exc)) from None
+    return HillMuscles(mp, params)
 
 
 def _wrap(el):
