@@ -38,7 +38,8 @@ from .multibody import Skeleton
 from .cmuscles import CompiledDGFMuscles
 from .muscles import MUSCLE_TYPES, CompliantDGFMuscles, read_muscles
 from .osim import OsimError, read_osim
-from .paths import fitted_paths_file, function_based_path_elements, read_function_based_paths, write_paths_json
+from .paths import (OSIM_FIT_SETTINGS, fitted_paths_file, function_based_path_elements,
+                    read_function_based_paths, write_paths_json)
 
 __all__ = ["osim_model", "SUPPORTED_FORCES"]
 
@@ -337,4 +338,4 @@ def _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coo
         return write_paths_json(polys, str(osim_path), cache_dir)
     ranges = {c: [float(lo[j]), float(hi[j])] for j, c in enumerate(coords)}
     ranges.update({k: [float(v[0]), float(v[1])] for k, v in (fit_ranges or {}).items()})
-    return fitted_paths_file(osim_path, cache_dir, ranges=ranges)
+    return fitted_paths_file(osim_path, cache_dir, ranges=ranges, settings=OSIM_FIT_SETTINGS)

@@ -31,10 +31,13 @@ from ocpkit.errors import OcpkitError
 from .build import cache_root
 
 __all__ = ["polynomial_exponents", "read_function_based_paths", "write_paths_json", "fitted_paths_file",
-           "FIT_SETTINGS", "FIT_VERSION"]
+           "FIT_SETTINGS", "OSIM_FIT_SETTINGS", "FIT_VERSION"]
 
-#: fit settings of the cached path polynomials (part of the cache key)
+#: fit settings of the cached path polynomials of the moco2d model (part of the cache key)
 FIT_SETTINGS = dict(steps=12, max_order=8, rel_error=0.005, length_tol=2e-5, min_improvement=1e-4)
+#: fit settings of the osim model: 3-D models have muscles crossing 3–4 coordinates, where 12
+#: steps per coordinate mean 6561 poses per muscle group (the grid cap); 8 steps mean 4096
+OSIM_FIT_SETTINGS = dict(steps=8, max_order=8, rel_error=0.005, length_tol=2e-5, min_improvement=1e-4)
 FIT_VERSION = 2
 
 
@@ -109,16 +112,17 @@ def write_paths_json(muscles: dict, source: str, cache_dir=None, folder: str = "
 
 
 def fitted_paths_file(osim_path, cache_dir=None, fit: bool = True, ranges: dict | None = None,
-                      folder: str = "osim", muscles=None) -> Path:
+                      folder: str = "osim", muscles=None, settings: dict | None = None) -> Path:
     """The cached fitted path-polynomial JSON of ``osim_path`` (fitted now if missing and ``fit``).
 
     ``ranges``: {coordinate: [lo, hi]} validity ranges of the fit (default: the .osim ranges);
-    part of the cache key together with the .osim's SHA-1 and :data:`FIT_SETTINGS` (and the
-    muscle selection, when given).
+    part of the cache key together with the .osim's SHA-1 and the fit ``settings`` (default
+    :data:`FIT_SETTINGS`; and the muscle selection, when given).
     """
+    settings = dict(FIT_SETTINGS if settings is None else settings)
     ranges = {k: [float(v[0]), float(v[1])] for k, v in sorted((ranges or {}).items())}
     h = hashlib.sha1(Path(osim_path).read_bytes())
-    key = (FIT_VERSION, sorted(FIT_SETTINGS.items()), ranges)
+    key = (FIT_VERSION, sorted(settings.items()), ranges)
     if muscles is not None:
         key = key + (list(muscles),)
     h.update(repr(key).encode())
@@ -134,7 +138,7 @@ def fitted_paths_file(osim_path, cache_dir=None, fit: bool = True, ranges: dict 
                           "(pip install opensim==4.6), or give a FunctionBasedPathSet / "
                           "muscle_paths.json as the option paths") from None
     from .fitpaths import fit_paths
-    fit_paths(str(osim_path), str(out), muscles=muscles, coordinates_ranges=ranges or None, **FIT_SETTINGS)
+    fit_paths(str(osim_path), str(out), muscles=muscles, coordinates_ranges=ranges or None, **settings)
     return out
 
 
