@@ -129,6 +129,7 @@ class ExternalLoads(Component):
         S = np.zeros((k, len(lb)))
         S[np.arange(k), self.slot] = 1.0
         self._scatter = S                      # force -> loaded-body slot (summed)
+        self._rows = (6 * np.unique(self.slot)[:, None] + np.arange(6)).ravel()
 
     def states(self):
         lo, hi = self.t_bounds
@@ -160,21 +161,16 @@ class ExternalLoads(Component):
         return np.concatenate([dF, np.cross(dp, F) + np.cross(p, dF) + dT], axis=-1)
 
     def contribution_patterns(self):
-        nb = len(self.sk.loaded_bodies)
-        rows = (6 * np.unique(self.slot)[:, None] + np.arange(6)).ravel()
-        del nb
+        rows = self._rows
         return {WRENCH: Pattern(rows, np.full(rows.size, self.it), (self.sk.nwrench, self.nz))}
 
     def _per_body(self, L):
         """(n, k, 6) per force -> (n, nwrench) summed per loaded body."""
-        n = L.shape[0]
-        W = np.einsum("nkc,kb->nbc", L, self._scatter).reshape(n, -1)
-        return W
+        return np.einsum("nkc,kb->nbc", L, self._scatter).reshape(L.shape[0], -1)
 
     def contribute(self, data, jac):
         t = data.z[:, self.it]
         W = self._per_body(self.loads(t))
         if not jac:
             return {WRENCH: (W, None)}
-        rows = (6 * np.unique(self.slot)[:, None] + np.arange(6)).ravel()
-        return {WRENCH: (W, self._per_body(self.loads(t, 1))[:, rows])}
+        return {WRENCH: (W, self._per_body(self.loads(t, 1))[:, self._rows])}
