@@ -121,7 +121,7 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
                active_force_width_scale: float | None = None, reserves: float | None = None,
                reserve_bound: float = math.inf, external_loads: str | None = None,
                time_range=None, sphere_offset=None, speed_bounds: float = 30.0,
-               bounds: dict | None = None, fit_ranges: dict | None = None,
+               bounds: dict | None = None, fit_ranges: dict | None = None, fit_settings: dict | None = None,
                cache_dir: str | None = None) -> Model:
     """Build a muscle-driven model from an OpenSim model file.
 
@@ -166,6 +166,9 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
     fit_ranges : dict, optional
         ``{coordinate: [lo, hi]}`` validity ranges for fitted paths (default: the coordinate
         ranges of the file).
+    fit_settings : dict, optional
+        Overrides of :data:`ocpkit_osim.paths.OSIM_FIT_SETTINGS` for fitted paths (e.g.
+        ``{"steps": 4, "max_order": 4}`` for a quick, coarse fit); part of the cache key.
     cache_dir : str, optional
         Cache of generated code and fitted paths (default ``$OCPKIT_CACHE``).
 
@@ -233,7 +236,7 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
                          ignore_passive_fiber_force=ignore_passive_fiber_force,
                          active_force_width_scale=active_force_width_scale)
         pfile = _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coords,
-                              fit_ranges, cache_dir)
+                              fit_ranges, fit_settings, cache_dir)
         from ocpkit_runmad.muscles import PathsError, load_muscle_paths
         try:
             mp = load_muscle_paths(str(pfile), coords, names)
@@ -309,7 +312,8 @@ def _wrap(el):
     return r
 
 
-def _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coords, fit_ranges, cache_dir):
+def _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coords, fit_ranges,
+                  fit_settings, cache_dir):
     """The muscle_paths.json to load (module :mod:`ocpkit_osim.paths`)."""
     names = [e.get("name") for _, e in mus_elems]
     if paths is not None:
@@ -338,4 +342,9 @@ def _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coo
         return write_paths_json(polys, str(osim_path), cache_dir)
     ranges = {c: [float(lo[j]), float(hi[j])] for j, c in enumerate(coords)}
     ranges.update({k: [float(v[0]), float(v[1])] for k, v in (fit_ranges or {}).items()})
-    return fitted_paths_file(osim_path, cache_dir, ranges=ranges, settings=OSIM_FIT_SETTINGS)
+    settings = dict(OSIM_FIT_SETTINGS)
+    for k, v in (fit_settings or {}).items():
+        if k not in settings and k != "max_terms":
+            raise OcpkitError(f"osim model: fit_settings: unknown setting {k!r} (known: {', '.join(settings)}, max_terms)")
+        settings[k] = v
+    return fitted_paths_file(osim_path, cache_dir, ranges=ranges, settings=settings)
