@@ -19,6 +19,7 @@ nav:
   - Hooks: hooks.md
   - Errors and recovery: errors.md
   - The runMaD model: runmad.md
+  - Your own model: own-model.md
   - Moco 2-D walking: moco2d.md
   - Marker and GRF tracking: markertracking.md
   - Benchmarks: benchmarks.md
