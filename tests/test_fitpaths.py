@@ -9,8 +9,8 @@ import pytest
 
 opensim = pytest.importorskip("opensim")
 
-from ocpkit_osim.fitpaths import (FitPathsError, design_matrices, exponent_table, fit_paths,  # noqa: E402
-                                  fit_polynomial)
+from ocpkit_osim.fitpaths import (FitPathsError, RangeWarning, design_matrices,  # noqa: E402
+                                  exponent_table, fit_paths, fit_polynomial)
 from ocpkit_osim import fitpaths_cli  # noqa: E402
 from ocpkit_runmad.muscles import load_muscle_paths  # noqa: E402
 
@@ -248,3 +248,57 @@ def test_cli_registered_in_ocpkit():
     except SystemExit:
         pytest.skip("fit-paths not yet registered in ocpkit.cli")
     assert args.func is fitpaths_cli.main
+
+
+# ---------------------------------------------------------------------------------------
+# physiological ranges
+# ---------------------------------------------------------------------------------------
+HAMNER = Path("/work/shared/data/osim-models/FullBodyModel_Hamner2010_v2_0.osim")
+RAJAGOPAL = Path("/work/shared/data/osim-models/Rajagopal2016.osim")
+
+
+@pytest.mark.skipif(not (HAMNER.is_file() and RAJAGOPAL.is_file() and SHIPPED.is_file()),
+                    reason="osim-models data missing")
+def test_range_warnings_flag_far_outside_ranges_only():
+    from ocpkit_osim.fitpaths import range_warnings
+    from ocpkit_osim.osim import read_osim
+
+    def flagged(path):
+        m = read_osim(path)
+        msgs = range_warnings({c.name: c.range for c in m.coordinates if c.motion_type == "rotational"})
+        return {msg.split("'")[1] for msg in msgs}
+    hamner = flagged(HAMNER)   # its own +-120 deg hip ranges
+    assert {"hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "hip_flexion_l"} <= hamner
+    assert "knee_angle_r" not in hamner and "elbow_flex_r" not in hamner
+    # Rajagopal: realistic hip, knee (flexion positive: the opposite sign convention) and ankle
+    raj = flagged(RAJAGOPAL)
+    assert not {n for n in raj if n.startswith(("hip_", "knee_", "ankle_"))}
+    # the validity ranges of the runMaD reference paths are realistic
+    assert range_warnings(json.loads(SHIPPED.read_text())["validity_range"]) == []
+    assert range_warnings({"ankle_angle_r": [np.radians(-69), np.radians(49)]}) == []
+    assert len(range_warnings({"ankle_angle_r": [np.radians(-71), np.radians(30)]})) == 1
+
+
+@needs_runmad
+def test_cli_warns_on_own_ranges_and_uses_ranges_file(tmp_path, capsys):
+    """runMaD's own ankle range (+-90 deg) draws a warning; ``--ranges muscle_paths.json`` fits
+    over that file's validity ranges and does not warn."""
+    out = tmp_path / "p.json"
+    assert fitpaths_cli.run([str(RUNMAD), "-o", str(out), "--muscles", "soleus_r", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    warn = [ln for ln in err.splitlines() if ln.startswith("ocpkit: warning: ")]
+    assert any("'ankle_angle_r'" in ln and "[-90, 90]" in ln for ln in warn), err
+    own = json.loads(out.read_text())["validity_range"]
+    assert own["ankle_angle_r"] == pytest.approx([-np.pi / 2, np.pi / 2], abs=1e-6)
+    assert fitpaths_cli.run([str(RUNMAD), "-o", str(out), "--muscles", "soleus_r", "--quiet",
+                             "--ranges", str(SHIPPED)]) == 0
+    assert "warning" not in capsys.readouterr().err
+    ref = json.loads(SHIPPED.read_text())["validity_range"]
+    got = json.loads(out.read_text())["validity_range"]
+    for c in ("ankle_angle_r", "subtalar_angle_r"):
+        assert got[c] == pytest.approx(ref[c])
+    # the API issues a RangeWarning and lists it in the summary
+    with pytest.warns(RangeWarning) as rec:
+        res = fit_paths(RUNMAD, out, muscles=["soleus_r"])
+    assert any("ankle_angle_r" in str(w.message) for w in rec)
+    assert any("ankle_angle_r" in w for w in res["range_warnings"])

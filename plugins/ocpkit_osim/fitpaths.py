@@ -51,13 +51,15 @@ import math
 import os
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ocpkit.errors import OcpkitError
 
-__all__ = ["FitPathsError", "fit_paths", "fit_polynomial", "exponent_table", "design_matrices"]
+__all__ = ["FitPathsError", "RangeWarning", "fit_paths", "fit_polynomial", "exponent_table",
+           "design_matrices", "PHYSIOLOGICAL_RANGES", "range_warnings"]
 
 FORMAT = "ocp muscle-tendon length polynomials v1"
 DESCRIPTION = ("Muscle-tendon length L(q) [m] = sum_j coef[j] * prod_k P(q[dofs[k]], exp[j][k]); "
@@ -69,6 +71,62 @@ MAX_POSES = 8000
 
 class FitPathsError(OcpkitError):
     """Bad input to :func:`fit_paths` (one-line message naming the file / muscle / coordinate)."""
+
+
+class RangeWarning(UserWarning):
+    """A coordinate's fitting range reaches far outside the physiological range of motion."""
+
+
+# Normal ranges of motion of the joint, degrees, in the sign convention of the OpenSim gait
+# models (gait2392, Hamner 2010: flexion, adduction, internal rotation, dorsiflexion positive;
+# knee flexion negative): normal active ranges of American Academy of Orthopaedic Surgeons,
+# "Joint motion: method of measuring and recording" (1965), and Soucie et al. 2011 Haemophilia
+# 17:500, rounded outwards (lumbar: thoracolumbar spine).  Matched by name without the side
+# suffix; a coordinate whose range fits with the opposite sign (e.g. knee flexion positive in
+# the Rajagopal models) is accepted.  Forearm rotation is left out: its zero differs between
+# models.
+PHYSIOLOGICAL_RANGES = {
+    "hip_flexion": (-30.0, 120.0), "hip_adduction": (-50.0, 30.0), "hip_rotation": (-45.0, 45.0),
+    "knee_angle": (-150.0, 10.0), "ankle_angle": (-50.0, 30.0), "subtalar_angle": (-35.0, 35.0),
+    "mtp_angle": (-45.0, 80.0), "lumbar_extension": (-80.0, 30.0), "lumbar_bending": (-35.0, 35.0),
+    "lumbar_rotation": (-45.0, 45.0), "elbow_flex": (0.0, 150.0),
+}
+RANGE_MARGIN_DEG = 20.0   # "far outside": beyond the physiological limits by more than this
+
+
+def range_warnings(ranges: dict, margin_deg: float = RANGE_MARGIN_DEG) -> list:
+    """One-line messages for coordinates whose range reaches far outside the physiological range.
+
+    Parameters
+    ----------
+    ranges : dict
+        ``{coordinate: (lo, hi)}`` in radians (rotational coordinates).
+    margin_deg : float
+        Tolerance (degrees) beyond the limits of :data:`PHYSIOLOGICAL_RANGES`.
+
+    Returns
+    -------
+    list of str
+        One message per coordinate whose name matches an entry and whose range exceeds that
+        entry (widened by ``margin_deg``) in both sign conventions.
+    """
+    out = []
+    for name, rng in ranges.items():
+        if rng is None:
+            continue
+        base = name[:-2] if name.endswith(("_r", "_l")) else name
+        ref = PHYSIOLOGICAL_RANGES.get(base)
+        if ref is None:
+            continue
+        lo, hi = (math.degrees(float(x)) for x in rng)
+        plo, phi = ref[0] - margin_deg, ref[1] + margin_deg
+        if (plo <= lo and hi <= phi) or (plo <= -hi and -lo <= phi):
+            continue
+        out.append(f"coordinate {name!r}: fitting range [{lo:.0f}, {hi:.0f}] deg reaches far outside "
+                   f"the physiological range [{ref[0]:.0f}, {ref[1]:.0f}] deg; polynomials fitted "
+                   f"over it are less accurate where the motion happens (give realistic ranges "
+                   f"with --ranges / coordinates_ranges)")
+    return out
 
 
 # ---------------------------------------------------------------------------------------
@@ -357,7 +415,9 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
 
     Returns a summary dict: ``{"out": str, "seconds": float, "nposes": int, "groups": int,
     "muscles": {name: {"dofs", "nterms", "rms_length", "max_length_error", "rms_moment_arm",
-    "max_moment_arm", "nposes", "stop"}}}``.  Raises :class:`FitPathsError` for a missing or
+    "max_moment_arm", "nposes", "stop"}}, "range_warnings": [str]}``.  A crossed rotational
+    coordinate whose range reaches far outside its physiological range
+    (:func:`range_warnings`) issues a :class:`RangeWarning` (listed in "range_warnings").  Raises :class:`FitPathsError` for a missing or
     unreadable model, a model without muscles, an unknown muscle or coordinate name, a bad range
     or an unwritable output.
     """
@@ -495,6 +555,10 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
 
     crossed = {d for dofs in mdofs.values() for d in dofs}
     validity = {n: (list(ranges[n]) if n in crossed else None) for n in free}
+    rotational = {n for n in crossed if coord[n].getMotionType() == 1}   # 1: Rotational
+    warned = range_warnings({n: ranges[n] for n in free if n in rotational})
+    for msg in warned:
+        warnings.warn(f"{osim_path.name}: {msg}", RangeWarning, stacklevel=2)
     data = {
         "format": FORMAT,
         "description": DESCRIPTION,
@@ -511,4 +575,4 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
     secs = time.time() - t0
     say(f"wrote {out_json}: {len(names)} muscles, {total_poses} poses, {secs:.1f} s")
     return {"out": str(out_json), "seconds": secs, "nposes": total_poses, "groups": len(groups),
-            "muscles": stats}
+            "muscles": stats, "range_warnings": warned}

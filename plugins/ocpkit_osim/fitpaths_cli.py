@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 
 from ocpkit.errors import OcpkitError
 
@@ -33,7 +34,10 @@ def add_parser(subparsers):
                    help="muscles to fit (names, space or comma separated; default all)")
     p.add_argument("--ranges", metavar="FILE.json",
                    help="validity ranges overriding the coordinates' OpenSim ranges: a JSON object "
-                        "{coordinate: [lo, hi]} or a muscle_paths.json (its validity_range is used)")
+                        "{coordinate: [lo, hi]} (rad / m) or a muscle_paths.json (its "
+                        "validity_range is used). Without it, a warning is printed for every "
+                        "crossed coordinate whose OpenSim range reaches far outside the "
+                        "physiological range of motion")
     p.add_argument("--steps", type=int, default=6, help="samples per crossed coordinate (default 6)")
     p.add_argument("--max-order", type=int, default=4, help="maximal total polynomial degree (default 4)")
     p.add_argument("--max-terms", type=int, default=40, help="maximal number of terms (default 40)")
@@ -71,7 +75,7 @@ def _quiet_opensim_log():
 def main(args) -> int:
     """Run the command for parsed ``args``.  Returns 0, or 2 after a one-line error on stderr."""
     try:
-        from .fitpaths import fit_paths
+        from .fitpaths import RangeWarning, fit_paths
         muscles = None
         if args.muscles:
             muscles = [m for item in args.muscles for m in item.split(",") if m]
@@ -81,9 +85,16 @@ def main(args) -> int:
         progress = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
         if args.quiet:
             _quiet_opensim_log()
-        res = fit_paths(args.model, args.out, muscles=muscles, coordinates_ranges=ranges,
-                        steps=args.steps, max_order=args.max_order, max_terms=args.max_terms,
-                        progress=progress)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RangeWarning)
+            res = fit_paths(args.model, args.out, muscles=muscles, coordinates_ranges=ranges,
+                            steps=args.steps, max_order=args.max_order, max_terms=args.max_terms,
+                            progress=progress)
+        for w in caught:
+            if issubclass(w.category, RangeWarning):
+                print(f"ocpkit: warning: {w.message}", file=sys.stderr)
+            else:
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     except OcpkitError as exc:
         print(f"ocpkit: error: {exc}", file=sys.stderr)
         return 2
