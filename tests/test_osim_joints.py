@@ -8,6 +8,7 @@ import pytest
 import sympy as sp
 
 from ocpkit_osim.multibody import Skeleton
+from ocpkit_osim.opensim_oracle import christoffel_velocity_terms
 from ocpkit_osim.osim import OsimError, read_osim
 
 V = lambda a: " ".join(repr(float(x)) for x in a)
@@ -114,20 +115,6 @@ def _oracle(sk, tmp_path):
     p = tmp_path / "skeleton.osim"
     sk.to_osim(p)
     return OpenSimOracle(p, sk.coordinate_names, dependent=sk.model.dependent_coordinates)
-
-
-def christoffel_velocity_terms(mass_matrix, q, qd, h=1e-5):
-    """c(q, q̇) = Σ_jk (∂M_ij/∂q_k − ½ ∂M_jk/∂q_i) q̇_j q̇_k with ∂M/∂q by 4th-order central
-    differences of ``mass_matrix(q) -> (nd, nd)``: the velocity terms of the Lagrangian
-    ½ q̇ᵀ M(q) q̇ of any holonomic system, independent of how M was computed."""
-    nd = len(q)
-    dM = np.zeros((nd, nd, nd))
-    for k in range(nd):
-        e = np.zeros(nd)
-        e[k] = h
-        dM[:, :, k] = (-mass_matrix(q + 2 * e) + 8 * mass_matrix(q + e) - 8 * mass_matrix(q - e)
-                       + mass_matrix(q - 2 * e)) / (12 * h)
-    return np.einsum("ijk,j,k->i", dM, qd, qd) - 0.5 * np.einsum("jki,j,k->i", dM, qd, qd)
 
 
 @pytest.fixture(scope="module")

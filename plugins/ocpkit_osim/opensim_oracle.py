@@ -4,6 +4,39 @@ from __future__ import annotations
 import numpy as np
 
 
+def christoffel_velocity_terms(mass_matrix, q, qd, h=1e-5):
+    """Velocity terms of the Lagrangian ½ q̇ᵀ M(q) q̇ from the mass matrix alone.
+
+    ``c_i = Σ_jk (∂M_ij/∂q_k − ½ ∂M_jk/∂q_i) q̇_j q̇_k`` with ∂M/∂q by fourth-order central
+    differences: a reference for the velocity terms of any holonomic tree that is independent
+    of how the inverse dynamics computes them (e.g. from OpenSim's exact mass matrix).
+
+    Parameters
+    ----------
+    mass_matrix : callable
+        ``q (nd,) -> M (nd, nd)`` (kg·m², kg·m, kg).
+    q, qd : ndarray, shape (nd,)
+        Coordinates (rad, m) and their speeds (rad/s, m/s).
+    h : float
+        Difference step in q.
+
+    Returns
+    -------
+    ndarray, shape (nd,)
+        c (N·m, N).
+    """
+    q = np.asarray(q, float)
+    qd = np.asarray(qd, float)
+    nd = len(q)
+    dM = np.zeros((nd, nd, nd))
+    for k in range(nd):
+        e = np.zeros(nd)
+        e[k] = h
+        dM[:, :, k] = (-mass_matrix(q + 2 * e) + 8 * mass_matrix(q + e) - 8 * mass_matrix(q - e)
+                       + mass_matrix(q - 2 * e)) / (12 * h)
+    return np.einsum("ijk,j,k->i", dM, qd, qd) - 0.5 * np.einsum("jki,j,k->i", dM, qd, qd)
+
+
 class OpenSimOracle:
     """Skeleton-only OpenSim model (every force disabled), values mapped by coordinate name.
 
