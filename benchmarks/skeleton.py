@@ -1,6 +1,8 @@
-"""Benchmark of the generated runMaD skeleton dynamics versus OpenSim inverse dynamics.
+"""Benchmark of the generated skeleton dynamics of an .osim model versus OpenSim inverse dynamics.
 
-Run: PYTHONPATH=src:plugins python benchmarks/skeleton.py [--model PATH] [--nodes 50]
+Run: PYTHONPATH=src:plugins python benchmarks/skeleton.py [--model PATH|NAME] [--nodes 50]
+NAME is one of the shared data models (runmad, moco2d, subject_walk_scaled, Rajagopal2016,
+RajagopalLaiUhlrich2023, gait2392_thelen, gait2392_millard, gait10dof18musc, Hamner2010).
 Generation and compile are timed in a fresh temporary cache directory.
 """
 import argparse
@@ -14,7 +16,18 @@ import numpy as np
 from ocpkit_osim.multibody import Skeleton
 from ocpkit_osim.osim import read_osim
 
-RUNMAD = "/work/shared/data/runmad/runMaD.osim"
+DATA = os.environ.get("OCPKIT_DATA", "/work/shared/data")
+RUNMAD = os.path.join(DATA, "runmad", "runMaD.osim")
+NAMED = {
+    "runmad": "runmad/runMaD.osim", "moco2d": "moco2d/2D_gait.osim",
+    "subject_walk_scaled": "moco3d/subject_walk_scaled.osim",
+    "Rajagopal2016": "osim-models/Rajagopal2016.osim",
+    "RajagopalLaiUhlrich2023": "osim-models/RajagopalLaiUhlrich2023.osim",
+    "gait2392_thelen": "osim-models/gait2392_thelen2003muscle.osim",
+    "gait2392_millard": "osim-models/gait2392_millard2012muscle.osim",
+    "gait10dof18musc": "osim-models/gait10dof18musc.osim",
+    "Hamner2010": "osim-models/FullBodyModel_Hamner2010_v2_0.osim",
+}
 
 
 def median_time(fn, repeats):
@@ -32,6 +45,8 @@ def main():
     ap.add_argument("--nodes", type=int, default=50)
     ap.add_argument("--repeats", type=int, default=50)
     args = ap.parse_args()
+    if args.model in NAMED:
+        args.model = os.path.join(DATA, NAMED[args.model])
     is_runmad = os.path.basename(args.model) == "runMaD.osim"
     kw = dict(massless_bodies=("talus_r", "talus_l")) if is_runmad else {}
     loaded = ("calcn_r", "toes_r", "calcn_l", "toes_l") if is_runmad else ()
@@ -43,7 +58,9 @@ def main():
         sk = Skeleton.from_osim(model, loaded_bodies=loaded, cache_dir=cache)
         t_total = time.perf_counter() - t0
         tm = sk.meta["timings"]
-        print(f"model: {args.model}  ndof={sk.ndof}  bodies={len(sk.body_names)}  loaded={list(loaded)}")
+        dep = [d.name for d in model.dependent_coordinates]
+        print(f"model: {args.model}  ndof={sk.ndof}  bodies={len(sk.body_names)}  loaded={list(loaded)}"
+              + (f"  eliminated (coupled) coordinates={dep}" if dep else ""))
         print(f"generation: {tm['generate_s']:.2f} s   compile: {tm['compile_s']:.2f} s   "
               f"(total first build {t_total:.2f} s, {os.cpu_count()} cores)")
         ncfiles = sk.meta["n_tau_groups"] + sk.meta["n_kin_groups"] + 1
@@ -86,7 +103,7 @@ def main():
     try:
         path = os.path.join(tmpd, "skeleton.osim")
         sk.to_osim(path)
-        orc = OpenSimOracle(path, sk.coordinate_names)
+        orc = OpenSimOracle(path, sk.coordinate_names, dependent=model.dependent_coordinates)
         osim = orc.osim
         orc.set_state(q[0], qd[0])
         udot = osim.Vector(orc.nu, 0.0)

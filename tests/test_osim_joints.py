@@ -138,6 +138,12 @@ def test_walker_reader(walker):
     assert [(d.name, d.independent, d.constraint) for d in m.dependent_coordinates] == [("beta", "k", "pf_con")]
     f = m.dependent_coordinates[0].function
     assert f.scale == 0.8 and f.key()[0] == "Multiplier"
+    assert sk.dependent_coordinate_names == ["beta"]
+    q = np.random.default_rng(0).uniform(sk.q_lower, sk.q_upper, (4, sk.ndof))
+    qd = np.ones_like(q)
+    v, vd = sk.dependent_coordinate_values(q, qd)["beta"]
+    assert np.allclose(v, 0.8 * f.inner.eval(q[:, 5])) and np.allclose(vd, 0.8 * f.inner.eval(q[:, 5], 1))
+    assert sk.dependent_coordinate_values(q[1])["beta"] == pytest.approx(v[1])
     # the patella moves with k (its joint's only free dof), so does the knee body
     assert sk.ancestor_dofs("b3") == [0, 1, 2, 3, 4, 5]
     assert sk.ancestor_dofs("b4") == [0, 1, 2, 3, 4, 5, 6]

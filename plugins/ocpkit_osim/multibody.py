@@ -193,6 +193,47 @@ class Skeleton:
         domega_dqdot (n,k,3,ndof)."""
         return self.kinematics_dict(*self.body_kinematics_arrays(q, qdot, bodies))
 
+    @property
+    def dependent_coordinate_names(self):
+        """Names of the coordinates eliminated by CoordinateCouplerConstraints (not states)."""
+        return [d.name for d in self.model.dependent_coordinates]
+
+    def dependent_coordinate_values(self, q, qdot=None):
+        """Values (and speeds) of the eliminated coordinates, e.g. to write a motion for OpenSim.
+
+        Parameters
+        ----------
+        q : ndarray, shape (n, ndof) or (ndof,)
+            Free coordinates (rad, m).
+        qdot : ndarray, optional, same shape as q
+            Their speeds.
+
+        Returns
+        -------
+        dict
+            name -> value (n,) (or float for 1-D q); with ``qdot``, name -> (value, speed).
+        """
+        q = np.asarray(q, float)
+        single = q.ndim == 1
+        q2 = np.atleast_2d(q)
+        qd2 = None if qdot is None else np.atleast_2d(np.asarray(qdot, float))
+        idx = {n: i for i, n in enumerate(self.coordinate_names)}
+        locked = {c.name: c.default_value for c in self.model.locked_coordinates}
+        out = {}
+        for d in self.model.dependent_coordinates:
+            if d.independent in idx:
+                x = q2[:, idx[d.independent]]
+                xd = None if qd2 is None else qd2[:, idx[d.independent]]
+            else:
+                x = np.full(q2.shape[0], float(locked[d.independent]))
+                xd = None if qd2 is None else np.zeros(q2.shape[0])
+            v = d.function.eval(x)
+            r = v if xd is None else (v, d.function.eval(x, 1) * xd)
+            if single:
+                r = float(r[0]) if xd is None else (float(r[0][0]), float(r[1][0]))
+            out[d.name] = r
+        return out
+
     def ancestor_dofs(self, body):
         """Sorted dof indices that can move `body` (support of its kinematic Jacobians)."""
         return list(self.meta["ancestors"][body])
