@@ -17,6 +17,7 @@ nav:
   - Writing plugins: plugins.md
   - The runMaD model: runmad.md
   - Moco 2-D walking: moco2d.md
+  - The .osim reader: osim-reader.md
   - Benchmarks: benchmarks.md
   - API reference: api.md
 

@@ -209,6 +209,24 @@ def test_walker_jacobians_vs_fd(walker):
             P = np.zeros((nd, nd), bool)
             P[rows, cols] = True
             assert not np.any((np.abs(D) > 1e-7) & ~P)
+    # body kinematics of the coupled patella (b3) and the body below the knee (b4)
+    bodies = ["b3", "b4"]
+
+    def kin(Q, QD):
+        r = sk.body_kinematics(Q, QD, bodies)
+        return np.concatenate([r["O"].reshape(len(Q), -1), r["R"].reshape(len(Q), -1),
+                               r["v_O"].reshape(len(Q), -1), r["omega"].reshape(len(Q), -1)], 1)
+    K = sk.body_kinematics(q[:1], qd[:1], bodies)
+    got_q = np.concatenate([K["dO_dq"][0].reshape(6, nd), K["dR_dq"][0].reshape(18, nd),
+                            K["dvO_dq"][0].reshape(6, nd), K["domega_dq"][0].reshape(6, nd)])
+    got_qd = np.concatenate([K["dvO_dqdot"][0].reshape(6, nd), K["domega_dqdot"][0].reshape(6, nd)])
+    h = 1e-6
+    E = np.eye(nd) * h
+    fd_q = ((kin(q[0] + E, np.tile(qd[0], (nd, 1))) - kin(q[0] - E, np.tile(qd[0], (nd, 1)))) / (2 * h)).T
+    fd_qd = ((kin(np.tile(q[0], (nd, 1)), qd[0] + E) - kin(np.tile(q[0], (nd, 1)), qd[0] - E)) / (2 * h)).T
+    assert np.abs(got_q - fd_q).max() <= 1e-6
+    assert np.abs(got_qd - fd_qd[24:]).max() <= 1e-6
+    assert np.abs(fd_q[:, 6]).max() > 0 and not np.any(fd_q[[0, 1, 2], 6])   # b3 not moved by p
 
 
 # ----------------------------------------------------------------------------- one body, analytic
