@@ -471,10 +471,10 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
 
     ranges = {n: (coord[n].getRangeMin(), coord[n].getRangeMax()) for n in free}
     for n, rng in (coordinates_ranges or {}).items():
+        if rng is None:   # no range given (e.g. an uncrossed coordinate of a muscle_paths.json)
+            continue
         if n not in coord:
             raise FitPathsError(f"coordinates_ranges: no coordinate named {n!r} in {osim_path.name}")
-        if rng is None:
-            continue
         if n in ranges:
             ranges[n] = _as_range(n, rng, "coordinates_ranges")
 
