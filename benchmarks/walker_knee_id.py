@@ -49,9 +49,9 @@ def main():
             e_ours = np.maximum(e_ours, np.abs(sk.inverse_dynamics(q, qd, z) - ref))
             e_zero = max(e_zero, np.abs(orc.inverse_dynamics(q, z, z) - sk.inverse_dynamics(q, z, z)).max())
     print(f"model: {args.model}  ndof={sk.ndof}  states={args.states}  knee speeds ±{args.knee_speed} rad/s")
-    print(f"zero speed: max |OpenSim ID − ocpkit ID| = {e_zero:.2e} N·m")
-    print(f"at speed:   max |OpenSim ID − exact| = {e_os.max():.3g} N·m ({sk.coordinate_names[int(e_os.argmax())]}); "
-          f"max |ocpkit ID − exact| = {e_ours.max():.2e} N·m")
+    print(f"zero speed: max |OpenSim ID − ocpkit ID| = {e_zero:.2e} N·m (N for translations)")
+    print(f"at speed:   max |OpenSim ID − exact| = {e_os.max():.3g} ({sk.coordinate_names[int(e_os.argmax())]}); "
+          f"max |ocpkit ID − exact| = {e_ours.max():.2e} N·m (N for translations)")
     worst = np.argsort(-e_os)[:6]
     print("OpenSim's largest errors: " + ", ".join(f"{sk.coordinate_names[i]} {e_os[i]:.3g}" for i in worst))
 
