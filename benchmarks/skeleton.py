@@ -44,6 +44,8 @@ def main():
     ap.add_argument("--model", default=RUNMAD)
     ap.add_argument("--nodes", type=int, default=50)
     ap.add_argument("--repeats", type=int, default=50)
+    ap.add_argument("--use-cache", action="store_true",
+                    help="use the default cache (a cached build is reloaded, build times are not shown)")
     args = ap.parse_args()
     if args.model in NAMED:
         args.model = os.path.join(DATA, NAMED[args.model])
@@ -52,17 +54,21 @@ def main():
     loaded = ("calcn_r", "toes_r", "calcn_l", "toes_l") if is_runmad else ()
     model = read_osim(args.model, **kw)
 
-    cache = tempfile.mkdtemp(prefix="ocpkit_bench_")
+    cache = None if args.use_cache else tempfile.mkdtemp(prefix="ocpkit_bench_")
     try:
         t0 = time.perf_counter()
         sk = Skeleton.from_osim(model, loaded_bodies=loaded, cache_dir=cache)
         t_total = time.perf_counter() - t0
-        tm = sk.meta["timings"]
+        tm = sk.meta.get("timings", {"generate_s": float("nan"), "compile_s": float("nan")})
         dep = [d.name for d in model.dependent_coordinates]
         print(f"model: {args.model}  ndof={sk.ndof}  bodies={len(sk.body_names)}  loaded={list(loaded)}"
               + (f"  eliminated (coupled) coordinates={dep}" if dep else ""))
-        print(f"generation: {tm['generate_s']:.2f} s   compile: {tm['compile_s']:.2f} s   "
-              f"(total first build {t_total:.2f} s, {os.cpu_count()} cores)")
+        if sk.timings.get("cached"):
+            print(f"loaded from the cache in {t_total:.2f} s (when built: generation "
+                  f"{tm['generate_s']:.2f} s, compile {tm['compile_s']:.2f} s)")
+        else:
+            print(f"generation: {tm['generate_s']:.2f} s   compile: {tm['compile_s']:.2f} s   "
+                  f"(total first build {t_total:.2f} s, {os.cpu_count()} cores)")
         ncfiles = sk.meta["n_tau_groups"] + sk.meta["n_kin_groups"] + 1
         print(f"C size: {sk.meta['c_bytes'] / 1e6:.2f} MB in {ncfiles} .c files; tape nodes "
               f"{sk.meta['tape_nodes']}")
@@ -75,7 +81,8 @@ def main():
         Skeleton.from_osim(model, loaded_bodies=loaded, cache_dir=cache)
         print(f"cached reload: {1e3 * (time.perf_counter() - t0):.1f} ms")
     finally:
-        shutil.rmtree(cache, ignore_errors=True)
+        if cache is not None:
+            shutil.rmtree(cache, ignore_errors=True)
 
     n = args.nodes
     rng = np.random.default_rng(0)
