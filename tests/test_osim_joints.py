@@ -324,3 +324,11 @@ def test_unrepresentable_elements_are_one_line_errors(tmp_path):
     p.write_text(_doc([_body(rng, "b0"), _body(rng, "b1")], [pin, pin1],
                       weld.replace("true", "false")))
     assert read_osim(p).coordinate_names == ["a", "b"]
+
+
+def test_osim_error_is_an_ocpkit_error(tmp_path):
+    from ocpkit.errors import OcpkitError
+    p = tmp_path / "x.osim"
+    p.write_text("<OpenSimDocument><Nothing/></OpenSimDocument>")
+    with pytest.raises(OcpkitError, match="no <Model> element in x.osim"):
+        read_osim(p)

@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ocpkit.errors import OcpkitError
+
 __all__ = [
     "OsimError", "OsimModel", "Body", "Joint", "Coordinate", "TransformAxis", "Marker",
     "Constant", "LinearFunction", "PolynomialFunction", "CubicSpline", "MultiplierFunction",
@@ -37,8 +39,9 @@ __all__ = [
 DEFAULT_GRAVITY = (0.0, -9.80665, 0.0)
 
 
-class OsimError(ValueError):
-    """Unsupported or malformed content in an .osim file."""
+class OsimError(OcpkitError, ValueError):
+    """Unsupported or malformed content in an .osim file (one line naming the element, its name
+    and the file).  An :class:`ocpkit.errors.OcpkitError` (and, as before, a ValueError)."""
 
 
 # ----------------------------------------------------------------------------- functions
