@@ -19,7 +19,7 @@ from ocpkit.cbuild import CFLAGS, BuildError, cache_root, cpu_key
 from ocpkit.cbuild import compiler as _compiler
 from ocpkit.cbuild import first_error_line as _first_error_line
 
-from .codegen import GENERATOR_VERSION, generate
+from .codegen import GENERATOR_VERSION, codegen_variant, generate
 
 __all__ = ["BuildError", "CFLAGS", "build", "cache_root", "load", "model_key"]
 
@@ -45,6 +45,9 @@ def model_key(model, loaded_bodies):
     dep = getattr(model, "dependent_coordinates", [])
     if dep:  # (absent otherwise: the keys of models without couplers are unchanged)
         d["dependent"] = [[x.name, x.independent, repr(x.function.key())] for x in dep]
+    variant = codegen_variant(model)
+    if variant:
+        d["variant"] = variant
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
 
 

@@ -309,6 +309,37 @@ def _rot_sym(axis, th):
     return R.applyfunc(sp.expand), sp.Matrix([sp.Float(v) for v in a])
 
 
+def _keep(e):
+    return e
+
+
+def factored_joint(joint, free, dependent):
+    """True for a joint moved by one free coordinate through two or more non-constant rotations
+    (a walker knee): its expressions are kept factored instead of expanded.
+
+    free: names of the free coordinates; dependent: {name: (independent, function)}."""
+    def res(cn, depth=0):
+        if cn in free:
+            return cn
+        if cn in dependent and depth < 8:
+            return res(dependent[cn][0], depth + 1)
+        return None
+    dofs = {res(c) for c in joint.coordinates} - {None}
+    rots = [a for a in joint.spatial_transform[:3] if a.coordinates and res(a.coordinates[0]) is not None
+            and not isinstance(a.function, Constant)]
+    return len(dofs) == 1 and len(rots) >= 2
+
+
+def codegen_variant(model):
+    """Extra cache-key entry of models with factored joints (None otherwise: the keys and the
+    generated code of all other models are unchanged)."""
+    free = {c.name for c in model.coordinates}
+    dep = {d.name: (d.independent, d.function) for d in getattr(model, "dependent_coordinates", [])}
+    if any(factored_joint(j, free, dep) for j in model.joints):
+        return "factored-multirotation-1"
+    return None
+
+
 def joint_symbolic(joint, free_index, locked_values, splines, dependent=None):
     """SymPy pieces of one joint.  Returns (dofs, exprs): the free coordinate indices the joint
     depends on and an ordered dict name -> list of sympy expressions.
@@ -364,7 +395,10 @@ def joint_symbolic(joint, free_index, locked_values, splines, dependent=None):
     RFM = sp.eye(3)
     for R in Rs:
         RFM = RFM * R
-    RFM = RFM.applyfunc(sp.expand)
+    # several rotations driven by the same coordinate (a walker knee): expanding the products
+    # multiplies the terms of every derivative below, so keep them factored (cse shares them)
+    expand = _keep if factored_joint(joint, free_index, dependent) else sp.expand
+    RFM = RFM.applyfunc(expand)
 
     def tdiff(e):
         return sum((sp.diff(e, q) * qd for q, qd in zip(qs, qds)), sp.S.Zero)
@@ -391,11 +425,11 @@ def joint_symbolic(joint, free_index, locked_values, splines, dependent=None):
     pCM = np.asarray(joint.child_location, float)
     RPF_s = sp.Matrix(RPF.tolist()).applyfunc(sp.Float)
     RCM_s = sp.Matrix(RCM.tolist()).applyfunc(sp.Float)
-    RPC = (RPF_s * RFM * RCM_s.T).applyfunc(sp.expand)
+    RPC = (RPF_s * RFM * RCM_s.T).applyfunc(expand)
     cM = -(RCM.T @ pCM)
     p = sp.Matrix([sp.Float(v) for v in pPF]) + RPF_s * (tFM + RFM * sp.Matrix([sp.Float(v) for v in cM]))
-    p = p.applyfunc(sp.expand)
-    omega_C = (RCM_s * omega_M).applyfunc(sp.expand)
+    p = p.applyfunc(expand)
+    omega_C = (RCM_s * omega_M).applyfunc(expand)
     v_rel = p.applyfunc(tdiff)
     a_rel = sp.Matrix([tdiff(e) + sum((sp.diff(e, qd) * qdd for qd, qdd in zip(qds, qdds)), sp.S.Zero)
                        for e in v_rel])
@@ -406,7 +440,7 @@ def joint_symbolic(joint, free_index, locked_values, splines, dependent=None):
     for k, (q, qd) in enumerate(zip(qs, qds)):
         out[f"Sw{k}"] = [sp.diff(e, qd) for e in omega_C]
         dp = sp.Matrix([sp.diff(e, q) for e in p])
-        out[f"Sv{k}"] = list((RPC.T * dp).applyfunc(sp.expand))  # in child frame
+        out[f"Sv{k}"] = list((RPC.T * dp).applyfunc(expand))  # in child frame
     return dofs, out
 
 
