@@ -22,6 +22,7 @@ nav:
   - Your own model: own-model.md
   - Moco 2-D walking: moco2d.md
   - Marker and GRF tracking: markertracking.md
+  - The .osim reader: osim-reader.md
   - Benchmarks: benchmarks.md
   - API reference: api.md
 

@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import importlib
 
-_LAZY = {"OsimError": ".osim", "OsimModel": ".osim", "read_osim": ".osim", "BuildError": ".build",
+_LAZY = {"CoupledCoordinate": ".osim", "OsimError": ".osim", "OsimModel": ".osim", "read_osim": ".osim", "BuildError": ".build",
          "Skeleton": ".multibody"}
 
-__all__ = ["OsimError", "OsimModel", "read_osim", "BuildError", "Skeleton"]
+__all__ = ["CoupledCoordinate", "OsimError", "OsimModel", "read_osim", "BuildError", "Skeleton"]
 
 
 def __getattr__(name: str):
