@@ -114,7 +114,7 @@ class Midpoint(Transcription):
 
 
 class _NodeDynamics(Constraint):
-    """f(x_i, ẋ_i, u_i) = 0 with ẋ_i a decision variable (or zero for :class:`Static`)."""
+    """f(x_p, ẋ_p, u_p) = 0 at every point p with ẋ_p a decision variable (or zero for :class:`Static`)."""
 
     def __init__(self, model, with_xdot: bool, name: str = "dynamics"):
         self.model, self.with_xdot, self.name = model, with_xdot, name
@@ -138,8 +138,8 @@ class _NodeDynamics(Constraint):
     def bind(self, problem: Problem) -> np.ndarray:
         lay = problem.layout
         if self.with_xdot:
-            return np.hstack([lay.x, lay.xdot, lay.u])
-        return np.hstack([lay.x, lay.u])
+            return np.hstack([lay.xp, lay.xdotp, lay.up])
+        return np.hstack([lay.xp, lay.up])
 
     def evaluate(self, V: np.ndarray, jac: bool):
         nx = self.model.nx
@@ -212,5 +212,5 @@ class Static(Transcription):
     def dynamics(self, problem: Problem) -> list[Constraint]:
         return [_NodeDynamics(problem.model, False, "equilibrium")]
 
-    def state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
-        return np.zeros_like(z[problem.layout.x])
+    def point_state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
+        return np.zeros_like(z[problem.layout.xp])

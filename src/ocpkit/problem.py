@@ -23,36 +23,75 @@ from .variables import Variable
 class Layout:
     """Where every variable of a transcribed problem sits in the NLP vector.
 
-    Node-major: states of node 0, then node 1, …; then controls per node; then optional
-    state-derivative variables per node (some transcriptions); then named parameters
-    (``duration`` always, plus task parameters such as ``speed_x``).
+    A transcription discretises time at *points*: the mesh nodes, plus, for schemes with
+    interior points (Hermite–Simpson midpoints, Radau collocation points), the points between
+    them.  Point-major: the states of point 0, then point 1, …; then the controls per point; then
+    optional state-derivative variables per point (some transcriptions); then named parameters
+    (``duration`` always, plus task parameters such as ``speed_x``).  For the one-point-per-node
+    schemes (backward Euler, midpoint, trapezoid) points and nodes coincide.
 
     Attributes
     ----------
-    x : ndarray, shape (n_nodes, nx)
-        Global indices of the states.
-    u : ndarray, shape (n_nodes, nu)
-    xdot : ndarray, shape (n_nodes, nx) or None
+    n_nodes : int
+        Mesh nodes N + 1 (what a task's ``nodes`` and node-indexed bounds count).
+    n_points : int
+        All points (``≥ n_nodes``).
+    x, u, xdot : ndarray, shapes (n_nodes, nx), (n_nodes, nu), (n_nodes, nx) or None
+        Global indices of the states, controls and state derivatives at the mesh nodes.
+    xp, up, xdotp : ndarray, shapes (n_points, nx), (n_points, nu), (n_points, nx) or None
+        The same at every point, in time order (``xp[node_points] is`` the same as ``x``).
+    tau : ndarray, shape (n_points,)
+        Normalised time of each point, t = τ·T with T the duration (s); τ ∈ [0, 1].
+    node_points : ndarray, shape (n_nodes,)
+        Row of each mesh node in the point arrays.
+    weights : ndarray, shape (n_points,)
+        The scheme's quadrature weights, ``∫₀ᵀ f dt ≈ T·Σ_p weights[p]·f(t_p)`` (Σ = 1):
+        Simpson's for Hermite–Simpson, Radau's for Radau collocation, the trapezoid rule for
+        the one-point-per-node schemes.
     params : dict str → int
     n : int
         Number of NLP variables.
     """
 
-    def __init__(self, model: Model, n_nodes: int, parameters: Sequence[Variable], with_xdot: bool = False):
+    def __init__(self, model: Model, n_nodes: int, parameters: Sequence[Variable], with_xdot: bool = False,
+                 tau: np.ndarray | None = None, node_points: np.ndarray | None = None,
+                 weights: np.ndarray | None = None):
         self.model, self.n_nodes = model, n_nodes
         nx, nu = model.nx, model.nu
+        if tau is None:
+            tau = np.linspace(0.0, 1.0, n_nodes) if n_nodes > 1 else np.zeros(1)
+            node_points = np.arange(n_nodes)
+        self.tau = np.asarray(tau, float)
+        self.n_points = P = self.tau.size
+        self.node_points = np.arange(n_nodes) if node_points is None else np.asarray(node_points, int)
+        if self.node_points.shape != (n_nodes,):
+            raise ValueError(f"layout: node_points has shape {self.node_points.shape}; expected ({n_nodes},)")
+        if weights is None:
+            weights = trapezoid_weights(self.tau)
+        self.weights = np.asarray(weights, float)
         k = 0
-        self.x = np.arange(k, k + n_nodes * nx).reshape(n_nodes, nx); k += n_nodes * nx
-        self.u = np.arange(k, k + n_nodes * nu).reshape(n_nodes, nu); k += n_nodes * nu
-        self.xdot = None
+        self.xp = np.arange(k, k + P * nx).reshape(P, nx); k += P * nx
+        self.up = np.arange(k, k + P * nu).reshape(P, nu); k += P * nu
+        self.xdotp = None
         if with_xdot:
-            self.xdot = np.arange(k, k + n_nodes * nx).reshape(n_nodes, nx); k += n_nodes * nx
+            self.xdotp = np.arange(k, k + P * nx).reshape(P, nx); k += P * nx
+        self.x, self.u = self.xp[self.node_points], self.up[self.node_points]
+        self.xdot = None if self.xdotp is None else self.xdotp[self.node_points]
         self.parameters = list(parameters)
         self.params = {}
         for p in self.parameters:
             self.params[p.name] = k
             k += 1
         self.n = k
+
+    @property
+    def interior(self) -> bool:
+        """Whether the scheme has points between the mesh nodes."""
+        return self.n_points > self.n_nodes
+
+    def times(self, duration: float) -> np.ndarray:
+        """Time (s) of every point for the duration ``duration`` (s), shape (n_points,)."""
+        return self.tau * float(duration)
 
     def param(self, name: str) -> int:
         try:
@@ -61,11 +100,31 @@ class Layout:
             raise TaskError(f"problem has no parameter {name!r}; it has {sorted(self.params)}") from None
 
     def unpack(self, z: np.ndarray) -> dict[str, Any]:
-        """Split an NLP vector into ``{"x": (n_nodes, nx), "u": …, "params": {...}}``."""
+        """Split an NLP vector into ``{"x": (n_nodes, nx), "u": …, "params": {...}}``.
+
+        Layouts with interior points add ``"points": {"tau", "x", "u"[, "xdot"]}`` (all points).
+        """
         out = {"x": z[self.x], "u": z[self.u], "params": {k: float(z[i]) for k, i in self.params.items()}}
         if self.xdot is not None:
             out["xdot"] = z[self.xdot]
+        if self.interior:
+            pts = {"tau": self.tau.copy(), "x": z[self.xp], "u": z[self.up]}
+            if self.xdotp is not None:
+                pts["xdot"] = z[self.xdotp]
+            out["points"] = pts
         return out
+
+
+def trapezoid_weights(tau: np.ndarray) -> np.ndarray:
+    """Trapezoid-rule weights on points at normalised times ``tau`` (n,), Σ = 1 (n ≥ 2)."""
+    tau = np.asarray(tau, float)
+    if tau.size < 2:
+        return np.ones(tau.size)
+    d = np.diff(tau)
+    w = np.zeros(tau.size)
+    w[:-1] += 0.5 * d
+    w[1:] += 0.5 * d
+    return w
 
 
 class Term(ABC):
@@ -166,12 +225,15 @@ class Problem:
         hi = np.full(layout.n, np.inf)
         xl, xh = m.state_bounds()
         ul, uh = m.control_bounds()
-        lo[layout.x] = xl; hi[layout.x] = xh
-        lo[layout.u] = ul; hi[layout.u] = uh
-        if layout.xdot is not None:
-            lo[layout.xdot] = -np.inf; hi[layout.xdot] = np.inf
-        for kind, over, names, idx in (("state", self.state_bounds, m.state_names, layout.x),
-                                       ("control", self.control_bounds, m.control_names, layout.u)):
+        lo[layout.xp] = xl; hi[layout.xp] = xh
+        lo[layout.up] = ul; hi[layout.up] = uh
+        if layout.xdotp is not None:
+            lo[layout.xdotp] = -np.inf; hi[layout.xdotp] = np.inf
+        # a bound without nodes holds at every point (interior points too); node-indexed bounds
+        # hold at those mesh nodes
+        for kind, over, names, idx, allp in (
+                ("state", self.state_bounds, m.state_names, layout.x, layout.xp),
+                ("control", self.control_bounds, m.control_names, layout.u, layout.up)):
             pos = {n: i for i, n in enumerate(names)}
             for name, spec in over.items():
                 if name not in pos:
@@ -179,9 +241,9 @@ class Problem:
                 for b_lo, b_hi, nodes in ([spec] if isinstance(spec, tuple) else spec):
                     if b_lo > b_hi:
                         raise BoundsError(f"bounds: {kind} {name!r} has lower {b_lo} > upper {b_hi}")
-                    rows = slice(None) if nodes is None else np.asarray(nodes, int)
-                    lo[idx[rows, pos[name]]] = b_lo
-                    hi[idx[rows, pos[name]]] = b_hi
+                    sel = allp[:, pos[name]] if nodes is None else idx[np.asarray(nodes, int), pos[name]]
+                    lo[sel] = b_lo
+                    hi[sel] = b_hi
         for p in self.all_parameters():
             if p.lower > p.upper:
                 raise BoundsError(f"parameter {p.name!r} has lower {p.lower} > upper {p.upper}")

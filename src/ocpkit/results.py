@@ -95,6 +95,10 @@ class Result:
         The NLP vector (for an exact restart).
     extra : dict
         Task-specific figures (e.g. tracking RMSE).
+    points : dict or None
+        For transcriptions with interior points (Hermite–Simpson, Radau): the trajectories at
+        every point, ``{"tau": (n_points,), "x": (n_points, nx), "u": (n_points, nu),
+        "xdot": (n_points, nx)}`` with τ the normalised time (t = τ·T); None otherwise.
     """
 
     status: int
@@ -117,6 +121,7 @@ class Result:
     model: str = ""
     transcription: str = ""
     extra: dict = field(default_factory=dict)
+    points: dict | None = None
 
     @property
     def success(self) -> bool:
@@ -131,6 +136,12 @@ class Result:
         T = self.params.get("duration", 0.0)
         n = self.n_nodes
         return np.linspace(0.0, T, n) if n > 1 else np.zeros(1)
+
+    def point_times(self) -> np.ndarray:
+        """Times (s) of every point, shape (n_points,) (the node times without interior points)."""
+        if self.points is None:
+            return self.time()
+        return np.asarray(self.points["tau"], float) * self.params.get("duration", 0.0)
 
     def state(self, name: str) -> np.ndarray:
         """Trajectory of one state by name, shape (n_nodes,)."""
@@ -162,7 +173,11 @@ class Result:
         folder = ensure_writable_dir(Path(folder))
         import io
         buf = io.BytesIO()
-        np.savez(buf, x=self.x, u=self.u, xdot=self.xdot, z=self.z, time=self.time())
+        pts = {}
+        if self.points is not None:
+            pts = {f"point_{k}": np.asarray(v, float) for k, v in self.points.items()}
+            pts["point_time"] = self.point_times()
+        np.savez(buf, x=self.x, u=self.u, xdot=self.xdot, z=self.z, time=self.time(), **pts)
         atomic_write_bytes(folder / RESULT_NPZ, buf.getvalue())
         atomic_write_bytes(folder / RESULT_JSON, (json.dumps(_jsonable(self.summary()), indent=1) + "\n").encode())
         return folder
@@ -181,6 +196,8 @@ class Result:
         try:
             with np.load(npz, allow_pickle=False) as arr:
                 x, u, xdot, z = arr["x"], arr["u"], arr["xdot"], arr["z"]
+                points = ({k: arr[f"point_{k}"] for k in ("tau", "x", "u", "xdot") if f"point_{k}" in arr.files}
+                          if "point_tau" in arr.files else None)
         except FileNotFoundError:
             raise ResultError(f"{npz}: no such file") from None
         except KeyError as e:
@@ -193,7 +210,7 @@ class Result:
                        params=meta["params"], state_names=meta["state_names"],
                        control_names=meta["control_names"], z=z, task=meta.get("task", ""),
                        model=meta.get("model", ""), transcription=meta.get("transcription", ""),
-                       extra=meta.get("extra", {}))
+                       extra=meta.get("extra", {}), points=points)
         except KeyError as e:
             raise ResultError(f"{jp}: missing field {e}") from None
 

@@ -99,8 +99,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     stages = []
     if coarse:   # an NLP vector of the fine mesh → named trajectories
         lay = task.transcription.assemble(task.problem).layout
-        starts_z = [{"x": z[lay.x], "u": z[lay.u], "params": {k: float(z[i]) for k, i in lay.params.items()}}
-                    if isinstance(z, np.ndarray) else z for z in starts_z]
+        starts_z = [lay.unpack(z) if isinstance(z, np.ndarray) else z for z in starts_z]
     z0 = starts_z[0]
     for si, n in enumerate(coarse):
         if n >= task.problem.n_nodes:

@@ -13,7 +13,7 @@ from .cbuild import tune_malloc
 from .errors import OcpkitError
 from .linsolve import ipopt_defaults, select_mumps
 from .problem import Problem
-from .results import Result, resample_nodes
+from .results import Result
 from .transcription import NLP, Transcription
 
 DEFAULT_OPTIONS: dict[str, Any] = {
@@ -138,8 +138,8 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
     lay, prob = nlp.layout, nlp.problem
     m = prob.model
     z = np.zeros(nlp.n)
-    z[lay.x] = m.neutral_state()[None, :]
-    z[lay.u] = m.neutral_controls()[None, :]
+    z[lay.xp] = m.neutral_state()[None, :]
+    z[lay.up] = m.neutral_controls()[None, :]
     for p in prob.all_parameters():
         z[lay.params[p.name]] = p.neutral
     if random:
@@ -147,33 +147,50 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
         lo, hi = nlp.lb.copy(), nlp.ub.copy()
         fin = np.isfinite(lo) & np.isfinite(hi)
         z[fin] = lo[fin] + (hi[fin] - lo[fin]) * rng.random(int(fin.sum()))
-        z[lay.u] = np.clip(m.neutral_controls()[None, :], nlp.lb[lay.u], nlp.ub[lay.u])
+        z[lay.up] = np.clip(m.neutral_controls()[None, :], nlp.lb[lay.up], nlp.ub[lay.up])
     elif guess is not None:
         if isinstance(guess, Result):
-            gx, gu, gp = guess.x, guess.u, guess.params
+            gx, gu, gp, pts = guess.x, guess.u, guess.params, guess.points
             sn, cn = guess.state_names, guess.control_names
         else:
-            gx, gu, gp = guess.get("x"), guess.get("u"), guess.get("params", {})
+            gx, gu, gp, pts = guess.get("x"), guess.get("u"), guess.get("params", {}), guess.get("points")
             sn, cn = guess.get("state_names", m.state_names), guess.get("control_names", m.control_names)
         static_guess = gx is not None and np.atleast_2d(gx).shape[0] == 1 and lay.n_nodes > 1
+        if pts:   # a result of a scheme with interior points: every point, at its own time
+            gx, gu, gtau = pts.get("x", gx), pts.get("u", gu), np.asarray(pts["tau"], float)
+        else:
+            gtau = None
         if gx is not None:
-            gx = resample_nodes(np.atleast_2d(gx), lay.n_nodes)
+            gx = resample_times(np.atleast_2d(gx), lay.tau, gtau)
             pos = {n: i for i, n in enumerate(sn)}
             for j, n in enumerate(m.state_names):
                 if n in pos:
-                    z[lay.x[:, j]] = gx[:, pos[n]]
+                    z[lay.xp[:, j]] = gx[:, pos[n]]
         if gu is not None:
-            gu = resample_nodes(np.atleast_2d(gu), lay.n_nodes)
+            gu = resample_times(np.atleast_2d(gu), lay.tau, gtau)
             pos = {n: i for i, n in enumerate(cn)}
             for j, n in enumerate(m.control_names):
                 if n in pos:
-                    z[lay.u[:, j]] = gu[:, pos[n]]
+                    z[lay.up[:, j]] = gu[:, pos[n]]
         for k, v in ({} if static_guess else (gp or {})).items():
             if k in lay.params and v is not None:
                 z[lay.params[k]] = float(v)
-    if lay.xdot is not None:
-        z[lay.xdot] = nlp.transcription.state_derivatives(prob, z) if lay.n_nodes > 1 else 0.0
+    if lay.xdotp is not None:
+        z[lay.xdotp] = nlp.transcription.derivative_guess(prob, z) if lay.n_nodes > 1 else 0.0
     return np.clip(z, nlp.lb, nlp.ub)
+
+
+def resample_times(a: np.ndarray, tau_new: np.ndarray, tau_old: np.ndarray | None = None) -> np.ndarray:
+    """Linearly resample rows of ``a`` ``(n_old, k)`` given at normalised times ``tau_old``
+    (default: uniform on [0, 1]) to the normalised times ``tau_new`` ``(n_new,)``."""
+    a = np.asarray(a, float)
+    tau_new = np.asarray(tau_new, float)
+    if a.shape[0] == 1:
+        return np.repeat(a, tau_new.size, axis=0)
+    tau_old = np.linspace(0.0, 1.0, a.shape[0]) if tau_old is None else np.asarray(tau_old, float)
+    if tau_old.shape == tau_new.shape and np.array_equal(tau_old, tau_new):
+        return a.copy()
+    return np.stack([np.interp(tau_new, tau_old, a[:, j]) for j in range(a.shape[1])], axis=1)
 
 
 def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: dict | None = None,
@@ -204,7 +221,7 @@ def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: d
     z = z.copy()
     for pat, val in (offset or {}).items():
         for j in match(pat):
-            z[lay.x[:, j]] += float(val)
+            z[lay.xp[:, j]] += float(val)
     if time_scale:
         ts = float(time_scale)
         if ts <= 0:
@@ -212,15 +229,15 @@ def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: d
         z[lay.params["duration"]] *= ts
         for pat in rates:
             for j in match(pat):
-                z[lay.x[:, j]] /= ts
+                z[lay.xp[:, j]] /= ts
     if advance:
         T = z[lay.params["duration"]]
-        t = np.linspace(0.0, T, lay.n_nodes)
+        t = lay.times(T)
         for par, pats in advance.items():
             v = z[lay.param(par)]
             for pat in pats:
                 for j in match(pat):
-                    z[lay.x[:, j]] += v * t
+                    z[lay.xp[:, j]] += v * t
     return np.clip(z, nlp.lb, nlp.ub)
 
 
@@ -328,8 +345,18 @@ def make_result(nlp: NLP, z: np.ndarray, status: int, message: str, iterations: 
         xdot=nlp.transcription.state_derivatives(prob, z),
         params={k: float(z[i]) for k, i in lay.params.items()}, state_names=m.state_names,
         control_names=m.control_names, z=z, task=task or prob.name, model=m.name,
-        transcription=nlp.transcription.name,
+        transcription=nlp.transcription.name, points=point_trajectories(nlp, z),
         extra={"constraint_blocks": nlp.constraint_blocks(z), "n_variables": nlp.n, "n_constraints": nlp.m,
                "jacobian_nonzeros": nlp.pattern.nnz, "callback_calls": nlp.calls,
                "callback_seconds": dict(nlp.timing)},
     )
+
+
+def point_trajectories(nlp: NLP, z: np.ndarray) -> dict | None:
+    """Trajectories at every point ``{"tau", "x", "u", "xdot"}`` for a layout with interior
+    points (Hermite–Simpson, Radau), else None (the node trajectories say it all)."""
+    lay = nlp.layout
+    if not lay.interior:
+        return None
+    return {"tau": lay.tau.copy(), "x": z[lay.xp], "u": z[lay.up],
+            "xdot": nlp.transcription.point_state_derivatives(nlp.problem, z)}

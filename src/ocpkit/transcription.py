@@ -30,19 +30,33 @@ class Transcription(ABC):
         """The constraints that impose f(x, ẋ, u) = 0 in this scheme."""
 
     def state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
-        """ẋ per node ``(n_nodes, nx)`` implied by the solution (backward differences by default)."""
+        """ẋ per mesh node ``(n_nodes, nx)`` implied by the solution ``z`` (see :meth:`point_state_derivatives`)."""
+        return self.point_state_derivatives(problem, z)[problem.layout.node_points]
+
+    def point_state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
+        """ẋ per point ``(n_points, nx)``: the ẋ variables if the layout has them, else backward
+        differences between consecutive points (the first point copies the second)."""
         lay = problem.layout
-        X = z[lay.x]
-        if lay.xdot is not None:
-            return z[lay.xdot]
+        if lay.xdotp is not None:
+            return z[lay.xdotp]
+        X = z[lay.xp]
         if X.shape[0] < 2:
             return np.zeros_like(X)
-        T = z[lay.params["duration"]]
-        h = T / (X.shape[0] - 1)
+        t = lay.times(z[lay.params["duration"]])
         xd = np.zeros_like(X)
-        xd[1:] = (X[1:] - X[:-1]) / h
+        xd[1:] = (X[1:] - X[:-1]) / np.diff(t)[:, None]
         xd[0] = xd[1]
         return xd
+
+    def derivative_guess(self, problem: Problem, z: np.ndarray) -> np.ndarray:
+        """A starting value for the ẋ variables ``(n_points, nx)``: second-order finite
+        differences of the states of ``z`` over the point times."""
+        lay = problem.layout
+        X = z[lay.xp]
+        if X.shape[0] < 2:
+            return np.zeros_like(X)
+        t = lay.times(z[lay.params["duration"]])
+        return np.gradient(X, t, axis=0, edge_order=2 if X.shape[0] > 2 else 1)
 
     def assemble(self, problem: Problem) -> "NLP":
         return NLP(problem, self)

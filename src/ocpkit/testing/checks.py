@@ -218,17 +218,28 @@ def check_output(model: Model, name: str, x, xdot, u, rel_tol: float = 1e-6, ste
 # -- NLP-level names --------------------------------------------------------------------------
 
 def variable_names(layout) -> list[str]:
-    """Names of all NLP variables: ``x[i].q``, ``u[i].a``, ``xdot[i].q``, parameter names."""
+    """Names of all NLP variables: ``x[i].q``, ``u[i].a``, ``xdot[i].q`` at mesh node i;
+    ``x[i+0.500].q`` at an interior point of interval i (the fraction of the interval); parameter names."""
     m = layout.model
     out = [""] * layout.n
-    for i in range(layout.n_nodes):
+    nodes = np.asarray(layout.node_points)
+    where = np.searchsorted(nodes, np.arange(layout.n_points), side="right") - 1
+    labels = []
+    for p in range(layout.n_points):
+        i = int(where[p])
+        if nodes[i] == p:
+            labels.append(str(i))
+        else:
+            t0, t1 = layout.tau[nodes[i]], layout.tau[nodes[i + 1]]
+            labels.append(f"{i}+{(layout.tau[p] - t0) / (t1 - t0):.3f}")
+    for p, lab in enumerate(labels):
         for j, s in enumerate(m.state_names):
-            out[layout.x[i, j]] = f"x[{i}].{s}"
+            out[layout.xp[p, j]] = f"x[{lab}].{s}"
         for j, s in enumerate(m.control_names):
-            out[layout.u[i, j]] = f"u[{i}].{s}"
-        if layout.xdot is not None:
+            out[layout.up[p, j]] = f"u[{lab}].{s}"
+        if layout.xdotp is not None:
             for j, s in enumerate(m.state_names):
-                out[layout.xdot[i, j]] = f"xdot[{i}].{s}"
+                out[layout.xdotp[p, j]] = f"xdot[{lab}].{s}"
     for p, k in layout.params.items():
         out[k] = p
     return out

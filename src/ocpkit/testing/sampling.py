@@ -77,11 +77,11 @@ def nlp_box(nlp) -> tuple[np.ndarray, np.ndarray]:
     blo, bhi = np.full(nlp.n, -DEFAULT_BOX), np.full(nlp.n, DEFAULT_BOX)
     sl, sh = state_box(m)
     cl, ch = control_box(m)
-    blo[lay.x], bhi[lay.x] = sl, sh
-    blo[lay.u], bhi[lay.u] = cl, ch
-    if lay.xdot is not None:
+    blo[lay.xp], bhi[lay.xp] = sl, sh
+    blo[lay.up], bhi[lay.up] = cl, ch
+    if lay.xdotp is not None:
         dl, dh = xdot_box(m)
-        blo[lay.xdot], bhi[lay.xdot] = dl, dh
+        blo[lay.xdotp], bhi[lay.xdotp] = dl, dh
     lo, hi = np.array(nlp.lb, float), np.array(nlp.ub, float)
     width = bhi - blo
     fl, fh = np.isfinite(lo), np.isfinite(hi)

@@ -1,0 +1,173 @@
+"""Hermite–Simpson collocation, separated form, for implicit dynamics f(x, ẋ, u) = 0.
+
+OpenSim Moco's default transcription (Hargraves & Paris 1987; Betts, *Practical Methods for
+Optimal Control*, 2010, §4.6.3): on every mesh interval [t_i, t_{i+1}] of length h = T/N the
+states are a cubic Hermite polynomial; its midpoint value x_m and the midpoint control u_m are
+NLP variables ("separated" form).  Because the model is implicit, the state derivative ẋ_p at
+every mesh node and midpoint is an NLP variable too, and the model residual is imposed there:
+
+* dynamics at every point p (nodes and midpoints):  f(x_p, ẋ_p, u_p) = 0
+* Hermite interpolation:  x_m − (x_i + x_{i+1})/2 − h/8·(ẋ_i − ẋ_{i+1}) = 0
+* Simpson quadrature:     x_{i+1} − x_i − h/6·(ẋ_i + 4·ẋ_m + ẋ_{i+1}) = 0
+* (``interpolate_controls``, Moco's default) u_m − (u_i + u_{i+1})/2 = 0
+
+Integral terms use Simpson's weights h/6·(1, 4, 1) per interval (``Layout.weights``).
+
+Variable order (N intervals, P = 2N + 1 points; point 2i is mesh node i, point 2i + 1 the
+midpoint of interval i; τ_p = p/(2N), t_p = τ_p·T)::
+
+    z = [ x_0 … x_{P−1} | u_0 … u_{P−1} | ẋ_0 … ẋ_{P−1} | duration, task parameters… ]
+
+    x_p[j] → p·nx + j
+    u_p[j] → P·nx + p·nu + j
+    ẋ_p[j] → P·(nx + nu) + p·nx + j
+    parameter k (0 = duration) → P·(2·nx + nu) + k
+
+and back: an index k < P·nx is state ``k % nx`` at point ``k // nx``; an index
+P·nx ≤ k < P·(nx + nu) is control ``(k − P·nx) % nu`` at point ``(k − P·nx) // nu``; and so on
+(``Layout.xp``, ``up``, ``xdotp``, ``params`` hold these arrays).
+
+Constraint rows (nf model residuals)::
+
+    dynamics   f_r at point p                         → p·nf + r                (P·nf rows)
+    interval i, Hermite row of state j                → P·nf + 2·nx·i + j
+    interval i, Simpson row of state j                → P·nf + 2·nx·i + nx + j  (2·N·nx rows)
+    interval i, control j (interpolate_controls)      → P·nf + 2·N·nx + nu·i + j (N·nu rows)
+
+followed by the task's constraints.  Back: a row r < P·nf is residual ``r % nf`` at point
+``r // nf``; a row P·nf ≤ r < P·nf + 2·N·nx belongs to interval ``(r − P·nf) // (2·nx)``,
+Hermite if ``(r − P·nf) % (2·nx) < nx`` else Simpson, state ``(r − P·nf) % nx``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ocpkit.errors import TaskError
+from ocpkit.problem import Constraint, Layout, Problem
+from ocpkit.sparse import Pattern
+from ocpkit.transcription import Transcription
+
+from .schemes import _NodeDynamics
+
+
+def simpson_weights(n_intervals: int) -> np.ndarray:
+    """Composite Simpson weights on the 2N + 1 points, Σ = 1: (1, 4, 2, 4, …, 4, 1)/(6N)."""
+    w = np.zeros(2 * n_intervals + 1)
+    w[0:-1:2] += 1.0
+    w[2::2] += 1.0
+    w[1::2] = 4.0
+    return w / (6.0 * n_intervals)
+
+
+class _HermiteSimpsonDefects(Constraint):
+    """Hermite and Simpson rows of one interval; local ``[x_i, x_m, x_{i+1}, ẋ_i, ẋ_m, ẋ_{i+1}, T]``."""
+
+    name = "hermite-simpson"
+
+    def __init__(self, model):
+        self.model = model
+        nx = self.nx = model.nx
+        e = np.arange(nx)
+        c = {k: k * nx + e for k in range(6)}          # local blocks 0..5 as in the docstring
+        T = np.full(nx, 6 * nx)
+        # Hermite rows e: x_i, x_m, x_{i+1}, ẋ_i, ẋ_{i+1}, T;  Simpson rows nx + e: x_i, x_{i+1}, ẋ_i, ẋ_m, ẋ_{i+1}, T
+        rows = np.concatenate([np.tile(e, 6), np.tile(nx + e, 6)])
+        cols = np.concatenate([c[0], c[1], c[2], c[3], c[5], T, c[0], c[2], c[3], c[4], c[5], T])
+        self._pattern = Pattern(rows, cols, (2 * nx, 6 * nx + 1))
+
+    def n_rows(self) -> int:
+        return 2 * self.nx
+
+    def row_names(self) -> list[str]:
+        return [f"hermite.{s}" for s in self.model.state_names] + [f"simpson.{s}" for s in self.model.state_names]
+
+    def local_pattern(self) -> Pattern:
+        return self._pattern
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        lay = problem.layout
+        self._N = lay.n_nodes - 1
+        xp, dp = lay.xp, lay.xdotp
+        T = np.full((self._N, 1), lay.param("duration"))
+        return np.hstack([xp[0:-1:2], xp[1::2], xp[2::2], dp[0:-1:2], dp[1::2], dp[2::2], T])
+
+    def evaluate(self, V: np.ndarray, jac: bool):
+        nx, N = self.nx, self._N
+        x0, xm, x1, d0, dm, d1 = (V[:, k * nx:(k + 1) * nx] for k in range(6))
+        T = V[:, -1:]
+        h = T / N
+        herm = xm - 0.5 * (x0 + x1) - h / 8.0 * (d0 - d1)
+        simp = x1 - x0 - h / 6.0 * (d0 + 4.0 * dm + d1)
+        r = np.hstack([herm, simp])
+        if not jac:
+            return r, None
+        one = np.ones_like(x0)
+        J = np.hstack([-0.5 * one, one, -0.5 * one, -h / 8.0 * one, h / 8.0 * one, -(d0 - d1) / (8.0 * N),
+                       -one, one, -h / 6.0 * one, -4.0 * h / 6.0 * one, -h / 6.0 * one,
+                       -(d0 + 4.0 * dm + d1) / (6.0 * N)])
+        return r, J
+
+
+class _ControlMidpoints(Constraint):
+    """u_m − (u_i + u_{i+1})/2 = 0 per interval; local ``[u_i, u_m, u_{i+1}]``."""
+
+    name = "control-midpoints"
+
+    def __init__(self, model):
+        self.model = model
+        nu = self.nu = model.nu
+        e = np.arange(nu)
+        self._pattern = Pattern(np.tile(e, 3), np.concatenate([e, nu + e, 2 * nu + e]), (nu, 3 * nu))
+
+    def n_rows(self) -> int:
+        return self.nu
+
+    def row_names(self) -> list[str]:
+        return list(self.model.control_names)
+
+    def local_pattern(self) -> Pattern:
+        return self._pattern
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        up = problem.layout.up
+        return np.hstack([up[0:-1:2], up[1::2], up[2::2]])
+
+    def evaluate(self, V: np.ndarray, jac: bool):
+        nu = self.nu
+        r = V[:, nu:2 * nu] - 0.5 * (V[:, :nu] + V[:, 2 * nu:])
+        if not jac:
+            return r, None
+        one = np.ones((V.shape[0], nu))
+        return r, np.hstack([-0.5 * one, one, -0.5 * one])
+
+
+class HermiteSimpson(Transcription):
+    """Separated Hermite–Simpson collocation with ẋ variables at nodes and midpoints (Moco's default).
+
+    Parameters
+    ----------
+    interpolate_controls : bool
+        Constrain each midpoint control to the mean of its interval's node controls (Moco's
+        default ``interpolate_control_midpoints``); False leaves the midpoint controls free.
+    """
+
+    name = "hermite-simpson"
+    with_xdot = True
+
+    def __init__(self, interpolate_controls: bool = True):
+        self.interpolate_controls = bool(interpolate_controls)
+
+    def layout(self, problem: Problem) -> Layout:
+        if problem.n_nodes < 2:
+            raise TaskError(f"hermite-simpson: needs at least 2 nodes; got {problem.n_nodes}")
+        N = problem.n_nodes - 1
+        return Layout(problem.model, problem.n_nodes, problem.all_parameters(), with_xdot=True,
+                      tau=np.arange(2 * N + 1) / (2 * N), node_points=2 * np.arange(N + 1),
+                      weights=simpson_weights(N))
+
+    def dynamics(self, problem: Problem) -> list[Constraint]:
+        m = problem.model
+        out: list[Constraint] = [_NodeDynamics(m, True), _HermiteSimpsonDefects(m)]
+        if self.interpolate_controls and m.nu:
+            out.append(_ControlMidpoints(m))
+        return out
