@@ -12,10 +12,14 @@ from .terms import TrackStorage
 
 def reference_guess(task) -> dict:
     """``{"x", "u", "params"}`` for :func:`ocpkit.solver.solve`: bound midpoints, tracked states
-    (and speeds) from the task's ``track-sto`` state references at the node times."""
+    (and speeds) from the task's ``track-sto`` state references at the node times (and at every
+    point, under ``"points"``, for a transcription with interior points)."""
     prob = task.problem
     m = prob.model
-    nn = prob.n_nodes
+    if prob.layout is None:
+        task.transcription.assemble(prob)
+    lay = prob.layout
+    nn = lay.n_points           # the nodes, plus the interior points of Hermite–Simpson or Radau
     xl, xh = m.state_bounds()
     ul, uh = m.control_bounds()
     mid = lambda lo, hi, neu: np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), neu)  # noqa: E731
@@ -23,11 +27,13 @@ def reference_guess(task) -> dict:
     u0 = mid(ul, uh, m.neutral_controls())
     X = np.tile(x0, (nn, 1))
     U = np.tile(u0, (nn, 1))
-    if prob.layout is None:
-        task.transcription.assemble(prob)
     for _, term in prob.objectives:
         if isinstance(term, TrackStorage) and term.output is None:
             if not hasattr(term, "ref"):
                 term.bind(prob)
             X[:, term.sel_x] = term.ref
-    return {"x": X, "u": U, "params": {p.name: p.neutral for p in prob.all_parameters()}}
+    out = {"x": X[lay.node_points], "u": U[lay.node_points],
+           "params": {p.name: p.neutral for p in prob.all_parameters()}}
+    if lay.interior:
+        out["points"] = {"tau": lay.tau.copy(), "x": X, "u": U}
+    return out

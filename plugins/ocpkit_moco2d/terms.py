@@ -7,7 +7,8 @@
   :class:`ocpkit_collocation.periodic.AffinePeriodicity` (x_N = R x_0 + t, R a rotation of
   pairs) cannot express the permutation.
 * :class:`IntegralEffort` (objective ``integral-effort``): Moco's ``MocoControlGoal``,
-  ∫ Σ_j w_j |u_j|^p dt (trapezoidal rule over the nodes), optionally divided by the
+  ∫ Σ_j w_j |u_j|^p dt (trapezoidal rule over the nodes; Simpson's or Radau's with the
+  ``hermite-simpson`` and ``radau3`` transcriptions), optionally divided by the
   displacement x_N − x_0 of a state (``divide_by_displacement``).
 * :class:`TrackStorage` (objective ``track-sto``): Moco's ``MocoStateTrackingGoal`` /
   ``MocoContactTrackingGoal``, ∫ Σ_j w_j (y_j − r_j(t))² dt / norm, with the reference read
@@ -52,6 +53,34 @@ def node_weights(n_nodes: int, rule: str = "trapezoid") -> np.ndarray:
     if N < 1:
         raise TaskError("integral terms need at least 2 nodes")
     return c
+
+
+def point_weights(layout, rule: str | None = None) -> np.ndarray:
+    """Quadrature weights q_p (Σ = 1) on every point of ``layout`` so that ∫ f dt ≈ T Σ_p q_p f_p.
+
+    ``rule`` None: the scheme's own (``Layout.weights``: Simpson for Hermite–Simpson, Radau for
+    Radau collocation) when the layout has interior points, else the trapezoid rule on the
+    nodes; ``"scheme"``: always the scheme's; ``"trapezoid"``, ``"backward"``, ``"forward"``: that
+    rule over consecutive points (the nodes of a one-point-per-node scheme).
+    """
+    interior = getattr(layout, "interior", False)
+    if rule == "scheme" or (rule is None and interior):
+        return np.asarray(layout.weights, float)
+    rule = rule or "trapezoid"
+    if not interior:
+        return node_weights(layout.n_nodes, rule) / (layout.n_nodes - 1)
+    d = np.diff(layout.tau)
+    q = np.zeros(layout.n_points)
+    if rule == "trapezoid":
+        q[:-1] += 0.5 * d
+        q[1:] += 0.5 * d
+    elif rule == "backward":
+        q[1:] = d
+    elif rule == "forward":
+        q[:-1] = d
+    else:
+        raise TaskError(f"quadrature must be scheme, trapezoid, backward or forward; got {rule!r}")
+    return q
 
 
 class Symmetry(Constraint):
@@ -170,7 +199,9 @@ class IntegralEffort(Objective):
     exponent : float (p ≥ 2 keeps it twice differentiable)
     displacement : str, optional
         D = x_N − x_0 of this state (Moco's ``divide_by_displacement``); else D = 1.
-    quadrature : "trapezoid" | "backward" | "forward"
+    quadrature : None | "scheme" | "trapezoid" | "backward" | "forward"
+        See :func:`point_weights` (None: the trapezoid rule on node meshes, the scheme's own
+        quadrature — Simpson, Radau — with interior points).
     """
 
     name = "integral-effort"
@@ -178,7 +209,7 @@ class IntegralEffort(Objective):
                      "options": {"exponent": 3.0}}
 
     def __init__(self, controls="all", weights: dict | None = None, exponent: float = 2.0,
-                 displacement: str | None = None, quadrature: str = "trapezoid", name: str | None = None):
+                 displacement: str | None = None, quadrature: str | None = None, name: str | None = None):
         self.controls, self.weights, self.p = controls, dict(weights or {}), float(exponent)
         self.displacement, self.quadrature = displacement, quadrature
         if self.p < 1:
@@ -198,10 +229,11 @@ class IntegralEffort(Objective):
                 w[names.index(h)] = float(val)
         self.w = w
         cols = np.array([m.control_names.index(n) for n in names], int)
-        self.c = node_weights(lay.n_nodes, self.quadrature)
-        self.N = lay.n_nodes - 1
-        self.nn, self.k = lay.n_nodes, cols.size
-        parts = [lay.u[:, cols].ravel(), [lay.param("duration")]]
+        if lay.n_nodes < 2:
+            raise TaskError("integral terms need at least 2 nodes")
+        self.q = point_weights(lay, self.quadrature)             # (n_points,), Σ = 1
+        self.nn, self.k = lay.n_points, cols.size
+        parts = [lay.up[:, cols].ravel(), [lay.param("duration")]]
         if self.displacement is not None:
             if self.displacement not in m.state_names:
                 raise TaskError(f"integral-effort: unknown state {self.displacement!r}")
@@ -217,12 +249,12 @@ class IntegralEffort(Objective):
         D = (v[nk + 2] - v[nk + 1]) if self.displacement is not None else 1.0
         a = np.abs(U)
         phi = (a ** self.p) @ self.w                     # (nn,)
-        I = T / self.N * float(self.c @ phi)
+        I = T * float(self.q @ phi)
         val = I / D
         if not grad:
             return val, None
         G = np.zeros_like(V)
-        gU = (self.c[:, None] * self.p * a ** (self.p - 1) * np.sign(U) * self.w) * (T / self.N / D)
+        gU = (self.q[:, None] * self.p * a ** (self.p - 1) * np.sign(U) * self.w) * (T / D)
         G[0, :nk] = gU.ravel()
         G[0, nk] = val / T
         if self.displacement is not None:
@@ -258,14 +290,17 @@ class TrackStorage(Objective):
     weights : dict name/pattern → weight (default 1)
     normalize : "none" or "body_weight" (divide by the model's ``meta["body_weight"]``, as Moco's
         MocoContactTrackingGoal does)
-    quadrature : "trapezoid" | "backward" | "forward"
+    quadrature : None | "scheme" | "trapezoid" | "backward" | "forward"
+        See :func:`point_weights`.  The reference is evaluated at the time of every point
+        (``Layout.times``): the nodes, and the midpoints or collocation points of schemes with
+        interior points.
     """
 
     name = "track-sto"
 
     def __init__(self, file: str, columns="all", output: str | None = None, speeds: bool = False,
                  lowpass: float | None = None, weights: dict | None = None, normalize: str = "none",
-                 quadrature: str = "trapezoid", name: str | None = None):
+                 quadrature: str | None = None, name: str | None = None):
         self.file, self.columns, self.output, self.speeds = file, columns, output, bool(speeds)
         self.lowpass, self.weights, self.normalize = lowpass, dict(weights or {}), normalize
         self.quadrature = quadrature
@@ -303,7 +338,7 @@ class TrackStorage(Objective):
         T = float(d.lower)
         names, t, Y = self.reference()
         spl = make_interp_spline(t, Y, k=min(5, len(t) - 1))
-        tn = t[0] + np.linspace(0.0, T, lay.n_nodes)
+        tn = t[0] + lay.times(T)
         if tn[-1] > t[-1] + 1e-9:
             raise TaskError(f"{self.name}: duration {T} s beyond the data ({t[-1] - t[0]} s)")
         R = spl(tn)
@@ -333,10 +368,10 @@ class TrackStorage(Objective):
             for h in fnmatch.filter(labels, pat):
                 w[labels.index(h)] = float(val)
         norm = float(m.meta.get("body_weight", 1.0)) if self.normalize == "body_weight" else 1.0
-        c = node_weights(lay.n_nodes, self.quadrature)
-        self.qw = (c * T / (lay.n_nodes - 1))[:, None] * w[None, :] / norm     # (nn, k)
+        q = point_weights(lay, self.quadrature)
+        self.qw = (q * T)[:, None] * w[None, :] / norm     # (n_points, k)
         self.ref, self.tracked, self.times = R, labels, tn
-        return np.hstack([lay.x, lay.u])
+        return np.hstack([lay.xp, lay.up])
 
     def values(self, V):
         from ocpkit.model import NodeData

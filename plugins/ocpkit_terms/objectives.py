@@ -3,6 +3,12 @@
 Node selection (option ``nodes``): ``"all"`` (every node), ``"intervals"`` (nodes 0 … N−1, i.e.
 without the last node of a periodic cycle — the paper's convention for effort and tracking), or
 a list of node indices.  Terms average over the selected nodes.
+
+With a transcription that has points between the mesh nodes (``hermite-simpson``, ``radau3``),
+``"all"`` and ``"intervals"`` both mean the time average over the whole duration: the terms are
+evaluated at every point and weighted with the scheme's quadrature (``Layout.weights``, Σ = 1;
+Simpson's or Radau's), the tracked data placed at the points' times.  A list of node indices
+always selects those mesh nodes.
 """
 from __future__ import annotations
 
@@ -25,6 +31,14 @@ def select_nodes(spec, n_nodes: int) -> np.ndarray:
     if idx.size == 0 or idx.min() < -n_nodes or idx.max() >= n_nodes:
         raise TaskError(f"nodes {spec!r} outside 0…{n_nodes - 1}")
     return idx % n_nodes
+
+
+def select_points(spec, layout) -> tuple[np.ndarray, np.ndarray] | None:
+    """Points and quadrature weights ``(rows of layout.xp, weights (Σ = 1))`` for a node selection
+    on a layout with interior points and ``spec`` ``"all"``/``"intervals"``; else None (use nodes)."""
+    if not getattr(layout, "interior", False) or not isinstance(spec, str):
+        return None
+    return np.arange(layout.n_points), np.asarray(layout.weights, float)
 
 
 def select_names(spec, all_names: Sequence[str], what: str, model: str) -> list[str]:
@@ -95,19 +109,26 @@ class Effort(Objective):
             if w.shape != (len(names),):
                 raise TaskError(f"effort: {len(w)} weights for {len(names)} controls")
         self.w = w
-        nodes = select_nodes(self.nodes, lay.n_nodes)
-        self.n = nodes.size
-        idx = lay.u[nodes][:, cols]
+        pts = select_points(self.nodes, lay)
+        if pts is None:
+            nodes = select_nodes(self.nodes, lay.n_nodes)
+            self.n = nodes.size
+            self.q = np.full(nodes.size, 1.0 / nodes.size)      # mean over the nodes
+            idx = lay.u[nodes][:, cols]
+        else:                                                  # time average by the scheme's quadrature
+            self.n = pts[0].size
+            self.q = pts[1]
+            idx = lay.up[pts[0]][:, cols]
         if self.speed:
             sp = np.array([lay.param(p) for p in self.speed])
-            idx = np.hstack([idx, np.tile(sp, (nodes.size, 1))])
+            idx = np.hstack([idx, np.tile(sp, (idx.shape[0], 1))])
         self.nc = len(names)
         return idx
 
     def evaluate(self, V, grad):
         U = V[:, :self.nc]
         a = np.abs(U)
-        phi = (a ** self.e) @ self.w / self.n
+        phi = (a ** self.e) @ self.w * self.q
         total = float(phi.sum())
         scale = 1.0
         if self.speed:
@@ -118,7 +139,7 @@ class Effort(Objective):
         if not grad:
             return val, None
         G = np.zeros_like(V)
-        G[:, :self.nc] = self.e * a ** (self.e - 1) * np.sign(U) * self.w / self.n * scale
+        G[:, :self.nc] = self.e * a ** (self.e - 1) * np.sign(U) * self.w * self.q[:, None] * scale
         if self.speed:
             # d(s^-e)/dv = -e s^(-e-2) v, assigned once (first binding) since value is global
             G[0, self.nc:] = total * (-self.e) * s ** (-self.e - 2) * v
@@ -127,6 +148,9 @@ class Effort(Objective):
 
 class Regularization(Objective):
     """J = 1/((n−1)·k) Σ_i Σ_j ((z_{j,i+1} − z_{j,i})/h)², h = T/(n−1), over states and controls.
+
+    With interior points (Hermite–Simpson, Radau) the differences are taken between consecutive
+    points, J = 1/(k·T²) Σ_p Σ_j (z_{j,p+1} − z_{j,p})²/Δτ_p — the same ≈ (1/(k·T))∫ ż² dt.
 
     Parameters
     ----------
@@ -147,20 +171,23 @@ class Regularization(Objective):
             raise TaskError("regularization: needs at least 2 nodes")
         allnames = m.state_names + m.control_names
         names = select_names(self.variables, allnames, "variable", m.name)
-        full = np.hstack([lay.x, lay.u])
+        full = np.hstack([lay.xp, lay.up])
         cols = np.array([allnames.index(n) for n in names])
         Z = full[:, cols]
         self.k = cols.size
         self.N = lay.n_nodes - 1
-        T = np.full((self.N, 1), lay.param("duration"))
+        # 1/Δτ per difference: N on a uniform node mesh
+        self.inv_dtau = (np.full(self.N, float(self.N)) if not getattr(lay, "interior", False)
+                         else 1.0 / np.diff(lay.tau))
+        T = np.full((Z.shape[0] - 1, 1), lay.param("duration"))
         return np.hstack([Z[:-1], Z[1:], T])
 
     def evaluate(self, V, grad):
         k, N = self.k, self.N
         d = V[:, k:2 * k] - V[:, :k]
         T = V[0, -1]
-        c = N / (k * T ** 2)   # (1/(N k)) Σ (d/h)^2 with h = T/N
-        val = float(c * np.sum(d * d))
+        c = (self.inv_dtau / (k * T ** 2))[:, None]   # (1/(N k)) Σ (d/h)^2 with h = T/N on nodes
+        val = float(np.sum(c * d * d))
         if not grad:
             return val, None
         G = np.zeros_like(V)
@@ -171,7 +198,21 @@ class Regularization(Objective):
 
 
 class _Tracking(Objective):
-    """(1/(k·n)) Σ_i Σ_j (y_ij − μ_ij)² / σ²_ij on the selected nodes."""
+    """(1/(k·n)) Σ_i Σ_j (y_ij − μ_ij)² / σ²_ij on the selected nodes.
+
+    :class:`TrackData` may set ``_at = (points, weights)`` before binding: then rows are points
+    (``Layout.xp`` rows) and the mean over nodes becomes the quadrature Σ_p q_p (…)/k.
+    """
+
+    _at: tuple | None = None
+
+    def _rows(self, lay, k: int):
+        """(state index rows, control index rows, scale (n, 1) or float) of the tracked points."""
+        if self._at is not None:
+            pts, q = self._at
+            return lay.xp[pts], lay.up[pts], np.asarray(q, float)[:, None] / k
+        nodes = select_nodes(self.nodes, lay.n_nodes)
+        return lay.x[nodes], lay.u[nodes], 1.0 / (k * nodes.size)
 
     def _set_data(self, mean, var, n_nodes_sel: int, k: int):
         mean = np.asarray(mean, float)
@@ -198,10 +239,9 @@ class TrackStates(_Tracking):
     def bind(self, problem: Problem) -> np.ndarray:
         m, lay = problem.model, problem.layout
         names = select_names(self.states, m.state_names, "state", m.name)
-        nodes = select_nodes(self.nodes, lay.n_nodes)
-        self._set_data(self.mean, self.var, nodes.size, len(names))
-        self.scale = 1.0 / (len(names) * nodes.size)
-        return lay.x[nodes][:, [m.state_names.index(n) for n in names]]
+        X, _, self.scale = self._rows(lay, len(names))
+        self._set_data(self.mean, self.var, X.shape[0], len(names))
+        return X[:, [m.state_names.index(n) for n in names]]
 
     def evaluate(self, V, grad):
         r = V - self.mu
@@ -236,10 +276,9 @@ class TrackOutputs(_Tracking):
         if np.any((p.cols >= m.nx) & (p.cols < 2 * m.nx)):
             raise TaskError(f"{self.name}: output {self.output} depends on state derivatives; cannot track it")
         self.o, self.m = o, m
-        nodes = select_nodes(self.nodes, lay.n_nodes)
-        self._set_data(self.mean, self.var, nodes.size, len(labels))
-        self.scale = 1.0 / (len(labels) * nodes.size)
-        return np.hstack([lay.x[nodes], lay.u[nodes]])
+        X, U, self.scale = self._rows(lay, len(labels))
+        self._set_data(self.mean, self.var, X.shape[0], len(labels))
+        return np.hstack([X, U])
 
     def evaluate(self, V, grad):
         from ocpkit.model import NodeData
@@ -297,8 +336,9 @@ class TrackData(Objective):
             self.name = name
         self._inner: Objective | None = None
 
-    def data(self, n_nodes: int):
-        """(names, mean (n_nodes, k), var (n_nodes, k)) after resampling and the variance floor."""
+    def data(self, n_nodes: int | None):
+        """(names, mean (n_nodes, k), var (n_nodes, k)) after resampling and the variance floor
+        (``n_nodes`` None: the file's samples)."""
         from ocpkit.data import data_file
         from ocpkit.tracking import read_storage, read_tracking_csv, to_tracking
         path = data_file(self.file)
@@ -308,17 +348,42 @@ class TrackData(Objective):
             td = read_tracking_csv(path)
         names = td.names(self.type) if self.variables == "all" else list(self.variables)
         names = [n for n in names if n not in self.exclude]
-        td = td.resample(n_nodes).apply_variance_floor(self.min_var)
+        td = (td if n_nodes is None else td.resample(n_nodes)).apply_variance_floor(self.min_var)
         mean, var = td.series(names, self.type)
         return names, mean, var
 
+    def data_at(self, fractions: np.ndarray):
+        """(names, mean, var) at cycle fractions ``fractions`` (n,): the variance floor applied
+        to the samples, then linear interpolation (with extrapolation) as :meth:`data`."""
+        from ocpkit.tracking import _interp_extrap
+        names, mean0, var0 = self.data(None)
+        n = mean0.shape[0]
+        t_in = np.arange(n) / n
+        mean = np.stack([_interp_extrap(fractions, t_in, mean0[:, j]) for j in range(mean0.shape[1])], axis=1)
+        var = np.stack([np.maximum(_interp_extrap(fractions, t_in, var0[:, j]), 0.0)
+                        for j in range(var0.shape[1])], axis=1)
+        return names, mean, var
+
     def bind(self, problem: Problem) -> np.ndarray:
-        nodes = select_nodes(self.nodes, problem.layout.n_nodes)
-        names, mean, var = self.data(nodes.size)
-        if self.output is None:
-            self._inner = TrackStates(names, mean, var, nodes=nodes.tolist(), name=self.name)
+        lay = problem.layout
+        pts = select_points(self.nodes, lay)
+        if pts is not None:
+            # node i of the mesh sits at cycle fraction i/N ("intervals") or i/(N+1) ("all"), as
+            # the node resampling; every point at its own time on that scale
+            N = lay.n_nodes - 1
+            frac = lay.tau * (1.0 if self.nodes == "intervals" else N / (N + 1.0))
+            names, mean, var = self.data_at(frac)
+            nodes = None
         else:
-            self._inner = TrackOutputs(self.output, names, mean, var, nodes=nodes.tolist(), name=self.name)
+            nodes = select_nodes(self.nodes, lay.n_nodes)
+            names, mean, var = self.data(nodes.size)
+        if self.output is None:
+            self._inner = TrackStates(names, mean, var, nodes=nodes.tolist() if nodes is not None else "all",
+                                      name=self.name)
+        else:
+            self._inner = TrackOutputs(self.output, names, mean, var,
+                                       nodes=nodes.tolist() if nodes is not None else "all", name=self.name)
+        self._inner._at = pts
         self.tracked = names
         self._binding = self._inner.bind(problem)
         return self._binding
