@@ -5,10 +5,12 @@ Builds Moco's MocoTrack problem through the opensim Python API with the example'
 weight 1 projected onto the sagittal plane, left/right symmetry, the example's bounds,
 MocoCasADiSolver with 50 mesh intervals, IPOPT tolerances 1e-4, max 1000 iterations), solves
 it, then solves ocpkit's task (guess: bound midpoints + reference coordinates, as Moco's
-``apply_tracked_states_to_guess``), and prints wall times, iterations, objectives and the
-tracking errors of both solutions against the (unfiltered) reference data.
+``apply_tracked_states_to_guess``) with backward Euler (the task's transcription) and with
+Hermite–Simpson (Moco's own transcription here), and prints wall times, iterations, objectives
+and the tracking errors of every solution against the (unfiltered) reference data.
 
     .venv/bin/python benchmarks/moco_2d.py [--skip-moco] [--moco-max-iter N] [--nodes 51]
+        [--transcriptions backward-euler,hermite-simpson]
 
 Moco writes its helper files into a temporary folder, not into the repository.
 """
@@ -164,7 +166,11 @@ def run_moco(max_iter: int = 1000):
         os.chdir(cwd)
 
 
-def run_ocpkit(nodes: int = 51):
+LABELS = {"backward-euler": "backward Euler", "hermite-simpson": "Hermite-Simpson", "radau3": "LGR-3",
+          "trapezoid": "trapezoid", "midpoint": "midpoint"}
+
+
+def run_ocpkit(nodes: int = 51, transcription: str = "backward-euler"):
     try:
         import ocpkit_moco2d  # noqa: F401
     except ImportError:
@@ -178,7 +184,7 @@ def run_ocpkit(nodes: int = 51):
     from ocpkit.task import load_task
     from ocpkit_moco2d.guess import reference_guess
     t_setup = time.perf_counter()
-    task = load_task("moco2d-tracking", overrides={"nodes": nodes})
+    task = load_task("moco2d-tracking", overrides={"nodes": nodes, "transcription": transcription})
     guess = reference_guess(task)
     setup = time.perf_counter() - t_setup
     t0 = time.perf_counter()
@@ -186,14 +192,15 @@ def run_ocpkit(nodes: int = 51):
     wall = time.perf_counter() - t0
     m = task.problem.model
     lay = task.problem.layout
-    X, U = res.z[lay.x], res.z[lay.u]
+    X, U = res.z[lay.xp], res.z[lay.up]          # every point (nodes, and midpoints for Hermite-Simpson)
     T = res.z[lay.param("duration")]
-    t = np.linspace(0.0, T, nodes)
+    t = lay.times(T)
     q = {n: X[:, m.state_names.index(n)] for n in ROT + TRANS}
     y, _ = m.output("grf", X, np.zeros_like(X), U)
     lab = m.outputs["grf"].labels
     grf = {n: y[:, lab.index(n)] for n in GRF}
-    return {"name": f"ocpkit (backward Euler, {nodes - 1} intervals)", "wall": wall, "setup": setup,
+    return {"name": f"ocpkit ({LABELS.get(transcription, transcription)}, {nodes - 1} intervals)",
+            "wall": wall, "setup": setup,
             "iterations": res.iterations, "objective": res.objective, "success": res.success,
             "status": res.status, **errors(t, q, t, grf)}
 
@@ -203,6 +210,8 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-moco", action="store_true", help="only ocpkit")
     ap.add_argument("--moco-max-iter", type=int, default=1000)
     ap.add_argument("--nodes", type=int, default=51)
+    ap.add_argument("--transcriptions", default="backward-euler,hermite-simpson",
+                    help="comma-separated ocpkit transcriptions to solve with")
     args = ap.parse_args(argv)
     rows = []
     try:
@@ -215,18 +224,21 @@ def main(argv=None) -> int:
         rows.append(run_moco(args.moco_max_iter))
     elif not have_osim:
         print("opensim not installed: Moco part skipped", flush=True)
-    print("solving ocpkit moco2d-tracking ...", flush=True)
-    rows.append(run_ocpkit(args.nodes))
+    for tr in args.transcriptions.split(","):
+        print(f"solving ocpkit moco2d-tracking ({tr}) ...", flush=True)
+        rows.append(run_ocpkit(args.nodes, tr.strip()))
     print()
-    print(f"{'solver':36s} {'wall s':>8s} {'iters':>6s} {'objective':>10s} {'ok':>3s} "
+    print(f"{'solver':42s} {'wall s':>8s} {'iters':>6s} {'objective':>10s} {'ok':>3s} "
           f"{'coord RMS deg':>13s} {'pelvis t mm':>11s} {'GRF RMS N':>9s}")
     for r in rows:
-        print(f"{r['name']:36s} {r['wall']:8.1f} {r['iterations']:6d} {r['objective']:10.4f} "
+        print(f"{r['name']:42s} {r['wall']:8.1f} {r['iterations']:6d} {r['objective']:10.4f} "
               f"{'yes' if r['success'] else 'no':>3s} {r['coord_rms_deg']:13.2f} {r['trans_rms_mm']:11.1f} "
               f"{r['grf_rms_N']:9.1f}")
-    if len(rows) == 2:
-        print(f"\nwall-time ratio Moco / ocpkit: {rows[0]['wall'] / rows[1]['wall']:.1f}x "
-              f"(ocpkit set-up incl. model build {rows[1]['setup']:.1f} s not included)")
+    if rows and rows[0]["name"].startswith("Moco"):
+        print()
+        for r in rows[1:]:
+            print(f"wall-time ratio Moco / {r['name']}: {rows[0]['wall'] / r['wall']:.1f}x "
+                  f"(ocpkit set-up incl. model build {r['setup']:.1f} s not included)")
     return 0
 
 

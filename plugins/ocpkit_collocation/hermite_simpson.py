@@ -44,10 +44,8 @@ import numpy as np
 
 from ocpkit.errors import TaskError
 from ocpkit.problem import Constraint, Layout, Problem
-from ocpkit.sparse import Pattern
+from ocpkit.sparse import Merger, Pattern
 from ocpkit.transcription import Transcription
-
-from .schemes import _NodeDynamics
 
 
 def simpson_weights(n_intervals: int) -> np.ndarray:
@@ -59,8 +57,51 @@ def simpson_weights(n_intervals: int) -> np.ndarray:
     return w / (6.0 * n_intervals)
 
 
+class _ScaledDynamics(Constraint):
+    """f(x_p, δ_p/h, u_p) = 0 at every point; local ``[x_p, δ_p, u_p, T]``, h = T/N."""
+
+    name = "dynamics"
+
+    def __init__(self, model):
+        self.model = model
+        nx, nu = model.nx, model.nu
+        P = model.pattern
+        ixd = (P.cols >= nx) & (P.cols < 2 * nx)
+        self._ixd = np.nonzero(ixd)[0]
+        self._xd_col = P.cols[ixd] - nx
+        nl = 2 * nx + nu + 1
+        # model columns [x, ẋ, u] map onto local [x, δ, u]; every ẋ entry also depends on T
+        self._merger = Merger([Pattern(P.rows, P.cols, (model.nf, nl)),
+                               Pattern(P.rows[ixd], np.full(ixd.sum(), nl - 1), (model.nf, nl))])
+        self._pattern = self._merger.pattern
+
+    def n_rows(self) -> int:
+        return self.model.nf
+
+    def local_pattern(self) -> Pattern:
+        return self._pattern
+
+    def bind(self, problem: Problem) -> np.ndarray:
+        lay = problem.layout
+        self._N = lay.n_nodes - 1
+        return np.hstack([lay.xp, lay.xdotp, lay.up, np.full((lay.n_points, 1), lay.param("duration"))])
+
+    def evaluate(self, V: np.ndarray, jac: bool):
+        nx, nu = self.model.nx, self.model.nu
+        T = V[:, -1:]
+        s = self._N / T                                   # 1/h
+        xd = V[:, nx:2 * nx] * s
+        f, J = self.model.evaluate(V[:, :nx], xd, V[:, 2 * nx:2 * nx + nu], jac=jac)
+        if not jac:
+            return f, None
+        Jxd = J[:, self._ixd]
+        J = J.copy()
+        J[:, self._ixd] = Jxd * s
+        return f, self._merger.merge([J, -Jxd * xd[:, self._xd_col] / T])
+
+
 class _HermiteSimpsonDefects(Constraint):
-    """Hermite and Simpson rows of one interval; local ``[x_i, x_m, x_{i+1}, ẋ_i, ẋ_m, ẋ_{i+1}, T]``."""
+    """Hermite and Simpson rows of one interval; local ``[x_i, x_m, x_{i+1}, δ_i, δ_m, δ_{i+1}]``."""
 
     name = "hermite-simpson"
 
@@ -69,11 +110,12 @@ class _HermiteSimpsonDefects(Constraint):
         nx = self.nx = model.nx
         e = np.arange(nx)
         c = {k: k * nx + e for k in range(6)}          # local blocks 0..5 as in the docstring
-        T = np.full(nx, 6 * nx)
-        # Hermite rows e: x_i, x_m, x_{i+1}, ẋ_i, ẋ_{i+1}, T;  Simpson rows nx + e: x_i, x_{i+1}, ẋ_i, ẋ_m, ẋ_{i+1}, T
-        rows = np.concatenate([np.tile(e, 6), np.tile(nx + e, 6)])
-        cols = np.concatenate([c[0], c[1], c[2], c[3], c[5], T, c[0], c[2], c[3], c[4], c[5], T])
-        self._pattern = Pattern(rows, cols, (2 * nx, 6 * nx + 1))
+        # Hermite rows e: x_i, x_m, x_{i+1}, δ_i, δ_{i+1};  Simpson rows nx + e: x_i, x_{i+1}, δ_i, δ_m, δ_{i+1}
+        rows = np.concatenate([np.tile(e, 5), np.tile(nx + e, 5)])
+        cols = np.concatenate([c[0], c[1], c[2], c[3], c[5], c[0], c[2], c[3], c[4], c[5]])
+        self._pattern = Pattern(rows, cols, (2 * nx, 6 * nx))
+        self._J = np.concatenate([np.full(nx, v) for v in (-0.5, 1.0, -0.5, -1 / 8, 1 / 8,
+                                                           -1.0, 1.0, -1 / 6, -4 / 6, -1 / 6)])
 
     def n_rows(self) -> int:
         return 2 * self.nx
@@ -86,26 +128,18 @@ class _HermiteSimpsonDefects(Constraint):
 
     def bind(self, problem: Problem) -> np.ndarray:
         lay = problem.layout
-        self._N = lay.n_nodes - 1
         xp, dp = lay.xp, lay.xdotp
-        T = np.full((self._N, 1), lay.param("duration"))
-        return np.hstack([xp[0:-1:2], xp[1::2], xp[2::2], dp[0:-1:2], dp[1::2], dp[2::2], T])
+        return np.hstack([xp[0:-1:2], xp[1::2], xp[2::2], dp[0:-1:2], dp[1::2], dp[2::2]])
 
     def evaluate(self, V: np.ndarray, jac: bool):
-        nx, N = self.nx, self._N
+        nx = self.nx
         x0, xm, x1, d0, dm, d1 = (V[:, k * nx:(k + 1) * nx] for k in range(6))
-        T = V[:, -1:]
-        h = T / N
-        herm = xm - 0.5 * (x0 + x1) - h / 8.0 * (d0 - d1)
-        simp = x1 - x0 - h / 6.0 * (d0 + 4.0 * dm + d1)
+        herm = xm - 0.5 * (x0 + x1) - (d0 - d1) / 8.0
+        simp = x1 - x0 - (d0 + 4.0 * dm + d1) / 6.0
         r = np.hstack([herm, simp])
         if not jac:
             return r, None
-        one = np.ones_like(x0)
-        J = np.hstack([-0.5 * one, one, -0.5 * one, -h / 8.0 * one, h / 8.0 * one, -(d0 - d1) / (8.0 * N),
-                       -one, one, -h / 6.0 * one, -4.0 * h / 6.0 * one, -h / 6.0 * one,
-                       -(d0 + 4.0 * dm + d1) / (6.0 * N)])
-        return r, J
+        return r, np.broadcast_to(self._J, (V.shape[0], self._J.size)).copy()
 
 
 class _ControlMidpoints(Constraint):
@@ -167,7 +201,18 @@ class HermiteSimpson(Transcription):
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
         m = problem.model
-        out: list[Constraint] = [_NodeDynamics(m, True), _HermiteSimpsonDefects(m)]
+        out: list[Constraint] = [_ScaledDynamics(m), _HermiteSimpsonDefects(m)]
         if self.interpolate_controls and m.nu:
             out.append(_ControlMidpoints(m))
         return out
+
+    def _h(self, problem: Problem, z: np.ndarray) -> float:
+        return float(z[problem.layout.params["duration"]]) / (problem.n_nodes - 1)
+
+    def point_state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
+        """ẋ_p = δ_p / h at every point."""
+        return z[problem.layout.xdotp] / self._h(problem, z)
+
+    def derivative_guess(self, problem: Problem, z: np.ndarray) -> np.ndarray:
+        """δ_p = h·ẋ_p with ẋ_p from finite differences of the states (see the base class)."""
+        return super().derivative_guess(problem, z) * self._h(problem, z)

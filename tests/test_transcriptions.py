@@ -1,0 +1,206 @@
+"""Hermite–Simpson and Radau (LGR-3) collocation: derivatives, quadrature, convergence, task features."""
+from __future__ import annotations
+
+import io
+import math
+
+import numpy as np
+import pytest
+
+import ocpkit
+from ocpkit.problem import Problem
+from ocpkit.solver import initial_guess, solve
+from ocpkit.task import load_task
+from ocpkit.testing import check_nlp, run_checks, sample_point
+from ocpkit.variables import Variable
+
+NEW = ["hermite-simpson", "radau3"]
+QUIET = {"print_level": 0}
+
+
+def swingup(scheme: str, intervals: int, **over):
+    task = load_task("pendulum-swingup", overrides={"transcription": scheme, "nodes": intervals + 1, **over})
+    return task, solve(task.problem, task.transcription, dict(task.solver_options, **QUIET), handle_sigint=False)
+
+
+# -- derivatives -------------------------------------------------------------------------------
+
+def test_ocpkit_check_passes_for_both():
+    out = io.StringIO()
+    assert run_checks(NEW, samples=8, stream=out) == 0, out.getvalue()
+    assert out.getvalue().count("PASS") == 2
+
+
+@pytest.mark.parametrize("scheme", NEW)
+def test_exact_jacobian_and_gradient_with_terms(scheme):
+    """The whole NLP with point-aware terms (effort, regularisation, integral effort) and periodicity."""
+    reg = ocpkit.plugins.registry()
+    model = ocpkit.load_model("pendulum")
+    objectives = [(1.0, reg.get("objectives", "effort")(exponent=3.0)),
+                  (0.5, reg.get("objectives", "regularization")()),
+                  (2.0, reg.get("objectives", "integral-effort")(exponent=2.0))]
+    cons = [reg.get("constraints", "periodic-translation")(translate={"speed": ["theta"]})]
+    prob = Problem(model=model, n_nodes=4, objectives=objectives, constraints=cons,
+                   parameters=[Variable("speed", 0.5, 2.0, 1.0)],
+                   duration=Variable("duration", 0.5, 2.0, 1.0), name=f"check-{scheme}")
+    nlp = ocpkit.make("transcriptions", scheme).assemble(prob)
+    for seed in range(3):
+        rep = check_nlp(nlp, sample_point(nlp, seed))
+        assert rep.ok, str(rep)
+
+
+# -- layout and quadrature -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("scheme, per, exact_degree", [("hermite-simpson", 2, 3), ("radau3", 3, 4)])
+def test_layout_points_and_quadrature(scheme, per, exact_degree):
+    N = 4
+    prob = Problem(model=ocpkit.load_model("pendulum"), n_nodes=N + 1)
+    lay = ocpkit.make("transcriptions", scheme).layout(prob)
+    assert lay.n_points == per * N + 1 and lay.interior
+    np.testing.assert_array_equal(lay.node_points, per * np.arange(N + 1))
+    np.testing.assert_allclose(lay.tau[lay.node_points], np.arange(N + 1) / N, atol=1e-15)
+    assert np.all(np.diff(lay.tau) > 0)
+    np.testing.assert_array_equal(lay.x, lay.xp[lay.node_points])
+    for deg in range(exact_degree + 1):        # the scheme's quadrature is exact to its degree
+        assert lay.weights @ lay.tau ** deg == pytest.approx(1.0 / (deg + 1), rel=1e-13)
+    assert abs(lay.weights @ lay.tau ** (exact_degree + 1) - 1.0 / (exact_degree + 2)) > 1e-8
+    np.testing.assert_allclose(lay.times(2.0), 2.0 * lay.tau)
+
+
+@pytest.mark.parametrize("scheme", NEW)
+def test_integral_effort_integrates_exactly(scheme):
+    """∫₀ᵀ u² dt for u = t (Simpson: exact for cubics) and u = t² (Radau-3: exact to degree 4)."""
+    reg = ocpkit.plugins.registry()
+    T = 1.7
+    term = reg.get("objectives", "integral-effort")(exponent=2.0)
+    prob = Problem(model=ocpkit.load_model("pendulum"), n_nodes=6, objectives=[(1.0, term)],
+                   duration=Variable("duration", T, T, T))
+    nlp = ocpkit.make("transcriptions", scheme).assemble(prob)
+    lay = nlp.layout
+    k = 1 if scheme == "hermite-simpson" else 2
+    z = np.zeros(nlp.n)
+    z[lay.params["duration"]] = T
+    z[lay.up[:, 0]] = lay.times(T) ** k
+    assert nlp.objective(z) == pytest.approx(T ** (2 * k + 1) / (2 * k + 1), rel=1e-12)
+
+
+# -- convergence on the pendulum swing-up ---------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def reference_optimum():
+    _, r = swingup("radau3", 80)
+    assert r.success
+    return r.objective
+
+
+@pytest.mark.parametrize("scheme, min_order", [("hermite-simpson", 3.0), ("radau3", 3.0)])
+def test_pendulum_converges_to_the_backward_euler_optimum(scheme, min_order, reference_optimum):
+    """High-order schemes converge at high order to J*; backward Euler to the same J* at order 1."""
+    J = {}
+    for n in (10, 20, 40):
+        _, r = swingup(scheme, n)
+        assert r.success and r.constraint_violation < 1e-6
+        J[n] = r.objective
+    d = {n: abs(J[n] - reference_optimum) for n in J}
+    assert d[10] > d[20] > d[40]
+    assert math.log2(d[10] / d[20]) > min_order
+    assert d[20] < 3e-4 * reference_optimum
+    be = {}
+    for n in (100, 200):
+        _, r = swingup("backward-euler", n)
+        assert r.success
+        be[n] = r.objective - reference_optimum
+    # backward Euler approaches the same optimum from above, error halving with the mesh (order 1)
+    assert be[100] > be[200] > 0
+    assert 1.6 < be[100] / be[200] < 2.4
+    assert abs(J[40] - reference_optimum) < 0.01 * be[200]
+
+
+# -- task features ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("scheme", NEW)
+def test_all_point_bounds_node_bounds_and_state_derivatives(scheme):
+    """Control bounds without nodes hold at the interior points; node bounds at their mesh node;
+    the saved ẋ satisfies the model at every collocated point."""
+    task, r = swingup(scheme, 20, bounds=[
+        {"variable": "torque", "lower": -0.6, "upper": 0.6},
+        {"variable": ["theta", "omega"], "nodes": [0], "value": 0.0},
+        {"variable": "theta", "nodes": [-1], "value": math.pi},
+        {"variable": "omega", "nodes": [-1], "value": 0.0},
+        {"variable": "theta", "nodes": [10], "upper": -0.3}])
+    assert r.success
+    assert r.points is not None
+    up = r.points["u"][:, 0]
+    assert up.size == task.problem.layout.n_points
+    assert np.all(np.abs(up) <= 0.6 + 1e-8) and np.max(np.abs(up)) > 0.59      # active somewhere
+    assert r.x[10, 0] <= -0.3 + 1e-8
+    assert r.x[0, 0] == pytest.approx(0.0, abs=1e-9) and r.x[-1, 0] == pytest.approx(math.pi, abs=1e-9)
+    m = task.problem.model
+    f, _ = m.evaluate(r.points["x"], r.points["xdot"], r.points["u"], jac=False)
+    colloc = slice(None) if scheme == "hermite-simpson" else slice(1, None)   # Radau: not at t_0
+    assert np.max(np.abs(f[colloc])) < 1e-6
+    np.testing.assert_allclose(r.xdot, r.points["xdot"][task.problem.layout.node_points])
+
+
+@pytest.mark.parametrize("scheme", NEW)
+def test_periodic_task(scheme):
+    """A full turn per period: x_N = x_0 + T·(speed, 0), u_N = u_0; the objective agrees between
+    the schemes and backward Euler within backward Euler's discretisation error."""
+    spec = {"parameters": [{"name": "speed", "value": 2 * math.pi / 3.0}],
+            "constraints": [{"type": "periodic-translation", "options": {"translate": {"speed": ["theta"]}}}],
+            "bounds": [{"variable": "torque", "lower": -2.0, "upper": 2.0},
+                       {"variable": "theta", "nodes": [0], "value": 0.0}]}
+    out = {}
+    for s, n in ((scheme, 20), ("backward-euler", 200)):
+        task = load_task("pendulum-swingup", overrides={"transcription": s, "nodes": n + 1, **spec})
+        r = solve(task.problem, task.transcription, dict(task.solver_options, **QUIET), handle_sigint=False)
+        assert r.success
+        assert r.x[-1, 0] - r.x[0, 0] == pytest.approx(2 * math.pi, abs=1e-8)
+        assert r.x[-1, 1] == pytest.approx(r.x[0, 1], abs=1e-8)
+        assert r.u[-1, 0] == pytest.approx(r.u[0, 0], abs=1e-8)
+        out[s] = r.objective
+    assert out[scheme] == pytest.approx(out["backward-euler"], rel=0.03)
+
+
+def test_guess_from_a_result_on_another_mesh(tmp_path):
+    """A Hermite–Simpson result (saved, loaded) starts Radau and backward Euler on other meshes:
+    every point is interpolated at its own time, and the solves converge faster than from neutral."""
+    _, r = swingup("hermite-simpson", 20)
+    r.save(tmp_path)
+    loaded = ocpkit.results.Result.load(tmp_path)
+    assert loaded.points is not None
+    np.testing.assert_array_equal(loaded.points["x"], r.points["x"])
+    for scheme, n in (("radau3", 30), ("backward-euler", 120)):
+        task = load_task("pendulum-swingup", overrides={"transcription": scheme, "nodes": n + 1})
+        from ocpkit.transcription import NLP
+        nlp = NLP(task.problem, task.transcription)
+        z = initial_guess(nlp, loaded)
+        lay = nlp.layout
+        t_old = loaded.points["tau"]
+        want = np.interp(lay.tau, t_old, loaded.points["x"][:, 0])
+        np.testing.assert_allclose(z[lay.xp[:, 0]], np.clip(want, nlp.lb[lay.xp[:, 0]], nlp.ub[lay.xp[:, 0]]))
+        warm = solve(task.problem, task.transcription, dict(task.solver_options, **QUIET), guess=loaded,
+                     handle_sigint=False)
+        cold = solve(task.problem, task.transcription, dict(task.solver_options, **QUIET), handle_sigint=False)
+        assert warm.success and cold.success
+        assert warm.objective == pytest.approx(cold.objective, rel=1e-5)
+        assert warm.iterations < cold.iterations
+
+
+@pytest.mark.parametrize("scheme", NEW)
+def test_tracking_places_the_data_at_the_point_times(scheme):
+    """track-sto evaluates the reference at every point's time (nodes and interior points)."""
+    from scipy.interpolate import make_interp_spline
+    task = load_task("moco2d-tracking", overrides={"transcription": scheme, "nodes": 11})
+    nlp = task.transcription.assemble(task.problem)
+    lay = nlp.layout
+    term = [t for _, t in task.problem.objectives if t.name == "state_tracking"][0]
+    names, t, Y = term.reference()
+    T = task.problem.duration.lower
+    np.testing.assert_allclose(term.times, t[0] + lay.tau * T)
+    assert term.ref.shape[0] == lay.n_points
+    spl = make_interp_spline(t, Y, k=5)
+    np.testing.assert_allclose(term.ref[:, :len(names)], spl(term.times), rtol=1e-12, atol=1e-12)
+    # quadrature weights of the scheme over the duration
+    assert term.qw[:, 0].sum() == pytest.approx(T, rel=1e-12)
+    np.testing.assert_allclose(term.qw[:, 0] / T, lay.weights, rtol=1e-12)
