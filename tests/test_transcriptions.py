@@ -142,24 +142,37 @@ def test_all_point_bounds_node_bounds_and_state_derivatives(scheme):
     np.testing.assert_allclose(r.xdot, r.points["xdot"][task.problem.layout.node_points])
 
 
-@pytest.mark.parametrize("scheme", NEW)
-def test_periodic_task(scheme):
-    """A full turn per period: x_N = x_0 + T·(speed, 0), u_N = u_0; the objective agrees between
-    the schemes and backward Euler within backward Euler's discretisation error."""
-    spec = {"parameters": [{"name": "speed", "value": 2 * math.pi / 3.0}],
+PERIODIC = {"parameters": [{"name": "speed", "value": 2 * math.pi / 3.0}],
             "constraints": [{"type": "periodic-translation", "options": {"translate": {"speed": ["theta"]}}}],
             "bounds": [{"variable": "torque", "lower": -2.0, "upper": 2.0},
-                       {"variable": "theta", "nodes": [0], "value": 0.0}]}
-    out = {}
-    for s, n in ((scheme, 20), ("backward-euler", 200)):
-        task = load_task("pendulum-swingup", overrides={"transcription": s, "nodes": n + 1, **spec})
-        r = solve(task.problem, task.transcription, dict(task.solver_options, **QUIET), handle_sigint=False)
-        assert r.success
-        assert r.x[-1, 0] - r.x[0, 0] == pytest.approx(2 * math.pi, abs=1e-8)
-        assert r.x[-1, 1] == pytest.approx(r.x[0, 1], abs=1e-8)
-        assert r.u[-1, 0] == pytest.approx(r.u[0, 0], abs=1e-8)
-        out[s] = r.objective
-    assert out[scheme] == pytest.approx(out["backward-euler"], rel=0.03)
+                       {"variable": ["theta", "omega"], "nodes": [0], "value": 0.0}]}
+
+
+def _periodic(scheme, intervals):
+    task = load_task("pendulum-swingup", overrides={"transcription": scheme, "nodes": intervals + 1, **PERIODIC})
+    r = solve(task.problem, task.transcription, dict(task.solver_options, **QUIET), handle_sigint=False)
+    assert r.success
+    assert r.x[-1, 0] - r.x[0, 0] == pytest.approx(2 * math.pi, abs=1e-8)     # a full turn per period
+    assert r.x[-1, 1] == pytest.approx(r.x[0, 1], abs=1e-8)
+    assert r.u[-1, 0] == pytest.approx(r.u[0, 0], abs=1e-8)
+    return r.objective
+
+
+@pytest.fixture(scope="module")
+def periodic_backward_euler():
+    return {n: _periodic("backward-euler", n) for n in (100, 200)}
+
+
+@pytest.mark.parametrize("scheme", NEW)
+def test_periodic_task(scheme, periodic_backward_euler):
+    """From rest, one full turn per period back to rest (x_N = x_0 + T·(speed, 0), u_N = u_0):
+    the scheme's optimum agrees with backward Euler's within backward Euler's discretisation
+    error (estimated by its change from 100 to 200 intervals, first order)."""
+    J = _periodic(scheme, 20)
+    be = periodic_backward_euler
+    err200 = abs(be[100] - be[200])
+    assert abs(J - be[200]) < 2.0 * err200
+    assert abs(J - _periodic(scheme, 40)) < 0.05 * err200   # and is itself mesh-converged
 
 
 def test_guess_from_a_result_on_another_mesh(tmp_path):
@@ -194,13 +207,14 @@ def test_tracking_places_the_data_at_the_point_times(scheme):
     task = load_task("moco2d-tracking", overrides={"transcription": scheme, "nodes": 11})
     nlp = task.transcription.assemble(task.problem)
     lay = nlp.layout
-    term = [t for _, t in task.problem.objectives if t.name == "state_tracking"][0]
+    k = [i for i, (_, t) in enumerate(task.problem.objectives) if t.name == "state_tracking"][0]
+    term, b = task.problem.objectives[k][1], nlp.objectives[k]
     names, t, Y = term.reference()
     T = task.problem.duration.lower
-    np.testing.assert_allclose(term.times, t[0] + lay.tau * T)
-    assert term.ref.shape[0] == lay.n_points
+    np.testing.assert_allclose(b.times, t[0] + lay.tau * T)
+    assert b.ref.shape[0] == lay.n_points
     spl = make_interp_spline(t, Y, k=5)
-    np.testing.assert_allclose(term.ref[:, :len(names)], spl(term.times), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(b.ref[:, :len(names)], spl(b.times), rtol=1e-12, atol=1e-12)
     # quadrature weights of the scheme over the duration
-    assert term.qw[:, 0].sum() == pytest.approx(T, rel=1e-12)
-    np.testing.assert_allclose(term.qw[:, 0] / T, lay.weights, rtol=1e-12)
+    assert b.qw[:, 0].sum() == pytest.approx(T, rel=1e-12)
+    np.testing.assert_allclose(b.qw[:, 0] / T, lay.weights, rtol=1e-12)

@@ -43,7 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from ocpkit.errors import TaskError
-from ocpkit.problem import Constraint, Layout, Problem
+from ocpkit.problem import Binding, Constraint, Layout, Problem
 from ocpkit.sparse import Merger, Pattern
 from ocpkit.transcription import Transcription
 
@@ -62,42 +62,36 @@ class _ScaledDynamics(Constraint):
 
     name = "dynamics"
 
-    def __init__(self, model):
-        self.model = model
+    def bind(self, problem: Problem) -> Binding:
+        lay, model = problem.layout, problem.model
         nx, nu = model.nx, model.nu
         P = model.pattern
         ixd = (P.cols >= nx) & (P.cols < 2 * nx)
-        self._ixd = np.nonzero(ixd)[0]
-        self._xd_col = P.cols[ixd] - nx
         nl = 2 * nx + nu + 1
         # model columns [x, ẋ, u] map onto local [x, δ, u]; every ẋ entry also depends on T
-        self._merger = Merger([Pattern(P.rows, P.cols, (model.nf, nl)),
-                               Pattern(P.rows[ixd], np.full(ixd.sum(), nl - 1), (model.nf, nl))])
-        self._pattern = self._merger.pattern
+        merger = Merger([Pattern(P.rows, P.cols, (model.nf, nl)),
+                         Pattern(P.rows[ixd], np.full(ixd.sum(), nl - 1), (model.nf, nl))])
+        idx = np.hstack([lay.xp, lay.xdotp, lay.up, np.full((lay.n_points, 1), lay.param("duration"))])
+        return Binding(self, idx, pattern=merger.pattern, model=model, N=lay.n_nodes - 1, merger=merger,
+                       ixd=np.nonzero(ixd)[0], xd_col=P.cols[ixd] - nx)
 
-    def n_rows(self) -> int:
-        return self.model.nf
+    def row_names(self, binding):
+        return list(binding.model.residual_names)
 
-    def local_pattern(self) -> Pattern:
-        return self._pattern
-
-    def bind(self, problem: Problem) -> np.ndarray:
-        lay = problem.layout
-        self._N = lay.n_nodes - 1
-        return np.hstack([lay.xp, lay.xdotp, lay.up, np.full((lay.n_points, 1), lay.param("duration"))])
-
-    def evaluate(self, V: np.ndarray, jac: bool):
-        nx, nu = self.model.nx, self.model.nu
+    def evaluate(self, binding, V: np.ndarray, jac: bool):
+        model = binding.model
+        nx, nu = model.nx, model.nu
         T = V[:, -1:]
-        s = self._N / T                                   # 1/h
+        s = binding.N / T                                   # 1/h
         xd = V[:, nx:2 * nx] * s
-        f, J = self.model.evaluate(V[:, :nx], xd, V[:, 2 * nx:2 * nx + nu], jac=jac)
+        f, J = model.evaluate(V[:, :nx], xd, V[:, 2 * nx:2 * nx + nu], jac=jac)
         if not jac:
             return f, None
-        Jxd = J[:, self._ixd]
-        J = J.copy()
-        J[:, self._ixd] = Jxd * s
-        return f, self._merger.merge([J, -Jxd * xd[:, self._xd_col] / T])
+        ixd = binding.ixd
+        Jxd = J[:, ixd]
+        J = np.array(J, float, copy=True)
+        J[:, ixd] = Jxd * s
+        return f, binding.merger.merge([J, -Jxd * xd[:, binding.xd_col] / T])
 
 
 class _HermiteSimpsonDefects(Constraint):
@@ -105,41 +99,33 @@ class _HermiteSimpsonDefects(Constraint):
 
     name = "hermite-simpson"
 
-    def __init__(self, model):
-        self.model = model
-        nx = self.nx = model.nx
+    def bind(self, problem: Problem) -> Binding:
+        lay, model = problem.layout, problem.model
+        nx = model.nx
         e = np.arange(nx)
         c = {k: k * nx + e for k in range(6)}          # local blocks 0..5 as in the docstring
         # Hermite rows e: x_i, x_m, x_{i+1}, δ_i, δ_{i+1};  Simpson rows nx + e: x_i, x_{i+1}, δ_i, δ_m, δ_{i+1}
         rows = np.concatenate([np.tile(e, 5), np.tile(nx + e, 5)])
         cols = np.concatenate([c[0], c[1], c[2], c[3], c[5], c[0], c[2], c[3], c[4], c[5]])
-        self._pattern = Pattern(rows, cols, (2 * nx, 6 * nx))
-        self._J = np.concatenate([np.full(nx, v) for v in (-0.5, 1.0, -0.5, -1 / 8, 1 / 8,
-                                                           -1.0, 1.0, -1 / 6, -4 / 6, -1 / 6)])
-
-    def n_rows(self) -> int:
-        return 2 * self.nx
-
-    def row_names(self) -> list[str]:
-        return [f"hermite.{s}" for s in self.model.state_names] + [f"simpson.{s}" for s in self.model.state_names]
-
-    def local_pattern(self) -> Pattern:
-        return self._pattern
-
-    def bind(self, problem: Problem) -> np.ndarray:
-        lay = problem.layout
+        J = np.concatenate([np.full(nx, v) for v in (-0.5, 1.0, -0.5, -1 / 8, 1 / 8,
+                                                     -1.0, 1.0, -1 / 6, -4 / 6, -1 / 6)])
         xp, dp = lay.xp, lay.xdotp
-        return np.hstack([xp[0:-1:2], xp[1::2], xp[2::2], dp[0:-1:2], dp[1::2], dp[2::2]])
+        idx = np.hstack([xp[0:-1:2], xp[1::2], xp[2::2], dp[0:-1:2], dp[1::2], dp[2::2]])
+        return Binding(self, idx, pattern=Pattern(rows, cols, (2 * nx, 6 * nx)), model=model, J=J)
 
-    def evaluate(self, V: np.ndarray, jac: bool):
-        nx = self.nx
+    def row_names(self, binding):
+        names = binding.model.state_names
+        return [f"hermite.{s}" for s in names] + [f"simpson.{s}" for s in names]
+
+    def evaluate(self, binding, V: np.ndarray, jac: bool):
+        nx = binding.model.nx
         x0, xm, x1, d0, dm, d1 = (V[:, k * nx:(k + 1) * nx] for k in range(6))
         herm = xm - 0.5 * (x0 + x1) - (d0 - d1) / 8.0
         simp = x1 - x0 - (d0 + 4.0 * dm + d1) / 6.0
         r = np.hstack([herm, simp])
         if not jac:
             return r, None
-        return r, np.broadcast_to(self._J, (V.shape[0], self._J.size)).copy()
+        return r, np.broadcast_to(binding.J, (V.shape[0], binding.J.size)).copy()
 
 
 class _ControlMidpoints(Constraint):
@@ -147,27 +133,18 @@ class _ControlMidpoints(Constraint):
 
     name = "control-midpoints"
 
-    def __init__(self, model):
-        self.model = model
-        nu = self.nu = model.nu
+    def bind(self, problem: Problem) -> Binding:
+        model, up = problem.model, problem.layout.up
+        nu = model.nu
         e = np.arange(nu)
-        self._pattern = Pattern(np.tile(e, 3), np.concatenate([e, nu + e, 2 * nu + e]), (nu, 3 * nu))
+        pattern = Pattern(np.tile(e, 3), np.concatenate([e, nu + e, 2 * nu + e]), (nu, 3 * nu))
+        return Binding(self, np.hstack([up[0:-1:2], up[1::2], up[2::2]]), pattern=pattern, model=model)
 
-    def n_rows(self) -> int:
-        return self.nu
+    def row_names(self, binding):
+        return list(binding.model.control_names)
 
-    def row_names(self) -> list[str]:
-        return list(self.model.control_names)
-
-    def local_pattern(self) -> Pattern:
-        return self._pattern
-
-    def bind(self, problem: Problem) -> np.ndarray:
-        up = problem.layout.up
-        return np.hstack([up[0:-1:2], up[1::2], up[2::2]])
-
-    def evaluate(self, V: np.ndarray, jac: bool):
-        nu = self.nu
+    def evaluate(self, binding, V: np.ndarray, jac: bool):
+        nu = binding.model.nu
         r = V[:, nu:2 * nu] - 0.5 * (V[:, :nu] + V[:, 2 * nu:])
         if not jac:
             return r, None
@@ -201,9 +178,9 @@ class HermiteSimpson(Transcription):
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
         m = problem.model
-        out: list[Constraint] = [_ScaledDynamics(m), _HermiteSimpsonDefects(m)]
+        out: list[Constraint] = [_ScaledDynamics(), _HermiteSimpsonDefects()]
         if self.interpolate_controls and m.nu:
-            out.append(_ControlMidpoints(m))
+            out.append(_ControlMidpoints())
         return out
 
     def _h(self, problem: Problem, z: np.ndarray) -> float:

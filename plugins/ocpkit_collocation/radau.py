@@ -46,7 +46,7 @@ from __future__ import annotations
 import numpy as np
 
 from ocpkit.errors import TaskError
-from ocpkit.problem import Constraint, Layout, Problem
+from ocpkit.problem import Binding, Constraint, Layout, Problem
 from ocpkit.sparse import Merger, Pattern
 from ocpkit.transcription import Transcription
 
@@ -85,13 +85,10 @@ def radau_tables(c: np.ndarray = RADAU3) -> tuple[np.ndarray, np.ndarray, np.nda
     return pts, D, w
 
 
-class _RadauCollocation(Constraint):
-    """f at the 3 collocation points of one interval; local ``[x_0 … x_3, u_1 … u_3, T]``."""
-
-    name = "radau-collocation"
+class _CollocationPlan:
+    """Local pattern of :class:`_RadauCollocation` for one model, and where each entry comes from."""
 
     def __init__(self, model):
-        self.model = model
         nx, nu, nf = model.nx, model.nu, model.nf
         self.pts, self.D, self.w = radau_tables()
         self.nl = 4 * nx + 3 * nu + 1
@@ -99,54 +96,49 @@ class _RadauCollocation(Constraint):
         r, col = P.rows, P.cols
         ix, iu = col < nx, col >= 2 * nx
         ixd = ~ix & ~iu
-        pieces, self._src = [], []
+        pieces, self.src = [], []
         for j in (1, 2, 3):
             rows = (j - 1) * nf + r
             pieces.append(Pattern(rows[ix], j * nx + col[ix], (3 * nf, self.nl)))
-            self._src.append((j, np.nonzero(ix)[0], "x", 0))
+            self.src.append((j, np.nonzero(ix)[0], "x", 0))
             for k in range(4):
                 pieces.append(Pattern(rows[ixd], k * nx + col[ixd] - nx, (3 * nf, self.nl)))
-                self._src.append((j, np.nonzero(ixd)[0], "xd", k))
+                self.src.append((j, np.nonzero(ixd)[0], "xd", k))
             pieces.append(Pattern(rows[ixd], np.full(ixd.sum(), self.nl - 1), (3 * nf, self.nl)))
-            self._src.append((j, np.nonzero(ixd)[0], "T", 0))
+            self.src.append((j, np.nonzero(ixd)[0], "T", 0))
             pieces.append(Pattern(rows[iu], 4 * nx + (j - 1) * nu + col[iu] - 2 * nx, (3 * nf, self.nl)))
-            self._src.append((j, np.nonzero(iu)[0], "u", 0))
-        self._merger = Merger(pieces)
-        self._pattern = self._merger.pattern
-        self._xd_col = col[ixd] - nx
+            self.src.append((j, np.nonzero(iu)[0], "u", 0))
+        self.merger = Merger(pieces)
+        self.pattern = self.merger.pattern
+        self.xd_col = col[ixd] - nx
 
-    def n_rows(self) -> int:
-        return 3 * self.model.nf
 
-    def row_names(self) -> list[str]:
-        return [f"c{j}.{n}" for j in (1, 2, 3) for n in self.model.residual_names]
+class _RadauCollocation(Constraint):
+    """f at the 3 collocation points of one interval; local ``[x_0 … x_3, u_1 … u_3, T]``."""
 
-    def local_pattern(self) -> Pattern:
-        return self._pattern
+    name = "radau-collocation"
 
-    def bind(self, problem: Problem) -> np.ndarray:
-        lay = problem.layout
-        N = self._N = lay.n_nodes - 1
+    def bind(self, problem: Problem) -> Binding:
+        lay, model = problem.layout, problem.model
+        N = lay.n_nodes - 1
         xp, up = lay.xp, lay.up
-        blocks = [xp[k:3 * N + k:3] if k < 3 else xp[3::3] for k in range(4)]
-        blocks += [up[j::3][:N] for j in (1, 2, 3)]
+        blocks = [xp[k:3 * N + k:3] for k in range(4)]
+        blocks += [up[j:3 * N + j:3] for j in (1, 2, 3)]
         blocks.append(np.full((N, 1), lay.param("duration")))
-        return np.hstack(blocks)
+        plan = _CollocationPlan(model)
+        return Binding(self, np.hstack(blocks), pattern=plan.pattern, model=model, N=N, plan=plan)
 
-    def _derivatives(self, V: np.ndarray):
-        nx, nu, N = self.model.nx, self.model.nu, self._N
+    def row_names(self, binding):
+        return [f"c{j}.{n}" for j in (1, 2, 3) for n in binding.model.residual_names]
+
+    def evaluate(self, binding, V: np.ndarray, jac: bool):
+        m, plan, N = binding.model, binding.plan, binding.N
+        nx, nu, nf = m.nx, m.nu, m.nf
         B = V.shape[0]
         Xk = V[:, :4 * nx].reshape(B, 4, nx)
         T = V[:, -1]
-        XD = np.einsum("jk,bkx->bjx", self.D[1:], Xk) * (N / T)[:, None, None]   # (B, 3, nx)
+        XD = np.einsum("jk,bkx->bjx", plan.D[1:], Xk) * (N / T)[:, None, None]   # (B, 3, nx)
         U = V[:, 4 * nx:4 * nx + 3 * nu].reshape(B, 3, nu)
-        return Xk, XD, U, T
-
-    def evaluate(self, V: np.ndarray, jac: bool):
-        m = self.model
-        nx, nu, nf, N = m.nx, m.nu, m.nf, self._N
-        B = V.shape[0]
-        Xk, XD, U, T = self._derivatives(V)
         f, J = m.evaluate(Xk[:, 1:].reshape(3 * B, nx), XD.reshape(3 * B, nx), U.reshape(3 * B, nu), jac=jac)
         f = f.reshape(B, 3 * nf)
         if not jac:
@@ -154,15 +146,15 @@ class _RadauCollocation(Constraint):
         J = J.reshape(B, 3, -1)
         scale = (N / T)[:, None]
         vals = []
-        for j, idx, kind, k in self._src:
+        for j, idx, kind, k in plan.src:
             v = J[:, j - 1, idx]
             if kind == "xd":
-                vals.append(v * (self.D[j, k] * scale))
+                vals.append(v * (plan.D[j, k] * scale))
             elif kind == "T":      # ∂ẋ/∂T = −ẋ/T
-                vals.append(-v * XD[:, j - 1, self._xd_col] / T[:, None])
+                vals.append(-v * XD[:, j - 1, plan.xd_col] / T[:, None])
             else:
                 vals.append(v)
-        return f, self._merger.merge(vals)
+        return f, plan.merger.merge(vals)
 
 
 class _InitialControl(Constraint):
@@ -170,27 +162,18 @@ class _InitialControl(Constraint):
 
     name = "radau-initial-control"
 
-    def __init__(self, model):
-        self.model = model
-        nu = self.nu = model.nu
+    def bind(self, problem: Problem) -> Binding:
+        model, up = problem.model, problem.layout.up
+        nu = model.nu
         e = np.arange(nu)
-        self._pattern = Pattern(np.tile(e, 2), np.concatenate([e, nu + e]), (nu, 2 * nu))
+        pattern = Pattern(np.tile(e, 2), np.concatenate([e, nu + e]), (nu, 2 * nu))
+        return Binding(self, np.concatenate([up[0], up[1]])[None, :], pattern=pattern, model=model)
 
-    def n_rows(self) -> int:
-        return self.nu
+    def row_names(self, binding):
+        return list(binding.model.control_names)
 
-    def row_names(self) -> list[str]:
-        return list(self.model.control_names)
-
-    def local_pattern(self) -> Pattern:
-        return self._pattern
-
-    def bind(self, problem: Problem) -> np.ndarray:
-        up = problem.layout.up
-        return np.concatenate([up[0], up[1]])[None, :]
-
-    def evaluate(self, V: np.ndarray, jac: bool):
-        nu = self.nu
+    def evaluate(self, binding, V: np.ndarray, jac: bool):
+        nu = binding.model.nu
         r = V[:, :nu] - V[:, nu:]
         if not jac:
             return r, None
@@ -216,9 +199,9 @@ class Radau3(Transcription):
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
         m = problem.model
-        out: list[Constraint] = [_RadauCollocation(m)]
+        out: list[Constraint] = [_RadauCollocation()]
         if m.nu:
-            out.append(_InitialControl(m))
+            out.append(_InitialControl())
         return out
 
     def point_state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
@@ -228,7 +211,7 @@ class Radau3(Transcription):
         X = z[lay.xp]
         T = float(z[lay.params["duration"]])
         _, D, _ = radau_tables()
-        Xb = np.stack([X[k:3 * N + k:3] if k < 3 else X[3::3] for k in range(4)], axis=1)   # (N, 4, nx)
+        Xb = np.stack([X[k:3 * N + k:3] for k in range(4)], axis=1)   # (N, 4, nx)
         XD = np.einsum("jk,nkx->njx", D, Xb) * (N / T)
         out = np.empty_like(X)
         out[0] = XD[0, 0]

@@ -16,8 +16,8 @@ def reference_guess(task) -> dict:
     point, under ``"points"``, for a transcription with interior points)."""
     prob = task.problem
     m = prob.model
-    if prob.layout is None:
-        task.transcription.assemble(prob)
+    if prob.layout is None:   # binding needs the layout only (no NLP assembly)
+        prob.layout = task.transcription.layout(prob)
     lay = prob.layout
     nn = lay.n_points           # the nodes, plus the interior points of Hermite–Simpson or Radau
     xl, xh = m.state_bounds()
@@ -29,9 +29,8 @@ def reference_guess(task) -> dict:
     U = np.tile(u0, (nn, 1))
     for _, term in prob.objectives:
         if isinstance(term, TrackStorage) and term.output is None:
-            if not hasattr(term, "ref"):
-                term.bind(prob)
-            X[:, term.sel_x] = term.ref
+            b = term.bind(prob)
+            X[:, b.sel_x] = b.ref
     out = {"x": X[lay.node_points], "u": U[lay.node_points],
            "params": {p.name: p.neutral for p in prob.all_parameters()}}
     if lay.interior:

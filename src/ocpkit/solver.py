@@ -15,6 +15,7 @@ from .linsolve import ipopt_defaults, select_mumps
 from .problem import Problem
 from .results import Result
 from .transcription import NLP, Transcription
+from .guess import adjust_guess, initial_guess  # noqa: F401  (public here too)
 
 DEFAULT_OPTIONS: dict[str, Any] = {
     "hessian_approximation": "limited-memory",
@@ -120,131 +121,10 @@ class _ExactCallbacks(_Callbacks):
     def hessian(self, z, lagrange, obj_factor): return self.hess(z, lagrange, obj_factor)
 
 
-def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.Generator | None = None,
-                  random: bool = False) -> np.ndarray:
-    """Build the NLP start vector.
-
-    Without ``guess`` or ``random``: the model's neutral state and controls at every node and
-    the parameters at their initial (neutral) values.
-
-    Parameters
-    ----------
-    guess : Result or dict, optional
-        A previous result (trajectories resampled when node counts differ, variables matched by
-        name) or ``{"x": (n, nx), "u": (n, nu), "params": {...}}``.
-    random : bool
-        Uniformly random within the (finite) bounds, using ``rng``.
-    """
-    lay, prob = nlp.layout, nlp.problem
-    m = prob.model
-    z = np.zeros(nlp.n)
-    z[lay.xp] = m.neutral_state()[None, :]
-    z[lay.up] = m.neutral_controls()[None, :]
-    for p in prob.all_parameters():
-        z[lay.params[p.name]] = p.neutral
-    if random:
-        rng = rng if rng is not None else np.random.default_rng()
-        lo, hi = nlp.lb.copy(), nlp.ub.copy()
-        fin = np.isfinite(lo) & np.isfinite(hi)
-        z[fin] = lo[fin] + (hi[fin] - lo[fin]) * rng.random(int(fin.sum()))
-        z[lay.up] = np.clip(m.neutral_controls()[None, :], nlp.lb[lay.up], nlp.ub[lay.up])
-    elif guess is not None:
-        if isinstance(guess, Result):
-            gx, gu, gp, pts = guess.x, guess.u, guess.params, guess.points
-            sn, cn = guess.state_names, guess.control_names
-        else:
-            gx, gu, gp, pts = guess.get("x"), guess.get("u"), guess.get("params", {}), guess.get("points")
-            sn, cn = guess.get("state_names", m.state_names), guess.get("control_names", m.control_names)
-        static_guess = gx is not None and np.atleast_2d(gx).shape[0] == 1 and lay.n_nodes > 1
-        if pts:   # a result of a scheme with interior points: every point, at its own time
-            gx, gu, gtau = pts.get("x", gx), pts.get("u", gu), np.asarray(pts["tau"], float)
-        else:
-            gtau = None
-        if gx is not None:
-            gx = resample_times(np.atleast_2d(gx), lay.tau, gtau)
-            pos = {n: i for i, n in enumerate(sn)}
-            for j, n in enumerate(m.state_names):
-                if n in pos:
-                    z[lay.xp[:, j]] = gx[:, pos[n]]
-        if gu is not None:
-            gu = resample_times(np.atleast_2d(gu), lay.tau, gtau)
-            pos = {n: i for i, n in enumerate(cn)}
-            for j, n in enumerate(m.control_names):
-                if n in pos:
-                    z[lay.up[:, j]] = gu[:, pos[n]]
-        for k, v in ({} if static_guess else (gp or {})).items():
-            if k in lay.params and v is not None:
-                z[lay.params[k]] = float(v)
-    if lay.xdotp is not None:
-        z[lay.xdotp] = nlp.transcription.derivative_guess(prob, z) if lay.n_nodes > 1 else 0.0
-    return np.clip(z, nlp.lb, nlp.ub)
-
-
-def resample_times(a: np.ndarray, tau_new: np.ndarray, tau_old: np.ndarray | None = None) -> np.ndarray:
-    """Linearly resample rows of ``a`` ``(n_old, k)`` given at normalised times ``tau_old``
-    (default: uniform on [0, 1]) to the normalised times ``tau_new`` ``(n_new,)``."""
-    a = np.asarray(a, float)
-    tau_new = np.asarray(tau_new, float)
-    if a.shape[0] == 1:
-        return np.repeat(a, tau_new.size, axis=0)
-    tau_old = np.linspace(0.0, 1.0, a.shape[0]) if tau_old is None else np.asarray(tau_old, float)
-    if tau_old.shape == tau_new.shape and np.array_equal(tau_old, tau_new):
-        return a.copy()
-    return np.stack([np.interp(tau_new, tau_old, a[:, j]) for j in range(a.shape[1])], axis=1)
-
-
-def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: dict | None = None,
-                 time_scale: float | None = None, rates: tuple = ("*_speed",)) -> np.ndarray:
-    """Modify an initial guess in place of states matched by name (fnmatch patterns).
-
-    Parameters
-    ----------
-    offset : dict pattern → float
-        Add a constant to the matched states at every node (e.g. move a straight run onto a
-        circle: ``{"pelvis_tz": 3.7, "CP_*_z": 3.7}``).
-    advance : dict parameter → list of patterns
-        Add ``parameter × t_i`` at node time t_i (e.g. forward travel ``speed_x``).
-    time_scale : float, optional
-        Stretch the guess in time: the duration is multiplied by it and the rate states
-        (``rates`` patterns, e.g. generalised velocities) divided by it — the same motion,
-        slower (for a guess at a lower speed with the same stride).
-    """
-    import fnmatch
-    lay, m = nlp.layout, nlp.problem.model
-    names = m.state_names
-
-    def match(pat):
-        hits = [i for i, n in enumerate(names) if fnmatch.fnmatchcase(n, pat)]
-        if not hits:
-            raise OcpkitError(f"initial guess: no state matches {pat!r}")
-        return hits
-    z = z.copy()
-    for pat, val in (offset or {}).items():
-        for j in match(pat):
-            z[lay.xp[:, j]] += float(val)
-    if time_scale:
-        ts = float(time_scale)
-        if ts <= 0:
-            raise OcpkitError(f"initial guess: time_scale must be > 0; got {time_scale}")
-        z[lay.params["duration"]] *= ts
-        for pat in rates:
-            for j in match(pat):
-                z[lay.xp[:, j]] /= ts
-    if advance:
-        T = z[lay.params["duration"]]
-        t = lay.times(T)
-        for par, pats in advance.items():
-            v = z[lay.param(par)]
-            for pat in pats:
-                for j in match(pat):
-                    z[lay.xp[:, j]] += v * t
-    return np.clip(z, nlp.lb, nlp.ub)
-
-
 def solve(problem: Problem, transcription: Transcription, options: dict | None = None,
           guess: dict | Result | np.ndarray | None = None, progress: Callable | None = None,
           stop: threading.Event | None = None, task: str = "", handle_sigint: bool = True,
-          watch: Callable | None = None) -> Result:
+          watch: Callable | None = None, nlp: NLP | None = None) -> Result:
     """Transcribe and solve with IPOPT.
 
     Parameters
@@ -261,7 +141,10 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     watch : callable ``(iter, obj, inf_pr, inf_du, iterate)``, optional
         Called after every iteration; ``iterate()`` returns the current iterate as a Result
         (status 5), e.g. to start a dependent solve from it while this one goes on
-        (:class:`ocpkit.paper.EarlyStart`).
+        (:class:`ocpkit.pipeline.EarlyStart`).
+    nlp : NLP, optional
+        ``problem`` already assembled with ``transcription`` (e.g. to build the guess): used
+        as is (its call counters and timings are reset), instead of assembling it again.
 
     Notes
     -----
@@ -274,7 +157,12 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
 
     tune_malloc()
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    nlp = transcription.assemble(problem)
+    if nlp is None:
+        nlp = transcription.assemble(problem)
+    else:
+        if nlp.problem is not problem or nlp.transcription is not transcription:
+            raise SolverError("solve: the NLP given was assembled from another problem or transcription")
+        nlp.reset_counters()
     if isinstance(guess, np.ndarray):
         if guess.shape != (nlp.n,):
             raise SolverError(f"initial guess vector has shape {guess.shape}; the NLP has {nlp.n} variables")
