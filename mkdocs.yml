@@ -13,6 +13,7 @@ nav:
   - Home: index.md
   - User guide: guide.md
   - Task files: tasks.md
+  - Transcriptions: transcriptions.md
   - Parameter studies: studies.md
   - Pipelines: pipelines.md
   - Writing plugins: plugins.md

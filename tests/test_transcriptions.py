@@ -218,3 +218,20 @@ def test_tracking_places_the_data_at_the_point_times(scheme):
     # quadrature weights of the scheme over the duration
     assert b.qw[:, 0].sum() == pytest.approx(T, rel=1e-12)
     np.testing.assert_allclose(b.qw[:, 0] / T, lay.weights, rtol=1e-12)
+
+
+@pytest.mark.parametrize("scheme", NEW)
+def test_moco2d_tracking_converges(scheme):
+    """Moco's 2-D tracking problem on a coarse mesh (25 intervals) from Moco's guess: converged,
+    symmetric, with every point's GRF tracked (the mesh refinement to 100 intervals is
+    benchmarks/transcriptions.py --task moco2d-tracking, docs/transcriptions.md)."""
+    from ocpkit_moco2d.guess import reference_guess
+    task = load_task("moco2d-tracking", overrides={"transcription": scheme, "nodes": 26})
+    res = solve(task.problem, task.transcription, dict(task.solver_options, **QUIET),
+                guess=reference_guess(task), handle_sigint=False)
+    assert res.success, res.status
+    assert res.constraint_violation < 1e-4
+    assert res.extra["constraint_blocks"]["symmetry"] < 1e-6
+    assert res.points is not None and res.points["x"].shape[0] == task.problem.layout.n_points
+    assert 1.0 < res.objective < 2.0
+    assert res.terms["state_tracking"]["value"] < 1.0 and res.terms["contact"]["value"] < 1.0
