@@ -3,6 +3,13 @@
 Node selection (option ``nodes``): ``"all"`` (every node), ``"intervals"`` (nodes 0 … N−1, i.e.
 without the last node of a periodic cycle — the paper's convention for effort and tracking), or
 a list of node indices.  Terms average over the selected nodes.
+
+With a transcription that has points between the mesh nodes (``hermite-simpson``, ``radau3``),
+``"all"`` and ``"intervals"`` both mean the time average over the whole duration: the terms are
+evaluated at every point and weighted with the scheme's quadrature (``Layout.weights``, Σ = 1;
+Simpson's or Radau's), the tracked data placed at the points' times (data arrays given to
+``track-states``/``track-outputs`` then have one row per point).  A list of node indices always
+selects those mesh nodes.
 """
 from __future__ import annotations
 
@@ -25,6 +32,14 @@ def select_nodes(spec, n_nodes: int) -> np.ndarray:
     if idx.size == 0 or idx.min() < -n_nodes or idx.max() >= n_nodes:
         raise TaskError(f"nodes {spec!r} outside 0…{n_nodes - 1}")
     return idx % n_nodes
+
+
+def select_points(spec, layout) -> tuple[np.ndarray, np.ndarray] | None:
+    """Points and quadrature weights ``(rows of layout.xp, weights (Σ = 1))`` for a node selection
+    on a layout with interior points and ``spec`` ``"all"``/``"intervals"``; else None (use nodes)."""
+    if not getattr(layout, "interior", False) or not isinstance(spec, str):
+        return None
+    return np.arange(layout.n_points), np.asarray(layout.weights, float)
 
 
 def select_names(spec, all_names: Sequence[str], what: str, model: str) -> list[str]:
@@ -94,18 +109,24 @@ class Effort(Objective):
             w = np.asarray(self.weights, float)
             if w.shape != (len(names),):
                 raise TaskError(f"effort: {len(w)} weights for {len(names)} controls")
-        nodes = select_nodes(self.nodes, lay.n_nodes)
-        idx = lay.u[nodes][:, cols]
+        pts = select_points(self.nodes, lay)
+        if pts is None:
+            nodes = select_nodes(self.nodes, lay.n_nodes)
+            q = np.full(nodes.size, 1.0 / nodes.size)          # mean over the nodes
+            idx = lay.u[nodes][:, cols]
+        else:                                                  # time average by the scheme's quadrature
+            q = pts[1]
+            idx = lay.up[pts[0]][:, cols]
         if self.speed:
             sp = np.array([lay.param(p) for p in self.speed])
-            idx = np.hstack([idx, np.tile(sp, (nodes.size, 1))])
-        return Binding(self, idx, w=w, n=nodes.size, nc=len(names))
+            idx = np.hstack([idx, np.tile(sp, (idx.shape[0], 1))])
+        return Binding(self, idx, w=w, q=q, nc=len(names))
 
     def evaluate(self, binding, V, grad):
-        nc, w, n = binding.nc, binding.w, binding.n
+        nc, w, q = binding.nc, binding.w, binding.q
         U = V[:, :nc]
         a = np.abs(U)
-        phi = (a ** self.e) @ w / n
+        phi = (a ** self.e) @ w * q
         total = float(phi.sum())
         scale = 1.0
         if self.speed:
@@ -116,7 +137,7 @@ class Effort(Objective):
         if not grad:
             return val, None
         G = np.zeros_like(V)
-        G[:, :nc] = self.e * a ** (self.e - 1) * np.sign(U) * w / n * scale
+        G[:, :nc] = self.e * a ** (self.e - 1) * np.sign(U) * w * q[:, None] * scale
         if self.speed:
             # d(s^-e)/dv = -e s^(-e-2) v, assigned once (first binding) since value is global
             G[0, nc:] = total * (-self.e) * s ** (-self.e - 2) * v
@@ -125,6 +146,9 @@ class Effort(Objective):
 
 class Regularization(Objective):
     """J = 1/((n−1)·k) Σ_i Σ_j ((z_{j,i+1} − z_{j,i})/h)², h = T/(n−1), over states and controls.
+
+    With interior points (Hermite–Simpson, Radau) the differences are taken between consecutive
+    points, J = 1/(k·T²) Σ_p Σ_j (z_{j,p+1} − z_{j,p})²/Δτ_p — the same ≈ (1/(k·T))∫ ż² dt.
 
     Parameters
     ----------
@@ -145,19 +169,21 @@ class Regularization(Objective):
             raise TaskError("regularization: needs at least 2 nodes")
         allnames = m.state_names + m.control_names
         names = select_names(self.variables, allnames, "variable", m.name)
-        full = np.hstack([lay.x, lay.u])
+        full = np.hstack([lay.xp, lay.up])
         cols = np.array([allnames.index(n) for n in names])
         Z = full[:, cols]
         N = lay.n_nodes - 1
-        T = np.full((N, 1), lay.param("duration"))
-        return Binding(self, np.hstack([Z[:-1], Z[1:], T]), k=cols.size, N=N)
+        # 1/Δτ per difference: N on a uniform node mesh
+        inv_dtau = np.full(N, float(N)) if not getattr(lay, "interior", False) else 1.0 / np.diff(lay.tau)
+        T = np.full((Z.shape[0] - 1, 1), lay.param("duration"))
+        return Binding(self, np.hstack([Z[:-1], Z[1:], T]), k=cols.size, inv_dtau=inv_dtau)
 
     def evaluate(self, binding, V, grad):
-        k, N = binding.k, binding.N
+        k = binding.k
         d = V[:, k:2 * k] - V[:, :k]
         T = V[0, -1]
-        c = N / (k * T ** 2)   # (1/(N k)) Σ (d/h)^2 with h = T/N
-        val = float(c * np.sum(d * d))
+        c = (binding.inv_dtau / (k * T ** 2))[:, None]   # (1/(N k)) Σ (d/h)^2 with h = T/N on nodes
+        val = float(np.sum(c * d * d))
         if not grad:
             return val, None
         G = np.zeros_like(V)
@@ -171,7 +197,9 @@ class _Tracking(Objective):
     """(1/(k·n)) Σ_i Σ_j (y_ij − μ_ij)² / σ²_ij on the selected nodes.
 
     Bindings carry ``mu`` (n, k), ``iv`` = 1/σ² (n, k), ``scale`` = 1/(k·n), ``names`` (k),
-    and the report ``unit``/``unit_scale``.
+    and the report ``unit``/``unit_scale``.  On a layout with interior points and ``nodes``
+    ``"all"``/``"intervals"`` the rows are every point and ``scale`` is ``q_p/k`` (n, 1) with the
+    scheme's quadrature weights q (:func:`select_points`).
     """
 
     #: unit and factor of the tracked values in reports (set per instance by TrackData)
@@ -185,6 +213,21 @@ class _Tracking(Objective):
         if np.any(var <= 0) or not np.all(np.isfinite(var)):
             raise TaskError(f"{self.name}: variances must be positive and finite")
         return {"mu": mean, "iv": 1.0 / var, "scale": 1.0 / (k * n_nodes_sel)}
+
+    def _rows(self, lay):
+        """(state index rows, control index rows, point weights (Σ = 1) or None) of the selection."""
+        pts = select_points(self.nodes, lay)
+        if pts is not None:
+            return lay.xp[pts[0]], lay.up[pts[0]], pts[1]
+        nodes = select_nodes(self.nodes, lay.n_nodes)
+        return lay.x[nodes], lay.u[nodes], None
+
+    def _data_at(self, lay, k: int):
+        X, U, q = self._rows(lay)
+        d = self._data(self.mean, self.var, X.shape[0], k)
+        if q is not None:
+            d["scale"] = q[:, None] / k
+        return X, U, d
 
     def values(self, binding, V) -> np.ndarray:
         """The tracked model values ``(n, k)`` at the local variables ``V``."""
@@ -213,14 +256,13 @@ class TrackStates(_Tracking):
     def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
         names = select_names(self.states, m.state_names, "state", m.name)
-        nodes = select_nodes(self.nodes, lay.n_nodes)
-        d = self._data(self.mean, self.var, nodes.size, len(names))
-        return Binding(self, lay.x[nodes][:, [m.state_names.index(n) for n in names]], names=names, **d)
+        X, _, d = self._data_at(lay, len(names))
+        return Binding(self, X[:, [m.state_names.index(n) for n in names]], names=names, **d)
 
     def evaluate(self, binding, V, grad):
         r = V - binding.mu
         c, iv = binding.scale, binding.iv
-        val = float(c * np.sum(r * r * iv))
+        val = float(np.sum(c * r * r * iv))
         return val, (2 * c * r * iv if grad else None)
 
 
@@ -251,10 +293,8 @@ class TrackOutputs(_Tracking):
         p = o.pattern
         if np.any((p.cols >= m.nx) & (p.cols < 2 * m.nx)):
             raise TaskError(f"{self.name}: output {self.output} depends on state derivatives; cannot track it")
-        nodes = select_nodes(self.nodes, lay.n_nodes)
-        d = self._data(self.mean, self.var, nodes.size, len(labels))
-        return Binding(self, np.hstack([lay.x[nodes], lay.u[nodes]]), sel=sel, output=o, model=m,
-                       names=labels, **d)
+        X, U, d = self._data_at(lay, len(labels))
+        return Binding(self, np.hstack([X, U]), sel=sel, output=o, model=m, names=labels, **d)
 
     def values(self, binding, V):
         from ocpkit.model import NodeData
@@ -271,7 +311,7 @@ class TrackOutputs(_Tracking):
         X, U = V[:, :nx], V[:, nx:]
         y, J = o.fn(NodeData(X, np.zeros_like(X), U), grad)
         r = y[:, sel] - mu
-        val = float(c * np.sum(r * r * iv))
+        val = float(np.sum(c * r * r * iv))
         if not grad:
             return val, None
         w = np.zeros_like(y)
@@ -325,8 +365,10 @@ class TrackData(Objective):
         """(names, mean (n_nodes, k), var (n_nodes, k)) after resampling and the variance floor."""
         return self._load(n_nodes)[:3]
 
-    def _load(self, n_nodes: int):
-        """:meth:`data` and the unit of the data (e.g. ``"BW"``, from its reader)."""
+    def _load(self, n_nodes: int | None, fractions: np.ndarray | None = None):
+        """:meth:`data` and the unit of the data (e.g. ``"BW"``, from its reader).  With
+        ``fractions`` (cycle fractions of the points, (n,)): the variance floor on the file's
+        samples, then linear interpolation (with extrapolation) at those fractions."""
         from ocpkit.data import data_file
         from ocpkit.tracking import read_tracking
         td = read_tracking(data_file(self.file))      # the reader registered for its suffix
@@ -336,22 +378,40 @@ class TrackData(Objective):
             from ocpkit.tracking import DataError
             raise DataError(f"{data_file(self.file).name}: no variables of type {self.type!r} to track "
                             f"(types in the file: {', '.join(td.types()) or 'none'})")
-        td = td.resample(n_nodes).apply_variance_floor(self.min_var)
-        mean, var = td.series(names, self.type)
+        if fractions is None:
+            td = td.resample(n_nodes).apply_variance_floor(self.min_var)
+            mean, var = td.series(names, self.type)
+        else:
+            from ocpkit.tracking import _interp_extrap
+            m0, v0 = td.apply_variance_floor(self.min_var).series(names, self.type)
+            t_in = np.arange(m0.shape[0]) / m0.shape[0]
+            mean = np.stack([_interp_extrap(fractions, t_in, m0[:, j]) for j in range(m0.shape[1])], axis=1)
+            var = np.stack([np.maximum(_interp_extrap(fractions, t_in, v0[:, j]), 0.0)
+                            for j in range(v0.shape[1])], axis=1)
         unit = td.get(self.type, names[0]).unit if names else ""
         return names, mean, var, unit
 
     def bind(self, problem: Problem) -> Binding:
         """Read and resample the data for this problem's nodes; the binding holds the inner
         :class:`TrackStates`/:class:`TrackOutputs` binding (``inner``) and the tracked ``names``."""
-        nodes = select_nodes(self.nodes, problem.layout.n_nodes)
-        names, mean, var, unit = self._load(nodes.size)
+        lay = problem.layout
+        if select_points(self.nodes, lay) is not None:
+            # node i sits at cycle fraction i/N ("intervals") or i/(N+1) ("all"), as the node
+            # resampling; every point at its own time on that scale
+            N = lay.n_nodes - 1
+            frac = lay.tau * (1.0 if self.nodes == "intervals" else N / (N + 1.0))
+            names, mean, var, unit = self._load(None, frac)
+            sel = self.nodes
+        else:
+            nodes = select_nodes(self.nodes, lay.n_nodes)
+            names, mean, var, unit = self._load(nodes.size)
+            sel = nodes.tolist()
         # angles are reported in degrees, everything else in the data's own unit
         unit, scale = ("deg", 180 / np.pi) if self.type == "angle" else (unit, 1.0)
         if self.output is None:
-            inner = TrackStates(names, mean, var, nodes=nodes.tolist(), name=self.name, unit=unit, unit_scale=scale)
+            inner = TrackStates(names, mean, var, nodes=sel, name=self.name, unit=unit, unit_scale=scale)
         else:
-            inner = TrackOutputs(self.output, names, mean, var, nodes=nodes.tolist(), name=self.name,
+            inner = TrackOutputs(self.output, names, mean, var, nodes=sel, name=self.name,
                                  unit=unit, unit_scale=scale)
         ib = inner.bind(problem)
         return Binding(self, ib.index, inner=ib, names=names)

@@ -6,7 +6,8 @@
 * :func:`adjust_guess` — offsets, forward travel and time scaling of such a vector;
 * :func:`prepare_guess` — what a task's ``[initial_guess]`` table asks for;
 * :func:`as_trajectories` — an NLP vector as named trajectories (to start another mesh);
-* :func:`resample_nodes` — linear resampling of node trajectories;
+* :func:`resample_nodes` — linear resampling of node trajectories; :func:`resample_times` — at
+  given normalised times (the points of Hermite–Simpson or Radau);
 * :func:`spec_from_result` — a task spec changed to start from a result folder (studies).
 """
 from __future__ import annotations
@@ -47,15 +48,17 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
     ----------
     guess : Result or dict, optional
         A previous result (trajectories resampled when node counts differ, variables matched by
-        name) or ``{"x": (n, nx), "u": (n, nu), "params": {...}}``.
+        name) or ``{"x": (n, nx), "u": (n, nu), "params": {...}}``, optionally with
+        ``"points": {"tau", "x", "u"}`` (every point of a scheme with interior points).  Each
+        point of this NLP gets the guess interpolated linearly at its own normalised time.
     random : bool
         Uniformly random within the (finite) bounds, using ``rng``.
     """
     lay, prob = nlp.layout, nlp.problem
     m = prob.model
     z = np.zeros(nlp.n)
-    z[lay.x] = m.neutral_state()[None, :]
-    z[lay.u] = m.neutral_controls()[None, :]
+    z[lay.xp] = m.neutral_state()[None, :]
+    z[lay.up] = m.neutral_controls()[None, :]
     for p in prob.all_parameters():
         z[lay.params[p.name]] = p.neutral
     if random:
@@ -63,33 +66,37 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
         lo, hi = nlp.lb.copy(), nlp.ub.copy()
         fin = np.isfinite(lo) & np.isfinite(hi)
         z[fin] = lo[fin] + (hi[fin] - lo[fin]) * rng.random(int(fin.sum()))
-        z[lay.u] = np.clip(m.neutral_controls()[None, :], nlp.lb[lay.u], nlp.ub[lay.u])
+        z[lay.up] = np.clip(m.neutral_controls()[None, :], nlp.lb[lay.up], nlp.ub[lay.up])
     elif guess is not None:
         if isinstance(guess, Result):
-            gx, gu, gp = guess.x, guess.u, guess.params
+            gx, gu, gp, pts = guess.x, guess.u, guess.params, guess.points
             sn, cn = guess.state_names, guess.control_names
         else:
-            gx, gu, gp = guess.get("x"), guess.get("u"), guess.get("params", {})
+            gx, gu, gp, pts = guess.get("x"), guess.get("u"), guess.get("params", {}), guess.get("points")
             sn, cn = guess.get("state_names", m.state_names), guess.get("control_names", m.control_names)
         gx, gu, gp = check_guess(guess, gx, gu, gp, sn, cn)
         static_guess = gx is not None and gx.shape[0] == 1 and lay.n_nodes > 1
+        if pts:   # a result of a scheme with interior points: every point, at its own time
+            gx, gu, gtau = pts.get("x", gx), pts.get("u", gu), np.asarray(pts["tau"], float)
+        else:
+            gtau = None
         if gx is not None:
-            gx = resample_nodes(np.atleast_2d(gx), lay.n_nodes)
+            gx = resample_times(np.atleast_2d(gx), lay.tau, gtau)
             pos = {n: i for i, n in enumerate(sn)}
             for j, n in enumerate(m.state_names):
                 if n in pos:
-                    z[lay.x[:, j]] = gx[:, pos[n]]
+                    z[lay.xp[:, j]] = gx[:, pos[n]]
         if gu is not None:
-            gu = resample_nodes(np.atleast_2d(gu), lay.n_nodes)
+            gu = resample_times(np.atleast_2d(gu), lay.tau, gtau)
             pos = {n: i for i, n in enumerate(cn)}
             for j, n in enumerate(m.control_names):
                 if n in pos:
-                    z[lay.u[:, j]] = gu[:, pos[n]]
+                    z[lay.up[:, j]] = gu[:, pos[n]]
         for k, v in ({} if static_guess else (gp or {})).items():
             if k in lay.params and v is not None:
                 z[lay.params[k]] = float(v)
-    if lay.xdot is not None:
-        z[lay.xdot] = nlp.transcription.state_derivatives(prob, z) if lay.n_nodes > 1 else 0.0
+    if lay.xdotp is not None:
+        z[lay.xdotp] = nlp.transcription.derivative_guess(prob, z) if lay.n_nodes > 1 else 0.0
     return np.clip(z, nlp.lb, nlp.ub)
 
 
@@ -138,6 +145,19 @@ def check_guess(guess, gx, gu, gp, state_names, control_names):
     return arrays[0], arrays[1], gp
 
 
+def resample_times(a: np.ndarray, tau_new: np.ndarray, tau_old: np.ndarray | None = None) -> np.ndarray:
+    """Linearly resample rows of ``a`` ``(n_old, k)`` given at normalised times ``tau_old``
+    (default: uniform on [0, 1]) to the normalised times ``tau_new`` ``(n_new,)``."""
+    a = np.asarray(a, float)
+    tau_new = np.asarray(tau_new, float)
+    if a.shape[0] == 1:
+        return np.repeat(a, tau_new.size, axis=0)
+    tau_old = np.linspace(0.0, 1.0, a.shape[0]) if tau_old is None else np.asarray(tau_old, float)
+    if tau_old.shape == tau_new.shape and np.array_equal(tau_old, tau_new):
+        return a.copy()
+    return np.stack([np.interp(tau_new, tau_old, a[:, j]) for j in range(a.shape[1])], axis=1)
+
+
 def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: dict | None = None,
                  time_scale: float | None = None, rates: tuple = ("*_speed",)) -> np.ndarray:
     """Modify an initial guess in place of states matched by name (fnmatch patterns).
@@ -165,7 +185,7 @@ def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: d
     z = z.copy()
     for pat, val in (offset or {}).items():
         for j in match(pat):
-            z[lay.x[:, j]] += float(val)
+            z[lay.xp[:, j]] += float(val)
     if time_scale is not None:
         ts = float(time_scale)
         if not ts > 0 or not np.isfinite(ts):
@@ -173,15 +193,15 @@ def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: d
         z[lay.params["duration"]] *= ts
         for pat in rates:
             for j in match(pat):
-                z[lay.x[:, j]] /= ts
+                z[lay.xp[:, j]] /= ts
     if advance:
         T = z[lay.params["duration"]]
-        t = np.linspace(0.0, T, lay.n_nodes)
+        t = lay.times(T)
         for par, pats in advance.items():
             v = z[lay.param(par)]
             for pat in pats:
                 for j in match(pat):
-                    z[lay.x[:, j]] += v * t
+                    z[lay.xp[:, j]] += v * t
     return np.clip(z, nlp.lb, nlp.ub)
 
 
@@ -234,8 +254,11 @@ def prepare_guess(task, guess: Result | None = None, seed: int | None = None,
 
 def as_trajectories(layout, z: np.ndarray) -> dict:
     """Named trajectories ``{"x": (n_nodes, nx), "u": (n_nodes, nu), "params": {...}}`` of the
-    NLP vector ``z`` ``(n,)`` (a start for a problem with another node count)."""
-    return {"x": z[layout.x], "u": z[layout.u], "params": {k: float(z[i]) for k, i in layout.params.items()}}
+    NLP vector ``z`` ``(n,)`` (a start for a problem with another node count); with interior
+    points also ``"points"`` (see :meth:`ocpkit.problem.Layout.unpack`)."""
+    out = layout.unpack(z)
+    out.pop("xdot", None)
+    return out
 
 
 def guess_table(spec: dict) -> dict:

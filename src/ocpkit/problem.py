@@ -27,44 +27,89 @@ from .variables import Variable
 class Layout:
     """Where every variable of a transcribed problem sits in the NLP vector.
 
-    With N = ``n_nodes``, nx states, nu controls and P parameters, the free vector is, in order::
+    A transcription discretises time at *points*: the mesh nodes, plus, for schemes with
+    interior points (Hermite–Simpson midpoints, Radau collocation points), the points between
+    them.  Point-major: the states of point 0, then point 1, …; then the controls per point; then
+    optional state-derivative variables per point (some transcriptions); then named parameters
+    (``duration`` always, plus task parameters such as ``speed_x``).  For the one-point-per-node
+    schemes (backward Euler, midpoint, trapezoid) points and nodes coincide.
 
-        z = [x_0, x_1, …, x_{N−1},           states, node-major        x[i, j] = i·nx + j
-             u_0, u_1, …, u_{N−1},           controls, node-major      u[i, j] = N·nx + i·nu + j
-             ẋ_0, …, ẋ_{N−1}  (if with_xdot) state derivatives       xdot[i, j] = N·(nx + nu) + i·nx + j
-             duration, p_1, …, p_{P−1}]      parameters                params[name] = n₀ + k
+    With P = ``n_points``, nx states, nu controls and n_p parameters, the free vector is, in order::
 
-    (n₀ = N·(nx + nu) [+ N·nx]; ``duration`` is always parameter 0, then the task's parameters
-    such as ``speed_x`` in declaration order).  The inverse, NLP index k → (block, node, column):
-    k < N·nx gives ``("x", k // nx, k % nx)``; then ``("u", (k − N·nx) // nu, (k − N·nx) % nu)``;
-    then ``("xdot", …)`` alike; then ``("param", None, name)`` — see :meth:`locate`.
+        z = [x_0, x_1, …, x_{P−1},           states, point-major       xp[p, j] = p·nx + j
+             u_0, u_1, …, u_{P−1},           controls, point-major     up[p, j] = P·nx + p·nu + j
+             ẋ_0, …, ẋ_{P−1}  (if with_xdot) state derivatives       xdotp[p, j] = P·(nx + nu) + p·nx + j
+             duration, p_1, …, p_{n_p−1}]    parameters                params[name] = n₀ + k
+
+    (n₀ = P·(nx + nu) [+ P·nx]; ``duration`` is always parameter 0, then the task's parameters
+    such as ``speed_x`` in declaration order).  The inverse, NLP index k → (block, point, column):
+    k < P·nx gives ``("x", k // nx, k % nx)``; then ``("u", (k − P·nx) // nu, (k − P·nx) % nu)``;
+    then ``("xdot", …)`` alike; then ``("param", None, name)`` — see :meth:`locate`.  A
+    transcription may store a scaled derivative in the ``xdot`` block (Hermite–Simpson: h·ẋ);
+    :meth:`ocpkit.Transcription.point_state_derivatives` returns ẋ itself.
 
     Attributes
     ----------
-    x : ndarray, shape (n_nodes, nx)
-        Global indices of the states.
-    u : ndarray, shape (n_nodes, nu)
-    xdot : ndarray, shape (n_nodes, nx) or None
+    n_nodes : int
+        Mesh nodes N + 1 (what a task's ``nodes`` and node-indexed bounds count).
+    n_points : int
+        All points (``≥ n_nodes``).
+    x, u, xdot : ndarray, shapes (n_nodes, nx), (n_nodes, nu), (n_nodes, nx) or None
+        Global indices of the states, controls and state derivatives at the mesh nodes.
+    xp, up, xdotp : ndarray, shapes (n_points, nx), (n_points, nu), (n_points, nx) or None
+        The same at every point, in time order (``xp[node_points] is`` the same as ``x``).
+    tau : ndarray, shape (n_points,)
+        Normalised time of each point, t = τ·T with T the duration (s); τ ∈ [0, 1].
+    node_points : ndarray, shape (n_nodes,)
+        Row of each mesh node in the point arrays.
+    weights : ndarray, shape (n_points,)
+        The scheme's quadrature weights, ``∫₀ᵀ f dt ≈ T·Σ_p weights[p]·f(t_p)`` (Σ = 1):
+        Simpson's for Hermite–Simpson, Radau's for Radau collocation, the trapezoid rule for
+        the one-point-per-node schemes.
     params : dict str → int
     n : int
         Number of NLP variables.
     """
 
-    def __init__(self, model: Model, n_nodes: int, parameters: Sequence[Variable], with_xdot: bool = False):
+    def __init__(self, model: Model, n_nodes: int, parameters: Sequence[Variable], with_xdot: bool = False,
+                 tau: np.ndarray | None = None, node_points: np.ndarray | None = None,
+                 weights: np.ndarray | None = None):
         self.model, self.n_nodes = model, n_nodes
         nx, nu = model.nx, model.nu
+        if tau is None:
+            tau = np.linspace(0.0, 1.0, n_nodes) if n_nodes > 1 else np.zeros(1)
+            node_points = np.arange(n_nodes)
+        self.tau = np.asarray(tau, float)
+        self.n_points = P = self.tau.size
+        self.node_points = np.arange(n_nodes) if node_points is None else np.asarray(node_points, int)
+        if self.node_points.shape != (n_nodes,):
+            raise ValueError(f"layout: node_points has shape {self.node_points.shape}; expected ({n_nodes},)")
+        if weights is None:
+            weights = trapezoid_weights(self.tau)
+        self.weights = np.asarray(weights, float)
         k = 0
-        self.x = np.arange(k, k + n_nodes * nx).reshape(n_nodes, nx); k += n_nodes * nx
-        self.u = np.arange(k, k + n_nodes * nu).reshape(n_nodes, nu); k += n_nodes * nu
-        self.xdot = None
+        self.xp = np.arange(k, k + P * nx).reshape(P, nx); k += P * nx
+        self.up = np.arange(k, k + P * nu).reshape(P, nu); k += P * nu
+        self.xdotp = None
         if with_xdot:
-            self.xdot = np.arange(k, k + n_nodes * nx).reshape(n_nodes, nx); k += n_nodes * nx
+            self.xdotp = np.arange(k, k + P * nx).reshape(P, nx); k += P * nx
+        self.x, self.u = self.xp[self.node_points], self.up[self.node_points]
+        self.xdot = None if self.xdotp is None else self.xdotp[self.node_points]
         self.parameters = list(parameters)
         self.params = {}
         for p in self.parameters:
             self.params[p.name] = k
             k += 1
         self.n = k
+
+    @property
+    def interior(self) -> bool:
+        """Whether the scheme has points between the mesh nodes."""
+        return self.n_points > self.n_nodes
+
+    def times(self, duration: float) -> np.ndarray:
+        """Time (s) of every point for the duration ``duration`` (s), shape (n_points,)."""
+        return self.tau * float(duration)
 
     def param(self, name: str) -> int:
         try:
@@ -73,10 +118,12 @@ class Layout:
             raise TaskError(f"problem has no parameter {name!r}; it has {sorted(self.params)}") from None
 
     def locate(self, k: int) -> tuple[str, int | None, int | str]:
-        """Inverse of the layout: NLP index ``k`` → ``(block, node, column)``.
+        """Inverse of the layout: NLP index ``k`` → ``(block, point, column)``.
 
         ``block`` is ``"x"``, ``"u"``, ``"xdot"`` (column: state/control position) or ``"param"``
-        (node None, column: the parameter's name).
+        (point None, column: the parameter's name).  ``point`` is the row in ``xp``/``up``/``xdotp``
+        (the node index for schemes without interior points; mesh node i is point
+        ``node_points[i]``).
 
         Raises
         ------
@@ -86,24 +133,45 @@ class Layout:
         k = int(k)
         if not 0 <= k < self.n:
             raise IndexError(f"NLP index {k} outside 0…{self.n - 1}")
-        N, nx, nu = self.n_nodes, self.model.nx, self.model.nu
+        N, nx, nu = self.n_points, self.model.nx, self.model.nu
         if k < N * nx:
             return "x", k // nx, k % nx
         k2 = k - N * nx
         if k2 < N * nu:
             return "u", k2 // nu, k2 % nu
         k2 -= N * nu
-        if self.xdot is not None and k2 < N * nx:
+        if self.xdotp is not None and k2 < N * nx:
             return "xdot", k2 // nx, k2 % nx
         name = next(p for p, i in self.params.items() if i == k)
         return "param", None, name
 
     def unpack(self, z: np.ndarray) -> dict[str, Any]:
-        """Split an NLP vector into ``{"x": (n_nodes, nx), "u": …, "params": {...}}``."""
+        """Split an NLP vector into ``{"x": (n_nodes, nx), "u": …, "params": {...}}``.
+
+        Layouts with interior points add ``"points": {"tau", "x", "u"[, "xdot"]}`` (all points).
+        """
         out = {"x": z[self.x], "u": z[self.u], "params": {k: float(z[i]) for k, i in self.params.items()}}
         if self.xdot is not None:
             out["xdot"] = z[self.xdot]
+        if self.interior:
+            pts = {"tau": self.tau.copy(), "x": z[self.xp], "u": z[self.up]}
+            if self.xdotp is not None:
+                pts["xdot"] = z[self.xdotp]
+            out["points"] = pts
         return out
+
+
+def trapezoid_weights(tau: np.ndarray) -> np.ndarray:
+    """Trapezoid-rule weights on points at normalised times ``tau`` (n,), Σ = 1 (n ≥ 2)."""
+    tau = np.asarray(tau, float)
+    if tau.size < 2:
+        return np.ones(tau.size)
+    d = np.diff(tau)
+    w = np.zeros(tau.size)
+    w[:-1] += 0.5 * d
+    w[1:] += 0.5 * d
+    return w
+
 
 
 class Binding:
@@ -356,12 +424,15 @@ class Problem:
         hi = np.full(layout.n, np.inf)
         xl, xh = m.state_bounds()
         ul, uh = m.control_bounds()
-        lo[layout.x] = xl; hi[layout.x] = xh
-        lo[layout.u] = ul; hi[layout.u] = uh
-        if layout.xdot is not None:
-            lo[layout.xdot] = -np.inf; hi[layout.xdot] = np.inf
-        for kind, over, names, idx in (("state", self.state_bounds, m.state_names, layout.x),
-                                       ("control", self.control_bounds, m.control_names, layout.u)):
+        lo[layout.xp] = xl; hi[layout.xp] = xh
+        lo[layout.up] = ul; hi[layout.up] = uh
+        if layout.xdotp is not None:
+            lo[layout.xdotp] = -np.inf; hi[layout.xdotp] = np.inf
+        # a bound without nodes holds at every point (interior points too); node-indexed bounds
+        # hold at those mesh nodes
+        for kind, over, names, idx, allp in (
+                ("state", self.state_bounds, m.state_names, layout.x, layout.xp),
+                ("control", self.control_bounds, m.control_names, layout.u, layout.up)):
             pos = {n: i for i, n in enumerate(names)}
             for name, spec in over.items():
                 if name not in pos:
@@ -369,9 +440,9 @@ class Problem:
                 for b_lo, b_hi, nodes in ([spec] if isinstance(spec, tuple) else spec):
                     if b_lo > b_hi:
                         raise BoundsError(f"bounds: {kind} {name!r} has lower {b_lo} > upper {b_hi}")
-                    rows = slice(None) if nodes is None else np.asarray(nodes, int)
-                    lo[idx[rows, pos[name]]] = b_lo
-                    hi[idx[rows, pos[name]]] = b_hi
+                    sel = allp[:, pos[name]] if nodes is None else idx[np.asarray(nodes, int), pos[name]]
+                    lo[sel] = b_lo
+                    hi[sel] = b_hi
         for p in self.all_parameters():
             if p.lower > p.upper:
                 raise BoundsError(f"parameter {p.name!r} has lower {p.lower} > upper {p.upper}")

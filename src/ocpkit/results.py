@@ -233,6 +233,10 @@ class Result:
         The resolved task the result was solved from (:func:`ocpkit.task.task_spec`: model
         and options, transcription, objectives, constraints, bounds, solver options, initial
         guess); empty for a result not solved from a task.
+    points : dict or None
+        For transcriptions with interior points (Hermite–Simpson, Radau): the trajectories at
+        every point, ``{"tau": (n_points,), "x": (n_points, nx), "u": (n_points, nu),
+        "xdot": (n_points, nx)}`` with τ the normalised time (t = τ·T); None otherwise.
     """
 
     status: int
@@ -256,6 +260,7 @@ class Result:
     transcription: str = ""
     extra: dict = field(default_factory=dict)
     task_spec: dict = field(default_factory=dict)
+    points: dict | None = None
 
     @property
     def success(self) -> bool:
@@ -270,6 +275,12 @@ class Result:
         T = self.params.get("duration", 0.0)
         n = self.n_nodes
         return np.linspace(0.0, T, n) if n > 1 else np.zeros(1)
+
+    def point_times(self) -> np.ndarray:
+        """Times (s) of every point, shape (n_points,) (the node times without interior points)."""
+        if self.points is None:
+            return self.time()
+        return np.asarray(self.points["tau"], float) * self.params.get("duration", 0.0)
 
     def state(self, name: str) -> np.ndarray:
         """Trajectory of one state by name, shape (n_nodes,)."""
@@ -323,7 +334,11 @@ class Result:
     def _write(self, folder: Path, run_id: str) -> None:
         import io
         buf = io.BytesIO()
-        np.savez(buf, x=self.x, u=self.u, xdot=self.xdot, z=self.z, time=self.time(), run_id=np.array(run_id))
+        pts = {}
+        if self.points is not None:
+            pts = {f"point_{k}": np.asarray(v, float) for k, v in self.points.items()}
+            pts["point_time"] = self.point_times()
+        np.savez(buf, x=self.x, u=self.u, xdot=self.xdot, z=self.z, time=self.time(), run_id=np.array(run_id), **pts)
         atomic_write_bytes(folder / RESULT_NPZ, buf.getvalue())
         meta = {"run_id": run_id, **self.summary()}
         atomic_write_bytes(folder / RESULT_JSON, (json.dumps(_jsonable(meta), indent=1) + "\n").encode())
@@ -362,6 +377,8 @@ class Result:
             with np.load(npz, allow_pickle=False) as arr:
                 x, u, xdot, z = arr["x"], arr["u"], arr["xdot"], arr["z"]
                 npz_id = str(arr["run_id"]) if "run_id" in arr.files else None
+                points = ({k: arr[f"point_{k}"] for k in ("tau", "x", "u", "xdot") if f"point_{k}" in arr.files}
+                          if "point_tau" in arr.files else None)
         except FileNotFoundError:
             raise ResultError(f"{npz}: no such file") from None
         except KeyError as e:
@@ -382,7 +399,7 @@ class Result:
                     params=f.params("params"), state_names=f.names("state_names"),
                     control_names=f.names("control_names"), z=z, task=f.str("task", ""),
                     model=f.str("model", ""), transcription=f.str("transcription", ""),
-                    extra=f.dict("extra", {}), task_spec=f.dict("task_spec", {}))
+                    extra=f.dict("extra", {}), task_spec=f.dict("task_spec", {}), points=points)
         except KeyError as e:
             raise ResultError(f"{jp}: missing field {e}") from None
         _check_arrays(npz, r)

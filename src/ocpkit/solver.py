@@ -243,8 +243,18 @@ def make_result(nlp: NLP, z: np.ndarray, status: int, message: str, iterations: 
         xdot=nlp.transcription.state_derivatives(prob, z),
         params={k: float(z[i]) for k, i in lay.params.items()}, state_names=m.state_names,
         control_names=m.control_names, z=z, task=task or prob.name, model=m.name,
-        transcription=nlp.transcription.name,
+        transcription=nlp.transcription.name, points=point_trajectories(nlp, z),
         extra={"constraint_blocks": nlp.constraint_blocks(z), "n_variables": nlp.n, "n_constraints": nlp.m,
                "jacobian_nonzeros": nlp.pattern.nnz, "callback_calls": nlp.calls,
                "callback_seconds": dict(nlp.timing)},
     )
+
+
+def point_trajectories(nlp: NLP, z: np.ndarray) -> dict | None:
+    """Trajectories at every point ``{"tau", "x", "u", "xdot"}`` for a layout with interior
+    points (Hermite–Simpson, Radau), else None (the node trajectories say it all)."""
+    lay = nlp.layout
+    if not lay.interior:
+        return None
+    return {"tau": lay.tau.copy(), "x": z[lay.xp], "u": z[lay.up],
+            "xdot": nlp.transcription.point_state_derivatives(nlp.problem, z)}
