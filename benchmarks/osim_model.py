@@ -6,6 +6,11 @@ FunctionBasedPathSet, the ExpressionBasedCoordinateForces, 12 contact spheres ra
 reserves) and times ``Model.evaluate`` (residual + every Jacobian, batched over the nodes) at
 random states near the default pose; prints the time per node, total and per component.
 
+The whole-model figures are printed with glibc's default malloc settings and again after
+:func:`ocpkit.cbuild.tune_malloc` (what :func:`ocpkit.solver.solve` sets up for IPOPT's
+callbacks: freed arrays are reused instead of page-faulted in again on every call); the split
+by component is measured with the tuned settings.
+
     .venv/bin/python benchmarks/osim_model.py [--nodes 100] [--repeat 50] [--compliant]
 """
 from __future__ import annotations
@@ -64,11 +69,17 @@ def main(argv=None):
     x, xd, u = sample(model, a.nodes, rng)
     model.evaluate(x, xd, u, jac=True)
     n = a.nodes
-    tb, tc = best(lambda: model.evaluate(x, xd, u, jac=True), a.repeat)
-    fb, fc = best(lambda: model.evaluate(x, xd, u, jac=False), a.repeat)
-    print(f"residual + all Jacobians, {n} nodes: {tb * 1e6 / n:.1f} us/node wall, {tc * 1e6 / n:.1f} us/node "
-          f"CPU (best of {a.repeat})")
-    print(f"residual only,            {n} nodes: {fb * 1e6 / n:.1f} us/node wall, {fc * 1e6 / n:.1f} us/node CPU")
+    from ocpkit.cbuild import tune_malloc
+    for label in ("default malloc", "tuned malloc"):
+        if label == "tuned malloc" and not tune_malloc():
+            print("[tune_malloc() had no effect]")
+            break
+        tb, tc = best(lambda: model.evaluate(x, xd, u, jac=True), a.repeat)
+        fb, fc = best(lambda: model.evaluate(x, xd, u, jac=False), a.repeat)
+        print(f"[{label}]")
+        print(f"residual + all Jacobians, {n} nodes: {tb * 1e6 / n:.1f} us/node wall, {tc * 1e6 / n:.1f} us/node "
+              f"CPU (best of {a.repeat})")
+        print(f"residual only,            {n} nodes: {fb * 1e6 / n:.1f} us/node wall, {fc * 1e6 / n:.1f} us/node CPU")
     # per component (contributions and residual rows, with Jacobians)
     from ocpkit.model import NodeData
     zeros = {ch: np.zeros((n, d)) for ch, d in model.ctx.channels.items()}
