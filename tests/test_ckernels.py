@@ -7,7 +7,7 @@ import pytest
 import ocpkit
 from ocpkit import sparse
 from ocpkit.model import NodeData
-from ocpkit.sparse import Merger, Pattern, Product
+from ocpkit.sparse import Assembly, Merger, Pattern, Product
 from ocpkit.testing import sample_nodes
 
 
@@ -191,3 +191,47 @@ def test_native_code_is_keyed_by_cpu_and_can_be_turned_off():
     env = {**__import__("os").environ, "OCPKIT_PORTABLE": "1"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False"]
+
+
+def test_assembly_equals_op_by_op_kernels():
+    """The fused Assembly gives the same sums bit for bit as scatter_add / product_add in turn,
+    with a scratch slot feeding a product, a skipped (None) input and both product kernels."""
+    rng = np.random.default_rng(7)
+    a = _random_pattern(rng, (8, 10), 40, dup=False)
+    parts = [_random_pattern(rng, (10, 12), 30), _random_pattern(rng, (10, 12), 25)]
+    mb = Merger(parts)
+    prod = Product(a, mb.pattern)
+    pos, ia, ib = prod.pairs
+    direct = _random_pattern(rng, (8, 12), 50)
+    top = Merger([direct, prod.pattern])
+    n = 6
+    vb = [rng.standard_normal((n, p.nnz)) for p in parts]
+    va, vd = rng.standard_normal((n, a.nnz)), rng.standard_normal((n, direct.nnz))
+    asm = Assembly(top.pattern.nnz, [mb.pattern.nnz], 5)
+    asm.zero(1, mb.pattern.nnz)
+    asm.scatter(1, asm.input_slot(0), mb.maps[0])
+    asm.scatter(1, asm.input_slot(1), mb.maps[1])
+    asm.scatter(1, asm.input_slot(4), mb.maps[1])            # input 4 is None: skipped
+    asm.zero(0, top.pattern.nnz)
+    asm.scatter(0, asm.input_slot(2), top.maps[0])
+    p_top = sparse.index_array(top.maps[1][pos])
+    asm.product(0, asm.input_slot(3), 1, p_top, ia, ib, prod.runs)
+    asm.product(0, asm.input_slot(3), 1, p_top, ia, ib)        # general pairs kernel
+    got = asm(n, [vb[0], vb[1], vd, va, None])
+    merged = mb.merge(vb)
+    ref = np.zeros((n, top.pattern.nnz))
+    sparse.scatter_add(ref, top.maps[0], vd)
+    sparse.product_add(ref, p_top, ia, ib, va, merged, prod.runs)
+    sparse.product_add(ref, p_top, ia, ib, va, merged)
+    np.testing.assert_array_equal(got, ref)
+    assert prod.runs is not None
+
+
+def test_runmad_fused_assembly_equals_op_by_op(runmad, monkeypatch):
+    import ocpkit.model as om
+    x, xd, u = sample_nodes(runmad, 9, 2)
+    f, J = runmad.evaluate(x, xd, u)
+    monkeypatch.setattr(om, "_kernels", lambda: None)
+    f2, J2 = runmad.evaluate(x, xd, u)
+    np.testing.assert_array_equal(f, f2)
+    np.testing.assert_array_equal(J, J2)

@@ -27,7 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import OcpkitError
-from .sparse import Merger, Pattern, Product, index_array, product_add, scatter_add
+from .sparse import Assembly, Merger, Pattern, Product, _kernels, index_array, product_add, scatter_add
 from .variables import Variable, bounds_arrays, index_map
 
 
@@ -391,6 +391,29 @@ class Model:
                 prod = self._products[(pc.comp, pc.kind)]
                 pos, ia, ib = prod.pairs
                 self._plan.append((pc.comp, pc.kind, (index_array(m[pos]), ia, ib, prod.runs)))
+        # The same plan fused into one C call (node by node, same additions in the same order):
+        # scratch slot per channel = its merged contribution Jacobian; inputs = the contribution
+        # Jacobians (channel by channel, contributor order), then the residual pieces.
+        chans = list(self._contrib)
+        self._asm_in: list[tuple[int, str]] = [(ci, ch) for ch in chans for ci, _ in self._contrib[ch]]
+        self._asm_in += [(pc.comp, pc.kind) for pc in self._pieces]
+        asm = Assembly(self.pattern.nnz, [self._contrib_merger[ch].pattern.nnz for ch in chans], len(self._asm_in))
+        k = 0
+        for si, ch in enumerate(chans, start=1):
+            asm.zero(si, self._contrib_merger[ch].pattern.nnz)
+            for m in self._contrib_merger[ch].maps[:len(self._contrib[ch])]:
+                asm.scatter(si, asm.input_slot(k), m)
+                k += 1
+        asm.zero(0, self.pattern.nnz)
+        for (ci, kind, plan) in self._plan:
+            if kind == "z":
+                asm.scatter(0, asm.input_slot(k), plan)
+            else:
+                pos, ia, ib, runs = plan
+                asm.product(0, asm.input_slot(k), 1 + chans.index(kind), pos, ia, ib, runs)
+            k += 1
+        self._assembly = asm
+        self._piece_kinds = {ci: [pc.kind for pc in self._pieces if pc.comp == ci] for ci in range(len(self.components))}
         # static per-call plan of evaluate(): who contributes, who has residual rows where
         self._contributors = [(ci, c) for ci, c in enumerate(self.components) if c.contribution_patterns()]
         self._residual_rows = [(ci, c, self._row0[ci], len(c.residual_names()))
@@ -449,6 +472,15 @@ class Model:
             for ch, (v, jv) in c.contribute(data, jac).items():
                 inputs[ch] += v
                 cjac[ch][pos[ch][ci]] = jv
+        if jac and _kernels() is not None:
+            f = np.empty((n, self.nf))
+            vals = [cjac[ch][k] for ch in cjac for k in range(len(cjac[ch]))]
+            for ci, c, row0, nr in self._residual_rows:
+                data.reader = readers[ci]
+                r, jd = c.residual(data, inputs, jac)
+                f[:, row0:row0 + nr] = r
+                vals += [jd[kind] for kind in self._piece_kinds[ci]]
+            return f, self._assembly(n, vals)
         merged = {ch: self._contrib_merger[ch].merge(cjac[ch]) if jac and any(v is not None for v in cjac[ch])
                   else np.zeros((n, self._contrib_merger[ch].pattern.nnz)) for ch in cjac}
         f = np.empty((n, self.nf))

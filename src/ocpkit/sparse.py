@@ -72,6 +72,49 @@ void ocp_product_runs_add(int64_t n, int64_t na, const int32_t *restrict bstart,
             ps += cnt;
         }
     }
+}/* One fused assembly: for every node i, the ops in order (see ocpkit.sparse.Assembly).
+   Row of slot s at node i: base[s] + i * ld[s] (ld 0: a scratch row reused at every node);
+   an op whose source slot is NULL is skipped.
+   kind 0: dst[0:m] = 0;  1: dst[i0[k]] += a[k];  2: runs dst[i2[..]] += a[e] * b[i0[e] + k]
+   (k < i1[e]);  3: pairs dst[i2[p]] += a[i0[p]] * b[i1[p]]. */
+typedef struct { int32_t kind, m, dst, a, b; const int32_t *i0, *i1, *i2; } ocp_op;
+
+void ocp_assemble(int64_t n, int64_t nops, const ocp_op *ops, double *const *base, const int64_t *ld)
+{
+    for (int64_t i = 0; i < n; ++i) {
+        for (int64_t o = 0; o < nops; ++o) {
+            const ocp_op *op = ops + o;
+            double *restrict c = base[op->dst] + i * ld[op->dst];
+            if (op->kind == 0) {
+                for (int32_t k = 0; k < op->m; ++k) c[k] = 0.0;
+                continue;
+            }
+            if (!base[op->a]) continue;
+            const double *restrict a = base[op->a] + i * ld[op->a];
+            if (op->kind == 1) {
+                const int32_t *restrict map = op->i0;
+                for (int32_t k = 0; k < op->m; ++k) c[map[k]] += a[k];
+                continue;
+            }
+            if (!base[op->b]) continue;
+            const double *restrict b = base[op->b] + i * ld[op->b];
+            if (op->kind == 2) {
+                const int32_t *restrict ps = op->i2;
+                for (int32_t e = 0; e < op->m; ++e) {
+                    const int32_t cnt = op->i1[e];
+                    const double av = a[e];
+                    const double *restrict bb = b + op->i0[e];
+                    for (int32_t k = 0; k < cnt; ++k)
+                        c[ps[k]] += av * bb[k];
+                    ps += cnt;
+                }
+            } else {
+                const int32_t *restrict ia = op->i0, *restrict ib = op->i1, *restrict pos = op->i2;
+                for (int32_t p = 0; p < op->m; ++p)
+                    c[pos[p]] += a[ia[p]] * b[ib[p]];
+            }
+        }
+    }
 }
 """
 
@@ -84,6 +127,8 @@ void ocp_product_add(int64_t n, int64_t np, const int32_t *ia, const int32_t *ib
 void ocp_product_runs_add(int64_t n, int64_t na, const int32_t *bstart, const int32_t *count,
                           const int32_t *pos, const double *A, int64_t lda, const double *B,
                           int64_t ldb, double *C, int64_t ldc);
+typedef struct { int32_t kind, m, dst, a, b; const int32_t *i0, *i1, *i2; } ocp_op;
+void ocp_assemble(int64_t n, int64_t nops, const ocp_op *ops, double *const *base, const int64_t *ld);
 """
 
 _kernels_state: list = []   # [] = not tried yet; [None] = unavailable; [(ffi, lib)]
@@ -355,3 +400,98 @@ def colour_columns(pattern: Pattern) -> np.ndarray:
         used[k][rr] = True
         colour[c] = k
     return colour
+
+
+class Assembly:
+    """A fixed sequence of scatter-adds and chain-rule products run in one C call.
+
+    Slots are the value arrays of one call: slot 0 is the output ``(n, nout)``, slots ``1 …
+    nscratch`` are scratch rows (e.g. a merged channel Jacobian, only needed inside the
+    assembly) and the remaining slots are the call's inputs ``(n, m_s)``.  The kernel applies
+    the ops node by node (so a node's rows stay in cache), in the order they were added; every
+    output entry therefore receives the same additions in the same order as the op-by-op
+    :func:`scatter_add` / :func:`product_add` calls, and gives the same sums bit for bit.
+
+    Parameters
+    ----------
+    nout : int
+        Entries of the output per node.
+    scratch : list of int
+        Entries per node of each scratch slot.
+    ninputs : int
+        Number of input slots.
+    """
+
+    def __init__(self, nout: int, scratch: list[int], ninputs: int):
+        self.nout, self.scratch = int(nout), [int(s) for s in scratch]
+        self.ninputs = int(ninputs)
+        self.nslots = 1 + len(self.scratch) + self.ninputs
+        self._ops: list[tuple] = []
+        self._keep: list[np.ndarray] = []
+        self._compiled = None
+
+    def input_slot(self, k: int) -> int:
+        return 1 + len(self.scratch) + k
+
+    def zero(self, dst: int, m: int) -> None:
+        """``dst[:, :m] = 0``."""
+        self._ops.append((0, m, dst, 0, 0, None, None, None))
+
+    def scatter(self, dst: int, src: int, map_: np.ndarray) -> None:
+        """``dst[:, map_] += src`` (repeated entries summed in order)."""
+        if map_.size == 0:
+            return
+        self._ops.append((1, map_.size, dst, src, 0, index_array(map_), None, None))
+
+    def product(self, dst: int, a: int, b: int, pos: np.ndarray, ia: np.ndarray, ib: np.ndarray,
+                runs: tuple | None = None) -> None:
+        """``dst[:, pos[p]] += a[:, ia[p]] * b[:, ib[p]]`` (as :func:`product_add`)."""
+        if pos.size == 0:
+            return
+        if runs is not None:
+            self._ops.append((2, runs[0].size, dst, a, b, index_array(runs[0]), index_array(runs[1]),
+                              index_array(pos)))
+        else:
+            self._ops.append((3, pos.size, dst, a, b, index_array(ia), index_array(ib), index_array(pos)))
+
+    def _compile(self, ffi):
+        ops = ffi.new("ocp_op[]", max(1, len(self._ops)))
+        for o, (kind, m, dst, a, b, i0, i1, i2) in enumerate(self._ops):
+            op = ops[o]
+            op.kind, op.m, op.dst, op.a, op.b = kind, m, dst, a, b
+            for name, arr in (("i0", i0), ("i1", i1), ("i2", i2)):
+                if arr is not None and arr.size:
+                    self._keep.append(arr)
+                    setattr(op, name, ffi.from_buffer("int32_t[]", arr))
+        self._compiled = ops
+        return ops
+
+    def __call__(self, n: int, inputs: list[np.ndarray | None]) -> np.ndarray:
+        """Run the ops on ``n`` nodes; ``inputs[k]`` is the value array of input slot ``k``
+        (None: the ops reading it are skipped).  Returns the output ``(n, nout)``.
+
+        Needs the C kernels (:func:`_kernels` not None)."""
+        ffi, lib = _kernels()
+        ops = self._compiled if self._compiled is not None else self._compile(ffi)
+        out = np.empty((n, self.nout))
+        scratch = np.empty(max(1, sum(self.scratch)))
+        base = ffi.new("double *[]", self.nslots)
+        ld = np.zeros(self.nslots, dtype=np.int64)
+        keep = [out, scratch]
+        base[0] = ffi.from_buffer("double[]", out)
+        ld[0] = self.nout
+        off = 0
+        for s, m in enumerate(self.scratch):
+            base[1 + s] = ffi.from_buffer("double[]", scratch[off:])
+            off += m
+        s0 = 1 + len(self.scratch)
+        for k, v in enumerate(inputs):
+            if v is None or v.size == 0:
+                continue
+            p, l, v = _rows(ffi, v)
+            keep.append(v)
+            base[s0 + k] = p
+            ld[s0 + k] = l
+        if n:
+            lib.ocp_assemble(n, len(self._ops), ops, base, ffi.from_buffer("int64_t[]", ld))
+        return out
