@@ -48,6 +48,24 @@ _SOURCE = r"""
 #include <stdlib.h>
 #include <string.h>
 """ + _CDEF + r"""
+/* out[o[e]] += T[ix0] T[ix1] T[ix2] T[ix3] coef[e] for terms e in order, with o sorted (the
+   terms of one output are one run): the run is summed in a register (0 + t1 + t2 + …, the same
+   additions in the same order as through memory) and stored once. */
+static void term_sums(int32_t nterm, const int32_t *restrict idx, const int32_t *restrict o,
+                      const double *restrict coef, const double *restrict T, double *restrict out)
+{
+    int32_t e = 0;
+    while (e < nterm) {
+        const int32_t cur = o[e];
+        double acc = out[cur];
+        for (; e < nterm && o[e] == cur; ++e) {
+            const int32_t *ix = idx + 4 * e;
+            acc += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * coef[e];
+        }
+        out[cur] = acc;
+    }
+}
+
 /* J per node: [∂τ/∂a (npairs) | ∂τ/∂q (nqq) | ∂τ/∂q̇ (nqq)] in the CompiledDGFMuscles pattern. */
 int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
             double *tau, double *J, double *FT)
@@ -78,23 +96,14 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
         }
         memset(L, 0, sizeof(double) * (size_t)nm);
         memset(dL, 0, sizeof(double) * (size_t)np);
-        for (int e = 0; e < t->nL; ++e) {
-            const int32_t *ix = t->Lidx + 4 * e;
-            L[t->Lout[e]] += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * t->Lcoef[e];
-        }
-        for (int e = 0; e < t->nP; ++e) {
-            const int32_t *ix = t->Pidx + 4 * e;
-            dL[t->Pout[e]] += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * t->Pcoef[e];
-        }
+        term_sums(t->nL, t->Lidx, t->Lout, t->Lcoef, T, L);
+        term_sums(t->nP, t->Pidx, t->Pout, t->Pcoef, T, dL);
         memset(V, 0, sizeof(double) * (size_t)nm);
         for (int p = 0; p < np; ++p) V[t->pair_m[p]] += dL[p] * zi[t->iqd[t->pair_d[p]]];
         if (jac) {
             memset(d2L, 0, sizeof(double) * (size_t)nt);
             memset(dV, 0, sizeof(double) * (size_t)np);
-            for (int e = 0; e < t->nT; ++e) {
-                const int32_t *ix = t->Tidx + 4 * e;
-                d2L[t->Tout[e]] += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * t->Tcoef[e];
-            }
+            term_sums(t->nT, t->Tidx, t->Tout, t->Tcoef, T, d2L);
             for (int k = 0; k < nt; ++k) dV[t->tri_pa[k]] += d2L[k] * zi[t->iqd[t->tri_b[k]]];
         }
         /* muscles (ocpkit_osim.muscles.tendon_force) */
