@@ -1,4 +1,4 @@
-"""fit-paths: muscle–tendon length polynomials fitted to OpenSim (spec runmad_spec.md §3.7)."""
+"""fit-paths: muscle–tendon length polynomials fitted to OpenSim (Nitschke et al. 2020; docs/runmad.md)."""
 from __future__ import annotations
 
 import json

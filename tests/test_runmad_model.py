@@ -1,4 +1,4 @@
-"""The composed runMaD model: sizes and order (spec §1), sanity checks (A.2, §11), derivatives."""
+"""The composed runMaD model: sizes and order (docs/runmad.md), sanity checks of the reference implementation, derivatives."""
 from __future__ import annotations
 
 import shutil
@@ -55,7 +55,7 @@ def test_body_weight_and_bounds(model):
 
 
 def test_neutral_free_fall_residual(model):
-    """Neutral state, pelvis accelerating at −g: EOM ≈ 0 up to the 1 N/m SEE/PEE terms (spec §11)."""
+    """Neutral state, pelvis accelerating at −g: EOM ≈ 0 up to the 1 N/m SEE/PEE terms."""
     x, u = model.neutral_state(), model.neutral_controls()
     xd = np.zeros_like(x)
     xd[model.state_names.index("pelvis_ty_speed")] = -9.80665
@@ -70,7 +70,7 @@ def test_neutral_free_fall_residual(model):
 def test_contact_at_neutral(model):
     """Neutral pose: contact points at y = 0.04624 m; Fy(y = 0, ẏ = 0) = 0.05 BW per point.
 
-    The spec's 0.04624 m comes from the reference's quartic knee fit; with OpenSim's knee spline
+    The reference's 0.04624 m comes from the reference's quartic knee fit; with OpenSim's knee spline
     (our choice, docs/runmad.md) the points sit 0.11 mm lower, all at the same height.
     """
     x, u = model.neutral_state(), model.neutral_controls()

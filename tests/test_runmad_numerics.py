@@ -1,7 +1,7 @@
-"""Tests of the runMaD muscle / contact / passive numerics (spec runmad_spec.md §2.6–4, App. A).
+"""Tests of the runMaD muscle / contact / passive numerics (Nitschke et al. 2020; docs/runmad.md).
 
 Derivatives are checked against central finite differences; spec constants and sanity
-checks from Appendix A.2 / §3.8 / §4; polynomial lengths and moment arms against OpenSim 4.6
+checks of the reference implementation (docs/runmad.md); polynomial lengths and moment arms against OpenSim 4.6
 (skipped when opensim is not importable).
 """
 
@@ -114,7 +114,7 @@ def test_path_derivatives_fd(paths, seed):
 
 
 def test_pairs_structure(paths):
-    """Only DOFs with a nonzero exponent form pairs (spec §3.5)."""
+    """Only DOFs with a nonzero exponent form pairs (Nitschke et al. 2020)."""
     data = json.loads(PATHS_JSON.read_text())["muscles"]
     names = list(paths.names)
     expected = set()
@@ -124,7 +124,7 @@ def test_pairs_structure(paths):
             if np.any(E[:, k] > 0):
                 expected.add((m, COORDS.index(d)))
     assert {tuple(p) for p in paths.pairs.tolist()} == expected
-    # spec §3.5 examples: no hip-rotation term for semimem/rect_fem, no subtalar for med_gas
+    # examples from the reference's path definitions: no hip-rotation term for semimem/rect_fem, no subtalar for med_gas
     pairs = {tuple(p) for p in paths.pairs.tolist()}
     for mus, dof in [("semimem_r", "hip_rotation_r"), ("rect_fem_r", "hip_rotation_r"),
                      ("add_brev_r", "hip_rotation_r"), ("med_gas_r", "subtalar_angle_r")]:
@@ -163,7 +163,7 @@ def test_constant_term_is_length_at_zero(paths):
     ev = paths.evaluate(np.zeros((1, NDOF)))
     np.testing.assert_allclose(ev.L[0], paths.constant, rtol=0, atol=1e-15)
     data = json.loads(PATHS_JSON.read_text())["muscles"]
-    for name in paths.names:   # term 1 is always the constant (spec §3.7)
+    for name in paths.names:   # term 1 is always the constant (Nitschke et al. 2020)
         assert all(e == 0 for e in data[name]["exp"][0])
 
 
@@ -343,7 +343,7 @@ def test_hill_derivatives_fd(params, seed):
 
 
 def test_hill_equations_pointwise(params):
-    """Hand-evaluate one eccentric and one concentric case (spec §3.3–3.6)."""
+    """Hand-evaluate one eccentric and one concentric case (Nitschke et al. 2020)."""
     k = params.names.index("soleus_r")
     p = {f: getattr(params, f)[k] for f in ("Fmax", "Lceopt", "Lslack", "phi0")}
     for sdot in (0.7, -0.9):
@@ -391,7 +391,7 @@ def test_isometric_optimal_length(params):
 
 
 def test_neutral_sanity(paths, params):
-    """At q = 0 and s = 2 the SEE is slack (spec §3.8): F_see small (1 N/m term only)."""
+    """At q = 0 and s = 2 the SEE is slack (Nitschke et al. 2020): F_see small (1 N/m term only)."""
     L = paths.evaluate(np.zeros((1, NDOF))).L
     r = hill_residuals(np.full_like(L, 2.0), 0.0, 0.0, 0.0, 0.0, L, params)
     assert np.all(L - 2.0 * params.Lceopt - params.Lslack < 0)
@@ -618,7 +618,7 @@ def test_passive_values():
     q[0, i] = qhi[i] + 0.1
     r = passive.passive_moments(q, np.zeros_like(q), q0, qlo, qhi)
     assert r.tau[0, i] == pytest.approx(-(qhi[i] + 0.1) - 5000 * 0.01)
-    # leg/lumbar passive ranges equal the polynomial validity ranges (spec §2.7)
+    # leg/lumbar passive ranges equal the polynomial validity ranges (Nitschke et al. 2020)
     vr = json.loads(PATHS_JSON.read_text())["validity_range"]
     for d, lo, hi in zip(DOFS_PASSIVE, qlo, qhi):
         if vr[d] is not None:
@@ -683,7 +683,7 @@ def test_opensim_constant_term(opensim_samples):
 
 
 def test_opensim_fit_quality(opensim_samples):
-    """Measured fit quality of the stored polynomials (regression guard, not the spec bound).
+    """Measured fit quality of the stored polynomials (regression guard, not the reference's accuracy bound).
 
     Measured (25 random poses in the validity ranges, seed 2020): see the report; the
     fit criterion of the toolbox is RMS ≤ 5 % of the max moment arm, so pointwise maxima

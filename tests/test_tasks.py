@@ -1,4 +1,4 @@
-"""The paper's built-in tasks: sizes (spec A.2), a standing solve from a fixed seed, curved setup."""
+"""The paper's built-in tasks: sizes (docs/runmad.md), a standing solve from a fixed seed, curved setup."""
 from __future__ import annotations
 
 import numpy as np
@@ -26,11 +26,10 @@ def test_task_sizes(name, n, m):
 
 @pytest.mark.parametrize("name", ["standing", "straight-running", "curved-running", "curved-running-clear"])
 def test_task_bounds_leave_speeds_at_model_defaults(name):
-    """Spec §7 bounds coordinates only: every generalised speed keeps the model's ±30 rad/s.
+    """The paper's problems bound coordinates only: every generalised speed keeps the model's ±30 rad/s.
 
-    (Until session 6 the running tasks' "arm_flex_*" also matched "arm_flex_r_speed": the arm
-    speeds were held to ±40 deg/s and the elbow and forearm speeds to [0, 150] deg/s, so the
-    periodic elbows could not move at all.)"""
+    (A pattern such as "arm_flex_*" would also match "arm_flex_r_speed" and hold the arm speeds to
+    the coordinates' deg bounds, so that periodic elbows could not move at all.)"""
     t = load_task(name)
     nlp = t.transcription.assemble(t.problem)
     m = t.problem.model
@@ -63,7 +62,7 @@ def test_standing_from_fixed_seed_converges(tmp_path):
     fy = sum(res.state(f"{p}_Fy")[0] for p in m.meta["contact_points"])
     assert fy == pytest.approx(1.0, abs=1e-4)            # static: ground carries the body weight
     fx = [res.state(f"{p}_Fx")[0] for p in m.meta["contact_points"]]
-    assert np.max(np.abs(fx)) < 1e-6                       # ẋ = 0 ⇒ no horizontal forces (spec §5.3)
+    assert np.max(np.abs(fx)) < 1e-6                       # ẋ = 0 ⇒ no horizontal forces (Nitschke et al. 2020)
     assert np.allclose(res.x[0, 33:66], 0, atol=1e-6)      # q̇ = 0
     i = m.state_names.index
     a = res.x[0, i("a_glut_med1_r"):i("a_glut_med1_r") + 92]

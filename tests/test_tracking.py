@@ -60,7 +60,7 @@ def test_straight_values(straight):
     for v in straight.variables.values():
         assert v.mean.shape == (150,) and v.var.shape == (150,)
         assert np.all(v.var >= 0)
-    # spec §8.1: mean pelvis_ty 1.050 m, peak GRF_y r/l 2.680 / 2.707 BW
+    # the data file's own figures: mean pelvis_ty 1.050 m, peak GRF_y r/l 2.680 / 2.707 BW
     assert straight.get("translation", "pelvis_ty").mean.mean() == pytest.approx(1.050, abs=5e-4)
     assert straight.get("GRF", "GRF_y_r").mean.max() == pytest.approx(2.680, abs=5e-4)
     assert straight.get("GRF", "GRF_y_l").mean.max() == pytest.approx(2.707, abs=5e-4)

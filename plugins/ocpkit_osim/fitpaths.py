@@ -1,4 +1,4 @@
-"""Fit muscle–tendon length polynomials L_m(q) to an OpenSim model (spec ``runmad_spec.md`` §3.7).
+"""Fit muscle–tendon length polynomials L_m(q) to an OpenSim model (Nitschke et al. 2020).
 
 :func:`fit_paths` writes a ``muscle_paths.json`` file in the format read by
 :func:`ocpkit_runmad.muscles.load_muscle_paths` ("ocp muscle-tendon length polynomials v1").

@@ -1,4 +1,4 @@
-"""Compiled point contact and air drag of the runMaD model (spec §2.6, §4) for all nodes at once.
+"""Compiled point contact and air drag of the runMaD model (Nitschke et al. 2020) for all nodes at once.
 
 One C library with three kernels, node loop outside:
 
@@ -280,7 +280,7 @@ class CompiledContact:
     body_weight : float
         N per BW (wrench scale).
     k, c, eps, veps, mu : float
-        Contact constants (spec §4.2).
+        Contact constants (Nitschke et al. 2020).
     """
 
     def __init__(self, iF, ir, ird, slot, plocal, anc, ancn, nslot, ndof, nwrench, body_weight,

@@ -1,4 +1,4 @@
-"""Compiled evaluation of the runMaD muscles (spec §3) for all nodes in one C call.
+"""Compiled evaluation of the runMaD muscles (Nitschke et al. 2020) for all nodes in one C call.
 
 The C kernel evaluates, per node and with the node loop outside, exactly the equations of
 :meth:`MusclePaths.power_table` / :meth:`MusclePaths.evaluate` (length polynomials with linear
@@ -52,7 +52,7 @@ _SOURCE = r"""
 """ + _CDEF + r"""
 static inline double pos_part(double x) { return x < 0.0 ? 0.0 : x; }   /* NaN stays NaN */
 
-/* Per node:  T[(dof*nexp + p)*3 + order] = ∂^order P(q_dof, p) (spec §3.7), then the length
+/* Per node:  T[(dof*nexp + p)*3 + order] = ∂^order P(q_dof, p) (Nitschke et al. 2020), then the length
    polynomial entries  out[Xout[e]] += Π_slots T[Xidx[4e + s]] · Xcoef[e]  (X = L, P, T).
    Hill model per muscle, then τ and its Jacobian.  Jz order: [∂fcon/∂s, ∂fcon/∂ṡ, ∂fcon/∂a,
    ∂fcon/∂q (pairs), ∂fact/∂a, ∂fact/∂ȧ, ∂fact/∂u];  Jtau order: [∂τ/∂s (pairs), ∂τ/∂q (nq)]. */

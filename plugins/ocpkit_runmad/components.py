@@ -1,4 +1,4 @@
-"""runMaD model components around the vectorised numerics (spec §2.6–§4).
+"""runMaD model components around the vectorised numerics (Nitschke et al. 2020).
 
 All evaluations are batched over nodes; patterns are declared once in ``setup``.  Units: muscle
 rows in Fmax, contact forces in BW, contact positions in m; generalised forces in N·m / N.
@@ -37,7 +37,7 @@ def _compiled(what: str, make):
 
 
 class HillMuscles(Component):
-    """Hill-type muscles (spec §3): states s, a; controls u; rows f_con, f_act; joint moments.
+    """Hill-type muscles (Nitschke et al. 2020): states s, a; controls u; rows f_con, f_act; joint moments.
 
     Parameters
     ----------
@@ -150,7 +150,7 @@ class HillMuscles(Component):
 
 
 class PassiveJoints(Component):
-    """Passive joint moments (spec §2.7) on the named coordinates."""
+    """Passive joint moments (Nitschke et al. 2020) on the named coordinates."""
 
     name = "passive"
 
@@ -179,7 +179,7 @@ class PassiveJoints(Component):
 
 
 class AirDrag(Component):
-    """Air drag on a body's centre of mass (spec §2.6), applied as a wrench on that body."""
+    """Air drag on a body's centre of mass (Nitschke et al. 2020), applied as a wrench on that body."""
 
     name = "drag"
 
@@ -254,7 +254,7 @@ CONTACT_ROWS = ("px", "py", "pz", "normal", "fric_x", "fric_z")
 
 
 class PointContact(Component):
-    """Point contact with contact forces and positions as states (spec §4): 6 rows per point.
+    """Point contact with contact forces and positions as states (Nitschke et al. 2020): 6 rows per point.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Ground-contact numerics for the runMaD model (spec ``runmad_spec.md`` §4).
+"""Ground-contact numerics for the runMaD model (Nitschke et al. 2020).
 
 Each contact point k has 6 states (Fx, Fy, Fz in BW; xc, yc, zc in m) and 6 algebraic
 residuals.  Everything is vectorised over nodes n and points k.
@@ -26,7 +26,7 @@ CONTACT_EPS = 1e-3          # smoothing ε [m]
 FRICTION_VEPS = 0.01        # velocity smoothing v_ε [m/s]
 FRICTION_MU = 1.0           # friction coefficient
 
-#: default point order (spec §1.2): 8 right-foot points (calcn_r, toes_r), then 8 left
+#: default point order (docs/runmad.md): 8 right-foot points (calcn_r, toes_r), then 8 left
 RIGHT_POINTS = tuple(range(0, 8))
 LEFT_POINTS = tuple(range(8, 16))
 
@@ -68,7 +68,7 @@ class ContactResult:
 def contact_residuals(F, r, rdot, O, R, p_local, jac: bool = True, *,
                       k=CONTACT_STIFFNESS, c=CONTACT_DAMPING, eps=CONTACT_EPS,
                       veps=FRICTION_VEPS, mu=FRICTION_MU, compact: bool = False) -> ContactResult:
-    """Contact residuals (spec §4.2) for all nodes and points.
+    """Contact residuals (Nitschke et al. 2020) for all nodes and points.
 
       res[0:3] = Rᵀ (r − O) − p
       res[3]   = Fy + (k/2)(yc − √(yc² + ε²))(1 − c ẏc)
@@ -196,7 +196,7 @@ def foot_wrench(F, r, groups: Sequence[Sequence[int]], jac: bool = True) -> Wren
 
 def grf_outputs(F, r, right: Sequence[int] = RIGHT_POINTS, left: Sequence[int] = LEFT_POINTS,
                 jac: bool = True) -> WrenchResult:
-    """12 GRF outputs per node (spec §4.3): right Fx, Fy, Fz, Mx, My, Mz, then left.
+    """12 GRF outputs per node (Nitschke et al. 2020): right Fx, Fy, Fz, Mx, My, Mz, then left.
 
     Forces in BW (contact-force states are in BW), moments about the global origin in
     BW·m.  ``right``/``left`` are the point indices of each foot (default spec order:

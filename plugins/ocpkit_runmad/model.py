@@ -1,12 +1,12 @@
-"""The composed runMaD model (spec §1): 346 states, 102 controls, 346 residuals.
+"""The composed runMaD model (docs/runmad.md): 346 states, 102 controls, 346 residuals.
 
-Component order gives the spec's vector order: skeleton (q, q̇; f_kin, f_eom), muscles
+Component order gives the reference's vector order (docs/runmad.md): skeleton (q, q̇; f_kin, f_eom), muscles
 (s, a; u_mus; f_con, f_act), arm torques (u_tor), contact (16 × [Fx, Fy, Fz, xc, yc, zc];
 16 × 6 rows), then passive joint moments and air drag (no states or rows of their own).
 
-Choices (see docs/runmad.md): talus bodies massless (BW = 735.15 N, spec §2.5); toes Izz 0.001
-kg m² (spec §12 item 7: the data-era value) — both parameters; knee translations evaluated
-with OpenSim's own spline functions (not the toolbox's quartic fit, spec §2.1), so the skeleton
+Choices (see docs/runmad.md): talus bodies massless (BW = 735.15 N); toes Izz 0.001
+kg m² (the value of the data's era, docs/runmad.md) — both parameters; knee translations evaluated
+with OpenSim's own spline functions (not the toolbox's quartic fit), so the skeleton
 matches OpenSim exactly.
 """
 from __future__ import annotations

@@ -1,13 +1,13 @@
-"""Muscle numerics for the runMaD model (spec ``runmad_spec.md`` §3).
+"""Muscle numerics for the runMaD model (Nitschke et al. 2020).
 
 Pure, vectorised numpy functions; no model-component machinery.  Three parts:
 
 * :func:`load_muscle_paths` / :class:`MusclePaths` — muscle–tendon length polynomials
-  L_m(q) with linear extrapolation outside the per-DOF validity ranges (§3.7), their
+  L_m(q) with linear extrapolation outside the per-DOF validity ranges (Nitschke et al. 2020), their
   first derivatives on a fixed sparse (muscle, dof) pattern and second derivatives on a
   fixed (muscle, dof_a, dof_b) pattern.
 * :func:`read_muscle_params` / :func:`hill_residuals` — the van den Bogert Hill model
-  translated from Thelen2003 parameters (§3.1–3.6): contraction residual, activation
+  translated from Thelen2003 parameters (Nitschke et al. 2020): contraction residual, activation
   residual, SEE force, CE power and all elementwise partial derivatives.
 * :func:`muscle_generalized_forces` / :func:`moment_jacobian_pattern` /
   :func:`muscle_moment_jacobian` — generalised forces τ_j = Σ_m −(∂L_m/∂q_j) F_SEE,m and
@@ -139,7 +139,7 @@ class MusclePaths:
 
         Inside [lo_j, hi_j]: q^p.  Outside, for p ≥ 2, linear extrapolation from the
         nearest bound b: b^p + p b^(p−1) (q − b) (second derivative 0).  P(q,0) = 1 and
-        P(q,1) = q everywhere.  (Spec §3.7.)
+        P(q,1) = q everywhere.  (Nitschke et al. 2020.)
         """
         q = np.asarray(q, dtype=float)
         E = self._maxexp + 1
@@ -382,7 +382,7 @@ def load_muscle_paths(path, coordinate_names: Sequence[str],
 # Parameters
 # ---------------------------------------------------------------------------------------
 
-#: spec §3.2 constants
+#: muscle constants (Nitschke et al. 2020)
 A_HILL = 0.25
 PEE_SLACK = 1.0
 U_MAX = 0.04
@@ -431,7 +431,7 @@ class MuscleParams:
     @classmethod
     def from_arrays(cls, names, Fmax, Lceopt, Lslack, phi0, Tact=0.01, Tdeact=0.04,
                     KshapeActive=0.5, Flen=1.8, Vmax=10.0) -> "MuscleParams":
-        """Build parameters from raw arrays (derived constants per spec §3.2)."""
+        """Build parameters from raw arrays (derived constants, Nitschke et al. 2020)."""
         nm = len(names)
 
         def arr(x):
@@ -458,7 +458,7 @@ def read_muscle_params(osim_path, muscle_names: Sequence[str]) -> MuscleParams:
 
     Fields read per muscle: max_isometric_force, optimal_fiber_length, tendon_slack_length,
     pennation_angle_at_optimal, activation_time_constant, deactivation_time_constant, and
-    (if present, else the spec defaults) KshapeActive (0.5), Flen (1.8),
+    (if present, else the reference's defaults) KshapeActive (0.5), Flen (1.8),
     max_contraction_velocity (10).  Elements inside <defaults> are ignored.
     Raises :class:`ParamsError` naming the file and muscle/field if missing or non-numeric.
     """
@@ -507,7 +507,7 @@ def read_muscle_params(osim_path, muscle_names: Sequence[str]) -> MuscleParams:
 # ---------------------------------------------------------------------------------------
 
 def activation_lambda(a):
-    """λ(a) = 0.5025 + 0.5341·a (activation-dependent Vmax factor, spec §3.4)."""
+    """λ(a) = 0.5025 + 0.5341·a (activation-dependent Vmax factor, Nitschke et al. 2020)."""
     return LAMBDA0 + LAMBDA1 * np.asarray(a, dtype=float)
 
 
@@ -538,7 +538,7 @@ class HillResult:
 
 
 def hill_residuals(s, sdot, a, adot, u, L, params: MuscleParams, jac: bool = True) -> HillResult:
-    """Contraction and activation residuals (spec §3.1, §3.3–3.6), elementwise.
+    """Contraction and activation residuals (Nitschke et al. 2020), elementwise.
 
     Inputs s, sdot, a, adot, u, L: arrays broadcastable to (n, nmus) — s, sdot in
     Lceopt and Lceopt/s, L (muscle–tendon length) in m.  Returns :class:`HillResult`.

@@ -1,4 +1,4 @@
-"""Passive joint moments and air drag for the runMaD model (spec §2.6–2.7)."""
+"""Passive joint moments and air drag for the runMaD model (Nitschke et al. 2020)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ __all__ = ["PASSIVE_RANGES_DEG", "PASSIVE_Q0", "passive_parameters", "PassiveRes
 DRAG_COEFFICIENT = 0.2128   # c_d [N/(m/s)²]
 DRAG_EPS2 = 1e-6            # s = √(|v_rel|² + 1e-6)
 
-#: "passive" ranges [qlo, qhi] in degrees per DOF name (spec §2.7); _l same as _r
+#: "passive" ranges [qlo, qhi] in degrees per DOF name (Nitschke et al. 2020); _l same as _r
 _BASE_RANGES = {
     "hip_flexion": (-28, 78), "hip_adduction": (-13, 13), "hip_rotation": (-3, 18),
     "knee_angle": (-118, 8), "ankle_angle": (-38, 38), "subtalar_angle": (-13, 13),
@@ -29,7 +29,7 @@ PASSIVE_Q0 = {"elbow_flex_r": 0.1, "elbow_flex_l": 0.1, "pro_sup_r": 1.5708, "pr
 
 
 def passive_parameters(dof_names: Sequence[str]):
-    """(q0, qlo, qhi) arrays in rad for the given DOF names (spec §2.7 table)."""
+    """(q0, qlo, qhi) arrays in rad for the given DOF names (Nitschke et al. 2020)."""
     missing = [d for d in dof_names if d not in PASSIVE_RANGES_DEG]
     if missing:
         raise KeyError(f"no passive range for DOF(s) {missing}")
@@ -51,7 +51,7 @@ class PassiveResult:
 
 def passive_moments(q, qdot, q0, qlo, qhi, K1=1.0, K2=5000.0, B=1.0,
                     jac: bool = True) -> PassiveResult:
-    """τ = −K1(q − q0) − B q̇ + K2 min(q − qlo, 0)² − K2 max(q − qhi, 0)²  (spec §2.7).
+    """τ = −K1(q − q0) − B q̇ + K2 min(q − qlo, 0)² − K2 max(q − qhi, 0)²  (Nitschke et al. 2020).
 
     q, qdot : (n, nsel) for the selected DOFs; q0, qlo, qhi : (nsel,) rad (or arrays
     broadcastable to (n, nsel)); K1 [N·m/rad], K2 [N·m/rad²], B [N·m·s/rad] scalars or (nsel,).
@@ -69,7 +69,7 @@ def passive_moments(q, qdot, q0, qlo, qhi, K1=1.0, K2=5000.0, B=1.0,
 
 
 def air_drag(v_com, cd=DRAG_COEFFICIENT, wind=0.0):
-    """Air drag on the pelvis COM (spec §2.6).
+    """Air drag on the pelvis COM (Nitschke et al. 2020).
 
     v_com (n, 3) [m/s] → (force (n, 3) [N], dF/dv (n, 3, 3)):
       v_rel = v − wind·X̂,  s = √(|v_rel|² + 1e-6),  F = −cd·s·v_rel,

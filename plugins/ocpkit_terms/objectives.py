@@ -328,7 +328,7 @@ class TrackData(Objective):
     """Track variables of a tracking-data file (any suffix with a registered reader,
     ``ocpkit_data_readers``: e.g. OpenSim .sto/.mot, the runMaD data set's .csv).
 
-    The data are resampled to the selected nodes (linear, spec §8.2 step 1) and their variance
+    The data are resampled to the selected nodes (linear, as the reference toolbox preprocesses) and their variance
     floored (step 2) before use; J = (1/(k·n)) Σ (y − μ)²/σ².
 
     Parameters
@@ -344,7 +344,7 @@ class TrackData(Objective):
         are state names.
     nodes : "all" | "intervals" | list
     min_var : float or dict, optional
-        Variance floor override (default per type, spec §8.2).
+        Variance floor override (default per type, as the reference toolbox).
     exclude : list of str
         Data variables not to track.
     """
