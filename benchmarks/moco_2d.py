@@ -8,7 +8,7 @@ it, then solves ocpkit's task (guess: bound midpoints + reference coordinates, a
 ``apply_tracked_states_to_guess``), and prints wall times, iterations, objectives and the
 tracking errors of both solutions against the (unfiltered) reference data.
 
-    .venv/bin/python benchmarks/moco_2d.py [--skip-moco] [--moco-max-iter N] [--nodes 51]
+    .venv/bin/python benchmarks/moco_2d.py [--skip-moco] [--moco-max-iter N] [--nodes 51] [--json FILE]
 
 Moco writes its helper files into a temporary folder, not into the repository.
 """
@@ -203,6 +203,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-moco", action="store_true", help="only ocpkit")
     ap.add_argument("--moco-max-iter", type=int, default=1000)
     ap.add_argument("--nodes", type=int, default=51)
+    ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON (benchmarks/report.py)")
     args = ap.parse_args(argv)
     rows = []
     try:
@@ -227,6 +228,9 @@ def main(argv=None) -> int:
     if len(rows) == 2:
         print(f"\nwall-time ratio Moco / ocpkit: {rows[0]['wall'] / rows[1]['wall']:.1f}x "
               f"(ocpkit set-up incl. model build {rows[1]['setup']:.1f} s not included)")
+    if args.json:
+        import json
+        Path(args.json).write_text(json.dumps({"rows": rows}, indent=1, default=float) + "\n")
     return 0
 
 

@@ -1,6 +1,6 @@
 """Speed of the composed runMaD model: residual + all Jacobians for 50 nodes, split by component.
 
-Run:  .venv/bin/python benchmarks/runmad_model.py
+Run:  .venv/bin/python benchmarks/runmad_model.py [--json FILE]
 Prints µs per node (median of repeats) for the whole model and for each component's own work
 (the skeleton's compiled inverse dynamics and kinematics, muscles, contact, …), the non-zeros of
 the model Jacobian per node, and the share of the chain-rule assembly.
@@ -14,6 +14,8 @@ other jobs share the cores.
 """
 from __future__ import annotations
 
+import argparse
+import json
 import statistics
 import time
 
@@ -48,20 +50,25 @@ def whole(m, x, xd, u, label):
     print(f"[{label}]")
     print(f"residual only:              {t_res * per:8.1f} µs/node   (CPU {c_res * per:.1f})")
     print(f"residual + all Jacobians:   {t_jac * per:8.1f} µs/node   (CPU {c_jac * per:.1f}; target ≤ 50)")
-    return c_jac
+    return c_jac, {"residual_us": t_res * per, "residual_cpu_us": c_res * per,
+                   "jacobian_us": t_jac * per, "jacobian_cpu_us": c_jac * per}
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON (benchmarks/report.py)")
+    args = ap.parse_args()
     t0 = time.perf_counter()
     m = ocpkit.load_model("runmad")
+    t_load = time.perf_counter() - t0
     print(f"model load (cached build): {time.perf_counter() - t0:.2f} s; C flags: {' '.join(CFLAGS)}"
           " (OCPKIT_PORTABLE=1: without -march=native)")
     x, xd, u = sample_nodes(m, N_NODES, 0)
     print(f"states {m.nx}, controls {m.nu}, residuals {m.nf}; Jacobian non-zeros per node: {m.pattern.nnz} "
           f"(x {m.block_pattern('x').nnz}, xdot {m.block_pattern('xdot').nnz}, u {m.block_pattern('u').nnz})")
-    whole(m, x, xd, u, "default malloc")
+    _, default = whole(m, x, xd, u, "default malloc")
     tuned = tune_malloc()
-    t_jac = whole(m, x, xd, u, "tuned malloc" if tuned else "tune_malloc() had no effect")
+    t_jac, tuned_fig = whole(m, x, xd, u, "tuned malloc" if tuned else "tune_malloc() had no effect")
     per = 1e6 / N_NODES
     # split by component (each component's own evaluation on fresh node data)
     parts = {}
@@ -86,6 +93,16 @@ def main() -> None:
           f"{t_kin * per:.1f} (used by contact and drag)")
     rest = t_jac - sum(parts.values())
     print(f"  assembly (channels, chain rule, merge) {rest * per:8.1f}")
+    if args.json:
+        fig = {"load_s": t_load, "cflags": list(CFLAGS), "nodes": N_NODES, "nx": m.nx, "nu": m.nu, "nf": m.nf,
+               "nnz": {"all": m.pattern.nnz, **{b: m.block_pattern(b).nnz for b in ("x", "xdot", "u")}},
+               "default_malloc": default, "tuned_malloc": tuned_fig if tuned else None,
+               "split_cpu_us": {k: v * per for k, v in parts.items()},
+               "inverse_dynamics_cpu_us": t_id * per, "body_kinematics_cpu_us": t_kin * per,
+               "assembly_cpu_us": rest * per}
+        with open(args.json, "w") as f:
+            json.dump(fig, f, indent=1)
+            f.write("\n")
 
 
 if __name__ == "__main__":

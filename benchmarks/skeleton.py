@@ -1,9 +1,12 @@
 """Benchmark of the generated runMaD skeleton dynamics versus OpenSim inverse dynamics.
 
-Run: PYTHONPATH=src:plugins python benchmarks/skeleton.py [--model PATH] [--nodes 50]
-Generation and compile are timed in a fresh temporary cache directory.
+Run: .venv/bin/python benchmarks/skeleton.py [--model PATH] [--nodes 50] [--json FILE]
+Generation and compile are timed in a fresh temporary cache directory.  ``--model`` defaults to
+``runmad/runMaD.osim`` in the data folder; ``--json`` also writes the figures as JSON
+(benchmarks/report.py reads them).
 """
 import argparse
+import json
 import os
 import shutil
 import tempfile
@@ -14,7 +17,7 @@ import numpy as np
 from ocpkit_osim.multibody import Skeleton
 from ocpkit_osim.osim import read_osim
 
-RUNMAD = "/work/shared/data/runmad/runMaD.osim"
+RUNMAD = "runmad/runMaD.osim"      # relative to the data folder ($OCPKIT_DATA)
 
 
 def median_time(fn, repeats):
@@ -31,7 +34,11 @@ def main():
     ap.add_argument("--model", default=RUNMAD)
     ap.add_argument("--nodes", type=int, default=50)
     ap.add_argument("--repeats", type=int, default=50)
+    ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = ap.parse_args()
+    from ocpkit.data import data_file
+    args.model = str(data_file(args.model))
+    fig = {"model": os.path.basename(args.model), "nodes": args.nodes}
     is_runmad = os.path.basename(args.model) == "runMaD.osim"
     kw = dict(massless_bodies=("talus_r", "talus_l")) if is_runmad else {}
     loaded = ("calcn_r", "toes_r", "calcn_l", "toes_l") if is_runmad else ()
@@ -56,7 +63,12 @@ def main():
               + f", total {sum(nnz.values())}")
         t0 = time.perf_counter()
         Skeleton.from_osim(model, loaded_bodies=loaded, cache_dir=cache)
-        print(f"cached reload: {1e3 * (time.perf_counter() - t0):.1f} ms")
+        t_reload = time.perf_counter() - t0
+        print(f"cached reload: {1e3 * t_reload:.1f} ms")
+        fig.update(ndof=sk.ndof, bodies=len(sk.body_names), generate_s=tm["generate_s"],
+                   compile_s=tm["compile_s"], first_build_s=t_total, c_mb=sk.meta["c_bytes"] / 1e6,
+                   c_files=ncfiles, tape_nodes=sk.meta["tape_nodes"], jacobian_nnz=nnz,
+                   jacobian_dense=dense, reload_ms=1e3 * t_reload)
     finally:
         shutil.rmtree(cache, ignore_errors=True)
 
@@ -75,12 +87,21 @@ def main():
     if loaded:
         t_kin4 = median_time(lambda: sk.body_kinematics(q, qd, loaded), 20) / n * 1e6
         print(f"body_kinematics (the {len(loaded)} loaded bodies, with Jacobians): {t_kin4:.2f} us/node")
+        fig.update(kinematics_loaded_us=t_kin4, loaded_bodies=len(loaded))
+    fig.update(residual_us=t_res, jacobian_us=t_jac, kinematics_all_us=t_kin)
+
+    def dump():
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(fig, f, indent=1)
+                f.write("\n")
 
     try:
         import opensim  # noqa: F401
         from ocpkit_osim.opensim_oracle import OpenSimOracle
     except ImportError:
         print("OpenSim not available: no comparison")
+        dump()
         return
     tmpd = tempfile.mkdtemp(prefix="ocpkit_bench_osim_")
     try:
@@ -107,6 +128,8 @@ def main():
           f"{t_os_full:.1f} us/call including setting Q/U + realize")
     print(f"ratio OpenSim/ours (residual): {t_os / t_res:.1f}x (realised), "
           f"{t_os_full / t_res:.1f}x (with set+realize)")
+    fig.update(opensim_realised_us=t_os, opensim_full_us=t_os_full)
+    dump()
 
 
 if __name__ == "__main__":
