@@ -11,18 +11,32 @@ theme:
 
 nav:
   - Home: index.md
-  - User guide: guide.md
-  - Task files: tasks.md
-  - Parameter studies: studies.md
-  - Writing plugins: plugins.md
-  - The runMaD model: runmad.md
-  - Moco 2-D walking: moco2d.md
+  - Getting started: guide.md
+  - Concepts: concepts.md
+  - Tutorials:
+      - Your first task file: tutorials/first-task.md
+      - Your own objective term: tutorials/own-term.md
+      - Studies on a Dask cluster: tutorials/dask.md
+      - Reading results in OpenSim: tutorials/opensim.md
+  - Reference:
+      - Task files: tasks.md
+      - Models, terms, constraints, transcriptions: builtins.md
+      - Command line: cli.md
+      - Parameter studies: studies.md
+      - Writing plugins: plugins.md
+      - API: api.md
+  - Applications:
+      - Nitschke et al. 2020: nitschke2020.md
+      - The runMaD model: runmad.md
+      - Moco 2-D walking: moco2d.md
   - Benchmarks: benchmarks.md
-  - API reference: api.md
+  - Design notes: design-notes.md
 
 markdown_extensions:
   - admonition
+  - attr_list
   - tables
+  - pymdownx.highlight
   - toc:
       permalink: true
   - pymdownx.superfences

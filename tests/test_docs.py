@@ -1,38 +1,99 @@
-"""Every ```python snippet of README.md and docs/*.md runs.
+"""Every code block of README.md and docs/**/*.md that claims to run, runs.
 
-Conventions (docs/studies.md and mkdocs' rendering are unaffected by them):
+The blocks of one page are executed in order, in one temporary working directory, the Python
+blocks in one namespace (a tutorial builds on its earlier blocks). The fence's info string
+says what happens to a block (MkDocs renders all of these; ``attr_list`` syntax in braces):
 
-* ```python            — executed, each snippet on its own, in a fresh namespace with a
-                          temporary working directory;
-* ```python skip       — illustrative only, never executed (a fragment, pseudo-code, or
-                          needing files a reader has and the tests do not);
-* ```python needs-data — executed only when the data folder ($OCPKIT_DATA, ../shared/data)
-                          exists; snippets that mention ``runmad`` are treated the same way.
+* ```` ```python ````                   executed;
+* ```` ```{.python .skip} ````          illustrative only, never executed (a fragment, or
+                                        needing files a reader has and the tests do not);
+* ```` ```{.python .needs-data} ````    executed only when the data folder ($OCPKIT_DATA,
+                                        ../shared/data) exists; a block that mentions ``runmad``
+                                        is treated the same way. Without the data, the rest of
+                                        the page is skipped from there on;
+* ```` ```toml title="NAME" ````        written to the file NAME (relative to the page's working
+                                        directory) and parsed as TOML;
+* ```` ```toml ````                     parsed as TOML (a fragment of a task file must be valid
+                                        TOML on its own);
+* ```` ```{.sh .run} ````               run with ``bash -e`` in the page's working directory, with
+                                        the ``ocpkit`` command of this interpreter first on PATH;
+* ```` ```sh ````, other languages      shown only (``make demo``, long solves).
 
-``KNOWN_FAILURES`` lists snippets of docs this file does not own that fail today, with the
-reason (reported, xfail non-strict) — remove an entry when its snippet is fixed.
+``.skip`` also works on ``toml`` blocks. ``KNOWN_FAILURES`` lists pages (``doc``) or blocks
+(``doc#index``) of docs this file does not own that fail today, with the reason (reported,
+xfail non-strict) — remove an entry when it is fixed.
 """
 from __future__ import annotations
 
+import os
 import re
+import shlex
+import subprocess
+import sys
+import tomllib
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FENCE = re.compile(r"^```python([^\n`]*)\n(.*?)^```[ \t]*$", re.S | re.M)
+FENCE = re.compile(r"^(?P<indent>[ \t]*)```(?P<info>[^\n`]*)\n(?P<body>.*?)^(?P=indent)```[ \t]*$", re.S | re.M)
+ATTR = re.compile(r'(\.[\w-]+)|([\w-]+)="([^"]*)"|([\w+-]+)')
+RUNNABLE = {"python", "toml", "sh", "bash"}
 
 KNOWN_FAILURES: dict[str, str] = {}
 
 
-def _snippets():
-    files = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+@dataclass
+class Block:
+    doc: str
+    index: int
+    lang: str
+    classes: set[str] = field(default_factory=set)
+    attrs: dict[str, str] = field(default_factory=dict)
+    code: str = ""
+    info: str = ""
+    line: int = 0
+
+
+def parse_info(info: str) -> tuple[str, set[str], dict[str, str], list[str]]:
+    """(language, classes, key="value" attributes, stray words) of a fence's info string."""
+    s = info.strip()
+    braced = s.startswith("{") and s.endswith("}")
+    if braced:
+        s = s[1:-1]
+    lang, classes, attrs, stray = "", set(), {}, []
+    for m in ATTR.finditer(s):
+        cls, key, val, word = m.groups()
+        if cls:
+            if braced and not lang:
+                lang = cls[1:]
+            else:
+                classes.add(cls[1:])
+        elif key:
+            attrs[key] = val
+        elif word:
+            if not braced and not lang:
+                lang = word
+            else:
+                stray.append(word)
+    return lang, classes, attrs, stray
+
+
+def doc_files() -> list[Path]:
+    return [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+
+
+def blocks(path: Path) -> list[Block]:
+    text = path.read_text()
+    rel = path.relative_to(ROOT).as_posix()
     out = []
-    for f in files:
-        for i, m in enumerate(FENCE.finditer(f.read_text())):
-            flags = set(m.group(1).split())
-            rel = f.relative_to(ROOT).as_posix()
-            out.append(pytest.param(rel, i, flags, m.group(2), id=f"{rel}#{i}"))
+    for i, m in enumerate(FENCE.finditer(text)):
+        lang, classes, attrs, _ = parse_info(m.group("info"))
+        ind = len(m.group("indent"))
+        code = "\n".join(line[ind:] if line[:ind].strip() == "" else line
+                         for line in m.group("body").splitlines()) + "\n"
+        out.append(Block(rel, i, lang, classes, attrs, code, m.group("info"), text[:m.start()].count("\n") + 1))
     return out
 
 
@@ -44,23 +105,77 @@ def _have_data() -> bool:
         return False
 
 
-SNIPPETS = _snippets()
+def _runs(b: Block) -> bool:
+    if "skip" in b.classes:
+        return False
+    return b.lang in ("python", "toml") or (b.lang in ("sh", "bash") and "run" in b.classes)
 
 
-def test_there_are_snippets():
-    assert len(SNIPPETS) >= 3
+PAGES = [p.relative_to(ROOT).as_posix() for p in doc_files() if any(_runs(b) for b in blocks(p))]
 
 
-@pytest.mark.parametrize("doc, index, flags, code", SNIPPETS)
-def test_snippet_runs(doc, index, flags, code, tmp_path, monkeypatch, request):
-    if "skip" in flags:
-        pytest.skip("marked ```python skip (illustrative)")
-    if ("needs-data" in flags or "runmad" in code) and not _have_data():
-        pytest.skip("needs the data folder")
-    key = f"{doc}#{index}"
-    if key in KNOWN_FAILURES:
-        request.applymarker(pytest.mark.xfail(reason=KNOWN_FAILURES[key], strict=False))
+def test_there_are_runnable_blocks():
+    kinds = {b.lang for p in doc_files() for b in blocks(p) if _runs(b)}
+    assert {"python", "toml", "sh"} <= kinds, kinds
+    assert len(PAGES) >= 5
+
+
+def test_fences_are_rendered_as_code():
+    """A fence like ```` ```python skip ```` is not code to MkDocs (it shows the backticks as
+    text); every marker must be in the braces syntax, or a key="value" attribute."""
+    bad = []
+    for p in doc_files():
+        for b in blocks(p):
+            lang, classes, attrs, stray = parse_info(b.info)
+            if stray or (classes and not b.info.strip().startswith("{")):
+                bad.append(f"{b.doc}:{b.line}: ```{b.info}")
+    assert not bad, "fence markers MkDocs does not understand (use ```{.python .skip}):\n" + "\n".join(bad)
+
+
+def test_parse_info():
+    assert parse_info("python") == ("python", set(), {}, [])
+    assert parse_info("{.python .skip}") == ("python", {"skip"}, {}, [])
+    assert parse_info('toml title="my_task.toml"') == ("toml", set(), {"title": "my_task.toml"}, [])
+    assert parse_info("python skip")[3] == ["skip"]
+
+
+def _run_block(b: Block, cwd: Path, ns: dict) -> None:
+    if b.lang == "python":
+        exec(compile(b.code, f"{b.doc} (block {b.index}, line {b.line})", "exec"), ns)
+    elif b.lang == "toml":
+        data = tomllib.loads(b.code)          # raises on invalid TOML
+        assert isinstance(data, dict)
+        if "title" in b.attrs:
+            target = cwd / b.attrs["title"]
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(b.code)
+    else:
+        env = dict(os.environ)
+        env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
+        env.setdefault("MPLBACKEND", "Agg")
+        p = subprocess.run(["bash", "-e", "-c", b.code], cwd=cwd, env=env, capture_output=True, text=True,
+                           timeout=900)
+        assert p.returncode == 0, (f"{b.doc}:{b.line}: `{shlex.quote(b.code.strip())}` exited {p.returncode}\n"
+                                   f"{p.stdout[-3000:]}\n{p.stderr[-3000:]}")
+
+
+@pytest.mark.parametrize("doc", PAGES)
+def test_page_blocks_run(doc, tmp_path, monkeypatch, request):
+    if doc in KNOWN_FAILURES:
+        request.applymarker(pytest.mark.xfail(reason=KNOWN_FAILURES[doc], strict=False))
     monkeypatch.chdir(tmp_path)
     import matplotlib
     matplotlib.use("Agg", force=True)
-    exec(compile(code, f"{doc} (snippet {index})", "exec"), {"__name__": f"doc_snippet_{index}"})
+    ns: dict = {"__name__": f"doc_{Path(doc).stem}"}
+    have_data = None
+    for b in blocks(ROOT / doc):
+        if not _runs(b):
+            continue
+        if "needs-data" in b.classes or "runmad" in b.code:
+            have_data = _have_data() if have_data is None else have_data
+            if not have_data:
+                pytest.skip(f"{doc}: block at line {b.line} and later need the data folder")
+        key = f"{doc}#{b.index}"
+        if key in KNOWN_FAILURES:
+            request.applymarker(pytest.mark.xfail(reason=KNOWN_FAILURES[key], strict=False))
+        _run_block(b, tmp_path, ns)
