@@ -5,6 +5,8 @@ blocks in one namespace (a tutorial builds on its earlier blocks). The fence's i
 says what happens to a block (MkDocs renders all of these; ``attr_list`` syntax in braces):
 
 * ```` ```python ````                   executed;
+* ```` ```python title="NAME.py" ````   written to that file (a module later blocks import; the
+                                        page's folder is on ``sys.path``), not executed;
 * ```` ```{.python .skip} ````          illustrative only, never executed (a fragment, or
                                         needing files a reader has and the tests do not);
 * ```` ```{.python .needs-data} ````    executed only when the data folder ($OCPKIT_DATA,
@@ -140,15 +142,17 @@ def test_parse_info():
 
 
 def _run_block(b: Block, cwd: Path, ns: dict) -> None:
-    if b.lang == "python":
+    if "title" in b.attrs and b.lang not in ("sh", "bash"):
+        target = cwd / b.attrs["title"]
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(b.code)
+    if b.lang == "python" and "title" in b.attrs:
+        compile(b.code, b.attrs["title"], "exec")        # a module: must at least compile
+    elif b.lang == "python":
         exec(compile(b.code, f"{b.doc} (block {b.index}, line {b.line})", "exec"), ns)
     elif b.lang == "toml":
         data = tomllib.loads(b.code)          # raises on invalid TOML
         assert isinstance(data, dict)
-        if "title" in b.attrs:
-            target = cwd / b.attrs["title"]
-            target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_text(b.code)
     else:
         env = dict(os.environ)
         env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
@@ -159,8 +163,26 @@ def _run_block(b: Block, cwd: Path, ns: dict) -> None:
                                    f"{p.stdout[-3000:]}\n{p.stderr[-3000:]}")
 
 
+@pytest.fixture
+def isolated_plugins(tmp_path, monkeypatch):
+    """The page's folder on sys.path; plugins a page registers and modules it imports from its
+    folder are removed afterwards, so later tests see the installed plugins only."""
+    from ocpkit.plugins import get_plugin_manager, unregister
+    monkeypatch.syspath_prepend(str(tmp_path))
+    before = {name for name, _ in get_plugin_manager().list_name_plugin()}
+    mods = set(sys.modules)
+    yield
+    for name, _ in list(get_plugin_manager().list_name_plugin()):
+        if name not in before:
+            unregister(name)
+    for m in set(sys.modules) - mods:
+        f = getattr(sys.modules[m], "__file__", None) or ""
+        if f.startswith(str(tmp_path)):
+            del sys.modules[m]
+
+
 @pytest.mark.parametrize("doc", PAGES)
-def test_page_blocks_run(doc, tmp_path, monkeypatch, request):
+def test_page_blocks_run(doc, tmp_path, monkeypatch, request, isolated_plugins):
     if doc in KNOWN_FAILURES:
         request.applymarker(pytest.mark.xfail(reason=KNOWN_FAILURES[doc], strict=False))
     monkeypatch.chdir(tmp_path)
