@@ -3,6 +3,9 @@ site_description: Musculoskeletal optimal control in Python (implicit dynamics, 
 repo_url: ""
 docs_dir: docs
 strict: true
+validation:
+  links:
+    anchors: warn      # with strict: a link to a missing heading fails the build
 
 theme:
   name: material

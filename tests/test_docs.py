@@ -201,3 +201,91 @@ def test_page_blocks_run(doc, tmp_path, monkeypatch, request, isolated_plugins):
         if key in KNOWN_FAILURES:
             request.applymarker(pytest.mark.xfail(reason=KNOWN_FAILURES[key], strict=False))
         _run_block(b, tmp_path, ns)
+
+
+# ---------------------------------------------------------------------------------------------
+# the reference pages cover what is registered
+
+
+HEADING = re.compile(r"^(#{2,4})\s+`([^`]+)`\s*$", re.M)
+
+
+def doc_sections(files=None) -> dict[str, str]:
+    """``{code name: section text}`` for every heading that is one code span (``### `name` ``)."""
+    out: dict[str, str] = {}
+    for f in files or doc_files():
+        text = f.read_text()
+        heads = list(HEADING.finditer(text))
+        for k, h in enumerate(heads):
+            end = len(text)
+            for later in heads[k + 1:]:
+                if len(later.group(1)) <= len(h.group(1)):
+                    end = later.start()
+                    break
+            out.setdefault(h.group(2), text[h.end():end])
+    return out
+
+
+def _options(factory) -> list[str]:
+    import inspect
+    try:
+        params = inspect.signature(factory).parameters.values()
+    except (TypeError, ValueError):
+        return []
+    return [p.name for p in params if p.name not in ("self", "name")
+            and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+
+
+def test_every_builtin_item_and_option_is_documented():
+    """Every model, objective, constraint and transcription the ocpkit distribution registers
+    has a section headed by its name in docs/, and the section names each of its options."""
+    from ocpkit.plugins import registry
+    reg, sections = registry(), doc_sections()
+    missing = []
+    for kind in ("models", "objectives", "constraints", "transcriptions"):
+        for name, e in sorted(reg.entries[kind].items()):
+            if e.distribution != "ocpkit":
+                continue            # a third party's plugin installed here (the example plugin)
+            sec = sections.get(name)
+            if sec is None:
+                missing.append(f"{kind[:-1]} {name!r}: no section headed `{name}` (docs/builtins.md)")
+                continue
+            missing += [f"{kind[:-1]} {name!r}: option `{opt}` not in its section"
+                        for opt in _options(e.factory) if f"`{opt}`" not in sec]
+    assert not missing, "\n".join(missing)
+
+
+def test_every_cli_command_and_option_is_documented():
+    import argparse
+    from ocpkit.cli import _parser
+    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    sections = doc_sections([ROOT / "docs" / "cli.md"])
+    missing = []
+    for cmd, sp in sub.choices.items():
+        sec = sections.get(f"ocpkit {cmd}")
+        if sec is None:
+            missing.append(f"`ocpkit {cmd}`: no section in docs/cli.md")
+            continue
+        for a in sp._actions:
+            longs = [o for o in a.option_strings if o.startswith("--") and o != "--help"]
+            if longs and not any(f"`{o}" in sec for o in longs):
+                missing.append(f"`ocpkit {cmd}`: option {longs[0]} not in its section")
+    assert not missing, "\n".join(missing)
+
+
+def test_every_task_field_is_documented():
+    from ocpkit.task import TOP_KEYS
+    text = (ROOT / "docs" / "tasks.md").read_text()
+    missing = sorted(k for k in TOP_KEYS if f"`{k}`" not in text)
+    assert not missing, f"task fields not described in docs/tasks.md: {missing}"
+
+
+def test_reference_checks_can_fail():
+    """The coverage checks above see a missing section and a missing option."""
+    sections = doc_sections()
+    assert "effort" in sections and "`exponent`" in sections["effort"]
+    assert "no-such-term" not in sections
+
+    def factory(alpha, beta=1.0, name=None, **kw):
+        return None
+    assert _options(factory) == ["alpha", "beta"]
