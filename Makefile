@@ -11,7 +11,7 @@ setup: $(STAMP)
 
 # Optional, Debian/Ubuntu as root (or with password-less sudo): MUMPS 5.5.1 with SCOTCH on
 # OpenBLAS, which IPOPT then uses instead of the wheel's MUMPS — about twice as fast per
-# 50-interval iteration (docs/benchmarks.md, "The linear algebra").  Without it, or anywhere
+# 50-interval iteration (docs/design-notes.md, "MUMPS").  Without it, or anywhere
 # else, the wheel's MUMPS is used (OCPKIT_MUMPS=wheel forces that).
 SYSTEM_LIBS := libmumps-seq-5.5 libopenblas0-pthread
 system-libs:
@@ -36,11 +36,14 @@ test: setup system-libs
 	$(VENV)/bin/python -m pytest -q
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir $(VENV)/site
 
-# The self-contained benchmarks; the others take a result folder or a task (see their docstrings:
-# coarse_from_standing, ipopt_split, option_sweep, solve_variant).
-BENCH := skeleton runmad_model tasks moco_2d
+# Every self-contained benchmark, then docs/benchmarks.md, docs/benchmarks.json and the README's
+# figures written from what they measured (benchmarks/report.py; the benchmarks that start from a
+# result folder are described there).  Add the stage table of a main-job run with
+# `make bench BENCH_ARGS="--paper paper-results"`; only re-read it with
+# `make bench BENCH_ARGS="--reuse --only --paper paper-results"`.
+BENCH_ARGS ?=
 bench: setup system-libs
-	for b in $(BENCH); do $(VENV)/bin/python benchmarks/$$b.py || exit 1; done
+	nice -n 10 $(VENV)/bin/python benchmarks/report.py $(BENCH_ARGS)
 
 clean:
 	rm -rf $(VENV) results $(OUT) .pytest_cache .hypothesis

@@ -52,6 +52,9 @@ BENCHMARKS: dict[str, tuple[str, list[str], str]] = {
 QUICK = ["small_tasks"]
 TEMPLATE = HERE / "report_template.md"
 README_BEGIN, README_END = "<!-- figures:begin -->", "<!-- figures:end -->"
+FIGURE_SOURCE = "curved-running/figures/stick.png"     # in the --paper folder
+FIGURE_TARGET = "docs/images/curved-running.png"       # shown by the README
+FIGURE_MAX_BYTES = 300_000
 
 
 # ---------------------------------------------------------------------------------------------
@@ -359,6 +362,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", help="data file (default docs/benchmarks.json)")
     ap.add_argument("--readme", help="README to update (default README.md; not with --quick unless given)")
     ap.add_argument("--nice", type=int, default=0, help="run the benchmarks with nice -n N")
+    ap.add_argument("--figure", default=FIGURE_SOURCE, metavar="TASK/figures/NAME.png",
+                    help=f"with --paper: the figure copied to {FIGURE_TARGET} for the README (default %(default)s)")
     a = ap.parse_args(argv)
     names = a.only if a.only is not None else (QUICK if a.quick else list(BENCHMARKS))
     out = a.out or ("-" if a.quick else str(ROOT / "docs" / "benchmarks.md"))
@@ -378,6 +383,13 @@ def main(argv: list[str] | None = None) -> int:
         ms = next((r["multistart"] for r in res["tasks"] if r.get("multistart")), None)
         note = a.paper_note or (f"{ms['starts']} standing starts" if ms else "one result folder")
         data["paper"] = {"figures": res, "date": data["machine"]["date"], "starts_note": note}
+        fig = Path(a.paper) / a.figure
+        if fig.is_file() and fig.stat().st_size <= FIGURE_MAX_BYTES and not a.quick:
+            (ROOT / FIGURE_TARGET).parent.mkdir(parents=True, exist_ok=True)
+            (ROOT / FIGURE_TARGET).write_bytes(fig.read_bytes())
+        elif not a.quick:
+            print(f"[report] {fig}: missing or larger than {FIGURE_MAX_BYTES} bytes; {FIGURE_TARGET} kept",
+                  file=sys.stderr)
     page = render_page(data, TEMPLATE.read_text())
     if out == "-":
         sys.stdout.write(page)

@@ -1,0 +1,95 @@
+"""benchmarks/report.py writes its page from what the benchmarks measured (not a timed test).
+
+The quick mode runs the small-task benchmark; its figures must reach the data file, the page
+and the README block unchanged, and be the figures of a real solve.  ``--paper DIR`` must read a
+results folder's own files.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+REPORT = ROOT / "benchmarks" / "report.py"
+README = "# x\n\nbefore\n<!-- figures:begin -->\nold\n<!-- figures:end -->\nafter\n"
+
+
+def _report(*args, cwd):
+    p = subprocess.run([sys.executable, str(REPORT), *args], cwd=cwd, capture_output=True, text=True,
+                       timeout=600)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    return p
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    d = tmp_path_factory.mktemp("report")
+    (d / "README.md").write_text(README)
+    _report("--quick", "--out", str(d / "bench.md"), "--data", str(d / "bench.json"),
+            "--readme", str(d / "README.md"), cwd=d)
+    return d
+
+
+def test_quick_mode_measures_real_solves(quick):
+    data = json.loads((quick / "bench.json").read_text())
+    rows = data["benchmarks"]["small_tasks"]["figures"]["rows"]
+    assert [r["task"] for r in rows] == ["double-integrator", "pendulum-swingup"]
+    assert all(r["success"] and r["iterations"] > 0 and r["wall_time"] > 0 for r in rows)
+    # the same task solved here gives the same optimum: the figures come from real solves
+    from ocpkit.run import run_task
+    from ocpkit.task import load_task
+    r = run_task(load_task("double-integrator"), quick / "direct", quiet=True)
+    assert rows[0]["objective"] == pytest.approx(r.objective, rel=1e-8)
+    assert rows[0]["iterations"] == r.iterations
+
+
+def test_page_shows_the_measured_figures_and_the_machine(quick):
+    data = json.loads((quick / "bench.json").read_text())
+    page = (quick / "bench.md").read_text()
+    for r in data["benchmarks"]["small_tasks"]["figures"]["rows"]:
+        line = next(ln for ln in page.splitlines() if ln.startswith(f"| {r['task']} |"))
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[5] == str(r["iterations"]) and cells[8] == format(r["objective"], ".8g")
+    m = data["machine"]
+    assert m["cores"] == os.cpu_count() and m["python"] == ".".join(map(str, sys.version_info[:3]))
+    assert f"| cores | {m['cores']} |" in page and f"| CPU | {m['cpu']} |" in page
+    assert "{{" not in page                       # every placeholder of the template filled
+    assert "Not measured in this report" in page  # the benchmarks not run say so
+    assert "python benchmarks/small_tasks.py" in page
+
+
+def test_readme_block_is_replaced_and_the_rest_kept(quick):
+    text = (quick / "README.md").read_text()
+    assert text.startswith("# x\n\nbefore\n<!-- figures:begin -->\n") and text.endswith("<!-- figures:end -->\nafter\n")
+    assert "old" not in text and "docs/benchmarks.md" in text
+
+
+def test_paper_folder_stage_table(tmp_path):
+    from ocpkit.run import run_task
+    from ocpkit.task import load_task
+    out = tmp_path / "run"
+    res = {name: run_task(load_task(name), out / name, quiet=True) for name in ("pendulum-swingup", "double-integrator")}
+    # the pipeline's log names the order (here the reverse of the alphabet) and its own clock
+    (out / "paper.json").write_text(json.dumps({"tasks": {"pendulum-swingup": {}, "double-integrator": {}},
+                                                "wall_time": 123.4}))
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from results_table import read_results
+    finally:
+        sys.path.pop(0)
+    figs = read_results(out)
+    assert [r["task"] for r in figs["tasks"]] == ["pendulum-swingup", "double-integrator"]
+    assert figs["tasks"][0]["iterations"] == res["pendulum-swingup"].iterations
+    assert figs["pipeline_wall_time"] == 123.4
+    _report("--quick", "--only", "--paper", str(out), "--out", str(tmp_path / "p.md"), cwd=tmp_path)
+    page = (tmp_path / "p.md").read_text()
+    rows = [ln for ln in page.splitlines() if ln.startswith("| pendulum-swingup |") or ln.startswith("| double-integrator |")]
+    assert rows[0].startswith("| pendulum-swingup |") and f"| {res['pendulum-swingup'].iterations} |" in rows[0]
+    assert "**2 min 03 s**" in page
+    with pytest.raises(FileNotFoundError):
+        read_results(tmp_path / "empty")
