@@ -306,14 +306,24 @@ def readme_block(data: dict[str, Any]) -> str:
     """The README's table of current figures, each with the command that measures it."""
     lines = [README_BEGIN, "| figure | value | measured by |", "|---|---|---|"]
     p = data.get("paper")
-    if p:
-        res = p["figures"]
-        if res.get("pipeline_wall_time") is not None:
-            lines.append(f"| the main job, `ocpkit paper` ({p['starts_note']}) | {_mins(res['pipeline_wall_time'])} | "
-                         "`ocpkit paper --out DIR`, then `python benchmarks/report.py --paper DIR` |")
-        for r in res["tasks"]:
-            lines.append(f"| &nbsp;&nbsp;{r['task']} | {_mins(r['wall_time'])}, {r['iterations'] if not r.get('multistart') else 'mean ' + _f(r['multistart'].get('iterations_mean'), '.0f')} iterations | (same) |")
     b = data.get("benchmarks", {})
+    if p:
+        res, what = p["figures"], f"the main job, `ocpkit paper` ({p['starts_note']})"
+        how = "`ocpkit paper --out DIR`, then `python benchmarks/report.py --paper DIR`"
+    elif "tasks" in b:
+        res, what = b["tasks"]["figures"], "the main job with one standing start"
+        how = "`python benchmarks/tasks.py`"
+    else:
+        res = None
+    if res:
+        wall = res.get("pipeline_wall_time") or res.get("command_wall_time")
+        if wall is not None:
+            lines.append(f"| {what}, whole pipeline | {_mins(wall)} | {how} |")
+        for r in res["tasks"]:
+            its = (f"mean {_f(r['multistart'].get('iterations_mean'), '.0f')} iterations per start"
+                   if r.get("multistart") else f"{r['iterations']} iterations")
+            ok = "" if r["success"] else ", not converged"
+            lines.append(f"| &nbsp;&nbsp;{r['task']} | {_mins(r['wall_time'])}, {its}{ok} | (same) |")
     if "moco_2d" in b:
         rows = b["moco_2d"]["figures"]["rows"]
         moco = [r for r in rows if r["name"].lower().startswith("moco")]
@@ -338,6 +348,17 @@ def readme_block(data: dict[str, Any]) -> str:
                  f"({m.get('date')}); details and what each figure means: [docs/benchmarks.md](docs/benchmarks.md).")
     lines.append(README_END)
     return "\n".join(lines)
+
+
+def copy_figure(fig: Path) -> None:
+    """Copy a result's figure to :data:`FIGURE_TARGET` (the README's picture), if small enough."""
+    if fig.is_file() and fig.stat().st_size <= FIGURE_MAX_BYTES:
+        (ROOT / FIGURE_TARGET).parent.mkdir(parents=True, exist_ok=True)
+        (ROOT / FIGURE_TARGET).write_bytes(fig.read_bytes())
+        print(f"[report] {FIGURE_TARGET} from {fig}", file=sys.stderr)
+    else:
+        print(f"[report] {fig}: missing or larger than {FIGURE_MAX_BYTES} bytes; {FIGURE_TARGET} kept",
+              file=sys.stderr)
 
 
 def update_readme(path: Path, data: dict[str, Any]) -> None:
@@ -381,15 +402,13 @@ def main(argv: list[str] | None = None) -> int:
     if a.paper:
         res = read_results(a.paper)
         ms = next((r["multistart"] for r in res["tasks"] if r.get("multistart")), None)
-        note = a.paper_note or (f"{ms['starts']} standing starts" if ms else "one result folder")
+        note = a.paper_note or (f"{ms['starts']} standing start{'s' if ms['starts'] != 1 else ''}"
+                                if ms else "one result folder")
         data["paper"] = {"figures": res, "date": data["machine"]["date"], "starts_note": note}
-        fig = Path(a.paper) / a.figure
-        if fig.is_file() and fig.stat().st_size <= FIGURE_MAX_BYTES and not a.quick:
-            (ROOT / FIGURE_TARGET).parent.mkdir(parents=True, exist_ok=True)
-            (ROOT / FIGURE_TARGET).write_bytes(fig.read_bytes())
-        elif not a.quick:
-            print(f"[report] {fig}: missing or larger than {FIGURE_MAX_BYTES} bytes; {FIGURE_TARGET} kept",
-                  file=sys.stderr)
+    # the README's picture: from the main job's folder, else from the pipeline benchmark just run
+    source = a.paper or (data["benchmarks"]["tasks"]["figures"].get("folder") if "tasks" in data["benchmarks"] else None)
+    if source and not a.quick:
+        copy_figure(Path(source) / a.figure)
     page = render_page(data, TEMPLATE.read_text())
     if out == "-":
         sys.stdout.write(page)
