@@ -399,6 +399,8 @@ def main(argv: list[str] | None = None) -> int:
         data["machine"] = machine()
     for name in names:
         data["benchmarks"][name] = run_benchmark(name, a.nice)
+        if data_path:       # after each benchmark: a later failure keeps what was measured
+            Path(data_path).write_text(json.dumps(data, indent=1) + "\n")
     if a.paper:
         res = read_results(a.paper)
         ms = next((r["multistart"] for r in res["tasks"] if r.get("multistart")), None)
