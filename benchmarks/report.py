@@ -221,15 +221,15 @@ def render_runmad_model(e: dict[str, Any]) -> str:
 
 def stage_table(res: dict[str, Any]) -> str:
     """Markdown table of a results folder's tasks (:func:`results_table.read_results`)."""
-    t = ["| task | status | iterations | wall time | result |", "|---|---:|---:|---:|---|"]
+    t = ["| task | status | iterations | wall time | CPU time | result |", "|---|---:|---:|---:|---:|---|"]
     for r in res["tasks"]:
         notes, wall, iters = [], _mins(r["wall_time"]), str(r["iterations"])
         ms = r.get("multistart")
+        cpu = _mins(ms.get("cpu_time_sum") if ms else r.get("cpu_time"))
         if ms:
             iters = f"mean {_f(ms.get('iterations_mean'), '.0f')}"
             notes.append(f"{ms.get('converged')}/{ms.get('starts')} starts converged, {ms.get('on_toes')} on the toes, "
-                         f"best objective {_f(ms.get('best_objective'), '.6g')} (seed {ms.get('best_seed')}); "
-                         f"CPU {_f(ms.get('cpu_time_sum'), '.0f')} s in all")
+                         f"best objective {_f(ms.get('best_objective'), '.6g')} (seed {ms.get('best_seed')})")
         else:
             notes.append(f"objective {_f(r.get('objective'), '.6g')}")
         if r.get("stages"):
@@ -246,9 +246,9 @@ def stage_table(res: dict[str, Any]) -> str:
         if r.get("solves"):
             notes.append(f"{r['solves']} solves (restart kept)")
         status = f"{r['status']}" + ("" if r["success"] else " (not converged)")
-        t.append(f"| {r['task']} | {status} | {iters} | {wall} | {'; '.join(notes)} |")
+        t.append(f"| {r['task']} | {status} | {iters} | {wall} | {cpu} | {'; '.join(notes)} |")
     if res.get("pipeline_wall_time") is not None:
-        t.append(f"| **whole pipeline** | | | **{_mins(res['pipeline_wall_time'])}** | the pipeline's own clock |")
+        t.append(f"| **whole pipeline** | | | **{_mins(res['pipeline_wall_time'])}** | | the pipeline's own clock |")
     return "\n".join(t)
 
 
@@ -323,7 +323,8 @@ def readme_block(data: dict[str, Any]) -> str:
             its = (f"mean {_f(r['multistart'].get('iterations_mean'), '.0f')} iterations per start"
                    if r.get("multistart") else f"{r['iterations']} iterations")
             ok = "" if r["success"] else ", not converged"
-            lines.append(f"| &nbsp;&nbsp;{r['task']} | {_mins(r['wall_time'])}, {its}{ok} | (same) |")
+            cpu = r["multistart"].get("cpu_time_sum") if r.get("multistart") else r.get("cpu_time")
+            lines.append(f"| &nbsp;&nbsp;{r['task']} | {_mins(r['wall_time'])} wall, {_mins(cpu)} CPU, {its}{ok} | (same) |")
     if "moco_2d" in b:
         rows = b["moco_2d"]["figures"]["rows"]
         moco = [r for r in rows if r["name"].lower().startswith("moco")]
