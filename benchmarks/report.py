@@ -52,6 +52,7 @@ BENCHMARKS: dict[str, tuple[str, list[str], str]] = {
 QUICK = ["small_tasks"]
 TEMPLATE = HERE / "report_template.md"
 README_BEGIN, README_END = "<!-- figures:begin -->", "<!-- figures:end -->"
+PICTURE_BEGIN, PICTURE_END = "<!-- picture:begin -->", "<!-- picture:end -->"
 FIGURE_SOURCE = "curved-running/figures/stick.png"     # in the --paper folder
 FIGURE_TARGET = "docs/images/curved-running.png"       # shown by the README
 FIGURE_MAX_BYTES = 300_000
@@ -362,12 +363,27 @@ def copy_figure(fig: Path) -> None:
               file=sys.stderr)
 
 
+def picture_block(source: str | None) -> str:
+    """The README's picture of the main job's result, when :data:`FIGURE_TARGET` exists."""
+    if (ROOT / FIGURE_TARGET).is_file():
+        body = (f"![Curved running: the runMaD model on a circle of radius 3.7 m]({FIGURE_TARGET})\n\n"
+                f"(`{FIGURE_SOURCE}` of an `ocpkit paper --out OUT` run; `python benchmarks/report.py "
+                f"--reuse --only --paper OUT` copies it here.)")
+    else:
+        body = (f"(`python benchmarks/report.py --reuse --only --paper OUT` shows `OUT/{FIGURE_SOURCE}` of an "
+                "`ocpkit paper --out OUT` run here.)")
+    return f"{PICTURE_BEGIN}\n{body}\n{PICTURE_END}"
+
+
 def update_readme(path: Path, data: dict[str, Any]) -> None:
     text = path.read_text()
     pat = re.compile(re.escape(README_BEGIN) + ".*?" + re.escape(README_END), re.S)
     if not pat.search(text):
         raise SystemExit(f"report: {path} has no {README_BEGIN} … {README_END} block")
-    path.write_text(pat.sub(lambda _: readme_block(data), text))
+    text = pat.sub(lambda _: readme_block(data), text)
+    pic = re.compile(re.escape(PICTURE_BEGIN) + ".*?" + re.escape(PICTURE_END), re.S)
+    text = pic.sub(lambda _: picture_block(None), text)
+    path.write_text(text)
 
 
 # ---------------------------------------------------------------------------------------------
