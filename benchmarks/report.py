@@ -161,8 +161,8 @@ def _mins(s: Any) -> str:
 def _measured(entry: dict[str, Any]) -> str:
     m = entry.get("machine", {})
     load = ", ".join(map(str, m.get("load") or []))
-    return (f"Measured {m.get('date', '?')} with `{entry.get('command', '?')}` on {m.get('cores', '?')} cores "
-            f"of {m.get('cpu', '?')} (load average at the start: {load}).")
+    return (f"Measured with `{entry.get('command', '?')}` on {m.get('cores', '?')} cores of {m.get('cpu', '?')}, "
+            f"finished {m.get('date', '?')} (load average then, over 1, 5 and 15 min: {load}).")
 
 
 def render_small_tasks(e: dict[str, Any]) -> str:
@@ -246,7 +246,8 @@ def stage_table(res: dict[str, Any]) -> str:
             notes.append(f"started from iteration {g['iteration']} of {Path(str(g.get('task', ''))).name or 'its parent'}")
         if r.get("solves"):
             notes.append(f"{r['solves']} solves (restart kept)")
-        status = f"{r['status']}" + ("" if r["success"] else " (not converged)")
+        status = f"{r['status']}" + ("" if r["success"] else
+                                     " (interrupted, iterate saved)" if r["status"] == -100 else " (not converged)")
         t.append(f"| {r['task']} | {status} | {iters} | {wall} | {cpu} | {'; '.join(notes)} |")
     if res.get("pipeline_wall_time") is not None:
         t.append(f"| **whole pipeline** | | | **{_mins(res['pipeline_wall_time'])}** | | the pipeline's own clock |")
@@ -255,7 +256,9 @@ def stage_table(res: dict[str, Any]) -> str:
 
 def render_tasks(e: dict[str, Any]) -> str:
     f = e["figures"]
-    return stage_table(f) + f"\n\nThe whole command took {_mins(f.get('command_wall_time'))} (exit {f.get('exit_code')})."
+    code = f.get("exit_code")
+    why = {0: "", 1: ", a task did not converge", 130: ", interrupted"}.get(code, "")
+    return stage_table(f) + f"\n\nThe whole command took {_mins(f.get('command_wall_time'))} (exit {code}{why})."
 
 
 def render_moco_2d(e: dict[str, Any]) -> str:
@@ -323,7 +326,7 @@ def readme_block(data: dict[str, Any]) -> str:
         for r in res["tasks"]:
             its = (f"mean {_f(r['multistart'].get('iterations_mean'), '.0f')} iterations per start"
                    if r.get("multistart") else f"{r['iterations']} iterations")
-            ok = "" if r["success"] else ", not converged"
+            ok = "" if r["success"] else (", interrupted" if r["status"] == -100 else ", not converged")
             cpu = r["multistart"].get("cpu_time_sum") if r.get("multistart") else r.get("cpu_time")
             lines.append(f"| &nbsp;&nbsp;{r['task']} | {_mins(r['wall_time'])} wall, {_mins(cpu)} CPU, {its}{ok} | (same) |")
     if "moco_2d" in b:
@@ -350,6 +353,21 @@ def readme_block(data: dict[str, Any]) -> str:
                  f"({m.get('date')}); details and what each figure means: [docs/benchmarks.md](docs/benchmarks.md).")
     lines.append(README_END)
     return "\n".join(lines)
+
+
+_TMP = re.compile(re.escape(tempfile.gettempdir().rstrip("/")) + r"/[^\s'\",)]*")
+
+
+def scrub(obj: Any) -> Any:
+    """The data with paths into this machine's temporary folder replaced (they mean nothing
+    elsewhere, and the repository keeps none)."""
+    if isinstance(obj, str):
+        return _TMP.sub("<temporary folder>", obj)
+    if isinstance(obj, dict):
+        return {k: scrub(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [scrub(v) for v in obj]
+    return obj
 
 
 def copy_figure(fig: Path) -> None:
@@ -417,7 +435,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in names:
         data["benchmarks"][name] = run_benchmark(name, a.nice)
         if data_path:       # after each benchmark: a later failure keeps what was measured
-            Path(data_path).write_text(json.dumps(data, indent=1) + "\n")
+            Path(data_path).write_text(json.dumps(scrub(data), indent=1) + "\n")
     if a.paper:
         res = read_results(a.paper)
         ms = next((r["multistart"] for r in res["tasks"] if r.get("multistart")), None)
@@ -428,13 +446,13 @@ def main(argv: list[str] | None = None) -> int:
     source = a.paper or (data["benchmarks"]["tasks"]["figures"].get("folder") if "tasks" in data["benchmarks"] else None)
     if source and not a.quick:
         copy_figure(Path(source) / a.figure)
-    page = render_page(data, TEMPLATE.read_text())
+    page = scrub(render_page(data, TEMPLATE.read_text()))
     if out == "-":
         sys.stdout.write(page)
     else:
         Path(out).write_text(page)
     if data_path:
-        Path(data_path).write_text(json.dumps(data, indent=1) + "\n")
+        Path(data_path).write_text(json.dumps(scrub(data), indent=1) + "\n")
     if readme:
         update_readme(Path(readme), data)
     return 0

@@ -74,7 +74,8 @@ def read_results(folder: str | Path) -> dict[str, Any]:
     -------
     dict
         ``{"folder", "pipeline_wall_time" (s or None), "tasks": [row, …]}`` with one row per task
-        folder, in the pipeline's order when the pipeline file names it (else by name): task,
+        folder, in the pipeline's order when the pipeline file names it (else in the order the
+        tasks started, from each result's file time less its wall time): task,
         status, success, iterations, wall_time and cpu_time (s), callback_share, objective,
         constraint_violation, n_nodes, duration (s), and where present within_1sd_all,
         stages (continuation: nodes, iterations, wall_time, starts), final_stage,
@@ -95,7 +96,12 @@ def read_results(folder: str | Path) -> dict[str, Any]:
     subdirs = sorted(p for p in folder.iterdir() if p.is_dir() and (p / "result.json").is_file()) \
         if folder.is_dir() else []
     names = [n for n in order if (folder / n / "result.json").is_file()]
-    names += [p.name for p in subdirs if p.name not in names]
+
+    def started(p: Path) -> float:      # without a pipeline log: in the order the tasks started
+        r = _load(p / "result.json")
+        wall = float(r.get("wall_time") or 0.0) if isinstance(r, dict) else 0.0
+        return (p / "result.json").stat().st_mtime - wall
+    names += [p.name for p in sorted(subdirs, key=started) if p.name not in names]
     rows = [row for row in (_task_row(folder / n) for n in names) if row is not None]
     if not rows:
         raise FileNotFoundError(f"{folder}: no <task>/result.json found")
