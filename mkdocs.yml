@@ -3,6 +3,9 @@ site_description: Musculoskeletal optimal control in Python (implicit dynamics, 
 repo_url: ""
 docs_dir: docs
 strict: true
+validation:
+  links:
+    anchors: warn      # with strict: a link to a missing heading fails the build
 
 theme:
   name: material
@@ -11,25 +14,39 @@ theme:
 
 nav:
   - Home: index.md
-  - User guide: guide.md
-  - Task files: tasks.md
-  - Transcriptions: transcriptions.md
-  - Parameter studies: studies.md
-  - Pipelines: pipelines.md
-  - Writing plugins: plugins.md
-  - Hooks: hooks.md
-  - Errors and recovery: errors.md
-  - The runMaD model: runmad.md
-  - Your own model: own-model.md
-  - Moco 2-D walking: moco2d.md
-  - Marker and GRF tracking: markertracking.md
-  - The .osim reader: osim-reader.md
+  - Getting started: guide.md
+  - Concepts: concepts.md
+  - Tutorials:
+      - Your first task file: tutorials/first-task.md
+      - Your own objective term: tutorials/own-term.md
+      - Studies on a Dask cluster: tutorials/dask.md
+      - Reading results in OpenSim: tutorials/opensim.md
+      - Your own OpenSim model: own-model.md
+  - Reference:
+      - Task files: tasks.md
+      - Models, terms, constraints, transcriptions: builtins.md
+      - Command line: cli.md
+      - Transcriptions: transcriptions.md
+      - Parameter studies: studies.md
+      - Pipelines: pipelines.md
+      - Hooks: hooks.md
+      - Errors and recovery: errors.md
+      - The .osim reader: osim-reader.md
+      - Writing plugins: plugins.md
+      - API: api.md
+  - Applications:
+      - Nitschke et al. 2020: nitschke2020.md
+      - The runMaD model: runmad.md
+      - Moco 2-D walking: moco2d.md
+      - Marker and GRF tracking: markertracking.md
   - Benchmarks: benchmarks.md
-  - API reference: api.md
+  - Design notes: design-notes.md
 
 markdown_extensions:
   - admonition
+  - attr_list
   - tables
+  - pymdownx.highlight
   - toc:
       permalink: true
   - pymdownx.superfences

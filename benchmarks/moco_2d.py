@@ -9,7 +9,7 @@ it, then solves ocpkit's task (guess: bound midpoints + reference coordinates, a
 Hermite–Simpson (Moco's own transcription here), and prints wall times, iterations, objectives
 and the tracking errors of every solution against the (unfiltered) reference data.
 
-    .venv/bin/python benchmarks/moco_2d.py [--skip-moco] [--moco-max-iter N] [--nodes 51]
+    .venv/bin/python benchmarks/moco_2d.py [--skip-moco] [--moco-max-iter N] [--nodes 51] [--json FILE]
         [--transcriptions backward-euler,hermite-simpson]
 
 Moco writes its helper files into a temporary folder, not into the repository.
@@ -212,6 +212,7 @@ def main(argv=None) -> int:
     ap.add_argument("--nodes", type=int, default=51)
     ap.add_argument("--transcriptions", default="backward-euler,hermite-simpson",
                     help="comma-separated ocpkit transcriptions to solve with")
+    ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON (benchmarks/report.py)")
     args = ap.parse_args(argv)
     rows = []
     try:
@@ -239,6 +240,9 @@ def main(argv=None) -> int:
         for r in rows[1:]:
             print(f"wall-time ratio Moco / {r['name']}: {rows[0]['wall'] / r['wall']:.1f}x "
                   f"(ocpkit set-up incl. model build {r['setup']:.1f} s not included)")
+    if args.json:
+        import json
+        Path(args.json).write_text(json.dumps({"rows": rows}, indent=1, default=float) + "\n")
     return 0
 
 
