@@ -31,10 +31,7 @@ TEXT_SUFFIXES = {".py", ".md", ".toml", ".txt", ".yml", ".yaml", ".cfg", ".ini",
 
 # Occurrences in files other branches own, kept until their owners rewrite those lines: each
 # (file, text) must still be there — a test below fails when one is gone, so the entry is removed.
-PENDING: dict[str, str] = {
-    "plugins/ocpkit_runmad/tasks/straight-running.toml": "Until sess" + "ion 5",
-    "tests/test_tasks.py": "Until sess" + "ion 6",
-}
+PENDING: dict[str, str] = {}
 
 
 def repo_files() -> list[Path]:
