@@ -1,7 +1,9 @@
 """The ``ocpkit`` command line.
 
-Exit status: 0 success; 1 the solver did not converge (results are still written); 2 bad input
-or another user-facing error (one line on stderr, nothing written); 130 interrupted.
+Exit status (:mod:`ocpkit.exits`): 0 success; 1 the solver did not converge (results are still
+written); 2 bad input (one line on stderr, nothing written); 3 internal error (one line; the
+traceback with ``--debug`` or ``OCPKIT_DEBUG=1``); 130 interrupted by SIGINT, 143 by SIGTERM
+(the current iterate saved).
 """
 from __future__ import annotations
 
