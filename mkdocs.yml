@@ -18,6 +18,7 @@ nav:
   - Writing plugins: plugins.md
   - Hooks: hooks.md
   - The runMaD model: runmad.md
+  - Your own model: own-model.md
   - Moco 2-D walking: moco2d.md
   - Benchmarks: benchmarks.md
   - API reference: api.md
