@@ -289,6 +289,10 @@ class TrackStorage(Objective):
         See :func:`point_weights`.  The reference is evaluated at the time of every point
         (``Layout.times``): the nodes, and the midpoints or collocation points of schemes with
         interior points.
+    start : float, optional
+        Data time (s) of the first node (default: the file's first time).
+    labels : list of str, optional
+        With ``output``: the output label tracked by each column (default: the column names).
     """
 
     name = "track-sto"
@@ -297,8 +301,11 @@ class TrackStorage(Objective):
 
     def __init__(self, file: str, columns="all", output: str | None = None, speeds: bool = False,
                  lowpass: float | None = None, weights: dict | None = None, normalize: str = "none",
-                 quadrature: str | None = None, name: str | None = None):
+                 quadrature: str | None = None, start: float | None = None, labels=None,
+                 name: str | None = None):
         self.file, self.columns, self.output, self.speeds = file, columns, output, bool(speeds)
+        self.start = None if start is None else float(start)
+        self.labels = None if labels is None else list(labels)
         self.lowpass, self.weights, self.normalize = lowpass, dict(weights or {}), normalize
         self.quadrature = quadrature
         if normalize not in ("none", "body_weight"):
@@ -338,7 +345,10 @@ class TrackStorage(Objective):
         T = float(d.lower)
         names, t, Y = self.reference()
         spl = make_interp_spline(t, Y, k=min(5, len(t) - 1))
-        tn = t[0] + lay.times(T)
+        t_first = t[0] if self.start is None else self.start
+        if t_first < t[0] - 1e-9:
+            raise TaskError(f"{self.name}: start {t_first} s before the data ({t[0]} s)")
+        tn = t_first + lay.times(T)
         if tn[-1] > t[-1] + 1e-9:
             raise TaskError(f"{self.name}: duration {T} s beyond the data ({t[-1] - t[0]} s)")
         R = spl(tn)
@@ -356,7 +366,9 @@ class TrackStorage(Objective):
             if self.output not in m.outputs:
                 raise TaskError(f"{self.name}: model {m.name} has no output {self.output!r}")
             o = m.outputs[self.output]
-            labels = list(names)
+            labels = list(names) if self.labels is None else list(self.labels)
+            if len(labels) != len(names):
+                raise TaskError(f"{self.name}: {len(labels)} labels for {len(names)} columns")
             bad = [lab for lab in labels if lab not in o.labels]
             if bad:
                 raise TaskError(f"{self.name}: output {self.output} has no component {bad[0]!r}")

@@ -14,6 +14,7 @@ import math
 import os
 import re
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping, Sequence
 
@@ -176,7 +177,10 @@ def read_storage(path: str | os.PathLike) -> Table:
             raise _err(path, f"header nColumns: not an integer: "
                              f"{_short(metadata['nColumns'])}") from None
         if nc != ncol:
-            raise _err(path, f"header nColumns={nc} but {ncol} column labels")
+            # OpenSim's readers go by the label row (Moco's example3DWalking coordinates.sto
+            # says nColumns=40 over 32 labels): warn, do not fail
+            warnings.warn(f"{os.path.basename(path)}: header nColumns={nc} but {ncol} column labels; "
+                          "using the labels", stacklevel=2)
 
     ti = labels.index("time")
     time = data[:, ti].copy()

@@ -1,0 +1,335 @@
+"""OpenSim Moco's example3DWalking (torque- and muscle-driven tracking) vs ocpkit's moco3d tasks.
+
+Moco's problems are built through the opensim Python API as ``example3DWalking.cpp`` builds
+them (opensim-core, ``OpenSim/Examples/Moco/example3DWalking/``): the model with the expression
+forces, the contact spheres raised by 2 cm and their forces; MocoTrack of the coordinates and
+their derivatives (global weight 0.05, pelvis_ty 0, its speed 0.1), control effort 0.1, the
+MocoContactTrackingGoal of both feet (weight 5e-3, grf_walk.xml), the initial-state window,
+the mtp bounds, t in [0.48, 1.61] s, mesh interval 0.02 s, LGR-3, Bordalba 2023, tolerances
+1e-2 / 1e-4; the muscle-driven study (DeGrooteFregly2016, rigid tendons, no passive fibre
+force, active width × 1.5, FunctionBasedPaths, periodicity) starts from the torque-driven
+solution with zero controls.  ocpkit solves its tasks ``moco3d-torque`` and ``moco3d-muscle``
+(the second from the first's solution).  Printed per solve: wall and CPU time, iterations,
+objective, RMS errors against the references (rotational coordinates in degrees, GRF of both
+feet in N) and the wall-time ratio.
+
+    .venv/bin/python benchmarks/moco_3d.py [--ocpkit-only] [--moco-only]
+        [--studies torque,muscle] [--moco-max-iter N] [--transcription radau3]
+
+Moco may run for hours on a small machine; ``--moco-max-iter`` caps its iterations (a capped
+solve is reported as not converged, with the figures it reached).  Moco writes its files into a
+temporary folder, not into the repository.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+T0, T1 = 0.48, 1.61
+SPHERES = ("contactHeel", "contactLateralRearfoot", "contactLateralMidfoot", "contactMedialMidfoot",
+           "contactLateralToe", "contactMedialToe")
+GRF = [f"ground_force_{s}_v{c}" for s in "rl" for c in "xyz"]
+TRANSLATIONS = ("pelvis_tx", "pelvis_ty", "pelvis_tz")
+
+
+def _data_dir() -> Path:
+    try:
+        from ocpkit.data import data_dir
+    except ImportError:
+        sys.path.insert(0, str(ROOT / "src"))
+        from ocpkit.data import data_dir
+    return data_dir() / "moco3d"
+
+
+def reference():
+    """(time, {coordinate: (n,)} in rad/m), (time, {grf label: (n,)} in N)."""
+    sys.path.insert(0, str(ROOT / "plugins"))
+    from ocpkit_osim.storage import coordinate_name, read_storage
+    d = _data_dir()
+    c = read_storage(d / "coordinates.sto")
+    g = read_storage(d / "grf_walk.mot")
+    return ((c.time, {coordinate_name(k): v for k, v in c.columns.items()}),
+            (g.time, {k: g.columns[k] for k in GRF}))
+
+
+def errors(t, q: dict, tg, grf: dict) -> dict:
+    """RMS errors at the solution's time points: rotational coordinates (deg), GRF (N)."""
+    (tc, cref), (tr, gref) = reference()
+    names = [n for n in q if n in cref and n not in TRANSLATIONS and not n.endswith("_beta")]
+    rot = np.sqrt(np.mean([(np.interp(t, tc, cref[n]) - q[n]) ** 2 for n in names]))
+    gr = np.sqrt(np.mean([(np.interp(tg, tr, gref[n]) - grf[n]) ** 2 for n in GRF]))
+    return {"coord_rms_deg": float(np.degrees(rot)), "grf_rms_N": float(gr), "n_coords": len(names)}
+
+
+# -- Moco ----------------------------------------------------------------------------------
+def _moco_base_model(osim):
+    d = _data_dir()
+    model = osim.Model(str(d / "subject_walk_scaled.osim"))
+    model.initSystem()
+    for m in model.getComponentsList():
+        mm = osim.Millard2012EquilibriumMuscle.safeDownCast(m)
+        if mm is not None:
+            mm.setMinimumActivation(0.0)
+            mm.setMinControl(0.0)
+    efs = osim.ForceSet(str(d / "subject_walk_scaled_ExpressionBasedCoordinateForceSet.xml"))
+    for i in range(efs.getSize()):
+        model.addComponent(efs.get(i).clone())
+    cgs = osim.ContactGeometrySet(str(d / "subject_walk_scaled_ContactGeometrySet.xml"))
+    for i in range(cgs.getSize()):
+        g = cgs.get(i).clone()
+        if g.getName() != "floor":
+            loc = g.get_location()
+            g.set_location(osim.Vec3(loc.get(0), loc.get(1) + 0.02, loc.get(2)))
+        model.addContactGeometry(g)
+    cfs = osim.ForceSet(str(d / "subject_walk_scaled_ContactForceSet.xml"))
+    for i in range(cfs.getSize()):
+        model.addComponent(cfs.get(i).clone())
+    model.finalizeConnections()
+    return model
+
+
+def _vec(osim, items):
+    v = osim.StdVectorString()
+    for s in items:
+        v.append(s)
+    return v
+
+
+def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = None) -> dict:
+    """Moco's solve of one study ('torque' or 'muscle'); returns the figures."""
+    import opensim as osim
+    d = _data_dir()
+    cwd = os.getcwd()
+    os.chdir(work)
+    try:
+        osim.Logger.setLevelString("error")
+        model = _moco_base_model(osim)
+        muscle = study == "muscle"
+        if not muscle:
+            for side in "lr":
+                ca = osim.CoordinateActuator(f"mtp_angle_{side}")
+                ca.setName(f"mtp_angle_{side}_actuator")
+                ca.setOptimalForce(10)
+                ca.setMinControl(-1.0)
+                ca.setMaxControl(1.0)
+                model.addForce(ca)
+        model.initSystem()
+        mp = osim.ModelProcessor(model)
+        if muscle:
+            mp.append(osim.ModOpIgnoreTendonCompliance())
+            mp.append(osim.ModOpReplaceMusclesWithDeGrooteFregly2016())
+            mp.append(osim.ModOpIgnorePassiveFiberForcesDGF())
+            mp.append(osim.ModOpScaleActiveFiberForceCurveWidthDGF(1.5))
+            mp.append(osim.ModOpReplacePathsWithFunctionBasedPaths(
+                str(d / "subject_walk_scaled_FunctionBasedPathSet.xml")))
+        else:
+            mp.append(osim.ModOpRemoveMuscles())
+            mp.append(osim.ModOpAddReserves(500, 1.0, True, True))
+        tp = osim.TableProcessor(str(d / "coordinates.sto"))
+        tp.append(osim.TabOpUseAbsoluteStateNames())
+        tp.append(osim.TabOpAppendCoupledCoordinateValues())
+        tp.append(osim.TabOpAppendCoordinateValueDerivativesAsSpeeds())
+        track = osim.MocoTrack()
+        track.setName(f"{study}_driven_tracking")
+        track.setModel(mp)
+        track.setStatesReference(tp)
+        track.set_states_global_tracking_weight(0.05)
+        track.set_control_effort_weight(0.1)
+        track.set_allow_unused_references(True)
+        track.set_track_reference_position_derivatives(True)
+        track.set_initial_time(T0)
+        track.set_final_time(T1)
+        track.set_mesh_interval(0.02)
+        ws = osim.MocoWeightSet()
+        ws.cloneAndAppend(osim.MocoWeight("/jointset/ground_pelvis/pelvis_ty/value", 0.0))
+        ws.cloneAndAppend(osim.MocoWeight("/jointset/ground_pelvis/pelvis_ty/speed", 0.1))
+        track.set_states_weight_set(ws)
+        mstudy = track.initialize()
+        problem = mstudy.updProblem()
+        problem.setStateInfoPattern("/jointset/mtp_.*/value", [-1.0, 1.0], [], [])
+        problem.setStateInfoPattern("/jointset/mtp_.*/speed", [-20.0, 20.0], [], [])
+        ct = osim.MocoContactTrackingGoal("grf_tracking", 5e-3)
+        ct.setExternalLoadsFile(str(d / "grf_walk.xml"))
+        for side, ext in (("r", "Right_GRF"), ("l", "Left_GRF")):
+            grp = osim.MocoContactTrackingGoalGroup(_vec(osim, [f"/{s}_{side}" for s in SPHERES]), ext,
+                                                    _vec(osim, [f"/bodyset/toes_{side}"]))
+            ct.addContactGroup(grp)
+        problem.addGoal(ct)
+        upd = tp.process(model)
+        idx = int(upd.getNearestRowIndexForTime(T0))
+        for lab in upd.getColumnLabels():
+            v = upd.getDependentColumn(lab).to_numpy()[idx]
+            w = 0.1 if "/speed" in lab else 0.05
+            problem.setStateInfo(lab, [], [v - w, v + w])
+        if muscle:
+            per = osim.MocoPeriodicityGoal("periodicity")
+            for c in model.getComponentsList():
+                co = osim.Coordinate.safeDownCast(c)
+                if co is None:
+                    continue
+                if co.getName().endswith("_beta"):
+                    continue
+                sv = co.getStateVariableNames()
+                if not co.getName().endswith("_tx"):
+                    per.addStatePair(osim.MocoPeriodicityGoalPair(sv.get(0)))
+                per.addStatePair(osim.MocoPeriodicityGoalPair(sv.get(1)))
+            pm = mp.process()
+            pm.initSystem()
+            for c in pm.getComponentsList():
+                mu = osim.Muscle.safeDownCast(c)
+                if mu is not None:
+                    per.addStatePair(osim.MocoPeriodicityGoalPair(mu.getStateVariableNames().get(0)))
+                    per.addControlPair(osim.MocoPeriodicityGoalPair(mu.getAbsolutePathString()))
+                    continue
+                ca = osim.CoordinateActuator.safeDownCast(c)
+                if ca is not None:
+                    per.addControlPair(osim.MocoPeriodicityGoalPair(ca.getAbsolutePathString()))
+            problem.addGoal(per)
+        solver = osim.MocoCasADiSolver.safeDownCast(mstudy.updSolver())
+        solver.set_transcription_scheme("legendre-gauss-radau-3")
+        solver.set_kinematic_constraint_method("Bordalba2023")
+        solver.set_optim_convergence_tolerance(1e-2)
+        solver.set_optim_constraint_tolerance(1e-4)
+        solver.set_optim_max_iterations(int(max_iter))
+        solver.resetProblem(problem)
+        guess = solver.createGuess()
+        if muscle and guess_file and Path(guess_file).exists():
+            ig = osim.MocoTrajectory(guess_file)
+            guess.insertStatesTrajectory(ig.exportToStatesTable(), True)
+            ctab = guess.exportToControlsTable()
+            ctab.updMatrix().setToZero()
+            guess.insertControlsTrajectory(ctab, True)
+        solver.setGuess(guess)
+        c0, t0 = time.process_time(), time.perf_counter()
+        sol = mstudy.solve()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        ok = sol.success()
+        if not ok:
+            sol.unseal()
+        out_file = str(work / f"moco_{study}_solution.sto")
+        sol.write(out_file)
+        t = np.asarray(sol.getTimeMat()).ravel()
+        pm = mp.process()
+        pm.initSystem()
+        q = {}
+        cs = pm.getCoordinateSet()
+        names = list(sol.getStateNames())
+        for i in range(cs.getSize()):
+            c = cs.get(i)
+            s = c.getStateVariableNames().get(0)
+            if s in names:
+                q[c.getName()] = np.asarray(sol.getStateMat(s)).ravel()
+        tab = osim.createExternalLoadsTableForGait(pm, sol, _vec(osim, [f"/{s}_r" for s in SPHERES]),
+                                                   _vec(osim, [f"/{s}_l" for s in SPHERES]))
+        tg = np.asarray(tab.getIndependentColumn())
+        grf = {n: tab.getDependentColumn(n).to_numpy() for n in GRF}
+        return {"name": f"Moco {study} (CasADi, LGR-3)", "wall": wall, "cpu": cpu,
+                "iterations": sol.getNumIterations(), "objective": sol.getObjective(), "success": ok,
+                "status": sol.getStatus(), "file": out_file, **errors(t, q, tg, grf)}
+    finally:
+        os.chdir(cwd)
+
+
+# -- ocpkit --------------------------------------------------------------------------------
+def run_ocpkit(study: str, transcription: str | None = None, guess=None, nodes: int | None = None,
+               max_iter: int | None = None):
+    """ocpkit's solve of ``moco3d-<study>``; returns (figures, result)."""
+    sys.path.insert(0, str(ROOT / "plugins"))
+    from ocpkit.solver import solve
+    from ocpkit.task import load_task
+    from ocpkit_moco3d.guess import reference_guess, solution_guess
+    over = {}
+    if transcription:
+        over["transcription"] = transcription
+    if nodes:
+        over["nodes"] = nodes
+    if max_iter:
+        over["solver"] = {"max_iter": max_iter}
+    c_setup, t_setup = time.process_time(), time.perf_counter()
+    task = load_task(f"moco3d-{study}", overrides=over)
+    g = reference_guess(task) if guess is None else solution_guess(task, guess)
+    setup = time.perf_counter() - t_setup
+    c0, t0 = time.process_time(), time.perf_counter()
+    res = solve(task.problem, task.transcription, task.solver_options, guess=g)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    m, lay = task.problem.model, task.problem.layout
+    X, U = res.z[lay.xp], res.z[lay.up]
+    t = T0 + lay.times(res.z[lay.param("duration")])
+    q = {n: X[:, m.state_names.index(n)] for n in m.meta["coordinates"]}
+    y, _ = m.output("grf", X, np.zeros_like(X), U)
+    lab = m.outputs["grf"].labels
+    grf = {n: y[:, lab.index(n)] for n in GRF}
+    return ({"name": f"ocpkit {study} ({task.transcription.name}, {lay.n_nodes - 1} intervals)",
+             "wall": wall, "cpu": cpu, "setup": setup, "setup_cpu": time.process_time() - c_setup - cpu,
+             "iterations": res.iterations, "objective": res.objective, "success": res.success,
+             "status": res.status, **errors(t, q, t, grf)}, (task, res))
+
+
+def _table(rows):
+    print()
+    print(f"{'solver':46s} {'wall s':>8s} {'CPU s':>8s} {'iters':>6s} {'objective':>10s} {'ok':>3s} "
+          f"{'coord RMS deg':>13s} {'GRF RMS N':>9s}")
+    for r in rows:
+        print(f"{r['name']:46s} {r['wall']:8.1f} {r['cpu']:8.1f} {r['iterations']:6d} {r['objective']:10.4f} "
+              f"{'yes' if r['success'] else 'no':>3s} {r['coord_rms_deg']:13.2f} {r['grf_rms_N']:9.1f}",
+              flush=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ocpkit-only", action="store_true", help="skip Moco")
+    ap.add_argument("--moco-only", action="store_true", help="skip ocpkit")
+    ap.add_argument("--studies", default="torque,muscle")
+    ap.add_argument("--moco-max-iter", type=int, default=3000)
+    ap.add_argument("--transcription", default=None, help="ocpkit transcription (default: the task's radau3)")
+    ap.add_argument("--moco-dir", default=None, help="folder for Moco's files (default: a temporary one)")
+    args = ap.parse_args(argv)
+    studies = [s.strip() for s in args.studies.split(",")]
+    rows = []
+    try:
+        import opensim  # noqa: F401
+        have_osim = True
+    except ImportError:
+        have_osim = False
+    if not have_osim:
+        print("opensim not installed: Moco part skipped", flush=True)
+    if have_osim and not args.ocpkit_only:
+        work = Path(args.moco_dir or tempfile.mkdtemp(prefix="moco3d-bench-"))
+        work.mkdir(parents=True, exist_ok=True)
+        gfile = None
+        for s in studies:
+            print(f"solving Moco {s}-driven tracking (max {args.moco_max_iter} iterations) ...", flush=True)
+            r = run_moco(s, args.moco_max_iter, work, gfile)
+            gfile = r["file"]
+            rows.append(r)
+            _table([r])
+    if not args.moco_only:
+        prev = None
+        for s in studies:
+            print(f"solving ocpkit moco3d-{s} ...", flush=True)
+            r, prev = run_ocpkit(s, args.transcription, guess=prev[1] if prev else None)
+            rows.append(r)
+            _table([r])
+        tot = [r for r in rows if r["name"].startswith("ocpkit")]
+        if tot:
+            print(f"\nocpkit total: wall {sum(r['wall'] for r in tot):.1f} s, CPU {sum(r['cpu'] for r in tot):.1f} s "
+                  f"(set-up incl. model build and code generation: {sum(r['setup'] for r in tot):.1f} s wall)")
+    _table(rows)
+    moco = {r["name"].split()[1]: r for r in rows if r["name"].startswith("Moco")}
+    for r in rows:
+        if r["name"].startswith("ocpkit") and r["name"].split()[1] in moco:
+            mr = moco[r["name"].split()[1]]
+            print(f"ratio Moco / {r['name']}: wall {mr['wall'] / r['wall']:.1f}x, CPU {mr['cpu'] / r['cpu']:.1f}x"
+                  + ("" if mr["success"] else " (Moco not converged: a lower bound)"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""The model ``moco3d``: subject_walk_scaled as Moco's ``example3DWalking`` prepares it.
+
+Both studies: the ``osim`` model of ``moco3d/subject_walk_scaled.osim`` with the example's
+ExpressionBasedCoordinateForceSet (passive joint moments), ContactGeometrySet (spheres raised by
+2 cm) and ContactForceSet (12 SmoothSphereHalfSpaceForces).
+
+* ``study = "torque"``: muscles removed (``ModOpRemoveMuscles``), the weak toe actuators of the
+  example (``toe_actuators.xml``: optimal force 10 N·m, controls ±1), reserves of optimal force
+  500 with controls ±1 on every other coordinate without an actuator
+  (``ModOpAddReserves(500, 1.0, true, true)``).
+* ``study = "muscle"``: DeGrooteFregly2016 muscles with rigid tendons, no passive fibre force,
+  active force–length width × 1.5, the FunctionBasedPathSet; no reserves (the file's lumbar and
+  arm actuators only, as in the example).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ocpkit.errors import OcpkitError
+
+HERE = Path(__file__).parent
+SETS = ("ExpressionBasedCoordinateForceSet", "ContactGeometrySet", "ContactForceSet")
+
+
+def moco3d_model(study: str = "torque", data: str = "moco3d", **options):
+    """Build the model of one of the example's studies.
+
+    Parameters
+    ----------
+    study : "torque" or "muscle"
+    data : str
+        Folder of the example's files (relative to the data folder, or absolute).
+    **options
+        Passed on to the ``osim`` model factory (``bounds``, ``speed_bounds``, ``cache_dir``, …).
+
+    Returns
+    -------
+    ocpkit.model.Model
+    """
+    from ocpkit.data import data_file
+    from ocpkit_osim.model import osim_model
+    if study not in ("torque", "muscle"):
+        raise OcpkitError(f"moco3d model: study must be 'torque' or 'muscle'; got {study!r}")
+    d = Path(data)
+    osim = data_file(d / "subject_walk_scaled.osim") if not d.is_absolute() else d / "subject_walk_scaled.osim"
+    folder = osim.parent
+    extra = [str(folder / f"subject_walk_scaled_{s}.xml") for s in SETS]
+    kw = dict(sphere_offset=[0.0, 0.02, 0.0])
+    if study == "torque":
+        kw.update(muscles="none", reserves=500.0, reserve_bound=1.0)
+        extra.append(str(HERE / "toe_actuators.xml"))
+    else:
+        kw.update(muscles="dgf", tendon="rigid", ignore_passive_fiber_force=True, active_force_width_scale=1.5,
+                  paths=str(folder / "subject_walk_scaled_FunctionBasedPathSet.xml"))
+    clash = sorted(set(kw) & set(options))
+    if clash:
+        raise OcpkitError(f"moco3d model: option {clash[0]!r} is fixed by the study {study!r}")
+    kw.update(options)
+    model = osim_model(file=str(osim), extra=extra, **kw)
+    model.name = f"moco3d-{study}"
+    model.meta["study"] = study
+    return model
