@@ -20,6 +20,7 @@ nav:
   - The runMaD model: runmad.md
   - Your own model: own-model.md
   - Moco 2-D walking: moco2d.md
+  - Moco 3-D walking: moco3d.md
   - Benchmarks: benchmarks.md
   - API reference: api.md
 
