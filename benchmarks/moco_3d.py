@@ -239,7 +239,7 @@ def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = Non
 
 # -- ocpkit --------------------------------------------------------------------------------
 def run_ocpkit(study: str, transcription: str | None = None, guess=None, nodes: int | None = None,
-               max_iter: int | None = None):
+               max_iter: int | None = None, save: Path | None = None, verbose: bool = False):
     """ocpkit's solve of ``moco3d-<study>``; returns (figures, result)."""
     sys.path.insert(0, str(ROOT / "plugins"))
     from ocpkit.solver import solve
@@ -256,9 +256,14 @@ def run_ocpkit(study: str, transcription: str | None = None, guess=None, nodes: 
     task = load_task(f"moco3d-{study}", overrides=over)
     g = reference_guess(task) if guess is None else solution_guess(task, guess)
     setup = time.perf_counter() - t_setup
+    opts = dict(task.solver_options)
+    if verbose:
+        opts["print_level"] = 5
     c0, t0 = time.process_time(), time.perf_counter()
-    res = solve(task.problem, task.transcription, task.solver_options, guess=g)
+    res = solve(task.problem, task.transcription, opts, guess=g)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    if save is not None:
+        res.save(Path(save) / f"moco3d-{study}")
     m, lay = task.problem.model, task.problem.layout
     X, U = res.z[lay.xp], res.z[lay.up]
     t = T0 + lay.times(res.z[lay.param("duration")])
@@ -290,6 +295,10 @@ def main(argv=None) -> int:
     ap.add_argument("--moco-max-iter", type=int, default=3000)
     ap.add_argument("--transcription", default=None, help="ocpkit transcription (default: the task's radau3)")
     ap.add_argument("--moco-dir", default=None, help="folder for Moco's files (default: a temporary one)")
+    ap.add_argument("--save", default=None, help="folder to save ocpkit's results in")
+    ap.add_argument("--torque-result", default=None,
+                    help="a saved ocpkit torque-driven result folder to start the muscle-driven study from")
+    ap.add_argument("--verbose", action="store_true", help="print IPOPT's iterations of ocpkit's solves")
     args = ap.parse_args(argv)
     studies = [s.strip() for s in args.studies.split(",")]
     rows = []
@@ -312,9 +321,13 @@ def main(argv=None) -> int:
             _table([r])
     if not args.moco_only:
         prev = None
+        if args.torque_result:
+            from ocpkit.results import Result
+            prev = (None, Result.load(args.torque_result))
         for s in studies:
             print(f"solving ocpkit moco3d-{s} ...", flush=True)
-            r, prev = run_ocpkit(s, args.transcription, guess=prev[1] if prev else None)
+            r, prev = run_ocpkit(s, args.transcription, guess=prev[1] if prev else None, save=args.save,
+                                 verbose=args.verbose)
             rows.append(r)
             _table([r])
         tot = [r for r in rows if r["name"].startswith("ocpkit")]
