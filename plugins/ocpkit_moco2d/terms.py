@@ -337,6 +337,10 @@ class TrackStorage(Objective):
         """Interpolate the reference at this problem's node times; the binding carries the
         reference ``ref`` (n_points, k), the quadrature weights ``qw``, ``names`` and ``times``
         (s, one per point: the nodes, and the interior points of Hermite–Simpson or Radau)."""
+        return self._bind(problem, self.labels)
+
+    def _bind(self, problem: Problem, out_labels) -> Binding:
+        """:meth:`bind` with ``out_labels`` (the output label of each column, or None)."""
         from scipy.interpolate import make_interp_spline
         m, lay = problem.model, problem.layout
         d = problem.duration
@@ -366,7 +370,7 @@ class TrackStorage(Objective):
             if self.output not in m.outputs:
                 raise TaskError(f"{self.name}: model {m.name} has no output {self.output!r}")
             o = m.outputs[self.output]
-            labels = list(names) if self.labels is None else list(self.labels)
+            labels = list(names) if out_labels is None else list(out_labels)
             if len(labels) != len(names):
                 raise TaskError(f"{self.name}: {len(labels)} labels for {len(names)} columns")
             bad = [lab for lab in labels if lab not in o.labels]

@@ -48,6 +48,17 @@ def external_forces(xml: str) -> tuple[Path, dict]:
     return dpath, forces
 
 
+#: a box of poses with the feet near the floor for ``ocpkit check`` (the file's ranges put the feet
+#: metres into the floor, where contact forces of 1e10 N leave finite differences no digits); slow
+#: speeds keep the slip velocities below the transition velocity, away from the C⁰ kink of the
+#: friction factor min(v/v_t, 1) of SmoothSphereHalfSpaceForce)
+CHECK_BOUNDS = {"pelvis_ty": [0.88, 0.95], "pelvis_tilt": [-0.2, 0.2], "pelvis_list": [-0.2, 0.2],
+                "pelvis_rotation": [-0.2, 0.2], "hip_flexion_r": [-0.3, 0.5], "hip_flexion_l": [-0.3, 0.5],
+                "hip_adduction_r": [-0.2, 0.2], "hip_adduction_l": [-0.2, 0.2], "knee_angle_r": [0.0, 0.5],
+                "knee_angle_l": [0.0, 0.5], "ankle_angle_r": [-0.3, 0.3], "ankle_angle_l": [-0.3, 0.3],
+                **{f"{c}_{s}": [-1.0, 1.0] for s in "rl" for c in ("arm_flex", "arm_add", "arm_rot")}}
+
+
 class TrackContact(TrackStorage):
     """J = (1/mg) ∫ Σ_g ‖Σ_{s∈g} F_s − F_exp,g‖² dt (Moco's MocoContactTrackingGoal).
 
@@ -65,7 +76,9 @@ class TrackContact(TrackStorage):
     """
 
     name = "track-contact"
-    check_example = {"model": "moco3d", "model_options": {"study": "torque"}, "nodes": 3, "duration": 0.1,
+    check_example = {"model": "moco3d", "model_options": {"study": "torque", "bounds": CHECK_BOUNDS,
+                                                       "speed_bounds": 0.02},
+                     "nodes": 3, "duration": 0.1,
                      "options": {"external_loads": "moco3d/grf_walk.xml", "start": 0.5,
                                  "groups": {"Right_GRF": ["contactHeel_r", "contactLateralRearfoot_r",
                                                           "contactLateralMidfoot_r", "contactMedialMidfoot_r",
@@ -95,8 +108,7 @@ class TrackContact(TrackStorage):
                 raise TaskError(f"{self.name}: group {g!r}: its spheres are not one foot's spheres of model "
                                 f"{problem.model.name} (feet: {', '.join(f'{k}: {len(v)}' for k, v in feet.items())})")
             labels += [f"ground_force_{hit[0]}_v{c}" for c in "xyz"]
-        self.labels = labels
-        return super().bind(problem)
+        return self._bind(problem, labels)
 
 
 class InitialWindow(Constraint):
