@@ -38,6 +38,7 @@ nav:
       - Nitschke et al. 2020: nitschke2020.md
       - The runMaD model: runmad.md
       - Moco 2-D walking: moco2d.md
+      - Moco 3-D walking: moco3d.md
       - Marker and GRF tracking: markertracking.md
   - Benchmarks: benchmarks.md
   - Design notes: design-notes.md
