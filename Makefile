@@ -1,5 +1,6 @@
 # Everything a fresh machine needs: a local virtual environment, the package with its test
-# extras, then the command.  `make demo` runs the main job, `make test` the whole test suite.
+# extras, then the command.  `make demo` runs the main job, `make test` the whole test suite
+# and mypy on the package.
 VENV   ?= .venv
 PYTHON ?= python3
 OUT    ?= paper-results
@@ -34,6 +35,7 @@ demo: setup system-libs
 
 test: setup system-libs
 	$(VENV)/bin/python -m pytest -q
+	$(VENV)/bin/mypy
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir $(VENV)/site
 
 # Every self-contained benchmark, then docs/benchmarks.md, docs/benchmarks.json and the README's
