@@ -99,7 +99,7 @@ def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
     combination of the other parameters; in list studies the other parameters move with the
     first, so there is one line.  Hollow markers: not converged; dashed: the ``first`` run."""
     try:
-        from .plotting import pyplot, save_png
+        from ..plotting import pyplot, save_png
         plt = pyplot()
     except ImportError:
         return None
@@ -110,7 +110,7 @@ def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
     if not cases:
         return None
     first = next((r for r in rows if r.get("case") == FIRST), None)
-    panels = [(("objective",), "objective"), (("duration",), "duration (s)")]
+    panels: list[tuple[tuple[str, ...], str]] = [(("objective",), "objective"), (("duration",), "duration (s)")]
     # numeric metrics, a right/left pair (names ending in _r and _l) in one panel
     numeric = [k for k in dict.fromkeys(k for r in cases for k in r.get("metrics", ()))
                if any(isinstance(r.get(k), (int, float)) and not isinstance(r.get(k), bool) for r in cases)]
