@@ -23,8 +23,8 @@ import pickle
 import signal
 import threading
 from collections import deque
-from multiprocessing.connection import wait
-from typing import Any, Callable
+from multiprocessing.connection import Connection, wait
+from typing import Any, Callable, cast
 
 from .errors import OcpkitError
 
@@ -109,7 +109,8 @@ class ForkExecutor(cf.Executor):
                 if self._shutdown and not self._pending and not self._running:
                     return
                 conns = list(self._running)
-            for rd in wait(conns + [self._wake_r]):
+            # wait() returns some of the objects it was given: here only pipe Connections.
+            for rd in cast("list[Connection]", wait(conns + [self._wake_r])):
                 if rd is self._wake_r:
                     try:
                         while self._wake_r.poll():

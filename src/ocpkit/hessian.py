@@ -200,7 +200,8 @@ class TermHessian:
         if not self.constraint:
             return [np.array([k]) for k in range(nl)], [None] * nl
         colour = colour_columns(Pattern(self._jrows, self._jcols, (self._nr, nl)))
-        groups, owners = [], []
+        groups: list[np.ndarray] = []
+        owners: list[np.ndarray | None] = []
         for g in range(int(colour.max()) + 1 if colour.size else 0):
             members = np.nonzero(colour == g)[0]
             owner = np.full(self._nr, -1, dtype=np.int64)
@@ -237,6 +238,7 @@ class TermHessian:
                 changed = ((d != base) | ~np.isfinite(d)).any(axis=0)
                 e = np.nonzero(changed)[0]
                 if self.constraint:
+                    assert owner is not None        # every constraint group has its row owners
                     k = owner[self._jrows[e]]
                     ok = k >= 0
                     B[self._jcols[e[ok]], k[ok]] = True
@@ -250,6 +252,7 @@ class TermHessian:
         if self.li.size == 0:
             return np.zeros((V.shape[0], 0))
         plan = self.plan
+        assert plan is not None         # li is non-empty only after detect()
         nb, nl, ng = V.shape[0], self.nl, plan.n_groups
         h = STEP * np.maximum(1.0, np.abs(V))
         comp = np.empty((ng, nb, nl))
@@ -311,7 +314,7 @@ class LagrangianHessian:
         if not self.ready:
             self.setup(z)
         t0 = time.perf_counter()
-        vals = []
+        vals: list[np.ndarray | None] = []
         for t, fac in zip(self.terms, self._factor):
             if t.li.size == 0:
                 vals.append(None)

@@ -521,11 +521,12 @@ class Model:
         if x.shape[0] != 1:
             raise ValueError("jacobian() takes one node; use evaluate() for batches")
         _, J = self.evaluate(x, xdot, u, jac=True)
+        assert J is not None        # jac=True always returns the Jacobian values
         out = []
         for key in ("x", "xdot", "u"):
             idx, pat = self._blocks[key]
             out.append(pat.to_csr(J[0, idx]))
-        return tuple(out)  # type: ignore[return-value]
+        return tuple(out)
 
     def output(self, name: str, x: np.ndarray, xdot: np.ndarray, u: np.ndarray, jac: bool = False):
         """Evaluate a named output; returns ``(values (n, dim), jac_values (n, nnz) | None)``."""

@@ -182,7 +182,8 @@ def scatter_add(out: np.ndarray, map_: np.ndarray, values: np.ndarray) -> None:
         return
     k = _kernels()
     if k is None:
-        np.add.at(out, (slice(None), map_), values)
+        # numpy's stubs do not allow a tuple index in ufunc.at; numpy does
+        np.add.at(out, (slice(None), map_), values)  # type: ignore[arg-type]
         return
     ffi, lib = k
     pv, ldv, _keep = _rows(ffi, values)
@@ -212,7 +213,8 @@ def product_add(out: np.ndarray, pos: np.ndarray, ia: np.ndarray, ib: np.ndarray
         return
     k = _kernels()
     if k is None:
-        np.add.at(out, (slice(None), pos), a_vals[:, ia] * b_vals[:, ib])
+        # numpy's stubs do not allow a tuple index in ufunc.at; numpy does
+        np.add.at(out, (slice(None), pos), a_vals[:, ia] * b_vals[:, ib])  # type: ignore[arg-type]
         return
     ffi, lib = k
     pa, lda, _ka = _rows(ffi, a_vals)
@@ -317,7 +319,8 @@ class Merger:
             if u:
                 out[:, m] += v
             else:
-                np.add.at(out, (slice(None), m), v)
+                # numpy's stubs do not allow a tuple index in ufunc.at; numpy does
+                np.add.at(out, (slice(None), m), v)  # type: ignore[arg-type]
         return out
 
 

@@ -33,12 +33,14 @@ class Transcription(ABC):
 
     def state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
         """ẋ per mesh node ``(n_nodes, nx)`` implied by the solution ``z`` (see :meth:`point_state_derivatives`)."""
+        assert problem.layout is not None       # set when the problem is assembled
         return self.point_state_derivatives(problem, z)[problem.layout.node_points]
 
     def point_state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
         """ẋ per point ``(n_points, nx)``: the ẋ variables if the layout has them, else backward
         differences between consecutive points (the first point copies the second)."""
         lay = problem.layout
+        assert lay is not None
         if lay.xdotp is not None:
             return z[lay.xdotp]
         X = z[lay.xp]
@@ -54,6 +56,7 @@ class Transcription(ABC):
         """A starting value for the ẋ variables ``(n_points, nx)``: second-order finite
         differences of the states of ``z`` over the point times."""
         lay = problem.layout
+        assert lay is not None
         X = z[lay.xp]
         if X.shape[0] < 2:
             return np.zeros_like(X)
@@ -129,8 +132,8 @@ class NLP:
         self.pattern = self._merger.pattern
         self.timing = {"objective": 0.0, "gradient": 0.0, "constraints": 0.0, "jacobian": 0.0, "hessian": 0.0}
         self.calls = {k: 0 for k in self.timing}
-        self._cache_key = None
-        self._cache = None
+        self._cache_key: tuple[bytes, bool] | None = None
+        self._cache: tuple[np.ndarray, np.ndarray | None] | None = None
 
     def reset_counters(self) -> None:
         """Zero :attr:`timing` and :attr:`calls` and drop the constraint cache (a new solve)."""
@@ -207,7 +210,8 @@ class NLP:
         key = (z.tobytes(), jac)
         if self._cache_key is not None and self._cache_key[0] == key[0] and (self._cache_key[1] or not jac):
             return self._cache
-        res, vals = [], []
+        res: list[np.ndarray] = []
+        vals: list[np.ndarray | None] = []
         for b in self.constraints:
             r, j = b.evaluate(z[b.index], jac)
             res.append(np.asarray(r).ravel())

@@ -68,7 +68,8 @@ def _steps(step: float | None) -> list[float]:
 
 def best_of(A: np.ndarray, Ns) -> np.ndarray:
     """Per entry, the numeric estimate among ``Ns`` (an iterable) closest to ``A``."""
-    best, dist = None, None
+    best: np.ndarray | None = None
+    dist = np.empty(0)
     for N in Ns:
         d = np.abs(N - A)
         d[~np.isfinite(d)] = np.inf
@@ -78,12 +79,14 @@ def best_of(A: np.ndarray, Ns) -> np.ndarray:
             better = d < dist
             best[better] = N[better]
             dist[better] = d[better]
+    assert best is not None, "best_of needs at least one estimate"
     return best
 
 
 def _dense(pattern: Pattern, values: np.ndarray, B: int) -> np.ndarray:
     A = np.zeros((B,) + tuple(pattern.shape))
-    np.add.at(A, (slice(None), pattern.rows, pattern.cols), values)
+    # numpy's stubs do not allow a tuple index in ufunc.at; numpy does
+    np.add.at(A, (slice(None), pattern.rows, pattern.cols), values)  # type: ignore[arg-type]
     return A
 
 
@@ -170,7 +173,8 @@ def check_model(model: Model, x, xdot, u, rel_tol: float = 1e-6, step: float | N
     f0, _ = model.evaluate(x, xdot, u, jac=False)
     P = model.pattern
     if J is None or np.shape(J) != (B, P.nnz):
-        problems.append(f"Jacobian values have shape {np.shape(J)}; expected {(B, P.nnz)}")
+        problems.append(f"Jacobian values have shape {np.shape(J)}; "  # type: ignore[arg-type]  # np.shape(None) is ()
+                        f"expected {(B, P.nnz)}")
         J = np.zeros((B, P.nnz))
     if np.shape(f) != (B, model.nf):
         problems.append(f"residual has shape {np.shape(f)}; expected {(B, model.nf)}")
@@ -199,7 +203,8 @@ def check_output(model: Model, name: str, x, xdot, u, rel_tol: float = 1e-6, ste
     problems = []
     y, J = o.fn(NodeData(x, xdot, u), True)
     if J is None or np.shape(J) != (B, o.pattern.nnz):
-        problems.append(f"output Jacobian has shape {np.shape(J)}; expected {(B, o.pattern.nnz)}")
+        problems.append(f"output Jacobian has shape {np.shape(J)}; "  # type: ignore[arg-type]  # np.shape(None) is ()
+                        f"expected {(B, o.pattern.nnz)}")
         J = np.zeros((B, o.pattern.nnz))
     if np.shape(y) != (B, o.dim):
         problems.append(f"output has shape {np.shape(y)}; expected {(B, o.dim)}")
@@ -408,12 +413,12 @@ def _nlp_row_names(nlp) -> Callable[[int], str]:
         starts.append(row)
         labels.append((b.term, b.n_rows, _row_labels(b, nlp.problem.model)))
         row += b.n_bindings * b.n_rows
-    starts = np.array(starts + [row])
+    first = np.array(starts + [row])
 
     def name(r: int) -> str:
-        t = int(np.searchsorted(starts, r, side="right") - 1)
+        t = int(np.searchsorted(first, r, side="right") - 1)
         term, nr, lab = labels[t]
-        local = r - starts[t]
+        local = r - first[t]
         b, k = divmod(local, nr)
         return f"{term.name}[{b}].{lab[k] if k < len(lab) else k}"
     return name
