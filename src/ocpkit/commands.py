@@ -179,6 +179,7 @@ def cmd_solve(args) -> int:
     from .task import load_task
     task = load_task(args.task)
     out = Path(args.out) if args.out else task.output
+    assert out is not None              # load_task sets task.output
     if (out / RESULT_JSON).exists() and not args.overwrite:
         raise OcpkitError(f"output folder {out} already holds {RESULT_JSON}; use --overwrite or another --out")
     ensure_writable_dir(out)

@@ -62,8 +62,8 @@ def debug_enabled(argv: list[str]) -> bool:
     return "--debug" in argv or os.environ.get("OCPKIT_DEBUG", "") not in ("", "0")
 
 
-def one_line(text: str) -> str:
-    """``text`` on one line (newlines folded), so stderr carries exactly one error line."""
+def one_line(text: object) -> str:
+    """``str(text)`` (a message or an exception) on one line (newlines folded), so stderr carries exactly one error line."""
     return " ".join(str(text).split()) or "(no message)"
 
 

@@ -68,6 +68,8 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
         z[fin] = lo[fin] + (hi[fin] - lo[fin]) * rng.random(int(fin.sum()))
         z[lay.up] = np.clip(m.neutral_controls()[None, :], nlp.lb[lay.up], nlp.ub[lay.up])
     elif guess is not None:
+        gx: np.ndarray | None       # a mapping guess may lack "x" or "u"
+        gu: np.ndarray | None
         if isinstance(guess, Result):
             gx, gu, gp, pts = guess.x, guess.u, guess.params, guess.points
             sn, cn = guess.state_names, guess.control_names
@@ -280,7 +282,7 @@ def spec_from_result(spec: dict, folder: Path, src_offset: dict | None) -> dict:
     outside result), unchanged."""
     spec = copy.deepcopy(spec)
     g = guess_table(spec)
-    new = {"type": "result", "path": str(folder)}
+    new: dict[str, Any] = {"type": "result", "path": str(folder)}
     if src_offset is None:
         for k in ("offset", "advance", "time_scale"):
             if g.get(k):

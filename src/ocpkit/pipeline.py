@@ -26,7 +26,7 @@ import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 from .errors import OcpkitError, TaskError
 from .forking import ForkExecutor
@@ -161,8 +161,8 @@ def parse_pipeline(spec: dict, source: str = "<pipeline>", base: Path | None = N
             raise PipelineError(f"{src}: {where} is listed twice")
         ref = _str(src, f"{where}: field task", d.get("task", tname))
         if base is not None and (ref.endswith(".toml") or "/" in ref):
-            p = Path(ref)
-            ref = str(p if p.is_absolute() else (base / p))
+            rp = Path(ref)
+            ref = str(rp if rp.is_absolute() else (base / rp))
         overrides = d.get("overrides", {})
         if not isinstance(overrides, dict):
             raise PipelineError(f"{src}: {where}: field overrides must be a table")
@@ -206,9 +206,11 @@ def parse_pipeline(spec: dict, source: str = "<pipeline>", base: Path | None = N
         if t.restart_from is not None:
             if t.restart_from not in by or t.restart_from == t.name:
                 raise PipelineError(f"{src}: task {t.name!r}: restart_from = {t.restart_from!r} names no other task")
-        if t.distinct is not None and by[t.parent].starts is None:
-            raise PipelineError(f"{src}: task {t.name!r}: distinct needs from a multi-start task; "
-                                f"{t.parent!r} has no starts")
+        if t.distinct is not None:
+            assert t.parent is not None     # distinct needs from (checked above)
+            if by[t.parent].starts is None:
+                raise PipelineError(f"{src}: task {t.name!r}: distinct needs from a multi-start task; "
+                                    f"{t.parent!r} has no starts")
     stages = pl.stages()
     index = {t.name: k for k, st in enumerate(stages) for t in st}
     for st in stages:
@@ -219,6 +221,7 @@ def parse_pipeline(spec: dict, source: str = "<pipeline>", base: Path | None = N
     for t in tasks:
         if t.early is None:
             continue
+        assert t.parent is not None         # early needs from (checked above)
         p = by[t.parent]
         if p.group is not None or p.starts is not None:
             raise PipelineError(f"{src}: task {t.name!r}: early needs a from task solved alone "
@@ -408,7 +411,7 @@ class EarlyStart:
 
 
 def solve_together(out: Path, jobs: list[tuple[PipelineTask | str, str | None]], quiet: bool = False,
-                   continuation: bool = True, background: list[tuple] = (),
+                   continuation: bool = True, background: Sequence[tuple] = (),
                    running: dict[str, cf.Future] | None = None, executor: ForkExecutor | None = None,
                    excludes: dict[str, list] | None = None, label: str = "pipeline") -> dict[str, dict]:
     """Solve the pipeline tasks ``jobs`` (``(task, parent)`` pairs, independent of each other; a
@@ -430,15 +433,16 @@ def solve_together(out: Path, jobs: list[tuple[PipelineTask | str, str | None]],
     """
     running = dict(running or {})
     excludes = excludes or {}
-    jobs = [(_as_task(t), p) for t, p in jobs]
-    ex = executor if executor is not None else ForkExecutor(max_workers=len(jobs) + len(running))
+    pairs = [(_as_task(t), p) for t, p in jobs]
+    ex = executor if executor is not None else ForkExecutor(max_workers=len(pairs) + len(running))
     done: dict[str, dict] = {}
     interrupted = False
     failed: BaseException | None = None
     bg: dict = {}
     try:
-        futs = {ex.submit(_task_child, str(out), t, p, quiet, continuation, excludes.get(p), label): t.name
-                for t, p in jobs}
+        futs = {ex.submit(_task_child, str(out), t, p, quiet, continuation,
+                          excludes.get(p) if p is not None else None, label): t.name
+                for t, p in pairs}
         futs.update({f: n for n, f in running.items()})
         bg = {job[0]: ex.submit(*job[1:]) for job in background}     # queued behind the solves
         pending = set(futs)
@@ -543,6 +547,7 @@ def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int |
             continue
         if todo and todo[0].starts is not None:
             pt = todo[0]
+            assert pt.starts is not None
             n = starts if starts is not None else pt.starts
             s = seed if seed is not None else pt.seed
             print(f"[{label}] {pt.name}: {n} random starts …", file=stream, flush=True)
@@ -564,6 +569,7 @@ def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int |
                 from .report import process_result     # (an ImportError here must not orphan the solve)
         except BaseException:
             if running:
+                assert early is not None    # running holds the early start's solve
                 early.stop()          # an early-started solve not yet handed to solve_together
             raise
         names = [t.name for t in stage if t.name in running or t in todo]
@@ -577,7 +583,8 @@ def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int |
             try:
                 rows = solve_together(out, [(t, t.parent) for t in todo], quiet=quiet, continuation=continuation,
                                       background=[(n, process_result, out, n) for n in ready],
-                                      running=running, executor=early.executor if running else None,
+                                      running=running,
+                                      executor=early.executor if running and early is not None else None,
                                       excludes=excludes, label=label)
                 reported.update(rows.pop("background", {}))
             except KeyboardInterrupt:
@@ -591,12 +598,14 @@ def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int |
                 child = next((t for t in pl.tasks if t.early is not None and t.parent == pt.name), None)
                 if (early_start and cpus > 1 and child is not None and child.name in selected
                         and not (out / pt.name / RESULT_JSON).exists() and not (out / child.name / RESULT_JSON).exists()):
+                    assert child.early is not None
                     early = EarlyStart(out, child, pt.name, quiet=quiet, continuation=continuation, stream=stream,
                                        label=label, **child.early)
                 watch = early if (early is not None and early.parent == pt.name) else None
                 try:
                     res = _solve_task(out, pt, pt.parent, quiet, continuation, cpus, stream, watch=watch,
-                                      exclude=excludes.get(pt.parent), label=label)
+                                      exclude=excludes.get(pt.parent) if pt.parent is not None else None,
+                                      label=label)
                 except BaseException:
                     if early is not None:
                         early.stop()

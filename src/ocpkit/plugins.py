@@ -109,8 +109,9 @@ def get_plugin_manager() -> pluggy.PluginManager:
     return _pm
 
 
-def register(plugin: Any, name: str | None = None) -> str:
-    """Register a plugin object (module or class with hookimpls) at run time; returns its name."""
+def register(plugin: Any, name: str | None = None) -> str | None:
+    """Register a plugin object (module or class with hookimpls) at run time; returns its name
+    (None only when pluggy blocks the plugin and no name was given)."""
     pm = get_plugin_manager()
     assigned = pm.register(plugin, name=name)
     global _registry

@@ -200,8 +200,8 @@ def process_result(out: Path, name: str, stream=None) -> dict:
     files, problems = result_files(res, folder)
     info["files"] = [str(Path(p).resolve().relative_to(out.resolve())) for p in files]
     info["errors"] += [f"files of {p}" for p in problems]
-    for e in info["errors"]:
-        print(f"[report] {name}: {e}", file=stream)
+    for err in info["errors"]:
+        print(f"[report] {name}: {err}", file=stream)
     return info
 
 
@@ -288,9 +288,10 @@ def write_report(out: Path, tasks=None, stream=None, done: dict | None = None) -
     else:
         made = {n: process_result(out, n, stream=stream) for n in todo}
     infos = [done[n] if n in done else made[n] for n in names]
-    summary = summary_rows(infos)
+    summary: dict | None = summary_rows(infos)
     _write_json(out / "report.json", summary)
     summary = _read_json(out / "report.json")
+    assert summary is not None          # written just above
     results = {}
     for inf in infos:
         if inf["meta"] is not None and not any(e.startswith("result:") for e in inf["errors"]):

@@ -237,6 +237,8 @@ class Result:
         For transcriptions with interior points (Hermite–Simpson, Radau): the trajectories at
         every point, ``{"tau": (n_points,), "x": (n_points, nx), "u": (n_points, nu),
         "xdot": (n_points, nx)}`` with τ the normalised time (t = τ·T); None otherwise.
+    source : str
+        The folder a result read by :meth:`load` came from; empty otherwise.
     """
 
     status: int
@@ -261,6 +263,7 @@ class Result:
     extra: dict = field(default_factory=dict)
     task_spec: dict = field(default_factory=dict)
     points: dict | None = None
+    source: str = field(default="", init=False, repr=False, compare=False)
 
     @property
     def success(self) -> bool:
@@ -334,7 +337,7 @@ class Result:
     def _write(self, folder: Path, run_id: str) -> None:
         import io
         buf = io.BytesIO()
-        pts = {}
+        pts: dict[str, Any] = {}
         if self.points is not None:
             pts = {f"point_{k}": np.asarray(v, float) for k, v in self.points.items()}
             pts["point_time"] = self.point_times()

@@ -11,6 +11,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,6 +52,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     ``watch``: passed to :func:`~ocpkit.solver.solve` for the final (finest) solve only.
     """
     out = ensure_writable_dir(Path(out))
+    assert task.problem is not None, "run_task needs a built task (load_task / build_task)"
 
     def progress_for(label: str):
         if not quiet:
@@ -65,7 +67,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     starts_z = [prepare_guess(task, g, seed=seed, solve_missing=solve_missing, out=out, nlp=nlp) for g in several]
     opts = dict(task.solver_options)
     opts.update(options or {})
-    t_extra = {"wall": 0.0, "cpu": 0.0, "iterations": 0, "callback": 0.0}
+    t_extra: dict[str, Any] = {"wall": 0.0, "cpu": 0.0, "iterations": 0, "callback": 0.0}
     stages = []
     if coarse:   # an NLP vector of the fine mesh → named trajectories
         starts_z = [as_trajectories(nlp.layout, z) if isinstance(z, np.ndarray) else z for z in starts_z]
@@ -78,11 +80,12 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         sub = Task(name=f"{task.name}@{n}", spec=spec, source=task.source)
         from .task import build_task
         build_task(sub, model=task.problem.model)
+        assert sub.problem is not None
         progress = progress_for(f"[{task.name} @ {n} nodes] ")
         sopts = dict(task.solver_options)
         sopts.update(task.spec.get("continuation", {}).get("options", {}))
         sopts.update(options or {})        # explicit options (e.g. --max-iter) win everywhere
-        tried, stage_wall = [], None
+        tried: list[Result] = []
         if si == 0 and len(starts_z) > 1 and workers > 1 and stop is None:
             tried, stage_wall = _parallel_starts(sub, sopts, starts_z, workers, quiet)
         else:
@@ -111,8 +114,8 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
                 rk.save(out / "continuation" / str(n) / f"start_{k}")
         r = tried[best]
         r.save(out / "continuation" / str(n))
-        stage = {"nodes": n, "status": r.status, "iterations": sum(t.iterations for t in tried),
-                 "wall_time": stage_wall}
+        stage: dict[str, Any] = {"nodes": n, "status": r.status, "iterations": sum(t.iterations for t in tried),
+                                 "wall_time": stage_wall}
         if len(tried) > 1:
             stage["starts"] = [{"start": k, "status": t.status, "objective": t.objective, "iterations": t.iterations,
                                 "wall_time": t.wall_time, "source": getattr(several[k], "extra", {}).get("source", "")}

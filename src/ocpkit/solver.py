@@ -196,7 +196,7 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
                     pass
             raise SolverError(f"IPOPT option {k!r} = {v!r}: {e} (unknown option or wrong type)") from None
     old: dict = {}
-    interrupted = {"flag": False, "signal": None}
+    interrupted: dict[str, Any] = {"flag": False, "signal": None}
     if handle_sigint and threading.current_thread() is threading.main_thread():
         def _on_signal(sig, frame):     # SIGTERM (timeout, batch schedulers) is handled like Ctrl-C
             interrupted["flag"], interrupted["signal"] = True, sig

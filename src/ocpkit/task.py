@@ -327,7 +327,8 @@ def build_task(task: Task, model=None) -> Task:
         if "name" in c:
             con.name = _str(src, f"{fld}.name", c["name"])
         constraints.append(con)
-    sb, cb = {}, {}
+    sb: dict[str, list] = {}
+    cb: dict[str, list] = {}
     sn, cn = set(model.state_names), set(model.control_names)
     units = {v.name: v.unit for v in list(getattr(model, "states", [])) + list(getattr(model, "controls", []))}
     for k, b in enumerate(_tables(src, "bounds", spec.get("bounds", []))):

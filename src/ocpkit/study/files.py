@@ -218,7 +218,7 @@ def load_study(study_path: str | Path) -> Study:
     if not isinstance(over, dict):
         raise TaskError(f"{path}: field overrides must be a table")
     spec = merge(spec, over)
-    params = []
+    params: list = []       # [dotted path, keys, label, values] lists, then tuples
     labels = []
     for fld, values in sweep.items():
         if not isinstance(values, list) or not values:
@@ -288,6 +288,7 @@ def _is_result(ref: str) -> bool:
 
 def _first_spec(st: Study) -> tuple[str, dict]:
     ref = st.first
+    assert ref is not None      # only called for a study with initial_guess.first
     try:
         fp = find_task(ref)
     except OcpkitError as e:

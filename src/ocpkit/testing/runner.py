@@ -165,7 +165,7 @@ def _items(names: Sequence[str] | None) -> list[tuple[str, str]]:
     reg = registry()
     if not names:
         return [(k, n) for k in CHECKED_KINDS for n in reg.names(k)]
-    out = []
+    out: list[tuple[str, str]] = []
     for n in names:
         kinds = [k for k in NAMED_KINDS if n in reg.entries[k]]
         if not kinds:
