@@ -1,10 +1,11 @@
 # Everything a fresh machine needs: a local virtual environment, the package with its test
 # extras, then the command.  `make demo` runs the main job, `make test` the whole test suite
-# and mypy on the package.
+# ruff (lint and format) and mypy on the package first.
 VENV   ?= .venv
 PYTHON ?= python3
 OUT    ?= paper-results
 STAMP  := $(VENV)/.installed
+PY_DIRS := src plugins tests benchmarks examples
 
 .PHONY: setup system-libs demo paper test bench clean
 
@@ -34,8 +35,10 @@ demo: setup system-libs
 	$(VENV)/bin/ocpkit paper --out $(OUT)
 
 test: setup system-libs
-	$(VENV)/bin/python -m pytest -q
+	$(VENV)/bin/ruff check $(PY_DIRS)
+	$(VENV)/bin/ruff format --check $(PY_DIRS)
 	$(VENV)/bin/mypy
+	$(VENV)/bin/python -m pytest -q
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir $(VENV)/site
 
 # Every self-contained benchmark, then docs/benchmarks.md, docs/benchmarks.json and the README's

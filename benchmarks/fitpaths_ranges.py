@@ -6,6 +6,7 @@ muscle_paths.json (the runMaD model derives from Hamner2010; same coordinate nam
 
 Run: PYTHONPATH=src:plugins python benchmarks/fitpaths_ranges.py [--muscles ...] [--poses 300]
 """
+
 import argparse
 import json
 import os
@@ -32,11 +33,13 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=HAMNER)
     ap.add_argument("--ranges", default=RANGES)
-    ap.add_argument("--muscles", nargs="+",
-                    default=["glut_max1_r", "glut_med1_r", "psoas_r", "add_long_r", "iliacus_r"])
+    ap.add_argument(
+        "--muscles", nargs="+", default=["glut_max1_r", "glut_med1_r", "psoas_r", "add_long_r", "iliacus_r"]
+    )
     ap.add_argument("--poses", type=int, default=300)
     args = ap.parse_args()
     import opensim
+
     opensim.Logger.setLevelString("error")
     realistic = json.load(open(args.ranges))["validity_range"]
     with tempfile.TemporaryDirectory() as d:
@@ -44,11 +47,12 @@ def main():
             warnings.simplefilter("always", RangeWarning)
             fit_paths(args.model, os.path.join(d, "own.json"), muscles=args.muscles)
         own = json.load(open(os.path.join(d, "own.json")))
-        fit_paths(args.model, os.path.join(d, "real.json"), muscles=args.muscles,
-                  coordinates_ranges=realistic)
+        fit_paths(args.model, os.path.join(d, "real.json"), muscles=args.muscles, coordinates_ranges=realistic)
         real = json.load(open(os.path.join(d, "real.json")))
-    print(f"model {os.path.basename(args.model)}: {len(caught)} range warnings with its own ranges "
-          f"({', '.join(str(w.message).split(chr(39))[1] for w in caught)})")
+    print(
+        f"model {os.path.basename(args.model)}: {len(caught)} range warnings with its own ranges "
+        f"({', '.join(str(w.message).split(chr(39))[1] for w in caught)})"
+    )
     m = opensim.Model(args.model)
     s = m.initSystem()
     cs = m.getCoordinateSet()
@@ -67,8 +71,10 @@ def main():
             L[i] = mus[nm].getLength(s)
         e_own = np.abs(poly_length(own["muscles"][nm], Q) - L).max()
         e_real = np.abs(poly_length(real["muscles"][nm], Q) - L).max()
-        print(f"{nm:12s} ({', '.join(dofs)}): max length error at {args.poses} realistic poses: "
-              f"fitted over own ranges {e_own * 1e3:.2f} mm, over realistic ranges {e_real * 1e3:.2f} mm")
+        print(
+            f"{nm:12s} ({', '.join(dofs)}): max length error at {args.poses} realistic poses: "
+            f"fitted over own ranges {e_own * 1e3:.2f} mm, over realistic ranges {e_real * 1e3:.2f} mm"
+        )
 
 
 if __name__ == "__main__":

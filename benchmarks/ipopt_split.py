@@ -21,6 +21,7 @@ of line-search trials and the restoration-phase iterations.  From IPOPT's detail
 the size of the factors (MUMPS ``INFO(9)``, doubles), and it names the BLAS that MUMPS runs on,
 with its build configuration (threaded or not).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -84,7 +85,7 @@ def main() -> None:
     ap.add_argument("--blas", metavar="LIB", help="a BLAS library to load with global scope before IPOPT")
     a = ap.parse_args()
     if a.blas:
-        ctypes.CDLL(a.blas, mode=ctypes.RTLD_GLOBAL)      # before cyipopt: its symbols win
+        ctypes.CDLL(a.blas, mode=ctypes.RTLD_GLOBAL)  # before cyipopt: its symbols win
     task = load_task(a.task)
     opts = dict(task.solver_options)
     opts.update(parse_options(a.option))
@@ -95,7 +96,7 @@ def main() -> None:
     with tempfile.TemporaryFile(mode="w+") as tmp:
         sys.stdout.flush()
         saved = os.dup(1)
-        os.dup2(tmp.fileno(), 1)          # IPOPT prints from C to file descriptor 1
+        os.dup2(tmp.fileno(), 1)  # IPOPT prints from C to file descriptor 1
         try:
             r = solve(task.problem, task.transcription, opts, guess=Result.load(a.guess), task=a.task)
         finally:
@@ -108,16 +109,21 @@ def main() -> None:
         more = f.read()
     os.unlink(detail.name)
     n = max(r.iterations, 1)
-    for key in ("Total number of variables", "Total number of equality constraints",
-                "Number of nonzeros in equality constraint Jacobian"):
+    for key in (
+        "Total number of variables",
+        "Total number of equality constraints",
+        "Number of nonzeros in equality constraint Jacobian",
+    ):
         m = re.search(re.escape(key) + r"\.*:\s*(\d+)", text)
         if m:
             print(f"{key}: {m.group(1)}")
     order = re.search(r"MUMPS used permuting_scaling (\d+) and pivot_order (\d+)", more)
     sizes = [int(v) for v in re.findall(r"INFO\(9\)\) = (\d+)", more)]
     if order:
-        print(f"MUMPS pivot_order {order.group(2)} (permuting_scaling {order.group(1)}); "
-              f"factors {max(sizes) if sizes else 'n/a'} doubles (INFO(9), largest of {len(sizes)} reports)")
+        print(
+            f"MUMPS pivot_order {order.group(2)} (permuting_scaling {order.group(1)}); "
+            f"factors {max(sizes) if sizes else 'n/a'} doubles (INFO(9), largest of {len(sizes)} reports)"
+        )
     print(f"MUMPS: {r.extra['linear_solver']['kind']} {r.extra['linear_solver']['path']}")
     print(f"BLAS: {blas_config()}")
     print(f"{a.task}: {r.iterations} iterations from {a.guess}; seconds per iteration (wall):")
@@ -133,8 +139,10 @@ def main() -> None:
         reg = sum(1 for _, rg, _ in rows if rg != "-")
         ls = sum(int(t) for _, _, t in rows) / len(rows)
         rest = sum(1 for r_, _, _ in rows if r_)
-        print(f"iterations with Hessian regularisation {reg}/{len(rows)}, mean line-search trials {ls:.2f}, "
-              f"restoration iterations {rest}")
+        print(
+            f"iterations with Hessian regularisation {reg}/{len(rows)}, mean line-search trials {ls:.2f}, "
+            f"restoration iterations {rest}"
+        )
 
 
 if __name__ == "__main__":

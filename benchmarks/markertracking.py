@@ -10,6 +10,7 @@ objective, and the RMSE against the measured markers (mm), the measured GRF (BW%
 inverse-kinematics angles (deg) and pelvis translations (mm).  The last lines are the
 inverse-kinematics marker errors (IK markers against measured ones) of each trial window.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,19 +38,23 @@ def main() -> None:
     else:
         status = run(out, tasks=a.tasks, starts=a.starts, guess=a.guess, quiet=True)
     total = time.perf_counter() - t0
-    print(f"{'simulation':24s} {'status':>6s} {'iters':>6s} {'wall s':>8s} {'cpu s':>8s} {'objective':>10s} "
-          f"{'marker mm':>9s} {'GRF BW%':>8s} {'angle deg':>9s} {'transl mm':>9s}")
+    print(
+        f"{'simulation':24s} {'status':>6s} {'iters':>6s} {'wall s':>8s} {'cpu s':>8s} {'objective':>10s} "
+        f"{'marker mm':>9s} {'GRF BW%':>8s} {'angle deg':>9s} {'transl mm':>9s}"
+    )
     for name in SIMULATIONS:
         f = out / name / "metrics.json"
         if not f.exists():
             continue
         m = json.loads(f.read_text())
         wall = m["wall_time"]
-        if "multistart" in m:   # the batch's wall time, not only the best start's
+        if "multistart" in m:  # the batch's wall time, not only the best start's
             wall = m["multistart"]["wall_time"]
-        print(f"{name:24s} {m['status']:6d} {m['iterations']:6d} {wall:8.1f} {m['cpu_time']:8.1f} "
-              f"{m['objective']:10.4g} {m['marker_mm']:9.2f} {m['grf_bw_percent']:8.2f} {m['angle_deg']:9.2f} "
-              f"{m['translation_mm']:9.2f}")
+        print(
+            f"{name:24s} {m['status']:6d} {m['iterations']:6d} {wall:8.1f} {m['cpu_time']:8.1f} "
+            f"{m['objective']:10.4g} {m['marker_mm']:9.2f} {m['grf_bw_percent']:8.2f} {m['angle_deg']:9.2f} "
+            f"{m['translation_mm']:9.2f}"
+        )
     rep = (out / "report.md").read_text() if (out / "report.md").exists() else ""
     for line in rep.splitlines():
         if "inverse kinematics |" in line:

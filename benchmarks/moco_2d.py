@@ -14,6 +14,7 @@ and the tracking errors of every solution against the (unfiltered) reference dat
 
 Moco writes its helper files into a temporary folder, not into the repository.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,21 +31,30 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _data_dir() -> Path:
     from ocpkit.data import data_dir
+
     return data_dir() / "moco2d"
 
 
 def reference():
     """Unfiltered reference: (time, coords {name: (n,)}), (time, grf {label: (n,)})."""
     from ocpkit_osim.storage import coordinate_name, read_storage
+
     d = _data_dir()
     c = read_storage(d / "referenceCoordinates.sto")
     g = read_storage(d / "referenceGRF.sto")
-    return ((c.time, {coordinate_name(k): v for k, v in c.columns.items()}),
-            (g.time, dict(g.columns)))
+    return ((c.time, {coordinate_name(k): v for k, v in c.columns.items()}), (g.time, dict(g.columns)))
 
 
-ROT = ["pelvis_tilt", "hip_flexion_l", "hip_flexion_r", "knee_angle_l", "knee_angle_r",
-       "ankle_angle_l", "ankle_angle_r", "lumbar"]
+ROT = [
+    "pelvis_tilt",
+    "hip_flexion_l",
+    "hip_flexion_r",
+    "knee_angle_l",
+    "knee_angle_r",
+    "ankle_angle_l",
+    "ankle_angle_r",
+    "lumbar",
+]
 TRANS = ["pelvis_tx", "pelvis_ty"]
 GRF = ["ground_force_r_vx", "ground_force_r_vy", "ground_force_l_vx", "ground_force_l_vy"]
 
@@ -60,6 +70,7 @@ def errors(t, q: dict, tg, grf: dict) -> dict:
 
 def run_moco(max_iter: int = 1000):
     import opensim as osim
+
     d = _data_dir()
     work = tempfile.mkdtemp(prefix="moco2d-bench-")
     cwd = os.getcwd()
@@ -126,12 +137,18 @@ def run_moco(max_iter: int = 1000):
         contact.setProjectionVector(osim.Vec3(0, 0, 1))
         problem.addGoal(contact)
         deg = pi / 180
-        for path, lo, hi in (("groundPelvis/pelvis_tilt", -20 * deg, -10 * deg),
-                             ("groundPelvis/pelvis_tx", 0.0, 1.0), ("groundPelvis/pelvis_ty", 0.75, 1.25),
-                             ("hip_l/hip_flexion_l", -10 * deg, 60 * deg), ("hip_r/hip_flexion_r", -10 * deg, 60 * deg),
-                             ("knee_l/knee_angle_l", -50 * deg, 0.0), ("knee_r/knee_angle_r", -50 * deg, 0.0),
-                             ("ankle_l/ankle_angle_l", -15 * deg, 25 * deg),
-                             ("ankle_r/ankle_angle_r", -15 * deg, 25 * deg), ("lumbar/lumbar", 0.0, 20 * deg)):
+        for path, lo, hi in (
+            ("groundPelvis/pelvis_tilt", -20 * deg, -10 * deg),
+            ("groundPelvis/pelvis_tx", 0.0, 1.0),
+            ("groundPelvis/pelvis_ty", 0.75, 1.25),
+            ("hip_l/hip_flexion_l", -10 * deg, 60 * deg),
+            ("hip_r/hip_flexion_r", -10 * deg, 60 * deg),
+            ("knee_l/knee_angle_l", -50 * deg, 0.0),
+            ("knee_r/knee_angle_r", -50 * deg, 0.0),
+            ("ankle_l/ankle_angle_l", -15 * deg, 25 * deg),
+            ("ankle_r/ankle_angle_r", -15 * deg, 25 * deg),
+            ("lumbar/lumbar", 0.0, 20 * deg),
+        ):
             problem.setStateInfo(f"/jointset/{path}/value", [lo, hi])
         solver = osim.MocoCasADiSolver.safeDownCast(study.updSolver())
         solver.set_num_mesh_intervals(50)
@@ -159,15 +176,26 @@ def run_moco(max_iter: int = 1000):
         tab = osim.createExternalLoadsTableForGait(model, sol, vr, vl)
         tg = np.asarray(tab.getIndependentColumn())
         grf = {n: tab.getDependentColumn(n).to_numpy() for n in GRF}
-        return {"name": "Moco (CasADi, Hermite-Simpson)", "wall": wall, "iterations": sol.getNumIterations(),
-                "objective": sol.getObjective(), "success": ok, "status": sol.getStatus(),
-                **errors(t, q, tg, grf)}
+        return {
+            "name": "Moco (CasADi, Hermite-Simpson)",
+            "wall": wall,
+            "iterations": sol.getNumIterations(),
+            "objective": sol.getObjective(),
+            "success": ok,
+            "status": sol.getStatus(),
+            **errors(t, q, tg, grf),
+        }
     finally:
         os.chdir(cwd)
 
 
-LABELS = {"backward-euler": "backward Euler", "hermite-simpson": "Hermite-Simpson", "radau3": "LGR-3",
-          "trapezoid": "trapezoid", "midpoint": "midpoint"}
+LABELS = {
+    "backward-euler": "backward Euler",
+    "hermite-simpson": "Hermite-Simpson",
+    "radau3": "LGR-3",
+    "trapezoid": "trapezoid",
+    "midpoint": "midpoint",
+}
 
 
 def run_ocpkit(nodes: int = 51, transcription: str = "backward-euler"):
@@ -177,12 +205,15 @@ def run_ocpkit(nodes: int = 51, transcription: str = "backward-euler"):
         sys.path.insert(0, str(ROOT / "plugins"))
     import ocpkit
     from ocpkit.plugins import registry
+
     if "moco2d" not in registry().names("models"):
         import ocpkit_moco2d.plugin as P
+
         ocpkit.register(P, name="moco2d-bench")
     from ocpkit.solver import solve
     from ocpkit.task import load_task
     from ocpkit_moco2d.guess import reference_guess
+
     t_setup = time.perf_counter()
     task = load_task("moco2d-tracking", overrides={"nodes": nodes, "transcription": transcription})
     guess = reference_guess(task)
@@ -192,17 +223,23 @@ def run_ocpkit(nodes: int = 51, transcription: str = "backward-euler"):
     wall = time.perf_counter() - t0
     m = task.problem.model
     lay = task.problem.layout
-    X, U = res.z[lay.xp], res.z[lay.up]          # every point (nodes, and midpoints for Hermite-Simpson)
+    X, U = res.z[lay.xp], res.z[lay.up]  # every point (nodes, and midpoints for Hermite-Simpson)
     T = res.z[lay.param("duration")]
     t = lay.times(T)
     q = {n: X[:, m.state_names.index(n)] for n in ROT + TRANS}
     y, _ = m.output("grf", X, np.zeros_like(X), U)
     lab = m.outputs["grf"].labels
     grf = {n: y[:, lab.index(n)] for n in GRF}
-    return {"name": f"ocpkit ({LABELS.get(transcription, transcription)}, {nodes - 1} intervals)",
-            "wall": wall, "setup": setup,
-            "iterations": res.iterations, "objective": res.objective, "success": res.success,
-            "status": res.status, **errors(t, q, t, grf)}
+    return {
+        "name": f"ocpkit ({LABELS.get(transcription, transcription)}, {nodes - 1} intervals)",
+        "wall": wall,
+        "setup": setup,
+        "iterations": res.iterations,
+        "objective": res.objective,
+        "success": res.success,
+        "status": res.status,
+        **errors(t, q, t, grf),
+    }
 
 
 def main(argv=None) -> int:
@@ -210,13 +247,17 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-moco", action="store_true", help="only ocpkit")
     ap.add_argument("--moco-max-iter", type=int, default=1000)
     ap.add_argument("--nodes", type=int, default=51)
-    ap.add_argument("--transcriptions", default="backward-euler,hermite-simpson",
-                    help="comma-separated ocpkit transcriptions to solve with")
+    ap.add_argument(
+        "--transcriptions",
+        default="backward-euler,hermite-simpson",
+        help="comma-separated ocpkit transcriptions to solve with",
+    )
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON (benchmarks/report.py)")
     args = ap.parse_args(argv)
     rows = []
     try:
         import opensim  # noqa: F401
+
         have_osim = True
     except ImportError:
         have_osim = False
@@ -229,19 +270,26 @@ def main(argv=None) -> int:
         print(f"solving ocpkit moco2d-tracking ({tr}) ...", flush=True)
         rows.append(run_ocpkit(args.nodes, tr.strip()))
     print()
-    print(f"{'solver':42s} {'wall s':>8s} {'iters':>6s} {'objective':>10s} {'ok':>3s} "
-          f"{'coord RMS deg':>13s} {'pelvis t mm':>11s} {'GRF RMS N':>9s}")
+    print(
+        f"{'solver':42s} {'wall s':>8s} {'iters':>6s} {'objective':>10s} {'ok':>3s} "
+        f"{'coord RMS deg':>13s} {'pelvis t mm':>11s} {'GRF RMS N':>9s}"
+    )
     for r in rows:
-        print(f"{r['name']:42s} {r['wall']:8.1f} {r['iterations']:6d} {r['objective']:10.4f} "
-              f"{'yes' if r['success'] else 'no':>3s} {r['coord_rms_deg']:13.2f} {r['trans_rms_mm']:11.1f} "
-              f"{r['grf_rms_N']:9.1f}")
+        print(
+            f"{r['name']:42s} {r['wall']:8.1f} {r['iterations']:6d} {r['objective']:10.4f} "
+            f"{'yes' if r['success'] else 'no':>3s} {r['coord_rms_deg']:13.2f} {r['trans_rms_mm']:11.1f} "
+            f"{r['grf_rms_N']:9.1f}"
+        )
     if rows and rows[0]["name"].startswith("Moco"):
         print()
         for r in rows[1:]:
-            print(f"wall-time ratio Moco / {r['name']}: {rows[0]['wall'] / r['wall']:.1f}x "
-                  f"(ocpkit set-up incl. model build {r['setup']:.1f} s not included)")
+            print(
+                f"wall-time ratio Moco / {r['name']}: {rows[0]['wall'] / r['wall']:.1f}x "
+                f"(ocpkit set-up incl. model build {r['setup']:.1f} s not included)"
+            )
     if args.json:
         import json
+
         Path(args.json).write_text(json.dumps({"rows": rows}, indent=1, default=float) + "\n")
     return 0
 

@@ -20,6 +20,7 @@ Moco may run for hours on a small machine; ``--moco-max-iter`` caps its iteratio
 solve is reported as not converged, with the figures it reached).  Moco writes its files into a
 temporary folder, not into the repository.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,8 +34,14 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 T0, T1 = 0.48, 1.61
-SPHERES = ("contactHeel", "contactLateralRearfoot", "contactLateralMidfoot", "contactMedialMidfoot",
-           "contactLateralToe", "contactMedialToe")
+SPHERES = (
+    "contactHeel",
+    "contactLateralRearfoot",
+    "contactLateralMidfoot",
+    "contactMedialMidfoot",
+    "contactLateralToe",
+    "contactMedialToe",
+)
 GRF = [f"ground_force_{s}_v{c}" for s in "rl" for c in "xyz"]
 TRANSLATIONS = ("pelvis_tx", "pelvis_ty", "pelvis_tz")
 
@@ -52,11 +59,11 @@ def reference():
     """(time, {coordinate: (n,)} in rad/m), (time, {grf label: (n,)} in N)."""
     sys.path.insert(0, str(ROOT / "plugins"))
     from ocpkit_osim.storage import coordinate_name, read_storage
+
     d = _data_dir()
     c = read_storage(d / "coordinates.sto")
     g = read_storage(d / "grf_walk.mot")
-    return ((c.time, {coordinate_name(k): v for k, v in c.columns.items()}),
-            (g.time, {k: g.columns[k] for k in GRF}))
+    return ((c.time, {coordinate_name(k): v for k, v in c.columns.items()}), (g.time, {k: g.columns[k] for k in GRF}))
 
 
 def errors(t, q: dict, tg, grf: dict) -> dict:
@@ -105,6 +112,7 @@ def _vec(osim, items):
 def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = None) -> dict:
     """Moco's solve of one study ('torque' or 'muscle'); returns the figures."""
     import opensim as osim
+
     d = _data_dir()
     cwd = os.getcwd()
     os.chdir(work)
@@ -127,8 +135,9 @@ def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = Non
             mp.append(osim.ModOpReplaceMusclesWithDeGrooteFregly2016())
             mp.append(osim.ModOpIgnorePassiveFiberForcesDGF())
             mp.append(osim.ModOpScaleActiveFiberForceCurveWidthDGF(1.5))
-            mp.append(osim.ModOpReplacePathsWithFunctionBasedPaths(
-                str(d / "subject_walk_scaled_FunctionBasedPathSet.xml")))
+            mp.append(
+                osim.ModOpReplacePathsWithFunctionBasedPaths(str(d / "subject_walk_scaled_FunctionBasedPathSet.xml"))
+            )
         else:
             mp.append(osim.ModOpRemoveMuscles())
             mp.append(osim.ModOpAddReserves(500, 1.0, True, True))
@@ -158,8 +167,9 @@ def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = Non
         ct = osim.MocoContactTrackingGoal("grf_tracking", 5e-3)
         ct.setExternalLoadsFile(str(d / "grf_walk.xml"))
         for side, ext in (("r", "Right_GRF"), ("l", "Left_GRF")):
-            grp = osim.MocoContactTrackingGoalGroup(_vec(osim, [f"/{s}_{side}" for s in SPHERES]), ext,
-                                                    _vec(osim, [f"/bodyset/toes_{side}"]))
+            grp = osim.MocoContactTrackingGoalGroup(
+                _vec(osim, [f"/{s}_{side}" for s in SPHERES]), ext, _vec(osim, [f"/bodyset/toes_{side}"])
+            )
             ct.addContactGroup(grp)
         problem.addGoal(ct)
         upd = tp.process(model)
@@ -226,25 +236,42 @@ def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = Non
             s = c.getStateVariableNames().get(0)
             if s in names:
                 q[c.getName()] = np.asarray(sol.getStateMat(s)).ravel()
-        tab = osim.createExternalLoadsTableForGait(pm, sol, _vec(osim, [f"/{s}_r" for s in SPHERES]),
-                                                   _vec(osim, [f"/{s}_l" for s in SPHERES]))
+        tab = osim.createExternalLoadsTableForGait(
+            pm, sol, _vec(osim, [f"/{s}_r" for s in SPHERES]), _vec(osim, [f"/{s}_l" for s in SPHERES])
+        )
         tg = np.asarray(tab.getIndependentColumn())
         grf = {n: tab.getDependentColumn(n).to_numpy() for n in GRF}
-        return {"name": f"Moco {study} (CasADi, LGR-3)", "wall": wall, "cpu": cpu,
-                "iterations": sol.getNumIterations(), "objective": sol.getObjective(), "success": ok,
-                "status": sol.getStatus(), "file": out_file, **errors(t, q, tg, grf)}
+        return {
+            "name": f"Moco {study} (CasADi, LGR-3)",
+            "wall": wall,
+            "cpu": cpu,
+            "iterations": sol.getNumIterations(),
+            "objective": sol.getObjective(),
+            "success": ok,
+            "status": sol.getStatus(),
+            "file": out_file,
+            **errors(t, q, tg, grf),
+        }
     finally:
         os.chdir(cwd)
 
 
 # -- ocpkit --------------------------------------------------------------------------------
-def run_ocpkit(study: str, transcription: str | None = None, guess=None, nodes: int | None = None,
-               max_iter: int | None = None, save: Path | None = None, verbose: bool = False):
+def run_ocpkit(
+    study: str,
+    transcription: str | None = None,
+    guess=None,
+    nodes: int | None = None,
+    max_iter: int | None = None,
+    save: Path | None = None,
+    verbose: bool = False,
+):
     """ocpkit's solve of ``moco3d-<study>``; returns (figures, result)."""
     sys.path.insert(0, str(ROOT / "plugins"))
     from ocpkit.solver import solve
     from ocpkit.task import load_task
     from ocpkit_moco3d.guess import reference_guess, solution_guess
+
     over = {}
     if transcription:
         over["transcription"] = transcription
@@ -271,20 +298,35 @@ def run_ocpkit(study: str, transcription: str | None = None, guess=None, nodes: 
     y, _ = m.output("grf", X, np.zeros_like(X), U)
     lab = m.outputs["grf"].labels
     grf = {n: y[:, lab.index(n)] for n in GRF}
-    return ({"name": f"ocpkit {study} ({task.transcription.name}, {lay.n_nodes - 1} intervals)",
-             "wall": wall, "cpu": cpu, "setup": setup, "setup_cpu": time.process_time() - c_setup - cpu,
-             "iterations": res.iterations, "objective": res.objective, "success": res.success,
-             "status": res.status, **errors(t, q, t, grf)}, (task, res))
+    return (
+        {
+            "name": f"ocpkit {study} ({task.transcription.name}, {lay.n_nodes - 1} intervals)",
+            "wall": wall,
+            "cpu": cpu,
+            "setup": setup,
+            "setup_cpu": time.process_time() - c_setup - cpu,
+            "iterations": res.iterations,
+            "objective": res.objective,
+            "success": res.success,
+            "status": res.status,
+            **errors(t, q, t, grf),
+        },
+        (task, res),
+    )
 
 
 def _table(rows):
     print()
-    print(f"{'solver':46s} {'wall s':>8s} {'CPU s':>8s} {'iters':>6s} {'objective':>10s} {'ok':>3s} "
-          f"{'coord RMS deg':>13s} {'GRF RMS N':>9s}")
+    print(
+        f"{'solver':46s} {'wall s':>8s} {'CPU s':>8s} {'iters':>6s} {'objective':>10s} {'ok':>3s} "
+        f"{'coord RMS deg':>13s} {'GRF RMS N':>9s}"
+    )
     for r in rows:
-        print(f"{r['name']:46s} {r['wall']:8.1f} {r['cpu']:8.1f} {r['iterations']:6d} {r['objective']:10.4f} "
-              f"{'yes' if r['success'] else 'no':>3s} {r['coord_rms_deg']:13.2f} {r['grf_rms_N']:9.1f}",
-              flush=True)
+        print(
+            f"{r['name']:46s} {r['wall']:8.1f} {r['cpu']:8.1f} {r['iterations']:6d} {r['objective']:10.4f} "
+            f"{'yes' if r['success'] else 'no':>3s} {r['coord_rms_deg']:13.2f} {r['grf_rms_N']:9.1f}",
+            flush=True,
+        )
 
 
 def main(argv=None) -> int:
@@ -296,14 +338,18 @@ def main(argv=None) -> int:
     ap.add_argument("--transcription", default=None, help="ocpkit transcription (default: the task's radau3)")
     ap.add_argument("--moco-dir", default=None, help="folder for Moco's files (default: a temporary one)")
     ap.add_argument("--save", default=None, help="folder to save ocpkit's results in")
-    ap.add_argument("--torque-result", default=None,
-                    help="a saved ocpkit torque-driven result folder to start the muscle-driven study from")
+    ap.add_argument(
+        "--torque-result",
+        default=None,
+        help="a saved ocpkit torque-driven result folder to start the muscle-driven study from",
+    )
     ap.add_argument("--verbose", action="store_true", help="print IPOPT's iterations of ocpkit's solves")
     args = ap.parse_args(argv)
     studies = [s.strip() for s in args.studies.split(",")]
     rows = []
     try:
         import opensim  # noqa: F401
+
         have_osim = True
     except ImportError:
         have_osim = False
@@ -323,24 +369,30 @@ def main(argv=None) -> int:
         prev = None
         if args.torque_result:
             from ocpkit.results import Result
+
             prev = (None, Result.load(args.torque_result))
         for s in studies:
             print(f"solving ocpkit moco3d-{s} ...", flush=True)
-            r, prev = run_ocpkit(s, args.transcription, guess=prev[1] if prev else None, save=args.save,
-                                 verbose=args.verbose)
+            r, prev = run_ocpkit(
+                s, args.transcription, guess=prev[1] if prev else None, save=args.save, verbose=args.verbose
+            )
             rows.append(r)
             _table([r])
         tot = [r for r in rows if r["name"].startswith("ocpkit")]
         if tot:
-            print(f"\nocpkit total: wall {sum(r['wall'] for r in tot):.1f} s, CPU {sum(r['cpu'] for r in tot):.1f} s "
-                  f"(set-up incl. model build and code generation: {sum(r['setup'] for r in tot):.1f} s wall)")
+            print(
+                f"\nocpkit total: wall {sum(r['wall'] for r in tot):.1f} s, CPU {sum(r['cpu'] for r in tot):.1f} s "
+                f"(set-up incl. model build and code generation: {sum(r['setup'] for r in tot):.1f} s wall)"
+            )
     _table(rows)
     moco = {r["name"].split()[1]: r for r in rows if r["name"].startswith("Moco")}
     for r in rows:
         if r["name"].startswith("ocpkit") and r["name"].split()[1] in moco:
             mr = moco[r["name"].split()[1]]
-            print(f"ratio Moco / {r['name']}: wall {mr['wall'] / r['wall']:.1f}x, CPU {mr['cpu'] / r['cpu']:.1f}x"
-                  + ("" if mr["success"] else " (Moco not converged: a lower bound)"))
+            print(
+                f"ratio Moco / {r['name']}: wall {mr['wall'] / r['wall']:.1f}x, CPU {mr['cpu'] / r['cpu']:.1f}x"
+                + ("" if mr["success"] else " (Moco not converged: a lower bound)")
+            )
     return 0
 
 

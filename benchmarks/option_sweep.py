@@ -18,6 +18,7 @@ converged, how many stand on their toes, the best objective and the CPU time ove
 
 For a warm-started 50-interval running solve use ``benchmarks/solve_variant.py``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,20 +41,28 @@ def main() -> None:
     ap.add_argument("--batch", type=int, metavar="N", help="multi-start batch of N seeds per variant")
     ap.add_argument("--variants-only", action="store_true", help="skip the run with the task's own options")
     a = ap.parse_args()
-    variants = ([] if a.variants_only else [("task options", {})]) + [(v, parse_options(v.split(","))) for v in a.variant]
+    variants = ([] if a.variants_only else [("task options", {})]) + [
+        (v, parse_options(v.split(","))) for v in a.variant
+    ]
     if a.batch:
         print(f"{'variant':32s} {'converged':>9s} {'toes':>4s} {'best':>12s} {'CPU s':>8s} {'mean iter':>9s}")
         for name, extra in variants:
             solver = dict(extra, **({"max_iter": a.max_iter} if a.max_iter else {}))
             with tempfile.TemporaryDirectory() as tmp:
-                s = multistart(a.task, a.batch, Path(tmp) / "batch", overrides={"solver": solver} if solver else None,
-                               quiet=True)
+                s = multistart(
+                    a.task, a.batch, Path(tmp) / "batch", overrides={"solver": solver} if solver else None, quiet=True
+                )
             best = s["best"]["objective"] if s["best"] else float("nan")
             toes = sum(1 for r in s["runs"] if r.get("success") and (r.get("metrics") or {}).get("on_toes"))
-            print(f"{name:32s} {s['converged']:>5d}/{a.batch:<3d} {toes:4d} {best:12.6g} "
-                  f"{s['cpu_time_sum']:8.1f} {s['iterations_mean']:9.1f}", flush=True)
+            print(
+                f"{name:32s} {s['converged']:>5d}/{a.batch:<3d} {toes:4d} {best:12.6g} "
+                f"{s['cpu_time_sum']:8.1f} {s['iterations_mean']:9.1f}",
+                flush=True,
+            )
         return
-    print(f"{'seed':>4s} {'variant':32s} {'status':>6s} {'iter':>6s} {'wall s':>8s} {'hessian s':>9s} {'objective':>14s}")
+    print(
+        f"{'seed':>4s} {'variant':32s} {'status':>6s} {'iter':>6s} {'wall s':>8s} {'hessian s':>9s} {'objective':>14s}"
+    )
     totals = {name: [0, 0.0, 0] for name, _ in variants}
     for seed in a.seeds:
         for name, extra in variants:
@@ -68,8 +77,11 @@ def main() -> None:
             tot[0] += r.iterations
             tot[1] += r.wall_time
             tot[2] += int(r.status == 0)
-            print(f"{'' if seed is None else seed:>4} {name:32s} {r.status:6d} {r.iterations:6d} "
-                  f"{r.wall_time:8.2f} {hs:9.2f} {r.objective:14.8g}", flush=True)
+            print(
+                f"{'' if seed is None else seed:>4} {name:32s} {r.status:6d} {r.iterations:6d} "
+                f"{r.wall_time:8.2f} {hs:9.2f} {r.objective:14.8g}",
+                flush=True,
+            )
     for name, (it, wall, ok) in totals.items():
         print(f"total {name:32s} iterations {it}, wall {wall:.1f} s, status 0 in {ok}/{len(a.seeds)}")
 

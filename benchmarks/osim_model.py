@@ -13,6 +13,7 @@ by component is measured with the tuned settings.
 
     .venv/bin/python benchmarks/osim_model.py [--nodes 100] [--repeat 50] [--compliant]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,12 +25,22 @@ import numpy as np
 def build(compliant: bool = False):
     import ocpkit
     from ocpkit.data import data_dir
+
     d = data_dir() / "moco3d"
-    extra = [d / f"subject_walk_scaled_{s}.xml" for s in
-             ("FunctionBasedPathSet", "ContactGeometrySet", "ContactForceSet", "ExpressionBasedCoordinateForceSet")]
-    return ocpkit.load_model("osim", file=str(d / "subject_walk_scaled.osim"), extra=[str(e) for e in extra],
-                             tendon="compliant" if compliant else "rigid", ignore_passive_fiber_force=True,
-                             active_force_width_scale=1.5, reserves=1.0, sphere_offset=[0, 0.02, 0])
+    extra = [
+        d / f"subject_walk_scaled_{s}.xml"
+        for s in ("FunctionBasedPathSet", "ContactGeometrySet", "ContactForceSet", "ExpressionBasedCoordinateForceSet")
+    ]
+    return ocpkit.load_model(
+        "osim",
+        file=str(d / "subject_walk_scaled.osim"),
+        extra=[str(e) for e in extra],
+        tendon="compliant" if compliant else "rigid",
+        ignore_passive_fiber_force=True,
+        active_force_width_scale=1.5,
+        reserves=1.0,
+        sphere_offset=[0, 0.02, 0],
+    )
 
 
 def sample(model, n, rng):
@@ -62,14 +73,17 @@ def main(argv=None):
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     model = build(a.compliant)
-    print(f"model {model.name}: nx {model.nx}, nu {model.nu}, nf {model.nf}, Jacobian nnz/node "
-          f"{model.pattern.nnz}; muscles {len(model.meta['muscles'])} ({model.meta['tendon']} tendon); "
-          f"built in {time.perf_counter() - t0:.1f} s (includes cached code)")
+    print(
+        f"model {model.name}: nx {model.nx}, nu {model.nu}, nf {model.nf}, Jacobian nnz/node "
+        f"{model.pattern.nnz}; muscles {len(model.meta['muscles'])} ({model.meta['tendon']} tendon); "
+        f"built in {time.perf_counter() - t0:.1f} s (includes cached code)"
+    )
     rng = np.random.default_rng(0)
     x, xd, u = sample(model, a.nodes, rng)
     model.evaluate(x, xd, u, jac=True)
     n = a.nodes
     from ocpkit.cbuild import tune_malloc
+
     for label in ("default malloc", "tuned malloc"):
         if label == "tuned malloc" and not tune_malloc():
             print("[tune_malloc() had no effect]")
@@ -77,19 +91,24 @@ def main(argv=None):
         tb, tc = best(lambda: model.evaluate(x, xd, u, jac=True), a.repeat)
         fb, fc = best(lambda: model.evaluate(x, xd, u, jac=False), a.repeat)
         print(f"[{label}]")
-        print(f"residual + all Jacobians, {n} nodes: {tb * 1e6 / n:.1f} us/node wall, {tc * 1e6 / n:.1f} us/node "
-              f"CPU (best of {a.repeat})")
+        print(
+            f"residual + all Jacobians, {n} nodes: {tb * 1e6 / n:.1f} us/node wall, {tc * 1e6 / n:.1f} us/node "
+            f"CPU (best of {a.repeat})"
+        )
         print(f"residual only,            {n} nodes: {fb * 1e6 / n:.1f} us/node wall, {fc * 1e6 / n:.1f} us/node CPU")
     # per component (contributions and residual rows, with Jacobians)
     from ocpkit.model import NodeData
+
     zeros = {ch: np.zeros((n, d)) for ch, d in model.ctx.channels.items()}
     for c in model.components:
+
         def run(c=c):
             data = NodeData(x, xd, u, providers=model._providers)
             if c.contribution_patterns():
                 c.contribute(data, True)
             if c.residual_names():
                 c.residual(data, zeros, True)
+
         cb, cc = best(run, max(5, a.repeat // 5))
         print(f"  {c.name:<18s} {cb * 1e6 / n:7.1f} us/node wall {cc * 1e6 / n:7.1f} CPU")
 

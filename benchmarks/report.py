@@ -20,6 +20,7 @@ and ``<!-- figures:end -->`` is rewritten too (``--readme``; not in ``--quick`` 
 ``--quick`` runs only ``small_tasks`` and, unless ``--out``/``--data`` are given, prints the page
 to stdout and writes no data file: the tests run it to check the generator itself.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,13 +54,14 @@ QUICK = ["small_tasks"]
 TEMPLATE = HERE / "report_template.md"
 README_BEGIN, README_END = "<!-- figures:begin -->", "<!-- figures:end -->"
 PICTURE_BEGIN, PICTURE_END = "<!-- picture:begin -->", "<!-- picture:end -->"
-FIGURE_SOURCE = "curved-running/figures/stick.png"     # in the --paper folder
-FIGURE_TARGET = "docs/images/curved-running.png"       # shown by the README
+FIGURE_SOURCE = "curved-running/figures/stick.png"  # in the --paper folder
+FIGURE_TARGET = "docs/images/curved-running.png"  # shown by the README
 FIGURE_MAX_BYTES = 300_000
 
 
 # ---------------------------------------------------------------------------------------------
 # the machine
+
 
 def _first(path: str, key: str) -> str:
     try:
@@ -81,10 +83,12 @@ def _cmd(*args: str) -> str:
 def machine() -> dict[str, Any]:
     """What the figures were measured on (plain data)."""
     mem = _first("/proc/meminfo", "MemTotal")
-    mem_gb = round(int(mem.split()[0]) / 2 ** 20, 1) if mem else None
-    probe = ("import json, ocpkit.linsolve as l; c = l.select_mumps(); import cyipopt, numpy; "
-             "print(json.dumps({'ipopt': '.'.join(map(str, getattr(cyipopt, 'IPOPT_VERSION', ()))), "
-             "'mumps': c.as_dict(), 'numpy': numpy.__version__}))")
+    mem_gb = round(int(mem.split()[0]) / 2**20, 1) if mem else None
+    probe = (
+        "import json, ocpkit.linsolve as l; c = l.select_mumps(); import cyipopt, numpy; "
+        "print(json.dumps({'ipopt': '.'.join(map(str, getattr(cyipopt, 'IPOPT_VERSION', ()))), "
+        "'mumps': c.as_dict(), 'numpy': numpy.__version__}))"
+    )
     try:
         solver = json.loads(_cmd(sys.executable, "-c", probe).splitlines()[-1])
     except (ValueError, IndexError):
@@ -93,14 +97,16 @@ def machine() -> dict[str, Any]:
     return {
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "cpu": _first("/proc/cpuinfo", "model name") or platform.processor() or platform.machine(),
-        "cores": os.cpu_count(), "memory_gb": mem_gb,
+        "cores": os.cpu_count(),
+        "memory_gb": mem_gb,
         "load": [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else None,
         "os": f"{platform.system()} {platform.release()}",
-        "python": platform.python_version(), "numpy": solver.get("numpy", ""),
+        "python": platform.python_version(),
+        "numpy": solver.get("numpy", ""),
         "compiler": (_cmd("gcc", "--version").splitlines() or [""])[0],
         "ipopt": solver.get("ipopt", ""),
         "mumps": f"{mumps.get('kind', '?')} MUMPS {mumps.get('version', '')}".strip()
-                 + (f" ({Path(mumps['path']).name})" if mumps.get("path") else ""),
+        + (f" ({Path(mumps['path']).name})" if mumps.get("path") else ""),
         "blas": mumps.get("blas", ""),
         "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "(ocpkit's default: 1)"),
         "commit": _cmd("git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"),
@@ -108,18 +114,27 @@ def machine() -> dict[str, Any]:
 
 
 def machine_table(m: dict[str, Any]) -> str:
-    rows = [("date", m.get("date")), ("CPU", m.get("cpu")), ("cores", m.get("cores")),
-            ("memory", f"{m.get('memory_gb')} GB"), ("load average (1, 5, 15 min) at the start",
-                                                    ", ".join(map(str, m.get("load") or []))),
-            ("OS", m.get("os")), ("Python / numpy", f"{m.get('python')} / {m.get('numpy')}"),
-            ("C compiler", m.get("compiler")), ("IPOPT", m.get("ipopt")),
-            ("linear solver", m.get("mumps")), ("BLAS under MUMPS", m.get("blas") or "the wheel's"),
-            ("OPENBLAS_NUM_THREADS", m.get("openblas_threads")), ("ocpkit commit", m.get("commit"))]
+    rows = [
+        ("date", m.get("date")),
+        ("CPU", m.get("cpu")),
+        ("cores", m.get("cores")),
+        ("memory", f"{m.get('memory_gb')} GB"),
+        ("load average (1, 5, 15 min) at the start", ", ".join(map(str, m.get("load") or []))),
+        ("OS", m.get("os")),
+        ("Python / numpy", f"{m.get('python')} / {m.get('numpy')}"),
+        ("C compiler", m.get("compiler")),
+        ("IPOPT", m.get("ipopt")),
+        ("linear solver", m.get("mumps")),
+        ("BLAS under MUMPS", m.get("blas") or "the wheel's"),
+        ("OPENBLAS_NUM_THREADS", m.get("openblas_threads")),
+        ("ocpkit commit", m.get("commit")),
+    ]
     return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
 
 
 # ---------------------------------------------------------------------------------------------
 # running
+
 
 def run_benchmark(name: str, nice: int) -> dict[str, Any]:
     """Run one benchmark script with ``--json``; its figures, command line, output and machine."""
@@ -129,18 +144,24 @@ def run_benchmark(name: str, nice: int) -> dict[str, Any]:
         cmd = [sys.executable, str(HERE / script), *args, "--json", str(out)]
         if nice:
             cmd = ["nice", "-n", str(nice), *cmd]
-        print(f"[report] {name}: {' '.join(cmd[-len(args) - 3:])} …", file=sys.stderr, flush=True)
+        print(f"[report] {name}: {' '.join(cmd[-len(args) - 3 :])} …", file=sys.stderr, flush=True)
         p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if not out.is_file():
             sys.stderr.write(p.stdout[-4000:] + p.stderr[-4000:])
             raise SystemExit(f"report: benchmark {name} wrote no figures (exit {p.returncode})")
         figures = json.loads(out.read_text())
-    return {"command": " ".join(["python", f"benchmarks/{script}", *map(shlex.quote, args)]),
-            "exit_code": p.returncode, "printed": p.stdout.strip(), "figures": figures, "machine": machine()}
+    return {
+        "command": " ".join(["python", f"benchmarks/{script}", *map(shlex.quote, args)]),
+        "exit_code": p.returncode,
+        "printed": p.stdout.strip(),
+        "figures": figures,
+        "machine": machine(),
+    }
 
 
 # ---------------------------------------------------------------------------------------------
 # rendering
+
 
 def _f(x: Any, fmt: str = ".1f", none: str = "–") -> str:
     if x is None:
@@ -161,18 +182,24 @@ def _mins(s: Any) -> str:
 def _measured(entry: dict[str, Any]) -> str:
     m = entry.get("machine", {})
     load = ", ".join(map(str, m.get("load") or []))
-    return (f"Measured with `{entry.get('command', '?')}` on {m.get('cores', '?')} cores of {m.get('cpu', '?')}, "
-            f"finished {m.get('date', '?')} (load average then, over 1, 5 and 15 min: {load}).")
+    return (
+        f"Measured with `{entry.get('command', '?')}` on {m.get('cores', '?')} cores of {m.get('cpu', '?')}, "
+        f"finished {m.get('date', '?')} (load average then, over 1, 5 and 15 min: {load})."
+    )
 
 
 def render_small_tasks(e: dict[str, Any]) -> str:
     rows = e["figures"]["rows"]
-    t = ["| task | model | transcription | nodes | status | iterations | wall time | in ocpkit's callbacks | objective |",
-         "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    t = [
+        "| task | model | transcription | nodes | status | iterations | wall time | in ocpkit's callbacks | objective |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for r in rows:
-        t.append(f"| {r['task']} | {r['model']} | {r['transcription']} | {r['nodes']} | {r['status']} | "
-                 f"{r['iterations']} | {_f(r['wall_time'], '.3f')} s | {_f(100 * r['callback_share'], '.0f')} % | "
-                 f"{_f(r['objective'], '.8g')} |")
+        t.append(
+            f"| {r['task']} | {r['model']} | {r['transcription']} | {r['nodes']} | {r['status']} | "
+            f"{r['iterations']} | {_f(r['wall_time'], '.3f')} s | {_f(100 * r['callback_share'], '.0f')} % | "
+            f"{_f(r['objective'], '.8g')} |"
+        )
     return "\n".join(t)
 
 
@@ -180,42 +207,64 @@ def render_skeleton(e: dict[str, Any]) -> str:
     f = e["figures"]
     nnz = f.get("jacobian_nnz", {})
     dense = f.get("jacobian_dense", {})
-    t = ["| figure | value |", "|---|---:|",
-         f"| degrees of freedom / bodies | {f.get('ndof')} / {f.get('bodies')} |",
-         f"| code generation (SymPy) | {_f(f.get('generate_s'), '.2f')} s |",
-         f"| compilation | {_f(f.get('compile_s'), '.2f')} s |",
-         f"| generated C | {_f(f.get('c_mb'), '.2f')} MB in {f.get('c_files')} files |",
-         f"| reload from the cache | {_f(f.get('reload_ms'), '.1f')} ms |",
-         f"| inverse dynamics, residual only | {_f(f.get('residual_us'), '.2f')} µs/node |",
-         f"| inverse dynamics + all Jacobians | {_f(f.get('jacobian_us'), '.2f')} µs/node |",
-         f"| body kinematics with Jacobians, all bodies | {_f(f.get('kinematics_all_us'), '.2f')} µs/node |"]
+    t = [
+        "| figure | value |",
+        "|---|---:|",
+        f"| degrees of freedom / bodies | {f.get('ndof')} / {f.get('bodies')} |",
+        f"| code generation (SymPy) | {_f(f.get('generate_s'), '.2f')} s |",
+        f"| compilation | {_f(f.get('compile_s'), '.2f')} s |",
+        f"| generated C | {_f(f.get('c_mb'), '.2f')} MB in {f.get('c_files')} files |",
+        f"| reload from the cache | {_f(f.get('reload_ms'), '.1f')} ms |",
+        f"| inverse dynamics, residual only | {_f(f.get('residual_us'), '.2f')} µs/node |",
+        f"| inverse dynamics + all Jacobians | {_f(f.get('jacobian_us'), '.2f')} µs/node |",
+        f"| body kinematics with Jacobians, all bodies | {_f(f.get('kinematics_all_us'), '.2f')} µs/node |",
+    ]
     if "kinematics_loaded_us" in f:
-        t.append(f"| body kinematics with Jacobians, the {f.get('loaded_bodies')} loaded bodies | "
-                 f"{_f(f['kinematics_loaded_us'], '.2f')} µs/node |")
+        t.append(
+            f"| body kinematics with Jacobians, the {f.get('loaded_bodies')} loaded bodies | "
+            f"{_f(f['kinematics_loaded_us'], '.2f')} µs/node |"
+        )
     if "opensim_realised_us" in f:
-        t.append(f"| OpenSim InverseDynamicsSolver, state already realised | {_f(f['opensim_realised_us'], '.1f')} µs/call |")
+        t.append(
+            f"| OpenSim InverseDynamicsSolver, state already realised | {_f(f['opensim_realised_us'], '.1f')} µs/call |"
+        )
         t.append(f"| OpenSim, setting the state + realising + solving | {_f(f['opensim_full_us'], '.1f')} µs/call |")
-    t.append("| Jacobian non-zeros (" + ", ".join(nnz) + ") | "
-             + ", ".join(f"{nnz[k]}/{dense.get(k, '?')}" for k in nnz) + " |")
+    t.append(
+        "| Jacobian non-zeros ("
+        + ", ".join(nnz)
+        + ") | "
+        + ", ".join(f"{nnz[k]}/{dense.get(k, '?')}" for k in nnz)
+        + " |"
+    )
     return "\n".join(t)
 
 
 def render_runmad_model(e: dict[str, Any]) -> str:
     f = e["figures"]
     d, tm = f.get("default_malloc") or {}, f.get("tuned_malloc") or {}
-    t = [f"{f.get('nx')} states, {f.get('nu')} controls, {f.get('nf')} residual rows; "
-         f"{f.get('nnz', {}).get('all')} Jacobian non-zeros per node; {f.get('nodes')} nodes per call; "
-         f"C flags `{' '.join(f.get('cflags', []))}`.", "",
-         "| µs per node | default malloc, wall | CPU | tuned malloc, wall | CPU |", "|---|---:|---:|---:|---:|",
-         f"| residual only | {_f(d.get('residual_us'))} | {_f(d.get('residual_cpu_us'))} | "
-         f"{_f(tm.get('residual_us'))} | {_f(tm.get('residual_cpu_us'))} |",
-         f"| residual + all Jacobians | {_f(d.get('jacobian_us'))} | {_f(d.get('jacobian_cpu_us'))} | "
-         f"{_f(tm.get('jacobian_us'))} | {_f(tm.get('jacobian_cpu_us'))} |", "",
-         "| component (residual + Jacobians, alone) | CPU µs/node |", "|---|---:|"]
+    t = [
+        f"{f.get('nx')} states, {f.get('nu')} controls, {f.get('nf')} residual rows; "
+        f"{f.get('nnz', {}).get('all')} Jacobian non-zeros per node; {f.get('nodes')} nodes per call; "
+        f"C flags `{' '.join(f.get('cflags', []))}`.",
+        "",
+        "| µs per node | default malloc, wall | CPU | tuned malloc, wall | CPU |",
+        "|---|---:|---:|---:|---:|",
+        f"| residual only | {_f(d.get('residual_us'))} | {_f(d.get('residual_cpu_us'))} | "
+        f"{_f(tm.get('residual_us'))} | {_f(tm.get('residual_cpu_us'))} |",
+        f"| residual + all Jacobians | {_f(d.get('jacobian_us'))} | {_f(d.get('jacobian_cpu_us'))} | "
+        f"{_f(tm.get('jacobian_us'))} | {_f(tm.get('jacobian_cpu_us'))} |",
+        "",
+        "| component (residual + Jacobians, alone) | CPU µs/node |",
+        "|---|---:|",
+    ]
     for k, v in (f.get("split_cpu_us") or {}).items():
         t.append(f"| {k} | {_f(v)} |")
-    t.append(f"| of these: the skeleton's compiled inverse dynamics + Jacobians | {_f(f.get('inverse_dynamics_cpu_us'))} |")
-    t.append(f"| of these: body kinematics + Jacobians (shared by contact and drag) | {_f(f.get('body_kinematics_cpu_us'))} |")
+    t.append(
+        f"| of these: the skeleton's compiled inverse dynamics + Jacobians | {_f(f.get('inverse_dynamics_cpu_us'))} |"
+    )
+    t.append(
+        f"| of these: body kinematics + Jacobians (shared by contact and drag) | {_f(f.get('body_kinematics_cpu_us'))} |"
+    )
     t.append(f"| assembly (channels, chain rule, merge) | {_f(f.get('assembly_cpu_us'))} |")
     return "\n".join(t)
 
@@ -229,13 +278,18 @@ def stage_table(res: dict[str, Any]) -> str:
         cpu = _mins(ms.get("cpu_time_sum") if ms else r.get("cpu_time"))
         if ms:
             iters = f"mean {_f(ms.get('iterations_mean'), '.0f')}"
-            notes.append(f"{ms.get('converged')}/{ms.get('starts')} starts converged, {ms.get('on_toes')} on the toes, "
-                         f"best objective {_f(ms.get('best_objective'), '.6g')} (seed {ms.get('best_seed')})")
+            notes.append(
+                f"{ms.get('converged')}/{ms.get('starts')} starts converged, {ms.get('on_toes')} on the toes, "
+                f"best objective {_f(ms.get('best_objective'), '.6g')} (seed {ms.get('best_seed')})"
+            )
         else:
             notes.append(f"objective {_f(r.get('objective'), '.6g')}")
         if r.get("stages"):
-            parts = [f"{s['nodes']} nodes ({s['starts']} start{'s' if s['starts'] > 1 else ''}): "
-                     f"{s['iterations']} it., {_mins(s['wall_time'])}" for s in r["stages"]]
+            parts = [
+                f"{s['nodes']} nodes ({s['starts']} start{'s' if s['starts'] > 1 else ''}): "
+                f"{s['iterations']} it., {_mins(s['wall_time'])}"
+                for s in r["stages"]
+            ]
             fin = r.get("final_stage") or {}
             parts.append(f"{r.get('n_nodes')} nodes: {fin.get('iterations')} it., {_mins(fin.get('wall_time'))}")
             notes.append("; ".join(parts))
@@ -243,11 +297,14 @@ def stage_table(res: dict[str, Any]) -> str:
             notes.append(f"{_f(100 * r['within_1sd_all'], '.1f')} % of the tracked samples within ±1 SD")
         g = r.get("initial_guess")
         if g and g.get("iteration") is not None:
-            notes.append(f"started from iteration {g['iteration']} of {Path(str(g.get('task', ''))).name or 'its parent'}")
+            notes.append(
+                f"started from iteration {g['iteration']} of {Path(str(g.get('task', ''))).name or 'its parent'}"
+            )
         if r.get("solves"):
             notes.append(f"{r['solves']} solves (restart kept)")
-        status = f"{r['status']}" + ("" if r["success"] else
-                                     " (interrupted, iterate saved)" if r["status"] == -100 else " (not converged)")
+        status = f"{r['status']}" + (
+            "" if r["success"] else " (interrupted, iterate saved)" if r["status"] == -100 else " (not converged)"
+        )
         t.append(f"| {r['task']} | {status} | {iters} | {wall} | {cpu} | {'; '.join(notes)} |")
     if res.get("pipeline_wall_time") is not None:
         t.append(f"| **whole pipeline** | | | **{_mins(res['pipeline_wall_time'])}** | | the pipeline's own clock |")
@@ -263,45 +320,62 @@ def render_tasks(e: dict[str, Any]) -> str:
 
 def render_moco_2d(e: dict[str, Any]) -> str:
     rows = e["figures"]["rows"]
-    t = ["| solver | wall time | iterations | objective | converged | coordinates RMS (°) | pelvis translations RMS (mm) | GRF RMS (N) |",
-         "|---|---:|---:|---:|---|---:|---:|---:|"]
+    t = [
+        "| solver | wall time | iterations | objective | converged | coordinates RMS (°) | pelvis translations RMS (mm) | GRF RMS (N) |",
+        "|---|---:|---:|---:|---|---:|---:|---:|",
+    ]
     for r in rows:
-        t.append(f"| {r['name']} | {_f(r['wall'])} s | {r['iterations']} | {_f(r['objective'], '.4f')} | "
-                 f"{'yes' if r['success'] else 'no'} | {_f(r['coord_rms_deg'], '.2f')} | {_f(r['trans_rms_mm'])} | "
-                 f"{_f(r['grf_rms_N'])} |")
+        t.append(
+            f"| {r['name']} | {_f(r['wall'])} s | {r['iterations']} | {_f(r['objective'], '.4f')} | "
+            f"{'yes' if r['success'] else 'no'} | {_f(r['coord_rms_deg'], '.2f')} | {_f(r['trans_rms_mm'])} | "
+            f"{_f(r['grf_rms_N'])} |"
+        )
     moco = [r for r in rows if r["name"].lower().startswith("moco")]
     ours = [r for r in rows if not r["name"].lower().startswith("moco")]
     if moco and ours:
         t.append("")
-        t.append("Wall-time ratio Moco / ocpkit: " + ", ".join(
-            f"**{moco[0]['wall'] / o['wall']:.1f}×** ({o['name']})" for o in ours)
-            + " (ocpkit's model set-up, " + _f(ours[0].get("setup"), ".1f") + " s, not included).")
+        t.append(
+            "Wall-time ratio Moco / ocpkit: "
+            + ", ".join(f"**{moco[0]['wall'] / o['wall']:.1f}×** ({o['name']})" for o in ours)
+            + " (ocpkit's model set-up, "
+            + _f(ours[0].get("setup"), ".1f")
+            + " s, not included)."
+        )
     return "\n".join(t)
 
 
 RENDER: dict[str, Callable[[dict[str, Any]], str]] = {
-    "small_tasks": render_small_tasks, "skeleton": render_skeleton, "runmad_model": render_runmad_model,
-    "tasks": render_tasks, "moco_2d": render_moco_2d,
+    "small_tasks": render_small_tasks,
+    "skeleton": render_skeleton,
+    "runmad_model": render_runmad_model,
+    "tasks": render_tasks,
+    "moco_2d": render_moco_2d,
 }
 
 
 def render_page(data: dict[str, Any], template: str) -> str:
     """The page: the template with ``{{machine}}``, ``{{paper}}`` and ``{{<benchmark>}}`` filled in."""
+
     def section(name: str) -> str:
         if name == "machine":
             return machine_table(data["machine"])
         if name == "paper":
             p = data.get("paper")
             if not p:
-                return ("*Not in this report: run `python benchmarks/report.py --paper DIR` on the folder of an "
-                        "`ocpkit paper --out DIR` run.*")
-            return (f"Read from the result files of `ocpkit paper` ({p['starts_note']}), by "
-                    f"`python benchmarks/report.py --paper DIR` on {p['date']}.\n\n" + stage_table(p["figures"]))
+                return (
+                    "*Not in this report: run `python benchmarks/report.py --paper DIR` on the folder of an "
+                    "`ocpkit paper --out DIR` run.*"
+                )
+            return (
+                f"Read from the result files of `ocpkit paper` ({p['starts_note']}), by "
+                f"`python benchmarks/report.py --paper DIR` on {p['date']}.\n\n" + stage_table(p["figures"])
+            )
         e = data.get("benchmarks", {}).get(name)
         if not e:
             script = BENCHMARKS[name][0]
             return f"*Not measured in this report: run `python benchmarks/{script}` (or `benchmarks/report.py`).*"
         return _measured(e) + "\n\n" + RENDER[name](e)
+
     page = re.sub(r"\{\{(\w+)\}\}", lambda m: section(m.group(1)), template)
     return page
 
@@ -324,33 +398,48 @@ def readme_block(data: dict[str, Any]) -> str:
         if wall is not None:
             lines.append(f"| {what}, whole pipeline | {_mins(wall)} | {how} |")
         for r in res["tasks"]:
-            its = (f"mean {_f(r['multistart'].get('iterations_mean'), '.0f')} iterations per start"
-                   if r.get("multistart") else f"{r['iterations']} iterations")
+            its = (
+                f"mean {_f(r['multistart'].get('iterations_mean'), '.0f')} iterations per start"
+                if r.get("multistart")
+                else f"{r['iterations']} iterations"
+            )
             ok = "" if r["success"] else (", interrupted" if r["status"] == -100 else ", not converged")
             cpu = r["multistart"].get("cpu_time_sum") if r.get("multistart") else r.get("cpu_time")
-            lines.append(f"| &nbsp;&nbsp;{r['task']} | {_mins(r['wall_time'])} wall, {_mins(cpu)} CPU, {its}{ok} | (same) |")
+            lines.append(
+                f"| &nbsp;&nbsp;{r['task']} | {_mins(r['wall_time'])} wall, {_mins(cpu)} CPU, {its}{ok} | (same) |"
+            )
     if "moco_2d" in b:
         rows = b["moco_2d"]["figures"]["rows"]
         moco = [r for r in rows if r["name"].lower().startswith("moco")]
         for r in rows:
-            lines.append(f"| Moco 2-D tracking: {r['name']} | {_f(r['wall'])} s, {r['iterations']} iterations, "
-                         f"objective {_f(r['objective'], '.4f')} | `python benchmarks/moco_2d.py` |")
+            lines.append(
+                f"| Moco 2-D tracking: {r['name']} | {_f(r['wall'])} s, {r['iterations']} iterations, "
+                f"objective {_f(r['objective'], '.4f')} | `python benchmarks/moco_2d.py` |"
+            )
         if moco and len(rows) > 1:
             o = [r for r in rows if r is not moco[0]][0]
-            lines.append(f"| Moco 2-D tracking, wall-time ratio Moco / ocpkit | {moco[0]['wall'] / o['wall']:.1f}× | "
-                         "`python benchmarks/moco_2d.py` |")
+            lines.append(
+                f"| Moco 2-D tracking, wall-time ratio Moco / ocpkit | {moco[0]['wall'] / o['wall']:.1f}× | "
+                "`python benchmarks/moco_2d.py` |"
+            )
     if "runmad_model" in b:
         tm = b["runmad_model"]["figures"].get("tuned_malloc") or {}
-        lines.append(f"| runMaD model (346 states), residual + all Jacobians | {_f(tm.get('jacobian_cpu_us'))} µs per node (CPU) | "
-                     "`python benchmarks/runmad_model.py` |")
+        lines.append(
+            f"| runMaD model (346 states), residual + all Jacobians | {_f(tm.get('jacobian_cpu_us'))} µs per node (CPU) | "
+            "`python benchmarks/runmad_model.py` |"
+        )
     if "skeleton" in b:
         f = b["skeleton"]["figures"]
-        lines.append(f"| runMaD skeleton: generation + compilation | {_f(f.get('generate_s'), '.1f')} + {_f(f.get('compile_s'), '.1f')} s | "
-                     "`python benchmarks/skeleton.py` |")
+        lines.append(
+            f"| runMaD skeleton: generation + compilation | {_f(f.get('generate_s'), '.1f')} + {_f(f.get('compile_s'), '.1f')} s | "
+            "`python benchmarks/skeleton.py` |"
+        )
     m = data.get("machine", {})
     lines.append("")
-    lines.append(f"On {m.get('cores')} cores of {m.get('cpu')}, {m.get('memory_gb')} GB, {m.get('mumps')} "
-                 f"({m.get('date')}); details and what each figure means: [docs/benchmarks.md](docs/benchmarks.md).")
+    lines.append(
+        f"On {m.get('cores')} cores of {m.get('cpu')}, {m.get('memory_gb')} GB, {m.get('mumps')} "
+        f"({m.get('date')}); details and what each figure means: [docs/benchmarks.md](docs/benchmarks.md)."
+    )
     lines.append(README_END)
     return "\n".join(lines)
 
@@ -377,19 +466,22 @@ def copy_figure(fig: Path) -> None:
         (ROOT / FIGURE_TARGET).write_bytes(fig.read_bytes())
         print(f"[report] {FIGURE_TARGET} from {fig}", file=sys.stderr)
     else:
-        print(f"[report] {fig}: missing or larger than {FIGURE_MAX_BYTES} bytes; {FIGURE_TARGET} kept",
-              file=sys.stderr)
+        print(f"[report] {fig}: missing or larger than {FIGURE_MAX_BYTES} bytes; {FIGURE_TARGET} kept", file=sys.stderr)
 
 
 def picture_block(source: str | None) -> str:
     """The README's picture of the main job's result, when :data:`FIGURE_TARGET` exists."""
     if (ROOT / FIGURE_TARGET).is_file():
-        body = (f"![Curved running: the runMaD model on a circle of radius 3.7 m]({FIGURE_TARGET})\n\n"
-                f"(`{FIGURE_SOURCE}` of an `ocpkit paper --out OUT` run; `python benchmarks/report.py "
-                f"--reuse --only --paper OUT` copies it here.)")
+        body = (
+            f"![Curved running: the runMaD model on a circle of radius 3.7 m]({FIGURE_TARGET})\n\n"
+            f"(`{FIGURE_SOURCE}` of an `ocpkit paper --out OUT` run; `python benchmarks/report.py "
+            f"--reuse --only --paper OUT` copies it here.)"
+        )
     else:
-        body = (f"(`python benchmarks/report.py --reuse --only --paper OUT` shows `OUT/{FIGURE_SOURCE}` of an "
-                "`ocpkit paper --out OUT` run here.)")
+        body = (
+            f"(`python benchmarks/report.py --reuse --only --paper OUT` shows `OUT/{FIGURE_SOURCE}` of an "
+            "`ocpkit paper --out OUT` run here.)"
+        )
     return f"{PICTURE_BEGIN}\n{body}\n{PICTURE_END}"
 
 
@@ -406,11 +498,17 @@ def update_readme(path: Path, data: dict[str, Any]) -> None:
 
 # ---------------------------------------------------------------------------------------------
 
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="only the small-task benchmark (seconds)")
-    ap.add_argument("--only", nargs="*", metavar="NAME", choices=list(BENCHMARKS),
-                    help=f"run only these benchmarks (of {', '.join(BENCHMARKS)}); none with an empty list")
+    ap.add_argument(
+        "--only",
+        nargs="*",
+        metavar="NAME",
+        choices=list(BENCHMARKS),
+        help=f"run only these benchmarks (of {', '.join(BENCHMARKS)}); none with an empty list",
+    )
     ap.add_argument("--paper", metavar="DIR", help="a results folder of `ocpkit paper` for the stage table")
     ap.add_argument("--paper-note", default=None, help="how that run was made (default: read from the folder)")
     ap.add_argument("--reuse", action="store_true", help="keep the figures of benchmarks not run now from --data")
@@ -418,8 +516,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", help="data file (default docs/benchmarks.json)")
     ap.add_argument("--readme", help="README to update (default README.md; not with --quick unless given)")
     ap.add_argument("--nice", type=int, default=0, help="run the benchmarks with nice -n N")
-    ap.add_argument("--figure", default=FIGURE_SOURCE, metavar="TASK/figures/NAME.png",
-                    help=f"with --paper: the figure copied to {FIGURE_TARGET} for the README (default %(default)s)")
+    ap.add_argument(
+        "--figure",
+        default=FIGURE_SOURCE,
+        metavar="TASK/figures/NAME.png",
+        help=f"with --paper: the figure copied to {FIGURE_TARGET} for the README (default %(default)s)",
+    )
     a = ap.parse_args(argv)
     names = a.only if a.only is not None else (QUICK if a.quick else list(BENCHMARKS))
     out = a.out or ("-" if a.quick else str(ROOT / "docs" / "benchmarks.md"))
@@ -434,16 +536,19 @@ def main(argv: list[str] | None = None) -> int:
         data["machine"] = machine()
     for name in names:
         data["benchmarks"][name] = run_benchmark(name, a.nice)
-        if data_path:       # after each benchmark: a later failure keeps what was measured
+        if data_path:  # after each benchmark: a later failure keeps what was measured
             Path(data_path).write_text(json.dumps(scrub(data), indent=1) + "\n")
     if a.paper:
         res = read_results(a.paper)
         ms = next((r["multistart"] for r in res["tasks"] if r.get("multistart")), None)
-        note = a.paper_note or (f"{ms['starts']} standing start{'s' if ms['starts'] != 1 else ''}"
-                                if ms else "one result folder")
+        note = a.paper_note or (
+            f"{ms['starts']} standing start{'s' if ms['starts'] != 1 else ''}" if ms else "one result folder"
+        )
         data["paper"] = {"figures": res, "date": data["machine"]["date"], "starts_note": note}
     # the README's picture: from the main job's folder, else from the pipeline benchmark just run
-    source = a.paper or (data["benchmarks"]["tasks"]["figures"].get("folder") if "tasks" in data["benchmarks"] else None)
+    source = a.paper or (
+        data["benchmarks"]["tasks"]["figures"].get("folder") if "tasks" in data["benchmarks"] else None
+    )
     if source and not a.quick:
         copy_figure(Path(source) / a.figure)
     page = scrub(render_page(data, TEMPLATE.read_text()))

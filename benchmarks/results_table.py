@@ -6,6 +6,7 @@ pipeline's own clock and task order), ``<task>/result.json`` (status, iterations
 objective, continuation stages, the iterate a task started from) and
 ``<task>/multistart.json`` (a multi-start batch).  Nothing is recomputed.
 """
+
 from __future__ import annotations
 
 import json
@@ -29,19 +30,30 @@ def _task_row(folder: Path) -> dict[str, Any] | None:
     extra = r.get("extra") or {}
     wall = float(r.get("wall_time") or 0.0)
     row: dict[str, Any] = {
-        "task": folder.name, "status": r.get("status"), "success": bool(r.get("success")),
-        "iterations": int(r.get("iterations") or 0), "wall_time": wall,
+        "task": folder.name,
+        "status": r.get("status"),
+        "success": bool(r.get("success")),
+        "iterations": int(r.get("iterations") or 0),
+        "wall_time": wall,
         "cpu_time": float(r.get("cpu_time") or 0.0),
         "callback_share": float(r.get("callback_time") or 0.0) / wall if wall else 0.0,
-        "objective": r.get("objective"), "constraint_violation": r.get("constraint_violation"),
-        "n_nodes": r.get("n_nodes"), "duration": (r.get("params") or {}).get("duration"),
+        "objective": r.get("objective"),
+        "constraint_violation": r.get("constraint_violation"),
+        "n_nodes": r.get("n_nodes"),
+        "duration": (r.get("params") or {}).get("duration"),
     }
     if "within_1sd_all" in extra:
         row["within_1sd_all"] = extra["within_1sd_all"]
     if extra.get("continuation"):
-        row["stages"] = [{"nodes": s.get("nodes"), "iterations": s.get("iterations"),
-                          "wall_time": s.get("wall_time"), "starts": len(s.get("starts") or []) or 1}
-                         for s in extra["continuation"]]
+        row["stages"] = [
+            {
+                "nodes": s.get("nodes"),
+                "iterations": s.get("iterations"),
+                "wall_time": s.get("wall_time"),
+                "starts": len(s.get("starts") or []) or 1,
+            }
+            for s in extra["continuation"]
+        ]
         fin = extra.get("final_stage") or {}
         row["final_stage"] = {"iterations": fin.get("iterations"), "wall_time": fin.get("wall_time")}
     guess = extra.get("initial_guess")
@@ -52,10 +64,16 @@ def _task_row(folder: Path) -> dict[str, Any] | None:
     ms = _load(folder / "multistart.json")
     if isinstance(ms, dict):
         best = ms.get("best") or {}
-        row["multistart"] = {"starts": ms.get("starts"), "converged": ms.get("converged"),
-                             "on_toes": ms.get("on_toes"), "wall_time": ms.get("wall_time"),
-                             "cpu_time_sum": ms.get("cpu_time_sum"), "iterations_mean": ms.get("iterations_mean"),
-                             "best_objective": best.get("objective"), "best_seed": best.get("seed")}
+        row["multistart"] = {
+            "starts": ms.get("starts"),
+            "converged": ms.get("converged"),
+            "on_toes": ms.get("on_toes"),
+            "wall_time": ms.get("wall_time"),
+            "cpu_time_sum": ms.get("cpu_time_sum"),
+            "iterations_mean": ms.get("iterations_mean"),
+            "best_objective": best.get("objective"),
+            "best_seed": best.get("seed"),
+        }
         if ms.get("wall_time"):
             row["wall_time"] = float(ms["wall_time"])
     return row
@@ -93,14 +111,16 @@ def read_results(folder: str | Path) -> dict[str, Any]:
         if isinstance(log, dict):
             break
     order = [t for t in (log or {}).get("tasks", {}) if " " not in t] if isinstance(log, dict) else []
-    subdirs = sorted(p for p in folder.iterdir() if p.is_dir() and (p / "result.json").is_file()) \
-        if folder.is_dir() else []
+    subdirs = (
+        sorted(p for p in folder.iterdir() if p.is_dir() and (p / "result.json").is_file()) if folder.is_dir() else []
+    )
     names = [n for n in order if (folder / n / "result.json").is_file()]
 
-    def started(p: Path) -> float:      # without a pipeline log: in the order the tasks started
+    def started(p: Path) -> float:  # without a pipeline log: in the order the tasks started
         r = _load(p / "result.json")
         wall = float(r.get("wall_time") or 0.0) if isinstance(r, dict) else 0.0
         return (p / "result.json").stat().st_mtime - wall
+
     names += [p.name for p in sorted(subdirs, key=started) if p.name not in names]
     rows = [row for row in (_task_row(folder / n) for n in names) if row is not None]
     if not rows:

@@ -9,9 +9,9 @@ error wrote nothing (no folder left behind), and a saved result loads.
 
 Run: ``OCPKIT_DATA=... python benchmarks/robustness_probe.py [CASE ...]`` (about a minute).
 """
+
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import signal
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 PY = sys.executable
-TASK = ""      # the double-integrator task file's text (read in main)
+TASK = ""  # the double-integrator task file's text (read in main)
 
 
 def ocpkit(*args):
@@ -43,8 +43,7 @@ def solved_result(d: Path) -> Path:
     """A converged double-integrator result folder (solved once, copied per case)."""
     src = Path(os.environ["PROBE_CACHE"]) / "di-result"
     if not src.exists():
-        subprocess.run(ocpkit("solve", "double-integrator", "--out", src, "--quiet"), check=True,
-                       capture_output=True)
+        subprocess.run(ocpkit("solve", "double-integrator", "--out", src, "--quiet"), check=True, capture_output=True)
     dst = d / "guess"
     shutil.copytree(src, dst)
     return dst
@@ -83,14 +82,20 @@ def track_task(data: Path, typ="angle") -> str:
 # ---------------------------------------------------------------------------- the cases
 # name -> (setup(d) -> argv or (argv, env, action), expected exit codes, what is checked)
 def c_duration(v):
-    return lambda d: ocpkit("solve", task_file(d, TASK.replace("[duration]\nvalue = 1.0", f"[duration]\nvalue = {v}")),
-                            "--out", d / "out", "--quiet")
+    return lambda d: ocpkit(
+        "solve",
+        task_file(d, TASK.replace("[duration]\nvalue = 1.0", f"[duration]\nvalue = {v}")),
+        "--out",
+        d / "out",
+        "--quiet",
+    )
 
 
 def c_replace(old, new):
     def setup(d):
         assert old in TASK, old
         return ocpkit("solve", task_file(d, TASK.replace(old, new, 1)), "--out", d / "out", "--quiet")
+
     return setup
 
 
@@ -103,6 +108,7 @@ def c_guess(mutate):
         g = solved_result(d)
         mutate(g)
         return ocpkit("solve", "double-integrator", "--guess", g, "--out", d / "out", "--quiet")
+
     return setup
 
 
@@ -146,22 +152,31 @@ def c_report_truncated(d):
 def c_locked(d):
     """A second solve on an output folder another run is writing (the other run holds the lock)."""
     out = d / "out"
-    holder = subprocess.Popen([PY, "-c", textwrap.dedent(f"""
+    holder = subprocess.Popen(
+        [
+            PY,
+            "-c",
+            textwrap.dedent(f"""
         import sys, time
         from ocpkit.results import output_lock
         with output_lock({str(out)!r}):
             print("locked", flush=True)
             time.sleep(30)
-        """)], stdout=subprocess.PIPE, text=True)
+        """),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     holder.stdout.readline()
     return ocpkit("solve", "double-integrator", "--out", out, "--quiet"), None, ("cleanup", holder)
 
 
 def c_signal(sig):
     """A signal while IPOPT iterates (sent after the first progress line): the iterate is saved."""
+
     def setup(d):
-        return (ocpkit("solve", "pendulum-swingup", "--out", d / "out", "--max-iter", "100000"), None,
-                ("signal", sig))
+        return (ocpkit("solve", "pendulum-swingup", "--out", d / "out", "--max-iter", "100000"), None, ("signal", sig))
+
     return setup
 
 
@@ -171,12 +186,12 @@ def c_disk_full(d):
         import ocpkit.results as r
         real = r.atomic_write_bytes
         def full(path, data):
-            if str(path).startswith({str(d / 'out')!r}):
+            if str(path).startswith({str(d / "out")!r}):
                 raise OSError(errno.ENOSPC, "No space left on device")
             return real(path, data)
         r.atomic_write_bytes = full
         from ocpkit.cli import main
-        sys.exit(main(["solve", "double-integrator", "--out", {str(d / 'out')!r}, "--quiet"]))
+        sys.exit(main(["solve", "double-integrator", "--out", {str(d / "out")!r}, "--quiet"]))
         """)
     return [PY, "-c", code], {"OCPKIT_RECOVERY": str(d / "recovered")}, None
 
@@ -184,7 +199,9 @@ def c_disk_full(d):
 def _plugin_site(d, module_text):
     site = d / "site"
     (site / "probe_broken-0.1.dist-info").mkdir(parents=True)
-    (site / "probe_broken-0.1.dist-info" / "METADATA").write_text("Metadata-Version: 2.1\nName: probe-broken\nVersion: 0.1\n")
+    (site / "probe_broken-0.1.dist-info" / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: probe-broken\nVersion: 0.1\n"
+    )
     (site / "probe_broken-0.1.dist-info" / "entry_points.txt").write_text("[ocpkit]\nprobe-broken = probe_broken\n")
     (site / "probe_broken.py").write_text(module_text)
     return {"PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])}
@@ -195,6 +212,7 @@ def c_plugin(cmd, module_text):
         env = _plugin_site(d, module_text)
         argv = ocpkit(*cmd) if cmd[0] != "solve" else ocpkit(*cmd, "--out", d / "out", "--quiet")
         return argv, env, None
+
     return setup
 
 
@@ -202,19 +220,28 @@ IMPORT_FAILS = "raise RuntimeError('this plugin is broken')\n"
 HOOK_FAILS = "import ocpkit\n@ocpkit.hookimpl\ndef ocpkit_models():\n    raise ValueError('hook broken')\n"
 
 
-NEEDS_OPTIONS = ("import ocpkit\nclass NeedsFile:\n    def __init__(self, file):\n        self.file = file\n"
-                 "@ocpkit.hookimpl\ndef ocpkit_objectives():\n    return {'probe-needs-file': NeedsFile}\n")
+NEEDS_OPTIONS = (
+    "import ocpkit\nclass NeedsFile:\n    def __init__(self, file):\n        self.file = file\n"
+    "@ocpkit.hookimpl\ndef ocpkit_objectives():\n    return {'probe-needs-file': NeedsFile}\n"
+)
 
 
 def c_tampered_so(d):
     cache = d / "cache"
-    subprocess.run(ocpkit("solve", "double-integrator", "--out", d / "first", "--quiet"), check=True,
-                   capture_output=True, env={**os.environ, "OCPKIT_CACHE": str(cache)})
+    subprocess.run(
+        ocpkit("solve", "double-integrator", "--out", d / "first", "--quiet"),
+        check=True,
+        capture_output=True,
+        env={**os.environ, "OCPKIT_CACHE": str(cache)},
+    )
     libs = sorted(cache.rglob("*.so"))
     for lib in libs:
         lib.write_bytes(lib.read_bytes()[:1000])
-    return ocpkit("solve", "double-integrator", "--out", d / "out", "--quiet"), {"OCPKIT_CACHE": str(cache)}, \
-        ("check_libs", libs)
+    return (
+        ocpkit("solve", "double-integrator", "--out", d / "out", "--quiet"),
+        {"OCPKIT_CACHE": str(cache)},
+        ("check_libs", libs),
+    )
 
 
 CASES = {
@@ -232,8 +259,10 @@ CASES = {
     "unknown term": (c_replace('term = "effort"', 'term = "nosuch"'), {2}),
     "unknown constraint": (c_append('[[constraints]]\ntype = "nosuch"\n'), {2}),
     "unknown transcription": (c_replace('transcription = "midpoint"', 'transcription = "nosuch"'), {2}),
-    "non-UTF-8 task file": (lambda d: ocpkit("solve", task_file(d, b"\xff\xfe" + TASK.encode()), "--out",
-                                             d / "out", "--quiet"), {2}),
+    "non-UTF-8 task file": (
+        lambda d: ocpkit("solve", task_file(d, b"\xff\xfe" + TASK.encode()), "--out", d / "out", "--quiet"),
+        {2},
+    ),
     "guess 1-D x": (c_guess(lambda g: rewrite_npz(g, x=np.zeros(5))), {2}),
     "guess all NaN": (c_guess(lambda g: rewrite_npz(g, x=np.full((101, 2), np.nan))), {2}),
     "guess truncated npz": (c_guess(_truncate), {2}),
@@ -269,7 +298,7 @@ def run_case(name, setup, expected, root: Path) -> dict:
     if action and action[0] == "signal":
         env2 = {**full_env, "PYTHONUNBUFFERED": "1"}
         p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env2)
-        first = p.stderr.readline()          # the first progress line: IPOPT is iterating
+        first = p.stderr.readline()  # the first progress line: IPOPT is iterating
         p.send_signal(action[1])
         out, err = p.communicate(timeout=120)
         err = first + err
@@ -289,10 +318,12 @@ def run_case(name, setup, expected, root: Path) -> dict:
         if rc == 2 and name.startswith("report"):
             ok &= not (o / "report.md").exists() and not (o / "report.json").exists()
         elif rc == 2:
-            ok &= not o.exists() or name.startswith("second solve")   # the other run's folder
-    if rc in (0, 1, 130, 143) and name.startswith(("control", "SIGTERM", "SIGINT", "plugin raises on import: solve",
-                                                  "plugin hook raises: solve", "tampered")):
+            ok &= not o.exists() or name.startswith("second solve")  # the other run's folder
+    if rc in (0, 1, 130, 143) and name.startswith(
+        ("control", "SIGTERM", "SIGINT", "plugin raises on import: solve", "plugin hook raises: solve", "tampered")
+    ):
         from ocpkit.results import Result
+
         try:
             r = Result.load(o)
             notes.append(f"result status {r.status}")
@@ -307,21 +338,35 @@ def run_case(name, setup, expected, root: Path) -> dict:
         notes.append(f"recovered: {len(rec)} result")
     if action and action[0] == "check_libs":
         from ocpkit.cbuild import verified
+
         ok &= all(verified(str(lib)) for lib in action[1])
         notes.append(f"{len(action[1])} tampered libraries rebuilt")
     if action and action[0] == "cleanup":
         action[1].kill()
         action[1].wait()
-    return {"case": name, "command": " ".join(Path(a).name if i == 0 else str(a).replace(str(root), "…")
-                                            for i, a in enumerate(argv) if i != 1 or a != "-m")[:110],
-            "exit": rc, "expected": sorted(expected), "stderr_lines": len(lines), "traceback": "Traceback" in err,
-            "written": written(o), "ok": bool(ok), "notes": "; ".join(notes), "stderr": lines[-1] if lines else "",
-            "wall": wall}
+    return {
+        "case": name,
+        "command": " ".join(
+            Path(a).name if i == 0 else str(a).replace(str(root), "…")
+            for i, a in enumerate(argv)
+            if i != 1 or a != "-m"
+        )[:110],
+        "exit": rc,
+        "expected": sorted(expected),
+        "stderr_lines": len(lines),
+        "traceback": "Traceback" in err,
+        "written": written(o),
+        "ok": bool(ok),
+        "notes": "; ".join(notes),
+        "stderr": lines[-1] if lines else "",
+        "wall": wall,
+    }
 
 
 def main(argv=None):
     global TASK
     from ocpkit.task import find_task
+
     TASK = find_task("double-integrator").read_text()
     names = argv or list(CASES)
     root = Path(tempfile.mkdtemp(prefix="ocpkit-probe-"))
@@ -333,17 +378,22 @@ def main(argv=None):
             setup, expected = CASES[n]
             r = run_case(n, setup, expected, root)
             rows.append(r)
-            print(f"{'ok ' if r['ok'] else 'BAD'} {r['case']:36s} exit {r['exit']:3d} (want {r['expected']}) "
-                  f"stderr {r['stderr_lines']} line(s){' TRACEBACK' if r['traceback'] else ''}; "
-                  f"written: {r['written'][:60]}{'; ' + r['notes'] if r['notes'] else ''}", flush=True)
+            print(
+                f"{'ok ' if r['ok'] else 'BAD'} {r['case']:36s} exit {r['exit']:3d} (want {r['expected']}) "
+                f"stderr {r['stderr_lines']} line(s){' TRACEBACK' if r['traceback'] else ''}; "
+                f"written: {r['written'][:60]}{'; ' + r['notes'] if r['notes'] else ''}",
+                flush=True,
+            )
             if r["stderr"]:
                 print(f"      {r['stderr'][:160]}", flush=True)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     bad = [r for r in rows if not r["ok"]]
-    print(f"\n{len(rows)} cases: {len(rows) - len(bad)} ok, {len(bad)} not; "
-          f"tracebacks {sum(r['traceback'] for r in rows)}, "
-          f"crashes (signal exits) {sum(1 for r in rows if r['exit'] < 0)}")
+    print(
+        f"\n{len(rows)} cases: {len(rows) - len(bad)} ok, {len(bad)} not; "
+        f"tracebacks {sum(r['traceback'] for r in rows)}, "
+        f"crashes (signal exits) {sum(1 for r in rows if r['exit'] < 0)}"
+    )
     return 1 if bad else 0
 
 

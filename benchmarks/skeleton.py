@@ -7,6 +7,7 @@ relative to the data folder ($OCPKIT_DATA) or absolute.  Generation and compile 
 fresh temporary cache directory; ``--json`` also writes the figures as JSON (benchmarks/report.py
 reads them).
 """
+
 import argparse
 import json
 import os
@@ -19,9 +20,10 @@ import numpy as np
 from ocpkit_osim.multibody import Skeleton
 from ocpkit_osim.osim import read_osim
 
-RUNMAD = "runmad/runMaD.osim"      # relative to the data folder ($OCPKIT_DATA)
+RUNMAD = "runmad/runMaD.osim"  # relative to the data folder ($OCPKIT_DATA)
 NAMED = {
-    "runmad": "runmad/runMaD.osim", "moco2d": "moco2d/2D_gait.osim",
+    "runmad": "runmad/runMaD.osim",
+    "moco2d": "moco2d/2D_gait.osim",
     "subject_walk_scaled": "moco3d/subject_walk_scaled.osim",
     "Rajagopal2016": "osim-models/Rajagopal2016.osim",
     "RajagopalLaiUhlrich2023": "osim-models/RajagopalLaiUhlrich2023.osim",
@@ -46,11 +48,15 @@ def main():
     ap.add_argument("--model", default=RUNMAD)
     ap.add_argument("--nodes", type=int, default=50)
     ap.add_argument("--repeats", type=int, default=50)
-    ap.add_argument("--use-cache", action="store_true",
-                    help="use the default cache (a cached build is reloaded, build times are not shown)")
+    ap.add_argument(
+        "--use-cache",
+        action="store_true",
+        help="use the default cache (a cached build is reloaded, build times are not shown)",
+    )
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = ap.parse_args()
     from ocpkit.data import data_file
+
     args.model = str(data_file(NAMED.get(args.model, args.model)))
     fig = {"model": os.path.basename(args.model), "nodes": args.nodes}
     is_runmad = os.path.basename(args.model) == "runMaD.osim"
@@ -65,30 +71,44 @@ def main():
         t_total = time.perf_counter() - t0
         tm = sk.meta.get("timings", {"generate_s": float("nan"), "compile_s": float("nan")})
         dep = [d.name for d in model.dependent_coordinates]
-        print(f"model: {args.model}  ndof={sk.ndof}  bodies={len(sk.body_names)}  loaded={list(loaded)}"
-              + (f"  eliminated (coupled) coordinates={dep}" if dep else ""))
+        print(
+            f"model: {args.model}  ndof={sk.ndof}  bodies={len(sk.body_names)}  loaded={list(loaded)}"
+            + (f"  eliminated (coupled) coordinates={dep}" if dep else "")
+        )
         if sk.timings.get("cached"):
-            print(f"loaded from the cache in {t_total:.2f} s (when built: generation "
-                  f"{tm['generate_s']:.2f} s, compile {tm['compile_s']:.2f} s)")
+            print(
+                f"loaded from the cache in {t_total:.2f} s (when built: generation "
+                f"{tm['generate_s']:.2f} s, compile {tm['compile_s']:.2f} s)"
+            )
         else:
-            print(f"generation: {tm['generate_s']:.2f} s   compile: {tm['compile_s']:.2f} s   "
-                  f"(total first build {t_total:.2f} s, {os.cpu_count()} cores)")
+            print(
+                f"generation: {tm['generate_s']:.2f} s   compile: {tm['compile_s']:.2f} s   "
+                f"(total first build {t_total:.2f} s, {os.cpu_count()} cores)"
+            )
         ncfiles = sk.meta["n_tau_groups"] + sk.meta["n_kin_groups"] + 1
-        print(f"C size: {sk.meta['c_bytes'] / 1e6:.2f} MB in {ncfiles} .c files; tape nodes "
-              f"{sk.meta['tape_nodes']}")
+        print(f"C size: {sk.meta['c_bytes'] / 1e6:.2f} MB in {ncfiles} .c files; tape nodes {sk.meta['tape_nodes']}")
         nnz = {k: len(v[0]) for k, v in sk.id_pattern.items()}
-        dense = {"q": sk.ndof ** 2, "qdot": sk.ndof ** 2, "qddot": sk.ndof ** 2,
-                 "wrench": sk.ndof * sk.nwrench}
-        print("Jacobian non-zeros: " + ", ".join(f"{k} {nnz[k]}/{dense[k]}" for k in nnz)
-              + f", total {sum(nnz.values())}")
+        dense = {"q": sk.ndof**2, "qdot": sk.ndof**2, "qddot": sk.ndof**2, "wrench": sk.ndof * sk.nwrench}
+        print(
+            "Jacobian non-zeros: " + ", ".join(f"{k} {nnz[k]}/{dense[k]}" for k in nnz) + f", total {sum(nnz.values())}"
+        )
         t0 = time.perf_counter()
         Skeleton.from_osim(model, loaded_bodies=loaded, cache_dir=cache)
         t_reload = time.perf_counter() - t0
         print(f"cached reload: {1e3 * t_reload:.1f} ms")
-        fig.update(ndof=sk.ndof, bodies=len(sk.body_names), generate_s=tm["generate_s"],
-                   compile_s=tm["compile_s"], first_build_s=t_total, c_mb=sk.meta["c_bytes"] / 1e6,
-                   c_files=ncfiles, tape_nodes=sk.meta["tape_nodes"], jacobian_nnz=nnz,
-                   jacobian_dense=dense, reload_ms=1e3 * t_reload)
+        fig.update(
+            ndof=sk.ndof,
+            bodies=len(sk.body_names),
+            generate_s=tm["generate_s"],
+            compile_s=tm["compile_s"],
+            first_build_s=t_total,
+            c_mb=sk.meta["c_bytes"] / 1e6,
+            c_files=ncfiles,
+            tape_nodes=sk.meta["tape_nodes"],
+            jacobian_nnz=nnz,
+            jacobian_dense=dense,
+            reload_ms=1e3 * t_reload,
+        )
     finally:
         if cache is not None:
             shutil.rmtree(cache, ignore_errors=True)
@@ -101,8 +121,10 @@ def main():
     w = rng.normal(0, 100, (n, sk.nwrench))
     t_res = median_time(lambda: sk.inverse_dynamics(q, qd, qdd, w), args.repeats) / n * 1e6
     t_jac = median_time(lambda: sk.inverse_dynamics_jacobian(q, qd, qdd, w), args.repeats) / n * 1e6
-    print(f"residual alone: {t_res:.2f} us/node    residual + all Jacobians: {t_jac:.2f} us/node "
-          f"(batched over {n} nodes, median of {args.repeats})")
+    print(
+        f"residual alone: {t_res:.2f} us/node    residual + all Jacobians: {t_jac:.2f} us/node "
+        f"(batched over {n} nodes, median of {args.repeats})"
+    )
     t_kin = median_time(lambda: sk.body_kinematics(q, qd, sk.body_names), 10) / n * 1e6
     print(f"body_kinematics (all {len(sk.body_names)} bodies, with Jacobians): {t_kin:.2f} us/node")
     if loaded:
@@ -142,13 +164,15 @@ def main():
             i = k[0] % n
             k[0] += 1
             orc.inverse_dynamics(q[i], qd[i], qdd[i])
+
         t_os_full = median_time(full, reps) * 1e6
     finally:
         shutil.rmtree(tmpd, ignore_errors=True)
-    print(f"OpenSim InverseDynamicsSolver: {t_os:.1f} us/call on a realised state, "
-          f"{t_os_full:.1f} us/call including setting Q/U + realize")
-    print(f"ratio OpenSim/ours (residual): {t_os / t_res:.1f}x (realised), "
-          f"{t_os_full / t_res:.1f}x (with set+realize)")
+    print(
+        f"OpenSim InverseDynamicsSolver: {t_os:.1f} us/call on a realised state, "
+        f"{t_os_full:.1f} us/call including setting Q/U + realize"
+    )
+    print(f"ratio OpenSim/ours (residual): {t_os / t_res:.1f}x (realised), {t_os_full / t_res:.1f}x (with set+realize)")
     fig.update(opensim_realised_us=t_os, opensim_full_us=t_os_full)
     dump()
 

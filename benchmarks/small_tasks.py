@@ -9,6 +9,7 @@ status, iterations, wall time, the share of it inside ocpkit's callbacks, and th
 ``--json`` also writes the rows as JSON (benchmarks/report.py reads them; its ``--quick`` mode
 runs this script on the two default tasks, which take about a second).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,13 +38,24 @@ def main() -> int:
             task = load_task(name)
             build = time.perf_counter() - t0
             r = run_task(task, Path(tmp) / Path(name).stem, quiet=True)
-            row = {"task": Path(name).stem, "model": r.model, "transcription": r.transcription,
-                   "nodes": r.n_nodes, "status": r.status, "success": r.success, "iterations": r.iterations,
-                   "wall_time": r.wall_time, "callback_share": r.callback_time / r.wall_time if r.wall_time else 0.0,
-                   "objective": r.objective, "build_time": build}
+            row = {
+                "task": Path(name).stem,
+                "model": r.model,
+                "transcription": r.transcription,
+                "nodes": r.n_nodes,
+                "status": r.status,
+                "success": r.success,
+                "iterations": r.iterations,
+                "wall_time": r.wall_time,
+                "callback_share": r.callback_time / r.wall_time if r.wall_time else 0.0,
+                "objective": r.objective,
+                "build_time": build,
+            }
             rows.append(row)
-            print(f"{row['task']:20s} {r.status:6d} {r.iterations:6d} {r.wall_time:8.3f} "
-                  f"{row['callback_share']:9.1%} {r.objective:14.8g}")
+            print(
+                f"{row['task']:20s} {r.status:6d} {r.iterations:6d} {r.wall_time:8.3f} "
+                f"{row['callback_share']:9.1%} {r.objective:14.8g}"
+            )
     if a.json:
         Path(a.json).write_text(json.dumps({"rows": rows}, indent=1) + "\n")
     return 0 if all(r["success"] for r in rows) else 1

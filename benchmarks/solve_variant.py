@@ -13,6 +13,7 @@ initial-guess adjustments: the 50-interval problem is solved straight from GUESS
 ``OUT/straight-running``).  Prints iterations, wall time, objective, each term and, for
 tracking tasks, the share of tracked samples within ±1 SD of the data.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,8 +35,11 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="PATH=VALUE")
     ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--out")
-    ap.add_argument("--keep-guess-adjustments", action="store_true",
-                    help="move/stretch GUESS as the task's [initial_guess] says (e.g. onto the circle)")
+    ap.add_argument(
+        "--keep-guess-adjustments",
+        action="store_true",
+        help="move/stretch GUESS as the task's [initial_guess] says (e.g. onto the circle)",
+    )
     a = ap.parse_args()
     ref = str(find_task(a.task))
     spec = read_task(ref)
@@ -51,13 +55,15 @@ def main() -> None:
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="variant-"))
     res = run_task(task, out, guess=Result.load(a.guess), quiet=False, continuation=False)
     print(f"{a.task} {' '.join(a.set + a.option)}: {res.message}")
-    print(f"iterations {res.iterations}, wall {res.wall_time:.1f} s, objective {res.objective:.6g}, "
-          f"constraint violation {res.constraint_violation:.2g}")
+    print(
+        f"iterations {res.iterations}, wall {res.wall_time:.1f} s, objective {res.objective:.6g}, "
+        f"constraint violation {res.constraint_violation:.2g}"
+    )
     for name, t in res.terms.items():
         print(f"  {name:16s} weight {t['weight']:<8g} value {t['value']:.6g}")
     ag = res.extra.get("agreement")
     if ag:
-        parts = ", ".join(f"{k} {100 * v['within_1sd']:.1f} %" for k, v in ag.items() if 'within_1sd' in v)
+        parts = ", ".join(f"{k} {100 * v['within_1sd']:.1f} %" for k, v in ag.items() if "within_1sd" in v)
         print(f"within ±1 SD: {parts}, all {100 * res.extra['within_1sd_all']:.1f} %")
     print(f"result: {out}")
 

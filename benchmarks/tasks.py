@@ -8,6 +8,7 @@ straight running → curved running, with and without leg clearance), into a fre
 task from the result files it wrote (:func:`results_table.read_results`).  ``--json`` also
 writes those figures as JSON (benchmarks/report.py reads them).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,8 +33,15 @@ def main() -> int:
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="ocpkit-bench-")) / "paper"
     if out.exists():
         shutil.rmtree(out)
-    cmd = [str(Path(sys.executable).with_name("ocpkit")), "paper", "--out", str(out),
-           "--starts", str(a.starts), "--quiet"] + (["--tasks", *a.tasks] if a.tasks else [])
+    cmd = [
+        str(Path(sys.executable).with_name("ocpkit")),
+        "paper",
+        "--out",
+        str(out),
+        "--starts",
+        str(a.starts),
+        "--quiet",
+    ] + (["--tasks", *a.tasks] if a.tasks else [])
     t0 = time.perf_counter()
     rc = subprocess.call(cmd)
     total = time.perf_counter() - t0
@@ -41,12 +49,16 @@ def main() -> int:
     figs.update(command=" ".join(["ocpkit", *cmd[1:]]), exit_code=rc, command_wall_time=total, starts=a.starts)
     print(f"{'task':24s} {'status':>6s} {'iters':>6s} {'wall s':>8s} {'cpu s':>8s} {'callbacks':>9s}")
     for r in figs["tasks"]:
-        print(f"{r['task']:24s} {r['status']:6d} {r['iterations']:6d} {r['wall_time']:8.1f} "
-              f"{r['cpu_time']:8.1f} {r['callback_share']:9.1%}")
+        print(
+            f"{r['task']:24s} {r['status']:6d} {r['iterations']:6d} {r['wall_time']:8.1f} "
+            f"{r['cpu_time']:8.1f} {r['callback_share']:9.1%}"
+        )
         ms = r.get("multistart")
         if ms:
-            print(f"  starts: {ms['starts']}, converged {ms['converged']}, on toes {ms['on_toes']}, "
-                  f"CPU sum {ms['cpu_time_sum']:.1f} s, iterations mean {ms['iterations_mean']:.0f}")
+            print(
+                f"  starts: {ms['starts']}, converged {ms['converged']}, on toes {ms['on_toes']}, "
+                f"CPU sum {ms['cpu_time_sum']:.1f} s, iterations mean {ms['iterations_mean']:.0f}"
+            )
     print(f"whole command: {total:.1f} s (exit {rc}); results in {out}")
     if a.json:
         Path(a.json).write_text(json.dumps(figs, indent=1) + "\n")

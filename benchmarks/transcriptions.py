@@ -11,6 +11,7 @@ observed order of convergence log2(|ΔJ(N)| / |ΔJ(2N)|) between consecutive mes
 ``--task moco2d-tracking`` solves Moco's 2-D tracking problem instead (minutes per solve; the
 guess is the reference kinematics, as in benchmarks/moco_2d.py).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,6 +27,7 @@ def solve_one(task_name: str, scheme: str, intervals: int, options: dict | None 
     """Solve ``task_name`` with ``scheme`` on ``intervals`` mesh intervals; returns the Result and wall s."""
     from ocpkit.solver import solve
     from ocpkit.task import load_task
+
     task = load_task(task_name, overrides={"transcription": scheme, "nodes": intervals + 1})
     guess = None
     if task_name.startswith("moco2d"):
@@ -34,6 +36,7 @@ def solve_one(task_name: str, scheme: str, intervals: int, options: dict | None 
         except ImportError:
             sys.path.insert(0, str(ROOT / "plugins"))
         from ocpkit_moco2d.guess import reference_guess
+
         guess = reference_guess(task)
     opts = dict(task.solver_options, print_level=0)
     opts.update(options or {})
@@ -56,13 +59,27 @@ def main(argv=None) -> int:
     for s in schemes:
         for n in meshes:
             res, wall = solve_one(args.task, s, n, opts)
-            rows.append({"scheme": s, "N": n, "J": res.objective, "iters": res.iterations, "wall": wall,
-                         "ok": res.success, "viol": res.constraint_violation})
-            print(f"  {s:16s} N={n:4d}  J={res.objective:.10f}  {res.iterations:4d} it  {wall:6.2f} s"
-                  f"  {'ok' if res.success else 'NOT CONVERGED'}", flush=True)
+            rows.append(
+                {
+                    "scheme": s,
+                    "N": n,
+                    "J": res.objective,
+                    "iters": res.iterations,
+                    "wall": wall,
+                    "ok": res.success,
+                    "viol": res.constraint_violation,
+                }
+            )
+            print(
+                f"  {s:16s} N={n:4d}  J={res.objective:.10f}  {res.iterations:4d} it  {wall:6.2f} s"
+                f"  {'ok' if res.success else 'NOT CONVERGED'}",
+                flush=True,
+            )
     ref = next(r for r in rows if r["scheme"] == schemes[-1] and r["N"] == meshes[-1])["J"]
     print(f"\ntask {args.task}; reference objective J* = {ref:.10f} ({schemes[-1]}, N = {meshes[-1]})\n")
-    print(f"{'scheme':16s} {'N':>5s} {'objective':>14s} {'iters':>6s} {'wall s':>7s} {'|J - J*|':>10s} {'order':>6s} ok")
+    print(
+        f"{'scheme':16s} {'N':>5s} {'objective':>14s} {'iters':>6s} {'wall s':>7s} {'|J - J*|':>10s} {'order':>6s} ok"
+    )
     for s in schemes:
         prev = None
         for r in (r for r in rows if r["scheme"] == s):
@@ -71,8 +88,10 @@ def main(argv=None) -> int:
             order = ""
             if prev is not None and prev > 0 and d > 0 and not last:
                 order = f"{math.log2(prev / d):6.2f}"
-            print(f"{s:16s} {r['N']:5d} {r['J']:14.10f} {r['iters']:6d} {r['wall']:7.2f} "
-                  f"{'—' if last else f'{d:10.2e}':>10s} {order:>6s} {'yes' if r['ok'] else 'no'}")
+            print(
+                f"{s:16s} {r['N']:5d} {r['J']:14.10f} {r['iters']:6d} {r['wall']:7.2f} "
+                f"{'—' if last else f'{d:10.2e}':>10s} {order:>6s} {'yes' if r['ok'] else 'no'}"
+            )
             prev = d
     return 0
 

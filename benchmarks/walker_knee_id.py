@@ -9,6 +9,7 @@ all speeds zero except both knee angles at ±``--knee-speed`` rad/s, q̈ = 0.
 
 Run: PYTHONPATH=src:plugins python benchmarks/walker_knee_id.py [--model PATH] [--states 10]
 """
+
 import argparse
 import os
 import tempfile
@@ -29,6 +30,7 @@ def main():
     ap.add_argument("--knee-speed", type=float, default=3.0)
     args = ap.parse_args()
     import opensim
+
     opensim.Logger.setLevelString("error")
     m = read_osim(args.model)
     sk = Skeleton.from_osim(m)
@@ -50,8 +52,10 @@ def main():
             e_zero = max(e_zero, np.abs(orc.inverse_dynamics(q, z, z) - sk.inverse_dynamics(q, z, z)).max())
     print(f"model: {args.model}  ndof={sk.ndof}  states={args.states}  knee speeds ±{args.knee_speed} rad/s")
     print(f"zero speed: max |OpenSim ID − ocpkit ID| = {e_zero:.2e} N·m (N for translations)")
-    print(f"at speed:   max |OpenSim ID − exact| = {e_os.max():.3g} ({sk.coordinate_names[int(e_os.argmax())]}); "
-          f"max |ocpkit ID − exact| = {e_ours.max():.2e} N·m (N for translations)")
+    print(
+        f"at speed:   max |OpenSim ID − exact| = {e_os.max():.3g} ({sk.coordinate_names[int(e_os.argmax())]}); "
+        f"max |ocpkit ID − exact| = {e_ours.max():.2e} N·m (N for translations)"
+    )
     worst = np.argsort(-e_os)[:6]
     print("OpenSim's largest errors: " + ", ".join(f"{sk.coordinate_names[i]} {e_os[i]:.3g}" for i in worst))
 

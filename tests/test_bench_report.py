@@ -4,6 +4,7 @@ The quick mode runs the small-task benchmark; its figures must reach the data fi
 and the README block unchanged, and be the figures of a real solve.  ``--paper DIR`` must read a
 results folder's own files.
 """
+
 from __future__ import annotations
 
 import json
@@ -20,8 +21,7 @@ README = "# x\n\nbefore\n<!-- figures:begin -->\nold\n<!-- figures:end -->\nafte
 
 
 def _report(*args, cwd):
-    p = subprocess.run([sys.executable, str(REPORT), *args], cwd=cwd, capture_output=True, text=True,
-                       timeout=600)
+    p = subprocess.run([sys.executable, str(REPORT), *args], cwd=cwd, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
     return p
 
@@ -30,8 +30,16 @@ def _report(*args, cwd):
 def quick(tmp_path_factory):
     d = tmp_path_factory.mktemp("report")
     (d / "README.md").write_text(README)
-    _report("--quick", "--out", str(d / "bench.md"), "--data", str(d / "bench.json"),
-            "--readme", str(d / "README.md"), cwd=d)
+    _report(
+        "--quick",
+        "--out",
+        str(d / "bench.md"),
+        "--data",
+        str(d / "bench.json"),
+        "--readme",
+        str(d / "README.md"),
+        cwd=d,
+    )
     return d
 
 
@@ -43,6 +51,7 @@ def test_quick_mode_measures_real_solves(quick):
     # the same task solved here gives the same optimum: the figures come from real solves
     from ocpkit.run import run_task
     from ocpkit.task import load_task
+
     r = run_task(load_task("double-integrator"), quick / "direct", quiet=True)
     assert rows[0]["objective"] == pytest.approx(r.objective, rel=1e-8)
     assert rows[0]["iterations"] == r.iterations
@@ -58,7 +67,7 @@ def test_page_shows_the_measured_figures_and_the_machine(quick):
     m = data["machine"]
     assert m["cores"] == os.cpu_count() and m["python"] == ".".join(map(str, sys.version_info[:3]))
     assert f"| cores | {m['cores']} |" in page and f"| CPU | {m['cpu']} |" in page
-    assert "{{" not in page                       # every placeholder of the template filled
+    assert "{{" not in page  # every placeholder of the template filled
     assert "Not measured in this report" in page  # the benchmarks not run say so
     assert "python benchmarks/small_tasks.py" in page
 
@@ -72,11 +81,15 @@ def test_readme_block_is_replaced_and_the_rest_kept(quick):
 def test_paper_folder_stage_table(tmp_path):
     from ocpkit.run import run_task
     from ocpkit.task import load_task
+
     out = tmp_path / "run"
-    res = {name: run_task(load_task(name), out / name, quiet=True) for name in ("pendulum-swingup", "double-integrator")}
+    res = {
+        name: run_task(load_task(name), out / name, quiet=True) for name in ("pendulum-swingup", "double-integrator")
+    }
     # the pipeline's log names the order (here the reverse of the alphabet) and its own clock
-    (out / "paper.json").write_text(json.dumps({"tasks": {"pendulum-swingup": {}, "double-integrator": {}},
-                                                "wall_time": 123.4}))
+    (out / "paper.json").write_text(
+        json.dumps({"tasks": {"pendulum-swingup": {}, "double-integrator": {}}, "wall_time": 123.4})
+    )
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
         from results_table import read_results
@@ -88,7 +101,11 @@ def test_paper_folder_stage_table(tmp_path):
     assert figs["pipeline_wall_time"] == 123.4
     _report("--quick", "--only", "--paper", str(out), "--out", str(tmp_path / "p.md"), cwd=tmp_path)
     page = (tmp_path / "p.md").read_text()
-    rows = [ln for ln in page.splitlines() if ln.startswith("| pendulum-swingup |") or ln.startswith("| double-integrator |")]
+    rows = [
+        ln
+        for ln in page.splitlines()
+        if ln.startswith("| pendulum-swingup |") or ln.startswith("| double-integrator |")
+    ]
     assert rows[0].startswith("| pendulum-swingup |") and f"| {res['pendulum-swingup'].iterations} |" in rows[0]
     assert "**2 min 03 s**" in page
     with pytest.raises(FileNotFoundError):

@@ -1,4 +1,5 @@
 """The binding contract: terms keep no per-problem state; the NLP's variable and row order."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,11 +14,14 @@ from ocpkit_terms.objectives import Effort, Regularization, TrackStates
 
 
 def _problem(n_nodes, term=None, constraint=None, mass=1.0):
-    return Problem(model=pendulum_model(mass=mass), n_nodes=n_nodes,
-                   objectives=[(1.0, term)] if term is not None else [],
-                   constraints=[constraint] if constraint is not None else [],
-                   parameters=[Variable("speed_x", 1.0, 1.0, 1.0)],
-                   duration=Variable("duration", 0.5, 3.0, 1.5))
+    return Problem(
+        model=pendulum_model(mass=mass),
+        n_nodes=n_nodes,
+        objectives=[(1.0, term)] if term is not None else [],
+        constraints=[constraint] if constraint is not None else [],
+        parameters=[Variable("speed_x", 1.0, 1.0, 1.0)],
+        duration=Variable("duration", 0.5, 3.0, 1.5),
+    )
 
 
 def test_one_term_bound_to_two_problems_gives_each_its_own_values():
@@ -38,7 +42,7 @@ def test_one_term_bound_to_two_problems_gives_each_its_own_values():
         U = z[nlp.layout.u]
         X = np.hstack([z[nlp.layout.x], U])
         # hand formulas: mean over nodes of u², and N/(k T²) Σ (Δz)²
-        values[n] = (float(np.mean(U ** 2)), (n - 1) / (X.shape[1] * 1.5 ** 2) * float(np.sum(np.diff(X, axis=0) ** 2)))
+        values[n] = (float(np.mean(U**2)), (n - 1) / (X.shape[1] * 1.5**2) * float(np.sum(np.diff(X, axis=0) ** 2)))
     for n in (4, 9):
         nlp, z = bindings[n]
         be, br = nlp.objectives
@@ -66,8 +70,12 @@ def test_one_constraint_bound_to_two_problems_and_transcriptions():
         z = np.arange(nlp.n, dtype=float) * 0.01
         r, _ = per.evaluate(b, z[b.index], False)
         x0, xN = z[lay.x[0]], z[lay.x[-1]]
-        want = np.concatenate([xN - x0 - np.array([1.0, 0.0]) * z[lay.param("duration")] * z[lay.param("speed_x")],
-                               z[lay.u[-1]] - z[lay.u[0]]])
+        want = np.concatenate(
+            [
+                xN - x0 - np.array([1.0, 0.0]) * z[lay.param("duration")] * z[lay.param("speed_x")],
+                z[lay.u[-1]] - z[lay.u[0]],
+            ]
+        )
         np.testing.assert_allclose(r[0], want, atol=1e-14)
         assert b.index[0, 0] == lay.x[0, 0] and b.index[0, 2 + 1] == lay.x[-1, 0]
     assert nlps[0].n != nlps[1].n
@@ -84,7 +92,7 @@ def test_tracking_data_lives_in_the_binding_not_the_term():
     with pytest.raises(AttributeError, match="immutable"):
         b.mu = 0
     with pytest.raises(ValueError):
-        b.mu[0, 0] = 1.0          # read-only array
+        b.mu[0, 0] = 1.0  # read-only array
     t = term.tracked(b, np.zeros(nlp.n))
     assert t.names == ["theta", "omega"] and t.model.shape == (3, 2)
     np.testing.assert_allclose(t.sd, np.sqrt([[1.0, 4.0]] * 3))
@@ -130,7 +138,7 @@ def test_layout_order_and_its_inverse():
 def test_constraint_rows_are_binding_major_and_locate_row_inverts_them():
     per = TranslationPeriodicity(translate={"speed_x": ["theta"]})
     nlp = BackwardEuler().assemble(_problem(5, constraint=per))
-    dyn, pb = nlp.constraints          # the dynamics first, then the task's constraints
+    dyn, pb = nlp.constraints  # the dynamics first, then the task's constraints
     assert dyn.term.name == "dynamics" and pb.term is per
     assert nlp.row0.tolist() == [0, 4 * 2, 4 * 2 + 3] and nlp.m == 11
     seen = set()

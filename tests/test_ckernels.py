@@ -1,4 +1,5 @@
 """Compiled kernels (sparse assembly, runMaD muscles and contact) agree with the numpy paths."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -148,6 +149,7 @@ def test_compiled_contact_and_drag_match_numpy(runmad, name, jac, monkeypatch):
         if comp.residual_names():
             out["res"] = comp.residual(runmad.node_data(x, xd, u), inputs, jac)
         return out
+
     got = run()
     monkeypatch.setattr(comp, "_ck", None)
     ref = run()
@@ -164,6 +166,7 @@ def test_compiled_contact_and_drag_match_numpy(runmad, name, jac, monkeypatch):
 
 def test_tune_malloc(monkeypatch):
     from ocpkit.cbuild import tune_malloc
+
     monkeypatch.setenv("OCPKIT_MALLOC_TUNE", "0")
     assert tune_malloc() is False
 
@@ -183,10 +186,12 @@ def test_native_code_is_keyed_by_cpu_and_can_be_turned_off():
     import sys
 
     from ocpkit import cbuild
+
     generic = [f for f in cbuild.CFLAGS if f != "-march=native"]
     native = generic + ["-march=native"]
-    assert cbuild.kernel_key("k", "int f(void){return 1;}", "int f(void);", native) != \
-        cbuild.kernel_key("k", "int f(void){return 1;}", "int f(void);", generic)
+    assert cbuild.kernel_key("k", "int f(void){return 1;}", "int f(void);", native) != cbuild.kernel_key(
+        "k", "int f(void){return 1;}", "int f(void);", generic
+    )
     code = "from ocpkit import cbuild; print('-march=native' in cbuild.CFLAGS)"
     env = {**__import__("os").environ, "OCPKIT_PORTABLE": "1"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
@@ -211,12 +216,12 @@ def test_assembly_equals_op_by_op_kernels():
     asm.zero(1, mb.pattern.nnz)
     asm.scatter(1, asm.input_slot(0), mb.maps[0])
     asm.scatter(1, asm.input_slot(1), mb.maps[1])
-    asm.scatter(1, asm.input_slot(4), mb.maps[1])            # input 4 is None: skipped
+    asm.scatter(1, asm.input_slot(4), mb.maps[1])  # input 4 is None: skipped
     asm.zero(0, top.pattern.nnz)
     asm.scatter(0, asm.input_slot(2), top.maps[0])
     p_top = sparse.index_array(top.maps[1][pos])
     asm.product(0, asm.input_slot(3), 1, p_top, ia, ib, prod.runs)
-    asm.product(0, asm.input_slot(3), 1, p_top, ia, ib)        # general pairs kernel
+    asm.product(0, asm.input_slot(3), 1, p_top, ia, ib)  # general pairs kernel
     got = asm(n, [vb[0], vb[1], vd, va, None])
     merged = mb.merge(vb)
     ref = np.zeros((n, top.pattern.nnz))
@@ -229,6 +234,7 @@ def test_assembly_equals_op_by_op_kernels():
 
 def test_runmad_fused_assembly_equals_op_by_op(runmad, monkeypatch):
     import ocpkit.model as om
+
     x, xd, u = sample_nodes(runmad, 9, 2)
     f, J = runmad.evaluate(x, xd, u)
     monkeypatch.setattr(om, "_kernels", lambda: None)

@@ -1,4 +1,5 @@
 """End-to-end solves to known answers, the CLI, results and bad input."""
+
 from __future__ import annotations
 
 import json
@@ -10,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import ocpkit
 from ocpkit.results import Result
 from ocpkit.solver import solve
 from ocpkit.task import load_task
@@ -47,8 +47,10 @@ def test_solve_cli_writes_result(tmp_path):
     assert meta["terms"]["effort"]["value"] == pytest.approx(res.objective)
     assert set(os.listdir(out)) == {"result.json", "trajectories.npz"}
     # written atomically, yet readable by others (a temp file is created with mode 600)
-    assert {f: (out / f).stat().st_mode & 0o777 for f in os.listdir(out)} == {"result.json": 0o644,
-                                                                            "trajectories.npz": 0o644}
+    assert {f: (out / f).stat().st_mode & 0o777 for f in os.listdir(out)} == {
+        "result.json": 0o644,
+        "trajectories.npz": 0o644,
+    }
     # refusing to overwrite
     p = run("solve", "pendulum-swingup", "--out", str(out), "--quiet")
     assert p.returncode == 2 and "already holds result.json" in p.stderr
@@ -75,11 +77,16 @@ def test_max_iter_failure_writes_status_and_exits_nonzero(tmp_path):
 BAD = {
     "unknown plugin": ('model = "nosuchmodel"\nnodes = 5\n', "unknown model 'nosuchmodel'"),
     "malformed toml": ('model = "pendulum"\nnodes = = 5\n', "malformed TOML"),
-    "lower > upper": ('model = "pendulum"\nnodes = 5\n[[bounds]]\nvariable = "theta"\nlower = 2\nupper = 1\n',
-                      "lower 2.0 > upper 1.0"),
+    "lower > upper": (
+        'model = "pendulum"\nnodes = 5\n[[bounds]]\nvariable = "theta"\nlower = 2\nupper = 1\n',
+        "lower 2.0 > upper 1.0",
+    ),
     "too few nodes": ('model = "pendulum"\nnodes = 1\n', "nodes must be ≥ 2"),
     "unknown field": ('model = "pendulum"\nnodes = 5\ncolour = 3\n', "unknown field 'colour'"),
-    "unknown variable": ('model = "pendulum"\nnodes = 5\n[[bounds]]\nvariable = "phi"\nvalue = 0\n', "unknown variable 'phi'"),
+    "unknown variable": (
+        'model = "pendulum"\nnodes = 5\n[[bounds]]\nvariable = "phi"\nvalue = 0\n',
+        "unknown variable 'phi'",
+    ),
 }
 
 
@@ -104,8 +111,19 @@ def test_unwritable_output_folder(tmp_path):
 
 
 def test_every_command_has_help():
-    for cmd in ([], ["plugins"], ["check"], ["solve"], ["tasks"], ["paper"], ["run"], ["report"], ["study"],
-                ["animate"], ["fit-paths"]):
+    for cmd in (
+        [],
+        ["plugins"],
+        ["check"],
+        ["solve"],
+        ["tasks"],
+        ["paper"],
+        ["run"],
+        ["report"],
+        ["study"],
+        ["animate"],
+        ["fit-paths"],
+    ):
         p = run(*cmd, "--help")
         assert p.returncode == 0 and "usage:" in p.stdout
 
@@ -113,14 +131,24 @@ def test_every_command_has_help():
 def test_plugins_lists_builtins():
     p = run("plugins")
     assert p.returncode == 0
-    for name in ("runmad", "pendulum", "backward-euler", "trapezoid", "effort", "track-data", "periodic",
-                 "min-distance", "standing", "curved-running"):
+    for name in (
+        "runmad",
+        "pendulum",
+        "backward-euler",
+        "trapezoid",
+        "effort",
+        "track-data",
+        "periodic",
+        "min-distance",
+        "standing",
+        "curved-running",
+    ):
         assert name in p.stdout
 
 
 def test_check_catches_a_wrong_jacobian(tmp_path):
     """`ocpkit check` exits 1 on a plugin with a wrong derivative (registered by entry point-like API)."""
-    code = '''
+    code = """
 import sys, numpy as np, ocpkit
 from ocpkit.cli import main
 from ocpkit_pendulum import Pendulum, pendulum_model
@@ -136,7 +164,7 @@ class Plug:
         return {"wrong-pendulum": lambda: ocpkit.Model("wrong", [Wrong()])}
 ocpkit.register(Plug(), name="wrong")
 sys.exit(main(["check", "wrong-pendulum"]))
-'''
+"""
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.returncode == 1, p.stdout + p.stderr
     assert "FAIL" in p.stdout and "dyn_omega" in p.stdout
@@ -145,15 +173,16 @@ sys.exit(main(["check", "wrong-pendulum"]))
 def test_guess_time_scale_and_offset():
     """time_scale stretches the guess in time (duration ×s, velocities ÷s); offset shifts states."""
     from ocpkit.solver import adjust_guess, initial_guess
+
     t = load_task("pendulum-swingup")
     nlp = t.transcription.assemble(t.problem)
     lay = nlp.layout
-    nlp.ub[lay.params["duration"]] = 10.0          # let the duration move
+    nlp.ub[lay.params["duration"]] = 10.0  # let the duration move
     z = initial_guess(nlp)
     z[lay.x[:, 1]] = 0.5
     z2 = adjust_guess(nlp, z, offset={"theta": 0.25}, time_scale=2.0, rates=("omega",))
     assert z2[lay.params["duration"]] == pytest.approx(6.0)
-    inner = slice(1, -1)      # first/last nodes are fixed by bounds
+    inner = slice(1, -1)  # first/last nodes are fixed by bounds
     assert np.allclose(z2[lay.x[inner, 1]], 0.25) and np.allclose(z2[lay.x[inner, 0]], 0.25)
 
 
@@ -161,17 +190,24 @@ def test_guess_as_is_skips_the_tasks_guess_offsets(tmp_path):
     """`--guess R` applies the task's initial_guess offset; `--guess R --guess-as-is` does not
     (checked on the first iterate: max_iter 0 returns the starting point)."""
     task = tmp_path / "shifted.toml"
-    task.write_text((Path(load_task("pendulum-swingup").source).read_text()
-                     .replace('[solver]', '[initial_guess]\ntype = "neutral"\noffset = { omega = 0.25 }\n\n[solver]')))
+    task.write_text(
+        (
+            Path(load_task("pendulum-swingup").source)
+            .read_text()
+            .replace("[solver]", '[initial_guess]\ntype = "neutral"\noffset = { omega = 0.25 }\n\n[solver]')
+        )
+    )
     p = run("solve", "pendulum-swingup", "--out", str(tmp_path / "a"), "--quiet")
     assert p.returncode == 0, p.stderr
     a = Result.load(tmp_path / "a")
     for flag, shift in (([], 0.25), (["--guess-as-is"], 0.0)):
         out = tmp_path / f"b{len(flag)}"
-        p = run("solve", str(task), "--guess", str(tmp_path / "a"), *flag, "--max-iter", "0", "--out", str(out), "--quiet")
+        p = run(
+            "solve", str(task), "--guess", str(tmp_path / "a"), *flag, "--max-iter", "0", "--out", str(out), "--quiet"
+        )
         assert p.returncode in (0, 1), p.stderr
         b = Result.load(out)
-        inner = slice(1, -1)   # the end nodes are fixed by bounds
+        inner = slice(1, -1)  # the end nodes are fixed by bounds
         assert np.allclose(b.state("omega")[inner], a.state("omega")[inner] + shift, atol=1e-6)
     p = run("solve", "pendulum-swingup", "--guess-as-is", "--out", str(tmp_path / "c"))
     assert p.returncode == 2 and "--guess-as-is needs --guess" in p.stderr

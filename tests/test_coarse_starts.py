@@ -1,4 +1,5 @@
 """Coarse-stage multi-start: distinct multi-start results, and the best coarse solve continues."""
+
 from __future__ import annotations
 
 import copy
@@ -27,15 +28,24 @@ def _fake_multistart(folder, solved, rows):
         r.objective = obj
         f = folder / "starts" / f"{i:03d}"
         r.save(f)
-        runs.append({"seed": i, "folder": str(f), "success": success, "objective": obj,
-                     "metrics": {"on_toes": toes}})
+        runs.append({"seed": i, "folder": str(f), "success": success, "objective": obj, "metrics": {"on_toes": toes}})
     (folder / "multistart.json").write_text(json.dumps({"runs": runs}))
 
 
 def test_distinct_results_skips_near_copies_failures_and_toes(tmp_path, solved):
-    _fake_multistart(tmp_path, solved, [(2.0, True, False), (1.0, True, False), (1.01, True, False),
-                                        (0.5, False, False), (0.9, True, True), (1.2, True, False),
-                                        (5.0, True, False)])
+    _fake_multistart(
+        tmp_path,
+        solved,
+        [
+            (2.0, True, False),
+            (1.0, True, False),
+            (1.01, True, False),
+            (0.5, False, False),
+            (0.9, True, True),
+            (1.2, True, False),
+            (5.0, True, False),
+        ],
+    )
     got = distinct_results(tmp_path, 3, exclude=["on_toes"])
     assert [r.objective for r in got] == [1.0, 1.2, 2.0]
     assert got[0].extra["source"].endswith("starts/001")
@@ -59,11 +69,14 @@ def test_coarse_stage_from_several_guesses_keeps_the_converged_best(tmp_path, so
     """Start 0 (an unconverged 3-iteration iterate) cannot converge within the coarse stage's
     iteration limit; start 1 (the solution) can: start 1 must be chosen and the fine solve
     must converge from it."""
-    bad = run_task(load_task("pendulum-swingup", overrides={"nodes": 26, "solver": {"max_iter": 3}}),
-                   tmp_path / "bad", quiet=True)
+    bad = run_task(
+        load_task("pendulum-swingup", overrides={"nodes": 26, "solver": {"max_iter": 3}}), tmp_path / "bad", quiet=True
+    )
     assert not bad.success
-    task = load_task("pendulum-swingup", overrides={
-        "nodes": 51, "continuation": {"nodes": [26], "starts": 2, "options": {"max_iter": 25}}})
+    task = load_task(
+        "pendulum-swingup",
+        overrides={"nodes": 51, "continuation": {"nodes": [26], "starts": 2, "options": {"max_iter": 25}}},
+    )
     res = run_task(task, tmp_path / "fine", guesses=[bad, solved], quiet=True)
     stage = res.extra["continuation"][0]
     assert [s["status"] == 0 for s in stage["starts"]] == [False, True]
@@ -84,15 +97,18 @@ def test_continuation_fields_are_checked():
 def test_parallel_coarse_starts_match_the_sequential_ones(tmp_path, solved):
     """Forked workers solve the same coarse problems as the sequential loop: same statuses,
     objectives and iterations, the same start chosen, the same fine solution."""
-    bad = run_task(load_task("pendulum-swingup", overrides={"nodes": 26, "solver": {"max_iter": 3}}),
-                   tmp_path / "bad", quiet=True)
+    bad = run_task(
+        load_task("pendulum-swingup", overrides={"nodes": 26, "solver": {"max_iter": 3}}), tmp_path / "bad", quiet=True
+    )
     spec = {"nodes": 51, "continuation": {"nodes": [26], "starts": 2, "options": {"max_iter": 25}}}
-    seq = run_task(load_task("pendulum-swingup", overrides=spec), tmp_path / "seq", guesses=[bad, solved],
-                   quiet=True)
-    par = run_task(load_task("pendulum-swingup", overrides=spec), tmp_path / "par", guesses=[bad, solved],
-                   quiet=True, workers=2)
+    seq = run_task(load_task("pendulum-swingup", overrides=spec), tmp_path / "seq", guesses=[bad, solved], quiet=True)
+    par = run_task(
+        load_task("pendulum-swingup", overrides=spec), tmp_path / "par", guesses=[bad, solved], quiet=True, workers=2
+    )
     a, b = seq.extra["continuation"][0], par.extra["continuation"][0]
-    assert [(s["status"], s["iterations"]) for s in a["starts"]] == [(s["status"], s["iterations"]) for s in b["starts"]]
+    assert [(s["status"], s["iterations"]) for s in a["starts"]] == [
+        (s["status"], s["iterations"]) for s in b["starts"]
+    ]
     assert [s["objective"] for s in a["starts"]] == pytest.approx([s["objective"] for s in b["starts"]], rel=1e-12)
     assert a["chosen"] == b["chosen"] == 1
     assert par.success and par.objective == pytest.approx(seq.objective, rel=1e-10)
@@ -102,6 +118,7 @@ def test_parallel_coarse_starts_match_the_sequential_ones(tmp_path, solved):
 def _pid_after(delay):
     import os
     import time
+
     time.sleep(delay)
     return os.getpid()
 
@@ -117,6 +134,7 @@ def test_fork_executor_runs_every_call_in_its_own_process():
     import pytest
 
     from ocpkit.forking import ForkExecutor
+
     with ForkExecutor(max_workers=2) as ex:
         futs = [ex.submit(_pid_after, 0.05) for _ in range(5)]
         bad = ex.submit(_fail, "boom")

@@ -5,6 +5,7 @@ the core's *code* — identifiers and string literals, not comments or docstring
 them.  And building the command line (every command, ``--help`` included) must not import
 SymPy, cyipopt, OpenSim or matplotlib: plugin modules loaded at start-up import them lazily.
 """
+
 from __future__ import annotations
 
 import ast
@@ -20,8 +21,7 @@ import pytest
 
 CORE = Path(__file__).resolve().parents[1] / "src" / "ocpkit"
 #: Words the core's code must not contain (case-insensitive, inside identifiers and strings).
-FORBIDDEN = re.compile(r"runmad|grf|muscles?|pelvis|calcaneus|calcn|contact[ _]?points?|body[ _]?weight",
-                       re.IGNORECASE)
+FORBIDDEN = re.compile(r"runmad|grf|muscles?|pelvis|calcaneus|calcn|contact[ _]?points?|body[ _]?weight", re.IGNORECASE)
 
 
 def _docstrings(tree: ast.AST) -> set[tuple[int, int]]:
@@ -30,8 +30,12 @@ def _docstrings(tree: ast.AST) -> set[tuple[int, int]]:
     for node in ast.walk(tree):
         if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
             body = node.body
-            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) \
-                    and isinstance(body[0].value.value, str):
+            if (
+                body
+                and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)
+            ):
                 out.add((body[0].lineno, body[0].col_offset))
         # attribute docstrings (a bare string after an assignment) are documentation too
         for field in ("body", "orelse"):
@@ -39,8 +43,12 @@ def _docstrings(tree: ast.AST) -> set[tuple[int, int]]:
             if not isinstance(stmts, list):
                 continue
             for prev, st in zip(stmts, stmts[1:]):
-                if isinstance(st, ast.Expr) and isinstance(st.value, ast.Constant) and isinstance(st.value.value, str) \
-                        and isinstance(prev, (ast.Assign, ast.AnnAssign)):
+                if (
+                    isinstance(st, ast.Expr)
+                    and isinstance(st.value, ast.Constant)
+                    and isinstance(st.value.value, str)
+                    and isinstance(prev, (ast.Assign, ast.AnnAssign))
+                ):
                     out.add((st.lineno, st.col_offset))
     return out
 
@@ -87,14 +95,16 @@ def test_core_code_names_no_biomechanics(path):
 def test_help_imports_no_heavy_module():
     """``ocpkit --help`` (every plugin's commands registered) imports neither SymPy, cyipopt,
     OpenSim nor matplotlib (checked in a fresh interpreter, by sys.modules, not by timing)."""
-    code = ("import sys, contextlib, io\n"
-            "from ocpkit.cli import main\n"
-            "buf = io.StringIO()\n"
-            "with contextlib.redirect_stdout(buf):\n"
-            "    try:\n        main(['--help'])\n    except SystemExit as e:\n        code = e.code\n"
-            "import json\n"
-            "print(json.dumps({'code': code, 'help': buf.getvalue(), 'heavy': sorted(m for m in "
-            "('sympy', 'cyipopt', 'opensim', 'matplotlib') if m in sys.modules)}))\n")
+    code = (
+        "import sys, contextlib, io\n"
+        "from ocpkit.cli import main\n"
+        "buf = io.StringIO()\n"
+        "with contextlib.redirect_stdout(buf):\n"
+        "    try:\n        main(['--help'])\n    except SystemExit as e:\n        code = e.code\n"
+        "import json\n"
+        "print(json.dumps({'code': code, 'help': buf.getvalue(), 'heavy': sorted(m for m in "
+        "('sympy', 'cyipopt', 'opensim', 'matplotlib') if m in sys.modules)}))\n"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])

@@ -25,6 +25,7 @@ says what happens to a block (MkDocs renders all of these; ``attr_list`` syntax 
 (``doc#index``) of docs this file does not own that fail today, with the reason (reported,
 xfail non-strict) — remove an entry when it is fixed.
 """
+
 from __future__ import annotations
 
 import os
@@ -93,14 +94,16 @@ def blocks(path: Path) -> list[Block]:
     for i, m in enumerate(FENCE.finditer(text)):
         lang, classes, attrs, _ = parse_info(m.group("info"))
         ind = len(m.group("indent"))
-        code = "\n".join(line[ind:] if line[:ind].strip() == "" else line
-                         for line in m.group("body").splitlines()) + "\n"
-        out.append(Block(rel, i, lang, classes, attrs, code, m.group("info"), text[:m.start()].count("\n") + 1))
+        code = (
+            "\n".join(line[ind:] if line[:ind].strip() == "" else line for line in m.group("body").splitlines()) + "\n"
+        )
+        out.append(Block(rel, i, lang, classes, attrs, code, m.group("info"), text[: m.start()].count("\n") + 1))
     return out
 
 
 def _have_data() -> bool:
     from ocpkit.data import data_dir
+
     try:
         return data_dir(must_exist=True).is_dir()
     except Exception:  # noqa: BLE001
@@ -147,20 +150,21 @@ def _run_block(b: Block, cwd: Path, ns: dict) -> None:
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_text(b.code)
     if b.lang == "python" and "title" in b.attrs:
-        compile(b.code, b.attrs["title"], "exec")        # a module: must at least compile
+        compile(b.code, b.attrs["title"], "exec")  # a module: must at least compile
     elif b.lang == "python":
         exec(compile(b.code, f"{b.doc} (block {b.index}, line {b.line})", "exec"), ns)
     elif b.lang == "toml":
-        data = tomllib.loads(b.code)          # raises on invalid TOML
+        data = tomllib.loads(b.code)  # raises on invalid TOML
         assert isinstance(data, dict)
     else:
         env = dict(os.environ)
         env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
         env.setdefault("MPLBACKEND", "Agg")
-        p = subprocess.run(["bash", "-e", "-c", b.code], cwd=cwd, env=env, capture_output=True, text=True,
-                           timeout=900)
-        assert p.returncode == 0, (f"{b.doc}:{b.line}: `{shlex.quote(b.code.strip())}` exited {p.returncode}\n"
-                                   f"{p.stdout[-3000:]}\n{p.stderr[-3000:]}")
+        p = subprocess.run(["bash", "-e", "-c", b.code], cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+        assert p.returncode == 0, (
+            f"{b.doc}:{b.line}: `{shlex.quote(b.code.strip())}` exited {p.returncode}\n"
+            f"{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+        )
 
 
 @pytest.fixture
@@ -168,6 +172,7 @@ def isolated_plugins(tmp_path, monkeypatch):
     """The page's folder on sys.path; plugins a page registers and modules it imports from its
     folder are removed afterwards, so later tests see the installed plugins only."""
     from ocpkit.plugins import get_plugin_manager, unregister
+
     monkeypatch.syspath_prepend(str(tmp_path))
     before = {name for name, _ in get_plugin_manager().list_name_plugin()}
     mods = set(sys.modules)
@@ -187,6 +192,7 @@ def test_page_blocks_run(doc, tmp_path, monkeypatch, request, isolated_plugins):
         request.applymarker(pytest.mark.xfail(reason=KNOWN_FAILURES[doc], strict=False))
     monkeypatch.chdir(tmp_path)
     import matplotlib
+
     matplotlib.use("Agg", force=True)
     ns: dict = {"__name__": f"doc_{Path(doc).stem}"}
     have_data = None
@@ -218,46 +224,53 @@ def doc_sections(files=None) -> dict[str, str]:
         heads = list(HEADING.finditer(text))
         for k, h in enumerate(heads):
             end = len(text)
-            for later in heads[k + 1:]:
+            for later in heads[k + 1 :]:
                 if len(later.group(1)) <= len(h.group(1)):
                     end = later.start()
                     break
-            out.setdefault(h.group(2), text[h.end():end])
+            out.setdefault(h.group(2), text[h.end() : end])
     return out
 
 
 def _options(factory) -> list[str]:
     import inspect
+
     try:
         params = inspect.signature(factory).parameters.values()
     except (TypeError, ValueError):
         return []
-    return [p.name for p in params if p.name not in ("self", "name")
-            and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+    return [
+        p.name for p in params if p.name not in ("self", "name") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+    ]
 
 
 def test_every_builtin_item_and_option_is_documented():
     """Every model, objective, constraint and transcription the ocpkit distribution registers
     has a section headed by its name in docs/, and the section names each of its options."""
     from ocpkit.plugins import registry
+
     reg, sections = registry(), doc_sections()
     missing = []
     for kind in ("models", "objectives", "constraints", "transcriptions"):
         for name, e in sorted(reg.entries[kind].items()):
             if e.distribution != "ocpkit":
-                continue            # a third party's plugin installed here (the example plugin)
+                continue  # a third party's plugin installed here (the example plugin)
             sec = sections.get(name)
             if sec is None:
                 missing.append(f"{kind[:-1]} {name!r}: no section headed `{name}` (docs/builtins.md)")
                 continue
-            missing += [f"{kind[:-1]} {name!r}: option `{opt}` not in its section"
-                        for opt in _options(e.factory) if f"`{opt}`" not in sec]
+            missing += [
+                f"{kind[:-1]} {name!r}: option `{opt}` not in its section"
+                for opt in _options(e.factory)
+                if f"`{opt}`" not in sec
+            ]
     assert not missing, "\n".join(missing)
 
 
 def test_every_cli_command_and_option_is_documented():
     import argparse
     from ocpkit.cli import _parser
+
     sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
     sections = doc_sections([ROOT / "docs" / "cli.md"])
     missing = []
@@ -275,6 +288,7 @@ def test_every_cli_command_and_option_is_documented():
 
 def test_every_task_field_is_documented():
     from ocpkit.task import TOP_KEYS
+
     text = (ROOT / "docs" / "tasks.md").read_text()
     missing = sorted(k for k in TOP_KEYS if f"`{k}`" not in text)
     assert not missing, f"task fields not described in docs/tasks.md: {missing}"
@@ -288,4 +302,5 @@ def test_reference_checks_can_fail():
 
     def factory(alpha, beta=1.0, name=None, **kw):
         return None
+
     assert _options(factory) == ["alpha", "beta"]

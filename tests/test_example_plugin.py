@@ -3,6 +3,7 @@
 The session fixture installs it editable into the running venv (unless already installed); the
 CLI then finds it through the ``ocpkit`` entry-point group, like any third-party plugin.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -118,6 +119,7 @@ options = { state = "omega", target = 0.0 }
 
 def _solve_cli(tmp_path: Path, name: str, extra: str):
     from ocpkit.results import Result
+
     f = tmp_path / f"{name}.toml"
     f.write_text(TASK.format(name=name, extra=extra))
     out = tmp_path / f"out-{name}"
@@ -131,6 +133,7 @@ def _solve_inprocess(tmp_path: Path, name: str, extra: str):
     import ocpkit_example_plugin
     from ocpkit.solver import solve
     from ocpkit.task import load_task
+
     if "final-state" not in ocpkit.registry().entries["objectives"]:
         ocpkit.register(ocpkit_example_plugin, name="example")
     f = tmp_path / f"{name}.toml"
@@ -160,6 +163,7 @@ def test_metric_report_section_and_command_of_the_example(example_plugin, tmp_pa
     import json
     import shutil
     from ocpkit.results import Result
+
     f = tmp_path / "swing-stop.toml"
     f.write_text(TASK.format(name="swing-stop", extra=TERM))
     out = tmp_path / "OUT"
@@ -167,13 +171,13 @@ def test_metric_report_section_and_command_of_the_example(example_plugin, tmp_pa
     assert r.returncode == 0, r.stdout + r.stderr
     res = Result.load(out / "swing-stop")
     omega = float(res.state("omega")[-1])
-    f.unlink()                                   # the report does not need the task file
+    f.unlink()  # the report does not need the task file
     shutil.copytree(out / "swing-stop", out / "copy")
     rep = run("report", str(out))
     assert rep.returncode == 0, rep.stderr
     for name in ("swing-stop", "copy"):
         m = json.loads((out / name / "metrics.json").read_text())["metrics"]
-        assert m["final_state_error"] == pytest.approx(omega, abs=1e-12)   # target 0
+        assert m["final_state_error"] == pytest.approx(omega, abs=1e-12)  # target 0
     text = (out / "report.md").read_text()
     assert "## Final-state targets" in text
     assert f"| swing-stop | omega | 0 | {omega:.6g} |" in text

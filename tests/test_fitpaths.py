@@ -1,4 +1,5 @@
 """fit-paths: muscle–tendon length polynomials fitted to OpenSim (Nitschke et al. 2020; docs/runmad.md)."""
+
 from __future__ import annotations
 
 import json
@@ -9,8 +10,14 @@ import pytest
 
 opensim = pytest.importorskip("opensim")
 
-from ocpkit_osim.fitpaths import (FitPathsError, RangeWarning, design_matrices,  # noqa: E402
-                                  exponent_table, fit_paths, fit_polynomial)
+from ocpkit_osim.fitpaths import (  # noqa: E402  (after the importorskip above)
+    FitPathsError,
+    RangeWarning,
+    design_matrices,  # noqa: E402
+    exponent_table,
+    fit_paths,
+    fit_polynomial,
+)
 from ocpkit_osim import fitpaths_cli  # noqa: E402
 from ocpkit_runmad.muscles import load_muscle_paths  # noqa: E402
 
@@ -52,6 +59,7 @@ def _random_poses(validity, n, seed):
 # pure fitting
 # ---------------------------------------------------------------------------------------
 
+
 def test_fit_polynomial_recovers_exact_polynomial():
     rng = np.random.default_rng(0)
     E = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 1], [2, 0, 1], [0, 0, 4]])
@@ -71,6 +79,7 @@ def test_fit_polynomial_recovers_exact_polynomial():
 # ---------------------------------------------------------------------------------------
 # runMaD subset
 # ---------------------------------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def runmad_fit(tmp_path_factory):
@@ -135,7 +144,7 @@ def test_runmad_subset_moment_arms(runmad_fit):
         other = np.setdiff1d(np.arange(len(coords)), idx)
         assert np.abs(Ro[:, k, other]).max() < 1e-9, nm
         e = R[:, k, idx] - Ro[:, k, idx]
-        assert np.sqrt(np.mean(e ** 2)) <= 3e-3, nm     # measured RMS <= ~1.5 mm
+        assert np.sqrt(np.mean(e**2)) <= 3e-3, nm  # measured RMS <= ~1.5 mm
         assert np.abs(e).max() <= 1e-2, nm
 
 
@@ -182,6 +191,7 @@ def test_2d_gait_all_muscles(tmp_path):
 # bad inputs and CLI
 # ---------------------------------------------------------------------------------------
 
+
 def _no_muscle_model(path):
     m = opensim.Model()
     b = opensim.Body("b", 1.0, opensim.Vec3(0), opensim.Inertia(0.1))
@@ -217,8 +227,7 @@ def test_bad_muscle_coordinate_and_output(tmp_path):
     with pytest.raises(FitPathsError, match="no coordinate named"):
         fit_paths(RUNMAD, tmp_path / "p.json", muscles=["soleus_r"], coordinates_ranges={"x": [0, 1]})
     with pytest.raises(FitPathsError, match="lo < hi"):
-        fit_paths(RUNMAD, tmp_path / "p.json", muscles=["soleus_r"],
-                  coordinates_ranges={"ankle_angle_r": [1, 0]})
+        fit_paths(RUNMAD, tmp_path / "p.json", muscles=["soleus_r"], coordinates_ranges={"ankle_angle_r": [1, 0]})
     with pytest.raises(FitPathsError, match="cannot write"):
         fit_paths(RUNMAD, tmp_path / "missing_dir" / "p.json", muscles=["soleus_r"])
 
@@ -226,15 +235,28 @@ def test_bad_muscle_coordinate_and_output(tmp_path):
 @needs_runmad
 def test_cli(tmp_path, capsys):
     out = tmp_path / "p.json"
-    rc = fitpaths_cli.run(["fit-paths", str(RUNMAD), "-o", str(out), "--muscles", "soleus_r,bifemsh_r",
-                           "--ranges", str(SHIPPED), "--quiet"])
+    rc = fitpaths_cli.run(
+        [
+            "fit-paths",
+            str(RUNMAD),
+            "-o",
+            str(out),
+            "--muscles",
+            "soleus_r,bifemsh_r",
+            "--ranges",
+            str(SHIPPED),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     assert list(json.loads(out.read_text())["muscles"]) == ["soleus_r", "bifemsh_r"]
     capsys.readouterr()
-    for argv, msg in [([str(tmp_path / "none.osim"), "-o", str(out)], "model file not found"),
-                      ([str(_no_muscle_model(tmp_path / "e.osim")), "-o", str(out)], "no muscles"),
-                      ([str(RUNMAD), "-o", str(tmp_path / "x" / "p.json")], "cannot write"),
-                      ([str(RUNMAD), "-o", str(out), "--muscles", "zzz"], "no muscle named")]:
+    for argv, msg in [
+        ([str(tmp_path / "none.osim"), "-o", str(out)], "model file not found"),
+        ([str(_no_muscle_model(tmp_path / "e.osim")), "-o", str(out)], "no muscles"),
+        ([str(RUNMAD), "-o", str(tmp_path / "x" / "p.json")], "cannot write"),
+        ([str(RUNMAD), "-o", str(out), "--muscles", "zzz"], "no muscle named"),
+    ]:
         assert fitpaths_cli.run(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert err[-1].startswith("ocpkit: error: ") and msg in err[-1], err
@@ -242,6 +264,7 @@ def test_cli(tmp_path, capsys):
 
 def test_cli_registered_in_ocpkit():
     from ocpkit import cli
+
     parser = cli._parser()
     try:
         args = parser.parse_args(["fit-paths", "m.osim", "-o", "p.json"])
@@ -257,8 +280,9 @@ HAMNER = Path("/work/shared/data/osim-models/FullBodyModel_Hamner2010_v2_0.osim"
 RAJAGOPAL = Path("/work/shared/data/osim-models/Rajagopal2016.osim")
 
 
-@pytest.mark.skipif(not (HAMNER.is_file() and RAJAGOPAL.is_file() and SHIPPED.is_file()),
-                    reason="osim-models data missing")
+@pytest.mark.skipif(
+    not (HAMNER.is_file() and RAJAGOPAL.is_file() and SHIPPED.is_file()), reason="osim-models data missing"
+)
 def test_range_warnings_flag_far_outside_ranges_only():
     from ocpkit_osim.fitpaths import range_warnings
     from ocpkit_osim.osim import read_osim
@@ -267,7 +291,8 @@ def test_range_warnings_flag_far_outside_ranges_only():
         m = read_osim(path)
         msgs = range_warnings({c.name: c.range for c in m.coordinates if c.motion_type == "rotational"})
         return {msg.split("'")[1] for msg in msgs}
-    hamner = flagged(HAMNER)   # its own +-120 deg hip ranges
+
+    hamner = flagged(HAMNER)  # its own +-120 deg hip ranges
     assert {"hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "hip_flexion_l"} <= hamner
     assert "knee_angle_r" not in hamner and "elbow_flex_r" not in hamner
     # Rajagopal: realistic hip, knee (flexion positive: the opposite sign convention) and ankle
@@ -290,8 +315,10 @@ def test_cli_warns_on_own_ranges_and_uses_ranges_file(tmp_path, capsys):
     assert any("'ankle_angle_r'" in ln and "[-90, 90]" in ln for ln in warn), err
     own = json.loads(out.read_text())["validity_range"]
     assert own["ankle_angle_r"] == pytest.approx([-np.pi / 2, np.pi / 2], abs=1e-6)
-    assert fitpaths_cli.run([str(RUNMAD), "-o", str(out), "--muscles", "soleus_r", "--quiet",
-                             "--ranges", str(SHIPPED)]) == 0
+    assert (
+        fitpaths_cli.run([str(RUNMAD), "-o", str(out), "--muscles", "soleus_r", "--quiet", "--ranges", str(SHIPPED)])
+        == 0
+    )
     assert "warning" not in capsys.readouterr().err
     ref = json.loads(SHIPPED.read_text())["validity_range"]
     got = json.loads(out.read_text())["validity_range"]

@@ -8,6 +8,7 @@ every run either succeeds (exit 0, or 1 = not converged) and leaves a result fol
 stderr and nothing written.  Commands run in-process (``ocpkit.cli.main``) for speed; a few
 run as subprocesses.  ``derandomize=True``: the same examples on every CI run.
 """
+
 from __future__ import annotations
 
 import copy
@@ -29,12 +30,43 @@ from ocpkit.cli import main
 from ocpkit.results import Result
 from ocpkit.task import find_task
 
-SETTINGS = dict(deadline=None, derandomize=True, database=None,
-                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+SETTINGS = dict(
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 BASES = {n: tomllib.loads(find_task(n).read_text()) for n in ("double-integrator", "pendulum-swingup")}
 
-WEIRD = [0, -1, 1, 2, 3, 105, -200, 10 ** 9, 0.0, -0.5, 0.5, 1e308, math.inf, -math.inf, math.nan,
-         "", "x", "two", "theta", True, [], [1, "x"], ["theta"], [0, -1], {}, {"a": 1}, {"value": 0}]
+WEIRD = [
+    0,
+    -1,
+    1,
+    2,
+    3,
+    105,
+    -200,
+    10**9,
+    0.0,
+    -0.5,
+    0.5,
+    1e308,
+    math.inf,
+    -math.inf,
+    math.nan,
+    "",
+    "x",
+    "two",
+    "theta",
+    True,
+    [],
+    [1, "x"],
+    ["theta"],
+    [0, -1],
+    {},
+    {"a": 1},
+    {"value": 0},
+]
 
 
 # ----------------------------------------------------------------------------- TOML writing
@@ -91,14 +123,19 @@ def mutated_task(draw):
             del parent[path[-1]]
         else:
             target = parent[path[-1]] if isinstance(parent[path[-1]], dict) else spec
-            target[draw(st.sampled_from(["extra", "nodes", "value", "lower", "upper", "type", "seed",
-                                         "time_scale", "options", "weight"]))] = copy.deepcopy(draw(st.sampled_from(WEIRD)))
+            target[
+                draw(
+                    st.sampled_from(
+                        ["extra", "nodes", "value", "lower", "upper", "type", "seed", "time_scale", "options", "weight"]
+                    )
+                )
+            ] = copy.deepcopy(draw(st.sampled_from(WEIRD)))
     text = toml_text(spec).encode()
-    if draw(st.integers(0, 4)) == 0:           # byte-level damage: flip, truncate or insert
+    if draw(st.integers(0, 4)) == 0:  # byte-level damage: flip, truncate or insert
         i = draw(st.integers(0, max(len(text) - 1, 0)))
         kind = draw(st.sampled_from(["flip", "truncate", "insert"]))
         if kind == "flip":
-            text = text[:i] + bytes([text[i] ^ draw(st.integers(1, 255))]) + text[i + 1:]
+            text = text[:i] + bytes([text[i] ^ draw(st.integers(1, 255))]) + text[i + 1 :]
         elif kind == "truncate":
             text = text[:i]
         else:
@@ -116,7 +153,7 @@ def assert_contract(rc: int, err: list[str], out: Path, what: str):
     """Success leaves a loadable result; an error one stderr line and nothing written."""
     assert rc in (0, 1, 2, 3), (what, rc, err)
     if rc in (0, 1):
-        Result.load(out)                       # raises on a corrupt or mismatched pair
+        Result.load(out)  # raises on a corrupt or mismatched pair
     else:
         assert len(err) == 1, (what, err)
         assert err[0].startswith(("ocpkit: error: ", "ocpkit: internal error: ")), (what, err)
@@ -145,21 +182,54 @@ def result_folder(tmp_path_factory) -> Path:
 
 
 ARRAYS = st.sampled_from(["x", "u", "xdot", "z", "time", "run_id"])
-BAD_ARRAYS = st.sampled_from([np.zeros(5), np.zeros((101, 3)), np.zeros((0, 2)), np.full((101, 2), np.nan),
-                              np.zeros((101, 2, 1)), np.array(["a", "b"]), np.array(3.0), np.zeros((50, 1)),
-                              np.array("other-run")])
+BAD_ARRAYS = st.sampled_from(
+    [
+        np.zeros(5),
+        np.zeros((101, 3)),
+        np.zeros((0, 2)),
+        np.full((101, 2), np.nan),
+        np.zeros((101, 2, 1)),
+        np.array(["a", "b"]),
+        np.array(3.0),
+        np.zeros((50, 1)),
+        np.array("other-run"),
+    ]
+)
 
 
 @st.composite
 def result_mutation(draw):
     ops = []
     for _ in range(draw(st.integers(1, 3))):
-        kind = draw(st.sampled_from(["json-set", "json-delete", "json-replace", "npz-set", "npz-delete",
-                                     "npz-bytes", "json-bytes"]))
+        kind = draw(
+            st.sampled_from(
+                ["json-set", "json-delete", "json-replace", "npz-set", "npz-delete", "npz-bytes", "json-bytes"]
+            )
+        )
         if kind == "json-set":
-            ops.append((kind, draw(st.sampled_from(["status", "message", "iterations", "objective", "params",
-                                                    "state_names", "control_names", "terms", "extra", "run_id",
-                                                    "wall_time"])), draw(st.sampled_from(WEIRD[:-1] + [None]))))
+            ops.append(
+                (
+                    kind,
+                    draw(
+                        st.sampled_from(
+                            [
+                                "status",
+                                "message",
+                                "iterations",
+                                "objective",
+                                "params",
+                                "state_names",
+                                "control_names",
+                                "terms",
+                                "extra",
+                                "run_id",
+                                "wall_time",
+                            ]
+                        )
+                    ),
+                    draw(st.sampled_from(WEIRD[:-1] + [None])),
+                )
+            )
         elif kind == "json-delete":
             ops.append((kind, draw(st.sampled_from(["status", "params", "state_names", "run_id", "objective"])), None))
         elif kind == "json-replace":
@@ -167,7 +237,7 @@ def result_mutation(draw):
         elif kind in ("npz-set", "npz-delete"):
             ops.append((kind, draw(ARRAYS), draw(BAD_ARRAYS)))
         else:
-            ops.append((kind, draw(st.integers(0, 10 ** 6)), draw(st.sampled_from(["truncate", "flip"]))))
+            ops.append((kind, draw(st.integers(0, 10**6)), draw(st.sampled_from(["truncate", "flip"]))))
     return ops
 
 
@@ -207,7 +277,7 @@ def apply_result_mutation(g: Path, ops):
                 continue
             b = p.read_bytes()
             i = key % max(len(b), 1)
-            p.write_bytes(b[:i] if val == "truncate" else b[:i] + bytes([b[i] ^ 0x5A]) + b[i + 1:] if b else b)
+            p.write_bytes(b[:i] if val == "truncate" else b[:i] + bytes([b[i] ^ 0x5A]) + b[i + 1 :] if b else b)
 
 
 @settings(max_examples=40, **SETTINGS)
@@ -223,8 +293,10 @@ def test_fuzz_result_folders_as_guess(capsys, result_folder, ops):
 
 
 # ----------------------------------------------------------------------------- data files
-STO = ("tracking\nversion=1\nnRows=5\nnColumns=2\ninDegrees=no\nendheader\ntime\ttheta\n"
-       "0\t0\n0.25\t0.2\n0.5\t0.5\n0.75\t0.8\n1\t1\n")
+STO = (
+    "tracking\nversion=1\nnRows=5\nnColumns=2\ninDegrees=no\nendheader\ntime\ttheta\n"
+    "0\t0\n0.25\t0.2\n0.5\t0.5\n0.75\t0.8\n1\t1\n"
+)
 
 
 @st.composite
@@ -240,9 +312,24 @@ def mutated_sto(draw):
         elif op == "duplicate":
             lines.insert(i, lines[i])
         elif op == "replace":
-            lines[i] = draw(st.sampled_from(["", "endheader", "nRows=x", "nRows=0", "inDegrees=maybe",
-                                             "time\ttime", "time\ttheta\textra", "0\tnan", "x\t1", "1e400\t0",
-                                             "0.1\t0.2\t0.3", "theta\ttime"]))
+            lines[i] = draw(
+                st.sampled_from(
+                    [
+                        "",
+                        "endheader",
+                        "nRows=x",
+                        "nRows=0",
+                        "inDegrees=maybe",
+                        "time\ttime",
+                        "time\ttheta\textra",
+                        "0\tnan",
+                        "x\t1",
+                        "1e400\t0",
+                        "0.1\t0.2\t0.3",
+                        "theta\ttime",
+                    ]
+                )
+            )
         else:
             parts = lines[i].split("\t")
             parts[draw(st.integers(0, len(parts) - 1))] = draw(st.sampled_from(["", "inf", "-0", "1e-300", "é"]))
@@ -263,8 +350,10 @@ def test_fuzz_tracking_data_files(capsys, case):
         data = Path(d) / "data.sto"
         data.write_bytes(body)
         f = Path(d) / "task.toml"
-        f.write_text(find_task("double-integrator").read_text() + f'\n[[objectives]]\nterm = "track-data"\n'
-                     f'options = {{ file = "{data}", type = "{typ}", nodes = "all" }}\n')
+        f.write_text(
+            find_task("double-integrator").read_text() + f'\n[[objectives]]\nterm = "track-data"\n'
+            f'options = {{ file = "{data}", type = "{typ}", nodes = "all" }}\n'
+        )
         out = Path(d) / "out"
         rc, err = run(capsys, "solve", f, "--out", out, "--quiet", "--max-iter", "15")
         assert_contract(rc, err, out, body.decode(errors="replace"))
@@ -280,7 +369,11 @@ def test_fuzz_task_files_subprocess(case):
         f = Path(d) / "task.toml"
         f.write_bytes(text)
         out = Path(d) / "out"
-        p = subprocess.run([sys.executable, "-m", "ocpkit.cli", "solve", str(f), "--out", str(out), "--quiet",
-                            "--max-iter", "15"], capture_output=True, text=True, timeout=300)
+        p = subprocess.run(
+            [sys.executable, "-m", "ocpkit.cli", "solve", str(f), "--out", str(out), "--quiet", "--max-iter", "15"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert "Traceback" not in p.stderr
         assert_contract(p.returncode, [ln for ln in p.stderr.splitlines() if ln.strip()], out, text[:2000])

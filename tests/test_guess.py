@@ -1,4 +1,5 @@
 """Initial guesses (ocpkit.guess) and one NLP assembly per solve."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,7 +33,7 @@ def test_prepare_guess_uses_the_given_nlp_and_matches_a_fresh_one():
     n0 = NLP.assembled
     z = prepare_guess(task, nlp=nlp)
     assert NLP.assembled == n0
-    z2 = prepare_guess(task)                     # assembles its own NLP: the same vector
+    z2 = prepare_guess(task)  # assembles its own NLP: the same vector
     np.testing.assert_array_equal(z, z2)
     # the offset applies on top of the seeded random start (then clipped to the bounds)
     raw = initial_guess(nlp, random=True, rng=np.random.default_rng(3))

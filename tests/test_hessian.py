@@ -1,4 +1,5 @@
 """The Hessian of the Lagrangian for IPOPT's exact-Hessian mode (ocpkit.hessian)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -21,7 +22,7 @@ def symmetric_patterns(draw):
     seed = draw(st.integers(0, 2**31 - 1))
     rng = np.random.default_rng(seed)
     B = rng.random((n, n)) < density
-    hubs = rng.random(n) < 0.15          # a few dense rows/columns, as for q in a skeleton
+    hubs = rng.random(n) < 0.15  # a few dense rows/columns, as for q in a skeleton
     B[hubs, :] |= rng.random((hubs.sum(), n)) < 0.9
     return B | B.T, seed
 
@@ -44,6 +45,7 @@ def test_recovery_plan_reads_every_entry_of_a_symmetric_matrix(case):
 
 
 # -- a hand-made problem with known second derivatives -------------------------------------------
+
 
 class _Model:
     """Just enough of a Model for a Problem/Layout: 3 states, 1 control."""
@@ -118,6 +120,7 @@ class _Transcription:
 
     def layout(self, problem):
         from ocpkit.problem import Layout
+
         return Layout(problem.model, problem.n_nodes, problem.all_parameters())
 
     def dynamics(self, problem):
@@ -126,6 +129,7 @@ class _Transcription:
 
 def test_lagrangian_hessian_matches_hand_derived_second_derivatives():
     from ocpkit.transcription import NLP
+
     cons, obj = _Cons([0.3, -1.0, 2.0]), _Obj()
     prob = Problem(model=_Model(), n_nodes=4, objectives=[(2.5, obj)], constraints=[cons])
     nlp = NLP(prob, _Transcription())
@@ -142,7 +146,7 @@ def test_lagrangian_hessian_matches_hand_derived_second_derivatives():
     want = np.zeros((nlp.n, nlp.n))
     ci = cons.bind(prob).index
     for b in range(ci.shape[0]):
-        Hl = cons.hess(z[ci[b]], lam[2 * b:2 * b + 2])
+        Hl = cons.hess(z[ci[b]], lam[2 * b : 2 * b + 2])
         np.add.at(want, (ci[b][:, None], ci[b][None, :]), Hl)  # a repeated variable sums its entries
     oi = obj.bind(prob).index
     for b in range(oi.shape[0]):
@@ -162,14 +166,20 @@ def test_runmad_running_hessian_matches_differences_of_the_lagrangian_gradient()
     vals = H(z, lam, sigma)
     got = sp.coo_matrix((vals, (H.pattern.rows, H.pattern.cols)), shape=(nlp.n, nlp.n)).tocsc()
     got = got + sp.tril(got, -1).T
-    JT = lambda zz: sp.coo_matrix((nlp.jacobian(zz), (nlp.pattern.rows, nlp.pattern.cols)),  # noqa: E731
-                                  shape=(nlp.m, nlp.n)).T
+    JT = lambda zz: (
+        sp.coo_matrix(
+            (nlp.jacobian(zz), (nlp.pattern.rows, nlp.pattern.cols)),  # noqa: E731
+            shape=(nlp.m, nlp.n),
+        ).T
+    )
     grad_l = lambda zz: sigma * nlp.gradient(zz) + JT(zz) @ lam  # noqa: E731
+
     def central(j, h):
         zp, zm = z.copy(), z.copy()
         zp[j] += h
         zm[j] -= h
         return (grad_l(zp) - grad_l(zm)) / (zp[j] - zm[j])
+
     err, scale, missing = 0.0, 0.0, 0
     for j in rng.choice(nlp.n, 120, replace=False):
         ref = central(j, 1e-5 * max(1.0, abs(z[j])))

@@ -1,9 +1,9 @@
 """The hooks with arguments (command line, pipelines, data readers, and the result hooks:
 metrics, files, report sections, animation), each through a run-time plugin as a third party
 would write it, and the built-in plugins' implementations."""
+
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +37,7 @@ def register():
         ocpkit.register(obj, name=name)
         names.append(name)
         return obj
+
     yield add
     for n in names:
         if get_plugin_manager().get_plugin(n) is not None:
@@ -47,15 +48,21 @@ def register():
 # ------------------------------------------------------------------ registration
 def test_hook_ocpkit_pipelines(register, capsys, tmp_path):
     from ocpkit.pipeline import find_pipeline, load_pipeline
+
     e = registry().entries["pipelines"]["nitschke2020"]
     assert e.plugin == "nitschke2020" and Path(e.factory).is_file()
     assert load_pipeline(find_pipeline("nitschke2020")).names() == [
-        "standing", "straight-running", "curved-running", "curved-running-clear"]
+        "standing",
+        "straight-running",
+        "curved-running",
+        "curved-running-clear",
+    ]
 
     class P:
         @ocpkit.hookimpl
         def ocpkit_pipelines(self):
             return {"demo": ROOT / "docs" / "examples" / "pendulum-pipeline.toml"}
+
     register(P(), "toy-pipelines")
     assert find_pipeline("demo") == ROOT / "docs" / "examples" / "pendulum-pipeline.toml"
     assert main(["run", "--list"]) == 0
@@ -67,6 +74,7 @@ def test_hook_ocpkit_pipelines(register, capsys, tmp_path):
 
 def test_hook_ocpkit_data_readers(register, tmp_path):
     from ocpkit.tracking import TrackingData, Variable, read_tracking
+
     assert registry().entries["data_readers"][".csv"].plugin == "runmad"
     assert registry().entries["data_readers"][".sto"].plugin == "osim"
 
@@ -75,18 +83,25 @@ def test_hook_ocpkit_data_readers(register, tmp_path):
         def ocpkit_data_readers(self):
             def read(path):
                 y = np.loadtxt(path)
-                return TrackingData(str(path), {("angle", "theta"): Variable("angle", "theta", "rad", y, np.ones_like(y))},
-                                    {}, len(y))
+                return TrackingData(
+                    str(path), {("angle", "theta"): Variable("angle", "theta", "rad", y, np.ones_like(y))}, {}, len(y)
+                )
+
             return {".txt": read}
+
     register(R(), "toy-reader")
     p = tmp_path / "theta.txt"
     p.write_text("0\n0.5\n1\n")
     td = read_tracking(p)
     np.testing.assert_array_equal(td.get("angle", "theta").mean, [0, 0.5, 1])
     # a tracking term reads it through the same registry (any data file with a reader)
-    task = load_task("double-integrator", overrides={"objectives": [
-        {"term": "track-data", "options": {"file": str(p), "type": "angle", "nodes": "all"}}]})
-    (w, term), = task.problem.objectives
+    task = load_task(
+        "double-integrator",
+        overrides={
+            "objectives": [{"term": "track-data", "options": {"file": str(p), "type": "angle", "nodes": "all"}}]
+        },
+    )
+    ((w, term),) = task.problem.objectives
     names, mean, var = term.data(3)
     assert names == ["theta"]
     np.testing.assert_array_equal(mean[:, 0], [0, 0.5, 1])
@@ -102,6 +117,7 @@ def test_hook_ocpkit_add_commands(register, capsys):
             p = subparsers.add_parser("hello", help="say hello")
             p.add_argument("--name", default="world")
             p.set_defaults(func=lambda args: seen.setdefault("name", args.name) and 0)
+
     register(C(), "toy-command")
     assert main(["hello", "--name", "ocpkit"]) == 0 and seen == {"name": "ocpkit"}
     with pytest.raises(SystemExit):
@@ -111,6 +127,7 @@ def test_hook_ocpkit_add_commands(register, capsys):
     pm = get_plugin_manager()
     owners = {}
     import argparse
+
     for impl in pm.hook.ocpkit_add_commands.get_hookimpls():
         sub = argparse.ArgumentParser().add_subparsers()
         impl.function(subparsers=sub)
@@ -123,6 +140,7 @@ def test_hook_ocpkit_add_commands(register, capsys):
         @ocpkit.hookimpl
         def ocpkit_add_commands(self, subparsers):
             subparsers.add_parser("solve")
+
     register(Dup(), "toy-dup")
     with pytest.raises(SystemExit) as e:
         main(["tasks"])
@@ -133,14 +151,16 @@ def test_hook_ocpkit_add_commands(register, capsys):
 # ------------------------------------------------------------------ results
 def test_hook_ocpkit_result_metrics(register, solved):
     from ocpkit.postprocess import result_metrics
+
     res = Result.load(solved / "double-integrator")
     assert res.task_spec["model"] == "pendulum" and res.task_spec["model_options"] == {"gravity": 0.0}
-    assert result_metrics(res) == {}           # no built-in plugin knows the pendulum
+    assert result_metrics(res) == {}  # no built-in plugin knows the pendulum
 
     class M:
         @ocpkit.hookimpl
         def ocpkit_result_metrics(self, result, spec):
             return {"final_theta": float(result.state("theta")[-1]), "nodes": spec["nodes"], "at_one": True}
+
     register(M(), "toy-metrics")
     m = result_metrics(res)
     assert m["final_theta"] == pytest.approx(1.0, abs=1e-8) and m["nodes"] == 101 and m["at_one"] is True
@@ -149,6 +169,7 @@ def test_hook_ocpkit_result_metrics(register, solved):
         @ocpkit.hookimpl
         def ocpkit_result_metrics(self, result, spec):
             return {"nodes": 1}
+
     register(Clash(), "toy-clash")
     with pytest.raises(ocpkit.PluginError, match="metric 'nodes' given by both"):
         result_metrics(res)
@@ -156,6 +177,7 @@ def test_hook_ocpkit_result_metrics(register, solved):
 
 def test_hook_ocpkit_result_files(register, solved, tmp_path):
     import shutil
+
     out = tmp_path / "OUT"
     shutil.copytree(solved, out)
 
@@ -171,6 +193,7 @@ def test_hook_ocpkit_result_files(register, solved, tmp_path):
         @ocpkit.hookimpl
         def ocpkit_result_files(self, result, folder):
             raise RuntimeError("no luck")
+
     register(F(), "toy-files")
     register(Broken(), "toy-broken")
     text = write_report(out, stream=open("/dev/null", "w")).read_text()
@@ -181,6 +204,7 @@ def test_hook_ocpkit_result_files(register, solved, tmp_path):
 
 def test_hook_ocpkit_report_sections(register, solved, tmp_path):
     import shutil
+
     out = tmp_path / "OUT"
     shutil.copytree(solved, out)
     got = {}
@@ -191,6 +215,7 @@ def test_hook_ocpkit_report_sections(register, solved, tmp_path):
             got.update(results)
             objs = ", ".join(f"{n} {r.objective:.4f}" for n, r in results.items())
             return [Section("Toy objectives", objs, [Path("double-integrator") / "pic.png"])]
+
     register(S(), "toy-sections")
     text = write_report(out, stream=open("/dev/null", "w")).read_text()
     assert set(got) == {"double-integrator", "pendulum-swingup"}
@@ -202,18 +227,20 @@ def test_hook_ocpkit_report_sections(register, solved, tmp_path):
 def test_hook_ocpkit_animation(register, solved, tmp_path):
     from ocpkit.errors import OcpkitError
     from ocpkit.postprocess import animate
-    gif = animate(solved / "pendulum-swingup", tmp_path / "p.gif", fps=50)     # the pendulum plugin's
+
+    gif = animate(solved / "pendulum-swingup", tmp_path / "p.gif", fps=50)  # the pendulum plugin's
     assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
     calls = []
 
     class A:
         @ocpkit.hookimpl
-        def ocpkit_animation(self, result, path):        # fps left out of the signature
+        def ocpkit_animation(self, result, path):  # fps left out of the signature
             calls.append(result.task)
             if result.task != "double-integrator":
                 return None
             Path(path).write_text("toy")
             return Path(path)
+
     register(A(), "toy-animation")
     assert animate(solved / "double-integrator", tmp_path / "d.gif").read_text() == "toy"
     # firstresult: the later plugin was asked first; the pendulum plugin answers for the swing-up

@@ -1,4 +1,5 @@
 """Stopping a solve (on request or Ctrl-C) saves the current iterate; resuming reaches the same optimum."""
+
 from __future__ import annotations
 
 import json
@@ -26,6 +27,7 @@ def test_stop_request_then_resume_reaches_same_optimum(tmp_path):
     def progress(it, obj, inf_pr, inf_du):
         if it >= 15:
             stop.set()
+
     t2 = load_task("pendulum-swingup")
     part = solve(t2.problem, t2.transcription, t2.solver_options, progress=progress, stop=stop)
     assert not part.success and part.iterations <= 16
@@ -39,8 +41,12 @@ def test_stop_request_then_resume_reaches_same_optimum(tmp_path):
 @pytest.mark.skipif(not (data_dir(must_exist=False) / "runmad").is_dir(), reason="no runMaD data")
 def test_ctrl_c_saves_iterate_and_exits_130(tmp_path):
     out = tmp_path / "standing"
-    p = subprocess.Popen([sys.executable, "-m", "ocpkit.cli", "solve", "standing", "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "ocpkit.cli", "solve", "standing", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     # wait until IPOPT iterates (progress lines on stderr), then interrupt
     t0 = time.time()
     seen = False
@@ -70,7 +76,7 @@ def _group_pids(pgid: int) -> list[int]:
                 stat = f.read()
         except OSError:
             continue
-        fields = stat.rsplit(")", 1)[1].split()      # after "(comm)": state, ppid, pgrp, …
+        fields = stat.rsplit(")", 1)[1].split()  # after "(comm)": state, ppid, pgrp, …
         if int(fields[2]) == pgid and fields[0] != "Z":
             out.append(int(d))
     return out
@@ -81,17 +87,28 @@ def test_ctrl_c_during_forked_standing_batch_exits_130_and_resumes(tmp_path):
     """Ctrl-C reaches the whole foreground process group: the batch's parent and its forked
     starts.  The parent exits 130, no start outlives it, and ``--resume`` completes the batch."""
     out = tmp_path / "paper"
-    cmd = [sys.executable, "-m", "ocpkit.cli", "paper", "--out", str(out), "--starts", "4", "--tasks", "standing",
-           "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "ocpkit.cli",
+        "paper",
+        "--out",
+        str(out),
+        "--starts",
+        "4",
+        "--tasks",
+        "standing",
+        "--quiet",
+    ]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         t0 = time.time()
-        while time.time() - t0 < 120 and len(_group_pids(p.pid)) < 3:   # the parent and two starts
+        while time.time() - t0 < 120 and len(_group_pids(p.pid)) < 3:  # the parent and two starts
             assert p.poll() is None, p.stderr.read()
             time.sleep(0.2)
         assert len(_group_pids(p.pid)) >= 3, "the batch's starts never ran"
         time.sleep(1.0)
-        os.killpg(p.pid, signal.SIGINT)                  # what a terminal's Ctrl-C does
+        os.killpg(p.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
         _, err = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
@@ -101,7 +118,7 @@ def test_ctrl_c_during_forked_standing_batch_exits_130_and_resumes(tmp_path):
     while _group_pids(p.pid) and time.time() - t0 < 10:
         time.sleep(0.1)
     assert _group_pids(p.pid) == [], "a forked start outlived the interrupted batch"
-    assert not (out / "standing" / "multistart.json").exists()      # no summary of a partial batch
+    assert not (out / "standing" / "multistart.json").exists()  # no summary of a partial batch
     done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "standing" / "multistart.json").read_text())
@@ -118,9 +135,20 @@ def test_ctrl_c_to_the_parent_stops_both_concurrent_curved_solves_and_saves_them
     # a stand-in parent result: any runMaD result starts the curved tasks (here a standing one)
     st = load_task("standing")
     from ocpkit.run import run_task
+
     assert run_task(st, out / "straight-running", seed=1, quiet=True).success
-    cmd = [sys.executable, "-m", "ocpkit.cli", "paper", "--out", str(out), "--resume",
-           "--tasks", "curved-running", "curved-running-clear"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "ocpkit.cli",
+        "paper",
+        "--out",
+        str(out),
+        "--resume",
+        "--tasks",
+        "curved-running",
+        "curved-running-clear",
+    ]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(iter(p.stderr.readline, "")), daemon=True)
@@ -132,7 +160,7 @@ def test_ctrl_c_to_the_parent_stops_both_concurrent_curved_solves_and_saves_them
             assert p.poll() is None, "".join(lines)
             time.sleep(0.2)
         assert iterating("curved-running") and iterating("curved-running-clear"), "".join(lines)
-        p.send_signal(signal.SIGINT)                      # to the parent only
+        p.send_signal(signal.SIGINT)  # to the parent only
         p.wait(timeout=120)
     finally:
         if p.poll() is None:

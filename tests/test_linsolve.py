@@ -2,6 +2,7 @@
 
 The choice is made once per process, before cyipopt is imported, so each case runs in its own
 interpreter."""
+
 from __future__ import annotations
 
 import json
@@ -45,9 +46,9 @@ def _compatible_system_mumps() -> str:
 def test_version_strings_are_read_from_binaries(tmp_path):
     lib = tmp_path / "libdmumps_seq-5.5.so"
     lib.write_bytes(b"\x7fELF junk\x00" + b"H\xb85.5.1\x00\x00\x00" + b"more 15.5.12\x00 5.6.0\x00")
-    assert linsolve.versions_in(lib) == {"5.5.1", "5.6.0"}      # "15.5.12" is not a MUMPS version
+    assert linsolve.versions_in(lib) == {"5.5.1", "5.6.0"}  # "15.5.12" is not a MUMPS version
     assert linsolve.versions_in(tmp_path / "missing.so") == set()
-    assert "5.5.1" in linsolve.versions_in(linsolve.wheel_mumps())   # the wheel this project pins
+    assert "5.5.1" in linsolve.versions_in(linsolve.wheel_mumps())  # the wheel this project pins
 
 
 def test_wheel_and_system_mumps_reach_the_same_optimum():
@@ -73,9 +74,13 @@ def test_incompatible_or_missing_library_is_a_one_line_error(tmp_path):
     bad = tmp_path / "libdmumps_seq-9.9.so"
     bad.write_bytes(b"\x00" + b"H\xb89.9.9\x00")
     for mode, words in ((str(tmp_path / "nope.so"), "no such library file"), (str(bad), "incompatible MUMPS")):
-        r = subprocess.run([sys.executable, "-m", "ocpkit.cli", "solve", "pendulum-swingup", "--out",
-                            str(tmp_path / "out")], capture_output=True, text=True,
-                           env={**os.environ, linsolve.ENV: mode}, timeout=300)
+        r = subprocess.run(
+            [sys.executable, "-m", "ocpkit.cli", "solve", "pendulum-swingup", "--out", str(tmp_path / "out")],
+            capture_output=True,
+            text=True,
+            env={**os.environ, linsolve.ENV: mode},
+            timeout=300,
+        )
         assert r.returncode == 2
         err = r.stderr.strip().splitlines()
         assert len(err) == 1 and linsolve.ENV in err[0] and words in err[0], r.stderr
@@ -83,8 +88,7 @@ def test_incompatible_or_missing_library_is_a_one_line_error(tmp_path):
 
 
 def test_cyipopt_imported_first_keeps_the_wheel():
-    code = ("import cyipopt\nfrom ocpkit.linsolve import select_mumps\nc = select_mumps()\n"
-            "print(c.kind, '|', c.reason)")
+    code = "import cyipopt\nfrom ocpkit.linsolve import select_mumps\nc = select_mumps()\nprint(c.kind, '|', c.reason)"
     r = _run(code, None)
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("wheel |") and "imported before" in r.stdout
@@ -96,7 +100,7 @@ def test_cyipopt_imported_first_keeps_the_wheel():
 def test_choice_is_cached_per_process(monkeypatch):
     monkeypatch.setattr(linsolve, "_choice", linsolve.MumpsChoice("wheel", reason="test"))
     monkeypatch.setenv(linsolve.ENV, "/does/not/matter")
-    assert linsolve.select_mumps().reason == "test"      # no second choice, no error
+    assert linsolve.select_mumps().reason == "test"  # no second choice, no error
     with pytest.raises(OcpkitError):
         monkeypatch.setattr(linsolve, "_choice", None)
         monkeypatch.setitem(sys.modules, "cyipopt", sys.modules.get("cyipopt", object()))
@@ -134,10 +138,11 @@ def test_system_mumps_orders_the_same_way_in_every_process(monkeypatch):
 
 def test_fork_executor_chooses_once_and_its_calls_inherit(monkeypatch):
     from ocpkit.forking import ForkExecutor
+
     monkeypatch.setattr(linsolve, "_choice", None)
     monkeypatch.setenv(linsolve.ENV, "wheel")
     with ForkExecutor(max_workers=2) as ex:
         parent = linsolve._choice
-        assert parent is not None and parent.kind == "wheel"        # chosen before any fork
+        assert parent is not None and parent.kind == "wheel"  # chosen before any fork
         inherited = ex.submit(lambda: linsolve._choice).result()
     assert inherited == parent

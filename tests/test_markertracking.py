@@ -1,9 +1,8 @@
 """Marker and GRF tracking (Nitschke et al. 2023): readers, marker kinematics, term derivatives."""
+
 from __future__ import annotations
 
 import gzip
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +23,7 @@ MODEL_OPTIONS = {"osim": f"{D}/Participant_02.osim", "paths": f"{D}/muscle_paths
 @pytest.fixture(scope="module")
 def model():
     from ocpkit_runmad.model import runmad_model
+
     return runmad_model(**MODEL_OPTIONS)
 
 
@@ -31,6 +31,7 @@ def model():
 @needs_data
 def test_trial_csv_known_values():
     from ocpkit_markertracking.data import motion_window, read_trial_csv
+
     m = read_trial_csv(P02 / "npose_measured.csv.gz")
     assert m.n_samples == 955
     assert len(m.names("marker")) == 41 and "LCalM" not in m.names("marker")
@@ -44,8 +45,11 @@ def test_trial_csv_known_values():
     assert i.signals[c7[0]].segment == "torso"
     np.testing.assert_allclose(i.signals[c7[0]].position, [-0.081284, 0.421818, -0.001068], atol=1e-6)
     ev = P02 / "events.csv"
-    for trial, n, first, stance in (("straight_running", 149, 97, 10), ("curved_running", 157, 132, 8),
-                                    ("vcut", 175, 99, 12)):
+    for trial, n, first, stance in (
+        ("straight_running", 149, 97, 10),
+        ("curved_running", 157, 132, 8),
+        ("vcut", 175, 99, 12),
+    ):
         a, b = motion_window(ev, trial)
         assert (a, b - a) == (first, n)
         # the first node of right stance (GRF_y_r > 0), 0-based: 11, 9 and 13 in MATLAB's counting
@@ -67,17 +71,21 @@ def _write(tmp_path, name, text, gz=False):
 HEADER = "type,name,unit,segment,px,py,pz,direction,sample,mean,var\n"
 
 
-@pytest.mark.parametrize("body, match", [
-    ("", "empty file"),
-    ("type,name,unit,sample,mean,var\nGRF,GRF_y_r,BW%,0,1,0\n", "missing column 'segment'"),
-    (HEADER + "GRF,GRF_y_r,BW%,,,,,,0,abc,0\n", "line 2, column mean: 'abc' is not a number"),
-    (HEADER + "GRF,GRF_y_r,BW%,,,,,,x,1,0\n", "line 2, column sample: 'x' is not an integer"),
-    (HEADER + "marker,C7,mm,torso,0,0,0,w,0,1,0\n", "marker 'C7' has direction 'w'"),
-    (HEADER + "GRF,GRF_y_r,BW%,,,,,0,1,0\n", "line 2 has 10 fields"),
-])
+@pytest.mark.parametrize(
+    "body, match",
+    [
+        ("", "empty file"),
+        ("type,name,unit,sample,mean,var\nGRF,GRF_y_r,BW%,0,1,0\n", "missing column 'segment'"),
+        (HEADER + "GRF,GRF_y_r,BW%,,,,,,0,abc,0\n", "line 2, column mean: 'abc' is not a number"),
+        (HEADER + "GRF,GRF_y_r,BW%,,,,,,x,1,0\n", "line 2, column sample: 'x' is not an integer"),
+        (HEADER + "marker,C7,mm,torso,0,0,0,w,0,1,0\n", "marker 'C7' has direction 'w'"),
+        (HEADER + "GRF,GRF_y_r,BW%,,,,,0,1,0\n", "line 2 has 10 fields"),
+    ],
+)
 def test_trial_csv_bad_input(tmp_path, body, match):
     from ocpkit_markertracking.data import MarkerDataError, read_trial_csv
     from ocpkit.errors import OcpkitError
+
     p = _write(tmp_path, "bad.csv.gz", HEADER[:0] + body, gz=True)
     with pytest.raises(MarkerDataError, match=match) as e:
         read_trial_csv(p)
@@ -86,6 +94,7 @@ def test_trial_csv_bad_input(tmp_path, body, match):
 
 def test_trial_window_and_events_errors(tmp_path):
     from ocpkit_markertracking.data import MarkerDataError, motion_window, read_trial_csv
+
     p = _write(tmp_path, "t.csv", HEADER + "GRF,GRF_y_r,BW%,,,,,,0,1,0\nGRF,GRF_y_r,BW%,,,,,,2,3,0\n")
     td = read_trial_csv(p)
     np.testing.assert_equal(td.window(0, 1, [0]), [[1.0]])
@@ -106,6 +115,7 @@ def test_trial_window_and_events_errors(tmp_path):
 @pytest.mark.skipif(TRC is None or not TRC.is_file(), reason="moco3d data not available")
 def test_trc_known_values():
     from ocpkit_markertracking.data import read_trc
+
     t = read_trc(TRC)
     assert (t.units, t.rate, len(t.names), t.positions.shape) == ("mm", 100.0, 41, (238, 41, 3))
     assert t.names[:3] == ["R.Shoulder", "L.Shoulder", "R.Clavicle"]
@@ -116,33 +126,44 @@ def test_trc_known_values():
     np.testing.assert_allclose(t.metres()[0, 0], [-0.652630, 1.529542, -0.094520])
 
 
-TRC_HEAD = ("PathFileType\t4\t(X/Y/Z)\tx.trc\n"
-            "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n"
-            "100\t100\t2\t2\tmm\t100\t1\t2\n"
-            "Frame#\tTime\tA\t\t\tB\t\t\n"
-            "\t\tX1\tY1\tZ1\tX2\tY2\tZ2\n\n")
+TRC_HEAD = (
+    "PathFileType\t4\t(X/Y/Z)\tx.trc\n"
+    "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n"
+    "100\t100\t2\t2\tmm\t100\t1\t2\n"
+    "Frame#\tTime\tA\t\t\tB\t\t\n"
+    "\t\tX1\tY1\tZ1\tX2\tY2\tZ2\n\n"
+)
 
 
 def test_trc_missing_cells_are_nan(tmp_path):
     from ocpkit_markertracking.data import read_trc
+
     p = _write(tmp_path, "ok.trc", TRC_HEAD + "1\t0.00\t1\t2\t3\t\t\t\n2\t0.01\t4\t5\t6\t7\t8\t9\n")
     t = read_trc(p)
     assert np.isnan(t.marker("B")[0]).all()
     np.testing.assert_allclose(t.marker("B")[1], [7, 8, 9])
 
 
-@pytest.mark.parametrize("text, match", [
-    ("hello\n", "not a .trc file"),
-    (TRC_HEAD.replace("\t2\t2\tmm", "\t2\t3\tmm") + "1\t0\t1\t2\t3\t4\t5\t6\n2\t0.01\t1\t2\t3\t4\t5\t6\n",
-     "names 2 markers, NumMarkers is 3"),
-    (TRC_HEAD + "1\t0\t1\t2\t3\t4\t5\t6\n", "1 data rows, NumFrames is 2"),
-    (TRC_HEAD + "1\t0\t1\tfoo\t3\t4\t5\t6\n2\t0.01\t1\t2\t3\t4\t5\t6\n", r"line 7, A Y: 'foo' is not a number"),
-    (TRC_HEAD.replace("\tmm\t", "\tinch\t") + "1\t0\t1\t2\t3\t4\t5\t6\n", "Units 'inch'"),
-    (TRC_HEAD.replace("\tB\t", "\tA\t") + "1\t0\t1\t2\t3\t4\t5\t6\n2\t0.01\t1\t2\t3\t4\t5\t6\n",
-     "marker 'A' appears twice"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("hello\n", "not a .trc file"),
+        (
+            TRC_HEAD.replace("\t2\t2\tmm", "\t2\t3\tmm") + "1\t0\t1\t2\t3\t4\t5\t6\n2\t0.01\t1\t2\t3\t4\t5\t6\n",
+            "names 2 markers, NumMarkers is 3",
+        ),
+        (TRC_HEAD + "1\t0\t1\t2\t3\t4\t5\t6\n", "1 data rows, NumFrames is 2"),
+        (TRC_HEAD + "1\t0\t1\tfoo\t3\t4\t5\t6\n2\t0.01\t1\t2\t3\t4\t5\t6\n", r"line 7, A Y: 'foo' is not a number"),
+        (TRC_HEAD.replace("\tmm\t", "\tinch\t") + "1\t0\t1\t2\t3\t4\t5\t6\n", "Units 'inch'"),
+        (
+            TRC_HEAD.replace("\tB\t", "\tA\t") + "1\t0\t1\t2\t3\t4\t5\t6\n2\t0.01\t1\t2\t3\t4\t5\t6\n",
+            "marker 'A' appears twice",
+        ),
+    ],
+)
 def test_trc_bad_input(tmp_path, text, match):
     from ocpkit_markertracking.data import MarkerDataError, read_trc
+
     p = _write(tmp_path, "bad.trc", text)
     with pytest.raises(MarkerDataError, match=match) as e:
         read_trc(p)
@@ -158,6 +179,7 @@ def test_marker_positions_match_opensim(model):
     from ocpkit.transcription import Transcription  # noqa: F401
     from ocpkit.plugins import registry
     from ocpkit_markertracking.terms import TrackMarkers
+
     term = TrackMarkers(trial="npose", window=9)
     prob = Problem(model=model, n_nodes=1, objectives=[(1.0, term)])
     registry().get("transcriptions", "static")().assemble(prob)
@@ -188,6 +210,7 @@ def test_term_gradients(name):
     from ocpkit.testing.checks import check_objective
     from ocpkit.testing.runner import example_problem
     from ocpkit.testing.sampling import sample_point
+
     term, prob, nlp = example_problem("objectives", registry().get("objectives", name))
     rng = np.random.default_rng(1)
     for _ in range(2):
@@ -206,6 +229,7 @@ def test_motion_terms_on_a_trial_window(model):
     from ocpkit.testing.sampling import sample_point
     from ocpkit_markertracking.data import read_trial_csv
     from ocpkit_markertracking.terms import TrackGRF, TrackMarkers
+
     g, mk = TrackGRF(trial="vcut"), TrackMarkers(trial="vcut")
     prob = Problem(model=model, n_nodes=175, objectives=[(1.0, g), (1.0, mk)])
     nlp = registry().get("transcriptions", "backward-euler")().assemble(prob)
@@ -233,11 +257,11 @@ def test_motion_terms_on_a_trial_window(model):
 
 
 def test_first_node_dynamics_jacobian():
-    from ocpkit.plugins import registry
     from ocpkit.testing.checks import check_constraint
     from ocpkit.testing.runner import example_problem
     from ocpkit.testing.sampling import sample_point
     from ocpkit_markertracking.constraints import FirstNodeDynamics
+
     term, prob, nlp = example_problem("constraints", FirstNodeDynamics)
     rep = check_constraint(term, prob, sample_point(nlp, np.random.default_rng(2)))
     assert rep.ok, rep
@@ -259,9 +283,10 @@ def test_first_node_frees_pelvis_rows_and_offset_transcription(model):
     from ocpkit.testing.sampling import sample_point
     from ocpkit.variables import Variable
     from ocpkit_markertracking.constraints import FirstNodeDynamics
+
     c = FirstNodeDynamics()
     prob = Problem(model=model, n_nodes=3, constraints=[c], duration=Variable("duration", 0.02, 0.02, 0.02))
-    nlp = registry().get("transcriptions", "backward-euler")().assemble(prob)
+    registry().get("transcriptions", "backward-euler")().assemble(prob)  # sets the layout the binding reads
     kept = c.row_names(c.bind(prob))
     assert len(kept) == 340 and not any(k.startswith("kin_pelvis") for k in kept)
     # static-cp-offset: the CP y-rows shifted by the parameter, Jacobian checked by finite differences
@@ -271,8 +296,11 @@ def test_first_node_frees_pelvis_rows_and_offset_transcription(model):
     z = sample_point(snlp, np.random.default_rng(4))
     rep = check_nlp(snlp, z)
     assert rep.ok, rep
-    base = registry().get("transcriptions", "static")().assemble(
-        Problem(model=model, n_nodes=1, parameters=[Variable("cp_offset", -0.1, 0.1, 0.0, "m")]))
+    base = (
+        registry()
+        .get("transcriptions", "static")()
+        .assemble(Problem(model=model, n_nodes=1, parameters=[Variable("cp_offset", -0.1, 0.1, 0.0, "m")]))
+    )
     d = snlp.constraints_fn(z) - base.constraints_fn(z)
     rows = [i for i, n in enumerate(model.residual_names) if n.startswith("CP_") and n.endswith("_py")]
     assert len(rows) == 16
@@ -289,13 +317,31 @@ def test_data_guess_follows_the_trial():
     from ocpkit.task import load_task
     from ocpkit_markertracking.data import read_trial_csv
     from ocpkit_markertracking.guess import data_guess
+
     task = load_task("vcut-angle", overrides={"model_options": {"cp_offset": 0.01}})
     nlp = task.transcription.assemble(task.problem)
     m, lay = task.problem.model, nlp.layout
     from ocpkit.guess import initial_guess
+
     z0 = initial_guess(nlp)
-    standing = Result(0, "", 0, 0.0, {}, 0.0, 0.0, 0.0, 0.0, z0[lay.x][:1], z0[lay.u][:1], np.zeros((1, m.nx)),
-                      {"cp_offset": 0.01}, m.state_names, m.control_names, z0)
+    standing = Result(
+        0,
+        "",
+        0,
+        0.0,
+        {},
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        z0[lay.x][:1],
+        z0[lay.u][:1],
+        np.zeros((1, m.nx)),
+        {"cp_offset": 0.01},
+        m.state_names,
+        m.control_names,
+        z0,
+    )
     z = data_guess(task, standing, nlp)
     inv = read_trial_csv(P02 / "vcut_inverse.csv.gz")
     knee = inv.window(99, 274, inv.select("angle", ["knee_angle_r"]))[:, 0]
@@ -320,6 +366,7 @@ def test_data_guess_follows_the_trial():
 def test_pipeline_rejects_bad_input(tmp_path):
     from ocpkit.errors import OcpkitError
     from ocpkit_markertracking.pipeline import run, solve_motion
+
     with pytest.raises(OcpkitError, match="unknown simulation 'hopping'"):
         run(tmp_path / "o", tasks=["hopping"])
     with pytest.raises(OcpkitError, match="guess must be one of"):

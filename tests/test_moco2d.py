@@ -1,6 +1,7 @@
 """Tests of the moco2d plugin: DeGrooteFregly2016 muscles and smooth sphere contact against
 OpenSim 4.6's own force computations, derivative checks, the symmetry constraint and a coarse
 tracking solve (OpenSim Moco's example2DWalking data, read from the shared data folder)."""
+
 from __future__ import annotations
 
 import sys
@@ -17,7 +18,6 @@ except ImportError:  # not yet in the editable install: import from the source t
     sys.path.insert(0, str(ROOT / "plugins"))
 
 import ocpkit  # noqa: E402
-from ocpkit.model import NodeData  # noqa: E402
 from ocpkit.plugins import registry  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "moco2d"
@@ -32,6 +32,7 @@ pytestmark = pytest.mark.skipif(not OSIM.exists(), reason="Moco 2-D walking data
 def plugin():
     if "moco2d" not in registry().names("models"):
         import ocpkit_moco2d.plugin as P
+
         ocpkit.register(P, name="moco2d-test")
     return True
 
@@ -93,7 +94,7 @@ def test_contact_matches_opensim(model, osim_model):
             f = osim.SmoothSphereHalfSpaceForce.safeDownCast(om.getComponent("/" + s.name))
             rec = f.getRecordValues(st)
             rv = np.array([rec.get(j) for j in range(12)])
-            scale = max(np.abs(rv[:3]).max(), 1.0)   # N; tolerance 1e-8 relative, 1e-8 N floor
+            scale = max(np.abs(rv[:3]).max(), 1.0)  # N; tolerance 1e-8 relative, 1e-8 N floor
             n_loaded += scale > 10.0
             # force on the sphere's body (record 0:3) and, from the half-space record (force and
             # torque on ground about its origin), the moment about the ground origin
@@ -107,6 +108,7 @@ def test_muscle_curves_match_opensim(model, osim_model):
     """Same L and V as OpenSim → tendon force to round-off; the model's own (polynomial) L, V →
     within the path-fit error."""
     from ocpkit_moco2d.dgf import tendon_force
+
     osim, om, st = osim_model
     mus = model.component("muscles")
     coords = model.skeleton.coordinate_names
@@ -122,7 +124,7 @@ def test_muscle_curves_match_opensim(model, osim_model):
         FT = np.array([m.getTendonForce(st) for m in ms])
         mine = tendon_force(x[i, ia], L, V, mus.p, False)[0]
         np.testing.assert_allclose(mine, FT, rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(own["L"][i], L, atol=5e-4)          # path polynomial: < 0.5 mm
+        np.testing.assert_allclose(own["L"][i], L, atol=5e-4)  # path polynomial: < 0.5 mm
         worst = max(worst, float(np.max(np.abs(own["FT"][i] - FT) / mus.p.Fiso)))
     assert worst < 0.005, f"tendon force differs from OpenSim by {worst:.3%} of Fiso"
 
@@ -145,6 +147,7 @@ def test_muscle_moment_arms_match_opensim(model, osim_model):
 
 def test_activation_dynamics_matches_opensim(model, osim_model):
     from ocpkit_moco2d.dgf import activation_rate
+
     osim, om, st = osim_model
     mus = model.component("muscles")
     rng = np.random.default_rng(4)
@@ -181,7 +184,7 @@ def test_equations_of_motion_match_opensim(model, osim_model):
     free = [coords.index(c) for c in ("pelvis_tilt", "pelvis_tx", "pelvis_ty", "lumbar")]
     for i in range(x.shape[0]):
         u = np.zeros(model.nu)
-        u[:mus.nm] = rng.uniform(0.01, 1.0, mus.nm)
+        u[: mus.nm] = rng.uniform(0.01, 1.0, mus.nm)
         u[-1] = rng.uniform(-20.0, 20.0)
         _set_state(om, st, coords, x[i, iq], x[i, iu], mus.names, x[i, ia])
         ctrl = om.updControls(st)
@@ -193,7 +196,7 @@ def test_equations_of_motion_match_opensim(model, osim_model):
         xd = np.zeros(model.nx)
         xd[iq] = x[i, iu]
         xd[iu] = [cs.get(c).getAccelerationValue(st) for c in coords]
-        eom = model.residual(x[i], xd, u)[rows] * model.meta["body_weight"]      # N, N m
+        eom = model.residual(x[i], xd, u)[rows] * model.meta["body_weight"]  # N, N m
         assert np.abs(eom[free]).max() < 1e-6 * max(1.0, np.abs(xd[iu]).max())
         assert np.abs(eom).max() < 1.5, eom
 
@@ -203,6 +206,7 @@ def test_nlp_derivatives_at_a_gait_point(plugin):
     from ocpkit.task import load_task
     from ocpkit.testing import check_nlp
     from ocpkit_moco2d.guess import reference_guess
+
     rng = np.random.default_rng(0)
     for name in ("moco2d-tracking", "moco2d-prediction"):
         task = load_task(name, overrides={"nodes": 6})
@@ -218,6 +222,7 @@ def test_nlp_derivatives_at_a_gait_point(plugin):
 
 def test_check_model(model):
     from ocpkit.testing import check_model, check_output, sample_nodes
+
     x, xd, u = sample_nodes(model, 25, 7)
     rep = check_model(model, x, xd, u)
     assert rep.ok, str(rep)
@@ -227,6 +232,7 @@ def test_check_model(model):
 def test_ocpkit_check_command(plugin):
     import io
     from ocpkit.testing import run_checks
+
     buf = io.StringIO()
     assert run_checks(["moco2d", "symmetry", "integral-effort"], samples=10, stream=buf) == 0, buf.getvalue()
 
@@ -238,15 +244,17 @@ def test_model_sizes_and_neutral(model):
     con = model.component("contact")
     x = model.neutral_state()[None]
     r = con.forces(model.node_data(x, np.zeros_like(x), np.zeros((1, model.nu))), False)
-    assert np.abs(r["F"]).max() < 50.0          # f_H(0) > 0 through c_f = 1e-5
+    assert np.abs(r["F"]).max() < 50.0  # f_H(0) > 0 through c_f = 1e-5
 
 
 def test_swap_and_symmetry(model, plugin):
     from ocpkit_moco2d.terms import swap_sides
+
     assert swap_sides("knee_angle_r_speed") == "knee_angle_l_speed"
     assert swap_sides("a_soleus_l") == "a_soleus_r"
     assert swap_sides("pelvis_tx") == "pelvis_tx"
     from ocpkit.task import load_task
+
     task = load_task("moco2d-prediction")
     nlp = task.transcription.assemble(task.problem)
     con = next(b for b in nlp.constraints if b.term.name == "symmetry")
@@ -270,6 +278,7 @@ def test_tracking_converges(plugin):
     from ocpkit.solver import solve
     from ocpkit.task import load_task
     from ocpkit_moco2d.guess import reference_guess
+
     task = load_task("moco2d-tracking", overrides={"nodes": 21})
     t0 = time.perf_counter()
     res = solve(task.problem, task.transcription, task.solver_options, guess=reference_guess(task))

@@ -6,6 +6,7 @@
   OpenSim's SmoothSphereHalfSpaceForces of each foot at a state of the example's model;
 * a few iterations of the torque-driven study on a coarse mesh lower the objective.
 """
+
 from __future__ import annotations
 
 import os
@@ -15,12 +16,15 @@ import pytest
 
 DATA = os.environ.get("OCPKIT_DATA", os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data"))
 MOCO3D = os.path.join(DATA, "moco3d")
-pytestmark = [pytest.mark.skipif(not os.path.isdir(MOCO3D), reason="no moco3d data"),
-              pytest.mark.filterwarnings("ignore:coordinates.sto")]
+pytestmark = [
+    pytest.mark.skipif(not os.path.isdir(MOCO3D), reason="no moco3d data"),
+    pytest.mark.filterwarnings("ignore:coordinates.sto"),
+]
 
 
 def _task(study, nodes=4, duration=None):
     from ocpkit.task import load_task
+
     over = {"nodes": nodes}
     if duration:
         over["duration"] = {"value": duration}
@@ -34,6 +38,7 @@ def _terms(task):
 def _guess_z(task):
     from ocpkit.guess import initial_guess
     from ocpkit_moco3d.guess import reference_guess
+
     nlp = task.transcription.assemble(task.problem)
     return nlp, initial_guess(nlp, reference_guess(task))
 
@@ -87,9 +92,8 @@ def test_grf_tracking_term_derivatives():
     V[:, m.state_names.index("pelvis_ty")] -= 0.03
     f0 = _fd_check(term, b, V)
     y, _ = term.values(b, V)
-    assert np.abs(y).max() > 50.0          # contact forces present in the check
+    assert np.abs(y).max() > 50.0  # contact forces present in the check
     # the value is (1/mg) Σ_p T q_p ‖F_p − F_ref,p‖²
-    w = 5e-3
     qw = np.asarray(b.qw)
     assert np.isclose(f0, float(np.sum(qw * (y - b.ref) ** 2)))
     assert np.isclose(qw[:, 0].sum(), 0.3 / m.meta["body_weight"])
@@ -106,6 +110,7 @@ def test_initial_window_bounds_and_jacobian():
     spd = np.array([n.endswith("_speed") for n in names])
     assert np.allclose(width[spd], 0.2) and np.allclose(width[~spd], 0.1)
     from ocpkit_moco2d.terms import TrackStorage
+
     nm, t, Y = TrackStorage("moco3d/coordinates.sto").reference()
     j = nm.index("knee_angle_r")
     mid = 0.5 * (np.asarray(b.upper) + np.asarray(b.lower))
@@ -118,15 +123,18 @@ def test_contact_group_sums_match_opensim():
     osim = pytest.importorskip("opensim")
     osim.Logger.setLevelString("error")
     import sys
+
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
     from moco_3d import SPHERES, _moco_base_model
     import ocpkit
+
     model = ocpkit.load_model("moco3d", study="torque")
     om = _moco_base_model(osim)
     s = om.initSystem()
     cs = om.getCoordinateSet()
     sk = model.skeleton
     from ocpkit_moco2d.terms import TrackStorage
+
     nm, t, Y = TrackStorage("moco3d/coordinates.sto").reference()
     rng = np.random.default_rng(5)
     for tt in (0.6, 1.0, 1.4):
@@ -157,6 +165,7 @@ def test_short_torque_solve_makes_progress():
     from the reference guess and keep the constraints finite."""
     from ocpkit.solver import solve
     from ocpkit_moco3d.guess import reference_guess
+
     task = _task("torque", nodes=7, duration=0.2)
     nlp, z0 = _guess_z(task)
     f0 = nlp.objective(z0)

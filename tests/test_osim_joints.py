@@ -3,6 +3,7 @@ UniversalJoint, GimbalJoint, a walker-knee CustomJoint (one coordinate driving t
 and three translations), a CoordinateCouplerConstraint (the dependent coordinate eliminated),
 every supported function type; the generated skeleton versus OpenSim and versus independent
 references (an analytic Lagrangian; Christoffel symbols of OpenSim's own mass matrix)."""
+
 import numpy as np
 import pytest
 import sympy as sp
@@ -15,45 +16,57 @@ V = lambda a: " ".join(repr(float(x)) for x in a)
 
 
 def _doc(bodies, joints, constraints="", markers="", gravity=(0.3, -9.81, 0.2)):
-    return ("<?xml version='1.0' encoding='UTF-8'?><OpenSimDocument Version='40000'><Model name='t'>"
-            f"<gravity>{V(gravity)}</gravity><BodySet name='bodyset'><objects>{''.join(bodies)}"
-            f"</objects></BodySet><JointSet name='jointset'><objects>{''.join(joints)}</objects>"
-            f"</JointSet><ConstraintSet name='constraintset'><objects>{constraints}</objects>"
-            f"</ConstraintSet><MarkerSet name='markerset'><objects>{markers}</objects></MarkerSet>"
-            "</Model></OpenSimDocument>")
+    return (
+        "<?xml version='1.0' encoding='UTF-8'?><OpenSimDocument Version='40000'><Model name='t'>"
+        f"<gravity>{V(gravity)}</gravity><BodySet name='bodyset'><objects>{''.join(bodies)}"
+        f"</objects></BodySet><JointSet name='jointset'><objects>{''.join(joints)}</objects>"
+        f"</JointSet><ConstraintSet name='constraintset'><objects>{constraints}</objects>"
+        f"</ConstraintSet><MarkerSet name='markerset'><objects>{markers}</objects></MarkerSet>"
+        "</Model></OpenSimDocument>"
+    )
 
 
 def _body(rng, name):
     d = rng.uniform(0.05, 0.2, 3)
     inertia = [d[0] + d[1], d[1] + d[2], d[0] + d[2]] + list(rng.uniform(-0.01, 0.01, 3))
-    return (f"<Body name='{name}'><mass>{rng.uniform(1, 5)}</mass><mass_center>"
-            f"{V(rng.normal(0, 0.1, 3))}</mass_center><inertia>{V(inertia)}</inertia></Body>")
+    return (
+        f"<Body name='{name}'><mass>{rng.uniform(1, 5)}</mass><mass_center>"
+        f"{V(rng.normal(0, 0.1, 3))}</mass_center><inertia>{V(inertia)}</inertia></Body>"
+    )
 
 
 def _frames(rng, jn, parent, child):
     out = []
     for nm, owner in ((f"{jn}_p", parent), (f"{jn}_c", child)):
         sp_ = "/ground" if owner == "ground" else f"/bodyset/{owner}"
-        out.append(f"<PhysicalOffsetFrame name='{nm}'><socket_parent>{sp_}</socket_parent>"
-                   f"<translation>{V(rng.normal(0, 0.2, 3))}</translation>"
-                   f"<orientation>{V(rng.uniform(-1, 1, 3))}</orientation></PhysicalOffsetFrame>")
+        out.append(
+            f"<PhysicalOffsetFrame name='{nm}'><socket_parent>{sp_}</socket_parent>"
+            f"<translation>{V(rng.normal(0, 0.2, 3))}</translation>"
+            f"<orientation>{V(rng.uniform(-1, 1, 3))}</orientation></PhysicalOffsetFrame>"
+        )
     return "<frames>" + "".join(out) + "</frames>"
 
 
 def _coord(nm, lo, hi, default=0.0, locked=False):
-    return (f"<Coordinate name='{nm}'><range>{lo} {hi}</range><default_value>{default}</default_value>"
-            f"<locked>{'true' if locked else 'false'}</locked></Coordinate>")
+    return (
+        f"<Coordinate name='{nm}'><range>{lo} {hi}</range><default_value>{default}</default_value>"
+        f"<locked>{'true' if locked else 'false'}</locked></Coordinate>"
+    )
 
 
 def _axis(nm, ax, coords, func):
-    return (f"<TransformAxis name='{nm}'><coordinates>{coords}</coordinates><axis>{V(ax)}</axis>"
-            f"<function>{func}</function></TransformAxis>")
+    return (
+        f"<TransformAxis name='{nm}'><coordinates>{coords}</coordinates><axis>{V(ax)}</axis>"
+        f"<function>{func}</function></TransformAxis>"
+    )
 
 
 def _joint(jtype, name, parent, child, coords, rng, transform=""):
-    return (f"<{jtype} name='{name}'><socket_parent_frame>{name}_p</socket_parent_frame>"
-            f"<socket_child_frame>{name}_c</socket_child_frame><coordinates>{''.join(coords)}"
-            f"</coordinates>{_frames(rng, name, parent, child)}{transform}</{jtype}>")
+    return (
+        f"<{jtype} name='{name}'><socket_parent_frame>{name}_p</socket_parent_frame>"
+        f"<socket_child_frame>{name}_c</socket_child_frame><coordinates>{''.join(coords)}"
+        f"</coordinates>{_frames(rng, name, parent, child)}{transform}</{jtype}>"
+    )
 
 
 LIN = lambda a, b: f"<LinearFunction><coefficients>{a} {b}</coefficients></LinearFunction>"
@@ -75,36 +88,53 @@ def walker_osim(path, seed=0):
     rng = np.random.default_rng(seed)
     bodies = [_body(rng, b) for b in ("b0", "b1", "b2", "b3", "b4")]
     xs = np.linspace(-1.5, 1.5, 7)
-    knee = ("<SpatialTransform>" +
-            _axis("rotation1", rng.normal(size=3), "k", LIN(1, 0)) +
-            _axis("rotation2", rng.normal(size=3), "k", POLY(0.05, -0.1, 0.4, 0.02)) +
-            _axis("rotation3", rng.normal(size=3), "k", _knots("SimmSpline", rng, xs, 0.3)) +
-            _axis("translation1", [1, 0, 0], "k", MULT(POLY(0.01, -0.02, 0.03, 0.0), 1.05)) +
-            _axis("translation2", [0, 1, 0], "k", _knots("PiecewiseLinearFunction", rng, xs, 0.02)) +
-            _axis("translation3", [0, 0, 1], "k", _knots("NaturalCubicSpline", rng, xs, 0.02)) +
-            "</SpatialTransform>")
-    patella = ("<SpatialTransform>" +
-               _axis("rotation1", [0, 0, 1], "beta", LIN(1, 0)) +
-               _axis("rotation2", [1, 0, 0], "", CONST(0)) + _axis("rotation3", [0, 1, 0], "", CONST(0)) +
-               _axis("translation1", [1, 0, 0], "beta", _knots("SimmSpline", rng, xs, 0.03)) +
-               _axis("translation2", [0, 1, 0], "beta", MULT(_knots("SimmSpline", rng, xs, 0.03), -0.9)) +
-               _axis("translation3", [0, 0, 1], "", CONST(0.01)) + "</SpatialTransform>")
+    knee = (
+        "<SpatialTransform>"
+        + _axis("rotation1", rng.normal(size=3), "k", LIN(1, 0))
+        + _axis("rotation2", rng.normal(size=3), "k", POLY(0.05, -0.1, 0.4, 0.02))
+        + _axis("rotation3", rng.normal(size=3), "k", _knots("SimmSpline", rng, xs, 0.3))
+        + _axis("translation1", [1, 0, 0], "k", MULT(POLY(0.01, -0.02, 0.03, 0.0), 1.05))
+        + _axis("translation2", [0, 1, 0], "k", _knots("PiecewiseLinearFunction", rng, xs, 0.02))
+        + _axis("translation3", [0, 0, 1], "k", _knots("NaturalCubicSpline", rng, xs, 0.02))
+        + "</SpatialTransform>"
+    )
+    patella = (
+        "<SpatialTransform>"
+        + _axis("rotation1", [0, 0, 1], "beta", LIN(1, 0))
+        + _axis("rotation2", [1, 0, 0], "", CONST(0))
+        + _axis("rotation3", [0, 1, 0], "", CONST(0))
+        + _axis("translation1", [1, 0, 0], "beta", _knots("SimmSpline", rng, xs, 0.03))
+        + _axis("translation2", [0, 1, 0], "beta", MULT(_knots("SimmSpline", rng, xs, 0.03), -0.9))
+        + _axis("translation3", [0, 0, 1], "", CONST(0.01))
+        + "</SpatialTransform>"
+    )
     joints = [
-        _joint("GimbalJoint", "j0", "ground", "b0",
-               [_coord("g1", -1.5, 1.5), _coord("g2", -1.5, 1.5), _coord("g3", -1.5, 1.5)], rng),
+        _joint(
+            "GimbalJoint",
+            "j0",
+            "ground",
+            "b0",
+            [_coord("g1", -1.5, 1.5), _coord("g2", -1.5, 1.5), _coord("g3", -1.5, 1.5)],
+            rng,
+        ),
         _joint("UniversalJoint", "j1", "b0", "b1", [_coord("u1", -1.2, 1.2), _coord("u2", -1.2, 1.2)], rng),
         _joint("CustomJoint", "knee", "b1", "b2", [_coord("k", -1.4, 1.4)], rng, knee),
         _joint("CustomJoint", "patellofemoral", "b1", "b3", [_coord("beta", -10, 10)], rng, patella),
         _joint("PinJoint", "j4", "b2", "b4", [_coord("p", -2, 2)], rng),
     ]
-    coupler = ("<CoordinateCouplerConstraint name='pf_con'><isEnforced>true</isEnforced>"
-               f"<coupled_coordinates_function>{_knots('SimmSpline', rng, xs, 0.6)}"
-               "</coupled_coordinates_function><independent_coordinate_names>k"
-               "</independent_coordinate_names><dependent_coordinate_name>beta"
-               "</dependent_coordinate_name><scale_factor>0.8</scale_factor>"
-               "</CoordinateCouplerConstraint>")
-    markers = "".join(f"<Marker name='m{b}'><socket_parent_frame>/bodyset/{b}</socket_parent_frame>"
-                      f"<location>{V(rng.normal(0, 0.1, 3))}</location></Marker>" for b in ("b2", "b3", "b4"))
+    coupler = (
+        "<CoordinateCouplerConstraint name='pf_con'><isEnforced>true</isEnforced>"
+        f"<coupled_coordinates_function>{_knots('SimmSpline', rng, xs, 0.6)}"
+        "</coupled_coordinates_function><independent_coordinate_names>k"
+        "</independent_coordinate_names><dependent_coordinate_name>beta"
+        "</dependent_coordinate_name><scale_factor>0.8</scale_factor>"
+        "</CoordinateCouplerConstraint>"
+    )
+    markers = "".join(
+        f"<Marker name='m{b}'><socket_parent_frame>/bodyset/{b}</socket_parent_frame>"
+        f"<location>{V(rng.normal(0, 0.1, 3))}</location></Marker>"
+        for b in ("b2", "b3", "b4")
+    )
     path.write_text(_doc(bodies, joints, coupler, markers))
     return path
 
@@ -112,6 +142,7 @@ def walker_osim(path, seed=0):
 def _oracle(sk, tmp_path):
     pytest.importorskip("opensim")
     from ocpkit_osim.opensim_oracle import OpenSimOracle
+
     p = tmp_path / "skeleton.osim"
     sk.to_osim(p)
     return OpenSimOracle(p, sk.coordinate_names, dependent=sk.model.dependent_coordinates)
@@ -127,14 +158,17 @@ def walker(tmp_path_factory):
 
 def _states(sk, n, seed):
     rng = np.random.default_rng(seed)
-    return (rng.uniform(sk.q_lower, sk.q_upper, (n, sk.ndof)), rng.uniform(-3, 3, (n, sk.ndof)),
-            rng.uniform(-30, 30, (n, sk.ndof)))
+    return (
+        rng.uniform(sk.q_lower, sk.q_upper, (n, sk.ndof)),
+        rng.uniform(-3, 3, (n, sk.ndof)),
+        rng.uniform(-30, 30, (n, sk.ndof)),
+    )
 
 
 def test_walker_reader(walker):
     sk, _ = walker
     m = sk.model
-    assert m.coordinate_names == ["g1", "g2", "g3", "u1", "u2", "k", "p"]   # beta eliminated
+    assert m.coordinate_names == ["g1", "g2", "g3", "u1", "u2", "k", "p"]  # beta eliminated
     assert [(d.name, d.independent, d.constraint) for d in m.dependent_coordinates] == [("beta", "k", "pf_con")]
     f = m.dependent_coordinates[0].function
     assert f.scale == 0.8 and f.key()[0] == "Multiplier"
@@ -153,7 +187,7 @@ def test_walker_kinematics_vs_opensim(walker):
     sk, d = walker
     orc = _oracle(sk, d)
     q, _, _ = _states(sk, 15, 1)
-    q[:3, 5] = [-1.7, 1.52, 1.6]   # knee outside the knots of its splines (linear extrapolation)
+    q[:3, 5] = [-1.7, 1.52, 1.6]  # knee outside the knots of its splines (linear extrapolation)
     O, R = sk.body_poses(q)
     mk = sk.marker_positions(q)
     for i in range(len(q)):
@@ -183,7 +217,7 @@ def test_walker_dynamics_vs_opensim_and_christoffel(walker):
         assert np.abs(M - Mr).max() <= 1e-12 * np.abs(Mr).max()
         c = sk.inverse_dynamics(q[i], qd[i], z) - sk.inverse_dynamics(q[i], z, z)
         c_ref = christoffel_velocity_terms(orc.mass_matrix, q[i], qd[i])
-        assert np.abs(c_ref).max() > 1.0                              # not vacuous
+        assert np.abs(c_ref).max() > 1.0  # not vacuous
         assert np.abs(c - c_ref).max() <= 1e-7 * np.abs(c_ref).max()
 
 
@@ -214,11 +248,25 @@ def test_walker_jacobians_vs_fd(walker):
 
     def kin(Q, QD):
         r = sk.body_kinematics(Q, QD, bodies)
-        return np.concatenate([r["O"].reshape(len(Q), -1), r["R"].reshape(len(Q), -1),
-                               r["v_O"].reshape(len(Q), -1), r["omega"].reshape(len(Q), -1)], 1)
+        return np.concatenate(
+            [
+                r["O"].reshape(len(Q), -1),
+                r["R"].reshape(len(Q), -1),
+                r["v_O"].reshape(len(Q), -1),
+                r["omega"].reshape(len(Q), -1),
+            ],
+            1,
+        )
+
     K = sk.body_kinematics(q[:1], qd[:1], bodies)
-    got_q = np.concatenate([K["dO_dq"][0].reshape(6, nd), K["dR_dq"][0].reshape(18, nd),
-                            K["dvO_dq"][0].reshape(6, nd), K["domega_dq"][0].reshape(6, nd)])
+    got_q = np.concatenate(
+        [
+            K["dO_dq"][0].reshape(6, nd),
+            K["dR_dq"][0].reshape(18, nd),
+            K["dvO_dq"][0].reshape(6, nd),
+            K["domega_dq"][0].reshape(6, nd),
+        ]
+    )
     got_qd = np.concatenate([K["dvO_dqdot"][0].reshape(6, nd), K["domega_dqdot"][0].reshape(6, nd)])
     h = 1e-6
     E = np.eye(nd) * h
@@ -226,7 +274,7 @@ def test_walker_jacobians_vs_fd(walker):
     fd_qd = ((kin(np.tile(q[0], (nd, 1)), qd[0] + E) - kin(np.tile(q[0], (nd, 1)), qd[0] - E)) / (2 * h)).T
     assert np.abs(got_q - fd_q).max() <= 1e-6
     assert np.abs(got_qd - fd_qd[24:]).max() <= 1e-6
-    assert np.abs(fd_q[:, 6]).max() > 0 and not np.any(fd_q[[0, 1, 2], 6])   # b3 not moved by p
+    assert np.abs(fd_q[:, 6]).max() > 0 and not np.any(fd_q[[0, 1, 2], 6])  # b3 not moved by p
 
 
 # ----------------------------------------------------------------------------- one body, analytic
@@ -235,34 +283,53 @@ def test_one_body_three_rotations_of_one_coordinate_analytic(tmp_path):
     translation are functions of a single coordinate.  Reference: the Lagrangian of the body
     derived symbolically here (R = Rx(θ1) Rz(θ2) Ry(θ3), ω from RᵀṘ), τ = d/dt ∂L/∂q̇ − ∂L/∂q.
     OpenSim agrees at zero speed; its value at speed is not asserted (see docs/osim-reader.md)."""
-    m_, c_, I_ = 3.0, np.array([0.05, -0.2, 0.03]), np.array([[0.12, 0.01, -0.02],
-                                                             [0.01, 0.05, 0.015], [-0.02, 0.015, 0.1]])
+    m_, c_, I_ = (
+        3.0,
+        np.array([0.05, -0.2, 0.03]),
+        np.array([[0.12, 0.01, -0.02], [0.01, 0.05, 0.015], [-0.02, 0.015, 0.1]]),
+    )
     g_ = np.array([0.0, -9.80665, 0.0])
     p1, p2, p3, tr = (1.0, 0.0), (0.3, -0.6, 0.0), (0.7, 0.1), (0.05, 0.0)
-    body = (f"<Body name='b'><mass>{m_}</mass><mass_center>{V(c_)}</mass_center><inertia>"
-            f"{V([I_[0, 0], I_[1, 1], I_[2, 2], I_[0, 1], I_[0, 2], I_[1, 2]])}</inertia></Body>")
-    st = ("<SpatialTransform>" + _axis("rotation1", [1, 0, 0], "q", LIN(*p1)) +
-          _axis("rotation2", [0, 0, 1], "q", POLY(*p2)) + _axis("rotation3", [0, 1, 0], "q", LIN(*p3)) +
-          _axis("translation1", [1, 0, 0], "q", LIN(*tr)) + _axis("translation2", [0, 1, 0], "", CONST(0)) +
-          _axis("translation3", [0, 0, 1], "", CONST(0)) + "</SpatialTransform>")
-    joint = ("<CustomJoint name='j'><socket_parent_frame>/ground</socket_parent_frame>"
-             "<socket_child_frame>/bodyset/b</socket_child_frame><coordinates>" +
-             _coord("q", -2, 2) + "</coordinates>" + st + "</CustomJoint>")
+    body = (
+        f"<Body name='b'><mass>{m_}</mass><mass_center>{V(c_)}</mass_center><inertia>"
+        f"{V([I_[0, 0], I_[1, 1], I_[2, 2], I_[0, 1], I_[0, 2], I_[1, 2]])}</inertia></Body>"
+    )
+    st = (
+        "<SpatialTransform>"
+        + _axis("rotation1", [1, 0, 0], "q", LIN(*p1))
+        + _axis("rotation2", [0, 0, 1], "q", POLY(*p2))
+        + _axis("rotation3", [0, 1, 0], "q", LIN(*p3))
+        + _axis("translation1", [1, 0, 0], "q", LIN(*tr))
+        + _axis("translation2", [0, 1, 0], "", CONST(0))
+        + _axis("translation3", [0, 0, 1], "", CONST(0))
+        + "</SpatialTransform>"
+    )
+    joint = (
+        "<CustomJoint name='j'><socket_parent_frame>/ground</socket_parent_frame>"
+        "<socket_child_frame>/bodyset/b</socket_child_frame><coordinates>"
+        + _coord("q", -2, 2)
+        + "</coordinates>"
+        + st
+        + "</CustomJoint>"
+    )
     path = tmp_path / "one.osim"
     path.write_text(_doc([body], [joint], gravity=g_))
     sk = Skeleton.from_osim(read_osim(path))
     assert sk.coordinate_names == ["q"]
 
     q_, qd_, qdd_ = sp.symbols("q qd qdd")
-    th1, th2, th3 = p1[0] * q_ + p1[1], p2[0] * q_ ** 2 + p2[1] * q_ + p2[2], p3[0] * q_ + p3[1]
-    R = sp.rot_axis1(-th1) * sp.rot_axis3(-th2) * sp.rot_axis2(-th3)   # sympy's rot_axis is passive
+    th1, th2, th3 = p1[0] * q_ + p1[1], p2[0] * q_**2 + p2[1] * q_ + p2[2], p3[0] * q_ + p3[1]
+    R = sp.rot_axis1(-th1) * sp.rot_axis3(-th2) * sp.rot_axis2(-th3)  # sympy's rot_axis is passive
     W = R.T * R.diff(q_) * qd_
     w = sp.Matrix([W[2, 1], W[0, 2], W[1, 0]])
     pc = sp.Matrix([tr[0] * q_ + tr[1], 0, 0]) + R * sp.Matrix(c_)
     vc = pc.diff(q_) * qd_
-    L = (sp.Rational(1, 2) * m_ * (vc.T * vc)[0] + sp.Rational(1, 2) * (w.T * sp.Matrix(I_) * w)[0]
-         + m_ * (sp.Matrix(g_).T * pc)[0])
-    dL = sp.diff(L, qd_)   # tau = d/dt dL/dqd - dL/dq
+    L = (
+        sp.Rational(1, 2) * m_ * (vc.T * vc)[0]
+        + sp.Rational(1, 2) * (w.T * sp.Matrix(I_) * w)[0]
+        + m_ * (sp.Matrix(g_).T * pc)[0]
+    )
+    dL = sp.diff(L, qd_)  # tau = d/dt dL/dqd - dL/dq
     tau = sp.diff(dL, q_) * qd_ + sp.diff(dL, qd_) * qdd_ - sp.diff(L, q_)
     f = sp.lambdify((q_, qd_, qdd_), tau, "numpy", cse=True)
     rng = np.random.default_rng(0)
@@ -277,6 +344,7 @@ def test_one_body_three_rotations_of_one_coordinate_analytic(tmp_path):
     assert np.abs(ref - ref0).max() > 0.1
     pytest.importorskip("opensim")
     from ocpkit_osim.opensim_oracle import OpenSimOracle
+
     orc = OpenSimOracle(path, ["q"])
     os0 = np.array([orc.inverse_dynamics([a], [0.0], [c])[0] for a, c in zip(Q, QDD)])
     assert np.abs(os0 - ref0).max() <= 1e-10 * np.abs(ref0).max()
@@ -300,34 +368,43 @@ def test_unrepresentable_elements_are_one_line_errors(tmp_path):
     pin1 = _joint("PinJoint", "j1", "b0", "b1", [_coord("b", -1, 1)], rng)
     ball = _joint("BallJoint", "ball", "b0", "b1", [], rng)
     assert "<BallJoint> name 'ball'" in _bad(tmp_path, [pin, ball])
-    two = ("<SpatialTransform>" + _axis("rotation1", [1, 0, 0], "b c", LIN(1, 0)) +
-           "".join(_axis(f"r{i}", [0, 0, 1], "", CONST(0)) for i in range(5)) + "</SpatialTransform>")
+    two = (
+        "<SpatialTransform>"
+        + _axis("rotation1", [1, 0, 0], "b c", LIN(1, 0))
+        + "".join(_axis(f"r{i}", [0, 0, 1], "", CONST(0)) for i in range(5))
+        + "</SpatialTransform>"
+    )
     cj = _joint("CustomJoint", "cj", "b0", "b1", [_coord("b", -1, 1), _coord("c", -1, 1)], rng, two)
     msg = _bad(tmp_path, [pin, cj])
     assert "<TransformAxis> name 'rotation1'" in msg and "'cj'" in msg and "2 coordinates" in msg
-    sine = ("<SpatialTransform>" + _axis("rotation1", [1, 0, 0], "b", "<Sine name='s'><amplitude>1"
-                                           "</amplitude></Sine>") +
-            "".join(_axis(f"r{i}", [0, 0, 1], "", CONST(0)) for i in range(5)) + "</SpatialTransform>")
+    sine = (
+        "<SpatialTransform>"
+        + _axis("rotation1", [1, 0, 0], "b", "<Sine name='s'><amplitude>1</amplitude></Sine>")
+        + "".join(_axis(f"r{i}", [0, 0, 1], "", CONST(0)) for i in range(5))
+        + "</SpatialTransform>"
+    )
     cj2 = _joint("CustomJoint", "cj2", "b0", "b1", [_coord("b", -1, 1)], rng, sine)
     assert "unsupported function <Sine> name 's'" in _bad(tmp_path, [pin, cj2])
     weld = "<WeldConstraint name='wc'><isEnforced>true</isEnforced></WeldConstraint>"
     assert "<WeldConstraint> name 'wc'" in _bad(tmp_path, [pin, pin1], weld)
-    cc2 = ("<CoordinateCouplerConstraint name='cc'><isEnforced>true</isEnforced>"
-           "<coupled_coordinates_function>" + LIN(1, 0) + "</coupled_coordinates_function>"
-           "<independent_coordinate_names>a b</independent_coordinate_names>"
-           "<dependent_coordinate_name>b</dependent_coordinate_name></CoordinateCouplerConstraint>")
+    cc2 = (
+        "<CoordinateCouplerConstraint name='cc'><isEnforced>true</isEnforced>"
+        "<coupled_coordinates_function>" + LIN(1, 0) + "</coupled_coordinates_function>"
+        "<independent_coordinate_names>a b</independent_coordinate_names>"
+        "<dependent_coordinate_name>b</dependent_coordinate_name></CoordinateCouplerConstraint>"
+    )
     assert "<CoordinateCouplerConstraint> name 'cc' with 2 independent" in _bad(tmp_path, [pin, pin1], cc2)
     cc3 = cc2.replace("a b</independent", "a</independent").replace(">b</dependent", ">zz</dependent")
     assert "unknown coordinate 'zz'" in _bad(tmp_path, [pin, pin1], cc3)
     # a disabled constraint is ignored (as in OpenSim): both coordinates stay free
     p = tmp_path / "ok.osim"
-    p.write_text(_doc([_body(rng, "b0"), _body(rng, "b1")], [pin, pin1],
-                      weld.replace("true", "false")))
+    p.write_text(_doc([_body(rng, "b0"), _body(rng, "b1")], [pin, pin1], weld.replace("true", "false")))
     assert read_osim(p).coordinate_names == ["a", "b"]
 
 
 def test_osim_error_is_an_ocpkit_error(tmp_path):
     from ocpkit.errors import OcpkitError
+
     p = tmp_path / "x.osim"
     p.write_text("<OpenSimDocument><Nothing/></OpenSimDocument>")
     with pytest.raises(OcpkitError, match="no <Model> element in x.osim"):

@@ -8,6 +8,7 @@
   SmoothSphereHalfSpaceForce forces at random states;
 * models load and pass the derivative checks; unsupported elements are one-line errors.
 """
+
 from __future__ import annotations
 
 import os
@@ -32,6 +33,7 @@ pytestmark = pytest.mark.skipif(not os.path.isdir(MODELS), reason="no osim-model
 
 def _muscle_elements(path):
     from ocpkit_osim.muscles import MUSCLE_TYPES
+
     root = ET.parse(path).getroot()
     return [e for e in root.find("Model/ForceSet/objects") if e.tag in MUSCLE_TYPES]
 
@@ -45,21 +47,33 @@ def _converted(path, *ops):
     return m, m.initSystem()
 
 
-@pytest.mark.parametrize("name", ["gait10dof18musc.osim", "gait2392_thelen2003muscle.osim",
-                                  "RajagopalLaiUhlrich2023.osim"])
+@pytest.mark.parametrize(
+    "name", ["gait10dof18musc.osim", "gait2392_thelen2003muscle.osim", "RajagopalLaiUhlrich2023.osim"]
+)
 def test_conversion_keeps_what_moco_keeps(name):
     from ocpkit_osim.muscles import read_muscles
+
     path = os.path.join(MODELS, name)
     p = read_muscles(_muscle_elements(path), path)
     m, _ = _converted(path)
     mus = m.getMuscles()
-    props = {"Fiso": "max_isometric_force", "lopt": "optimal_fiber_length", "lts": "tendon_slack_length",
-             "alpha0": "pennation_angle_at_optimal", "vmax": "max_contraction_velocity",
-             "tau_a": "activation_time_constant", "tau_d": "deactivation_time_constant",
-             "damping": "fiber_damping", "e0": "passive_fiber_strain_at_one_norm_force",
-             "eT0": "tendon_strain_at_one_norm_force", "width_scale": "active_force_width_scale",
-             "smoothing": "activation_dynamics_smoothing", "umin": "min_control", "umax": "max_control",
-             "a0": "default_activation"}
+    props = {
+        "Fiso": "max_isometric_force",
+        "lopt": "optimal_fiber_length",
+        "lts": "tendon_slack_length",
+        "alpha0": "pennation_angle_at_optimal",
+        "vmax": "max_contraction_velocity",
+        "tau_a": "activation_time_constant",
+        "tau_d": "deactivation_time_constant",
+        "damping": "fiber_damping",
+        "e0": "passive_fiber_strain_at_one_norm_force",
+        "eT0": "tendon_strain_at_one_norm_force",
+        "width_scale": "active_force_width_scale",
+        "smoothing": "activation_dynamics_smoothing",
+        "umin": "min_control",
+        "umax": "max_control",
+        "a0": "default_activation",
+    }
     for i, nm in enumerate(p.names):
         d = osim.DeGrooteFregly2016Muscle.safeDownCast(mus.get(nm))
         assert d is not None
@@ -93,11 +107,13 @@ def _random_muscle_state(m, s, rng, compliant):
 def test_dgf_muscle_forces_match_opensim(name):
     """Rigid tendon: tendon force; compliant (implicit): OpenSim's residual is f̃_T − G = −ours."""
     from ocpkit_osim.muscles import compliant_equilibrium, read_muscles, tendon_force
+
     path = os.path.join(MODELS, name)
     rng = np.random.default_rng(3)
     for ignore_passive in (False, True):
-        p = read_muscles(_muscle_elements(path), path, ignore_passive_fiber_force=ignore_passive,
-                         active_force_width_scale=1.5)
+        p = read_muscles(
+            _muscle_elements(path), path, ignore_passive_fiber_force=ignore_passive, active_force_width_scale=1.5
+        )
         extra = [osim.ModOpScaleActiveFiberForceCurveWidthDGF(1.5)]
         if ignore_passive:
             extra.append(osim.ModOpIgnorePassiveFiberForcesDGF())
@@ -129,6 +145,7 @@ def _sws_model(*files):
 def test_function_based_paths_match_opensim():
     from ocpkit_osim.paths import function_based_path_elements, read_function_based_paths, write_paths_json
     from ocpkit_runmad.muscles import load_muscle_paths
+
     fbp_file = os.path.join(MOCO3D, "subject_walk_scaled_FunctionBasedPathSet.xml")
     polys = read_function_based_paths(function_based_path_elements(fbp_file), lambda n: fbp_file)
     coords = sorted({c for v in polys.values() for c in v["dofs"]})
@@ -156,6 +173,7 @@ def test_function_based_paths_match_opensim():
 @pytest.mark.skipif(not os.path.isfile(SWS), reason="no moco3d data")
 def test_expression_forces_match_opensim():
     from ocpkit_osim.forces import ExpressionCoordinateForces, read_expression_forces
+
     f = os.path.join(MOCO3D, "subject_walk_scaled_ExpressionBasedCoordinateForceSet.xml")
     forces = read_expression_forces([(f, ET.parse(f).getroot())])
     coords = list(dict.fromkeys(x.coordinate for x in forces))
@@ -171,16 +189,21 @@ def test_expression_forces_match_opensim():
             cs.get(c).setValue(s, q[c], False)
             cs.get(c).setSpeedValue(s, u[c])
         m.realizeVelocity(s)
-        want = np.array([osim.ExpressionBasedCoordinateForce.safeDownCast(m.getForceSet().get(x.name))
-                         .calcExpressionForce(s) for x in forces])
+        want = np.array(
+            [
+                osim.ExpressionBasedCoordinateForce.safeDownCast(m.getForceSet().get(x.name)).calcExpressionForce(s)
+                for x in forces
+            ]
+        )
         Q = np.array([[q[x.coordinate] for x in forces]])
         U = np.array([[u[x.coordinate] for x in forces]])
-        np.testing.assert_allclose(comp.evaluate(Q, U)[0, :len(forces)], want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(comp.evaluate(Q, U)[0, : len(forces)], want, rtol=1e-12, atol=1e-12)
 
 
 def test_sphere_contact_matches_opensim():
     """3-D SmoothSphereHalfSpaceForce: Moco's 3-D foot spheres on gait2392's feet."""
     from ocpkit.model import NodeData
+
     gfile = os.path.join(MOCO3D, "subject_walk_scaled_ContactGeometrySet.xml")
     ffile = os.path.join(MOCO3D, "subject_walk_scaled_ContactForceSet.xml")
     path = os.path.join(MODELS, "gait2392_thelen2003muscle.osim")
@@ -202,8 +225,8 @@ def test_sphere_contact_matches_opensim():
         q[sk.coordinate_names.index("pelvis_ty")] = 0.0
         fk = sk.forward_kinematics(q)
         low = min(float((fk[sp.body][0] + fk[sp.body][1] @ sp.location)[1]) - sp.radius for sp in contact.spheres)
-        q[sk.coordinate_names.index("pelvis_ty")] = -low - 0.01          # 1 cm into the floor
-        u = rng.uniform(-0.2, 0.2, sk.ndof)         # slow enough not to lift off (Hunt–Crossley)
+        q[sk.coordinate_names.index("pelvis_ty")] = -low - 0.01  # 1 cm into the floor
+        u = rng.uniform(-0.2, 0.2, sk.ndof)  # slow enough not to lift off (Hunt–Crossley)
         for j, c in enumerate(sk.coordinate_names):
             cs.get(c).setValue(s, float(q[j]), False)
             cs.get(c).setSpeedValue(s, float(u[j]))
@@ -211,10 +234,20 @@ def test_sphere_contact_matches_opensim():
         x = np.zeros((1, model.nx))
         x[0, model.ctx.x(sk.coordinate_names)] = q
         x[0, model.ctx.x([f"{c}_speed" for c in sk.coordinate_names])] = u
-        F = contact.forces(NodeData(x, np.zeros_like(x), np.zeros((1, model.nu)), providers=model._providers),
-                           False)["F"][0]
-        want = np.array([np.array(osim.SmoothSphereHalfSpaceForce.safeDownCast(om.getForceSet().get(sp.name))
-                                  .getRecordValues(s).getAsVector().to_numpy())[:3] for sp in contact.spheres])
+        F = contact.forces(NodeData(x, np.zeros_like(x), np.zeros((1, model.nu)), providers=model._providers), False)[
+            "F"
+        ][0]
+        want = np.array(
+            [
+                np.array(
+                    osim.SmoothSphereHalfSpaceForce.safeDownCast(om.getForceSet().get(sp.name))
+                    .getRecordValues(s)
+                    .getAsVector()
+                    .to_numpy()
+                )[:3]
+                for sp in contact.spheres
+            ]
+        )
         assert np.abs(want).max() > 10.0
         np.testing.assert_allclose(F, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())
 
@@ -234,17 +267,29 @@ def test_models_build_and_pass_checks():
 
 
 #: realistic arm ranges: the file's ±10 rad make the passive shoulder exponentials overflow
-ARM_BOUNDS = {f"{c}_{s}": r for s in "rl" for c, r in
-              (("arm_flex", [-1.5, 1.5]), ("arm_add", [-1.5, 0.3]), ("arm_rot", [-1.0, 1.0]))}
+ARM_BOUNDS = {
+    f"{c}_{s}": r
+    for s in "rl"
+    for c, r in (("arm_flex", [-1.5, 1.5]), ("arm_add", [-1.5, 0.3]), ("arm_rot", [-1.0, 1.0]))
+}
 
 
 @pytest.mark.skipif(not os.path.isfile(SWS), reason="no moco3d data")
 def test_moco3d_model_builds_as_mocos_example_and_passes_checks():
-    sets = [os.path.join(MOCO3D, f"subject_walk_scaled_{s}.xml") for s in
-            ("FunctionBasedPathSet", "ContactGeometrySet", "ContactForceSet", "ExpressionBasedCoordinateForceSet")]
-    m = ocpkit.load_model("osim", file=SWS, extra=sets, ignore_passive_fiber_force=True,
-                          active_force_width_scale=1.5, reserves=1.0, sphere_offset=[0, 0.02, 0],
-                          bounds=ARM_BOUNDS)
+    sets = [
+        os.path.join(MOCO3D, f"subject_walk_scaled_{s}.xml")
+        for s in ("FunctionBasedPathSet", "ContactGeometrySet", "ContactForceSet", "ExpressionBasedCoordinateForceSet")
+    ]
+    m = ocpkit.load_model(
+        "osim",
+        file=SWS,
+        extra=sets,
+        ignore_passive_fiber_force=True,
+        active_force_width_scale=1.5,
+        reserves=1.0,
+        sphere_offset=[0, 0.02, 0],
+        bounds=ARM_BOUNDS,
+    )
     names = [c.name for c in m.components]
     assert names == ["skeleton", "muscles", "actuators", "expression_forces", "contact"]
     assert len(m.meta["muscles"]) == 80 and len(m.meta["spheres"]) == 12
@@ -259,6 +304,7 @@ def test_external_loads_clock_and_check():
     m = ocpkit.load_model("osim", file=path, external_loads=xml, time_range=[0.5, 1.5])
     ext = m.component("external_loads")
     from ocpkit_osim.storage import read_storage
+
     tab = read_storage(os.path.join(MOCO3D, "grf_walk.mot"))
     k = int(np.argmin(np.abs(tab.time - 1.0)))
     t = np.array([tab.time[k]])
@@ -280,18 +326,24 @@ def _write(tmp_path, text, name="bad.osim"):
 
 def test_unsupported_elements_are_one_line_errors(tmp_path):
     src = open(os.path.join(MODELS, "gait10dof18musc.osim")).read()
-    bad = src.replace("<Millard2012EquilibriumMuscle name=\"hamstrings_r\">",
-                      "<PointActuator name=\"push\"></PointActuator><Millard2012EquilibriumMuscle name=\"hamstrings_r\">", 1)
+    bad = src.replace(
+        '<Millard2012EquilibriumMuscle name="hamstrings_r">',
+        '<PointActuator name="push"></PointActuator><Millard2012EquilibriumMuscle name="hamstrings_r">',
+        1,
+    )
     f = _write(tmp_path, bad)
     with pytest.raises(OcpkitError, match=r"bad\.osim: PointActuator 'push': force type not supported") as e:
         ocpkit.load_model("osim", file=f)
     assert "\n" not in str(e.value)
-    bad = src.replace("Millard2012EquilibriumMuscle name=\"hamstrings_r\"", "Millard2012AccelerationMuscle name=\"hamstrings_r\"", 1)
+    bad = src.replace(
+        'Millard2012EquilibriumMuscle name="hamstrings_r"', 'Millard2012AccelerationMuscle name="hamstrings_r"', 1
+    )
     bad = bad.replace("</Millard2012EquilibriumMuscle>", "</Millard2012AccelerationMuscle>", 1)
     with pytest.raises(OcpkitError, match=r"Millard2012AccelerationMuscle 'hamstrings_r'"):
         ocpkit.load_model("osim", file=_write(tmp_path, bad, "b2.osim"))
     with pytest.raises(OcpkitError, match="unknown name 'foo'"):
         from ocpkit_osim.forces import parse_expression
+
         parse_expression("2*foo(q)", "x.xml: ExpressionBasedCoordinateForce 'f'")
     with pytest.raises(OcpkitError, match="'file'"):
         ocpkit.load_model("osim")
@@ -302,13 +354,23 @@ def test_compiled_components_equal_numpy_reference():
     from ocpkit.model import Model
     from ocpkit_osim.contact import SmoothSphereContact
     from ocpkit_osim.muscles import DGFMuscles
+
     gfile = os.path.join(MOCO3D, "subject_walk_scaled_ContactGeometrySet.xml")
     ffile = os.path.join(MOCO3D, "subject_walk_scaled_ContactForceSet.xml")
     m = ocpkit.load_model("osim", file=os.path.join(MODELS, "gait10dof18musc.osim"), extra=[gfile, ffile])
     mus, con = m.component("muscles"), m.component("contact")
-    ref = Model("ref", [DGFMuscles(mus.paths, mus.p) if c.name == "muscles" else
-                        SmoothSphereContact(con.sk, con.spheres, con.feet) if c.name == "contact" else c
-                        for c in m.components], m.meta)
+    ref = Model(
+        "ref",
+        [
+            DGFMuscles(mus.paths, mus.p)
+            if c.name == "muscles"
+            else SmoothSphereContact(con.sk, con.spheres, con.feet)
+            if c.name == "contact"
+            else c
+            for c in m.components
+        ],
+        m.meta,
+    )
     rng = np.random.default_rng(2)
     n = 6
     x = m.neutral_state() + rng.normal(0, 0.1, (n, m.nx))
@@ -321,12 +383,12 @@ def test_compiled_components_equal_numpy_reference():
         for a, b in zip(m.jacobian(x[i], xd[i], u[i]), ref.jacobian(x[i], xd[i], u[i])):
             assert abs(a - b).max() <= 1e-12 * max(abs(b).max(), 1.0)
     for out in ("grf", "muscle_forces"):
-        np.testing.assert_allclose(m.output(out, x, xd, u)[0], ref.output(out, x, xd, u)[0], rtol=1e-11,
-                                   atol=1e-9)
+        np.testing.assert_allclose(m.output(out, x, xd, u)[0], ref.output(out, x, xd, u)[0], rtol=1e-11, atol=1e-9)
 
 
 def test_cli_check_takes_model_options(capsys):
     from ocpkit.cli import main
+
     opts = '{"file": "%s", "tendon": "compliant"}' % os.path.join(MODELS, "gait10dof18musc.osim").replace("\\", "/")
     assert main(["check", "osim", "--samples", "3", "--model-options", opts]) == 0
     out = capsys.readouterr().out

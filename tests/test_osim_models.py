@@ -7,6 +7,7 @@ driving several rotations) OpenSim's inverse dynamics is exact only at zero spee
 compared at q̇ = 0 and the velocity terms are compared with the Christoffel symbols of OpenSim's
 own mass matrix (docs/osim-reader.md).  The first build of each model generates and compiles
 its C code (minutes for the 3D models); later runs load it from the cache."""
+
 import os
 
 import numpy as np
@@ -47,6 +48,7 @@ def case(request, tmp_path_factory):
     pytest.importorskip("opensim")
     import opensim
     from ocpkit_osim.opensim_oracle import OpenSimOracle
+
     opensim.Logger.setLevelString("error")
     m = read_osim(path)
     sk = Skeleton.from_osim(m)
@@ -58,8 +60,11 @@ def case(request, tmp_path_factory):
 
 def _states(sk, n, seed):
     rng = np.random.default_rng(seed)
-    return (rng.uniform(sk.q_lower, sk.q_upper, (n, sk.ndof)), rng.uniform(-3, 3, (n, sk.ndof)),
-            rng.uniform(-20, 20, (n, sk.ndof)))
+    return (
+        rng.uniform(sk.q_lower, sk.q_upper, (n, sk.ndof)),
+        rng.uniform(-3, 3, (n, sk.ndof)),
+        rng.uniform(-20, 20, (n, sk.ndof)),
+    )
 
 
 def test_reader_eliminates_patella_couplers(case):
@@ -70,7 +75,7 @@ def test_reader_eliminates_patella_couplers(case):
         assert dep == ["knee_angle_r_beta", "knee_angle_l_beta"]
         assert has_walker_joint(sk.model)
         pat = sk.ancestor_dofs("patella_r")
-        assert sk.coordinate_names.index("knee_angle_r") in pat   # moved by the knee angle
+        assert sk.coordinate_names.index("knee_angle_r") in pat  # moved by the knee angle
     else:
         assert dep == [] and not has_walker_joint(sk.model)
 
@@ -95,7 +100,7 @@ def test_inverse_dynamics_vs_opensim(case):
     _, sk, orc = case
     q, qd, qdd = _states(sk, NSTATES, 2)
     if has_walker_joint(sk.model):
-        qd = np.zeros_like(qd)   # OpenSim is exact only at zero speed for these joints
+        qd = np.zeros_like(qd)  # OpenSim is exact only at zero speed for these joints
     tau = sk.inverse_dynamics(q, qd, qdd)
     ref = np.array([orc.inverse_dynamics(q[i], qd[i], qdd[i]) for i in range(len(q))])
     assert np.abs(tau - ref).max() <= 1e-8 * np.abs(ref).max()

@@ -1,12 +1,12 @@
 """Tests of the .osim reader (ocpkit_osim.osim)."""
+
 import os
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
 
-from ocpkit_osim.osim import CubicSpline, LinearFunction, MultiplierFunction, OsimError, \
-    PolynomialFunction, read_osim
+from ocpkit_osim.osim import CubicSpline, LinearFunction, MultiplierFunction, OsimError, PolynomialFunction, read_osim
 
 RUNMAD = "/work/shared/data/runmad/runMaD.osim"
 GAIT2D = "/work/shared/data/moco2d/2D_gait.osim"
@@ -14,19 +14,46 @@ GAIT2D = "/work/shared/data/moco2d/2D_gait.osim"
 pytestmark = pytest.mark.skipif(not os.path.exists(RUNMAD), reason="shared data not available")
 
 SPEC_COORDS = [
-    "pelvis_rotation", "pelvis_obliquity", "pelvis_tilt", "pelvis_tx", "pelvis_ty", "pelvis_tz",
-    "hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "knee_angle_r", "ankle_angle_r",
-    "subtalar_angle_r", "mtp_angle_r", "hip_flexion_l", "hip_adduction_l", "hip_rotation_l",
-    "knee_angle_l", "ankle_angle_l", "subtalar_angle_l", "mtp_angle_l", "lumbar_extension",
-    "lumbar_bending", "lumbar_rotation", "arm_flex_r", "arm_add_r", "arm_rot_r", "elbow_flex_r",
-    "pro_sup_r", "arm_flex_l", "arm_add_l", "arm_rot_l", "elbow_flex_l", "pro_sup_l"]
+    "pelvis_rotation",
+    "pelvis_obliquity",
+    "pelvis_tilt",
+    "pelvis_tx",
+    "pelvis_ty",
+    "pelvis_tz",
+    "hip_flexion_r",
+    "hip_adduction_r",
+    "hip_rotation_r",
+    "knee_angle_r",
+    "ankle_angle_r",
+    "subtalar_angle_r",
+    "mtp_angle_r",
+    "hip_flexion_l",
+    "hip_adduction_l",
+    "hip_rotation_l",
+    "knee_angle_l",
+    "ankle_angle_l",
+    "subtalar_angle_l",
+    "mtp_angle_l",
+    "lumbar_extension",
+    "lumbar_bending",
+    "lumbar_rotation",
+    "arm_flex_r",
+    "arm_add_r",
+    "arm_rot_r",
+    "elbow_flex_r",
+    "pro_sup_r",
+    "arm_flex_l",
+    "arm_add_l",
+    "arm_rot_l",
+    "elbow_flex_l",
+    "pro_sup_l",
+]
 
 
 def test_runmad_structure():
     m = read_osim(RUNMAD)
     assert m.coordinate_names == SPEC_COORDS
-    assert [c.name for c in m.locked_coordinates] == ["wrist_flex_r", "wrist_dev_r",
-                                                     "wrist_flex_l", "wrist_dev_l"]
+    assert [c.name for c in m.locked_coordinates] == ["wrist_flex_r", "wrist_dev_r", "wrist_flex_l", "wrist_dev_l"]
     assert len(m.bodies) == 20 and m.bodies[0].name == "pelvis"
     assert np.allclose(m.gravity, [0, -9.80665, 0])
     assert m.total_mass == pytest.approx(75.1646, abs=1e-9)
@@ -46,8 +73,11 @@ def test_runmad_structure():
 
 
 def test_runmad_overrides():
-    m = read_osim(RUNMAD, massless_bodies=("talus_r", "talus_l"),
-                  inertia_overrides={"toes_r": {"zz": 0.001}, "toes_l": {"Izz": 0.001}})
+    m = read_osim(
+        RUNMAD,
+        massless_bodies=("talus_r", "talus_l"),
+        inertia_overrides={"toes_r": {"zz": 0.001}, "toes_l": {"Izz": 0.001}},
+    )
     assert m.total_mass == pytest.approx(74.9646, abs=1e-9)
     assert m.body("talus_r").mass == 0 and not np.any(m.body("talus_l").inertia)
     assert m.body("toes_r").inertia[2, 2] == 0.001 and m.body("toes_l").inertia[2, 2] == 0.001
@@ -57,9 +87,18 @@ def test_runmad_overrides():
 
 def test_gait2d_structure():
     m = read_osim(GAIT2D)
-    assert m.coordinate_names == ["pelvis_tilt", "pelvis_tx", "pelvis_ty", "hip_flexion_l",
-                                  "hip_flexion_r", "knee_angle_l", "knee_angle_r",
-                                  "ankle_angle_l", "ankle_angle_r", "lumbar"]
+    assert m.coordinate_names == [
+        "pelvis_tilt",
+        "pelvis_tx",
+        "pelvis_ty",
+        "hip_flexion_l",
+        "hip_flexion_r",
+        "knee_angle_l",
+        "knee_angle_r",
+        "ankle_angle_l",
+        "ankle_angle_r",
+        "lumbar",
+    ]
     types = {j.name: j.type for j in m.joints}
     assert types["groundPelvis"] == "PlanarJoint" and types["hip_r"] == "PinJoint"
     assert types["mtp_r"] == "WeldJoint"
@@ -128,6 +167,7 @@ def test_unsupported_joint(tmp_path):
     def change(root):
         je = root.find(".//JointSet/objects/PinJoint[@name='hip_r']")
         je.tag = "BallJoint"
+
     p = _modified_copy(GAIT2D, tmp_path, change, "badjoint.osim")
     with pytest.raises(OsimError) as ei:
         read_osim(p)
@@ -143,6 +183,7 @@ def test_unsupported_function(tmp_path):
             if fe is not None and fe.find("LinearFunction") is not None:
                 fe.find("LinearFunction").tag = "StepFunction"
                 return
+
     p = _modified_copy(RUNMAD, tmp_path, change, "badfunc.osim")
     with pytest.raises(OsimError) as ei:
         read_osim(p)
@@ -155,6 +196,7 @@ def test_constraint_rejected(tmp_path):
     def change(root):
         cs = root.find(".//ConstraintSet/objects")
         ET.SubElement(cs, "CoordinateCouplerConstraint", name="cc1")
+
     p = _modified_copy(RUNMAD, tmp_path, change, "badcons.osim")
     with pytest.raises(OsimError, match="CoordinateCouplerConstraint.*cc1.*badcons.osim"):
         read_osim(p)

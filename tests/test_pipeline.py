@@ -1,5 +1,6 @@
 """Pipeline files (docs/pipelines.md): the documented example runs with ``ocpkit run``, resume and
 exit codes, and every malformed file is a one-line error naming the file and the field."""
+
 from __future__ import annotations
 
 import json
@@ -44,7 +45,7 @@ def test_ocpkit_run_solves_the_documented_example(example_run):
     best = min((r for r in ms["runs"] if r["success"]), key=lambda r: r["objective"])
     coarse = Result.load(out / "coarse")
     assert coarse.n_nodes == 31 and coarse.objective == pytest.approx(best["objective"], rel=1e-12)
-    assert coarse.task_spec["initial_guess"]["type"] == "random"           # the overrides were applied
+    assert coarse.task_spec["initial_guess"]["type"] == "random"  # the overrides were applied
     swing = Result.load(out / "swingup")
     assert swing.success and swing.n_nodes == 101 and swing.task_spec["nodes"] == 101
     slow, di = Result.load(out / "slow"), Result.load(out / "double-integrator")
@@ -70,10 +71,12 @@ def test_resume_skips_converged_tasks_and_a_full_folder_needs_it(example_run):
 
 def test_a_task_that_does_not_converge_exits_1_and_its_children_are_skipped(tmp_path):
     f = tmp_path / "p.toml"
-    f.write_text('name = "short"\n[[tasks]]\nname = "a"\ntask = "pendulum-swingup"\n'
-                 'overrides = { solver = { max_iter = 3 } }\n'
-                 '[[tasks]]\nname = "b"\ntask = "pendulum-swingup"\nfrom = "a"\n'
-                 '[[tasks]]\nname = "c"\ntask = "double-integrator"\n')
+    f.write_text(
+        'name = "short"\n[[tasks]]\nname = "a"\ntask = "pendulum-swingup"\n'
+        "overrides = { solver = { max_iter = 3 } }\n"
+        '[[tasks]]\nname = "b"\ntask = "pendulum-swingup"\nfrom = "a"\n'
+        '[[tasks]]\nname = "c"\ntask = "double-integrator"\n'
+    )
     p = run("run", f, "--out", tmp_path / "out", "--quiet")
     assert p.returncode == 1, p.stderr
     a = Result.load(tmp_path / "out" / "a")
@@ -91,18 +94,28 @@ BAD = [
     ({"name": "p", "tasks": [{"name": "a", "from": "b"}, {"name": "b"}]}, "from = 'b' names no earlier task"),
     ({"name": "p", "tasks": [{"name": "a", "starts": 0}]}, "field starts must be an integer ≥ 1; got 0"),
     ({"name": "p", "tasks": [{"name": "a", "starts": 2, "group": "g"}]}, "takes no from and no group"),
-    ({"name": "p", "tasks": [{"name": "a"}, {"name": "b", "from": "a", "distinct": 2}]},
-     "distinct needs from a multi-start task"),
-    ({"name": "p", "tasks": [{"name": "a", "group": "g"}, {"name": "b", "from": "a", "group": "g"}]},
-     "starts from 'a' of the same group"),
+    (
+        {"name": "p", "tasks": [{"name": "a"}, {"name": "b", "from": "a", "distinct": 2}]},
+        "distinct needs from a multi-start task",
+    ),
+    (
+        {"name": "p", "tasks": [{"name": "a", "group": "g"}, {"name": "b", "from": "a", "group": "g"}]},
+        "starts from 'a' of the same group",
+    ),
     ({"name": "p", "tasks": [{"name": "a", "restart_from": "z"}]}, "restart_from = 'z' names no other task"),
     ({"name": "p", "tasks": [{"name": "a", "early": {}}]}, "early needs from"),
-    ({"name": "p", "tasks": [{"name": "a", "starts": 3}, {"name": "b", "from": "a", "early": {}}]},
-     "early needs a from task solved alone"),
-    ({"name": "p", "tasks": [{"name": "a"}, {"name": "x"}, {"name": "b", "from": "a", "early": {"window": 5}}]},
-     "must be in the stage right after"),
-    ({"name": "p", "tasks": [{"name": "a"}, {"name": "b", "from": "a", "early": {"wait": 5}}]},
-     "field early must be a table of window, settle, feasible"),
+    (
+        {"name": "p", "tasks": [{"name": "a", "starts": 3}, {"name": "b", "from": "a", "early": {}}]},
+        "early needs a from task solved alone",
+    ),
+    (
+        {"name": "p", "tasks": [{"name": "a"}, {"name": "x"}, {"name": "b", "from": "a", "early": {"window": 5}}]},
+        "must be in the stage right after",
+    ),
+    (
+        {"name": "p", "tasks": [{"name": "a"}, {"name": "b", "from": "a", "early": {"wait": 5}}]},
+        "field early must be a table of window, settle, feasible",
+    ),
     ({"name": "p", "report": "yes", "tasks": [{"name": "a"}]}, "field report must be true or false"),
 ]
 

@@ -5,6 +5,7 @@ both.
 A two-task pipeline on the Moco 2-D model stands in for straight → curved running (the
 runMaD tasks take minutes): moco2d-prediction starts from moco2d-tracking.
 """
+
 from __future__ import annotations
 
 import json
@@ -30,11 +31,20 @@ def two_task_pipeline(tmp_path, monkeypatch):
     seed.x = 0.9 * seed.x
     seed.save(out / "seed")
     # this tracking solve settles only at its end: start the dependent task at iteration 5
-    pl = pipeline.parse_pipeline({"name": "two", "tasks": [
-        {"name": "seed"},
-        {"name": "moco2d-tracking", "from": "seed"},
-        {"name": "moco2d-prediction", "from": "moco2d-tracking",
-         "early": {"window": 5, "settle": 1e9, "feasible": float("inf")}}]})
+    pl = pipeline.parse_pipeline(
+        {
+            "name": "two",
+            "tasks": [
+                {"name": "seed"},
+                {"name": "moco2d-tracking", "from": "seed"},
+                {
+                    "name": "moco2d-prediction",
+                    "from": "moco2d-tracking",
+                    "early": {"window": 5, "settle": 1e9, "feasible": float("inf")},
+                },
+            ],
+        }
+    )
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
     return out, pl
 
@@ -44,8 +54,11 @@ def test_run_paper_starts_the_early_task_from_the_settled_iterate(two_task_pipel
     lines: list[str] = []
 
     class Stream:
-        def write(self, s): lines.append(s)
-        def flush(self): pass
+        def write(self, s):
+            lines.append(s)
+
+        def flush(self):
+            pass
 
     assert pipeline.run_pipeline(pl, out, resume=True, quiet=True, stream=Stream()) == 0
     text = "".join(lines)
@@ -69,12 +82,14 @@ def test_ctrl_c_while_the_early_task_runs_stops_both_and_saves_both(two_task_pip
         def write(self, s):
             if "starting from" in s:
                 started.set()
-        def flush(self): pass
+
+        def flush(self):
+            pass
 
     def interrupt():
         if started.wait(120):
             time.sleep(1.0)
-            os.kill(os.getpid(), signal.SIGINT)       # to this process only: it must pass it on
+            os.kill(os.getpid(), signal.SIGINT)  # to this process only: it must pass it on
 
     t = threading.Thread(target=interrupt, daemon=True)
     t.start()

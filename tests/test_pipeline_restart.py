@@ -1,4 +1,5 @@
 """The pipeline's restart step: a task solved again from another result; the lower objective is kept."""
+
 from __future__ import annotations
 
 import pytest
@@ -32,7 +33,7 @@ def test_restart_keeps_the_first_solve_when_not_better(two_results):
 def test_restart_replaces_a_worse_result(two_results):
     out, a = two_results
     worse = Result.load(out / "double-integrator")
-    worse.objective = a.objective + 1.0          # pretend the first solve found a worse optimum
+    worse.objective = a.objective + 1.0  # pretend the first solve found a worse optimum
     worse.save(out / "double-integrator")
     info = restart_from(out, PipelineTask("double-integrator", parent="first"), "other", quiet=True)
     kept = Result.load(out / "double-integrator")

@@ -1,5 +1,6 @@
 """``ocpkit.pipeline.solve_together``: independent pipeline tasks solved at once in forked processes;
 stages of a pipeline file; :class:`EarlyStart`."""
+
 from __future__ import annotations
 
 import pytest
@@ -19,9 +20,13 @@ def test_solve_together_gives_each_task_the_result_of_a_solve_on_its_own(tmp_pat
         r.x = 0.8 * r.x
         r.u = 0.5 * r.u
         r.save(out / parent)
-    rows = solve_together(out, [("pendulum-swingup", "pend0"), ("double-integrator", "di0")], quiet=True,
-                          background=[("power", pow, 2, 10), ("fails", divmod, 1, 0)])
-    assert rows.pop("background") == {"power": 1024}      # a failing background call is left out
+    rows = solve_together(
+        out,
+        [("pendulum-swingup", "pend0"), ("double-integrator", "di0")],
+        quiet=True,
+        background=[("power", pow, 2, 10), ("fails", divmod, 1, 0)],
+    )
+    assert rows.pop("background") == {"power": 1024}  # a failing background call is left out
     assert set(rows) == {"pendulum-swingup", "double-integrator"}
     for name, parent in (("pendulum-swingup", "pend0"), ("double-integrator", "di0")):
         assert rows[name]["success"], rows[name]
@@ -40,10 +45,14 @@ def test_stages_put_the_two_curved_tasks_together():
     of what is left."""
     pl = load_pipeline(find_pipeline("nitschke2020"))
     assert _stages(pl) == [
-        [("standing", None)], [("straight-running", "standing")],
-        [("curved-running", "straight-running"), ("curved-running-clear", "straight-running")]]
+        [("standing", None)],
+        [("straight-running", "standing")],
+        [("curved-running", "straight-running"), ("curved-running-clear", "straight-running")],
+    ]
     assert _stages(pl, ["standing", "curved-running-clear"]) == [
-        [("standing", None)], [("curved-running-clear", "straight-running")]]
+        [("standing", None)],
+        [("curved-running-clear", "straight-running")],
+    ]
     # without the group, each task is a stage of its own
     spec = {"name": "p", "tasks": [{"name": "a"}, {"name": "b", "from": "a"}, {"name": "c", "from": "a"}]}
     assert _stages(parse_pipeline(spec)) == [[("a", None)], [("b", "a")], [("c", "a")]]
@@ -51,6 +60,7 @@ def test_stages_put_the_two_curved_tasks_together():
 
 def test_solve_together_raises_a_failing_solve_error(tmp_path):
     from ocpkit.errors import OcpkitError
+
     assert run_task(load_task("double-integrator"), tmp_path / "di0", quiet=True).success
     with pytest.raises(OcpkitError, match="pendulum-swingup: needs the result of missing"):
         solve_together(tmp_path, [("pendulum-swingup", "missing"), ("double-integrator", "di0")], quiet=True)
@@ -61,6 +71,7 @@ def test_early_start_solves_the_dependent_task_from_the_settled_iterate(tmp_path
     that is feasible and whose objective has stopped falling, while the watched solve goes on;
     the watched solve ends as it would alone, and the started one as a solve from that iterate."""
     from ocpkit.pipeline import EARLY_FOLDER, EarlyStart, solve_together
+
     out = tmp_path
     seen: list = []
 
@@ -74,8 +85,7 @@ def test_early_start_solves_the_dependent_task_from_the_settled_iterate(tmp_path
     parent = run_task(load_task("pendulum-swingup"), out / "parent", quiet=True, watch=early)
     try:
         assert early.future is not None, seen
-        rows = solve_together(out, [], quiet=True, running={"pendulum-swingup": early.future},
-                              executor=early.executor)
+        rows = solve_together(out, [], quiet=True, running={"pendulum-swingup": early.future}, executor=early.executor)
     finally:
         early.stop()
     k = early.iteration
@@ -92,8 +102,9 @@ def test_early_start_solves_the_dependent_task_from_the_settled_iterate(tmp_path
     assert rows["pendulum-swingup"]["success"] and got.extra["initial_guess"]["iteration"] == k
     import json
     from ocpkit.report import _started_from
+
     meta = json.loads((out / "pendulum-swingup" / "result.json").read_text())
-    assert f"started from parent's iterate {k} " in _started_from(meta)     # what report.md says
+    assert f"started from parent's iterate {k} " in _started_from(meta)  # what report.md says
     from_snap = run_task(load_task("pendulum-swingup"), out / "from-snapshot", guess=snap, quiet=True)
     assert got.iterations == from_snap.iterations
     assert got.objective == pytest.approx(from_snap.objective, rel=1e-12)
@@ -108,7 +119,7 @@ def test_early_start_stop_interrupts_the_started_solve_which_saves_its_iterate(t
         def __call__(self, it, obj, inf_pr, inf_du, iterate):
             super().__call__(it, obj, inf_pr, inf_du, iterate)
             if self.iteration is not None and it == self.iteration + 15 and not self.future.done():
-                self.stop()          # from inside the watched solve, as Ctrl-C handling would
+                self.stop()  # from inside the watched solve, as Ctrl-C handling would
 
     out = tmp_path
     early = StopLater(out, "moco2d-tracking", "parent", quiet=True, window=3, settle=1e9, feasible=float("inf"))
@@ -125,10 +136,11 @@ def test_solve_together_stops_the_other_solves_when_one_raises(tmp_path):
     """A failing solve (here: its parent result is missing) stops the solves beside it; they save
     their iterates as interrupted ones instead of running on."""
     from ocpkit.errors import OcpkitError
+
     seed = run_task(load_task("moco2d-tracking"), tmp_path / "seed", quiet=True)
     seed.x = 0.9 * seed.x
     seed.save(tmp_path / "seed")
     with pytest.raises(OcpkitError, match="needs the result of missing"):
         solve_together(tmp_path, [("moco2d-tracking", "seed"), ("pendulum-swingup", "missing")], quiet=True)
-    got = Result.load(tmp_path / "moco2d-tracking")      # solved for ≈ 10 s when left alone
+    got = Result.load(tmp_path / "moco2d-tracking")  # solved for ≈ 10 s when left alone
     assert got.status == -100 and got.iterations < seed.iterations

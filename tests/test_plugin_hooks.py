@@ -1,4 +1,5 @@
 """Every hook specification has a test (datasette-style), and those tests check real properties."""
+
 from __future__ import annotations
 
 import ast
@@ -24,7 +25,7 @@ def test_every_hook_has_a_test():
     for f in TESTS.rglob("test_*.py"):
         for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"), str(f))):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.name.startswith("test_hook_"):
-                defined.add(node.name[len("test_hook_"):])
+                defined.add(node.name[len("test_hook_") :])
     hooks = hook_names()
     assert hooks, "no hookspecs found"
     missing = [h for h in hooks if h not in defined]
@@ -32,8 +33,13 @@ def test_every_hook_has_a_test():
 
 
 #: Hooks that are not registries of names (tests/test_hooks_results.py covers them).
-CALL_HOOKS = {"ocpkit_add_commands", "ocpkit_result_metrics", "ocpkit_result_files", "ocpkit_report_sections",
-              "ocpkit_animation"}
+CALL_HOOKS = {
+    "ocpkit_add_commands",
+    "ocpkit_result_metrics",
+    "ocpkit_result_files",
+    "ocpkit_report_sections",
+    "ocpkit_animation",
+}
 
 
 def test_hookspecs_match_registry_kinds():
@@ -78,6 +84,7 @@ def plugin():
         ocpkit.register(p, name=name)
         names.append(name)
         return p
+
     yield add
     for n in names:
         if get_plugin_manager().get_plugin(n) is not None:
@@ -120,8 +127,10 @@ def assert_duplicate_raises(plugin, kind: str, name: str, factory):
 
 # --- one test per hook -----------------------------------------------------------------------
 
+
 def test_hook_ocpkit_models(plugin):
     from ocpkit_pendulum import pendulum_model
+
     assert_builtin("models", {"pendulum"}, "pendulum")
     m = ocpkit.load_model("pendulum", gravity=0.0)
     assert isinstance(m, ocpkit.Model) and m.state_names == ["theta", "omega"]
@@ -133,6 +142,7 @@ def test_hook_ocpkit_models(plugin):
 
 def test_hook_ocpkit_components(plugin):
     from ocpkit_pendulum import Pendulum
+
     assert_builtin("components", {"pendulum"}, "pendulum")
     c = ocpkit.make("components", "pendulum", mass=2.0)
     assert isinstance(c, ocpkit.Component) and c.m == 2.0
@@ -146,6 +156,7 @@ def test_hook_ocpkit_components(plugin):
 
 def test_hook_ocpkit_objectives(plugin):
     from ocpkit_terms.objectives import Effort
+
     assert_builtin("objectives", {"effort", "regularization", "track-states", "track-outputs"}, "terms")
     for name in ("effort", "regularization"):
         t = ocpkit.make("objectives", name)
@@ -156,6 +167,7 @@ def test_hook_ocpkit_objectives(plugin):
 
 def test_hook_ocpkit_constraints(plugin):
     from ocpkit_collocation.periodic import AffinePeriodicity, TranslationPeriodicity
+
     assert_builtin("constraints", {"periodic", "periodic-translation"}, "collocation")
     assert registry().get("constraints", "periodic") is AffinePeriodicity
     c = ocpkit.make("constraints", "periodic-translation", translate={"speed_x": ["theta"]})
@@ -166,6 +178,7 @@ def test_hook_ocpkit_constraints(plugin):
 
 def test_hook_ocpkit_transcriptions(plugin):
     from ocpkit_collocation.schemes import BackwardEuler
+
     names = {"backward-euler", "midpoint", "trapezoid", "static"}
     assert_builtin("transcriptions", names, "collocation")
     for n in names:
@@ -178,6 +191,7 @@ def test_hook_ocpkit_transcriptions(plugin):
 
 def test_hook_ocpkit_tasks(plugin, tmp_path):
     from ocpkit.task import find_task, load_task
+
     assert_builtin("tasks", {"pendulum-swingup", "double-integrator"}, "pendulum")
     for n in ("pendulum-swingup", "double-integrator"):
         p = find_task(n)
@@ -198,5 +212,5 @@ def test_hook_returning_non_dict_is_rejected(plugin):
     plugin(objectives=["not", "a", "dict"], models={"toy-model-of-broken": object})
     reg = registry()
     assert "must return a dict" in reg.broken["toy-runtime"]
-    assert "toy-model-of-broken" not in reg.entries["models"]     # the whole plugin is disabled
+    assert "toy-model-of-broken" not in reg.entries["models"]  # the whole plugin is disabled
     assert "effort" in reg.entries["objectives"]

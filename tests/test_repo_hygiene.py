@@ -5,6 +5,7 @@ a series), no paths into one machine's temporary folder, anywhere in the reposit
 the docs cite published sources or their own pages, not a specification outside the
 repository. The patterns are assembled from pieces so that this file does not match itself.
 """
+
 from __future__ import annotations
 
 import re
@@ -15,8 +16,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-ORDINALS = ("third fourth fifth sixth seventh eighth ninth tenth eleventh twelfth thirteenth "
-            "fourteenth fifteenth sixteenth seventeenth eighteenth nineteenth twentieth").split()
+ORDINALS = (
+    "third fourth fifth sixth seventh eighth ninth tenth eleventh twelfth thirteenth "
+    "fourteenth fifteenth sixteenth seventeenth eighteenth nineteenth twentieth"
+).split()
 TMP = "/" + "tmp" + "/"
 PATTERNS = {
     "work-log numbering": re.compile(r"\b[Ss]ession" + r" [0-9]"),
@@ -26,8 +29,23 @@ PATTERNS = {
 DOC_PATTERNS = {
     "a citation of a specification outside the repository": re.compile("spec" + r" §|shared/" + "spec"),
 }
-TEXT_SUFFIXES = {".py", ".md", ".toml", ".txt", ".yml", ".yaml", ".cfg", ".ini", ".json", ".c", ".h",
-                 ".sh", ".in", ".rst", ""}
+TEXT_SUFFIXES = {
+    ".py",
+    ".md",
+    ".toml",
+    ".txt",
+    ".yml",
+    ".yaml",
+    ".cfg",
+    ".ini",
+    ".json",
+    ".c",
+    ".h",
+    ".sh",
+    ".in",
+    ".rst",
+    "",
+}
 
 # Occurrences in files other branches own, kept until their owners rewrite those lines: each
 # (file, text) must still be there — a test below fails when one is gone, so the entry is removed.
@@ -36,8 +54,12 @@ PENDING: dict[str, str] = {}
 
 def repo_files() -> list[Path]:
     try:
-        out = subprocess.run(["git", "-C", str(ROOT), "ls-files", "--cached", "--others", "--exclude-standard"],
-                             capture_output=True, text=True, check=True).stdout.split("\n")
+        out = subprocess.run(
+            ["git", "-C", str(ROOT), "ls-files", "--cached", "--others", "--exclude-standard"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.split("\n")
         files = [ROOT / f for f in out if f]
     except (OSError, subprocess.CalledProcessError):
         files = [p for p in ROOT.rglob("*") if ".git" not in p.parts and ".venv" not in p.parts]
@@ -75,23 +97,33 @@ def test_docs_cite_no_outside_specification():
 def test_pending_entries_are_still_needed(rel):
     path = ROOT / rel
     assert path.is_file() and PENDING[rel] in path.read_text(), (
-        f"{rel} no longer contains {PENDING[rel]!r}: remove its entry from PENDING")
+        f"{rel} no longer contains {PENDING[rel]!r}: remove its entry from PENDING"
+    )
 
 
-@pytest.mark.parametrize("line, what", [
-    ("measured in sess" + "ion 7", "work-log numbering"),
-    ("the twelfth" + " run took 8 min", "a run ordinal"),
-    ("ocpkit paper --out " + TMP + "paper-s14", "a temporary path"),
-])
+@pytest.mark.parametrize(
+    "line, what",
+    [
+        ("measured in sess" + "ion 7", "work-log numbering"),
+        ("the twelfth" + " run took 8 min", "a run ordinal"),
+        ("ocpkit paper --out " + TMP + "paper-s14", "a temporary path"),
+    ],
+)
 def test_patterns_catch_what_they_should(line, what, tmp_path):
     assert PATTERNS[what].search(line)
 
 
-@pytest.mark.parametrize("line", [
-    "the first run builds the model; a second run reuses it",
-    "tmp_path / 'results'", "tempfile.mkdtemp()", "os.path.join(tmp, 'x')",
-    "a session of IPOPT", "the fifth element",
-])
+@pytest.mark.parametrize(
+    "line",
+    [
+        "the first run builds the model; a second run reuses it",
+        "tmp_path / 'results'",
+        "tempfile.mkdtemp()",
+        "os.path.join(tmp, 'x')",
+        "a session of IPOPT",
+        "the fifth element",
+    ],
+)
 def test_patterns_leave_ordinary_prose_alone(line):
     assert not any(p.search(line) for p in PATTERNS.values())
 

@@ -5,6 +5,7 @@ One module-scoped fixture makes the results with the CLI: standing (5 iterations
 two-start multistart of 5 iterations each) and straight running from it (3 iterations — the
 forced failure: result.json is written, exit status 1), then writes the report.
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -29,7 +30,7 @@ except Exception:  # pragma: no cover - no data folder
 
 pytestmark = pytest.mark.skipif(not OSIM.is_file(), reason="runMaD data not available")
 opensim = pytest.importorskip("opensim")
-opensim.Logger.removeFileSink()        # no opensim.log in the working directory
+opensim.Logger.removeFileSink()  # no opensim.log in the working directory
 opensim.Logger.setLevelString("error")
 
 _SCRIPT = Path(sys.executable).with_name("ocpkit")
@@ -45,23 +46,40 @@ def _cli(*args, cwd=None):
 def runs(tmp_path_factory):
     from ocpkit.report import write_report
     from ocpkit.run import multistart
+
     base = tmp_path_factory.mktemp("report")
     out = base / "OUT"
     stand = base / "standing5"
     p1 = _cli("solve", "standing", "--out", str(stand), "--max-iter", "5", "--quiet")
     assert (stand / RESULT_JSON).exists(), p1.stderr
-    p2 = _cli("solve", "straight-running", "--out", str(out / "straight-running"), "--max-iter", "3", "--no-continuation",
-              "--guess", str(stand), "--quiet")
+    p2 = _cli(
+        "solve",
+        "straight-running",
+        "--out",
+        str(out / "straight-running"),
+        "--max-iter",
+        "3",
+        "--no-continuation",
+        "--guess",
+        str(stand),
+        "--quiet",
+    )
     # the pipeline's layout: OUT/standing holds multistart.json and (a copy of) a standing result
     with cf.ThreadPoolExecutor(1) as ex:
-        ms = multistart("standing", 2, out / "standing", executor=ex, overrides={"solver": {"max_iter": 5}},
-                        quiet=True)
+        ms = multistart("standing", 2, out / "standing", executor=ex, overrides={"solver": {"max_iter": 5}}, quiet=True)
     for f in ("result.json", "trajectories.npz"):
         shutil.copy(stand / f, out / "standing" / f)
     report = write_report(out)
     import ocpkit
-    return {"out": out, "standing_cli": p1, "straight_cli": p2, "multistart": ms, "report": report,
-            "model": ocpkit.load_model("runmad")}
+
+    return {
+        "out": out,
+        "standing_cli": p1,
+        "straight_cli": p2,
+        "multistart": ms,
+        "report": report,
+        "model": ocpkit.load_model("runmad"),
+    }
 
 
 def _osim_model():
@@ -102,7 +120,7 @@ def test_states_load_in_opensim_with_model_names_and_values(runs, task):
     coords = {m.getCoordinateSet().get(i).getName() for i in range(m.getCoordinateSet().getSize())}
     muscles = {m.getMuscles().get(i).getName() for i in range(m.getMuscles().getSize())}
     q_cols = [c for c in cols if not c.startswith("/") and not c.endswith("_speed")]
-    assert set(q_cols) == coords                      # every coordinate, nothing else
+    assert set(q_cols) == coords  # every coordinate, nothing else
     assert {c[:-6] for c in cols if c.endswith("_speed")} == coords
     act = [c for c in cols if c.startswith("/forceset/")]
     assert {c.split("/")[2] for c in act} == muscles and all(c.endswith("/activation") for c in act)
@@ -142,6 +160,7 @@ def test_opensim_kinematics_of_exported_coordinates_match_skeleton(runs):
 
 def test_grf_mot_loads_and_is_the_model_wrench(runs):
     from ocpkit_osim.export import ground_reactions
+
     model = runs["model"]
     bw = model.meta["body_weight"]
     for task in ("straight-running", "standing"):
@@ -158,19 +177,22 @@ def test_grf_mot_loads_and_is_the_model_wrench(runs):
             T = np.column_stack([cols[f"ground_torque_{s}_{c}"] for c in "xyz"])
             np.testing.assert_allclose(F, bw * np.column_stack([g[f"GRF_{c}_{s}"] for c in "xyz"]), atol=1e-9)
             M = bw * np.column_stack([g[f"GRM_{c}_{s}"] for c in "xyz"])
-            np.testing.assert_allclose(np.cross(p, F) + T, M, atol=1e-7)   # same wrench about the origin
+            np.testing.assert_allclose(np.cross(p, F) + T, M, atol=1e-7)  # same wrench about the origin
             assert np.all(p[:, 1] == 0.0)
             assert np.all(p[F[:, 1] < 1.0] == 0.0)
             on = F[:, 1] >= 1.0
-            np.testing.assert_allclose(T[on][:, [0, 2]], 0.0, atol=1e-7)   # free torque is vertical
+            np.testing.assert_allclose(T[on][:, [0, 2]], 0.0, atol=1e-7)  # free torque is vertical
 
 
 # --------------------------------------------------------------------------- figures
 def test_figures_exist_and_are_png(runs):
     out = runs["out"]
-    expected = {"standing": ["stick", "activations"],
-                "straight-running": ["stick", "top", "activations", "angles", "grf"]}
+    expected = {
+        "standing": ["stick", "activations"],
+        "straight-running": ["stick", "top", "activations", "angles", "grf"],
+    }
     import matplotlib.image as mpimg
+
     for task, figs in expected.items():
         for f in figs:
             p = out / task / "figures" / f"{f}.png"
@@ -181,11 +203,12 @@ def test_figures_exist_and_are_png(runs):
     text = runs["report"].read_text()
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     assert len(links) == 7 and all((out / ln).is_file() for ln in links)
-    assert not list(out.rglob(".*.png"))   # no temporary files left
+    assert not list(out.rglob(".*.png"))  # no temporary files left
 
 
 def test_curved_figures(runs, tmp_path):
     from ocpkit_nitschke2020 import figures as F
+
     res = Result.load(runs["out"] / "straight-running")
     for fn in (F.stick_figure, F.top_view):
         p = fn(res, runs["model"], tmp_path / f"{fn.__name__}.png", radius=3.7)
@@ -205,7 +228,7 @@ def _rows(text, first_cell):
 def _section(text, title):
     i = text.index(title)
     j = text.find("\n**", i + len(title))
-    return text[i:j if j > 0 else None]
+    return text[i : j if j > 0 else None]
 
 
 def test_report_numbers_equal_result_json(runs):
@@ -247,7 +270,7 @@ def test_report_numbers_equal_result_json(runs):
     assert float(_rows(within, "all")[0][col]) == pytest.approx(100 * meta["extra"]["within_1sd_all"], abs=0.05)
     # status lines and objective
     assert f"**straight-running**: NOT converged (status {meta['status']}" in text
-    ls = meta["extra"]["linear_solver"]          # which MUMPS ran, as recorded by solve()
+    ls = meta["extra"]["linear_solver"]  # which MUMPS ran, as recorded by solve()
     status_line = next(line for line in text.splitlines() if line.startswith("- **straight-running**"))
     assert f"MUMPS {ls['version']} ({ls['kind']}, " in status_line
     assert ("SCOTCH ordering" in status_line) == (ls["pivot_order"] == 3)
@@ -265,13 +288,14 @@ def test_metrics_json_is_traceable_to_trajectories(runs):
     row = _rows(_section(text, "## Curved running"), "straight-running")[0]
     assert float(row[4]) == pytest.approx(m["peak_vgrf_r"], abs=0.0005)
     assert float(row[5]) == pytest.approx(m["peak_vgrf_l"], abs=0.0005)
-    assert "radius_fitted" not in m                   # straight running: no circle
+    assert "radius_fitted" not in m  # straight running: no circle
     stand = json.loads((out / "standing" / "metrics.json").read_text())["metrics"]
     assert isinstance(stand["on_toes"], bool)
 
 
 def test_radius_metric_of_a_circle(runs):
     from ocpkit_nitschke2020.metrics import runmad_metrics
+
     res = Result.load(runs["out"] / "straight-running")
     n = res.n_nodes
     th = np.linspace(0, 0.5, n)
@@ -290,6 +314,7 @@ def test_curved_running_is_compared_with_both_data_sets(runs, tmp_path):
     against the straight-running data it tracks and the curved-running data (never tracked)."""
     from ocpkit.report import write_report
     from ocpkit_nitschke2020.metrics import data_comparison
+
     out = tmp_path / "OUT"
     res = Result.load(runs["out"] / "straight-running")
     res.task_spec = dict(res.task_spec, constraints=[{"type": "periodic", "options": {"radius": 3.7}}])
@@ -310,6 +335,7 @@ def test_curved_running_is_compared_with_both_data_sets(runs, tmp_path):
 def test_report_of_empty_or_missing_folder_is_a_one_line_error(tmp_path):
     from ocpkit.errors import OcpkitError
     from ocpkit.report import write_report
+
     with pytest.raises(OcpkitError, match="does not exist"):
         write_report(tmp_path / "missing")
     with pytest.raises(OcpkitError, match="no task results"):
@@ -321,6 +347,7 @@ def test_report_parts_made_earlier_give_the_same_report(runs, tmp_path):
     """A pipeline makes the report parts of finished tasks while later tasks are solved
     (``write_report(done=…)``); the report is the one made from scratch."""
     from ocpkit.report import process_result, write_report
+
     out = tmp_path / "OUT"
     shutil.copytree(runs["out"], out)
     (out / "report.md").unlink()
@@ -329,5 +356,5 @@ def test_report_parts_made_earlier_give_the_same_report(runs, tmp_path):
     (out / "straight-running" / "metrics.json").unlink()
     text = write_report(out, done=early).read_text()
     assert text == runs["report"].read_text().replace(str(runs["out"]), str(out))
-    assert {p: p.stat().st_mtime_ns for p in made} == made        # standing's parts not made a second time
+    assert {p: p.stat().st_mtime_ns for p in made} == made  # standing's parts not made a second time
     assert (out / "straight-running" / "metrics.json").exists()

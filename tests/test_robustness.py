@@ -1,6 +1,7 @@
 """Bad input, interruptions, concurrent runs, broken plugins and a tampered cache: every case a
 careless or unlucky user meets ends in one line and the documented exit code (docs/errors.md),
 nothing is written on an error, and no finished solve is lost."""
+
 from __future__ import annotations
 
 import errno
@@ -60,24 +61,32 @@ TASK_CASES = {
     "free duration without lower": (("[duration]\nvalue = 1.0", "[duration]\nupper = 2.0"), "needs lower > 0"),
     "bound value inf": (("nodes = [-1]\nvalue = 1.0", "nodes = [-1]\nvalue = inf"), "bounds[1].value must be finite"),
     "bound lower +inf": (("nodes = [-1]\nvalue = 1.0", "nodes = [-1]\nlower = inf"), "bounds[1].lower must be finite"),
-    "bound node 105 of 101": (("nodes = [-1]\nvalue = 1.0", "nodes = [105]\nvalue = 1.0"),
-                              "bounds[1].nodes[0]: node 105 out of range for 101 nodes"),
+    "bound node 105 of 101": (
+        ("nodes = [-1]\nvalue = 1.0", "nodes = [105]\nvalue = 1.0"),
+        "bounds[1].nodes[0]: node 105 out of range for 101 nodes",
+    ),
     "bound node -102 of 101": (("nodes = [-1]\nvalue = 1.0", "nodes = [-102]\nvalue = 1.0"), "out of range"),
-    'bound nodes ["x"]': (("nodes = [-1]\nvalue = 1.0", 'nodes = ["x"]\nvalue = 1.0'),
-                          "bounds[1].nodes[0] must be an integer; got 'x'"),
+    'bound nodes ["x"]': (
+        ("nodes = [-1]\nvalue = 1.0", 'nodes = ["x"]\nvalue = 1.0'),
+        "bounds[1].nodes[0] must be an integer; got 'x'",
+    ),
     'exponent "two"': (("exponent = 2", 'exponent = "two"'), "objectives[0].options: bad option value"),
     "weight nan": (('term = "effort"', 'term = "effort"\nweight = nan'), "objectives[0].weight is NaN"),
     "unknown model": (('model = "pendulum"', 'model = "nosuch"'), "field model: unknown model 'nosuch'"),
     "unknown term": (('term = "effort"', 'term = "nosuch"'), "field objectives[0].term: unknown objective"),
-    "unknown transcription": (('transcription = "midpoint"', 'transcription = "nosuch"'),
-                              "field transcription: unknown transcription 'nosuch'"),
+    "unknown transcription": (
+        ('transcription = "midpoint"', 'transcription = "nosuch"'),
+        "field transcription: unknown transcription 'nosuch'",
+    ),
     "unknown constraint": ('[[constraints]]\ntype = "nosuch"\n', "field constraints[0].type: unknown constraint"),
     "time_scale 0": ('[initial_guess]\ntype = "neutral"\ntime_scale = 0\n', "initial_guess.time_scale must be > 0"),
     'seed "x"': ('[initial_guess]\ntype = "random"\nseed = "x"\n', "initial_guess.seed must be an integer"),
     "offset not a number": ('[initial_guess]\noffset = { theta = "up" }\n', "initial_guess.offset.theta"),
     "solver option a table": ("tolerances = { a = 1 }\n", "solver.tolerances"),
-    "objectives not tables": (('[[objectives]]\nterm = "effort"\noptions = { exponent = 2 }', 'objectives = [1]'),
-                              "objectives[0] must be a table"),
+    "objectives not tables": (
+        ('[[objectives]]\nterm = "effort"\noptions = { exponent = 2 }', "objectives = [1]"),
+        "objectives[0] must be a table",
+    ),
     "nodes huge": (("nodes = 101", "nodes = 1000000000"), "nodes must be ≤"),
 }
 
@@ -90,7 +99,7 @@ def test_bad_task_field_one_line_naming_file_and_field(tmp_path, capsys, case):
         assert change[0] in TASK
     if case == "solver option a table":
         text = TASK.replace("[solver]\n", "[solver]\n" + change)
-    if case == "objectives not tables":     # a top-level key: before the first table
+    if case == "objectives not tables":  # a top-level key: before the first table
         text = "objectives = [1]\n" + TASK.replace(change[0], "")
     f = tmp_path / "task.toml"
     f.write_text(text)
@@ -110,8 +119,11 @@ def test_non_utf8_task_file(tmp_path, capsys):
 def test_valid_bounds_at_node_edges_still_work(tmp_path, capsys):
     """-101 and 100 are the first and last of 101 nodes: accepted, and they bound those nodes."""
     f = tmp_path / "task.toml"
-    f.write_text(TASK.replace("nodes = [-1]\nvalue = 1.0", "nodes = [100]\nvalue = 1.0")
-                 .replace("nodes = [0]\nvalue = 0.0", "nodes = [-101]\nvalue = 0.0"))
+    f.write_text(
+        TASK.replace("nodes = [-1]\nvalue = 1.0", "nodes = [100]\nvalue = 1.0").replace(
+            "nodes = [0]\nvalue = 0.0", "nodes = [-101]\nvalue = 0.0"
+        )
+    )
     rc, err, _ = run_main(capsys, "solve", f, "--out", tmp_path / "out", "--quiet")
     assert rc == 0, err
     r = Result.load(tmp_path / "out")
@@ -134,20 +146,31 @@ def _truncate(g: Path):
 GUESS_CASES = {
     "1-D x": (lambda g: _rewrite_npz(g, x=np.zeros(5)), "array x has shape (5,)"),
     "all-NaN x": (lambda g: _rewrite_npz(g, x=np.full((101, 2), np.nan)), "guess x is not finite"),
-    "one inf in u": (lambda g: _rewrite_npz(g, u=np.where(np.arange(101)[:, None] == 7, np.inf, 0.0)),
-                     "guess u is not finite at node 7"),
+    "one inf in u": (
+        lambda g: _rewrite_npz(g, u=np.where(np.arange(101)[:, None] == 7, np.inf, 0.0)),
+        "guess u is not finite at node 7",
+    ),
     "truncated npz": (_truncate, "not a readable trajectories file"),
     "wrong-shaped x": (lambda g: _rewrite_npz(g, x=np.zeros((101, 3))), "array x has shape (101, 3)"),
     "x and u node counts differ": (lambda g: _rewrite_npz(g, u=np.zeros((50, 1))), "array u has shape (50, 1)"),
     "string array": (lambda g: _rewrite_npz(g, z=np.array(["a", "b"])), "array z is not numeric"),
     "result.json a list": (lambda g: (g / "result.json").write_text("[1, 2]"), "not a result (a JSON list"),
-    "result.json truncated": (lambda g: (g / "result.json").write_text((g / "result.json").read_text()[:50]),
-                              "not valid JSON"),
-    "status a string": (lambda g: (g / "result.json").write_text(
-        (g / "result.json").read_text().replace('"status": 0', '"status": "ok"')), "field status must be an integer"),
-    "state_names missing": (lambda g: (g / "result.json").write_text(json.dumps(
-        {k: v for k, v in json.loads((g / "result.json").read_text()).items() if k != "state_names"})),
-        "missing field 'state_names'"),
+    "result.json truncated": (
+        lambda g: (g / "result.json").write_text((g / "result.json").read_text()[:50]),
+        "not valid JSON",
+    ),
+    "status a string": (
+        lambda g: (g / "result.json").write_text(
+            (g / "result.json").read_text().replace('"status": 0', '"status": "ok"')
+        ),
+        "field status must be an integer",
+    ),
+    "state_names missing": (
+        lambda g: (g / "result.json").write_text(
+            json.dumps({k: v for k, v in json.loads((g / "result.json").read_text()).items() if k != "state_names"})
+        ),
+        "missing field 'state_names'",
+    ),
     "no trajectories": (lambda g: (g / "trajectories.npz").unlink(), "no such file"),
 }
 
@@ -158,7 +181,7 @@ def test_bad_guess_one_line_nothing_written(tmp_path, capsys, solved, case):
     g = tmp_path / "guess"
     shutil.copytree(solved, g)
     mutate(g)
-    out = tmp_path / "new" / "out"      # two levels created by the command: both removed again
+    out = tmp_path / "new" / "out"  # two levels created by the command: both removed again
     rc, err, _ = run_main(capsys, "solve", "double-integrator", "--guess", g, "--out", out, "--quiet")
     assert_bad_input(rc, err, out, needle)
     assert not out.parent.exists()
@@ -172,7 +195,7 @@ def test_mismatched_pair_is_an_error(tmp_path, solved):
     r.save(b)
     ida = json.loads((a / "result.json").read_text())["run_id"]
     idb = json.loads((b / "result.json").read_text())["run_id"]
-    assert ida != idb and len(ida) == 32                 # every save is a new run id
+    assert ida != idb and len(ida) == 32  # every save is a new run id
     Result.load(a)
     shutil.copy(b / "trajectories.npz", a / "trajectories.npz")
     with pytest.raises(ResultError, match="come from different saves"):
@@ -192,11 +215,14 @@ def _track_task(tmp_path: Path, body: bytes | str, typ="angle") -> Path:
     data = tmp_path / "data.sto"
     data.write_bytes(body if isinstance(body, bytes) else body.encode())
     f = tmp_path / "task.toml"
-    f.write_text(TASK + textwrap.dedent(f"""
+    f.write_text(
+        TASK
+        + textwrap.dedent(f"""
         [[objectives]]
         term = "track-data"
         options = {{ file = "{data}", type = "{typ}", nodes = "all" }}
-        """))
+        """)
+    )
     return f
 
 
@@ -226,10 +252,11 @@ def test_good_data_file_tracks(tmp_path, capsys):
 
 # --------------------------------------------------------------------------- exit codes
 def test_internal_error_exit_3_one_line_and_debug_traceback(monkeypatch, capsys):
-    import ocpkit.commands as cli   # the core commands (internal plugin)
+    import ocpkit.commands as cli  # the core commands (internal plugin)
 
     def boom(args):
         raise RuntimeError("a bug\nover two lines")
+
     monkeypatch.setattr(cli, "cmd_tasks", boom)
     rc, err, _ = run_main(capsys, "tasks")
     assert rc == 3 and len(err) == 1, err
@@ -245,8 +272,12 @@ def test_ocpkit_cache_is_a_file(tmp_path):
     blocker = tmp_path / "cachefile"
     blocker.write_text("x")
     out = tmp_path / "out"
-    p = subprocess.run(OCPKIT + ["solve", "double-integrator", "--out", str(out), "--quiet"], capture_output=True,
-                       text=True, env={**os.environ, "OCPKIT_CACHE": str(blocker)})
+    p = subprocess.run(
+        OCPKIT + ["solve", "double-integrator", "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "OCPKIT_CACHE": str(blocker)},
+    )
     err = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(err) == 1 and "cache folder" in err[0] and "cannot be used" in err[0], p.stderr
     assert not out.exists()
@@ -256,11 +287,15 @@ def test_ocpkit_cache_is_a_file(tmp_path):
 def test_signal_saves_the_iterate(tmp_path, sig, code):
     """SIGTERM (timeout, batch schedulers) is handled like Ctrl-C: the iterate is saved."""
     out = tmp_path / "out"
-    p = subprocess.Popen(OCPKIT + ["solve", "pendulum-swingup", "--out", str(out), "--max-iter", "100000"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    p = subprocess.Popen(
+        OCPKIT + ["solve", "pendulum-swingup", "--out", str(out), "--max-iter", "100000"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     first = p.stderr.readline()
-    assert " iter " in first, first          # IPOPT is iterating
+    assert " iter " in first, first  # IPOPT is iterating
     p.send_signal(sig)
     _, err = p.communicate(timeout=120)
     assert p.returncode == code, err
@@ -272,6 +307,7 @@ def test_signal_saves_the_iterate(tmp_path, sig, code):
 
 def test_check_item_it_cannot_build_fails(capsys):
     """Not checked is not passed: an objective that needs options and has no check_example."""
+
     class NeedsFile(ocpkit.Objective if hasattr(ocpkit, "Objective") else object):
         name = "toy-needs-file"
 
@@ -282,6 +318,7 @@ def test_check_item_it_cannot_build_fails(capsys):
         @ocpkit.hookimpl
         def ocpkit_objectives(self):
             return {"toy-needs-file": NeedsFile}
+
     ocpkit.register(Plugin(), name="toy-needs-file-plugin")
     try:
         rc, _, out = run_main(capsys, "check", "toy-needs-file", "--samples", "2")
@@ -304,6 +341,7 @@ def test_report_on_truncated_result_fails(tmp_path, capsys, solved):
 # --------------------------------------------------------------------------- results as a unit
 def test_disk_full_at_save_keeps_the_result(tmp_path, capsys, monkeypatch):
     import ocpkit.results as results
+
     out = tmp_path / "out"
     real = results.atomic_write_bytes
 
@@ -311,6 +349,7 @@ def test_disk_full_at_save_keeps_the_result(tmp_path, capsys, monkeypatch):
         if str(path).startswith(str(out)):
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(path, data)
+
     monkeypatch.setattr(results, "atomic_write_bytes", full)
     monkeypatch.setenv("OCPKIT_RECOVERY", str(tmp_path / "recovered"))
     rc, err, _ = run_main(capsys, "solve", "double-integrator", "--out", out, "--quiet")
@@ -326,13 +365,22 @@ def test_locked_output_folder(tmp_path, capsys):
     """A second solve on an --out another process is writing: one line, exit 2, the other's
     folder untouched; after the other ends, the folder is free (and the lock file gone)."""
     out = tmp_path / "out"
-    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            textwrap.dedent(f"""
         import sys, time
         from ocpkit.results import output_lock
         with output_lock({str(out)!r}):
             print("locked", flush=True)
             sys.stdin.readline()
-        """)], stdout=subprocess.PIPE, stdin=subprocess.PIPE, text=True)
+        """),
+        ],
+        stdout=subprocess.PIPE,
+        stdin=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
         rc, err, _ = run_main(capsys, "solve", "double-integrator", "--out", out, "--quiet", "--overwrite")
@@ -360,18 +408,21 @@ def test_result_written_by_another_run_after_start_is_not_overwritten(tmp_path, 
     from ocpkit import results
     from ocpkit.run import run_task
     from ocpkit.task import load_task
+
     out = tmp_path / "out"
-    monkeypatch.setattr(results, "_saved_ids", set())     # the solved fixture was not saved "by us"
+    monkeypatch.setattr(results, "_saved_ids", set())  # the solved fixture was not saved "by us"
     results.mark_command_start()
-    shutil.copytree(solved, out)          # "another run" writes it now
+    shutil.copytree(solved, out)  # "another run" writes it now
     (out / "result.json").touch()
     try:
         with pytest.raises(ResultError, match="another ocpkit run wrote result.json"):
             run_task(load_task("double-integrator"), out, quiet=True)
     finally:
         results._command_start = None
-    assert json.loads((out / "result.json").read_text())["run_id"] == \
-        json.loads((solved / "result.json").read_text())["run_id"]
+    assert (
+        json.loads((out / "result.json").read_text())["run_id"]
+        == json.loads((solved / "result.json").read_text())["run_id"]
+    )
 
 
 # --------------------------------------------------------------------------- plugins
@@ -385,9 +436,13 @@ def _broken_site(tmp_path: Path, module_text: str) -> dict:
     return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")]))}
 
 
-@pytest.mark.parametrize("module", ["raise RuntimeError('this plugin is broken')\n",
-                                    "import ocpkit\n@ocpkit.hookimpl\ndef ocpkit_objectives():\n"
-                                    "    raise ValueError('hook broken')\n"])
+@pytest.mark.parametrize(
+    "module",
+    [
+        "raise RuntimeError('this plugin is broken')\n",
+        "import ocpkit\n@ocpkit.hookimpl\ndef ocpkit_objectives():\n    raise ValueError('hook broken')\n",
+    ],
+)
 def test_broken_entry_point_plugin_disables_only_itself(tmp_path, module):
     env = _broken_site(tmp_path, module)
     p = subprocess.run(OCPKIT + ["plugins"], capture_output=True, text=True, env=env)
@@ -395,8 +450,12 @@ def test_broken_entry_point_plugin_disables_only_itself(tmp_path, module):
     assert "broken:\n  probe-broken" in p.stdout and "effort" in p.stdout
     err = p.stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("ocpkit: warning: plugin 'probe-broken' is disabled")
-    p = subprocess.run(OCPKIT + ["solve", "double-integrator", "--out", str(tmp_path / "o"), "--quiet"],
-                       capture_output=True, text=True, env=env)
+    p = subprocess.run(
+        OCPKIT + ["solve", "double-integrator", "--out", str(tmp_path / "o"), "--quiet"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert p.returncode == 0, p.stderr
     Result.load(tmp_path / "o")
 
@@ -410,6 +469,7 @@ def test_runtime_plugin_hook_raising_is_listed_broken(tmp_path, capsys):
         @ocpkit.hookimpl
         def ocpkit_objectives(self):
             return {"never-registered": object}
+
     ocpkit.register(Bad(), name="toy-broken")
     try:
         rc, err, out = run_main(capsys, "plugins")
@@ -433,13 +493,14 @@ CDEF = "double twice(double x);"
 
 def test_tampered_or_truncated_kernel_is_rebuilt(tmp_path):
     from ocpkit import cbuild
+
     ffi, lib = cbuild.load_kernels("robusttwice", SRC, CDEF, cache_dir=tmp_path)
     assert lib.twice(2.5) == 5.0
     (so,) = tmp_path.rglob("librobusttwice.so")
     assert cbuild.verified(str(so))
     good = so.read_bytes()
     for bad in (good[:500], good[:-1] + bytes([good[-1] ^ 1])):
-        tmp = so.with_name("tampered")      # a new file renamed over it: the loaded one stays mapped
+        tmp = so.with_name("tampered")  # a new file renamed over it: the loaded one stays mapped
         tmp.write_bytes(bad)
         os.replace(tmp, so)
         assert not cbuild.verified(str(so))
@@ -451,13 +512,14 @@ def test_tampered_or_truncated_kernel_is_rebuilt(tmp_path):
 def test_osim_library_with_wrong_hash_is_refused(tmp_path):
     from ocpkit_osim.build import BuildError, load
     from ocpkit import cbuild
+
     so = tmp_path / "libocp.so"
     so.write_bytes(b"\x7fELF not really")
     (tmp_path / "libocp.so.sha256").write_text("0" * 64 + "\n")
     with pytest.raises(BuildError, match="does not match the hash recorded"):
         load(str(tmp_path), {"cdef": "int f(int);"})
     cbuild.record_hash(str(so))
-    with pytest.raises(BuildError, match="cannot be loaded"):      # recorded, but not a library
+    with pytest.raises(BuildError, match="cannot be loaded"):  # recorded, but not a library
         load(str(tmp_path), {"cdef": "int f(int);"})
 
 
@@ -466,6 +528,7 @@ def test_forked_workers_keep_the_default_sigterm():
     (ForkExecutor.shutdown(cancel_futures=True) ends its calls with SIGTERM)."""
     from ocpkit import exits
     from ocpkit.forking import ForkExecutor
+
     assert not exits.sigterm_is_ours()
     old = signal.signal(signal.SIGTERM, exits._on_sigterm)
     try:
@@ -484,6 +547,7 @@ def test_fit_paths_rejects_an_inverted_coordinate_range(tmp_path, capsys):
     inverted validity range written to the output."""
     opensim = pytest.importorskip("opensim")
     from ocpkit.data import data_dir
+
     src = data_dir() / "moco2d" / "2D_gait.osim"
     if not src.is_file():
         pytest.skip("2D_gait.osim missing")

@@ -1,10 +1,10 @@
 """The composed runMaD model: sizes and order (docs/runmad.md), sanity checks of the reference implementation, derivatives."""
+
 from __future__ import annotations
 
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -32,9 +32,21 @@ def test_sizes_and_order(model):
     assert s[66] == "s_glut_med1_r" and s[66 + 43] == "s_glut_med1_l" and s[157] == "s_extobl_l"
     assert s[158] == "a_glut_med1_r"
     assert s[250:256] == [f"CP_RCPM_{c}" for c in ("Fx", "Fy", "Fz", "x", "y", "z")]
-    assert model.control_names[92:] == [f"tau_{c}" for c in ("arm_flex_r", "arm_add_r", "arm_rot_r", "elbow_flex_r",
-                                                             "pro_sup_r", "arm_flex_l", "arm_add_l", "arm_rot_l",
-                                                             "elbow_flex_l", "pro_sup_l")]
+    assert model.control_names[92:] == [
+        f"tau_{c}"
+        for c in (
+            "arm_flex_r",
+            "arm_add_r",
+            "arm_rot_r",
+            "elbow_flex_r",
+            "pro_sup_r",
+            "arm_flex_l",
+            "arm_add_l",
+            "arm_rot_l",
+            "elbow_flex_l",
+            "pro_sup_l",
+        )
+    ]
     r = model.residual_names
     assert r[0] == "kin_pelvis_rotation" and r[33] == "eom_pelvis_rotation" and r[66] == "con_glut_med1_r"
     assert r[158] == "act_glut_med1_r" and r[250] == "CP_RCPM_px"
@@ -61,7 +73,7 @@ def test_neutral_free_fall_residual(model):
     xd[model.state_names.index("pelvis_ty_speed")] = -9.80665
     f = model.residual(x, xd, u)
     eom = [k for k, n in enumerate(model.residual_names) if n.startswith("eom_")]
-    assert np.abs(f[eom]).max() < 2e-4          # BW; the linear slack terms give ~6e-5
+    assert np.abs(f[eom]).max() < 2e-4  # BW; the linear slack terms give ~6e-5
     xd[model.state_names.index("pelvis_ty_speed")] = 0.0
     f0 = model.residual(x, xd, u)
     assert f0[model.residual_names.index("eom_pelvis_ty")] == pytest.approx(-1.0, abs=1e-3)  # weight, in BW
@@ -128,6 +140,7 @@ def test_bad_inputs(tmp_path):
     with pytest.raises(OcpkitError, match=r"runMaD.osim has no contact-point markers"):
         ocpkit.load_model("runmad", data=str(tmp_path / "data"))
     import json
+
     (d / "runMaD.osim").write_text((src / "runMaD.osim").read_text())
     paths = json.loads((src / "muscle_paths.json").read_text())
     del paths["muscles"]["soleus_r"]
@@ -137,7 +150,8 @@ def test_bad_inputs(tmp_path):
 
 
 def test_cli_check_runmad():
-    r = subprocess.run([sys.executable, "-m", "ocpkit.cli", "check", "runmad", "--samples", "3"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "ocpkit.cli", "check", "runmad", "--samples", "3"], capture_output=True, text=True
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "PASS  model runmad" in r.stdout

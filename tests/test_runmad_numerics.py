@@ -17,9 +17,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ocpkit_runmad import contact, muscles, passive
-from ocpkit_runmad.muscles import (PathsError, hill_residuals, load_muscle_paths,
-                                   moment_jacobian_pattern, muscle_generalized_forces,
-                                   muscle_moment_jacobian, read_muscle_params)
+from ocpkit_runmad.muscles import (
+    PathsError,
+    hill_residuals,
+    load_muscle_paths,
+    moment_jacobian_pattern,
+    muscle_generalized_forces,
+    muscle_moment_jacobian,
+    read_muscle_params,
+)
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "runmad"
 if not DATA.exists():  # pragma: no cover - alternative layout
@@ -27,8 +33,7 @@ if not DATA.exists():  # pragma: no cover - alternative layout
 PATHS_JSON = DATA / "muscle_paths.json"
 OSIM = DATA / "runMaD.osim"
 
-pytestmark = pytest.mark.skipif(not PATHS_JSON.exists() or not OSIM.exists(),
-                                reason="runMaD data files not available")
+pytestmark = pytest.mark.skipif(not PATHS_JSON.exists() or not OSIM.exists(), reason="runMaD data files not available")
 
 COORDS = """pelvis_rotation pelvis_obliquity pelvis_tilt pelvis_tx pelvis_ty pelvis_tz
 hip_flexion_r hip_adduction_r hip_rotation_r knee_angle_r ankle_angle_r subtalar_angle_r
@@ -38,8 +43,7 @@ arm_add_r arm_rot_r elbow_flex_r pro_sup_r arm_flex_l arm_add_l arm_rot_l elbow_
 pro_sup_l""".split()
 NDOF = len(COORDS)
 
-SETTINGS = settings(max_examples=8, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 SEEDS = st.integers(min_value=0, max_value=2**32 - 1)
 
 
@@ -80,6 +84,7 @@ def random_q(rng, paths, n, spread=1.3):
 # length polynomials
 # ---------------------------------------------------------------------------------------
 
+
 def _dense_pairs(paths, vals):
     out = np.zeros((vals.shape[0], paths.nmus, paths.ndof))
     out[:, paths.pairs[:, 0], paths.pairs[:, 1]] = vals
@@ -97,7 +102,7 @@ def _dense_triples(paths, vals):
 @given(SEEDS)
 def test_path_derivatives_fd(paths, seed):
     rng = np.random.default_rng(seed)
-    q = random_q(rng, paths, 3, spread=1.4)   # also exercises the extrapolation branch
+    q = random_q(rng, paths, 3, spread=1.4)  # also exercises the extrapolation branch
     ev = paths.evaluate(q, order=2)
     dL = _dense_pairs(paths, ev.dLdq)
     d2 = _dense_triples(paths, ev.d2Ldq2)
@@ -126,8 +131,12 @@ def test_pairs_structure(paths):
     assert {tuple(p) for p in paths.pairs.tolist()} == expected
     # examples from the reference's path definitions: no hip-rotation term for semimem/rect_fem, no subtalar for med_gas
     pairs = {tuple(p) for p in paths.pairs.tolist()}
-    for mus, dof in [("semimem_r", "hip_rotation_r"), ("rect_fem_r", "hip_rotation_r"),
-                     ("add_brev_r", "hip_rotation_r"), ("med_gas_r", "subtalar_angle_r")]:
+    for mus, dof in [
+        ("semimem_r", "hip_rotation_r"),
+        ("rect_fem_r", "hip_rotation_r"),
+        ("add_brev_r", "hip_rotation_r"),
+        ("med_gas_r", "subtalar_angle_r"),
+    ]:
         assert (names.index(mus), COORDS.index(dof)) not in pairs
     assert (names.index("semimem_r"), COORDS.index("knee_angle_r")) in pairs
 
@@ -142,7 +151,7 @@ def test_extrapolation_formula(paths):
     p = np.arange(P.shape[-1])
     for row, b in [(0, hi), (1, lo)]:
         x = q[row, j]
-        exp = np.where(p >= 2, b ** p + p * b ** np.maximum(p - 1, 0) * (x - b), x ** p)
+        exp = np.where(p >= 2, b**p + p * b ** np.maximum(p - 1, 0) * (x - b), x**p)
         exp[0], exp[1] = 1.0, x
         np.testing.assert_allclose(P[row, j], exp, rtol=1e-14)
         np.testing.assert_allclose(d2P[row, j], 0.0)
@@ -163,16 +172,24 @@ def test_constant_term_is_length_at_zero(paths):
     ev = paths.evaluate(np.zeros((1, NDOF)))
     np.testing.assert_allclose(ev.L[0], paths.constant, rtol=0, atol=1e-15)
     data = json.loads(PATHS_JSON.read_text())["muscles"]
-    for name in paths.names:   # term 1 is always the constant (Nitschke et al. 2020)
+    for name in paths.names:  # term 1 is always the constant (Nitschke et al. 2020)
         assert all(e == 0 for e in data[name]["exp"][0])
 
 
 def test_glut_med1_example(paths):
     data = json.loads(PATHS_JSON.read_text())["muscles"]["glut_med1_r"]
     assert data["dofs"] == ["hip_flexion_r", "hip_adduction_r", "hip_rotation_r"]
-    spec = {(0, 0, 0): 0.121275, (1, 0, 1): -0.044589, (0, 1, 0): 0.049124,
-            (1, 1, 0): -0.017674, (0, 0, 1): -0.019865, (1, 0, 0): 0.014061,
-            (2, 0, 0): -0.008879, (2, 1, 0): -0.014196, (2, 0, 1): 0.014055}
+    spec = {
+        (0, 0, 0): 0.121275,
+        (1, 0, 1): -0.044589,
+        (0, 1, 0): 0.049124,
+        (1, 1, 0): -0.017674,
+        (0, 0, 1): -0.019865,
+        (1, 0, 0): 0.014061,
+        (2, 0, 0): -0.008879,
+        (2, 1, 0): -0.014196,
+        (2, 0, 1): 0.014055,
+    }
     got = {tuple(e): c for e, c in zip(data["exp"], data["coef"])}
     assert set(got) == set(spec)
     for k, v in spec.items():
@@ -215,6 +232,7 @@ def test_left_right_symmetry(paths, params):
 # bad input
 # ---------------------------------------------------------------------------------------
 
+
 def _write(tmp_path, data, name="paths.json"):
     p = tmp_path / name
     p.write_text(json.dumps(data))
@@ -243,13 +261,16 @@ def test_paths_error_unknown_dof(tmp_path):
     assert isinstance(ei.value, ValueError)
 
 
-@pytest.mark.parametrize("mutate, field", [
-    (lambda m: m["exp"].__setitem__(1, [1, 0]), "exp"),
-    (lambda m: m["coef"].pop(), "coef"),
-    (lambda m: m.pop("coef"), "coef"),
-    (lambda m: m["exp"].__setitem__(2, [0, -1, 0]), "exp"),
-    (lambda m: m.__setitem__("dofs", "hip_flexion_r"), "dofs"),
-])
+@pytest.mark.parametrize(
+    "mutate, field",
+    [
+        (lambda m: m["exp"].__setitem__(1, [1, 0]), "exp"),
+        (lambda m: m["coef"].pop(), "coef"),
+        (lambda m: m.pop("coef"), "coef"),
+        (lambda m: m["exp"].__setitem__(2, [0, -1, 0]), "exp"),
+        (lambda m: m.__setitem__("dofs", "hip_flexion_r"), "dofs"),
+    ],
+)
 def test_paths_error_malformed(tmp_path, mutate, field):
     data = json.loads(PATHS_JSON.read_text())
     mutate(data["muscles"]["glut_med1_r"])
@@ -272,6 +293,7 @@ def test_paths_error_bad_file(tmp_path):
 # ---------------------------------------------------------------------------------------
 # parameters and Hill model
 # ---------------------------------------------------------------------------------------
+
 
 def test_param_constants(params):
     assert params.nmus == 92
@@ -307,8 +329,10 @@ def _hill_inputs(rng, params, n):
     u = rng.uniform(0.0, 5.0, shape)
     # slack and stretched tendons, kept ≥ 1e-5·Lslack away from the SEE kink at e = 0
     # (central differences straddling the kink have an O(h) error)
-    e = np.where(rng.random(shape) < 0.4, rng.uniform(-0.05, -1e-5, shape),
-                 rng.uniform(1e-5, 0.08, shape)) * params.Lslack
+    e = (
+        np.where(rng.random(shape) < 0.4, rng.uniform(-0.05, -1e-5, shape), rng.uniform(1e-5, 0.08, shape))
+        * params.Lslack
+    )
     L = s * params.Lceopt + params.Lslack + e
     return s, sdot, a, adot, u, L
 
@@ -327,18 +351,24 @@ def test_hill_derivatives_fd(params, seed):
             kw = dict(args)
             kw[name] = x
             return getattr(hill_residuals(params=params, jac=False, **kw), out)
+
         return central(f, args[name], steps[name])
 
-    checks = [("f_con", "s", r.dfcon_ds), ("f_con", "sdot", r.dfcon_dsdot),
-              ("f_con", "a", r.dfcon_da), ("f_con", "L", r.dfcon_dL),
-              ("f_act", "a", r.dfact_da), ("f_act", "adot", r.dfact_dadot),
-              ("f_act", "u", r.dfact_du), ("F_see", "s", r.dFsee_ds),
-              ("F_see", "L", r.dFsee_dL)]
+    checks = [
+        ("f_con", "s", r.dfcon_ds),
+        ("f_con", "sdot", r.dfcon_dsdot),
+        ("f_con", "a", r.dfcon_da),
+        ("f_con", "L", r.dfcon_dL),
+        ("f_act", "a", r.dfact_da),
+        ("f_act", "adot", r.dfact_dadot),
+        ("f_act", "u", r.dfact_du),
+        ("F_see", "s", r.dFsee_ds),
+        ("F_see", "L", r.dFsee_dL),
+    ]
     for out, name, an in checks:
         assert_close_fd(an, fd(name, out), what=f"d{out}/d{name}")
     # no hidden dependencies
-    for out, name in [("f_con", "adot"), ("f_con", "u"), ("f_act", "s"), ("f_act", "sdot"),
-                      ("f_act", "L")]:
+    for out, name in [("f_con", "adot"), ("f_con", "u"), ("f_act", "s"), ("f_act", "sdot"), ("f_act", "L")]:
         assert np.max(np.abs(fd(name, out))) == 0.0
 
 
@@ -352,7 +382,7 @@ def test_hill_equations_pointwise(params):
         Lce = math.hypot(s, b)
         cph = s / Lce
         v = sdot * cph
-        F1 = math.exp(-((Lce - 1) / math.sqrt(0.5)) ** 2)
+        F1 = math.exp(-(((Lce - 1) / math.sqrt(0.5)) ** 2))
         lam = 0.5025 + 0.5341 * a
         if v < 0:
             F2 = (lam * 10 + v) / (lam * 10 - v / 0.25)
@@ -364,30 +394,28 @@ def test_hill_equations_pointwise(params):
         F4 = e / p["Fmax"] + max(e, 0) ** 2 / (0.04 * p["Lslack"]) ** 2
         fcon = F4 - (a * F1 * F2 + F3) * cph - 0.001 * sdot
         sarr = np.full((1, 92), s)
-        r = hill_residuals(sarr, np.full((1, 92), sdot), np.full((1, 92), a), 0.0, 0.3,
-                           np.full((1, 92), L), params)
+        r = hill_residuals(sarr, np.full((1, 92), sdot), np.full((1, 92), a), 0.0, 0.3, np.full((1, 92), L), params)
         assert r.f_con[0, k] == pytest.approx(fcon, rel=1e-13)
         assert r.F_see[0, k] == pytest.approx(p["Fmax"] * F4, rel=1e-13)
-        assert r.P_CE[0, k] == pytest.approx(-p["Fmax"] * a * F1 * F2 * v * p["Lceopt"],
-                                             rel=1e-13)
+        assert r.P_CE[0, k] == pytest.approx(-p["Fmax"] * a * F1 * F2 * v * p["Lceopt"], rel=1e-13)
         assert r.f_act[0, k] == pytest.approx(0.0 - (0.3 / 0.01 + 0.7 / 0.04) * (0.3 - a))
 
 
 def test_isometric_optimal_length(params):
     """a = 1, ṡ = 0, Lce = 1 and the SEE stretched so that f_con = 0: fiber force = Fmax."""
     b = params.b
-    s = np.where(params.pennated, np.sqrt(1.0 - b ** 2), 1.0)    # Lce = 1
+    s = np.where(params.pennated, np.sqrt(1.0 - b**2), 1.0)  # Lce = 1
     cosphi = s  # s / Lce
     # e/Fmax + kSEE e² = cos φ  (F1 = F2 = 1, F3 = 0)
     kq, kl = params.kSEE, 1.0 / params.Fmax
-    e = (-kl + np.sqrt(kl ** 2 + 4 * kq * cosphi)) / (2 * kq)
+    e = (-kl + np.sqrt(kl**2 + 4 * kq * cosphi)) / (2 * kq)
     L = e + s * params.Lceopt + params.Lslack
     r = hill_residuals(s[None], 0.0, 1.0, 0.0, 1.0, L[None], params)
     np.testing.assert_allclose(r.f_con, 0.0, atol=1e-12)
     np.testing.assert_allclose(r.F_see[0], params.Fmax * cosphi, rtol=1e-12)
     np.testing.assert_allclose(r.F_see[0] / cosphi, params.Fmax, rtol=1e-12)
     np.testing.assert_allclose(r.P_CE, 0.0)
-    np.testing.assert_allclose(r.f_act, 0.0, atol=1e-15)   # u = a = 1
+    np.testing.assert_allclose(r.f_act, 0.0, atol=1e-15)  # u = a = 1
 
 
 def test_neutral_sanity(paths, params):
@@ -402,6 +430,7 @@ def test_neutral_sanity(paths, params):
 # muscle generalised forces and their Jacobians
 # ---------------------------------------------------------------------------------------
 
+
 @settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(SEEDS)
 def test_moment_jacobian_fd(paths, params, seed):
@@ -411,8 +440,9 @@ def test_moment_jacobian_fd(paths, params, seed):
     s = rng.uniform(-1.0, 3.0, (n, paths.nmus))
     L0 = paths.evaluate(q).L
     # shift s so that many tendons are stretched (nonzero quadratic SEE term)
-    s = np.clip((L0 - params.Lslack * rng.uniform(0.95, 1.05, L0.shape)) / params.Lceopt,
-                -1.0, 3.0) * rng.uniform(0.8, 1.0, L0.shape)
+    s = np.clip((L0 - params.Lslack * rng.uniform(0.95, 1.05, L0.shape)) / params.Lceopt, -1.0, 3.0) * rng.uniform(
+        0.8, 1.0, L0.shape
+    )
     pat = moment_jacobian_pattern(paths.pairs, paths.triples, NDOF, paths.nmus)
 
     def tau(s, q):
@@ -426,8 +456,7 @@ def test_moment_jacobian_fd(paths, params, seed):
     # against a dense reference
     ref = np.einsum("nmj,nm->nj", -_dense_pairs(paths, ev.dLdq), hr.F_see)
     np.testing.assert_allclose(t, ref, rtol=1e-13, atol=1e-12)
-    ds_vals, dq_vals = muscle_moment_jacobian(hr.F_see, hr.dFsee_ds, hr.dFsee_dL, ev.dLdq,
-                                              ev.d2Ldq2, pat)
+    ds_vals, dq_vals = muscle_moment_jacobian(hr.F_see, hr.dFsee_ds, hr.dFsee_dL, ev.dLdq, ev.d2Ldq2, pat)
     Js = np.zeros((n, NDOF, paths.nmus))
     Js[:, pat.ds_rows, pat.ds_cols] = ds_vals
     Jq = np.zeros((n, NDOF, NDOF))
@@ -452,6 +481,7 @@ def test_moment_jacobian_fd(paths, params, seed):
 # contact
 # ---------------------------------------------------------------------------------------
 
+
 def _rotations(rng, shape):
     A = rng.normal(size=shape + (3, 3))
     Q, Rm = np.linalg.qr(A)
@@ -459,10 +489,8 @@ def _rotations(rng, shape):
 
 
 def _contact_inputs(rng, n=3, k=16):
-    F = np.stack([rng.uniform(-2, 2, (n, k)), rng.uniform(-0.5, 3, (n, k)),
-                  rng.uniform(-2, 2, (n, k))], axis=-1)
-    r = np.stack([rng.uniform(-1, 5, (n, k)), rng.uniform(-0.01, 0.03, (n, k)),
-                  rng.uniform(-1, 5, (n, k))], axis=-1)
+    F = np.stack([rng.uniform(-2, 2, (n, k)), rng.uniform(-0.5, 3, (n, k)), rng.uniform(-2, 2, (n, k))], axis=-1)
+    r = np.stack([rng.uniform(-1, 5, (n, k)), rng.uniform(-0.01, 0.03, (n, k)), rng.uniform(-1, 5, (n, k))], axis=-1)
     rdot = rng.uniform(-2, 2, (n, k, 3)) * rng.choice([0.01, 1.0], (n, k, 3))
     O = rng.uniform(-1, 5, (n, k, 3))
     R = _rotations(rng, (n, k))
@@ -511,20 +539,19 @@ def test_contact_spec_values():
     F = np.array([[[0.0, 0.05, 0.0]]])
     r = np.zeros((1, 1, 3))
     R = np.eye(3)[None, None]
-    res = contact.contact_residuals(F, r, np.zeros((1, 1, 3)), r, R, np.zeros((1, 3)),
-                                    jac=False).res
+    res = contact.contact_residuals(F, r, np.zeros((1, 1, 3)), r, R, np.zeros((1, 3)), jac=False).res
     np.testing.assert_allclose(res, 0.0, atol=1e-15)
     assert contact.normal_force(0.01, 0.0) == pytest.approx(2.5e-3, rel=0.01)
     # static penetration for Fy = 1/16 BW: y = (ε² − (Fy/50)²)/(2 Fy/50) = −0.225 mm
     from scipy.optimize import brentq
+
     y = brentq(lambda y: contact.normal_force(y, 0.0) - 1.0 / 16.0, -0.01, 0.01, xtol=1e-15)
     assert y == pytest.approx(-0.225e-3, abs=1e-9)
     # damping factor: force becomes negative for ẏ > 4/3 m/s
     assert contact.normal_force(0.0, 1.4) < 0 < contact.normal_force(0.0, 1.3)
     # friction saturates at μ·Fy
     Fr = np.array([[[0.0, 1.0, 0.0]]])
-    res = contact.contact_residuals(Fr, r, np.array([[[1.0, 0.0, -1.0]]]), r, R,
-                                    np.zeros((1, 3)), jac=False).res
+    res = contact.contact_residuals(Fr, r, np.array([[[1.0, 0.0, -1.0]]]), r, R, np.zeros((1, 3)), jac=False).res
     assert res[0, 0, 4] == pytest.approx(1.0, rel=1e-4)
     assert res[0, 0, 5] == pytest.approx(-1.0, rel=1e-4)
 
@@ -538,12 +565,12 @@ def test_foot_wrench_fd(seed):
     w = contact.foot_wrench(F, r, groups)
     assert w.value.shape == (3, 4, 6)
     # reference
-    ref = np.stack([np.concatenate([F[:, g].sum(1), np.cross(r[:, g], F[:, g]).sum(1)], -1)
-                    for g in map(list, groups)], axis=1)
+    ref = np.stack(
+        [np.concatenate([F[:, g].sum(1), np.cross(r[:, g], F[:, g]).sum(1)], -1) for g in map(list, groups)], axis=1
+    )
     np.testing.assert_allclose(w.value, ref, rtol=1e-13, atol=1e-14)
     h = 1e-6
     for name, an in [("F", w.dF), ("r", w.dr)]:
-        fd = np.zeros_like(an)
         for c in range(3):
             e = np.zeros(3)
             e[c] = h
@@ -554,7 +581,7 @@ def test_foot_wrench_fd(seed):
             vp = contact.foot_wrench(jac=False, groups=groups, **kw_p).value
             vm = contact.foot_wrench(jac=False, groups=groups, **kw_m).value
             # all points of a group moved together → sum of per-point derivatives
-            fd_g = (vp - vm) / (2 * h)                               # (n, ngroups, 6)
+            fd_g = (vp - vm) / (2 * h)  # (n, ngroups, 6)
             an_g = np.zeros_like(fd_g)
             np.add.at(an_g, (slice(None), w.group), an[..., c])
             assert_close_fd(an_g, fd_g, what=f"dW/d{name}{c}")
@@ -566,8 +593,10 @@ def test_foot_wrench_fd(seed):
         kw_m = dict(F=F, r=r)
         kw_p[name] = kw_p[name] + e
         kw_m[name] = kw_m[name] - e
-        fd1 = (contact.foot_wrench(jac=False, groups=groups, **kw_p).value
-               - contact.foot_wrench(jac=False, groups=groups, **kw_m).value) / (2 * h)
+        fd1 = (
+            contact.foot_wrench(jac=False, groups=groups, **kw_p).value
+            - contact.foot_wrench(jac=False, groups=groups, **kw_m).value
+        ) / (2 * h)
         assert_close_fd(an[:, kp, :, 1], fd1[:, w.group[kp]], what=f"dW/d{name} point")
 
 
@@ -601,10 +630,14 @@ def test_passive_fd(seed):
     qd = rng.uniform(-30, 30, (n, len(qlo)))
     r = passive.passive_moments(q, qd, q0, qlo, qhi)
     h = 1e-6
-    assert_close_fd(r.dtau_dq, central(lambda x: passive.passive_moments(
-        x, qd, q0, qlo, qhi, jac=False).tau, q, h), what="dtau/dq")
-    assert_close_fd(r.dtau_dqdot, central(lambda x: passive.passive_moments(
-        q, x, q0, qlo, qhi, jac=False).tau, qd, h), what="dtau/dqdot")
+    assert_close_fd(
+        r.dtau_dq, central(lambda x: passive.passive_moments(x, qd, q0, qlo, qhi, jac=False).tau, q, h), what="dtau/dq"
+    )
+    assert_close_fd(
+        r.dtau_dqdot,
+        central(lambda x: passive.passive_moments(q, x, q0, qlo, qhi, jac=False).tau, qd, h),
+        what="dtau/dqdot",
+    )
 
 
 def test_passive_values():
@@ -637,8 +670,7 @@ def test_air_drag_fd(seed):
         for c in range(3):
             e = np.zeros(3)
             e[c] = h
-            fd[:, :, c] = (passive.air_drag(v + e, wind=wind)[0]
-                           - passive.air_drag(v - e, wind=wind)[0]) / (2 * h)
+            fd[:, :, c] = (passive.air_drag(v + e, wind=wind)[0] - passive.air_drag(v - e, wind=wind)[0]) / (2 * h)
         assert_close_fd(dF, fd, what="dDrag/dv")
     F, _ = passive.air_drag(np.array([[4.0, 0, 0]]))
     assert F[0, 0] == pytest.approx(-0.2128 * 4.0 * math.sqrt(16 + 1e-6))
@@ -648,6 +680,7 @@ def test_air_drag_fd(seed):
 # ---------------------------------------------------------------------------------------
 # OpenSim 4.6 comparison
 # ---------------------------------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def opensim_samples():
@@ -679,7 +712,7 @@ def opensim_samples():
 
 
 def test_opensim_constant_term(opensim_samples):
-    assert opensim_samples["errL"][0].max() < 1e-9   # q = 0: constant term = OpenSim length
+    assert opensim_samples["errL"][0].max() < 1e-9  # q = 0: constant term = OpenSim length
 
 
 def test_opensim_fit_quality(opensim_samples):
@@ -691,15 +724,20 @@ def test_opensim_fit_quality(opensim_samples):
     """
     eL = opensim_samples["errL"][1:]
     eM = opensim_samples["errMA"][1:]
-    print(f"\nOpenSim vs polynomial: L max {eL.max()*1e3:.2f} mm, rms {np.sqrt((eL**2).mean())*1e3:.2f}"
-          f" mm; moment arm max {eM.max()*1e3:.2f} mm, rms {np.sqrt((eM**2).mean())*1e3:.2f} mm")
-    assert np.sqrt(np.mean(eL ** 2)) < 1.5e-3
-    assert np.sqrt(np.mean(eM ** 2)) < 3e-3
+    print(
+        f"\nOpenSim vs polynomial: L max {eL.max() * 1e3:.2f} mm, rms {np.sqrt((eL**2).mean()) * 1e3:.2f}"
+        f" mm; moment arm max {eM.max() * 1e3:.2f} mm, rms {np.sqrt((eM**2).mean()) * 1e3:.2f} mm"
+    )
+    assert np.sqrt(np.mean(eL**2)) < 1.5e-3
+    assert np.sqrt(np.mean(eM**2)) < 3e-3
     assert eL.max() < 8e-3 and eM.max() < 2e-2
 
 
-@pytest.mark.xfail(strict=True, reason="brief's pointwise bounds (1 mm length, 3 mm moment arm) "
-                   "are not met by the stored fit: measured max 5.8 mm / 15.6 mm (RMS 1.0 / 2.3 mm)")
+@pytest.mark.xfail(
+    strict=True,
+    reason="brief's pointwise bounds (1 mm length, 3 mm moment arm) "
+    "are not met by the stored fit: measured max 5.8 mm / 15.6 mm (RMS 1.0 / 2.3 mm)",
+)
 def test_opensim_pointwise_bounds(opensim_samples):
     assert opensim_samples["errL"][1:].max() <= 1e-3
     assert opensim_samples["errMA"][1:].max() <= 3e-3

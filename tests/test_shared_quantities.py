@@ -1,5 +1,6 @@
 """Shared quantities between model components are declared (provides/requires), not passed
 through string keys of a scratch dict."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,6 +27,7 @@ class Kin(Component):
         def sin(data):
             self.calls += 1
             return np.sin(data.z[:, self.iq])
+
         return {"toy.sin": sin}
 
 
@@ -57,9 +59,14 @@ class User(Component):
         return r, ({"z": J} if jac else {})
 
     def outputs(self):
-        return {f"y_{self.name}": Output(["y"], Pattern([0], [self.iq], (1, self.nz)),
-                                         lambda data, jac: (self.k * data.shared("toy.sin")[:, None],
-                                                            None), "")}
+        return {
+            f"y_{self.name}": Output(
+                ["y"],
+                Pattern([0], [self.iq], (1, self.nz)),
+                lambda data, jac: (self.k * data.shared("toy.sin")[:, None], None),
+                "",
+            )
+        }
 
 
 def test_a_shared_quantity_is_computed_once_per_evaluation_for_all_its_users():
@@ -85,8 +92,9 @@ def test_a_missing_or_doubled_provider_is_a_clear_error_at_composition():
         Model("toy", [Kin(), k2, User("a", 1.0)])
     # a read that the component has not declared fails at evaluation, naming both
     with pytest.raises(ModelError, match=r"component 'a' reads the shared quantity 'toy.sin' without declaring it"):
-        Model("toy", [Kin(), User("a", 1.0, declare=False)]).evaluate(np.zeros((1, 2)), np.zeros((1, 2)),
-                                                                        np.zeros((1, 0)))
+        Model("toy", [Kin(), User("a", 1.0, declare=False)]).evaluate(
+            np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 0))
+        )
     with pytest.raises(ModelError, match=r"component 'a' reads the shared quantity 'toy.sin' without declaring it"):
         Model("toy", [Kin(), User("a", 1.0, declare=False)]).output("y_a", np.zeros(2), np.zeros(2), np.zeros(0))
 
@@ -96,6 +104,7 @@ def test_moco2d_contact_declares_the_skeleton_kinematics_it_needs():
     the model is refused, naming both; with it the model equals the shipped one."""
     from ocpkit import load_model
     from ocpkit_osim.component import BODY_KINEMATICS
+
     m = load_model("moco2d")
     assert m.providers_by[BODY_KINEMATICS] == "skeleton"
     contact = m.component("contact")

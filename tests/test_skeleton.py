@@ -1,4 +1,5 @@
 """Tests of the generated multibody dynamics (ocpkit_osim.Skeleton)."""
+
 import os
 
 import numpy as np
@@ -26,8 +27,12 @@ def _make(path, loaded, **kw):
 @pytest.fixture(scope="module", params=["runmad", "gait2d"])
 def sk(request):
     if request.param == "runmad":
-        return _make(RUNMAD, RUNMAD_LOADED, massless_bodies=("talus_r", "talus_l"),
-                     inertia_overrides={"toes_r": {"zz": 0.001}, "toes_l": {"zz": 0.001}})
+        return _make(
+            RUNMAD,
+            RUNMAD_LOADED,
+            massless_bodies=("talus_r", "talus_l"),
+            inertia_overrides={"toes_r": {"zz": 0.001}, "toes_l": {"zz": 0.001}},
+        )
     return _make(GAIT2D, GAIT2D_LOADED)
 
 
@@ -35,6 +40,7 @@ def sk(request):
 def oracle(sk, tmp_path_factory):
     pytest.importorskip("opensim")
     from ocpkit_osim.opensim_oracle import OpenSimOracle
+
     p = tmp_path_factory.mktemp("osim") / "skeleton.osim"
     sk.to_osim(p)
     return OpenSimOracle(p, sk.coordinate_names), p
@@ -129,6 +135,7 @@ def test_wrench_vs_opensim_prescribed_force(sk, oracle):
     """External loads: OpenSim PrescribedForce (force + torque in ground at a body point)
     versus our wrench (F, r x F + T) about the ground origin."""
     from ocpkit_osim.opensim_oracle import OpenSimOracle
+
     _, path = oracle
     rng = np.random.default_rng(6)
     loads = []
@@ -141,8 +148,8 @@ def test_wrench_vs_opensim_prescribed_force(sk, oracle):
     for k, (b, F, P, T) in enumerate(loads):
         i = sk.body_names.index(b)
         r = O[:, i] + R[:, i] @ P
-        w[:, 6 * k:6 * k + 3] = F
-        w[:, 6 * k + 3:6 * k + 6] = np.cross(r, F) + T
+        w[:, 6 * k : 6 * k + 3] = F
+        w[:, 6 * k + 3 : 6 * k + 6] = np.cross(r, F) + T
     tau = sk.inverse_dynamics(q, qd, qdd, w)
     ref = np.array([orc.inverse_dynamics(q[i], qd[i], qdd[i]) for i in range(20)])
     assert np.abs(tau - ref).max() <= 1e-8 * np.abs(ref).max()
@@ -158,7 +165,7 @@ def _fd(f, x, h):
     E = np.eye(d) * h
     X = np.concatenate([x + 2 * E, x + E, x - E, x - 2 * E])
     Y = f(X)
-    a, b, c, e = Y[:d], Y[d:2 * d], Y[2 * d:3 * d], Y[3 * d:]
+    a, b, c, e = Y[:d], Y[d : 2 * d], Y[2 * d : 3 * d], Y[3 * d :]
     return ((-a + 8 * b - 8 * c + e) / (12 * h)).T
 
 
@@ -197,13 +204,29 @@ def test_jacobians_vs_fd(sk):
         ones = lambda a, m: np.broadcast_to(a, (m, a.size))
         blocks = {
             "q": (q, lambda X: sk.inverse_dynamics(X, ones(qd, len(X)), ones(qdd, len(X)), ones(w, len(X))), 1e-4, nd),
-            "qdot": (qd, lambda X: sk.inverse_dynamics(ones(q, len(X)), X, ones(qdd, len(X)), ones(w, len(X))), 1e-3, nd),
-            "qddot": (qdd, lambda X: sk.inverse_dynamics(ones(q, len(X)), ones(qd, len(X)), X, ones(w, len(X))), 1e-2, nd),
-            "wrench": (w, lambda X: sk.inverse_dynamics(ones(q, len(X)), ones(qd, len(X)), ones(qdd, len(X)), X), 1e-2, nw),
+            "qdot": (
+                qd,
+                lambda X: sk.inverse_dynamics(ones(q, len(X)), X, ones(qdd, len(X)), ones(w, len(X))),
+                1e-3,
+                nd,
+            ),
+            "qddot": (
+                qdd,
+                lambda X: sk.inverse_dynamics(ones(q, len(X)), ones(qd, len(X)), X, ones(w, len(X))),
+                1e-2,
+                nd,
+            ),
+            "wrench": (
+                w,
+                lambda X: sk.inverse_dynamics(ones(q, len(X)), ones(qd, len(X)), ones(qdd, len(X)), X),
+                1e-2,
+                nw,
+            ),
         }
         for key, (x0, f, h, ncol) in blocks.items():
             Jd = sk.dense_jacobian(key, J[key])
             _check_block(Jd, _fd(f, x0, h), _dense_pattern(sk, key, ncol))
+
     check()
 
 
@@ -224,16 +247,31 @@ def test_body_kinematics_vs_fd(sk):
 
         def kin_of(Q, QD):
             r = sk.body_kinematics(Q, QD, bodies)
-            return np.concatenate([r["O"].reshape(len(Q), -1), r["R"].reshape(len(Q), -1),
-                                   r["v_O"].reshape(len(Q), -1), r["omega"].reshape(len(Q), -1)], 1)
+            return np.concatenate(
+                [
+                    r["O"].reshape(len(Q), -1),
+                    r["R"].reshape(len(Q), -1),
+                    r["v_O"].reshape(len(Q), -1),
+                    r["omega"].reshape(len(Q), -1),
+                ],
+                1,
+            )
+
         ones = lambda a, m: np.broadcast_to(a, (m, a.size))
-        Jq = _fd(lambda X: kin_of(X, ones(qd, len(X))), q, 1e-4)      # (rows, nd)
+        Jq = _fd(lambda X: kin_of(X, ones(qd, len(X))), q, 1e-4)  # (rows, nd)
         Jqd = _fd(lambda X: kin_of(ones(q, len(X)), X), qd, 1e-3)
         nO, nR = 3 * k, 9 * k
-        got_q = np.concatenate([K["dO_dq"][0].reshape(nO, nd), K["dR_dq"][0].reshape(nR, nd),
-                                K["dvO_dq"][0].reshape(nO, nd), K["domega_dq"][0].reshape(nO, nd)])
-        got_qd = np.concatenate([np.zeros((nO + nR, nd)), K["dvO_dqdot"][0].reshape(nO, nd),
-                                 K["domega_dqdot"][0].reshape(nO, nd)])
+        got_q = np.concatenate(
+            [
+                K["dO_dq"][0].reshape(nO, nd),
+                K["dR_dq"][0].reshape(nR, nd),
+                K["dvO_dq"][0].reshape(nO, nd),
+                K["domega_dq"][0].reshape(nO, nd),
+            ]
+        )
+        got_qd = np.concatenate(
+            [np.zeros((nO + nR, nd)), K["dvO_dqdot"][0].reshape(nO, nd), K["domega_dqdot"][0].reshape(nO, nd)]
+        )
         for got, fd in ((got_q, Jq), (got_qd, Jqd)):
             err = np.abs(got - fd) / np.maximum(np.abs(got), 1.0)
             assert err.max() <= 1e-6
@@ -251,12 +289,14 @@ def test_body_kinematics_vs_fd(sk):
             rows = [j * 3 + c for c in range(3)]
             assert np.abs(Jq[rows][:, other]).max(initial=0.0) <= 1e-9
             assert not np.any(got_q[rows][:, other])
+
     check()
 
 
 # ----------------------------------------------------------------------------- cache / build
 def test_cache_reload_is_fast(sk):
     import time
+
     t0 = time.perf_counter()
     m = sk.model
     sk2 = Skeleton.from_osim(m, loaded_bodies=sk.loaded_bodies)
@@ -298,25 +338,34 @@ def _synthetic_osim(path, seed=0):
     def body(name):
         d = rng.uniform(0.05, 0.2, 3)
         I = [d[0] + d[1], d[1] + d[2], d[0] + d[2]] + list(rng.uniform(-0.01, 0.01, 3))
-        bodies.append(f"<Body name='{name}'><mass>{rng.uniform(1, 5)}</mass>"
-                      f"<mass_center>{v(rng.normal(0, 0.1, 3))}</mass_center><inertia>{v(I)}</inertia></Body>")
+        bodies.append(
+            f"<Body name='{name}'><mass>{rng.uniform(1, 5)}</mass>"
+            f"<mass_center>{v(rng.normal(0, 0.1, 3))}</mass_center><inertia>{v(I)}</inertia></Body>"
+        )
 
     def frames(jn, parent, child):
         out = []
         for nm, owner in ((f"{jn}_p", parent), (f"{jn}_c", child)):
             sp = "/ground" if owner == "ground" else f"/bodyset/{owner}"
-            out.append(f"<PhysicalOffsetFrame name='{nm}'><socket_parent>{sp}</socket_parent>"
-                       f"<translation>{v(rng.normal(0, 0.2, 3))}</translation>"
-                       f"<orientation>{v(rng.uniform(-1, 1, 3))}</orientation></PhysicalOffsetFrame>")
+            out.append(
+                f"<PhysicalOffsetFrame name='{nm}'><socket_parent>{sp}</socket_parent>"
+                f"<translation>{v(rng.normal(0, 0.2, 3))}</translation>"
+                f"<orientation>{v(rng.uniform(-1, 1, 3))}</orientation></PhysicalOffsetFrame>"
+            )
         return "<frames>" + "".join(out) + "</frames>"
 
     def coord(nm, lo, hi, default=0.0, locked=False):
-        return (f"<Coordinate name='{nm}'><range>{lo} {hi}</range><default_value>{default}</default_value>"
-                f"<locked>{'true' if locked else 'false'}</locked></Coordinate>")
+        return (
+            f"<Coordinate name='{nm}'><range>{lo} {hi}</range><default_value>{default}</default_value>"
+            f"<locked>{'true' if locked else 'false'}</locked></Coordinate>"
+        )
 
     def axis(nm, ax, coords, func):
-        return (f"<TransformAxis name='{nm}'><coordinates>{coords}</coordinates><axis>{v(ax)}</axis>"
-                f"<function>{func}</function></TransformAxis>")
+        return (
+            f"<TransformAxis name='{nm}'><coordinates>{coords}</coordinates><axis>{v(ax)}</axis>"
+            f"<function>{func}</function></TransformAxis>"
+        )
+
     lin = lambda a, b: f"<LinearFunction><coefficients>{a} {b}</coefficients></LinearFunction>"
     const = lambda c: f"<Constant><value>{c}</value></Constant>"
     xs = np.linspace(-1, 1, 6)
@@ -331,37 +380,79 @@ def _synthetic_osim(path, seed=0):
     # b1: 6-dof custom joint from ground
     joints.append(
         "<CustomJoint name='j1'><socket_parent_frame>j1_p</socket_parent_frame><socket_child_frame>j1_c"
-        "</socket_child_frame><coordinates>" + coord("r1", -1.5, 1.5) + coord("r2", -1.5, 1.5) +
-        coord("r3", -1.5, 1.5) + coord("t1", -1, 1) + coord("t2", -1, 1) + coord("t3", -1, 1) +
-        "</coordinates>" + frames("j1", "ground", "b1") + "<SpatialTransform>" +
-        axis("rotation1", ax(), "r1", lin(1, 0)) + axis("rotation2", ax(), "r2", lin(-1, 0.1)) +
-        axis("rotation3", ax(), "r3", poly) + axis("translation1", ax(), "t1", lin(1, 0)) +
-        axis("translation2", ax(), "t2", lin(1, 0)) + axis("translation3", ax(), "t3", lin(1, 0)) +
-        "</SpatialTransform></CustomJoint>")
+        "</socket_child_frame><coordinates>"
+        + coord("r1", -1.5, 1.5)
+        + coord("r2", -1.5, 1.5)
+        + coord("r3", -1.5, 1.5)
+        + coord("t1", -1, 1)
+        + coord("t2", -1, 1)
+        + coord("t3", -1, 1)
+        + "</coordinates>"
+        + frames("j1", "ground", "b1")
+        + "<SpatialTransform>"
+        + axis("rotation1", ax(), "r1", lin(1, 0))
+        + axis("rotation2", ax(), "r2", lin(-1, 0.1))
+        + axis("rotation3", ax(), "r3", poly)
+        + axis("translation1", ax(), "t1", lin(1, 0))
+        + axis("translation2", ax(), "t2", lin(1, 0))
+        + axis("translation3", ax(), "t3", lin(1, 0))
+        + "</SpatialTransform></CustomJoint>"
+    )
     # b2: knee-like coupled joint, rotation + spline translations of the same coordinate
     joints.append(
         "<CustomJoint name='j2'><socket_parent_frame>j2_p</socket_parent_frame><socket_child_frame>j2_c"
-        "</socket_child_frame><coordinates>" + coord("k", -1.6, 1.6) + coord("lk", -1, 1, 0.4, True) +
-        "</coordinates>" + frames("j2", "b1", "b2") + "<SpatialTransform>" +
-        axis("rotation1", ax(), "k", lin(1, 0)) + axis("rotation2", ax(), "lk", lin(1, 0)) +
-        axis("rotation3", ax(), "", const(0.3)) + axis("translation1", [1, 0, 0], "k", simm) +
-        axis("translation2", [0, 1, 0], "k", nat) + axis("translation3", [0, 0, 1], "k", mult) +
-        "</SpatialTransform></CustomJoint>")
-    joints.append("<PinJoint name='j3'><socket_parent_frame>j3_p</socket_parent_frame><socket_child_frame>"
-                  "j3_c</socket_child_frame><coordinates>" + coord("p", -2, 2) + "</coordinates>" +
-                  frames("j3", "b2", "b3") + "</PinJoint>")
-    joints.append("<SliderJoint name='j4'><socket_parent_frame>j4_p</socket_parent_frame><socket_child_frame>"
-                  "j4_c</socket_child_frame><coordinates>" + coord("s", -0.5, 0.5) + "</coordinates>" +
-                  frames("j4", "b3", "b4") + "</SliderJoint>")
-    joints.append("<WeldJoint name='j5'><socket_parent_frame>j5_p</socket_parent_frame><socket_child_frame>"
-                  "j5_c</socket_child_frame>" + frames("j5", "b4", "b5") + "</WeldJoint>")
-    joints.append("<PlanarJoint name='j6'><socket_parent_frame>j6_p</socket_parent_frame><socket_child_frame>"
-                  "j6_c</socket_child_frame><coordinates>" + coord("pz", -2, 2) + coord("px", -1, 1) +
-                  coord("py", -1, 1) + "</coordinates>" + frames("j6", "b1", "b6") + "</PlanarJoint>")
-    xml = ("<?xml version='1.0' encoding='UTF-8'?><OpenSimDocument Version='40000'><Model name='synth'>"
-           "<gravity>0.3 -9.81 0.2</gravity><BodySet name='bodyset'><objects>" + "".join(bodies) +
-           "</objects></BodySet><JointSet name='jointset'><objects>" + "".join(joints) +
-           "</objects></JointSet></Model></OpenSimDocument>")
+        "</socket_child_frame><coordinates>"
+        + coord("k", -1.6, 1.6)
+        + coord("lk", -1, 1, 0.4, True)
+        + "</coordinates>"
+        + frames("j2", "b1", "b2")
+        + "<SpatialTransform>"
+        + axis("rotation1", ax(), "k", lin(1, 0))
+        + axis("rotation2", ax(), "lk", lin(1, 0))
+        + axis("rotation3", ax(), "", const(0.3))
+        + axis("translation1", [1, 0, 0], "k", simm)
+        + axis("translation2", [0, 1, 0], "k", nat)
+        + axis("translation3", [0, 0, 1], "k", mult)
+        + "</SpatialTransform></CustomJoint>"
+    )
+    joints.append(
+        "<PinJoint name='j3'><socket_parent_frame>j3_p</socket_parent_frame><socket_child_frame>"
+        "j3_c</socket_child_frame><coordinates>"
+        + coord("p", -2, 2)
+        + "</coordinates>"
+        + frames("j3", "b2", "b3")
+        + "</PinJoint>"
+    )
+    joints.append(
+        "<SliderJoint name='j4'><socket_parent_frame>j4_p</socket_parent_frame><socket_child_frame>"
+        "j4_c</socket_child_frame><coordinates>"
+        + coord("s", -0.5, 0.5)
+        + "</coordinates>"
+        + frames("j4", "b3", "b4")
+        + "</SliderJoint>"
+    )
+    joints.append(
+        "<WeldJoint name='j5'><socket_parent_frame>j5_p</socket_parent_frame><socket_child_frame>"
+        "j5_c</socket_child_frame>" + frames("j5", "b4", "b5") + "</WeldJoint>"
+    )
+    joints.append(
+        "<PlanarJoint name='j6'><socket_parent_frame>j6_p</socket_parent_frame><socket_child_frame>"
+        "j6_c</socket_child_frame><coordinates>"
+        + coord("pz", -2, 2)
+        + coord("px", -1, 1)
+        + coord("py", -1, 1)
+        + "</coordinates>"
+        + frames("j6", "b1", "b6")
+        + "</PlanarJoint>"
+    )
+    xml = (
+        "<?xml version='1.0' encoding='UTF-8'?><OpenSimDocument Version='40000'><Model name='synth'>"
+        "<gravity>0.3 -9.81 0.2</gravity><BodySet name='bodyset'><objects>"
+        + "".join(bodies)
+        + "</objects></BodySet><JointSet name='jointset'><objects>"
+        + "".join(joints)
+        + "</objects></JointSet></Model></OpenSimDocument>"
+    )
     path.write_text(xml)
     return path
 
@@ -370,6 +461,7 @@ def _synthetic_osim(path, seed=0):
 def test_synthetic_model_vs_opensim(tmp_path, seed):
     pytest.importorskip("opensim")
     from ocpkit_osim.opensim_oracle import OpenSimOracle
+
     src = _synthetic_osim(tmp_path / "synth.osim", seed)
     m = read_osim(src)
     assert m.coordinate_names == ["r1", "r2", "r3", "t1", "t2", "t3", "k", "p", "s", "pz", "px", "py"]
@@ -392,6 +484,10 @@ def test_synthetic_model_vs_opensim(tmp_path, seed):
     w = np.random.default_rng(seed).normal(0, 50, (3, sk.nwrench))
     for i in range(3):
         _, J = sk.inverse_dynamics_jacobian(q[i], qd[i], qdd[i], w[i])
-        f = lambda X: sk.inverse_dynamics(X, np.broadcast_to(qd[i], X.shape),
-                                          np.broadcast_to(qdd[i], X.shape), np.broadcast_to(w[i], (len(X), sk.nwrench)))
+        f = lambda X: sk.inverse_dynamics(
+            X,
+            np.broadcast_to(qd[i], X.shape),
+            np.broadcast_to(qdd[i], X.shape),
+            np.broadcast_to(w[i], (len(X), sk.nwrench)),
+        )
         _check_block(sk.dense_jacobian("q", J["q"]), _fd(f, q[i], 1e-4), _dense_pattern(sk, "q", sk.ndof))

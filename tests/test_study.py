@@ -2,6 +2,7 @@
 
 Small pendulum problems only (31 nodes, well under a second per case).
 """
+
 from __future__ import annotations
 
 import csv
@@ -18,8 +19,10 @@ from ocpkit.study import load_study, make_executor, run_study
 
 import importlib.util
 
-needs_dask = pytest.mark.skipif(importlib.util.find_spec("distributed") is None,
-                                reason="the dask executor needs dask[distributed] (extra 'studies')")
+needs_dask = pytest.mark.skipif(
+    importlib.util.find_spec("distributed") is None,
+    reason="the dask executor needs dask[distributed] (extra 'studies')",
+)
 
 LIST_STUDY = """
 base = "pendulum-swingup"
@@ -83,6 +86,7 @@ def install_test_plugin(root: Path, monkeypatch) -> None:
     distribution in ``root``, put ``root`` on the path of this process and of processes it
     starts (Dask workers), and reload the plugin manager."""
     import ocpkit.plugins as plugins
+
     (root / "crashplugin.py").write_text(CRASH_PLUGIN)
     di = root / "crashplugin-0.1.dist-info"
     di.mkdir()
@@ -90,6 +94,7 @@ def install_test_plugin(root: Path, monkeypatch) -> None:
     (di / "entry_points.txt").write_text("[ocpkit]\ncrashplugin = crashplugin\n")
     monkeypatch.syspath_prepend(str(root))
     import os
+
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
     monkeypatch.setattr(plugins, "_pm", None)
     monkeypatch.setattr(plugins, "_registry", None)
@@ -99,6 +104,7 @@ def main(argv):
     """``ocpkit`` with the study subcommands (added here too until cli.py registers them)."""
     import argparse
     from ocpkit import study_cli
+
     orig = cli._parser
 
     def parser():
@@ -107,6 +113,7 @@ def main(argv):
         if "study" not in sub.choices:
             study_cli.add_parsers(sub)
         return p
+
     cli._parser = parser
     try:
         return cli.main(argv)
@@ -128,13 +135,16 @@ def _rows(out: Path) -> list[dict]:
 def test_grid_and_list_local_vs_dask(tmp_path):
     grid = _write(tmp_path / "grid.toml", GRID_STUDY)
     lst = _write(tmp_path / "list.toml", LIST_STUDY.format(chain="false"))
-    local = {k: run_study(p, tmp_path / f"{k}-local", executor="local", quiet=True)
-             for k, p in (("grid", grid), ("list", lst))}
+    local = {
+        k: run_study(p, tmp_path / f"{k}-local", executor="local", quiet=True)
+        for k, p in (("grid", grid), ("list", lst))
+    }
     ex = make_executor("dask")
     try:
         assert type(ex).__name__ == "DaskExecutor"
-        remote = {k: run_study(p, tmp_path / f"{k}-dask", executor=ex, quiet=True)
-                  for k, p in (("grid", grid), ("list", lst))}
+        remote = {
+            k: run_study(p, tmp_path / f"{k}-dask", executor=ex, quiet=True) for k, p in (("grid", grid), ("list", lst))
+        }
     finally:
         ex.shutdown()
     for k in ("grid", "list"):
@@ -145,19 +155,30 @@ def test_grid_and_list_local_vs_dask(tmp_path):
             assert ra["state"] == rb["state"] == "converged"
             assert rb["objective"] == pytest.approx(ra["objective"], rel=1e-8)
     g = _rows(tmp_path / "grid-local")
-    assert [r["case"] for r in g] == ["case_000_duration.value=3_effort_weight=1",
-                                      "case_001_duration.value=3_effort_weight=2",
-                                      "case_002_duration.value=3.5_effort_weight=1",
-                                      "case_003_duration.value=3.5_effort_weight=2"]
-    assert {"duration.value", "effort_weight", "state", "status", "iterations", "objective", "wall_time",
-            "duration"} <= set(g[0])
+    assert [r["case"] for r in g] == [
+        "case_000_duration.value=3_effort_weight=1",
+        "case_001_duration.value=3_effort_weight=2",
+        "case_002_duration.value=3.5_effort_weight=1",
+        "case_003_duration.value=3.5_effort_weight=2",
+    ]
+    assert {
+        "duration.value",
+        "effort_weight",
+        "state",
+        "status",
+        "iterations",
+        "objective",
+        "wall_time",
+        "duration",
+    } <= set(g[0])
     # the weight scales the objective and leaves the optimum alone
     assert float(g[1]["objective"]) == pytest.approx(2 * float(g[0]["objective"]), rel=1e-5)
     # each term's unweighted value is a column, and the weighted terms sum to the objective
     terms = json.loads((Path(g[1]["folder"]) / "result.json").read_text())["terms"]
     assert {f"J_{t}" for t in terms} <= set(g[1])
-    assert sum(t["weight"] * float(g[1][f"J_{n}"]) for n, t in terms.items()) == \
-        pytest.approx(float(g[1]["objective"]), rel=1e-9)
+    assert sum(t["weight"] * float(g[1][f"J_{n}"]) for n, t in terms.items()) == pytest.approx(
+        float(g[1]["objective"]), rel=1e-9
+    )
     assert float(g[1]["J_effort"]) == pytest.approx(float(g[0]["J_effort"]), rel=1e-4)
     assert (tmp_path / "grid-local" / "summary.png").stat().st_size > 1000
     for r in g:
@@ -175,7 +196,7 @@ def test_chain_uses_previous_result_and_rerun_skips(tmp_path):
         assert case["spec"]["initial_guess"] == {"type": "result", "path": rc[i - 1]["folder"]}
         assert r["iterations"] < rf[i]["iterations"]
         assert r["objective"] == pytest.approx(rf[i]["objective"], rel=1e-4)
-    for r in rc:   # each case's live progress, one line per 10 IPOPT iterations
+    for r in rc:  # each case's live progress, one line per 10 IPOPT iterations
         lines = (Path(r["folder"]) / "progress.log").read_text().splitlines()
         assert len(lines) == r["iterations"] // 10 + 1 and all(" iter " in ln for ln in lines)
     before = {r["case"]: (Path(r["folder"]) / "result.json").stat().st_mtime_ns for r in rc}
@@ -196,14 +217,17 @@ def _crash_study(tmp_path: Path, monkeypatch) -> Path:
     logs = [str(tmp_path / f"log{i}") for i in range(4)]
     for p in logs:
         Path(p).write_text("")
-    return _write(tmp_path / "crash.toml", f"""
+    return _write(
+        tmp_path / "crash.toml",
+        f"""
 base = "crashbase.toml"
 plugins = ["crashplugin"]
 [sweep]
 mode = "list"
 "objectives.crash.options.mode" = {json.dumps(modes)}
 "objectives.crash.options.log" = {json.dumps(logs)}
-""")
+""",
+    )
 
 
 @pytest.mark.parametrize("executor", ["local", pytest.param("dask", marks=needs_dask)])
@@ -216,7 +240,7 @@ def test_worker_death_retried_once_then_failed(tmp_path, executor, monkeypatch):
     states = [r["state"] for r in csv_rows]
     assert states == ["converged", "converged", "failed", "converged"]
     assert "worker died" in csv_rows[2]["error"]
-    assert (tmp_path / "log1").read_text().split() == ["attempt"] * 2      # died once, then solved
+    assert (tmp_path / "log1").read_text().split() == ["attempt"] * 2  # died once, then solved
     # died twice in a row: failed (each case has its own process, so a death is that case's)
     n = len((tmp_path / "log2").read_text().split())
     assert n == 2
@@ -231,7 +255,9 @@ def test_unknown_swept_field_names_file_and_field(tmp_path, capsys):
     bad = _write(tmp_path / "bad.toml", GRID_STUDY.replace("objectives.effort.weight", "objectives.effort.wieght"))
     with pytest.raises(TaskError, match=r"bad\.toml: field sweep\.'objectives\.effort\.wieght'.*no field 'wieght'"):
         load_study(bad)
-    bad2 = _write(tmp_path / "bad2.toml", GRID_STUDY.replace("objectives.effort.weight", "constraints.circle.options.radius"))
+    bad2 = _write(
+        tmp_path / "bad2.toml", GRID_STUDY.replace("objectives.effort.weight", "constraints.circle.options.radius")
+    )
     with pytest.raises(TaskError, match=r"bad2\.toml: field sweep\.'constraints\.circle\.options\.radius'"):
         load_study(bad2)
     assert main(["study", str(bad), "--out", str(tmp_path / "o")]) == 2
@@ -261,14 +287,16 @@ def test_cli_study_and_animate(tmp_path, capsys):
     case = sorted((tmp_path / "o").glob("case_000*"))[0]
     assert main(["animate", str(case), "--out", str(tmp_path / "p.gif"), "--fps", "10"]) == 0
     from PIL import Image
+
     with Image.open(tmp_path / "p.gif") as im:
         assert im.n_frames == 31
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".p.")]   # no temp file left
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".p.")]  # no temp file left
     assert main(["animate", str(case), "--out", str(tmp_path / "p.avi")]) == 2
 
 
 def test_shipped_example_study_is_valid():
     from importlib.resources import files
+
     p = Path(str(files("ocpkit_nitschke2020") / "studies" / "curved-radius.toml"))
     st = load_study(p)
     assert st.chain and st.mode == "list" and st.first == "curved-running"
@@ -319,6 +347,7 @@ def test_sigterm_saves_running_cases_and_a_rerun_resumes_each(tmp_path, monkeypa
     import signal
     import subprocess
     import sys
+
     install_test_plugin(tmp_path, monkeypatch)
     base = (Path(__file__).parents[1] / "plugins/ocpkit_pendulum/tasks/pendulum-swingup.toml").read_text()
     base = base.replace("nodes = 101", "nodes = 31")
@@ -326,13 +355,21 @@ def test_sigterm_saves_running_cases_and_a_rerun_resumes_each(tmp_path, monkeypa
     _write(tmp_path / "slowbase.toml", base)
     st = _write(tmp_path / "slow.toml", SLOW_STUDY.format(chain=str(chain).lower()))
     out = tmp_path / "out"
-    cmd = [sys.executable, "-c", "import sys; from ocpkit.cli import main; sys.exit(main(sys.argv[1:]))",
-           "study", str(st), "--out", str(out), "--quiet"]
+    cmd = [
+        sys.executable,
+        "-c",
+        "import sys; from ocpkit.cli import main; sys.exit(main(sys.argv[1:]))",
+        "study",
+        str(st),
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     proc = subprocess.Popen(cmd, env=os.environ.copy(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     logs = [out / f"case_00{i}_duration.value={d}" / "progress.log" for i, d in ((0, "3"), (1, "3.1"))]
     running = logs[:1] if chain else logs
     t0 = time.time()
-    while not all(p.is_file() and "iter    10" in p.read_text() for p in running):   # the cases are solving
+    while not all(p.is_file() and "iter    10" in p.read_text() for p in running):  # the cases are solving
         assert proc.poll() is None, proc.communicate()
         assert time.time() - t0 < 120
         time.sleep(0.2)
@@ -341,7 +378,7 @@ def test_sigterm_saves_running_cases_and_a_rerun_resumes_each(tmp_path, monkeypa
     assert proc.returncode == 130, err
     rows = _rows(out)
     assert [r["state"] for r in rows] == (["interrupted", "pending"] if chain else ["interrupted"] * 2), err
-    for r in rows[:1 if chain else 2]:
+    for r in rows[: 1 if chain else 2]:
         res = json.loads((Path(r["folder"]) / "result.json").read_text())
         assert res["status"] == -100 and 10 <= res["iterations"] < 60
     again = run_study(st, out, quiet=True)
@@ -349,7 +386,7 @@ def test_sigterm_saves_running_cases_and_a_rerun_resumes_each(tmp_path, monkeypa
     cases = [json.loads((Path(r["folder"]) / "case.json").read_text()) for r in again]
     for r, case in zip(again, cases if not chain else cases[:1]):
         assert case["resumed"] and case["spec"]["initial_guess"] == {"type": "result", "path": r["folder"]}
-    if chain:      # the second case was never started: it chains from the resumed first
+    if chain:  # the second case was never started: it chains from the resumed first
         assert not cases[1]["resumed"] and cases[1]["spec"]["initial_guess"]["path"] == again[0]["folder"]
     fresh = run_study(st, tmp_path / "fresh", quiet=True)
     for a, b in zip(again, fresh):
@@ -380,5 +417,5 @@ def test_summary_rows_take_metrics_from_the_result_metrics_hook(tmp_path):
     assert [r["reached_top"] for r in csv_rows] == ["true"] * 3
     assert float(csv_rows[0]["max_theta"]) == pytest.approx(row["max_theta"], rel=1e-12)
     assert "peak_vgrf_r" not in csv_rows[0]
-    plain = row_from_folder(Path(rows[0]["folder"]))    # without the plugin: no metric columns
+    plain = row_from_folder(Path(rows[0]["folder"]))  # without the plugin: no metric columns
     assert plain["metrics"] == [] and "max_theta" not in plain

@@ -1,5 +1,6 @@
 """``result.json`` holds the resolved task (``task_spec``); reports, metrics and animations read it,
 never the task file; optional dependencies fail with a one-line error naming the extra."""
+
 from __future__ import annotations
 
 import json
@@ -49,9 +50,9 @@ def solved(tmp_path_factory):
     f.write_text(TASK)
     res = run_task(load_task(f), base / "OUT" / "long", quiet=True)
     assert res.success
-    f.unlink()                                              # the task file is gone
+    f.unlink()  # the task file is gone
     copy = base / "COPY"
-    shutil.copytree(base / "OUT", copy)                     # and the folder moved
+    shutil.copytree(base / "OUT", copy)  # and the folder moved
     return copy
 
 
@@ -68,39 +69,42 @@ def test_result_json_holds_the_resolved_task(solved):
 
 def test_report_and_model_of_a_copied_folder_without_task_files(solved):
     from ocpkit.postprocess import model_for
+
     p = subprocess.run(OCPKIT + ["report", str(solved)], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     text = (solved / "report.md").read_text()
     res = Result.load(solved / "long")
     assert f"- **long**: converged (status {res.status}" in text and "report problem" not in text
-    assert model_for(res).component("pendulum").l == 2.5        # the options of the deleted file
+    assert model_for(res).component("pendulum").l == 2.5  # the options of the deleted file
 
 
 def test_animation_of_a_copied_folder_uses_the_saved_model_options(solved, tmp_path):
     """A copied result folder without its task file animates (one frame per node); the model is
     built from task_spec (its options: the test above)."""
     from ocpkit.animate import animate
+
     gif = animate(solved / "long", tmp_path / "long.gif", fps=30)
     from PIL import Image
+
     im = Image.open(gif)
     assert im.n_frames == 31
 
 
 def _cli_without(module: str, *args):
-    code = (f"import sys; sys.modules[{module!r}] = None\n"
-            "from ocpkit.cli import main\n"
-            f"sys.exit(main({list(args)!r}))\n")
+    code = f"import sys; sys.modules[{module!r}] = None\nfrom ocpkit.cli import main\nsys.exit(main({list(args)!r}))\n"
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
 
 
 def test_missing_optional_module_is_a_one_line_error_naming_the_extra(solved, tmp_path):
     from ocpkit.optional import MissingDependency, require
+
     with pytest.raises(MissingDependency, match=r"needs the module 'no_such_mod' \(pip install 'ocpkit\[x\]'\)"):
         require("no_such_mod", "x", "the test")
     p = _cli_without("matplotlib", "animate", str(solved / "long"), "--out", str(tmp_path / "a.gif"))
     assert p.returncode == 2, p.stderr
-    assert p.stderr.strip() == ("ocpkit: error: drawing figures needs the module 'matplotlib' "
-                                "(pip install 'ocpkit[plots]')")
+    assert p.stderr.strip() == (
+        "ocpkit: error: drawing figures needs the module 'matplotlib' (pip install 'ocpkit[plots]')"
+    )
     study = tmp_path / "s.toml"
     study.write_text('name = "s"\nbase = "double-integrator"\n[sweep]\nmode = "list"\n"duration.value" = [1.0]\n')
     p = _cli_without("dask", "study", str(study), "--out", str(tmp_path / "so"), "--executor", "dask")

@@ -1,10 +1,10 @@
 """The paper's built-in tasks: sizes (docs/runmad.md), a standing solve from a fixed seed, curved setup."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-import ocpkit
 from ocpkit.data import data_dir
 from ocpkit.run import run_task
 from ocpkit_nitschke2020.metrics import on_toes
@@ -13,10 +13,15 @@ from ocpkit.task import load_task
 pytestmark = pytest.mark.skipif(not (data_dir(must_exist=False) / "runmad").is_dir(), reason="no runMaD data")
 
 
-@pytest.mark.parametrize("name,n,m", [("standing", 448 + 1, 346),
-                                      ("straight-running", 51 * 448 + 3, 50 * 346 + 448),
-                                      ("curved-running", 51 * 448 + 2, 50 * 346 + 448),
-                                      ("curved-running-clear", 51 * 448 + 2, 50 * 346 + 448 + 51 * 6)])
+@pytest.mark.parametrize(
+    "name,n,m",
+    [
+        ("standing", 448 + 1, 346),
+        ("straight-running", 51 * 448 + 3, 50 * 346 + 448),
+        ("curved-running", 51 * 448 + 2, 50 * 346 + 448),
+        ("curved-running-clear", 51 * 448 + 2, 50 * 346 + 448 + 51 * 6),
+    ],
+)
 def test_task_sizes(name, n, m):
     """Running: 22 851 variables (the reference's 22 953 less its 102 unused), 17 748 constraints."""
     t = load_task(name)
@@ -45,12 +50,16 @@ def test_angle_bound_on_a_speed_is_an_error(tmp_path):
     """A deg bound whose pattern also matches speeds names the field and the variable."""
     from ocpkit.errors import TaskError
     from ocpkit.task import find_task, read_task
+
     src = find_task("straight-running")
     k = len(read_task(src)["bounds"])
     p = tmp_path / "bad.toml"
     p.write_text(src.read_text() + '\n[[bounds]]\nvariable = ["elbow_flex_*"]\nunit = "deg"\nlower = 0\nupper = 150\n')
-    with pytest.raises(TaskError, match=rf"bad.toml: field bounds\[{k}\]: unit deg given, but variable "
-                                        r"'elbow_flex_r_speed' is in rad/s"):
+    with pytest.raises(
+        TaskError,
+        match=rf"bad.toml: field bounds\[{k}\]: unit deg given, but variable "
+        r"'elbow_flex_r_speed' is in rad/s",
+    ):
         load_task(p)
 
 
@@ -60,12 +69,12 @@ def test_standing_from_fixed_seed_converges(tmp_path):
     assert res.success, res.message
     m = t.problem.model
     fy = sum(res.state(f"{p}_Fy")[0] for p in m.meta["contact_points"])
-    assert fy == pytest.approx(1.0, abs=1e-4)            # static: ground carries the body weight
+    assert fy == pytest.approx(1.0, abs=1e-4)  # static: ground carries the body weight
     fx = [res.state(f"{p}_Fx")[0] for p in m.meta["contact_points"]]
-    assert np.max(np.abs(fx)) < 1e-6                       # ẋ = 0 ⇒ no horizontal forces (Nitschke et al. 2020)
-    assert np.allclose(res.x[0, 33:66], 0, atol=1e-6)      # q̇ = 0
+    assert np.max(np.abs(fx)) < 1e-6  # ẋ = 0 ⇒ no horizontal forces (Nitschke et al. 2020)
+    assert np.allclose(res.x[0, 33:66], 0, atol=1e-6)  # q̇ = 0
     i = m.state_names.index
-    a = res.x[0, i("a_glut_med1_r"):i("a_glut_med1_r") + 92]
+    a = res.x[0, i("a_glut_med1_r") : i("a_glut_med1_r") + 92]
     np.testing.assert_allclose(a, res.u[0, :92], atol=1e-6)  # a = u in equilibrium
     assert on_toes(res) in (True, False)
     assert res.constraint_violation < 1e-6
@@ -112,6 +121,7 @@ def test_multistart_is_seeded_reproducible_and_resumable(tmp_path):
     with seed + k; a rerun reuses the finished starts."""
     from ocpkit.forking import ForkExecutor
     from ocpkit.run import _solve_start, multistart
+
     s1 = multistart("standing", 3, tmp_path / "ms", seed=5, quiet=True)
     s1b = multistart("standing", 3, tmp_path / "ms_again", seed=5, quiet=True)
     assert s1["starts"] == 3 and len(s1["runs"]) == 3

@@ -1,4 +1,5 @@
 """ocpkit.testing: the derivative checks pass on correct code and catch wrong code."""
+
 from __future__ import annotations
 
 import io
@@ -8,10 +9,24 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import ocpkit
-from ocpkit import Binding, Component, Constraint, Model, Output, Pattern, Problem, Variable
-from ocpkit.testing import (CheckReport, check_constraint, check_model, check_nlp, check_objective, check_output,
-                            colour_columns, example_problem, node_batches, nlp_points, run_checks, sample_nodes,
-                            sample_point, states, controls)
+from ocpkit import Binding, Component, Model, Output, Pattern, Problem, Variable
+from ocpkit.testing import (
+    CheckReport,
+    check_constraint,
+    check_model,
+    check_nlp,
+    check_objective,
+    check_output,
+    colour_columns,
+    example_problem,
+    node_batches,
+    nlp_points,
+    run_checks,
+    sample_nodes,
+    sample_point,
+    states,
+    controls,
+)
 from ocpkit_collocation.periodic import AffinePeriodicity, TranslationPeriodicity
 from ocpkit_collocation.schemes import BackwardEuler, Midpoint, Trapezoid
 from ocpkit_pendulum import Pendulum, pendulum_model
@@ -23,17 +38,35 @@ FAST = settings(max_examples=15, deadline=None, suppress_health_check=[HealthChe
 EXAMPLES = {
     Effort: {"nodes": 5, "options": {"exponent": 3.0, "speed": ["speed_x"]}, "parameters": {"speed_x": 1.3}},
     Regularization: {"nodes": 5, "duration": 1.5},
-    TrackStates: {"nodes": 5, "options": {"states": ["theta", "omega"],
-                                          "mean": [[0.0, 1.0], [0.5, 0.5], [1.0, 0.0], [1.5, -0.5], [2.0, -1.0]],
-                                          "var": [[1.0, 2.0]] * 5}},
-    TrackOutputs: {"nodes": 5, "options": {"output": "tip", "labels": ["x", "y"],
-                                           "mean": [[0.0, -1.0], [0.3, -0.9], [0.6, -0.8], [0.8, -0.6], [1.0, 0.0]],
-                                           "var": [[0.5, 0.25]] * 5}},
-    AffinePeriodicity: {"nodes": 4, "duration": 1.5, "parameters": {"speed_x": 1.2, "speed_z": 0.5},
-                        "options": {"rotate_pairs": [["theta", "omega"]], "radius": 3.0,
-                                    "speed": ["speed_x", "speed_z"]}},
-    TranslationPeriodicity: {"nodes": 4, "duration": 1.5, "parameters": {"speed_x": 1.2},
-                             "options": {"translate": {"speed_x": ["theta"]}}},
+    TrackStates: {
+        "nodes": 5,
+        "options": {
+            "states": ["theta", "omega"],
+            "mean": [[0.0, 1.0], [0.5, 0.5], [1.0, 0.0], [1.5, -0.5], [2.0, -1.0]],
+            "var": [[1.0, 2.0]] * 5,
+        },
+    },
+    TrackOutputs: {
+        "nodes": 5,
+        "options": {
+            "output": "tip",
+            "labels": ["x", "y"],
+            "mean": [[0.0, -1.0], [0.3, -0.9], [0.6, -0.8], [0.8, -0.6], [1.0, 0.0]],
+            "var": [[0.5, 0.25]] * 5,
+        },
+    },
+    AffinePeriodicity: {
+        "nodes": 4,
+        "duration": 1.5,
+        "parameters": {"speed_x": 1.2, "speed_z": 0.5},
+        "options": {"rotate_pairs": [["theta", "omega"]], "radius": 3.0, "speed": ["speed_x", "speed_z"]},
+    },
+    TranslationPeriodicity: {
+        "nodes": 4,
+        "duration": 1.5,
+        "parameters": {"speed_x": 1.2},
+        "options": {"translate": {"speed_x": ["theta"]}},
+    },
 }
 
 
@@ -44,6 +77,7 @@ def examples(monkeypatch):
 
 
 # --- toy models ----------------------------------------------------------------------------
+
 
 class Body(Component):
     """A point mass on a line: v − q̇ = 0, m v̇ + c v − F − 0.1 F² = 0 with F from channel ``force``."""
@@ -63,13 +97,15 @@ class Body(Component):
         self.iq, self.iv, self.iqd, self.ivd, self.nz = ctx.x("q"), ctx.x("v"), ctx.xdot("q"), ctx.xdot("v"), ctx.nz
 
     def residual_patterns(self):
-        return {"z": Pattern([0, 0, 1, 1], [self.iv, self.iqd, self.ivd, self.iv], (2, self.nz)),
-                "force": Pattern([1], [0], (2, 1))}
+        return {
+            "z": Pattern([0, 0, 1, 1], [self.iv, self.iqd, self.ivd, self.iv], (2, self.nz)),
+            "force": Pattern([1], [0], (2, 1)),
+        }
 
     def residual(self, data, inputs, jac):
         z, F = data.z, inputs["force"][:, 0]
         v, qd, vd = z[:, self.iv], z[:, self.iqd], z[:, self.ivd]
-        f = np.stack([v - qd, 2.0 * vd + 0.3 * v - F - 0.1 * F ** 2], axis=1)
+        f = np.stack([v - qd, 2.0 * vd + 0.3 * v - F - 0.1 * F**2], axis=1)
         if not jac:
             return f, {}
         one = np.ones_like(v)
@@ -110,8 +146,8 @@ class Spring(Component):
 
     def contribute(self, data, jac):
         q, v = data.z[:, self.iq], data.z[:, self.iv]
-        F = (-3 * np.sin(q) * (1 + v ** 2))[:, None]
-        J = np.stack([-3 * np.cos(q) * (1 + v ** 2), -6 * np.sin(q) * v], axis=1) if jac else None
+        F = (-3 * np.sin(q) * (1 + v**2))[:, None]
+        J = np.stack([-3 * np.cos(q) * (1 + v**2), -6 * np.sin(q) * v], axis=1) if jac else None
         return {"force": (F, J)}
 
 
@@ -164,35 +200,64 @@ class Walker(Component):
     def residual_patterns(self):
         c = self.ctx
         rows = [0, 0, 1, 1, 2, 2, 3, 3, 4]
-        cols = [c.x("vx"), c.xdot("px"), c.x("vz"), c.xdot("pz"), c.xdot("vx"), c.u("fx"), c.xdot("vz"), c.u("fz"),
-                c.xdot("heading")]
+        cols = [
+            c.x("vx"),
+            c.xdot("px"),
+            c.x("vz"),
+            c.xdot("pz"),
+            c.xdot("vx"),
+            c.u("fx"),
+            c.xdot("vz"),
+            c.u("fz"),
+            c.xdot("heading"),
+        ]
         return {"z": Pattern(rows, cols, (5, c.nz))}
 
     def residual(self, data, inputs, jac):
         c, z = self.ctx, data.z
         g = lambda i: z[:, i]  # noqa: E731
-        f = np.stack([g(c.x("vx")) - g(c.xdot("px")), g(c.x("vz")) - g(c.xdot("pz")),
-                      g(c.xdot("vx")) - g(c.u("fx")), g(c.xdot("vz")) - g(c.u("fz")), g(c.xdot("heading"))], axis=1)
+        f = np.stack(
+            [
+                g(c.x("vx")) - g(c.xdot("px")),
+                g(c.x("vz")) - g(c.xdot("pz")),
+                g(c.xdot("vx")) - g(c.u("fx")),
+                g(c.xdot("vz")) - g(c.u("fz")),
+                g(c.xdot("heading")),
+            ],
+            axis=1,
+        )
         one = np.ones(data.n)
         return f, ({"z": np.stack([one, -one, one, -one, one, -one, one, -one, one], axis=1)} if jac else {})
 
 
-def walker_problem(term, nodes: int = 4, T: float = 1.5, speeds=(1.2, 0.5), transcription=BackwardEuler()):
+def walker_problem(term, nodes: int = 4, T: float = 1.5, speeds=(1.2, 0.5), transcription=None):
+    transcription = BackwardEuler() if transcription is None else transcription
     m = Model("walker", [Walker()])
-    params = [Variable("speed_x", speeds[0], speeds[0], speeds[0]), Variable("speed_z", speeds[1], speeds[1], speeds[1])]
-    prob = Problem(model=m, n_nodes=nodes, constraints=[term], parameters=params,
-                   duration=Variable("duration", T, T, T), name="walker")
+    params = [
+        Variable("speed_x", speeds[0], speeds[0], speeds[0]),
+        Variable("speed_z", speeds[1], speeds[1], speeds[1]),
+    ]
+    prob = Problem(
+        model=m,
+        n_nodes=nodes,
+        constraints=[term],
+        parameters=params,
+        duration=Variable("duration", T, T, T),
+        name="walker",
+    )
     return prob, transcription.assemble(prob)
 
 
 def circle(**kw):
-    opts = dict(rotate_pairs=[["px", "pz"], ["vx", "vz"]], heading=["heading"], radius=3.0,
-                speed=["speed_x", "speed_z"])
+    opts = dict(
+        rotate_pairs=[["px", "pz"], ["vx", "vz"]], heading=["heading"], radius=3.0, speed=["speed_x", "speed_z"]
+    )
     opts.update(kw)
     return AffinePeriodicity(**opts)
 
 
 # --- model checks --------------------------------------------------------------------------
+
 
 def test_pendulum_passes():
     m = pendulum_model()
@@ -253,6 +318,7 @@ def test_wrong_channel_jacobian_fails():
             if jac:
                 out["force"][1][:, 1] *= 0.5
             return out
+
     m = Model("bad", [Body(), Actuator(), BadSpring()])
     rep = check_model(m, *sample_nodes(m, 5, 3))
     assert not rep.ok and (rep.worst[0].row, rep.worst[0].col) == ("dyn", "x.v")
@@ -262,10 +328,13 @@ def test_wrong_output_jacobian_fails():
     class BadTip(Pendulum):
         def outputs(self):
             o = super().outputs()["tip"]
+
             def fn(data, jac):
                 y, J = o.fn(data, jac)
                 return y, (None if J is None else J * np.array([1.0, -1.0]))
+
             return {"tip": Output(o.labels, o.pattern, fn, o.unit)}
+
     m = Model("badtip", [BadTip()])
     rep = check_output(m, "tip", *sample_nodes(m, 4, 0))
     assert not rep.ok and rep.worst[0].row == "tip.y"
@@ -279,6 +348,7 @@ def test_one_batched_evaluate_call():
     def spy(x, xdot, u, jac=True):
         calls.append((x.shape[0], jac))
         return orig(x, xdot, u, jac)
+
     m.evaluate = spy
     check_model(m, *sample_nodes(m, 6, 0), step=1e-6)
     fd = [c for c in calls if not c[1] and c[0] > 6]
@@ -295,9 +365,10 @@ def test_strategies_respect_bounds():
         assert x.shape == (2,) and np.all(x >= lo) and np.all(x <= hi)
         assert u.shape == (1,) and -10 <= u[0] <= 10
         assert np.all(np.abs(xs) <= [1, 2])
+
     inner()
 
-    w = Model("walker", [Walker()])   # infinite state bounds → ±10 box
+    w = Model("walker", [Walker()])  # infinite state bounds → ±10 box
     x, xd, u = sample_nodes(w, 50, 0)
     assert np.all(np.abs(x) <= 10) and np.all(np.abs(xd) <= 10) and np.all(np.abs(u) <= 5)
     w.meta["check_box"] = {"px": (2.0, 3.0), "heading": 0.5}
@@ -307,8 +378,14 @@ def test_strategies_respect_bounds():
 
 # --- terms ---------------------------------------------------------------------------------
 
-TERMS = [("objectives", Effort), ("objectives", Regularization), ("objectives", TrackStates),
-         ("objectives", TrackOutputs), ("constraints", AffinePeriodicity), ("constraints", TranslationPeriodicity)]
+TERMS = [
+    ("objectives", Effort),
+    ("objectives", Regularization),
+    ("objectives", TrackStates),
+    ("objectives", TrackOutputs),
+    ("constraints", AffinePeriodicity),
+    ("constraints", TranslationPeriodicity),
+]
 
 
 @pytest.mark.parametrize("kind,cls", TERMS, ids=[c.__name__ for _, c in TERMS])
@@ -324,23 +401,38 @@ def test_builtin_terms_pass(examples, kind, cls):
         assert nrep.ok, str(nrep)
 
 
-@pytest.mark.parametrize("opts", [
-    {"exponent": 2.0}, {"exponent": 1.5, "nodes": "intervals"}, {"exponent": 4.0, "speed": ["speed_x", "speed_z"]},
-])
+@pytest.mark.parametrize(
+    "opts",
+    [
+        {"exponent": 2.0},
+        {"exponent": 1.5, "nodes": "intervals"},
+        {"exponent": 4.0, "speed": ["speed_x", "speed_z"]},
+    ],
+)
 def test_effort_variants(opts):
-    problem = Problem(model=pendulum_model(), n_nodes=6, objectives=[(1.0, Effort(**opts))],
-                      parameters=[Variable("speed_x", 1.1, 1.1, 1.1), Variable("speed_z", -0.4, -0.4, -0.4)])
+    problem = Problem(
+        model=pendulum_model(),
+        n_nodes=6,
+        objectives=[(1.0, Effort(**opts))],
+        parameters=[Variable("speed_x", 1.1, 1.1, 1.1), Variable("speed_z", -0.4, -0.4, -0.4)],
+    )
     nlp = Midpoint().assemble(problem)
     z = sample_point(nlp, 5)
     assert check_objective(problem.objectives[0][1], problem, z).ok
 
 
 @pytest.mark.parametrize("transcription", [BackwardEuler(), Midpoint(), Trapezoid()], ids=lambda t: t.name)
-@pytest.mark.parametrize("term", [
-    circle(), circle(controls=False), circle(radius=None, angle=0.3, speed=[]),
-    AffinePeriodicity(translate={"speed_x": ["px"], "speed_z": ["pz"]}),
-    TranslationPeriodicity(translate={"speed_x": ["px"]}),
-], ids=["circle", "circle-no-controls", "fixed-angle", "translate", "translation"])
+@pytest.mark.parametrize(
+    "term",
+    [
+        circle(),
+        circle(controls=False),
+        circle(radius=None, angle=0.3, speed=[]),
+        AffinePeriodicity(translate={"speed_x": ["px"], "speed_z": ["pz"]}),
+        TranslationPeriodicity(translate={"speed_x": ["px"]}),
+    ],
+    ids=["circle", "circle-no-controls", "fixed-angle", "translate", "translation"],
+)
 def test_periodicity_on_walker_passes(term, transcription):
     problem, nlp = walker_problem(term, transcription=transcription)
     for seed in range(3):
@@ -361,16 +453,16 @@ def test_circle_periodicity_hypothesis(T, vx, vz, data):
 
 
 def test_circle_periodicity_satisfied_by_rotated_straight_segment():
-    r, T, v = 4.0, 1.2, np.array([1.5, 0.8])   # speeds (v_x, v_z), chord ‖v‖·T
+    r, T, v = 4.0, 1.2, np.array([1.5, 0.8])  # speeds (v_x, v_z), chord ‖v‖·T
     term = circle(radius=r)
     problem, nlp = walker_problem(term, nodes=7, T=T, speeds=tuple(v))
     lay = nlp.layout
     theta = 2 * np.arcsin(np.linalg.norm(v) * T / (2 * r))
     R = np.array([[np.cos(theta), np.sin(theta)], [-np.sin(theta), np.cos(theta)]])
-    p0 = r * np.array([np.cos(0.7), np.sin(0.7)])   # start on the circle
-    p1 = R @ p0                                      # end: start rotated about the origin
+    p0 = r * np.array([np.cos(0.7), np.sin(0.7)])  # start on the circle
+    p1 = R @ p0  # end: start rotated about the origin
     assert np.isclose(np.linalg.norm(p1 - p0), np.linalg.norm(v) * T)  # the chord is the straight path
-    v0 = (p1 - p0) / T                               # straight segment at speed ‖v‖
+    v0 = (p1 - p0) / T  # straight segment at speed ‖v‖
     assert np.isclose(np.linalg.norm(v0), np.linalg.norm(v))
     N = lay.n_nodes - 1
     X = np.zeros((lay.n_nodes, 5))
@@ -378,7 +470,7 @@ def test_circle_periodicity_satisfied_by_rotated_straight_segment():
     X[:, 0:2] = p0 + s[:, None] * (p1 - p0)
     X[:, 2:4] = v0
     X[:, 4] = 0.3 + s * 0.0
-    X[N, 2:4] = R @ v0                               # end state: rigidly rotated start state
+    X[N, 2:4] = R @ v0  # end state: rigidly rotated start state
     X[N, 4] = 0.3 + theta
     assert np.allclose(X[N, 0:2], R @ X[0, 0:2])
     U = np.tile([0.4, -0.2], (lay.n_nodes, 1))
@@ -389,8 +481,10 @@ def test_circle_periodicity_satisfied_by_rotated_straight_segment():
     res, _ = term.evaluate(b, z[b.index], False)
     assert np.max(np.abs(res)) < 1e-12
     # the wrong turning direction, or a different radius, violates it
-    X2 = X.copy(); X2[N, 0:2] = R.T @ X[0, 0:2]
-    z2 = z.copy(); z2[lay.x] = X2
+    X2 = X.copy()
+    X2[N, 0:2] = R.T @ X[0, 0:2]
+    z2 = z.copy()
+    z2[lay.x] = X2
     assert np.max(np.abs(term.evaluate(b, z2[b.index], False)[0])) > 0.1
     t3 = circle(radius=2 * r)
     b3 = t3.bind(problem)
@@ -414,8 +508,13 @@ class LeakyPeriodicity(TranslationPeriodicity):
         b = super().bind(problem)
         p = b.pattern
         keep = p.cols != b.plan.cp("duration")
-        return Binding(self, b.index, pattern=Pattern(p.rows[keep], p.cols[keep], p.shape), full=p,
-                       **{k: v for k, v in b.data.items()})
+        return Binding(
+            self,
+            b.index,
+            pattern=Pattern(p.rows[keep], p.cols[keep], p.shape),
+            full=p,
+            **{k: v for k, v in b.data.items()},
+        )
 
     def evaluate(self, binding, V, jac):
         r, J = super().evaluate(binding, V, jac)
@@ -479,10 +578,20 @@ def test_report_fields_and_table():
 
 # --- run_checks ----------------------------------------------------------------------------
 
+
 def test_run_checks_builtin(examples):
     out = io.StringIO()
-    names = ["pendulum", "effort", "regularization", "track-states", "track-outputs", "periodic",
-             "periodic-translation", "backward-euler", "trapezoid"]
+    names = [
+        "pendulum",
+        "effort",
+        "regularization",
+        "track-states",
+        "track-outputs",
+        "periodic",
+        "periodic-translation",
+        "backward-euler",
+        "trapezoid",
+    ]
     n = run_checks(names, samples=6, stream=out)
     text = out.getvalue()
     assert n == 0, text
@@ -496,12 +605,12 @@ def test_run_checks_reports_failure_and_skip(monkeypatch):
     class Bad:
         @ocpkit.hookimpl
         def ocpkit_models(self):
-            return {"toy-wrong": lambda: Model("toy-wrong", [WrongPendulum()]),
-                    "toy-nodata": _raise}
+            return {"toy-wrong": lambda: Model("toy-wrong", [WrongPendulum()]), "toy-nodata": _raise}
 
         @ocpkit.hookimpl
         def ocpkit_objectives(self):
             return {"toy-needs-args": TrackStates}
+
     monkeypatch.delattr(TrackStates, "check_example", raising=False)
     ocpkit.register(Bad(), name="toy-bad")
     try:
@@ -510,7 +619,7 @@ def test_run_checks_reports_failure_and_skip(monkeypatch):
     finally:
         ocpkit.unregister("toy-bad")
     text = out.getvalue()
-    assert n == 3, text     # an item that cannot be built is not checked: a failure, not a skip
+    assert n == 3, text  # an item that cannot be built is not checked: a failure, not a skip
     assert "FAIL  model toy-wrong" in text and "dyn_omega" in text
     assert "FAIL  model toy-nodata" in text and "cannot be built" in text and "no data here" in text
     assert "FAIL  objective toy-needs-args" in text and "no example" in text

@@ -21,10 +21,8 @@ CURVED = DATA / "runmad" / "curved_running.csv"
 COORDS = DATA / "moco2d" / "referenceCoordinates.sto"
 GRF = DATA / "moco2d" / "referenceGRF.sto"
 
-needs_runmad = pytest.mark.skipif(not STRAIGHT.exists() or not CURVED.exists(),
-                                  reason="runMaD data not available")
-needs_moco = pytest.mark.skipif(not COORDS.exists() or not GRF.exists(),
-                                reason="moco2d data not available")
+needs_runmad = pytest.mark.skipif(not STRAIGHT.exists() or not CURVED.exists(), reason="runMaD data not available")
+needs_moco = pytest.mark.skipif(not COORDS.exists() or not GRF.exists(), reason="moco2d data not available")
 
 GRF_NAMES = ["GRF_x_r", "GRF_y_r", "GRF_z_r", "GRF_x_l", "GRF_y_l", "GRF_z_l"]
 
@@ -42,6 +40,7 @@ def curved() -> TrackingData:
 # ---------------------------------------------------------------------------------------
 # reader values
 # ---------------------------------------------------------------------------------------
+
 
 @needs_runmad
 def test_straight_values(straight):
@@ -98,6 +97,7 @@ def test_series(straight):
 # ---------------------------------------------------------------------------------------
 # preprocessing
 # ---------------------------------------------------------------------------------------
+
 
 @needs_runmad
 def test_resample_every_third(straight):
@@ -159,15 +159,18 @@ def test_variance_floor_minvar_branch():
     f = _td([0.0, 0.0], type="moment").apply_variance_floor({"moment": 2.0})
     np.testing.assert_allclose(f.get("moment", "q").var, [0.2, 0.2])
     # scalars: speed var below 0.1*minVar -> m := minVar, var raised to 0.1*minVar
-    f = _td([1.0], scalars={("speed", "x"): Scalar("m/s", 4.0, 1e-7),
-                            ("duration", ""): Scalar("s", 0.7, 3e-4)}).apply_variance_floor()
+    f = _td(
+        [1.0], scalars={("speed", "x"): Scalar("m/s", 4.0, 1e-7), ("duration", ""): Scalar("s", 0.7, 3e-4)}
+    ).apply_variance_floor()
     assert f.get("speed", "x").var == pytest.approx(1e-5)
     assert f.get("duration").var == pytest.approx(3e-4)
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.floats(min_value=0, max_value=10, allow_nan=False), min_size=1, max_size=40),
-       st.sampled_from(["angle", "translation", "GRF", "CoP", "moment"]))
+@given(
+    st.lists(st.floats(min_value=0, max_value=10, allow_nan=False), min_size=1, max_size=40),
+    st.sampled_from(["angle", "translation", "GRF", "CoP", "moment"]),
+)
 def test_floor_property(var, typ):
     var = np.array(var)
     out = _td(var, type=typ).apply_variance_floor().get(typ, "q").var
@@ -183,8 +186,7 @@ def test_floor_property(var, typ):
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.integers(2, 200), st.integers(1, 300),
-       st.floats(-5, 5), st.floats(-5, 5), st.floats(0, 3), st.floats(-1, 1))
+@given(st.integers(2, 200), st.integers(1, 300), st.floats(-5, 5), st.floats(-5, 5), st.floats(0, 3), st.floats(-1, 1))
 def test_resample_linear_exact(n, n_nodes, a, b, c, d):
     # a series linear in time is reproduced exactly (including extrapolation beyond the
     # last sample when upsampling); var kept >= 0 by construction (c + |d| t, t in [0,1))
@@ -221,9 +223,15 @@ def _one_line(exc):
 
 
 def test_small_file_ok_and_deg_conversion(tmp_path):
-    p = _write(tmp_path, HEADER + _good_rows(3, "deg") + "speed,x,m/s,0,4.0,0.01\n"
-               + "translation,pelvis_tx,mm,0,1000,1e6\ntranslation,pelvis_tx,mm,1,2000,4e6\n"
-               + "translation,pelvis_tx,mm,2,3000,9e6\n", "ok.csv")
+    p = _write(
+        tmp_path,
+        HEADER
+        + _good_rows(3, "deg")
+        + "speed,x,m/s,0,4.0,0.01\n"
+        + "translation,pelvis_tx,mm,0,1000,1e6\ntranslation,pelvis_tx,mm,1,2000,4e6\n"
+        + "translation,pelvis_tx,mm,2,3000,9e6\n",
+        "ok.csv",
+    )
     d = read_tracking_csv(p)
     assert d.n_samples == 3
     v = d.get("angle", "knee_angle_r")
@@ -238,6 +246,7 @@ def test_small_file_ok_and_deg_conversion(tmp_path):
 
 def test_error_hierarchy():
     from ocpkit.errors import OcpkitError
+
     assert issubclass(DataError, ValueError) and issubclass(DataError, OcpkitError)
     assert str(DataError("a\nb   c")) == "a b c"
 
@@ -250,13 +259,16 @@ def test_missing_variable_on_get(tmp_path):
     assert "ok.csv" in msg and "angle/hip_flexion_r" in msg
 
 
-@pytest.mark.parametrize("field,value,expect", [
-    ("mean", "nan", "mean is NaN"),
-    ("var", "NaN", "var is NaN"),
-    ("var", "inf", "var is infinite"),
-    ("mean", "abc", "not a number"),
-    ("var", "-0.5", "negative variance"),
-])
+@pytest.mark.parametrize(
+    "field,value,expect",
+    [
+        ("mean", "nan", "mean is NaN"),
+        ("var", "NaN", "var is NaN"),
+        ("var", "inf", "var is infinite"),
+        ("mean", "abc", "not a number"),
+        ("var", "-0.5", "negative variance"),
+    ],
+)
 def test_bad_value(tmp_path, field, value, expect):
     rows = _good_rows(3).splitlines()
     parts = rows[1].split(",")
@@ -312,6 +324,7 @@ def test_gap_and_inconsistent_counts(tmp_path):
 # OpenSim storage
 # ---------------------------------------------------------------------------------------
 
+
 @needs_moco
 def test_read_moco_storage():
     c = read_storage(COORDS)
@@ -340,8 +353,7 @@ def test_read_moco_storage():
 def test_to_tracking_degrees(tmp_path):
     p = tmp_path / "deg.mot"
     t = np.linspace(0, 1, 5)
-    write_storage(p, t, {"/jointset/knee_r/knee_angle_r/value": 90 * t, "pelvis_ty": 1 + t},
-                  in_degrees=True)
+    write_storage(p, t, {"/jointset/knee_r/knee_angle_r/value": 90 * t, "pelvis_ty": 1 + t}, in_degrees=True)
     tab = read_storage(p)
     assert tab.in_degrees
     td = to_tracking(tab, var={"knee_angle_r": 0.5})
@@ -350,8 +362,9 @@ def test_to_tracking_degrees(tmp_path):
     np.testing.assert_array_equal(td.get("angle", "knee_angle_r").var, 0.5)
     np.testing.assert_array_equal(td.get("translation", "pelvis_ty").var, 1.0)
     # speeds: rotational ones converted deg/s -> rad/s, translational ones not
-    write_storage(p, t, {"/jointset/knee_r/knee_angle_r/speed": 90 * t,
-                         "/jointset/gp/pelvis_tx/speed": 1 + t}, in_degrees=True)
+    write_storage(
+        p, t, {"/jointset/knee_r/knee_angle_r/speed": 90 * t, "/jointset/gp/pelvis_tx/speed": 1 + t}, in_degrees=True
+    )
     sp = to_tracking(read_storage(p))
     assert sp.get("coordinate_speed", "knee_angle_r_speed").unit == "rad/s"
     np.testing.assert_allclose(sp.get("coordinate_speed", "knee_angle_r_speed").mean, np.pi / 2 * t)
@@ -367,8 +380,11 @@ def test_to_tracking_degrees(tmp_path):
 def test_storage_roundtrip(tmp_path):
     rng = np.random.default_rng(0)
     t = np.sort(rng.uniform(0, 1, 17))
-    cols = {"/jointset/hip_r/hip_flexion_r/value": rng.normal(size=17) * 1e3,
-            "a b": rng.normal(size=17) * 1e-9, "c": np.zeros(17)}
+    cols = {
+        "/jointset/hip_r/hip_flexion_r/value": rng.normal(size=17) * 1e3,
+        "a b": rng.normal(size=17) * 1e-9,
+        "c": np.zeros(17),
+    }
     p = write_storage(tmp_path / "rt.sto", t, cols, name="myname", metadata={"DataType": "double"})
     assert sorted(os.listdir(tmp_path)) == ["rt.sto"]  # no temp file left behind
     tab = read_storage(p)
@@ -448,5 +464,5 @@ def test_read_tracking_picks_the_reader_by_suffix(tmp_path):
 
 def test_a_container_without_floors_is_left_alone():
     v = Variable("angle", "q", "rad", np.zeros(3), np.zeros(3))
-    td = TrackingData("mem", {("angle", "q"): v}, {}, 3)       # no reader, no minimum variances
+    td = TrackingData("mem", {("angle", "q"): v}, {}, 3)  # no reader, no minimum variances
     np.testing.assert_array_equal(td.apply_variance_floor().get("angle", "q").var, np.zeros(3))

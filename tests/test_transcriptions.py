@@ -1,4 +1,5 @@
 """Hermite–Simpson and Radau (LGR-3) collocation: derivatives, quadrature, convergence, task features."""
+
 from __future__ import annotations
 
 import io
@@ -25,6 +26,7 @@ def swingup(scheme: str, intervals: int, **over):
 
 # -- derivatives -------------------------------------------------------------------------------
 
+
 def test_ocpkit_check_passes_for_both():
     out = io.StringIO()
     assert run_checks(NEW, samples=8, stream=out) == 0, out.getvalue()
@@ -36,13 +38,21 @@ def test_exact_jacobian_and_gradient_with_terms(scheme):
     """The whole NLP with point-aware terms (effort, regularisation, integral effort) and periodicity."""
     reg = ocpkit.plugins.registry()
     model = ocpkit.load_model("pendulum")
-    objectives = [(1.0, reg.get("objectives", "effort")(exponent=3.0)),
-                  (0.5, reg.get("objectives", "regularization")()),
-                  (2.0, reg.get("objectives", "integral-effort")(exponent=2.0))]
+    objectives = [
+        (1.0, reg.get("objectives", "effort")(exponent=3.0)),
+        (0.5, reg.get("objectives", "regularization")()),
+        (2.0, reg.get("objectives", "integral-effort")(exponent=2.0)),
+    ]
     cons = [reg.get("constraints", "periodic-translation")(translate={"speed": ["theta"]})]
-    prob = Problem(model=model, n_nodes=4, objectives=objectives, constraints=cons,
-                   parameters=[Variable("speed", 0.5, 2.0, 1.0)],
-                   duration=Variable("duration", 0.5, 2.0, 1.0), name=f"check-{scheme}")
+    prob = Problem(
+        model=model,
+        n_nodes=4,
+        objectives=objectives,
+        constraints=cons,
+        parameters=[Variable("speed", 0.5, 2.0, 1.0)],
+        duration=Variable("duration", 0.5, 2.0, 1.0),
+        name=f"check-{scheme}",
+    )
     nlp = ocpkit.make("transcriptions", scheme).assemble(prob)
     for seed in range(3):
         rep = check_nlp(nlp, sample_point(nlp, seed))
@@ -50,6 +60,7 @@ def test_exact_jacobian_and_gradient_with_terms(scheme):
 
 
 # -- layout and quadrature -----------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("scheme, per, exact_degree", [("hermite-simpson", 2, 3), ("radau3", 3, 4)])
 def test_layout_points_and_quadrature(scheme, per, exact_degree):
@@ -61,8 +72,8 @@ def test_layout_points_and_quadrature(scheme, per, exact_degree):
     np.testing.assert_allclose(lay.tau[lay.node_points], np.arange(N + 1) / N, atol=1e-15)
     assert np.all(np.diff(lay.tau) > 0)
     np.testing.assert_array_equal(lay.x, lay.xp[lay.node_points])
-    for deg in range(exact_degree + 1):        # the scheme's quadrature is exact to its degree
-        assert lay.weights @ lay.tau ** deg == pytest.approx(1.0 / (deg + 1), rel=1e-13)
+    for deg in range(exact_degree + 1):  # the scheme's quadrature is exact to its degree
+        assert lay.weights @ lay.tau**deg == pytest.approx(1.0 / (deg + 1), rel=1e-13)
     assert abs(lay.weights @ lay.tau ** (exact_degree + 1) - 1.0 / (exact_degree + 2)) > 1e-8
     np.testing.assert_allclose(lay.times(2.0), 2.0 * lay.tau)
 
@@ -73,8 +84,9 @@ def test_integral_effort_integrates_exactly(scheme):
     reg = ocpkit.plugins.registry()
     T = 1.7
     term = reg.get("objectives", "integral-effort")(exponent=2.0)
-    prob = Problem(model=ocpkit.load_model("pendulum"), n_nodes=6, objectives=[(1.0, term)],
-                   duration=Variable("duration", T, T, T))
+    prob = Problem(
+        model=ocpkit.load_model("pendulum"), n_nodes=6, objectives=[(1.0, term)], duration=Variable("duration", T, T, T)
+    )
     nlp = ocpkit.make("transcriptions", scheme).assemble(prob)
     lay = nlp.layout
     k = 1 if scheme == "hermite-simpson" else 2
@@ -85,6 +97,7 @@ def test_integral_effort_integrates_exactly(scheme):
 
 
 # -- convergence on the pendulum swing-up ---------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def reference_optimum():
@@ -118,41 +131,51 @@ def test_pendulum_converges_to_the_backward_euler_optimum(scheme, min_order, ref
 
 # -- task features ---------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("scheme", NEW)
 def test_all_point_bounds_node_bounds_and_state_derivatives(scheme):
     """Control bounds without nodes hold at the interior points; node bounds at their mesh node;
     the saved ẋ satisfies the model at every collocated point."""
-    task, r = swingup(scheme, 20, bounds=[
-        {"variable": "torque", "lower": -0.6, "upper": 0.6},
-        {"variable": ["theta", "omega"], "nodes": [0], "value": 0.0},
-        {"variable": "theta", "nodes": [-1], "value": math.pi},
-        {"variable": "omega", "nodes": [-1], "value": 0.0},
-        {"variable": "theta", "nodes": [10], "upper": -0.3}])
+    task, r = swingup(
+        scheme,
+        20,
+        bounds=[
+            {"variable": "torque", "lower": -0.6, "upper": 0.6},
+            {"variable": ["theta", "omega"], "nodes": [0], "value": 0.0},
+            {"variable": "theta", "nodes": [-1], "value": math.pi},
+            {"variable": "omega", "nodes": [-1], "value": 0.0},
+            {"variable": "theta", "nodes": [10], "upper": -0.3},
+        ],
+    )
     assert r.success
     assert r.points is not None
     up = r.points["u"][:, 0]
     assert up.size == task.problem.layout.n_points
-    assert np.all(np.abs(up) <= 0.6 + 1e-8) and np.max(np.abs(up)) > 0.59      # active somewhere
+    assert np.all(np.abs(up) <= 0.6 + 1e-8) and np.max(np.abs(up)) > 0.59  # active somewhere
     assert r.x[10, 0] <= -0.3 + 1e-8
     assert r.x[0, 0] == pytest.approx(0.0, abs=1e-9) and r.x[-1, 0] == pytest.approx(math.pi, abs=1e-9)
     m = task.problem.model
     f, _ = m.evaluate(r.points["x"], r.points["xdot"], r.points["u"], jac=False)
-    colloc = slice(None) if scheme == "hermite-simpson" else slice(1, None)   # Radau: not at t_0
+    colloc = slice(None) if scheme == "hermite-simpson" else slice(1, None)  # Radau: not at t_0
     assert np.max(np.abs(f[colloc])) < 1e-6
     np.testing.assert_allclose(r.xdot, r.points["xdot"][task.problem.layout.node_points])
 
 
-PERIODIC = {"parameters": [{"name": "speed", "value": 2 * math.pi / 3.0}],
-            "constraints": [{"type": "periodic-translation", "options": {"translate": {"speed": ["theta"]}}}],
-            "bounds": [{"variable": "torque", "lower": -2.0, "upper": 2.0},
-                       {"variable": ["theta", "omega"], "nodes": [0], "value": 0.0}]}
+PERIODIC = {
+    "parameters": [{"name": "speed", "value": 2 * math.pi / 3.0}],
+    "constraints": [{"type": "periodic-translation", "options": {"translate": {"speed": ["theta"]}}}],
+    "bounds": [
+        {"variable": "torque", "lower": -2.0, "upper": 2.0},
+        {"variable": ["theta", "omega"], "nodes": [0], "value": 0.0},
+    ],
+}
 
 
 def _periodic(scheme, intervals):
     task = load_task("pendulum-swingup", overrides={"transcription": scheme, "nodes": intervals + 1, **PERIODIC})
     r = solve(task.problem, task.transcription, dict(task.solver_options, **QUIET), handle_sigint=False)
     assert r.success
-    assert r.x[-1, 0] - r.x[0, 0] == pytest.approx(2 * math.pi, abs=1e-8)     # a full turn per period
+    assert r.x[-1, 0] - r.x[0, 0] == pytest.approx(2 * math.pi, abs=1e-8)  # a full turn per period
     assert r.x[-1, 1] == pytest.approx(r.x[0, 1], abs=1e-8)
     assert r.u[-1, 0] == pytest.approx(r.u[0, 0], abs=1e-8)
     return r.objective
@@ -172,7 +195,7 @@ def test_periodic_task(scheme, periodic_backward_euler):
     be = periodic_backward_euler
     err200 = abs(be[100] - be[200])
     assert abs(J - be[200]) < 2.0 * err200
-    assert abs(J - _periodic(scheme, 40)) < 0.05 * err200   # and is itself mesh-converged
+    assert abs(J - _periodic(scheme, 40)) < 0.05 * err200  # and is itself mesh-converged
 
 
 def test_guess_from_a_result_on_another_mesh(tmp_path):
@@ -186,14 +209,16 @@ def test_guess_from_a_result_on_another_mesh(tmp_path):
     for scheme, n in (("radau3", 30), ("backward-euler", 120)):
         task = load_task("pendulum-swingup", overrides={"transcription": scheme, "nodes": n + 1})
         from ocpkit.transcription import NLP
+
         nlp = NLP(task.problem, task.transcription)
         z = initial_guess(nlp, loaded)
         lay = nlp.layout
         t_old = loaded.points["tau"]
         want = np.interp(lay.tau, t_old, loaded.points["x"][:, 0])
         np.testing.assert_allclose(z[lay.xp[:, 0]], np.clip(want, nlp.lb[lay.xp[:, 0]], nlp.ub[lay.xp[:, 0]]))
-        warm = solve(task.problem, task.transcription, dict(task.solver_options, **QUIET), guess=loaded,
-                     handle_sigint=False)
+        warm = solve(
+            task.problem, task.transcription, dict(task.solver_options, **QUIET), guess=loaded, handle_sigint=False
+        )
         cold = solve(task.problem, task.transcription, dict(task.solver_options, **QUIET), handle_sigint=False)
         assert warm.success and cold.success
         assert warm.objective == pytest.approx(cold.objective, rel=1e-5)
@@ -204,6 +229,7 @@ def test_guess_from_a_result_on_another_mesh(tmp_path):
 def test_tracking_places_the_data_at_the_point_times(scheme):
     """track-sto evaluates the reference at every point's time (nodes and interior points)."""
     from scipy.interpolate import make_interp_spline
+
     task = load_task("moco2d-tracking", overrides={"transcription": scheme, "nodes": 11})
     nlp = task.transcription.assemble(task.problem)
     lay = nlp.layout
@@ -214,7 +240,7 @@ def test_tracking_places_the_data_at_the_point_times(scheme):
     np.testing.assert_allclose(b.times, t[0] + lay.tau * T)
     assert b.ref.shape[0] == lay.n_points
     spl = make_interp_spline(t, Y, k=5)
-    np.testing.assert_allclose(b.ref[:, :len(names)], spl(b.times), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(b.ref[:, : len(names)], spl(b.times), rtol=1e-12, atol=1e-12)
     # quadrature weights of the scheme over the duration
     assert b.qw[:, 0].sum() == pytest.approx(T, rel=1e-12)
     np.testing.assert_allclose(b.qw[:, 0] / T, lay.weights, rtol=1e-12)
@@ -226,9 +252,15 @@ def test_moco2d_tracking_converges(scheme):
     symmetric, with every point's GRF tracked (the mesh refinement to 100 intervals is
     benchmarks/transcriptions.py --task moco2d-tracking, docs/transcriptions.md)."""
     from ocpkit_moco2d.guess import reference_guess
+
     task = load_task("moco2d-tracking", overrides={"transcription": scheme, "nodes": 26})
-    res = solve(task.problem, task.transcription, dict(task.solver_options, **QUIET),
-                guess=reference_guess(task), handle_sigint=False)
+    res = solve(
+        task.problem,
+        task.transcription,
+        dict(task.solver_options, **QUIET),
+        guess=reference_guess(task),
+        handle_sigint=False,
+    )
     assert res.success, res.status
     assert res.constraint_violation < 1e-4
     assert res.extra["constraint_blocks"]["symmetry"] < 1e-6

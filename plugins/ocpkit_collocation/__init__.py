@@ -3,6 +3,7 @@ Hermite–Simpson (Moco's default) and Legendre–Gauss–Radau of degree 3 (doc
 
 Also node-to-node constraints: periodicity with an affine map ``x_N = R·x_0 + t``.
 """
+
 from __future__ import annotations
 
 from ocpkit import hookimpl
@@ -15,8 +16,14 @@ from .periodic import AffinePeriodicity, TranslationPeriodicity
 
 @hookimpl
 def ocpkit_transcriptions():
-    return {"backward-euler": BackwardEuler, "midpoint": Midpoint, "trapezoid": Trapezoid, "static": Static,
-            "hermite-simpson": HermiteSimpson, "radau3": Radau3}
+    return {
+        "backward-euler": BackwardEuler,
+        "midpoint": Midpoint,
+        "trapezoid": Trapezoid,
+        "static": Static,
+        "hermite-simpson": HermiteSimpson,
+        "radau3": Radau3,
+    }
 
 
 @hookimpl

@@ -38,6 +38,7 @@ followed by the task's constraints.  Back: a row r < P·nf is residual ``r % nf`
 ``r // nf``; a row P·nf ≤ r < P·nf + 2·N·nx belongs to interval ``(r − P·nf) // (2·nx)``,
 Hermite if ``(r − P·nf) % (2·nx) < nx`` else Simpson, state ``(r − P·nf) % nx``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -69,11 +70,20 @@ class _ScaledDynamics(Constraint):
         ixd = (P.cols >= nx) & (P.cols < 2 * nx)
         nl = 2 * nx + nu + 1
         # model columns [x, ẋ, u] map onto local [x, δ, u]; every ẋ entry also depends on T
-        merger = Merger([Pattern(P.rows, P.cols, (model.nf, nl)),
-                         Pattern(P.rows[ixd], np.full(ixd.sum(), nl - 1), (model.nf, nl))])
+        merger = Merger(
+            [Pattern(P.rows, P.cols, (model.nf, nl)), Pattern(P.rows[ixd], np.full(ixd.sum(), nl - 1), (model.nf, nl))]
+        )
         idx = np.hstack([lay.xp, lay.xdotp, lay.up, np.full((lay.n_points, 1), lay.param("duration"))])
-        return Binding(self, idx, pattern=merger.pattern, model=model, N=lay.n_nodes - 1, merger=merger,
-                       ixd=np.nonzero(ixd)[0], xd_col=P.cols[ixd] - nx)
+        return Binding(
+            self,
+            idx,
+            pattern=merger.pattern,
+            model=model,
+            N=lay.n_nodes - 1,
+            merger=merger,
+            ixd=np.nonzero(ixd)[0],
+            xd_col=P.cols[ixd] - nx,
+        )
 
     def row_names(self, binding):
         return list(binding.model.residual_names)
@@ -82,9 +92,9 @@ class _ScaledDynamics(Constraint):
         model = binding.model
         nx, nu = model.nx, model.nu
         T = V[:, -1:]
-        s = binding.N / T                                   # 1/h
-        xd = V[:, nx:2 * nx] * s
-        f, J = model.evaluate(V[:, :nx], xd, V[:, 2 * nx:2 * nx + nu], jac=jac)
+        s = binding.N / T  # 1/h
+        xd = V[:, nx : 2 * nx] * s
+        f, J = model.evaluate(V[:, :nx], xd, V[:, 2 * nx : 2 * nx + nu], jac=jac)
         if not jac:
             return f, None
         ixd = binding.ixd
@@ -103,12 +113,13 @@ class _HermiteSimpsonDefects(Constraint):
         lay, model = problem.layout, problem.model
         nx = model.nx
         e = np.arange(nx)
-        c = {k: k * nx + e for k in range(6)}          # local blocks 0..5 as in the docstring
+        c = {k: k * nx + e for k in range(6)}  # local blocks 0..5 as in the docstring
         # Hermite rows e: x_i, x_m, x_{i+1}, δ_i, δ_{i+1};  Simpson rows nx + e: x_i, x_{i+1}, δ_i, δ_m, δ_{i+1}
         rows = np.concatenate([np.tile(e, 5), np.tile(nx + e, 5)])
         cols = np.concatenate([c[0], c[1], c[2], c[3], c[5], c[0], c[2], c[3], c[4], c[5]])
-        J = np.concatenate([np.full(nx, v) for v in (-0.5, 1.0, -0.5, -1 / 8, 1 / 8,
-                                                     -1.0, 1.0, -1 / 6, -4 / 6, -1 / 6)])
+        J = np.concatenate(
+            [np.full(nx, v) for v in (-0.5, 1.0, -0.5, -1 / 8, 1 / 8, -1.0, 1.0, -1 / 6, -4 / 6, -1 / 6)]
+        )
         xp, dp = lay.xp, lay.xdotp
         idx = np.hstack([xp[0:-1:2], xp[1::2], xp[2::2], dp[0:-1:2], dp[1::2], dp[2::2]])
         return Binding(self, idx, pattern=Pattern(rows, cols, (2 * nx, 6 * nx)), model=model, J=J)
@@ -119,7 +130,7 @@ class _HermiteSimpsonDefects(Constraint):
 
     def evaluate(self, binding, V: np.ndarray, jac: bool):
         nx = binding.model.nx
-        x0, xm, x1, d0, dm, d1 = (V[:, k * nx:(k + 1) * nx] for k in range(6))
+        x0, xm, x1, d0, dm, d1 = (V[:, k * nx : (k + 1) * nx] for k in range(6))
         herm = xm - 0.5 * (x0 + x1) - (d0 - d1) / 8.0
         simp = x1 - x0 - (d0 + 4.0 * dm + d1) / 6.0
         r = np.hstack([herm, simp])
@@ -145,7 +156,7 @@ class _ControlMidpoints(Constraint):
 
     def evaluate(self, binding, V: np.ndarray, jac: bool):
         nu = binding.model.nu
-        r = V[:, nu:2 * nu] - 0.5 * (V[:, :nu] + V[:, 2 * nu:])
+        r = V[:, nu : 2 * nu] - 0.5 * (V[:, :nu] + V[:, 2 * nu :])
         if not jac:
             return r, None
         one = np.ones((V.shape[0], nu))
@@ -172,9 +183,15 @@ class HermiteSimpson(Transcription):
         if problem.n_nodes < 2:
             raise TaskError(f"hermite-simpson: needs at least 2 nodes; got {problem.n_nodes}")
         N = problem.n_nodes - 1
-        return Layout(problem.model, problem.n_nodes, problem.all_parameters(), with_xdot=True,
-                      tau=np.arange(2 * N + 1) / (2 * N), node_points=2 * np.arange(N + 1),
-                      weights=simpson_weights(N))
+        return Layout(
+            problem.model,
+            problem.n_nodes,
+            problem.all_parameters(),
+            with_xdot=True,
+            tau=np.arange(2 * N + 1) / (2 * N),
+            node_points=2 * np.arange(N + 1),
+            weights=simpson_weights(N),
+        )
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
         m = problem.model

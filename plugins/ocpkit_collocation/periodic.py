@@ -8,6 +8,7 @@
   global origin by θ and the heading coordinate advances by θ, where θ is either fixed
   (``angle``) or follows from the chord, θ = 2·arcsin(‖v‖·T / (2r)) (``radius`` and ``speed``).
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -27,37 +28,53 @@ class _PeriodicPlan:
     ``[states (nx), controls (nu)]``.
     """
 
-    def __init__(self, nx: int, nu: int, pairs: np.ndarray, head: np.ndarray, trans: list,
-                 pnames: list, theta_params: list):
+    def __init__(
+        self, nx: int, nu: int, pairs: np.ndarray, head: np.ndarray, trans: list, pnames: list, theta_params: list
+    ):
         self.nx, self.nu, self.pairs, self.head, self.trans = nx, nu, pairs, head, trans
         self.pnames, self.theta_params = list(pnames), list(theta_params)
         self.pcol = {p: i for i, p in enumerate(self.pnames)}
         self.nl = 2 * nx + 2 * nu + len(self.pnames)
         rows, cols = [], []
         for j in range(nx):
-            rows += [j, j]; cols += [self.cxN(j), self.cx0(j)]
+            rows += [j, j]
+            cols += [self.cxN(j), self.cx0(j)]
         for a, b in pairs:
-            rows += [a, b]; cols += [self.cx0(b), self.cx0(a)]
+            rows += [a, b]
+            cols += [self.cx0(b), self.cx0(a)]
             for p in self.theta_params:
-                rows += [a, b]; cols += [self.cp(p), self.cp(p)]
+                rows += [a, b]
+                cols += [self.cp(p), self.cp(p)]
         for h in head:
             for p in self.theta_params:
-                rows.append(h); cols.append(self.cp(p))
+                rows.append(h)
+                cols.append(self.cp(p))
         for k, js in trans:
             for j in js:
-                rows += [j, j]; cols += [self.cp("duration"), self.cp(k)]
+                rows += [j, j]
+                cols += [self.cp("duration"), self.cp(k)]
         for j in range(nu):
-            rows += [nx + j, nx + j]; cols += [self.cuN(j), self.cu0(j)]
+            rows += [nx + j, nx + j]
+            cols += [self.cuN(j), self.cu0(j)]
         keys = np.unique(np.array(rows) * self.nl + np.array(cols))
         self.keys = keys
         self.pattern = Pattern(keys // self.nl, keys % self.nl, (nx + nu, self.nl))
 
     # local columns
-    def cx0(self, j): return j
-    def cu0(self, j): return self.nx + j
-    def cxN(self, j): return self.nx + self.nu + j
-    def cuN(self, j): return 2 * self.nx + self.nu + j
-    def cp(self, p): return 2 * self.nx + 2 * self.nu + self.pcol[p]
+    def cx0(self, j):
+        return j
+
+    def cu0(self, j):
+        return self.nx + j
+
+    def cxN(self, j):
+        return self.nx + self.nu + j
+
+    def cuN(self, j):
+        return 2 * self.nx + self.nu + j
+
+    def cp(self, p):
+        return 2 * self.nx + 2 * self.nu + self.pcol[p]
 
     def at(self, r, c) -> np.ndarray:
         """Positions in the local pattern of the entries (r, c)."""
@@ -87,12 +104,24 @@ class AffinePeriodicity(Constraint):
     """
 
     name = "periodicity"
-    check_example = {"nodes": 4, "duration": 1.5, "parameters": {"speed_x": 1.2, "speed_z": 0.5},
-                     "options": {"rotate_pairs": [["theta", "omega"]], "radius": 3.0, "speed": ["speed_x", "speed_z"]}}
+    check_example = {
+        "nodes": 4,
+        "duration": 1.5,
+        "parameters": {"speed_x": 1.2, "speed_z": 0.5},
+        "options": {"rotate_pairs": [["theta", "omega"]], "radius": 3.0, "speed": ["speed_x", "speed_z"]},
+    }
 
-    def __init__(self, rotate_pairs: Sequence[Sequence[str]] = (), heading: Sequence[str] = (),
-                 angle: float = 0.0, radius: float | None = None, speed: Sequence[str] = (),
-                 translate: dict | None = None, controls: bool = True, name: str | None = None):
+    def __init__(
+        self,
+        rotate_pairs: Sequence[Sequence[str]] = (),
+        heading: Sequence[str] = (),
+        angle: float = 0.0,
+        radius: float | None = None,
+        speed: Sequence[str] = (),
+        translate: dict | None = None,
+        controls: bool = True,
+        name: str | None = None,
+    ):
         self.rotate_pairs = [tuple(p) for p in rotate_pairs]
         self.heading = list(heading)
         self.angle = float(angle)
@@ -135,11 +164,14 @@ class AffinePeriodicity(Constraint):
             raise TaskError(f"{self.name}: radius given but no speed parameters")
         pnames = list(dict.fromkeys(["duration"] + self.speed + [k for k in self.translate if k not in self.speed]))
         plan = _PeriodicPlan(
-            nx=m.nx, nu=m.nu if self.controls else 0,
+            nx=m.nx,
+            nu=m.nu if self.controls else 0,
             pairs=np.array([[idx(a), idx(b)] for a, b in pairs], dtype=int).reshape(-1, 2),
             head=np.array([idx(n) for n in expand(self.heading)], dtype=int),
             trans=[(k, np.array([idx(n) for n in expand(v)], dtype=int)) for k, v in self.translate.items()],
-            pnames=pnames, theta_params=(["duration"] + self.speed) if self.radius is not None else [])
+            pnames=pnames,
+            theta_params=(["duration"] + self.speed) if self.radius is not None else [],
+        )
         nu = plan.nu
         cols = [lay.x[0], lay.u[0, :nu], lay.x[-1], lay.u[-1, :nu], [lay.param(p) for p in pnames]]
         index = np.concatenate([np.asarray(c, int) for c in cols])[None, :]
@@ -171,9 +203,11 @@ class AffinePeriodicity(Constraint):
         arg = s * T / (2 * self.radius)
         if np.any(arg >= 1):
             k = int(np.argmax(arg))
-            raise TaskError(f"{self.name}: chord ‖v‖·T = {s[k] * T[k]:.3f} m exceeds the diameter 2r = {2 * self.radius} m")
+            raise TaskError(
+                f"{self.name}: chord ‖v‖·T = {s[k] * T[k]:.3f} m exceeds the diameter 2r = {2 * self.radius} m"
+            )
         th = 2 * np.arcsin(arg)
-        dth_darg = 2 / np.sqrt(1 - arg ** 2)
+        dth_darg = 2 / np.sqrt(1 - arg**2)
         dT = dth_darg * s / (2 * self.radius)
         unit = np.divide(v, s[:, None], out=np.zeros_like(v), where=s[:, None] > 0)
         dv = (dth_darg * T / (2 * self.radius))[:, None] * unit
@@ -183,8 +217,8 @@ class AffinePeriodicity(Constraint):
         pl = binding.plan
         nx, nu = pl.nx, pl.nu
         n = V.shape[0]
-        x0, u0 = V[:, :nx], V[:, nx:nx + nu]
-        xN, uN = V[:, nx + nu:2 * nx + nu], V[:, 2 * nx + nu:2 * nx + 2 * nu]
+        x0, u0 = V[:, :nx], V[:, nx : nx + nu]
+        xN, uN = V[:, nx + nu : 2 * nx + nu], V[:, 2 * nx + nu : 2 * nx + 2 * nu]
         P = {p: V[:, pl.cp(p)] for p in pl.pnames}
         T = P["duration"]
         v = np.column_stack([P[p] for p in self.speed]) if self.speed else np.zeros((n, 0))
@@ -204,16 +238,16 @@ class AffinePeriodicity(Constraint):
             D[:, pl.at(a, pl.cx0(b))] = -s
             D[:, pl.at(b, pl.cx0(a))] = s
             D[:, pl.at(b, pl.cx0(b))] = -c
-            da = -(-s * x0[:, a] + c * x0[:, b])   # ∂rx_a/∂θ
-            db = -(-c * x0[:, a] - s * x0[:, b])   # ∂rx_b/∂θ
+            da = -(-s * x0[:, a] + c * x0[:, b])  # ∂rx_a/∂θ
+            db = -(-c * x0[:, a] - s * x0[:, b])  # ∂rx_b/∂θ
             for k, p in enumerate(tp):
-                D[:, pl.at(a, pl.cp(p))] += da * dth[:, k:k + 1]
-                D[:, pl.at(b, pl.cp(p))] += db * dth[:, k:k + 1]
+                D[:, pl.at(a, pl.cp(p))] += da * dth[:, k : k + 1]
+                D[:, pl.at(b, pl.cp(p))] += db * dth[:, k : k + 1]
         if pl.head.size:
             rx[:, pl.head] -= th[:, None]
             for k, p in enumerate(tp):
-                D[:, pl.at(pl.head, pl.cp(p))] -= dth[:, k:k + 1]
-        for k, js in pl.trans:          # one entry per translation parameter (≤ 2)
+                D[:, pl.at(pl.head, pl.cp(p))] -= dth[:, k : k + 1]
+        for k, js in pl.trans:  # one entry per translation parameter (≤ 2)
             rx[:, js] -= (T * P[k])[:, None]
             D[:, pl.at(js, pl.cp("duration"))] = -P[k][:, None]
             D[:, pl.at(js, pl.cp(k))] = -T[:, None]
@@ -230,8 +264,12 @@ class AffinePeriodicity(Constraint):
 class TranslationPeriodicity(AffinePeriodicity):
     """Straight periodicity: x_N = x_0 + T·(Σ_p v_p e_p), u_N = u_0 (``translate`` only)."""
 
-    check_example = {"nodes": 4, "duration": 1.5, "parameters": {"speed_x": 1.2},
-                     "options": {"translate": {"speed_x": ["theta"]}}}
+    check_example = {
+        "nodes": 4,
+        "duration": 1.5,
+        "parameters": {"speed_x": 1.2},
+        "options": {"translate": {"speed_x": ["theta"]}},
+    }
 
     def __init__(self, translate: dict, controls: bool = True, name: str | None = None):
         super().__init__(translate=translate, controls=controls, name=name)

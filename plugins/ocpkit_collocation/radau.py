@@ -41,6 +41,7 @@ Constraint rows (nf model residuals)::
 followed by the task's constraints.  Back: a row r < 3·N·nf is residual ``r % nf`` at point
 ``3·(r // (3·nf)) + (r % (3·nf)) // nf + 1``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -74,13 +75,13 @@ def radau_tables(c: np.ndarray = RADAU3) -> tuple[np.ndarray, np.ndarray, np.nda
     """
     pts = np.concatenate([[0.0], np.asarray(c, float)])
     n = pts.size
-    V = np.vander(pts, n, increasing=True)                   # V[j, m] = pts_j^m
-    coef = np.linalg.solve(V, np.eye(n))                     # column k: monomial coefficients of l_k
+    V = np.vander(pts, n, increasing=True)  # V[j, m] = pts_j^m
+    coef = np.linalg.solve(V, np.eye(n))  # column k: monomial coefficients of l_k
     m = np.arange(n)
     dV = np.where(m > 0, m * pts[:, None] ** np.maximum(m - 1, 0), 0.0)
     D = dV @ coef
     d = c.size
-    A = np.vander(np.asarray(c, float), d, increasing=True).T   # A[m, j] = c_j^m
+    A = np.vander(np.asarray(c, float), d, increasing=True).T  # A[m, j] = c_j^m
     w = np.linalg.solve(A, 1.0 / (np.arange(d) + 1.0))
     return pts, D, w
 
@@ -122,8 +123,8 @@ class _RadauCollocation(Constraint):
         lay, model = problem.layout, problem.model
         N = lay.n_nodes - 1
         xp, up = lay.xp, lay.up
-        blocks = [xp[k:3 * N + k:3] for k in range(4)]
-        blocks += [up[j:3 * N + j:3] for j in (1, 2, 3)]
+        blocks = [xp[k : 3 * N + k : 3] for k in range(4)]
+        blocks += [up[j : 3 * N + j : 3] for j in (1, 2, 3)]
         blocks.append(np.full((N, 1), lay.param("duration")))
         plan = _CollocationPlan(model)
         return Binding(self, np.hstack(blocks), pattern=plan.pattern, model=model, N=N, plan=plan)
@@ -135,10 +136,10 @@ class _RadauCollocation(Constraint):
         m, plan, N = binding.model, binding.plan, binding.N
         nx, nu, nf = m.nx, m.nu, m.nf
         B = V.shape[0]
-        Xk = V[:, :4 * nx].reshape(B, 4, nx)
+        Xk = V[:, : 4 * nx].reshape(B, 4, nx)
         T = V[:, -1]
-        XD = np.einsum("jk,bkx->bjx", plan.D[1:], Xk) * (N / T)[:, None, None]   # (B, 3, nx)
-        U = V[:, 4 * nx:4 * nx + 3 * nu].reshape(B, 3, nu)
+        XD = np.einsum("jk,bkx->bjx", plan.D[1:], Xk) * (N / T)[:, None, None]  # (B, 3, nx)
+        U = V[:, 4 * nx : 4 * nx + 3 * nu].reshape(B, 3, nu)
         f, J = m.evaluate(Xk[:, 1:].reshape(3 * B, nx), XD.reshape(3 * B, nx), U.reshape(3 * B, nu), jac=jac)
         f = f.reshape(B, 3 * nf)
         if not jac:
@@ -150,7 +151,7 @@ class _RadauCollocation(Constraint):
             v = J[:, j - 1, idx]
             if kind == "xd":
                 vals.append(v * (plan.D[j, k] * scale))
-            elif kind == "T":      # ∂ẋ/∂T = −ẋ/T
+            elif kind == "T":  # ∂ẋ/∂T = −ẋ/T
                 vals.append(-v * XD[:, j - 1, plan.xd_col] / T[:, None])
             else:
                 vals.append(v)
@@ -192,10 +193,16 @@ class Radau3(Transcription):
         _, _, w = radau_tables()
         i = np.arange(N)[:, None]
         tau = np.concatenate([[0.0], ((i + RADAU3[None, :]) / N).ravel()])
-        tau[3::3] = np.arange(1, N + 1) / N           # the mesh nodes exactly
+        tau[3::3] = np.arange(1, N + 1) / N  # the mesh nodes exactly
         weights = np.concatenate([[0.0], np.tile(w, N) / N])
-        return Layout(problem.model, problem.n_nodes, problem.all_parameters(), tau=tau,
-                      node_points=3 * np.arange(N + 1), weights=weights)
+        return Layout(
+            problem.model,
+            problem.n_nodes,
+            problem.all_parameters(),
+            tau=tau,
+            node_points=3 * np.arange(N + 1),
+            weights=weights,
+        )
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
         m = problem.model
@@ -211,7 +218,7 @@ class Radau3(Transcription):
         X = z[lay.xp]
         T = float(z[lay.params["duration"]])
         _, D, _ = radau_tables()
-        Xb = np.stack([X[k:3 * N + k:3] for k in range(4)], axis=1)   # (N, 4, nx)
+        Xb = np.stack([X[k : 3 * N + k : 3] for k in range(4)], axis=1)  # (N, 4, nx)
         XD = np.einsum("jk,nkx->njx", D, Xb) * (N / T)
         out = np.empty_like(X)
         out[0] = XD[0, 0]

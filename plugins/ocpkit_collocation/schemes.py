@@ -4,6 +4,7 @@ Node-local blocks and NLP assembly are kept apart: each defect is one
 :class:`ocpkit.Constraint` bound to every interval, with a local pattern derived once from the
 model's pattern and tiled by the bindings.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -28,9 +29,10 @@ class _DefectPlan:
         iu = col >= 2 * nx
         pieces, self.src = [], []
 
-        def add(mask, local_cols, kind):   # entries of the model pattern → local columns, factor kind
+        def add(mask, local_cols, kind):  # entries of the model pattern → local columns, factor kind
             pieces.append(Pattern(r[mask], local_cols, (model.nf, self.nl)))
             self.src.append((np.nonzero(mask)[0], kind))
+
         if a:
             add(ix, col[ix], "a")
         if b:
@@ -63,8 +65,14 @@ class _LinearDefect(Constraint):
             raise TaskError(f"{self.name}: needs at least 2 nodes; got {lay.n_nodes}")
         plan = _DefectPlan(m, self.coef)
         T = np.full((lay.n_nodes - 1, 1), lay.param("duration"))
-        return Binding(self, np.hstack([lay.x[:-1], lay.x[1:], lay.u[:-1], lay.u[1:], T]),
-                       pattern=plan.pattern, model=m, N=lay.n_nodes - 1, plan=plan)
+        return Binding(
+            self,
+            np.hstack([lay.x[:-1], lay.x[1:], lay.u[:-1], lay.u[1:], T]),
+            pattern=plan.pattern,
+            model=m,
+            N=lay.n_nodes - 1,
+            plan=plan,
+        )
 
     def row_names(self, binding):
         return list(binding.model.residual_names)
@@ -73,8 +81,8 @@ class _LinearDefect(Constraint):
         model, plan = binding.model, binding.plan
         nx, nu = model.nx, model.nu
         a, b, c, d = self.coef
-        x0, x1 = V[:, :nx], V[:, nx:2 * nx]
-        u0, u1 = V[:, 2 * nx:2 * nx + nu], V[:, 2 * nx + nu:2 * nx + 2 * nu]
+        x0, x1 = V[:, :nx], V[:, nx : 2 * nx]
+        u0, u1 = V[:, 2 * nx : 2 * nx + nu], V[:, 2 * nx + nu : 2 * nx + 2 * nu]
         T = V[:, -1:]
         h = T / binding.N
         xd = (x1 - x0) / h
@@ -132,7 +140,7 @@ class _NodeDynamics(Constraint):
         if self.with_xdot:
             if lay.xdot is None:
                 raise TaskError(f"{self.name}: the layout has no state-derivative variables")
-            pattern, keep = P, np.arange(P.nnz)   # local = [x, xdot, u] = z
+            pattern, keep = P, np.arange(P.nnz)  # local = [x, xdot, u] = z
             idx = np.hstack([lay.x, lay.xdot, lay.u])
         else:
             k = (P.cols < nx) | (P.cols >= 2 * nx)
@@ -149,7 +157,7 @@ class _NodeDynamics(Constraint):
         nx = model.nx
         x = V[:, :nx]
         if self.with_xdot:
-            xd, u = V[:, nx:2 * nx], V[:, 2 * nx:]
+            xd, u = V[:, nx : 2 * nx], V[:, 2 * nx :]
         else:
             xd, u = np.zeros_like(x), V[:, nx:]
         f, J = model.evaluate(x, xd, u, jac=jac)
@@ -170,9 +178,14 @@ class _TrapezoidDefect(Constraint):
         rows = np.tile(e, 5)
         cols = np.concatenate([e, nx + e, 2 * nx + e, 3 * nx + e, np.full(nx, 4 * nx)])
         T = np.full((lay.n_nodes - 1, 1), lay.param("duration"))
-        return Binding(self, np.hstack([lay.x[:-1], lay.x[1:], lay.xdot[:-1], lay.xdot[1:], T]),
-                       pattern=Pattern(rows, cols, (nx, 4 * nx + 1)), nx=nx, N=lay.n_nodes - 1,
-                       names=list(problem.model.state_names))
+        return Binding(
+            self,
+            np.hstack([lay.x[:-1], lay.x[1:], lay.xdot[:-1], lay.xdot[1:], T]),
+            pattern=Pattern(rows, cols, (nx, 4 * nx + 1)),
+            nx=nx,
+            N=lay.n_nodes - 1,
+            names=list(problem.model.state_names),
+        )
 
     def row_names(self, binding):
         return list(binding.names)
@@ -180,7 +193,7 @@ class _TrapezoidDefect(Constraint):
     def evaluate(self, binding, V: np.ndarray, jac: bool):
         nx = binding.nx
         N = binding.N
-        x0, x1, d0, d1, T = V[:, :nx], V[:, nx:2 * nx], V[:, 2 * nx:3 * nx], V[:, 3 * nx:4 * nx], V[:, -1:]
+        x0, x1, d0, d1, T = V[:, :nx], V[:, nx : 2 * nx], V[:, 2 * nx : 3 * nx], V[:, 3 * nx : 4 * nx], V[:, -1:]
         h = T / N
         r = x1 - x0 - 0.5 * h * (d0 + d1)
         if not jac:

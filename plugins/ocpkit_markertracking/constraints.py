@@ -8,6 +8,7 @@
   point shifted by a parameter (m) along its foot segment's y axis, the contact-point height
   offset that the motions then use (model option ``cp_offset`` of ``runmad``).
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -52,12 +53,19 @@ class FirstNodeDynamics(Constraint):
         keep = np.array([i for i in range(model.nf) if i not in drop], dtype=int)
         newrow = np.full(model.nf, -1)
         newrow[keep] = np.arange(keep.size)
-        inner = self._defect.bind(problem)        # all intervals; only the first is used
+        inner = self._defect.bind(problem)  # all intervals; only the first is used
         P = inner.pattern
         ent = np.nonzero(newrow[P.rows] >= 0)[0]
         pattern = Pattern(newrow[P.rows[ent]], P.cols[ent], (keep.size, P.shape[1]))
-        return Binding(self, inner.index[:1], pattern=pattern, inner=inner, keep=keep, ent=ent,
-                       names=[model.residual_names[i] for i in keep])
+        return Binding(
+            self,
+            inner.index[:1],
+            pattern=pattern,
+            inner=inner,
+            keep=keep,
+            ent=ent,
+            names=[model.residual_names[i] for i in keep],
+        )
 
     def row_names(self, binding):
         return list(binding.names)
@@ -79,12 +87,15 @@ class _OffsetEquilibrium(Constraint):
         lay = problem.layout
         inner = self._static.bind(problem)
         P = inner.pattern
-        pattern = Pattern(np.concatenate([P.rows, self.rows]),
-                          np.concatenate([P.cols, np.full(self.rows.size, P.shape[1])]),
-                          (P.shape[0], P.shape[1] + 1))
+        pattern = Pattern(
+            np.concatenate([P.rows, self.rows]),
+            np.concatenate([P.cols, np.full(self.rows.size, P.shape[1])]),
+            (P.shape[0], P.shape[1] + 1),
+        )
         p = np.full((lay.n_nodes, 1), lay.param(self.parameter))
-        return Binding(self, np.hstack([inner.index, p]), pattern=pattern, inner=inner,
-                       names=list(problem.model.residual_names))
+        return Binding(
+            self, np.hstack([inner.index, p]), pattern=pattern, inner=inner, names=list(problem.model.residual_names)
+        )
 
     def row_names(self, binding):
         return list(binding.names)

@@ -8,6 +8,7 @@ file (mm, deg, BW%): the tracking terms convert the model's values to them.
 Every problem in a file raises :class:`MarkerDataError` (an :class:`~ocpkit.errors.OcpkitError`)
 with one line naming the file and the row, column or marker.
 """
+
 from __future__ import annotations
 
 import csv
@@ -24,8 +25,19 @@ import numpy as np
 
 from ocpkit.errors import OcpkitError
 
-__all__ = ["MarkerDataError", "Signal", "TrialData", "MarkerTable", "read_trial_csv", "read_events",
-           "motion_window", "read_trc", "trial_path", "NODES_EARLIER", "AXES"]
+__all__ = [
+    "MarkerDataError",
+    "Signal",
+    "TrialData",
+    "MarkerTable",
+    "read_trial_csv",
+    "read_events",
+    "motion_window",
+    "read_trc",
+    "trial_path",
+    "NODES_EARLIER",
+    "AXES",
+]
 
 #: frames simulated before the first right initial contact (Nitschke et al. 2023)
 NODES_EARLIER = 10
@@ -127,8 +139,9 @@ class TrialData:
         bad = np.argwhere(~np.isfinite(v))
         if bad.size:
             i, j = bad[0]
-            raise MarkerDataError(f"{self.path}: signal {self.signals[columns[j]].label} has no value at "
-                                  f"sample {start + i}")
+            raise MarkerDataError(
+                f"{self.path}: signal {self.signals[columns[j]].label} has no value at sample {start + i}"
+            )
         return v
 
 
@@ -258,8 +271,9 @@ def read_events(path: str | os.PathLike) -> dict[tuple[str, str], list[tuple[str
     return out
 
 
-def motion_window(events_file: str | os.PathLike, trial: str, kind: str = "measured",
-                  earlier: int = NODES_EARLIER) -> tuple[int, int]:
+def motion_window(
+    events_file: str | os.PathLike, trial: str, kind: str = "measured", earlier: int = NODES_EARLIER
+) -> tuple[int, int]:
     """Samples simulated of a motion trial: ``(start, stop)``, 0-based, stop exclusive.
 
     ``earlier`` frames before the first right initial contact up to the frame before the second
@@ -273,7 +287,9 @@ def motion_window(events_file: str | os.PathLike, trial: str, kind: str = "measu
         raise MarkerDataError(f"{events_file}: trial {trial!r} has {len(ic)} R_IC events; needs 2")
     start = ic[0] - earlier - 1
     if start < 0:
-        raise MarkerDataError(f"{events_file}: trial {trial!r}: first R_IC at {ic[0]} leaves no {earlier} frames before")
+        raise MarkerDataError(
+            f"{events_file}: trial {trial!r}: first R_IC at {ic[0]} leaves no {earlier} frames before"
+        )
     return start, ic[1] - 1
 
 
@@ -370,8 +386,8 @@ def read_trc(path: str | os.PathLike) -> MarkerTable:
         if not line.strip():
             continue
         f = line.split("\t")
-        if len(f) > 2 + 3 * nmark and not any(x.strip() for x in f[2 + 3 * nmark:]):
-            f = f[:2 + 3 * nmark]
+        if len(f) > 2 + 3 * nmark and not any(x.strip() for x in f[2 + 3 * nmark :]):
+            f = f[: 2 + 3 * nmark]
         if len(f) < 2 + 3 * nmark:
             f = f + [""] * (2 + 3 * nmark - len(f))
         if len(f) != 2 + 3 * nmark:
@@ -388,8 +404,9 @@ def read_trc(path: str | os.PathLike) -> MarkerTable:
     a = np.array(rows, float).reshape(len(rows), 2 + 3 * nmark)
     if np.isnan(a[:, :2]).any():
         raise MarkerDataError(f"{p}: a data row has no Frame# or Time")
-    return MarkerTable(str(p), names, a[:, 1].copy(), a[:, 0].astype(int), a[:, 2:].reshape(-1, nmark, 3).copy(),
-                       units, rate)
+    return MarkerTable(
+        str(p), names, a[:, 1].copy(), a[:, 0].astype(int), a[:, 2:].reshape(-1, nmark, 3).copy(), units, rate
+    )
 
 
 def _isnum(x: str) -> bool:

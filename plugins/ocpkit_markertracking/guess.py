@@ -9,6 +9,7 @@ positions from the skeleton's kinematics at those coordinates, each foot's measu
 evenly over its contact points, and fibre lengths that leave every tendon at its slack length.  It is only a starting point: the tracked data and the
 problem are unchanged (docs/markertracking.md).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -63,7 +64,7 @@ def data_guess(task, standing, nlp=None) -> np.ndarray:
     contact = m.component("contact")
     O, R = sk.body_poses(q)
     bi = [sk.body_names.index(b) for b in contact.pbody]
-    P = O[:, bi] + np.einsum("nkij,kj->nki", R[:, bi], contact.plocal)          # (n, k, 3)
+    P = O[:, bi] + np.einsum("nkij,kj->nki", R[:, bi], contact.plocal)  # (n, k, 3)
     meas = read_trial_csv(data_file(trial_path(data, trial, "measured")))
     for side, s in (("right", "r"), ("left", "l")):
         pts = m.meta["feet"][side]

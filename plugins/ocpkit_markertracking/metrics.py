@@ -6,10 +6,10 @@ angles (deg) and pelvis translations (mm) of the same trial window — so the ma
 angle tracking and the angle error of marker tracking are reported too, as the paper compares
 them.  :func:`ik_marker_error` gives the inverse-kinematics reference (IK markers vs measured).
 """
+
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -17,7 +17,7 @@ from ocpkit.data import data_file
 from ocpkit.errors import OcpkitError
 
 from .data import read_trial_csv, trial_path
-from .terms import DATA, TrackCoordinates, TrackGRF, TrackMarkers
+from .terms import TrackCoordinates, TrackGRF, TrackMarkers
 
 WRIST = ("wrist_flex_r", "wrist_dev_r", "wrist_flex_l", "wrist_dev_l")
 GRF_STANDING = ("GRF_y_r", "GRF_y_l")
@@ -41,8 +41,7 @@ def evaluation_terms(task) -> dict[str, object]:
     standing = not (window == "cycle")
     terms = {
         "marker": TrackMarkers(data=data, trial=trial, window=window),
-        "grf": TrackGRF(data=data, trial=trial, window=window,
-                        components=list(GRF_STANDING) if standing else "all"),
+        "grf": TrackGRF(data=data, trial=trial, window=window, components=list(GRF_STANDING) if standing else "all"),
         "angle": TrackCoordinates(data=data, trial=trial, window=window, type="angle", exclude=WRIST),
         "translation": TrackCoordinates(data=data, trial=trial, window=window, type="translation"),
     }
@@ -74,11 +73,15 @@ def simulation_errors(task, result) -> dict:
     terms = evaluation_terms(task)
     r = residuals(terms, np.asarray(result.z, float))
     m = r["marker"].reshape(r["marker"].shape[0], -1, 3)
-    dist = np.sqrt(np.mean(np.sum(m * m, axis=2), axis=0))           # per marker, mm
-    return {"marker_mm": _rmse(r["marker"]), "grf_bw_percent": _rmse(r["grf"]),
-            "angle_deg": _rmse(r["angle"]), "translation_mm": _rmse(r["translation"]),
-            "marker_mm_per_marker": {"mean": float(dist.mean()), "sd": float(dist.std())},
-            "per_angle_deg": dict(zip(terms["angle"].names, np.sqrt(np.mean(r["angle"] ** 2, axis=0)).tolist()))}
+    dist = np.sqrt(np.mean(np.sum(m * m, axis=2), axis=0))  # per marker, mm
+    return {
+        "marker_mm": _rmse(r["marker"]),
+        "grf_bw_percent": _rmse(r["grf"]),
+        "angle_deg": _rmse(r["angle"]),
+        "translation_mm": _rmse(r["translation"]),
+        "marker_mm_per_marker": {"mean": float(dist.mean()), "sd": float(dist.std())},
+        "per_angle_deg": dict(zip(terms["angle"].names, np.sqrt(np.mean(r["angle"] ** 2, axis=0)).tolist())),
+    }
 
 
 def ik_marker_error(data: str, trial: str, window) -> dict:
@@ -98,26 +101,38 @@ def ik_marker_error(data: str, trial: str, window) -> dict:
 
 def _cycle(data, trial):
     from .data import motion_window
+
     return motion_window(data_file(f"{data}/events.csv"), trial, "measured")
 
 
-COLUMNS = (("marker_mm", "markers (mm)"), ("grf_bw_percent", "GRF (BW%)"), ("angle_deg", "angles (deg)"),
-           ("translation_mm", "pelvis translations (mm)"))
+COLUMNS = (
+    ("marker_mm", "markers (mm)"),
+    ("grf_bw_percent", "GRF (BW%)"),
+    ("angle_deg", "angles (deg)"),
+    ("translation_mm", "pelvis translations (mm)"),
+)
 
 
 def report_table(rows: list[dict]) -> str:
     """Markdown table: one row per simulation (``name``, ``status``, ``iterations``, ``wall_time``,
     ``objective`` and the :func:`simulation_errors` keys)."""
-    head = ("| simulation | status | iterations | wall (s) | objective | " + " | ".join(c for _, c in COLUMNS)
-            + " | marker distance mean ± SD (mm) |")
+    head = (
+        "| simulation | status | iterations | wall (s) | objective | "
+        + " | ".join(c for _, c in COLUMNS)
+        + " | marker distance mean ± SD (mm) |"
+    )
     lines = [head, "|" + "---|" * (6 + len(COLUMNS))]
     for r in rows:
         pm = r.get("marker_mm_per_marker", {})
-        vals = [f"{r[k]:.2f}" if isinstance(r.get(k), (int, float)) and not math.isnan(r[k]) else "–"
-                for k, _ in COLUMNS]
-        lines.append(f"| {r['name']} | {r.get('status', '–')} | {r.get('iterations', '–')} | "
-                     f"{r['wall_time']:.0f} | {r['objective']:.4g} | " if 'wall_time' in r else
-                     f"| {r['name']} | – | – | – | – | ")
+        vals = [
+            f"{r[k]:.2f}" if isinstance(r.get(k), (int, float)) and not math.isnan(r[k]) else "–" for k, _ in COLUMNS
+        ]
+        lines.append(
+            f"| {r['name']} | {r.get('status', '–')} | {r.get('iterations', '–')} | "
+            f"{r['wall_time']:.0f} | {r['objective']:.4g} | "
+            if "wall_time" in r
+            else f"| {r['name']} | – | – | – | – | "
+        )
         lines[-1] += " | ".join(vals) + (f" | {pm['mean']:.1f} ± {pm['sd']:.1f} |" if pm else " | – |")
     return "\n".join(lines) + "\n"
 
@@ -130,11 +145,16 @@ def metrics_from_spec(result, spec: dict) -> dict | None:
     e.g. ``result.task_spec``, with the ``cp_offset`` model option of a motion); None when the
     task tracks no marker-tracking data.  Flat ``name → float`` for a result-metrics hook."""
     from ocpkit.task import Task, build_task
+
     if not spec or not any(o.get("term") in MT_TERMS for o in spec.get("objectives", [])):
         return None
     task = build_task(Task(name=str(spec.get("name", result.task)), spec=spec, source=f"result {result.task}"))
     e = simulation_errors(task, result)
-    return {"rmse_marker_mm": e["marker_mm"], "rmse_grf_bw_percent": e["grf_bw_percent"],
-            "rmse_angle_deg": e["angle_deg"], "rmse_translation_mm": e["translation_mm"],
-            "marker_distance_mean_mm": e["marker_mm_per_marker"]["mean"],
-            "marker_distance_sd_mm": e["marker_mm_per_marker"]["sd"]}
+    return {
+        "rmse_marker_mm": e["marker_mm"],
+        "rmse_grf_bw_percent": e["grf_bw_percent"],
+        "rmse_angle_deg": e["angle_deg"],
+        "rmse_translation_mm": e["translation_mm"],
+        "marker_distance_mean_mm": e["marker_mm_per_marker"]["mean"],
+        "marker_distance_sd_mm": e["marker_mm_per_marker"]["sd"],
+    }

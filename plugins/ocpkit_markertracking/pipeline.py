@@ -13,6 +13,7 @@ solved again; an interrupted or unconverged one continues from its saved iterate
 the running solves after their current iteration (each saves its iterate) and the run exits
 with 130.  A motion that does not converge keeps its best iterate; the others are still solved.
 """
+
 from __future__ import annotations
 
 import json
@@ -53,6 +54,7 @@ def _done(folder: Path) -> Result | None:
 def solve_motion(name: str, out: Path, guess: str = "data", quiet: bool = True, log: Path | None = None) -> dict:
     """Solve one motion task into ``out/name`` from ``out/standing-<kind>`` (resuming if possible)."""
     from .guess import data_guess
+
     kind = name.rsplit("-", 1)[1]
     standing = _done(out / f"standing-{kind}")
     if standing is None:
@@ -61,7 +63,7 @@ def solve_motion(name: str, out: Path, guess: str = "data", quiet: bool = True, 
     prev = _done(out / name)
     if prev is not None and prev.success:
         return {"name": name, "status": prev.status, "reused": True}
-    if prev is not None:             # interrupted or not converged: continue from its iterate
+    if prev is not None:  # interrupted or not converged: continue from its iterate
         z = prev.z
     elif guess == "data":
         z = data_guess(task, standing)
@@ -84,8 +86,16 @@ def _chain(names: list[str], out: Path, guess: str, quiet: bool) -> list[dict]:
     return rows
 
 
-def run(out: str | Path, tasks=None, starts: int = 10, seed: int = 0, guess: str = "data",
-        quiet: bool = False, workers: int = 2, report: bool = True) -> int:
+def run(
+    out: str | Path,
+    tasks=None,
+    starts: int = 10,
+    seed: int = 0,
+    guess: str = "data",
+    quiet: bool = False,
+    workers: int = 2,
+    report: bool = True,
+) -> int:
     """Run the marker-tracking simulations into ``out``; returns the exit status (0, 1, 130).
 
     Parameters
@@ -131,8 +141,12 @@ def run(out: str | Path, tasks=None, starts: int = 10, seed: int = 0, guess: str
                 for row in f.result():
                     interrupted |= row["status"] == -100
                     if not quiet:
-                        print(f"[{row['name']}] status {row['status']} {row.get('iterations', '')} iterations "
-                              f"{row.get('wall_time', 0.0):.0f} s", file=sys.stderr, flush=True)
+                        print(
+                            f"[{row['name']}] status {row['status']} {row.get('iterations', '')} iterations "
+                            f"{row.get('wall_time', 0.0):.0f} s",
+                            file=sys.stderr,
+                            flush=True,
+                        )
         except KeyboardInterrupt:
             interrupted = True
         finally:
@@ -144,6 +158,7 @@ def run(out: str | Path, tasks=None, starts: int = 10, seed: int = 0, guess: str
         return 130
     if report:
         from .report import write_report
+
         write_report(out)
     results = [_done(out / s) for s in sel]
     return 0 if all(r is not None and r.success for r in results) else 1

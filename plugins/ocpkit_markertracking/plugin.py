@@ -1,4 +1,5 @@
 """Hook implementations of the marker-tracking plugin."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -11,18 +12,21 @@ HERE = Path(__file__).parent
 @hookimpl
 def ocpkit_objectives():
     from .terms import TrackCoordinates, TrackGRF, TrackMarkers
+
     return {"track-markers": TrackMarkers, "track-coordinates": TrackCoordinates, "track-grf": TrackGRF}
 
 
 @hookimpl
 def ocpkit_constraints():
     from .constraints import FirstNodeDynamics
+
     return {"first-node-dynamics": FirstNodeDynamics}
 
 
 @hookimpl
 def ocpkit_transcriptions():
     from .constraints import StaticContactOffset
+
     return {"static-cp-offset": StaticContactOffset}
 
 
@@ -36,16 +40,19 @@ def ocpkit_tasks():
 @hookimpl
 def ocpkit_result_metrics(result, spec):
     from .metrics import metrics_from_spec
+
     return metrics_from_spec(result, spec or getattr(result, "task_spec", None) or {})
 
 
 @hookimpl
 def ocpkit_result_files(result, folder):
     from .metrics import MT_TERMS
+
     spec = getattr(result, "task_spec", None) or {}
     if not any(o.get("term") in MT_TERMS for o in spec.get("objectives", [])):
         return None
     from ocpkit.task import Task, build_task
     from .report import _exporter
+
     task = build_task(Task(name=str(spec.get("name", result.task)), spec=spec, source=f"result {result.task}"))
     return list(_exporter()(result, task.problem.model, Path(folder) / "opensim").values())

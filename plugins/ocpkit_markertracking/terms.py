@@ -9,6 +9,7 @@ Residuals are in the data units (mm, deg, BW%), as in the reference implementati
 weights are tied to these units.  Every term is the mean of the squared residuals over nodes
 and signals (the data variance is 1: one trial per condition).
 """
+
 from __future__ import annotations
 
 import math
@@ -53,8 +54,9 @@ class _TrialTerm(Objective):
     def _factor(self, td, cols) -> float:
         units = {td.signals[c].unit for c in cols}
         if len(units) != 1 or next(iter(units)) not in UNIT_FACTOR:
-            raise TaskError(f"{self.name}: {td.path}: signals in units {sorted(units)}; expected one of "
-                            f"{sorted(UNIT_FACTOR)}")
+            raise TaskError(
+                f"{self.name}: {td.path}: signals in units {sorted(units)}; expected one of {sorted(UNIT_FACTOR)}"
+            )
         return UNIT_FACTOR[units.pop()]
 
 
@@ -80,12 +82,28 @@ class TrackMarkers(_TrialTerm):
     """
 
     name = "track-markers"
-    check_example = {"model": "runmad", "model_options": {"osim": f"{DATA}/Participant_02.osim",
-                                                          "paths": f"{DATA}/muscle_paths.json", "toes_izz": None},
-                     "nodes": 1, "transcription": "static", "options": {"trial": "npose", "window": 9}}
+    check_example = {
+        "model": "runmad",
+        "model_options": {
+            "osim": f"{DATA}/Participant_02.osim",
+            "paths": f"{DATA}/muscle_paths.json",
+            "toes_izz": None,
+        },
+        "nodes": 1,
+        "transcription": "static",
+        "options": {"trial": "npose", "window": 9},
+    }
 
-    def __init__(self, data: str = DATA, trial: str = "vcut", kind: str = "measured", window="cycle",
-                 markers="all", exclude: Sequence[str] = (), name: str | None = None):
+    def __init__(
+        self,
+        data: str = DATA,
+        trial: str = "vcut",
+        kind: str = "measured",
+        window="cycle",
+        markers="all",
+        exclude: Sequence[str] = (),
+        name: str | None = None,
+    ):
         self.data, self.trial, self.kind, self.window = data, trial, kind, window
         self.markers, self.exclude = markers, list(exclude)
         if name:
@@ -105,7 +123,7 @@ class TrackMarkers(_TrialTerm):
         cols = td.select("marker", names)
         if [td.signals[c].direction for c in cols] != list("xyz") * len(names):
             raise MarkerDataError(f"{td.path}: marker axes are not x, y, z for every marker")
-        y = td.window(start, stop, cols)                                   # (N, 3m)
+        y = td.window(start, stop, cols)  # (N, 3m)
         bodies = list(dict.fromkeys(sk.markers[n][0] for n in names))
         if "ground" in bodies:
             raise TaskError(f"{self.name}: a marker on ground cannot be tracked")
@@ -113,9 +131,20 @@ class TrackMarkers(_TrialTerm):
         A = np.zeros((len(bodies), len(names)))
         A[mb, np.arange(len(names))] = 1.0
         iq = [m.state_names.index(c) for c in sk.coordinate_names]
-        return Binding(self, lay.x[:, iq], names=names, y=y, f=self._factor(td, cols), sk=sk, bodies=bodies,
-                       body_index=np.array([sk.body_names.index(b) for b in bodies]), mb=mb,
-                       r=np.array([sk.markers[n][1] for n in names], float), A=A, scale=1.0 / y.size)
+        return Binding(
+            self,
+            lay.x[:, iq],
+            names=names,
+            y=y,
+            f=self._factor(td, cols),
+            sk=sk,
+            bodies=bodies,
+            body_index=np.array([sk.body_names.index(b) for b in bodies]),
+            mb=mb,
+            r=np.array([sk.markers[n][1] for n in names], float),
+            A=A,
+            scale=1.0 / y.size,
+        )
 
     @staticmethod
     def positions(binding, q: np.ndarray) -> np.ndarray:
@@ -136,18 +165,25 @@ class TrackMarkers(_TrialTerm):
         P = O[:, b.mb] + np.einsum("nmij,mj->nmi", R[:, b.mb], b.r)
         res = b.f * P.reshape(n, -1) - b.y
         val = float(b.scale * np.sum(res * res))
-        w = (2 * b.scale * b.f) * res.reshape(n, -1, 3)                    # dJ/dp (n, m, 3)
-        Wb = np.einsum("nmi,km->nki", w, b.A)                               # Σ over a body's markers
+        w = (2 * b.scale * b.f) * res.reshape(n, -1, 3)  # dJ/dp (n, m, 3)
+        Wb = np.einsum("nmi,km->nki", w, b.A)  # Σ over a body's markers
         Mb = np.einsum("nmi,mj,km->nkij", w, b.r, b.A)
-        G = (np.einsum("nki,nkid->nd", Wb, Kq[:, :, 0:3])
-             + np.einsum("nkij,nkijd->nd", Mb, Kq[:, :, 3:12].reshape(n, k, 3, 3, -1)))
+        G = np.einsum("nki,nkid->nd", Wb, Kq[:, :, 0:3]) + np.einsum(
+            "nkij,nkijd->nd", Mb, Kq[:, :, 3:12].reshape(n, k, 3, 3, -1)
+        )
         return val, G
 
     def tracked(self, binding, z):
         q = np.asarray(z)[binding.index]
         names = [f"{m}_{a}" for m in binding.names for a in "xyz"]
-        return Tracked(names, self.positions(binding, q).reshape(q.shape[0], -1), binding.y / binding.f,
-                       None, "mm" if binding.f == 1000.0 else "", binding.f)
+        return Tracked(
+            names,
+            self.positions(binding, q).reshape(q.shape[0], -1),
+            binding.y / binding.f,
+            None,
+            "mm" if binding.f == 1000.0 else "",
+            binding.f,
+        )
 
 
 class TrackCoordinates(_TrialTerm):
@@ -168,13 +204,34 @@ class TrackCoordinates(_TrialTerm):
     """
 
     name = "track-coordinates"
-    check_example = {"model": "runmad", "model_options": {"osim": f"{DATA}/Participant_02.osim",
-                                                          "paths": f"{DATA}/muscle_paths.json", "toes_izz": None},
-                     "nodes": 1, "transcription": "static", "options": {"trial": "npose", "window": 9, "type": "angle",
-                                             "exclude": ["wrist_flex_r", "wrist_dev_r", "wrist_flex_l", "wrist_dev_l"]}}
+    check_example = {
+        "model": "runmad",
+        "model_options": {
+            "osim": f"{DATA}/Participant_02.osim",
+            "paths": f"{DATA}/muscle_paths.json",
+            "toes_izz": None,
+        },
+        "nodes": 1,
+        "transcription": "static",
+        "options": {
+            "trial": "npose",
+            "window": 9,
+            "type": "angle",
+            "exclude": ["wrist_flex_r", "wrist_dev_r", "wrist_flex_l", "wrist_dev_l"],
+        },
+    }
 
-    def __init__(self, data: str = DATA, trial: str = "vcut", kind: str = "inverse", window="cycle",
-                 type: str = "angle", coordinates="all", exclude: Sequence[str] = (), name: str | None = None):
+    def __init__(
+        self,
+        data: str = DATA,
+        trial: str = "vcut",
+        kind: str = "inverse",
+        window="cycle",
+        type: str = "angle",
+        coordinates="all",
+        exclude: Sequence[str] = (),
+        name: str | None = None,
+    ):
         self.data, self.trial, self.kind, self.window, self.type = data, trial, kind, window, type
         self.coordinates, self.exclude = coordinates, list(exclude)
         if name:
@@ -189,13 +246,22 @@ class TrackCoordinates(_TrialTerm):
             raise TaskError(f"{self.name}: no {self.type} to track in {td.path}")
         for n in names:
             if n not in m.state_names:
-                raise TaskError(f"{self.name}: {self.type} {n!r} of {td.path} is not a coordinate of model "
-                                f"{m.name} (add it to exclude)")
+                raise TaskError(
+                    f"{self.name}: {self.type} {n!r} of {td.path} is not a coordinate of model "
+                    f"{m.name} (add it to exclude)"
+                )
         cols = td.select(self.type, names)
         y = td.window(start, stop, cols)
         f = self._factor(td, cols)
-        return Binding(self, lay.x[:, [m.state_names.index(n) for n in names]], names=names, y=y, f=f,
-                       unit=td.signals[cols[0]].unit, scale=1.0 / y.size)
+        return Binding(
+            self,
+            lay.x[:, [m.state_names.index(n) for n in names]],
+            names=names,
+            y=y,
+            f=f,
+            unit=td.signals[cols[0]].unit,
+            scale=1.0 / y.size,
+        )
 
     def evaluate(self, binding, V, grad):
         b = binding
@@ -222,12 +288,27 @@ class TrackGRF(_TrialTerm):
     """
 
     name = "track-grf"
-    check_example = {"model": "runmad", "model_options": {"osim": f"{DATA}/Participant_02.osim",
-                                                          "paths": f"{DATA}/muscle_paths.json", "toes_izz": None},
-                     "nodes": 1, "transcription": "static", "options": {"trial": "npose", "window": 9, "components": ["GRF_y_r", "GRF_y_l"]}}
+    check_example = {
+        "model": "runmad",
+        "model_options": {
+            "osim": f"{DATA}/Participant_02.osim",
+            "paths": f"{DATA}/muscle_paths.json",
+            "toes_izz": None,
+        },
+        "nodes": 1,
+        "transcription": "static",
+        "options": {"trial": "npose", "window": 9, "components": ["GRF_y_r", "GRF_y_l"]},
+    }
 
-    def __init__(self, data: str = DATA, trial: str = "vcut", kind: str = "measured", window="cycle",
-                 components="all", name: str | None = None):
+    def __init__(
+        self,
+        data: str = DATA,
+        trial: str = "vcut",
+        kind: str = "measured",
+        window="cycle",
+        components="all",
+        name: str | None = None,
+    ):
         self.data, self.trial, self.kind, self.window = data, trial, kind, window
         self.components = components
         if name:
@@ -253,8 +334,16 @@ class TrackGRF(_TrialTerm):
                 which.append(j)
         A = np.zeros((len(names), len(idx)))
         A[which, np.arange(len(idx))] = 1.0
-        return Binding(self, lay.x[:, idx], names=names, y=y, f=self._factor(td, cols), A=A,
-                       unit=td.signals[cols[0]].unit, scale=1.0 / y.size)
+        return Binding(
+            self,
+            lay.x[:, idx],
+            names=names,
+            y=y,
+            f=self._factor(td, cols),
+            A=A,
+            unit=td.signals[cols[0]].unit,
+            scale=1.0 / y.size,
+        )
 
     @staticmethod
     def grf(binding, V: np.ndarray) -> np.ndarray:

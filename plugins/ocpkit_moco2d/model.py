@@ -6,6 +6,7 @@ contacts (:mod:`.contact`).  Muscle–tendon lengths and moment arms come from p
 once with :func:`ocpkit_osim.fitpaths.fit_paths` (needs the ``opensim`` package) and cached in
 ``$OCPKIT_CACHE/moco2d/paths-<sha1 of the .osim>.json`` (never inside the repository).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -30,11 +31,16 @@ FIT_MARGIN = 0.1
 #: coordinate bounds of both Moco example problems (rad, m); the .osim ranges (pelvis_ty ±3 m)
 #: would let the feet sink metres into the floor
 MOCO_BOUNDS = {
-    "pelvis_tilt": (-20 * np.pi / 180, -10 * np.pi / 180), "pelvis_tx": (0.0, 1.0),
-    "pelvis_ty": (0.75, 1.25), "hip_flexion_l": (-10 * np.pi / 180, 60 * np.pi / 180),
-    "hip_flexion_r": (-10 * np.pi / 180, 60 * np.pi / 180), "knee_angle_l": (-50 * np.pi / 180, 0.0),
-    "knee_angle_r": (-50 * np.pi / 180, 0.0), "ankle_angle_l": (-15 * np.pi / 180, 25 * np.pi / 180),
-    "ankle_angle_r": (-15 * np.pi / 180, 25 * np.pi / 180), "lumbar": (0.0, 20 * np.pi / 180),
+    "pelvis_tilt": (-20 * np.pi / 180, -10 * np.pi / 180),
+    "pelvis_tx": (0.0, 1.0),
+    "pelvis_ty": (0.75, 1.25),
+    "hip_flexion_l": (-10 * np.pi / 180, 60 * np.pi / 180),
+    "hip_flexion_r": (-10 * np.pi / 180, 60 * np.pi / 180),
+    "knee_angle_l": (-50 * np.pi / 180, 0.0),
+    "knee_angle_r": (-50 * np.pi / 180, 0.0),
+    "ankle_angle_l": (-15 * np.pi / 180, 25 * np.pi / 180),
+    "ankle_angle_r": (-15 * np.pi / 180, 25 * np.pi / 180),
+    "lumbar": (0.0, 20 * np.pi / 180),
 }
 
 
@@ -56,9 +62,14 @@ def paths_file(osim_path, cache_dir=None, fit: bool = True, ranges: dict | None 
     return fitted_paths_file(osim_path, cache_dir, fit=fit, ranges=ranges, folder="moco2d")
 
 
-def moco2d_model(data: str | None = None, osim: str | None = None, paths: str | None = None,
-                 cache_dir: str | None = None, speed_bounds: float = 50.0,
-                 bounds: str = "moco") -> Model:
+def moco2d_model(
+    data: str | None = None,
+    osim: str | None = None,
+    paths: str | None = None,
+    cache_dir: str | None = None,
+    speed_bounds: float = 50.0,
+    bounds: str = "moco",
+) -> Model:
     """Build the ``moco2d`` model.
 
     Parameters
@@ -112,8 +123,11 @@ def moco2d_model(data: str | None = None, osim: str | None = None, paths: str | 
         fk = sk.forward_kinematics(q0)
         low = min(float((fk[s.body][0] + fk[s.body][1] @ s.location) @ s.normal) - s.radius for s in spheres)
         neutral["pelvis_ty"] = float(np.clip(-low, lo[j], hi[j]))
-    ranges = {c: [float(lo[j]) - FIT_MARGIN, float(hi[j]) + FIT_MARGIN] for j, c in enumerate(coords)
-              if bounds == "moco" and c in MOCO_BOUNDS}
+    ranges = {
+        c: [float(lo[j]) - FIT_MARGIN, float(hi[j]) + FIT_MARGIN]
+        for j, c in enumerate(coords)
+        if bounds == "moco" and c in MOCO_BOUNDS
+    }
     pfile = Path(paths) if paths else paths_file(osim_path, cache_dir, ranges=ranges)
     try:
         mp = load_muscle_paths(str(pfile), coords, list(params.names))
@@ -121,10 +135,18 @@ def moco2d_model(data: str | None = None, osim: str | None = None, paths: str | 
         raise OcpkitError(str(e)) from None
     muscles = DGFMuscles(mp, params)
     skel = MocoSkeleton(sk, neutral, scale=bw, speed_bounds=speed_bounds, bounds=(lo, hi))
-    meta = {"body_weight": bw, "body_mass": float(om.total_mass), "gravity": g,
-            "coordinates": coords, "muscles": list(params.names), "osim": str(osim_path),
-            "paths": str(pfile), "spheres": [s.name for s in spheres], "feet": feet,
-            "check_box": {"xdot": 10.0}}
+    meta = {
+        "body_weight": bw,
+        "body_mass": float(om.total_mass),
+        "gravity": g,
+        "coordinates": coords,
+        "muscles": list(params.names),
+        "osim": str(osim_path),
+        "paths": str(pfile),
+        "spheres": [s.name for s in spheres],
+        "feet": feet,
+        "check_box": {"xdot": 10.0},
+    }
     model = Model("moco2d", [skel, muscles, acts, contact], meta)
     model.skeleton = sk
     return model

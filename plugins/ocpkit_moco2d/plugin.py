@@ -1,4 +1,5 @@
 """Hook implementations of the moco2d plugin (entry point ``moco2d = "ocpkit_moco2d.plugin"``)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,18 +10,21 @@ from ocpkit import hookimpl
 @hookimpl
 def ocpkit_models():
     from .model import moco2d_model
+
     return {"moco2d": moco2d_model}
 
 
 @hookimpl
 def ocpkit_constraints():
     from .terms import Symmetry
+
     return {"symmetry": Symmetry}
 
 
 @hookimpl
 def ocpkit_objectives():
     from .terms import IntegralEffort, TrackStorage
+
     return {"integral-effort": IntegralEffort, "track-sto": TrackStorage}
 
 

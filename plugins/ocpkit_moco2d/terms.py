@@ -15,6 +15,7 @@
   from an OpenSim .sto file, optionally low-pass filtered, interpolated with a quintic spline
   (and differentiated for speeds).
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -42,7 +43,7 @@ def node_weights(n_nodes: int, rule: str = "trapezoid") -> np.ndarray:
     if rule == "trapezoid":
         c = np.ones(n_nodes)
         c[0] = c[-1] = 0.5
-    elif rule == "backward":        # right-endpoint rule (nodes 1..N), backward Euler's choice
+    elif rule == "backward":  # right-endpoint rule (nodes 1..N), backward Euler's choice
         c = np.ones(n_nodes)
         c[0] = 0.0
     elif rule == "forward":
@@ -101,12 +102,22 @@ class Symmetry(Constraint):
     """
 
     name = "symmetry"
-    check_example = {"nodes": 4, "duration": 1.5, "parameters": {"speed_x": 1.2},
-                     "options": {"states": "all", "controls": "all", "translate": {"speed_x": ["theta"]}}}
+    check_example = {
+        "nodes": 4,
+        "duration": 1.5,
+        "parameters": {"speed_x": 1.2},
+        "options": {"states": "all", "controls": "all", "translate": {"speed_x": ["theta"]}},
+    }
 
-    def __init__(self, states="all", exclude: Sequence[str] = (), controls: Sequence[str] | str = (),
-                 swap: Sequence[Sequence[str]] = (("r", "l"),), translate: dict | None = None,
-                 name: str | None = None):
+    def __init__(
+        self,
+        states="all",
+        exclude: Sequence[str] = (),
+        controls: Sequence[str] | str = (),
+        swap: Sequence[Sequence[str]] = (("r", "l"),),
+        translate: dict | None = None,
+        name: str | None = None,
+    ):
         self.states, self.exclude, self.controls_sel = states, list(exclude), controls
         self.swap = [tuple(s) for s in swap]
         self.translate = dict(translate or {})
@@ -146,8 +157,12 @@ class Symmetry(Constraint):
         nr = len(sel) + len(csel)
         nl = 2 * nx + 2 * nu + 1 + len(pnames)
         cT = 2 * nx + 2 * nu
-        rows = [np.arange(len(sel)), np.arange(len(sel)),
-                len(sel) + np.arange(len(csel)), len(sel) + np.arange(len(csel))]
+        rows = [
+            np.arange(len(sel)),
+            np.arange(len(sel)),
+            len(sel) + np.arange(len(csel)),
+            len(sel) + np.arange(len(csel)),
+        ]
         cols = [nx + xi, x0, 2 * nx + nu + ui, 2 * nx + u0]
         for k, r in trans:
             rows += [r, r]
@@ -157,8 +172,19 @@ class Symmetry(Constraint):
             raise TaskError(f"{self.name}: a state is translated twice")
         pidx = [lay.param(p) for p in pnames]
         idx = np.concatenate([lay.x[0], lay.x[-1], lay.u[0], lay.u[-1], [lay.param("duration")], pidx])
-        return Binding(self, idx.astype(int)[None, :], pattern=pattern, nx=nx, nu=nu, xi=xi, x0=x0,
-                       ui=ui, u0=u0, trans=trans, names=sel + csel)
+        return Binding(
+            self,
+            idx.astype(int)[None, :],
+            pattern=pattern,
+            nx=nx,
+            nu=nu,
+            xi=xi,
+            x0=x0,
+            ui=ui,
+            u0=u0,
+            trans=trans,
+            names=sel + csel,
+        )
 
     def row_names(self, binding):
         return list(binding.names)
@@ -166,10 +192,10 @@ class Symmetry(Constraint):
     def evaluate(self, binding, V, jac):
         b = binding
         nx, nu = b.nx, b.nu
-        x0, xN = V[:, :nx], V[:, nx:2 * nx]
-        u0, uN = V[:, 2 * nx:2 * nx + nu], V[:, 2 * nx + nu:2 * nx + 2 * nu]
+        x0, xN = V[:, :nx], V[:, nx : 2 * nx]
+        u0, uN = V[:, 2 * nx : 2 * nx + nu], V[:, 2 * nx + nu : 2 * nx + 2 * nu]
         T = V[:, 2 * nx + 2 * nu]
-        P = V[:, 2 * nx + 2 * nu + 1:]
+        P = V[:, 2 * nx + 2 * nu + 1 :]
         rx = xN[:, b.xi] - x0[:, b.x0]
         for k, r in b.trans:
             rx[:, r] -= (T * P[:, k])[:, None]
@@ -177,10 +203,14 @@ class Symmetry(Constraint):
         if not jac:
             return g, None
         ns, nc = len(b.xi), len(b.ui)
-        parts = [np.ones((V.shape[0], ns)), -np.ones((V.shape[0], ns)),
-                 np.ones((V.shape[0], nc)), -np.ones((V.shape[0], nc))]
+        parts = [
+            np.ones((V.shape[0], ns)),
+            -np.ones((V.shape[0], ns)),
+            np.ones((V.shape[0], nc)),
+            -np.ones((V.shape[0], nc)),
+        ]
         for k, r in b.trans:
-            parts += [np.repeat(-P[:, k:k + 1], r.size, axis=1), np.repeat(-T[:, None], r.size, axis=1)]
+            parts += [np.repeat(-P[:, k : k + 1], r.size, axis=1), np.repeat(-T[:, None], r.size, axis=1)]
         return g, np.hstack(parts)
 
 
@@ -200,11 +230,17 @@ class IntegralEffort(Objective):
     """
 
     name = "integral-effort"
-    check_example = {"nodes": 5, "duration": {"lower": 0.5, "upper": 2.0, "initial": 1.0},
-                     "options": {"exponent": 3.0}}
+    check_example = {"nodes": 5, "duration": {"lower": 0.5, "upper": 2.0, "initial": 1.0}, "options": {"exponent": 3.0}}
 
-    def __init__(self, controls="all", weights: dict | None = None, exponent: float = 2.0,
-                 displacement: str | None = None, quadrature: str | None = None, name: str | None = None):
+    def __init__(
+        self,
+        controls="all",
+        weights: dict | None = None,
+        exponent: float = 2.0,
+        displacement: str | None = None,
+        quadrature: str | None = None,
+        name: str | None = None,
+    ):
         self.controls, self.weights, self.p = controls, dict(weights or {}), float(exponent)
         self.displacement, self.quadrature = displacement, quadrature
         if self.p < 1:
@@ -225,15 +261,16 @@ class IntegralEffort(Objective):
         cols = np.array([m.control_names.index(n) for n in names], int)
         if lay.n_nodes < 2:
             raise TaskError("integral terms need at least 2 nodes")
-        q = point_weights(lay, self.quadrature)             # (n_points,), Σ = 1
+        q = point_weights(lay, self.quadrature)  # (n_points,), Σ = 1
         parts = [lay.up[:, cols].ravel(), [lay.param("duration")]]
         if self.displacement is not None:
             if self.displacement not in m.state_names:
                 raise TaskError(f"integral-effort: unknown state {self.displacement!r}")
             j = m.state_names.index(self.displacement)
             parts += [[lay.x[0, j]], [lay.x[-1, j]]]
-        return Binding(self, np.concatenate([np.asarray(p, int) for p in parts])[None, :], w=w, q=q,
-                       nn=lay.n_points, k=cols.size)
+        return Binding(
+            self, np.concatenate([np.asarray(p, int) for p in parts])[None, :], w=w, q=q, nn=lay.n_points, k=cols.size
+        )
 
     def evaluate(self, binding, V, grad):
         b = binding
@@ -243,7 +280,7 @@ class IntegralEffort(Objective):
         T = v[nk]
         D = (v[nk + 2] - v[nk + 1]) if self.displacement is not None else 1.0
         a = np.abs(U)
-        phi = (a ** self.p) @ b.w                     # (nn,)
+        phi = (a**self.p) @ b.w  # (nn,)
         I = T * float(b.q @ phi)
         val = I / D
         if not grad:
@@ -261,6 +298,7 @@ class IntegralEffort(Objective):
 def _lowpass(t, y, cutoff):
     """Zero-phase 3rd-order Butterworth low-pass (forward–backward), odd-reflection padding."""
     from scipy.signal import butter, filtfilt
+
     dt = float(np.mean(np.diff(t)))
     b, a = butter(3, cutoff / (0.5 / dt))
     return filtfilt(b, a, y, axis=0, padtype="odd", padlen=min(len(t) - 1, 3 * max(len(a), len(b))))
@@ -296,13 +334,27 @@ class TrackStorage(Objective):
     """
 
     name = "track-sto"
-    check_example = {"model": "moco2d", "nodes": 4, "duration": 0.47,
-                     "options": {"file": "moco2d/referenceCoordinates.sto", "speeds": True, "lowpass": 6.0}}
+    check_example = {
+        "model": "moco2d",
+        "nodes": 4,
+        "duration": 0.47,
+        "options": {"file": "moco2d/referenceCoordinates.sto", "speeds": True, "lowpass": 6.0},
+    }
 
-    def __init__(self, file: str, columns="all", output: str | None = None, speeds: bool = False,
-                 lowpass: float | None = None, weights: dict | None = None, normalize: str = "none",
-                 quadrature: str | None = None, start: float | None = None, labels=None,
-                 name: str | None = None):
+    def __init__(
+        self,
+        file: str,
+        columns="all",
+        output: str | None = None,
+        speeds: bool = False,
+        lowpass: float | None = None,
+        weights: dict | None = None,
+        normalize: str = "none",
+        quadrature: str | None = None,
+        start: float | None = None,
+        labels=None,
+        name: str | None = None,
+    ):
         self.file, self.columns, self.output, self.speeds = file, columns, output, bool(speeds)
         self.start = None if start is None else float(start)
         self.labels = None if labels is None else list(labels)
@@ -319,6 +371,7 @@ class TrackStorage(Objective):
         """(names, time (n,), values (n, k)) after the optional low-pass filter."""
         from ocpkit.data import data_file
         from ocpkit_osim.storage import coordinate_name, read_storage
+
         tab = read_storage(data_file(self.file))
         labels = [c for c in tab.columns] if self.columns == "all" else list(self.columns)
         names, vals = [], []
@@ -342,6 +395,7 @@ class TrackStorage(Objective):
     def _bind(self, problem: Problem, out_labels) -> Binding:
         """:meth:`bind` with ``out_labels`` (the output label of each column, or None)."""
         from scipy.interpolate import make_interp_spline
+
         m, lay = problem.model, problem.layout
         d = problem.duration
         if d.lower != d.upper:
@@ -383,13 +437,24 @@ class TrackStorage(Objective):
                 w[labels.index(h)] = float(val)
         norm = float(m.meta.get("body_weight", 1.0)) if self.normalize == "body_weight" else 1.0
         q = point_weights(lay, self.quadrature)
-        qw = (q * T)[:, None] * w[None, :] / norm     # (n_points, k)
-        return Binding(self, np.hstack([lay.xp, lay.up]), model=m, output=o, sel=sel, sel_x=sel_x,
-                       qw=qw, ref=R, names=labels, times=tn)
+        qw = (q * T)[:, None] * w[None, :] / norm  # (n_points, k)
+        return Binding(
+            self,
+            np.hstack([lay.xp, lay.up]),
+            model=m,
+            output=o,
+            sel=sel,
+            sel_x=sel_x,
+            qw=qw,
+            ref=R,
+            names=labels,
+            times=tn,
+        )
 
     def values(self, binding, V):
         """Tracked model values ``(n_nodes, k)`` and, for an output, its Jacobian values."""
         from ocpkit.model import NodeData
+
         nx = binding.model.nx
         X, U = V[:, :nx], V[:, nx:]
         if binding.output is None:
@@ -403,6 +468,7 @@ class TrackStorage(Objective):
 
     def evaluate(self, binding, V, grad):
         from ocpkit.model import NodeData
+
         b = binding
         nx = b.model.nx
         if b.output is None:
@@ -424,4 +490,4 @@ class TrackStorage(Objective):
         p = b.output.pattern
         gz = np.zeros((V.shape[0], b.model.nz))
         np.add.at(gz, (slice(None), p.cols), J * wy[:, p.rows])
-        return val, np.hstack([gz[:, :nx], gz[:, 2 * nx:]])
+        return val, np.hstack([gz[:, :nx], gz[:, 2 * nx :]])

@@ -6,6 +6,7 @@
 * :func:`solution_guess`: the torque-driven solution's states (by name; activations at their
   neutral values) with zero controls, as the example starts its muscle-driven study.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -23,6 +24,7 @@ def solution_guess(task, result) -> dict:
         prob.layout = task.transcription.layout(prob)
     lay = prob.layout
     from ocpkit.guess import resample_times
+
     pts = result.points
     gx, gtau = (pts["x"], np.asarray(pts["tau"], float)) if pts else (result.x, None)
     gx = resample_times(np.atleast_2d(gx), lay.tau, gtau)
@@ -33,8 +35,11 @@ def solution_guess(task, result) -> dict:
             X[:, j] = gx[:, pos[n]]
     ul, uh = m.control_bounds()
     U = np.tile(np.clip(0.0, ul, uh), (lay.n_points, 1))
-    out = {"x": X[lay.node_points], "u": U[lay.node_points],
-           "params": {p.name: p.neutral for p in prob.all_parameters()}}
+    out = {
+        "x": X[lay.node_points],
+        "u": U[lay.node_points],
+        "params": {p.name: p.neutral for p in prob.all_parameters()},
+    }
     if lay.interior:
         out["points"] = {"tau": lay.tau.copy(), "x": X, "u": U}
     return out

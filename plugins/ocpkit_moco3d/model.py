@@ -12,6 +12,7 @@ ExpressionBasedCoordinateForceSet (passive joint moments), ContactGeometrySet (s
   active force–length width × 1.5, the FunctionBasedPathSet; no reserves (the file's lumbar and
   arm actuators only, as in the example).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -39,6 +40,7 @@ def moco3d_model(study: str = "torque", data: str = "moco3d", **options):
     """
     from ocpkit.data import data_file
     from ocpkit_osim.model import osim_model
+
     if study not in ("torque", "muscle"):
         raise OcpkitError(f"moco3d model: study must be 'torque' or 'muscle'; got {study!r}")
     d = Path(data)
@@ -50,8 +52,13 @@ def moco3d_model(study: str = "torque", data: str = "moco3d", **options):
         kw.update(muscles="none", reserves=500.0, reserve_bound=1.0)
         extra.append(str(HERE / "toe_actuators.xml"))
     else:
-        kw.update(muscles="dgf", tendon="rigid", ignore_passive_fiber_force=True, active_force_width_scale=1.5,
-                  paths=str(folder / "subject_walk_scaled_FunctionBasedPathSet.xml"))
+        kw.update(
+            muscles="dgf",
+            tendon="rigid",
+            ignore_passive_fiber_force=True,
+            active_force_width_scale=1.5,
+            paths=str(folder / "subject_walk_scaled_FunctionBasedPathSet.xml"),
+        )
     clash = sorted(set(kw) & set(options))
     if clash:
         raise OcpkitError(f"moco3d model: option {clash[0]!r} is fixed by the study {study!r}")

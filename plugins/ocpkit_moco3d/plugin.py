@@ -1,4 +1,5 @@
 """Hook implementations of the moco3d plugin (entry point ``moco3d = "ocpkit_moco3d.plugin"``)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -11,18 +12,21 @@ HERE = Path(__file__).parent
 @hookimpl
 def ocpkit_models():
     from .model import moco3d_model
+
     return {"moco3d": moco3d_model}
 
 
 @hookimpl
 def ocpkit_objectives():
     from .terms import TrackContact
+
     return {"track-contact": TrackContact}
 
 
 @hookimpl
 def ocpkit_constraints():
     from .terms import InitialWindow
+
     return {"initial-window": InitialWindow}
 
 

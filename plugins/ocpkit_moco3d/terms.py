@@ -10,6 +10,7 @@
   for the coordinates of a reference table and their speeds (the reference's time derivative),
   the example's ``setStateInfo(label, {}, {value − 0.05, value + 0.05})`` (0.1 for speeds).
 """
+
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
@@ -26,6 +27,7 @@ from ocpkit_moco2d.terms import TrackStorage
 def external_forces(xml: str) -> tuple[Path, dict]:
     """(datafile, {ExternalForce name: force_identifier}) of an ExternalLoads ``.xml``."""
     from ocpkit.data import data_file
+
     p = Path(xml)
     p = p if p.is_absolute() else data_file(p)
     try:
@@ -52,11 +54,21 @@ def external_forces(xml: str) -> tuple[Path, dict]:
 #: metres into the floor, where contact forces of 1e10 N leave finite differences no digits); slow
 #: speeds keep the slip velocities below the transition velocity, away from the C⁰ kink of the
 #: friction factor min(v/v_t, 1) of SmoothSphereHalfSpaceForce)
-CHECK_BOUNDS = {"pelvis_ty": [0.88, 0.95], "pelvis_tilt": [-0.2, 0.2], "pelvis_list": [-0.2, 0.2],
-                "pelvis_rotation": [-0.2, 0.2], "hip_flexion_r": [-0.3, 0.5], "hip_flexion_l": [-0.3, 0.5],
-                "hip_adduction_r": [-0.2, 0.2], "hip_adduction_l": [-0.2, 0.2], "knee_angle_r": [0.0, 0.5],
-                "knee_angle_l": [0.0, 0.5], "ankle_angle_r": [-0.3, 0.3], "ankle_angle_l": [-0.3, 0.3],
-                **{f"{c}_{s}": [-1.0, 1.0] for s in "rl" for c in ("arm_flex", "arm_add", "arm_rot")}}
+CHECK_BOUNDS = {
+    "pelvis_ty": [0.88, 0.95],
+    "pelvis_tilt": [-0.2, 0.2],
+    "pelvis_list": [-0.2, 0.2],
+    "pelvis_rotation": [-0.2, 0.2],
+    "hip_flexion_r": [-0.3, 0.5],
+    "hip_flexion_l": [-0.3, 0.5],
+    "hip_adduction_r": [-0.2, 0.2],
+    "hip_adduction_l": [-0.2, 0.2],
+    "knee_angle_r": [0.0, 0.5],
+    "knee_angle_l": [0.0, 0.5],
+    "ankle_angle_r": [-0.3, 0.3],
+    "ankle_angle_l": [-0.3, 0.3],
+    **{f"{c}_{s}": [-1.0, 1.0] for s in "rl" for c in ("arm_flex", "arm_add", "arm_rot")},
+}
 
 
 class TrackContact(TrackStorage):
@@ -76,16 +88,36 @@ class TrackContact(TrackStorage):
     """
 
     name = "track-contact"
-    check_example = {"model": "moco3d", "model_options": {"study": "torque", "bounds": CHECK_BOUNDS,
-                                                       "speed_bounds": 0.02},
-                     "nodes": 3, "duration": 0.1,
-                     "options": {"external_loads": "moco3d/grf_walk.xml", "start": 0.5,
-                                 "groups": {"Right_GRF": ["contactHeel_r", "contactLateralRearfoot_r",
-                                                          "contactLateralMidfoot_r", "contactMedialMidfoot_r",
-                                                          "contactLateralToe_r", "contactMedialToe_r"]}}}
+    check_example = {
+        "model": "moco3d",
+        "model_options": {"study": "torque", "bounds": CHECK_BOUNDS, "speed_bounds": 0.02},
+        "nodes": 3,
+        "duration": 0.1,
+        "options": {
+            "external_loads": "moco3d/grf_walk.xml",
+            "start": 0.5,
+            "groups": {
+                "Right_GRF": [
+                    "contactHeel_r",
+                    "contactLateralRearfoot_r",
+                    "contactLateralMidfoot_r",
+                    "contactMedialMidfoot_r",
+                    "contactLateralToe_r",
+                    "contactMedialToe_r",
+                ]
+            },
+        },
+    }
 
-    def __init__(self, external_loads: str, groups: dict, start: float | None = None,
-                 normalize: str = "body_weight", quadrature: str | None = None, name: str | None = None):
+    def __init__(
+        self,
+        external_loads: str,
+        groups: dict,
+        start: float | None = None,
+        normalize: str = "body_weight",
+        quadrature: str | None = None,
+        name: str | None = None,
+    ):
         if not groups:
             raise TaskError("track-contact: 'groups' is empty")
         self.external_loads = external_loads
@@ -93,11 +125,19 @@ class TrackContact(TrackStorage):
         datafile, forces = external_forces(external_loads)
         missing = [g for g in self.groups if g not in forces]
         if missing:
-            raise TaskError(f"track-contact: {external_loads}: no ExternalForce {missing[0]!r} "
-                            f"(has {', '.join(forces) or 'none'})")
+            raise TaskError(
+                f"track-contact: {external_loads}: no ExternalForce {missing[0]!r} (has {', '.join(forces) or 'none'})"
+            )
         cols = [f"{forces[g]}{c}" for g in self.groups for c in "xyz"]
-        super().__init__(file=str(datafile), columns=cols, output="grf", normalize=normalize,
-                         quadrature=quadrature, start=start, name=name)
+        super().__init__(
+            file=str(datafile),
+            columns=cols,
+            output="grf",
+            normalize=normalize,
+            quadrature=quadrature,
+            start=start,
+            name=name,
+        )
 
     def bind(self, problem: Problem) -> Binding:
         feet = problem.model.meta.get("feet") or {}
@@ -105,8 +145,10 @@ class TrackContact(TrackStorage):
         for g, spheres in self.groups.items():
             hit = [f for f, s in feet.items() if set(s) == set(spheres)]
             if not hit:
-                raise TaskError(f"{self.name}: group {g!r}: its spheres are not one foot's spheres of model "
-                                f"{problem.model.name} (feet: {', '.join(f'{k}: {len(v)}' for k, v in feet.items())})")
+                raise TaskError(
+                    f"{self.name}: group {g!r}: its spheres are not one foot's spheres of model "
+                    f"{problem.model.name} (feet: {', '.join(f'{k}: {len(v)}' for k, v in feet.items())})"
+                )
             labels += [f"ground_force_{hit[0]}_v{c}" for c in "xyz"]
         return self._bind(problem, labels)
 
@@ -128,11 +170,23 @@ class InitialWindow(Constraint):
     """
 
     name = "initial-window"
-    check_example = {"model": "moco3d", "model_options": {"study": "torque"}, "nodes": 3, "duration": 0.1,
-                     "options": {"file": "moco3d/coordinates.sto", "start": 0.48}}
+    check_example = {
+        "model": "moco3d",
+        "model_options": {"study": "torque"},
+        "nodes": 3,
+        "duration": 0.1,
+        "options": {"file": "moco3d/coordinates.sto", "start": 0.48},
+    }
 
-    def __init__(self, file: str, start: float | None = None, value: float = 0.05, speed: float = 0.1,
-                 columns="all", name: str | None = None):
+    def __init__(
+        self,
+        file: str,
+        start: float | None = None,
+        value: float = 0.05,
+        speed: float = 0.1,
+        columns="all",
+        name: str | None = None,
+    ):
         self.file, self.start, self.value, self.speed = file, start, float(value), float(speed)
         self.columns = columns
         if name:
@@ -140,6 +194,7 @@ class InitialWindow(Constraint):
 
     def bind(self, problem: Problem) -> Binding:
         from scipy.interpolate import make_interp_spline
+
         m, lay = problem.model, problem.layout
         ts = TrackStorage(self.file, columns=self.columns)
         names, t, Y = ts.reference()
@@ -158,8 +213,14 @@ class InitialWindow(Constraint):
             raise TaskError(f"{self.name}: no column of {self.file} is a coordinate of model {m.name}")
         sel = np.array(sel, int)
         pattern = Pattern(np.arange(sel.size), np.arange(sel.size), (sel.size, sel.size))
-        return Binding(self, lay.x[0][sel][None, :], pattern=pattern, lower=np.array(lo), upper=np.array(hi),
-                       names=[m.state_names[i] for i in sel])
+        return Binding(
+            self,
+            lay.x[0][sel][None, :],
+            pattern=pattern,
+            lower=np.array(lo),
+            upper=np.array(hi),
+            names=[m.state_names[i] for i in sel],
+        )
 
     def row_names(self, binding):
         return list(binding.names)

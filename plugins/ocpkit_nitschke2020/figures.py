@@ -9,6 +9,7 @@
 
 Every PNG is saved to a temporary file in the target folder and renamed into place.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -38,6 +39,7 @@ def _data(data_file, n_nodes: int):
     """Tracking data resampled to the tracked nodes (0 … N−1 of N+1 nodes), percent of cycle."""
     from ocpkit.data import data_file as resolve
     from ocpkit.tracking import read_tracking
+
     p = Path(data_file)
     td = read_tracking(p if p.is_absolute() and p.is_file() else resolve(data_file))
     k = max(n_nodes - 1, 1)
@@ -48,8 +50,7 @@ def _data(data_file, n_nodes: int):
 
 def _grid(n: int, ncols: int):
     nrows = int(np.ceil(n / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(2.6 * ncols, 1.9 * nrows), squeeze=False,
-                             sharex=True)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(2.6 * ncols, 1.9 * nrows), squeeze=False, sharex=True)
     flat = list(axes.flat)
     for ax in flat[n:]:
         ax.set_visible(False)
@@ -77,8 +78,15 @@ def _legend(sets) -> str:
 
 
 # ------------------------------------------------------------------------------ figures
-def stick_figure(result: Result, model, path, n_frames: int = 8, radius: float | None = None,
-                 spacing: float = 0.8, title: str | None = None) -> Path:
+def stick_figure(
+    result: Result,
+    model,
+    path,
+    n_frames: int = 8,
+    radius: float | None = None,
+    spacing: float = 0.8,
+    title: str | None = None,
+) -> Path:
     """Sagittal stick figures (lines between body origins, parent → child) at ``n_frames`` nodes.
 
     Horizontal axis: global x relative to the pelvis (for a curved run, ``radius`` given, the
@@ -99,8 +107,9 @@ def stick_figure(result: Result, model, path, n_frames: int = 8, radius: float |
     else:
         h = O[..., 0]
     from ocpkit_osim.animate import root_body
+
     ip = root_body(model)
-    h = h - h[:, ip:ip + 1]
+    h = h - h[:, ip : ip + 1]
     v = O[..., 1]
     h = h.copy()
     for j, i in enumerate(frames):
@@ -109,12 +118,13 @@ def stick_figure(result: Result, model, path, n_frames: int = 8, radius: float |
     for i in frames:
         # draw the left side first so that the right side is in front
         for a, b in sorted(segs, key=lambda s: _side(names[s[1]]) != LEFT):
-            ax.plot([h[i, a], h[i, b]], [v[i, a], v[i, b]], color=_side(names[b]), lw=1.6,
-                    solid_capstyle="round")
+            ax.plot([h[i, a], h[i, b]], [v[i, a], v[i, b]], color=_side(names[b]), lw=1.6, solid_capstyle="round")
         ax.plot(h[i], v[i], "o", color="k", ms=1.8)
     ax.axhline(0.0, color="0.5", lw=0.8)
     ax.set_aspect("equal")
-    ax.set_xlabel(("arc length along the circle" if radius else "x") + f" rel. to pelvis (m), frames {spacing:g} m apart")
+    ax.set_xlabel(
+        ("arc length along the circle" if radius else "x") + f" rel. to pelvis (m), frames {spacing:g} m apart"
+    )
     ax.set_ylabel("y (m)")
     ax.set_title(title or f"{result.task or 'result'}: nodes {', '.join(map(str, frames))}", fontsize=9)
     fig.tight_layout()
@@ -127,8 +137,7 @@ def top_view(result: Result, model, path, radius: float | None = None, title: st
     fig, ax = plt.subplots(figsize=(4.6, 4.6))
     if radius:
         th = np.linspace(0, 2 * np.pi, 361)
-        ax.plot(radius * np.sin(th), radius * np.cos(th), "--", color=DATA, lw=1.0,
-                label=f"circle r = {radius:g} m")
+        ax.plot(radius * np.sin(th), radius * np.cos(th), "--", color=DATA, lw=1.0, label=f"circle r = {radius:g} m")
         ax.plot([0], [0], "+", color=DATA)
     ax.plot(x, z, "-", color=CENTRE, lw=1.8, label="pelvis")
     ax.plot(x[:1], z[:1], "o", color="tab:green", ms=5, label="start")
@@ -142,7 +151,7 @@ def top_view(result: Result, model, path, radius: float | None = None, title: st
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m), pointing down: seen from above (y up)")
-    ax.invert_yaxis()   # x right, y towards the viewer ⇒ z points down the page
+    ax.invert_yaxis()  # x right, y towards the viewer ⇒ z points down the page
     ax.legend(fontsize=7, loc="best")
     ax.set_title(title or f"{result.task or 'result'}: top view", fontsize=9)
     fig.tight_layout()
@@ -180,6 +189,7 @@ def grf_figure(result: Result, model, data_file, path, ncols: int = 3) -> Path:
     """Ground reaction forces (BW) of the simulation vs the data mean ± 1 SD (``data_file`` as
     for :func:`angles_figure`)."""
     from ocpkit_osim.export import ground_reactions
+
     sets = _datasets(data_file)
     loaded = [(_data(f, result.n_nodes), DATA_COLOURS[i]) for i, (_, f) in enumerate(sets)]
     td, pct = loaded[0][0]
@@ -233,7 +243,8 @@ def activations_figure(result: Result, model, path, k: int = 18, ncols: int = 6)
         ax.tick_params(labelsize=6)
     for ax in axes[-ncols:]:
         ax.set_xlabel("% cycle", fontsize=7)
-    fig.suptitle(f"{result.task or 'result'}: activations of the {len(muscles)} largest muscles (Fmax·Lceopt)",
-                 fontsize=9)
+    fig.suptitle(
+        f"{result.task or 'result'}: activations of the {len(muscles)} largest muscles (Fmax·Lceopt)", fontsize=9
+    )
     fig.tight_layout()
     return save_png(fig, path)

@@ -4,6 +4,7 @@ All vertical forces are the contact-point force states ``CP_<side><point>_Fy`` (
 foot, i.e. the model's vertical GRF; nodes 0 … N−1 of a periodic cycle are used where the last
 node repeats the first.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,8 +30,7 @@ def foot_force(res: Result, side: str) -> np.ndarray | None:
 def on_toes(res: Result, threshold: float = HEEL_THRESHOLD) -> bool | None:
     """True when the heel points (CP*CPM, CP*CPL) carry < ``threshold`` BW of vertical force at
     node 0; None for a result without contact states."""
-    heel = [n for n in res.state_names if n.startswith("CP_") and n.endswith("_Fy")
-            and n[4:7] in ("CPM", "CPL")]
+    heel = [n for n in res.state_names if n.startswith("CP_") and n.endswith("_Fy") and n[4:7] in ("CPM", "CPL")]
     if not heel:
         return None
     return bool(sum(float(res.state(n)[0]) for n in heel) < threshold)
@@ -60,11 +60,17 @@ def runmad_metrics(res: Result, spec: dict) -> dict | None:
         m["step_frequency"] = 2.0 / float(T)
     r = prescribed_radius(spec)
     if r is not None and {"pelvis_tx", "pelvis_tz"} <= set(res.state_names):
-        k = slice(0, max(res.n_nodes - 1, 1))          # nodes 0 … N−1 (last = first, rotated)
+        k = slice(0, max(res.n_nodes - 1, 1))  # nodes 0 … N−1 (last = first, rotated)
         rho = np.hypot(res.state("pelvis_tx")[k], res.state("pelvis_tz")[k])
-        m.update({"radius_prescribed": r, "radius_fitted": float(np.mean(rho)),   # centre fixed at the origin
-                  "radius_min": float(np.min(rho)), "radius_max": float(np.max(rho)),
-                  "radius_rms_deviation": float(np.sqrt(np.mean((rho - np.mean(rho)) ** 2)))})
+        m.update(
+            {
+                "radius_prescribed": r,
+                "radius_fitted": float(np.mean(rho)),  # centre fixed at the origin
+                "radius_min": float(np.min(rho)),
+                "radius_max": float(np.max(rho)),
+                "radius_rms_deviation": float(np.sqrt(np.mean((rho - np.mean(rho)) ** 2))),
+            }
+        )
         m["radius_fitted_minus_prescribed"] = m["radius_fitted"] - r
     return m
 
@@ -76,6 +82,7 @@ def data_comparison(res: Result, data_file: str, exclude=("pelvis_rotation",)) -
     "GRF": {name: rmse}, "angle_mean": …, "GRF_mean": …}``."""
     from ocpkit.data import data_file as resolve
     from ocpkit.tracking import read_tracking
+
     k = max(res.n_nodes - 1, 1)
     td = read_tracking(resolve(data_file)).resample(k)
     out: dict = {"file": data_file, "angle": {}, "GRF": {}}

@@ -3,6 +3,7 @@
 Only argparse-level work happens at import (``ocpkit --help`` loads this module); everything
 else is imported inside the hooks.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -21,33 +22,40 @@ def ocpkit_pipelines():
 @hookimpl
 def ocpkit_add_commands(subparsers):
     from ocpkit.commands import add_run_arguments
+
     p = subparsers.add_parser(
-        "paper", help="the paper's tasks in one run (alias of `ocpkit run nitschke2020`)",
+        "paper",
+        help="the paper's tasks in one run (alias of `ocpkit run nitschke2020`)",
         description="Nitschke et al. (2020): standing from N random starts, straight running from the best "
-                    "standing postures, curved running from straight running (with and without leg clearance), "
-                    "each in OUT/<task>/, then OUT/report.md. The same as `ocpkit run nitschke2020`.")
+        "standing postures, curved running from straight running (with and without leg clearance), "
+        "each in OUT/<task>/, then OUT/report.md. The same as `ocpkit run nitschke2020`.",
+    )
     add_run_arguments(p, out_default="paper-results")
     p.set_defaults(func=_cmd_paper)
 
 
 def _cmd_paper(args) -> int:
     from ocpkit.commands import cmd_run
+
     return cmd_run(args, pipeline=PIPELINE)
 
 
 @hookimpl
 def ocpkit_result_metrics(result, spec):
     from .metrics import runmad_metrics
+
     return runmad_metrics(result, spec)
 
 
 @hookimpl
 def ocpkit_result_files(result, folder):
     from .report import result_files
+
     return result_files(result, folder)
 
 
 @hookimpl
 def ocpkit_report_sections(out, results):
     from .report import sections
+
     return sections(out, results)

@@ -7,6 +7,7 @@ Curved running is compared with the straight-running data it tracks *and* the cu
 data of the same motion (never tracked).  :func:`sections` (hook ``ocpkit_report_sections``)
 formats what those files and ``metrics.json`` hold; it computes nothing.
 """
+
 from __future__ import annotations
 
 import json
@@ -48,15 +49,18 @@ def result_files(res: Result, folder: Path) -> list[Path] | None:
         return None
     from . import figures as F
     from ocpkit.postprocess import model_for
+
     model = model_for(res)
     radius = prescribed_radius(res.task_spec)
     figs = Path(folder) / "figures"
     files = [F.stick_figure(res, model, figs / "stick.png", radius=radius)]
     if res.n_nodes > 1:
         sets = data_sets(res)
-        files += [F.top_view(res, model, figs / "top.png", radius=radius),
-                  F.angles_figure(res, model, sets, figs / "angles.png"),
-                  F.grf_figure(res, model, sets, figs / "grf.png")]
+        files += [
+            F.top_view(res, model, figs / "top.png", radius=radius),
+            F.angles_figure(res, model, sets, figs / "angles.png"),
+            F.grf_figure(res, model, sets, figs / "grf.png"),
+        ]
         comp = {label: data_comparison(res, f) for label, f in sets}
         atomic_write_bytes(Path(folder) / COMPARISON, (json.dumps(comp, indent=1) + "\n").encode())
         files.append(Path(folder) / COMPARISON)
@@ -88,41 +92,57 @@ def sections(out: Path, results: dict[str, Result]) -> list[Section] | None:
         if ms:
             ok = [r for r in ms.get("runs", []) if r.get("success")]
             toes = sum(1 for r in ok if (r.get("metrics") or {}).get("on_toes"))
-            lines.append(f"- **{n}**: {len(ok)} of {ms.get('starts')} starts converged, {toes} of them on the "
-                         "toes (heel points < 0.05 BW; not used as starting points)")
+            lines.append(
+                f"- **{n}**: {len(ok)} of {ms.get('starts')} starts converged, {toes} of them on the "
+                "toes (heel points < 0.05 BW; not used as starting points)"
+            )
     if lines:
         S.append(Section("Standing: random starts", "\n".join(lines)))
     # radius and left/right vertical GRF (metrics.json)
-    rows = ["| Task | Prescribed radius (m) | Fitted pelvis radius (m) | min–max (m) | "
-            "Peak GRF_y right (BW) | Peak GRF_y left (BW) | right − left (BW) |",
-            "|---|---:|---:|---:|---:|---:|---:|"]
+    rows = [
+        "| Task | Prescribed radius (m) | Fitted pelvis radius (m) | min–max (m) | "
+        "Peak GRF_y right (BW) | Peak GRF_y left (BW) | right − left (BW) |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for n in runs:
         m = (_read(out / n / "metrics.json") or {}).get("metrics", {})
         if "peak_vgrf_r" not in m:
             continue
-        mm = (f"{m['radius_min']:.3f}–{m['radius_max']:.3f}" if m.get("radius_min") is not None else "—")
-        rows.append(f"| {n} | {_f(m.get('radius_prescribed'), '.3f')} | {_f(m.get('radius_fitted'), '.3f')} | {mm} | "
-                    f"{_f(m.get('peak_vgrf_r'), '.3f')} | {_f(m.get('peak_vgrf_l'), '.3f')} | "
-                    f"{_f(m.get('peak_vgrf_r_minus_l'), '.3f')} |")
-    rows += ["", "Fitted radius: mean distance of the pelvis origin (pelvis_tx, pelvis_tz) from the vertical "
-             "axis through the origin over nodes 0 … N−1 (least squares with the centre fixed); vertical GRF: "
-             "sum of a foot's contact-point forces; values from `<task>/metrics.json`."]
+        mm = f"{m['radius_min']:.3f}–{m['radius_max']:.3f}" if m.get("radius_min") is not None else "—"
+        rows.append(
+            f"| {n} | {_f(m.get('radius_prescribed'), '.3f')} | {_f(m.get('radius_fitted'), '.3f')} | {mm} | "
+            f"{_f(m.get('peak_vgrf_r'), '.3f')} | {_f(m.get('peak_vgrf_l'), '.3f')} | "
+            f"{_f(m.get('peak_vgrf_r_minus_l'), '.3f')} |"
+        )
+    rows += [
+        "",
+        "Fitted radius: mean distance of the pelvis origin (pelvis_tx, pelvis_tz) from the vertical "
+        "axis through the origin over nodes 0 … N−1 (least squares with the centre fixed); vertical GRF: "
+        "sum of a foot's contact-point forces; values from `<task>/metrics.json`.",
+    ]
     S.append(Section("Curved running: radius and left/right vertical GRF", "\n".join(rows)))
     # agreement with each data set (data_comparison.json), Fig. 6 for curved running
     comps = {n: _read(out / n / COMPARISON) for n in runs}
     comps = {n: c for n, c in comps.items() if c}
     if comps:
-        rows = ["| Task | Data set | RMSE joint angles, mean (deg) | RMSE GRF_y right (BW) | RMSE GRF_y left (BW) |",
-                "|---|---|---:|---:|---:|"]
+        rows = [
+            "| Task | Data set | RMSE joint angles, mean (deg) | RMSE GRF_y right (BW) | RMSE GRF_y left (BW) |",
+            "|---|---|---:|---:|---:|",
+        ]
         for n, c in comps.items():
             for label, d in c.items():
                 g = d.get("GRF", {})
-                rows.append(f"| {n} | {label} | {_f(d.get('angle_mean'), '.2f')} | {_f(g.get('GRF_y_r'), '.3f')} | "
-                            f"{_f(g.get('GRF_y_l'), '.3f')} |")
-        rows += ["", "Curved running tracks the straight-running joint angles and vertical GRF (Nitschke et al. "
-                 "2020); the curved-running data are the reference of the same motion and are never tracked. "
-                 "Angles: mean over the joint angles of the data (the heading, pelvis_rotation, left out); "
-                 f"from `<task>/{COMPARISON}`."]
+                rows.append(
+                    f"| {n} | {label} | {_f(d.get('angle_mean'), '.2f')} | {_f(g.get('GRF_y_r'), '.3f')} | "
+                    f"{_f(g.get('GRF_y_l'), '.3f')} |"
+                )
+        rows += [
+            "",
+            "Curved running tracks the straight-running joint angles and vertical GRF (Nitschke et al. "
+            "2020); the curved-running data are the reference of the same motion and are never tracked. "
+            "Angles: mean over the joint angles of the data (the heading, pelvis_rotation, left out); "
+            f"from `<task>/{COMPARISON}`.",
+        ]
         S.append(Section("Agreement with the straight- and curved-running data (cf. Figs 5 and 6)", "\n".join(rows)))
     # figures
     for n in runs:
@@ -130,7 +150,13 @@ def sections(out: Path, results: dict[str, Result]) -> list[Section] | None:
         order = {"stick": 0, "top": 1, "angles": 2, "grf": 3, "activations": 4}
         figs.sort(key=lambda p: order.get(p.stem, 9))
         if figs:
-            S.append(Section(f"Figures: {n}", "Stick figures (cf. Fig. 4), top view, joint angles and GRF against "
-                             "the data (grey: the tracked data; green: the curved-running data, not tracked; cf. "
-                             "Figs 5 and 6), activations of the largest muscles.", figs))
+            S.append(
+                Section(
+                    f"Figures: {n}",
+                    "Stick figures (cf. Fig. 4), top view, joint angles and GRF against "
+                    "the data (grey: the tracked data; green: the curved-running data, not tracked; cf. "
+                    "Figs 5 and 6), activations of the largest muscles.",
+                    figs,
+                )
+            )
     return S

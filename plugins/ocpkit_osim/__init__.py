@@ -3,12 +3,19 @@
 The names below are imported on first use (PEP 562), so that loading the plugin (every
 ``ocpkit`` command, ``--help`` included) does not import SymPy.
 """
+
 from __future__ import annotations
 
 import importlib
 
-_LAZY = {"CoupledCoordinate": ".osim", "OsimError": ".osim", "OsimModel": ".osim", "read_osim": ".osim", "BuildError": ".build",
-         "Skeleton": ".multibody"}
+_LAZY = {
+    "CoupledCoordinate": ".osim",
+    "OsimError": ".osim",
+    "OsimModel": ".osim",
+    "read_osim": ".osim",
+    "BuildError": ".build",
+    "Skeleton": ".multibody",
+}
 
 __all__ = ["CoupledCoordinate", "OsimError", "OsimModel", "read_osim", "BuildError", "Skeleton"]
 

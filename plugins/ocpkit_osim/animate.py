@@ -9,8 +9,10 @@ Lines between body origins, parent → child, right side red, left blue; when th
 the PATH).  The file is written to a temporary file beside the target and renamed into place.
 The plugin's ``ocpkit_animation`` hook uses :func:`animate_skeleton` for such models.
 """
+
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -20,8 +22,8 @@ from ocpkit.errors import OcpkitError
 from ocpkit.results import Result
 
 RIGHT, LEFT, CENTRE = "tab:red", "tab:blue", "0.25"
-GRF_SCALE = 0.5          # m per body weight
-GRF_MIN = 0.05           # BW: no arrow below this vertical force
+GRF_SCALE = 0.5  # m per body weight
+GRF_MIN = 0.05  # BW: no arrow below this vertical force
 
 
 def _model_options(folder: Path, result: Result) -> dict:
@@ -34,6 +36,7 @@ def _model_options(folder: Path, result: Result) -> dict:
         pass
     try:
         from .task import find_task, read_task
+
         spec = read_task(find_task(result.task))
         if spec.get("model") == result.model:
             return dict(spec.get("model_options", {}))
@@ -54,8 +57,7 @@ def segments(model) -> list[tuple[int, int]]:
     """(parent index, child index) of the skeleton's tree (joints to ground left out)."""
     sk = model.skeleton
     idx = {b: i for i, b in enumerate(sk.body_names)}
-    return [(idx[j.parent], idx[j.child]) for j in sk.model.joints
-            if j.parent in idx and j.child in idx]
+    return [(idx[j.parent], idx[j.child]) for j in sk.model.joints if j.parent in idx and j.child in idx]
 
 
 def side_colour(name: str) -> str:
@@ -75,8 +77,9 @@ def root_body(model) -> int:
 
 def writer(out_path: Path, fps: int):
     """The matplotlib writer for ``out_path``'s suffix (``.gif``: Pillow; ``.mp4``: ffmpeg)."""
-    pyplot()                     # matplotlib, or a one-line error naming the extra
+    pyplot()  # matplotlib, or a one-line error naming the extra
     from matplotlib import animation
+
     suf = out_path.suffix.lower()
     if suf == ".gif":
         return animation.PillowWriter(fps=fps)
@@ -90,6 +93,7 @@ def writer(out_path: Path, fps: int):
 def save_animation(anim, fig, out_path: Path, writer) -> Path:
     """Save a FuncAnimation atomically and close its figure."""
     from ocpkit.results import atomic_path
+
     plt = pyplot()
     try:
         with atomic_path(out_path) as tmp:
@@ -104,6 +108,7 @@ def _grf_arrows(result: Result, model) -> dict[str, tuple[np.ndarray, np.ndarray
     if "grf" not in getattr(model, "outputs", {}):
         return None
     from .export import ground_reactions
+
     g = ground_reactions(result, model)
     out = {}
     for s in ("r", "l"):
@@ -128,6 +133,7 @@ def _plot_coords(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _skeleton(result: Result, model, fps: int):
     from matplotlib.animation import FuncAnimation
+
     plt = pyplot()
     O, _ = model.skeleton.body_poses(coordinates(result, model))
     names = model.skeleton.body_names
@@ -138,7 +144,7 @@ def _skeleton(result: Result, model, fps: int):
     fig = plt.figure(figsize=(6.0, 5.0))
     ax = fig.add_subplot(projection="3d")
     ip = root_body(model)
-    half = 1.1                      # the view follows the root body: ±1.1 m, 0 … 2.2 m high
+    half = 1.1  # the view follows the root body: ±1.1 m, 0 … 2.2 m high
     ax.set_zlim(0.0, 2 * half)
     ax.set_box_aspect((1, 1, 1))
     ax.set_xlabel("x (m)")
@@ -148,18 +154,20 @@ def _skeleton(result: Result, model, fps: int):
     gx = np.arange(np.floor(np.nanmin(X)) - 2, np.ceil(np.nanmax(X)) + 2.01, 0.5)
     gy = np.arange(np.floor(np.nanmin(Y)) - 2, np.ceil(np.nanmax(Y)) + 2.01, 0.5)
     fx, fy = np.linspace(gx[0], gx[-1], 8 * len(gx)), np.linspace(gy[0], gy[-1], 8 * len(gy))
-    for v in gx:   # dense points: clipping to the moving view drops points, not whole lines
+    for v in gx:  # dense points: clipping to the moving view drops points, not whole lines
         ax.plot(np.full_like(fy, v), fy, np.zeros_like(fy), color="0.85", lw=0.6, **kw)
     for v in gy:
         ax.plot(fx, np.full_like(fx, v), np.zeros_like(fx), color="0.85", lw=0.6, **kw)
-    ax.plot(X[:, ip], Y[:, ip], np.zeros(len(X)), "--", color="0.6", lw=0.8, **kw)   # root path
+    ax.plot(X[:, ip], Y[:, ip], np.zeros(len(X)), "--", color="0.6", lw=0.8, **kw)  # root path
     lines = [ax.plot([], [], [], "-", color=side_colour(names[b]), lw=2.0, **kw)[0] for a, b in segs]
     joints = ax.plot([], [], [], "o", color="k", ms=2.0, **kw)[0]
     grf = {}
     if arrows is not None:
         for s, col in (("r", RIGHT), ("l", LEFT)):
-            grf[s] = (ax.plot([], [], [], "-", color=col, lw=1.5, alpha=0.8, **kw)[0],
-                      ax.plot([], [], [], "o", color=col, ms=3, **kw)[0])
+            grf[s] = (
+                ax.plot([], [], [], "-", color=col, lw=1.5, alpha=0.8, **kw)[0],
+                ax.plot([], [], [], "o", color=col, ms=3, **kw)[0],
+            )
     title = ax.set_title("", fontsize=9)
 
     def draw(i):
@@ -173,10 +181,12 @@ def _skeleton(result: Result, model, fps: int):
             q = p[i] + GRF_SCALE * F[i]
             px, py, pz = _plot_coords(np.stack([p[i], q]))
             shaft.set_data_3d(px, py, pz)
-            tip.set_data_3d(px[:1], py[:1], pz[:1])   # the dot marks the CoP
-        title.set_text(f"{result.task or result.model}: t = {t[i]:.3f} s (node {i})"
-                       + ("; GRF 0.5 m/BW" if grf else ""))
+            tip.set_data_3d(px[:1], py[:1], pz[:1])  # the dot marks the CoP
+        title.set_text(
+            f"{result.task or result.model}: t = {t[i]:.3f} s (node {i})" + ("; GRF 0.5 m/BW" if grf else "")
+        )
         return [*lines, joints, title]
+
     return fig, FuncAnimation(fig, draw, frames=result.n_nodes, interval=1000 / fps, blit=False)
 
 

@@ -3,6 +3,7 @@
 The cache root, compiler command, flags and :class:`BuildError` are shared with the small
 kernels of :mod:`ocpkit.cbuild`.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -26,19 +27,33 @@ __all__ = ["BuildError", "CFLAGS", "build", "cache_root", "load", "model_key"]
 
 def model_key(model, loaded_bodies):
     """SHA-256 of everything that enters the generated code."""
+
     def fl(a):
         return [repr(float(x)) for x in (a.ravel() if hasattr(a, "ravel") else a)]
+
     d = {
         "generator": GENERATOR_VERSION,
-        "cc": _compiler(), "cflags": CFLAGS,
+        "cc": _compiler(),
+        "cflags": CFLAGS,
         "cpu": cpu_key(CFLAGS),
         "loaded": list(loaded_bodies),
         "gravity": fl(model.gravity),
         "bodies": [[b.name, repr(float(b.mass)), fl(b.com), fl(b.inertia)] for b in model.bodies],
-        "joints": [[j.name, j.type, j.parent, j.child, fl(j.parent_location), fl(j.parent_orientation),
-                    fl(j.child_location), fl(j.child_orientation), list(j.coordinates),
-                    [[fl(a.axis), list(a.coordinates), repr(a.function.key())] for a in j.spatial_transform]]
-                   for j in model.joints],
+        "joints": [
+            [
+                j.name,
+                j.type,
+                j.parent,
+                j.child,
+                fl(j.parent_location),
+                fl(j.parent_orientation),
+                fl(j.child_location),
+                fl(j.child_orientation),
+                list(j.coordinates),
+                [[fl(a.axis), list(a.coordinates), repr(a.function.key())] for a in j.spatial_transform],
+            ]
+            for j in model.joints
+        ],
         "free": [c.name for c in model.coordinates],
         "locked": [[c.name, repr(float(c.default_value))] for c in model.locked_coordinates],
     }
@@ -57,8 +72,7 @@ def _run_parallel(cmds, cwd, jobs):
         while pending and len(running) < jobs:
             cmd = pending.pop(0)
             try:
-                p = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True)
+                p = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             except OSError as exc:
                 for _, rp in running:
                     rp.kill()
@@ -99,13 +113,11 @@ def build(model, loaded_bodies=(), cache_dir=None, jobs=None, verbose=False):
                 fh.write(text)
         meta["c_bytes"] = sum(len(v) for v in files.values())
         cc = _compiler()
-        csrc = sorted([n for n in files if n.endswith(".c")],
-                      key=lambda n: -len(files[n]))
+        csrc = sorted([n for n in files if n.endswith(".c")], key=lambda n: -len(files[n]))
         t1 = time.perf_counter()
         jobs = jobs or max(1, os.cpu_count() or 1)
         _run_parallel([cc + CFLAGS + ["-c", n, "-o", n[:-2] + ".o"] for n in csrc], tmp, jobs)
-        _run_parallel([cc + ["-shared", "-o", "libocp.so"] + [n[:-2] + ".o" for n in csrc] + ["-lm"]],
-                      tmp, 1)
+        _run_parallel([cc + ["-shared", "-o", "libocp.so"] + [n[:-2] + ".o" for n in csrc] + ["-lm"]], tmp, 1)
         timings["compile_s"] = time.perf_counter() - t1
         record_hash(os.path.join(tmp, "libocp.so"))
         meta["timings"] = timings
@@ -131,12 +143,16 @@ def load(libdir, meta):
     """Load ``libdir/libocp.so`` with cffi after checking it against its recorded SHA-256."""
     path = os.path.join(libdir, "libocp.so")
     if not verified(path):
-        raise BuildError(f"{path} does not match the hash recorded when it was built (truncated or altered); "
-                         f"delete {libdir} to rebuild it")
+        raise BuildError(
+            f"{path} does not match the hash recorded when it was built (truncated or altered); "
+            f"delete {libdir} to rebuild it"
+        )
     ffi = cffi.FFI()
     ffi.cdef(meta["cdef"])
     try:
         lib = ffi.dlopen(path)
     except OSError as e:
-        raise BuildError(f"{path} cannot be loaded ({' '.join(str(e).split())}); delete {libdir} to rebuild it") from None
+        raise BuildError(
+            f"{path} cannot be loaded ({' '.join(str(e).split())}); delete {libdir} to rebuild it"
+        ) from None
     return ffi, lib

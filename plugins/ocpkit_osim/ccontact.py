@@ -9,6 +9,7 @@ its Jacobian in the entry order of the contact's wrench pattern, plus the per-sp
 their dense q / q̇ derivatives for the ``grf`` output.  The numpy component is the reference;
 both agree to rounding (tests/test_osim_model.py).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,11 +33,14 @@ int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double
             int jac, double *W, double *JW, double *F, double *dFq, double *dFu);
 """
 
-_SOURCE = r"""
+_SOURCE = (
+    r"""
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
-""" + _CDEF + r"""
+"""
+    + _CDEF
+    + r"""
 static inline double expit(double x) { return 1.0 / (1.0 + exp(-x)); }
 static inline void cross(const double *a, const double *b, double *o) {
     o[0] = a[1] * b[2] - a[2] * b[1]; o[1] = a[2] * b[0] - a[0] * b[2]; o[2] = a[0] * b[1] - a[1] * b[0];
@@ -159,6 +163,7 @@ int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double
     return 0;
 }
 """
+)
 
 
 def _i32(a) -> np.ndarray:
@@ -188,12 +193,23 @@ class CompiledSphereContact(SmoothSphereContact):
         self._keep = {
             "body": _i32([lb.index(s.body) for s in self.spheres]),
             "slot": _i32([lb.index(s.body) for s in self.spheres]),
-            "anc_off": _i32(anc_off), "anc_n": _i32([a.size for a in anc_list]),
-            "anc": _i32(np.concatenate(anc_list)), "joff": _i32([joff_body[i] for i in self.sbi]),
-            "loc": _f64(self.loc), "nrm": _f64(P.n), "h": _f64(P.h), "R": _f64(P.R),
+            "anc_off": _i32(anc_off),
+            "anc_n": _i32([a.size for a in anc_list]),
+            "anc": _i32(np.concatenate(anc_list)),
+            "joff": _i32([joff_body[i] for i in self.sbi]),
+            "loc": _f64(self.loc),
+            "nrm": _f64(P.n),
+            "h": _f64(P.h),
+            "R": _f64(P.R),
             "A": _f64((4.0 / 3.0) * (0.5 * P.E ** (2.0 / 3.0)) * np.sqrt(P.R * 0.5 * P.E ** (2.0 / 3.0))),
-            "c": _f64(P.c), "us": _f64(P.us), "ud": _f64(P.ud), "uv": _f64(P.uv), "vt": _f64(P.vt),
-            "cf": _f64(P.cf), "bd": _f64(P.bd), "bv": _f64(P.bv),
+            "c": _f64(P.c),
+            "us": _f64(P.us),
+            "ud": _f64(P.ud),
+            "uv": _f64(P.uv),
+            "vt": _f64(P.vt),
+            "cf": _f64(P.cf),
+            "bd": _f64(P.bd),
+            "bv": _f64(P.bv),
         }
         ffi = self.ffi
         t = ffi.new("ocp_ssc_tables *")
@@ -223,8 +239,13 @@ class CompiledSphereContact(SmoothSphereContact):
 
         def ptr(a):
             return ffi.from_buffer("double[]", a) if a is not None else ffi.NULL
-        if self.lib.ocp_ssc(self._t, n, ptr(pose), ptr(Kq), ptr(Kqd), int(bool(jac)), ptr(W), ptr(JW),
-                            ptr(F), ptr(dFq), ptr(dFu)) != 0:
+
+        if (
+            self.lib.ocp_ssc(
+                self._t, n, ptr(pose), ptr(Kq), ptr(Kqd), int(bool(jac)), ptr(W), ptr(JW), ptr(F), ptr(dFq), ptr(dFu)
+            )
+            != 0
+        ):
             raise ValueError("ocp_ssc: more than 64 coordinates")
         out = (W, JW, F, dFq, dFu)
         data.cache[key] = out

@@ -8,6 +8,7 @@ parameters are passed as arrays, so the C source is fixed and compiled once into
 (:func:`ocpkit.cbuild.load_kernels`).  The numpy :class:`~ocpkit_osim.muscles.DGFMuscles` is the
 reference; both agree to rounding (tests/test_osim_model.py).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -42,12 +43,15 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
             double *tau, double *J, double *FT);
 """
 
-_SOURCE = r"""
+_SOURCE = (
+    r"""
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-""" + _CDEF + r"""
+"""
+    + _CDEF
+    + r"""
 /* out[o[e]] += T[ix0] T[ix1] T[ix2] T[ix3] coef[e] for terms e in order, with o sorted (the
    terms of one output are one run): the run is summed in a register (0 + t1 + t2 + …, the same
    additions in the same order as through memory) and stored once. */
@@ -165,6 +169,7 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
     return 0;
 }
 """
+)
 
 
 def _i32(a) -> np.ndarray:
@@ -212,6 +217,7 @@ class CompiledDGFMuscles(DGFMuscles):
             idx = (paths._tdof[term_idx] * E + paths._texp[term_idx]) * 3 + ordr
             out = np.repeat(np.arange(nout), np.diff(np.append(start, term_idx.size)))
             return _i32(idx.reshape(-1, _SLOTS)), _i32(out), _f64(paths._tcoef[term_idx])
+
         nterm = paths._tdof.shape[0]
         empty = (_i32(np.zeros((0, 4))), _i32([]), _f64([]))
         Lt = table(np.arange(nterm), np.zeros_like(paths._tdof), paths._tstart, paths.nmus)
@@ -219,19 +225,49 @@ class CompiledDGFMuscles(DGFMuscles):
         Tt = table(paths._t_term, paths._t_ord, paths._t_start, paths.ntriples) if paths.ntriples else empty
         p = params
         self._keep = {
-            "lo": _f64(paths.lo), "hi": _f64(paths.hi),
-            "Lidx": Lt[0], "Lout": Lt[1], "Lcoef": Lt[2], "Pidx": Pt[0], "Pout": Pt[1], "Pcoef": Pt[2],
-            "Tidx": Tt[0], "Tout": Tt[1], "Tcoef": Tt[2],
-            "pair_m": _i32(pr[:, 0]), "pair_d": _i32(pr[:, 1]), "tri_pa": _i32(tri_pa),
-            "tri_b": _i32(tr[:, 2] if len(tr) else []), "tri_pos": _i32(tri_pos),
-            "e_pa": _i32(e_pa), "e_pb": _i32(e_pb), "e_pos": _i32(e_pos),
-            "Fiso": _f64(p.Fiso), "lopt": _f64(p.lopt), "lts": _f64(p.lts), "w": _f64(p.width),
-            "vmax": _f64(p.vmax), "wscale": _f64(p.width_scale), "damping": _f64(p.damping),
-            "e0": _f64(p.e0), "passive": _f64(np.asarray(p.passive_on, float)),
-            "bact": _f64(B_ACT), "dfv": _f64([D1, D2, D3, D4, KPE, MIN_NORM_FIBER_LENGTH]),
+            "lo": _f64(paths.lo),
+            "hi": _f64(paths.hi),
+            "Lidx": Lt[0],
+            "Lout": Lt[1],
+            "Lcoef": Lt[2],
+            "Pidx": Pt[0],
+            "Pout": Pt[1],
+            "Pcoef": Pt[2],
+            "Tidx": Tt[0],
+            "Tout": Tt[1],
+            "Tcoef": Tt[2],
+            "pair_m": _i32(pr[:, 0]),
+            "pair_d": _i32(pr[:, 1]),
+            "tri_pa": _i32(tri_pa),
+            "tri_b": _i32(tr[:, 2] if len(tr) else []),
+            "tri_pos": _i32(tri_pos),
+            "e_pa": _i32(e_pa),
+            "e_pb": _i32(e_pb),
+            "e_pos": _i32(e_pos),
+            "Fiso": _f64(p.Fiso),
+            "lopt": _f64(p.lopt),
+            "lts": _f64(p.lts),
+            "w": _f64(p.width),
+            "vmax": _f64(p.vmax),
+            "wscale": _f64(p.width_scale),
+            "damping": _f64(p.damping),
+            "e0": _f64(p.e0),
+            "passive": _f64(np.asarray(p.passive_on, float)),
+            "bact": _f64(B_ACT),
+            "dfv": _f64([D1, D2, D3, D4, KPE, MIN_NORM_FIBER_LENGTH]),
         }
-        self._tab = dict(nm=self.nm, ndof=self.ndof, nexp=E, npairs=paths.npairs, ntriples=paths.ntriples,
-                         nL=Lt[1].size, nP=Pt[1].size, nT=Tt[1].size, ne=e_pa.size, nqq=uk.size)
+        self._tab = dict(
+            nm=self.nm,
+            ndof=self.ndof,
+            nexp=E,
+            npairs=paths.npairs,
+            ntriples=paths.ntriples,
+            nL=Lt[1].size,
+            nP=Pt[1].size,
+            nT=Tt[1].size,
+            ne=e_pa.size,
+            nqq=uk.size,
+        )
 
     def setup(self, ctx):
         super().setup(ctx)
@@ -256,6 +292,7 @@ class CompiledDGFMuscles(DGFMuscles):
 
         def ptr(a):
             return ffi.from_buffer("double[]", a) if a is not None else ffi.NULL
+
         if self.lib.ocp_dgf(self._t, n, ptr(z), z.shape[1], int(bool(jac)), ptr(tau), ptr(J), ptr(FT)) != 0:
             raise MemoryError("ocp_dgf: out of memory")
         return tau, J, FT
@@ -273,5 +310,7 @@ class CompiledDGFMuscles(DGFMuscles):
     def outputs(self):
         out = super().outputs()
         f = out["muscle_forces"]
-        out["muscle_forces"] = Output(f.labels, f.pattern, lambda data, jac: (self.compiled(data.z, False, True)[2], None), "N")
+        out["muscle_forces"] = Output(
+            f.labels, f.pattern, lambda data, jac: (self.compiled(data.z, False, True)[2], None), "N"
+        )
         return out

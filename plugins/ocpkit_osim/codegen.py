@@ -7,6 +7,7 @@ is recorded on a *tape* of scalar operations with hash-consing and constant fold
 Jacobians are obtained by forward-mode differentiation of the tape (memoised per direction,
 only structural non-zeros are kept).  The C emitted is split into several translation units.
 """
+
 from __future__ import annotations
 
 import math
@@ -27,12 +28,12 @@ class Tape:
     def __init__(self):
         self.ops = []
         self.args = []
-        self.val = {}          # const node -> value
-        self.primal = []       # created in primal mode?
+        self.val = {}  # const node -> value
+        self.primal = []  # created in primal mode?
         self.memo = {}
         self.cmemo = {}
-        self.inputs = {}       # (array name, index) -> node
-        self.input_of = {}     # node -> (array name, index)
+        self.inputs = {}  # (array name, index) -> node
+        self.input_of = {}  # node -> (array name, index)
         self.mode_primal = True
         self.ZERO = self.const(0.0)
         self.ONE = self.const(1.0)
@@ -173,11 +174,13 @@ class Tape:
 
     def cross(self, u, v):
         m = self.mul
-        return [self.sub(m(u[1], v[2]), m(u[2], v[1])),
-                self.sub(m(u[2], v[0]), m(u[0], v[2])),
-                self.sub(m(u[0], v[1]), m(u[1], v[0]))]
+        return [
+            self.sub(m(u[1], v[2]), m(u[2], v[1])),
+            self.sub(m(u[2], v[0]), m(u[0], v[2])),
+            self.sub(m(u[0], v[1]), m(u[1], v[0])),
+        ]
 
-    def matvec(self, R, v):      # R: 3x3 nested list
+    def matvec(self, R, v):  # R: 3x3 nested list
         return [self.dot(R[i], v) for i in range(3)]
 
     def matTvec(self, R, v):
@@ -200,7 +203,7 @@ class Differentiator:
     def __init__(self, tape, splines):
         self.t = tape
         self.splines = splines
-        self.memo = {}   # direction node -> {node: tangent node}
+        self.memo = {}  # direction node -> {node: tangent node}
 
     def d(self, node, direction):
         t = self.t
@@ -237,8 +240,7 @@ class Differentiator:
                 r = t.neg(memo[a])
             elif op == "mul":
                 da, db = memo[a], memo[b]
-                r = t.add(t.mul(da, b) if da != t.ZERO else t.ZERO,
-                          t.mul(a, db) if db != t.ZERO else t.ZERO)
+                r = t.add(t.mul(da, b) if da != t.ZERO else t.ZERO, t.mul(a, db) if db != t.ZERO else t.ZERO)
             elif op in ("sin", "cos", "spl"):
                 x = b if op == "spl" else a
                 dx = memo[x]
@@ -268,10 +270,12 @@ _SPL_CLASSES = {}
 def _spline_fn(fid, order):
     key = (fid, order)
     if key not in _SPL_CLASSES:
+
         def fdiff(self, argindex=1, _f=fid, _o=order):
             if _o + 1 >= 4:
                 return sp.S.Zero
             return _spline_fn(_f, _o + 1)(self.args[0])
+
         cls = type(f"ocpspl{fid}_{order}", (sp.Function,), {"nargs": 1, "fdiff": fdiff})
         cls._ocp = (fid, order)
         _SPL_CLASSES[key] = cls
@@ -318,15 +322,20 @@ def factored_joint(joint, free, dependent):
     (a walker knee): its expressions are kept factored instead of expanded.
 
     free: names of the free coordinates; dependent: {name: (independent, function)}."""
+
     def res(cn, depth=0):
         if cn in free:
             return cn
         if cn in dependent and depth < 8:
             return res(dependent[cn][0], depth + 1)
         return None
+
     dofs = {res(c) for c in joint.coordinates} - {None}
-    rots = [a for a in joint.spatial_transform[:3] if a.coordinates and res(a.coordinates[0]) is not None
-            and not isinstance(a.function, Constant)]
+    rots = [
+        a
+        for a in joint.spatial_transform[:3]
+        if a.coordinates and res(a.coordinates[0]) is not None and not isinstance(a.function, Constant)
+    ]
     return len(dofs) == 1 and len(rots) >= 2
 
 
@@ -431,12 +440,11 @@ def joint_symbolic(joint, free_index, locked_values, splines, dependent=None):
     p = p.applyfunc(expand)
     omega_C = (RCM_s * omega_M).applyfunc(expand)
     v_rel = p.applyfunc(tdiff)
-    a_rel = sp.Matrix([tdiff(e) + sum((sp.diff(e, qd) * qdd for qd, qdd in zip(qds, qdds)), sp.S.Zero)
-                       for e in v_rel])
-    alpha = sp.Matrix([tdiff(e) + sum((sp.diff(e, qd) * qdd for qd, qdd in zip(qds, qdds)), sp.S.Zero)
-                       for e in omega_C])
-    out = {"R": list(RPC), "p": list(p), "w": list(omega_C), "al": list(alpha),
-           "v": list(v_rel), "a": list(a_rel)}
+    a_rel = sp.Matrix([tdiff(e) + sum((sp.diff(e, qd) * qdd for qd, qdd in zip(qds, qdds)), sp.S.Zero) for e in v_rel])
+    alpha = sp.Matrix(
+        [tdiff(e) + sum((sp.diff(e, qd) * qdd for qd, qdd in zip(qds, qdds)), sp.S.Zero) for e in omega_C]
+    )
+    out = {"R": list(RPC), "p": list(p), "w": list(omega_C), "al": list(alpha), "v": list(v_rel), "a": list(a_rel)}
     for k, (q, qd) in enumerate(zip(qs, qds)):
         out[f"Sw{k}"] = [sp.diff(e, qd) for e in omega_C]
         dp = sp.Matrix([sp.diff(e, q) for e in p])
@@ -492,8 +500,7 @@ class ModelTape:
         nd = self.ndof = len(model.coordinates)
         free_index = {c.name: i for i, c in enumerate(model.coordinates)}
         locked = {c.name: c.default_value for c in model.locked_coordinates}
-        dependent = {d.name: (d.independent, d.function)
-                     for d in getattr(model, "dependent_coordinates", [])}
+        dependent = {d.name: (d.independent, d.function) for d in getattr(model, "dependent_coordinates", [])}
         self.body_names = [b.name for b in model.bodies]
         self.loaded = list(loaded_bodies)
         for b in self.loaded:
@@ -526,18 +533,17 @@ class ModelTape:
             nodes = [_to_tape(t, e_, env, self.splines) for e_ in red]
             d, pos = {}, 0
             for k, n in names:
-                d[k] = nodes[pos:pos + n]
+                d[k] = nodes[pos : pos + n]
                 pos += n
             d["R"] = [d["R"][0:3], d["R"][3:6], d["R"][6:9]]
             J[j.child] = (j, dofs, d)
             self.joint_dofs[j.child] = dofs
 
         # forward pass (body frames)
-        g = [t.const(-x) for x in model.gravity]   # base acceleration = -gravity
+        g = [t.const(-x) for x in model.gravity]  # base acceleration = -gravity
         Z3 = [t.ZERO] * 3
         st = {"ground": dict(w=Z3, al=Z3, a=g, RG=t.cmat(np.eye(3)), O=Z3, wG=Z3, vG=Z3)}
         self.anc = {"ground": []}
-        bodies = {b.name: b for b in model.bodies}
         f_, n_ = {}, {}
         for b in model.bodies:
             j, dofs, d = J[b.name]
@@ -571,8 +577,8 @@ class ModelTape:
                 f, n = list(Z3), list(Z3)
             if b.name in self.loaded:
                 k = self.loaded.index(b.name)
-                F = wr[6 * k:6 * k + 3]
-                M = wr[6 * k + 3:6 * k + 6]
+                F = wr[6 * k : 6 * k + 3]
+                M = wr[6 * k + 3 : 6 * k + 6]
                 Fb = t.matTvec(RG, F)
                 Mb = t.matTvec(RG, t.vsub(M, t.cross(O, F)))
                 f = t.vsub(f, Fb)
@@ -583,7 +589,7 @@ class ModelTape:
         for b in reversed(model.bodies):
             j, dofs, d = J[b.name]
             F, N = f_[b.name], n_[b.name]
-            for k, dof in enumerate(dofs):   # a coupled dof may move several joints: sum
+            for k, dof in enumerate(dofs):  # a coupled dof may move several joints: sum
                 tau[dof] = t.add(tau[dof], t.add(t.dot(d[f"Sw{k}"], N), t.dot(d[f"Sv{k}"], F)))
             if j.parent != "ground":
                 R = d["R"]
@@ -622,15 +628,15 @@ class ModelTape:
                     if br != bc and is_desc(br, bc):
                         return True
             return False
-        together = set()   # structurally non-zero M entries: dofs moving a common body
+
+        together = set()  # structurally non-zero M entries: dofs moving a common body
         for anc in self.anc.values():
             for r in anc:
                 for c in anc:
                     together.add((r, c))
         rows = {}
         for c in range(self.ndof):
-            rows[c] = [r for r in range(self.ndof) if (r, c) in together
-                       and (below(r, c) or not below(c, r))]
+            rows[c] = [r for r in range(self.ndof) if (r, c) in together and (below(r, c) or not below(c, r))]
         return rows
 
     def jacobian(self, outputs, directions, rows=None):
@@ -723,6 +729,7 @@ class CEmitter:
             if store is not None and n in store and n not in local:
                 return f"wk[{store[n]}]"
             return f"x{n}"
+
         return ref
 
     def body(self, roots, assigns, store=None, save=None, save_fmt="wk[{}]", extra=None):
@@ -761,6 +768,7 @@ class CEmitter:
             if n in store:
                 return f"WK({store[n]})"
             return f"x{n}"
+
         lines = []
         for n in nodes:
             op = t.ops[n]
@@ -780,27 +788,37 @@ class CEmitter:
             n = len(s.x)
             arr = lambda nm, v: f"static const double ocp_s{k}_{nm}[{n}] = {{{', '.join(repr(float(x)) for x in v)}}};"
             out += [arr("x", s.x), arr("y", s.y), arr("b", s.b), arr("c", s.c), arr("d", s.d)]
-            out.append(f"static inline int ocp_s{k}_seg(double x) {{ int lo = 0, hi = {n - 2};"
-                       f" while (lo < hi) {{ int mid = (lo + hi + 1) / 2; if (ocp_s{k}_x[mid] <= x) lo = mid;"
-                       f" else hi = mid - 1; }} return lo; }}")
+            out.append(
+                f"static inline int ocp_s{k}_seg(double x) {{ int lo = 0, hi = {n - 2};"
+                f" while (lo < hi) {{ int mid = (lo + hi + 1) / 2; if (ocp_s{k}_x[mid] <= x) lo = mid;"
+                f" else hi = mid - 1; }} return lo; }}"
+            )
             X, Y, B, C, D = (f"ocp_s{k}_{c}" for c in "xybcd")
-            out.append(f"static inline double ocp_spl{k}_0(double x) {{"
-                       f" if (x < {X}[0]) return {Y}[0] + {B}[0] * (x - {X}[0]);"
-                       f" if (x > {X}[{n - 1}]) return {Y}[{n - 1}] + {B}[{n - 1}] * (x - {X}[{n - 1}]);"
-                       f" int i = ocp_s{k}_seg(x); double h = x - {X}[i];"
-                       f" return {Y}[i] + h * ({B}[i] + h * ({C}[i] + h * {D}[i])); }}")
-            out.append(f"static inline double ocp_spl{k}_1(double x) {{"
-                       f" if (x < {X}[0]) return {B}[0];"
-                       f" if (x > {X}[{n - 1}]) return {B}[{n - 1}];"
-                       f" int i = ocp_s{k}_seg(x); double h = x - {X}[i];"
-                       f" return {B}[i] + h * (2.0 * {C}[i] + 3.0 * {D}[i] * h); }}")
-            out.append(f"static inline double ocp_spl{k}_2(double x) {{"
-                       f" if (x < {X}[0] || x > {X}[{n - 1}]) return 0.0;"
-                       f" int i = ocp_s{k}_seg(x); double h = x - {X}[i];"
-                       f" return 2.0 * {C}[i] + 6.0 * {D}[i] * h; }}")
-            out.append(f"static inline double ocp_spl{k}_3(double x) {{"
-                       f" if (x < {X}[0] || x > {X}[{n - 1}]) return 0.0;"
-                       f" return 6.0 * {D}[ocp_s{k}_seg(x)]; }}")
+            out.append(
+                f"static inline double ocp_spl{k}_0(double x) {{"
+                f" if (x < {X}[0]) return {Y}[0] + {B}[0] * (x - {X}[0]);"
+                f" if (x > {X}[{n - 1}]) return {Y}[{n - 1}] + {B}[{n - 1}] * (x - {X}[{n - 1}]);"
+                f" int i = ocp_s{k}_seg(x); double h = x - {X}[i];"
+                f" return {Y}[i] + h * ({B}[i] + h * ({C}[i] + h * {D}[i])); }}"
+            )
+            out.append(
+                f"static inline double ocp_spl{k}_1(double x) {{"
+                f" if (x < {X}[0]) return {B}[0];"
+                f" if (x > {X}[{n - 1}]) return {B}[{n - 1}];"
+                f" int i = ocp_s{k}_seg(x); double h = x - {X}[i];"
+                f" return {B}[i] + h * (2.0 * {C}[i] + 3.0 * {D}[i] * h); }}"
+            )
+            out.append(
+                f"static inline double ocp_spl{k}_2(double x) {{"
+                f" if (x < {X}[0] || x > {X}[{n - 1}]) return 0.0;"
+                f" int i = ocp_s{k}_seg(x); double h = x - {X}[i];"
+                f" return 2.0 * {C}[i] + 6.0 * {D}[i] * h; }}"
+            )
+            out.append(
+                f"static inline double ocp_spl{k}_3(double x) {{"
+                f" if (x < {X}[0] || x > {X}[{n - 1}]) return 0.0;"
+                f" return 6.0 * {D}[ocp_s{k}_seg(x)]; }}"
+            )
         return "\n".join(out) + "\n"
 
 
@@ -825,10 +843,13 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     files = {"ocp_splines.h": em.spline_header()}
     SIG_IN = "const double *q, const double *qd, const double *qdd, const double *w"
     hdr = ['#include "ocp_splines.h"', ""]
-    vhdr = ['#include "ocp_splines.h"',
-            "typedef double v2d __attribute__((vector_size(16)));",
-            "#define VC(c) ((v2d){c, c})",
-            "#define WK(k) (*(const v2d *)(wk + 2 * (k)))", ""]
+    vhdr = [
+        '#include "ocp_splines.h"',
+        "typedef double v2d __attribute__((vector_size(16)));",
+        "#define VC(c) ((v2d){c, c})",
+        "#define WK(k) (*(const v2d *)(wk + 2 * (k)))",
+        "",
+    ]
 
     # ---------------- tau Jacobian entries, by input block
     blocks = {"q": mt.qn, "qdot": mt.qdn, "qddot": mt.qddn, "wrench": mt.wn}
@@ -851,7 +872,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
 
     # ---------------- kinematics (ground) of all bodies
     nb = len(mt.body_names)
-    kin_out = []   # flat per body: O(3) R(9) v(3) w(3)
+    kin_out = []  # flat per body: O(3) R(9) v(3) w(3)
     for bn in mt.body_names:
         s = mt.kin[bn]
         kin_out += s["O"] + [s["RG"][i][j] for i in range(3) for j in range(3)] + s["vG"] + s["wG"]
@@ -863,7 +884,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     kq = mt.jacobian(kin_out, mt.qn)
     vw_out = []
     for b in range(nb):
-        vw_out += kin_out[18 * b + 12:18 * b + 18]
+        vw_out += kin_out[18 * b + 12 : 18 * b + 18]
     kqd = mt.jacobian(vw_out, mt.qdn)
 
     # ---------------- primal functions
@@ -872,22 +893,29 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     src.append(f"static void ocp_tau1({SIG_IN}, double *tau) {{")
     src += em.body(mt.tau, [(f"tau[{i}]", n) for i, n in enumerate(mt.tau)])
     src.append("}")
-    src.append("void ocp_tau(int n, const double *Q, const double *QD, const double *QDD, "
-               "const double *W, double *TAU) {")
-    src.append(f"  for (int k = 0; k < n; ++k) ocp_tau1(Q + k * {nd}, QD + k * {nd}, QDD + k * {nd}, "
-               f"W + k * {max(nw, 0)}, TAU + k * {nd});")
+    src.append(
+        "void ocp_tau(int n, const double *Q, const double *QD, const double *QDD, const double *W, double *TAU) {"
+    )
+    src.append(
+        f"  for (int k = 0; k < n; ++k) ocp_tau1(Q + k * {nd}, QD + k * {nd}, QDD + k * {nd}, "
+        f"W + k * {max(nw, 0)}, TAU + k * {nd});"
+    )
     src.append("}")
     # forward kinematics (positions, rotations)
-    src.append(f"static void ocp_pose1(const double *q, double *out) {{")
+    src.append("static void ocp_pose1(const double *q, double *out) {")
     src += em.body(pos_out, [(f"out[{i}]", n) for i, n in enumerate(pos_out)])
     src.append("}")
-    src.append(f"void ocp_pose(int n, const double *Q, double *OUT) {{")
+    src.append("void ocp_pose(int n, const double *Q, double *OUT) {")
     src.append(f"  for (int k = 0; k < n; ++k) ocp_pose1(Q + k * {nd}, OUT + k * {12 * nb});")
     src.append("}")
 
     # ---------------- tau jacobian: primal with stores, then groups
-    all_ent = [("Jq", e) for e in jac["q"]] + [("Jqd", e) for e in jac["qdot"]] + \
-              [("Jqdd", e) for e in jac_qdd_computed] + [("Jw", e) for e in jac["wrench"]]
+    all_ent = (
+        [("Jq", e) for e in jac["q"]]
+        + [("Jqd", e) for e in jac["qdot"]]
+        + [("Jqdd", e) for e in jac_qdd_computed]
+        + [("Jw", e) for e in jac["wrench"]]
+    )
     idx_in_block = {}
     for key, arr in (("q", "Jq"), ("qdot", "Jqd"), ("qddot", "Jqdd"), ("wrench", "Jw")):
         for k, e in enumerate(jac[key]):
@@ -897,7 +925,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     colgroups = {}
     for arr, e in all_ent:
         colgroups.setdefault((arr, e[1]), []).append(e)
-    kin_body = {b: [] for b in range(nb)}   # per body: (array, row within body, col, node)
+    kin_body = {b: [] for b in range(nb)}  # per body: (array, row within body, col, node)
     for e in kq:
         kin_body[e[0] // 18].append(("Kq", e[0] % 18, e[1], e[2]))
     for e in kqd:
@@ -924,7 +952,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
             for n in em.needed(roots, stop=primal_set):
                 a, b = t.args[n]
                 op = t.ops[n]
-                for x in ((a,) if op in ("neg", "sin", "cos") else (b,) if op == "spl" else (a, b)):
+                for x in (a,) if op in ("neg", "sin", "cos") else (b,) if op == "spl" else (a, b):
                     if x in primal_set and x not in t.val and t.ops[x] != "in":
                         refs.add(x)
             for e in roots:
@@ -934,10 +962,10 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
 
     # tau jac: two nodes at a time (SSE2 lanes) in the tangent code
     refs = primal_refs(tau_groups, colgroups)
-    for grp in tau_groups:   # inputs used directly by tangent code are also packed into wk
+    for grp in tau_groups:  # inputs used directly by tangent code are also packed into wk
         for n in em.needed([e[2] for k in grp for e in colgroups[k]], stop=primal_set):
             a, b = t.args[n]
-            for x in ((a,) if t.ops[n] == "neg" else (a, b)):
+            for x in (a,) if t.ops[n] == "neg" else (a, b):
                 if x is not None and not isinstance(x, tuple) and t.ops[x] == "in":
                     refs.add(x)
         for k in grp:
@@ -946,8 +974,10 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
                     refs.add(e[2])
     store = {n: i for i, n in enumerate(sorted(refs))}
     nwk_tau = max(1, len(store))
-    SIG_V = ("const double *wk, double *Jq0, double *Jqd0, double *Jqdd0, double *Jw0, "
-             "double *Jq1, double *Jqd1, double *Jqdd1, double *Jw1")
+    SIG_V = (
+        "const double *wk, double *Jq0, double *Jqd0, double *Jqdd0, double *Jw0, "
+        "double *Jq1, double *Jqd1, double *Jqdd1, double *Jw1"
+    )
     for gi, grp in enumerate(tau_groups):
         assigns2, roots = [], []
         for k in grp:
@@ -962,26 +992,40 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
         files[f"ocp_jt_g{gi}.c"] = "\n".join(lines) + "\n"
         src.append(f"void ocp_jt_g{gi}({SIG_V});")
     src.append(f"static void ocp_jt_prim({SIG_IN}, double *wk, double *pout) {{")
-    src += em.body(list(store.keys()) + list(mt.tau), [(f"pout[{i}]", n) for i, n in enumerate(mt.tau)],
-                   save=store, save_fmt="wk[2 * {}]")
+    src += em.body(
+        list(store.keys()) + list(mt.tau),
+        [(f"pout[{i}]", n) for i, n in enumerate(mt.tau)],
+        save=store,
+        save_fmt="wk[2 * {}]",
+    )
     src.append("}")
     mirror_lines = [f"    Jqdd{{L}}[{d}] = Jqdd{{L}}[{s_}];" for d, s_ in mirrors]
-    src.append("void ocp_taujac(int n, const double *Q, const double *QD, const double *QDD, "
-               "const double *W, double *TAU, double *JQ, double *JQD, double *JQDD, double *JW) {")
+    src.append(
+        "void ocp_taujac(int n, const double *Q, const double *QD, const double *QDD, "
+        "const double *W, double *TAU, double *JQ, double *JQD, double *JQDD, double *JW) {"
+    )
     src.append(f"  double wk[2 * {nwk_tau}] __attribute__((aligned(16)));")
-    src.append(f"  double sT[{nd}], sJq[{max(1, nnz['q'])}], sJqd[{max(1, nnz['qdot'])}], "
-               f"sJqdd[{max(1, nnz['qddot'])}], sJw[{max(1, nnz['wrench'])}];")
+    src.append(
+        f"  double sT[{nd}], sJq[{max(1, nnz['q'])}], sJqd[{max(1, nnz['qdot'])}], "
+        f"sJqdd[{max(1, nnz['qddot'])}], sJw[{max(1, nnz['wrench'])}];"
+    )
     src.append("  for (int k = 0; k < n; k += 2) {")
     src.append("    const int k1 = (k + 1 < n) ? k + 1 : k;")
     src.append(f"    ocp_jt_prim(Q + k * {nd}, QD + k * {nd}, QDD + k * {nd}, W + k * {nw}, wk, TAU + k * {nd});")
-    src.append(f"    ocp_jt_prim(Q + k1 * {nd}, QD + k1 * {nd}, QDD + k1 * {nd}, W + k1 * {nw}, wk + 1, "
-               f"(k1 > k) ? TAU + k1 * {nd} : sT);")
-    src.append(f"    double *Jq0 = JQ + k * {nnz['q']}, *Jqd0 = JQD + k * {nnz['qdot']}, "
-               f"*Jqdd0 = JQDD + k * {nnz['qddot']}, *Jw0 = JW + k * {nnz['wrench']};")
-    src.append(f"    double *Jq1 = (k1 > k) ? JQ + k1 * {nnz['q']} : sJq, "
-               f"*Jqd1 = (k1 > k) ? JQD + k1 * {nnz['qdot']} : sJqd, "
-               f"*Jqdd1 = (k1 > k) ? JQDD + k1 * {nnz['qddot']} : sJqdd, "
-               f"*Jw1 = (k1 > k) ? JW + k1 * {nnz['wrench']} : sJw;")
+    src.append(
+        f"    ocp_jt_prim(Q + k1 * {nd}, QD + k1 * {nd}, QDD + k1 * {nd}, W + k1 * {nw}, wk + 1, "
+        f"(k1 > k) ? TAU + k1 * {nd} : sT);"
+    )
+    src.append(
+        f"    double *Jq0 = JQ + k * {nnz['q']}, *Jqd0 = JQD + k * {nnz['qdot']}, "
+        f"*Jqdd0 = JQDD + k * {nnz['qddot']}, *Jw0 = JW + k * {nnz['wrench']};"
+    )
+    src.append(
+        f"    double *Jq1 = (k1 > k) ? JQ + k1 * {nnz['q']} : sJq, "
+        f"*Jqd1 = (k1 > k) ? JQD + k1 * {nnz['qdot']} : sJqd, "
+        f"*Jqdd1 = (k1 > k) ? JQDD + k1 * {nnz['qddot']} : sJqdd, "
+        f"*Jw1 = (k1 > k) ? JW + k1 * {nnz['wrench']} : sJw;"
+    )
     for gi in range(len(tau_groups)):
         src.append(f"    ocp_jt_g{gi}(wk, Jq0, Jqd0, Jqdd0, Jw0, Jq1, Jqd1, Jqdd1, Jw1);")
     for L in "01":
@@ -1006,7 +1050,6 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
             a = parent_idx[a]
         anc_of[b] = chain
     refs = set()
-    loc = {}   # node -> C expression of an already computed derivative value, per body
     extra_for = {}
     for b in range(nb):
         ex = {}
@@ -1018,7 +1061,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
         roots = [x[3] for x in kin_body[b]]
         for n_ in em.needed(roots, stop=primal_set | set(ex)):
             a_, b_ = t.args[n_]
-            for x in ((a_,) if t.ops[n_] == "neg" else (a_, b_)):
+            for x in (a_,) if t.ops[n_] == "neg" else (a_, b_):
                 if x in primal_set and x not in t.val and t.ops[x] != "in":
                     refs.add(x)
         for x in roots:
@@ -1029,8 +1072,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     SIG_K = "const double *q, const double *qd, const double *wk, double *const *KQB, double *const *KQDB"
     body_src = {}
     for b in range(nb):
-        assigns = [(f"{'KQB' if arr == 'Kq' else 'KQDB'}[{b}][{r * nd + c}]", node)
-                   for arr, r, c, node in kin_body[b]]
+        assigns = [(f"{'KQB' if arr == 'Kq' else 'KQDB'}[{b}][{r * nd + c}]", node) for arr, r, c, node in kin_body[b]]
         lines = [f"void ocp_jk_b{b}({SIG_K}) {{"]
         lines += em.body([a[1] for a in assigns], assigns, store=store, extra=extra_for[b])
         lines.append("}")
@@ -1047,19 +1089,22 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     for b in range(nb):
         src.append(f"void ocp_jk_b{b}({SIG_K});")
     src.append("static void ocp_jk_prim(const double *q, const double *qd, double *wk, double *pout) {")
-    src += em.body(list(store.keys()) + list(kin_out), [(f"pout[{i}]", n_) for i, n_ in enumerate(kin_out)],
-                   save=store)
+    src += em.body(list(store.keys()) + list(kin_out), [(f"pout[{i}]", n_) for i, n_ in enumerate(kin_out)], save=store)
     src.append("}")
     src.append(f"static const int ocp_parent[{nb}] = {{{', '.join(str(p_) for p_ in parent_idx)}}};")
-    src.append("void ocp_kinjac(int n, const double *Q, const double *QD, int nsel, const int *sel, "
-               "double *KIN, double *KQ, double *KQD) {")
+    src.append(
+        "void ocp_kinjac(int n, const double *Q, const double *QD, int nsel, const int *sel, "
+        "double *KIN, double *KQ, double *KQD) {"
+    )
     src.append(f"  double wk[{nwk_kin}];")
     src.append(f"  double scq[{nb * 18 * nd}], scqd[{nb * 6 * nd}];")
     src.append(f"  double *kqb[{nb}], *kqdb[{nb}];")
     src.append(f"  int need[{nb}] = {{0}}, slot[{nb}];")
     src.append(f"  for (int b = 0; b < {nb}; ++b) slot[b] = -1;")
-    src.append("  for (int j = 0; j < nsel; ++j) { slot[sel[j]] = j;"
-               " for (int b = sel[j]; b >= 0; b = ocp_parent[b]) need[b] = 1; }")
+    src.append(
+        "  for (int j = 0; j < nsel; ++j) { slot[sel[j]] = j;"
+        " for (int b = sel[j]; b >= 0; b = ocp_parent[b]) need[b] = 1; }"
+    )
     src.append("  for (int k = 0; k < n; ++k) {")
     src.append(f"    const double *q = Q + k * {nd}, *qd = QD + k * {nd};")
     src.append(f"    ocp_jk_prim(q, qd, wk, KIN + k * {18 * nb});")
@@ -1067,13 +1112,16 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     src.append(f"      kqb[b] = slot[b] >= 0 ? KQ + ((long)k * nsel + slot[b]) * {18 * nd} : scq + b * {18 * nd};")
     src.append(f"      kqdb[b] = slot[b] >= 0 ? KQD + ((long)k * nsel + slot[b]) * {6 * nd} : scqd + b * {6 * nd};")
     src.append("    }")
-    src.append("    for (int b = 0; b < nb_; ++b) if (need[b]) ocp_jk_tab[b](q, qd, wk, kqb, kqdb);"
-               .replace("nb_", str(nb)))
+    src.append(
+        "    for (int b = 0; b < nb_; ++b) if (need[b]) ocp_jk_tab[b](q, qd, wk, kqb, kqdb);".replace("nb_", str(nb))
+    )
     src.append("  }")
     src.append("}")
     # dispatch table must precede ocp_kinjac
-    tab = (f"typedef void (*ocp_jk_fn)({SIG_K});\n"
-           f"static const ocp_jk_fn ocp_jk_tab[{nb}] = {{{', '.join(f'ocp_jk_b{b}' for b in range(nb))}}};")
+    tab = (
+        f"typedef void (*ocp_jk_fn)({SIG_K});\n"
+        f"static const ocp_jk_fn ocp_jk_tab[{nb}] = {{{', '.join(f'ocp_jk_b{b}' for b in range(nb))}}};"
+    )
     ki = [i for i, l in enumerate(src) if l.startswith("void ocp_kinjac(")][0]
     src.insert(ki, tab)
     files["ocp_main.c"] = "\n".join(src) + "\n"
@@ -1088,12 +1136,17 @@ void ocp_kinjac(int n, const double *Q, const double *QD, int nsel, const int *s
 """
     meta = {
         "generator": GENERATOR_VERSION,
-        "ndof": nd, "nwrench": nw, "body_names": mt.body_names, "loaded_bodies": mt.loaded,
+        "ndof": nd,
+        "nwrench": nw,
+        "body_names": mt.body_names,
+        "loaded_bodies": mt.loaded,
         "patterns": {k: [list(map(int, v[0])), list(map(int, v[1]))] for k, v in patterns.items()},
         "ancestors": {bn: mt.anc[bn] for bn in mt.body_names},
         "cdef": cdef,
         "tape_nodes": len(t.ops),
-        "n_tau_groups": len(tau_groups), "n_kin_groups": len(kin_files),
-        "stmts_taujac": tau_cost, "stmts_kinjac": kin_cost,
+        "n_tau_groups": len(tau_groups),
+        "n_kin_groups": len(kin_files),
+        "stmts_taujac": tau_cost,
+        "stmts_kinjac": kin_cost,
     }
     return files, meta

@@ -10,11 +10,12 @@ passive moments, actuators), ``W`` the channel ``wrench`` (per loaded body: forc
 moment about the ground origin, N and N·m) and ``ID = M q̈ + c − g − Q_ext(W)``.  ``scale`` is the
 body weight for runMaD (EOM in BW).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from ocpkit.model import Component, ModelContext, ModelError, NodeData, Output
+from ocpkit.model import Component, ModelContext, ModelError, NodeData
 from ocpkit.sparse import Pattern
 from ocpkit.variables import Variable
 
@@ -61,12 +62,15 @@ class SkeletonComponent(Component):
 
     def states(self):
         lo, hi = (self.sk.q_lower, self.sk.q_upper) if self.q_bounds is None else self.q_bounds
-        unit = [{"rotational": "rad", "translational": "m"}.get(c.motion_type, "")
-                for c in self.sk.model.coordinates]
-        q = [Variable(n, float(l), float(h), float(d), un) for n, l, h, d, un in
-             zip(self.sk.coordinate_names, lo, hi, self.sk.q_default, unit)]
-        v = [Variable(speed_name(n), -self.vmax, self.vmax, 0.0, f"{un}/s" if un else "")
-             for n, un in zip(self.sk.coordinate_names, unit)]
+        unit = [{"rotational": "rad", "translational": "m"}.get(c.motion_type, "") for c in self.sk.model.coordinates]
+        q = [
+            Variable(n, float(l), float(h), float(d), un)
+            for n, l, h, d, un in zip(self.sk.coordinate_names, lo, hi, self.sk.q_default, unit)
+        ]
+        v = [
+            Variable(speed_name(n), -self.vmax, self.vmax, 0.0, f"{un}/s" if un else "")
+            for n, un in zip(self.sk.coordinate_names, unit)
+        ]
         return q + v
 
     def residual_names(self):
@@ -95,6 +99,7 @@ class SkeletonComponent(Component):
 
         def kinematics(data: NodeData):
             return sk.kinematics_dict(*data.shared(BODY_KINEMATICS_ARRAYS))
+
         return {BODY_KINEMATICS_ARRAYS: arrays, BODY_KINEMATICS: kinematics}
 
     def residual_patterns(self):
@@ -107,8 +112,10 @@ class SkeletonComponent(Component):
             r, c = P[key]
             rows.append(nd + r)
             cols.append(zc[c])
-        pats = {"z": Pattern(np.concatenate(rows), np.concatenate(cols), (2 * nd, nz)),
-                GENERALIZED_FORCES: Pattern(nd + e, e, (2 * nd, nd))}
+        pats = {
+            "z": Pattern(np.concatenate(rows), np.concatenate(cols), (2 * nd, nz)),
+            GENERALIZED_FORCES: Pattern(nd + e, e, (2 * nd, nd)),
+        }
         if self.sk.nwrench:
             r, c = P["wrench"]
             pats[WRENCH] = Pattern(nd + r, c, (2 * nd, self.sk.nwrench))
@@ -135,10 +142,10 @@ class SkeletonComponent(Component):
         sizes = [J[k].shape[1] for k in ("q", "qdot", "qddot")]
         Jz = np.empty((n, 2 * nd + sum(sizes)))
         Jz[:, :nd] = 1.0
-        Jz[:, nd:2 * nd] = -1.0
+        Jz[:, nd : 2 * nd] = -1.0
         c0 = 2 * nd
         for k, w in zip(("q", "qdot", "qddot"), sizes):
-            np.divide(J[k], -s, out=Jz[:, c0:c0 + w])
+            np.divide(J[k], -s, out=Jz[:, c0 : c0 + w])
             c0 += w
         out = {"z": Jz, GENERALIZED_FORCES: np.full((n, nd), 1.0 / s)}
         if self.sk.nwrench:
@@ -204,8 +211,10 @@ class TorqueActuators(Component):
         self.name = name
 
     def controls(self):
-        return [Variable(f"tau_{c}", float(lo), float(hi), 0.0, f"{g:g} N m")
-                for c, g, lo, hi in zip(self.coords, self.gain, self.lower, self.upper)]
+        return [
+            Variable(f"tau_{c}", float(lo), float(hi), 0.0, f"{g:g} N m")
+            for c, g, lo, hi in zip(self.coords, self.gain, self.lower, self.upper)
+        ]
 
     def setup(self, ctx):
         self.i_u = ctx.u([f"tau_{c}" for c in self.coords])

@@ -1,4 +1,5 @@
 """Constraints on skeleton kinematics: minimum distance between body points (leg clearance)."""
+
 from __future__ import annotations
 
 from typing import Sequence
@@ -25,8 +26,14 @@ class MinDistance(Constraint):
     """
 
     name = "min-distance"
-    check_example = {"model": "runmad", "nodes": 3, "options": {"distance": 0.1, "pairs": [
-        [["tibia_r", 0, 0, 0], ["tibia_l", 0, 0, 0]], [["calcn_r", 0.1, 0, 0], ["toes_l", 0, 0, 0]]]}}
+    check_example = {
+        "model": "runmad",
+        "nodes": 3,
+        "options": {
+            "distance": 0.1,
+            "pairs": [[["tibia_r", 0, 0, 0], ["tibia_l", 0, 0, 0]], [["calcn_r", 0.1, 0, 0], ["toes_l", 0, 0, 0]]],
+        },
+    }
 
     def __init__(self, pairs: Sequence, distance=0.08, nodes="all", name: str | None = None):
         self.pairs = [(self._point(a), self._point(b)) for a, b in pairs]
@@ -48,6 +55,7 @@ class MinDistance(Constraint):
 
     def bind(self, problem: Problem) -> Binding:
         from ocpkit_terms.objectives import select_nodes
+
         m, lay = problem.model, problem.layout
         sk = getattr(m, "skeleton", None)
         if sk is None:
@@ -61,14 +69,23 @@ class MinDistance(Constraint):
         rows, cols = [], []
         for k, ((ba, _), (bb, _)) in enumerate(self.pairs):
             anc = sorted(set(sk.ancestor_dofs(ba)) | set(sk.ancestor_dofs(bb)))
-            rows += [k] * len(anc); cols += anc
+            rows += [k] * len(anc)
+            cols += anc
         qi = [m.state_names.index(c) for c in sk.coordinate_names]
         nodes = select_nodes(self.nodes, lay.n_nodes)
-        return Binding(self, lay.x[nodes][:, qi], pattern=Pattern(rows, cols, (len(self.pairs), sk.ndof)),
-                       lower=self.d ** 2, upper=np.full(self.d.size, np.inf), skeleton=sk, bodies=bodies,
-                       ia=np.array([bodies.index(a[0]) for a, _ in self.pairs]),
-                       ib=np.array([bodies.index(b[0]) for _, b in self.pairs]),
-                       pa=np.array([a[1] for a, _ in self.pairs]), pb=np.array([b[1] for _, b in self.pairs]))
+        return Binding(
+            self,
+            lay.x[nodes][:, qi],
+            pattern=Pattern(rows, cols, (len(self.pairs), sk.ndof)),
+            lower=self.d**2,
+            upper=np.full(self.d.size, np.inf),
+            skeleton=sk,
+            bodies=bodies,
+            ia=np.array([bodies.index(a[0]) for a, _ in self.pairs]),
+            ib=np.array([bodies.index(b[0]) for _, b in self.pairs]),
+            pa=np.array([a[1] for a, _ in self.pairs]),
+            pb=np.array([b[1] for _, b in self.pairs]),
+        )
 
     def points(self, binding, q: np.ndarray):
         """Point positions and Jacobians: pa, pb (n, k, 3); dpa, dpb (n, k, 3, ndof)."""

@@ -17,6 +17,7 @@ outward normal n (ground unit vector) through the point h (Serrancolí et al. 20
 All of it is vectorised over nodes and spheres with exact first derivatives w.r.t. q and q̇
 (through :meth:`Skeleton.body_kinematics`).
 """
+
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
@@ -52,8 +53,8 @@ class Sphere:
     cf: float
     bd: float
     bv: float
-    normal: np.ndarray        # half-space outward normal in ground
-    origin: np.ndarray        # a point of the half-space surface in ground
+    normal: np.ndarray  # half-space outward normal in ground
+    origin: np.ndarray  # a point of the half-space surface in ground
 
 
 def _strip(path):
@@ -103,8 +104,10 @@ def _sphere(el, geoms, osim_path, off) -> Sphere:
     if s is None or h is None:
         raise OcpkitError(f"{osim_path}: SmoothSphereHalfSpaceForce {nm!r}: sphere or half-space geometry not found")
     if s.tag != "ContactSphere" or h.tag != "ContactHalfSpace":
-        raise OcpkitError(f"{osim_path}: SmoothSphereHalfSpaceForce {nm!r}: needs a ContactSphere and a "
-                          f"ContactHalfSpace (got {s.tag}, {h.tag})")
+        raise OcpkitError(
+            f"{osim_path}: SmoothSphereHalfSpaceForce {nm!r}: needs a ContactSphere and a "
+            f"ContactHalfSpace (got {s.tag}, {h.tag})"
+        )
     if _strip(h.findtext("socket_frame")) != "ground":
         raise OcpkitError(f"{osim_path}: SmoothSphereHalfSpaceForce {nm!r}: half-space must be fixed to ground")
 
@@ -115,15 +118,25 @@ def _sphere(el, geoms, osim_path, off) -> Sphere:
     def num(tag, default):
         t = el.findtext(tag)
         return float(t) if t is not None and t.strip() else float(default)
+
     Rh = euler_xyz(vec(h, "orientation"))
     return Sphere(
-        name=nm, body=_strip(s.findtext("socket_frame")), location=vec(s, "location") + off,
-        radius=float(s.findtext("radius")), stiffness=num("stiffness", 1.0),
-        dissipation=num("dissipation", 0.0), static_friction=num("static_friction", 0.0),
-        dynamic_friction=num("dynamic_friction", 0.0), viscous_friction=num("viscous_friction", 0.0),
-        transition_velocity=num("transition_velocity", 0.01), cf=num("derivative_smoothing", 1e-5),
-        bd=num("hertz_smoothing", 300.0), bv=num("hunt_crossley_smoothing", 50.0),
-        normal=Rh @ np.array([-1.0, 0.0, 0.0]), origin=vec(h, "location"))
+        name=nm,
+        body=_strip(s.findtext("socket_frame")),
+        location=vec(s, "location") + off,
+        radius=float(s.findtext("radius")),
+        stiffness=num("stiffness", 1.0),
+        dissipation=num("dissipation", 0.0),
+        static_friction=num("static_friction", 0.0),
+        dynamic_friction=num("dynamic_friction", 0.0),
+        viscous_friction=num("viscous_friction", 0.0),
+        transition_velocity=num("transition_velocity", 0.01),
+        cf=num("derivative_smoothing", 1e-5),
+        bd=num("hertz_smoothing", 300.0),
+        bv=num("hunt_crossley_smoothing", 50.0),
+        normal=Rh @ np.array([-1.0, 0.0, 0.0]),
+        origin=vec(h, "location"),
+    )
 
 
 def _body_kinematics(data: NodeData, sk, bodies) -> dict:
@@ -142,7 +155,7 @@ class _P:
         self.R, self.E, self.c = g("radius"), g("stiffness"), g("dissipation")
         self.us, self.ud, self.uv = g("static_friction"), g("dynamic_friction"), g("viscous_friction")
         self.vt, self.cf, self.bd, self.bv = g("transition_velocity"), g("cf"), g("bd"), g("bv")
-        self.n = np.array([s.normal for s in spheres], float)      # (k, 3)
+        self.n = np.array([s.normal for s in spheres], float)  # (k, 3)
         self.h = np.array([s.origin for s in spheres], float)
 
 
@@ -151,10 +164,10 @@ def sphere_force(x, v, P: _P, jac: bool = True):
 
     Returns F (n, k, 3) and, if ``jac``, ∂F/∂x (n, k, 3) and ∂F/∂v (n, k, 3, 3).
     """
-    nrm = P.n[None]                                     # (1, k, 3)
+    nrm = P.n[None]  # (1, k, 3)
     k = 0.5 * P.E ** (2.0 / 3.0)
     s = x * x + P.cf
-    fH = (4.0 / 3.0) * k * np.sqrt(P.R * k) * s ** 0.75
+    fH = (4.0 / 3.0) * k * np.sqrt(P.R * k) * s**0.75
     # ½ + ½ tanh(z) written as the logistic 1/(1 + e^(−2z)): identical, without the
     # cancellation of the tanh form far from contact (cleaner derivatives there)
     gH = expit(2.0 * P.bd * x)
@@ -179,20 +192,20 @@ def sphere_force(x, v, P: _P, jac: bool = True):
     dgV = 2.0 * P.bv * gV * (1.0 - gV)
     dfn_dx = (dfH * gH + fH * dgH) * hc * gV
     dfn_dxd = fH * gH * (1.5 * P.c * gV + hc * dgV)
-    base = nrm - hfun[..., None] * u                     # F = fn * base
+    base = nrm - hfun[..., None] * u  # F = fn * base
     dF_dx = dfn_dx[..., None] * base
     # dh/dvs
     dm = np.where(sat, 0.0, 1.0 / P.vt)
     dq = -4.0 * (P.us - P.ud) * vr / (1.0 + vr * vr) ** 2 / P.vt
     dh = dm * q + m * dq + P.uv
     I = np.eye(3)
-    Pn = I[None, None] - nrm[..., :, None] * nrm[..., None, :]          # (1, k, 3, 3)
-    dvs_dv = vtan / vs[..., None]                                        # (n, k, 3)
+    Pn = I[None, None] - nrm[..., :, None] * nrm[..., None, :]  # (1, k, 3, 3)
+    dvs_dv = vtan / vs[..., None]  # (n, k, 3)
     du_dv = Pn / vs[..., None, None] - vtan[..., :, None] * vtan[..., None, :] / vs[..., None, None] ** 3
     # ∂xd/∂v = −n
-    dF_dv = (base[..., :, None] * (dfn_dxd[..., None, None] * -nrm[..., None, :])
-             + fn[..., None, None] * (-(dh[..., None, None] * u[..., :, None] * dvs_dv[..., None, :])
-                                      - hfun[..., None, None] * du_dv))
+    dF_dv = base[..., :, None] * (dfn_dxd[..., None, None] * -nrm[..., None, :]) + fn[..., None, None] * (
+        -(dh[..., None, None] * u[..., :, None] * dvs_dv[..., None, :]) - hfun[..., None, None] * du_dv
+    )
     return F, dF_dx, dF_dv
 
 
@@ -242,8 +255,9 @@ class SmoothSphereContact(Component):
             cols.append(np.tile(c, 6))
         self._wpat = Pattern(np.concatenate(rows), np.concatenate(cols), (self.sk.nwrench, self.nz))
         # grf output
-        self._foot_idx = {lab: [[s.name for s in self.spheres].index(nm) for nm in pts]
-                          for lab, pts in self.feet.items()}
+        self._foot_idx = {
+            lab: [[s.name for s in self.spheres].index(nm) for nm in pts] for lab, pts in self.feet.items()
+        }
         rows, cols = [], []
         for g, (lab, idx) in enumerate(self._foot_idx.items()):
             bset = sorted({int(self.sbi[i]) for i in idx})
@@ -251,8 +265,11 @@ class SmoothSphereContact(Component):
             c = np.concatenate([self.iq[a], self.iu[a]])
             rows.append(3 * g + np.repeat(np.arange(3), c.size))
             cols.append(np.tile(c, 3))
-        self._gpat = (Pattern(np.concatenate(rows), np.concatenate(cols), (3 * len(self.feet), self.nz))
-                      if self.feet else Pattern.empty(0, self.nz))
+        self._gpat = (
+            Pattern(np.concatenate(rows), np.concatenate(cols), (3 * len(self.feet), self.nz))
+            if self.feet
+            else Pattern.empty(0, self.nz)
+        )
 
     # -- the numerics --------------------------------------------------------------------
     def forces(self, data: NodeData, jac: bool):
@@ -265,7 +282,7 @@ class SmoothSphereContact(Component):
         O, R, vO, w = kin["O"][:, b], kin["R"][:, b], kin["v_O"][:, b], kin["omega"][:, b]
         P = self.P
         nrm = P.n[None]
-        rc0 = np.einsum("nkij,kj->nki", R, self.loc)            # centre relative to body origin
+        rc0 = np.einsum("nkij,kj->nki", R, self.loc)  # centre relative to body origin
         p = O + rc0
         x = P.R - np.einsum("nki,nki->nk", p - P.h[None], np.broadcast_to(nrm, p.shape))
         alpha = CONTACT_POINT_FRACTION
@@ -275,13 +292,16 @@ class SmoothSphereContact(Component):
         F, dFx, dFv = sphere_force(x, v, P, jac)
         out = {"F": F, "pc": pc}
         if jac:
-            dO, dR = kin["dO_dq"][:, b], kin["dR_dq"][:, b]              # (n,k,3,nd), (n,k,3,3,nd)
+            dO, dR = kin["dO_dq"][:, b], kin["dR_dq"][:, b]  # (n,k,3,nd), (n,k,3,3,nd)
             drc0 = np.einsum("nkijm,kj->nkim", dR, self.loc)
             dp = dO + drc0
-            dx = -np.einsum("nkim,ki->nkm", dp, P.n)                     # (n,k,nd)
+            dx = -np.einsum("nkim,ki->nkm", dp, P.n)  # (n,k,nd)
             drc = drc0 + alpha * nrm[..., None] * dx[:, :, None, :]
-            dv_dq = (kin["dvO_dq"][:, b] + np.cross(kin["domega_dq"][:, b], rc[..., None], axis=2)
-                     + np.cross(w[..., None], drc, axis=2))
+            dv_dq = (
+                kin["dvO_dq"][:, b]
+                + np.cross(kin["domega_dq"][:, b], rc[..., None], axis=2)
+                + np.cross(w[..., None], drc, axis=2)
+            )
             dv_du = kin["dvO_dqdot"][:, b] + np.cross(kin["domega_dqdot"][:, b], rc[..., None], axis=2)
             out["dF_dq"] = dFx[..., None] * dx[:, :, None, :] + np.einsum("nkij,nkjm->nkim", dFv, dv_dq)
             out["dF_du"] = np.einsum("nkij,nkjm->nkim", dFv, dv_du)
@@ -303,11 +323,11 @@ class SmoothSphereContact(Component):
         for bi, b in enumerate(self.bodies):
             sel = self.sbi == bi
             s = lb.index(b)
-            W[:, 6 * s:6 * s + 3] += F[:, sel].sum(axis=1)
-            W[:, 6 * s + 3:6 * s + 6] += M[:, sel].sum(axis=1)
+            W[:, 6 * s : 6 * s + 3] += F[:, sel].sum(axis=1)
+            W[:, 6 * s + 3 : 6 * s + 6] += M[:, sel].sum(axis=1)
         if not jac:
             return {WRENCH: (W, None)}
-        dMq = (np.cross(r["dpc_dq"], F[..., None], axis=2) + np.cross(pc[..., None], r["dF_dq"], axis=2))
+        dMq = np.cross(r["dpc_dq"], F[..., None], axis=2) + np.cross(pc[..., None], r["dF_dq"], axis=2)
         dMu = np.cross(pc[..., None], r["dF_du"], axis=2)
         parts = []
         for bi, b in enumerate(self.bodies):
@@ -338,4 +358,5 @@ class SmoothSphereContact(Component):
                 du = r["dF_du"][:, idx].sum(axis=1)[..., a]
                 parts.append(np.concatenate([dq, du], axis=2).reshape(data.n, -1))
             return y, np.hstack(parts)
+
         return {"grf": Output(labels, self._gpat, grf, "N")}

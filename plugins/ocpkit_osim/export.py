@@ -20,6 +20,7 @@ Static (one-node) results are written as a single row at t = 0.  The plugin's
 ``ocpkit_result_files`` hook writes these files into ``<result>/opensim/`` for every result of
 a model with a skeleton.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -96,12 +97,24 @@ def export_opensim(result: Result, model, folder: str | Path, cop_threshold: flo
         if a in result.state_names:
             states[f"/forceset/{m}/activation"] = result.state(a)
     out = {}
-    out["states"] = Path(write_storage(folder / STATES_FILE, t, states, in_degrees=False,
-                                       name=f"{result.task or 'ocpkit'}_states", metadata=meta))
+    out["states"] = Path(
+        write_storage(
+            folder / STATES_FILE, t, states, in_degrees=False, name=f"{result.task or 'ocpkit'}_states", metadata=meta
+        )
+    )
     controls = {c: result.control(c) for c in result.control_names}
-    out["controls"] = Path(write_storage(folder / CONTROLS_FILE, t, controls, in_degrees=False,
-                                         name=f"{result.task or 'ocpkit'}_controls", metadata=meta))
+    out["controls"] = Path(
+        write_storage(
+            folder / CONTROLS_FILE,
+            t,
+            controls,
+            in_degrees=False,
+            name=f"{result.task or 'ocpkit'}_controls",
+            metadata=meta,
+        )
+    )
     if "grf" in model.outputs:
-        out["grf"] = Path(write_mot(folder / GRF_FILE, t, grf_columns(result, model, cop_threshold),
-                                    in_degrees=False, metadata=meta))
+        out["grf"] = Path(
+            write_mot(folder / GRF_FILE, t, grf_columns(result, model, cop_threshold), in_degrees=False, metadata=meta)
+        )
     return out

@@ -12,6 +12,7 @@ F(t) in ground and moment about the ground origin p(t) × F(t) + T(t) — with t
 interpolated by a C² cubic spline (evaluated for all nodes and columns at once); its Jacobian
 is the time derivative on the clock state.
 """
+
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
@@ -47,6 +48,7 @@ def read_external_loads(xml_path, data_file=None):
     raises :class:`OcpkitError` naming the file and the ExternalForce.
     """
     from .storage import read_storage
+
     xml_path = Path(xml_path)
     try:
         root = ET.parse(xml_path).getroot()
@@ -79,6 +81,7 @@ def read_external_loads(xml_path, data_file=None):
             if missing:
                 raise OcpkitError(f"{where}: {tag} {ident!r}: column {missing[0]!r} not in {dpath}")
             return names
+
         f = cols("force_identifier")
         if f is None or not body:
             raise OcpkitError(f"{where}: applied_to_body and force_identifier are required")
@@ -105,6 +108,7 @@ class ExternalLoads(Component):
 
     def __init__(self, skeleton, forces, table, time_range=None):
         from scipy.interpolate import CubicSpline
+
         self.sk = skeleton
         self.forces = list(forces)
         lb = list(skeleton.loaded_bodies)
@@ -122,13 +126,13 @@ class ExternalLoads(Component):
         for i, f in enumerate(self.forces):
             for j, names in enumerate((f.force, f.point, f.torque)):
                 if names is not None:
-                    Y[:, i, 3 * j:3 * j + 3] = np.column_stack([table.columns[c] for c in names])
+                    Y[:, i, 3 * j : 3 * j + 3] = np.column_stack([table.columns[c] for c in names])
         self._spline = CubicSpline(t, Y.reshape(t.size, -1), axis=0)
         self.k = k
         self.slot = np.array([lb.index(f.body) for f in self.forces], int)
         S = np.zeros((k, len(lb)))
         S[np.arange(k), self.slot] = 1.0
-        self._scatter = S                      # force -> loaded-body slot (summed)
+        self._scatter = S  # force -> loaded-body slot (summed)
         self._rows = (6 * np.unique(self.slot)[:, None] + np.arange(6)).ravel()
 
     def states(self):

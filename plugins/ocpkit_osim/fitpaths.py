@@ -43,6 +43,7 @@ holds "settings" and per-muscle grid statistics under "fit" (ignored by the load
 null.  Note: ``load_muscle_paths`` accepts at most 4 DOFs per muscle; muscles crossing more are
 still fitted and written.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -58,14 +59,24 @@ import numpy as np
 
 from ocpkit.errors import OcpkitError
 
-__all__ = ["FitPathsError", "RangeWarning", "fit_paths", "fit_polynomial", "exponent_table",
-           "design_matrices", "PHYSIOLOGICAL_RANGES", "range_warnings"]
+__all__ = [
+    "FitPathsError",
+    "RangeWarning",
+    "fit_paths",
+    "fit_polynomial",
+    "exponent_table",
+    "design_matrices",
+    "PHYSIOLOGICAL_RANGES",
+    "range_warnings",
+]
 
 FORMAT = "ocp muscle-tendon length polynomials v1"
-DESCRIPTION = ("Muscle-tendon length L(q) [m] = sum_j coef[j] * prod_k P(q[dofs[k]], exp[j][k]); "
-               "dofs are names of generalized coordinates; P(q,p)=q**p inside validity_range of that "
-               "coordinate and linearly extrapolated (value and slope continuous) outside it for p>=2. "
-               "Moment arm = -dL/dq.")
+DESCRIPTION = (
+    "Muscle-tendon length L(q) [m] = sum_j coef[j] * prod_k P(q[dofs[k]], exp[j][k]); "
+    "dofs are names of generalized coordinates; P(q,p)=q**p inside validity_range of that "
+    "coordinate and linearly extrapolated (value and slope continuous) outside it for p>=2. "
+    "Moment arm = -dL/dq."
+)
 MAX_POSES = 8000
 
 
@@ -86,12 +97,19 @@ class RangeWarning(UserWarning):
 # the Rajagopal models) is accepted.  Forearm rotation is left out: its zero differs between
 # models.
 PHYSIOLOGICAL_RANGES = {
-    "hip_flexion": (-30.0, 120.0), "hip_adduction": (-50.0, 30.0), "hip_rotation": (-45.0, 45.0),
-    "knee_angle": (-150.0, 10.0), "ankle_angle": (-50.0, 30.0), "subtalar_angle": (-35.0, 35.0),
-    "mtp_angle": (-45.0, 80.0), "lumbar_extension": (-80.0, 30.0), "lumbar_bending": (-35.0, 35.0),
-    "lumbar_rotation": (-45.0, 45.0), "elbow_flex": (0.0, 150.0),
+    "hip_flexion": (-30.0, 120.0),
+    "hip_adduction": (-50.0, 30.0),
+    "hip_rotation": (-45.0, 45.0),
+    "knee_angle": (-150.0, 10.0),
+    "ankle_angle": (-50.0, 30.0),
+    "subtalar_angle": (-35.0, 35.0),
+    "mtp_angle": (-45.0, 80.0),
+    "lumbar_extension": (-80.0, 30.0),
+    "lumbar_bending": (-35.0, 35.0),
+    "lumbar_rotation": (-45.0, 45.0),
+    "elbow_flex": (0.0, 150.0),
 }
-RANGE_MARGIN_DEG = 20.0   # "far outside": beyond the physiological limits by more than this
+RANGE_MARGIN_DEG = 20.0  # "far outside": beyond the physiological limits by more than this
 
 
 def range_warnings(ranges: dict, margin_deg: float = RANGE_MARGIN_DEG) -> list:
@@ -122,10 +140,12 @@ def range_warnings(ranges: dict, margin_deg: float = RANGE_MARGIN_DEG) -> list:
         plo, phi = ref[0] - margin_deg, ref[1] + margin_deg
         if (plo <= lo and hi <= phi) or (plo <= -hi and -lo <= phi):
             continue
-        out.append(f"coordinate {name!r}: fitting range [{lo:.0f}, {hi:.0f}] deg reaches far outside "
-                   f"the physiological range [{ref[0]:.0f}, {ref[1]:.0f}] deg; polynomials fitted "
-                   f"over it are less accurate where the motion happens (give realistic ranges "
-                   f"with --ranges / coordinates_ranges)")
+        out.append(
+            f"coordinate {name!r}: fitting range [{lo:.0f}, {hi:.0f}] deg reaches far outside "
+            f"the physiological range [{ref[0]:.0f}, {ref[1]:.0f}] deg; polynomials fitted "
+            f"over it are less accurate where the motion happens (give realistic ranges "
+            f"with --ranges / coordinates_ranges)"
+        )
     return out
 
 
@@ -133,10 +153,10 @@ def range_warnings(ranges: dict, margin_deg: float = RANGE_MARGIN_DEG) -> list:
 # Polynomial fitting (pure numpy)
 # ---------------------------------------------------------------------------------------
 
+
 def exponent_table(ndof: int, max_order: int) -> np.ndarray:
     """All exponent rows with 1 <= total degree <= max_order, ordered by degree, (nt, ndof)."""
-    rows = [e for e in itertools.product(range(max_order + 1), repeat=ndof)
-            if 1 <= sum(e) <= max_order]
+    rows = [e for e in itertools.product(range(max_order + 1), repeat=ndof) if 1 <= sum(e) <= max_order]
     rows.sort(key=lambda e: (sum(e), tuple(-x for x in e)))
     return np.array(rows, dtype=int).reshape(-1, ndof)
 
@@ -147,10 +167,10 @@ def design_matrices(Q: np.ndarray, E: np.ndarray):
     n, ndof = Q.shape
     pmax = int(E.max()) if E.size else 0
     p = np.arange(pmax + 1, dtype=float)
-    P = Q[:, :, None] ** p                                   # (n, ndof, pmax+1)
-    dP = p * Q[:, :, None] ** np.maximum(p - 1.0, 0.0)       # d/dq q^p (0 for p = 0)
+    P = Q[:, :, None] ** p  # (n, ndof, pmax+1)
+    dP = p * Q[:, :, None] ** np.maximum(p - 1.0, 0.0)  # d/dq q^p (0 for p = 0)
     cols = np.arange(ndof)[None, :]
-    V = P[:, cols, E]                                        # (n, nt, ndof)
+    V = P[:, cols, E]  # (n, nt, ndof)
     phi = V.prod(axis=-1)
     D = np.empty((n, ndof, E.shape[0]))
     for k in range(ndof):
@@ -160,8 +180,9 @@ def design_matrices(Q: np.ndarray, E: np.ndarray):
     return phi, D
 
 
-def fit_polynomial(Q, L, MA, max_order=4, rel_error=0.05, length_tol=2e-4,
-                   min_improvement=0.01, max_terms=40, length_weight=1.0):
+def fit_polynomial(
+    Q, L, MA, max_order=4, rel_error=0.05, length_tol=2e-4, min_improvement=0.01, max_terms=40, length_weight=1.0
+):
     """Forward stepwise fit of L(q) to lengths L (n,) and moment arms MA (n, ndof) at poses Q.
 
     Returns (exp (nterm, ndof) int with the constant first, coef (nterm,), info dict).
@@ -174,8 +195,9 @@ def fit_polynomial(Q, L, MA, max_order=4, rel_error=0.05, length_tol=2e-4,
     phi, D = design_matrices(Q, E)
     # columns: constant + candidates; rows: n length rows, then n*ndof moment-arm rows
     w = float(length_weight)
-    A = np.vstack([w * np.hstack([np.ones((n, 1)), phi]),
-                   np.hstack([np.zeros((n * ndof, 1)), D.reshape(n * ndof, -1)])])
+    A = np.vstack(
+        [w * np.hstack([np.ones((n, 1)), phi]), np.hstack([np.zeros((n * ndof, 1)), D.reshape(n * ndof, -1)])]
+    )
     b = np.concatenate([w * L, -MA.reshape(-1)])
     ncol = A.shape[1]
     nL = n
@@ -187,7 +209,7 @@ def fit_polynomial(Q, L, MA, max_order=4, rel_error=0.05, length_tol=2e-4,
         rm = math.sqrt(float(np.mean(res[nL:] ** 2))) if res.size > nL else 0.0
         return rl, rm
 
-    col_norm0 = np.sqrt((A ** 2).sum(axis=0))
+    col_norm0 = np.sqrt((A**2).sum(axis=0))
     Aperp = A.copy()
     r = b.copy()
     selected = []
@@ -202,14 +224,14 @@ def fit_polynomial(Q, L, MA, max_order=4, rel_error=0.05, length_tol=2e-4,
         avail[j] = False
 
     take(0)  # constant always first
-    rms = math.sqrt(float(np.mean(r ** 2)))
+    rms = math.sqrt(float(np.mean(r**2)))
     stop = "max_terms"
     while len(selected) < max_terms:
         rl, rm = parts(r)
         if rm <= ma_tol and rl <= length_tol:
             stop = "tolerance"
             break
-        nrm2 = (Aperp ** 2).sum(axis=0)
+        nrm2 = (Aperp**2).sum(axis=0)
         ok = avail & (nrm2 > (1e-10 * col_norm0) ** 2)
         if not ok.any():
             stop = "no_candidates"
@@ -222,7 +244,7 @@ def fit_polynomial(Q, L, MA, max_order=4, rel_error=0.05, length_tol=2e-4,
             stop = "min_improvement"
             break
         take(j)
-        rms = math.sqrt(float(np.mean(r ** 2)))
+        rms = math.sqrt(float(np.mean(r**2)))
     else:
         stop = "max_terms"
     sel = np.array(selected)
@@ -230,8 +252,15 @@ def fit_polynomial(Q, L, MA, max_order=4, rel_error=0.05, length_tol=2e-4,
     res = A[:, sel] @ coef - b
     rl, rm = parts(res)
     Efull = np.vstack([np.zeros((1, ndof), int), E])
-    info = dict(nterms=len(sel), rms_length=rl, max_length_error=float(np.max(np.abs(res[:nL]))) / w,
-                rms_moment_arm=rm, max_moment_arm=ma_max, stop=stop, nposes=n)
+    info = dict(
+        nterms=len(sel),
+        rms_length=rl,
+        max_length_error=float(np.max(np.abs(res[:nL]))) / w,
+        rms_moment_arm=rm,
+        max_moment_arm=ma_max,
+        stop=stop,
+        nposes=n,
+    )
     return Efull[sel], coef, info
 
 
@@ -239,12 +268,15 @@ def fit_polynomial(Q, L, MA, max_order=4, rel_error=0.05, length_tol=2e-4,
 # OpenSim side
 # ---------------------------------------------------------------------------------------
 
+
 def _import_opensim():
     try:
         import opensim  # noqa: F401
     except ImportError:
-        raise FitPathsError("fit-paths needs the OpenSim Python bindings (pip install opensim==4.6 "
-                            "or conda install -c opensim-org opensim)") from None
+        raise FitPathsError(
+            "fit-paths needs the OpenSim Python bindings (pip install opensim==4.6 "
+            "or conda install -c opensim-org opensim)"
+        ) from None
     return opensim
 
 
@@ -312,8 +344,11 @@ def _path_coordinates(osim, muscle, tree):
         bodies.append(pp.getParentFrame().findBaseFrame().getName())
         mp = osim.MovingPathPoint.safeDownCast(pp)
         if mp is not None:
-            for has, get in ((mp.hasXCoordinate, mp.getXCoordinate), (mp.hasYCoordinate, mp.getYCoordinate),
-                             (mp.hasZCoordinate, mp.getZCoordinate)):
+            for has, get in (
+                (mp.hasXCoordinate, mp.getXCoordinate),
+                (mp.hasYCoordinate, mp.getYCoordinate),
+                (mp.hasZCoordinate, mp.getZCoordinate),
+            ):
                 try:
                     if has():
                         extra.append(get().getName())
@@ -342,9 +377,12 @@ def _path_coordinates(osim, muscle, tree):
 
 
 def _as_range(name, rng, where):
-    if (not isinstance(rng, (list, tuple)) or len(rng) != 2
-            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-                       for x in rng) or not rng[0] < rng[1]):
+    if (
+        not isinstance(rng, (list, tuple))
+        or len(rng) != 2
+        or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in rng)
+        or not rng[0] < rng[1]
+    ):
         raise FitPathsError(f"{where}: coordinate {name!r}: expected [lo, hi] with lo < hi, got {rng!r}")
     return float(rng[0]), float(rng[1])
 
@@ -391,9 +429,20 @@ def check_writable(out_json):
         raise FitPathsError(f"{path}: cannot write: permission denied")
 
 
-def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=6, max_order=4,
-              rel_error=0.05, min_improvement=0.01, max_terms=40, progress=None,
-              length_tol=2e-4, length_weight=1.0) -> dict:
+def fit_paths(
+    osim_path,
+    out_json,
+    muscles=None,
+    coordinates_ranges=None,
+    steps=6,
+    max_order=4,
+    rel_error=0.05,
+    min_improvement=0.01,
+    max_terms=40,
+    progress=None,
+    length_tol=2e-4,
+    length_weight=1.0,
+) -> dict:
     """Fit length polynomials for the muscles of an OpenSim model and write them as JSON.
 
     Parameters
@@ -472,7 +521,7 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
     ranges = {n: (coord[n].getRangeMin(), coord[n].getRangeMax()) for n in free}
     overridden: set = set()
     for n, rng in (coordinates_ranges or {}).items():
-        if rng is None:   # no range given (e.g. an uncrossed coordinate of a muscle_paths.json)
+        if rng is None:  # no range given (e.g. an uncrossed coordinate of a muscle_paths.json)
             continue
         if n not in coord:
             raise FitPathsError(f"coordinates_ranges: no coordinate named {n!r} in {osim_path.name}")
@@ -509,7 +558,7 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
             cand = [n for n in free if n in set(found)]
         out = []
         for n in cand:
-            for m in (coupler.get(n, [n]) if n in coupler else [n]):
+            for m in coupler.get(n, [n]) if n in coupler else [n]:
                 if m in ranges and m not in out:
                     out.append(m)
         if not out:
@@ -519,8 +568,9 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
         # a crossed coordinate's own range (not overridden) becomes a validity range: it must be lo < hi
         lo, hi = ranges[n]
         if n not in overridden and not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise FitPathsError(f"{osim_path}: coordinate {n!r}: range [{lo:g}, {hi:g}] is not lo < hi "
-                                "(fix the model or give --ranges)")
+            raise FitPathsError(
+                f"{osim_path}: coordinate {n!r}: range [{lo:g}, {hi:g}] is not lo < hi (fix the model or give --ranges)"
+            )
 
     # group muscles by crossed-coordinate tuple, sample each grid once
     groups = {}
@@ -531,7 +581,7 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
     for gi, (dofs, gm) in enumerate(groups.items()):
         nd = len(dofs)
         st = int(steps)
-        if nd >= 5 and st ** nd > MAX_POSES:
+        if nd >= 5 and st**nd > MAX_POSES:
             st = max(3, int(math.floor(MAX_POSES ** (1.0 / nd) + 1e-9)))
         axes = [np.linspace(ranges[d][0], ranges[d][1], st) for d in dofs]
         Q = np.array(list(itertools.product(*axes))).reshape(-1, nd)
@@ -551,36 +601,59 @@ def fit_paths(osim_path, out_json, muscles=None, coordinates_ranges=None, steps=
                     MAm[i, k, j] = mu.computeMomentArm(state, c)
         total_poses += len(Q)
         for k, nm in enumerate(gm):
-            E, c, info = fit_polynomial(Q, Lm[:, k], MAm[:, k, :], max_order=max_order,
-                                        rel_error=rel_error, length_tol=length_tol,
-                                        min_improvement=min_improvement, max_terms=max_terms,
-                                        length_weight=length_weight)
+            E, c, info = fit_polynomial(
+                Q,
+                Lm[:, k],
+                MAm[:, k, :],
+                max_order=max_order,
+                rel_error=rel_error,
+                length_tol=length_tol,
+                min_improvement=min_improvement,
+                max_terms=max_terms,
+                length_weight=length_weight,
+            )
             entries[nm] = {"dofs": list(dofs), "exp": E.tolist(), "coef": [float(x) for x in c]}
             stats[nm] = dict(dofs=list(dofs), **info)
-            say(f"  {nm}: {info['nterms']} terms, length RMS {info['rms_length'] * 1e3:.3f} mm "
+            say(
+                f"  {nm}: {info['nterms']} terms, length RMS {info['rms_length'] * 1e3:.3f} mm "
                 f"(max {info['max_length_error'] * 1e3:.3f}), moment-arm RMS "
-                f"{info['rms_moment_arm'] * 1e3:.3f} mm ({info['stop']})")
+                f"{info['rms_moment_arm'] * 1e3:.3f} mm ({info['stop']})"
+            )
 
     crossed = {d for dofs in mdofs.values() for d in dofs}
     validity = {n: (list(ranges[n]) if n in crossed else None) for n in free}
-    rotational = {n for n in crossed if coord[n].getMotionType() == 1}   # 1: Rotational
+    rotational = {n for n in crossed if coord[n].getMotionType() == 1}  # 1: Rotational
     warned = range_warnings({n: ranges[n] for n in free if n in rotational})
     for msg in warned:
         warnings.warn(f"{osim_path.name}: {msg}", RangeWarning, stacklevel=2)
     data = {
         "format": FORMAT,
         "description": DESCRIPTION,
-        "source": (f"fitted by ocpkit fit-paths (forward stepwise least squares on OpenSim "
-                   f"{getattr(osim, '__version__', '?')} lengths and moment arms) to {osim_path.name}"),
+        "source": (
+            f"fitted by ocpkit fit-paths (forward stepwise least squares on OpenSim "
+            f"{getattr(osim, '__version__', '?')} lengths and moment arms) to {osim_path.name}"
+        ),
         "validity_range": validity,
-        "settings": {"steps": int(steps), "max_order": int(max_order), "rel_error": rel_error,
-                     "length_tol": length_tol, "min_improvement": min_improvement,
-                     "max_terms": int(max_terms), "fitted": "lengths and moment arms, constant fitted"},
+        "settings": {
+            "steps": int(steps),
+            "max_order": int(max_order),
+            "rel_error": rel_error,
+            "length_tol": length_tol,
+            "min_improvement": min_improvement,
+            "max_terms": int(max_terms),
+            "fitted": "lengths and moment arms, constant fitted",
+        },
         "muscles": {nm: entries[nm] for nm in names},
         "fit": {nm: {k: v for k, v in stats[nm].items() if k != "dofs"} for nm in names},
     }
     _atomic_write_json(Path(out_json), data)
     secs = time.time() - t0
     say(f"wrote {out_json}: {len(names)} muscles, {total_poses} poses, {secs:.1f} s")
-    return {"out": str(out_json), "seconds": secs, "nposes": total_poses, "groups": len(groups),
-            "muscles": stats, "range_warnings": warned}
+    return {
+        "out": str(out_json),
+        "seconds": secs,
+        "nposes": total_poses,
+        "groups": len(groups),
+        "muscles": stats,
+        "range_warnings": warned,
+    }

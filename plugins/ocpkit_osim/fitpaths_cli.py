@@ -8,6 +8,7 @@ Registered in ``ocpkit.cli._parser`` with::
 Also runnable on its own: ``python -m ocpkit_osim.fitpaths_cli MODEL.osim -o paths.json``.
 Only argparse is imported at module level (OpenSim is imported when the command runs).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,26 +24,31 @@ __all__ = ["add_parser", "main", "run"]
 def add_parser(subparsers):
     """Add the ``fit-paths`` sub-command to an argparse ``subparsers`` object."""
     p = subparsers.add_parser(
-        "fit-paths", help="fit muscle-tendon length polynomials to an OpenSim model",
+        "fit-paths",
+        help="fit muscle-tendon length polynomials to an OpenSim model",
         description="Sample every muscle's crossed coordinates on a grid, read OpenSim lengths and "
-                    "moment arms, fit polynomials (total degree <= --max-order) by forward stepwise "
-                    "least squares and write them as muscle_paths.json (format 'ocp muscle-tendon "
-                    "length polynomials v1').")
+        "moment arms, fit polynomials (total degree <= --max-order) by forward stepwise "
+        "least squares and write them as muscle_paths.json (format 'ocp muscle-tendon "
+        "length polynomials v1').",
+    )
     p.add_argument("model", metavar="MODEL.osim", help="OpenSim model file")
     p.add_argument("-o", "--out", required=True, metavar="PATHS.json", help="output JSON file")
-    p.add_argument("--muscles", nargs="+", metavar="NAME",
-                   help="muscles to fit (names, space or comma separated; default all)")
-    p.add_argument("--ranges", metavar="FILE.json",
-                   help="validity ranges overriding the coordinates' OpenSim ranges: a JSON object "
-                        "{coordinate: [lo, hi]} (rad / m) or a muscle_paths.json (its "
-                        "validity_range is used). Without it, a warning is printed for every "
-                        "crossed coordinate whose OpenSim range reaches far outside the "
-                        "physiological range of motion")
+    p.add_argument(
+        "--muscles", nargs="+", metavar="NAME", help="muscles to fit (names, space or comma separated; default all)"
+    )
+    p.add_argument(
+        "--ranges",
+        metavar="FILE.json",
+        help="validity ranges overriding the coordinates' OpenSim ranges: a JSON object "
+        "{coordinate: [lo, hi]} (rad / m) or a muscle_paths.json (its "
+        "validity_range is used). Without it, a warning is printed for every "
+        "crossed coordinate whose OpenSim range reaches far outside the "
+        "physiological range of motion",
+    )
     p.add_argument("--steps", type=int, default=6, help="samples per crossed coordinate (default 6)")
     p.add_argument("--max-order", type=int, default=4, help="maximal total polynomial degree (default 4)")
     p.add_argument("--max-terms", type=int, default=40, help="maximal number of terms (default 40)")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress lines; OpenSim log level 'error'")
+    p.add_argument("--quiet", action="store_true", help="no progress lines; OpenSim log level 'error'")
     p.set_defaults(func=main)
     return p
 
@@ -67,6 +73,7 @@ def _quiet_opensim_log():
     would itself print an info line)."""
     try:
         import opensim
+
         opensim.Logger.setLevelString("error")
     except Exception:
         pass
@@ -76,6 +83,7 @@ def main(args) -> int:
     """Run the command for parsed ``args``.  Returns 0, or 2 after a one-line error on stderr."""
     try:
         from .fitpaths import RangeWarning, fit_paths
+
         muscles = None
         if args.muscles:
             muscles = [m for item in args.muscles for m in item.split(",") if m]
@@ -87,9 +95,16 @@ def main(args) -> int:
             _quiet_opensim_log()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RangeWarning)
-            res = fit_paths(args.model, args.out, muscles=muscles, coordinates_ranges=ranges,
-                            steps=args.steps, max_order=args.max_order, max_terms=args.max_terms,
-                            progress=progress)
+            res = fit_paths(
+                args.model,
+                args.out,
+                muscles=muscles,
+                coordinates_ranges=ranges,
+                steps=args.steps,
+                max_order=args.max_order,
+                max_terms=args.max_terms,
+                progress=progress,
+            )
         for w in caught:
             if issubclass(w.category, RangeWarning):
                 print(f"ocpkit: warning: {w.message}", file=sys.stderr)
@@ -99,8 +114,10 @@ def main(args) -> int:
         print(f"ocpkit: error: {exc}", file=sys.stderr)
         return 2
     worst = max(res["muscles"].items(), key=lambda kv: kv[1]["max_length_error"])
-    print(f"{res['out']}: {len(res['muscles'])} muscles, {res['nposes']} poses, {res['seconds']:.1f} s; "
-          f"worst grid length error {worst[1]['max_length_error'] * 1e3:.2f} mm ({worst[0]})")
+    print(
+        f"{res['out']}: {len(res['muscles'])} muscles, {res['nposes']} poses, {res['seconds']:.1f} s; "
+        f"worst grid length error {worst[1]['max_length_error'] * 1e3:.2f} mm ({worst[0]})"
+    )
     return 0
 
 

@@ -7,10 +7,10 @@ asin acos atan sinh cosh tanh abs min max square cube recip``), differentiated s
 turned into ONE generated, vectorised numpy function (common subexpressions shared) returning
 all forces and their partials ∂F/∂q, ∂F/∂q̇ at all nodes at once.
 """
+
 from __future__ import annotations
 
 import re
-import xml.etree.ElementTree as ET
 
 import numpy as np
 
@@ -22,8 +22,26 @@ from .component import GENERALIZED_FORCES, speed_name
 
 __all__ = ["ExpressionForce", "parse_expression", "ExpressionCoordinateForces", "read_expression_forces"]
 
-_FUNCS = {"exp", "log", "sqrt", "sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh",
-          "abs", "min", "max", "square", "cube", "recip"}
+_FUNCS = {
+    "exp",
+    "log",
+    "sqrt",
+    "sin",
+    "cos",
+    "tan",
+    "asin",
+    "acos",
+    "atan",
+    "sinh",
+    "cosh",
+    "tanh",
+    "abs",
+    "min",
+    "max",
+    "square",
+    "cube",
+    "recip",
+}
 _TOKEN = re.compile(r"[A-Za-z_][A-Za-z_0-9]*")
 _NUMBER = re.compile(r"(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
 _ALLOWED = re.compile(r"^[0-9A-Za-z_.+\-*/^(), eE]*$")
@@ -44,21 +62,44 @@ def parse_expression(text: str, where: str):
     """
     import sympy as sy
     from sympy.parsing.sympy_parser import convert_xor, parse_expr, standard_transformations
+
     if not text or not _ALLOWED.match(text):
-        raise OcpkitError(f"{where}: expression {text!r} has characters other than numbers, q, qdot, "
-                          "operators and function calls")
+        raise OcpkitError(
+            f"{where}: expression {text!r} has characters other than numbers, q, qdot, operators and function calls"
+        )
     for tok in _TOKEN.findall(_NUMBER.sub(" ", text)):
         if tok not in _FUNCS and tok not in ("q", "qdot"):
             raise OcpkitError(f"{where}: unknown name {tok!r} in expression {text!r}")
     q, qd = sy.symbols("q qdot", real=True)
-    local = {"q": q, "qdot": qd, "exp": sy.exp, "log": sy.log, "sqrt": sy.sqrt, "sin": sy.sin,
-             "cos": sy.cos, "tan": sy.tan, "asin": sy.asin, "acos": sy.acos, "atan": sy.atan,
-             "sinh": sy.sinh, "cosh": sy.cosh, "tanh": sy.tanh, "abs": sy.Abs, "min": sy.Min,
-             "max": sy.Max, "square": lambda x: x ** 2, "cube": lambda x: x ** 3, "recip": lambda x: 1 / x}
+    local = {
+        "q": q,
+        "qdot": qd,
+        "exp": sy.exp,
+        "log": sy.log,
+        "sqrt": sy.sqrt,
+        "sin": sy.sin,
+        "cos": sy.cos,
+        "tan": sy.tan,
+        "asin": sy.asin,
+        "acos": sy.acos,
+        "atan": sy.atan,
+        "sinh": sy.sinh,
+        "cosh": sy.cosh,
+        "tanh": sy.tanh,
+        "abs": sy.Abs,
+        "min": sy.Min,
+        "max": sy.Max,
+        "square": lambda x: x**2,
+        "cube": lambda x: x**3,
+        "recip": lambda x: 1 / x,
+    }
     try:
-        expr = parse_expr(text, local_dict=local, global_dict={"Integer": sy.Integer, "Float": sy.Float,
-                                                                "Symbol": sy.Symbol},
-                          transformations=standard_transformations + (convert_xor,))
+        expr = parse_expr(
+            text,
+            local_dict=local,
+            global_dict={"Integer": sy.Integer, "Float": sy.Float, "Symbol": sy.Symbol},
+            transformations=standard_transformations + (convert_xor,),
+        )
     except Exception as exc:  # SymPy raises many types for syntax errors
         raise OcpkitError(f"{where}: cannot parse expression {text!r} ({type(exc).__name__})") from None
     expr = sy.sympify(expr)
@@ -95,13 +136,16 @@ class ExpressionCoordinateForces(Component):
 
     def __init__(self, forces, all_coordinates):
         import sympy as sy
+
         self.forces = list(forces)
         coords = list(all_coordinates)
         self.ndof = len(coords)
         for f in self.forces:
             if f.coordinate not in coords:
-                raise OcpkitError(f"{f.file}: ExpressionBasedCoordinateForce {f.name!r}: coordinate "
-                                  f"{f.coordinate!r} is not a free coordinate of the model")
+                raise OcpkitError(
+                    f"{f.file}: ExpressionBasedCoordinateForce {f.name!r}: coordinate "
+                    f"{f.coordinate!r} is not a free coordinate of the model"
+                )
         self.dof = np.array([coords.index(f.coordinate) for f in self.forces], int)
         self.coords = coords
         k = len(self.forces)
@@ -118,7 +162,7 @@ class ExpressionCoordinateForces(Component):
         self.depends_qd = np.array([d != 0 for d in dqd], bool)
         # one generated numpy function: (Q, QD) columns -> all values and nonzero partials
         outs = vals + [d for d, m in zip(dq, self.depends_q) if m] + [d for d, m in zip(dqd, self.depends_qd) if m]
-        one = sy.Symbol("one", real=True)      # constants times a ones-vector: every output is (n,)
+        one = sy.Symbol("one", real=True)  # constants times a ones-vector: every output is (n,)
         outs = [e * one if not e.free_symbols else e for e in outs]
         self._fn = sy.lambdify([Q, QD, one], outs, modules="numpy", cse=True)
         S = np.zeros((k, self.ndof))
@@ -148,14 +192,18 @@ class ExpressionCoordinateForces(Component):
 
     def contribute(self, data, jac):
         v = self._eval(data.z)
-        tau = v[:, :self.k] @ self._scatter
-        return {GENERALIZED_FORCES: (tau, v[:, self.k:] if jac else None)}
+        tau = v[:, : self.k] @ self._scatter
+        return {GENERALIZED_FORCES: (tau, v[:, self.k :] if jac else None)}
 
     def outputs(self):
-        pat = Pattern(np.concatenate([np.arange(self.k)[self.depends_q], np.arange(self.k)[self.depends_qd]]),
-                      np.concatenate([self.iq[self.depends_q], self.iu[self.depends_qd]]), (self.k, self.nz))
+        pat = Pattern(
+            np.concatenate([np.arange(self.k)[self.depends_q], np.arange(self.k)[self.depends_qd]]),
+            np.concatenate([self.iq[self.depends_q], self.iu[self.depends_qd]]),
+            (self.k, self.nz),
+        )
 
         def fn(data, jac):
             v = self._eval(data.z)
-            return v[:, :self.k], (v[:, self.k:] if jac else None)
+            return v[:, : self.k], (v[:, self.k :] if jac else None)
+
         return {"expression_forces": Output([f.name for f in self.forces], pat, fn, "N m")}

@@ -16,6 +16,7 @@
 Every force element of the model and of the extra files must be one of these types; anything
 else raises :class:`OcpkitError` naming the element type, its name and the file.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,14 +39,18 @@ from .multibody import Skeleton
 from .cmuscles import CompiledDGFMuscles
 from .muscles import MUSCLE_TYPES, CompliantDGFMuscles, read_muscles
 from .osim import OsimError, read_osim
-from .paths import (OSIM_FIT_SETTINGS, fitted_paths_file, function_based_path_elements,
-                    read_function_based_paths, write_paths_json)
+from .paths import (
+    OSIM_FIT_SETTINGS,
+    fitted_paths_file,
+    function_based_path_elements,
+    read_function_based_paths,
+    write_paths_json,
+)
 
 __all__ = ["osim_model", "SUPPORTED_FORCES"]
 
 #: force element types the factory builds (anything else is an error)
-SUPPORTED_FORCES = MUSCLE_TYPES + ("CoordinateActuator", "ExpressionBasedCoordinateForce",
-                                   "SmoothSphereHalfSpaceForce")
+SUPPORTED_FORCES = MUSCLE_TYPES + ("CoordinateActuator", "ExpressionBasedCoordinateForce", "SmoothSphereHalfSpaceForce")
 #: set elements of extra files that hold no forces and are read by name where needed
 _PASSIVE_SETS = ("ContactGeometrySet", "Set_FunctionBasedPath_")
 
@@ -79,8 +84,10 @@ def _force_elements(file, root):
     top = [c.tag for c in root]
     if any(t in _PASSIVE_SETS for t in top):
         return []
-    raise OcpkitError(f"{file}: not a model, ForceSet, ContactGeometrySet or FunctionBasedPathSet file "
-                      f"(top elements: {', '.join(top) or 'none'})")
+    raise OcpkitError(
+        f"{file}: not a model, ForceSet, ContactGeometrySet or FunctionBasedPathSet file "
+        f"(top elements: {', '.join(top) or 'none'})"
+    )
 
 
 def _coordinate_actuators(elements, coords, om):
@@ -104,25 +111,43 @@ def _coordinate_actuators(elements, coords, om):
         def num(tag, default):
             t = el.findtext(tag)
             return float(t) if t is not None and t.strip() else float(default)
+
         out.append((c, num("optimal_force", 1.0), num("min_control", -math.inf), num("max_control", math.inf)))
     if skipped:
-        warnings.warn(f"osim model: CoordinateActuators on locked or coupled coordinates left out: "
-                      f"{', '.join(skipped)}", stacklevel=3)
+        warnings.warn(
+            f"osim model: CoordinateActuators on locked or coupled coordinates left out: {', '.join(skipped)}",
+            stacklevel=3,
+        )
     return out, skipped
 
 
 def _all_coordinate_names(om):
-    return ({c.name for c in om.coordinates} | {c.name for c in om.locked_coordinates}
-            | {c.name for c in om.dependent_coordinates})
+    return (
+        {c.name for c in om.coordinates}
+        | {c.name for c in om.locked_coordinates}
+        | {c.name for c in om.dependent_coordinates}
+    )
 
 
-def osim_model(file: str | None = None, extra=(), paths: str | None = None, muscles: str = "dgf",
-               tendon: str = "rigid", ignore_passive_fiber_force: bool | None = None,
-               active_force_width_scale: float | None = None, reserves: float | None = None,
-               reserve_bound: float = math.inf, external_loads: str | None = None,
-               time_range=None, sphere_offset=None, speed_bounds: float = 30.0,
-               bounds: dict | None = None, fit_ranges: dict | None = None, fit_settings: dict | None = None,
-               cache_dir: str | None = None) -> Model:
+def osim_model(
+    file: str | None = None,
+    extra=(),
+    paths: str | None = None,
+    muscles: str = "dgf",
+    tendon: str = "rigid",
+    ignore_passive_fiber_force: bool | None = None,
+    active_force_width_scale: float | None = None,
+    reserves: float | None = None,
+    reserve_bound: float = math.inf,
+    external_loads: str | None = None,
+    time_range=None,
+    sphere_offset=None,
+    speed_bounds: float = 30.0,
+    bounds: dict | None = None,
+    fit_ranges: dict | None = None,
+    fit_settings: dict | None = None,
+    cache_dir: str | None = None,
+) -> Model:
     """Build a muscle-driven model from an OpenSim model file.
 
     Parameters
@@ -193,12 +218,13 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
     for f, root in roots:
         for file_, el in _force_elements(f, root):
             if el.tag not in by_type:
-                raise OcpkitError(f"{file_}: {el.tag} {el.get('name')!r}: force type not supported by the "
-                                  f"osim model (supported: {', '.join(SUPPORTED_FORCES)})")
+                raise OcpkitError(
+                    f"{file_}: {el.tag} {el.get('name')!r}: force type not supported by the "
+                    f"osim model (supported: {', '.join(SUPPORTED_FORCES)})"
+                )
             by_type[el.tag].append((file_, el))
     mus_elems = [(f, e) for t in MUSCLE_TYPES for f, e in by_type[t]]
-    order = {id(e): k for k, (_, e) in enumerate(
-        [(f, e) for f, root in roots for f2, e in _force_elements(f, root)])}
+    order = {id(e): k for k, (_, e) in enumerate([(f, e) for f, root in roots for f2, e in _force_elements(f, root)])}
     mus_elems.sort(key=lambda fe: order[id(fe[1])])
 
     # -- skeleton -------------------------------------------------------------------------
@@ -206,7 +232,9 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
         om = read_osim(str(osim_path))
     except OsimError as e:
         raise OcpkitError(str(e)) from None
-    spheres = read_spheres(osim_path, extra_paths, offset=sphere_offset) if by_type["SmoothSphereHalfSpaceForce"] else []
+    spheres = (
+        read_spheres(osim_path, extra_paths, offset=sphere_offset) if by_type["SmoothSphereHalfSpaceForce"] else []
+    )
     ext = read_external_loads(_resolve(external_loads, "external_loads")) if external_loads else None
     loaded = list(dict.fromkeys([s.body for s in spheres] + ([f.body for f in ext[0]] if ext else [])))
     bnames = {b.name for b in om.bodies}
@@ -223,8 +251,15 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
             raise OcpkitError(f"osim model: bounds: {c!r} is not a free coordinate of {osim_path.name}")
         lo[coords.index(c)], hi[coords.index(c)] = float(rng[0]), float(rng[1])
     comps = [SkeletonComponent(sk, scale=bw, speed_bounds=speed_bounds, bounds=(lo, hi))]
-    meta = {"body_weight": bw, "body_mass": float(om.total_mass), "gravity": g, "coordinates": coords,
-            "osim": str(osim_path), "extra": [str(p) for p in extra_paths], "check_box": {"xdot": 10.0}}
+    meta = {
+        "body_weight": bw,
+        "body_mass": float(om.total_mass),
+        "gravity": g,
+        "coordinates": coords,
+        "osim": str(osim_path),
+        "extra": [str(p) for p in extra_paths],
+        "check_box": {"xdot": 10.0},
+    }
 
     # -- muscles --------------------------------------------------------------------------
     names = [e.get("name") for _, e in mus_elems]
@@ -232,12 +267,17 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
         meta["removed_muscles"] = names
     elif mus_elems:
         file_of = {e.get("name"): f for f, e in mus_elems}
-        p = read_muscles([e for _, e in mus_elems], str(osim_path),
-                         ignore_passive_fiber_force=ignore_passive_fiber_force,
-                         active_force_width_scale=active_force_width_scale)
-        pfile = _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coords,
-                              fit_ranges, fit_settings, cache_dir)
+        p = read_muscles(
+            [e for _, e in mus_elems],
+            str(osim_path),
+            ignore_passive_fiber_force=ignore_passive_fiber_force,
+            active_force_width_scale=active_force_width_scale,
+        )
+        pfile = _muscle_paths(
+            osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coords, fit_ranges, fit_settings, cache_dir
+        )
         from ocpkit_runmad.muscles import PathsError, load_muscle_paths
+
         try:
             mp = load_muscle_paths(str(pfile), coords, names)
         except PathsError as e:
@@ -250,8 +290,10 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
                 rigid = bool(p.rigid.all())
             else:
                 mixed = [n for n, r in zip(p.names, p.rigid) if not r][:3]
-                raise OcpkitError(f"{osim_path}: muscles differ in ignore_tendon_compliance (compliant: "
-                                  f"{', '.join(mixed)}, ...); choose tendon = 'rigid' or 'compliant'")
+                raise OcpkitError(
+                    f"{osim_path}: muscles differ in ignore_tendon_compliance (compliant: "
+                    f"{', '.join(mixed)}, ...); choose tendon = 'rigid' or 'compliant'"
+                )
         else:
             rigid = tendon == "rigid"
         if muscles == "dgf":
@@ -267,8 +309,16 @@ def osim_model(file: str | None = None, extra=(), paths: str | None = None, musc
         b = float(reserve_bound)
         acts += [(c, float(reserves), -b, b) for c in coords if c not in have]
     if acts:
-        comps.append(TorqueActuators([a[0] for a in acts], coords, gain=[a[1] for a in acts],
-                                     lower=[a[2] for a in acts], upper=[a[3] for a in acts], name="actuators"))
+        comps.append(
+            TorqueActuators(
+                [a[0] for a in acts],
+                coords,
+                gain=[a[1] for a in acts],
+                lower=[a[2] for a in acts],
+                upper=[a[3] for a in acts],
+                name="actuators",
+            )
+        )
     # -- passive expression forces -------------------------------------------------------------
     if by_type["ExpressionBasedCoordinateForce"]:
         ef = read_expression_forces([(f, _wrap(e)) for f, e in by_type["ExpressionBasedCoordinateForce"]])
@@ -293,11 +343,14 @@ def _hill_muscles(osim_path, mus_elems, mp):
     """runMaD's Hill muscles (Thelen2003Muscle elements only)."""
     from ocpkit_runmad.components import HillMuscles
     from ocpkit_runmad.muscles import ParamsError, read_muscle_params
+
     other = [(f, e) for f, e in mus_elems if e.tag != "Thelen2003Muscle"]
     if other:
         f, e = other[0]
-        raise OcpkitError(f"{f}: {e.tag} {e.get('name')!r}: muscles = 'hill' (runMaD's Hill model) reads "
-                          "Thelen2003Muscle parameters only; use muscles = 'dgf'")
+        raise OcpkitError(
+            f"{f}: {e.tag} {e.get('name')!r}: muscles = 'hill' (runMaD's Hill model) reads "
+            "Thelen2003Muscle parameters only; use muscles = 'dgf'"
+        )
     try:
         params = read_muscle_params(osim_path, [e.get("name") for _, e in mus_elems])
     except ParamsError as exc:
@@ -312,8 +365,9 @@ def _wrap(el):
     return r
 
 
-def _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coords, fit_ranges,
-                  fit_settings, cache_dir):
+def _muscle_paths(
+    osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coords, fit_ranges, fit_settings, cache_dir
+):
     """The muscle_paths.json to load (module :mod:`ocpkit_osim.paths`)."""
     names = [e.get("name") for _, e in mus_elems]
     if paths is not None:
@@ -322,8 +376,11 @@ def _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coo
             return pp
         fbp_sets = [pp]
     else:
-        fbp_sets = [p for p in extra_paths if _parse(p).find("Set_FunctionBasedPath_") is not None
-                    or _parse(p).tag == "Set_FunctionBasedPath_"]
+        fbp_sets = [
+            p
+            for p in extra_paths
+            if _parse(p).find("Set_FunctionBasedPath_") is not None or _parse(p).tag == "Set_FunctionBasedPath_"
+        ]
     fbp = {}
     for _, e in mus_elems:
         inline = e.find("FunctionBasedPath")
@@ -336,8 +393,10 @@ def _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coo
     if fbp:
         missing = [n for n in names if n not in fbp]
         if missing:
-            raise OcpkitError(f"{osim_path}: muscle {missing[0]!r} has no FunctionBasedPath "
-                              f"(in {', '.join(map(str, fbp_sets)) or 'the model'}); {len(missing)} missing")
+            raise OcpkitError(
+                f"{osim_path}: muscle {missing[0]!r} has no FunctionBasedPath "
+                f"(in {', '.join(map(str, fbp_sets)) or 'the model'}); {len(missing)} missing"
+            )
         polys = read_function_based_paths([(n, fbp[n]) for n in names], lambda n: file_of.get(n, str(osim_path)))
         return write_paths_json(polys, str(osim_path), cache_dir)
     ranges = {c: [float(lo[j]), float(hi[j])] for j, c in enumerate(coords)}
@@ -345,6 +404,8 @@ def _muscle_paths(osim_path, mus_elems, extra_paths, paths, file_of, lo, hi, coo
     settings = dict(OSIM_FIT_SETTINGS)
     for k, v in (fit_settings or {}).items():
         if k not in settings and k != "max_terms":
-            raise OcpkitError(f"osim model: fit_settings: unknown setting {k!r} (known: {', '.join(settings)}, max_terms)")
+            raise OcpkitError(
+                f"osim model: fit_settings: unknown setting {k!r} (known: {', '.join(settings)}, max_terms)"
+            )
         settings[k] = v
     return fitted_paths_file(osim_path, cache_dir, ranges=ranges, settings=settings)

@@ -1,4 +1,5 @@
 """Skeleton: generated, compiled multibody dynamics of an OpenSim model (tree, no constraints)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -36,8 +37,9 @@ class Skeleton:
         self.nwrench = int(meta["nwrench"])
         self.gravity = np.array(model.gravity, float)
         self.total_mass = float(model.total_mass)
-        self.id_pattern = {k: (np.array(v[0], dtype=np.intp), np.array(v[1], dtype=np.intp))
-                           for k, v in meta["patterns"].items()}
+        self.id_pattern = {
+            k: (np.array(v[0], dtype=np.intp), np.array(v[1], dtype=np.intp)) for k, v in meta["patterns"].items()
+        }
         self._nnz = {k: len(v[0]) for k, v in self.id_pattern.items()}
         self._bidx = {b: i for i, b in enumerate(self.body_names)}
         self.markers = {mk.name: (mk.body, np.array(mk.location)) for mk in model.markers}
@@ -91,10 +93,19 @@ class Skeleton:
         single, n, (q, qd, qdd, w) = self._prep(q, qdot, qddot, wrench)
         tau = np.empty((n, self.ndof))
         J = {k: np.empty((n, max(self._nnz[k], 1))) for k in ("q", "qdot", "qddot", "wrench")}
-        self._lib.ocp_taujac(n, self._ptr(q), self._ptr(qd), self._ptr(qdd), self._ptr(w),
-                             self._ptr(tau), self._ptr(J["q"]), self._ptr(J["qdot"]),
-                             self._ptr(J["qddot"]), self._ptr(J["wrench"]))
-        J = {k: v[:, :self._nnz[k]] for k, v in J.items()}
+        self._lib.ocp_taujac(
+            n,
+            self._ptr(q),
+            self._ptr(qd),
+            self._ptr(qdd),
+            self._ptr(w),
+            self._ptr(tau),
+            self._ptr(J["q"]),
+            self._ptr(J["qdot"]),
+            self._ptr(J["qddot"]),
+            self._ptr(J["wrench"]),
+        )
+        J = {k: v[:, : self._nnz[k]] for k, v in J.items()}
         if single:
             return tau[0], {k: v[0] for k, v in J.items()}
         return tau, J
@@ -112,7 +123,6 @@ class Skeleton:
         q = np.asarray(q, float)
         single = q.ndim == 1
         q2 = np.atleast_2d(q)
-        n = q2.shape[0]
         z = np.zeros_like(q2)
         _, J = self.inverse_dynamics_jacobian(q2, z, z)
         M = self.dense_jacobian("qddot", J["qddot"])
@@ -167,9 +177,16 @@ class Skeleton:
         kin = np.empty((n, nb, 18))
         Kq = np.zeros((n, k, 18, nd))
         Kqd = np.zeros((n, k, 6, nd))
-        self._lib.ocp_kinjac(n, self._ptr(q), self._ptr(qd), k,
-                             self._ffi.cast("int *", self._ffi.from_buffer(sel)),
-                             self._ptr(kin), self._ptr(Kq), self._ptr(Kqd))
+        self._lib.ocp_kinjac(
+            n,
+            self._ptr(q),
+            self._ptr(qd),
+            k,
+            self._ffi.cast("int *", self._ffi.from_buffer(sel)),
+            self._ptr(kin),
+            self._ptr(Kq),
+            self._ptr(Kqd),
+        )
         return np.take(kin, idx, axis=1), Kq, Kqd
 
     @staticmethod
@@ -178,11 +195,16 @@ class Skeleton:
         n, k = pose.shape[:2]
         nd = Kq.shape[-1]
         return {
-            "O": pose[:, :, 0:3], "R": pose[:, :, 3:12].reshape(n, k, 3, 3),
-            "v_O": pose[:, :, 12:15], "omega": pose[:, :, 15:18],
-            "dO_dq": Kq[:, :, 0:3], "dR_dq": Kq[:, :, 3:12].reshape(n, k, 3, 3, nd),
-            "dvO_dq": Kq[:, :, 12:15], "domega_dq": Kq[:, :, 15:18],
-            "dvO_dqdot": Kqd[:, :, 0:3], "domega_dqdot": Kqd[:, :, 3:6],
+            "O": pose[:, :, 0:3],
+            "R": pose[:, :, 3:12].reshape(n, k, 3, 3),
+            "v_O": pose[:, :, 12:15],
+            "omega": pose[:, :, 15:18],
+            "dO_dq": Kq[:, :, 0:3],
+            "dR_dq": Kq[:, :, 3:12].reshape(n, k, 3, 3, nd),
+            "dvO_dq": Kq[:, :, 12:15],
+            "domega_dq": Kq[:, :, 15:18],
+            "dvO_dqdot": Kqd[:, :, 0:3],
+            "domega_dqdot": Kqd[:, :, 3:6],
         }
 
     def body_kinematics(self, q, qdot, bodies):

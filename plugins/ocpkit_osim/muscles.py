@@ -37,11 +37,11 @@ FiberForceLengthCurve's and TendonForceLengthCurve's strains at one normalised f
 muscle gets zero damping, ``FmaxMuscleStrain`` and ``FmaxTendonStrain``.  Every other curve
 parameter of the original muscle is dropped (as in Moco).
 """
+
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -53,14 +53,30 @@ from ocpkit.sparse import Pattern
 from ocpkit.variables import Variable
 from ocpkit_osim.component import GENERALIZED_FORCES, speed_name, TorqueActuators
 
-__all__ = ["DGFParams", "read_dgf_params", "read_muscles", "MUSCLE_TYPES", "active_force_length",
-           "passive_force_length", "force_velocity", "tendon_force", "tendon_length",
-           "compliant_equilibrium", "activation_rate", "DGFMuscles", "CompliantDGFMuscles"]
+__all__ = [
+    "DGFParams",
+    "read_dgf_params",
+    "read_muscles",
+    "MUSCLE_TYPES",
+    "active_force_length",
+    "passive_force_length",
+    "force_velocity",
+    "tendon_force",
+    "tendon_length",
+    "compliant_equilibrium",
+    "activation_rate",
+    "DGFMuscles",
+    "CompliantDGFMuscles",
+]
 
 # De Groote et al. 2016, active force-length (3 Gaussians): rows b1, b2, b3, b4
-B_ACT = np.array([[0.8150671134243542, 1.055033428970575, 0.162384573599574, 0.063303448465465],
-                  [0.433004984392647, 0.716775413397760, -0.029947116970696, 0.200356847296188],
-                  [0.1, 1.0, 0.353553390593274, 0.0]])
+B_ACT = np.array(
+    [
+        [0.8150671134243542, 1.055033428970575, 0.162384573599574, 0.063303448465465],
+        [0.433004984392647, 0.716775413397760, -0.029947116970696, 0.200356847296188],
+        [0.1, 1.0, 0.353553390593274, 0.0],
+    ]
+)
 # force-velocity
 D1, D2, D3, D4 = -0.3211346127989808, -8.149, -0.374, 0.8825327733249912
 KPE = 4.0
@@ -105,14 +121,19 @@ class DGFParams:
 
 
 _FIELDS = {  # attribute: (tag, default or None = required)
-    "Fiso": ("max_isometric_force", None), "lopt": ("optimal_fiber_length", None),
-    "lts": ("tendon_slack_length", None), "alpha0": ("pennation_angle_at_optimal", 0.0),
-    "vmax": ("max_contraction_velocity", 10.0), "tau_a": ("activation_time_constant", 0.015),
+    "Fiso": ("max_isometric_force", None),
+    "lopt": ("optimal_fiber_length", None),
+    "lts": ("tendon_slack_length", None),
+    "alpha0": ("pennation_angle_at_optimal", 0.0),
+    "vmax": ("max_contraction_velocity", 10.0),
+    "tau_a": ("activation_time_constant", 0.015),
     "tau_d": ("deactivation_time_constant", 0.060),
     "smoothing": ("activation_dynamics_smoothing", 0.1),
-    "width_scale": ("active_force_width_scale", 1.0), "damping": ("fiber_damping", 0.0),
+    "width_scale": ("active_force_width_scale", 1.0),
+    "damping": ("fiber_damping", 0.0),
     "e0": ("passive_fiber_strain_at_one_norm_force", 0.6),
-    "umin": ("min_control", 0.0), "umax": ("max_control", 1.0),
+    "umin": ("min_control", 0.0),
+    "umax": ("max_control", 1.0),
 }
 
 
@@ -134,9 +155,10 @@ def read_dgf_params(osim_path, names: Sequence[str] | None = None) -> DGFParams:
         el = found.get(nm)
         if el is None:
             raise OcpkitError(f"{osim_path}: no DeGrooteFregly2016Muscle named {nm!r}")
-        if (el.findtext("ignore_tendon_compliance", "false").strip().lower() != "true"):
-            raise OcpkitError(f"{osim_path}: muscle {nm!r}: compliant tendon is not supported "
-                              "(ignore_tendon_compliance must be true)")
+        if el.findtext("ignore_tendon_compliance", "false").strip().lower() != "true":
+            raise OcpkitError(
+                f"{osim_path}: muscle {nm!r}: compliant tendon is not supported (ignore_tendon_compliance must be true)"
+            )
         if el.findtext("ignore_activation_dynamics", "false").strip().lower() == "true":
             raise OcpkitError(f"{osim_path}: muscle {nm!r}: ignore_activation_dynamics is not supported")
         for key, (tag, default) in _FIELDS.items():
@@ -153,8 +175,14 @@ def read_dgf_params(osim_path, names: Sequence[str] | None = None) -> DGFParams:
         passive.append(el.findtext("ignore_passive_fiber_force", "false").strip().lower() != "true")
     arr = {k: np.array(v, float) for k, v in vals.items()}
     n = len(names)
-    return DGFParams(names=tuple(names), passive_on=np.array(passive), eT0=np.full(n, 0.049),
-                     a0=arr["umin"].copy(), rigid=np.ones(n, bool), **arr)
+    return DGFParams(
+        names=tuple(names),
+        passive_on=np.array(passive),
+        eT0=np.full(n, 0.049),
+        a0=arr["umin"].copy(),
+        rigid=np.ones(n, bool),
+        **arr,
+    )
 
 
 #: OpenSim muscle types converted to DeGrooteFregly2016 (see the module docstring)
@@ -188,8 +216,9 @@ def _flag(el, tag, default=False):
     return txt.strip().lower() == "true"
 
 
-def read_muscles(elements, file, ignore_passive_fiber_force: bool | None = None,
-                 active_force_width_scale: float | None = None) -> DGFParams:
+def read_muscles(
+    elements, file, ignore_passive_fiber_force: bool | None = None, active_force_width_scale: float | None = None
+) -> DGFParams:
     """DeGrooteFregly2016 parameters of OpenSim muscle elements, converted as Moco does.
 
     Parameters
@@ -208,8 +237,26 @@ def read_muscles(elements, file, ignore_passive_fiber_force: bool | None = None,
     DGFParams
         One entry per element; ``rigid`` holds each file's ``ignore_tendon_compliance``.
     """
-    cols = {k: [] for k in ("Fiso", "lopt", "lts", "alpha0", "vmax", "tau_a", "tau_d", "smoothing",
-                            "width_scale", "damping", "e0", "umin", "umax", "eT0", "a0")}
+    cols = {
+        k: []
+        for k in (
+            "Fiso",
+            "lopt",
+            "lts",
+            "alpha0",
+            "vmax",
+            "tau_a",
+            "tau_d",
+            "smoothing",
+            "width_scale",
+            "damping",
+            "e0",
+            "umin",
+            "umax",
+            "eT0",
+            "a0",
+        )
+    }
     names, passive, rigid = [], [], []
     for el in elements:
         typ, nm = el.tag, el.get("name")
@@ -253,8 +300,9 @@ def read_muscles(elements, file, ignore_passive_fiber_force: bool | None = None,
                 cols["eT0"].append(_num(el, "FmaxTendonStrain", d["eT0"], where))
         rigid.append(_flag(el, "ignore_tendon_compliance"))
         if not (cols["lopt"][-1] > 0 and cols["Fiso"][-1] > 0 and cols["vmax"][-1] > 0):
-            raise OcpkitError(f"{where}: max_isometric_force, optimal_fiber_length and "
-                              "max_contraction_velocity must be positive")
+            raise OcpkitError(
+                f"{where}: max_isometric_force, optimal_fiber_length and max_contraction_velocity must be positive"
+            )
     arr = {k: np.array(v, float) for k, v in cols.items()}
     n = len(names)
     if ignore_passive_fiber_force is not None:
@@ -268,6 +316,7 @@ def read_muscles(elements, file, ignore_passive_fiber_force: bool | None = None,
 # curves (elementwise; value and first derivative)
 # ---------------------------------------------------------------------------------------
 
+
 def active_force_length(lt, scale=1.0):
     """f_L(l̃) and df_L/dl̃."""
     x = (lt - 1.0) / scale + 1.0
@@ -279,7 +328,7 @@ def active_force_length(lt, scale=1.0):
         g = b1 * np.exp(-0.5 * d * d / (den * den))
         # d/dx of -0.5 d²/den² = -d/den² + d² b4/den³
         f = f + g
-        df = df + g * (-d / den ** 2 + d * d * b4 / den ** 3)
+        df = df + g * (-d / den**2 + d * d * b4 / den**3)
     return f, df / scale
 
 
@@ -308,7 +357,7 @@ def activation_rate(a, e, p: DGFParams, jac: bool = True):
     adot = k * (e - a)
     if not jac:
         return adot, None, None
-    df = 0.5 * b * (1.0 - th * th)          # ∂f/∂e; ∂f/∂a = −df
+    df = 0.5 * b * (1.0 - th * th)  # ∂f/∂e; ∂f/∂a = −df
     dk_df = 1.0 / (p.tau_a * s) - s / p.tau_d
     dk_ds = -f / (p.tau_a * s * s) + (1.0 - f) / p.tau_d
     dk_de = dk_df * df
@@ -319,7 +368,7 @@ def activation_rate(a, e, p: DGFParams, jac: bool = True):
 def tendon_force(a, L, V, p: DGFParams, jac: bool = True):
     """Rigid-tendon force F_T(a, L, V) [N] and ∂F_T/∂a, ∂F_T/∂L, ∂F_T/∂V (all (n, nmus))."""
     w = p.width
-    la = L - p.lts                     # fibre length along tendon
+    la = L - p.lts  # fibre length along tendon
     lm = np.sqrt(la * la + w * w)
     cos = la / lm
     lt = lm / p.lopt
@@ -334,7 +383,7 @@ def tendon_force(a, L, V, p: DGFParams, jac: bool = True):
     if not jac:
         return FT, None, None, None
     dlm_dL = cos
-    dcos_dL = w * w / lm ** 3
+    dcos_dL = w * w / lm**3
     dlt_dL = dlm_dL / p.lopt
     dvt_dL = V * dcos_dL * vnorm_fac
     dvt_dV = cos * vnorm_fac
@@ -385,19 +434,25 @@ def compliant_equilibrium(a, ft, ftdot, L, V, p: DGFParams, jac: bool = True):
     r = nf * cos - ft
     if not jac:
         return r, None
-    dcos = w * w / lm ** 3                       # ∂cos/∂l_a
+    dcos = w * w / lm**3  # ∂cos/∂l_a
     dnf_dvt = a * fl * dfv + p.damping
     dG_dla = (a * dfl * fv + dfpe) * (cos / p.lopt) * cos + dnf_dvt * (va * dcos * vf) * cos + nf * dcos
     dG_dva = dnf_dvt * cos * vf * cos
-    d2lT = -dlT / (ft + TC3)                     # ∂(dl_T/df̃)/∂f̃
-    out = {"a": fl * fv * cos, "L": dG_dla, "V": dG_dva,
-           "ft": -dG_dla * dlT - dG_dva * d2lT * ftdot - 1.0, "ftdot": -dG_dva * dlT}
+    d2lT = -dlT / (ft + TC3)  # ∂(dl_T/df̃)/∂f̃
+    out = {
+        "a": fl * fv * cos,
+        "L": dG_dla,
+        "V": dG_dva,
+        "ft": -dG_dla * dlT - dG_dva * d2lT * ftdot - 1.0,
+        "ftdot": -dG_dva * dlT,
+    }
     return r, out
 
 
 # ---------------------------------------------------------------------------------------
 # component
 # ---------------------------------------------------------------------------------------
+
 
 class DGFMuscles(Component):
     """Rigid-tendon DeGrooteFregly2016 muscles (see module docstring).
@@ -423,7 +478,7 @@ class DGFMuscles(Component):
         self.S = S
         slot_dof = -np.ones((self.nm, S), int)
         for m, d in enumerate(paths.muscle_dofs):
-            slot_dof[m, :len(d)] = d
+            slot_dof[m, : len(d)] = d
         self.slot_dof = slot_dof
         slot_of = {(m, d): s for m in range(self.nm) for s, d in enumerate(paths.muscle_dofs[m])}
         pr = paths.pairs
@@ -433,7 +488,7 @@ class DGFMuscles(Component):
         self._tri_sb = np.array([slot_of[(int(m), int(b))] for m, a, b in tr], int)
         valid = slot_dof >= 0
         # (m, s) entries -> tau rows; (m, sa, sb) entries -> (dof, dof)
-        self._ms = np.argwhere(valid)                                  # (nms, 2)
+        self._ms = np.argwhere(valid)  # (nms, 2)
         mm, sa, sb = np.nonzero(valid[:, :, None] & valid[:, None, :])
         self._mss = (mm, sa, sb)
         rows = slot_dof[mm, sa]
@@ -441,20 +496,24 @@ class DGFMuscles(Component):
         keys = rows * self.ndof + cols
         uk, inv = np.unique(keys, return_inverse=True)
         self._qq_rows, self._qq_cols = uk // self.ndof, uk % self.ndof
-        self._qq_sum = sp.csr_matrix((np.ones(keys.size), (np.arange(keys.size), inv)),
-                                     shape=(keys.size, uk.size))
+        self._qq_sum = sp.csr_matrix((np.ones(keys.size), (np.arange(keys.size), inv)), shape=(keys.size, uk.size))
         ms_rows = slot_dof[self._ms[:, 0], self._ms[:, 1]]
-        self._tau_sum = sp.csr_matrix((np.ones(len(ms_rows)), (np.arange(len(ms_rows)), ms_rows)),
-                                      shape=(len(ms_rows), self.ndof))
+        self._tau_sum = sp.csr_matrix(
+            (np.ones(len(ms_rows)), (np.arange(len(ms_rows)), ms_rows)), shape=(len(ms_rows), self.ndof)
+        )
         self._ms_rows = ms_rows
 
     def states(self):
-        return [Variable(f"a_{m}", float(lo), float(hi), float(lo), "")
-                for m, lo, hi in zip(self.names, self.p.umin, self.p.umax)]
+        return [
+            Variable(f"a_{m}", float(lo), float(hi), float(lo), "")
+            for m, lo, hi in zip(self.names, self.p.umin, self.p.umax)
+        ]
 
     def controls(self):
-        return [Variable(f"u_{m}", float(lo), float(hi), float(lo), "")
-                for m, lo, hi in zip(self.names, self.p.umin, self.p.umax)]
+        return [
+            Variable(f"u_{m}", float(lo), float(hi), float(lo), "")
+            for m, lo, hi in zip(self.names, self.p.umin, self.p.umax)
+        ]
 
     def residual_names(self):
         return [f"act_{m}" for m in self.names]
@@ -528,7 +587,7 @@ class DGFMuscles(Component):
             return {GENERALIZED_FORCES: (tau, None)}
         n = data.n
         d2, qd = r["d2"], r["qd_slot"]
-        dV_dq = np.einsum("nmbl,nml->nmb", d2, qd)          # ∂V_m/∂q at slot b
+        dV_dq = np.einsum("nmbl,nml->nmb", d2, qd)  # ∂V_m/∂q at slot b
         mm, sa, sb = self._mss
         dLa, dLb = dL[:, mm, sa], dL[:, mm, sb]
         dFL, dFV = r["dFL"][:, mm], r["dFV"][:, mm]
@@ -548,9 +607,12 @@ class DGFMuscles(Component):
         def activations(data, jac):
             a = data.z[:, self.i_a]
             return a, (np.ones_like(a) if jac else None)
+
         e = np.arange(nm)
-        return {"muscle_forces": Output(self.names, Pattern.empty(nm, nz), forces, "N"),
-                "activations": Output(self.names, Pattern(e, self.i_a, (nm, nz)), activations, "")}
+        return {
+            "muscle_forces": Output(self.names, Pattern.empty(nm, nz), forces, "N"),
+            "activations": Output(self.names, Pattern(e, self.i_a, (nm, nz)), activations, ""),
+        }
 
 
 class CompliantDGFMuscles(DGFMuscles):
@@ -563,8 +625,10 @@ class CompliantDGFMuscles(DGFMuscles):
     FT_BOUNDS = (0.0, 5.0)
 
     def states(self):
-        a = [Variable(f"a_{m}", float(lo), float(hi), float(np.clip(a0, lo, hi)), "")
-             for m, lo, hi, a0 in zip(self.names, self.p.umin, self.p.umax, self.p.a0)]
+        a = [
+            Variable(f"a_{m}", float(lo), float(hi), float(np.clip(a0, lo, hi)), "")
+            for m, lo, hi, a0 in zip(self.names, self.p.umin, self.p.umax, self.p.a0)
+        ]
         f = [Variable(f"ft_{m}", *self.FT_BOUNDS, 0.1, "") for m in self.names]
         return a + f
 
@@ -642,9 +706,12 @@ class CompliantDGFMuscles(DGFMuscles):
         def activations(data, jac):
             a = data.z[:, self.i_a]
             return a, (np.ones_like(a) if jac else None)
+
         e = np.arange(nm)
-        return {"muscle_forces": Output(self.names, Pattern.empty(nm, nz), forces, "N"),
-                "activations": Output(self.names, Pattern(e, self.i_a, (nm, nz)), activations, "")}
+        return {
+            "muscle_forces": Output(self.names, Pattern.empty(nm, nz), forces, "N"),
+            "activations": Output(self.names, Pattern(e, self.i_a, (nm, nz)), activations, ""),
+        }
 
 
 def coordinate_actuators(actuators, all_coordinates):
@@ -653,8 +720,14 @@ def coordinate_actuators(actuators, all_coordinates):
     ``actuators``: list of (name, coordinate, optimal_force, min_control, max_control).
     """
     acts = list(actuators)
-    return TorqueActuators([a[1] for a in acts], all_coordinates, gain=[a[2] for a in acts],
-                           lower=[a[3] for a in acts], upper=[a[4] for a in acts], name="actuators")
+    return TorqueActuators(
+        [a[1] for a in acts],
+        all_coordinates,
+        gain=[a[2] for a in acts],
+        lower=[a[3] for a in acts],
+        upper=[a[4] for a in acts],
+        name="actuators",
+    )
 
 
 def read_coordinate_actuators(osim_path):
@@ -662,7 +735,13 @@ def read_coordinate_actuators(osim_path):
     root = ET.parse(osim_path).getroot()
     out = []
     for el in root.iter("CoordinateActuator"):
-        out.append((el.get("name"), el.findtext("coordinate").strip(),
-                    float(el.findtext("optimal_force", "1")),
-                    float(el.findtext("min_control", "-inf")), float(el.findtext("max_control", "inf"))))
+        out.append(
+            (
+                el.get("name"),
+                el.findtext("coordinate").strip(),
+                float(el.findtext("optimal_force", "1")),
+                float(el.findtext("min_control", "-inf")),
+                float(el.findtext("max_control", "inf")),
+            )
+        )
     return out

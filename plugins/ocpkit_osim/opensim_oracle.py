@@ -1,4 +1,5 @@
 """OpenSim (4.x Python bindings) as a reference for tests and benchmarks.  Optional."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,8 +33,9 @@ def christoffel_velocity_terms(mass_matrix, q, qd, h=1e-5):
     for k in range(nd):
         e = np.zeros(nd)
         e[k] = h
-        dM[:, :, k] = (-mass_matrix(q + 2 * e) + 8 * mass_matrix(q + e) - 8 * mass_matrix(q - e)
-                       + mass_matrix(q - 2 * e)) / (12 * h)
+        dM[:, :, k] = (
+            -mass_matrix(q + 2 * e) + 8 * mass_matrix(q + e) - 8 * mass_matrix(q - e) + mass_matrix(q - 2 * e)
+        ) / (12 * h)
     return np.einsum("ijk,j,k->i", dM, qd, qd) - 0.5 * np.einsum("jki,j,k->i", dM, qd, qd)
 
 
@@ -52,6 +54,7 @@ class OpenSimOracle:
 
     def __init__(self, path, coordinate_names, prescribed=(), dependent=()):
         import opensim as osim
+
         self.osim = osim
         m = self.model = osim.Model(str(path))
         for f in m.getForceSet():
@@ -80,8 +83,8 @@ class OpenSimOracle:
             u = np.array([s.getU().get(i) for i in range(self.nu)])
             idx.append(int(np.argmax(np.abs(u))))
             c.setSpeedValue(s, 0.0)
-        self.uidx = idx[:len(self.coords)]
-        self.dep_uidx = idx[len(self.coords):]
+        self.uidx = idx[: len(self.coords)]
+        self.dep_uidx = idx[len(self.coords) :]
         # independent coordinate of each dependent one: index among the free ones, or the
         # (locked) coordinate object
         self.dep_ind = [names.index(ind) if ind in names else cs.get(ind) for _, ind, _ in self.dep]
@@ -155,8 +158,10 @@ class OpenSimOracle:
             T = bs.get(b).getTransformInGround(self.state)
             p = T.p()
             R = T.R()
-            out[b] = (np.array([p.get(i) for i in range(3)]),
-                      np.array([[R.get(i, j) for j in range(3)] for i in range(3)]))
+            out[b] = (
+                np.array([p.get(i) for i in range(3)]),
+                np.array([[R.get(i, j) for j in range(3)] for i in range(3)]),
+            )
         return out
 
     def marker_positions(self, q):

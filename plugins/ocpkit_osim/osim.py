@@ -16,11 +16,11 @@ skeleton; see :attr:`OsimModel.dependent_coordinates`.
 Unsupported content raises :class:`OsimError` with a one-line message naming the element,
 its name and the file.
 """
+
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-import copy
 import math
 import os
 import xml.etree.ElementTree as ET
@@ -31,9 +31,21 @@ import numpy as np
 from ocpkit.errors import OcpkitError
 
 __all__ = [
-    "OsimError", "OsimModel", "Body", "Joint", "Coordinate", "TransformAxis", "Marker",
-    "Constant", "LinearFunction", "PolynomialFunction", "CubicSpline", "MultiplierFunction",
-    "PiecewiseLinear", "CoupledCoordinate", "read_osim",
+    "OsimError",
+    "OsimModel",
+    "Body",
+    "Joint",
+    "Coordinate",
+    "TransformAxis",
+    "Marker",
+    "Constant",
+    "LinearFunction",
+    "PolynomialFunction",
+    "CubicSpline",
+    "MultiplierFunction",
+    "PiecewiseLinear",
+    "CoupledCoordinate",
+    "read_osim",
 ]
 
 DEFAULT_GRAVITY = (0.0, -9.80665, 0.0)
@@ -127,7 +139,7 @@ class CubicSpline(Function):
             raise ValueError("spline knots must be >= 2 strictly increasing x with matching y")
         self.kind = kind
         self.x, self.y = x, y
-        self.m = self._second_derivatives(x, y, kind)   # S'' at knots
+        self.m = self._second_derivatives(x, y, kind)  # S'' at knots
         h = np.diff(x)
         dy = np.diff(y)
         m0, m1 = self.m[:-1], self.m[1:]
@@ -161,11 +173,13 @@ class CubicSpline(Function):
                 A[0, 0], A[0, 1] = -1.0, 1.0
                 A[-1, -2], A[-1, -1] = -1.0, 1.0
             else:
+
                 def d3(xs, ys):  # third divided difference times 6 = third derivative
                     f1 = np.diff(ys) / np.diff(xs)
                     f2 = np.diff(f1) / (xs[2:] - xs[:-2])
                     f3 = np.diff(f2) / (xs[3:] - xs[:-3])
                     return 6.0 * f3[0]
+
                 A[0, 0], A[0, 1] = -1.0 / h[0], 1.0 / h[0]
                 r[0] = d3(x[:4], y[:4])
                 A[-1, -2], A[-1, -1] = -1.0 / h[-1], 1.0 / h[-1]
@@ -268,6 +282,7 @@ class CoupledCoordinate:
     """A coordinate eliminated by an enforced CoordinateCouplerConstraint:
     ``value = function(independent)`` (the constraint's scale factor is folded into
     ``function``).  ``independent`` is a free or a locked coordinate."""
+
     name: str
     independent: str
     function: Function
@@ -303,8 +318,8 @@ class OsimModel:
     gravity: np.ndarray
     bodies: list
     joints: list
-    coordinates: list          # free coordinates, CoordinateSet order
-    locked_coordinates: list   # removed, frozen at default_value
+    coordinates: list  # free coordinates, CoordinateSet order
+    locked_coordinates: list  # removed, frozen at default_value
     markers: list
     version: int
     massless_bodies: tuple = ()
@@ -368,10 +383,24 @@ def _set_text(parent, tag, value):
 
 
 # ----------------------------------------------------------------------------- parsing
-SUPPORTED_JOINTS = ("CustomJoint", "PinJoint", "PlanarJoint", "WeldJoint", "SliderJoint",
-                    "UniversalJoint", "GimbalJoint")
-SUPPORTED_FUNCTIONS = ("Constant", "LinearFunction", "PolynomialFunction", "SimmSpline",
-                       "NaturalCubicSpline", "PiecewiseLinearFunction", "MultiplierFunction")
+SUPPORTED_JOINTS = (
+    "CustomJoint",
+    "PinJoint",
+    "PlanarJoint",
+    "WeldJoint",
+    "SliderJoint",
+    "UniversalJoint",
+    "GimbalJoint",
+)
+SUPPORTED_FUNCTIONS = (
+    "Constant",
+    "LinearFunction",
+    "PolynomialFunction",
+    "SimmSpline",
+    "NaturalCubicSpline",
+    "PiecewiseLinearFunction",
+    "MultiplierFunction",
+)
 SUPPORTED_CONSTRAINTS = ("CoordinateCouplerConstraint",)
 
 
@@ -466,8 +495,9 @@ def _parse_axis(ta, ctx, joint_name):
                 break
     owner = f"TransformAxis '{name}' of joint '{joint_name}'"
     if len(coords) > 1:
-        raise ctx.err(f"<TransformAxis> name '{name}' of joint '{joint_name}' with "
-                      f"{len(coords)} coordinates is unsupported")
+        raise ctx.err(
+            f"<TransformAxis> name '{name}' of joint '{joint_name}' with {len(coords)} coordinates is unsupported"
+        )
     if fe is None:
         func = LinearFunction(1.0, 0.0) if coords else Constant(0.0)
     else:
@@ -480,9 +510,14 @@ def _std_axes(jtype, coords):
     Z = Constant(0.0)
     L = LinearFunction(1.0, 0.0)
     ex, ey, ez = np.eye(3)
-    axes = [TransformAxis("rotation1", ex, [], Z), TransformAxis("rotation2", ey, [], Z),
-            TransformAxis("rotation3", ez, [], Z), TransformAxis("translation1", ex, [], Z),
-            TransformAxis("translation2", ey, [], Z), TransformAxis("translation3", ez, [], Z)]
+    axes = [
+        TransformAxis("rotation1", ex, [], Z),
+        TransformAxis("rotation2", ey, [], Z),
+        TransformAxis("rotation3", ez, [], Z),
+        TransformAxis("translation1", ex, [], Z),
+        TransformAxis("translation2", ey, [], Z),
+        TransformAxis("translation3", ez, [], Z),
+    ]
     if jtype == "PinJoint":
         axes[2] = TransformAxis("rotation3", ez, [coords[0]], L)
     elif jtype == "SliderJoint":
@@ -491,17 +526,16 @@ def _std_axes(jtype, coords):
         axes[2] = TransformAxis("rotation3", ez, [coords[0]], L)
         axes[3] = TransformAxis("translation1", ex, [coords[1]], L)
         axes[4] = TransformAxis("translation2", ey, [coords[2]], L)
-    elif jtype == "UniversalJoint":   # about x, then about the new y (body-fixed X-Y)
+    elif jtype == "UniversalJoint":  # about x, then about the new y (body-fixed X-Y)
         axes[0] = TransformAxis("rotation1", ex, [coords[0]], L)
         axes[1] = TransformAxis("rotation2", ey, [coords[1]], L)
-    elif jtype == "GimbalJoint":      # body-fixed X-Y-Z
+    elif jtype == "GimbalJoint":  # body-fixed X-Y-Z
         for k, e in enumerate((ex, ey, ez)):
             axes[k] = TransformAxis(f"rotation{k + 1}", e, [coords[k]], L)
     return axes
 
 
-_NCOORD = {"PinJoint": 1, "SliderJoint": 1, "PlanarJoint": 3, "WeldJoint": 0, "UniversalJoint": 2,
-           "GimbalJoint": 3}
+_NCOORD = {"PinJoint": 1, "SliderJoint": 1, "PlanarJoint": 3, "WeldJoint": 0, "UniversalJoint": 2, "GimbalJoint": 3}
 
 
 def _parse_coordinates(container, ctx, joint_name):
@@ -515,16 +549,23 @@ def _parse_coordinates(container, ctx, joint_name):
             continue
         nm = ce.get("name")
         rng = _floats(_child_text(ce, "range", "-10 10"), 2, ctx, "range")
-        if _bool(_child_text(ce, "prescribed"), False) and \
-                ce.find("prescribed_function") is not None and len(list(ce.find("prescribed_function"))):
+        if (
+            _bool(_child_text(ce, "prescribed"), False)
+            and ce.find("prescribed_function") is not None
+            and len(list(ce.find("prescribed_function")))
+        ):
             raise ctx.err(f"prescribed <Coordinate> name '{nm}' is unsupported")
-        out.append(Coordinate(
-            name=nm, joint=joint_name,
-            motion_type=_child_text(ce, "motion_type", "rotational"),
-            range=(rng[0], rng[1]),
-            default_value=float(_child_text(ce, "default_value", "0")),
-            locked=_bool(_child_text(ce, "locked"), False),
-            clamped=_bool(_child_text(ce, "clamped"), False)))
+        out.append(
+            Coordinate(
+                name=nm,
+                joint=joint_name,
+                motion_type=_child_text(ce, "motion_type", "rotational"),
+                range=(rng[0], rng[1]),
+                default_value=float(_child_text(ce, "default_value", "0")),
+                locked=_bool(_child_text(ce, "locked"), False),
+                clamped=_bool(_child_text(ce, "clamped"), False),
+            )
+        )
     return out
 
 
@@ -534,7 +575,7 @@ def _strip_path(p):
         return "ground"
     for pre in ("/bodyset/", "../bodyset/", "bodyset/"):
         if p.startswith(pre):
-            return p[len(pre):]
+            return p[len(pre) :]
     return p
 
 
@@ -551,15 +592,14 @@ def _finish_joint(je, jtype, name, parent, child, ploc, pori, cloc, cori, coords
         for ax in axes:
             for cn in ax.coordinates:
                 if cn not in cnames:
-                    raise ctx.err(f"<TransformAxis> name '{ax.name}' of joint '{name}' uses "
-                                  f"unknown coordinate '{cn}'")
+                    raise ctx.err(f"<TransformAxis> name '{ax.name}' of joint '{name}' uses unknown coordinate '{cn}'")
     else:
         if len(cnames) != _NCOORD[jtype]:
-            raise ctx.err(f"<{jtype}> name '{name}' needs {_NCOORD[jtype]} coordinates, "
-                          f"has {len(cnames)}")
+            raise ctx.err(f"<{jtype}> name '{name}' needs {_NCOORD[jtype]} coordinates, has {len(cnames)}")
         axes = _std_axes(jtype, cnames)
-    return Joint(name, jtype, parent, child, np.array(ploc), np.array(pori), np.array(cloc),
-                 np.array(cori), cnames, axes)
+    return Joint(
+        name, jtype, parent, child, np.array(ploc), np.array(pori), np.array(cloc), np.array(cori), cnames, axes
+    )
 
 
 def _read_body(be, ctx, v4):
@@ -616,27 +656,33 @@ def read_osim(path, massless_bodies=(), inertia_overrides=None):
             jc = _parse_coordinates(je.find("CoordinateSet"), ctx, jname)
             z3 = "0 0 0"
             j = _finish_joint(
-                je, jtype, jname, _child_text(je, "parent_body"), be.get("name"),
+                je,
+                jtype,
+                jname,
+                _child_text(je, "parent_body"),
+                be.get("name"),
                 _floats(_child_text(je, "location_in_parent", z3), 3, ctx, "location_in_parent"),
                 _floats(_child_text(je, "orientation_in_parent", z3), 3, ctx, "orientation_in_parent"),
                 _floats(_child_text(je, "location", z3), 3, ctx, "location"),
                 _floats(_child_text(je, "orientation", z3), 3, ctx, "orientation"),
-                jc, ctx, je.find("SpatialTransform"))
+                jc,
+                ctx,
+                je.find("SpatialTransform"),
+            )
             joints.append(j)
             coords.extend(jc)
     if v4:
         js = model.find("JointSet")
         jobjs = js.find("objects") if js is not None else None
-        for je in (list(jobjs) if jobjs is not None else []):
+        for je in list(jobjs) if jobjs is not None else []:
             jtype, jname = je.tag, je.get("name")
             if jtype not in SUPPORTED_JOINTS:
                 raise ctx.err(f"unsupported joint <{jtype}> name '{jname}'")
             frames = {}
             fr = je.find("frames")
-            for fe in (list(fr) if fr is not None else []):
+            for fe in list(fr) if fr is not None else []:
                 if fe.tag != "PhysicalOffsetFrame":
-                    raise ctx.err(f"unsupported frame <{fe.tag}> name '{fe.get('name')}' "
-                                  f"in joint '{jname}'")
+                    raise ctx.err(f"unsupported frame <{fe.tag}> name '{fe.get('name')}' in joint '{jname}'")
                 frames[fe.get("name")] = fe
 
             def resolve(path_text, depth=0):
@@ -647,8 +693,7 @@ def read_osim(path, massless_bodies=(), inertia_overrides=None):
                     t = _floats(_child_text(fe, "translation", "0 0 0"), 3, ctx, "translation")
                     o = _floats(_child_text(fe, "orientation", "0 0 0"), 3, ctx, "orientation")
                     if depth > 0 or any(loc) or any(ori):
-                        raise ctx.err(f"chained <PhysicalOffsetFrame> name '{p}' in joint "
-                                      f"'{jname}' is unsupported")
+                        raise ctx.err(f"chained <PhysicalOffsetFrame> name '{p}' in joint '{jname}' is unsupported")
                     return base, t, o
                 p2 = p.split("/")[-1] if p.startswith(("../", "./")) else p
                 if p2 in frames:
@@ -658,8 +703,11 @@ def read_osim(path, massless_bodies=(), inertia_overrides=None):
             parent, ploc, pori = resolve(_child_text(je, "socket_parent_frame"))
             child, cloc, cori = resolve(_child_text(je, "socket_child_frame"))
             jc = _parse_coordinates(je.find("coordinates"), ctx, jname)
-            joints.append(_finish_joint(je, jtype, jname, parent, child, ploc, pori, cloc,
-                                        cori, jc, ctx, je.find("SpatialTransform")))
+            joints.append(
+                _finish_joint(
+                    je, jtype, jname, parent, child, ploc, pori, cloc, cori, jc, ctx, je.find("SpatialTransform")
+                )
+            )
             coords.extend(jc)
 
     dependent = _read_constraints(model.find("ConstraintSet"), coords, ctx)
@@ -698,14 +746,15 @@ def read_osim(path, massless_bodies=(), inertia_overrides=None):
     markers = []
     ms = model.find("MarkerSet")
     mobjs = ms.find("objects") if ms is not None else None
-    for me in (list(mobjs) if mobjs is not None else []):
+    for me in list(mobjs) if mobjs is not None else []:
         bn = _child_text(me, "body") if not v4 else _strip_path(_child_text(me, "socket_parent_frame"))
         if bn is None:
             bn = _strip_path(_child_text(me, "socket_parent_frame"))
         if bn != "ground" and bn not in bnames:
             raise ctx.err(f"<Marker> name '{me.get('name')}' on unknown frame '{bn}'")
-        markers.append(Marker(me.get("name"), bn,
-                              np.array(_floats(_child_text(me, "location", "0 0 0"), 3, ctx, "location"))))
+        markers.append(
+            Marker(me.get("name"), bn, np.array(_floats(_child_text(me, "location", "0 0 0"), 3, ctx, "location")))
+        )
 
     # overrides
     massless_bodies = tuple(massless_bodies)
@@ -730,10 +779,20 @@ def read_osim(path, massless_bodies=(), inertia_overrides=None):
     dep_names = {d.name for d in dependent}
     free = [c for c in coords if not c.locked and c.name not in dep_names]
     locked = [c for c in coords if c.locked and c.name not in dep_names]
-    return OsimModel(name=model.get("name", ""), path=str(path), gravity=gravity, bodies=bodies,
-                     joints=joints, coordinates=free, locked_coordinates=locked, markers=markers,
-                     version=version, massless_bodies=massless_bodies,
-                     inertia_overrides=inertia_overrides, dependent_coordinates=dependent)
+    return OsimModel(
+        name=model.get("name", ""),
+        path=str(path),
+        gravity=gravity,
+        bodies=bodies,
+        joints=joints,
+        coordinates=free,
+        locked_coordinates=locked,
+        markers=markers,
+        version=version,
+        massless_bodies=massless_bodies,
+        inertia_overrides=inertia_overrides,
+        dependent_coordinates=dependent,
+    )
 
 
 def _read_constraints(cs, coords, ctx):
@@ -742,7 +801,7 @@ def _read_constraints(cs, coords, ctx):
     out = []
     objs = cs.find("objects") if cs is not None else None
     by_name = {c.name: c for c in coords}
-    for ce in (list(objs) if objs is not None else []):
+    for ce in list(objs) if objs is not None else []:
         tag, nm = ce.tag, ce.get("name")
         if _child_text(ce, "isEnforced") is not None:
             enforced = _bool(_child_text(ce, "isEnforced"))
@@ -755,8 +814,9 @@ def _read_constraints(cs, coords, ctx):
         ind = (_child_text(ce, "independent_coordinate_names", "") or "").split()
         dep = _child_text(ce, "dependent_coordinate_name")
         if len(ind) != 1:
-            raise ctx.err(f"<{tag}> name '{nm}' with {len(ind)} independent coordinates is "
-                          f"unsupported (exactly one is)")
+            raise ctx.err(
+                f"<{tag}> name '{nm}' with {len(ind)} independent coordinates is unsupported (exactly one is)"
+            )
         for cn in ind + [dep]:
             if cn not in by_name:
                 raise ctx.err(f"<{tag}> name '{nm}' uses unknown coordinate '{cn}'")
@@ -775,12 +835,13 @@ def _read_constraints(cs, coords, ctx):
     deps = [d.name for d in out]
     for d in out:
         if deps.count(d.name) > 1:
-            raise ctx.err(f"coordinate '{d.name}' is the dependent coordinate of two "
-                          f"CoordinateCouplerConstraints")
+            raise ctx.err(f"coordinate '{d.name}' is the dependent coordinate of two CoordinateCouplerConstraints")
         if d.independent in deps:
-            raise ctx.err(f"<CoordinateCouplerConstraint> name '{d.constraint}': independent "
-                          f"coordinate '{d.independent}' is itself a dependent coordinate "
-                          f"(chained couplers are unsupported)")
+            raise ctx.err(
+                f"<CoordinateCouplerConstraint> name '{d.constraint}': independent "
+                f"coordinate '{d.independent}' is itself a dependent coordinate "
+                f"(chained couplers are unsupported)"
+            )
     return out
 
 

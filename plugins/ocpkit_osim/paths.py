@@ -16,6 +16,7 @@ first and second derivatives; moment arms −∂L/∂q):
 Both are written as a ``muscle_paths.json`` ("ocp muscle-tendon length polynomials v1") and
 loaded with :func:`ocpkit_runmad.muscles.load_muscle_paths`.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -30,8 +31,15 @@ from ocpkit.errors import OcpkitError
 
 from .build import cache_root
 
-__all__ = ["polynomial_exponents", "read_function_based_paths", "write_paths_json", "fitted_paths_file",
-           "FIT_SETTINGS", "OSIM_FIT_SETTINGS", "FIT_VERSION"]
+__all__ = [
+    "polynomial_exponents",
+    "read_function_based_paths",
+    "write_paths_json",
+    "fitted_paths_file",
+    "FIT_SETTINGS",
+    "OSIM_FIT_SETTINGS",
+    "FIT_VERSION",
+]
 
 #: fit settings of the cached path polynomials of the moco2d model (part of the cache key)
 FIT_SETTINGS = dict(steps=12, max_order=8, rel_error=0.005, length_tol=2e-5, min_improvement=1e-4)
@@ -75,8 +83,7 @@ def read_function_based_paths(element_sets, file_of) -> dict:
         fn = list(lf) if lf is not None else []
         if len(fn) != 1 or fn[0].tag != "MultivariatePolynomialFunction":
             tag = fn[0].tag if fn else "nothing"
-            raise OcpkitError(f"{where}: length_function {tag} is not supported "
-                              "(only MultivariatePolynomialFunction)")
+            raise OcpkitError(f"{where}: length_function {tag} is not supported (only MultivariatePolynomialFunction)")
         f = fn[0]
         try:
             dim = int(f.findtext("dimension"))
@@ -88,18 +95,24 @@ def read_function_based_paths(element_sets, file_of) -> dict:
             raise OcpkitError(f"{where}: dimension {dim} but {len(cp)} coordinate_paths")
         exps = polynomial_exponents(dim, order)
         if len(coef) != len(exps):
-            raise OcpkitError(f"{where}: {len(coef)} coefficients, dimension {dim} and order {order} "
-                              f"need {len(exps)}")
+            raise OcpkitError(f"{where}: {len(coef)} coefficients, dimension {dim} and order {order} need {len(exps)}")
         keep = [k for k, c in enumerate(coef) if c != 0.0 or k == 0]
-        out[name] = {"dofs": [_coordinate_name(c) for c in cp],
-                     "exp": [list(exps[k]) for k in keep], "coef": [coef[k] for k in keep]}
+        out[name] = {
+            "dofs": [_coordinate_name(c) for c in cp],
+            "exp": [list(exps[k]) for k in keep],
+            "coef": [coef[k] for k in keep],
+        }
     return out
 
 
 def write_paths_json(muscles: dict, source: str, cache_dir=None, folder: str = "osim") -> Path:
     """Write polynomial paths as a cached ``muscle_paths.json`` (content-keyed) and return it."""
-    data = {"format": "ocp muscle-tendon length polynomials v1", "source": source,
-            "validity_range": {}, "muscles": muscles}
+    data = {
+        "format": "ocp muscle-tendon length polynomials v1",
+        "source": source,
+        "validity_range": {},
+        "muscles": muscles,
+    }
     text = json.dumps(data, sort_keys=True)
     out = Path(cache_root(cache_dir)) / folder / f"fbpaths-{hashlib.sha1(text.encode()).hexdigest()[:20]}.json"
     if not out.is_file():
@@ -111,8 +124,15 @@ def write_paths_json(muscles: dict, source: str, cache_dir=None, folder: str = "
     return out
 
 
-def fitted_paths_file(osim_path, cache_dir=None, fit: bool = True, ranges: dict | None = None,
-                      folder: str = "osim", muscles=None, settings: dict | None = None) -> Path:
+def fitted_paths_file(
+    osim_path,
+    cache_dir=None,
+    fit: bool = True,
+    ranges: dict | None = None,
+    folder: str = "osim",
+    muscles=None,
+    settings: dict | None = None,
+) -> Path:
     """The cached fitted path-polynomial JSON of ``osim_path`` (fitted now if missing and ``fit``).
 
     ``ranges``: {coordinate: [lo, hi]} validity ranges of the fit (default: the .osim ranges);
@@ -132,12 +152,16 @@ def fitted_paths_file(osim_path, cache_dir=None, fit: bool = True, ranges: dict 
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
         import opensim
+
         opensim.Logger.setLevelString("error")
     except ImportError:
-        raise OcpkitError(f"{osim_path}: no cached muscle paths and no opensim package to fit them "
-                          "(pip install opensim==4.6), or give a FunctionBasedPathSet / "
-                          "muscle_paths.json as the option paths") from None
+        raise OcpkitError(
+            f"{osim_path}: no cached muscle paths and no opensim package to fit them "
+            "(pip install opensim==4.6), or give a FunctionBasedPathSet / "
+            "muscle_paths.json as the option paths"
+        ) from None
     from .fitpaths import fit_paths
+
     fit_paths(str(osim_path), str(out), muscles=muscles, coordinates_ranges=ranges or None, **settings)
     return out
 

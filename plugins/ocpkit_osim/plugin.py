@@ -1,4 +1,5 @@
 """Hook implementations of the built-in OpenSim-reader plugin."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,8 +7,7 @@ from pathlib import Path
 from ocpkit import hookimpl
 
 
-def osim_skeleton_model(path: str = "runmad/runMaD.osim", scale: float | None = None,
-                        cache_dir: str | None = None):
+def osim_skeleton_model(path: str = "runmad/runMaD.osim", scale: float | None = None, cache_dir: str | None = None):
     """A skeleton-only model of any supported .osim file (q, q̇ states; EOM rows).
 
     ``path`` is absolute or relative to the data folder; EOM rows are divided by ``scale``
@@ -20,13 +20,14 @@ def osim_skeleton_model(path: str = "runmad/runMaD.osim", scale: float | None = 
     from .multibody import Skeleton
     from .osim import OsimError, read_osim
     from ocpkit.data import data_file
+
     path = str(data_file(path))
     try:
         om = read_osim(path)
     except OsimError as e:
         raise OcpkitError(str(e)) from None
     sk = Skeleton.from_osim(om, cache_dir=cache_dir)
-    s = scale if scale is not None else max(om.total_mass * float((om.gravity ** 2).sum() ** 0.5), 1.0)
+    s = scale if scale is not None else max(om.total_mass * float((om.gravity**2).sum() ** 0.5), 1.0)
     m = Model(f"osim:{om.name}", [SkeletonComponent(sk, scale=s)], meta={"body_weight": s})
     m.skeleton = sk
     return m
@@ -35,29 +36,34 @@ def osim_skeleton_model(path: str = "runmad/runMaD.osim", scale: float | None = 
 @hookimpl
 def ocpkit_models():
     from .model import osim_model
+
     return {"osim-skeleton": osim_skeleton_model, "osim": osim_model}
 
 
 @hookimpl
 def ocpkit_components():
     from .component import SkeletonComponent
+
     return {"skeleton": SkeletonComponent}
 
 
 @hookimpl
 def ocpkit_constraints():
     from .constraints import MinDistance
+
     return {"min-distance": MinDistance}
 
 
 @hookimpl
 def ocpkit_add_commands(subparsers):
     from .fitpaths_cli import add_parser
+
     add_parser(subparsers)
 
 
 def _read_storage_tracking(path):
     from .storage import read_storage_tracking
+
     return read_storage_tracking(path)
 
 
@@ -71,10 +77,12 @@ def ocpkit_result_files(result, folder):
     """OpenSim files (states.sto, controls.sto, grf.mot) of a skeleton model's result in
     ``folder/opensim``."""
     from ocpkit.postprocess import model_for
+
     model = model_for(result)
     if getattr(model, "skeleton", None) is None:
         return None
     from .export import export_opensim
+
     return list(export_opensim(result, model, Path(folder) / "opensim").values())
 
 
@@ -82,8 +90,10 @@ def ocpkit_result_files(result, folder):
 def ocpkit_animation(result, path, fps=20):
     """The 3-D stick figure of a skeleton model's result."""
     from ocpkit.postprocess import model_for
+
     model = model_for(result)
     if getattr(model, "skeleton", None) is None:
         return None
     from .animate import animate_skeleton
+
     return animate_skeleton(result, model, path, fps)

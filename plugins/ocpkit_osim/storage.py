@@ -8,6 +8,7 @@
 Every problem in a file raises :class:`ocpkit.tracking.DataError` naming the file, the line or
 column and the value.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,8 +26,17 @@ from ocpkit.tracking import data_error as _err
 from ocpkit.tracking import not_utf8
 from ocpkit.tracking import short_repr as _short
 
-__all__ = ["DataError", "Table", "DEFAULT_MIN_VAR", "read_storage", "read_storage_tracking", "to_tracking",
-           "write_storage", "write_mot", "coordinate_name"]
+__all__ = [
+    "DataError",
+    "Table",
+    "DEFAULT_MIN_VAR",
+    "read_storage",
+    "read_storage_tracking",
+    "to_tracking",
+    "write_storage",
+    "write_mot",
+    "coordinate_name",
+]
 
 _DEG = math.pi / 180.0
 
@@ -132,16 +142,14 @@ def read_storage(path: str | os.PathLike) -> Table:
         raise _err(path, "header: no 'endheader' line")
     in_degrees = _parse_bool(path, "inDegrees", metadata.get("inDegrees", "no"))
 
-    body = [(i, ln) for i, ln in enumerate(lines[end + 1:], start=end + 2) if ln.strip()]
+    body = [(i, ln) for i, ln in enumerate(lines[end + 1 :], start=end + 2) if ln.strip()]
     if not body:
         raise _err(path, "no column label row after endheader")
     label_line_no, label_line = body[0]
-    labels = (label_line.rstrip("\r\n").strip("\t ").split("\t") if "\t" in label_line
-              else label_line.split())
+    labels = label_line.rstrip("\r\n").strip("\t ").split("\t") if "\t" in label_line else label_line.split()
     labels = [c.strip() for c in labels]
     if "time" not in labels:
-        raise _err(path, f"line {label_line_no}: no 'time' column (labels: "
-                         f"{_short(labels[:5])})")
+        raise _err(path, f"line {label_line_no}: no 'time' column (labels: {_short(labels[:5])})")
     seen = set()
     for c in labels:
         if not c:
@@ -160,8 +168,7 @@ def read_storage(path: str | os.PathLike) -> Table:
             try:
                 x = float(f)
             except ValueError:
-                raise _err(path, f"line {line_no} column {labels[c]}: not a number: "
-                                 f"{_short(f)}") from None
+                raise _err(path, f"line {line_no} column {labels[c]}: not a number: {_short(f)}") from None
             if not math.isfinite(x):
                 raise _err(path, f"line {line_no} column {labels[c]}: non-finite value {f}")
             data[r, c] = x
@@ -177,13 +184,14 @@ def read_storage(path: str | os.PathLike) -> Table:
         try:
             nc = int(metadata["nColumns"])
         except ValueError:
-            raise _err(path, f"header nColumns: not an integer: "
-                             f"{_short(metadata['nColumns'])}") from None
+            raise _err(path, f"header nColumns: not an integer: {_short(metadata['nColumns'])}") from None
         if nc != ncol:
             # OpenSim's readers go by the label row (Moco's example3DWalking coordinates.sto
             # says nColumns=40 over 32 labels): warn, do not fail
-            warnings.warn(f"{os.path.basename(path)}: header nColumns={nc} but {ncol} column labels; "
-                          "using the labels", stacklevel=2)
+            warnings.warn(
+                f"{os.path.basename(path)}: header nColumns={nc} but {ncol} column labels; using the labels",
+                stacklevel=2,
+            )
 
     if data.shape[0] == 0:
         raise _err(path, "no data rows (header and column labels only)")
@@ -191,8 +199,7 @@ def read_storage(path: str | os.PathLike) -> Table:
     time = data[:, ti].copy()
     if len(time) > 1 and np.any(np.diff(time) < 0):
         k = int(np.argmax(np.diff(time) < 0)) + 1
-        raise _err(path, f"column time: decreasing at data row {k + 1} ({time[k]!r} < "
-                         f"{time[k - 1]!r})")
+        raise _err(path, f"column time: decreasing at data row {k + 1} ({time[k]!r} < {time[k - 1]!r})")
     columns = {lab: data[:, c].copy() for c, lab in enumerate(labels) if c != ti}
     return Table(time, columns, in_degrees, metadata, path)
 
@@ -210,7 +217,7 @@ def _default_type(label: str, short: str) -> tuple[str, str, bool]:
     if "torque" in low:
         return "GRM", "N m", False
     if low.endswith("_speed"):
-        if _TRANSLATION_RE.search(low[:-len("_speed")]):
+        if _TRANSLATION_RE.search(low[: -len("_speed")]):
             return "coordinate_speed", "m/s", False
         return "coordinate_speed", "rad/s", True
     if _TRANSLATION_RE.search(low):
@@ -218,11 +225,15 @@ def _default_type(label: str, short: str) -> tuple[str, str, bool]:
     return "angle", "rad", True
 
 
-def to_tracking(table: Table, columns: Iterable[str] | None = None, *,
-                var: float | Mapping[str, float | np.ndarray] | None = None,
-                types: Mapping[str, str] | None = None,
-                rotational: Iterable[str] | None = None,
-                path: str | None = None) -> TrackingData:
+def to_tracking(
+    table: Table,
+    columns: Iterable[str] | None = None,
+    *,
+    var: float | Mapping[str, float | np.ndarray] | None = None,
+    types: Mapping[str, str] | None = None,
+    rotational: Iterable[str] | None = None,
+    path: str | None = None,
+) -> TrackingData:
     """Turn a :class:`Table` into :class:`TrackingData` time series.
 
     ``columns``: labels or coordinate names to use (default: all but time). Names are mapped
@@ -276,13 +287,17 @@ def to_tracking(table: Table, columns: Iterable[str] | None = None, *,
 
 
 def _fmt(x: float) -> str:
-    return repr(float(x)) if math.isfinite(x) else ("NaN" if math.isnan(x) else
-                                                   ("inf" if x > 0 else "-inf"))
+    return repr(float(x)) if math.isfinite(x) else ("NaN" if math.isnan(x) else ("inf" if x > 0 else "-inf"))
 
 
-def write_storage(path: str | os.PathLike, time, columns: Mapping[str, Sequence[float]],
-                  in_degrees: bool = False, name: str | None = None,
-                  metadata: Mapping[str, str] | None = None) -> str:
+def write_storage(
+    path: str | os.PathLike,
+    time,
+    columns: Mapping[str, Sequence[float]],
+    in_degrees: bool = False,
+    name: str | None = None,
+    metadata: Mapping[str, str] | None = None,
+) -> str:
     """Write an OpenSim-4 compatible storage file (``.sto`` or ``.mot``), atomically.
 
     Header: optional name line, ``version=1``, ``nRows``, ``nColumns`` (including time),
@@ -327,8 +342,7 @@ def write_storage(path: str | os.PathLike, time, columns: Mapping[str, Sequence[
     text = "\n".join(out) + "\n"
 
     d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp",
-                               dir=d)
+    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=d)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
             fh.write(text)
@@ -344,15 +358,19 @@ def write_storage(path: str | os.PathLike, time, columns: Mapping[str, Sequence[
     return path
 
 
-def write_mot(path: str | os.PathLike, time, columns: Mapping[str, Sequence[float]],
-              in_degrees: bool = False, name: str | None = None,
-              metadata: Mapping[str, str] | None = None) -> str:
+def write_mot(
+    path: str | os.PathLike,
+    time,
+    columns: Mapping[str, Sequence[float]],
+    in_degrees: bool = False,
+    name: str | None = None,
+    metadata: Mapping[str, str] | None = None,
+) -> str:
     """Same as :func:`write_storage` (the format of .mot and .sto is the same); the name
     line defaults to the file name, as OpenSim's motion files carry one."""
     if name is None:
         name = os.path.basename(os.fspath(path))
-    return write_storage(path, time, columns, in_degrees=in_degrees, name=name,
-                         metadata=metadata)
+    return write_storage(path, time, columns, in_degrees=in_degrees, name=name, metadata=metadata)
 
 
 def read_storage_tracking(path: str | os.PathLike) -> TrackingData:

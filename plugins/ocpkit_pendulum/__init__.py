@@ -6,6 +6,7 @@ when g = 0).  Implicit dynamics::
     f_kin = omega − θ̇
     f_dyn = (m l² ω̇ + m g l sin θ − τ_max·u) / s,  s = m g l (or m l² when g = 0)
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -23,7 +24,7 @@ class Pendulum(Component):
 
     def __init__(self, mass=1.0, length=1.0, gravity=9.81, max_torque=None):
         self.m, self.l, self.g = float(mass), float(length), float(gravity)
-        self.s = self.m * self.g * self.l if self.g > 0 else self.m * self.l ** 2
+        self.s = self.m * self.g * self.l if self.g > 0 else self.m * self.l**2
         self.tmax = float(max_torque) if max_torque is not None else self.s
 
     def states(self):
@@ -49,7 +50,7 @@ class Pendulum(Component):
     def residual(self, data, inputs, jac):
         z = data.z
         th, om, thd, omd, u = (z[:, i] for i in (self.i_th, self.i_om, self.i_thd, self.i_omd, self.i_u))
-        ml2 = self.m * self.l ** 2
+        ml2 = self.m * self.l**2
         mgl = self.m * self.g * self.l
         f = np.stack([om - thd, (ml2 * omd + mgl * np.sin(th) - self.tmax * u) / self.s], axis=1)
         if not jac:
@@ -64,13 +65,15 @@ class Pendulum(Component):
             y = np.stack([self.l * np.sin(th), -self.l * np.cos(th)], axis=1)
             J = np.stack([self.l * np.cos(th), self.l * np.sin(th)], axis=1) if jac else None
             return y, J
+
         return {"tip": Output(["x", "y"], Pattern([0, 1], [self.i_th, self.i_th], (2, self.nz)), tip, "m")}
 
 
 def pendulum_model(mass: float = 1.0, length: float = 1.0, gravity: float = 9.81, max_torque=None) -> Model:
     """The pendulum as a one-component model."""
-    return Model("pendulum", [Pendulum(mass, length, gravity, max_torque)],
-                 meta={"description": "torque-driven pendulum"})
+    return Model(
+        "pendulum", [Pendulum(mass, length, gravity, max_torque)], meta={"description": "torque-driven pendulum"}
+    )
 
 
 @hookimpl
@@ -96,4 +99,5 @@ def ocpkit_animation(result, path, fps=20):
     from ocpkit.postprocess import model_for
 
     from .animate import animate_pendulum
+
     return animate_pendulum(result, model_for(result), path, fps)

@@ -1,4 +1,5 @@
 """Animation of a pendulum result: the rod, the bob, its trail and the applied torque (2-D)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -11,6 +12,7 @@ from ocpkit.results import Result
 
 def _pendulum(result: Result, model, fps: int):
     from matplotlib.animation import FuncAnimation
+
     plt = pyplot()
     comp = model.components[0] if getattr(model, "components", None) else None
     L = float(getattr(comp, "l", 1.0))
@@ -22,26 +24,26 @@ def _pendulum(result: Result, model, fps: int):
     ax.set_ylim(-1.25 * L, 1.25 * L)
     ax.set_aspect("equal")
     ax.plot([0], [0], "k+", ms=8)
-    rod, = ax.plot([], [], "-", color="0.25", lw=2.5)
-    bob, = ax.plot([], [], "o", color="tab:red", ms=12)
-    trail, = ax.plot([], [], "-", color="tab:red", lw=0.8, alpha=0.4)
+    (rod,) = ax.plot([], [], "-", color="0.25", lw=2.5)
+    (bob,) = ax.plot([], [], "o", color="tab:red", ms=12)
+    (trail,) = ax.plot([], [], "-", color="tab:red", lw=0.8, alpha=0.4)
     text = ax.set_title("", fontsize=9)
     xs, ys = L * np.sin(th), -L * np.cos(th)
 
     def draw(i):
         rod.set_data([0, xs[i]], [0, ys[i]])
         bob.set_data([xs[i]], [ys[i]])
-        trail.set_data(xs[:i + 1], ys[:i + 1])
+        trail.set_data(xs[: i + 1], ys[: i + 1])
         text.set_text(f"{result.task or 'pendulum'}: t = {t[i]:.2f} s, u = {tau[i]:+.2f}")
         return rod, bob, trail, text
+
     return fig, FuncAnimation(fig, draw, frames=result.n_nodes, interval=1000 / fps, blit=False)
-
-
 
 
 def animate_pendulum(result: Result, model, out_path: str | Path, fps: int = 20) -> Path:
     """Animate a pendulum ``result`` into ``out_path`` (``.gif``, or ``.mp4`` with ffmpeg)."""
     from ocpkit_osim.animate import save_animation, writer
+
     out_path = Path(out_path)
     w = writer(out_path, int(fps))
     fig, anim = _pendulum(result, model, int(fps))

@@ -18,6 +18,7 @@ They read the body kinematics arrays of :meth:`Skeleton.body_kinematics_arrays` 
 fixed (geometry and constants are passed as arrays) and compiled once into the cache.  The numpy
 implementations stay the reference; both agree to rounding.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -49,11 +50,14 @@ void ocp_drag_wrench(const ocp_drag_tables *t, int64_t n, const double *pose, co
                      const double *Kqd, int jac, double *W, double *J);
 """
 
-_SOURCE = r"""
+_SOURCE = (
+    r"""
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
-""" + _CDEF + r"""
+"""
+    + _CDEF
+    + r"""
 
 /* R[a][b] = pose[3 + 3a + b];  dR[a][b]/dq_m = Kq[(3 + 3a + b)*ndof + m];  dO_j/dq_m = Kq[j*ndof + m] */
 
@@ -232,6 +236,7 @@ void ocp_drag_wrench(const ocp_drag_tables *t, int64_t n, const double *pose, co
     }
 }
 """
+)
 
 
 def _i32(a) -> np.ndarray:
@@ -283,21 +288,27 @@ class CompiledContact:
         Contact constants (Nitschke et al. 2020).
     """
 
-    def __init__(self, iF, ir, ird, slot, plocal, anc, ancn, nslot, ndof, nwrench, body_weight,
-                 k, c, eps, veps, mu):
+    def __init__(self, iF, ir, ird, slot, plocal, anc, ancn, nslot, ndof, nwrench, body_weight, k, c, eps, veps, mu):
         self.ffi, self.lib = _kernels()
         ffi = self.ffi
         self.np = int(np.asarray(slot).size)
         if nslot > 64:
             raise ValueError("at most 64 loaded bodies are supported by the compiled contact kernel")
-        keep = {"iF": _i32(iF), "ir": _i32(ir), "ird": _i32(ird), "slot": _i32(slot),
-                "plocal": _f64(plocal), "anc": _i32(anc), "ancn": _i32(ancn)}
+        keep = {
+            "iF": _i32(iF),
+            "ir": _i32(ir),
+            "ird": _i32(ird),
+            "slot": _i32(slot),
+            "plocal": _f64(plocal),
+            "anc": _i32(anc),
+            "ancn": _i32(ancn),
+        }
         t = ffi.new("ocp_contact_tables *")
         for key, a in keep.items():
             setattr(t, key, ffi.cast("int32_t *" if a.dtype == np.int32 else "double *", ffi.from_buffer(a)))
         t.np, t.ndof, t.nslot, t.A, t.nwrench = self.np, ndof, nslot, keep["anc"].shape[1], nwrench
         # the constants exactly as contact_residuals forms them
-        t.half_k, t.c, t.eps2, t.veps2, t.mu, t.bw = 0.5 * k, c, eps * eps, veps ** 2, mu, body_weight
+        t.half_k, t.c, t.eps2, t.veps2, t.mu, t.bw = 0.5 * k, c, eps * eps, veps**2, mu, body_weight
         self.nq = 3 * int(np.sum(ancn))
         self.nwrench = nwrench
         self._keep, self._t = keep, t
@@ -309,8 +320,17 @@ class CompiledContact:
         n, ffi = z.shape[0], self.ffi
         f = np.empty((n, 6 * self.np))
         J = np.empty((n, 18 * self.np + self.nq)) if jac else None
-        self.lib.ocp_contact_residual(self._t, n, _ptr(ffi, z), z.strides[0] // 8, _ptr(ffi, pose),
-                                      _ptr(ffi, Kq), int(bool(jac)), _ptr(ffi, f), _ptr(ffi, J))
+        self.lib.ocp_contact_residual(
+            self._t,
+            n,
+            _ptr(ffi, z),
+            z.strides[0] // 8,
+            _ptr(ffi, pose),
+            _ptr(ffi, Kq),
+            int(bool(jac)),
+            _ptr(ffi, f),
+            _ptr(ffi, J),
+        )
         return f, J
 
     def wrench(self, z, jac):
@@ -319,8 +339,9 @@ class CompiledContact:
         n, ffi = z.shape[0], self.ffi
         W = np.empty((n, self.nwrench))
         J = np.empty((n, 36 * self.np)) if jac else None
-        self.lib.ocp_contact_wrench(self._t, n, _ptr(ffi, z), z.strides[0] // 8, int(bool(jac)),
-                                    _ptr(ffi, W), _ptr(ffi, J))
+        self.lib.ocp_contact_wrench(
+            self._t, n, _ptr(ffi, z), z.strides[0] // 8, int(bool(jac)), _ptr(ffi, W), _ptr(ffi, J)
+        )
         return W, J
 
 
@@ -362,6 +383,7 @@ class CompiledDrag:
         n, ffi = pose.shape[0], self.ffi
         W = np.empty((n, self.nwrench))
         J = np.empty((n, 12 * self.na)) if jac else None
-        self.lib.ocp_drag_wrench(self._t, n, _ptr(ffi, pose), _ptr(ffi, Kq), _ptr(ffi, Kqd), int(bool(jac)),
-                                 _ptr(ffi, W), _ptr(ffi, J))
+        self.lib.ocp_drag_wrench(
+            self._t, n, _ptr(ffi, pose), _ptr(ffi, Kq), _ptr(ffi, Kqd), int(bool(jac)), _ptr(ffi, W), _ptr(ffi, J)
+        )
         return W, J

@@ -11,6 +11,7 @@ parameters are passed as arrays, so the C source is fixed and compiled once into
 (:func:`ocpkit.cbuild.load_kernels`).  The numpy functions in :mod:`.muscles` remain the
 reference; both agree to rounding (≈1e-15 relative).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -44,12 +45,15 @@ int ocp_muscles(const ocp_mus_tables *t, int64_t n, const double *z, int64_t ldz
                 double *f, double *Jz, double *tau, double *Jtau, double *Fsee, double *Pce);
 """
 
-_SOURCE = r"""
+_SOURCE = (
+    r"""
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-""" + _CDEF + r"""
+"""
+    + _CDEF
+    + r"""
 static inline double pos_part(double x) { return x < 0.0 ? 0.0 : x; }   /* NaN stays NaN */
 
 /* Per node:  T[(dof*nexp + p)*3 + order] = ∂^order P(q_dof, p) (Nitschke et al. 2020), then the length
@@ -189,6 +193,7 @@ int ocp_muscles(const ocp_mus_tables *t, int64_t n, const double *z, int64_t ldz
     return 0;
 }
 """
+)
 
 
 def _i32(a) -> np.ndarray:
@@ -246,8 +251,9 @@ class CompiledMuscles:
         If the kernel cannot be compiled.
     """
 
-    def __init__(self, paths: MusclePaths, params: MuscleParams, mj: MomentJacobianPattern,
-                 iq, i_s, i_sd, i_a, i_ad, i_u):
+    def __init__(
+        self, paths: MusclePaths, params: MuscleParams, mj: MomentJacobianPattern, iq, i_s, i_sd, i_a, i_ad, i_u
+    ):
         self.ffi, self.lib = load_kernels("ocpmuscles", _SOURCE, _CDEF)
         ffi = self.ffi
         self.nm, self.ndof, self.npairs = paths.nmus, paths.ndof, paths.npairs
@@ -264,23 +270,61 @@ class CompiledMuscles:
 
         nterm = paths._tdof.shape[0]
         Lt = table(np.arange(nterm), np.zeros_like(paths._tdof), paths._tstart, paths.nmus)
-        Pt = (table(paths._p_term, paths._p_ord, paths._p_start, paths.npairs) if paths.npairs
-              else (_i32(np.zeros((0, 4))), _i32([]), _f64([])))
-        Tt = (table(paths._t_term, paths._t_ord, paths._t_start, paths.ntriples) if paths.ntriples
-              else (_i32(np.zeros((0, 4))), _i32([]), _f64([])))
+        Pt = (
+            table(paths._p_term, paths._p_ord, paths._p_start, paths.npairs)
+            if paths.npairs
+            else (_i32(np.zeros((0, 4))), _i32([]), _f64([]))
+        )
+        Tt = (
+            table(paths._t_term, paths._t_ord, paths._t_start, paths.ntriples)
+            if paths.ntriples
+            else (_i32(np.zeros((0, 4))), _i32([]), _f64([]))
+        )
         p = params
         keep = {
-            "iq": _i32(iq), "is": _i32(i_s), "isd": _i32(i_sd), "ia": _i32(i_a), "iad": _i32(i_ad),
-            "iu": _i32(i_u), "lo": _f64(paths.lo), "hi": _f64(paths.hi),
-            "Lidx": Lt[0], "Lout": Lt[1], "Lcoef": Lt[2], "Pidx": Pt[0], "Pout": Pt[1], "Pcoef": Pt[2],
-            "Tidx": Tt[0], "Tout": Tt[1], "Tcoef": Tt[2],
-            "pair_m": _i32(paths.pairs[:, 0]), "pair_d": _i32(paths.pairs[:, 1]),
-            "e_m": _i32(mj._e_mus), "e_pj": _i32(mj._e_pj), "e_pk": _i32(mj._e_pk),
-            "e_tri": _i32(mj._e_tri), "e_pos": _i32(mj._e_pos),
+            "iq": _i32(iq),
+            "is": _i32(i_s),
+            "isd": _i32(i_sd),
+            "ia": _i32(i_a),
+            "iad": _i32(i_ad),
+            "iu": _i32(i_u),
+            "lo": _f64(paths.lo),
+            "hi": _f64(paths.hi),
+            "Lidx": Lt[0],
+            "Lout": Lt[1],
+            "Lcoef": Lt[2],
+            "Pidx": Pt[0],
+            "Pout": Pt[1],
+            "Pcoef": Pt[2],
+            "Tidx": Tt[0],
+            "Tout": Tt[1],
+            "Tcoef": Tt[2],
+            "pair_m": _i32(paths.pairs[:, 0]),
+            "pair_d": _i32(paths.pairs[:, 1]),
+            "e_m": _i32(mj._e_mus),
+            "e_pj": _i32(mj._e_pj),
+            "e_pk": _i32(mj._e_pk),
+            "e_tri": _i32(mj._e_tri),
+            "e_pos": _i32(mj._e_pos),
             "pennated": _i32(np.asarray(p.pennated, bool)),
         }
-        for k in ("Fmax", "Lceopt", "Lslack", "W", "gmax", "A", "Vmax", "c3", "kPEE", "kSEE", "k1PEE",
-                  "PEEslack", "b", "Tact", "Tdeact"):
+        for k in (
+            "Fmax",
+            "Lceopt",
+            "Lslack",
+            "W",
+            "gmax",
+            "A",
+            "Vmax",
+            "c3",
+            "kPEE",
+            "kSEE",
+            "k1PEE",
+            "PEEslack",
+            "b",
+            "Tact",
+            "Tdeact",
+        ):
             keep[k] = _f64(getattr(p, k))
         t = ffi.new("ocp_mus_tables *")
         for k, a in keep.items():
@@ -308,8 +352,20 @@ class CompiledMuscles:
 
         def ptr(a):
             return ffi.from_buffer("double[]", a) if a is not None else ffi.NULL
-        rc = self.lib.ocp_muscles(self._t, n, ptr(z), z.strides[0] // 8, int(bool(jac)), ptr(f), ptr(Jz),
-                                  ptr(tau), ptr(Jt), ptr(Fsee), ptr(Pce))
+
+        rc = self.lib.ocp_muscles(
+            self._t,
+            n,
+            ptr(z),
+            z.strides[0] // 8,
+            int(bool(jac)),
+            ptr(f),
+            ptr(Jz),
+            ptr(tau),
+            ptr(Jt),
+            ptr(Fsee),
+            ptr(Pce),
+        )
         if rc != 0:
             raise MemoryError("ocp_muscles: out of memory")
         return MuscleEval(f=f, Jz=Jz, tau=tau, Jtau=Jt, F_see=Fsee, P_CE=Pce)

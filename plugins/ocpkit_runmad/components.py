@@ -3,6 +3,7 @@
 All evaluations are batched over nodes; patterns are declared once in ``setup``.  Units: muscle
 rows in Fmax, contact forces in BW, contact positions in m; generalised forces in N·m / N.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -13,15 +14,36 @@ from ocpkit.cbuild import BuildError, kernels_disabled
 from ocpkit.model import Component, ModelContext, NodeData, Output
 from ocpkit.sparse import Pattern
 from ocpkit.variables import Variable
-from ocpkit_osim.component import (BODY_KINEMATICS, BODY_KINEMATICS_ARRAYS, GENERALIZED_FORCES, WRENCH,
-                                   skeleton_of, speed_name)
+from ocpkit_osim.component import (
+    BODY_KINEMATICS,
+    BODY_KINEMATICS_ARRAYS,
+    GENERALIZED_FORCES,
+    WRENCH,
+    skeleton_of,
+    speed_name,
+)
 
 from .ccontact import CompiledContact, CompiledDrag
 from .cmuscles import CompiledMuscles, MuscleEval
-from .contact import (CONTACT_DAMPING, CONTACT_EPS, CONTACT_STIFFNESS, FORCE_ENTRIES_F, FORCE_ENTRIES_RDOT,
-                      FRICTION_MU, FRICTION_VEPS, contact_residuals, foot_wrench)
-from .muscles import (MuscleParams, MusclePaths, hill_residuals, moment_jacobian_pattern,
-                      muscle_generalized_forces, muscle_moment_jacobian)
+from .contact import (
+    CONTACT_DAMPING,
+    CONTACT_EPS,
+    CONTACT_STIFFNESS,
+    FORCE_ENTRIES_F,
+    FORCE_ENTRIES_RDOT,
+    FRICTION_MU,
+    FRICTION_VEPS,
+    contact_residuals,
+    foot_wrench,
+)
+from .muscles import (
+    MuscleParams,
+    MusclePaths,
+    hill_residuals,
+    moment_jacobian_pattern,
+    muscle_generalized_forces,
+    muscle_moment_jacobian,
+)
 from .passive import DRAG_EPS2, air_drag, passive_moments
 
 
@@ -61,8 +83,9 @@ class HillMuscles(Component):
         self.mj = moment_jacobian_pattern(paths.pairs, paths.triples, paths.ndof, self.nm)
 
     def states(self):
-        return ([Variable(f"s_{m}", -1.0, 3.0, 2.0, "Lceopt") for m in self.names]
-                + [Variable(f"a_{m}", 0.0, 5.0, 0.0, "") for m in self.names])
+        return [Variable(f"s_{m}", -1.0, 3.0, 2.0, "Lceopt") for m in self.names] + [
+            Variable(f"a_{m}", 0.0, 5.0, 0.0, "") for m in self.names
+        ]
 
     def controls(self):
         return [Variable(f"u_{m}", 0.0, 5.0, 0.0, "") for m in self.names]
@@ -77,9 +100,16 @@ class HillMuscles(Component):
         self.i_u = ctx.u([f"u_{m}" for m in names])
         self.i_q = ctx.x(list(self.paths.coordinate_names))
         self.nz = ctx.nz
-        self._ck = _compiled("muscles", lambda: CompiledMuscles(
-            self.paths, self.p, self.mj, self.i_q, self.i_s, self.i_sd, self.i_a, self.i_ad, self.i_u)
-        ) if self.compiled else None
+        self._ck = (
+            _compiled(
+                "muscles",
+                lambda: CompiledMuscles(
+                    self.paths, self.p, self.mj, self.i_q, self.i_s, self.i_sd, self.i_a, self.i_ad, self.i_u
+                ),
+            )
+            if self.compiled
+            else None
+        )
 
     def _eval(self, data: NodeData, jac: bool) -> MuscleEval:
         key = ("muscles", jac)
@@ -93,8 +123,9 @@ class HillMuscles(Component):
     def _eval_numpy(self, z: np.ndarray, jac: bool) -> MuscleEval:
         """The reference evaluation with the numpy functions of :mod:`.muscles`."""
         pe = self.paths.evaluate(z[:, self.i_q], order=2 if jac else 1)
-        h = hill_residuals(z[:, self.i_s], z[:, self.i_sd], z[:, self.i_a], z[:, self.i_ad],
-                           z[:, self.i_u], pe.L, self.p, jac=jac)
+        h = hill_residuals(
+            z[:, self.i_s], z[:, self.i_sd], z[:, self.i_a], z[:, self.i_ad], z[:, self.i_u], pe.L, self.p, jac=jac
+        )
         f = np.hstack([h.f_con, h.f_act])
         tau = muscle_generalized_forces(h.F_see, pe.dLdq, self.paths.pairs, self.paths.ndof)
         Jz = Jt = None
@@ -141,6 +172,7 @@ class HillMuscles(Component):
         def activations(data, jac):
             a = data.z[:, self.i_a]
             return a, (np.ones_like(a) if jac else None)
+
         e = np.arange(nm)
         return {
             "muscle_forces": Output(self.names, Pattern.empty(nm, nz), forces, "N"),
@@ -167,12 +199,16 @@ class PassiveJoints(Component):
         self.nz = ctx.nz
 
     def contribution_patterns(self):
-        return {GENERALIZED_FORCES: Pattern(np.concatenate([self.dof, self.dof]),
-                                            np.concatenate([self.i_q, self.i_u]), (self.ndof, self.nz))}
+        return {
+            GENERALIZED_FORCES: Pattern(
+                np.concatenate([self.dof, self.dof]), np.concatenate([self.i_q, self.i_u]), (self.ndof, self.nz)
+            )
+        }
 
     def contribute(self, data, jac):
-        r = passive_moments(data.z[:, self.i_q], data.z[:, self.i_u], self.q0, self.qlo, self.qhi,
-                            self.K1, self.K2, self.B, jac=jac)
+        r = passive_moments(
+            data.z[:, self.i_q], data.z[:, self.i_u], self.q0, self.qlo, self.qhi, self.K1, self.K2, self.B, jac=jac
+        )
         tau = np.zeros((data.n, self.ndof))
         tau[:, self.dof] = r.tau
         return {GENERALIZED_FORCES: (tau, np.hstack([r.dtau_dq, r.dtau_dqdot]) if jac else None)}
@@ -183,8 +219,7 @@ class AirDrag(Component):
 
     name = "drag"
 
-    def __init__(self, skeleton, body: str = "pelvis", cd: float = 0.2128, wind: float = 0.0,
-                 compiled: bool = True):
+    def __init__(self, skeleton, body: str = "pelvis", cd: float = 0.2128, wind: float = 0.0, compiled: bool = True):
         self.compiled = bool(compiled)
         self.sk, self.body, self.cd, self.wind = skeleton, body, float(cd), float(wind)
         self.slot = list(skeleton.loaded_bodies).index(body)
@@ -202,9 +237,24 @@ class AirDrag(Component):
         self.iu = ctx.x([speed_name(n) for n in names])
         self.nz = ctx.nz
         sk = self.sk
-        self._ck = _compiled("drag", lambda: CompiledDrag(
-            self.slot, self.com, self.anc, len(sk.loaded_bodies), sk.ndof, sk.nwrench, self.cd, self.wind,
-            DRAG_EPS2)) if self.compiled else None
+        self._ck = (
+            _compiled(
+                "drag",
+                lambda: CompiledDrag(
+                    self.slot,
+                    self.com,
+                    self.anc,
+                    len(sk.loaded_bodies),
+                    sk.ndof,
+                    sk.nwrench,
+                    self.cd,
+                    self.wind,
+                    DRAG_EPS2,
+                ),
+            )
+            if self.compiled
+            else None
+        )
 
     def contribution_patterns(self):
         rows = 6 * self.slot + np.repeat(np.arange(6), 2 * self.anc.size)
@@ -217,7 +267,7 @@ class AirDrag(Component):
             return {WRENCH: (W, J)}
         kin = data.shared(BODY_KINEMATICS)
         b = self.slot
-        k = {key: v[:, b:b + 1] for key, v in kin.items()}
+        k = {key: v[:, b : b + 1] for key, v in kin.items()}
         O, R, vO, w = k["O"][:, 0], k["R"][:, 0], k["v_O"][:, 0], k["omega"][:, 0]
         rc = np.einsum("nij,j->ni", R, self.com)
         p = O + rc
@@ -225,21 +275,24 @@ class AirDrag(Component):
         F, dFdv = air_drag(v, self.cd, self.wind)
         M = np.cross(p, F)
         W = np.zeros((data.n, self.sk.nwrench))
-        W[:, 6 * self.slot:6 * self.slot + 3] = F
-        W[:, 6 * self.slot + 3:6 * self.slot + 6] = M
+        W[:, 6 * self.slot : 6 * self.slot + 3] = F
+        W[:, 6 * self.slot + 3 : 6 * self.slot + 6] = M
         if not jac:
             return {WRENCH: (W, None)}
         a = self.anc
-        drc_dq = np.einsum("nijm,j->nim", k["dR_dq"][:, 0][..., a], self.com)       # (n,3,na)
+        drc_dq = np.einsum("nijm,j->nim", k["dR_dq"][:, 0][..., a], self.com)  # (n,3,na)
         dp_dq = k["dO_dq"][:, 0][..., a] + drc_dq
-        dv_dq = (k["dvO_dq"][:, 0][..., a] + np.cross(k["domega_dq"][:, 0][..., a], rc[:, :, None], axis=1)
-                 + np.cross(w[:, :, None], drc_dq, axis=1))
+        dv_dq = (
+            k["dvO_dq"][:, 0][..., a]
+            + np.cross(k["domega_dq"][:, 0][..., a], rc[:, :, None], axis=1)
+            + np.cross(w[:, :, None], drc_dq, axis=1)
+        )
         dv_du = k["dvO_dqdot"][:, 0][..., a] + np.cross(k["domega_dqdot"][:, 0][..., a], rc[:, :, None], axis=1)
         dF_dq = np.einsum("nij,njm->nim", dFdv, dv_dq)
         dF_du = np.einsum("nij,njm->nim", dFdv, dv_du)
         dM_dq = np.cross(dp_dq, F[:, :, None], axis=1) + np.cross(p[:, :, None], dF_dq, axis=1)
         dM_du = np.cross(p[:, :, None], dF_du, axis=1)
-        dq6 = np.concatenate([dF_dq, dM_dq], axis=1)   # (n, 6, na)
+        dq6 = np.concatenate([dF_dq, dM_dq], axis=1)  # (n, 6, na)
         du6 = np.concatenate([dF_du, dM_du], axis=1)
         J = np.concatenate([dq6, du6], axis=2).reshape(data.n, -1)
         return {WRENCH: (W, J)}
@@ -281,12 +334,21 @@ class PointContact(Component):
                 raise ValueError(f"contact body {b} is not a loaded body of the skeleton")
         self.slot = np.array([list(skeleton.loaded_bodies).index(b) for b in self.pbody])
         self.feet = feet
-        self.bounds = bounds or {"Fx": (-2, 2), "Fy": (-0.5, 3), "Fz": (-2, 2), "x": (-1, 5), "y": (-0.5, 1),
-                                 "z": (-1, 5)}
+        self.bounds = bounds or {
+            "Fx": (-2, 2),
+            "Fy": (-0.5, 3),
+            "Fz": (-2, 2),
+            "x": (-1, 5),
+            "y": (-0.5, 1),
+            "z": (-1, 5),
+        }
 
     def states(self):
-        return [Variable(f"{p}_{c}", *self.bounds[c], 0.0, "BW" if c.startswith("F") else "m")
-                for p in self.pnames for c in CONTACT_COMPONENTS]
+        return [
+            Variable(f"{p}_{c}", *self.bounds[c], 0.0, "BW" if c.startswith("F") else "m")
+            for p in self.pnames
+            for c in CONTACT_COMPONENTS
+        ]
 
     def residual_names(self):
         return [f"{p}_{r}" for p in self.pnames for r in CONTACT_ROWS]
@@ -316,19 +378,26 @@ class PointContact(Component):
         # q entries: position rows of point k w.r.t. the ancestors of its body (padded table)
         ancs = [self.sk.ancestor_dofs(b) for b in self.pbody]
         A = max(len(a) for a in ancs)
-        self._anc = np.array([list(a) + [a[0]] * (A - len(a)) for a in ancs])      # (k, A)
+        self._anc = np.array([list(a) + [a[0]] * (A - len(a)) for a in ancs])  # (k, A)
         amask = np.array([[j < len(a) for j in range(A)] for a in ancs])
-        self._qmask = np.repeat(amask[:, None, :], 3, axis=1)                        # (k, 3, A)
+        self._qmask = np.repeat(amask[:, None, :], 3, axis=1)  # (k, 3, A)
         kk, ii, aa = np.nonzero(self._qmask)
         mm = self._anc[kk, aa]
         K, A3 = self.np, A
         sl = self.slot[:, None, None]
-        self._gather = ((np.broadcast_to(sl, (K, 3, A3)), np.broadcast_to(np.arange(3)[None, :, None], (K, 3, A3)),
-                         np.broadcast_to(self._anc[:, None, :], (K, 3, A3))),
-                        (np.broadcast_to(sl[..., None], (K, 3, 3, A3)),
-                         np.broadcast_to(np.arange(3)[None, :, None, None], (K, 3, 3, A3)),
-                         np.broadcast_to(np.arange(3)[None, None, :, None], (K, 3, 3, A3)),
-                         np.broadcast_to(self._anc[:, None, None, :], (K, 3, 3, A3))))
+        self._gather = (
+            (
+                np.broadcast_to(sl, (K, 3, A3)),
+                np.broadcast_to(np.arange(3)[None, :, None], (K, 3, A3)),
+                np.broadcast_to(self._anc[:, None, :], (K, 3, A3)),
+            ),
+            (
+                np.broadcast_to(sl[..., None], (K, 3, 3, A3)),
+                np.broadcast_to(np.arange(3)[None, :, None, None], (K, 3, 3, A3)),
+                np.broadcast_to(np.arange(3)[None, None, :, None], (K, 3, 3, A3)),
+                np.broadcast_to(self._anc[:, None, None, :], (K, 3, 3, A3)),
+            ),
+        )
         self._ent["q"] = (kk, ii, mm)
         rows.append(6 * self._ent["q"][0] + self._ent["q"][1])
         cols.append(self.iq[self._ent["q"][2]])
@@ -337,18 +406,41 @@ class PointContact(Component):
         wr, wc = [], []
         for c in range(6):
             for j in range(3):
-                wr.append(6 * self.slot + c); wc.append(self.iF[:, j])
-                wr.append(6 * self.slot + c); wc.append(self.ir[:, j])
+                wr.append(6 * self.slot + c)
+                wc.append(self.iF[:, j])
+                wr.append(6 * self.slot + c)
+                wc.append(self.ir[:, j])
         self._wpattern = Pattern(np.concatenate(wr), np.concatenate(wc), (self.sk.nwrench, self.nz))
         self._groups = [np.nonzero(self.pbi == g)[0].tolist() for g in range(len(self.bodies))]
         right = [self.pnames.index(p) for p in self.feet["right"]]
         left = [self.pnames.index(p) for p in self.feet["left"]]
         self._right, self._left = right, left
         sk = self.sk
-        self._ck = _compiled("contact", lambda: CompiledContact(
-            self.iF, self.ir, self.ird, self.slot, self.plocal, self._anc, amask.sum(axis=1),
-            len(sk.loaded_bodies), sk.ndof, sk.nwrench, self.bw, CONTACT_STIFFNESS, CONTACT_DAMPING,
-            CONTACT_EPS, FRICTION_VEPS, FRICTION_MU)) if self.compiled else None
+        self._ck = (
+            _compiled(
+                "contact",
+                lambda: CompiledContact(
+                    self.iF,
+                    self.ir,
+                    self.ird,
+                    self.slot,
+                    self.plocal,
+                    self._anc,
+                    amask.sum(axis=1),
+                    len(sk.loaded_bodies),
+                    sk.ndof,
+                    sk.nwrench,
+                    self.bw,
+                    CONTACT_STIFFNESS,
+                    CONTACT_DAMPING,
+                    CONTACT_EPS,
+                    FRICTION_VEPS,
+                    FRICTION_MU,
+                ),
+            )
+            if self.compiled
+            else None
+        )
 
     def _states(self, data):
         z = data.z
@@ -371,12 +463,12 @@ class PointContact(Component):
         if not jac:
             return f, {}
         sF, sr, srd, d = cr.compact
-        RT9 = np.swapaxes(R, -1, -2).reshape(n, self.np, 9)          # entries (i, j) of Rᵀ, row-major
-        vr = np.concatenate([RT9, sr[..., None]], axis=2)            # order of _R_ENTRIES
+        RT9 = np.swapaxes(R, -1, -2).reshape(n, self.np, 9)  # entries (i, j) of Rᵀ, row-major
+        vr = np.concatenate([RT9, sr[..., None]], axis=2)  # order of _R_ENTRIES
         # position rows w.r.t. q (ancestors only): ∂/∂q_a = Σ_j dR[j,i]/dq_a d_j − Σ_j R[j,i] dO_j/dq_a
         gO, gR = self._gather
-        dOg = kin["dO_dq"][(slice(None),) + gO]      # (n, k, 3, A): one gather, ancestors only
-        dRg = kin["dR_dq"][(slice(None),) + gR]      # (n, k, 3, 3, A)
+        dOg = kin["dO_dq"][(slice(None),) + gO]  # (n, k, 3, A): one gather, ancestors only
+        dRg = kin["dR_dq"][(slice(None),) + gR]  # (n, k, 3, 3, A)
         dq = np.einsum("nkjia,nkj->nkia", dRg, d) - np.einsum("nkji,nkja->nkia", R, dOg)
         vals = [sF.reshape(n, -1), vr.reshape(n, -1), srd.reshape(n, -1), dq[:, self._qmask]]
         return f, {"z": np.hstack(vals)}
@@ -392,26 +484,31 @@ class PointContact(Component):
         wr = foot_wrench(F, r, self._groups, jac=jac)
         W = np.zeros((data.n, self.sk.nwrench))
         slots = [list(self.sk.loaded_bodies).index(b) for b in self.bodies]
-        for g, s in enumerate(slots):   # one slice per loaded foot segment (4), not per point
-            W[:, 6 * s:6 * s + 6] = self.bw * wr.value[:, g]
+        for g, s in enumerate(slots):  # one slice per loaded foot segment (4), not per point
+            W[:, 6 * s : 6 * s + 6] = self.bw * wr.value[:, g]
         if not jac:
             return {WRENCH: (W, None)}
         # order must follow the pattern construction: for c, for j: [F_j of all k], [r_j of all k]
-        dF = np.transpose(wr.dF, (0, 2, 3, 1))   # (n, 6, 3, k)
+        dF = np.transpose(wr.dF, (0, 2, 3, 1))  # (n, 6, 3, k)
         dr = np.transpose(wr.dr, (0, 2, 3, 1))
-        J = np.stack([dF, dr], axis=3)           # (n, 6, 3, 2, k)
+        J = np.stack([dF, dr], axis=3)  # (n, 6, 3, 2, k)
         return {WRENCH: (W, self.bw * J.reshape(data.n, -1))}
 
     def outputs(self):
-        labels = [f"{q}_{c}_{s}" for s in ("r", "l") for q, c in
-                  (("GRF", "x"), ("GRF", "y"), ("GRF", "z"), ("GRM", "x"), ("GRM", "y"), ("GRM", "z"))]
+        labels = [
+            f"{q}_{c}_{s}"
+            for s in ("r", "l")
+            for q, c in (("GRF", "x"), ("GRF", "y"), ("GRF", "z"), ("GRM", "x"), ("GRM", "y"), ("GRM", "z"))
+        ]
         rows, cols = [], []
         groups = [self._right, self._left]
         for g, pts in enumerate(groups):
             for c in range(6):
                 for j in range(3):
-                    rows.append(np.full(len(pts), 6 * g + c)); cols.append(self.iF[pts, j])
-                    rows.append(np.full(len(pts), 6 * g + c)); cols.append(self.ir[pts, j])
+                    rows.append(np.full(len(pts), 6 * g + c))
+                    cols.append(self.iF[pts, j])
+                    rows.append(np.full(len(pts), 6 * g + c))
+                    cols.append(self.ir[pts, j])
         pat = Pattern(np.concatenate(rows), np.concatenate(cols), (12, self.nz))
         # one flat gather into stack([∂/∂F, ∂/∂r]) (n, k, 6, 3, 2), in the pattern's entry order
         flat = []
@@ -419,8 +516,12 @@ class PointContact(Component):
             for c in range(6):
                 for j in range(3):
                     for kind in (0, 1):
-                        flat.append(np.ravel_multi_index((np.array(pts), np.full(len(pts), c), np.full(len(pts), j),
-                                                          np.full(len(pts), kind)), (self.np, 6, 3, 2)))
+                        flat.append(
+                            np.ravel_multi_index(
+                                (np.array(pts), np.full(len(pts), c), np.full(len(pts), j), np.full(len(pts), kind)),
+                                (self.np, 6, 3, 2),
+                            )
+                        )
         flat = np.concatenate(flat)
 
         def grf(data, jac):
@@ -431,4 +532,5 @@ class PointContact(Component):
                 return y, None
             S = np.stack([w.dF, w.dr], axis=-1).reshape(data.n, -1)
             return y, S[:, flat]
+
         return {"grf": Output(labels, pat, grf, "BW, BW m")}

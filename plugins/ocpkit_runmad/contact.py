@@ -15,16 +15,26 @@ from typing import Sequence
 import numpy as np
 
 __all__ = [
-    "CONTACT_STIFFNESS", "CONTACT_DAMPING", "CONTACT_EPS", "FRICTION_VEPS", "FRICTION_MU",
-    "ContactResult", "contact_residuals", "normal_force",
-    "WrenchResult", "foot_wrench", "grf_outputs", "RIGHT_POINTS", "LEFT_POINTS",
+    "CONTACT_STIFFNESS",
+    "CONTACT_DAMPING",
+    "CONTACT_EPS",
+    "FRICTION_VEPS",
+    "FRICTION_MU",
+    "ContactResult",
+    "contact_residuals",
+    "normal_force",
+    "WrenchResult",
+    "foot_wrench",
+    "grf_outputs",
+    "RIGHT_POINTS",
+    "LEFT_POINTS",
 ]
 
-CONTACT_STIFFNESS = 100.0   # k [BW/m]; the residual uses k/2 = 50
-CONTACT_DAMPING = 0.75      # c [s/m]
-CONTACT_EPS = 1e-3          # smoothing ε [m]
-FRICTION_VEPS = 0.01        # velocity smoothing v_ε [m/s]
-FRICTION_MU = 1.0           # friction coefficient
+CONTACT_STIFFNESS = 100.0  # k [BW/m]; the residual uses k/2 = 50
+CONTACT_DAMPING = 0.75  # c [s/m]
+CONTACT_EPS = 1e-3  # smoothing ε [m]
+FRICTION_VEPS = 0.01  # velocity smoothing v_ε [m/s]
+FRICTION_MU = 1.0  # friction coefficient
 
 #: default point order (docs/runmad.md): 8 right-foot points (calcn_r, toes_r), then 8 left
 RIGHT_POINTS = tuple(range(0, 8))
@@ -65,9 +75,22 @@ class ContactResult:
     compact: tuple | None = None
 
 
-def contact_residuals(F, r, rdot, O, R, p_local, jac: bool = True, *,
-                      k=CONTACT_STIFFNESS, c=CONTACT_DAMPING, eps=CONTACT_EPS,
-                      veps=FRICTION_VEPS, mu=FRICTION_MU, compact: bool = False) -> ContactResult:
+def contact_residuals(
+    F,
+    r,
+    rdot,
+    O,
+    R,
+    p_local,
+    jac: bool = True,
+    *,
+    k=CONTACT_STIFFNESS,
+    c=CONTACT_DAMPING,
+    eps=CONTACT_EPS,
+    veps=FRICTION_VEPS,
+    mu=FRICTION_MU,
+    compact: bool = False,
+) -> ContactResult:
     """Contact residuals (Nitschke et al. 2020) for all nodes and points.
 
       res[0:3] = Rᵀ (r − O) − p
@@ -95,18 +118,20 @@ def contact_residuals(F, r, rdot, O, R, p_local, jac: bool = True, *,
     damp = 1.0 - c * yd
     half_k = 0.5 * k
     res[..., 3] = F[..., 1] + half_k * (y - sq) * damp
-    sx = np.sqrt(rdot[..., 0] ** 2 + veps ** 2)
-    sz = np.sqrt(rdot[..., 2] ** 2 + veps ** 2)
+    sx = np.sqrt(rdot[..., 0] ** 2 + veps**2)
+    sz = np.sqrt(rdot[..., 2] ** 2 + veps**2)
     res[..., 4] = F[..., 0] + mu * F[..., 1] * rdot[..., 0] / sx
     res[..., 5] = F[..., 2] + mu * F[..., 1] * rdot[..., 2] / sz
     if not jac:
         return ContactResult(res=res)
     # the structurally non-zero partials of the force rows, computed once
-    sF = np.stack([np.ones_like(y), np.ones_like(y), mu * rdot[..., 0] / sx, np.ones_like(y),
-                   mu * rdot[..., 2] / sz], axis=-1)                      # FORCE_ENTRIES_F
-    sr = half_k * (1.0 - y / sq) * damp                                  # (3, y)
-    srd = np.stack([-half_k * c * (y - sq), mu * F[..., 1] * veps ** 2 / sx ** 3,
-                    mu * F[..., 1] * veps ** 2 / sz ** 3], axis=-1)       # FORCE_ENTRIES_RDOT
+    sF = np.stack(
+        [np.ones_like(y), np.ones_like(y), mu * rdot[..., 0] / sx, np.ones_like(y), mu * rdot[..., 2] / sz], axis=-1
+    )  # FORCE_ENTRIES_F
+    sr = half_k * (1.0 - y / sq) * damp  # (3, y)
+    srd = np.stack(
+        [-half_k * c * (y - sq), mu * F[..., 1] * veps**2 / sx**3, mu * F[..., 1] * veps**2 / sz**3], axis=-1
+    )  # FORCE_ENTRIES_RDOT
     if compact:
         return ContactResult(res=res, compact=(sF, sr, srd, d))
     RT = np.swapaxes(R, -1, -2)
@@ -188,14 +213,15 @@ def foot_wrench(F, r, groups: Sequence[Sequence[int]], jac: bool = True) -> Wren
     mask = inc.astype(float)[None, :, None, None]
     dF = np.zeros((n, k, 6, 3))
     dF[..., 0:3, :] = np.eye(3)
-    dF[..., 3:6, :] = _skew(r)       # ∂(r×F)/∂F = [r]×
+    dF[..., 3:6, :] = _skew(r)  # ∂(r×F)/∂F = [r]×
     dr = np.zeros((n, k, 6, 3))
-    dr[..., 3:6, :] = -_skew(F)      # ∂(r×F)/∂r = −[F]×
+    dr[..., 3:6, :] = -_skew(F)  # ∂(r×F)/∂r = −[F]×
     return WrenchResult(value=value, dF=dF * mask, dr=dr * mask, group=g)
 
 
-def grf_outputs(F, r, right: Sequence[int] = RIGHT_POINTS, left: Sequence[int] = LEFT_POINTS,
-                jac: bool = True) -> WrenchResult:
+def grf_outputs(
+    F, r, right: Sequence[int] = RIGHT_POINTS, left: Sequence[int] = LEFT_POINTS, jac: bool = True
+) -> WrenchResult:
     """12 GRF outputs per node (Nitschke et al. 2020): right Fx, Fy, Fz, Mx, My, Mz, then left.
 
     Forces in BW (contact-force states are in BW), moments about the global origin in
@@ -204,5 +230,4 @@ def grf_outputs(F, r, right: Sequence[int] = RIGHT_POINTS, left: Sequence[int] =
     :class:`WrenchResult` (output row = 6·group[k] + c, group 0 = right, 1 = left).
     """
     w = foot_wrench(F, r, (right, left), jac=jac)
-    return WrenchResult(value=w.value.reshape(w.value.shape[0], 12), dF=w.dF, dr=w.dr,
-                        group=w.group)
+    return WrenchResult(value=w.value.reshape(w.value.shape[0], 12), dF=w.dF, dr=w.dr, group=w.group)

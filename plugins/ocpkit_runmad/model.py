@@ -9,6 +9,7 @@ kg m² (the value of the data's era, docs/runmad.md) — both parameters; knee t
 with OpenSim's own spline functions (not the toolbox's quartic fit), so the skeleton
 matches OpenSim exactly.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -28,15 +29,32 @@ from .muscles import ParamsError, PathsError, load_muscle_paths, read_muscle_par
 from .passive import passive_parameters
 
 FOOT_BODIES = ("calcn_r", "toes_r", "calcn_l", "toes_l")
-ARM_DOFS = ("arm_flex_r", "arm_add_r", "arm_rot_r", "elbow_flex_r", "pro_sup_r",
-            "arm_flex_l", "arm_add_l", "arm_rot_l", "elbow_flex_l", "pro_sup_l")
+ARM_DOFS = (
+    "arm_flex_r",
+    "arm_add_r",
+    "arm_rot_r",
+    "elbow_flex_r",
+    "pro_sup_r",
+    "arm_flex_l",
+    "arm_add_l",
+    "arm_rot_l",
+    "elbow_flex_l",
+    "pro_sup_l",
+)
 MODEL_FILE = "runmad/runMaD.osim"
 PATHS_FILE = "runmad/muscle_paths.json"
 
 
-def runmad_model(data: str | None = None, osim: str | None = None, paths: str | None = None,
-                 massless_talus: bool = True, toes_izz: float = 0.001, drag: bool = True,
-                 cp_offset: float = 0.0, cache_dir: str | None = None) -> Model:
+def runmad_model(
+    data: str | None = None,
+    osim: str | None = None,
+    paths: str | None = None,
+    massless_talus: bool = True,
+    toes_izz: float = 0.001,
+    drag: bool = True,
+    cp_offset: float = 0.0,
+    cache_dir: str | None = None,
+) -> Model:
     """Build the runMaD model.
 
     Parameters
@@ -64,8 +82,11 @@ def runmad_model(data: str | None = None, osim: str | None = None, paths: str | 
             raise OcpkitError(f"runmad: file {p} does not exist (data folder {root})")
     overrides = {b: {"zz": toes_izz} for b in ("toes_r", "toes_l")} if toes_izz is not None else None
     try:
-        om = read_osim(str(osim_path), massless_bodies=("talus_r", "talus_l") if massless_talus else (),
-                       inertia_overrides=overrides)
+        om = read_osim(
+            str(osim_path),
+            massless_bodies=("talus_r", "talus_l") if massless_talus else (),
+            inertia_overrides=overrides,
+        )
     except OsimError as e:
         raise OcpkitError(str(e)) from None
     cps = [mk for mk in om.markers if mk.name.startswith("CP")]
@@ -92,8 +113,10 @@ def runmad_model(data: str | None = None, osim: str | None = None, paths: str | 
         if mk.body not in FOOT_BODIES:
             raise OcpkitError(f"runmad: contact marker {mk.name} on body {mk.body}; expected a foot segment")
         points.append((mk.name, mk.body, np.asarray(mk.location, float) + [0.0, float(cp_offset), 0.0]))
-    feet = {"right": [p[0] for p in points if p[1].endswith("_r")],
-            "left": [p[0] for p in points if p[1].endswith("_l")]}
+    feet = {
+        "right": [p[0] for p in points if p[1].endswith("_r")],
+        "left": [p[0] for p in points if p[1].endswith("_l")],
+    }
     contact = PointContact(sk, points, bw, feet)
     pdofs = coords[6:]
     q0, qlo, qhi = passive_parameters(pdofs)
@@ -103,11 +126,18 @@ def runmad_model(data: str | None = None, osim: str | None = None, paths: str | 
         comps.append(AirDrag(sk, "pelvis"))
     w = params.Fmax * params.Lceopt
     meta = {
-        "body_weight": bw, "body_mass": float(om.total_mass), "gravity": g,
+        "body_weight": bw,
+        "body_mass": float(om.total_mass),
+        "gravity": g,
         "effort_weights": {"volume": {f"u_{m}": float(x) for m, x in zip(mp.names, w / w.sum())}},
-        "coordinates": coords, "muscles": list(mp.names), "contact_points": [p[0] for p in points],
-        "feet": feet, "osim": str(osim_path), "paths": str(paths_path),
-        "check_box": {"xdot": 10.0}, "cp_offset": float(cp_offset),
+        "coordinates": coords,
+        "muscles": list(mp.names),
+        "contact_points": [p[0] for p in points],
+        "feet": feet,
+        "osim": str(osim_path),
+        "paths": str(paths_path),
+        "check_box": {"xdot": 10.0},
+        "cp_offset": float(cp_offset),
     }
     model = Model("runmad", comps, meta)
     model.skeleton = sk
@@ -121,6 +151,7 @@ def _in_data(name: str, root: Path) -> Path:
 
 def _osim_muscle_names(path: Path) -> list[str]:
     import xml.etree.ElementTree as ET
+
     root = ET.parse(path).getroot()
     fs = root.find("Model/ForceSet/objects")
     if fs is None:

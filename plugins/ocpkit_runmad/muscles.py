@@ -106,8 +106,8 @@ class MusclePaths:
     source: str
     # flattened term table (private)
     _maxexp: int = 0
-    _tdof: np.ndarray = field(default=None, repr=False)   # (nterm, S) global dof per slot
-    _texp: np.ndarray = field(default=None, repr=False)   # (nterm, S) exponent per slot
+    _tdof: np.ndarray = field(default=None, repr=False)  # (nterm, S) global dof per slot
+    _texp: np.ndarray = field(default=None, repr=False)  # (nterm, S) exponent per slot
     _tcoef: np.ndarray = field(default=None, repr=False)  # (nterm,)
     _tstart: np.ndarray = field(default=None, repr=False)  # (nmus,) reduceat offsets
     # derivative entry tables: (entry -> term, derivative order per slot)
@@ -144,14 +144,14 @@ class MusclePaths:
         q = np.asarray(q, dtype=float)
         E = self._maxexp + 1
         p = np.arange(E, dtype=float)
-        qc = np.clip(q, self.lo, self.hi)                  # (n, ndof)
+        qc = np.clip(q, self.lo, self.hi)  # (n, ndof)
         dq = (q - qc)[..., None]
         # powers qc^k, k = 0..E-1, by repeated multiplication (no float pow)
         pw = np.empty(qc.shape + (E,))
         pw[..., 0] = 1.0
-        for k in range(1, E):                              # E ≤ 5: loop over exponents only
+        for k in range(1, E):  # E ≤ 5: loop over exponents only
             pw[..., k] = pw[..., k - 1] * qc
-        pm1 = np.concatenate([np.zeros(qc.shape + (1,)), pw[..., :-1]], axis=-1)   # qc^(p−1), 0 for p = 0
+        pm1 = np.concatenate([np.zeros(qc.shape + (1,)), pw[..., :-1]], axis=-1)  # qc^(p−1), 0 for p = 0
         P = pw + p * pm1 * dq
         if order < 1:
             return P, None, None
@@ -178,7 +178,7 @@ class MusclePaths:
         # pad to 3 derivative orders so flat indices do not depend on `order`
         while len(tabs) < 3:
             tabs.append(np.zeros_like(P))
-        T = np.stack(tabs, axis=-1).reshape(n, -1)      # (n, ndof·(maxexp+1)·3)
+        T = np.stack(tabs, axis=-1).reshape(n, -1)  # (n, ndof·(maxexp+1)·3)
         flat = self._flat_indices()
 
         def _reduce(key, start):
@@ -204,6 +204,7 @@ class MusclePaths:
 
         def flat(term_idx, ordr):
             return (self._tdof[term_idx] * E + self._texp[term_idx]) * 3 + ordr, self._tcoef[term_idx]
+
         out = {"L": flat(np.arange(self._tdof.shape[0]), np.zeros_like(self._tdof))}
         if self.npairs:
             out["dL"] = flat(self._p_term, self._p_ord)
@@ -224,8 +225,7 @@ def _fail(path, where, msg):
     raise PathsError(f"{path}: {where}: {msg}")
 
 
-def load_muscle_paths(path, coordinate_names: Sequence[str],
-                      muscle_names: Sequence[str] | None = None) -> MusclePaths:
+def load_muscle_paths(path, coordinate_names: Sequence[str], muscle_names: Sequence[str] | None = None) -> MusclePaths:
     """Parse ``muscle_paths.json`` into a :class:`MusclePaths`.
 
     Parameters
@@ -266,9 +266,12 @@ def load_muscle_paths(path, coordinate_names: Sequence[str],
             _fail(path, f"validity_range[{dof!r}]", "DOF not in coordinate_names")
         if rng is None:
             continue
-        if (not isinstance(rng, (list, tuple)) or len(rng) != 2
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                           and math.isfinite(x) for x in rng) or not rng[0] < rng[1]):
+        if (
+            not isinstance(rng, (list, tuple))
+            or len(rng) != 2
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in rng)
+            or not rng[0] < rng[1]
+        ):
             _fail(path, f"validity_range[{dof!r}]", f"expected [lo, hi] with lo < hi, got {rng!r}")
         lo[cindex[dof]], hi[cindex[dof]] = float(rng[0]), float(rng[1])
 
@@ -292,10 +295,14 @@ def load_muscle_paths(path, coordinate_names: Sequence[str],
             if key not in ent:
                 _fail(path, f"muscle {name!r} field {key!r}", "missing")
         dofs, exps, coefs = ent["dofs"], ent["exp"], ent["coef"]
-        if (not isinstance(dofs, list) or not dofs or len(dofs) > _MAXSLOT
-                or not all(isinstance(d, str) for d in dofs) or len(set(dofs)) != len(dofs)):
-            _fail(path, f"muscle {name!r} field 'dofs'",
-                  f"expected 1..{_MAXSLOT} distinct DOF names, got {dofs!r}")
+        if (
+            not isinstance(dofs, list)
+            or not dofs
+            or len(dofs) > _MAXSLOT
+            or not all(isinstance(d, str) for d in dofs)
+            or len(set(dofs)) != len(dofs)
+        ):
+            _fail(path, f"muscle {name!r} field 'dofs'", f"expected 1..{_MAXSLOT} distinct DOF names, got {dofs!r}")
         for d in dofs:
             if d not in cindex:
                 _fail(path, f"muscle {name!r} field 'dofs'", f"DOF {d!r} not in coordinate_names")
@@ -304,16 +311,18 @@ def load_muscle_paths(path, coordinate_names: Sequence[str],
         if not isinstance(exps, list) or not exps:
             _fail(path, f"muscle {name!r} field 'exp'", "expected a non-empty list of exponent rows")
         for row in exps:
-            if (not isinstance(row, list) or len(row) != nd
-                    or not all(isinstance(e, int) and not isinstance(e, bool) and 0 <= e <= 8
-                               for e in row)):
-                _fail(path, f"muscle {name!r} field 'exp'",
-                      f"each row must be {nd} integers in 0..8, got {row!r}")
-        if (not isinstance(coefs, list) or len(coefs) != len(exps)
-                or not all(isinstance(c, (int, float)) and not isinstance(c, bool)
-                           and math.isfinite(c) for c in coefs)):
-            _fail(path, f"muscle {name!r} field 'coef'",
-                  f"expected {len(exps)} finite numbers (one per exp row)")
+            if (
+                not isinstance(row, list)
+                or len(row) != nd
+                or not all(isinstance(e, int) and not isinstance(e, bool) and 0 <= e <= 8 for e in row)
+            ):
+                _fail(path, f"muscle {name!r} field 'exp'", f"each row must be {nd} integers in 0..8, got {row!r}")
+        if (
+            not isinstance(coefs, list)
+            or len(coefs) != len(exps)
+            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in coefs)
+        ):
+            _fail(path, f"muscle {name!r} field 'coef'", f"expected {len(exps)} finite numbers (one per exp row)")
         E = np.array(exps, dtype=int)
         if len({tuple(r) for r in exps}) != len(exps):
             _fail(path, f"muscle {name!r} field 'exp'", "duplicate exponent rows")
@@ -368,12 +377,25 @@ def load_muscle_paths(path, coordinate_names: Sequence[str],
         return a
 
     return MusclePaths(
-        names=tuple(names), coordinate_names=tuple(coords), muscle_dofs=tuple(mdofs),
-        lo=lo, hi=hi, pairs=iarr(pairs, 2), triples=iarr(triples, 3),
-        constant=np.array(const), source=str(path), _maxexp=maxexp,
-        _tdof=iarr(tdof, _MAXSLOT), _texp=iarr(texp, _MAXSLOT), _tcoef=np.array(tcoef),
-        _tstart=iarr(tstart), _p_term=iarr(p_term), _p_ord=iarr(p_ord, _MAXSLOT),
-        _p_start=iarr(p_start), _t_term=iarr(t_term), _t_ord=iarr(t_ord, _MAXSLOT),
+        names=tuple(names),
+        coordinate_names=tuple(coords),
+        muscle_dofs=tuple(mdofs),
+        lo=lo,
+        hi=hi,
+        pairs=iarr(pairs, 2),
+        triples=iarr(triples, 3),
+        constant=np.array(const),
+        source=str(path),
+        _maxexp=maxexp,
+        _tdof=iarr(tdof, _MAXSLOT),
+        _texp=iarr(texp, _MAXSLOT),
+        _tcoef=np.array(tcoef),
+        _tstart=iarr(tstart),
+        _p_term=iarr(p_term),
+        _p_ord=iarr(p_ord, _MAXSLOT),
+        _p_start=iarr(p_start),
+        _t_term=iarr(t_term),
+        _t_ord=iarr(t_ord, _MAXSLOT),
         _t_start=iarr(t_start),
     )
 
@@ -429,8 +451,9 @@ class MuscleParams:
         return len(self.names)
 
     @classmethod
-    def from_arrays(cls, names, Fmax, Lceopt, Lslack, phi0, Tact=0.01, Tdeact=0.04,
-                    KshapeActive=0.5, Flen=1.8, Vmax=10.0) -> "MuscleParams":
+    def from_arrays(
+        cls, names, Fmax, Lceopt, Lslack, phi0, Tact=0.01, Tdeact=0.04, KshapeActive=0.5, Flen=1.8, Vmax=10.0
+    ) -> "MuscleParams":
         """Build parameters from raw arrays (derived constants, Nitschke et al. 2020)."""
         nm = len(names)
 
@@ -444,11 +467,24 @@ class MuscleParams:
         Vmax = arr(Vmax)
         pennated = phi0 >= PENNATION_MIN
         return cls(
-            names=tuple(names), Fmax=Fmax, Lceopt=Lceopt, Lslack=Lslack, phi0=phi0,
-            Tact=arr(Tact), Tdeact=arr(Tdeact), W=W, gmax=gmax, A=A, Vmax=Vmax,
-            c3=Vmax * A * (gmax - 1.0) / (A + 1.0), kPEE=K_REL / W**2,
-            kSEE=1.0 / (U_MAX * Lslack) ** 2, k1PEE=Lceopt / Fmax, PEEslack=arr(PEE_SLACK),
-            b=np.where(pennated, np.sin(phi0), 0.0), pennated=pennated,
+            names=tuple(names),
+            Fmax=Fmax,
+            Lceopt=Lceopt,
+            Lslack=Lslack,
+            phi0=phi0,
+            Tact=arr(Tact),
+            Tdeact=arr(Tdeact),
+            W=W,
+            gmax=gmax,
+            A=A,
+            Vmax=Vmax,
+            c3=Vmax * A * (gmax - 1.0) / (A + 1.0),
+            kPEE=K_REL / W**2,
+            kSEE=1.0 / (U_MAX * Lslack) ** 2,
+            k1PEE=Lceopt / Fmax,
+            PEEslack=arr(PEE_SLACK),
+            b=np.where(pennated, np.sin(phi0), 0.0),
+            pennated=pennated,
             weight=Fmax * Lceopt,
         )
 
@@ -475,11 +511,19 @@ def read_muscle_params(osim_path, muscle_names: Sequence[str]) -> MuscleParams:
         if id(el) in defaults:
             continue
         found.setdefault(el.get("name"), el)
-    required = {"Fmax": "max_isometric_force", "Lceopt": "optimal_fiber_length",
-                "Lslack": "tendon_slack_length", "phi0": "pennation_angle_at_optimal",
-                "Tact": "activation_time_constant", "Tdeact": "deactivation_time_constant"}
-    optional = {"KshapeActive": ("KshapeActive", 0.5), "Flen": ("Flen", 1.8),
-                "Vmax": ("max_contraction_velocity", 10.0)}
+    required = {
+        "Fmax": "max_isometric_force",
+        "Lceopt": "optimal_fiber_length",
+        "Lslack": "tendon_slack_length",
+        "phi0": "pennation_angle_at_optimal",
+        "Tact": "activation_time_constant",
+        "Tdeact": "deactivation_time_constant",
+    }
+    optional = {
+        "KshapeActive": ("KshapeActive", 0.5),
+        "Flen": ("Flen", 1.8),
+        "Vmax": ("max_contraction_velocity", 10.0),
+    }
     vals = {k: [] for k in list(required) + list(optional)}
     for name in muscle_names:
         el = found.get(name)
@@ -490,21 +534,20 @@ def read_muscle_params(osim_path, muscle_names: Sequence[str]) -> MuscleParams:
             try:
                 vals[key].append(float(node.text))
             except (AttributeError, TypeError, ValueError):
-                raise ParamsError(f"{osim_path}: muscle {name!r} field {tag!r}: missing or "
-                                  "not a number") from None
+                raise ParamsError(f"{osim_path}: muscle {name!r} field {tag!r}: missing or not a number") from None
         for key, (tag, default) in optional.items():
             node = el.find(tag)
             try:
                 vals[key].append(float(node.text) if node is not None else default)
             except (TypeError, ValueError):
-                raise ParamsError(f"{osim_path}: muscle {name!r} field {tag!r}: "
-                                  "not a number") from None
+                raise ParamsError(f"{osim_path}: muscle {name!r} field {tag!r}: not a number") from None
     return MuscleParams.from_arrays(tuple(muscle_names), **vals)
 
 
 # ---------------------------------------------------------------------------------------
 # Hill model
 # ---------------------------------------------------------------------------------------
+
 
 def activation_lambda(a):
     """λ(a) = 0.5025 + 0.5341·a (activation-dependent Vmax factor, Nitschke et al. 2020)."""
@@ -554,17 +597,16 @@ def hill_residuals(s, sdot, a, adot, u, L, params: MuscleParams, jac: bool = Tru
       F_see = Fmax F4;  P_CE = −Fmax a F1 F2 L̇ce Lceopt
     """
     p = params
-    s, sdot, a, adot, u, L = np.broadcast_arrays(
-        *(np.asarray(x, dtype=float) for x in (s, sdot, a, adot, u, L)))
+    s, sdot, a, adot, u, L = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (s, sdot, a, adot, u, L)))
 
     # pennation
-    b2 = p.b ** 2
+    b2 = p.b**2
     Lp = np.sqrt(s * s + b2)
     pen = p.pennated
     Lce = np.where(pen, Lp, s)
     with np.errstate(divide="ignore", invalid="ignore"):
         cosphi = np.where(pen, s / Lp, 1.0)
-        dcos_ds = np.where(pen, b2 / Lp ** 3, 0.0)
+        dcos_ds = np.where(pen, b2 / Lp**3, 0.0)
     dLce_ds = cosphi  # d√(s²+b²)/ds = s/Lce = cos φ (and 1 when not pennated)
     v = sdot * cosphi
 
@@ -582,21 +624,23 @@ def hill_residuals(s, sdot, a, adot, u, L, params: MuscleParams, jac: bool = Tru
     den_e = v + c
     with np.errstate(divide="ignore", invalid="ignore"):
         F2 = np.where(conc, (Vl + v) / den_c, (p.gmax * v + c) / den_e)
-        dF2_dv = np.where(conc, Vl * (1.0 + 1.0 / p.A) / den_c ** 2,
-                          c * (p.gmax - 1.0) / den_e ** 2)
-        dF2_da = np.where(conc, -v * (1.0 + 1.0 / p.A) / den_c ** 2 * (LAMBDA1 * p.Vmax),
-                          v * (1.0 - p.gmax) / den_e ** 2 * (LAMBDA1 * p.c3))
+        dF2_dv = np.where(conc, Vl * (1.0 + 1.0 / p.A) / den_c**2, c * (p.gmax - 1.0) / den_e**2)
+        dF2_da = np.where(
+            conc,
+            -v * (1.0 + 1.0 / p.A) / den_c**2 * (LAMBDA1 * p.Vmax),
+            v * (1.0 - p.gmax) / den_e**2 * (LAMBDA1 * p.c3),
+        )
 
     # PEE
     d = Lce - p.PEEslack
     dpos = np.maximum(d, 0.0)
-    F3 = p.k1PEE * d + p.kPEE * dpos ** 2
+    F3 = p.k1PEE * d + p.kPEE * dpos**2
     dF3_dLce = p.k1PEE + 2.0 * p.kPEE * dpos
 
     # SEE
     e = L - s * p.Lceopt - p.Lslack
     epos = np.maximum(e, 0.0)
-    F4 = e / p.Fmax + p.kSEE * epos ** 2
+    F4 = e / p.Fmax + p.kSEE * epos**2
     dF4_de = 1.0 / p.Fmax + 2.0 * p.kSEE * epos
 
     F5 = CE_DAMPING * sdot
@@ -621,16 +665,26 @@ def hill_residuals(s, sdot, a, adot, u, L, params: MuscleParams, jac: bool = Tru
     dfact_dadot = np.ones_like(adot)
     dfact_du = -(1.0 / p.Tact - 1.0 / p.Tdeact) * (u - a) - rate
     return HillResult(
-        f_con=f_con, f_act=f_act, F_see=F_see, P_CE=P_CE,
-        dfcon_ds=dfcon_ds, dfcon_dsdot=dfcon_dsdot, dfcon_da=dfcon_da, dfcon_dL=dfcon_dL,
-        dfact_da=dfact_da, dfact_dadot=dfact_dadot, dfact_du=dfact_du,
-        dFsee_ds=p.Fmax * dF4_ds, dFsee_dL=p.Fmax * dF4_de,
+        f_con=f_con,
+        f_act=f_act,
+        F_see=F_see,
+        P_CE=P_CE,
+        dfcon_ds=dfcon_ds,
+        dfcon_dsdot=dfcon_dsdot,
+        dfcon_da=dfcon_da,
+        dfcon_dL=dfcon_dL,
+        dfact_da=dfact_da,
+        dfact_dadot=dfact_dadot,
+        dfact_du=dfact_du,
+        dFsee_ds=p.Fmax * dF4_ds,
+        dFsee_dL=p.Fmax * dF4_de,
     )
 
 
 # ---------------------------------------------------------------------------------------
 # Generalised forces
 # ---------------------------------------------------------------------------------------
+
 
 def _incidence(idx: np.ndarray, ncols: int) -> np.ndarray:
     S = np.zeros((idx.shape[0], ncols))
@@ -675,8 +729,7 @@ class MomentJacobianPattern:
     _e_sum: np.ndarray = field(default=None, repr=False)  # (nentries, nnzq) incidence
 
 
-def moment_jacobian_pattern(pairs, triples, ndof: int, nmus: int | None = None
-                            ) -> MomentJacobianPattern:
+def moment_jacobian_pattern(pairs, triples, ndof: int, nmus: int | None = None) -> MomentJacobianPattern:
     """Declare the patterns for :func:`muscle_moment_jacobian` (construction time)."""
     pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
     triples = np.asarray(triples, dtype=np.intp).reshape(-1, 3)
@@ -703,15 +756,22 @@ def moment_jacobian_pattern(pairs, triples, ndof: int, nmus: int | None = None
     ukeys, pos = np.unique(keys, return_inverse=True)
     i = lambda x: np.array(x, dtype=np.intp)  # noqa: E731
     return MomentJacobianPattern(
-        ndof=ndof, nmus=nmus, ds_rows=pairs[:, 1].copy(), ds_cols=pairs[:, 0].copy(),
-        dq_rows=ukeys // ndof, dq_cols=ukeys % ndof,
-        _e_mus=i(e_mus), _e_pj=i(e_pj), _e_pk=i(e_pk), _e_tri=i(e_tri), _e_pos=pos,
+        ndof=ndof,
+        nmus=nmus,
+        ds_rows=pairs[:, 1].copy(),
+        ds_cols=pairs[:, 0].copy(),
+        dq_rows=ukeys // ndof,
+        dq_cols=ukeys % ndof,
+        _e_mus=i(e_mus),
+        _e_pj=i(e_pj),
+        _e_pk=i(e_pk),
+        _e_tri=i(e_tri),
+        _e_pos=pos,
         _e_sum=_incidence(pos, ukeys.shape[0]),
     )
 
 
-def muscle_moment_jacobian(F_see, dFsee_ds, dFsee_dL, dLdq, d2Ldq2,
-                           pattern: MomentJacobianPattern):
+def muscle_moment_jacobian(F_see, dFsee_ds, dFsee_dL, dLdq, d2Ldq2, pattern: MomentJacobianPattern):
     """Jacobian values of τ = muscle_generalized_forces(F_see(s, L(q)), dLdq(q), ...).
 
     Inputs (n, nmus): F_see, dFsee_ds, dFsee_dL (from :func:`hill_residuals`);

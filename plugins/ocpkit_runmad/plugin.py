@@ -1,4 +1,5 @@
 """Hook implementations of the built-in runMaD plugin."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,6 +10,7 @@ from ocpkit import hookimpl
 @hookimpl
 def ocpkit_models():
     from .model import runmad_model
+
     return {"runmad": runmad_model}
 
 
@@ -20,6 +22,7 @@ def ocpkit_tasks():
 
 def _read_tracking_csv(path):
     from .trackingcsv import read_tracking_csv
+
     return read_tracking_csv(path)
 
 

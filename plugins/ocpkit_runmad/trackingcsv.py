@@ -7,6 +7,7 @@ spellings are canonicalised (``Nm``/``N*m`` -> ``N m``, ``BW*m`` -> ``BW m``).  
 the BioMAC toolbox's minimum variances (:data:`ocpkit_osim.storage.DEFAULT_MIN_VAR`).
 Every problem raises :class:`ocpkit.tracking.DataError` naming the file, row and value.
 """
+
 from __future__ import annotations
 
 import csv
@@ -24,8 +25,7 @@ from ocpkit_osim.storage import DEFAULT_MIN_VAR
 __all__ = ["read_tracking_csv", "SERIES_TYPES", "SCALAR_TYPES", "DEFAULT_MIN_VAR"]
 
 #: Types that are time series in the runMaD files (and that `resample` interpolates).
-SERIES_TYPES = ("angle", "translation", "moment", "GRF", "CoP", "GRM",
-                "acc", "gyro", "marker", "time")
+SERIES_TYPES = ("angle", "translation", "moment", "GRF", "CoP", "GRM", "acc", "gyro", "marker", "time")
 #: Types that are scalars (only sample 0) in the runMaD files.
 SCALAR_TYPES = ("speed", "traveledSpeed", "duration", "circularSegment")
 
@@ -53,7 +53,6 @@ _UNITS: dict[str, tuple[str, float]] = {
 }
 
 
-
 _CSV_COLUMNS = ("type", "name", "unit", "sample", "mean", "var")
 
 
@@ -61,8 +60,7 @@ def _finite(path, row_no: int, label: str, col: str, text: str) -> float:
     try:
         x = float(text)
     except (TypeError, ValueError):
-        raise _err(path, f"row {row_no} variable {label}: {col} is not a number: "
-                         f"{_short(text)}") from None
+        raise _err(path, f"row {row_no} variable {label}: {col} is not a number: {_short(text)}") from None
     if math.isnan(x):
         raise _err(path, f"row {row_no} variable {label}: {col} is NaN")
     if math.isinf(x):
@@ -95,8 +93,7 @@ def read_tracking_csv(path: str | os.PathLike) -> TrackingData:
         header = [h.strip() for h in header]
         missing = [c for c in _CSV_COLUMNS if c not in header]
         if missing:
-            raise _err(path, f"missing column(s) {', '.join(missing)} "
-                             f"(header: {','.join(header)})")
+            raise _err(path, f"missing column(s) {', '.join(missing)} (header: {','.join(header)})")
         idx = {c: header.index(c) for c in _CSV_COLUMNS}
         ncol = len(header)
 
@@ -115,8 +112,7 @@ def read_tracking_csv(path: str | os.PathLike) -> TrackingData:
                 raise _err(path, f"row {row_no}: empty type")
             unit_txt = row[idx["unit"]].strip()
             if unit_txt not in _UNITS:
-                raise _err(path, f"row {row_no} variable {label}: unknown unit "
-                                 f"{_short(unit_txt)}")
+                raise _err(path, f"row {row_no} variable {label}: unknown unit {_short(unit_txt)}")
             s_txt = row[idx["sample"]].strip()
             try:
                 s_f = float(s_txt)
@@ -124,22 +120,24 @@ def read_tracking_csv(path: str | os.PathLike) -> TrackingData:
                     raise ValueError
                 sample = int(s_f)
             except (ValueError, OverflowError):
-                raise _err(path, f"row {row_no} variable {label}: sample is not a "
-                                 f"non-negative integer: {_short(s_txt)}") from None
+                raise _err(
+                    path, f"row {row_no} variable {label}: sample is not a non-negative integer: {_short(s_txt)}"
+                ) from None
             slabel = f"{label} sample {sample}"
             mean = _finite(path, row_no, slabel, "mean", row[idx["mean"]])
             var = _finite(path, row_no, slabel, "var", row[idx["var"]])
             if var < 0:
-                raise _err(path, f"row {row_no} variable {label} sample {sample}: "
-                                 f"negative variance {var!r}")
+                raise _err(path, f"row {row_no} variable {label} sample {sample}: negative variance {var!r}")
             canon, k = _UNITS[unit_txt]
             mean *= k
             var *= k * k
-            ent = raw.setdefault((typ, name), {"unit": unit_txt, "canon": canon,
-                                               "samples": {}, "row": row_no})
+            ent = raw.setdefault((typ, name), {"unit": unit_txt, "canon": canon, "samples": {}, "row": row_no})
             if ent["canon"] != canon:
-                raise _err(path, f"row {row_no} variable {label}: unit {_short(unit_txt)} "
-                                 f"differs from {_short(ent['unit'])} of row {ent['row']}")
+                raise _err(
+                    path,
+                    f"row {row_no} variable {label}: unit {_short(unit_txt)} "
+                    f"differs from {_short(ent['unit'])} of row {ent['row']}",
+                )
             if sample in ent["samples"]:
                 raise _err(path, f"row {row_no} variable {label}: duplicate sample {sample}")
             ent["samples"][sample] = (mean, var)
@@ -158,8 +156,10 @@ def read_tracking_csv(path: str | os.PathLike) -> TrackingData:
             if not only0:
                 bad = next(k for k in keys if set(raw[k]["samples"]) != {0})
                 extra = sorted(set(raw[bad]["samples"]) - {0})
-                raise _err(path, f"variable {typ}/{bad[1]}: scalar type has sample(s) "
-                                 f"{_short(extra[:5])}, expected only sample 0")
+                raise _err(
+                    path,
+                    f"variable {typ}/{bad[1]}: scalar type has sample(s) {_short(extra[:5])}, expected only sample 0",
+                )
             scalar_types.add(typ)
         elif only0 and typ not in SERIES_TYPES:
             scalar_types.add(typ)
@@ -178,16 +178,12 @@ def read_tracking_csv(path: str | os.PathLike) -> TrackingData:
         n = max(samples) + 1
         if len(samples) != n:
             gap = next(k for k in range(n) if k not in samples)
-            raise _err(path, f"variable {typ}/{name}: gap in sample indices, sample {gap} "
-                             f"missing (max sample {n - 1})")
+            raise _err(path, f"variable {typ}/{name}: gap in sample indices, sample {gap} missing (max sample {n - 1})")
         if n_ref is None:
             n_ref, ref_key = n, key
         elif n != n_ref:
-            raise _err(path, f"variable {typ}/{name}: {n} samples, but "
-                             f"{ref_key[0]}/{ref_key[1]} has {n_ref}")
+            raise _err(path, f"variable {typ}/{name}: {n} samples, but {ref_key[0]}/{ref_key[1]} has {n_ref}")
         arr = np.array([samples[k] for k in range(n)], dtype=float)
         variables[key] = Variable(typ, name, ent["canon"], arr[:, 0].copy(), arr[:, 1].copy())
 
     return TrackingData(path, variables, scalars, int(n_ref or 0), dict(DEFAULT_MIN_VAR))
-
-

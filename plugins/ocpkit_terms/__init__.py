@@ -1,4 +1,5 @@
 """Built-in objective terms: effort, regularisation, tracking of states and outputs."""
+
 from __future__ import annotations
 
 from ocpkit import hookimpl
@@ -8,5 +9,10 @@ from .objectives import Effort, Regularization, TrackData, TrackOutputs, TrackSt
 
 @hookimpl
 def ocpkit_objectives():
-    return {"effort": Effort, "regularization": Regularization, "track-states": TrackStates,
-            "track-outputs": TrackOutputs, "track-data": TrackData}
+    return {
+        "effort": Effort,
+        "regularization": Regularization,
+        "track-states": TrackStates,
+        "track-outputs": TrackOutputs,
+        "track-data": TrackData,
+    }

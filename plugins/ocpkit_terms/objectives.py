@@ -11,6 +11,7 @@ Simpson's or Radau's), the tracked data placed at the points' times (data arrays
 ``track-states``/``track-outputs`` then have one row per point).  A list of node indices always
 selects those mesh nodes.
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -53,7 +54,7 @@ def select_names(spec, all_names: Sequence[str], what: str, model: str) -> list[
         spec = [spec]
     out: list[str] = []
     for s in spec:
-        if any(ch in s for ch in "*?["):   # fnmatch wildcard, e.g. "u_*"
+        if any(ch in s for ch in "*?["):  # fnmatch wildcard, e.g. "u_*"
             hits = fnmatch.filter(all_names, s)
             if not hits:
                 raise TaskError(f"no {what} of model {model} matches {s!r}")
@@ -85,8 +86,15 @@ class Effort(Objective):
     name = "effort"
     check_example = {"nodes": 5, "options": {"exponent": 3.0, "speed": ["speed_x"]}, "parameters": {"speed_x": 1.3}}
 
-    def __init__(self, controls="all", weights=None, exponent: float = 2.0, nodes="all",
-                 speed: Sequence[str] = (), name: str | None = None):
+    def __init__(
+        self,
+        controls="all",
+        weights=None,
+        exponent: float = 2.0,
+        nodes="all",
+        speed: Sequence[str] = (),
+        name: str | None = None,
+    ):
         self.controls, self.weights, self.e = controls, weights, float(exponent)
         self.nodes, self.speed = nodes, list(speed)
         if self.e < 1:
@@ -112,9 +120,9 @@ class Effort(Objective):
         pts = select_points(self.nodes, lay)
         if pts is None:
             nodes = select_nodes(self.nodes, lay.n_nodes)
-            q = np.full(nodes.size, 1.0 / nodes.size)          # mean over the nodes
+            q = np.full(nodes.size, 1.0 / nodes.size)  # mean over the nodes
             idx = lay.u[nodes][:, cols]
-        else:                                                  # time average by the scheme's quadrature
+        else:  # time average by the scheme's quadrature
             q = pts[1]
             idx = lay.up[pts[0]][:, cols]
         if self.speed:
@@ -126,7 +134,7 @@ class Effort(Objective):
         nc, w, q = binding.nc, binding.w, binding.q
         U = V[:, :nc]
         a = np.abs(U)
-        phi = (a ** self.e) @ w * q
+        phi = (a**self.e) @ w * q
         total = float(phi.sum())
         scale = 1.0
         if self.speed:
@@ -180,15 +188,15 @@ class Regularization(Objective):
 
     def evaluate(self, binding, V, grad):
         k = binding.k
-        d = V[:, k:2 * k] - V[:, :k]
+        d = V[:, k : 2 * k] - V[:, :k]
         T = V[0, -1]
-        c = (binding.inv_dtau / (k * T ** 2))[:, None]   # (1/(N k)) Σ (d/h)^2 with h = T/N on nodes
+        c = (binding.inv_dtau / (k * T**2))[:, None]  # (1/(N k)) Σ (d/h)^2 with h = T/N on nodes
         val = float(np.sum(c * d * d))
         if not grad:
             return val, None
         G = np.zeros_like(V)
         G[:, :k] = -2 * c * d
-        G[:, k:2 * k] = 2 * c * d
+        G[:, k : 2 * k] = 2 * c * d
         G[0, -1] = -2 * val / T
         return val, G
 
@@ -235,19 +243,39 @@ class _Tracking(Objective):
 
     def tracked(self, binding, z):
         V = np.asarray(z)[binding.index]
-        return Tracked(list(binding.names), self.values(binding, V), np.asarray(binding.mu),
-                       np.sqrt(1.0 / binding.iv), self.unit, self.unit_scale)
+        return Tracked(
+            list(binding.names),
+            self.values(binding, V),
+            np.asarray(binding.mu),
+            np.sqrt(1.0 / binding.iv),
+            self.unit,
+            self.unit_scale,
+        )
 
 
 class TrackStates(_Tracking):
     """Track named states against data ``mean`` and ``var`` (arrays ``(n_selected_nodes, k)``)."""
 
     name = "track-states"
-    check_example = {"nodes": 5, "options": {"states": ["theta", "omega"],
-                     "mean": [[0.0, 1.0], [0.5, 0.5], [1.0, 0.0], [1.5, -0.5], [2.0, -1.0]], "var": [[1.0, 2.0]] * 5}}
+    check_example = {
+        "nodes": 5,
+        "options": {
+            "states": ["theta", "omega"],
+            "mean": [[0.0, 1.0], [0.5, 0.5], [1.0, 0.0], [1.5, -0.5], [2.0, -1.0]],
+            "var": [[1.0, 2.0]] * 5,
+        },
+    }
 
-    def __init__(self, states: Sequence[str], mean, var=None, nodes="all", name: str | None = None,
-                 unit: str = "", unit_scale: float = 1.0):
+    def __init__(
+        self,
+        states: Sequence[str],
+        mean,
+        var=None,
+        nodes="all",
+        name: str | None = None,
+        unit: str = "",
+        unit_scale: float = 1.0,
+    ):
         self.states, self.mean, self.var, self.nodes = list(states), mean, var, nodes
         self.unit, self.unit_scale = unit, float(unit_scale)
         if name:
@@ -270,11 +298,27 @@ class TrackOutputs(_Tracking):
     """Track components of a model output (e.g. ``grf``) that depends on x and u only."""
 
     name = "track-outputs"
-    check_example = {"nodes": 5, "options": {"output": "tip", "labels": ["x", "y"],
-                     "mean": [[0.0, -1.0], [0.3, -0.9], [0.6, -0.8], [0.8, -0.6], [1.0, 0.0]], "var": [[0.5, 0.25]] * 5}}
+    check_example = {
+        "nodes": 5,
+        "options": {
+            "output": "tip",
+            "labels": ["x", "y"],
+            "mean": [[0.0, -1.0], [0.3, -0.9], [0.6, -0.8], [0.8, -0.6], [1.0, 0.0]],
+            "var": [[0.5, 0.25]] * 5,
+        },
+    }
 
-    def __init__(self, output: str, labels: Sequence[str] | None, mean, var=None, nodes="all",
-                 name: str | None = None, unit: str = "", unit_scale: float = 1.0):
+    def __init__(
+        self,
+        output: str,
+        labels: Sequence[str] | None,
+        mean,
+        var=None,
+        nodes="all",
+        name: str | None = None,
+        unit: str = "",
+        unit_scale: float = 1.0,
+    ):
         self.output, self.labels, self.mean, self.var, self.nodes = output, labels, mean, var, nodes
         self.unit, self.unit_scale = unit, float(unit_scale)
         if name:
@@ -298,6 +342,7 @@ class TrackOutputs(_Tracking):
 
     def values(self, binding, V):
         from ocpkit.model import NodeData
+
         nx = binding.model.nx
         X, U = V[:, :nx], V[:, nx:]
         y, _ = binding.output.fn(NodeData(X, np.zeros_like(X), U), False)
@@ -305,6 +350,7 @@ class TrackOutputs(_Tracking):
 
     def evaluate(self, binding, V, grad):
         from ocpkit.model import NodeData
+
         m, o, sel = binding.model, binding.output, binding.sel
         c, mu, iv = binding.scale, binding.mu, binding.iv
         nx = m.nx
@@ -315,12 +361,12 @@ class TrackOutputs(_Tracking):
         if not grad:
             return val, None
         w = np.zeros_like(y)
-        w[:, sel] = 2 * c * r * iv          # dval/dy  (n, dim)
+        w[:, sel] = 2 * c * r * iv  # dval/dy  (n, dim)
         p = o.pattern
         gz = np.zeros((V.shape[0], m.nz))
         contrib = J * w[:, p.rows]
         np.add.at(gz, (slice(None), p.cols), contrib)
-        G = np.hstack([gz[:, :nx], gz[:, 2 * nx:]])
+        G = np.hstack([gz[:, :nx], gz[:, 2 * nx :]])
         return val, G
 
 
@@ -350,11 +396,23 @@ class TrackData(Objective):
     """
 
     name = "track-data"
-    check_example = {"model": "runmad", "nodes": 4, "options": {"file": "runmad/straight_running.csv", "type": "GRF",
-                     "output": "grf", "nodes": "all"}}
+    check_example = {
+        "model": "runmad",
+        "nodes": 4,
+        "options": {"file": "runmad/straight_running.csv", "type": "GRF", "output": "grf", "nodes": "all"},
+    }
 
-    def __init__(self, file: str, type: str, variables="all", output: str | None = None,
-                 nodes="intervals", min_var=None, exclude=(), name: str | None = None):
+    def __init__(
+        self,
+        file: str,
+        type: str,
+        variables="all",
+        output: str | None = None,
+        nodes="intervals",
+        min_var=None,
+        exclude=(),
+        name: str | None = None,
+    ):
         self.file, self.type, self.variables = file, type, variables
         self.exclude = list(exclude)
         self.output, self.nodes, self.min_var = output, nodes, min_var
@@ -371,23 +429,29 @@ class TrackData(Objective):
         samples, then linear interpolation (with extrapolation) at those fractions."""
         from ocpkit.data import data_file
         from ocpkit.tracking import read_tracking
-        td = read_tracking(data_file(self.file))      # the reader registered for its suffix
+
+        td = read_tracking(data_file(self.file))  # the reader registered for its suffix
         names = td.names(self.type) if self.variables == "all" else list(self.variables)
         names = [n for n in names if n not in self.exclude]
         if not names:
             from ocpkit.tracking import DataError
-            raise DataError(f"{data_file(self.file).name}: no variables of type {self.type!r} to track "
-                            f"(types in the file: {', '.join(td.types()) or 'none'})")
+
+            raise DataError(
+                f"{data_file(self.file).name}: no variables of type {self.type!r} to track "
+                f"(types in the file: {', '.join(td.types()) or 'none'})"
+            )
         if fractions is None:
             td = td.resample(n_nodes).apply_variance_floor(self.min_var)
             mean, var = td.series(names, self.type)
         else:
             from ocpkit.tracking import _interp_extrap
+
             m0, v0 = td.apply_variance_floor(self.min_var).series(names, self.type)
             t_in = np.arange(m0.shape[0]) / m0.shape[0]
             mean = np.stack([_interp_extrap(fractions, t_in, m0[:, j]) for j in range(m0.shape[1])], axis=1)
-            var = np.stack([np.maximum(_interp_extrap(fractions, t_in, v0[:, j]), 0.0)
-                            for j in range(v0.shape[1])], axis=1)
+            var = np.stack(
+                [np.maximum(_interp_extrap(fractions, t_in, v0[:, j]), 0.0) for j in range(v0.shape[1])], axis=1
+            )
         unit = td.get(self.type, names[0]).unit if names else ""
         return names, mean, var, unit
 
@@ -411,8 +475,7 @@ class TrackData(Objective):
         if self.output is None:
             inner = TrackStates(names, mean, var, nodes=sel, name=self.name, unit=unit, unit_scale=scale)
         else:
-            inner = TrackOutputs(self.output, names, mean, var, nodes=sel, name=self.name,
-                                 unit=unit, unit_scale=scale)
+            inner = TrackOutputs(self.output, names, mean, var, nodes=sel, name=self.name, unit=unit, unit_scale=scale)
         ib = inner.bind(problem)
         return Binding(self, ib.index, inner=ib, names=names)
 

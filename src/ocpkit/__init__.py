@@ -1,4 +1,5 @@
 """ocpkit — musculoskeletal optimal control with implicit dynamics, collocation and IPOPT."""
+
 from __future__ import annotations
 
 import pluggy
@@ -17,8 +18,32 @@ from .plugins import load_model, make, register, registry, unregister  # noqa: E
 __version__ = "0.1.0"
 
 __all__ = [
-    "hookimpl", "OcpkitError", "PluginError", "TaskError", "BoundsError", "ResultError", "Variable",
-    "Pattern", "Component", "Model", "ModelError", "NodeData", "Output", "ModelContext", "Binding", "Constraint", "Layout",
-    "Objective", "Problem", "Tracked", "NLP", "Transcription", "load_model", "make", "register", "registry",
-    "unregister", "__version__",
+    "hookimpl",
+    "OcpkitError",
+    "PluginError",
+    "TaskError",
+    "BoundsError",
+    "ResultError",
+    "Variable",
+    "Pattern",
+    "Component",
+    "Model",
+    "ModelError",
+    "NodeData",
+    "Output",
+    "ModelContext",
+    "Binding",
+    "Constraint",
+    "Layout",
+    "Objective",
+    "Problem",
+    "Tracked",
+    "NLP",
+    "Transcription",
+    "load_model",
+    "make",
+    "register",
+    "registry",
+    "unregister",
+    "__version__",
 ]

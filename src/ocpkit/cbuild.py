@@ -11,6 +11,7 @@ Every library is recorded with its own SHA-256 (``<lib>.sha256`` beside it) when
 and checked against it before it is loaded (:func:`verified`): a truncated or altered library
 in the cache is rebuilt, never loaded.
 """
+
 from __future__ import annotations
 
 import functools
@@ -26,6 +27,7 @@ import threading
 import cffi
 
 from .errors import OcpkitError
+
 
 def portable() -> bool:
     """True if ``$OCPKIT_PORTABLE`` is set (non-empty, not ``0``): no ``-march=native``."""
@@ -44,6 +46,7 @@ CFLAGS = ["-O2", "-fno-math-errno", "-fPIC"] + ([] if portable() else ["-march=n
 def cpu_id() -> str:
     """What ``-march=native`` code depends on: the CPU's model and feature flags (hashed)."""
     import platform
+
     text = platform.machine() + platform.processor()
     try:
         with open("/proc/cpuinfo") as fh:
@@ -160,8 +163,9 @@ def ensure_cache_dir(path: str) -> str:
         if not os.access(path, os.W_OK | os.X_OK):
             raise PermissionError(13, "not writable")
     except OSError as e:
-        raise CacheError(f"cache folder {path} (OCPKIT_CACHE or ~/.cache/ocpkit) cannot be used: "
-                         f"{e.strerror or e}") from None
+        raise CacheError(
+            f"cache folder {path} (OCPKIT_CACHE or ~/.cache/ocpkit) cannot be used: {e.strerror or e}"
+        ) from None
     return path
 
 
@@ -172,8 +176,7 @@ _lock = threading.Lock()
 def kernel_key(name: str, source: str, cdef: str, cflags=CFLAGS) -> str:
     """SHA-256 (32 hex digits) of everything that enters the kernel library (with
     ``-march=native`` in ``cflags``, the CPU too: :func:`cpu_id`)."""
-    d = {"name": name, "source": source, "cdef": cdef, "cc": compiler(), "cflags": list(cflags),
-         "cpu": cpu_key(cflags)}
+    d = {"name": name, "source": source, "cdef": cdef, "cc": compiler(), "cflags": list(cflags), "cpu": cpu_key(cflags)}
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
 
 
@@ -206,7 +209,7 @@ def load_kernels(name: str, source: str, cdef: str, cflags=CFLAGS, cache_dir=Non
         if libpath in _loaded:
             return _loaded[libpath]
         ensure_cache_dir(root)
-        if not verified(libpath):      # missing, truncated, altered or unrecorded: build it anew
+        if not verified(libpath):  # missing, truncated, altered or unrecorded: build it anew
             discard(final)
             _compile(name, source, root, final, cflags)
             if not verified(libpath):
@@ -215,7 +218,7 @@ def load_kernels(name: str, source: str, cdef: str, cflags=CFLAGS, cache_dir=Non
         ffi.cdef(cdef)
         try:
             lib = ffi.dlopen(libpath)
-        except OSError:                # not a loadable library (an adopted, truncated file)
+        except OSError:  # not a loadable library (an adopted, truncated file)
             discard(final)
             _compile(name, source, root, final, cflags)
             if not verified(libpath):
@@ -273,10 +276,11 @@ def tune_malloc(mmap_threshold: int = 16 << 20, trim_threshold: int = 256 << 20)
     if os.environ.get("OCPKIT_MALLOC_TUNE", "1") == "0":
         return False
     import ctypes
+
     try:
         mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
-    m_trim_threshold, m_mmap_threshold = -1, -3   # <malloc.h>
+    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
     return bool(mallopt(m_mmap_threshold, int(mmap_threshold))) and bool(mallopt(m_trim_threshold, int(trim_threshold)))

@@ -5,13 +5,11 @@ written); 2 bad input (one line on stderr, nothing written); 3 internal error (o
 traceback with ``--debug`` or ``OCPKIT_DEBUG=1``); 130 interrupted by SIGINT, 143 by SIGTERM
 (the current iterate saved).
 """
+
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
-
-from .errors import OcpkitError
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -19,16 +17,19 @@ def _parser() -> argparse.ArgumentParser:
     (the core's own from :mod:`ocpkit.commands`, the internal plugin)."""
     from .errors import PluginError
     from .plugins import get_plugin_manager
+
     p = argparse.ArgumentParser(prog="ocpkit", description="Musculoskeletal optimal control with IPOPT.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     pm = get_plugin_manager()
-    for impl in pm.hook.ocpkit_add_commands.get_hookimpls():      # registration order: the core's first
+    for impl in pm.hook.ocpkit_add_commands.get_hookimpls():  # registration order: the core's first
         try:
             impl.function(subparsers=sub)
         except argparse.ArgumentError as e:
-            print(f"ocpkit: error: {PluginError(f'plugin {impl.plugin_name}: cannot add its command ({e})')}",
-                  file=sys.stderr)
+            print(
+                f"ocpkit: error: {PluginError(f'plugin {impl.plugin_name}: cannot add its command ({e})')}",
+                file=sys.stderr,
+            )
             sys.exit(2)
     return p
 
@@ -40,6 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     def dispatch(args_list: list[str]) -> int:
         args = _parser().parse_args(args_list)
         return int(args.func(args) or 0)
+
     return run_command(dispatch, list(sys.argv[1:] if argv is None else argv))
 
 

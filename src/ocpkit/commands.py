@@ -6,6 +6,7 @@ plugin's (the plugin manager registers this module as the internal plugin
 Every handler imports what it needs when it runs, so building the parser (``ocpkit --help``)
 stays light.
 """
+
 from __future__ import annotations
 
 import sys
@@ -18,60 +19,93 @@ from .errors import OcpkitError
 @hookimpl
 def ocpkit_add_commands(subparsers) -> None:
     sub = subparsers
-    sp = sub.add_parser("plugins", help="list registered plugins and what they provide",
-                        description="List every registered model, component, objective, constraint, "
-                                    "transcription, task, pipeline and data reader, with the plugin and "
-                                    "distribution providing it.")
+    sp = sub.add_parser(
+        "plugins",
+        help="list registered plugins and what they provide",
+        description="List every registered model, component, objective, constraint, "
+        "transcription, task, pipeline and data reader, with the plugin and "
+        "distribution providing it.",
+    )
     sp.set_defaults(func=cmd_plugins)
 
-    sc = sub.add_parser("check", help="finite-difference checks of registered components",
-                        description="Check every Jacobian and gradient of the named registered items "
-                                    "(all when none is given) against finite differences, and that the "
-                                    "declared sparsity patterns are complete. Exit 1 on any mismatch.")
+    sc = sub.add_parser(
+        "check",
+        help="finite-difference checks of registered components",
+        description="Check every Jacobian and gradient of the named registered items "
+        "(all when none is given) against finite differences, and that the "
+        "declared sparsity patterns are complete. Exit 1 on any mismatch.",
+    )
     sc.add_argument("names", nargs="*", metavar="NAME", help="registered model/objective/constraint names")
     sc.add_argument("--samples", type=int, default=20, help="random points per item (default 20)")
     sc.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    sc.add_argument("--model-options", metavar="JSON", default=None,
-                    help='options of the named models\' factories, a JSON object, e.g. '
-                         '\'{"file": "osim-models/gait10dof18musc.osim"}\' for the model osim')
+    sc.add_argument(
+        "--model-options",
+        metavar="JSON",
+        default=None,
+        help="options of the named models' factories, a JSON object, e.g. "
+        '\'{"file": "osim-models/gait10dof18musc.osim"}\' for the model osim',
+    )
     sc.set_defaults(func=cmd_check)
 
-    ss = sub.add_parser("solve", help="solve a task file or a built-in task",
-                        description="Solve TASK (a TOML task file or the name of a built-in task) and write "
-                                    "result.json and trajectories.npz into the output folder.")
+    ss = sub.add_parser(
+        "solve",
+        help="solve a task file or a built-in task",
+        description="Solve TASK (a TOML task file or the name of a built-in task) and write "
+        "result.json and trajectories.npz into the output folder.",
+    )
     ss.add_argument("task", metavar="TASK")
     ss.add_argument("--out", metavar="DIR", help="output folder (overrides the task's output.folder)")
-    ss.add_argument("--guess", metavar="RESULT_DIR", help="initial guess from a result folder (the task's "
-                    "initial_guess offset/advance/time_scale still apply)")
-    ss.add_argument("--guess-as-is", action="store_true",
-                    help="with --guess: use the result unchanged (no offset/advance/time_scale)")
+    ss.add_argument(
+        "--guess",
+        metavar="RESULT_DIR",
+        help="initial guess from a result folder (the task's initial_guess offset/advance/time_scale still apply)",
+    )
+    ss.add_argument(
+        "--guess-as-is",
+        action="store_true",
+        help="with --guess: use the result unchanged (no offset/advance/time_scale)",
+    )
     ss.add_argument("--max-iter", type=int, help="IPOPT max_iter override")
     ss.add_argument("--overwrite", action="store_true", help="replace an existing result in the output folder")
     ss.add_argument("--quiet", action="store_true", help="no live progress")
-    ss.add_argument("--no-continuation", action="store_true",
-                    help="ignore the task's [continuation] (solve on the task's mesh directly)")
+    ss.add_argument(
+        "--no-continuation",
+        action="store_true",
+        help="ignore the task's [continuation] (solve on the task's mesh directly)",
+    )
     ss.set_defaults(func=cmd_solve)
 
-    st = sub.add_parser("tasks", help="list built-in tasks or print one as a template",
-                        description="List built-in tasks; with NAME print its TOML (copy it as a template).")
+    st = sub.add_parser(
+        "tasks",
+        help="list built-in tasks or print one as a template",
+        description="List built-in tasks; with NAME print its TOML (copy it as a template).",
+    )
     st.add_argument("name", nargs="?", metavar="NAME")
     st.set_defaults(func=cmd_tasks)
 
-    add_run_arguments(sub.add_parser(
-        "run", help="run a pipeline of tasks (docs/pipelines.md)",
-        description="Run PIPELINE (a registered pipeline name or a TOML pipeline file): each task into "
-                    "OUT/<task>/, in the order and from the results the pipeline names. Exit 1 if a task "
-                    "did not converge, 130 when interrupted (iterates saved; continue with --resume)."),
-        pipeline=True)
+    add_run_arguments(
+        sub.add_parser(
+            "run",
+            help="run a pipeline of tasks (docs/pipelines.md)",
+            description="Run PIPELINE (a registered pipeline name or a TOML pipeline file): each task into "
+            "OUT/<task>/, in the order and from the results the pipeline names. Exit 1 if a task "
+            "did not converge, 130 when interrupted (iterates saved; continue with --resume).",
+        ),
+        pipeline=True,
+    )
 
-    sr = sub.add_parser("report", help="metrics, files, figures and OUT/report.md of a results folder",
-                        description="Write each plugin's metrics (OUT/<task>/metrics.json) and files (e.g. "
-                                    "OpenSim .sto/.mot, figures) for the results in OUT/<task>/, then "
-                                    "OUT/report.md with every plugin's sections.")
+    sr = sub.add_parser(
+        "report",
+        help="metrics, files, figures and OUT/report.md of a results folder",
+        description="Write each plugin's metrics (OUT/<task>/metrics.json) and files (e.g. "
+        "OpenSim .sto/.mot, figures) for the results in OUT/<task>/, then "
+        "OUT/report.md with every plugin's sections.",
+    )
     sr.add_argument("out", metavar="OUT", help="folder holding <task>/result.json")
     sr.set_defaults(func=cmd_report)
 
     from .study_cli import add_parsers as add_study_parsers
+
     add_study_parsers(sub)
 
 
@@ -79,29 +113,43 @@ def add_run_arguments(p, pipeline: bool = False, out_default: str | None = None)
     """The options of ``ocpkit run`` (also used by plugins' aliases of one pipeline, e.g.
     ``ocpkit paper``); ``pipeline``: take the PIPELINE argument."""
     if pipeline:
-        p.add_argument("pipeline", metavar="PIPELINE", nargs="?",
-                       help="registered pipeline name or pipeline file (TOML)")
+        p.add_argument(
+            "pipeline", metavar="PIPELINE", nargs="?", help="registered pipeline name or pipeline file (TOML)"
+        )
         p.add_argument("--list", action="store_true", help="list the registered pipelines")
-    p.add_argument("--out", metavar="DIR", default=out_default, required=out_default is None and not pipeline,
-                   help="output folder" + (f" (default {out_default})" if out_default else ""))
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default=out_default,
+        required=out_default is None and not pipeline,
+        help="output folder" + (f" (default {out_default})" if out_default else ""),
+    )
     p.add_argument("--starts", type=int, help="random starts of every multi-start task (default: the pipeline's)")
     p.add_argument("--seed", type=int, help="seed of the first start (default: the pipeline's, else 0)")
     p.add_argument("--resume", action="store_true", help="continue an existing output folder")
     p.add_argument("--tasks", nargs="*", metavar="TASK", help="run only these pipeline tasks")
     p.add_argument("--quiet", action="store_true", help="no live progress")
-    p.add_argument("--no-continuation", action="store_true",
-                   help="solve every task on its own mesh directly (no coarse [continuation] stages)")
-    p.add_argument("--no-early-start", action="store_true",
-                   help="start a task marked `early` from its parent's converged solution, not from its "
-                        "settled iterate while the parent is still being solved")
+    p.add_argument(
+        "--no-continuation",
+        action="store_true",
+        help="solve every task on its own mesh directly (no coarse [continuation] stages)",
+    )
+    p.add_argument(
+        "--no-early-start",
+        action="store_true",
+        help="start a task marked `early` from its parent's converged solution, not from its "
+        "settled iterate while the parent is still being solved",
+    )
     p.set_defaults(func=cmd_run)
 
 
 def cmd_run(args, pipeline=None) -> int:
     """Handler of ``ocpkit run`` (and of aliases that pass ``pipeline``)."""
     from .pipeline import find_pipeline, load_pipeline, run_pipeline
+
     if pipeline is None and getattr(args, "list", False):
         from .plugins import registry
+
         for name, e in sorted(registry().entries["pipelines"].items()):
             print(f"{name:28s} {e.factory}")
         return 0
@@ -113,20 +161,30 @@ def cmd_run(args, pipeline=None) -> int:
     if args.starts is not None and args.starts < 1:
         raise OcpkitError(f"--starts must be ≥ 1; got {args.starts}")
     pl = load_pipeline(find_pipeline(ref))
-    failures = run_pipeline(pl, Path(args.out), starts=args.starts, seed=args.seed, resume=args.resume,
-                            quiet=args.quiet, tasks=args.tasks, continuation=not args.no_continuation,
-                            early_start=not args.no_early_start)
+    failures = run_pipeline(
+        pl,
+        Path(args.out),
+        starts=args.starts,
+        seed=args.seed,
+        resume=args.resume,
+        quiet=args.quiet,
+        tasks=args.tasks,
+        continuation=not args.no_continuation,
+        early_start=not args.no_early_start,
+    )
     return 1 if failures else 0
 
 
 def cmd_report(args) -> int:
     from .report import write_report
+
     print(write_report(Path(args.out)))
     return 0
 
 
 def cmd_plugins(args) -> int:
     from .plugins import KINDS, registry
+
     reg = registry()
     for kind in KINDS:
         entries = reg.entries[kind]
@@ -137,7 +195,7 @@ def cmd_plugins(args) -> int:
             e = entries[name]
             ver = f" {e.version}" if e.version else ""
             print(f"  {name:28s} plugin {e.plugin} ({e.distribution}{ver})")
-    if reg.broken:   # disabled plugins (ocpkit.plugins): listed, not fatal
+    if reg.broken:  # disabled plugins (ocpkit.plugins): listed, not fatal
         print("broken:")
         for name in sorted(reg.broken):
             print(f"  {name:28s} {reg.broken[name]}")
@@ -148,24 +206,30 @@ def cmd_check(args) -> int:
     import json
 
     from .testing import run_checks
+
     opts = None
     if args.model_options is not None:
         try:
             opts = json.loads(args.model_options)
         except json.JSONDecodeError as e:
-            raise OcpkitError(f"ocpkit check: --model-options is not valid JSON ({e.msg} at column {e.colno})") from None
+            raise OcpkitError(
+                f"ocpkit check: --model-options is not valid JSON ({e.msg} at column {e.colno})"
+            ) from None
         if not isinstance(opts, dict):
             raise OcpkitError("ocpkit check: --model-options must be a JSON object")
-    failures = run_checks(args.names or None, samples=args.samples, seed=args.seed, stream=sys.stdout,
-                          model_options=opts)
+    failures = run_checks(
+        args.names or None, samples=args.samples, seed=args.seed, stream=sys.stdout, model_options=opts
+    )
     return 1 if failures else 0
 
 
 def cmd_tasks(args) -> int:
     from .plugins import registry
+
     tasks = registry().entries["tasks"]
     if args.name:
         from .task import find_task
+
         print(find_task(args.name).read_text(), end="")
         return 0
     for n in sorted(tasks):
@@ -177,9 +241,10 @@ def cmd_solve(args) -> int:
     from .results import RESULT_JSON, Result, ensure_writable_dir
     from .run import run_task
     from .task import load_task
+
     task = load_task(args.task)
     out = Path(args.out) if args.out else task.output
-    assert out is not None              # load_task sets task.output
+    assert out is not None  # load_task sets task.output
     if (out / RESULT_JSON).exists() and not args.overwrite:
         raise OcpkitError(f"output folder {out} already holds {RESULT_JSON}; use --overwrite or another --out")
     ensure_writable_dir(out)
@@ -197,10 +262,19 @@ def cmd_solve(args) -> int:
             raise OcpkitError(f"initial-guess task {name!r} did not converge (see {folder})")
         return r
 
-    res = run_task(task, out, guess=guess, options=opts, quiet=args.quiet, solve_missing=solve_missing,
-                   continuation=not args.no_continuation)
-    print(f"{task.name}: {res.message} (status {res.status}, {res.iterations} iterations, "
-          f"objective {res.objective:.6g}, {res.wall_time:.2f} s) -> {out}")
+    res = run_task(
+        task,
+        out,
+        guess=guess,
+        options=opts,
+        quiet=args.quiet,
+        solve_missing=solve_missing,
+        continuation=not args.no_continuation,
+    )
+    print(
+        f"{task.name}: {res.message} (status {res.status}, {res.iterations} iterations, "
+        f"objective {res.objective:.6g}, {res.wall_time:.2f} s) -> {out}"
+    )
     if res.status == -100:
         return 130
     return 0 if res.success else 1

@@ -1,4 +1,5 @@
 """Where third-party data lives: ``$OCPKIT_DATA``, an explicit argument, or ``../shared/data``."""
+
 from __future__ import annotations
 
 import os

@@ -13,6 +13,7 @@ Every command ends with one of
 
 See ``docs/errors.md``.
 """
+
 from __future__ import annotations
 
 import os
@@ -71,7 +72,7 @@ def _remove_empty_created() -> None:
     """Remove folders created by this command that are still empty (deepest first)."""
     for p in sorted(set(_created), key=lambda q: len(q.parts), reverse=True):
         try:
-            p.rmdir()      # only succeeds on an empty folder
+            p.rmdir()  # only succeeds on an empty folder
         except OSError:
             pass
     _created.clear()
@@ -100,6 +101,7 @@ def run_command(func: Callable[[list[str]], int], argv: list[str]) -> int:
     _last_signal = None
     _created.clear()
     from .results import mark_command_start
+
     mark_command_start()
     old = None
     if threading.current_thread() is threading.main_thread():
@@ -107,7 +109,7 @@ def run_command(func: Callable[[list[str]], int], argv: list[str]) -> int:
     code = INTERNAL
     try:
         code = int(func(argv) or 0)
-        if code == SIGINT_EXIT:     # a solve stopped by a signal saved its iterate and returned
+        if code == SIGINT_EXIT:  # a solve stopped by a signal saved its iterate and returned
             code = interrupted_code()
             name = "SIGTERM" if code == SIGTERM_EXIT else "SIGINT"
             print(f"ocpkit: interrupted ({name}); the current iterate is saved", file=sys.stderr)
@@ -138,15 +140,19 @@ def run_command(func: Callable[[list[str]], int], argv: list[str]) -> int:
     except Exception as e:
         code = INTERNAL
         from .cbuild import BuildError
-        if isinstance(e, BuildError):     # compiler missing or failing: the environment, one line
+
+        if isinstance(e, BuildError):  # compiler missing or failing: the environment, one line
             code = BAD_INPUT
             print(f"ocpkit: error: {one_line(e)}", file=sys.stderr)
         elif debug:
             traceback.print_exc()
             print(f"ocpkit: internal error: {type(e).__name__}: {one_line(e)}", file=sys.stderr)
         else:
-            print(f"ocpkit: internal error: {type(e).__name__}: {one_line(e)} "
-                  "(rerun with --debug or OCPKIT_DEBUG=1 for the traceback)", file=sys.stderr)
+            print(
+                f"ocpkit: internal error: {type(e).__name__}: {one_line(e)} "
+                "(rerun with --debug or OCPKIT_DEBUG=1 for the traceback)",
+                file=sys.stderr,
+            )
         return code
     finally:
         if code not in (OK, NOT_CONVERGED):

@@ -14,6 +14,7 @@ waiting: see :meth:`ForkExecutor.submit`.
 
 Linux only (the "fork" start method).  Results and exceptions come back pickled.
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -63,6 +64,7 @@ class ForkExecutor(cf.Executor):
         # choose (and load) IPOPT's MUMPS once here, so every call inherits it instead of
         # choosing again (≈ 0.1 s of reading libraries per process) — and all choose alike
         from .linsolve import select_mumps
+
         select_mumps()
         self.max_workers = max(1, int(max_workers or os.cpu_count() or 1))
         self._ctx = mp.get_context("fork")
@@ -145,7 +147,7 @@ class ForkExecutor(cf.Executor):
             try:
                 os.kill(p.pid, sig)
                 n += 1
-            except (ProcessLookupError, TypeError):   # already gone, or not started
+            except (ProcessLookupError, TypeError):  # already gone, or not started
                 pass
         return n
 
@@ -164,7 +166,7 @@ class ForkExecutor(cf.Executor):
             self._wake_w.send_bytes(b"x")
         except OSError:
             pass
-        if cancel_futures:   # stop what runs: the caller gave up on it (e.g. Ctrl-C)
+        if cancel_futures:  # stop what runs: the caller gave up on it (e.g. Ctrl-C)
             with self._lock:
                 for fut, p in self._running.values():
                     p.terminate()

@@ -10,6 +10,7 @@
   given normalised times (the points of Hermite–Simpson or Radau);
 * :func:`spec_from_result` — a task spec changed to start from a result folder (studies).
 """
+
 from __future__ import annotations
 
 import copy
@@ -37,8 +38,9 @@ def resample_nodes(a: np.ndarray, n_new: int) -> np.ndarray:
     return np.stack([np.interp(t_new, t_old, a[:, j]) for j in range(a.shape[1])], axis=1)
 
 
-def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.Generator | None = None,
-                  random: bool = False) -> np.ndarray:
+def initial_guess(
+    nlp: NLP, guess: dict | Result | None = None, rng: np.random.Generator | None = None, random: bool = False
+) -> np.ndarray:
     """Build the NLP start vector.
 
     Without ``guess`` or ``random``: the model's neutral state and controls at every node and
@@ -68,7 +70,7 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
         z[fin] = lo[fin] + (hi[fin] - lo[fin]) * rng.random(int(fin.sum()))
         z[lay.up] = np.clip(m.neutral_controls()[None, :], nlp.lb[lay.up], nlp.ub[lay.up])
     elif guess is not None:
-        gx: np.ndarray | None       # a mapping guess may lack "x" or "u"
+        gx: np.ndarray | None  # a mapping guess may lack "x" or "u"
         gu: np.ndarray | None
         if isinstance(guess, Result):
             gx, gu, gp, pts = guess.x, guess.u, guess.params, guess.points
@@ -78,7 +80,7 @@ def initial_guess(nlp: NLP, guess: dict | Result | None = None, rng: np.random.G
             sn, cn = guess.get("state_names", m.state_names), guess.get("control_names", m.control_names)
         gx, gu, gp = check_guess(guess, gx, gu, gp, sn, cn)
         static_guess = gx is not None and gx.shape[0] == 1 and lay.n_nodes > 1
-        if pts:   # a result of a scheme with interior points: every point, at its own time
+        if pts:  # a result of a scheme with interior points: every point, at its own time
             gx, gu, gtau = pts.get("x", gx), pts.get("u", gu), np.asarray(pts["tau"], float)
         else:
             gtau = None
@@ -134,8 +136,10 @@ def check_guess(guess, gx, gu, gp, state_names, control_names):
         bad = ~np.isfinite(a)
         if bad.any():
             i, j = np.argwhere(bad)[0]
-            raise OcpkitError(f"{src}: guess {what} is not finite at node {i}, {names[j] if j < len(names) else j!r} "
-                              f"({int(bad.sum())} of {a.size} values)")
+            raise OcpkitError(
+                f"{src}: guess {what} is not finite at node {i}, {names[j] if j < len(names) else j!r} "
+                f"({int(bad.sum())} of {a.size} values)"
+            )
         arrays.append(a)
     if gp is not None and not isinstance(gp, dict):
         raise OcpkitError(f"{src}: guess params must be a table of numbers; got {type(gp).__name__}")
@@ -160,8 +164,14 @@ def resample_times(a: np.ndarray, tau_new: np.ndarray, tau_old: np.ndarray | Non
     return np.stack([np.interp(tau_new, tau_old, a[:, j]) for j in range(a.shape[1])], axis=1)
 
 
-def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: dict | None = None,
-                 time_scale: float | None = None, rates: tuple = ("*_speed",)) -> np.ndarray:
+def adjust_guess(
+    nlp: NLP,
+    z: np.ndarray,
+    offset: dict | None = None,
+    advance: dict | None = None,
+    time_scale: float | None = None,
+    rates: tuple = ("*_speed",),
+) -> np.ndarray:
     """Modify an initial guess in place of states matched by name (fnmatch patterns).
 
     Parameters
@@ -184,6 +194,7 @@ def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: d
         if not hits:
             raise OcpkitError(f"initial guess: no state matches {pat!r}")
         return hits
+
     z = z.copy()
     for pat, val in (offset or {}).items():
         for j in match(pat):
@@ -207,9 +218,14 @@ def adjust_guess(nlp: NLP, z: np.ndarray, offset: dict | None = None, advance: d
     return np.clip(z, nlp.lb, nlp.ub)
 
 
-def prepare_guess(task, guess: Result | None = None, seed: int | None = None,
-                  solve_missing: Callable[[str, Path], Result] | None = None, out: Path | None = None,
-                  nlp: NLP | None = None):
+def prepare_guess(
+    task,
+    guess: Result | None = None,
+    seed: int | None = None,
+    solve_missing: Callable[[str, Path], Result] | None = None,
+    out: Path | None = None,
+    nlp: NLP | None = None,
+):
     """The initial guess a task's ``[initial_guess]`` asks for: neutral, random (seeded), a
     result folder, or another task's result (solved by ``solve_missing`` when missing), then
     ``offset``/``advance``/``time_scale`` (:func:`adjust_guess`).

@@ -27,6 +27,7 @@ Per term, once per NLP:
 Per Hessian call: ``2 × n_groups`` evaluations of each term's first derivatives over all its
 bindings (each one vectorised call), no Python loop over nodes.
 """
+
 from __future__ import annotations
 
 import time
@@ -77,7 +78,7 @@ def symmetric_groups(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         rest = active & ~hub
         g = np.full(n, -1, dtype=np.int64)
         nh = 0
-        if hub.any():   # hub columns: no common row at all
+        if hub.any():  # hub columns: no common row at all
             hi = np.nonzero(hub)[0]
             cg = colour_columns(_pattern(B[:, hi]))
             g[hi] = cg
@@ -128,8 +129,9 @@ def recovery_plan(B: np.ndarray) -> RecoveryPlan:
     masks = np.zeros((ng, B.shape[0]), bool)
     act = group >= 0
     masks[group[act], np.nonzero(act)[0]] = True
-    return RecoveryPlan(li, lj, masks, np.where(use_i, group[li], group[lj]),
-                        np.where(use_i, lj, li), np.where(use_i, li, lj))
+    return RecoveryPlan(
+        li, lj, masks, np.where(use_i, group[li], group[lj]), np.where(use_i, lj, li), np.where(use_i, li, lj)
+    )
 
 
 class TermHessian:
@@ -238,7 +240,7 @@ class TermHessian:
                 changed = ((d != base) | ~np.isfinite(d)).any(axis=0)
                 e = np.nonzero(changed)[0]
                 if self.constraint:
-                    assert owner is not None        # every constraint group has its row owners
+                    assert owner is not None  # every constraint group has its row owners
                     k = owner[self._jrows[e]]
                     ok = k >= 0
                     B[self._jcols[e[ok]], k[ok]] = True
@@ -252,7 +254,7 @@ class TermHessian:
         if self.li.size == 0:
             return np.zeros((V.shape[0], 0))
         plan = self.plan
-        assert plan is not None         # li is non-empty only after detect()
+        assert plan is not None  # li is non-empty only after detect()
         nb, nl, ng = V.shape[0], self.nl, plan.n_groups
         h = STEP * np.maximum(1.0, np.abs(V))
         comp = np.empty((ng, nb, nl))
@@ -321,7 +323,7 @@ class LagrangianHessian:
                 continue
             V = z[t.binding.index]
             if t.constraint:
-                lam = np.asarray(lagrange[t.row0:t.row0 + t.nb * t._nr], float).reshape(t.nb, t._nr)
+                lam = np.asarray(lagrange[t.row0 : t.row0 + t.nb * t._nr], float).reshape(t.nb, t._nr)
             else:
                 lam = np.full((t.nb, 1), obj_factor * t.weight)
             vals.append((t.values(V, lam) * fac).reshape(1, -1))

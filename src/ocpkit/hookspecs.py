@@ -24,6 +24,7 @@ The hooks are grouped by the phase in which ocpkit calls them:
 A hook that has nothing to contribute returns ``None`` (or an empty container).  See
 docs/hooks.md for examples of each.
 """
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -28,6 +28,7 @@ Environment
     Set to 1 unless already set: SCOTCH's multi-threaded ordering differs from run to run,
     which would make solves irreproducible.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -98,7 +99,7 @@ def wheel_mumps() -> str:
     cyipopt built against a system IPOPT)."""
     try:
         spec = importlib.util.find_spec("cyipopt")
-    except (ImportError, ValueError):      # a stand-in module without a spec
+    except (ImportError, ValueError):  # a stand-in module without a spec
         return ""
     if spec is None or not spec.submodule_search_locations:
         return ""
@@ -169,8 +170,10 @@ def select_mumps() -> MumpsChoice:
         return _choice
     if "cyipopt" in sys.modules:
         if mode != "auto":
-            raise OcpkitError(f"{ENV}={mode}: cyipopt was imported before ocpkit chose MUMPS; "
-                              "import ocpkit first or unset the variable")
+            raise OcpkitError(
+                f"{ENV}={mode}: cyipopt was imported before ocpkit chose MUMPS; "
+                "import ocpkit first or unset the variable"
+            )
         wheel.reason = "cyipopt imported before ocpkit"
         _choice = wheel
         return _choice
@@ -178,11 +181,13 @@ def select_mumps() -> MumpsChoice:
     if explicit and not os.path.isfile(mode):
         raise OcpkitError(f"{ENV}={mode}: no such library file")
     reasons = []
-    for path in ([mode] if explicit else system_candidates()):
+    for path in [mode] if explicit else system_candidates():
         have = versions_in(path)
         if not wanted or not (have & wanted):
-            why = (f"{path}: MUMPS {','.join(sorted(have)) or '?'}, IPOPT was built for "
-                   f"{','.join(sorted(wanted)) or '? (no MUMPS found in the wheel)'}")
+            why = (
+                f"{path}: MUMPS {','.join(sorted(have)) or '?'}, IPOPT was built for "
+                f"{','.join(sorted(wanted)) or '? (no MUMPS found in the wheel)'}"
+            )
             if explicit:
                 raise OcpkitError(f"{ENV}={mode}: incompatible MUMPS ({why})")
             reasons.append(why)

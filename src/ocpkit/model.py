@@ -17,10 +17,11 @@ it provides (:meth:`Component.provides`, name → function of the node data) and
 provider (:class:`ModelError` naming the component and the quantity otherwise), and
 :meth:`NodeData.shared` computes each quantity once per evaluation.
 """
+
 from __future__ import annotations
 
 from abc import ABC
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
@@ -73,8 +74,9 @@ class NodeData:
             declared it in :meth:`Component.requires`.
         """
         if self.reader is not None and name not in self.reader[1]:
-            raise ModelError(f"component {self.reader[0]!r} reads the shared quantity {name!r} without "
-                             "declaring it in requires()")
+            raise ModelError(
+                f"component {self.reader[0]!r} reads the shared quantity {name!r} without declaring it in requires()"
+            )
         try:
             return self._shared[name]
         except KeyError:
@@ -82,9 +84,11 @@ class NodeData:
         fn = (self.providers or {}).get(name)
         if fn is None:
             have = ", ".join(sorted(self.providers or {})) or "none"
-            raise ModelError(f"no component provides the shared quantity {name!r} (provided: {have}); "
-                             "declare it in Component.requires()")
-        reader, self.reader = self.reader, None      # a provider may read other quantities
+            raise ModelError(
+                f"no component provides the shared quantity {name!r} (provided: {have}); "
+                "declare it in Component.requires()"
+            )
+        reader, self.reader = self.reader, None  # a provider may read other quantities
         try:
             value = self._shared[name] = fn(self)
         finally:
@@ -119,8 +123,14 @@ class Output:
 class ModelContext:
     """What a component learns about the composed model during :meth:`Component.setup`."""
 
-    def __init__(self, states: list[Variable], controls: list[Variable], channels: dict[str, int],
-                 components: dict[str, "Component"], providers: dict[str, str] | None = None):
+    def __init__(
+        self,
+        states: list[Variable],
+        controls: list[Variable],
+        channels: dict[str, int],
+        components: dict[str, "Component"],
+        providers: dict[str, str] | None = None,
+    ):
         self.states, self.controls = states, controls
         #: shared quantity → name of the component that provides it (:meth:`Component.provides`)
         self.providers = dict(providers or {})
@@ -219,8 +229,9 @@ class Component(ABC):
         """Patterns of the residual Jacobian: key ``"z"`` → ``(nrows, nz)``; channel → ``(nrows, dim)``."""
         return {}
 
-    def residual(self, data: NodeData, inputs: Mapping[str, np.ndarray], jac: bool
-                 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def residual(
+        self, data: NodeData, inputs: Mapping[str, np.ndarray], jac: bool
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Residual values ``(n, nrows)`` and Jacobian values per key of :meth:`residual_patterns`."""
         raise TypeError(f"component {self.name} declares residual rows but does not override residual()")
 
@@ -263,22 +274,26 @@ class Model:
                     raise ValueError(f"channel {ch!r} consumed by two components")
                 channels[ch] = dim
         self._providers: dict[str, Callable] = {}
-        self.providers_by: dict[str, str] = {}      #: shared quantity → name of the providing component
+        self.providers_by: dict[str, str] = {}  #: shared quantity → name of the providing component
         for c in self.components:
             for q, fn in c.provides().items():
                 if q in self._providers:
-                    raise ModelError(f"model {name}: shared quantity {q!r} provided by both "
-                                     f"{self.providers_by[q]!r} and {c.name!r}")
+                    raise ModelError(
+                        f"model {name}: shared quantity {q!r} provided by both {self.providers_by[q]!r} and {c.name!r}"
+                    )
                 self._providers[q], self.providers_by[q] = fn, c.name
         for c in self.components:
             for q in c.requires():
                 if q not in self._providers:
                     have = ", ".join(f"{k} ({v})" for k, v in sorted(self.providers_by.items())) or "none"
-                    raise ModelError(f"model {name}: component {c.name!r} requires {q!r}, which no component "
-                                     f"provides (provided: {have})")
+                    raise ModelError(
+                        f"model {name}: component {c.name!r} requires {q!r}, which no component "
+                        f"provides (provided: {have})"
+                    )
         self._readers = [(c.name, frozenset(c.requires())) for c in self.components]
-        self.ctx = ModelContext(self.states, self.controls, channels, dict(zip(names, self.components)),
-                                dict(self.providers_by))
+        self.ctx = ModelContext(
+            self.states, self.controls, channels, dict(zip(names, self.components)), dict(self.providers_by)
+        )
         for c in self.components:
             c.setup(self.ctx)
         self.nx, self.nu, self.nz = self.ctx.nx, self.ctx.nu, self.ctx.nz
@@ -305,6 +320,7 @@ class Model:
                 return fn(data, jac)
             finally:
                 data.reader = None
+
         return output_fn
 
     # -- names and bounds -------------------------------------------------------------------
@@ -348,7 +364,9 @@ class Model:
                     raise ValueError(f"component {c.name} contributes to unknown channel {ch!r}")
                 dim = self.ctx.channels[ch]
                 if p.shape != (dim, nz):
-                    raise ValueError(f"{c.name}: contribution pattern to {ch} has shape {p.shape}, expected {(dim, nz)}")
+                    raise ValueError(
+                        f"{c.name}: contribution pattern to {ch} has shape {p.shape}, expected {(dim, nz)}"
+                    )
                 self._contrib[ch].append((ci, p))
         self._contrib_merger = {
             ch: Merger([p for _, p in lst] or [Pattern.empty(self.ctx.channels[ch], nz)])
@@ -401,11 +419,11 @@ class Model:
         k = 0
         for si, ch in enumerate(chans, start=1):
             asm.zero(si, self._contrib_merger[ch].pattern.nnz)
-            for m in self._contrib_merger[ch].maps[:len(self._contrib[ch])]:
+            for m in self._contrib_merger[ch].maps[: len(self._contrib[ch])]:
                 asm.scatter(si, asm.input_slot(k), m)
                 k += 1
         asm.zero(0, self.pattern.nnz)
-        for (ci, kind, plan) in self._plan:
+        for ci, kind, plan in self._plan:
             if kind == "z":
                 asm.scatter(0, asm.input_slot(k), plan)
             else:
@@ -413,11 +431,16 @@ class Model:
                 asm.product(0, asm.input_slot(k), 1 + chans.index(kind), pos, ia, ib, runs)
             k += 1
         self._assembly = asm
-        self._piece_kinds = {ci: [pc.kind for pc in self._pieces if pc.comp == ci] for ci in range(len(self.components))}
+        self._piece_kinds = {
+            ci: [pc.kind for pc in self._pieces if pc.comp == ci] for ci in range(len(self.components))
+        }
         # static per-call plan of evaluate(): who contributes, who has residual rows where
         self._contributors = [(ci, c) for ci, c in enumerate(self.components) if c.contribution_patterns()]
-        self._residual_rows = [(ci, c, self._row0[ci], len(c.residual_names()))
-                               for ci, c in enumerate(self.components) if c.residual_names()]
+        self._residual_rows = [
+            (ci, c, self._row0[ci], len(c.residual_names()))
+            for ci, c in enumerate(self.components)
+            if c.residual_names()
+        ]
         self._contrib_pos = {ch: {ci: k for k, (ci, _) in enumerate(lst)} for ch, lst in self._contrib.items()}
         # split pattern into x / xdot / u blocks for the public API
         cols = self.pattern.cols
@@ -442,8 +465,9 @@ class Model:
         providers, for calling a component's methods directly (tests, reports)."""
         return NodeData(np.asarray(x, float), np.asarray(xdot, float), np.asarray(u, float), self._providers)
 
-    def evaluate(self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray, jac: bool = True
-                 ) -> tuple[np.ndarray, np.ndarray | None]:
+    def evaluate(
+        self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray, jac: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """Residual and Jacobian values for all nodes at once.
 
         Parameters
@@ -478,17 +502,21 @@ class Model:
             for ci, c, row0, nr in self._residual_rows:
                 data.reader = readers[ci]
                 r, jd = c.residual(data, inputs, jac)
-                f[:, row0:row0 + nr] = r
+                f[:, row0 : row0 + nr] = r
                 vals += [jd[kind] for kind in self._piece_kinds[ci]]
             return f, self._assembly(n, vals)
-        merged = {ch: self._contrib_merger[ch].merge(cjac[ch]) if jac and any(v is not None for v in cjac[ch])
-                  else np.zeros((n, self._contrib_merger[ch].pattern.nnz)) for ch in cjac}
+        merged = {
+            ch: self._contrib_merger[ch].merge(cjac[ch])
+            if jac and any(v is not None for v in cjac[ch])
+            else np.zeros((n, self._contrib_merger[ch].pattern.nnz))
+            for ch in cjac
+        }
         f = np.empty((n, self.nf))
         results: dict[int, dict[str, np.ndarray]] = {}
         for ci, c, row0, nr in self._residual_rows:
             data.reader = readers[ci]
             r, jd = c.residual(data, inputs, jac)
-            f[:, row0:row0 + nr] = r
+            f[:, row0 : row0 + nr] = r
             results[ci] = jd
         if not jac:
             return f, None
@@ -514,14 +542,15 @@ class Model:
         f, _ = self.evaluate(x, xdot, u, jac=False)
         return f[0] if single else f
 
-    def jacobian(self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray
-                 ) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
+    def jacobian(
+        self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray
+    ) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
         """∂f/∂x, ∂f/∂ẋ, ∂f/∂u at one node as ``scipy.sparse`` CSR matrices."""
         x, xdot, u, single = self._batch(x, xdot, u)
         if x.shape[0] != 1:
             raise ValueError("jacobian() takes one node; use evaluate() for batches")
         _, J = self.evaluate(x, xdot, u, jac=True)
-        assert J is not None        # jac=True always returns the Jacobian values
+        assert J is not None  # jac=True always returns the Jacobian values
         out = []
         for key in ("x", "xdot", "u"):
             idx, pat = self._blocks[key]

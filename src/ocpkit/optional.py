@@ -1,4 +1,5 @@
 """Optional dependencies: import one, or fail with a one-line error naming the extra to install."""
+
 from __future__ import annotations
 
 import importlib
@@ -28,5 +29,6 @@ def require(module: str, extra: str, what: str | None = None) -> ModuleType:
         return importlib.import_module(module)
     except ImportError as e:
         top = (e.name or module).split(".")[0]
-        raise MissingDependency(f"{what or 'this command'} needs the module {top!r} "
-                                f"(pip install 'ocpkit[{extra}]')") from None
+        raise MissingDependency(
+            f"{what or 'this command'} needs the module {top!r} (pip install 'ocpkit[{extra}]')"
+        ) from None

@@ -15,6 +15,7 @@ validates a file into a :class:`Pipeline`; :func:`run_pipeline` solves it into `
 * ``--resume`` skips converged tasks and continues unconverged ones from their iterates;
   Ctrl-C stops every solve, each saves its iterate, and KeyboardInterrupt is raised.
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -42,8 +43,19 @@ EARLY_DEFAULTS = {"window": 50, "settle": 5e-3, "feasible": 1e-3}
 PIPELINE_JSON = "pipeline.json"
 
 TOP_KEYS = {"name", "description", "report", "tasks"}
-TASK_KEYS = {"name", "task", "overrides", "from", "starts", "seed", "exclude", "distinct", "group", "early",
-             "restart_from"}
+TASK_KEYS = {
+    "name",
+    "task",
+    "overrides",
+    "from",
+    "starts",
+    "seed",
+    "exclude",
+    "distinct",
+    "group",
+    "early",
+    "restart_from",
+}
 
 
 class PipelineError(TaskError):
@@ -57,7 +69,7 @@ class PipelineTask:
     name: str
     task: str = ""
     overrides: dict = field(default_factory=dict)
-    parent: str | None = None            # the file's ``from``
+    parent: str | None = None  # the file's ``from``
     starts: int | None = None
     seed: int = 0
     exclude: list = field(default_factory=list)
@@ -112,6 +124,7 @@ class Pipeline:
 def find_pipeline(ref: str | os.PathLike) -> Path:
     """A pipeline file: an existing file, or the name of a registered pipeline."""
     from .plugins import registry
+
     p = Path(ref)
     if p.suffix == ".toml" or p.is_file():
         if not p.is_file():
@@ -154,7 +167,9 @@ def parse_pipeline(spec: dict, source: str = "<pipeline>", base: Path | None = N
         where = f"tasks[{i}]"
         bad = set(d) - TASK_KEYS
         if bad:
-            raise PipelineError(f"{src}: {where}: unknown field {sorted(bad)[0]!r} (known: {', '.join(sorted(TASK_KEYS))})")
+            raise PipelineError(
+                f"{src}: {where}: unknown field {sorted(bad)[0]!r} (known: {', '.join(sorted(TASK_KEYS))})"
+            )
         tname = _str(src, f"{where}.name", d.get("name"))
         where = f"task {tname!r}"
         if tname in seen:
@@ -183,8 +198,9 @@ def parse_pipeline(spec: dict, source: str = "<pipeline>", base: Path | None = N
             if early is True:
                 early = {}
             if not isinstance(early, dict) or set(early) - set(EARLY_DEFAULTS):
-                raise PipelineError(f"{src}: {where}: field early must be a table of "
-                                    f"{', '.join(EARLY_DEFAULTS)} (or true)")
+                raise PipelineError(
+                    f"{src}: {where}: field early must be a table of {', '.join(EARLY_DEFAULTS)} (or true)"
+                )
             for k, v in early.items():
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
                     raise PipelineError(f"{src}: {where}: early.{k} must be a number ≥ 0; got {v!r}")
@@ -198,8 +214,9 @@ def parse_pipeline(spec: dict, source: str = "<pipeline>", base: Path | None = N
         if distinct is not None and parent is None:
             raise PipelineError(f"{src}: {where}: distinct needs from (a multi-start task)")
         seen[tname] = i
-        tasks.append(PipelineTask(tname, ref, overrides, parent, starts, seed, list(exclude), distinct, group,
-                                  early, restart))
+        tasks.append(
+            PipelineTask(tname, ref, overrides, parent, starts, seed, list(exclude), distinct, group, early, restart)
+        )
     pl = Pipeline(name, tasks, str(spec.get("description", "")), report, src)
     by = {t.name: t for t in tasks}
     for t in tasks:
@@ -207,10 +224,11 @@ def parse_pipeline(spec: dict, source: str = "<pipeline>", base: Path | None = N
             if t.restart_from not in by or t.restart_from == t.name:
                 raise PipelineError(f"{src}: task {t.name!r}: restart_from = {t.restart_from!r} names no other task")
         if t.distinct is not None:
-            assert t.parent is not None     # distinct needs from (checked above)
+            assert t.parent is not None  # distinct needs from (checked above)
             if by[t.parent].starts is None:
-                raise PipelineError(f"{src}: task {t.name!r}: distinct needs from a multi-start task; "
-                                    f"{t.parent!r} has no starts")
+                raise PipelineError(
+                    f"{src}: task {t.name!r}: distinct needs from a multi-start task; {t.parent!r} has no starts"
+                )
     stages = pl.stages()
     index = {t.name: k for k, st in enumerate(stages) for t in st}
     for st in stages:
@@ -221,14 +239,16 @@ def parse_pipeline(spec: dict, source: str = "<pipeline>", base: Path | None = N
     for t in tasks:
         if t.early is None:
             continue
-        assert t.parent is not None         # early needs from (checked above)
+        assert t.parent is not None  # early needs from (checked above)
         p = by[t.parent]
         if p.group is not None or p.starts is not None:
-            raise PipelineError(f"{src}: task {t.name!r}: early needs a from task solved alone "
-                                f"({p.name!r} has a group or starts)")
+            raise PipelineError(
+                f"{src}: task {t.name!r}: early needs a from task solved alone ({p.name!r} has a group or starts)"
+            )
         if index[t.name] != index[p.name] + 1:
-            raise PipelineError(f"{src}: task {t.name!r}: an early task must be in the stage right after "
-                                f"its from task {p.name!r}")
+            raise PipelineError(
+                f"{src}: task {t.name!r}: an early task must be in the stage right after its from task {p.name!r}"
+            )
         if sum(1 for o in tasks if o.early is not None and o.parent == p.name) > 1:
             raise PipelineError(f"{src}: task {p.name!r}: only one early task may start from it")
     return pl
@@ -260,8 +280,9 @@ def _as_task(t: PipelineTask | str) -> PipelineTask:
 
 
 # ------------------------------------------------------------------------ one task
-def restart_from(out: Path, name: PipelineTask | str, parent: str, quiet: bool = False, stream=None,
-                 label: str = "pipeline") -> dict:
+def restart_from(
+    out: Path, name: PipelineTask | str, parent: str, quiet: bool = False, stream=None, label: str = "pipeline"
+) -> dict:
     """Solve ``name`` again from ``parent``'s converged result (used as is) into
     ``out/name/restart``; if it converges to a lower objective (by more than 1e-6 relative)
     it replaces ``out/name``.
@@ -281,23 +302,44 @@ def restart_from(out: Path, name: PipelineTask | str, parent: str, quiet: bool =
     again = run_task(task, out / name / "restart", guess=Result.load(out / parent), quiet=quiet)
     if again.status == -100:
         raise KeyboardInterrupt
-    better = again.success and again.objective < first.objective - 1e-6 * abs(first.objective)   # not rounding
+    better = again.success and again.objective < first.objective - 1e-6 * abs(first.objective)  # not rounding
     kept, other = (again, first) if better else (first, again)
     kept.extra["solves"] = [
-        {"from": pt.parent if s is first else parent, "status": s.status, "iterations": s.iterations,
-         "objective": s.objective, "wall_time": s.wall_time, "kept": s is kept} for s in (first, again)]
+        {
+            "from": pt.parent if s is first else parent,
+            "status": s.status,
+            "iterations": s.iterations,
+            "objective": s.objective,
+            "wall_time": s.wall_time,
+            "kept": s is kept,
+        }
+        for s in (first, again)
+    ]
     kept.iterations += other.iterations
     kept.wall_time += other.wall_time
     kept.cpu_time += other.cpu_time
     kept.callback_time += other.callback_time
     kept.save(out / name)
-    print(f"[{label}] {name}: from {parent}: {again.message} objective {again.objective:.6g} "
-          f"(first {first.objective:.6g}); kept the {'restart' if better else 'first solve'}", file=stream)
+    print(
+        f"[{label}] {name}: from {parent}: {again.message} objective {again.objective:.6g} "
+        f"(first {first.objective:.6g}); kept the {'restart' if better else 'first solve'}",
+        file=stream,
+    )
     return {"status": again.status, "objective": again.objective, "kept": "restart" if better else "first"}
 
 
-def _solve_task(out: Path, pt: PipelineTask, parent: str | None, quiet: bool, continuation: bool, workers: int,
-                stream, watch=None, exclude: list | None = None, label: str = "pipeline") -> Result:
+def _solve_task(
+    out: Path,
+    pt: PipelineTask,
+    parent: str | None,
+    quiet: bool,
+    continuation: bool,
+    workers: int,
+    stream,
+    watch=None,
+    exclude: list | None = None,
+    label: str = "pipeline",
+) -> Result:
     """Solve pipeline task ``pt`` into ``out/<name>`` from ``out/parent`` (or continue its saved
     unconverged iterate); ``exclude``: metric names ruling out a parent's start as a distinct
     starting point."""
@@ -314,28 +356,56 @@ def _solve_task(out: Path, pt: PipelineTask, parent: str | None, quiet: bool, co
     guesses = None
     k = pt.distinct if pt.distinct is not None else int(task.spec.get("continuation", {}).get("starts", 1))
     if prev is None and parent is not None and continuation and k > 1 and (out / parent / "multistart.json").exists():
-        guesses = distinct_results(out / parent, k, exclude=exclude or ())     # the best first
-        print(f"[{label}] {name}: coarse stage from {len(guesses)} distinct {parent} solutions: "
-              + ", ".join(g.extra["source"] for g in guesses), file=stream, flush=True)
-    res = run_task(task, folder, guess=guess if not guesses else None, guesses=guesses, quiet=quiet,
-                   continuation=continuation and prev is None, workers=workers, watch=watch)
+        guesses = distinct_results(out / parent, k, exclude=exclude or ())  # the best first
+        print(
+            f"[{label}] {name}: coarse stage from {len(guesses)} distinct {parent} solutions: "
+            + ", ".join(g.extra["source"] for g in guesses),
+            file=stream,
+            flush=True,
+        )
+    res = run_task(
+        task,
+        folder,
+        guess=guess if not guesses else None,
+        guesses=guesses,
+        quiet=quiet,
+        continuation=continuation and prev is None,
+        workers=workers,
+        watch=watch,
+    )
     if prev is None and parent is not None and Path(parent).name == EARLY_FOLDER:
-        g = Result.load(out / parent)      # say where the initial guess came from
-        res.extra["initial_guess"] = {"task": str(Path(parent).parent), "iteration": g.iterations,
-                                      "objective": g.objective, "constraint_violation": g.constraint_violation,
-                                      "folder": str(out / parent)}
+        g = Result.load(out / parent)  # say where the initial guess came from
+        res.extra["initial_guess"] = {
+            "task": str(Path(parent).parent),
+            "iteration": g.iterations,
+            "objective": g.objective,
+            "constraint_violation": g.constraint_violation,
+            "folder": str(out / parent),
+        }
         res.save(folder)
     return res
 
 
 def _row(res: Result) -> dict:
     """What the pipeline keeps of a task's solve (and what a forked solve sends back)."""
-    return {"status": res.status, "success": res.success, "message": res.message,
-            "iterations": res.iterations, "wall_time": res.wall_time}
+    return {
+        "status": res.status,
+        "success": res.success,
+        "message": res.message,
+        "iterations": res.iterations,
+        "wall_time": res.wall_time,
+    }
 
 
-def _task_child(out: str, pt: PipelineTask, parent: str | None, quiet: bool, continuation: bool,
-                exclude: list | None = None, label: str = "pipeline") -> dict:
+def _task_child(
+    out: str,
+    pt: PipelineTask,
+    parent: str | None,
+    quiet: bool,
+    continuation: bool,
+    exclude: list | None = None,
+    label: str = "pipeline",
+) -> dict:
     """Forked worker of :func:`solve_together`: one task, its result saved by itself."""
     # Ctrl-C is handled by the IPOPT solve (it stops and saves the iterate); outside the solve
     # (loading, saving) it is ignored, so a second signal cannot break a result being written
@@ -358,9 +428,19 @@ class EarlyStart:
     from the same iterate.
     """
 
-    def __init__(self, out: Path, name: PipelineTask | str, parent: str, quiet: bool = False,
-                 continuation: bool = True, window: int = 50, settle: float = 5e-3, feasible: float = 1e-3,
-                 stream=None, label: str = "pipeline"):
+    def __init__(
+        self,
+        out: Path,
+        name: PipelineTask | str,
+        parent: str,
+        quiet: bool = False,
+        continuation: bool = True,
+        window: int = 50,
+        settle: float = 5e-3,
+        feasible: float = 1e-3,
+        stream=None,
+        label: str = "pipeline",
+    ):
         self.task = _as_task(name)
         self.out, self.name, self.parent = Path(out), self.task.name, parent
         self.quiet, self.continuation, self.stream = quiet, continuation, stream or sys.stderr
@@ -370,7 +450,7 @@ class EarlyStart:
         self.executor: ForkExecutor | None = None
         self.future: cf.Future | None = None
         self.iteration: int | None = None
-        self.task_spec: dict = {}      # the watched task's (set by run_task)
+        self.task_spec: dict = {}  # the watched task's (set by run_task)
 
     def __call__(self, it: int, obj: float, inf_pr: float, inf_du: float, iterate) -> None:
         if self.future is not None:
@@ -381,17 +461,30 @@ class EarlyStart:
             return
         res = iterate()
         res.task_spec = self.task_spec
-        res.message = (f"iterate {it} of {self.parent}, taken while it went on (settled: objective fell "
-                       f"{(back - obj) / abs(obj):.2%} in {self.window} iterations, inf_pr {inf_pr:.1e}); "
-                       f"{self.name} started from it")
+        res.message = (
+            f"iterate {it} of {self.parent}, taken while it went on (settled: objective fell "
+            f"{(back - obj) / abs(obj):.2%} in {self.window} iterations, inf_pr {inf_pr:.1e}); "
+            f"{self.name} started from it"
+        )
         res.save(self.out / self.parent / EARLY_FOLDER)
         self.iteration = it
-        print(f"[{self.label}] {self.name}: starting from {self.parent}'s iterate {it} (objective {obj:.6g}, "
-              f"inf_pr {inf_pr:.1e}) while {self.parent} goes on", file=self.stream, flush=True)
+        print(
+            f"[{self.label}] {self.name}: starting from {self.parent}'s iterate {it} (objective {obj:.6g}, "
+            f"inf_pr {inf_pr:.1e}) while {self.parent} goes on",
+            file=self.stream,
+            flush=True,
+        )
         self.executor = ForkExecutor(max_workers=2)
-        self.future = self.executor.submit(_task_child, str(self.out), self.task,
-                                           f"{self.parent}/{EARLY_FOLDER}", self.quiet, self.continuation,
-                                           None, self.label)
+        self.future = self.executor.submit(
+            _task_child,
+            str(self.out),
+            self.task,
+            f"{self.parent}/{EARLY_FOLDER}",
+            self.quiet,
+            self.continuation,
+            None,
+            self.label,
+        )
 
     def stop(self) -> None:
         """Interrupt the started solve (it saves its iterate) and wait for it."""
@@ -410,10 +503,17 @@ class EarlyStart:
             self.executor.shutdown(wait=True, cancel_futures=True)
 
 
-def solve_together(out: Path, jobs: list[tuple[PipelineTask | str, str | None]], quiet: bool = False,
-                   continuation: bool = True, background: Sequence[tuple] = (),
-                   running: dict[str, cf.Future] | None = None, executor: ForkExecutor | None = None,
-                   excludes: dict[str, list] | None = None, label: str = "pipeline") -> dict[str, dict]:
+def solve_together(
+    out: Path,
+    jobs: list[tuple[PipelineTask | str, str | None]],
+    quiet: bool = False,
+    continuation: bool = True,
+    background: Sequence[tuple] = (),
+    running: dict[str, cf.Future] | None = None,
+    executor: ForkExecutor | None = None,
+    excludes: dict[str, list] | None = None,
+    label: str = "pipeline",
+) -> dict[str, dict]:
     """Solve the pipeline tasks ``jobs`` (``(task, parent)`` pairs, independent of each other; a
     task given by name is that registered task) at once, each in its own forked process
     (:class:`~ocpkit.forking.ForkExecutor`).
@@ -440,17 +540,19 @@ def solve_together(out: Path, jobs: list[tuple[PipelineTask | str, str | None]],
     failed: BaseException | None = None
     bg: dict = {}
     try:
-        futs = {ex.submit(_task_child, str(out), t, p, quiet, continuation,
-                          excludes.get(p) if p is not None else None, label): t.name
-                for t, p in pairs}
+        futs = {
+            ex.submit(
+                _task_child, str(out), t, p, quiet, continuation, excludes.get(p) if p is not None else None, label
+            ): t.name
+            for t, p in pairs
+        }
         futs.update({f: n for n, f in running.items()})
-        bg = {job[0]: ex.submit(*job[1:]) for job in background}     # queued behind the solves
+        bg = {job[0]: ex.submit(*job[1:]) for job in background}  # queued behind the solves
         pending = set(futs)
         while pending:
             stopping = interrupted or failed is not None
             try:
-                finished, pending = cf.wait(pending, timeout=1.0 if stopping else None,
-                                            return_when=cf.FIRST_COMPLETED)
+                finished, pending = cf.wait(pending, timeout=1.0 if stopping else None, return_when=cf.FIRST_COMPLETED)
             except KeyboardInterrupt:
                 # the terminal's Ctrl-C reaches the whole process group; a signal sent to this
                 # process alone is passed on
@@ -459,7 +561,7 @@ def solve_together(out: Path, jobs: list[tuple[PipelineTask | str, str | None]],
             for f in finished:
                 try:
                     done[futs[f]] = f.result()
-                except BaseException as exc:      # stop the others; they save their iterates
+                except BaseException as exc:  # stop the others; they save their iterates
                     failed = failed or exc
             if (interrupted or failed is not None) and pending:
                 # repeated every second until each solve has seen one: a child still loading
@@ -486,9 +588,19 @@ def solve_together(out: Path, jobs: list[tuple[PipelineTask | str, str | None]],
 
 
 # ------------------------------------------------------------------------ the engine
-def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int | None = None,
-                 resume: bool = False, quiet: bool = False, tasks: list[str] | None = None, stream=None,
-                 continuation: bool = True, early_start: bool = True, report: bool | None = None) -> int:
+def run_pipeline(
+    pl: Pipeline,
+    out: Path,
+    starts: int | None = None,
+    seed: int | None = None,
+    resume: bool = False,
+    quiet: bool = False,
+    tasks: list[str] | None = None,
+    stream=None,
+    continuation: bool = True,
+    early_start: bool = True,
+    report: bool | None = None,
+) -> int:
     """Run the pipeline ``pl`` into ``out``; returns the number of tasks that did not converge.
 
     ``starts``/``seed`` replace those of every multi-start task; ``tasks`` selects pipeline
@@ -502,31 +614,34 @@ def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int |
     if tasks:
         unknown = [t for t in tasks if t not in pl.names()]
         if unknown:
-            raise PipelineError(f"--tasks: no task {unknown[0]!r} in pipeline {pl.name!r} "
-                                f"(tasks: {', '.join(pl.names())})")
+            raise PipelineError(
+                f"--tasks: no task {unknown[0]!r} in pipeline {pl.name!r} (tasks: {', '.join(pl.names())})"
+            )
     if out.exists() and any(out.iterdir()) and not resume:
         raise OcpkitError(f"output folder {out} is not empty; use --resume to continue it or choose another --out")
     selected = [t.name for t in pl.tasks if not tasks or t.name in tasks]
-    for pt in pl.tasks:           # every task file to solve readable before anything is solved
+    for pt in pl.tasks:  # every task file to solve readable before anything is solved
         if pt.name not in selected or (pt.starts is None and _converged(out / pt.name)):
             continue
         spec = pt.load(build=False).spec
         kind = spec.get("initial_guess", {}).get("type", "neutral")
         if pt.starts is not None and kind != "random":
-            raise PipelineError(f"{pl.source}: task {pt.name!r}: starts needs initial_guess.type = \"random\" "
-                                f"(the task has {kind!r}; set it in overrides)")
+            raise PipelineError(
+                f'{pl.source}: task {pt.name!r}: starts needs initial_guess.type = "random" '
+                f"(the task has {kind!r}; set it in overrides)"
+            )
     ensure_writable_dir(out)
     failures = 0
     t0 = time.perf_counter()
     log: dict[str, Any] = {"pipeline": pl.name, "source": pl.source, "starts": starts, "seed": seed, "tasks": {}}
     cpus = os.cpu_count() or 1
     excludes = {t.name: t.exclude for t in pl.tasks if t.exclude}
-    reported: dict = {}     # report parts of finished tasks, made on a core a solve left free
+    reported: dict = {}  # report parts of finished tasks, made on a core a solve left free
     early: EarlyStart | None = None
     failed: set[str] = set()
     for stage in pl.stages(selected):
         todo: list[PipelineTask] = []
-        running = {}    # tasks of this stage an EarlyStart has already started
+        running = {}  # tasks of this stage an EarlyStart has already started
         for pt in stage:
             if early is not None and early.future is not None and pt.name == early.name:
                 running[pt.name] = early.future
@@ -551,61 +666,115 @@ def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int |
             n = starts if starts is not None else pt.starts
             s = seed if seed is not None else pt.seed
             print(f"[{label}] {pt.name}: {n} random starts …", file=stream, flush=True)
-            summary = multistart(pt.task, n, out / pt.name, seed=s, quiet=quiet, stream=stream,
-                                 overrides=pt.overrides or None)
-            log["tasks"][pt.name] = {"converged": summary["converged"], "starts": n, "seed": s,
-                                     "wall_time": summary["wall_time"]}
+            summary = multistart(
+                pt.task, n, out / pt.name, seed=s, quiet=quiet, stream=stream, overrides=pt.overrides or None
+            )
+            log["tasks"][pt.name] = {
+                "converged": summary["converged"],
+                "starts": n,
+                "seed": s,
+                "wall_time": summary["wall_time"],
+            }
             if summary["best"] is None:
                 failures += 1
                 failed.add(pt.name)
                 print(f"[{label}] {pt.name}: none of {n} starts converged", file=stream)
             continue
         try:
-            for pt in todo:     # fail before forking, not in a child beside a running solve
-                if pt.parent is not None and not (out / pt.parent / RESULT_JSON).exists() \
-                        and not (out / pt.name / RESULT_JSON).exists():
+            for pt in todo:  # fail before forking, not in a child beside a running solve
+                if (
+                    pt.parent is not None
+                    and not (out / pt.parent / RESULT_JSON).exists()
+                    and not (out / pt.name / RESULT_JSON).exists()
+                ):
                     raise OcpkitError(f"{pt.name}: needs the result of {pt.parent} in {out / pt.parent}")
             if running:
-                from .report import process_result     # (an ImportError here must not orphan the solve)
+                from .report import process_result  # (an ImportError here must not orphan the solve)
         except BaseException:
             if running:
-                assert early is not None    # running holds the early start's solve
-                early.stop()          # an early-started solve not yet handed to solve_together
+                assert early is not None  # running holds the early start's solve
+                early.stop()  # an early-started solve not yet handed to solve_together
             raise
         names = [t.name for t in stage if t.name in running or t in todo]
         if running or (len(todo) > 1 and cpus > 1):
-            print(f"[{label}] {' and '.join(names)} at once"
-                  + (f" ({', '.join(running)} already started)" if running else "") + " …", file=stream, flush=True)
+            print(
+                f"[{label}] {' and '.join(names)} at once"
+                + (f" ({', '.join(running)} already started)" if running else "")
+                + " …",
+                file=stream,
+                flush=True,
+            )
             from .report import process_result
+
             # report parts of the tasks finished before this stage (nothing later changes them)
-            ready = [t.name for t in pl.tasks if (out / t.name / RESULT_JSON).exists() and t.name not in names
-                     and t.name not in reported] if (report if report is not None else pl.report) else []
+            ready = (
+                [
+                    t.name
+                    for t in pl.tasks
+                    if (out / t.name / RESULT_JSON).exists() and t.name not in names and t.name not in reported
+                ]
+                if (report if report is not None else pl.report)
+                else []
+            )
             try:
-                rows = solve_together(out, [(t, t.parent) for t in todo], quiet=quiet, continuation=continuation,
-                                      background=[(n, process_result, out, n) for n in ready],
-                                      running=running,
-                                      executor=early.executor if running and early is not None else None,
-                                      excludes=excludes, label=label)
+                rows = solve_together(
+                    out,
+                    [(t, t.parent) for t in todo],
+                    quiet=quiet,
+                    continuation=continuation,
+                    background=[(n, process_result, out, n) for n in ready],
+                    running=running,
+                    executor=early.executor if running and early is not None else None,
+                    excludes=excludes,
+                    label=label,
+                )
                 reported.update(rows.pop("background", {}))
             except KeyboardInterrupt:
-                print(f"[{label}] interrupted; iterates saved in "
-                      + ", ".join(str(out / n) for n in names) + "; rerun with --resume", file=stream)
+                print(
+                    f"[{label}] interrupted; iterates saved in "
+                    + ", ".join(str(out / n) for n in names)
+                    + "; rerun with --resume",
+                    file=stream,
+                )
                 raise
         else:
             rows = {}
             for pt in todo:
                 print(f"[{label}] {pt.name} …", file=stream, flush=True)
                 child = next((t for t in pl.tasks if t.early is not None and t.parent == pt.name), None)
-                if (early_start and cpus > 1 and child is not None and child.name in selected
-                        and not (out / pt.name / RESULT_JSON).exists() and not (out / child.name / RESULT_JSON).exists()):
+                if (
+                    early_start
+                    and cpus > 1
+                    and child is not None
+                    and child.name in selected
+                    and not (out / pt.name / RESULT_JSON).exists()
+                    and not (out / child.name / RESULT_JSON).exists()
+                ):
                     assert child.early is not None
-                    early = EarlyStart(out, child, pt.name, quiet=quiet, continuation=continuation, stream=stream,
-                                       label=label, **child.early)
+                    early = EarlyStart(
+                        out,
+                        child,
+                        pt.name,
+                        quiet=quiet,
+                        continuation=continuation,
+                        stream=stream,
+                        label=label,
+                        **child.early,
+                    )
                 watch = early if (early is not None and early.parent == pt.name) else None
                 try:
-                    res = _solve_task(out, pt, pt.parent, quiet, continuation, cpus, stream, watch=watch,
-                                      exclude=excludes.get(pt.parent) if pt.parent is not None else None,
-                                      label=label)
+                    res = _solve_task(
+                        out,
+                        pt,
+                        pt.parent,
+                        quiet,
+                        continuation,
+                        cpus,
+                        stream,
+                        watch=watch,
+                        exclude=excludes.get(pt.parent) if pt.parent is not None else None,
+                        label=label,
+                    )
                 except BaseException:
                     if early is not None:
                         early.stop()
@@ -615,14 +784,17 @@ def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int |
                     saved = [out / pt.name] + ([out / early.name] if early is not None and early.future else [])
                     if early is not None:
                         early.stop()
-                    print(f"[{label}] interrupted; iterate saved in {', '.join(map(str, saved))}; "
-                          "rerun with --resume", file=stream)
-                    raise KeyboardInterrupt   # the CLI exits 130, as for an interrupted `ocpkit solve`
+                    print(
+                        f"[{label}] interrupted; iterate saved in {', '.join(map(str, saved))}; rerun with --resume",
+                        file=stream,
+                    )
+                    raise KeyboardInterrupt  # the CLI exits 130, as for an interrupted `ocpkit solve`
         for name in names:
             r = rows[name]
             log["tasks"][name] = {"status": r["status"], "iterations": r["iterations"], "wall_time": r["wall_time"]}
-            print(f"[{label}] {name}: {r['message']} ({r['iterations']} iterations, {r['wall_time']:.1f} s)",
-                  file=stream)
+            print(
+                f"[{label}] {name}: {r['message']} ({r['iterations']} iterations, {r['wall_time']:.1f} s)", file=stream
+            )
             if not r["success"]:
                 failures += 1
                 failed.add(name)
@@ -639,11 +811,15 @@ def run_pipeline(pl: Pipeline, out: Path, starts: int | None = None, seed: int |
             log["tasks"][key] = restart_from(out, pt, other_name, quiet=quiet, stream=stream, label=label)
             reported.pop(pt.name, None)
         else:
-            print(f"[{label}] {pt.name}: objective {first.objective:.6g} ≤ {other_name}'s {other.objective:.6g}; "
-                  "no restart", file=stream)
+            print(
+                f"[{label}] {pt.name}: objective {first.objective:.6g} ≤ {other_name}'s {other.objective:.6g}; "
+                "no restart",
+                file=stream,
+            )
     log["wall_time"] = time.perf_counter() - t0
     atomic_write_bytes(out / PIPELINE_JSON, (json.dumps(log, indent=1) + "\n").encode())
     if report if report is not None else pl.report:
         from .report import write_report
+
         write_report(out, tasks=pl.names(), done=reported)
     return failures

@@ -5,6 +5,7 @@ other than a dict, or it registers a name another plugin already has) is disable
 a one-line warning on stderr names it, ``ocpkit plugins`` lists it under ``broken``
 (:attr:`Registry.broken`), and everything else keeps working.
 """
+
 from __future__ import annotations
 
 import sys
@@ -17,8 +18,7 @@ import pluggy
 from . import hookspecs
 from .errors import PluginError
 
-KINDS = ("models", "components", "objectives", "constraints", "transcriptions", "tasks", "pipelines",
-         "data_readers")
+KINDS = ("models", "components", "objectives", "constraints", "transcriptions", "tasks", "pipelines", "data_readers")
 
 
 #: Name of the core's internal plugin (:mod:`ocpkit.commands`) in the plugin manager.
@@ -102,7 +102,8 @@ def get_plugin_manager() -> pluggy.PluginManager:
     if _pm is None:
         pm = pluggy.PluginManager("ocpkit")
         pm.add_hookspecs(hookspecs)
-        from . import commands           # the core's own commands, through the same hook (tox-4 style)
+        from . import commands  # the core's own commands, through the same hook (tox-4 style)
+
         pm.register(commands, name=INTERNAL)
         _load_entry_points(pm)
         _pm = pm

@@ -11,6 +11,7 @@ Each function calls one result hook of :mod:`ocpkit.hookspecs` over every regist
 :func:`model_for` builds the model of a result from its ``task_spec`` (cached per process),
 for plugins that need it.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,6 +27,7 @@ _models: dict[tuple[str, str], Any] = {}
 
 def _pm():
     from .plugins import get_plugin_manager
+
     return get_plugin_manager()
 
 
@@ -34,6 +36,7 @@ def model_for(result: Result):
     with (or the registered model's defaults for a result without ``task_spec``); one build per
     model and options in a process."""
     from .plugins import load_model
+
     spec = result.task_spec or {}
     name = spec.get("model") or result.model
     options = dict(spec.get("model_options") or {})
@@ -54,14 +57,16 @@ def result_metrics(result: Result) -> dict[str, float | bool | None]:
         if not got:
             continue
         if not isinstance(got, dict):
-            raise PluginError(f"plugin {impl.plugin_name}: ocpkit_result_metrics must return a dict, "
-                              f"got {type(got).__name__}")
+            raise PluginError(
+                f"plugin {impl.plugin_name}: ocpkit_result_metrics must return a dict, got {type(got).__name__}"
+            )
         for k, v in got.items():
             if k in owner:
                 raise PluginError(f"metric {k!r} given by both {owner[k]} and {impl.plugin_name}")
             if v is not None and not isinstance(v, (bool, int, float)):
-                raise PluginError(f"plugin {impl.plugin_name}: metric {k!r} must be a number, a bool or "
-                                  f"None; got {type(v).__name__}")
+                raise PluginError(
+                    f"plugin {impl.plugin_name}: metric {k!r} must be a number, a bool or None; got {type(v).__name__}"
+                )
             if isinstance(v, float) and not math.isfinite(v):
                 v = None
             owner[k] = impl.plugin_name
@@ -92,7 +97,7 @@ def report_sections(out: Path, results: dict[str, Result]) -> tuple[list, list[s
     problem line per plugin that raised."""
     sections: list = []
     problems: list[str] = []
-    for impl in _pm().hook.ocpkit_report_sections.get_hookimpls():      # registration order
+    for impl in _pm().hook.ocpkit_report_sections.get_hookimpls():  # registration order
         try:
             got = impl.function(out=Path(out), results=results)
         except Exception as e:  # noqa: BLE001

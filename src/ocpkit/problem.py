@@ -9,6 +9,7 @@ model); the term evaluates all bindings in one vectorised call ``term.evaluate(b
 bound to several problems.  The global gradient and Jacobian pattern follow from the bindings, so
 a term declares its sparsity once, on its node-local variables.
 """
+
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
@@ -71,9 +72,16 @@ class Layout:
         Number of NLP variables.
     """
 
-    def __init__(self, model: Model, n_nodes: int, parameters: Sequence[Variable], with_xdot: bool = False,
-                 tau: np.ndarray | None = None, node_points: np.ndarray | None = None,
-                 weights: np.ndarray | None = None):
+    def __init__(
+        self,
+        model: Model,
+        n_nodes: int,
+        parameters: Sequence[Variable],
+        with_xdot: bool = False,
+        tau: np.ndarray | None = None,
+        node_points: np.ndarray | None = None,
+        weights: np.ndarray | None = None,
+    ):
         self.model, self.n_nodes = model, n_nodes
         nx, nu = model.nx, model.nu
         if tau is None:
@@ -88,11 +96,14 @@ class Layout:
             weights = trapezoid_weights(self.tau)
         self.weights = np.asarray(weights, float)
         k = 0
-        self.xp = np.arange(k, k + P * nx).reshape(P, nx); k += P * nx
-        self.up = np.arange(k, k + P * nu).reshape(P, nu); k += P * nu
+        self.xp = np.arange(k, k + P * nx).reshape(P, nx)
+        k += P * nx
+        self.up = np.arange(k, k + P * nu).reshape(P, nu)
+        k += P * nu
         self.xdotp = None
         if with_xdot:
-            self.xdotp = np.arange(k, k + P * nx).reshape(P, nx); k += P * nx
+            self.xdotp = np.arange(k, k + P * nx).reshape(P, nx)
+            k += P * nx
         self.x, self.u = self.xp[self.node_points], self.up[self.node_points]
         self.xdot = None if self.xdotp is None else self.xdotp[self.node_points]
         self.parameters = list(parameters)
@@ -173,7 +184,6 @@ def trapezoid_weights(tau: np.ndarray) -> np.ndarray:
     return w
 
 
-
 class Binding:
     """A term bound to one problem: global NLP indices plus per-binding data (read-only).
 
@@ -204,8 +214,7 @@ class Binding:
 
     __slots__ = ("term", "index", "pattern", "lower", "upper", "_data")
 
-    def __init__(self, term: "Term", index, *, pattern: Pattern | None = None, lower=None, upper=None,
-                 **data: Any):
+    def __init__(self, term: "Term", index, *, pattern: Pattern | None = None, lower=None, upper=None, **data: Any):
         idx = np.array(index, dtype=np.int64)
         name = getattr(term, "name", type(term).__name__)
         if idx.ndim != 2:
@@ -271,8 +280,7 @@ class Binding:
         return self.term.evaluate(self, V, derivative)
 
     def __repr__(self) -> str:
-        return (f"Binding({self.term.name!r}, index {self.index.shape}, "
-                f"data {sorted(self._data)})")
+        return f"Binding({self.term.name!r}, index {self.index.shape}, data {sorted(self._data)})"
 
 
 def _make_binding(term, index, pattern, lower, upper, data):
@@ -424,20 +432,24 @@ class Problem:
         hi = np.full(layout.n, np.inf)
         xl, xh = m.state_bounds()
         ul, uh = m.control_bounds()
-        lo[layout.xp] = xl; hi[layout.xp] = xh
-        lo[layout.up] = ul; hi[layout.up] = uh
+        lo[layout.xp] = xl
+        hi[layout.xp] = xh
+        lo[layout.up] = ul
+        hi[layout.up] = uh
         if layout.xdotp is not None:
-            lo[layout.xdotp] = -np.inf; hi[layout.xdotp] = np.inf
+            lo[layout.xdotp] = -np.inf
+            hi[layout.xdotp] = np.inf
         # a bound without nodes holds at every point (interior points too); node-indexed bounds
         # hold at those mesh nodes
         for kind, over, names, idx, allp in (
-                ("state", self.state_bounds, m.state_names, layout.x, layout.xp),
-                ("control", self.control_bounds, m.control_names, layout.u, layout.up)):
+            ("state", self.state_bounds, m.state_names, layout.x, layout.xp),
+            ("control", self.control_bounds, m.control_names, layout.u, layout.up),
+        ):
             pos = {n: i for i, n in enumerate(names)}
             for name, spec in over.items():
                 if name not in pos:
                     raise TaskError(f"bounds: unknown {kind} {name!r} in model {m.name}")
-                for b_lo, b_hi, nodes in ([spec] if isinstance(spec, tuple) else spec):
+                for b_lo, b_hi, nodes in [spec] if isinstance(spec, tuple) else spec:
                     if b_lo > b_hi:
                         raise BoundsError(f"bounds: {kind} {name!r} has lower {b_lo} > upper {b_hi}")
                     sel = allp[:, pos[name]] if nodes is None else idx[np.asarray(nodes, int), pos[name]]

@@ -14,6 +14,7 @@ report.md is taken from result.json, multistart.json, pipeline.json, metrics.jso
 report.json — nothing is recomputed while the text is formatted, and no task file is read
 (a result holds its resolved task, ``task_spec``).  All files are written atomically.
 """
+
 from __future__ import annotations
 
 import json
@@ -49,6 +50,7 @@ class Section:
     markdown: str
     figures: list = field(default_factory=list)
 
+
 # ---------------------------------------------------------------------------- helpers
 def _read_json(path: Path) -> dict | None:
     try:
@@ -82,18 +84,39 @@ def summary_rows(infos: list[dict]) -> dict:
         meta, ms = inf["meta"], inf["multistart"]
         if ms is not None:
             n, conv, name = ms.get("starts"), ms.get("converged"), inf["name"]
-            rows.append({"task": name, "what": f"mean of {n} starts", "status": f"{conv}/{n} converged",
-                         "iterations": ms.get("iterations_mean"), "cpu_time": ms.get("cpu_time_mean"),
-                         "source": f"{name}/{MULTISTART}"})
-            rows.append({"task": name, "what": f"sum over {n} starts", "status": "",
-                         "iterations": ms.get("iterations_sum"), "cpu_time": ms.get("cpu_time_sum"),
-                         "source": f"{name}/{MULTISTART}"})
+            rows.append(
+                {
+                    "task": name,
+                    "what": f"mean of {n} starts",
+                    "status": f"{conv}/{n} converged",
+                    "iterations": ms.get("iterations_mean"),
+                    "cpu_time": ms.get("cpu_time_mean"),
+                    "source": f"{name}/{MULTISTART}",
+                }
+            )
+            rows.append(
+                {
+                    "task": name,
+                    "what": f"sum over {n} starts",
+                    "status": "",
+                    "iterations": ms.get("iterations_sum"),
+                    "cpu_time": ms.get("cpu_time_sum"),
+                    "source": f"{name}/{MULTISTART}",
+                }
+            )
             total_cpu += float(ms.get("cpu_time_sum") or 0.0)
             total_it += int(ms.get("iterations_sum") or 0)
         elif meta is not None:
-            rows.append({"task": inf["name"], "what": "", "status": _status(meta),
-                         "iterations": meta.get("iterations"), "cpu_time": meta.get("cpu_time"),
-                         "source": f"{inf['name']}/{RESULT_JSON}"})
+            rows.append(
+                {
+                    "task": inf["name"],
+                    "what": "",
+                    "status": _status(meta),
+                    "iterations": meta.get("iterations"),
+                    "cpu_time": meta.get("cpu_time"),
+                    "source": f"{inf['name']}/{RESULT_JSON}",
+                }
+            )
             total_cpu += float(meta.get("cpu_time") or 0.0)
             total_it += int(meta.get("iterations") or 0)
     return {"rows": rows, "total": {"iterations": total_it, "cpu_time": total_cpu}}
@@ -117,7 +140,7 @@ def _agreement(infos: list[dict]) -> list[str]:
         return ["No tracking terms in the results."]
     lines: list[str] = []
     names = [i["name"] for i in running]
-    groups: dict[str, list[str]] = {}      # unit -> variable names (first-seen order)
+    groups: dict[str, list[str]] = {}  # unit -> variable names (first-seen order)
     values: dict[tuple[str, str, str], float] = {}
     within: dict[tuple[str, str], float] = {}
     for inf in running:
@@ -131,14 +154,24 @@ def _agreement(infos: list[dict]) -> list[str]:
     fmt = {"deg": ".2f"}
     title = {"deg": "RMSE of the tracked angles (deg)"}
     for unit, vars_ in groups.items():
-        lines += ["", f"**{title.get(unit, f'RMSE ({unit})')}**", "",
-                  "| Variable | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+        lines += [
+            "",
+            f"**{title.get(unit, f'RMSE ({unit})')}**",
+            "",
+            "| Variable | " + " | ".join(names) + " |",
+            "|---|" + "---:|" * len(names),
+        ]
         for var in vars_:
             cells = [_f(values.get((n, unit, var)), fmt.get(unit, ".3f")) for n in names]
             lines.append(f"| {var} | " + " | ".join(cells) + " |")
     terms = list(dict.fromkeys(t for (_, t) in within))
-    lines += ["", "**Share of tracked samples within ±1 SD of the data (%)**", "",
-              "| Term | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+    lines += [
+        "",
+        "**Share of tracked samples within ±1 SD of the data (%)**",
+        "",
+        "| Term | " + " | ".join(names) + " |",
+        "|---|" + "---:|" * len(names),
+    ]
     for t in terms:
         cells = [_f(None if within.get((n, t)) is None else 100 * within[(n, t)], ".1f") for n in names]
         lines.append(f"| {t} | " + " | ".join(cells) + " |")
@@ -167,9 +200,11 @@ def _started_from(meta: dict) -> str:
     g = meta.get("extra", {}).get("initial_guess")
     if not g:
         return ""
-    return (f"; started from {g.get('task')}'s iterate {g.get('iteration')} (objective "
-            f"{_f(g.get('objective'), '.6g')}, constraint violation {_f(g.get('constraint_violation'), '.2g')}), "
-            "taken while that solve went on")
+    return (
+        f"; started from {g.get('task')}'s iterate {g.get('iteration')} (objective "
+        f"{_f(g.get('objective'), '.6g')}, constraint violation {_f(g.get('constraint_violation'), '.2g')}), "
+        "taken while that solve went on"
+    )
 
 
 # ---------------------------------------------------------------------------- per task
@@ -177,11 +212,17 @@ def process_result(out: Path, name: str, stream=None) -> dict:
     """Metrics and plugins' files of one task folder; returns what the report needs (safe to
     run in a forked process: the returned dict pickles)."""
     from .postprocess import result_files, result_metrics
+
     stream = stream or sys.stderr
     out = Path(out)
     folder = out / name
-    info: dict[str, Any] = {"name": name, "meta": _read_json(folder / RESULT_JSON),
-                            "multistart": _read_json(folder / MULTISTART), "files": [], "errors": []}
+    info: dict[str, Any] = {
+        "name": name,
+        "meta": _read_json(folder / RESULT_JSON),
+        "multistart": _read_json(folder / MULTISTART),
+        "files": [],
+        "errors": [],
+    }
     if info["meta"] is None:
         return info
     try:
@@ -194,8 +235,9 @@ def process_result(out: Path, name: str, stream=None) -> dict:
     except Exception as e:  # noqa: BLE001
         info["errors"].append(f"metrics: {type(e).__name__}: {e}")
         metrics = {}
-    _write_json(folder / METRICS, {"task": res.task, "source": "trajectories.npz", "n_nodes": res.n_nodes,
-                                   "metrics": metrics})
+    _write_json(
+        folder / METRICS, {"task": res.task, "source": "trajectories.npz", "n_nodes": res.n_nodes, "metrics": metrics}
+    )
     info["metrics"] = _read_json(folder / METRICS)
     files, problems = result_files(res, folder)
     info["files"] = [str(Path(p).resolve().relative_to(out.resolve())) for p in files]
@@ -206,11 +248,15 @@ def process_result(out: Path, name: str, stream=None) -> dict:
 
 
 # ---------------------------------------------------------------------------- markdown
-def render(out: Path, infos: list[dict], summary: dict, log: dict | None, sections: list,
-           problems: list[str]) -> str:
+def render(out: Path, infos: list[dict], summary: dict, log: dict | None, sections: list, problems: list[str]) -> str:
     title = f"# {log['pipeline']} report" if log and log.get("pipeline") else "# ocpkit report"
-    L = [title, "", "All numbers below are read from `result.json`, `multistart.json`, `metrics.json` and "
-         "`report.json` in this folder.", ""]
+    L = [
+        title,
+        "",
+        "All numbers below are read from `result.json`, `multistart.json`, `metrics.json` and "
+        "`report.json` in this folder.",
+        "",
+    ]
     if log and log.get("wall_time") is not None:
         L += [f"Pipeline wall time: {log['wall_time']:.1f} s (`{log.get('file', 'pipeline.json')}`).", ""]
     L += ["## CPU time and iterations", ""] + _table1(summary) + [""]
@@ -221,9 +267,12 @@ def render(out: Path, infos: list[dict], summary: dict, log: dict | None, sectio
             if inf["multistart"] is not None:
                 L.append(f"- **{inf['name']}**: no converged start (see `{inf['name']}/{MULTISTART}`)")
             continue
-        L.append(f"- **{inf['name']}**: {_status(meta)}; {meta.get('iterations')} iterations; objective "
-                 f"{_f(meta.get('objective'), '.6g')}; constraint violation {_f(meta.get('constraint_violation'), '.3g')}"
-                 + _mumps(meta) + _started_from(meta))
+        L.append(
+            f"- **{inf['name']}**: {_status(meta)}; {meta.get('iterations')} iterations; objective "
+            f"{_f(meta.get('objective'), '.6g')}; constraint violation {_f(meta.get('constraint_violation'), '.3g')}"
+            + _mumps(meta)
+            + _started_from(meta)
+        )
         for e in inf["errors"]:
             L.append(f"  - report problem: {e}")
     for p in problems:
@@ -237,15 +286,17 @@ def render(out: Path, infos: list[dict], summary: dict, log: dict | None, sectio
     L += ["", "## Files", ""]
     for inf in infos:
         if inf["files"]:
-            L.append(f"- **{inf['name']}**: " + ", ".join(f"[{Path(p).name}]({Path(p).as_posix()})"
-                                                          for p in inf["files"]))
+            L.append(
+                f"- **{inf['name']}**: " + ", ".join(f"[{Path(p).name}]({Path(p).as_posix()})" for p in inf["files"])
+            )
     return "\n".join(L).rstrip() + "\n"
 
 
 def _task_names(out: Path, tasks) -> list[str]:
     """Task folders of ``out`` in pipeline order (``tasks``, else pipeline.json's), then the rest."""
-    present = sorted(p.name for p in out.iterdir() if p.is_dir()
-                     and ((p / RESULT_JSON).exists() or (p / MULTISTART).exists()))
+    present = sorted(
+        p.name for p in out.iterdir() if p.is_dir() and ((p / RESULT_JSON).exists() or (p / MULTISTART).exists())
+    )
     order = list(tasks or [])
     if not order:
         log = _read_json(out / "pipeline.json") or {}
@@ -264,6 +315,7 @@ def write_report(out: Path, tasks=None, stream=None, done: dict | None = None) -
     """
     from .errors import OcpkitError
     from .postprocess import report_sections
+
     done = done or {}
     if not Path(out).is_dir():
         raise OcpkitError(f"report: results folder {out} does not exist")
@@ -271,7 +323,7 @@ def write_report(out: Path, tasks=None, stream=None, done: dict | None = None) -
     names = _task_names(out, tasks)
     if not names:
         raise OcpkitError(f"report: no task results in {out} (expected <task>/{RESULT_JSON})")
-    for n in names:   # an unreadable or mismatched result is an error, not a silently empty row
+    for n in names:  # an unreadable or mismatched result is an error, not a silently empty row
         if (out / n / RESULT_JSON).exists() and n not in done:
             Result.load(out / n)
     todo = [n for n in names if n not in done]
@@ -279,6 +331,7 @@ def write_report(out: Path, tasks=None, stream=None, done: dict | None = None) -
     if workers > 1 and stream is None:
         # each task in its own forked process (figures: matplotlib is single-threaded)
         from .forking import ForkExecutor
+
         ex = ForkExecutor(max_workers=workers)
         try:
             futs = {n: ex.submit(process_result, out, n) for n in todo}
@@ -291,7 +344,7 @@ def write_report(out: Path, tasks=None, stream=None, done: dict | None = None) -
     summary: dict | None = summary_rows(infos)
     _write_json(out / "report.json", summary)
     summary = _read_json(out / "report.json")
-    assert summary is not None          # written just above
+    assert summary is not None  # written just above
     results = {}
     for inf in infos:
         if inf["meta"] is not None and not any(e.startswith("result:") for e in inf["errors"]):

@@ -9,6 +9,7 @@ the two renames.  A save that fails (disk full) keeps the result in a recovery f
 says where (:func:`recovery_root`).  :func:`output_lock` locks an output folder for the run
 writing it (``docs/errors.md``).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -81,6 +82,7 @@ def ensure_writable_dir(path: Path) -> Path:
     fails removes them again if they are still empty.
     """
     from .exits import note_created
+
     path = Path(path)
     try:
         missing = [p for p in [path, *path.parents] if not p.exists()]
@@ -115,6 +117,7 @@ def output_lock(folder: Path):
     other run finished between this command's "already holds a result" check and the lock).
     """
     import fcntl
+
     folder = ensure_writable_dir(Path(folder))
     key = (os.getpid(), str(folder.resolve()))
     if key in _held:
@@ -138,9 +141,11 @@ def output_lock(folder: Path):
             except OSError:
                 other = "?"
             os.close(fd)
-            raise ResultError(f"output folder {folder} is being written by another ocpkit run (pid {other}); "
-                              "wait for it or use another --out") from None
-        try:   # the holder before us may have removed the file between our open and our lock
+            raise ResultError(
+                f"output folder {folder} is being written by another ocpkit run (pid {other}); "
+                "wait for it or use another --out"
+            ) from None
+        try:  # the holder before us may have removed the file between our open and our lock
             same = os.stat(lock).st_ino == os.fstat(fd).st_ino
         except FileNotFoundError:
             same = False
@@ -173,8 +178,10 @@ def _check_no_foreign_result(folder: Path) -> None:
     except (OSError, ValueError, AttributeError):
         return
     if rid not in _saved_ids:
-        raise ResultError(f"output folder {folder}: another ocpkit run wrote {RESULT_JSON} while this one "
-                          "started; not overwriting it (use --overwrite or another --out)")
+        raise ResultError(
+            f"output folder {folder}: another ocpkit run wrote {RESULT_JSON} while this one "
+            "started; not overwriting it (use --overwrite or another --out)"
+        )
 
 
 def locks_output(fn):
@@ -188,6 +195,7 @@ def locks_output(fn):
             return fn(*args, **kwargs)
         with output_lock(Path(out)):
             return fn(*args, **kwargs)
+
     return wrapper
 
 
@@ -195,6 +203,7 @@ def recovery_root() -> list[Path]:
     """Where a result that cannot be saved in its own folder is kept, in order of preference:
     ``$OCPKIT_RECOVERY``, the system temporary folder, the cache (``$OCPKIT_CACHE``)."""
     from .cbuild import cache_root
+
     roots = []
     if os.environ.get("OCPKIT_RECOVERY"):
         roots.append(Path(os.environ["OCPKIT_RECOVERY"]))
@@ -300,14 +309,25 @@ class Result:
 
     def summary(self) -> dict[str, Any]:
         return {
-            "task": self.task, "model": self.model, "transcription": self.transcription,
-            "status": self.status, "message": self.message, "success": self.success,
-            "iterations": self.iterations, "objective": self.objective, "terms": self.terms,
-            "constraint_violation": self.constraint_violation, "wall_time": self.wall_time,
-            "cpu_time": self.cpu_time, "callback_time": self.callback_time,
+            "task": self.task,
+            "model": self.model,
+            "transcription": self.transcription,
+            "status": self.status,
+            "message": self.message,
+            "success": self.success,
+            "iterations": self.iterations,
+            "objective": self.objective,
+            "terms": self.terms,
+            "constraint_violation": self.constraint_violation,
+            "wall_time": self.wall_time,
+            "cpu_time": self.cpu_time,
+            "callback_time": self.callback_time,
             "ipopt_time": max(self.wall_time - self.callback_time, 0.0),
-            "n_nodes": self.n_nodes, "params": self.params,
-            "state_names": self.state_names, "control_names": self.control_names, "extra": self.extra,
+            "n_nodes": self.n_nodes,
+            "params": self.params,
+            "state_names": self.state_names,
+            "control_names": self.control_names,
+            "extra": self.extra,
             "task_spec": self.task_spec,
         }
 
@@ -328,14 +348,18 @@ class Result:
         except (OSError, ResultError) as e:
             why = (e.strerror or str(e)) if isinstance(e, OSError) else str(e)
             kept = self._rescue(run_id)
-            where = (f"the result is kept in {kept} (use it with --guess {kept} --guess-as-is)" if kept
-                     else "it could not be kept anywhere else either")
+            where = (
+                f"the result is kept in {kept} (use it with --guess {kept} --guess-as-is)"
+                if kept
+                else "it could not be kept anywhere else either"
+            )
             raise ResultError(f"cannot save the result in {folder}: {why}; {where}") from None
         _saved_ids.add(run_id)
         return folder
 
     def _write(self, folder: Path, run_id: str) -> None:
         import io
+
         buf = io.BytesIO()
         pts: dict[str, Any] = {}
         if self.points is not None:
@@ -380,29 +404,51 @@ class Result:
             with np.load(npz, allow_pickle=False) as arr:
                 x, u, xdot, z = arr["x"], arr["u"], arr["xdot"], arr["z"]
                 npz_id = str(arr["run_id"]) if "run_id" in arr.files else None
-                points = ({k: arr[f"point_{k}"] for k in ("tau", "x", "u", "xdot") if f"point_{k}" in arr.files}
-                          if "point_tau" in arr.files else None)
+                points = (
+                    {k: arr[f"point_{k}"] for k in ("tau", "x", "u", "xdot") if f"point_{k}" in arr.files}
+                    if "point_tau" in arr.files
+                    else None
+                )
         except FileNotFoundError:
             raise ResultError(f"{npz}: no such file") from None
         except KeyError as e:
             raise ResultError(f"{npz}: missing array {e}") from None
         except (zipfile.BadZipFile, ValueError, EOFError, OSError) as e:
-            raise ResultError(f"{npz}: not a readable trajectories file ({type(e).__name__}: "
-                              f"{str(e).splitlines()[0] if str(e) else 'truncated'})") from None
+            raise ResultError(
+                f"{npz}: not a readable trajectories file ({type(e).__name__}: "
+                f"{str(e).splitlines()[0] if str(e) else 'truncated'})"
+            ) from None
         json_id = meta.get("run_id")
         if (json_id is not None or npz_id is not None) and json_id != npz_id:
-            raise ResultError(f"{folder}: {RESULT_JSON} (run {json_id}) and {RESULT_NPZ} (run {npz_id}) "
-                              "come from different saves")
+            raise ResultError(
+                f"{folder}: {RESULT_JSON} (run {json_id}) and {RESULT_NPZ} (run {npz_id}) come from different saves"
+            )
         try:
             f = _Fields(jp, meta)
-            r = cls(status=f.int("status"), message=f.str("message"), iterations=f.int("iterations"),
-                    objective=f.num("objective"), terms=f.dict("terms"),
-                    constraint_violation=f.num("constraint_violation"), wall_time=f.num("wall_time"),
-                    cpu_time=f.num("cpu_time"), callback_time=f.num("callback_time"), x=x, u=u, xdot=xdot,
-                    params=f.params("params"), state_names=f.names("state_names"),
-                    control_names=f.names("control_names"), z=z, task=f.str("task", ""),
-                    model=f.str("model", ""), transcription=f.str("transcription", ""),
-                    extra=f.dict("extra", {}), task_spec=f.dict("task_spec", {}), points=points)
+            r = cls(
+                status=f.int("status"),
+                message=f.str("message"),
+                iterations=f.int("iterations"),
+                objective=f.num("objective"),
+                terms=f.dict("terms"),
+                constraint_violation=f.num("constraint_violation"),
+                wall_time=f.num("wall_time"),
+                cpu_time=f.num("cpu_time"),
+                callback_time=f.num("callback_time"),
+                x=x,
+                u=u,
+                xdot=xdot,
+                params=f.params("params"),
+                state_names=f.names("state_names"),
+                control_names=f.names("control_names"),
+                z=z,
+                task=f.str("task", ""),
+                model=f.str("model", ""),
+                transcription=f.str("transcription", ""),
+                extra=f.dict("extra", {}),
+                task_spec=f.dict("task_spec", {}),
+                points=points,
+            )
         except KeyError as e:
             raise ResultError(f"{jp}: missing field {e}") from None
         _check_arrays(npz, r)
@@ -429,7 +475,7 @@ class _Fields:
     def num(self, k):
         v = self.meta[k]
         if v is None:
-            return math.nan          # NaN is written as null
+            return math.nan  # NaN is written as null
         if v in ("inf", "-inf"):
             return float(v)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -464,7 +510,7 @@ class _Fields:
         for name, p in v.items():
             if p is not None and p not in ("inf", "-inf") and (isinstance(p, bool) or not isinstance(p, (int, float))):
                 raise ResultError(f"{self.path}: field {k}.{name} must be a number; got {_short(p)}")
-            out[name] = None if p is None else float(p)     # None: NaN when saved, as before
+            out[name] = None if p is None else float(p)  # None: NaN when saved, as before
         return out
 
 

@@ -3,6 +3,7 @@
 Shared by ``ocpkit solve``, ``ocpkit paper`` and studies.  Batches use the standard
 :class:`concurrent.futures.Executor` interface (a local process pool by default).
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -29,11 +30,23 @@ from .task import Task, load_task, task_spec
 COARSE_FEASIBLE = 1e-2
 
 
-@locks_output   # one run at a time writes an output folder (ocpkit.results.output_lock)
-def run_task(task: Task, out: Path, guess=None, options: dict | None = None, quiet: bool = False,
-             seed: int | None = None, solve_missing=None, stop=None, handle_sigint: bool = True,
-             continuation: bool = True, guesses: list | None = None, workers: int = 1,
-             log: Path | None = None, watch=None) -> Result:
+@locks_output  # one run at a time writes an output folder (ocpkit.results.output_lock)
+def run_task(
+    task: Task,
+    out: Path,
+    guess=None,
+    options: dict | None = None,
+    quiet: bool = False,
+    seed: int | None = None,
+    solve_missing=None,
+    stop=None,
+    handle_sigint: bool = True,
+    continuation: bool = True,
+    guesses: list | None = None,
+    workers: int = 1,
+    log: Path | None = None,
+    watch=None,
+) -> Result:
     """Solve ``task`` and save the result (also when IPOPT did not converge).
 
     With a ``[continuation] nodes = [...]`` table in the task (and ``continuation=True``) the
@@ -63,13 +76,13 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     if guesses and guess is None:
         guess = guesses[0]
     several = list(guesses) if guesses and len(guesses) > 1 and coarse else [guess]
-    nlp = task.transcription.assemble(task.problem)     # the task's one NLP: guesses, final solve, metrics
+    nlp = task.transcription.assemble(task.problem)  # the task's one NLP: guesses, final solve, metrics
     starts_z = [prepare_guess(task, g, seed=seed, solve_missing=solve_missing, out=out, nlp=nlp) for g in several]
     opts = dict(task.solver_options)
     opts.update(options or {})
     t_extra: dict[str, Any] = {"wall": 0.0, "cpu": 0.0, "iterations": 0, "callback": 0.0}
     stages = []
-    if coarse:   # an NLP vector of the fine mesh → named trajectories
+    if coarse:  # an NLP vector of the fine mesh → named trajectories
         starts_z = [as_trajectories(nlp.layout, z) if isinstance(z, np.ndarray) else z for z in starts_z]
     z0 = starts_z[0]
     for si, n in enumerate(coarse):
@@ -79,12 +92,13 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         spec["nodes"] = n
         sub = Task(name=f"{task.name}@{n}", spec=spec, source=task.source)
         from .task import build_task
+
         build_task(sub, model=task.problem.model)
         assert sub.problem is not None
         progress = progress_for(f"[{task.name} @ {n} nodes] ")
         sopts = dict(task.solver_options)
         sopts.update(task.spec.get("continuation", {}).get("options", {}))
-        sopts.update(options or {})        # explicit options (e.g. --max-iter) win everywhere
+        sopts.update(options or {})  # explicit options (e.g. --max-iter) win everywhere
         tried: list[Result] = []
         if si == 0 and len(starts_z) > 1 and workers > 1 and stop is None:
             tried, stage_wall = _parallel_starts(sub, sopts, starts_z, workers, quiet)
@@ -92,8 +106,16 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
             for k, zk in enumerate(starts_z if si == 0 else [z0]):
                 if len(starts_z) > 1 and si == 0:
                     progress = progress_for(f"[{task.name} @ {n} nodes, start {k}] ")
-                r = solve(sub.problem, sub.transcription, sopts, guess=zk, progress=progress, task=sub.name,
-                          stop=stop, handle_sigint=handle_sigint)
+                r = solve(
+                    sub.problem,
+                    sub.transcription,
+                    sopts,
+                    guess=zk,
+                    progress=progress,
+                    task=sub.name,
+                    stop=stop,
+                    handle_sigint=handle_sigint,
+                )
                 if r.status == -100:
                     r.task_spec = task_spec(sub)
                     r.save(out)
@@ -105,29 +127,57 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
         t_extra["wall"] += stage_wall
         for r in tried:
             t_extra["cpu"] += r.cpu_time
-            t_extra["iterations"] += r.iterations; t_extra["callback"] += r.callback_time
+            t_extra["iterations"] += r.iterations
+            t_extra["callback"] += r.callback_time
         # usable = converged, or an iterate feasible to COARSE_FEASIBLE (a starting point only)
-        best = min(range(len(tried)), key=lambda k: (
-            not (tried[k].success or tried[k].constraint_violation <= COARSE_FEASIBLE), tried[k].objective))
+        best = min(
+            range(len(tried)),
+            key=lambda k: (
+                not (tried[k].success or tried[k].constraint_violation <= COARSE_FEASIBLE),
+                tried[k].objective,
+            ),
+        )
         if len(tried) > 1:
             for k, rk in enumerate(tried):
                 rk.save(out / "continuation" / str(n) / f"start_{k}")
         r = tried[best]
         r.save(out / "continuation" / str(n))
-        stage: dict[str, Any] = {"nodes": n, "status": r.status, "iterations": sum(t.iterations for t in tried),
-                                 "wall_time": stage_wall}
+        stage: dict[str, Any] = {
+            "nodes": n,
+            "status": r.status,
+            "iterations": sum(t.iterations for t in tried),
+            "wall_time": stage_wall,
+        }
         if len(tried) > 1:
-            stage["starts"] = [{"start": k, "status": t.status, "objective": t.objective, "iterations": t.iterations,
-                                "wall_time": t.wall_time, "source": getattr(several[k], "extra", {}).get("source", "")}
-                               for k, t in enumerate(tried)]
+            stage["starts"] = [
+                {
+                    "start": k,
+                    "status": t.status,
+                    "objective": t.objective,
+                    "iterations": t.iterations,
+                    "wall_time": t.wall_time,
+                    "source": getattr(several[k], "extra", {}).get("source", ""),
+                }
+                for k, t in enumerate(tried)
+            ]
             stage["chosen"] = best
         stages.append(stage)
         z0 = r
     progress = progress_for(f"[{task.name}] ")
     if watch is not None and hasattr(watch, "task_spec"):
-        watch.task_spec = task_spec(task)     # for the iterates it saves
-    res = solve(task.problem, task.transcription, opts, guess=z0, progress=progress, task=task.name,
-                stop=stop, handle_sigint=handle_sigint, watch=watch, nlp=nlp)
+        watch.task_spec = task_spec(task)  # for the iterates it saves
+    res = solve(
+        task.problem,
+        task.transcription,
+        opts,
+        guess=z0,
+        progress=progress,
+        task=task.name,
+        stop=stop,
+        handle_sigint=handle_sigint,
+        watch=watch,
+        nlp=nlp,
+    )
     if stages:
         res.extra["continuation"] = stages
         res.extra["final_stage"] = {"iterations": res.iterations, "wall_time": res.wall_time, "cpu_time": res.cpu_time}
@@ -141,8 +191,7 @@ def run_task(task: Task, out: Path, guess=None, options: dict | None = None, qui
     return res
 
 
-def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int,
-                     quiet: bool) -> tuple[list[Result], float]:
+def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int, quiet: bool) -> tuple[list[Result], float]:
     """Solve ``sub`` from each of ``starts_z``, each in its own forked process (:class:`ForkExecutor`),
     ``workers`` at once.
 
@@ -151,21 +200,30 @@ def _parallel_starts(sub: Task, sopts: dict, starts_z: list, workers: int,
     """
     t0 = time.perf_counter()
     ex = ForkExecutor(max_workers=min(workers, len(starts_z)))
-    try:   # forked: the task and guesses are inherited, not pickled
-        futs = {ex.submit(solve, sub.problem, sub.transcription, sopts, guess=zk, task=sub.name,
-                          handle_sigint=False): k for k, zk in enumerate(starts_z)}
+    try:  # forked: the task and guesses are inherited, not pickled
+        futs = {
+            ex.submit(solve, sub.problem, sub.transcription, sopts, guess=zk, task=sub.name, handle_sigint=False): k
+            for k, zk in enumerate(starts_z)
+        }
         tried: dict[int, Result] = {}
         for f in cf.as_completed(futs):
             k = futs[f]
             tried[k] = f.result()
             if not quiet:
                 r = tried[k]
-                print(f"[{sub.name}, start {k}] {r.message} objective {r.objective:.6g} "
-                      f"({r.iterations} iterations, {r.wall_time:.1f} s)", file=sys.stderr, flush=True)
+                print(
+                    f"[{sub.name}, start {k}] {r.message} objective {r.objective:.6g} "
+                    f"({r.iterations} iterations, {r.wall_time:.1f} s)",
+                    file=sys.stderr,
+                    flush=True,
+                )
         return [tried[k] for k in range(len(starts_z))], time.perf_counter() - t0
     except KeyboardInterrupt:
-        print(f"[{sub.name}] interrupted during the coarse starts; nothing of this stage is saved",
-              file=sys.stderr, flush=True)
+        print(
+            f"[{sub.name}] interrupted during the coarse starts; nothing of this stage is saved",
+            file=sys.stderr,
+            flush=True,
+        )
         raise
     finally:
         ex.shutdown(wait=True, cancel_futures=True)
@@ -188,7 +246,8 @@ def add_task_metrics(task: Task, res: Result, nlp=None) -> None:
         entry = {"unit": t.unit, "rmse": dict(zip(t.names, rmse.tolist()))}
         if t.sd is not None:
             within = np.abs(y - mu) <= np.asarray(t.sd, float)
-            inside += int(within.sum()); total += int(within.size)
+            inside += int(within.sum())
+            total += int(within.size)
             entry["within_1sd"] = float(within.mean())
         agreement[name] = entry
     if agreement:
@@ -203,10 +262,18 @@ def _solve_start(task_ref: str, overrides: dict | None, seed: int, out: str, qui
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     task = load_task(task_ref, overrides=overrides)
     res = run_task(task, Path(out), seed=seed, quiet=True, handle_sigint=False)
-    return {"seed": seed, "folder": out, "status": res.status, "success": res.success,
-            "objective": res.objective, "iterations": res.iterations, "wall_time": res.wall_time,
-            "cpu_time": res.cpu_time, "callback_time": res.callback_time,
-            "metrics": result_metrics(res)}
+    return {
+        "seed": seed,
+        "folder": out,
+        "status": res.status,
+        "success": res.success,
+        "objective": res.objective,
+        "iterations": res.iterations,
+        "wall_time": res.wall_time,
+        "cpu_time": res.cpu_time,
+        "callback_time": res.callback_time,
+        "metrics": result_metrics(res),
+    }
 
 
 def distinct_results(folder: Path, k: int, min_ratio: float = 1.05, exclude=()) -> list[Result]:
@@ -223,9 +290,14 @@ def distinct_results(folder: Path, k: int, min_ratio: float = 1.05, exclude=()) 
         summary = json.loads((folder / "multistart.json").read_text())
     except FileNotFoundError:
         raise OcpkitError(f"{folder}: no multistart.json (not a multi-start result folder)") from None
-    runs = sorted((r for r in summary.get("runs", []) if r.get("success")
-                   and not any((r.get("metrics") or {}).get(m) is True for m in exclude)),
-                  key=lambda r: r["objective"])
+    runs = sorted(
+        (
+            r
+            for r in summary.get("runs", [])
+            if r.get("success") and not any((r.get("metrics") or {}).get(m) is True for m in exclude)
+        ),
+        key=lambda r: r["objective"],
+    )
     picked: list[Result] = []
     last = None
     for row in runs:
@@ -234,7 +306,7 @@ def distinct_results(folder: Path, k: int, min_ratio: float = 1.05, exclude=()) 
         if last is not None and abs(row["objective"]) < min_ratio * abs(last):
             continue
         f = Path(row["folder"])
-        if not (f / RESULT_JSON).exists():      # the output folder was moved or copied
+        if not (f / RESULT_JSON).exists():  # the output folder was moved or copied
             f = folder / "starts" / f.name
         res = Result.load(f)
         res.extra["source"] = str(f)
@@ -243,8 +315,16 @@ def distinct_results(folder: Path, k: int, min_ratio: float = 1.05, exclude=()) 
     return picked
 
 
-def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Executor | None = None,
-               overrides: dict | None = None, quiet: bool = False, stream=None) -> dict:
+def multistart(
+    task_ref: str,
+    n: int,
+    out: Path,
+    seed: int = 0,
+    executor: cf.Executor | None = None,
+    overrides: dict | None = None,
+    quiet: bool = False,
+    stream=None,
+) -> dict:
     """Solve ``task_ref`` from ``n`` random initial guesses (seeds ``seed … seed+n−1``).
 
     Each start goes to ``out/starts/NNN``; the best converged start is copied to ``out`` and a
@@ -273,10 +353,20 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
             folder = starts / f"{i:03d}"
             if (folder / RESULT_JSON).exists():
                 r = Result.load(folder)
-                rows.append({"seed": seed + i, "folder": str(folder), "status": r.status, "success": r.success,
-                             "objective": r.objective, "iterations": r.iterations, "wall_time": r.wall_time,
-                             "cpu_time": r.cpu_time, "callback_time": r.callback_time,
-                             "metrics": result_metrics(r)})
+                rows.append(
+                    {
+                        "seed": seed + i,
+                        "folder": str(folder),
+                        "status": r.status,
+                        "success": r.success,
+                        "objective": r.objective,
+                        "iterations": r.iterations,
+                        "wall_time": r.wall_time,
+                        "cpu_time": r.cpu_time,
+                        "callback_time": r.callback_time,
+                        "metrics": result_metrics(r),
+                    }
+                )
                 continue
             futs[ex.submit(_solve_start, task_ref, overrides, seed + i, str(folder), True)] = i
         for f in cf.as_completed(futs):
@@ -284,14 +374,22 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
             try:
                 row = f.result()
             except Exception as e:  # a crashed worker loses only its start
-                row = {"seed": seed + i, "folder": str(starts / f"{i:03d}"), "status": None, "success": False,
-                       "error": f"{type(e).__name__}: {e}"}
+                row = {
+                    "seed": seed + i,
+                    "folder": str(starts / f"{i:03d}"),
+                    "status": None,
+                    "success": False,
+                    "error": f"{type(e).__name__}: {e}",
+                }
             rows.append(row)
             if not quiet:
                 flags = [k for k, v in (row.get("metrics") or {}).items() if v is True]
-                print(f"[{task_ref} start {i:3d}] status {row.get('status')} obj {row.get('objective', float('nan')):.6g} "
-                      f"iters {row.get('iterations')}" + (f" ({', '.join(flags)})" if flags else ""),
-                      file=stream, flush=True)
+                print(
+                    f"[{task_ref} start {i:3d}] status {row.get('status')} obj {row.get('objective', float('nan')):.6g} "
+                    f"iters {row.get('iterations')}" + (f" ({', '.join(flags)})" if flags else ""),
+                    file=stream,
+                    flush=True,
+                )
     finally:
         if own:
             ex.shutdown(wait=True, cancel_futures=True)
@@ -299,9 +397,13 @@ def multistart(task_ref: str, n: int, out: Path, seed: int = 0, executor: cf.Exe
     ok = [r for r in rows if r.get("success")]
     best = min(ok, key=lambda r: r["objective"]) if ok else None
     summary = {
-        "task": task_ref, "starts": n, "seed": seed, "converged": len(ok),
+        "task": task_ref,
+        "starts": n,
+        "seed": seed,
+        "converged": len(ok),
         "wall_time": time.perf_counter() - t0,
-        "best": best, "cpu_time_sum": float(sum(r.get("cpu_time", 0.0) or 0.0 for r in rows)),
+        "best": best,
+        "cpu_time_sum": float(sum(r.get("cpu_time", 0.0) or 0.0 for r in rows)),
         "cpu_time_mean": float(np.mean([r.get("cpu_time", 0.0) or 0.0 for r in rows])) if rows else 0.0,
         "iterations_sum": int(sum(r.get("iterations", 0) or 0 for r in rows)),
         "iterations_mean": float(np.mean([r.get("iterations", 0) or 0 for r in rows])) if rows else 0.0,

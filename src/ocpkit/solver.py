@@ -1,4 +1,5 @@
 """IPOPT through cyipopt: options, live progress, stop on request, Result."""
+
 from __future__ import annotations
 
 import signal
@@ -82,18 +83,46 @@ class _Callbacks:
         z = self.current_z()
         if z is None:
             raise SolverError("IPOPT gives no access to the current iterate (cyipopt ≥ 1.4 / IPOPT ≥ 3.14 needed)")
-        return make_result(self.nlp, np.clip(z, self.nlp.lb, self.nlp.ub), 5,
-                           f"iterate {self.iterations} of a solve that went on", self.iterations,
-                           time.perf_counter() - self.clock[0], time.process_time() - self.clock[1], self.task)
+        return make_result(
+            self.nlp,
+            np.clip(z, self.nlp.lb, self.nlp.ub),
+            5,
+            f"iterate {self.iterations} of a solve that went on",
+            self.iterations,
+            time.perf_counter() - self.clock[0],
+            time.process_time() - self.clock[1],
+            self.task,
+        )
 
-    def objective(self, z): return self.nlp.objective(z)
-    def gradient(self, z): return self.nlp.gradient(z)
-    def constraints(self, z): return self.nlp.constraints_fn(z)
-    def jacobian(self, z): return self.nlp.jacobian(z)
-    def jacobianstructure(self): return self.nlp.jacobian_structure()
+    def objective(self, z):
+        return self.nlp.objective(z)
 
-    def intermediate(self, alg_mod, iter_count, obj_value, inf_pr, inf_du, mu, d_norm,
-                     regularization_size, alpha_du, alpha_pr, ls_trials):
+    def gradient(self, z):
+        return self.nlp.gradient(z)
+
+    def constraints(self, z):
+        return self.nlp.constraints_fn(z)
+
+    def jacobian(self, z):
+        return self.nlp.jacobian(z)
+
+    def jacobianstructure(self):
+        return self.nlp.jacobian_structure()
+
+    def intermediate(
+        self,
+        alg_mod,
+        iter_count,
+        obj_value,
+        inf_pr,
+        inf_du,
+        mu,
+        d_norm,
+        regularization_size,
+        alpha_du,
+        alpha_pr,
+        ls_trials,
+    ):
         self.iterations = iter_count
         if self.progress is not None:
             self.progress(iter_count, obj_value, inf_pr, inf_du)
@@ -114,17 +143,29 @@ class _ExactCallbacks(_Callbacks):
     def __init__(self, nlp: NLP, progress, stop, z0: np.ndarray):
         super().__init__(nlp, progress, stop)
         from .hessian import LagrangianHessian
+
         self.hess = LagrangianHessian(nlp)
         self.hess.setup(z0)
 
-    def hessianstructure(self): return self.hess.structure()
-    def hessian(self, z, lagrange, obj_factor): return self.hess(z, lagrange, obj_factor)
+    def hessianstructure(self):
+        return self.hess.structure()
+
+    def hessian(self, z, lagrange, obj_factor):
+        return self.hess(z, lagrange, obj_factor)
 
 
-def solve(problem: Problem, transcription: Transcription, options: dict | None = None,
-          guess: dict | Result | np.ndarray | None = None, progress: Callable | None = None,
-          stop: threading.Event | None = None, task: str = "", handle_sigint: bool = True,
-          watch: Callable | None = None, nlp: NLP | None = None) -> Result:
+def solve(
+    problem: Problem,
+    transcription: Transcription,
+    options: dict | None = None,
+    guess: dict | Result | np.ndarray | None = None,
+    progress: Callable | None = None,
+    stop: threading.Event | None = None,
+    task: str = "",
+    handle_sigint: bool = True,
+    watch: Callable | None = None,
+    nlp: NLP | None = None,
+) -> Result:
     """Transcribe and solve with IPOPT.
 
     Parameters
@@ -169,8 +210,9 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
         if guess.shape != (nlp.n,):
             raise SolverError(f"initial guess vector has shape {guess.shape}; the NLP has {nlp.n} variables")
         if not np.all(np.isfinite(guess)):
-            raise SolverError(f"initial guess vector: {int((~np.isfinite(guess)).sum())} of {nlp.n} values "
-                              "are not finite")
+            raise SolverError(
+                f"initial guess vector: {int((~np.isfinite(guess)).sum())} of {nlp.n} values are not finite"
+            )
         z0 = np.clip(guess, nlp.lb, nlp.ub)
     else:
         z0 = initial_guess(nlp, guess)
@@ -198,10 +240,13 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     old: dict = {}
     interrupted: dict[str, Any] = {"flag": False, "signal": None}
     if handle_sigint and threading.current_thread() is threading.main_thread():
-        def _on_signal(sig, frame):     # SIGTERM (timeout, batch schedulers) is handled like Ctrl-C
+
+        def _on_signal(sig, frame):  # SIGTERM (timeout, batch schedulers) is handled like Ctrl-C
             interrupted["flag"], interrupted["signal"] = True, sig
             stop.set()
+
         from .exits import sigterm_is_ours
+
         for sig in (signal.SIGINT, signal.SIGTERM) if sigterm_is_ours() else (signal.SIGINT,):
             old[sig] = signal.signal(sig, _on_signal)
     try:
@@ -214,6 +259,7 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
     msg = info["status_msg"].decode() if isinstance(info["status_msg"], bytes) else str(info["status_msg"])
     if interrupted["flag"]:
         from .exits import note_signal
+
         note_signal(interrupted["signal"])
         how = "SIGTERM" if interrupted["signal"] == signal.SIGTERM else "the user (Ctrl-C)"
         status, msg = -100, f"interrupted by {how}; current iterate saved"
@@ -221,14 +267,23 @@ def solve(problem: Problem, transcription: Transcription, options: dict | None =
             zs = cb.last_z
     if status == 1 and "Invalid option" in msg:
         raise SolverError(msg)
-    res = make_result(nlp, np.asarray(zs, float), status, msg, cb.iterations,
-                      time.perf_counter() - wall0, time.process_time() - cpu0, task)
+    res = make_result(
+        nlp,
+        np.asarray(zs, float),
+        status,
+        msg,
+        cb.iterations,
+        time.perf_counter() - wall0,
+        time.process_time() - cpu0,
+        task,
+    )
     res.extra["linear_solver"] = {**mumps.as_dict(), "pivot_order": opts.get("mumps_pivot_order")}
     return res
 
 
-def make_result(nlp: NLP, z: np.ndarray, status: int, message: str, iterations: int, wall: float, cpu: float,
-                task: str = "") -> Result:
+def make_result(
+    nlp: NLP, z: np.ndarray, status: int, message: str, iterations: int, wall: float, cpu: float, task: str = ""
+) -> Result:
     prob, lay = nlp.problem, nlp.layout
     m = prob.model
     vals = nlp.term_values(z)
@@ -237,16 +292,34 @@ def make_result(nlp: NLP, z: np.ndarray, status: int, message: str, iterations: 
     for (k, v), w in zip(vals.items(), weights):
         terms[k] = {"weight": w, "value": v, "weighted": w * v}
     return Result(
-        status=status, message=message, iterations=int(iterations), objective=float(nlp.objective(z)),
-        terms=terms, constraint_violation=nlp.constraint_violation(z), wall_time=wall, cpu_time=cpu,
-        callback_time=float(sum(nlp.timing.values())), x=z[lay.x], u=z[lay.u],
+        status=status,
+        message=message,
+        iterations=int(iterations),
+        objective=float(nlp.objective(z)),
+        terms=terms,
+        constraint_violation=nlp.constraint_violation(z),
+        wall_time=wall,
+        cpu_time=cpu,
+        callback_time=float(sum(nlp.timing.values())),
+        x=z[lay.x],
+        u=z[lay.u],
         xdot=nlp.transcription.state_derivatives(prob, z),
-        params={k: float(z[i]) for k, i in lay.params.items()}, state_names=m.state_names,
-        control_names=m.control_names, z=z, task=task or prob.name, model=m.name,
-        transcription=nlp.transcription.name, points=point_trajectories(nlp, z),
-        extra={"constraint_blocks": nlp.constraint_blocks(z), "n_variables": nlp.n, "n_constraints": nlp.m,
-               "jacobian_nonzeros": nlp.pattern.nnz, "callback_calls": nlp.calls,
-               "callback_seconds": dict(nlp.timing)},
+        params={k: float(z[i]) for k, i in lay.params.items()},
+        state_names=m.state_names,
+        control_names=m.control_names,
+        z=z,
+        task=task or prob.name,
+        model=m.name,
+        transcription=nlp.transcription.name,
+        points=point_trajectories(nlp, z),
+        extra={
+            "constraint_blocks": nlp.constraint_blocks(z),
+            "n_variables": nlp.n,
+            "n_constraints": nlp.m,
+            "jacobian_nonzeros": nlp.pattern.nnz,
+            "callback_calls": nlp.calls,
+            "callback_seconds": dict(nlp.timing),
+        },
     )
 
 
@@ -256,5 +329,9 @@ def point_trajectories(nlp: NLP, z: np.ndarray) -> dict | None:
     lay = nlp.layout
     if not lay.interior:
         return None
-    return {"tau": lay.tau.copy(), "x": z[lay.xp], "u": z[lay.up],
-            "xdot": nlp.transcription.point_state_derivatives(nlp.problem, z)}
+    return {
+        "tau": lay.tau.copy(),
+        "x": z[lay.xp],
+        "u": z[lay.up],
+        "xdot": nlp.transcription.point_state_derivatives(nlp.problem, z),
+    }

@@ -13,6 +13,7 @@ inside, on node-major ``(n, nnz)`` arrays.  Without a C compiler (or with
 ``$OCPKIT_NO_CKERNELS`` set) the same plans are applied with numpy; both give the same sums in
 the same order.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -131,7 +132,7 @@ typedef struct { int32_t kind, m, dst, a, b; const int32_t *i0, *i1, *i2; } ocp_
 void ocp_assemble(int64_t n, int64_t nops, const ocp_op *ops, double *const *base, const int64_t *ld);
 """
 
-_kernels_state: list = []   # [] = not tried yet; [None] = unavailable; [(ffi, lib)]
+_kernels_state: list = []  # [] = not tried yet; [None] = unavailable; [(ffi, lib)]
 
 
 def _kernels():
@@ -193,8 +194,15 @@ def scatter_add(out: np.ndarray, map_: np.ndarray, values: np.ndarray) -> None:
     lib.ocp_scatter_add(out.shape[0], map_.size, pv, ldv, _index(ffi, map_), po, ldo)
 
 
-def product_add(out: np.ndarray, pos: np.ndarray, ia: np.ndarray, ib: np.ndarray,
-                a_vals: np.ndarray, b_vals: np.ndarray, runs: tuple | None = None) -> None:
+def product_add(
+    out: np.ndarray,
+    pos: np.ndarray,
+    ia: np.ndarray,
+    ib: np.ndarray,
+    a_vals: np.ndarray,
+    b_vals: np.ndarray,
+    runs: tuple | None = None,
+) -> None:
     """``out[:, pos[p]] += a_vals[:, ia[p]] * b_vals[:, ib[p]]`` for all pairs p (in order).
 
     Parameters
@@ -226,11 +234,23 @@ def product_add(out: np.ndarray, pos: np.ndarray, ia: np.ndarray, ib: np.ndarray
         bstart, count = runs
         if bstart.size != a_vals.shape[1]:
             raise ValueError("product_add: runs must cover every A entry")
-        lib.ocp_product_runs_add(out.shape[0], bstart.size, _index(ffi, bstart), _index(ffi, count),
-                                 _index(ffi, pos), pa, lda, pb, ldb, po, ldo)
+        lib.ocp_product_runs_add(
+            out.shape[0],
+            bstart.size,
+            _index(ffi, bstart),
+            _index(ffi, count),
+            _index(ffi, pos),
+            pa,
+            lda,
+            pb,
+            ldb,
+            po,
+            ldo,
+        )
         return
-    lib.ocp_product_add(out.shape[0], pos.size, _index(ffi, ia), _index(ffi, ib), _index(ffi, pos),
-                        pa, lda, pb, ldb, po, ldo)
+    lib.ocp_product_add(
+        out.shape[0], pos.size, _index(ffi, ia), _index(ffi, ib), _index(ffi, pos), pa, lda, pb, ldb, po, ldo
+    )
 
 
 @dataclass(frozen=True)
@@ -295,7 +315,7 @@ class Merger:
         uniq, inv = np.unique(allk, return_inverse=True)
         self.pattern = Pattern(uniq // shape[1], uniq % shape[1], shape)
         offs = np.cumsum([0] + [k.size for k in keys])
-        self._maps = [index_array(inv[offs[i]:offs[i + 1]]) for i in range(len(patterns))]
+        self._maps = [index_array(inv[offs[i] : offs[i + 1]]) for i in range(len(patterns))]
         # A piece whose entries are unique can be added with fancy indexing; otherwise np.add.at.
         self._unique = [np.unique(m).size == m.size for m in self._maps]
 
@@ -393,7 +413,7 @@ def colour_columns(pattern: Pattern) -> np.ndarray:
     colour = np.full(n, -1, dtype=np.int64)
     used: list[np.ndarray] = []
     for c in np.argsort(-degree, kind="stable"):
-        rr = rows_sorted[starts[c]:starts[c + 1]]
+        rr = rows_sorted[starts[c] : starts[c + 1]]
         for k, mask in enumerate(used):
             if not mask[rr].any():
                 break
@@ -446,14 +466,14 @@ class Assembly:
             return
         self._ops.append((1, map_.size, dst, src, 0, index_array(map_), None, None))
 
-    def product(self, dst: int, a: int, b: int, pos: np.ndarray, ia: np.ndarray, ib: np.ndarray,
-                runs: tuple | None = None) -> None:
+    def product(
+        self, dst: int, a: int, b: int, pos: np.ndarray, ia: np.ndarray, ib: np.ndarray, runs: tuple | None = None
+    ) -> None:
         """``dst[:, pos[p]] += a[:, ia[p]] * b[:, ib[p]]`` (as :func:`product_add`)."""
         if pos.size == 0:
             return
         if runs is not None:
-            self._ops.append((2, runs[0].size, dst, a, b, index_array(runs[0]), index_array(runs[1]),
-                              index_array(pos)))
+            self._ops.append((2, runs[0].size, dst, a, b, index_array(runs[0]), index_array(runs[1]), index_array(pos)))
         else:
             self._ops.append((3, pos.size, dst, a, b, index_array(ia), index_array(ib), index_array(pos)))
 

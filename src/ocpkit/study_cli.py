@@ -1,4 +1,5 @@
 """The ``ocpkit study`` and ``ocpkit animate`` subcommands (registered by :func:`add_parsers`)."""
+
 from __future__ import annotations
 
 import sys
@@ -10,24 +11,32 @@ from .errors import OcpkitError
 def add_parsers(subparsers) -> None:
     """Add ``study`` and ``animate`` to the ``ocpkit`` command's subparsers."""
     sp = subparsers.add_parser(
-        "study", help="solve a task over a sweep of its fields (parameter study)",
+        "study",
+        help="solve a task over a sweep of its fields (parameter study)",
         description="Run the study FILE: one case per swept value (grid or list), each in "
-                    "OUT/case_NNN_<field>=<value>/, then OUT/summary.csv and OUT/summary.png. "
-                    "Converged cases are not solved again on a rerun. Exit 1 if a case failed "
-                    "or did not converge.")
+        "OUT/case_NNN_<field>=<value>/, then OUT/summary.csv and OUT/summary.png. "
+        "Converged cases are not solved again on a rerun. Exit 1 if a case failed "
+        "or did not converge.",
+    )
     sp.add_argument("file", metavar="FILE", help="study file (TOML, see docs/studies.md)")
     sp.add_argument("--out", metavar="DIR", help="output folder (overrides the study's output.folder)")
-    sp.add_argument("--executor", default="local", metavar="local|dask|dask://HOST:PORT",
-                    help="where cases run: local process pool (default), a local Dask cluster "
-                         "(2 workers) or an existing Dask scheduler")
+    sp.add_argument(
+        "--executor",
+        default="local",
+        metavar="local|dask|dask://HOST:PORT",
+        help="where cases run: local process pool (default), a local Dask cluster "
+        "(2 workers) or an existing Dask scheduler",
+    )
     sp.add_argument("--quiet", action="store_true", help="no progress lines")
     sp.set_defaults(func=cmd_study)
 
     sa = subparsers.add_parser(
-        "animate", help="animate a result (with the first plugin that can)",
+        "animate",
+        help="animate a result (with the first plugin that can)",
         description="Write an animation of the result folder RESULT, made by the first plugin that "
-                    "can animate its model (hook ocpkit_animation): e.g. a 3-D stick figure for "
-                    "skeleton models, a 2-D pendulum for the pendulum.")
+        "can animate its model (hook ocpkit_animation): e.g. a 3-D stick figure for "
+        "skeleton models, a 2-D pendulum for the pendulum.",
+    )
     sa.add_argument("result", metavar="RESULT", help="result folder (result.json + trajectories.npz)")
     sa.add_argument("--out", metavar="FILE", help="FILE.gif (default RESULT/animation.gif) or FILE.mp4 (needs ffmpeg)")
     sa.add_argument("--fps", type=int, default=20, help="frames per second (default 20)")
@@ -36,6 +45,7 @@ def add_parsers(subparsers) -> None:
 
 def cmd_study(args) -> int:
     from .study import run_study
+
     ex = args.executor
     if not (ex == "local" or ex == "dask" or ex.startswith("dask://")):
         raise OcpkitError(f"--executor must be local, dask or dask://HOST:PORT; got {ex!r}")
@@ -48,6 +58,7 @@ def cmd_study(args) -> int:
 
 def cmd_animate(args) -> int:
     from .animate import animate
+
     if args.fps < 1:
         raise OcpkitError(f"--fps must be ≥ 1; got {args.fps}")
     out = Path(args.out) if args.out else Path(args.result) / "animation.gif"

@@ -46,6 +46,7 @@ A task file::
     [output]
     folder = "results/pendulum-swingup"
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -62,9 +63,25 @@ from .plugins import registry
 from .problem import Problem
 from .variables import Variable
 
-TOP_KEYS = {"name", "description", "model", "model_options", "transcription", "transcription_options",
-            "nodes", "duration", "parameters", "objectives", "constraints", "bounds", "initial_guess",
-            "solver", "output", "report", "continuation"}
+TOP_KEYS = {
+    "name",
+    "description",
+    "model",
+    "model_options",
+    "transcription",
+    "transcription_options",
+    "nodes",
+    "duration",
+    "parameters",
+    "objectives",
+    "constraints",
+    "bounds",
+    "initial_guess",
+    "solver",
+    "output",
+    "report",
+    "continuation",
+}
 
 
 @dataclass
@@ -102,14 +119,17 @@ def read_task(path: Path) -> dict:
     except tomllib.TOMLDecodeError as e:
         raise TaskError(f"{path}: malformed TOML: {e}") from None
     except UnicodeDecodeError as e:
-        raise TaskError(f"{path}: not UTF-8 text (byte {e.object[e.start:e.start + 1]!r} at offset {e.start})") from None
+        raise TaskError(
+            f"{path}: not UTF-8 text (byte {e.object[e.start : e.start + 1]!r} at offset {e.start})"
+        ) from None
     except OSError as e:
         raise TaskError(f"{path}: cannot read ({e.strerror or e})") from None
     return spec
 
 
-def _num(path, field, v, finite: bool = False, positive: bool = False, lower_bound: bool = False,
-         upper_bound: bool = False) -> float:
+def _num(
+    path, field, v, finite: bool = False, positive: bool = False, lower_bound: bool = False, upper_bound: bool = False
+) -> float:
     """A number from a task file (TOML int or float); one-line error naming file, field and value.
 
     ``finite``: ±inf rejected; ``positive``: must be > 0; ``lower_bound``/``upper_bound``: a
@@ -180,8 +200,9 @@ def _var(path, field, d: dict, name: str, unit: str = "", positive: bool = False
     """A fixed (``value``) or free (``lower``/``upper``/``initial``) scalar; ``positive``: > 0."""
     unknown = set(d) - {"value", "lower", "upper", "initial", "name", "unit"}
     if unknown:
-        raise TaskError(f"{path}: field {field}: unknown key {sorted(unknown)[0]!r} "
-                        "(allowed: value, lower, upper, initial)")
+        raise TaskError(
+            f"{path}: field {field}: unknown key {sorted(unknown)[0]!r} (allowed: value, lower, upper, initial)"
+        )
     if "value" in d:
         v = _num(path, f"{field}.value", d["value"], finite=True, positive=positive)
         return Variable(name, v, v, v, unit)
@@ -191,7 +212,9 @@ def _var(path, field, d: dict, name: str, unit: str = "", positive: bool = False
     hi = _num(path, f"{field}.upper", d["upper"], upper_bound=True) if "upper" in d else np.inf
     if lo > hi:
         raise TaskError(f"{path}: field {field}: lower {lo} > upper {hi}")
-    init = d.get("initial", 0.5 * (lo + hi) if np.isfinite(lo) and np.isfinite(hi) else max(lo, 0.0) if np.isfinite(lo) else 0.0)
+    init = d.get(
+        "initial", 0.5 * (lo + hi) if np.isfinite(lo) and np.isfinite(hi) else max(lo, 0.0) if np.isfinite(lo) else 0.0
+    )
     init = _num(path, f"{field}.initial", init, finite=True)
     if not lo <= init <= hi:
         raise TaskError(f"{path}: field {field}.initial {init:g} outside [{lo:g}, {hi:g}]")
@@ -209,8 +232,9 @@ def _check_guess(src: str, g) -> dict:
     g = dict(_table(src, "initial_guess", g))
     unknown = set(g) - GUESS_KEYS
     if unknown:
-        raise TaskError(f"{src}: field initial_guess: unknown key {sorted(unknown)[0]!r} "
-                        f"(allowed: {', '.join(sorted(GUESS_KEYS))})")
+        raise TaskError(
+            f"{src}: field initial_guess: unknown key {sorted(unknown)[0]!r} (allowed: {', '.join(sorted(GUESS_KEYS))})"
+        )
     kind = g.get("type", "neutral")
     if kind not in ("neutral", "random", "result", "task"):
         raise TaskError(f"{src}: field initial_guess.type must be neutral, random, result or task; got {kind!r}")
@@ -274,9 +298,11 @@ def build_task(task: Task, model=None) -> Task:
         raise TaskError(f"{src}: field nodes must be ≤ {MAX_NODES}; got {nodes}")
     cont = spec.get("continuation", {})
     if not isinstance(cont, dict) or set(cont) - {"nodes", "options", "starts"}:
-        raise TaskError(f"{src}: field continuation: unknown keys "
-                        f"{sorted(set(cont) - {'nodes', 'options', 'starts'}) if isinstance(cont, dict) else cont!r}"
-                        " (allowed: nodes, options, starts)")
+        raise TaskError(
+            f"{src}: field continuation: unknown keys "
+            f"{sorted(set(cont) - {'nodes', 'options', 'starts'}) if isinstance(cont, dict) else cont!r}"
+            " (allowed: nodes, options, starts)"
+        )
     st = cont.get("starts", 1)
     if isinstance(st, bool) or not isinstance(st, int) or st < 1:
         raise TaskError(f"{src}: field continuation.starts must be an integer ≥ 1; got {st!r}")
@@ -287,17 +313,22 @@ def build_task(task: Task, model=None) -> Task:
         _int(src, f"continuation.nodes[{k}]", n, minimum=2)
     _table(src, "continuation.options", cont.get("options", {}))
     tname = spec.get("transcription", "backward-euler")
-    transcription = _build(src, "transcription_options",
-                           _registered(src, "transcription", reg, "transcriptions", tname),
-                           spec.get("transcription_options", {}))
+    transcription = _build(
+        src,
+        "transcription_options",
+        _registered(src, "transcription", reg, "transcriptions", tname),
+        spec.get("transcription_options", {}),
+    )
     if nodes < getattr(transcription, "min_nodes", 2):
-        raise TaskError(f"{src}: field nodes must be ≥ {transcription.min_nodes} for transcription {tname!r}; "
-                        f"got {nodes}")
+        raise TaskError(
+            f"{src}: field nodes must be ≥ {transcription.min_nodes} for transcription {tname!r}; got {nodes}"
+        )
     if nodes < 1:
         raise TaskError(f"{src}: field nodes must be ≥ 1; got {nodes}")
     if model is None:
-        model = _build(src, "model_options", _registered(src, "model", reg, "models", spec["model"]),
-                       spec.get("model_options", {}))
+        model = _build(
+            src, "model_options", _registered(src, "model", reg, "models", spec["model"]), spec.get("model_options", {})
+        )
     dur = _table(src, "duration", spec.get("duration", {"value": 1.0}))
     duration = _var(src, "duration", dur, "duration", "s", positive=True)
     params = []
@@ -335,8 +366,10 @@ def build_task(task: Task, model=None) -> Task:
         fld = f"bounds[{k}]"
         unknown = set(b) - {"variable", "nodes", "lower", "upper", "value", "unit"}
         if unknown:
-            raise TaskError(f"{src}: field {fld}: unknown key {sorted(unknown)[0]!r} "
-                            "(allowed: variable, nodes, lower, upper, value, unit)")
+            raise TaskError(
+                f"{src}: field {fld}: unknown key {sorted(unknown)[0]!r} "
+                "(allowed: variable, nodes, lower, upper, value, unit)"
+            )
         names = b.get("variable")
         if names is None:
             raise TaskError(f"{src}: field {fld}.variable missing")
@@ -359,8 +392,10 @@ def build_task(task: Task, model=None) -> Task:
             for j, i in enumerate(nd):
                 _int(src, f"{fld}.nodes[{j}]", i)
                 if not -nodes <= i < nodes:
-                    raise TaskError(f"{src}: field {fld}.nodes[{j}]: node {i} out of range for {nodes} nodes "
-                                    f"(0 … {nodes - 1}, or −{nodes} … −1 from the end)")
+                    raise TaskError(
+                        f"{src}: field {fld}.nodes[{j}]: node {i} out of range for {nodes} nodes "
+                        f"(0 … {nodes - 1}, or −{nodes} … −1 from the end)"
+                    )
             nd = [i % nodes for i in nd]
         expanded = []
         for n in names:
@@ -377,8 +412,10 @@ def build_task(task: Task, model=None) -> Task:
             for n in expanded:
                 un = units.get(n, "")
                 if un not in ("", "rad"):
-                    raise TaskError(f"{src}: field {fld}: unit {b['unit']} given, but variable {n!r} is in "
-                                    f"{un} (a pattern matching it too? name the coordinates, e.g. 'arm_flex_[rl]')")
+                    raise TaskError(
+                        f"{src}: field {fld}: unit {b['unit']} given, but variable {n!r} is in "
+                        f"{un} (a pattern matching it too? name the coordinates, e.g. 'arm_flex_[rl]')"
+                    )
         for n in expanded:
             if n in sn:
                 sb.setdefault(n, []).append((lo, hi, nd))
@@ -386,17 +423,25 @@ def build_task(task: Task, model=None) -> Task:
                 cb.setdefault(n, []).append((lo, hi, nd))
             else:
                 raise TaskError(f"{src}: field {fld}.variable: unknown variable {n!r} in model {model.name}")
-    problem = Problem(model=model, n_nodes=nodes, objectives=objectives, constraints=constraints,
-                      parameters=params, duration=duration, name=task.name)
+    problem = Problem(
+        model=model,
+        n_nodes=nodes,
+        objectives=objectives,
+        constraints=constraints,
+        parameters=params,
+        duration=duration,
+        name=task.name,
+    )
     problem.state_bounds = _flatten_bounds(sb)
     problem.control_bounds = _flatten_bounds(cb)
     task.problem, task.transcription = problem, transcription
     solver = _table(src, "solver", spec.get("solver", {}))
-    for k, v in list(solver.items()) + [(f"continuation.options.{k}", v)
-                                        for k, v in cont.get("options", {}).items()]:
+    for k, v in list(solver.items()) + [(f"continuation.options.{k}", v) for k, v in cont.get("options", {}).items()]:
         if not isinstance(v, (str, int, float)) or (isinstance(v, float) and not math.isfinite(v)):
-            raise TaskError(f"{src}: field {k if k.startswith('continuation') else 'solver.' + k} must be a "
-                            f"string or a finite number; got {v!r}")
+            raise TaskError(
+                f"{src}: field {k if k.startswith('continuation') else 'solver.' + k} must be a "
+                f"string or a finite number; got {v!r}"
+            )
     task.solver_options = dict(solver)
     task.guess = _check_guess(src, spec.get("initial_guess", {"type": "neutral"}))
     output = _table(src, "output", spec.get("output", {}))
@@ -424,14 +469,23 @@ def task_spec(task: Task) -> dict:
     """
     s = task.spec
     copy = json_copy
-    return {"name": task.name, "source": task.source, "model": s.get("model"),
-            "model_options": copy(s.get("model_options", {})), "transcription": s.get("transcription"),
-            "transcription_options": copy(s.get("transcription_options", {})), "nodes": s.get("nodes"),
-            "duration": copy(s.get("duration", {})), "parameters": copy(s.get("parameters", [])),
-            "objectives": copy(s.get("objectives", [])), "constraints": copy(s.get("constraints", [])),
-            "bounds": copy(s.get("bounds", [])), "solver": copy(task.solver_options or s.get("solver", {})),
-            "initial_guess": copy(task.guess or s.get("initial_guess", {})),
-            "continuation": copy(s.get("continuation", {}))}
+    return {
+        "name": task.name,
+        "source": task.source,
+        "model": s.get("model"),
+        "model_options": copy(s.get("model_options", {})),
+        "transcription": s.get("transcription"),
+        "transcription_options": copy(s.get("transcription_options", {})),
+        "nodes": s.get("nodes"),
+        "duration": copy(s.get("duration", {})),
+        "parameters": copy(s.get("parameters", [])),
+        "objectives": copy(s.get("objectives", [])),
+        "constraints": copy(s.get("constraints", [])),
+        "bounds": copy(s.get("bounds", [])),
+        "solver": copy(task.solver_options or s.get("solver", {})),
+        "initial_guess": copy(task.guess or s.get("initial_guess", {})),
+        "continuation": copy(s.get("continuation", {})),
+    }
 
 
 def json_copy(o: Any) -> Any:

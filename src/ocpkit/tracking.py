@@ -44,7 +44,7 @@ def data_error(path, what: str) -> DataError:
 
 def not_utf8(exc: UnicodeDecodeError) -> str:
     """What to say of a data file that is not UTF-8 text (the first bad byte and its offset)."""
-    return f"not UTF-8 text (byte {exc.object[exc.start:exc.start + 1]!r} at offset {exc.start})"
+    return f"not UTF-8 text (byte {exc.object[exc.start : exc.start + 1]!r} at offset {exc.start})"
 
 
 def short_repr(value) -> str:
@@ -54,7 +54,6 @@ def short_repr(value) -> str:
     return s if len(s) <= 60 else s[:57] + "..."
 
 
-
 _err = data_error
 _short = short_repr
 
@@ -62,6 +61,7 @@ _short = short_repr
 # ----------------------------------------------------------------------------------------
 # data classes
 # ----------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Variable:
@@ -125,8 +125,7 @@ class TrackingData:
             if len(keys) == 1:
                 name = keys[0][1]
             else:
-                raise self._fail(f"variable {type}/<any>: type has {len(keys)} entries, "
-                                 f"give a name")
+                raise self._fail(f"variable {type}/<any>: type has {len(keys)} entries, give a name")
         key = (type, name)
         if key in self.variables:
             return self.variables[key]
@@ -134,8 +133,7 @@ class TrackingData:
             return self.scalars[key]
         raise self._fail(f"variable {type}/{name}: not found")
 
-    def series(self, names: str | Sequence[str], type: str | None = None
-               ) -> tuple[np.ndarray, np.ndarray]:
+    def series(self, names: str | Sequence[str], type: str | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Stack time series: returns ``(mean, var)``, each shape (n_samples, len(names)).
 
         With ``type=None`` each name must occur in exactly one series type (angle and
@@ -153,8 +151,9 @@ class TrackingData:
                 if not hits:
                     raise self._fail(f"variable {nm}: not found in any series type")
                 if len(hits) > 1:
-                    raise self._fail(f"variable {nm}: ambiguous, occurs in types "
-                                     f"{'/'.join(k[0] for k in hits)}; give type=")
+                    raise self._fail(
+                        f"variable {nm}: ambiguous, occurs in types {'/'.join(k[0] for k in hits)}; give type="
+                    )
                 key = hits[0]
             v = self.variables[key]
             means.append(v.mean)
@@ -183,13 +182,16 @@ class TrackingData:
         t_out = np.arange(n_nodes) / n_nodes
         new = {}
         for key, v in self.variables.items():
-            new[key] = Variable(v.type, v.name, v.unit,
-                                _interp_extrap(t_out, t_in, v.mean),
-                                np.maximum(_interp_extrap(t_out, t_in, v.var), 0.0))
+            new[key] = Variable(
+                v.type,
+                v.name,
+                v.unit,
+                _interp_extrap(t_out, t_in, v.mean),
+                np.maximum(_interp_extrap(t_out, t_in, v.var), 0.0),
+            )
         return TrackingData(self.path, new, dict(self.scalars), n_nodes, dict(self.min_var))
 
-    def apply_variance_floor(self, min_var: float | Mapping[str, float] | None = None
-                             ) -> "TrackingData":
+    def apply_variance_floor(self, min_var: float | Mapping[str, float] | None = None) -> "TrackingData":
         """Variance floor (BioMAC ``correctVariance``), per variable:
         m = mean over time of var; if m < 0.1*minVar then m = minVar; every var entry
         below 0.1*m is raised to 0.1*m. Scalars are treated as length-1 series.
@@ -210,8 +212,7 @@ class TrackingData:
 
         new_vars = {}
         for key, v in self.variables.items():
-            new_vars[key] = Variable(v.type, v.name, v.unit, v.mean.copy(),
-                                     _floor(v.var, mv(v.type)))
+            new_vars[key] = Variable(v.type, v.name, v.unit, v.mean.copy(), _floor(v.var, mv(v.type)))
         new_sc = {}
         for key, s in self.scalars.items():
             fv = float(_floor(np.array([s.var]), mv(key[0]))[0])
@@ -246,16 +247,15 @@ def _floor(var: np.ndarray, min_var: float, percentage: float = 0.1) -> np.ndarr
     return var
 
 
-
 def read_tracking(path: str | os.PathLike) -> TrackingData:
     """Read a tracking-data file with the reader registered for its suffix
     (``ocpkit_data_readers``; ``ocpkit plugins`` lists them)."""
     from .plugins import registry
+
     p = Path(path)
     readers = registry().entries["data_readers"]
     suffix = p.suffix.lower()
     if suffix not in readers:
         known = ", ".join(sorted(readers)) or "none"
-        raise DataError(f"{p.name}: no reader for {suffix or 'files without a suffix'} files "
-                        f"(readers for: {known})")
+        raise DataError(f"{p.name}: no reader for {suffix or 'files without a suffix'} files (readers for: {known})")
     return readers[suffix].factory(p)

@@ -4,6 +4,7 @@ A :class:`Transcription` decides the variable layout and supplies the dynamics c
 generic :class:`NLP` binds every objective and constraint to the layout and offers the callbacks
 IPOPT needs, with one global sparse Jacobian built once from the bindings.
 """
+
 from __future__ import annotations
 
 import time
@@ -33,7 +34,7 @@ class Transcription(ABC):
 
     def state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
         """ẋ per mesh node ``(n_nodes, nx)`` implied by the solution ``z`` (see :meth:`point_state_derivatives`)."""
-        assert problem.layout is not None       # set when the problem is assembled
+        assert problem.layout is not None  # set when the problem is assembled
         return self.point_state_derivatives(problem, z)[problem.layout.node_points]
 
     def point_state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
@@ -120,7 +121,8 @@ class NLP:
             r = (row + np.arange(nb)[:, None] * nr + lp.rows[None, :]).ravel()
             c = b.index[:, lp.cols].ravel()
             pieces.append((r, c))
-            cl.append(np.tile(b.lower, nb)); cu.append(np.tile(b.upper, nb))
+            cl.append(np.tile(b.lower, nb))
+            cu.append(np.tile(b.upper, nb))
             row0.append(row)
             row += nb * nr
         self.m = row
@@ -172,7 +174,8 @@ class NLP:
             key = b.term.name
             k = 2
             while key in out:
-                key = f"{b.term.name}#{k}"; k += 1
+                key = f"{b.term.name}#{k}"
+                k += 1
             out[key] = float(v)
         return out
 
@@ -245,8 +248,11 @@ class NLP:
         v = 0.0
         if g.size:
             v = max(v, float(np.max(np.maximum(self.cl - g, 0.0))), float(np.max(np.maximum(g - self.cu, 0.0))))
-        v = max(v, float(np.max(np.maximum(self.lb - z, 0.0), initial=0.0)),
-                float(np.max(np.maximum(z - self.ub, 0.0), initial=0.0)))
+        v = max(
+            v,
+            float(np.max(np.maximum(self.lb - z, 0.0), initial=0.0)),
+            float(np.max(np.maximum(z - self.ub, 0.0), initial=0.0)),
+        )
         return v
 
     def constraint_blocks(self, z: np.ndarray) -> dict[str, float]:
@@ -254,6 +260,6 @@ class NLP:
         g, _ = self._eval_constraints(z, False)
         out = {}
         for b, (r0, nr) in zip(self.constraints, self._rows):
-            gg, lo, hi = g[r0:r0 + nr], self.cl[r0:r0 + nr], self.cu[r0:r0 + nr]
+            gg, lo, hi = g[r0 : r0 + nr], self.cl[r0 : r0 + nr], self.cu[r0 : r0 + nr]
             out[b.term.name] = float(np.max(np.maximum(lo - gg, 0) + np.maximum(gg - hi, 0), initial=0.0))
         return out

@@ -1,4 +1,5 @@
 """Named variables with bounds and neutral values."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

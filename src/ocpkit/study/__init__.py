@@ -42,17 +42,47 @@ The package, by job: :mod:`~ocpkit.study.files` (study files, dotted paths),
 :mod:`~ocpkit.study.executors` (local forked pool, Dask), :mod:`~ocpkit.study.summary`
 (``summary.csv``/``summary.png``) and :mod:`~ocpkit.study.runner` (workers, resuming, running).
 """
+
 from __future__ import annotations
 
 from .executors import CONNECT_TIMEOUT, DaskExecutor, make_executor
-from .files import (BASE_COLUMNS, FIRST, STUDY_KEYS, Case, Study, _set, installed_plugins, load_study,
-                    require_plugins, resolve_field)
-from .runner import CASE_JSON, PROGRESS_LOG, _build, interrupted_in, run_study
+from .files import (
+    BASE_COLUMNS,
+    FIRST,
+    STUDY_KEYS,
+    Case,
+    Study,
+    _set as _set,  # used by the tests
+    installed_plugins,
+    load_study,
+    require_plugins,
+    resolve_field,
+)
+from .runner import CASE_JSON, PROGRESS_LOG, interrupted_in, run_study
+from .runner import _build as _build  # used by the tests
 from .summary import SUMMARY_CSV, SUMMARY_PNG, TERM_PREFIX, plot_summary, row_from_folder, write_summary
 
 __all__ = [
-    "BASE_COLUMNS", "CASE_JSON", "CONNECT_TIMEOUT", "Case", "DaskExecutor", "FIRST", "PROGRESS_LOG",
-    "STUDY_KEYS", "SUMMARY_CSV", "SUMMARY_PNG", "Study", "TERM_PREFIX", "installed_plugins",
-    "interrupted_in", "load_study", "make_executor", "plot_summary", "require_plugins", "resolve_field",
-    "row_from_folder", "run_study", "write_summary",
+    "BASE_COLUMNS",
+    "CASE_JSON",
+    "CONNECT_TIMEOUT",
+    "Case",
+    "DaskExecutor",
+    "FIRST",
+    "PROGRESS_LOG",
+    "STUDY_KEYS",
+    "SUMMARY_CSV",
+    "SUMMARY_PNG",
+    "Study",
+    "TERM_PREFIX",
+    "installed_plugins",
+    "interrupted_in",
+    "load_study",
+    "make_executor",
+    "plot_summary",
+    "require_plugins",
+    "resolve_field",
+    "row_from_folder",
+    "run_study",
+    "write_summary",
 ]

@@ -1,4 +1,5 @@
 """Where study cases run: a local forked pool or Dask, behind :class:`concurrent.futures.Executor`."""
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -53,13 +54,19 @@ def make_executor(spec: str | None = "local", max_workers: int | None = None) ->
         except ImportError:
             raise OcpkitError(f"executor {spec!r} needs dask[distributed]: pip install 'ocpkit[studies]'") from None
         import logging
+
         if spec == "dask":
             # a worker death is reported at once (the study retries it itself)
             with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-                cluster = LocalCluster(n_workers=max_workers or 2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.ERROR)
+                cluster = LocalCluster(
+                    n_workers=max_workers or 2,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
                 return DaskExecutor(Client(cluster), cluster)
-        addr = spec[len("dask://"):]
+        addr = spec[len("dask://") :]
         if not addr:
             raise OcpkitError("executor 'dask://' needs an address: dask://HOST:PORT")
         addr = addr if "://" in addr else f"tcp://{addr}"
@@ -67,13 +74,23 @@ def make_executor(spec: str | None = "local", max_workers: int | None = None) ->
             client = Client(addr, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError) as e:
             msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-            raise OcpkitError(f"cannot connect to the Dask scheduler at {addr} within {CONNECT_TIMEOUT} ({msg})") from None
+            raise OcpkitError(
+                f"cannot connect to the Dask scheduler at {addr} within {CONNECT_TIMEOUT} ({msg})"
+            ) from None
         return DaskExecutor(client)
     raise OcpkitError(f"unknown executor {spec!r} (local, dask or dask://HOST:PORT)")
 
 
-_DIED = {"BrokenProcessPool", "BrokenExecutor", "WorkerDied", "KilledWorker", "CommClosedError", "StreamClosedError",
-         "CancelledError", "FutureCancelledError"}
+_DIED = {
+    "BrokenProcessPool",
+    "BrokenExecutor",
+    "WorkerDied",
+    "KilledWorker",
+    "CommClosedError",
+    "StreamClosedError",
+    "CancelledError",
+    "FutureCancelledError",
+}
 
 
 def _died(e: BaseException) -> bool:
@@ -105,7 +122,7 @@ class _Pool:
         cannot signal their workers (Dask) only cancel."""
         pending = set(futures)
         for f in pending:
-            f.cancel()              # those not running yet
+            f.cancel()  # those not running yet
         if not self.can_interrupt:
             return
         while pending:

@@ -6,6 +6,7 @@ the group ``ocpkit``, or the distributions providing them) that its tasks need. 
 checked, never imported from a path: a study file runs no code (install a plugin's package
 to use it, see docs/plugins.md).
 """
+
 from __future__ import annotations
 
 import copy
@@ -22,8 +23,7 @@ from ..errors import OcpkitError, PluginError, TaskError
 from ..results import RESULT_JSON
 from ..task import find_task, merge, read_task
 
-STUDY_KEYS = {"name", "description", "base", "sweep", "chain", "initial_guess", "overrides", "output",
-              "plugins"}
+STUDY_KEYS = {"name", "description", "base", "sweep", "chain", "initial_guess", "overrides", "output", "plugins"}
 FIRST = "first"
 #: summary columns every case has (see :mod:`ocpkit.study.summary`); swept labels must differ
 BASE_COLUMNS = ["state", "status", "iterations", "objective", "wall_time", "duration"]
@@ -33,6 +33,7 @@ _GENERIC = {"value", "lower", "upper", "initial", "weight", "options"}
 def installed_plugins() -> dict[str, str]:
     """Entry-point plugins loaded by the plugin manager: ``{plugin name: distribution name}``."""
     from ..plugins import _dists, get_plugin_manager
+
     get_plugin_manager()
     return {name: dist for name, (dist, _version) in _dists.items()}
 
@@ -49,8 +50,10 @@ def require_plugins(names: list[str]) -> None:
     known = set(have) | set(have.values())
     for n in names:
         if n.endswith(".py") or "/" in n or "\\" in n:
-            raise PluginError(f"{n!r} is a file; studies load plugins only from installed packages "
-                              "(an entry point in the group 'ocpkit'): install it, then name it here")
+            raise PluginError(
+                f"{n!r} is a file; studies load plugins only from installed packages "
+                "(an entry point in the group 'ocpkit'): install it, then name it here"
+            )
         if n not in known:
             raise PluginError(f"plugin {n!r} is not installed (installed: {', '.join(sorted(have)) or 'none'})")
 
@@ -78,9 +81,12 @@ def _step(node: Any, part: str, where: str) -> tuple[Any, Any]:
                 raise KeyError(f"{where} has {len(node)} entries; no entry {i}")
             return i % len(node), node[i]
         hits = [i for i, e in enumerate(node) if isinstance(e, dict) and e.get("name") == part]
-        if not hits:   # fall back to a unique term / type / variable
-            hits = [i for i, e in enumerate(node) if isinstance(e, dict)
-                    and part in (e.get("term"), e.get("type"), e.get("variable"))]
+        if not hits:  # fall back to a unique term / type / variable
+            hits = [
+                i
+                for i, e in enumerate(node)
+                if isinstance(e, dict) and part in (e.get("term"), e.get("type"), e.get("variable"))
+            ]
         if len(hits) != 1:
             names = ", ".join(str(_entry_name(e)) for e in node)
             why = "several entries" if hits else "no entry"
@@ -113,7 +119,7 @@ def resolve_field(spec: dict, path: str) -> tuple[list, str]:
             names.append(_entry_name(child) or f"{parts[len(keys) - 2] if len(keys) > 1 else ''}{k}")
         else:
             names.append(p)
-        where = f"field {'.'.join(parts[:len(keys)])!r}"
+        where = f"field {'.'.join(parts[: len(keys)])!r}"
         node = child
     last = names[-1]
     if last in _GENERIC and len(names) > 1:
@@ -166,12 +172,12 @@ class Study:
     base_path: Path
     base_spec: dict
     mode: str
-    params: list            # [(dotted path, keys, label, values)]
+    params: list  # [(dotted path, keys, label, values)]
     cases: list[Case]
     chain: bool = False
     first: str | None = None
     first_set: dict = field(default_factory=dict)
-    plugins: list = field(default_factory=list)     #: installed plugins the study needs (checked)
+    plugins: list = field(default_factory=list)  #: installed plugins the study needs (checked)
     output: Path | None = None
 
 
@@ -204,7 +210,7 @@ def load_study(study_path: str | Path) -> Study:
     sweep = dict(sweep)
     mode = sweep.pop("mode", "grid")
     if mode not in ("grid", "list"):
-        raise TaskError(f"{path}: field sweep.mode must be \"grid\" or \"list\"; got {mode!r}")
+        raise TaskError(f'{path}: field sweep.mode must be "grid" or "list"; got {mode!r}')
     chain = sweep.pop("chain", d.get("chain", False))
     if not isinstance(chain, bool):
         raise TaskError(f"{path}: field chain must be true or false; got {chain!r}")
@@ -218,7 +224,7 @@ def load_study(study_path: str | Path) -> Study:
     if not isinstance(over, dict):
         raise TaskError(f"{path}: field overrides must be a table")
     spec = merge(spec, over)
-    params: list = []       # [dotted path, keys, label, values] lists, then tuples
+    params: list = []  # [dotted path, keys, label, values] lists, then tuples
     labels = []
     for fld, values in sweep.items():
         if not isinstance(values, list) or not values:
@@ -230,7 +236,7 @@ def load_study(study_path: str | Path) -> Study:
         params.append([fld, keys, label, list(values)])
         labels.append(label)
     reserved = {"case", "attempts", "folder", "error", *BASE_COLUMNS}
-    for p in params:   # ambiguous short labels (or summary column names) → the full dotted path
+    for p in params:  # ambiguous short labels (or summary column names) → the full dotted path
         if labels.count(p[2]) > 1 or p[2] in reserved:
             p[2] = p[0]
     params = [tuple(p) for p in params]
@@ -238,7 +244,7 @@ def load_study(study_path: str | Path) -> Study:
         n = {len(p[3]) for p in params}
         if len(n) > 1:
             lens = ", ".join(f"{p[0]}: {len(p[3])}" for p in params)
-            raise TaskError(f"{path}: [sweep] mode \"list\" needs lists of equal length ({lens})")
+            raise TaskError(f'{path}: [sweep] mode "list" needs lists of equal length ({lens})')
         combos = list(zip(*[p[3] for p in params]))
     else:
         combos = list(itertools.product(*[p[3] for p in params]))
@@ -249,7 +255,7 @@ def load_study(study_path: str | Path) -> Study:
         for (fld, keys, label, _), v in zip(params, combo):
             _set(cs, keys, v)
             values[label] = v
-        shown = list(values.items()) if mode == "grid" else list(values.items())[:1]   # list: the first identifies
+        shown = list(values.items()) if mode == "grid" else list(values.items())[:1]  # list: the first identifies
         tag = "_".join(_safe(f"{lab}={_fmt(v)}", 40) for lab, v in shown)
         cases.append(Case(i, _safe(f"case_{i:03d}_{tag}", 120), values, cs))
     g = d.get("initial_guess", {})
@@ -271,12 +277,24 @@ def load_study(study_path: str | Path) -> Study:
     except PluginError as e:
         raise TaskError(f"{path}: field plugins: {e}") from None
     out = d.get("output", {}).get("folder") if isinstance(d.get("output"), dict) else None
-    st = Study(path=path, name=str(d.get("name", path.stem)), base=base, base_path=base_path, base_spec=spec,
-               mode=mode, params=params, cases=cases, chain=chain, first=first, first_set=first_set,
-               plugins=plugins, output=Path(out) if out else None)
+    st = Study(
+        path=path,
+        name=str(d.get("name", path.stem)),
+        base=base,
+        base_path=base_path,
+        base_spec=spec,
+        mode=mode,
+        params=params,
+        cases=cases,
+        chain=chain,
+        first=first,
+        first_set=first_set,
+        plugins=plugins,
+        output=Path(out) if out else None,
+    )
     if first is not None and not _is_result(first):
         st.first_set = dict(first_set)
-        _first_spec(st)   # validate now
+        _first_spec(st)  # validate now
     elif first_set:
         raise TaskError(f"{path}: field initial_guess.set needs initial_guess.first to be a task")
     return st
@@ -288,7 +306,7 @@ def _is_result(ref: str) -> bool:
 
 def _first_spec(st: Study) -> tuple[str, dict]:
     ref = st.first
-    assert ref is not None      # only called for a study with initial_guess.first
+    assert ref is not None  # only called for a study with initial_guess.first
     try:
         fp = find_task(ref)
     except OcpkitError as e:

@@ -5,6 +5,7 @@ duration, the metrics every plugin derives from the result (the hook
 ``ocpkit_result_metrics``, e.g. peak forces for a musculoskeletal model) and each objective
 term's unweighted value (``J_<term>``).
 """
+
 from __future__ import annotations
 
 import csv
@@ -36,17 +37,23 @@ def row_from_folder(folder: Path, state: str | None = None) -> dict:
     time, duration, every plugin's metrics (hook ``ocpkit_result_metrics``, names listed under
     ``"metrics"``) and each objective term's unweighted value (``J_<term>``)."""
     from ..postprocess import result_metrics
+
     r = Result.load(folder)
-    row = {"state": state or case_state(r), "status": r.status,
-           "iterations": r.iterations, "objective": r.objective, "wall_time": r.wall_time,
-           "duration": r.params.get("duration")}
+    row = {
+        "state": state or case_state(r),
+        "status": r.status,
+        "iterations": r.iterations,
+        "objective": r.objective,
+        "wall_time": r.wall_time,
+        "duration": r.params.get("duration"),
+    }
     names = []
     for k, v in result_metrics(r).items():
         key = k if k not in row and not k.startswith(TERM_PREFIX) else f"metric_{k}"
         row[key] = v
         names.append(key)
     row["metrics"] = names
-    for name, t in (r.terms or {}).items():     # each objective term's value (unweighted)
+    for name, t in (r.terms or {}).items():  # each objective term's value (unweighted)
         if isinstance(t, dict) and isinstance(t.get("value"), (int, float)):
             row[TERM_PREFIX + name] = float(t["value"])
     return row
@@ -60,8 +67,6 @@ def converged(folder: Path) -> bool:
         return bool(json.loads((folder / RESULT_JSON).read_text()).get("success"))
     except (OSError, json.JSONDecodeError):
         return False
-
-
 
 
 def write_summary(out: Path, study: Study, rows: list[dict]) -> Path:
@@ -100,35 +105,48 @@ def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
     first, so there is one line.  Hollow markers: not converged; dashed: the ``first`` run."""
     try:
         from ..plotting import pyplot, save_png
+
         plt = pyplot()
     except ImportError:
         return None
     lab = study.params[0][2]
     others = [p[2] for p in study.params[1:]] if study.mode == "grid" else []
-    cases = [r for r in rows if r.get("case") != FIRST and isinstance(r["values"].get(lab), (int, float))
-             and not isinstance(r["values"].get(lab), bool)]
+    cases = [
+        r
+        for r in rows
+        if r.get("case") != FIRST
+        and isinstance(r["values"].get(lab), (int, float))
+        and not isinstance(r["values"].get(lab), bool)
+    ]
     if not cases:
         return None
     first = next((r for r in rows if r.get("case") == FIRST), None)
     panels: list[tuple[tuple[str, ...], str]] = [(("objective",), "objective"), (("duration",), "duration (s)")]
     # numeric metrics, a right/left pair (names ending in _r and _l) in one panel
-    numeric = [k for k in dict.fromkeys(k for r in cases for k in r.get("metrics", ()))
-               if any(isinstance(r.get(k), (int, float)) and not isinstance(r.get(k), bool) for r in cases)]
+    numeric = [
+        k
+        for k in dict.fromkeys(k for r in cases for k in r.get("metrics", ()))
+        if any(isinstance(r.get(k), (int, float)) and not isinstance(r.get(k), bool) for r in cases)
+    ]
     for k in numeric:
         if k.endswith("_l") and k[:-2] + "_r" in numeric:
             continue
         pair = (k, k[:-2] + "_l") if k.endswith("_r") and k[:-2] + "_l" in numeric else (k,)
         panels.append((pair, (k[:-2] if len(pair) == 2 else k).replace("_", " ")))
     efforts = [k for k in dict.fromkeys(k for r in cases for k in r) if k.startswith(TERM_PREFIX) and "effort" in k]
-    panels += [((k,), k[len(TERM_PREFIX):].replace("_", " ")) for k in efforts]
+    panels += [((k,), k[len(TERM_PREFIX) :].replace("_", " ")) for k in efforts]
     ncol = min(3, len(panels))
     nrow = -(-len(panels) // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 3.0 * nrow), squeeze=False)
     groups: dict[tuple, list] = {}
     for r in cases:
         groups.setdefault(tuple(_fmt(r["values"][o]) for o in others), []).append(r)
-    styles = {k: (("right", "tab:red") if k.endswith("_r") else ("left", "tab:blue"))
-              for keys, _ in panels if len(keys) == 2 for k in keys}
+    styles = {
+        k: (("right", "tab:red") if k.endswith("_r") else ("left", "tab:blue"))
+        for keys, _ in panels
+        if len(keys) == 2
+        for k in keys
+    }
 
     def num(v):
         return v if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
@@ -142,19 +160,25 @@ def plot_summary(out: Path, study: Study, rows: list[dict]) -> Path | None:
                 side, color = styles.get(key, ("", None))
                 name = ", ".join(x for x in (group, side) if x) or None
                 ys = [num(r.get(key)) for r in rs]
-                line, = ax.plot(xs, ys, "-", lw=1.2, label=name, color=color if len(groups) == 1 else None)
+                (line,) = ax.plot(xs, ys, "-", lw=1.2, label=name, color=color if len(groups) == 1 else None)
                 for x, y, r in zip(xs, ys, rs):
                     ok = r.get("state") in ("converged", "reused")
                     ax.plot([x], [y], "o", color=line.get_color(), mfc=line.get_color() if ok else "none", ms=5)
         for key in keys:
             if first is not None and math.isfinite(num(first.get(key))):
-                ax.axhline(first[key], color=styles.get(key, ("", "0.5"))[1], ls="--", lw=1.0, alpha=0.6,
-                           label=f"{FIRST}" + (f" ({styles[key][0]})" if key in styles else ""))
+                ax.axhline(
+                    first[key],
+                    color=styles.get(key, ("", "0.5"))[1],
+                    ls="--",
+                    lw=1.0,
+                    alpha=0.6,
+                    label=f"{FIRST}" + (f" ({styles[key][0]})" if key in styles else ""),
+                )
         ax.set_xlabel(lab)
         ax.set_ylabel(ylab)
         if len(groups) > 1 or len(keys) > 1 or first is not None:
             ax.legend(fontsize=6)
-    for ax in list(axes.flat)[len(panels):]:
+    for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
     fig.suptitle(f"study {study.name}: {len(cases)} cases (hollow: not converged; dashed: {FIRST})", fontsize=9)
     fig.tight_layout()

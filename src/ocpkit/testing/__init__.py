@@ -15,11 +15,20 @@ True
 Hypothesis strategies (:func:`states`, :func:`controls`, :func:`node_batches`, …) are imported
 lazily, so ``ocpkit check`` works without Hypothesis installed.
 """
+
 from __future__ import annotations
 
 from ..sparse import colour_columns
-from .checks import (check_constraint, check_model, check_nlp, check_objective, check_output,
-                     fd_batched, variable_names, z_names)
+from .checks import (
+    check_constraint,
+    check_model,
+    check_nlp,
+    check_objective,
+    check_output,
+    fd_batched,
+    variable_names,
+    z_names,
+)
 from .report import CheckReport, Entry, normalised_error
 from .runner import example_problem, run_checks
 from .sampling import control_box, nlp_box, sample_nodes, sample_point, state_box, xdot_box
@@ -27,15 +36,33 @@ from .sampling import control_box, nlp_box, sample_nodes, sample_point, state_bo
 _STRATEGIES = ("states", "controls", "state_derivatives", "node_batches", "nlp_points", "vectors")
 
 __all__ = [
-    "CheckReport", "Entry", "normalised_error", "check_model", "check_output", "check_objective",
-    "check_constraint", "check_nlp", "colour_columns", "fd_batched", "variable_names", "z_names",
-    "run_checks", "example_problem", "sample_nodes", "sample_point", "state_box", "control_box",
-    "xdot_box", "nlp_box", *_STRATEGIES,
+    "CheckReport",
+    "Entry",
+    "normalised_error",
+    "check_model",
+    "check_output",
+    "check_objective",
+    "check_constraint",
+    "check_nlp",
+    "colour_columns",
+    "fd_batched",
+    "variable_names",
+    "z_names",
+    "run_checks",
+    "example_problem",
+    "sample_nodes",
+    "sample_point",
+    "state_box",
+    "control_box",
+    "xdot_box",
+    "nlp_box",
+    *_STRATEGIES,
 ]
 
 
 def __getattr__(name: str):
     if name in _STRATEGIES:
         from . import strategies
+
         return getattr(strategies, name)
     raise AttributeError(f"module 'ocpkit.testing' has no attribute {name!r}")

@@ -12,6 +12,7 @@ value is used: rounding noise grows as the step shrinks and truncation error as 
 correct derivative agrees at some step (also for badly scaled residuals, e.g. 1e4 N forces),
 while a wrong one agrees at none.  Pass ``step`` to use a single step.
 """
+
 from __future__ import annotations
 
 from typing import Any, Callable, Sequence
@@ -55,7 +56,7 @@ def fd_batched(fun: Callable[[np.ndarray], np.ndarray], Z: np.ndarray, step: flo
     B, k = Z.shape
     zp, zm, den = _pm(Z, step)
     eye = np.eye(k, dtype=bool)[None]
-    P = np.where(eye, zp[:, None, :], Z[:, None, :]).reshape(B * k, k)   # row (b, j): Z[b] with z_j + h_j
+    P = np.where(eye, zp[:, None, :], Z[:, None, :]).reshape(B * k, k)  # row (b, j): Z[b] with z_j + h_j
     M = np.where(eye, zm[:, None, :], Z[:, None, :]).reshape(B * k, k)
     F = np.asarray(fun(np.concatenate([P, M])), float)
     F = F.reshape(2, B, k, -1)
@@ -96,9 +97,17 @@ def _mask(pattern: Pattern) -> np.ndarray:
     return m
 
 
-def compare(name: str, A: np.ndarray, N: np.ndarray, mask: np.ndarray, row_name: Callable[[int, int], str],
-            col_name: Callable[[int, int], str], where: Callable[[int], str], rel_tol: float,
-            problems: Sequence[str] = ()) -> CheckReport:
+def compare(
+    name: str,
+    A: np.ndarray,
+    N: np.ndarray,
+    mask: np.ndarray,
+    row_name: Callable[[int, int], str],
+    col_name: Callable[[int, int], str],
+    where: Callable[[int], str],
+    rel_tol: float,
+    problems: Sequence[str] = (),
+) -> CheckReport:
     """Compare analytic ``A`` with numeric ``N`` (both ``(B, m, k)``) given the pattern ``mask (m, k)``."""
     err = normalised_error(A, N)
     rep = CheckReport(name, rel_tol, problems=list(problems), n_checked=int(err.size))
@@ -110,8 +119,16 @@ def compare(name: str, A: np.ndarray, N: np.ndarray, mask: np.ndarray, row_name:
 
     def entry(i):
         b, r, c = np.unravel_index(i, err.shape)
-        return Entry(row_name(b, r), col_name(b, c), float(A[b, r, c]), float(N[b, r, c]), float(err[b, r, c]),
-                     bool(mask[r, c]), where(b))
+        return Entry(
+            row_name(b, r),
+            col_name(b, c),
+            float(A[b, r, c]),
+            float(N[b, r, c]),
+            float(err[b, r, c]),
+            bool(mask[r, c]),
+            where(b),
+        )
+
     rep.worst = [entry(i) for i in top]
     miss = np.nonzero(((~mask)[None] & (err > rel_tol)).ravel())[0]
     miss = miss[np.argsort(-flat[miss], kind="stable")]
@@ -122,19 +139,24 @@ def compare(name: str, A: np.ndarray, N: np.ndarray, mask: np.ndarray, row_name:
 def _nodes(model: Model, x, xdot, u):
     x, xdot, u = (np.atleast_2d(np.asarray(a, float)) for a in (x, xdot, u))
     if x.shape[1] != model.nx or xdot.shape != x.shape or u.shape != (x.shape[0], model.nu):
-        raise ValueError(f"x, xdot must be (n, {model.nx}) and u (n, {model.nu}); got {x.shape}, {xdot.shape}, {u.shape}")
+        raise ValueError(
+            f"x, xdot must be (n, {model.nx}) and u (n, {model.nu}); got {x.shape}, {xdot.shape}, {u.shape}"
+        )
     return x, xdot, u
 
 
 def z_names(model: Model) -> list[str]:
     """Names of the node variables ``z = [x | ẋ | u]``: ``x.q``, ``xdot.q``, ``u.a``."""
-    return ([f"x.{n}" for n in model.state_names] + [f"xdot.{n}" for n in model.state_names]
-            + [f"u.{n}" for n in model.control_names])
+    return (
+        [f"x.{n}" for n in model.state_names]
+        + [f"xdot.{n}" for n in model.state_names]
+        + [f"u.{n}" for n in model.control_names]
+    )
 
 
 def _split(model: Model, Z: np.ndarray):
     nx = model.nx
-    return Z[:, :nx], Z[:, nx:2 * nx], Z[:, 2 * nx:]
+    return Z[:, :nx], Z[:, nx : 2 * nx], Z[:, 2 * nx :]
 
 
 def _fd_nodes(model: Model, fun, Z: np.ndarray, step) -> np.ndarray:
@@ -144,7 +166,7 @@ def _fd_nodes(model: Model, fun, Z: np.ndarray, step) -> np.ndarray:
     chunk = max(1, MAX_BATCH // max(per_node, 1))
     if B <= chunk:
         return fd_batched(fun, Z, step)
-    return np.concatenate([fd_batched(fun, Z[i:i + chunk], step) for i in range(0, B, chunk)])
+    return np.concatenate([fd_batched(fun, Z[i : i + chunk], step) for i in range(0, B, chunk)])
 
 
 def check_model(model: Model, x, xdot, u, rel_tol: float = 1e-6, step: float | None = None) -> CheckReport:
@@ -173,8 +195,10 @@ def check_model(model: Model, x, xdot, u, rel_tol: float = 1e-6, step: float | N
     f0, _ = model.evaluate(x, xdot, u, jac=False)
     P = model.pattern
     if J is None or np.shape(J) != (B, P.nnz):
-        problems.append(f"Jacobian values have shape {np.shape(J)}; "  # type: ignore[arg-type]  # np.shape(None) is ()
-                        f"expected {(B, P.nnz)}")
+        problems.append(
+            f"Jacobian values have shape {np.shape(J)}; "  # type: ignore[arg-type]  # np.shape(None) is ()
+            f"expected {(B, P.nnz)}"
+        )
         J = np.zeros((B, P.nnz))
     if np.shape(f) != (B, model.nf):
         problems.append(f"residual has shape {np.shape(f)}; expected {(B, model.nf)}")
@@ -185,17 +209,25 @@ def check_model(model: Model, x, xdot, u, rel_tol: float = 1e-6, step: float | N
 
     def fun(Z):
         return model.evaluate(*_split(model, Z), jac=False)[0]
+
     Z = np.hstack([x, xdot, u])
     A = _dense(P, J, B)
     N = best_of(A, (_fd_nodes(model, fun, Z, h) for h in _steps(step)))
     names = z_names(model)
-    return compare(f"model {model.name}", A, N, _mask(P),
-                   lambda b, r: model.residual_names[r], lambda b, c: names[c], lambda b: f"node {b}",
-                   rel_tol, problems)
+    return compare(
+        f"model {model.name}",
+        A,
+        N,
+        _mask(P),
+        lambda b, r: model.residual_names[r],
+        lambda b, c: names[c],
+        lambda b: f"node {b}",
+        rel_tol,
+        problems,
+    )
 
 
-def check_output(model: Model, name: str, x, xdot, u, rel_tol: float = 1e-6, step: float | None = None
-                 ) -> CheckReport:
+def check_output(model: Model, name: str, x, xdot, u, rel_tol: float = 1e-6, step: float | None = None) -> CheckReport:
     """Check the Jacobian of the model output ``name`` (see :func:`check_model`)."""
     x, xdot, u = _nodes(model, x, xdot, u)
     o = model.outputs[name]
@@ -203,24 +235,36 @@ def check_output(model: Model, name: str, x, xdot, u, rel_tol: float = 1e-6, ste
     problems = []
     y, J = o.fn(NodeData(x, xdot, u), True)
     if J is None or np.shape(J) != (B, o.pattern.nnz):
-        problems.append(f"output Jacobian has shape {np.shape(J)}; "  # type: ignore[arg-type]  # np.shape(None) is ()
-                        f"expected {(B, o.pattern.nnz)}")
+        problems.append(
+            f"output Jacobian has shape {np.shape(J)}; "  # type: ignore[arg-type]  # np.shape(None) is ()
+            f"expected {(B, o.pattern.nnz)}"
+        )
         J = np.zeros((B, o.pattern.nnz))
     if np.shape(y) != (B, o.dim):
         problems.append(f"output has shape {np.shape(y)}; expected {(B, o.dim)}")
 
     def fun(Z):
         return o.fn(NodeData(*_split(model, Z)), False)[0]
+
     A = _dense(o.pattern, J, B)
     Z = np.hstack([x, xdot, u])
     N = best_of(A, (_fd_nodes(model, fun, Z, h) for h in _steps(step)))
     names = z_names(model)
-    return compare(f"output {model.name}.{name}", A, N, _mask(o.pattern),
-                   lambda b, r: f"{name}.{o.labels[r]}", lambda b, c: names[c], lambda b: f"node {b}",
-                   rel_tol, problems)
+    return compare(
+        f"output {model.name}.{name}",
+        A,
+        N,
+        _mask(o.pattern),
+        lambda b, r: f"{name}.{o.labels[r]}",
+        lambda b, c: names[c],
+        lambda b: f"node {b}",
+        rel_tol,
+        problems,
+    )
 
 
 # -- NLP-level names --------------------------------------------------------------------------
+
 
 def variable_names(layout) -> list[str]:
     """Names of all NLP variables: ``x[i].q``, ``u[i].a``, ``xdot[i].q`` at mesh node i;
@@ -285,13 +329,16 @@ def _state_problems(term, before: dict) -> list[str]:
     changed = sorted(k for k in set(before) | set(after) if before.get(k, "<absent>") != after.get(k, "<absent>"))
     if not changed:
         return []
-    return [f"term object changed by bind/evaluate (attributes {', '.join(changed)}); per-problem data "
-            "belongs in the Binding"]
+    return [
+        f"term object changed by bind/evaluate (attributes {', '.join(changed)}); per-problem data "
+        "belongs in the Binding"
+    ]
 
 
 def _bind(term, problem):
     """Bind ``term`` and return ``(binding, index)``; the binding must be an :class:`ocpkit.Binding`."""
     from ..problem import Binding
+
     if problem.layout is None:
         raise ValueError("problem.layout is not set; assemble an NLP first (transcription.assemble(problem))")
     b = term.bind(problem)
@@ -332,7 +379,8 @@ def check_objective(term, problem, z, rel_tol: float = 1e-6, step: float | None 
         zp, zm, den = _pm(z[cols], h)
         num = np.empty(cols.size)
         for k, c in enumerate(cols):
-            w = z.copy(); w[c] = zp[k]
+            w = z.copy()
+            w[c] = zp[k]
             fp = term.evaluate(b, w[idx], False)[0]
             w[c] = zm[k]
             fm = term.evaluate(b, w[idx], False)[0]
@@ -341,9 +389,17 @@ def check_objective(term, problem, z, rel_tol: float = 1e-6, step: float | None 
     problems += _state_problems(term, before)
     num = best_of(g, nums)
     names = variable_names(problem.layout)
-    return compare(f"objective {term.name}", g[None, None, :], num[None, None, :],
-                   np.ones((1, cols.size), dtype=bool), lambda b, r: term.name,
-                   lambda b, c: names[cols[c]], lambda b: "", rel_tol, problems)
+    return compare(
+        f"objective {term.name}",
+        g[None, None, :],
+        num[None, None, :],
+        np.ones((1, cols.size), dtype=bool),
+        lambda b, r: term.name,
+        lambda b, c: names[cols[c]],
+        lambda b: "",
+        rel_tol,
+        problems,
+    )
 
 
 def check_constraint(term, problem, z, rel_tol: float = 1e-6, step: float | None = None) -> CheckReport:
@@ -389,22 +445,32 @@ def check_constraint(term, problem, z, rel_tol: float = 1e-6, step: float | None
         vp, vm, den = _pm(V, h)
         N = np.empty((nb, nr, nl))
         for j in range(nl):
-            W = V.copy(); W[:, j] = vp[:, j]
+            W = V.copy()
+            W[:, j] = vp[:, j]
             fp = np.asarray(term.evaluate(b, W, False)[0], float)
             W[:, j] = vm[:, j]
             fm = np.asarray(term.evaluate(b, W, False)[0], float)
-            N[:, :, j] = (fp - fm) / den[:, j:j + 1]
+            N[:, :, j] = (fp - fm) / den[:, j : j + 1]
         Ns.append(N)
     problems += _state_problems(term, before)
     N = best_of(A, Ns)
     rows = _row_labels(b, problem.model)
     names = variable_names(problem.layout)
-    return compare(f"constraint {term.name}", A, N, _mask(lp),
-                   lambda b, k: f"{term.name}.{rows[k] if k < len(rows) else k}",
-                   lambda b, c: f"{names[idx[b, c]]} (local {c})", lambda b: f"binding {b}", rel_tol, problems)
+    return compare(
+        f"constraint {term.name}",
+        A,
+        N,
+        _mask(lp),
+        lambda b, k: f"{term.name}.{rows[k] if k < len(rows) else k}",
+        lambda b, c: f"{names[idx[b, c]]} (local {c})",
+        lambda b: f"binding {b}",
+        rel_tol,
+        problems,
+    )
 
 
 # -- whole NLP --------------------------------------------------------------------------------
+
 
 def _nlp_row_names(nlp) -> Callable[[int], str]:
     starts, labels = [], []
@@ -421,11 +487,19 @@ def _nlp_row_names(nlp) -> Callable[[int], str]:
         local = r - first[t]
         b, k = divmod(local, nr)
         return f"{term.name}[{b}].{lab[k] if k < len(lab) else k}"
+
     return name
 
 
-def check_nlp(nlp, z, rel_tol: float = 1e-6, step: float | None = None, spot_columns: int = 20,
-              seed: int = 0, max_gradient_columns: int = 2000) -> CheckReport:
+def check_nlp(
+    nlp,
+    z,
+    rel_tol: float = 1e-6,
+    step: float | None = None,
+    spot_columns: int = 20,
+    seed: int = 0,
+    max_gradient_columns: int = 2000,
+) -> CheckReport:
     """Check the assembled NLP: objective gradient and constraint Jacobian.
 
     * Gradient: central differences of ``nlp.objective`` per variable (all variables, or a
@@ -471,13 +545,14 @@ def check_nlp(nlp, z, rel_tol: float = 1e-6, step: float | None = None, spot_col
         zp, zm, den = _pm(z, h)
         gnum = np.empty(gcols.size)
         for k, c in enumerate(gcols):
-            w = z.copy(); w[c] = zp[c]
+            w = z.copy()
+            w[c] = zp[c]
             fp = nlp.objective(w)
             w[c] = zm[c]
             gnum[k] = (fp - nlp.objective(w)) / den[c]
         gnums.append(gnum)
         jnum = np.zeros(P.nnz)
-        onum = np.zeros((len(groups), m))   # changes in rows a group does not touch
+        onum = np.zeros((len(groups), m))  # changes in rows a group does not touch
         for k, cols in enumerate(groups):
             wp, wm = z.copy(), z.copy()
             wp[cols], wm[cols] = zp[cols], zm[cols]
@@ -487,33 +562,49 @@ def check_nlp(nlp, z, rel_tol: float = 1e-6, step: float | None = None, spot_col
             covered = np.zeros(m, dtype=bool)
             covered[P.rows[sel]] = True
             onum[k] = np.where(covered, 0.0, diff / den[cols].min())
-        jnums.append(jnum); onums.append(onum)
+        jnums.append(jnum)
+        onums.append(onum)
         snum = np.zeros((m, scols.size))
         if m:
             for k, c in enumerate(scols):
                 wp, wm = z.copy(), z.copy()
                 wp[c], wm[c] = zp[c], zm[c]
-                snum[:, k] = (np.asarray(nlp.constraints_fn(wp), float)
-                              - np.asarray(nlp.constraints_fn(wm), float)) / den[c]
+                snum[:, k] = (
+                    np.asarray(nlp.constraints_fn(wp), float) - np.asarray(nlp.constraints_fn(wm), float)
+                ) / den[c]
         snums.append(snum)
     gnum = best_of(g[gcols], gnums)
     jnum = best_of(J, jnums)
     onum = best_of(np.zeros_like(onums[0]), onums)
     snum = best_of(spot_ana, snums)
-    entries = [Entry("objective", names[c], float(a), float(v), float(e))
-               for c, a, v, e in zip(gcols, g[gcols], gnum, normalised_error(g[gcols], gnum))]
+    entries = [
+        Entry("objective", names[c], float(a), float(v), float(e))
+        for c, a, v, e in zip(gcols, g[gcols], gnum, normalised_error(g[gcols], gnum))
+    ]
     jerr = normalised_error(J, jnum)
-    entries += [Entry(row_name(int(r)), names[c], float(a), float(v), float(e))
-                for r, c, a, v, e in zip(P.rows, P.cols, J, jnum, jerr)]
+    entries += [
+        Entry(row_name(int(r)), names[c], float(a), float(v), float(e))
+        for r, c, a, v, e in zip(P.rows, P.cols, J, jnum, jerr)
+    ]
     missing: list[Entry] = []
     oerr = normalised_error(np.zeros_like(onum), onum)
     for k, r in zip(*np.nonzero(oerr > rel_tol)):
-        missing.append(Entry(row_name(int(r)), f"group {k} ({groups[k].size} columns)", 0.0, float(onum[k, r]),
-                             float(oerr[k, r]), False, "group"))
+        missing.append(
+            Entry(
+                row_name(int(r)),
+                f"group {k} ({groups[k].size} columns)",
+                0.0,
+                float(onum[k, r]),
+                float(oerr[k, r]),
+                False,
+                "group",
+            )
+        )
     serr = normalised_error(spot_ana, snum)
     for r, k in zip(*np.nonzero((serr > rel_tol) & ~spot_mask)):
-        missing.append(Entry(row_name(int(r)), names[scols[k]], 0.0, float(snum[r, k]), float(serr[r, k]), False,
-                             "spot"))
+        missing.append(
+            Entry(row_name(int(r)), names[scols[k]], 0.0, float(snum[r, k]), float(serr[r, k]), False, "spot")
+        )
     rep = CheckReport(f"nlp {nlp.problem.name}", rel_tol, problems=problems, n_checked=len(entries))
     allerr = [e.error for e in entries] + [e.error for e in missing]
     rep.max_error = float(max(allerr)) if allerr else 0.0

@@ -1,4 +1,5 @@
 """Check reports: worst entries, pattern misses and a compact table."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -25,8 +26,10 @@ class Entry:
     def __str__(self) -> str:
         loc = f"{self.where} " if self.where else ""
         tag = "" if self.in_pattern else "  (not in pattern)"
-        return (f"{loc}{self.row} / {self.col}: analytic {self.analytic: .6e}  numeric {self.numeric: .6e}"
-                f"  err {self.error:.2e}{tag}")
+        return (
+            f"{loc}{self.row} / {self.col}: analytic {self.analytic: .6e}  numeric {self.numeric: .6e}"
+            f"  err {self.error:.2e}{tag}"
+        )
 
 
 @dataclass
@@ -90,8 +93,10 @@ class CheckReport:
 
 def _table(title: str, entries) -> str:
     head = f"    {title}:\n    {'where':<10s} {'row':<24s} {'column':<24s} {'analytic':>13s} {'numeric':>13s} {'error':>9s}"
-    rows = [f"    {e.where:<10s} {e.row[:24]:<24s} {e.col[:24]:<24s} {e.analytic:13.5e} {e.numeric:13.5e} {e.error:9.2e}"
-            for e in entries]
+    rows = [
+        f"    {e.where:<10s} {e.row[:24]:<24s} {e.col[:24]:<24s} {e.analytic:13.5e} {e.numeric:13.5e} {e.error:9.2e}"
+        for e in entries
+    ]
     return "\n".join([head] + rows)
 
 

@@ -13,6 +13,7 @@ to check it on::
         "options": {...},               # passed to the term factory
     }
 """
+
 from __future__ import annotations
 
 import sys
@@ -23,7 +24,7 @@ import numpy as np
 from ..errors import OcpkitError, PluginError
 from ..model import Model
 from ..plugins import registry
-from ..problem import Constraint, Objective, Problem
+from ..problem import Problem
 from ..variables import Variable
 from .checks import check_constraint, check_model, check_nlp, check_objective, check_output
 from .report import CheckReport
@@ -62,10 +63,15 @@ def example_problem(kind: str, factory, example: dict | None = None):
     dur = _param("duration", ex.get("duration", 1.0))
     tr = reg.get("transcriptions", ex.get("transcription", "backward-euler"))()
     nodes = int(ex.get("nodes", 5))
-    problem = Problem(model=model, n_nodes=nodes, parameters=params, duration=dur,
-                      name=f"check-{getattr(term, 'name', kind)}",
-                      objectives=[(1.0, term)] if kind == "objectives" else [],
-                      constraints=[term] if kind == "constraints" else [])
+    problem = Problem(
+        model=model,
+        n_nodes=nodes,
+        parameters=params,
+        duration=dur,
+        name=f"check-{getattr(term, 'name', kind)}",
+        objectives=[(1.0, term)] if kind == "objectives" else [],
+        constraints=[term] if kind == "constraints" else [],
+    )
     return term, problem, tr.assemble(problem)
 
 
@@ -83,10 +89,9 @@ def _merge(name: str, reports: list[CheckReport]) -> CheckReport:
     return out
 
 
-def check_model_by_name(name: str, samples: int, rng, rel_tol: float,
-                        options: dict | None = None) -> list[CheckReport]:
+def check_model_by_name(name: str, samples: int, rng, rel_tol: float, options: dict | None = None) -> list[CheckReport]:
     factory = registry().get("models", name)
-    if options:                       # explicit options: a model that cannot be built is a failure
+    if options:  # explicit options: a model that cannot be built is a failure
         return _check_built_model(factory(**options), samples, rng, rel_tol, f"model {name}")
     try:
         model = factory()
@@ -124,8 +129,10 @@ def check_term_by_name(kind: str, name: str, samples: int, rng, rel_tol: float) 
     # a fresh term object, first bound inside the check: bind/evaluate must leave it unchanged
     ex = getattr(factory, "check_example", None) or {}
     fresh = factory(**ex.get("options", {}))
-    reps = [fn(fresh if k == 0 else term, problem, sample_point(nlp, rng), rel_tol=rel_tol)
-            for k in range(max(1, samples // 4))]
+    reps = [
+        fn(fresh if k == 0 else term, problem, sample_point(nlp, rng), rel_tol=rel_tol)
+        for k in range(max(1, samples // 4))
+    ]
     return [_merge(f"{kind[:-1]} {name}", reps)]
 
 
@@ -134,8 +141,7 @@ def check_transcription_by_name(name: str, samples: int, rng, rel_tol: float) ->
     model = reg.get("models", "pendulum")()
     tr = reg.get("transcriptions", name)()
     n = 1 if name == "static" else 5
-    problem = Problem(model=model, n_nodes=n, duration=Variable("duration", 0.5, 2.0, 1.0),
-                      name=f"check-{name}")
+    problem = Problem(model=model, n_nodes=n, duration=Variable("duration", 0.5, 2.0, 1.0), name=f"check-{name}")
     try:
         nlp = tr.assemble(problem)
     except OcpkitError as e:
@@ -146,6 +152,7 @@ def check_transcription_by_name(name: str, samples: int, rng, rel_tol: float) ->
 
 def check_task_by_name(name: str, samples: int, rng, rel_tol: float) -> list[CheckReport]:
     from ..task import load_task
+
     task = load_task(name)
     nlp = task.transcription.assemble(task.problem)
     reps = [check_nlp(nlp, sample_point(nlp, rng), rel_tol=rel_tol) for _ in range(max(1, samples // 10))]
@@ -177,8 +184,14 @@ def _items(names: Sequence[str] | None) -> list[tuple[str, str]]:
     return out
 
 
-def run_checks(names: Sequence[str] | None = None, samples: int = 20, seed: int = 0, stream=None,
-               rel_tol: float = 1e-6, model_options: dict | None = None) -> int:
+def run_checks(
+    names: Sequence[str] | None = None,
+    samples: int = 20,
+    seed: int = 0,
+    stream=None,
+    rel_tol: float = 1e-6,
+    model_options: dict | None = None,
+) -> int:
     """Run derivative checks and print one line per item; returns the number of failures.
 
     Parameters
@@ -209,10 +222,13 @@ def run_checks(names: Sequence[str] | None = None, samples: int = 20, seed: int 
         label = f"{kind[:-1]} {name}"
         try:
             reports = dispatch[kind](name)
-        except Skip as e:   # not checked is not passed: a failure (exit 1), with the reason
+        except Skip as e:  # not checked is not passed: a failure (exit 1), with the reason
             failures += 1
-            print(f"FAIL  {label:<40s} cannot be built for a check ({e}); give it a check_example",
-                  file=stream, flush=True)
+            print(
+                f"FAIL  {label:<40s} cannot be built for a check ({e}); give it a check_example",
+                file=stream,
+                flush=True,
+            )
             continue
         except Exception as e:  # a crash is a failure, reported on one line
             failures += 1

@@ -5,6 +5,7 @@ Infinite bounds are replaced by a finite box: ``model.meta["check_box"]`` if pre
 bound is kept; if only one side is finite the box is shifted to lie on its side.  State
 derivatives are drawn from ``±model.meta.get("check_xdot_box", 10)``.
 """
+
 from __future__ import annotations
 
 from typing import Sequence

@@ -2,6 +2,7 @@
 
 See :mod:`ocpkit.testing.sampling` for how infinite bounds become a finite box.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,8 +14,10 @@ from .sampling import control_box, nlp_box, state_box, xdot_box
 def vectors(lo, hi):
     """1-D float arrays with ``lo[i] ≤ v[i] ≤ hi[i]`` (finite, no NaN, no subnormals)."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    elems = [st.floats(float(a), float(b), allow_nan=False, allow_infinity=False, allow_subnormal=False)
-             for a, b in zip(lo, hi)]
+    elems = [
+        st.floats(float(a), float(b), allow_nan=False, allow_infinity=False, allow_subnormal=False)
+        for a, b in zip(lo, hi)
+    ]
     return st.tuples(*elems).map(lambda t: np.array(t, dtype=float).reshape(lo.size))
 
 
@@ -35,8 +38,10 @@ def controls(model, lower=None, upper=None):
 
 def node_batches(model, n: int):
     """``(x (n, nx), xdot (n, nx), u (n, nu))`` for ``n`` nodes."""
+
     def stack(rows, k):
         return np.array(rows, dtype=float).reshape(n, k)
+
     return st.tuples(
         st.lists(states(model), min_size=n, max_size=n).map(lambda r: stack(r, model.nx)),
         st.lists(state_derivatives(model), min_size=n, max_size=n).map(lambda r: stack(r, model.nx)),

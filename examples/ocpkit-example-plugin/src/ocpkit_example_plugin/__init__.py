@@ -2,6 +2,7 @@
 
 Registered through the entry point ``example = "ocpkit_example_plugin"`` in the group ``ocpkit``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -42,7 +43,7 @@ class FinalState(Objective):
             raise TaskError(f"{self.name}: unknown state {self.state!r} in model {m.name}")
         if not -lay.n_nodes <= self.node < lay.n_nodes:
             raise TaskError(f"{self.name}: node {self.node} outside 0…{lay.n_nodes - 1}")
-        index = lay.x[[self.node]][:, [m.state_names.index(self.state)]]   # (1 binding, 1 variable)
+        index = lay.x[[self.node]][:, [m.state_names.index(self.state)]]  # (1 binding, 1 variable)
         return Binding(self, index)
 
     def evaluate(self, binding: Binding, V: np.ndarray, grad: bool):

@@ -7,6 +7,7 @@
 * command ``ocpkit final-state RESULT [--state NAME]`` (``ocpkit_add_commands``): print a
   result's last value of a state.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -19,8 +20,11 @@ def final_state_target(spec: dict) -> dict | None:
     for o in spec.get("objectives", []) or []:
         if o.get("term") == "final-state":
             opts = o.get("options") or {}
-            return {"state": str(opts["state"]), "target": float(opts.get("target", 0.0)),
-                    "node": int(opts.get("node", -1))}
+            return {
+                "state": str(opts["state"]),
+                "target": float(opts.get("target", 0.0)),
+                "node": int(opts.get("node", -1)),
+            }
     return None
 
 
@@ -44,14 +48,18 @@ def ocpkit_report_sections(out, results):
     if not rows:
         return None
     from ocpkit.report import Section
+
     table = "| Task | State | Target | Reached |\n|---|---|---:|---:|\n" + "\n".join(rows)
     return [Section("Final-state targets", table)]
 
 
 @ocpkit.hookimpl
 def ocpkit_add_commands(subparsers):
-    p = subparsers.add_parser("final-state", help="print a result's last value of a state",
-                              description="Print the value of STATE at the last node of the result in RESULT.")
+    p = subparsers.add_parser(
+        "final-state",
+        help="print a result's last value of a state",
+        description="Print the value of STATE at the last node of the result in RESULT.",
+    )
     p.add_argument("result", metavar="RESULT", help="result folder")
     p.add_argument("--state", default="theta", help="state name (default theta)")
     p.set_defaults(func=cmd_final_state)
@@ -59,6 +67,7 @@ def ocpkit_add_commands(subparsers):
 
 def cmd_final_state(args) -> int:
     from ocpkit.results import Result
+
     res = Result.load(Path(args.result))
     if args.state not in res.state_names:
         raise ocpkit.OcpkitError(f"{args.result}: no state {args.state!r} (states: {', '.join(res.state_names)})")
