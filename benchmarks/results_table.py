@@ -67,7 +67,10 @@ def _task_row(folder: Path) -> dict[str, Any] | None:
         row["multistart"] = {
             "starts": ms.get("starts"),
             "converged": ms.get("converged"),
-            "on_toes": ms.get("on_toes"),
+            # heel-contact metric of each converged start (the paper plugin's ``on_toes``)
+            "on_toes": sum(
+                1 for r in ms.get("runs") or [] if r.get("success") and (r.get("metrics") or {}).get("on_toes")
+            ),
             "wall_time": ms.get("wall_time"),
             "cpu_time_sum": ms.get("cpu_time_sum"),
             "iterations_mean": ms.get("iterations_mean"),
