@@ -70,10 +70,8 @@ def result_files(out: Path, name: str) -> dict:
 
 
 def _exporter():
-    try:  # the OpenSim export lives in ocpkit_osim after the split
-        from ocpkit_osim.export import export_opensim
-    except ImportError:
-        from ocpkit.export import export_opensim
+    from ocpkit_osim.export import export_opensim
+
     return export_opensim
 
 
