@@ -269,9 +269,16 @@ def test_every_builtin_item_and_option_is_documented():
 
 def test_every_cli_command_and_option_is_documented():
     import argparse
-    from ocpkit.cli import _parser
 
-    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    from ocpkit import plugins
+
+    # the commands of the ocpkit distribution's plugins (and the core's own), not a third party's
+    # installed here (the example plugin's `final-state`)
+    parser = argparse.ArgumentParser(prog="ocpkit")
+    sub = parser.add_subparsers(dest="command")
+    for impl in plugins.get_plugin_manager().hook.ocpkit_add_commands.get_hookimpls():
+        if plugins._dists.get(impl.plugin_name, ("ocpkit",))[0] == "ocpkit":
+            impl.function(subparsers=sub)
     sections = doc_sections([ROOT / "docs" / "cli.md"])
     missing = []
     for cmd, sp in sub.choices.items():

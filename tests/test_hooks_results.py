@@ -69,7 +69,8 @@ def test_hook_ocpkit_pipelines(register, capsys, tmp_path):
     listed = capsys.readouterr().out
     assert "demo" in listed and "nitschke2020" in listed
     assert main(["run", "nope", "--out", str(tmp_path / "x")]) == 2
-    assert "unknown pipeline 'nope' (registered: demo, nitschke2020" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "unknown pipeline 'nope' (registered: " in err and "demo" in err and "nitschke2020" in err
 
 
 def test_hook_ocpkit_data_readers(register, tmp_path):
@@ -248,3 +249,17 @@ def test_hook_ocpkit_animation(register, solved, tmp_path):
     assert calls == ["double-integrator", "pendulum-swingup"]
     with pytest.raises(OcpkitError, match="must end in .gif or .mp4"):
         animate(solved / "pendulum-swingup", tmp_path / "x.png")
+
+
+def test_a_plugin_whose_add_commands_raises_disables_only_its_commands(register, capsys):
+    """A broken ``ocpkit_add_commands`` is a warning naming the plugin; the other commands work."""
+
+    class Broken:
+        @ocpkit.hookimpl
+        def ocpkit_add_commands(self, subparsers):
+            raise RuntimeError("boom")
+
+    register(Broken(), "broken-commands")
+    assert main(["tasks"]) == 0
+    err = capsys.readouterr().err
+    assert "plugin 'broken-commands' is disabled" in err and "boom" in err

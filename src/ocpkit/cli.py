@@ -31,6 +31,10 @@ def _parser() -> argparse.ArgumentParser:
                 file=sys.stderr,
             )
             sys.exit(2)
+        except Exception as e:  # noqa: BLE001 - a broken plugin disables only its own commands
+            from .plugins import _reason, _warn
+
+            _warn(impl.plugin_name, f"hook ocpkit_add_commands raised {_reason(e)}")
     return p
 
 

@@ -100,7 +100,7 @@ def run_command(func: Callable[[list[str]], int], argv: list[str]) -> int:
     argv = [a for a in argv if a != "--debug"]
     _last_signal = None
     _created.clear()
-    from .results import mark_command_start
+    from .results import mark_command_end, mark_command_start
 
     mark_command_start()
     old = None
@@ -158,5 +158,6 @@ def run_command(func: Callable[[list[str]], int], argv: list[str]) -> int:
         if code not in (OK, NOT_CONVERGED):
             _remove_empty_created()
         _created.clear()
+        mark_command_end()
         if old is not None:
             signal.signal(signal.SIGTERM, old)

@@ -103,6 +103,13 @@ def mark_command_start() -> None:
     _command_start = time.time()
 
 
+def mark_command_end() -> None:
+    """The command has ended: library calls made later in this process (a test, a notebook)
+    are not checked against its start time."""
+    global _command_start
+    _command_start = None
+
+
 _held: dict[tuple[int, str], list] = {}
 
 
