@@ -162,7 +162,8 @@ def test_trc_missing_cells_are_nan(tmp_path):
     ],
 )
 def test_trc_bad_input(tmp_path, text, match):
-    from ocpkit_markertracking.data import MarkerDataError, read_trc
+    from ocpkit_osim.trc import TrcError as MarkerDataError
+    from ocpkit_osim.trc import read_trc
 
     p = _write(tmp_path, "bad.trc", text)
     with pytest.raises(MarkerDataError, match=match) as e:
