@@ -24,6 +24,8 @@ from ocpkit.problem import Binding, Objective, Problem, Tracked
 from .data import MarkerDataError, motion_window, read_trial_csv, trial_path
 
 DATA = "markertracking/Participant_02"
+#: the participant's model, as the terms' ``ocpkit check`` examples build it
+CHECK_MODEL_OPTIONS = {"osim": f"{DATA}/Participant_02.osim", "paths": f"{DATA}/muscle_paths.json", "toes_izz": None}
 #: model value × factor = data value
 UNIT_FACTOR = {"mm": 1000.0, "m": 1.0, "deg": 180.0 / math.pi, "rad": 1.0, "BW%": 100.0, "BW": 1.0}
 
@@ -84,11 +86,7 @@ class TrackMarkers(_TrialTerm):
     name = "track-markers"
     check_example = {
         "model": "runmad",
-        "model_options": {
-            "osim": f"{DATA}/Participant_02.osim",
-            "paths": f"{DATA}/muscle_paths.json",
-            "toes_izz": None,
-        },
+        "model_options": CHECK_MODEL_OPTIONS,
         "nodes": 1,
         "transcription": "static",
         "options": {"trial": "npose", "window": 9},
@@ -206,11 +204,7 @@ class TrackCoordinates(_TrialTerm):
     name = "track-coordinates"
     check_example = {
         "model": "runmad",
-        "model_options": {
-            "osim": f"{DATA}/Participant_02.osim",
-            "paths": f"{DATA}/muscle_paths.json",
-            "toes_izz": None,
-        },
+        "model_options": CHECK_MODEL_OPTIONS,
         "nodes": 1,
         "transcription": "static",
         "options": {
@@ -290,11 +284,7 @@ class TrackGRF(_TrialTerm):
     name = "track-grf"
     check_example = {
         "model": "runmad",
-        "model_options": {
-            "osim": f"{DATA}/Participant_02.osim",
-            "paths": f"{DATA}/muscle_paths.json",
-            "toes_izz": None,
-        },
+        "model_options": CHECK_MODEL_OPTIONS,
         "nodes": 1,
         "transcription": "static",
         "options": {"trial": "npose", "window": 9, "components": ["GRF_y_r", "GRF_y_l"]},
