@@ -14,10 +14,13 @@ objective, RMS errors against the references (rotational coordinates in degrees,
 feet in N) and the wall-time ratio.
 
     .venv/bin/python benchmarks/moco_3d.py [--ocpkit-only] [--moco-only]
-        [--studies torque,muscle] [--moco-max-iter N] [--transcription radau3]
+        [--studies torque,muscle] [--moco-max-iter N] [--moco-threads N] [--transcription radau3]
+        [--json FILE]
 
 Moco may run for hours on a small machine; ``--moco-max-iter`` caps its iterations (a capped
-solve is reported as not converged, with the figures it reached).  Moco writes its files into a
+solve is reported as not converged, with the figures it reached, and its ratio is then a lower
+bound).  ``--moco-threads`` sets the threads of Moco's parallel evaluation (default: Moco's own,
+one per core; ocpkit's solve is one process on one core).  Moco writes its files into a
 temporary folder, not into the repository.
 """
 
@@ -109,7 +112,7 @@ def _vec(osim, items):
     return v
 
 
-def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = None) -> dict:
+def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = None, threads: int | None = None) -> dict:
     """Moco's solve of one study ('torque' or 'muscle'); returns the figures."""
     import opensim as osim
 
@@ -208,6 +211,8 @@ def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = Non
         solver.set_optim_convergence_tolerance(1e-2)
         solver.set_optim_constraint_tolerance(1e-4)
         solver.set_optim_max_iterations(int(max_iter))
+        if threads is not None:  # Moco's `parallel`: 0 serial, 1 one thread per core, N > 1 N threads
+            solver.set_parallel(0 if threads == 1 else int(threads))
         solver.resetProblem(problem)
         guess = solver.createGuess()
         if muscle and guess_file and Path(guess_file).exists():
@@ -243,6 +248,7 @@ def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = Non
         grf = {n: tab.getDependentColumn(n).to_numpy() for n in GRF}
         return {
             "name": f"Moco {study} (CasADi, LGR-3)",
+            "threads": threads if threads is not None else os.cpu_count(),
             "wall": wall,
             "cpu": cpu,
             "iterations": sol.getNumIterations(),
@@ -301,6 +307,7 @@ def run_ocpkit(
     return (
         {
             "name": f"ocpkit {study} ({task.transcription.name}, {lay.n_nodes - 1} intervals)",
+            "threads": 1,
             "wall": wall,
             "cpu": cpu,
             "setup": setup,
@@ -344,6 +351,10 @@ def main(argv=None) -> int:
         help="a saved ocpkit torque-driven result folder to start the muscle-driven study from",
     )
     ap.add_argument("--verbose", action="store_true", help="print IPOPT's iterations of ocpkit's solves")
+    ap.add_argument(
+        "--moco-threads", type=int, default=None, help="threads of Moco's parallel evaluation (default: one per core)"
+    )
+    ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON (benchmarks/report.py)")
     args = ap.parse_args(argv)
     studies = [s.strip() for s in args.studies.split(",")]
     rows = []
@@ -361,7 +372,7 @@ def main(argv=None) -> int:
         gfile = None
         for s in studies:
             print(f"solving Moco {s}-driven tracking (max {args.moco_max_iter} iterations) ...", flush=True)
-            r = run_moco(s, args.moco_max_iter, work, gfile)
+            r = run_moco(s, args.moco_max_iter, work, gfile, args.moco_threads)
             gfile = r["file"]
             rows.append(r)
             _table([r])
@@ -393,6 +404,11 @@ def main(argv=None) -> int:
                 f"ratio Moco / {r['name']}: wall {mr['wall'] / r['wall']:.1f}x, CPU {mr['cpu'] / r['cpu']:.1f}x"
                 + ("" if mr["success"] else " (Moco not converged: a lower bound)")
             )
+    if args.json:
+        import json
+
+        keep = [{k: v for k, v in r.items() if k != "file"} for r in rows]
+        Path(args.json).write_text(json.dumps({"rows": keep}, indent=1, default=float) + "\n")
     return 0
 
 

@@ -11,7 +11,7 @@ The whole-model figures are printed with glibc's default malloc settings and aga
 callbacks: freed arrays are reused instead of page-faulted in again on every call); the split
 by component is measured with the tuned settings.
 
-    .venv/bin/python benchmarks/osim_model.py [--nodes 100] [--repeat 50] [--compliant]
+    .venv/bin/python benchmarks/osim_model.py [--nodes 100] [--repeat 50] [--compliant] [--json FILE]
 """
 
 from __future__ import annotations
@@ -70,13 +70,23 @@ def main(argv=None):
     ap.add_argument("--nodes", type=int, default=100)
     ap.add_argument("--repeat", type=int, default=50)
     ap.add_argument("--compliant", action="store_true", help="compliant tendons (implicit)")
+    ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON (benchmarks/report.py)")
     a = ap.parse_args(argv)
+    fig: dict = {"nodes": a.nodes, "repeat": a.repeat, "components": []}
     t0 = time.perf_counter()
     model = build(a.compliant)
     print(
         f"model {model.name}: nx {model.nx}, nu {model.nu}, nf {model.nf}, Jacobian nnz/node "
         f"{model.pattern.nnz}; muscles {len(model.meta['muscles'])} ({model.meta['tendon']} tendon); "
         f"built in {time.perf_counter() - t0:.1f} s (includes cached code)"
+    )
+    fig.update(
+        model=model.name,
+        nx=model.nx,
+        nu=model.nu,
+        nnz_per_node=int(model.pattern.nnz),
+        muscles=len(model.meta["muscles"]),
+        tendon=model.meta["tendon"],
     )
     rng = np.random.default_rng(0)
     x, xd, u = sample(model, a.nodes, rng)
@@ -96,6 +106,12 @@ def main(argv=None):
             f"CPU (best of {a.repeat})"
         )
         print(f"residual only,            {n} nodes: {fb * 1e6 / n:.1f} us/node wall, {fc * 1e6 / n:.1f} us/node CPU")
+        fig[label.replace(" ", "_")] = {
+            "jacobian_wall_us": tb * 1e6 / n,
+            "jacobian_cpu_us": tc * 1e6 / n,
+            "residual_wall_us": fb * 1e6 / n,
+            "residual_cpu_us": fc * 1e6 / n,
+        }
     # per component (contributions and residual rows, with Jacobians)
     from ocpkit.model import NodeData
 
@@ -111,6 +127,13 @@ def main(argv=None):
 
         cb, cc = best(run, max(5, a.repeat // 5))
         print(f"  {c.name:<18s} {cb * 1e6 / n:7.1f} us/node wall {cc * 1e6 / n:7.1f} CPU")
+        fig["components"].append({"name": c.name, "wall_us": cb * 1e6 / n, "cpu_us": cc * 1e6 / n})
+    if a.json:
+        import json
+
+        with open(a.json, "w") as fh:
+            json.dump(fig, fh, indent=1)
+            fh.write("\n")
 
 
 if __name__ == "__main__":

@@ -49,8 +49,13 @@ BENCHMARKS: dict[str, tuple[str, list[str], str]] = {
     "runmad_model": ("runmad_model.py", [], "the composed runMaD model, per component"),
     "tasks": ("tasks.py", ["--starts", "1"], "the main job with one standing start"),
     "moco_2d": ("moco_2d.py", [], "OpenSim Moco's 2-D walking example, Moco vs ocpkit"),
+    "osim_model": ("osim_model.py", [], "the osim model of Moco's 3-D walking model, per component"),
+    "moco_3d": ("moco_3d.py", ["--ocpkit-only"], "Moco's 3-D walking example: ocpkit's two solves"),
+    "moco_3d_moco": ("moco_3d.py", ["--moco-only"], "Moco's 3-D walking example: Moco's own two solves (hours)"),
 }
 QUICK = ["small_tasks"]
+#: run only when named with ``--only`` (Moco's 3-D solves take hours on a small machine)
+SLOW = ["moco_3d_moco"]
 TEMPLATE = HERE / "report_template.md"
 README_BEGIN, README_END = "<!-- figures:begin -->", "<!-- figures:end -->"
 PICTURE_BEGIN, PICTURE_END = "<!-- picture:begin -->", "<!-- picture:end -->"
@@ -136,9 +141,13 @@ def machine_table(m: dict[str, Any]) -> str:
 # running
 
 
-def run_benchmark(name: str, nice: int) -> dict[str, Any]:
-    """Run one benchmark script with ``--json``; its figures, command line, output and machine."""
+def run_benchmark(name: str, nice: int, extra: list[str] | None = None) -> dict[str, Any]:
+    """Run one benchmark script with ``--json``; its figures, command line, output and machine.
+
+    ``extra``: more arguments for the script (``--bench-args NAME=ARGS``), recorded in the command.
+    """
     script, args, _ = BENCHMARKS[name]
+    args = [*args, *(extra or [])]
     with tempfile.TemporaryDirectory(prefix="ocpkit-report-") as tmp:
         out = Path(tmp) / "figures.json"
         cmd = [sys.executable, str(HERE / script), *args, "--json", str(out)]
@@ -344,7 +353,76 @@ def render_moco_2d(e: dict[str, Any]) -> str:
     return "\n".join(t)
 
 
+def render_osim_model(e: dict[str, Any]) -> str:
+    f = e["figures"]
+    tm, dm = f.get("tuned_malloc") or {}, f.get("default_malloc") or {}
+    t = [
+        f"Model `{f.get('model')}`: {f.get('nx')} states, {f.get('nu')} controls, {f.get('muscles')} muscles "
+        f"({f.get('tendon')} tendon), {f.get('nnz_per_node')} Jacobian entries per node; {f.get('nodes')} nodes "
+        f"per call, best of {f.get('repeat')} calls.",
+        "",
+        "| per node | default malloc, wall | default malloc, CPU | tuned malloc, wall | tuned malloc, CPU |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for key, label in (("residual", "residual"), ("jacobian", "residual + all Jacobians")):
+        t.append(
+            f"| {label} | {_f(dm.get(key + '_wall_us'))} µs | {_f(dm.get(key + '_cpu_us'))} µs | "
+            f"{_f(tm.get(key + '_wall_us'))} µs | {_f(tm.get(key + '_cpu_us'))} µs |"
+        )
+    comps = f.get("components") or []
+    if comps:
+        t += ["", "| component (tuned malloc, with Jacobians) | wall per node | CPU per node |", "|---|---:|---:|"]
+        t += [f"| {c['name']} | {_f(c['wall_us'])} µs | {_f(c['cpu_us'])} µs |" for c in comps]
+    return "\n".join(t)
+
+
+def _moco3d_rows(data: dict[str, Any]) -> list[dict[str, Any]]:
+    b = data.get("benchmarks", {})
+    return [r for k in ("moco_3d_moco", "moco_3d") if k in b for r in b[k]["figures"]["rows"]]
+
+
+def render_moco_3d_all(data: dict[str, Any]) -> str:
+    """Both entries (Moco's solves, ocpkit's solves) in one table, with the ratios."""
+    b = data.get("benchmarks", {})
+    if "moco_3d" not in b and "moco_3d_moco" not in b:
+        return "*Not measured in this report: run `python benchmarks/moco_3d.py` (or `benchmarks/report.py`).*"
+    parts = [_measured(b[k]) for k in ("moco_3d_moco", "moco_3d") if k in b]
+    if "moco_3d_moco" not in b:
+        parts.append(
+            "Moco's own solves were not run for this report (they take hours here): "
+            "`python benchmarks/report.py --reuse --only moco_3d_moco`."
+        )
+    rows = _moco3d_rows(data)
+    t = [
+        "| solver | threads | wall time | CPU time | iterations | objective | converged | coordinates RMS (°) | GRF RMS (N) |",
+        "|---|---:|---:|---:|---:|---:|---|---:|---:|",
+    ]
+    for r in rows:
+        t.append(
+            f"| {r['name']} | {r.get('threads', '–')} | {_mins(r['wall'])} | {_mins(r['cpu'])} | {r['iterations']} | "
+            f"{_f(r['objective'], '.4f')} | {'yes' if r['success'] else 'no'} | {_f(r['coord_rms_deg'], '.2f')} | "
+            f"{_f(r['grf_rms_N'])} |"
+        )
+    ours = [r for r in rows if r["name"].startswith("ocpkit")]
+    if ours:
+        t.append(
+            f"| **ocpkit, both studies** | 1 | **{_mins(sum(r['wall'] for r in ours))}** | "
+            f"{_mins(sum(r['cpu'] for r in ours))} | | | | | |"
+        )
+    moco = {r["name"].split()[1]: r for r in rows if r["name"].startswith("Moco")}
+    ratios = []
+    for r in ours:
+        m = moco.get(r["name"].split()[1])
+        if m:
+            bound = "" if m["success"] else " (Moco stopped unconverged: a lower bound)"
+            ratios.append(f"{r['name'].split()[1]}-driven **{m['wall'] / r['wall']:.1f}×**{bound}")
+    if ratios:
+        t += ["", "Wall-time ratio Moco / ocpkit: " + ", ".join(ratios) + "."]
+    return "\n\n".join(parts) + "\n\n" + "\n".join(t)
+
+
 RENDER: dict[str, Callable[[dict[str, Any]], str]] = {
+    "osim_model": render_osim_model,
     "small_tasks": render_small_tasks,
     "skeleton": render_skeleton,
     "runmad_model": render_runmad_model,
@@ -370,6 +448,8 @@ def render_page(data: dict[str, Any], template: str) -> str:
                 f"Read from the result files of `ocpkit paper` ({p['starts_note']}), by "
                 f"`python benchmarks/report.py --paper DIR` on {p['date']}.\n\n" + stage_table(p["figures"])
             )
+        if name == "moco_3d":
+            return render_moco_3d_all(data)
         e = data.get("benchmarks", {}).get(name)
         if not e:
             script = BENCHMARKS[name][0]
@@ -422,6 +502,30 @@ def readme_block(data: dict[str, Any]) -> str:
                 f"| Moco 2-D tracking, wall-time ratio Moco / ocpkit | {moco[0]['wall'] / o['wall']:.1f}× | "
                 "`python benchmarks/moco_2d.py` |"
             )
+    rows3 = _moco3d_rows(data)
+    ours3 = [r for r in rows3 if r["name"].startswith("ocpkit")]
+    if ours3:
+        ok = all(r["success"] for r in ours3)
+        lines.append(
+            f"| Moco 3-D walking example, ocpkit: {' + '.join(r['name'].split()[1] + '-driven' for r in ours3)} | "
+            f"{_mins(sum(r['wall'] for r in ours3))} wall, "
+            f"{' + '.join(str(r['iterations']) for r in ours3)} iterations{'' if ok else ', not converged'} | "
+            "`python benchmarks/moco_3d.py --ocpkit-only` |"
+        )
+    for r in [r for r in rows3 if r["name"].startswith("Moco")]:
+        o = next((x for x in ours3 if x["name"].split()[1] == r["name"].split()[1]), None)
+        ratio = f"; ratio Moco / ocpkit {'≥ ' if not r['success'] else ''}{r['wall'] / o['wall']:.0f}×" if o else ""
+        lines.append(
+            f"| Moco 3-D walking example, Moco's own {r['name'].split()[1]}-driven solve | {_mins(r['wall'])} wall, "
+            f"{r['iterations']} iterations{'' if r['success'] else ', stopped unconverged'}{ratio} | "
+            "`python benchmarks/moco_3d.py --moco-only` |"
+        )
+    if "osim_model" in b:
+        tm = b["osim_model"]["figures"].get("tuned_malloc") or {}
+        lines.append(
+            f"| Moco's 3-D model as an `osim` model (80 muscles), residual + all Jacobians | "
+            f"{_f(tm.get('jacobian_cpu_us'))} µs per node (CPU) | `python benchmarks/osim_model.py` |"
+        )
     if "runmad_model" in b:
         tm = b["runmad_model"]["figures"].get("tuned_malloc") or {}
         lines.append(
@@ -447,15 +551,52 @@ def readme_block(data: dict[str, Any]) -> str:
 _TMP = re.compile(re.escape(tempfile.gettempdir().rstrip("/")) + r"/[^\s'\",)]*")
 
 
+def _local_paths() -> list[tuple[str, str]]:
+    """(this machine's path, what the page says instead), longest first."""
+    pairs = [(str(ROOT), "."), (str(Path.home()), "~")]
+    try:
+        from ocpkit.data import data_dir
+
+        pairs.append((str(data_dir()), "$OCPKIT_DATA"))
+    except Exception:  # noqa: BLE001 - no data folder: nothing to replace
+        pass
+    return sorted(((p, r) for p, r in pairs if len(p) > 1), key=lambda pr: -len(pr[0]))
+
+
+_LOCAL: list[tuple[str, str]] = []
+
+
+def _local() -> list[tuple[str, str]]:
+    if not _LOCAL:
+        _LOCAL.extend(_local_paths())
+    return _LOCAL
+
+
 def scrub(obj: Any) -> Any:
-    """The data with paths into this machine's temporary folder replaced (they mean nothing
-    elsewhere, and the repository keeps none)."""
+    """The data with paths of this machine replaced: into its temporary folder (they mean
+    nothing elsewhere, and the repository keeps none), the repository (``.``), the data folder
+    (``$OCPKIT_DATA``) and the home folder (``~``)."""
     if isinstance(obj, str):
-        return _TMP.sub("<temporary folder>", obj)
+        obj = _TMP.sub("<temporary folder>", obj)
+        for path, repl in _local():
+            obj = obj.replace(path, repl)
+        return obj
     if isinstance(obj, dict):
         return {k: scrub(v) for k, v in obj.items()}
     if isinstance(obj, list):
         return [scrub(v) for v in obj]
+    return obj
+
+
+def scrub_folder(obj: Any, folder: str) -> Any:
+    """``obj`` with the results folder's path written as ``DIR`` (as the page's commands name it)."""
+    d = str(Path(folder).resolve())
+    if isinstance(obj, str):
+        return obj.replace(d, "DIR").replace(str(folder).rstrip("/"), "DIR")
+    if isinstance(obj, dict):
+        return {k: scrub_folder(v, folder) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [scrub_folder(v, folder) for v in obj]
     return obj
 
 
@@ -517,17 +658,30 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--readme", help="README to update (default README.md; not with --quick unless given)")
     ap.add_argument("--nice", type=int, default=0, help="run the benchmarks with nice -n N")
     ap.add_argument(
+        "--bench-args",
+        action="append",
+        default=[],
+        metavar="NAME=ARGS",
+        help="more arguments for benchmark NAME, e.g. moco_3d_moco='--studies torque --moco-max-iter 200'",
+    )
+    ap.add_argument(
         "--figure",
         default=FIGURE_SOURCE,
         metavar="TASK/figures/NAME.png",
         help=f"with --paper: the figure copied to {FIGURE_TARGET} for the README (default %(default)s)",
     )
     a = ap.parse_args(argv)
-    names = a.only if a.only is not None else (QUICK if a.quick else list(BENCHMARKS))
+    names = a.only if a.only is not None else (QUICK if a.quick else [b for b in BENCHMARKS if b not in SLOW])
     out = a.out or ("-" if a.quick else str(ROOT / "docs" / "benchmarks.md"))
     data_path = a.data or (None if a.quick else str(ROOT / "docs" / "benchmarks.json"))
     readme = a.readme or (None if a.quick else str(ROOT / "README.md"))
 
+    extra: dict[str, list[str]] = {}
+    for item in a.bench_args:
+        key, sep, val = item.partition("=")
+        if not sep or key not in BENCHMARKS:
+            ap.error(f"--bench-args {item!r}: expected NAME=ARGS with NAME one of {', '.join(BENCHMARKS)}")
+        extra[key] = shlex.split(val)
     data: dict[str, Any] = {"benchmarks": {}}
     if a.reuse and data_path and Path(data_path).is_file():
         data = json.loads(Path(data_path).read_text())
@@ -535,7 +689,7 @@ def main(argv: list[str] | None = None) -> int:
     if names or a.paper or "machine" not in data:
         data["machine"] = machine()
     for name in names:
-        data["benchmarks"][name] = run_benchmark(name, a.nice)
+        data["benchmarks"][name] = run_benchmark(name, a.nice, extra.get(name))
         if data_path:  # after each benchmark: a later failure keeps what was measured
             Path(data_path).write_text(json.dumps(scrub(data), indent=1) + "\n")
     if a.paper:
@@ -544,7 +698,7 @@ def main(argv: list[str] | None = None) -> int:
         note = a.paper_note or (
             f"{ms['starts']} standing start{'s' if ms['starts'] != 1 else ''}" if ms else "one result folder"
         )
-        data["paper"] = {"figures": res, "date": data["machine"]["date"], "starts_note": note}
+        data["paper"] = {"figures": scrub_folder(res, a.paper), "date": data["machine"]["date"], "starts_note": note}
     # the README's picture: from the main job's folder, else from the pipeline benchmark just run
     source = a.paper or (
         data["benchmarks"]["tasks"]["figures"].get("folder") if "tasks" in data["benchmarks"] else None

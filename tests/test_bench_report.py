@@ -110,3 +110,50 @@ def test_paper_folder_stage_table(tmp_path):
     assert "**2 min 03 s**" in page
     with pytest.raises(FileNotFoundError):
         read_results(tmp_path / "empty")
+
+
+def _report_module():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import report
+    finally:
+        sys.path.pop(0)
+    return report
+
+
+def _row(name, wall, success=True, threads=1):
+    return {
+        "name": name,
+        "threads": threads,
+        "wall": wall,
+        "cpu": wall,
+        "iterations": 100,
+        "objective": 0.5,
+        "success": success,
+        "coord_rms_deg": 2.0,
+        "grf_rms_N": 10.0,
+    }
+
+
+def test_moco_3d_section_joins_the_two_runs_and_states_the_ratio():
+    """Moco's and ocpkit's 3-D solves are measured by two runs; the page shows both in one table,
+    the ratio per study, and says a capped Moco solve gives a lower bound."""
+    rep = _report_module()
+    entry = {"command": "python benchmarks/moco_3d.py", "machine": {"cores": 2, "cpu": "X", "date": "d", "load": [0]}}
+    ours = {**entry, "figures": {"rows": [_row("ocpkit torque (radau3, 57 intervals)", 50.0)]}}
+    data = {"benchmarks": {"moco_3d": ours}}
+    only_ours = rep.render_moco_3d_all(data)
+    assert "ocpkit torque" in only_ours and "not run for this report" in only_ours and "Wall-time ratio" not in only_ours
+    moco = {**entry, "figures": {"rows": [_row("Moco torque (CasADi, LGR-3)", 1500.0, success=False, threads=2)]}}
+    data["benchmarks"]["moco_3d_moco"] = moco
+    page = rep.render_moco_3d_all(data)
+    assert "torque-driven **30.0×** (Moco stopped unconverged: a lower bound)" in page
+    block = rep.readme_block({**data, "machine": {}})
+    assert "ratio Moco / ocpkit ≥ 30×" in block
+
+
+def test_scrub_replaces_this_machines_paths():
+    rep = _report_module()
+    s = rep.scrub({"a": [f"{rep.ROOT}/docs/x.md", f"{Path.home()}/.cache/ocpkit/y"]})
+    assert s == {"a": ["./docs/x.md", "~/.cache/ocpkit/y"]}
+    assert rep.scrub_folder({"f": "/some/where/run/task"}, "/some/where/run") == {"f": "DIR/task"}
