@@ -141,10 +141,11 @@ def machine_table(m: dict[str, Any]) -> str:
 # running
 
 
-def run_benchmark(name: str, nice: int, extra: list[str] | None = None) -> dict[str, Any]:
+def run_benchmark(name: str, nice: int, extra: list[str] | None = None, verbose: bool = False) -> dict[str, Any]:
     """Run one benchmark script with ``--json``; its figures, command line, output and machine.
 
-    ``extra``: more arguments for the script (``--bench-args NAME=ARGS``), recorded in the command.
+    ``extra``: more arguments for the script (``--bench-args NAME=ARGS``), recorded in the command;
+    ``verbose``: pass the script's output on to stderr while it runs.
     """
     script, args, _ = BENCHMARKS[name]
     args = [*args, *(extra or [])]
@@ -154,7 +155,16 @@ def run_benchmark(name: str, nice: int, extra: list[str] | None = None) -> dict[
         if nice:
             cmd = ["nice", "-n", str(nice), *cmd]
         print(f"[report] {name}: {' '.join(cmd[-len(args) - 3 :])} …", file=sys.stderr, flush=True)
-        p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        if verbose:  # the script's output as it comes (a long benchmark can be watched)
+            lines = []
+            with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT) as q:
+                assert q.stdout is not None
+                for line in q.stdout:
+                    sys.stderr.write(f"[{name}] {line}")
+                    lines.append(line)
+            p = subprocess.CompletedProcess(cmd, q.returncode, "".join(lines), "")
+        else:
+            p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if not out.is_file():
             sys.stderr.write(p.stdout[-4000:] + p.stderr[-4000:])
             raise SystemExit(f"report: benchmark {name} wrote no figures (exit {p.returncode})")
@@ -657,6 +667,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", help="data file (default docs/benchmarks.json)")
     ap.add_argument("--readme", help="README to update (default README.md; not with --quick unless given)")
     ap.add_argument("--nice", type=int, default=0, help="run the benchmarks with nice -n N")
+    ap.add_argument("--verbose", action="store_true", help="show each benchmark's output while it runs")
     ap.add_argument(
         "--bench-args",
         action="append",
@@ -689,7 +700,7 @@ def main(argv: list[str] | None = None) -> int:
     if names or a.paper or "machine" not in data:
         data["machine"] = machine()
     for name in names:
-        data["benchmarks"][name] = run_benchmark(name, a.nice, extra.get(name))
+        data["benchmarks"][name] = run_benchmark(name, a.nice, extra.get(name), a.verbose)
         if data_path:  # after each benchmark: a later failure keeps what was measured
             Path(data_path).write_text(json.dumps(scrub(data), indent=1) + "\n")
     if a.paper:
