@@ -9,7 +9,8 @@ it, then solves ocpkit's task (guess: bound midpoints + reference coordinates, a
 Hermite–Simpson (Moco's own transcription here), and prints wall times, iterations, objectives
 and the tracking errors of every solution against the (unfiltered) reference data.
 
-    .venv/bin/python benchmarks/moco_2d.py [--skip-moco] [--moco-max-iter N] [--nodes 51] [--json FILE]
+    .venv/bin/python benchmarks/moco_2d.py [--skip-moco] [--moco-max-iter N] [--moco-threads N] [--nodes 51]
+        [--json FILE]
         [--transcriptions backward-euler,hermite-simpson]
 
 Moco writes its helper files into a temporary folder, not into the repository.
@@ -68,7 +69,7 @@ def errors(t, q: dict, tg, grf: dict) -> dict:
     return {"coord_rms_deg": float(np.degrees(rot)), "trans_rms_mm": float(1e3 * tra), "grf_rms_N": float(gr)}
 
 
-def run_moco(max_iter: int = 1000):
+def run_moco(max_iter: int = 1000, threads: int | None = None):
     import opensim as osim
 
     d = _data_dir()
@@ -157,6 +158,8 @@ def run_moco(max_iter: int = 1000):
         solver.set_optim_convergence_tolerance(1e-4)
         solver.set_optim_constraint_tolerance(1e-4)
         solver.set_optim_max_iterations(int(max_iter))
+        if threads is not None:  # Moco's `parallel`: 0 serial, 1 one thread per core, N > 1 N threads
+            solver.set_parallel(0 if threads == 1 else int(threads))
         t0 = time.perf_counter()
         sol = study.solve()
         wall = time.perf_counter() - t0
@@ -178,6 +181,7 @@ def run_moco(max_iter: int = 1000):
         grf = {n: tab.getDependentColumn(n).to_numpy() for n in GRF}
         return {
             "name": "Moco (CasADi, Hermite-Simpson)",
+            "threads": threads if threads is not None else os.cpu_count(),
             "wall": wall,
             "iterations": sol.getNumIterations(),
             "objective": sol.getObjective(),
@@ -246,6 +250,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--skip-moco", action="store_true", help="only ocpkit")
     ap.add_argument("--moco-max-iter", type=int, default=1000)
+    ap.add_argument(
+        "--moco-threads", type=int, default=None, help="threads of Moco's parallel evaluation (default: one per core)"
+    )
     ap.add_argument("--nodes", type=int, default=51)
     ap.add_argument(
         "--transcriptions",
@@ -263,7 +270,7 @@ def main(argv=None) -> int:
         have_osim = False
     if have_osim and not args.skip_moco:
         print("solving Moco gaitTracking (this takes minutes) ...", flush=True)
-        rows.append(run_moco(args.moco_max_iter))
+        rows.append(run_moco(args.moco_max_iter, args.moco_threads))
     elif not have_osim:
         print("opensim not installed: Moco part skipped", flush=True)
     for tr in args.transcriptions.split(","):

@@ -47,15 +47,16 @@ BENCHMARKS: dict[str, tuple[str, list[str], str]] = {
     "small_tasks": ("small_tasks.py", [], "small tasks (double integrator, pendulum swing-up)"),
     "skeleton": ("skeleton.py", [], "the generated runMaD skeleton vs OpenSim"),
     "runmad_model": ("runmad_model.py", [], "the composed runMaD model, per component"),
-    "tasks": ("tasks.py", ["--starts", "1"], "the main job with one standing start"),
+    "tasks": ("tasks.py", ["--starts", "1"], "the main job with one standing start (its own run)"),
     "moco_2d": ("moco_2d.py", [], "OpenSim Moco's 2-D walking example, Moco vs ocpkit"),
     "osim_model": ("osim_model.py", [], "the osim model of Moco's 3-D walking model, per component"),
     "moco_3d": ("moco_3d.py", ["--ocpkit-only"], "Moco's 3-D walking example: ocpkit's two solves"),
     "moco_3d_moco": ("moco_3d.py", ["--moco-only"], "Moco's 3-D walking example: Moco's own two solves (hours)"),
 }
 QUICK = ["small_tasks"]
-#: run only when named with ``--only`` (Moco's 3-D solves take hours on a small machine)
-SLOW = ["moco_3d_moco"]
+#: run only when named with ``--only``: Moco's 3-D solves take hours on a small machine; the main
+#: job with one start repeats what ``--paper DIR`` reads from a run of the main job itself
+SLOW = ["moco_3d_moco", "tasks"]
 TEMPLATE = HERE / "report_template.md"
 README_BEGIN, README_END = "<!-- figures:begin -->", "<!-- figures:end -->"
 PICTURE_BEGIN, PICTURE_END = "<!-- picture:begin -->", "<!-- picture:end -->"
@@ -344,8 +345,9 @@ def render_moco_2d(e: dict[str, Any]) -> str:
         "|---|---:|---:|---:|---|---:|---:|---:|",
     ]
     for r in rows:
+        threads = f", {r['threads']} thread{'s' if r['threads'] != 1 else ''}" if r.get("threads") else ""
         t.append(
-            f"| {r['name']} | {_f(r['wall'])} s | {r['iterations']} | {_f(r['objective'], '.4f')} | "
+            f"| {r['name']}{threads} | {_f(r['wall'])} s | {r['iterations']} | {_f(r['objective'], '.4f')} | "
             f"{'yes' if r['success'] else 'no'} | {_f(r['coord_rms_deg'], '.2f')} | {_f(r['trans_rms_mm'])} | "
             f"{_f(r['grf_rms_N'])} |"
         )
@@ -463,6 +465,8 @@ def render_page(data: dict[str, Any], template: str) -> str:
         e = data.get("benchmarks", {}).get(name)
         if not e:
             script = BENCHMARKS[name][0]
+            if name in SLOW:
+                return f"*Not measured in this report: run `python benchmarks/report.py --reuse --only {name}`.*"
             return f"*Not measured in this report: run `python benchmarks/{script}` (or `benchmarks/report.py`).*"
         return _measured(e) + "\n\n" + RENDER[name](e)
 
