@@ -2,13 +2,14 @@
 
 Run:  .venv/bin/python benchmarks/markertracking.py --out DIR [--tasks NAME ...] [--starts 10]
                                                    [--guess data|standing] [--report-only]
-Runs the marker-tracking pipeline (ocpkit_markertracking.pipeline: standing by marker and by
-angle tracking from random starts, then straight running, curved running and the v-cut by both,
-each from its standing result) into DIR (resuming what is there), writes DIR/report.md, and
-prints one line per simulation from the files it wrote: status, iterations, wall and CPU time,
-objective, and the RMSE against the measured markers (mm), the measured GRF (BW%), the
-inverse-kinematics angles (deg) and pelvis translations (mm).  The last lines are the
-inverse-kinematics marker errors (IK markers against measured ones) of each trial window.
+Runs the marker-tracking pipeline (``ocpkit run markertracking``, ocpkit_markertracking.pipeline:
+standing by marker and by angle tracking from random starts, then straight running, curved
+running and the v-cut by both, each from its standing result) into DIR (resuming what is there),
+writes DIR/report.md, and prints one line per simulation from the files it wrote (result.json,
+multistart.json, metrics.json): status, iterations, wall and CPU time, objective, and the RMSE
+against the measured markers (mm), the measured GRF (BW%), the inverse-kinematics angles (deg)
+and pelvis translations (mm).  The last lines are the inverse-kinematics marker errors (IK
+markers against measured ones) of each trial window, from report.md.
 """
 
 from __future__ import annotations
@@ -22,12 +23,19 @@ from ocpkit_markertracking.pipeline import GUESSES, SIMULATIONS, run
 from ocpkit_markertracking.report import write_report
 
 
+def _read(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", required=True)
     ap.add_argument("--tasks", nargs="*", default=None)
-    ap.add_argument("--starts", type=int, default=10)
-    ap.add_argument("--guess", choices=GUESSES, default="data")
+    ap.add_argument("--starts", type=int, default=None)
+    ap.add_argument("--guess", choices=GUESSES, default=None)
     ap.add_argument("--report-only", action="store_true")
     a = ap.parse_args()
     out = Path(a.out)
@@ -36,30 +44,36 @@ def main() -> None:
         write_report(out)
         status = 0
     else:
-        status = run(out, tasks=a.tasks, starts=a.starts, guess=a.guess, quiet=True)
+        resume = out.exists() and any(out.iterdir())
+        try:
+            status = run(out, tasks=a.tasks, starts=a.starts, guess=a.guess, resume=resume, quiet=True)
+        except KeyboardInterrupt:
+            status = 130
     total = time.perf_counter() - t0
     print(
         f"{'simulation':24s} {'status':>6s} {'iters':>6s} {'wall s':>8s} {'cpu s':>8s} {'objective':>10s} "
         f"{'marker mm':>9s} {'GRF BW%':>8s} {'angle deg':>9s} {'transl mm':>9s}"
     )
+    nan = float("nan")
     for name in SIMULATIONS:
-        f = out / name / "metrics.json"
-        if not f.exists():
+        r = _read(out / name / "result.json")
+        if not r:
             continue
-        m = json.loads(f.read_text())
-        wall = m["wall_time"]
-        if "multistart" in m:  # the batch's wall time, not only the best start's
-            wall = m["multistart"]["wall_time"]
+        m = _read(out / name / "metrics.json").get("metrics", {})
+        wall = r["wall_time"]
+        ms = _read(out / name / "multistart.json")
+        if ms:  # the batch's wall time, not only the best start's
+            wall = ms["wall_time"]
         print(
-            f"{name:24s} {m['status']:6d} {m['iterations']:6d} {wall:8.1f} {m['cpu_time']:8.1f} "
-            f"{m['objective']:10.4g} {m['marker_mm']:9.2f} {m['grf_bw_percent']:8.2f} {m['angle_deg']:9.2f} "
-            f"{m['translation_mm']:9.2f}"
+            f"{name:24s} {r['status']:6d} {r['iterations']:6d} {wall:8.1f} {r.get('cpu_time', nan):8.1f} "
+            f"{r['objective']:10.4g} {m.get('rmse_marker_mm', nan):9.2f} {m.get('rmse_grf_bw_percent', nan):8.2f} "
+            f"{m.get('rmse_angle_deg', nan):9.2f} {m.get('rmse_translation_mm', nan):9.2f}"
         )
     rep = (out / "report.md").read_text() if (out / "report.md").exists() else ""
     for line in rep.splitlines():
         if "inverse kinematics |" in line:
             cells = [c.strip() for c in line.strip("|").split("|")]
-            print(f"{cells[0]:40s} marker RMSE {cells[5]} mm")
+            print(f"{cells[0]:40s} marker RMSE {cells[1]} mm")
     print(f"total {total:.1f} s (exit status {status})")
 
 

@@ -1,34 +1,38 @@
-"""``python -m ocpkit_markertracking --out DIR``: the eight simulations, metrics and report."""
+"""``python -m ocpkit_markertracking --out DIR``: the eight simulations, metrics and report
+(the pipeline ``markertracking``: ``ocpkit run markertracking`` with the option ``--guess``)."""
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 from ocpkit.errors import OcpkitError
 
 
 def main(argv=None) -> int:
+    import argparse
+
     from .pipeline import GUESSES, SIMULATIONS, run
 
     p = argparse.ArgumentParser(
         prog="python -m ocpkit_markertracking",
         description="Marker and GRF tracking of Participant_02 (Nitschke et al. 2023): "
         "two standing problems, then three motions by marker and by angle "
-        "tracking, metrics, OpenSim files, figures and OUT/report.md.",
+        "tracking, metrics, OpenSim files, figures and OUT/report.md "
+        "(the pipeline `ocpkit run markertracking`).",
     )
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (empty unless --resume)")
     p.add_argument("--tasks", nargs="*", metavar="NAME", help=f"only these ({', '.join(SIMULATIONS)})")
-    p.add_argument("--starts", type=int, default=10, help="random starts of each standing problem (default 10)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--starts", type=int, help="random starts of each standing problem (default: the pipeline's, 10)")
+    p.add_argument("--seed", type=int, help="seed of the first start (default 0)")
     p.add_argument(
         "--guess",
         choices=GUESSES,
-        default="data",
-        help="motion initial guess: data (default) or standing (the reference's)",
+        help="motion initial guess: data (standing muscles, the trial's kinematics) or standing "
+        "(the standing solution at every node, the reference's); default: the pipeline file's",
     )
+    p.add_argument("--resume", action="store_true", help="continue an existing output folder")
     p.add_argument("--report-only", action="store_true", help="only write metrics, files and report.md")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no live progress")
     a = p.parse_args(argv)
     try:
         if a.report_only:
@@ -36,7 +40,9 @@ def main(argv=None) -> int:
 
             print(write_report(a.out))
             return 0
-        return run(a.out, tasks=a.tasks, starts=a.starts, seed=a.seed, guess=a.guess, quiet=a.quiet)
+        return run(
+            a.out, tasks=a.tasks, starts=a.starts, seed=a.seed, guess=a.guess, resume=a.resume, quiet=a.quiet
+        )
     except OcpkitError as e:
         print(f"ocpkit: error: {e}", file=sys.stderr)
         return 2

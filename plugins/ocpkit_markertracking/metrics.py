@@ -9,7 +9,6 @@ them.  :func:`ik_marker_error` gives the inverse-kinematics reference (IK marker
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
@@ -105,50 +104,42 @@ def _cycle(data, trial):
     return motion_window(data_file(f"{data}/events.csv"), trial, "measured")
 
 
-COLUMNS = (
-    ("marker_mm", "markers (mm)"),
-    ("grf_bw_percent", "GRF (BW%)"),
-    ("angle_deg", "angles (deg)"),
-    ("translation_mm", "pelvis translations (mm)"),
-)
-
-
-def report_table(rows: list[dict]) -> str:
-    """Markdown table: one row per simulation (``name``, ``status``, ``iterations``, ``wall_time``,
-    ``objective`` and the :func:`simulation_errors` keys)."""
-    head = (
-        "| simulation | status | iterations | wall (s) | objective | "
-        + " | ".join(c for _, c in COLUMNS)
-        + " | marker distance mean ± SD (mm) |"
-    )
-    lines = [head, "|" + "---|" * (6 + len(COLUMNS))]
-    for r in rows:
-        pm = r.get("marker_mm_per_marker", {})
-        vals = [
-            f"{r[k]:.2f}" if isinstance(r.get(k), (int, float)) and not math.isnan(r[k]) else "–" for k, _ in COLUMNS
-        ]
-        lines.append(
-            f"| {r['name']} | {r.get('status', '–')} | {r.get('iterations', '–')} | "
-            f"{r['wall_time']:.0f} | {r['objective']:.4g} | "
-            if "wall_time" in r
-            else f"| {r['name']} | – | – | – | – | "
-        )
-        lines[-1] += " | ".join(vals) + (f" | {pm['mean']:.1f} ± {pm['sd']:.1f} |" if pm else " | – |")
-    return "\n".join(lines) + "\n"
-
-
 MT_TERMS = ("track-markers", "track-coordinates", "track-grf")
+
+
+def tracking_options(spec: dict) -> tuple[str, str, object]:
+    """(data folder, trial, window) of a resolved marker-tracking task ``spec`` (its first
+    marker-tracking objective's options; window default ``"cycle"``)."""
+    for o in (spec or {}).get("objectives", []) or []:
+        if o.get("term") in MT_TERMS:
+            opt = o.get("options") or {}
+            return str(opt.get("data")), str(opt.get("trial")), opt.get("window", "cycle")
+    raise OcpkitError(f"task {spec.get('name')!r}: no marker, coordinate or GRF tracking term")
+
+
+def spec_task(result):
+    """The built task ``result`` was solved from (its resolved ``task_spec``: a motion with the
+    ``cp_offset`` model option it had); the model is built once per process and options."""
+    from ocpkit.postprocess import model_for
+    from ocpkit.task import Task, build_task
+
+    spec = result.task_spec or {}
+    task = Task(name=str(spec.get("name", result.task)), spec=spec, source=f"result {result.task}")
+    return build_task(task, model=model_for(result))
 
 
 def metrics_from_spec(result, spec: dict) -> dict | None:
     """:func:`simulation_errors` of ``result`` from its resolved task ``spec`` (a task-file dict,
     e.g. ``result.task_spec``, with the ``cp_offset`` model option of a motion); None when the
     task tracks no marker-tracking data.  Flat ``name → float`` for a result-metrics hook."""
-    from ocpkit.task import Task, build_task
-
     if not spec or not any(o.get("term") in MT_TERMS for o in spec.get("objectives", [])):
         return None
-    task = build_task(Task(name=str(spec.get("name", result.task)), spec=spec, source=f"result {result.task}"))
+    if spec is not result.task_spec:
+        from ocpkit.task import Task, build_task
+
+        task = build_task(Task(name=str(spec.get("name", result.task)), spec=spec, source=f"result {result.task}"))
+    else:
+        task = spec_task(result)
     e = simulation_errors(task, result)
     return {
         "rmse_marker_mm": e["marker_mm"],

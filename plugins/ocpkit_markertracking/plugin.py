@@ -35,8 +35,32 @@ def ocpkit_tasks():
     return {p.stem: p for p in sorted((HERE / "tasks").glob("*.toml"))}
 
 
-# Result hooks of the application split (ocpkit.hookspecs ocpkit_result_metrics/_files): inert
-# until those specifications are present; they need the resolved task (result.task_spec).
+@hookimpl
+def ocpkit_pipelines():
+    return {p.stem: p for p in sorted((HERE / "pipelines").glob("*.toml"))}
+
+
+def _data_guess(task, result, nlp, **options):
+    """Guess builder ``markertracking-data`` (a pipeline task's ``from_guess``): the standing
+    ``result``'s muscle states and controls with the trial's kinematics and GRF (:func:`.guess.data_guess`)."""
+    from .guess import data_guess
+
+    return data_guess(task, result, nlp, **options)
+
+
+@hookimpl
+def ocpkit_guesses():
+    return {"markertracking-data": _data_guess}
+
+
+@hookimpl
+def ocpkit_report_sections(out, results):
+    from .report import sections
+
+    return sections(out, results)
+
+
+# Result hooks: they need the resolved task (result.task_spec).
 @hookimpl
 def ocpkit_result_metrics(result, spec):
     from .metrics import metrics_from_spec

@@ -233,8 +233,10 @@ def prepare_guess(
     Parameters
     ----------
     task : ocpkit.task.Task
-    guess : Result, optional
-        Use this result instead of the one the task names.
+    guess : Result or callable, optional
+        Use this result instead of the one the task names; a callable ``guess(task, nlp)``
+        builds the start (an NLP vector, a Result or named trajectories), e.g. a pipeline's
+        :class:`ocpkit.pipeline.BuiltGuess`.
     nlp : NLP, optional
         The task's NLP, if already assembled (random and adjusted guesses need one; without it
         one is assembled here).
@@ -246,7 +248,10 @@ def prepare_guess(
     g = task.guess
     kind = g.get("type", "neutral")
     z: Any = guess
-    if guess is None:
+    if callable(guess) and not isinstance(guess, (Result, np.ndarray, dict)):
+        nlp = nlp or task.transcription.assemble(task.problem)
+        z = guess(task, nlp)
+    elif guess is None:
         if kind == "result":
             z = Result.load(g["path"])
         elif kind == "task":

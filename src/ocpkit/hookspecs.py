@@ -105,6 +105,23 @@ def ocpkit_data_readers() -> dict[str, Callable[..., "object"]]:
     """
 
 
+@hookspec
+def ocpkit_guesses() -> dict[str, Callable[..., "object"]]:
+    """Guess builders by name: initial guesses made from another task's result (a pipeline
+    task's ``from_guess``, docs/pipelines.md).
+
+    Returns
+    -------
+    dict
+        ``name → builder(task, result, nlp, **options)``: ``task`` the built task to start
+        (:class:`ocpkit.task.Task`), ``result`` the ``from`` task's :class:`ocpkit.results.Result`,
+        ``nlp`` the task's assembled NLP, ``options`` the rest of the ``from_guess`` table.  The
+        builder returns an NLP vector ``(nlp.n,)``, a Result or named trajectories
+        (``{"x", "u", "params"}``, see :func:`ocpkit.guess.initial_guess`); the task's
+        ``[initial_guess]`` offsets, ``advance`` and ``time_scale`` are applied to it.
+    """
+
+
 # ------------------------------------------------------------------ command line
 @hookspec
 def ocpkit_add_commands(subparsers: "argparse._SubParsersAction") -> None:

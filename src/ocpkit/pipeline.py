@@ -12,6 +12,9 @@ validates a file into a :class:`Pipeline`; :func:`run_pipeline` solves it into `
   being solved (:class:`EarlyStart`);
 * a task with ``restart_from`` is solved once more from that task's result when that one has
   the lower objective (:func:`restart_from`);
+* a task with ``from_params`` takes values of its overrides from parameters of its ``from``
+  task's result (:func:`resolve_from_params`); with ``from_guess`` its initial guess is built
+  from that result by a registered guess builder (hook ``ocpkit_guesses``, :class:`BuiltGuess`);
 * ``--resume`` skips converged tasks and continues unconverged ones from their iterates;
   Ctrl-C stops every solve, each saves its iterate, and KeyboardInterrupt is raised.
 """
@@ -19,6 +22,7 @@ validates a file into a :class:`Pipeline`; :func:`run_pipeline` solves it into `
 from __future__ import annotations
 
 import concurrent.futures as cf
+import inspect
 import json
 import os
 import signal
@@ -33,7 +37,8 @@ from .errors import OcpkitError, TaskError
 from .forking import ForkExecutor
 from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
 from .run import distinct_results, multistart, run_task
-from .task import load_task
+from .task import TOP_KEYS as TASK_FILE_KEYS
+from .task import load_task, merge
 
 #: Where the iterate that started an ``early`` task is saved, inside its parent's folder.
 EARLY_FOLDER = "early-iterate"
@@ -55,6 +60,8 @@ TASK_KEYS = {
     "group",
     "early",
     "restart_from",
+    "from_params",
+    "from_guess",
 }
 
 
@@ -77,13 +84,104 @@ class PipelineTask:
     group: str | None = None
     early: dict | None = None
     restart_from: str | None = None
+    from_params: dict = field(default_factory=dict)  # dotted override key → parameter name
+    from_guess: dict | None = None  # {"type": builder name, **options}
+    source: str = "<pipeline>"  # the pipeline file (for error messages)
 
     def __post_init__(self):
         self.task = self.task or self.name
 
-    def load(self, build: bool = True):
-        """The task, with this entry's overrides."""
-        return load_task(self.task, overrides=self.overrides or None, build=build)
+    def load(self, build: bool = True, values: dict | None = None):
+        """The task, with this entry's overrides and ``values`` (``{dotted key: value}``, the
+        resolved ``from_params``, :func:`resolve_from_params`) merged into them."""
+        over = dict(self.overrides or {})
+        for key, v in (values or {}).items():
+            over = merge(over, nested(key, v))
+        return load_task(self.task, overrides=over or None, build=build)
+
+
+def nested(key: str, value: Any) -> dict:
+    """``"a.b.c", v`` → ``{"a": {"b": {"c": v}}}`` (a dotted override key as a table)."""
+    out: Any = value
+    for part in reversed(key.split(".")):
+        out = {part: out}
+    return out
+
+
+def _has_path(d: dict, key: str) -> bool:
+    for part in key.split("."):
+        if not isinstance(d, dict) or part not in d:
+            return False
+        d = d[part]
+    return True
+
+
+def _plain(v: Any) -> Any:
+    """A parameter value as TOML-like data: numbers as float, arrays as lists of floats."""
+    import numpy as np
+
+    a = np.asarray(v, dtype=float)
+    return float(a) if a.ndim == 0 else a.tolist()
+
+
+def resolve_from_params(pt: PipelineTask, parent: Result, where: str | os.PathLike = "") -> dict:
+    """The values of ``pt.from_params``: ``{dotted override key: value}`` taken from the
+    parameters (``Result.params``) of ``parent``, its ``from`` task's result.
+
+    Raises
+    ------
+    PipelineError
+        One line naming the pipeline file, the task and the key when ``parent`` has no such
+        parameter (or it is not a number).
+    """
+    out = {}
+    for key, pname in pt.from_params.items():
+        v = parent.params.get(pname)
+        if v is None:
+            known = ", ".join(sorted(parent.params)) or "none"
+            raise PipelineError(
+                f"{pt.source}: task {pt.name!r}: from_params {key!r}: the result of {pt.parent!r}"
+                f"{f' in {where}' if where else ''} has no parameter {pname!r} (parameters: {known})"
+            )
+        try:
+            out[key] = _plain(v)
+        except (TypeError, ValueError):
+            raise PipelineError(
+                f"{pt.source}: task {pt.name!r}: from_params {key!r}: parameter {pname!r} of {pt.parent!r} "
+                f"is not a number ({v!r})"
+            ) from None
+    return out
+
+
+class BuiltGuess:
+    """An initial guess built from a result by a registered guess builder (``from_guess``).
+
+    Passed as ``guess`` to :func:`ocpkit.run.run_task`; :func:`ocpkit.guess.prepare_guess`
+    calls it with the task and its NLP: ``builder(task, result, nlp, **options)``, where
+    ``builder`` is what the hook ``ocpkit_guesses`` registered under ``name``.  It returns an
+    NLP vector ``(n,)``, a Result or named trajectories (see :func:`ocpkit.guess.initial_guess`);
+    the task's ``[initial_guess]`` offsets, ``advance`` and ``time_scale`` are applied to it.
+    """
+
+    def __init__(self, name: str, result: Result, options: dict | None = None, where: str = ""):
+        self.name, self.result, self.options, self.where = name, result, dict(options or {}), where
+
+    def __call__(self, task, nlp):
+        from .plugins import registry
+
+        builder = registry().get("guesses", self.name)
+        try:
+            inspect.signature(builder).bind(task, self.result, nlp, **self.options)
+        except TypeError as e:
+            raise PipelineError(
+                f"{self.where}guess builder {self.name!r}: bad options {sorted(self.options)}: {e}"
+            ) from None
+        except ValueError:  # no signature to check (a builtin): let the call decide
+            pass
+        z = builder(task, self.result, nlp, **self.options)
+        if z is None:
+            raise PipelineError(f"{self.where}guess builder {self.name!r} returned no guess")
+        return z
 
 
 @dataclass
@@ -209,13 +307,69 @@ def parse_pipeline(spec: dict, source: str = "<pipeline>", base: Path | None = N
             if parent is None:
                 raise PipelineError(f"{src}: {where}: early needs from")
         restart = _str(src, f"{where}: field restart_from", d["restart_from"]) if "restart_from" in d else None
+        from_params = d.get("from_params", {})
+        if not isinstance(from_params, dict) or not all(
+            isinstance(k, str) and all(k.split(".")) and isinstance(v, str) and v for k, v in from_params.items()
+        ):
+            raise PipelineError(
+                f"{src}: {where}: field from_params must be a table of override keys (dotted, e.g. "
+                f'"model_options.x") to parameter names of the from task\'s result; got {from_params!r}'
+            )
+        if from_params and parent is None:
+            raise PipelineError(f"{src}: {where}: from_params needs from")
+        for key in from_params:
+            if _has_path(overrides, key):
+                raise PipelineError(f"{src}: {where}: from_params {key!r} is also set in overrides")
+            if key.split(".")[0] not in TASK_FILE_KEYS:
+                raise PipelineError(
+                    f"{src}: {where}: from_params {key!r}: {key.split('.')[0]!r} is no field of a task file"
+                )
+        from_guess = d.get("from_guess")
+        if from_guess is not None and parent is None:
+            raise PipelineError(f"{src}: {where}: from_guess needs from")
+        if from_guess is not None:
+            if isinstance(from_guess, str):
+                from_guess = {"type": from_guess}
+            if not isinstance(from_guess, dict) or not isinstance(from_guess.get("type"), str):
+                raise PipelineError(
+                    f"{src}: {where}: field from_guess must be a guess builder's name or a table with "
+                    f"type = NAME and its options; got {from_guess!r}"
+                )
+            from .plugins import registry
+
+            known = registry().entries["guesses"]
+            if from_guess["type"] not in known:
+                raise PipelineError(
+                    f"{src}: {where}: from_guess: unknown guess builder {from_guess['type']!r} "
+                    f"(registered: {', '.join(sorted(known)) or 'none'})"
+                )
+        if from_params and early is not None:
+            raise PipelineError(
+                f"{src}: {where}: from_params cannot be combined with early (the from task's parameters "
+                "are not final while it is solved)"
+            )
         if starts is not None and (parent is not None or group is not None):
             raise PipelineError(f"{src}: {where}: a multi-start task (starts) takes no from and no group")
         if distinct is not None and parent is None:
             raise PipelineError(f"{src}: {where}: distinct needs from (a multi-start task)")
         seen[tname] = i
         tasks.append(
-            PipelineTask(tname, ref, overrides, parent, starts, seed, list(exclude), distinct, group, early, restart)
+            PipelineTask(
+                tname,
+                ref,
+                overrides,
+                parent,
+                starts,
+                seed,
+                list(exclude),
+                distinct,
+                group,
+                early,
+                restart,
+                dict(from_params),
+                from_guess,
+                src,
+            )
         )
     pl = Pipeline(name, tasks, str(spec.get("description", "")), report, src)
     by = {t.name: t for t in tasks}
@@ -296,7 +450,7 @@ def restart_from(
     first = Result.load(out / name)
     if "solves" in first.extra:
         return {"skipped": True}
-    task = pt.load()
+    task = pt.load(values=task_values(pt, out, prev=first))
     task.guess = {"type": "result"}
     print(f"[{label}] {name}: solving again from {parent} …", file=stream, flush=True)
     again = run_task(task, out / name / "restart", guess=Result.load(out / parent), quiet=quiet)
@@ -304,6 +458,8 @@ def restart_from(
         raise KeyboardInterrupt
     better = again.success and again.objective < first.objective - 1e-6 * abs(first.objective)  # not rounding
     kept, other = (again, first) if better else (first, again)
+    if "from_params" in first.extra:
+        kept.extra.setdefault("from_params", first.extra["from_params"])
     kept.extra["solves"] = [
         {
             "from": pt.parent if s is first else parent,
@@ -346,17 +502,27 @@ def _solve_task(
     name = pt.name
     folder = out / name
     prev = Result.load(folder) if (folder / RESULT_JSON).exists() else None
-    task = pt.load()
     if parent is not None and prev is None and not (out / parent / RESULT_JSON).exists():
         raise OcpkitError(f"{name}: needs the result of {parent} in {out / parent}")
-    guess = prev if prev is not None else (Result.load(out / parent) if parent is not None else None)
+    source = Result.load(out / parent) if parent is not None and (out / parent / RESULT_JSON).exists() else None
+    values = task_values(pt, out, source, prev)
+    for key, v in values.items():
+        print(f"[{label}] {name}: {key} = {v!r} (parameter {pt.from_params[key]} of {pt.parent})", file=stream)
+    task = pt.load(values=values)
+    guess: Any = prev if prev is not None else source
     if prev is not None:
         # continue from the saved iterate: no offsets (they were applied the first time)
         task.guess = {"type": "result"}
+    elif source is not None and pt.from_guess is not None:
+        opts = {k: v for k, v in pt.from_guess.items() if k != "type"}
+        guess = BuiltGuess(pt.from_guess["type"], source, opts, where=f"{pt.source}: task {name!r}: ")
     guesses = None
     k = pt.distinct if pt.distinct is not None else int(task.spec.get("continuation", {}).get("starts", 1))
     if prev is None and parent is not None and continuation and k > 1 and (out / parent / "multistart.json").exists():
         guesses = distinct_results(out / parent, k, exclude=exclude or ())  # the best first
+        if pt.from_guess is not None:
+            opts = {k: v for k, v in pt.from_guess.items() if k != "type"}
+            guesses = [BuiltGuess(pt.from_guess["type"], g, opts, where=f"{pt.source}: task {name!r}: ") for g in guesses]
         print(
             f"[{label}] {name}: coarse stage from {len(guesses)} distinct {parent} solutions: "
             + ", ".join(g.extra["source"] for g in guesses),
@@ -383,7 +549,30 @@ def _solve_task(
             "folder": str(out / parent),
         }
         res.save(folder)
+    if values or (prev is None and pt.from_guess is not None):
+        if values:
+            res.extra["from_params"] = values
+        if prev is None and pt.from_guess is not None:
+            res.extra["from_guess"] = {**pt.from_guess, "from": parent}
+        res.save(folder)
     return res
+
+
+def task_values(pt: PipelineTask, out: Path, source: Result | None = None, prev: Result | None = None) -> dict:
+    """The resolved ``from_params`` of pipeline task ``pt`` in the output folder ``out``: from
+    its ``from`` task's result (``source``, else ``out/<from>``), or, when that is gone, the
+    values its own saved result ``prev`` recorded (``extra["from_params"]``)."""
+    if not pt.from_params:
+        return {}
+    assert pt.parent is not None  # from_params needs from (checked when loading)
+    folder = out / pt.parent
+    if source is None and (folder / RESULT_JSON).exists():
+        source = Result.load(folder)
+    if source is not None:
+        return resolve_from_params(pt, source, folder)
+    if prev is not None and set(prev.extra.get("from_params", {})) == set(pt.from_params):
+        return dict(prev.extra["from_params"])
+    raise OcpkitError(f"{pt.name}: needs the result of {pt.parent} in {folder} (for from_params)")
 
 
 def _row(res: Result) -> dict:

@@ -18,7 +18,17 @@ import pluggy
 from . import hookspecs
 from .errors import PluginError
 
-KINDS = ("models", "components", "objectives", "constraints", "transcriptions", "tasks", "pipelines", "data_readers")
+KINDS = (
+    "models",
+    "components",
+    "objectives",
+    "constraints",
+    "transcriptions",
+    "tasks",
+    "pipelines",
+    "data_readers",
+    "guesses",
+)
 
 
 #: Name of the core's internal plugin (:mod:`ocpkit.commands`) in the plugin manager.
@@ -47,7 +57,7 @@ class Registry:
             return self.entries[kind][name].factory
         except KeyError:
             known = ", ".join(sorted(self.entries[kind])) or "none"
-            what = {"data_readers": "data reader for files"}.get(kind, kind[:-1])
+            what = {"data_readers": "data reader for files", "guesses": "guess builder"}.get(kind, kind[:-1])
             hint = ""
             if self.broken:
                 hint = f"; disabled plugins: {', '.join(sorted(self.broken))} (see `ocpkit plugins`)"
