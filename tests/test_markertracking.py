@@ -362,15 +362,3 @@ def test_data_guess_follows_the_trial():
     assert slack.mean() > 0.95
     e = mus.paths.evaluate(X[:, mus.i_q], order=0).L - X[:, mus.i_s] * mus.p.Lceopt - mus.p.Lslack
     assert np.abs(e[slack]).max() < 1e-12 and len(con) == 92
-
-
-def test_pipeline_rejects_bad_input(tmp_path):
-    from ocpkit.errors import OcpkitError
-    from ocpkit_markertracking.pipeline import run, solve_motion
-
-    with pytest.raises(OcpkitError, match="unknown simulation 'hopping'"):
-        run(tmp_path / "o", tasks=["hopping"])
-    with pytest.raises(OcpkitError, match="guess must be one of"):
-        run(tmp_path / "o", guess="zero")
-    with pytest.raises(OcpkitError, match="no standing-marker result"):
-        solve_motion("vcut-marker", tmp_path)

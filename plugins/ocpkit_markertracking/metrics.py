@@ -123,7 +123,11 @@ def spec_task(result):
     from ocpkit.postprocess import model_for
     from ocpkit.task import Task, build_task
 
-    spec = result.task_spec or {}
+    spec = dict(result.task_spec or {})
+    if not spec.get("duration"):  # written before task_spec recorded the default [duration]
+        from ocpkit.task import DEFAULT_DURATION
+
+        spec["duration"] = dict(DEFAULT_DURATION)
     task = Task(name=str(spec.get("name", result.task)), spec=spec, source=f"result {result.task}")
     return build_task(task, model=model_for(result))
 

@@ -40,12 +40,12 @@ def ocpkit_pipelines():
     return {p.stem: p for p in sorted((HERE / "pipelines").glob("*.toml"))}
 
 
-def _data_guess(task, result, nlp, **options):
+def _data_guess(task, result, nlp):
     """Guess builder ``markertracking-data`` (a pipeline task's ``from_guess``): the standing
     ``result``'s muscle states and controls with the trial's kinematics and GRF (:func:`.guess.data_guess`)."""
     from .guess import data_guess
 
-    return data_guess(task, result, nlp, **options)
+    return data_guess(task, result, nlp)
 
 
 @hookimpl
@@ -60,23 +60,10 @@ def ocpkit_report_sections(out, results):
     return sections(out, results)
 
 
-# Result hooks: they need the resolved task (result.task_spec).
+# Result hooks: they need the resolved task (result.task_spec).  The OpenSim files of every
+# result (states.sto, controls.sto, grf.mot) are ocpkit_osim's (its ocpkit_result_files).
 @hookimpl
 def ocpkit_result_metrics(result, spec):
     from .metrics import metrics_from_spec
 
     return metrics_from_spec(result, spec or getattr(result, "task_spec", None) or {})
-
-
-@hookimpl
-def ocpkit_result_files(result, folder):
-    from .metrics import MT_TERMS
-
-    spec = getattr(result, "task_spec", None) or {}
-    if not any(o.get("term") in MT_TERMS for o in spec.get("objectives", [])):
-        return None
-    from ocpkit.task import Task, build_task
-    from .report import _exporter
-
-    task = build_task(Task(name=str(spec.get("name", result.task)), spec=spec, source=f"result {result.task}"))
-    return list(_exporter()(result, task.problem.model, Path(folder) / "opensim").values())

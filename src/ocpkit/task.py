@@ -63,6 +63,8 @@ from .plugins import registry
 from .problem import Problem
 from .variables import Variable
 
+#: The ``[duration]`` of a task file without one (a fixed 1 s; e.g. a one-node static task).
+DEFAULT_DURATION = {"value": 1.0}
 TOP_KEYS = {
     "name",
     "description",
@@ -329,7 +331,7 @@ def build_task(task: Task, model=None) -> Task:
         model = _build(
             src, "model_options", _registered(src, "model", reg, "models", spec["model"]), spec.get("model_options", {})
         )
-    dur = _table(src, "duration", spec.get("duration", {"value": 1.0}))
+    dur = _table(src, "duration", spec.get("duration", DEFAULT_DURATION))
     duration = _var(src, "duration", dur, "duration", "s", positive=True)
     params = []
     for k, p in enumerate(_tables(src, "parameters", spec.get("parameters", []))):
@@ -477,7 +479,7 @@ def task_spec(task: Task) -> dict:
         "transcription": s.get("transcription"),
         "transcription_options": copy(s.get("transcription_options", {})),
         "nodes": s.get("nodes"),
-        "duration": copy(s.get("duration", {})),
+        "duration": copy(s.get("duration", DEFAULT_DURATION)),  # rebuilt as it was built
         "parameters": copy(s.get("parameters", [])),
         "objectives": copy(s.get("objectives", [])),
         "constraints": copy(s.get("constraints", [])),
