@@ -181,3 +181,33 @@ def test_malformed_from_keys_are_one_line_errors(builders, spec, msg):
 def test_from_guess_as_a_name_is_a_table_with_its_type(builders):
     pl = parse_pipeline(_task(from_guess="toy-record"), "p.toml")
     assert pl.task("b").from_guess == {"type": "toy-record"} and pl.task("b").from_params == {}
+
+
+def test_from_guess_builds_every_distinct_start_of_a_multi_start(builders, tmp_path):
+    spec = {
+        "name": "p",
+        "tasks": [
+            {
+                "name": "a",
+                "task": "pendulum-swingup",
+                "starts": 3,
+                "overrides": {"nodes": 31, "initial_guess": {"type": "random"}},
+            },
+            {
+                "name": "b",
+                "task": "pendulum-swingup",
+                "from": "a",
+                "distinct": 3,
+                "from_guess": "toy-record",
+                "overrides": {"nodes": 31, "continuation": {"nodes": [21]}},
+            },
+        ],
+    }
+    log = io.StringIO()
+    assert run_pipeline(parse_pipeline(spec, "p.toml"), tmp_path / "o", quiet=True, stream=log) == 0
+    line = next(x for x in log.getvalue().splitlines() if "coarse stage from" in x)
+    n = int(line.split("coarse stage from ")[1].split()[0])
+    objectives = sorted(c["objective"] for c in builders.calls)
+    assert len(builders.calls) == n >= 1 and all(c["n"] == 31 * 3 + 1 for c in builders.calls)
+    assert objectives[0] == pytest.approx(Result.load(tmp_path / "o" / "a").objective, rel=1e-12)
+    assert Result.load(tmp_path / "o" / "b").extra["from_guess"] == {"type": "toy-record", "from": "a"}

@@ -5,10 +5,16 @@ from __future__ import annotations
 
 import sys
 
-from ocpkit.errors import OcpkitError
-
 
 def main(argv=None) -> int:
+    """Run the marker-tracking pipeline from the command line; returns the exit status (that of
+    ``ocpkit run``: 0, 1 not converged, 2 bad input, 130/143 interrupted, iterates saved)."""
+    from ocpkit.exits import run_command
+
+    return run_command(_main, list(sys.argv[1:] if argv is None else argv))
+
+
+def _main(argv: list[str]) -> int:
     import argparse
 
     from .pipeline import GUESSES, SIMULATIONS, run
@@ -34,21 +40,12 @@ def main(argv=None) -> int:
     p.add_argument("--report-only", action="store_true", help="only write metrics, files and report.md")
     p.add_argument("--quiet", action="store_true", help="no live progress")
     a = p.parse_args(argv)
-    try:
-        if a.report_only:
-            from .report import write_report
+    if a.report_only:
+        from .report import write_report
 
-            print(write_report(a.out))
-            return 0
-        return run(
-            a.out, tasks=a.tasks, starts=a.starts, seed=a.seed, guess=a.guess, resume=a.resume, quiet=a.quiet
-        )
-    except OcpkitError as e:
-        print(f"ocpkit: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("ocpkit: interrupted", file=sys.stderr)
-        return 130
+        print(write_report(a.out))
+        return 0
+    return run(a.out, tasks=a.tasks, starts=a.starts, seed=a.seed, guess=a.guess, resume=a.resume, quiet=a.quiet)
 
 
 if __name__ == "__main__":

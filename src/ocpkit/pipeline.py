@@ -504,7 +504,11 @@ def _solve_task(
     prev = Result.load(folder) if (folder / RESULT_JSON).exists() else None
     if parent is not None and prev is None and not (out / parent / RESULT_JSON).exists():
         raise OcpkitError(f"{name}: needs the result of {parent} in {out / parent}")
-    source = Result.load(out / parent) if parent is not None and (out / parent / RESULT_JSON).exists() else None
+    source = (
+        Result.load(out / parent)
+        if parent is not None and (prev is None or pt.from_params) and (out / parent / RESULT_JSON).exists()
+        else None
+    )
     values = task_values(pt, out, source, prev)
     for key, v in values.items():
         print(f"[{label}] {name}: {key} = {v!r} (parameter {pt.from_params[key]} of {pt.parent})", file=stream)
@@ -514,21 +518,23 @@ def _solve_task(
         # continue from the saved iterate: no offsets (they were applied the first time)
         task.guess = {"type": "result"}
     elif source is not None and pt.from_guess is not None:
-        opts = {k: v for k, v in pt.from_guess.items() if k != "type"}
+        opts = {o: v for o, v in pt.from_guess.items() if o != "type"}
         guess = BuiltGuess(pt.from_guess["type"], source, opts, where=f"{pt.source}: task {name!r}: ")
     guesses = None
     k = pt.distinct if pt.distinct is not None else int(task.spec.get("continuation", {}).get("starts", 1))
     if prev is None and parent is not None and continuation and k > 1 and (out / parent / "multistart.json").exists():
-        guesses = distinct_results(out / parent, k, exclude=exclude or ())  # the best first
-        if pt.from_guess is not None:
-            opts = {k: v for k, v in pt.from_guess.items() if k != "type"}
-            guesses = [BuiltGuess(pt.from_guess["type"], g, opts, where=f"{pt.source}: task {name!r}: ") for g in guesses]
+        found = distinct_results(out / parent, k, exclude=exclude or ())  # the best first
         print(
-            f"[{label}] {name}: coarse stage from {len(guesses)} distinct {parent} solutions: "
-            + ", ".join(g.extra["source"] for g in guesses),
+            f"[{label}] {name}: coarse stage from {len(found)} distinct {parent} solutions: "
+            + ", ".join(g.extra["source"] for g in found),
             file=stream,
             flush=True,
         )
+        guesses = list(found)
+        if pt.from_guess is not None:
+            opts = {o: v for o, v in pt.from_guess.items() if o != "type"}
+            where = f"{pt.source}: task {name!r}: "
+            guesses = [BuiltGuess(pt.from_guess["type"], g, opts, where=where) for g in found]
     res = run_task(
         task,
         folder,
@@ -549,11 +555,12 @@ def _solve_task(
             "folder": str(out / parent),
         }
         res.save(folder)
-    if values or (prev is None and pt.from_guess is not None):
-        if values:
-            res.extra["from_params"] = values
-        if prev is None and pt.from_guess is not None:
-            res.extra["from_guess"] = {**pt.from_guess, "from": parent}
+    record = {"from_params": values or None}  # how the task was made from its from task
+    if pt.from_guess is not None:  # (a continued solve keeps what its first solve recorded)
+        record["from_guess"] = {**pt.from_guess, "from": parent} if prev is None else prev.extra.get("from_guess")
+    record = {k: v for k, v in record.items() if v is not None}
+    if record:
+        res.extra.update(record)
         res.save(folder)
     return res
 
