@@ -20,7 +20,8 @@ try:
 except Exception:  # pragma: no cover - no data folder
     DATA = None
 needs_data = pytest.mark.skipif(
-    DATA is None or not (DATA / "markertracking" / "Participant_02").is_dir(), reason="marker-tracking data not available"
+    DATA is None or not (DATA / "markertracking" / "Participant_02").is_dir(),
+    reason="marker-tracking data not available",
 )
 
 

@@ -23,7 +23,12 @@ from ocpkit.results import Result
 
 from .metrics import MT_TERMS, evaluation_terms, ik_marker_error, spec_task, tracking_options
 
-TITLES = {"npose": "standing", "straight_running": "straight running", "curved_running": "curved running", "vcut": "v-cut"}
+TITLES = {
+    "npose": "standing",
+    "straight_running": "straight running",
+    "curved_running": "curved running",
+    "vcut": "v-cut",
+}
 PAPER = (
     "Nitschke et al. 2023 (v-cut, 10 participants): marker RMSD of inverse kinematics 7.6 ± 5.1 mm, "
     "marker tracking 9.5 ± 6.2 mm, coordinate tracking 16.8 ± 10.5 mm."
@@ -173,10 +178,7 @@ def sections(out: Path, results: dict[str, Result], with_figures: bool = True) -
         "RMSE of every simulation against all data of its trial window (markers: measured; angles and "
         "pelvis translations: inverse kinematics; GRF: measured, all components of the motions, the "
         "vertical ones of standing), whatever it tracked; from `<task>/metrics.json`. Marker distance: "
-        "mean ± SD over the markers of each marker's RMS 3-D distance.\n\n"
-        + rmse_table(out, runs)
-        + "\n"
-        + PAPER
+        "mean ± SD over the markers of each marker's RMS 3-D distance.\n\n" + rmse_table(out, runs) + "\n" + PAPER
     )
     figs: list[Path] = []
     if with_figures:

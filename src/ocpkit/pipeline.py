@@ -520,7 +520,7 @@ def _solve_task(
     elif source is not None and pt.from_guess is not None:
         opts = {o: v for o, v in pt.from_guess.items() if o != "type"}
         guess = BuiltGuess(pt.from_guess["type"], source, opts, where=f"{pt.source}: task {name!r}: ")
-    guesses = None
+    guesses: list[Any] | None = None
     k = pt.distinct if pt.distinct is not None else int(task.spec.get("continuation", {}).get("starts", 1))
     if prev is None and parent is not None and continuation and k > 1 and (out / parent / "multistart.json").exists():
         found = distinct_results(out / parent, k, exclude=exclude or ())  # the best first
