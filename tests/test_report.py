@@ -332,6 +332,24 @@ def test_curved_running_is_compared_with_both_data_sets(runs, tmp_path):
     assert (out / "curved" / "figures" / "angles.png").stat().st_size > 5000
 
 
+def test_a_run_tracking_other_data_is_not_compared_with_the_papers(runs, tmp_path):
+    """A runMaD run whose task tracks no data file (e.g. a participant's markers) gets the stick
+    figure and top view, but no angle/GRF figures or data_comparison.json against the paper's data."""
+    from ocpkit.report import write_report
+
+    out = tmp_path / "OUT"
+    res = Result.load(runs["out"] / "straight-running")
+    objectives = [o for o in res.task_spec["objectives"] if o.get("term") != "track-data"]
+    assert len(objectives) < len(res.task_spec["objectives"])
+    res.task_spec = dict(res.task_spec, objectives=objectives)
+    res.save(out / "other")
+    text = write_report(out).read_text()
+    figs = out / "other" / "figures"
+    assert (figs / "stick.png").exists() and (figs / "top.png").exists()
+    assert not (figs / "angles.png").exists() and not (out / "other" / "data_comparison.json").exists()
+    assert "## Agreement with the straight- and curved-running data" not in text
+
+
 def test_report_of_empty_or_missing_folder_is_a_one_line_error(tmp_path):
     from ocpkit.errors import OcpkitError
     from ocpkit.report import write_report

@@ -55,9 +55,13 @@ def result_files(res: Result, folder: Path) -> list[Path] | None:
     figs = Path(folder) / "figures"
     files = [F.stick_figure(res, model, figs / "stick.png", radius=radius)]
     if res.n_nodes > 1:
+        files.append(F.top_view(res, model, figs / "top.png", radius=radius))
+    # the paper's data only for a run that tracks a data file (or a result from before task_spec
+    # was recorded): a runMaD run tracking other data (e.g. a participant's markers) is not
+    # compared with the paper's straight- and curved-running data
+    if res.n_nodes > 1 and (tracked_file(res.task_spec) or not res.task_spec):
         sets = data_sets(res)
         files += [
-            F.top_view(res, model, figs / "top.png", radius=radius),
             F.angles_figure(res, model, sets, figs / "angles.png"),
             F.grf_figure(res, model, sets, figs / "grf.png"),
         ]
