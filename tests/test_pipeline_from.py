@@ -211,3 +211,23 @@ def test_from_guess_builds_every_distinct_start_of_a_multi_start(builders, tmp_p
     assert len(builders.calls) == n >= 1 and all(c["n"] == 31 * 3 + 1 for c in builders.calls)
     assert objectives[0] == pytest.approx(Result.load(tmp_path / "o" / "a").objective, rel=1e-12)
     assert Result.load(tmp_path / "o" / "b").extra["from_guess"] == {"type": "toy-record", "from": "a"}
+
+
+def test_an_unconverged_task_resumes_from_its_iterate_with_the_same_values(builders, tmp_path):
+    """--resume continues b from its saved iterate: from_params resolved again from a (the same
+    value), the guess builder not called again, its record kept."""
+    import copy
+
+    first = copy.deepcopy(SPEC)
+    first["tasks"][1]["overrides"] = {"nodes": 31, "solver": {"max_iter": 3}}
+    out = tmp_path / "out"
+    assert run_pipeline(parse_pipeline(first, "demo.toml"), out, quiet=True, stream=io.StringIO()) == 1
+    b0 = Result.load(out / "b")
+    assert not b0.success and b0.iterations == 3 and len(builders.calls) == 1
+    assert b0.extra["from_params"] == {"model_options.gravity": 3.0} and b0.task_spec["model_options"]["gravity"] == 3.0
+    log = io.StringIO()
+    assert run_pipeline(parse_pipeline(SPEC, "demo.toml"), out, quiet=True, resume=True, stream=log) == 0
+    b = Result.load(out / "b")
+    assert b.success and b.task_spec["model_options"]["gravity"] == 3.0 and len(builders.calls) == 1
+    assert b.extra["from_guess"] == {"type": "toy-record", "tag": "x", "from": "a"}
+    assert "a: already converged" in log.getvalue()
