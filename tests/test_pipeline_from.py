@@ -231,3 +231,13 @@ def test_an_unconverged_task_resumes_from_its_iterate_with_the_same_values(build
     assert b.success and b.task_spec["model_options"]["gravity"] == 3.0 and len(builders.calls) == 1
     assert b.extra["from_guess"] == {"type": "toy-record", "tag": "x", "from": "a"}
     assert "a: already converged" in log.getvalue()
+
+
+def test_every_pipeline_key_is_in_the_docs_table():
+    from pathlib import Path
+
+    from ocpkit.pipeline import TASK_KEYS, TOP_KEYS
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "pipelines.md").read_text()
+    missing = [k for k in sorted(TASK_KEYS | TOP_KEYS) if f"| `{k}` |" not in doc]
+    assert not missing, missing
