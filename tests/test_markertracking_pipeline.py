@@ -148,3 +148,46 @@ def test_the_report_section_of_a_standing_result(tmp_path):
     ik = next(r for r in text.splitlines() if r.startswith("| standing: inverse kinematics |"))
     assert float(ik.split("|")[2]) == pytest.approx(0.78, abs=0.01)  # docs/markertracking.md
     assert (tmp_path / "standing-marker" / "opensim" / "states.sto").exists()
+
+
+@needs_data
+def test_a_motion_made_by_the_pipeline_from_its_standing_result(tmp_path):
+    """What the engine does before solving vcut-angle: its model takes the standing result's
+    cp_offset (from_params), its start is the data guess built from that result (from_guess).
+    The start then has the trial's IK kinematics and measured GRF: against the data (metrics
+    from the result's own task_spec, as the report computes them) its angle, translation and GRF
+    errors are zero and its marker error is the inverse-kinematics one."""
+    from ocpkit.guess import initial_guess, prepare_guess
+    from ocpkit.pipeline import BuiltGuess, resolve_from_params
+    from ocpkit.task import load_task, task_spec
+    from ocpkit_markertracking.metrics import ik_marker_error, metrics_from_spec
+
+    std_task = load_task("standing-marker")
+    snlp = std_task.transcription.assemble(std_task.problem)
+    z0 = initial_guess(snlp)
+    sm = std_task.problem.model
+    lay = snlp.layout
+    standing = standing_result(
+        {"cp_offset": -0.0148, "duration": 1.0},
+        task_spec(std_task),
+        z=z0,
+        x=z0[lay.x].reshape(1, -1),
+        u=z0[lay.u].reshape(1, -1),
+        names=(sm.state_names, sm.control_names),
+    )
+    pt = load_pipeline(find_pipeline("markertracking")).task("vcut-angle")
+    task = pt.load(values=resolve_from_params(pt, standing))
+    assert task.spec["model_options"]["cp_offset"] == -0.0148
+    nlp = task.transcription.assemble(task.problem)
+    z = prepare_guess(task, BuiltGuess(pt.from_guess["type"], standing), nlp=nlp)
+    assert z.shape == (nlp.n,) and np.all(z >= nlp.lb) and np.all(z <= nlp.ub)
+    u = nlp.layout.unpack(z)
+    m = task.problem.model
+    res = Result(
+        2, "start", 0, 0.0, {}, 0.0, 0.0, 0.0, 0.0, u["x"], u["u"], np.zeros_like(u["x"]), u["params"],
+        m.state_names, m.control_names, z, task="vcut-angle", task_spec=task_spec(task),
+    )  # fmt: skip
+    got = metrics_from_spec(res, res.task_spec)
+    assert got["rmse_angle_deg"] < 1e-9 and got["rmse_translation_mm"] < 1e-9 and got["rmse_grf_bw_percent"] < 1e-9
+    ik = ik_marker_error("markertracking/Participant_02", "vcut", "cycle")
+    assert got["rmse_marker_mm"] == pytest.approx(ik["marker_mm"], rel=1e-9)
