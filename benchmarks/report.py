@@ -427,9 +427,12 @@ def render_moco_3d_all(data: dict[str, Any]) -> str:
         m = moco.get(r["name"].split()[1])
         if m:
             bound = "" if m["success"] else " (Moco stopped unconverged: a lower bound)"
-            ratios.append(f"{r['name'].split()[1]}-driven **{m['wall'] / r['wall']:.1f}×**{bound}")
+            ratios.append(
+                f"{r['name'].split()[1]}-driven **{m['wall'] / r['wall']:.1f}×** in wall time, "
+                f"{m['cpu'] / r['cpu']:.1f}× in CPU time{bound}"
+            )
     if ratios:
-        t += ["", "Wall-time ratio Moco / ocpkit: " + ", ".join(ratios) + "."]
+        t += ["", "Ratio Moco / ocpkit: " + "; ".join(ratios) + "."]
     return "\n\n".join(parts) + "\n\n" + "\n".join(t)
 
 
@@ -528,7 +531,12 @@ def readme_block(data: dict[str, Any]) -> str:
         )
     for r in [r for r in rows3 if r["name"].startswith("Moco")]:
         o = next((x for x in ours3 if x["name"].split()[1] == r["name"].split()[1]), None)
-        ratio = f"; ratio Moco / ocpkit {'≥ ' if not r['success'] else ''}{r['wall'] / o['wall']:.0f}×" if o else ""
+        ge = "≥ " if not r["success"] else ""
+        ratio = (
+            f"; ratio Moco / ocpkit {ge}{r['wall'] / o['wall']:.0f}× (wall), {ge}{r['cpu'] / o['cpu']:.0f}× (CPU)"
+            if o
+            else ""
+        )
         lines.append(
             f"| Moco 3-D walking example, Moco's own {r['name'].split()[1]}-driven solve | {_mins(r['wall'])} wall, "
             f"{r['iterations']} iterations{'' if r['success'] else ', stopped unconverged'}{ratio} | "

@@ -143,13 +143,13 @@ def test_moco_3d_section_joins_the_two_runs_and_states_the_ratio():
     ours = {**entry, "figures": {"rows": [_row("ocpkit torque (radau3, 57 intervals)", 50.0)]}}
     data = {"benchmarks": {"moco_3d": ours}}
     only_ours = rep.render_moco_3d_all(data)
-    assert "ocpkit torque" in only_ours and "not run for this report" in only_ours and "Wall-time ratio" not in only_ours
+    assert "ocpkit torque" in only_ours and "not run for this report" in only_ours and "Ratio Moco" not in only_ours
     moco = {**entry, "figures": {"rows": [_row("Moco torque (CasADi, LGR-3)", 1500.0, success=False, threads=2)]}}
     data["benchmarks"]["moco_3d_moco"] = moco
     page = rep.render_moco_3d_all(data)
-    assert "torque-driven **30.0×** (Moco stopped unconverged: a lower bound)" in page
+    assert "torque-driven **30.0×** in wall time, 30.0× in CPU time (Moco stopped unconverged: a lower bound)" in page
     block = rep.readme_block({**data, "machine": {}})
-    assert "ratio Moco / ocpkit ≥ 30×" in block
+    assert "ratio Moco / ocpkit ≥ 30× (wall), ≥ 30× (CPU)" in block
 
 
 def test_scrub_replaces_this_machines_paths():
