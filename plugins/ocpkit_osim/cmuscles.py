@@ -3,9 +3,10 @@
 One C call per model evaluation computes, node by node, exactly the equations of
 :meth:`ocpkit_runmad.muscles.MusclePaths.evaluate` (length polynomials, first and second
 q-derivatives on the ``pairs`` / ``triples`` tables), :func:`ocpkit_osim.muscles.tendon_force`
-and the generalised forces τ_j = −Σ_m ∂L_m/∂q_j F_T,m with ∂τ/∂a, ∂τ/∂q, ∂τ/∂q̇.  Tables and
-parameters are passed as arrays, so the C source is fixed and compiled once into the cache
-(:func:`ocpkit.cbuild.load_kernels`).  The numpy :class:`~ocpkit_osim.muscles.DGFMuscles` is the
+and the generalised forces τ_j = −Σ_m ∂L_m/∂q_j F_T,m with ∂τ/∂a, ∂τ/∂q, ∂τ/∂q̇.  The path
+polynomials are generated C with their coefficients inlined (:mod:`ocpkit_osim.cpaths`), so the
+source is compiled once per path set into the hash-keyed cache
+(:func:`ocpkit.cbuild.load_kernels`); the muscle parameters are passed as arrays.  The numpy :class:`~ocpkit_osim.muscles.DGFMuscles` is the
 reference; both agree to rounding (tests/test_osim_model.py).
 """
 
@@ -18,20 +19,16 @@ from ocpkit.model import NodeData, Output
 from ocpkit.sparse import Pattern
 
 from .component import GENERALIZED_FORCES
+from .cpaths import path_polynomial_source
 from .muscles import B_ACT, D1, D2, D3, D4, KPE, MIN_NORM_FIBER_LENGTH, DGFMuscles
 
 __all__ = ["CompiledDGFMuscles"]
-
-_SLOTS = 4
 
 _CDEF = """
 typedef struct {
     int32_t nm, ndof, nexp, npairs, ntriples;
     const int32_t *iq, *iqd, *ia;
     const double *lo, *hi;
-    int32_t nL, nP, nT;
-    const int32_t *Lidx, *Lout, *Pidx, *Pout, *Tidx, *Tout;
-    const double *Lcoef, *Pcoef, *Tcoef;
     const int32_t *pair_m, *pair_d, *tri_pa, *tri_b, *tri_pos;
     int32_t ne, nqq;
     const int32_t *e_pa, *e_pb, *e_pos;
@@ -43,7 +40,7 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
             double *tau, double *J, double *FT);
 """
 
-_SOURCE = (
+_HEADER = (
     r"""
 #include <math.h>
 #include <stdint.h>
@@ -51,25 +48,12 @@ _SOURCE = (
 #include <string.h>
 """
     + _CDEF
-    + r"""
-/* out[o[e]] += T[ix0] T[ix1] T[ix2] T[ix3] coef[e] for terms e in order, with o sorted (the
-   terms of one output are one run): the run is summed in a register (0 + t1 + t2 + …, the same
-   additions in the same order as through memory) and stored once. */
-static void term_sums(int32_t nterm, const int32_t *restrict idx, const int32_t *restrict o,
-                      const double *restrict coef, const double *restrict T, double *restrict out)
-{
-    int32_t e = 0;
-    while (e < nterm) {
-        const int32_t cur = o[e];
-        double acc = out[cur];
-        for (; e < nterm && o[e] == cur; ++e) {
-            const int32_t *ix = idx + 4 * e;
-            acc += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * coef[e];
-        }
-        out[cur] = acc;
-    }
-}
+)
 
+#: the kernel; the path functions ``ocp_dgf_lengths`` / ``ocp_dgf_hessian`` are generated per
+#: path set (:func:`ocpkit_osim.cpaths.path_polynomial_source`) and precede it
+_KERNEL = (
+    r"""
 /* J per node: [∂τ/∂a (npairs) | ∂τ/∂q (nqq) | ∂τ/∂q̇ (nqq)] in the CompiledDGFMuscles pattern. */
 int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
             double *tau, double *J, double *FT)
@@ -98,16 +82,12 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
                 if (jac) Tj[3 * p + 2] = dq == 0.0 ? pp * (pp - 1.0) * (p >= 2 ? pw[p - 2] : 0.0) : 0.0;
             }
         }
-        memset(L, 0, sizeof(double) * (size_t)nm);
-        memset(dL, 0, sizeof(double) * (size_t)np);
-        term_sums(t->nL, t->Lidx, t->Lout, t->Lcoef, T, L);
-        term_sums(t->nP, t->Pidx, t->Pout, t->Pcoef, T, dL);
+        ocp_dgf_lengths(T, L, dL);
         memset(V, 0, sizeof(double) * (size_t)nm);
         for (int p = 0; p < np; ++p) V[t->pair_m[p]] += dL[p] * zi[t->iqd[t->pair_d[p]]];
         if (jac) {
-            memset(d2L, 0, sizeof(double) * (size_t)nt);
+            ocp_dgf_hessian(T, d2L);
             memset(dV, 0, sizeof(double) * (size_t)np);
-            term_sums(t->nT, t->Tidx, t->Tout, t->Tcoef, T, d2L);
             for (int k = 0; k < nt; ++k) dV[t->tri_pa[k]] += d2L[k] * zi[t->iqd[t->tri_b[k]]];
         }
         /* muscles (ocpkit_osim.muscles.tendon_force) */
@@ -189,10 +169,11 @@ class CompiledDGFMuscles(DGFMuscles):
 
     def __init__(self, paths, params):
         super().__init__(paths, params)
-        self.ffi, self.lib = load_kernels("ocpdgf", _SOURCE, _CDEF)
         E = paths._maxexp + 1
         if E > 16:
             raise ValueError("polynomial exponents above 15 are not supported by the compiled kernel")
+        source = _HEADER + path_polynomial_source(paths, "ocp_dgf") + _KERNEL
+        self.ffi, self.lib = load_kernels("ocpdgf", source, _CDEF)
         pr, tr = paths.pairs, paths.triples
         pair_of = {(int(m), int(d)): k for k, (m, d) in enumerate(pr)}
         # pair-pair products of one muscle -> unique (dof_a, dof_b) entries
@@ -213,29 +194,10 @@ class CompiledDGFMuscles(DGFMuscles):
         tri_pos = np.searchsorted(uk, tkeys)
         tri_pa = np.array([pair_of[(int(m), int(a))] for m, a, _ in tr], int)
 
-        def table(term_idx, ordr, start, nout):
-            idx = (paths._tdof[term_idx] * E + paths._texp[term_idx]) * 3 + ordr
-            out = np.repeat(np.arange(nout), np.diff(np.append(start, term_idx.size)))
-            return _i32(idx.reshape(-1, _SLOTS)), _i32(out), _f64(paths._tcoef[term_idx])
-
-        nterm = paths._tdof.shape[0]
-        empty = (_i32(np.zeros((0, 4))), _i32([]), _f64([]))
-        Lt = table(np.arange(nterm), np.zeros_like(paths._tdof), paths._tstart, paths.nmus)
-        Pt = table(paths._p_term, paths._p_ord, paths._p_start, paths.npairs) if paths.npairs else empty
-        Tt = table(paths._t_term, paths._t_ord, paths._t_start, paths.ntriples) if paths.ntriples else empty
         p = params
         self._keep = {
             "lo": _f64(paths.lo),
             "hi": _f64(paths.hi),
-            "Lidx": Lt[0],
-            "Lout": Lt[1],
-            "Lcoef": Lt[2],
-            "Pidx": Pt[0],
-            "Pout": Pt[1],
-            "Pcoef": Pt[2],
-            "Tidx": Tt[0],
-            "Tout": Tt[1],
-            "Tcoef": Tt[2],
             "pair_m": _i32(pr[:, 0]),
             "pair_d": _i32(pr[:, 1]),
             "tri_pa": _i32(tri_pa),
@@ -262,9 +224,6 @@ class CompiledDGFMuscles(DGFMuscles):
             nexp=E,
             npairs=paths.npairs,
             ntriples=paths.ntriples,
-            nL=Lt[1].size,
-            nP=Pt[1].size,
-            nT=Tt[1].size,
             ne=e_pa.size,
             nqq=uk.size,
         )

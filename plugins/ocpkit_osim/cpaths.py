@@ -1,0 +1,176 @@
+"""Generated C for polynomial muscle paths: lengths and their q-derivatives with constants inlined.
+
+:func:`path_polynomial_source` writes, for one :class:`ocpkit_runmad.muscles.MusclePaths`, C
+functions that evaluate exactly the sums of :meth:`MusclePaths.evaluate` — the length
+polynomials L_m, their first derivatives on ``pairs`` and second derivatives on ``triples`` —
+from the per-node power table ``T[(dof·E + p)·3 + order]`` (∂^order P(q_dof, p), with the linear
+extrapolation outside the coordinate ranges of Nitschke et al. 2020).  Coefficients and table
+offsets are compile-time constants; factors that are identically 1 (exponent 0, value; exponent
+1, first derivative) are left out and entries that are identically 0 are not emitted; the
+products of one muscle share their common prefixes; a mixed second derivative is computed once
+and stored to both ``(a, b)`` and ``(b, a)``.  Results equal the table sums up to rounding (the
+factors are multiplied in another order).
+
+The source depends on the paths, so it is compiled into the hash-keyed cache
+(:func:`ocpkit.cbuild.load_kernels`) once per path set.
+"""
+
+from __future__ import annotations
+
+__all__ = ["path_polynomial_source"]
+
+#: statements per generated C function (keeps gcc's time per function small)
+_CHUNK = 600
+
+
+def _lit(v: float) -> str:
+    r = repr(float(v))
+    return f"({r})" if r.startswith("-") else r
+
+
+def _muscle_entries(paths, m: int, E: int):
+    """Entries of muscle m: (kind, output index, coefficient, factors) with factors a sorted
+    tuple of power-table offsets, kind 'L' (length), 'P' (first) or 'H' (second derivative; the
+    output is a list of triple indices holding the same value)."""
+    pair_of = {(int(a), int(d)): k for k, (a, d) in enumerate(paths.pairs)}
+    tri_of: dict = {}
+    for k, (a, d1, d2) in enumerate(paths.triples):
+        tri_of.setdefault((int(a), int(d1), int(d2)), k)
+    t0 = int(paths._tstart[m])
+    t1 = int(paths._tstart[m + 1]) if m + 1 < paths.nmus else int(paths._tdof.shape[0])
+    dofs = list(paths.muscle_dofs[m])
+    out = []
+    for t in range(t0, t1):
+        coef = float(paths._tcoef[t])
+        exps = [int(e) for e in paths._texp[t, : len(dofs)]]
+        off = [(d * E + e) * 3 for d, e in zip(dofs, exps)]
+
+        def factors(orders):
+            f = []
+            for s, (e, o) in enumerate(zip(exps, orders)):
+                if o > e:  # derivative of order above the exponent: identically 0 (inside range)
+                    return None
+                if (o == 0 and e == 0) or (o == 1 and e == 1):
+                    continue  # identically 1
+                f.append(off[s] + o)
+            return tuple(sorted(f))
+
+        ns = len(dofs)
+        out.append(("L", m, coef, factors([0] * ns)))
+        for k in range(ns):
+            if exps[k] > 0:
+                o = [0] * ns
+                o[k] = 1
+                out.append(("P", pair_of[(m, dofs[k])], coef, factors(o)))
+        for ka in range(ns):
+            for kb in range(ka, ns):
+                o = [0] * ns
+                o[ka] += 1
+                o[kb] += 1
+                if ka == kb and exps[ka] < 2 or ka != kb and (exps[ka] < 1 or exps[kb] < 1):
+                    continue
+                f = factors(o)
+                if f is None:
+                    continue
+                outs = [tri_of[(m, dofs[ka], dofs[kb])]]
+                if ka != kb:
+                    outs.append(tri_of[(m, dofs[kb], dofs[ka])])
+                out.append(("H", tuple(outs), coef, f))
+    return out
+
+
+def _emit_block(entries, kinds, arrays, tag):
+    """C statements of one muscle's entries of the given kinds (prefix-shared products)."""
+    memo: dict = {}
+    lines = []
+
+    def product(f):
+        if not f:
+            return None
+        if f in memo:
+            return memo[f]
+        if len(f) == 1:
+            return f"T[{f[0]}]"
+        head = product(f[:-1])
+        name = f"{tag}_{len(memo)}"
+        memo[f] = name
+        lines.append(f"  const double {name} = {head} * T[{f[-1]}];")
+        return name
+
+    sums: dict = {}
+    for kind, o, coef, f in entries:
+        if kind not in kinds or f is None:
+            continue
+        p = product(f)
+        term = _lit(coef) if p is None else f"{_lit(coef)} * {p}"
+        sums.setdefault((kind, o), []).append(term)
+    for (kind, o), terms in sums.items():
+        arr = arrays[kind]
+        if kind == "H":
+            lines.append(f"  {arr}[{o[0]}] = {' + '.join(terms)};")
+            lines += [f"  {arr}[{k}] = {arr}[{o[0]}];" for k in o[1:]]
+        else:
+            lines.append(f"  {arr}[{o}] = {' + '.join(terms)};")
+    return lines
+
+
+def _functions(name, sig, blocks):
+    """Split blocks (lists of statements) into functions of about _CHUNK statements and a
+    dispatcher ``name`` calling them in order."""
+    src, parts, cur = [], [], []
+    for b in blocks:
+        cur += b
+        if len(cur) >= _CHUNK:
+            parts.append(cur)
+            cur = []
+    if cur:
+        parts.append(cur)
+    args = ", ".join(a.split()[-1].lstrip("*") for a in sig.split(","))
+    for k, body in enumerate(parts):
+        src.append(f"static void {name}_{k}({sig})\n{{")
+        src += body
+        src.append("}")
+    src.append(f"static void {name}({sig})\n{{")
+    src += [f"  {name}_{k}({args});" for k in range(len(parts))]
+    src.append("}")
+    return src
+
+
+def path_polynomial_source(paths, prefix: str) -> str:
+    """C source of ``{prefix}_lengths(T, L, dL)`` and ``{prefix}_hessian(T, d2L)``.
+
+    Parameters
+    ----------
+    paths : ocpkit_runmad.muscles.MusclePaths
+        The polynomial paths (every muscle's terms, ``pairs``, ``triples``).
+    prefix : str
+        Prefix of the static C function names.
+
+    Returns
+    -------
+    str
+        C code (static functions; needs ``<stdint.h>``).  ``T`` is the per-node power table
+        (ndof·E·3 values, E = max exponent + 1); ``L`` (nmus,) m, ``dL`` (npairs,) m/rad or m/m,
+        ``d2L`` (ntriples,) are overwritten.
+    """
+    E = int(paths._maxexp) + 1
+    ent = [_muscle_entries(paths, m, E) for m in range(paths.nmus)]
+    arrays = {"L": "L", "P": "dL", "H": "d2L"}
+    first = [_emit_block(e, ("L", "P"), arrays, f"m{m}") for m, e in enumerate(ent)]
+    second = [_emit_block(e, ("H",), arrays, f"h{m}") for m, e in enumerate(ent)]
+    # outputs without any entry (all their terms vanish identically) are zero
+    seen = {("L", o) for e in ent for k, o, _, f in e if k == "L"}
+    zero_L = [m for m in range(paths.nmus) if ("L", m) not in seen]
+    pairs_seen = {o for e in ent for k, o, _, f in e if k == "P" and f is not None}
+    tri_seen = {x for e in ent for k, o, _, f in e if k == "H" and f is not None for x in o}
+    first.append([f"  L[{m}] = 0.0;" for m in zero_L] + [
+        f"  dL[{k}] = 0.0;" for k in range(paths.npairs) if k not in pairs_seen
+    ])
+    second.append([f"  d2L[{k}] = 0.0;" for k in range(paths.ntriples) if k not in tri_seen])
+    src = [f"/* polynomial paths: {paths.nmus} muscles, {paths.npairs} pairs, {paths.ntriples} triples */"]
+    src += _functions(
+        f"{prefix}_lengths", "const double *restrict T, double *restrict L, double *restrict dL", first
+    )
+    src += _functions(f"{prefix}_hessian", "const double *restrict T, double *restrict d2L", second)
+    return "\n".join(src) + "\n"
+
