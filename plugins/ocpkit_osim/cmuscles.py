@@ -34,10 +34,13 @@ typedef struct {
     const int32_t *e_pa, *e_pb, *e_pos;
     const double *Fiso, *lopt, *lts, *w, *vmax, *wscale, *damping, *e0, *passive;
     const double *bact, *dfv;
+    const int32_t *iad, *iu;
+    const double *tau_a, *tau_d, *smooth;
 } ocp_dgf_tables;
 
 int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
             double *tau, double *J, double *FT);
+int ocp_dgf_act(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac, double *f, double *J);
 """
 
 _HEADER = (
@@ -148,6 +151,32 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
     free(buf);
     return 0;
 }
+
+/* Activation rows f = ȧ − ȧ(a, e) (ocpkit_osim.muscles.activation_rate) and their Jacobian per
+   node [∂f/∂ȧ = 1 (nm) | ∂f/∂a (nm) | ∂f/∂e (nm)] in the DGFMuscles residual pattern. */
+int ocp_dgf_act(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac, double *f, double *J)
+{
+    const int nm = t->nm;
+    for (int64_t i = 0; i < n; ++i) {
+        const double *zi = z + i * ldz;
+        double *fi = f + i * nm, *Ji = jac ? J + i * 3 * nm : 0;
+        for (int m = 0; m < nm; ++m) {
+            const double a = zi[t->ia[m]], e = zi[t->iu[m]], b = t->smooth[m];
+            const double ta = t->tau_a[m], td = t->tau_d[m];
+            const double th = tanh(b * (e - a)), fs = 0.5 + 0.5 * th, s = 0.5 + 1.5 * a;
+            const double k = fs / (ta * s) + (1.0 - fs) * s / td;
+            fi[m] = zi[t->iad[m]] - k * (e - a);
+            if (!jac) continue;
+            const double df = 0.5 * b * (1.0 - th * th);
+            const double dk_df = 1.0 / (ta * s) - s / td;
+            const double dk_ds = -fs / (ta * s * s) + (1.0 - fs) / td;
+            Ji[m] = 1.0;
+            Ji[nm + m] = -((-dk_df * df + dk_ds * 1.5) * (e - a) - k);
+            Ji[2 * nm + m] = -(dk_df * df * (e - a) + k);
+        }
+    }
+    return 0;
+}
 """
 )
 
@@ -163,7 +192,7 @@ def _f64(a) -> np.ndarray:
 class CompiledDGFMuscles(DGFMuscles):
     """:class:`~ocpkit_osim.muscles.DGFMuscles` with the path and force part in one C call.
 
-    Same states, controls, residual rows (activation dynamics, numpy) and outputs; the
+    Same states, controls, residual rows (activation dynamics, also in C) and outputs; the
     ``generalized_forces`` contribution has its own pattern (pairs and their dof products).
     """
 
@@ -217,6 +246,9 @@ class CompiledDGFMuscles(DGFMuscles):
             "passive": _f64(np.asarray(p.passive_on, float)),
             "bact": _f64(B_ACT),
             "dfv": _f64([D1, D2, D3, D4, KPE, MIN_NORM_FIBER_LENGTH]),
+            "tau_a": _f64(np.broadcast_to(p.tau_a, (self.nm,))),
+            "tau_d": _f64(np.broadcast_to(p.tau_d, (self.nm,))),
+            "smooth": _f64(np.broadcast_to(p.smoothing, (self.nm,))),
         }
         self._tab = dict(
             nm=self.nm,
@@ -231,7 +263,9 @@ class CompiledDGFMuscles(DGFMuscles):
     def setup(self, ctx):
         super().setup(ctx)
         ffi = self.ffi
-        self._keep.update(iq=_i32(self.i_q), iqd=_i32(self.i_qd), ia=_i32(self.i_a))
+        self._keep.update(
+            iq=_i32(self.i_q), iqd=_i32(self.i_qd), ia=_i32(self.i_a), iad=_i32(self.i_ad), iu=_i32(self.i_u)
+        )
         t = ffi.new("ocp_dgf_tables *")
         for k, a in self._keep.items():
             ctype = "int32_t *" if a.dtype == np.int32 else "double *"
@@ -255,6 +289,18 @@ class CompiledDGFMuscles(DGFMuscles):
         if self.lib.ocp_dgf(self._t, n, ptr(z), z.shape[1], int(bool(jac)), ptr(tau), ptr(J), ptr(FT)) != 0:
             raise MemoryError("ocp_dgf: out of memory")
         return tau, J, FT
+
+    def residual(self, data: NodeData, inputs, jac):
+        z = np.ascontiguousarray(data.z, dtype=np.float64)
+        n = z.shape[0]
+        f = np.empty((n, self.nm))
+        J = np.empty((n, 3 * self.nm)) if jac else None
+        ffi = self.ffi
+        self.lib.ocp_dgf_act(
+            self._t, n, ffi.from_buffer("double[]", z), z.shape[1], int(bool(jac)), ffi.from_buffer("double[]", f),
+            ffi.from_buffer("double[]", J) if jac else ffi.NULL,
+        )
+        return f, ({"z": J} if jac else {})
 
     def contribution_patterns(self):
         pr = self.paths.pairs
