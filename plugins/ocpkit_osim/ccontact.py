@@ -35,6 +35,7 @@ int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double
 
 _SOURCE = (
     r"""
+#pragma GCC optimize("O3")
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -53,7 +54,7 @@ int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double
             int jac, double *W, double *JW, double *F, double *dFq, double *dFu)
 {
     const int k = t->k, nd = t->nd, nlb = t->nlb;
-    double dFdq[3 * 64], dFdu[3 * 64];
+    double dFdq[3 * 64], dFdu[3 * 64], G[24][64];
     if (nd > 64) return -1;
     for (int64_t i = 0; i < n; ++i) {
         double *Wi = W + i * t->nw, *Ji = jac ? JW + i * t->nJ : 0;
@@ -111,42 +112,51 @@ int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double
             }
             const double *Kb = Kq + (i * nlb + b) * 18 * nd, *Kd = Kqd + (i * nlb + b) * 6 * nd;
             const int na = t->anc_n[s], *anc = t->anc + t->anc_off[s];
-            double *Jb = Ji + t->joff[s];
+            double *restrict Jb = Ji + t->joff[s];
+            /* the ancestor columns of the body's kinematic Jacobians, gathered contiguously:
+               rows 0-2 dO/dq, 3-11 dR/dq (row-major), 12-14 dv_O/dq, 15-17 dω/dq, 18-20 dv_O/dq̇,
+               21-23 dω/dq̇; then the ancestor loops below vectorise */
+            for (int r = 0; r < 18; ++r)
+                for (int aa = 0; aa < na; ++aa) G[r][aa] = Kb[r * nd + anc[aa]];
+            for (int r = 0; r < 6; ++r)
+                for (int aa = 0; aa < na; ++aa) G[18 + r][aa] = Kd[r * nd + anc[aa]];
+            const double L0 = L[0], L1 = L[1], L2 = L[2], n0 = nv[0], n1 = nv[1], n2 = nv[2];
+            const double w0 = w[0], w1 = w[1], w2 = w[2], r0 = rc[0], r1 = rc[1], r2 = rc[2];
+            const double p0 = pc[0], p1 = pc[1], p2 = pc[2], F0 = Fs[0], F1 = Fs[1], F2 = Fs[2];
+            double *restrict J0 = Jb, *restrict J1 = Jb + 2 * na, *restrict J2 = Jb + 4 * na;
+            double *restrict J3 = Jb + 6 * na, *restrict J4 = Jb + 8 * na, *restrict J5 = Jb + 10 * na;
             for (int aa = 0; aa < na; ++aa) {
-                const int j = anc[aa];
-                double dO[3], drc0[3], drc[3], dvq[3], dvu[3], dw[3], dwu[3], tmp[3], tmp2[3];
-                for (int r = 0; r < 3; ++r) {
-                    dO[r] = Kb[r * nd + j];
-                    drc0[r] = Kb[(3 + 3 * r) * nd + j] * L[0] + Kb[(4 + 3 * r) * nd + j] * L[1]
-                              + Kb[(5 + 3 * r) * nd + j] * L[2];
-                    dw[r] = Kb[(15 + r) * nd + j];
-                    dwu[r] = Kd[(3 + r) * nd + j];
-                }
-                const double dx = -((dO[0] + drc0[0]) * nv[0] + (dO[1] + drc0[1]) * nv[1] + (dO[2] + drc0[2]) * nv[2]);
-                for (int r = 0; r < 3; ++r) drc[r] = drc0[r] + al * nv[r] * dx;
-                cross(dw, rc, tmp);
-                cross(w, drc, tmp2);
-                for (int r = 0; r < 3; ++r) dvq[r] = Kb[(12 + r) * nd + j] + tmp[r] + tmp2[r];
-                cross(dwu, rc, tmp);
-                for (int r = 0; r < 3; ++r) dvu[r] = Kd[r * nd + j] + tmp[r];
-                double gq[3], gu[3], dpc[3], Mq[3], Mu[3];
-                for (int r = 0; r < 3; ++r) {
-                    gq[r] = dFx[r] * dx + dFv[3 * r] * dvq[0] + dFv[3 * r + 1] * dvq[1] + dFv[3 * r + 2] * dvq[2];
-                    gu[r] = dFv[3 * r] * dvu[0] + dFv[3 * r + 1] * dvu[1] + dFv[3 * r + 2] * dvu[2];
-                    dpc[r] = dO[r] + drc[r];
-                }
-                cross(dpc, Fs, tmp);
-                cross(pc, gq, tmp2);
-                for (int r = 0; r < 3; ++r) Mq[r] = tmp[r] + tmp2[r];
-                cross(pc, gu, Mu);
-                for (int r = 0; r < 3; ++r) {
-                    Jb[r * 2 * na + aa] += gq[r];
-                    Jb[r * 2 * na + na + aa] += gu[r];
-                    Jb[(3 + r) * 2 * na + aa] += Mq[r];
-                    Jb[(3 + r) * 2 * na + na + aa] += Mu[r];
-                }
-                dFdq[aa * 3 + 0] = gq[0]; dFdq[aa * 3 + 1] = gq[1]; dFdq[aa * 3 + 2] = gq[2];
-                dFdu[aa * 3 + 0] = gu[0]; dFdu[aa * 3 + 1] = gu[1]; dFdu[aa * 3 + 2] = gu[2];
+                const double dO0 = G[0][aa], dO1 = G[1][aa], dO2 = G[2][aa];
+                const double c0 = G[3][aa] * L0 + G[4][aa] * L1 + G[5][aa] * L2;
+                const double c1 = G[6][aa] * L0 + G[7][aa] * L1 + G[8][aa] * L2;
+                const double c2 = G[9][aa] * L0 + G[10][aa] * L1 + G[11][aa] * L2;
+                const double dx = -((dO0 + c0) * n0 + (dO1 + c1) * n1 + (dO2 + c2) * n2);
+                const double e0 = c0 + al * n0 * dx, e1 = c1 + al * n1 * dx, e2 = c2 + al * n2 * dx;
+                const double dw0 = G[15][aa], dw1 = G[16][aa], dw2 = G[17][aa];
+                const double vq0 = G[12][aa] + (dw1 * r2 - dw2 * r1) + (w1 * e2 - w2 * e1);
+                const double vq1 = G[13][aa] + (dw2 * r0 - dw0 * r2) + (w2 * e0 - w0 * e2);
+                const double vq2 = G[14][aa] + (dw0 * r1 - dw1 * r0) + (w0 * e1 - w1 * e0);
+                const double du0 = G[21][aa], du1 = G[22][aa], du2 = G[23][aa];
+                const double vu0 = G[18][aa] + (du1 * r2 - du2 * r1);
+                const double vu1 = G[19][aa] + (du2 * r0 - du0 * r2);
+                const double vu2 = G[20][aa] + (du0 * r1 - du1 * r0);
+                const double gq0 = dFx[0] * dx + dFv[0] * vq0 + dFv[1] * vq1 + dFv[2] * vq2;
+                const double gq1 = dFx[1] * dx + dFv[3] * vq0 + dFv[4] * vq1 + dFv[5] * vq2;
+                const double gq2 = dFx[2] * dx + dFv[6] * vq0 + dFv[7] * vq1 + dFv[8] * vq2;
+                const double gu0 = dFv[0] * vu0 + dFv[1] * vu1 + dFv[2] * vu2;
+                const double gu1 = dFv[3] * vu0 + dFv[4] * vu1 + dFv[5] * vu2;
+                const double gu2 = dFv[6] * vu0 + dFv[7] * vu1 + dFv[8] * vu2;
+                const double q0 = dO0 + e0, q1 = dO1 + e1, q2 = dO2 + e2;
+                J0[aa] += gq0; J1[aa] += gq1; J2[aa] += gq2;
+                J0[na + aa] += gu0; J1[na + aa] += gu1; J2[na + aa] += gu2;
+                J3[aa] += (q1 * F2 - q2 * F1) + (p1 * gq2 - p2 * gq1);
+                J4[aa] += (q2 * F0 - q0 * F2) + (p2 * gq0 - p0 * gq2);
+                J5[aa] += (q0 * F1 - q1 * F0) + (p0 * gq1 - p1 * gq0);
+                J3[na + aa] += p1 * gu2 - p2 * gu1;
+                J4[na + aa] += p2 * gu0 - p0 * gu2;
+                J5[na + aa] += p0 * gu1 - p1 * gu0;
+                dFdq[aa] = gq0; dFdq[64 + aa] = gq1; dFdq[128 + aa] = gq2;
+                dFdu[aa] = gu0; dFdu[64 + aa] = gu1; dFdu[128 + aa] = gu2;
             }
             if (dFq) {
                 double *q3 = dFq + (i * k + s) * 3 * nd, *u3 = dFu + (i * k + s) * 3 * nd;
@@ -154,8 +164,8 @@ int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double
                 memset(u3, 0, sizeof(double) * 3 * (size_t)nd);
                 for (int aa = 0; aa < na; ++aa)
                     for (int r = 0; r < 3; ++r) {
-                        q3[r * nd + anc[aa]] = dFdq[aa * 3 + r];
-                        u3[r * nd + anc[aa]] = dFdu[aa * 3 + r];
+                        q3[r * nd + anc[aa]] = dFdq[64 * r + aa];
+                        u3[r * nd + anc[aa]] = dFdu[64 * r + aa];
                     }
             }
         }
