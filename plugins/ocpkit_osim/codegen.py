@@ -17,7 +17,10 @@ import sympy as sp
 
 from .osim import CubicSpline, Constant, LinearFunction, MultiplierFunction, PolynomialFunction, euler_xyz
 
-GENERATOR_VERSION = "ocpkit_osim-codegen-4"
+GENERATOR_VERSION = "ocpkit_osim-codegen-5"
+#: nodes evaluated together, one per SIMD lane, by the generated tangent (Jacobian) code of the
+#: inverse dynamics (4 doubles: one AVX register; the compiler splits it where AVX is missing)
+LANES = 4
 
 
 # ============================================================================ tape
@@ -755,10 +758,10 @@ class CEmitter:
             lines.append(f"  {lv} = {ref(n)};")
         return lines
 
-    def body_vec(self, roots, assigns2, store):
-        """Two-lane (SSE2) version for tangent code: every primal value and input is read
-        from the interleaved work array (WK(k) = lanes k of node pair); assigns2 is a list of
-        (lvalue lane 0, lvalue lane 1, node)."""
+    def body_vec(self, roots, assigns, store):
+        """:data:`LANES`-lane (SIMD) version for tangent code: every primal value and input is
+        read from the interleaved work array (WK(k) = node k of the LANES nodes); assigns is a
+        list of (lvalues, one per lane, node)."""
         t = self.t
         nodes = self.needed(roots, stop=set(store))
 
@@ -774,12 +777,13 @@ class CEmitter:
             op = t.ops[n]
             if op in ("sin", "cos", "spl", "in"):
                 raise RuntimeError("non-arithmetic node in tangent code")
-            lines.append(f"  const v2d x{n} = {self._expr(n, ref)};")
-        for lv0, lv1, n in assigns2:
+            lines.append(f"  const vnd x{n} = {self._expr(n, ref)};")
+        for lvs, n in assigns:
             if n in t.val:
-                lines.append(f"  {lv0} = {_lit(t.val[n])}; {lv1} = {_lit(t.val[n])};")
+                lines.append("  " + " ".join(f"{lv} = {_lit(t.val[n])};" for lv in lvs))
             else:
-                lines.append(f"  {{ const v2d t_ = {ref(n)}; {lv0} = t_[0]; {lv1} = t_[1]; }}")
+                sets = " ".join(f"{lv} = t_[{L}];" for L, lv in enumerate(lvs))
+                lines.append(f"  {{ const vnd t_ = {ref(n)}; {sets} }}")
         return lines
 
     def spline_header(self):
@@ -845,9 +849,9 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     hdr = ['#include "ocp_splines.h"', ""]
     vhdr = [
         '#include "ocp_splines.h"',
-        "typedef double v2d __attribute__((vector_size(16)));",
-        "#define VC(c) ((v2d){c, c})",
-        "#define WK(k) (*(const v2d *)(wk + 2 * (k)))",
+        f"typedef double vnd __attribute__((vector_size({8 * LANES})));",
+        f"#define VC(c) ((vnd){{{', '.join(['c'] * LANES)}}})",
+        f"#define WK(k) (*(const vnd *)(wk + {LANES} * (k)))",
         "",
     ]
 
@@ -960,7 +964,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
                     refs.add(e)
         return refs
 
-    # tau jac: two nodes at a time (SSE2 lanes) in the tangent code
+    # tau jac: LANES nodes at a time (SIMD lanes) in the tangent code
     refs = primal_refs(tau_groups, colgroups)
     for grp in tau_groups:  # inputs used directly by tangent code are also packed into wk
         for n in em.needed([e[2] for k in grp for e in colgroups[k]], stop=primal_set):
@@ -974,20 +978,19 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
                     refs.add(e[2])
     store = {n: i for i, n in enumerate(sorted(refs))}
     nwk_tau = max(1, len(store))
-    SIG_V = (
-        "const double *wk, double *Jq0, double *Jqd0, double *Jqdd0, double *Jw0, "
-        "double *Jq1, double *Jqd1, double *Jqdd1, double *Jw1"
+    SIG_V = "const double *wk, " + ", ".join(
+        f"double *{arr}{L}" for L in range(LANES) for arr in ("Jq", "Jqd", "Jqdd", "Jw")
     )
     for gi, grp in enumerate(tau_groups):
-        assigns2, roots = [], []
+        assigns, roots = [], []
         for k in grp:
             arr = k[0]
             for e in colgroups[k]:
                 ix = idx_in_block[(arr, e[0], e[1])]
-                assigns2.append((f"{arr}0[{ix}]", f"{arr}1[{ix}]", e[2]))
+                assigns.append(([f"{arr}{L}[{ix}]" for L in range(LANES)], e[2]))
                 roots.append(e[2])
         lines = vhdr + [f"void ocp_jt_g{gi}({SIG_V}) {{"]
-        lines += em.body_vec(roots, assigns2, store)
+        lines += em.body_vec(roots, assigns, store)
         lines.append("}")
         files[f"ocp_jt_g{gi}.c"] = "\n".join(lines) + "\n"
         src.append(f"void ocp_jt_g{gi}({SIG_V});")
@@ -996,40 +999,40 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
         list(store.keys()) + list(mt.tau),
         [(f"pout[{i}]", n) for i, n in enumerate(mt.tau)],
         save=store,
-        save_fmt="wk[2 * {}]",
+        save_fmt=f"wk[{LANES} * {{}}]",
     )
     src.append("}")
-    mirror_lines = [f"    Jqdd{{L}}[{d}] = Jqdd{{L}}[{s_}];" for d, s_ in mirrors]
     src.append(
         "void ocp_taujac(int n, const double *Q, const double *QD, const double *QDD, "
         "const double *W, double *TAU, double *JQ, double *JQD, double *JQDD, double *JW) {"
     )
-    src.append(f"  double wk[2 * {nwk_tau}] __attribute__((aligned(16)));")
+    src.append(f"  double wk[{LANES} * {nwk_tau}] __attribute__((aligned({8 * LANES})));")
     src.append(
         f"  double sT[{nd}], sJq[{max(1, nnz['q'])}], sJqd[{max(1, nnz['qdot'])}], "
         f"sJqdd[{max(1, nnz['qddot'])}], sJw[{max(1, nnz['wrench'])}];"
     )
-    src.append("  for (int k = 0; k < n; k += 2) {")
-    src.append("    const int k1 = (k + 1 < n) ? k + 1 : k;")
-    src.append(f"    ocp_jt_prim(Q + k * {nd}, QD + k * {nd}, QDD + k * {nd}, W + k * {nw}, wk, TAU + k * {nd});")
+    src.append(f"  double *Jq[{LANES}], *Jqd[{LANES}], *Jqdd[{LANES}], *Jw[{LANES}];")
+    src.append(f"  for (int k = 0; k < n; k += {LANES}) {{")
+    # lanes past the last node repeat node k and write to scratch rows
+    src.append(f"    for (int L = 0; L < {LANES}; ++L) {{")
+    src.append("      const int real = k + L < n, kl = real ? k + L : k;")
     src.append(
-        f"    ocp_jt_prim(Q + k1 * {nd}, QD + k1 * {nd}, QDD + k1 * {nd}, W + k1 * {nw}, wk + 1, "
-        f"(k1 > k) ? TAU + k1 * {nd} : sT);"
+        f"      ocp_jt_prim(Q + kl * {nd}, QD + kl * {nd}, QDD + kl * {nd}, W + kl * {nw}, wk + L, "
+        f"real ? TAU + kl * {nd} : sT);"
     )
     src.append(
-        f"    double *Jq0 = JQ + k * {nnz['q']}, *Jqd0 = JQD + k * {nnz['qdot']}, "
-        f"*Jqdd0 = JQDD + k * {nnz['qddot']}, *Jw0 = JW + k * {nnz['wrench']};"
+        f"      Jq[L] = real ? JQ + kl * {nnz['q']} : sJq; Jqd[L] = real ? JQD + kl * {nnz['qdot']} : sJqd; "
+        f"Jqdd[L] = real ? JQDD + kl * {nnz['qddot']} : sJqdd; Jw[L] = real ? JW + kl * {nnz['wrench']} : sJw;"
     )
-    src.append(
-        f"    double *Jq1 = (k1 > k) ? JQ + k1 * {nnz['q']} : sJq, "
-        f"*Jqd1 = (k1 > k) ? JQD + k1 * {nnz['qdot']} : sJqd, "
-        f"*Jqdd1 = (k1 > k) ? JQDD + k1 * {nnz['qddot']} : sJqdd, "
-        f"*Jw1 = (k1 > k) ? JW + k1 * {nnz['wrench']} : sJw;"
-    )
+    src.append("    }")
+    args = ", ".join(f"{arr}[{L}]" for L in range(LANES) for arr in ("Jq", "Jqd", "Jqdd", "Jw"))
     for gi in range(len(tau_groups)):
-        src.append(f"    ocp_jt_g{gi}(wk, Jq0, Jqd0, Jqdd0, Jw0, Jq1, Jqd1, Jqdd1, Jw1);")
-    for L in "01":
-        src += [ml.replace("{L}", L) for ml in mirror_lines]
+        src.append(f"    ocp_jt_g{gi}(wk, {args});")
+    if mirrors:
+        src.append(f"    for (int L = 0; L < {LANES}; ++L) {{")
+        src.append("      double *M = Jqdd[L];")
+        src += [f"      M[{d}] = M[{s_}];" for d, s_ in mirrors]
+        src.append("    }")
     src.append("  }")
     src.append("}")
 

@@ -27,6 +27,7 @@ WRENCH = "wrench"
 #: :meth:`Skeleton.body_kinematics_arrays` ``(pose, Kq, Kqd)`` and the dict form
 #: :meth:`Skeleton.body_kinematics` of all loaded bodies, in ``sk.loaded_bodies`` order, at the
 #: nodes' q and q̇.  A component that reads one lists it in :meth:`~ocpkit.Component.requires`.
+#: The Jacobian arrays ``Kq``, ``Kqd`` are reused by the next evaluation (copy what is kept).
 BODY_KINEMATICS_ARRAYS = "skeleton.loaded_body_kinematics_arrays"
 BODY_KINEMATICS = "skeleton.loaded_body_kinematics"
 
@@ -55,6 +56,7 @@ class SkeletonComponent(Component):
         self.scale = float(scale)
         self.vmax = float(speed_bounds)
         self.q_bounds = bounds  # optional (lo, hi) arrays overriding the coordinate ranges
+        self._kin_ws: dict = {}  # reused body-kinematics Jacobian arrays (provides())
 
     @property
     def coordinate_names(self) -> list[str]:
@@ -95,7 +97,10 @@ class SkeletonComponent(Component):
         sk = self.sk
 
         def arrays(data: NodeData):
-            return sk.body_kinematics_arrays(data.z[:, self.iq], data.z[:, self.iu], list(sk.loaded_bodies))
+            # the Jacobian arrays are reused from call to call (valid until the next evaluation)
+            return sk.body_kinematics_arrays(
+                data.z[:, self.iq], data.z[:, self.iu], list(sk.loaded_bodies), workspace=self._kin_ws
+            )
 
         def kinematics(data: NodeData):
             return sk.kinematics_dict(*data.shared(BODY_KINEMATICS_ARRAYS))

@@ -157,8 +157,18 @@ class Skeleton:
             out[nm] = p[0] if single else p
         return out
 
-    def body_kinematics_arrays(self, q, qdot, bodies):
+    def body_kinematics_arrays(self, q, qdot, bodies, workspace: dict | None = None):
         """Ground kinematics of the requested bodies as three C-contiguous arrays.
+
+        Parameters
+        ----------
+        q, qdot : ndarray, shape (n, ndof)
+        bodies : list of str
+        workspace : dict, optional
+            Reuse the Jacobian arrays kept in this dict from an earlier call with the same
+            ``n`` and bodies instead of allocating and zeroing new ones (the compiled code writes
+            the same structural entries on every call; the others stay zero).  The arrays
+            returned are then overwritten by the next call with the same workspace.
 
         Returns
         -------
@@ -173,10 +183,14 @@ class Skeleton:
         nb, nd = len(self.body_names), self.ndof
         idx = [self._bidx[b] for b in bodies]
         k = len(idx)
-        sel = np.array(idx, dtype=np.intc)
-        kin = np.empty((n, nb, 18))
-        Kq = np.zeros((n, k, 18, nd))
-        Kqd = np.zeros((n, k, 6, nd))
+        key = (n, tuple(idx))
+        ws = workspace.get(key) if workspace is not None else None
+        if ws is None:
+            ws = (np.array(idx, dtype=np.intc), np.empty((n, nb, 18)), np.zeros((n, k, 18, nd)), np.zeros((n, k, 6, nd)))
+            if workspace is not None:
+                workspace.clear()  # one size kept: the callbacks of one problem use one n
+                workspace[key] = ws
+        sel, kin, Kq, Kqd = ws
         self._lib.ocp_kinjac(
             n,
             self._ptr(q),
