@@ -94,6 +94,24 @@ def test_scatter_add_rejects_bad_out():
         sparse.scatter_add(out, sparse.index_array([0, 1]), np.ones((3, 2)))
 
 
+def test_kernels_take_column_blocks_of_wider_arrays():
+    """Row-strided views (a column block of a wider array) are read and written in place."""
+    rng = np.random.default_rng(4)
+    wide_in, wide_out = rng.normal(size=(4, 9)), np.zeros((4, 7))
+    values, out = wide_in[:, 2:5], wide_out[:, 1:6]
+    assert not values.flags.c_contiguous and not out.flags.c_contiguous
+    m = sparse.index_array([4, 0, 4])
+    sparse.scatter_add(out, m, values)
+    want = np.zeros((4, 5))
+    np.add.at(want, (slice(None), [4, 0, 4]), values)
+    np.testing.assert_array_equal(out, want)
+    assert not wide_out[:, [0, 6]].any()
+    asm = sparse.Assembly(5, [], 1)
+    asm.zero(0, 5)
+    asm.scatter(0, asm.input_slot(0), m)
+    np.testing.assert_array_equal(asm(4, [values]), want)
+
+
 @pytest.fixture(scope="module")
 def runmad():
     return ocpkit.load_model("runmad")

@@ -200,6 +200,28 @@ def test_expression_forces_match_opensim():
         np.testing.assert_allclose(comp.evaluate(Q, U)[0, : len(forces)], want, rtol=1e-12, atol=1e-12)
 
 
+def test_compiled_expression_forces_equal_numpy_reference():
+    """The generated C of the expression forces gives the generated numpy function's forces and
+    partials, and their sum per coordinate as generalised forces."""
+    from ocpkit_osim.forces import ExpressionCoordinateForces, read_expression_forces
+
+    f = os.path.join(MOCO3D, "subject_walk_scaled_ExpressionBasedCoordinateForceSet.xml")
+    forces = read_expression_forces([(f, ET.parse(f).getroot())])
+    coords = ["extra"] + list(dict.fromkeys(x.coordinate for x in forces))
+    comp = ExpressionCoordinateForces(forces, coords)
+    rng = np.random.default_rng(3)
+    Q, U = rng.uniform(-2, 2, (9, len(forces))), rng.uniform(-5, 5, (9, len(forces)))
+    tau = np.full((9, len(coords)), np.nan)
+    got, want = comp.evaluate(Q, U, tau), comp.evaluate_numpy(Q, U)
+    assert got.shape == want.shape and want.shape[1] > len(forces)
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13 * np.abs(want).max())
+    ref = np.zeros_like(tau)
+    np.add.at(ref, (slice(None), comp.dof), want[:, : len(forces)])
+    np.testing.assert_allclose(tau, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
+    with pytest.raises(ValueError, match="shape"):
+        comp.evaluate(Q[:, :-1], U)
+
+
 def test_sphere_contact_matches_opensim():
     """3-D SmoothSphereHalfSpaceForce: Moco's 3-D foot spheres on gait2392's feet."""
     from ocpkit.model import NodeData

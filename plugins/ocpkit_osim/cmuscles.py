@@ -32,10 +32,10 @@ typedef struct {
     const int32_t *pair_m, *pair_d, *tri_pa, *tri_b, *tri_pos;
     int32_t ne, nqq;
     const int32_t *e_pa, *e_pb, *e_pos;
-    const double *Fiso, *lopt, *lts, *w, *vmax, *wscale, *damping, *e0, *passive;
+    const double *Fiso, *lts, *w, *damping, *e0, *passive;
     const double *bact, *dfv;
     const int32_t *iad, *iu;
-    const double *tau_a, *tau_d, *smooth;
+    const double *tau_a, *tau_d, *smooth, *ilopt, *vfac, *iwscale;
 } ocp_dgf_tables;
 
 int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
@@ -95,20 +95,22 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
         }
         /* muscles (ocpkit_osim.muscles.tendon_force) */
         for (int m = 0; m < nm; ++m) {
-            const double a = zi[t->ia[m]], w = t->w[m], lopt = t->lopt[m], s = t->wscale[m];
+            /* reciprocals: 1/l_opt, 1/(v_max l_opt), 1/width scale precomputed; one division per
+               quotient denominator below */
+            const double a = zi[t->ia[m]], w = t->w[m], ilopt = t->ilopt[m], is = t->iwscale[m];
             const double la = L[m] - t->lts[m];
-            const double lm = sqrt(la * la + w * w), cs = la / lm, lt = lm / lopt;
-            const double vf = 1.0 / (t->vmax[m] * lopt), vt = V[m] * cs * vf;
-            const double x = (lt - 1.0) / s + 1.0;
+            const double lm = sqrt(la * la + w * w), ilm = 1.0 / lm, cs = la * ilm, lt = lm * ilopt;
+            const double vf = t->vfac[m], vt = V[m] * cs * vf;
+            const double x = (lt - 1.0) * is + 1.0;
             double fl = 0.0, dfl = 0.0;
             for (int g = 0; g < 3; ++g) {
                 const double *b = t->bact + 4 * g;
-                const double den = b[2] + b[3] * x, d = x - b[1];
-                const double gg = b[0] * exp(-0.5 * d * d / (den * den));
+                const double den = b[2] + b[3] * x, d = x - b[1], iden = 1.0 / den, id2 = iden * iden;
+                const double gg = b[0] * exp(-0.5 * d * d * id2);
                 fl += gg;
-                dfl += gg * (-d / (den * den) + d * d * b[3] / (den * den * den));
+                dfl += gg * (-d * id2 + d * d * b[3] * id2 * iden);
             }
-            dfl /= s;
+            dfl *= is;
             double fpe = 0.0, dfpe = 0.0;
             if (t->passive[m] != 0.0) {
                 const double e0 = t->e0[m], kpe = t->dfv[4];
@@ -118,13 +120,14 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
                 dfpe = ex * (kpe / e0) / denp;
             }
             const double y = t->dfv[1] * vt + t->dfv[2], r = sqrt(y * y + 1.0);
-            const double fv = t->dfv[0] * log(y + r) + t->dfv[3], dfv = t->dfv[0] * t->dfv[1] / r;
+            const double fv = t->dfv[0] * log(y + r) + t->dfv[3];
             const double beta = t->damping[m], Fi = t->Fiso[m];
             const double nf = a * fl * fv + fpe + beta * vt;
             F[m] = Fi * nf * cs;
             if (jac) {
-                const double dcos = w * w / (lm * lm * lm);
-                const double dlt = cs / lopt, dvtL = V[m] * dcos * vf, dvtV = cs * vf;
+                const double dfv = t->dfv[0] * t->dfv[1] / r;
+                const double dcos = w * w * ilm * ilm * ilm;
+                const double dlt = cs * ilopt, dvtL = V[m] * dcos * vf, dvtV = cs * vf;
                 const double dnfv = a * fl * dfv + beta;
                 const double dnfL = (a * dfl * fv + dfpe) * dlt + dnfv * dvtL;
                 Fa[m] = Fi * fl * fv * cs;
@@ -236,11 +239,8 @@ class CompiledDGFMuscles(DGFMuscles):
             "e_pb": _i32(e_pb),
             "e_pos": _i32(e_pos),
             "Fiso": _f64(p.Fiso),
-            "lopt": _f64(p.lopt),
             "lts": _f64(p.lts),
             "w": _f64(p.width),
-            "vmax": _f64(p.vmax),
-            "wscale": _f64(p.width_scale),
             "damping": _f64(p.damping),
             "e0": _f64(p.e0),
             "passive": _f64(np.asarray(p.passive_on, float)),
@@ -249,6 +249,9 @@ class CompiledDGFMuscles(DGFMuscles):
             "tau_a": _f64(np.broadcast_to(p.tau_a, (self.nm,))),
             "tau_d": _f64(np.broadcast_to(p.tau_d, (self.nm,))),
             "smooth": _f64(np.broadcast_to(p.smoothing, (self.nm,))),
+            "ilopt": _f64(1.0 / np.asarray(p.lopt, float)),
+            "vfac": _f64(1.0 / (np.asarray(p.vmax, float) * p.lopt)),
+            "iwscale": _f64(1.0 / np.broadcast_to(np.asarray(p.width_scale, float), (self.nm,))),
         }
         self._tab = dict(
             nm=self.nm,

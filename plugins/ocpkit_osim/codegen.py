@@ -17,7 +17,7 @@ import sympy as sp
 
 from .osim import CubicSpline, Constant, LinearFunction, MultiplierFunction, PolynomialFunction, euler_xyz
 
-GENERATOR_VERSION = "ocpkit_osim-codegen-5"
+GENERATOR_VERSION = "ocpkit_osim-codegen-6"
 #: nodes evaluated together, one per SIMD lane, by the generated tangent (Jacobian) code of the
 #: inverse dynamics (4 doubles: one AVX register; the compiler splits it where AVX is missing)
 LANES = 4
@@ -1004,7 +1004,8 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     src.append("}")
     src.append(
         "void ocp_taujac(int n, const double *Q, const double *QD, const double *QDD, "
-        "const double *W, double *TAU, double *JQ, double *JQD, double *JQDD, double *JW) {"
+        "const double *W, double *TAU, double *JQ, double *JQD, double *JQDD, double *JW, "
+        "long ldq, long ldqd, long ldqdd, long ldw) {"
     )
     src.append(f"  double wk[{LANES} * {nwk_tau}] __attribute__((aligned({8 * LANES})));")
     src.append(
@@ -1021,8 +1022,8 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
         f"real ? TAU + kl * {nd} : sT);"
     )
     src.append(
-        f"      Jq[L] = real ? JQ + kl * {nnz['q']} : sJq; Jqd[L] = real ? JQD + kl * {nnz['qdot']} : sJqd; "
-        f"Jqdd[L] = real ? JQDD + kl * {nnz['qddot']} : sJqdd; Jw[L] = real ? JW + kl * {nnz['wrench']} : sJw;"
+        "      Jq[L] = real ? JQ + kl * ldq : sJq; Jqd[L] = real ? JQD + kl * ldqd : sJqd; "
+        "Jqdd[L] = real ? JQDD + kl * ldqdd : sJqdd; Jw[L] = real ? JW + kl * ldw : sJw;"
     )
     src.append("    }")
     args = ", ".join(f"{arr}[{L}]" for L in range(LANES) for arr in ("Jq", "Jqd", "Jqdd", "Jw"))
@@ -1133,7 +1134,8 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
 void ocp_tau(int n, const double *Q, const double *QD, const double *QDD, const double *W, double *TAU);
 void ocp_pose(int n, const double *Q, double *OUT);
 void ocp_taujac(int n, const double *Q, const double *QD, const double *QDD, const double *W,
-                double *TAU, double *JQ, double *JQD, double *JQDD, double *JW);
+                double *TAU, double *JQ, double *JQD, double *JQDD, double *JW,
+                long ldq, long ldqd, long ldqdd, long ldw);
 void ocp_kinjac(int n, const double *Q, const double *QD, int nsel, const int *sel, double *KIN,
                 double *KQ, double *KQD);
 """

@@ -57,6 +57,7 @@ class SkeletonComponent(Component):
         self.vmax = float(speed_bounds)
         self.q_bounds = bounds  # optional (lo, hi) arrays overriding the coordinate ranges
         self._kin_ws: dict = {}  # reused body-kinematics Jacobian arrays (provides())
+        self._jbuf = None  # reused residual Jacobian buffer (residual())
 
     @property
     def coordinate_names(self) -> list[str]:
@@ -132,30 +133,46 @@ class SkeletonComponent(Component):
         W = inputs.get(WRENCH) if self.sk.nwrench else None
         tau_in = inputs[GENERALIZED_FORCES]
         s = self.scale
+        n, nd = q.shape
         if jac:
-            tau, J = self.sk.inverse_dynamics_jacobian(q, u, ud, W)
+            # [∂kin/∂u = 1, ∂kin/∂q̇ = −1 | ∂ID/∂(q, u, u̇)] and ∂ID/∂W written by the compiled
+            # code into buffers reused between calls (the ±1 stay from the first call), then
+            # scaled by −1/scale in place
+            Jz, blocks = self._jac_buffer(n)
+            tau, _ = self.sk.inverse_dynamics_jacobian(q, u, ud, W, out=blocks)
         else:
             tau = self.sk.inverse_dynamics(q, u, ud, W)
-        n, nd = q.shape
         f = np.empty((n, 2 * nd))
         np.subtract(u, qd, out=f[:, :nd])
         np.subtract(tau_in, tau, out=f[:, nd:])
         f[:, nd:] /= s
         if not jac:
             return f, {}
-        # [∂kin/∂u = 1, ∂kin/∂q̇ = −1, −∂ID/∂(q, u, u̇) / scale], written in place (no temporaries)
-        sizes = [J[k].shape[1] for k in ("q", "qdot", "qddot")]
-        Jz = np.empty((n, 2 * nd + sum(sizes)))
-        Jz[:, :nd] = 1.0
-        Jz[:, nd : 2 * nd] = -1.0
-        c0 = 2 * nd
-        for k, w in zip(("q", "qdot", "qddot"), sizes):
-            np.divide(J[k], -s, out=Jz[:, c0 : c0 + w])
-            c0 += w
+        J = Jz[:, 2 * nd :]
+        np.divide(J, -s, out=J)
         out = {"z": Jz, GENERALIZED_FORCES: np.full((n, nd), 1.0 / s)}
         if self.sk.nwrench:
-            out[WRENCH] = np.divide(J["wrench"], -s)
+            np.divide(blocks["wrench"], -s, out=blocks["wrench"])
+            out[WRENCH] = blocks["wrench"]
         return f, out
+
+    def _jac_buffer(self, n):
+        """The reused Jacobian buffers: the ``z`` piece (n, 2 ndof + nnz(ID)) with the ID blocks
+        as column views, and ∂ID/∂W (n, nnz) (both C-contiguous)."""
+        buf = self._jbuf
+        if buf is None or buf[0].shape[0] != n:
+            nd, nnz = self.sk.ndof, self.sk._nnz
+            sizes = [nnz[k] for k in ("q", "qdot", "qddot")]
+            a = np.empty((n, 2 * nd + sum(sizes)))
+            a[:, :nd] = 1.0
+            a[:, nd : 2 * nd] = -1.0
+            blocks, c0 = {}, 2 * nd
+            for k, w in zip(("q", "qdot", "qddot"), sizes):
+                blocks[k] = a[:, c0 : c0 + w]
+                c0 += w
+            blocks["wrench"] = np.empty((n, nnz["wrench"]))
+            buf = self._jbuf = (a, blocks)
+        return buf
 
     def outputs(self):
         return {}

@@ -4,8 +4,10 @@ An OpenSim ``ExpressionBasedCoordinateForce`` applies the generalised force F(q,
 expression string in ``q`` and ``qdot`` to one coordinate.  All expressions of a model are
 parsed with SymPy (OpenSim's Lepton syntax: ``^`` is the power; ``exp log sqrt sin cos tan
 asin acos atan sinh cosh tanh abs min max square cube recip``), differentiated symbolically and
-turned into ONE generated, vectorised numpy function (common subexpressions shared) returning
-all forces and their partials ∂F/∂q, ∂F/∂q̇ at all nodes at once.
+turned into ONE generated C function (common subexpressions shared; compiled into the hash-keyed
+cache, :func:`ocpkit.cbuild.load_kernels`) returning all forces, their generalised forces and
+their partials ∂F/∂q, ∂F/∂q̇ at all nodes in one call.  The same expressions as one vectorised
+numpy function are the reference (:meth:`ExpressionCoordinateForces.evaluate_numpy`).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import re
 
 import numpy as np
 
+from ocpkit.cbuild import load_kernels
 from ocpkit.errors import OcpkitError
 from ocpkit.model import Component, ModelContext, Output
 from ocpkit.sparse import Pattern
@@ -164,11 +167,10 @@ class ExpressionCoordinateForces(Component):
         outs = vals + [d for d, m in zip(dq, self.depends_q) if m] + [d for d, m in zip(dqd, self.depends_qd) if m]
         one = sy.Symbol("one", real=True)  # constants times a ones-vector: every output is (n,)
         outs = [e * one if not e.free_symbols else e for e in outs]
+        self._nout = len(outs)
         self._fn = sy.lambdify([Q, QD, one], outs, modules="numpy", cse=True)
-        S = np.zeros((k, self.ndof))
-        S[np.arange(k), self.dof] = 1.0
-        self._scatter = S
         self.k = k
+        self.ffi, self.lib = load_kernels("ocpebcf", _c_source(outs, Q, QD, one, self.dof, self.ndof), _CDEF)
 
     def setup(self, ctx: ModelContext):
         self.iq = ctx.x([self.coords[d] for d in self.dof])
@@ -178,12 +180,34 @@ class ExpressionCoordinateForces(Component):
     def _eval(self, z):
         return self.evaluate(z[:, self.iq], z[:, self.iu])
 
-    def evaluate(self, q, qdot):
-        """Values (n, k), then the nonzero ∂F/∂q and ∂F/∂q̇ of every force, as one (n, ·) array.
+    def evaluate_numpy(self, q, qdot):
+        """Values (n, k), then the nonzero ∂F/∂q and ∂F/∂q̇ of every force, as one (n, ·) array
+        (the generated numpy function: the reference of the compiled one).
 
         ``q``, ``qdot``: (n, k) values and speeds of each force's coordinate.
         """
         return np.array(self._fn(q.T, qdot.T, np.ones(q.shape[0]))).T
+
+    def evaluate(self, q, qdot, tau: np.ndarray | None = None):
+        """As :meth:`evaluate_numpy`, compiled; with ``tau`` (n, ndof) given, the generalised
+        forces (each force added at its coordinate) are written into it."""
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        qd = np.ascontiguousarray(qdot, dtype=np.float64)
+        n = q.shape[0]
+        if q.ndim != 2 or q.shape[1] != self.k or qd.shape != q.shape:
+            raise ValueError(f"q and qdot must both have shape (n, {self.k}); got {q.shape}, {qd.shape}")
+        if tau is not None and (tau.shape != (n, self.ndof) or tau.dtype != np.float64 or not tau.flags.c_contiguous):
+            raise ValueError(f"tau must be a C-contiguous float64 array of shape ({n}, {self.ndof})")
+        vals = np.empty((n, self._nout))
+        ffi = self.ffi
+        self.lib.ocp_ebcf(
+            n,
+            ffi.from_buffer("double[]", q),
+            ffi.from_buffer("double[]", qd),
+            ffi.from_buffer("double[]", vals),
+            ffi.from_buffer("double[]", tau) if tau is not None else ffi.NULL,
+        )
+        return vals
 
     def contribution_patterns(self):
         rows = np.concatenate([self.dof[self.depends_q], self.dof[self.depends_qd]])
@@ -191,8 +215,9 @@ class ExpressionCoordinateForces(Component):
         return {GENERALIZED_FORCES: Pattern(rows, cols, (self.ndof, self.nz))}
 
     def contribute(self, data, jac):
-        v = self._eval(data.z)
-        tau = v[:, : self.k] @ self._scatter
+        z = data.z
+        tau = np.empty((z.shape[0], self.ndof))
+        v = self.evaluate(z[:, self.iq], z[:, self.iu], tau)
         return {GENERALIZED_FORCES: (tau, v[:, self.k :] if jac else None)}
 
     def outputs(self):
@@ -207,3 +232,42 @@ class ExpressionCoordinateForces(Component):
             return v[:, : self.k], (v[:, self.k :] if jac else None)
 
         return {"expression_forces": Output([f.name for f in self.forces], pat, fn, "N m")}
+
+
+_CDEF = """
+void ocp_ebcf(int64_t n, const double *q, const double *qd, double *vals, double *tau);
+"""
+
+
+def _c_source(outs, Q, QD, one, dof, ndof) -> str:
+    """C of ``ocp_ebcf``: per node, every output expression of ``outs`` (SymPy, in the per-force
+    symbols ``Q``, ``QD``) into ``vals`` (n, len(outs)) and, when ``tau`` is not NULL, the first
+    ``len(Q)`` outputs (the forces) added into ``tau`` (n, ndof) at their coordinates ``dof``."""
+    import sympy as sy
+
+    k = len(Q)
+    env = {Q[i]: sy.Symbol(f"q[{i}]", real=True) for i in range(k)}
+    env.update({QD[i]: sy.Symbol(f"qd[{i}]", real=True) for i in range(k)})
+    env[one] = sy.Integer(1)
+    exprs = [sy.sympify(e).subs(env) for e in outs]
+    reps, red = sy.cse(exprs, symbols=sy.numbered_symbols("c"))
+    lines = [
+        "#include <math.h>",
+        "#include <stdint.h>",
+        "#include <string.h>",
+        "void ocp_ebcf(int64_t n, const double *Q, const double *QD, double *vals, double *tau)",
+        "{",
+        "  for (int64_t i = 0; i < n; ++i) {",
+        f"    const double *q = Q + i * {k}, *qd = QD + i * {k};",
+        f"    double *v = vals + i * {len(outs)};",
+    ]
+    for sym, e in reps:
+        lines.append(f"    const double {sym} = {sy.ccode(e, strict=True)};")
+    for j, e in enumerate(red):
+        lines.append(f"    v[{j}] = {sy.ccode(sy.Float(e) if e.is_number else e, strict=True)};")
+    lines.append("    if (!tau) continue;")
+    lines.append(f"    double *t = tau + i * {ndof};")
+    lines.append(f"    memset(t, 0, sizeof(double) * {ndof});")
+    lines += [f"    t[{int(d)}] += v[{j}];" for j, d in enumerate(dof)]
+    lines += ["  }", "}"]
+    return "\n".join(lines) + "\n"

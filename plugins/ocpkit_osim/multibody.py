@@ -87,12 +87,26 @@ class Skeleton:
         self._lib.ocp_tau(n, self._ptr(q), self._ptr(qd), self._ptr(qdd), self._ptr(w), self._ptr(tau))
         return tau[0] if single else tau
 
-    def inverse_dynamics_jacobian(self, q, qdot, qddot, wrench=None):
+    def inverse_dynamics_jacobian(self, q, qdot, qddot, wrench=None, out=None):
         """Returns (tau (n, ndof), {'q','qdot','qddot','wrench': values (n, nnz)}) with the
-        sparsity patterns in self.id_pattern[key] = (rows, cols)."""
+        sparsity patterns in self.id_pattern[key] = (rows, cols).
+
+        ``out``, optional: a dict of the four value arrays to write into instead of new ones
+        (2-D views (n, nnz) with contiguous rows, e.g. column blocks of one larger array); they
+        are the arrays returned."""
         single, n, (q, qd, qdd, w) = self._prep(q, qdot, qddot, wrench)
         tau = np.empty((n, self.ndof))
-        J = {k: np.empty((n, max(self._nnz[k], 1))) for k in ("q", "qdot", "qddot", "wrench")}
+        keys = ("q", "qdot", "qddot", "wrench")
+        if out is None:
+            J = {k: np.empty((n, max(self._nnz[k], 1)))[:, : self._nnz[k]] for k in keys}
+        else:
+            J = {k: out[k] for k in keys}
+            for k in keys:
+                a = J[k]
+                if a.shape != (n, self._nnz[k]) or a.dtype != np.float64 or (a.shape[1] > 1 and a.strides[1] != 8):
+                    raise ValueError(f"out[{k!r}] must be float64 ({n}, {self._nnz[k]}) with contiguous rows")
+        # views (row stride ≥ width): pass their first element and row stride; J keeps them alive
+        ptr = [self._ffi.cast("double *", J[k].ctypes.data) for k in keys]
         self._lib.ocp_taujac(
             n,
             self._ptr(q),
@@ -100,12 +114,9 @@ class Skeleton:
             self._ptr(qdd),
             self._ptr(w),
             self._ptr(tau),
-            self._ptr(J["q"]),
-            self._ptr(J["qdot"]),
-            self._ptr(J["qddot"]),
-            self._ptr(J["wrench"]),
+            *ptr,
+            *[J[k].strides[0] // 8 for k in keys],
         )
-        J = {k: v[:, : self._nnz[k]] for k, v in J.items()}
         if single:
             return tau[0], {k: v[0] for k, v in J.items()}
         return tau, J

@@ -150,9 +150,19 @@ def _kernels():
 
 def _rows(ffi, a: np.ndarray):
     """Pointer and row stride (in elements) of a 2-D float64 array with contiguous rows."""
-    if a.dtype != np.float64 or a.ndim != 2 or (a.shape[1] > 1 and a.strides[1] != 8) or a.strides[0] % 8:
+    if (
+        a.dtype != np.float64
+        or a.ndim != 2
+        or (a.shape[1] > 1 and a.strides[1] != 8)
+        or a.strides[0] % 8
+        or a.strides[0] < 0
+    ):
         a = np.ascontiguousarray(a, dtype=np.float64).reshape(a.shape[0], -1)
-    return ffi.from_buffer("double[]", a), a.strides[0] // 8, a
+    if a.flags.c_contiguous:
+        return ffi.from_buffer("double[]", a), a.strides[0] // 8, a
+    # a view with contiguous rows further apart than its width (a column block of a wider
+    # array): its first element; the caller keeps ``a`` alive
+    return ffi.cast("double *", a.ctypes.data), a.strides[0] // 8, a
 
 
 def _index(ffi, a: np.ndarray):
