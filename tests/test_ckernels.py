@@ -112,6 +112,33 @@ def test_kernels_take_column_blocks_of_wider_arrays():
     np.testing.assert_array_equal(asm(4, [values]), want)
 
 
+def test_assembly_groups_runs_with_shared_destinations_bit_for_bit():
+    """Consecutive product runs with the same destinations (a chain rule through a channel whose
+    rows share their columns, as a body wrench) are fused in one pass; the sums equal the
+    run-by-run kernel's bit for bit, also with a run of other destinations in between."""
+    rng = np.random.default_rng(5)
+    cnt, E = 23, 14
+    dest = rng.permutation(60)[:cnt]
+    other = rng.permutation(60)[:cnt]
+    pos = np.concatenate([dest] * 6 + [other] + [dest] * 7)
+    count = np.full(E, cnt)
+    bstart = np.arange(E) * cnt
+    a = rng.normal(size=(5, E)) * 10.0 ** rng.uniform(-4, 4, (5, E))
+    b = rng.normal(size=(5, E * cnt))
+    runs = (sparse.index_array(bstart), sparse.index_array(count))
+    want = rng.normal(size=(5, 60))
+    init = want.copy()
+    sparse.product_add(want, sparse.index_array(pos), None, None, a, b, runs)
+    groups, _ = sparse._group_runs(count, pos)
+    assert groups.reshape(-1, 4)[:, 1].tolist() == [6, 1, 7]
+    asm = sparse.Assembly(60, [], 3)
+    asm.zero(0, 60)
+    asm.scatter(0, asm.input_slot(0), sparse.index_array(np.arange(60)))
+    asm.product(0, asm.input_slot(1), asm.input_slot(2), sparse.index_array(pos), None, None, runs)
+    got = asm(5, [init, a, b])
+    np.testing.assert_array_equal(got, want)
+
+
 @pytest.fixture(scope="module")
 def runmad():
     return ocpkit.load_model("runmad")

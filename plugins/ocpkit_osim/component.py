@@ -149,10 +149,11 @@ class SkeletonComponent(Component):
         if not jac:
             return f, {}
         J = Jz[:, 2 * nd :]
-        np.divide(J, -s, out=J)
+        ms = -1.0 / s  # (a product: a division per entry costs several times more)
+        np.multiply(J, ms, out=J)
         out = {"z": Jz, GENERALIZED_FORCES: np.full((n, nd), 1.0 / s)}
         if self.sk.nwrench:
-            np.divide(blocks["wrench"], -s, out=blocks["wrench"])
+            np.multiply(blocks["wrench"], ms, out=blocks["wrench"])
             out[WRENCH] = blocks["wrench"]
         return f, out
 

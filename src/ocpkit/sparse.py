@@ -25,6 +25,7 @@ import scipy.sparse as sp
 from .cbuild import BuildError, kernels_disabled, load_kernels
 
 _KERNEL_SOURCE = r"""
+#include <math.h>
 #include <stdint.h>
 
 /* out[i*ldo + map[k]] += in[i*ldi + k]  for nodes i < n and entries k < m (in must not alias out) */
@@ -77,8 +78,19 @@ void ocp_product_runs_add(int64_t n, int64_t na, const int32_t *restrict bstart,
    Row of slot s at node i: base[s] + i * ld[s] (ld 0: a scratch row reused at every node);
    an op whose source slot is NULL is skipped.
    kind 0: dst[0:m] = 0;  1: dst[i0[k]] += a[k];  2: runs dst[i2[..]] += a[e] * b[i0[e] + k]
-   (k < i1[e]);  3: pairs dst[i2[p]] += a[i0[p]] * b[i1[p]]. */
+   (k < i1[e]);  3: pairs dst[i2[p]] += a[i0[p]] * b[i1[p]];  4: the runs of kind 2 in groups
+   i1[4g..4g+3] = (first run e0, runs ne, length cnt, offset in i2) of consecutive runs with the
+   same destinations (all distinct): a destination gets its products in run order (the same
+   additions in the same order as kind 2) with fewer loads and stores. */
 typedef struct { int32_t kind, m, dst, a, b; const int32_t *i0, *i1, *i2; } ocp_op;
+
+/* x * y + z as the compiler contracts `c += a * b` in the loops above: fused where the target
+   has FMA (kind 4 must give kind 2's sums bit for bit) */
+#ifdef __FMA__
+#define OCP_MADD(x, y, z) fma((x), (y), (z))
+#else
+#define OCP_MADD(x, y, z) ((z) + (x) * (y))
+#endif
 
 void ocp_assemble(int64_t n, int64_t nops, const ocp_op *ops, double *const *base, const int64_t *ld)
 {
@@ -108,6 +120,31 @@ void ocp_assemble(int64_t n, int64_t nops, const ocp_op *ops, double *const *bas
                     for (int32_t k = 0; k < cnt; ++k)
                         c[ps[k]] += av * bb[k];
                     ps += cnt;
+                }
+            } else if (op->kind == 4) {
+                const int32_t *restrict g = op->i1, *restrict bs = op->i0;
+                for (int32_t q = 0; q < op->m; ++q, g += 4) {
+                    const int32_t e0 = g[0], ne = g[1], cnt = g[2];
+                    const int32_t *restrict ps = op->i2 + g[3];
+                    /* runs four at a time, then one at a time: every destination still gets
+                       the products in run order */
+                    int32_t j = 0;
+                    for (; j + 4 <= ne; j += 4) {
+                        const double a0 = a[e0 + j], a1 = a[e0 + j + 1], a2 = a[e0 + j + 2], a3 = a[e0 + j + 3];
+                        const double *restrict b0 = b + bs[e0 + j], *restrict b1 = b + bs[e0 + j + 1];
+                        const double *restrict b2 = b + bs[e0 + j + 2], *restrict b3 = b + bs[e0 + j + 3];
+                        for (int32_t k = 0; k < cnt; ++k) {
+                            double acc = c[ps[k]];
+                            acc = OCP_MADD(a0, b0[k], acc);
+                            acc = OCP_MADD(a1, b1[k], acc);
+                            acc = OCP_MADD(a2, b2[k], acc);
+                            c[ps[k]] = OCP_MADD(a3, b3[k], acc);
+                        }
+                    }
+                    for (; j < ne; ++j) {
+                        const double a0 = a[e0 + j], *restrict b0 = b + bs[e0 + j];
+                        for (int32_t k = 0; k < cnt; ++k) c[ps[k]] = OCP_MADD(a0, b0[k], c[ps[k]]);
+                    }
                 }
             } else {
                 const int32_t *restrict ia = op->i0, *restrict ib = op->i1, *restrict pos = op->i2;
@@ -435,6 +472,27 @@ def colour_columns(pattern: Pattern) -> np.ndarray:
     return colour
 
 
+def _group_runs(count: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Groups of consecutive product runs with the same destination list (no destination
+    repeated within it): ``(groups (4 g,) = [first run, runs, length, offset] each, positions)`` with
+    each group's destinations stored once (the fused kernel's op kind 4)."""
+    offs = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+    groups, chunks, e, E, off = [], [], 0, count.size, 0
+    while e < E:
+        c = int(count[e])
+        p = pos[offs[e] : offs[e] + c]
+        f = e + 1
+        if np.unique(p).size == c:
+            while f < E and count[f] == c and np.array_equal(pos[offs[f] : offs[f] + c], p):
+                f += 1
+        groups.append((e, f - e, c, off))
+        chunks.append(p)
+        off += c
+        e = f
+    gpos = np.concatenate(chunks) if chunks else np.zeros(0, np.int64)
+    return index_array(np.array(groups, dtype=np.int64).reshape(-1)), index_array(gpos)
+
+
 class Assembly:
     """A fixed sequence of scatter-adds and chain-rule products run in one C call.
 
@@ -483,7 +541,11 @@ class Assembly:
         if pos.size == 0:
             return
         if runs is not None:
-            self._ops.append((2, runs[0].size, dst, a, b, index_array(runs[0]), index_array(runs[1]), index_array(pos)))
+            groups, gpos = _group_runs(np.asarray(runs[1]), np.asarray(pos))
+            if groups.size // 4 < runs[1].size:
+                self._ops.append((4, groups.size // 4, dst, a, b, index_array(runs[0]), index_array(groups), gpos))
+            else:
+                self._ops.append((2, runs[0].size, dst, a, b, index_array(runs[0]), index_array(runs[1]), index_array(pos)))
         else:
             self._ops.append((3, pos.size, dst, a, b, index_array(ia), index_array(ib), index_array(pos)))
 
