@@ -64,11 +64,12 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
     const int nm = t->nm, nd = t->ndof, E = t->nexp, np = t->npairs, nt = t->ntriples;
     const int nJ = np + 2 * t->nqq;
     double *T = calloc((size_t)(nd * E * 3), sizeof(double));
-    double *buf = malloc(sizeof(double) * (size_t)(2 * nm + 2 * np + nt + 4 * nm + 1));
+    double *buf = malloc(sizeof(double) * (size_t)(2 * nm + 2 * np + nt + 11 * nm + 1));
     double pw[16];
     if (!T || !buf || E > 16) { free(T); free(buf); return -1; }
     double *L = buf, *V = L + nm, *dL = V + nm, *dV = dL + np, *d2L = dV + np;
     double *F = d2L + nt, *Fa = F + nm, *FL = Fa + nm, *FV = FL + nm;
+    double *ilm = FV + nm, *cs = ilm + nm, *lt = cs + nm, *vt = lt + nm, *xa = vt + nm, *fl = xa + nm, *dfl = fl + nm;
     for (int64_t i = 0; i < n; ++i) {
         const double *zi = z + i * ldz;
         for (int j = 0; j < nd; ++j) {
@@ -93,46 +94,57 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
             memset(dV, 0, sizeof(double) * (size_t)np);
             for (int k = 0; k < nt; ++k) dV[t->tri_pa[k]] += d2L[k] * zi[t->iqd[t->tri_b[k]]];
         }
-        /* muscles (ocpkit_osim.muscles.tendon_force) */
+        /* muscles (ocpkit_osim.muscles.tendon_force), in three loops over the muscles whose
+           iterations are independent (the first vectorises; the calls of exp and log of
+           different muscles overlap): geometry, active force-length, the rest */
         for (int m = 0; m < nm; ++m) {
-            /* reciprocals: 1/l_opt, 1/(v_max l_opt), 1/width scale precomputed; one division per
-               quotient denominator below */
-            const double a = zi[t->ia[m]], w = t->w[m], ilopt = t->ilopt[m], is = t->iwscale[m];
-            const double la = L[m] - t->lts[m];
-            const double lm = sqrt(la * la + w * w), ilm = 1.0 / lm, cs = la * ilm, lt = lm * ilopt;
-            const double vf = t->vfac[m], vt = V[m] * cs * vf;
-            const double x = (lt - 1.0) * is + 1.0;
-            double fl = 0.0, dfl = 0.0;
+            /* reciprocals: 1/l_opt, 1/(v_max l_opt), 1/width scale precomputed */
+            const double w = t->w[m], la = L[m] - t->lts[m];
+            const double lm = sqrt(la * la + w * w), il = 1.0 / lm, c = la * il, l = lm * t->ilopt[m];
+            ilm[m] = il;
+            cs[m] = c;
+            lt[m] = l;
+            vt[m] = V[m] * c * t->vfac[m];
+            xa[m] = (l - 1.0) * t->iwscale[m] + 1.0;
+        }
+        for (int m = 0; m < nm; ++m) {
+            const double x = xa[m];
+            double f = 0.0, df = 0.0;
             for (int g = 0; g < 3; ++g) {
                 const double *b = t->bact + 4 * g;
                 const double den = b[2] + b[3] * x, d = x - b[1], iden = 1.0 / den, id2 = iden * iden;
                 const double gg = b[0] * exp(-0.5 * d * d * id2);
-                fl += gg;
-                dfl += gg * (-d * id2 + d * d * b[3] * id2 * iden);
+                f += gg;
+                df += gg * (-d * id2 + d * d * b[3] * id2 * iden);
             }
-            dfl *= is;
+            fl[m] = f;
+            dfl[m] = df * t->iwscale[m];
+        }
+        for (int m = 0; m < nm; ++m) {
+            const double a = zi[t->ia[m]], c = cs[m], v = vt[m], f = fl[m];
             double fpe = 0.0, dfpe = 0.0;
             if (t->passive[m] != 0.0) {
                 const double e0 = t->e0[m], kpe = t->dfv[4];
                 const double offp = exp(kpe * (t->dfv[5] - 1.0) / e0), denp = exp(kpe) - offp;
-                const double ex = exp(kpe * (lt - 1.0) / e0);
+                const double ex = exp(kpe * (lt[m] - 1.0) / e0);
                 fpe = (ex - offp) / denp;
                 dfpe = ex * (kpe / e0) / denp;
             }
-            const double y = t->dfv[1] * vt + t->dfv[2], r = sqrt(y * y + 1.0);
+            const double y = t->dfv[1] * v + t->dfv[2], r = sqrt(y * y + 1.0);
             const double fv = t->dfv[0] * log(y + r) + t->dfv[3];
             const double beta = t->damping[m], Fi = t->Fiso[m];
-            const double nf = a * fl * fv + fpe + beta * vt;
-            F[m] = Fi * nf * cs;
+            const double nf = a * f * fv + fpe + beta * v;
+            F[m] = Fi * nf * c;
             if (jac) {
+                const double w = t->w[m], il = ilm[m], vf = t->vfac[m];
                 const double dfv = t->dfv[0] * t->dfv[1] / r;
-                const double dcos = w * w * ilm * ilm * ilm;
-                const double dlt = cs * ilopt, dvtL = V[m] * dcos * vf, dvtV = cs * vf;
-                const double dnfv = a * fl * dfv + beta;
-                const double dnfL = (a * dfl * fv + dfpe) * dlt + dnfv * dvtL;
-                Fa[m] = Fi * fl * fv * cs;
-                FL[m] = Fi * (dnfL * cs + nf * dcos);
-                FV[m] = Fi * dnfv * dvtV * cs;
+                const double dcos = w * w * il * il * il;
+                const double dlt = c * t->ilopt[m], dvtL = V[m] * dcos * vf, dvtV = c * vf;
+                const double dnfv = a * f * dfv + beta;
+                const double dnfL = (a * dfl[m] * fv + dfpe) * dlt + dnfv * dvtL;
+                Fa[m] = Fi * f * fv * c;
+                FL[m] = Fi * (dnfL * c + nf * dcos);
+                FV[m] = Fi * dnfv * dvtV * c;
             }
         }
         double *ti = tau + i * nd;
