@@ -60,6 +60,7 @@ int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double
         double *Wi = W + i * t->nw, *Ji = jac ? JW + i * t->nJ : 0;
         memset(Wi, 0, sizeof(double) * (size_t)t->nw);
         if (jac) memset(Ji, 0, sizeof(double) * (size_t)t->nJ);
+        int gbody = -1;  /* body whose columns are in G */
         for (int s = 0; s < k; ++s) {
             const int b = t->body[s];
             const double *P = pose + (i * nlb + b) * 18;
@@ -116,10 +117,13 @@ int ocp_ssc(const ocp_ssc_tables *t, int64_t n, const double *pose, const double
             /* the ancestor columns of the body's kinematic Jacobians, gathered contiguously:
                rows 0-2 dO/dq, 3-11 dR/dq (row-major), 12-14 dv_O/dq, 15-17 dω/dq, 18-20 dv_O/dq̇,
                21-23 dω/dq̇; then the ancestor loops below vectorise */
-            for (int r = 0; r < 18; ++r)
-                for (int aa = 0; aa < na; ++aa) G[r][aa] = Kb[r * nd + anc[aa]];
-            for (int r = 0; r < 6; ++r)
-                for (int aa = 0; aa < na; ++aa) G[18 + r][aa] = Kd[r * nd + anc[aa]];
+            if (b != gbody) {  /* once per node and body (the spheres of a body share it) */
+                for (int r = 0; r < 18; ++r)
+                    for (int aa = 0; aa < na; ++aa) G[r][aa] = Kb[r * nd + anc[aa]];
+                for (int r = 0; r < 6; ++r)
+                    for (int aa = 0; aa < na; ++aa) G[18 + r][aa] = Kd[r * nd + anc[aa]];
+                gbody = b;
+            }
             const double L0 = L[0], L1 = L[1], L2 = L[2], n0 = nv[0], n1 = nv[1], n2 = nv[2];
             const double w0 = w[0], w1 = w[1], w2 = w[2], r0 = rc[0], r1 = rc[1], r2 = rc[2];
             const double p0 = pc[0], p1 = pc[1], p2 = pc[2], F0 = Fs[0], F1 = Fs[1], F2 = Fs[2];
