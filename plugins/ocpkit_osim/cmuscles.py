@@ -4,8 +4,8 @@ One C call per model evaluation computes, node by node, exactly the equations of
 :meth:`ocpkit_runmad.muscles.MusclePaths.evaluate` (length polynomials, first and second
 q-derivatives on the ``pairs`` / ``triples`` tables), :func:`ocpkit_osim.muscles.tendon_force`
 and the generalised forces τ_j = −Σ_m ∂L_m/∂q_j F_T,m with ∂τ/∂a, ∂τ/∂q, ∂τ/∂q̇.  The path
-polynomials are generated C with their coefficients inlined (:mod:`ocpkit_osim.cpaths`), so the
-source is compiled once per path set into the hash-keyed cache
+polynomials are generated C with their coefficients inlined (:mod:`ocpkit_osim.cpaths`),
+evaluated for four nodes at once (one per SIMD lane), so the source is compiled once per path set into the hash-keyed cache
 (:func:`ocpkit.cbuild.load_kernels`); the muscle parameters are passed as arrays.  The numpy :class:`~ocpkit_osim.muscles.DGFMuscles` is the
 reference; both agree to rounding (tests/test_osim_model.py).
 """
@@ -29,7 +29,7 @@ typedef struct {
     int32_t nm, ndof, nexp, npairs, ntriples;
     const int32_t *iq, *iqd, *ia;
     const double *lo, *hi;
-    const int32_t *pair_m, *pair_d, *tri_pa, *tri_b, *tri_pos;
+    const int32_t *pair_m, *pair_d, *tri_pa, *tri_b, *tri_pos, *tri_m;
     int32_t ne, nqq;
     const int32_t *e_pa, *e_pb, *e_pos;
     const double *Fiso, *lts, *w, *damping, *e0, *passive;
@@ -49,6 +49,9 @@ _HEADER = (
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#define OCP_LANES 4
+typedef double vnd __attribute__((vector_size(8 * OCP_LANES)));
+#define VC(c) ((vnd){c, c, c, c})
 """
     + _CDEF
 )
@@ -63,106 +66,129 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
 {
     const int nm = t->nm, nd = t->ndof, E = t->nexp, np = t->npairs, nt = t->ntriples;
     const int nJ = np + 2 * t->nqq;
-    double *T = calloc((size_t)(nd * E * 3), sizeof(double));
-    double *buf = malloc(sizeof(double) * (size_t)(2 * nm + 2 * np + nt + 11 * nm + 1));
+    const int nT = nd * E * 3;
+    vnd *T4 = aligned_alloc(sizeof(vnd), sizeof(vnd) * (size_t)(nT + nm + np + nt));
+    double *buf = malloc(sizeof(double) * (size_t)(2 * nm + 4 * np + nt + 11 * nm + 1));
     double pw[16];
-    if (!T || !buf || E > 16) { free(T); free(buf); return -1; }
+    if (!T4 || !buf || E > 16) { free(T4); free(buf); return -1; }
+    vnd *L4 = T4 + nT, *dL4 = L4 + nm, *d2L4 = dL4 + np;
     double *L = buf, *V = L + nm, *dL = V + nm, *dV = dL + np, *d2L = dV + np;
     double *F = d2L + nt, *Fa = F + nm, *FL = Fa + nm, *FV = FL + nm;
     double *ilm = FV + nm, *cs = ilm + nm, *lt = cs + nm, *vt = lt + nm, *xa = vt + nm, *fl = xa + nm, *dfl = fl + nm;
-    for (int64_t i = 0; i < n; ++i) {
-        const double *zi = z + i * ldz;
-        for (int j = 0; j < nd; ++j) {
-            const double q = zi[t->iq[j]];
-            const double qc = q < t->lo[j] ? t->lo[j] : (q > t->hi[j] ? t->hi[j] : q);
-            const double dq = q - qc;
-            double *Tj = T + j * E * 3;
-            pw[0] = 1.0;
-            for (int k = 1; k < E; ++k) pw[k] = pw[k - 1] * qc;
-            for (int p = 0; p < E; ++p) {
-                const double pp = (double)p, pm1 = p >= 1 ? pw[p - 1] : 0.0;
-                Tj[3 * p] = pw[p] + pp * pm1 * dq;
-                Tj[3 * p + 1] = pp * pm1;
-                if (jac) Tj[3 * p + 2] = dq == 0.0 ? pp * (pp - 1.0) * (p >= 2 ? pw[p - 2] : 0.0) : 0.0;
+    double *A = dfl + nm, *B = A + np;
+    double *Td = (double *)T4;
+    for (int64_t i0 = 0; i0 < n; i0 += OCP_LANES) {
+        /* the power table of OCP_LANES nodes (one per lane; lanes past the last node repeat
+           node i0), their path polynomials, then node by node the rest */
+        const int nl = n - i0 < OCP_LANES ? (int)(n - i0) : OCP_LANES;
+        for (int l = 0; l < OCP_LANES; ++l) {
+            const double *zl = z + (i0 + (l < nl ? l : 0)) * ldz;
+            for (int j = 0; j < nd; ++j) {
+                const double q = zl[t->iq[j]];
+                const double qc = q < t->lo[j] ? t->lo[j] : (q > t->hi[j] ? t->hi[j] : q);
+                const double dq = q - qc;
+                double *Tj = Td + (size_t)j * E * 3 * OCP_LANES + l;
+                pw[0] = 1.0;
+                for (int k = 1; k < E; ++k) pw[k] = pw[k - 1] * qc;
+                for (int p = 0; p < E; ++p) {
+                    const double pp = (double)p, pm1 = p >= 1 ? pw[p - 1] : 0.0;
+                    Tj[OCP_LANES * 3 * p] = pw[p] + pp * pm1 * dq;
+                    Tj[OCP_LANES * (3 * p + 1)] = pp * pm1;
+                    if (jac)
+                        Tj[OCP_LANES * (3 * p + 2)] = dq == 0.0 ? pp * (pp - 1.0) * (p >= 2 ? pw[p - 2] : 0.0) : 0.0;
+                }
             }
         }
-        ocp_dgf_lengths(T, L, dL);
-        memset(V, 0, sizeof(double) * (size_t)nm);
-        for (int p = 0; p < np; ++p) V[t->pair_m[p]] += dL[p] * zi[t->iqd[t->pair_d[p]]];
-        if (jac) {
-            ocp_dgf_hessian(T, d2L);
-            memset(dV, 0, sizeof(double) * (size_t)np);
-            for (int k = 0; k < nt; ++k) dV[t->tri_pa[k]] += d2L[k] * zi[t->iqd[t->tri_b[k]]];
-        }
-        /* muscles (ocpkit_osim.muscles.tendon_force), in three loops over the muscles whose
-           iterations are independent (the first vectorises; the calls of exp and log of
-           different muscles overlap): geometry, active force-length, the rest */
-        for (int m = 0; m < nm; ++m) {
-            /* reciprocals: 1/l_opt, 1/(v_max l_opt), 1/width scale precomputed */
-            const double w = t->w[m], la = L[m] - t->lts[m];
-            const double lm = sqrt(la * la + w * w), il = 1.0 / lm, c = la * il, l = lm * t->ilopt[m];
-            ilm[m] = il;
-            cs[m] = c;
-            lt[m] = l;
-            vt[m] = V[m] * c * t->vfac[m];
-            xa[m] = (l - 1.0) * t->iwscale[m] + 1.0;
-        }
-        for (int m = 0; m < nm; ++m) {
-            const double x = xa[m];
-            double f = 0.0, df = 0.0;
-            for (int g = 0; g < 3; ++g) {
-                const double *b = t->bact + 4 * g;
-                const double den = b[2] + b[3] * x, d = x - b[1], iden = 1.0 / den, id2 = iden * iden;
-                const double gg = b[0] * exp(-0.5 * d * d * id2);
-                f += gg;
-                df += gg * (-d * id2 + d * d * b[3] * id2 * iden);
-            }
-            fl[m] = f;
-            dfl[m] = df * t->iwscale[m];
-        }
-        for (int m = 0; m < nm; ++m) {
-            const double a = zi[t->ia[m]], c = cs[m], v = vt[m], f = fl[m];
-            double fpe = 0.0, dfpe = 0.0;
-            if (t->passive[m] != 0.0) {
-                const double e0 = t->e0[m], kpe = t->dfv[4];
-                const double offp = exp(kpe * (t->dfv[5] - 1.0) / e0), denp = exp(kpe) - offp;
-                const double ex = exp(kpe * (lt[m] - 1.0) / e0);
-                fpe = (ex - offp) / denp;
-                dfpe = ex * (kpe / e0) / denp;
-            }
-            const double y = t->dfv[1] * v + t->dfv[2], r = sqrt(y * y + 1.0);
-            const double fv = t->dfv[0] * log(y + r) + t->dfv[3];
-            const double beta = t->damping[m], Fi = t->Fiso[m];
-            const double nf = a * f * fv + fpe + beta * v;
-            F[m] = Fi * nf * c;
+        ocp_dgf_lengths(T4, L4, dL4);
+        if (jac) ocp_dgf_hessian(T4, d2L4);
+        for (int l = 0; l < nl; ++l) {
+            const int64_t i = i0 + l;
+            const double *zi = z + i * ldz;
+            for (int m = 0; m < nm; ++m) L[m] = L4[m][l];
+            for (int p = 0; p < np; ++p) dL[p] = dL4[p][l];
+            if (jac) for (int k = 0; k < nt; ++k) d2L[k] = d2L4[k][l];
+            memset(V, 0, sizeof(double) * (size_t)nm);
+            for (int p = 0; p < np; ++p) V[t->pair_m[p]] += dL[p] * zi[t->iqd[t->pair_d[p]]];
             if (jac) {
-                const double w = t->w[m], il = ilm[m], vf = t->vfac[m];
-                const double dfv = t->dfv[0] * t->dfv[1] / r;
-                const double dcos = w * w * il * il * il;
-                const double dlt = c * t->ilopt[m], dvtL = V[m] * dcos * vf, dvtV = c * vf;
-                const double dnfv = a * f * dfv + beta;
-                const double dnfL = (a * dfl[m] * fv + dfpe) * dlt + dnfv * dvtL;
-                Fa[m] = Fi * f * fv * c;
-                FL[m] = Fi * (dnfL * c + nf * dcos);
-                FV[m] = Fi * dnfv * dvtV * c;
+                memset(dV, 0, sizeof(double) * (size_t)np);
+                for (int k = 0; k < nt; ++k) dV[t->tri_pa[k]] += d2L[k] * zi[t->iqd[t->tri_b[k]]];
             }
+            /* muscles (ocpkit_osim.muscles.tendon_force), in three loops over the muscles whose
+               iterations are independent (the first vectorises; the calls of exp and log of
+               different muscles overlap): geometry, active force-length, the rest */
+            for (int m = 0; m < nm; ++m) {
+                /* reciprocals: 1/l_opt, 1/(v_max l_opt), 1/width scale precomputed */
+                const double w = t->w[m], la = L[m] - t->lts[m];
+                const double lm = sqrt(la * la + w * w), il = 1.0 / lm, c = la * il, l = lm * t->ilopt[m];
+                ilm[m] = il;
+                cs[m] = c;
+                lt[m] = l;
+                vt[m] = V[m] * c * t->vfac[m];
+                xa[m] = (l - 1.0) * t->iwscale[m] + 1.0;
+            }
+            for (int m = 0; m < nm; ++m) {
+                const double x = xa[m];
+                double f = 0.0, df = 0.0;
+                for (int g = 0; g < 3; ++g) {
+                    const double *b = t->bact + 4 * g;
+                    const double den = b[2] + b[3] * x, d = x - b[1], iden = 1.0 / den, id2 = iden * iden;
+                    const double gg = b[0] * exp(-0.5 * d * d * id2);
+                    f += gg;
+                    df += gg * (-d * id2 + d * d * b[3] * id2 * iden);
+                }
+                fl[m] = f;
+                dfl[m] = df * t->iwscale[m];
+            }
+            for (int m = 0; m < nm; ++m) {
+                const double a = zi[t->ia[m]], c = cs[m], v = vt[m], f = fl[m];
+                double fpe = 0.0, dfpe = 0.0;
+                if (t->passive[m] != 0.0) {
+                    const double e0 = t->e0[m], kpe = t->dfv[4];
+                    const double offp = exp(kpe * (t->dfv[5] - 1.0) / e0), denp = exp(kpe) - offp;
+                    const double ex = exp(kpe * (lt[m] - 1.0) / e0);
+                    fpe = (ex - offp) / denp;
+                    dfpe = ex * (kpe / e0) / denp;
+                }
+                const double y = t->dfv[1] * v + t->dfv[2], r = sqrt(y * y + 1.0);
+                const double fv = t->dfv[0] * log(y + r) + t->dfv[3];
+                const double beta = t->damping[m], Fi = t->Fiso[m];
+                const double nf = a * f * fv + fpe + beta * v;
+                F[m] = Fi * nf * c;
+                if (jac) {
+                    const double w = t->w[m], il = ilm[m], vf = t->vfac[m];
+                    const double dfv = t->dfv[0] * t->dfv[1] / r;
+                    const double dcos = w * w * il * il * il;
+                    const double dlt = c * t->ilopt[m], dvtL = V[m] * dcos * vf, dvtV = c * vf;
+                    const double dnfv = a * f * dfv + beta;
+                    const double dnfL = (a * dfl[m] * fv + dfpe) * dlt + dnfv * dvtL;
+                    Fa[m] = Fi * f * fv * c;
+                    FL[m] = Fi * (dnfL * c + nf * dcos);
+                    FV[m] = Fi * dnfv * dvtV * c;
+                }
+            }
+            double *ti = tau + i * nd;
+            memset(ti, 0, sizeof(double) * (size_t)nd);
+            for (int p = 0; p < np; ++p) ti[t->pair_d[p]] -= dL[p] * F[t->pair_m[p]];
+            if (FT) memcpy(FT + i * nm, F, sizeof(double) * (size_t)nm);
+            if (!jac) continue;
+            double *Ji = J + i * nJ, *Jq = Ji + np, *Jqd = Jq + t->nqq;
+            for (int p = 0; p < np; ++p) Ji[p] = -dL[p] * Fa[t->pair_m[p]];
+            memset(Jq, 0, sizeof(double) * (size_t)(2 * t->nqq));
+            /* per pair p of muscle m: ∂F_m/∂q along p (A) and ∂F_m/∂q̇ along p (B) */
+            for (int p = 0; p < np; ++p) {
+                const int m = t->pair_m[p];
+                A[p] = FL[m] * dL[p] + FV[m] * dV[p];
+                B[p] = FV[m] * dL[p];
+            }
+            for (int e = 0; e < t->ne; ++e) {
+                const int pa = t->e_pa[e], pb = t->e_pb[e], pos = t->e_pos[e];
+                Jq[pos] -= dL[pa] * A[pb];
+                Jqd[pos] -= dL[pa] * B[pb];
+            }
+            for (int k = 0; k < nt; ++k) Jq[t->tri_pos[k]] -= d2L[k] * F[t->tri_m[k]];
         }
-        double *ti = tau + i * nd;
-        memset(ti, 0, sizeof(double) * (size_t)nd);
-        for (int p = 0; p < np; ++p) ti[t->pair_d[p]] -= dL[p] * F[t->pair_m[p]];
-        if (FT) memcpy(FT + i * nm, F, sizeof(double) * (size_t)nm);
-        if (!jac) continue;
-        double *Ji = J + i * nJ, *Jq = Ji + np, *Jqd = Jq + t->nqq;
-        for (int p = 0; p < np; ++p) Ji[p] = -dL[p] * Fa[t->pair_m[p]];
-        memset(Jq, 0, sizeof(double) * (size_t)(2 * t->nqq));
-        for (int e = 0; e < t->ne; ++e) {
-            const int pa = t->e_pa[e], pb = t->e_pb[e], m = t->pair_m[pa], pos = t->e_pos[e];
-            Jq[pos] -= dL[pa] * (FL[m] * dL[pb] + FV[m] * dV[pb]);
-            Jqd[pos] -= dL[pa] * FV[m] * dL[pb];
-        }
-        for (int k = 0; k < nt; ++k) Jq[t->tri_pos[k]] -= d2L[k] * F[t->pair_m[t->tri_pa[k]]];
     }
-    free(T);
+    free(T4);
     free(buf);
     return 0;
 }
@@ -247,6 +273,7 @@ class CompiledDGFMuscles(DGFMuscles):
             "tri_pa": _i32(tri_pa),
             "tri_b": _i32(tr[:, 2] if len(tr) else []),
             "tri_pos": _i32(tri_pos),
+            "tri_m": _i32(tr[:, 0] if len(tr) else []),
             "e_pa": _i32(e_pa),
             "e_pb": _i32(e_pb),
             "e_pos": _i32(e_pos),

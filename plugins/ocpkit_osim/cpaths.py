@@ -3,7 +3,7 @@
 :func:`path_polynomial_source` writes, for one :class:`ocpkit_runmad.muscles.MusclePaths`, C
 functions that evaluate exactly the sums of :meth:`MusclePaths.evaluate` — the length
 polynomials L_m, their first derivatives on ``pairs`` and second derivatives on ``triples`` —
-from the per-node power table ``T[(dof·E + p)·3 + order]`` (∂^order P(q_dof, p), with the linear
+from the power table ``T[(dof·E + p)·3 + order]`` (several nodes at once, one per SIMD lane) (∂^order P(q_dof, p), with the linear
 extrapolation outside the coordinate ranges of Nitschke et al. 2020).  Coefficients and table
 offsets are compile-time constants; factors that are identically 1 (exponent 0, value; exponent
 1, first derivative) are left out and entries that are identically 0 are not emitted; the
@@ -80,7 +80,8 @@ def _muscle_entries(paths, m: int, E: int):
 
 
 def _emit_block(entries, kinds, arrays, tag):
-    """C statements of one muscle's entries of the given kinds (prefix-shared products)."""
+    """C statements of one muscle's entries of the given kinds (prefix-shared products), in the
+    vector type ``vnd`` (constants ``VC(c)``)."""
     memo: dict = {}
     lines = []
 
@@ -94,7 +95,7 @@ def _emit_block(entries, kinds, arrays, tag):
         head = product(f[:-1])
         name = f"{tag}_{len(memo)}"
         memo[f] = name
-        lines.append(f"  const double {name} = {head} * T[{f[-1]}];")
+        lines.append(f"  const vnd {name} = {head} * T[{f[-1]}];")
         return name
 
     sums: dict = {}
@@ -102,7 +103,7 @@ def _emit_block(entries, kinds, arrays, tag):
         if kind not in kinds or f is None:
             continue
         p = product(f)
-        term = _lit(coef) if p is None else f"{_lit(coef)} * {p}"
+        term = f"VC({_lit(coef)})" if p is None else f"{_lit(coef)} * {p}"
         sums.setdefault((kind, o), []).append(term)
     for (kind, o), terms in sums.items():
         arr = arrays[kind]
@@ -149,9 +150,11 @@ def path_polynomial_source(paths, prefix: str) -> str:
     Returns
     -------
     str
-        C code (static functions; needs ``<stdint.h>``).  ``T`` is the per-node power table
-        (ndof·E·3 values, E = max exponent + 1); ``L`` (nmus,) m, ``dL`` (npairs,) m/rad or m/m,
-        ``d2L`` (ntriples,) are overwritten.
+        C code (static functions) in a GCC vector type ``vnd`` of doubles (one node per lane) and
+        a macro ``VC(c)`` (the constant c in every lane), both defined by the including source
+        (with one lane, ``double`` and ``(c)``).  ``T`` is the power table (ndof·E·3 entries,
+        E = max exponent + 1); ``L`` (nmus,) m, ``dL`` (npairs,) m/rad or m/m, ``d2L``
+        (ntriples,) are overwritten.
     """
     E = int(paths._maxexp) + 1
     ent = [_muscle_entries(paths, m, E) for m in range(paths.nmus)]
@@ -163,14 +166,12 @@ def path_polynomial_source(paths, prefix: str) -> str:
     zero_L = [m for m in range(paths.nmus) if ("L", m) not in seen]
     pairs_seen = {o for e in ent for k, o, _, f in e if k == "P" and f is not None}
     tri_seen = {x for e in ent for k, o, _, f in e if k == "H" and f is not None for x in o}
-    first.append([f"  L[{m}] = 0.0;" for m in zero_L] + [
-        f"  dL[{k}] = 0.0;" for k in range(paths.npairs) if k not in pairs_seen
+    first.append([f"  L[{m}] = VC(0.0);" for m in zero_L] + [
+        f"  dL[{k}] = VC(0.0);" for k in range(paths.npairs) if k not in pairs_seen
     ])
-    second.append([f"  d2L[{k}] = 0.0;" for k in range(paths.ntriples) if k not in tri_seen])
+    second.append([f"  d2L[{k}] = VC(0.0);" for k in range(paths.ntriples) if k not in tri_seen])
     src = [f"/* polynomial paths: {paths.nmus} muscles, {paths.npairs} pairs, {paths.ntriples} triples */"]
-    src += _functions(
-        f"{prefix}_lengths", "const double *restrict T, double *restrict L, double *restrict dL", first
-    )
-    src += _functions(f"{prefix}_hessian", "const double *restrict T, double *restrict d2L", second)
+    src += _functions(f"{prefix}_lengths", "const vnd *restrict T, vnd *restrict L, vnd *restrict dL", first)
+    src += _functions(f"{prefix}_hessian", "const vnd *restrict T, vnd *restrict d2L", second)
     return "\n".join(src) + "\n"
 
