@@ -17,7 +17,7 @@ import sympy as sp
 
 from .osim import CubicSpline, Constant, LinearFunction, MultiplierFunction, PolynomialFunction, euler_xyz
 
-GENERATOR_VERSION = "ocpkit_osim-codegen-6"
+GENERATOR_VERSION = "ocpkit_osim-codegen-7"
 #: nodes evaluated together, one per SIMD lane, by the generated tangent (Jacobian) code of the
 #: inverse dynamics (4 doubles: one AVX register; the compiler splits it where AVX is missing)
 LANES = 4
@@ -758,10 +758,11 @@ class CEmitter:
             lines.append(f"  {lv} = {ref(n)};")
         return lines
 
-    def body_vec(self, roots, assigns, store):
+    def body_vec(self, roots, assigns, store, scale=None):
         """:data:`LANES`-lane (SIMD) version for tangent code: every primal value and input is
         read from the interleaved work array (WK(k) = node k of the LANES nodes); assigns is a
-        list of (lvalues, one per lane, node)."""
+        list of (lvalues, one per lane, node).  With ``scale`` (a work index), every assigned
+        value is multiplied by WK(scale)."""
         t = self.t
         nodes = self.needed(roots, stop=set(store))
 
@@ -778,12 +779,13 @@ class CEmitter:
             if op in ("sin", "cos", "spl", "in"):
                 raise RuntimeError("non-arithmetic node in tangent code")
             lines.append(f"  const vnd x{n} = {self._expr(n, ref)};")
+        sc = "" if scale is None else f" * WK({scale})"
         for lvs, n in assigns:
-            if n in t.val:
+            if n in t.val and scale is None:
                 lines.append("  " + " ".join(f"{lv} = {_lit(t.val[n])};" for lv in lvs))
             else:
                 sets = " ".join(f"{lv} = t_[{L}];" for L, lv in enumerate(lvs))
-                lines.append(f"  {{ const vnd t_ = {ref(n)}; {sets} }}")
+                lines.append(f"  {{ const vnd t_ = {ref(n)}{sc}; {sets} }}")
         return lines
 
     def spline_header(self):
@@ -990,7 +992,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
                 assigns.append(([f"{arr}{L}[{ix}]" for L in range(LANES)], e[2]))
                 roots.append(e[2])
         lines = vhdr + [f"void ocp_jt_g{gi}({SIG_V}) {{"]
-        lines += em.body_vec(roots, assigns, store)
+        lines += em.body_vec(roots, assigns, store, scale=nwk_tau)
         lines.append("}")
         files[f"ocp_jt_g{gi}.c"] = "\n".join(lines) + "\n"
         src.append(f"void ocp_jt_g{gi}({SIG_V});")
@@ -1005,9 +1007,11 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     src.append(
         "void ocp_taujac(int n, const double *Q, const double *QD, const double *QDD, "
         "const double *W, double *TAU, double *JQ, double *JQD, double *JQDD, double *JW, "
-        "long ldq, long ldqd, long ldqdd, long ldw) {"
+        "long ldq, long ldqd, long ldqdd, long ldw, double scale) {"
     )
-    src.append(f"  double wk[{LANES} * {nwk_tau}] __attribute__((aligned({8 * LANES})));")
+    # work slot nwk_tau holds the factor of every Jacobian entry
+    src.append(f"  double wk[{LANES} * {nwk_tau + 1}] __attribute__((aligned({8 * LANES})));")
+    src.append(f"  for (int L = 0; L < {LANES}; ++L) wk[{LANES} * {nwk_tau} + L] = scale;")
     src.append(
         f"  double sT[{nd}], sJq[{max(1, nnz['q'])}], sJqd[{max(1, nnz['qdot'])}], "
         f"sJqdd[{max(1, nnz['qddot'])}], sJw[{max(1, nnz['wrench'])}];"
@@ -1054,6 +1058,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
             a = parent_idx[a]
         anc_of[b] = chain
     refs = set()
+    refs_of = {b: set() for b in range(nb)}  # primal values each body's tangent code reads
     extra_for = {}
     for b in range(nb):
         ex = {}
@@ -1067,12 +1072,15 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
             a_, b_ = t.args[n_]
             for x in (a_,) if t.ops[n_] == "neg" else (a_, b_):
                 if x in primal_set and x not in t.val and t.ops[x] != "in":
-                    refs.add(x)
+                    refs_of[b].add(x)
         for x in roots:
             if x in primal_set and x not in t.val and t.ops[x] != "in":
-                refs.add(x)
+                refs_of[b].add(x)
+        refs |= refs_of[b]
     store = {n_: i for i, n_ in enumerate(sorted(refs))}
     nwk_kin = max(1, len(store))
+    # the loaded bodies and their ancestors: a primal computing only what they need
+    closure = sorted({a for bn in mt.loaded for a in [mt.body_names.index(bn)] + anc_of[mt.body_names.index(bn)]})
     SIG_K = "const double *q, const double *qd, const double *wk, double *const *KQB, double *const *KQDB"
     body_src = {}
     for b in range(nb):
@@ -1095,6 +1103,13 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     src.append("static void ocp_jk_prim(const double *q, const double *qd, double *wk, double *pout) {")
     src += em.body(list(store.keys()) + list(kin_out), [(f"pout[{i}]", n_) for i, n_ in enumerate(kin_out)], save=store)
     src.append("}")
+    sub_store = {n_: store[n_] for b in closure for n_ in sorted(refs_of[b])}
+    sub_out = [(f"pout[{18 * b + r}]", kin_out[18 * b + r]) for b in closure for r in range(18)]
+    src.append("static void ocp_jk_prim_loaded(const double *q, const double *qd, double *wk, double *pout) {")
+    src += em.body(list(sub_store.keys()) + [x[1] for x in sub_out], sub_out, save=sub_store)
+    src.append("}")
+    flags = ", ".join("1" if b in closure else "0" for b in range(nb))
+    src.append(f"static const int ocp_loaded_closure[{nb}] = {{{flags}}};")
     src.append(f"static const int ocp_parent[{nb}] = {{{', '.join(str(p_) for p_ in parent_idx)}}};")
     src.append(
         "void ocp_kinjac(int n, const double *Q, const double *QD, int nsel, const int *sel, "
@@ -1109,9 +1124,14 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
         "  for (int j = 0; j < nsel; ++j) { slot[sel[j]] = j;"
         " for (int b = sel[j]; b >= 0; b = ocp_parent[b]) need[b] = 1; }"
     )
+    # with only loaded bodies (and ancestors) needed, the shorter primal (KIN rows of the other
+    # bodies are then not written)
+    src.append("  int sub = 1;")
+    src.append(f"  for (int b = 0; b < {nb}; ++b) if (need[b] && !ocp_loaded_closure[b]) sub = 0;")
     src.append("  for (int k = 0; k < n; ++k) {")
     src.append(f"    const double *q = Q + k * {nd}, *qd = QD + k * {nd};")
-    src.append(f"    ocp_jk_prim(q, qd, wk, KIN + k * {18 * nb});")
+    src.append(f"    if (sub) ocp_jk_prim_loaded(q, qd, wk, KIN + k * {18 * nb});")
+    src.append(f"    else ocp_jk_prim(q, qd, wk, KIN + k * {18 * nb});")
     src.append(f"    for (int b = 0; b < {nb}; ++b) {{")
     src.append(f"      kqb[b] = slot[b] >= 0 ? KQ + ((long)k * nsel + slot[b]) * {18 * nd} : scq + b * {18 * nd};")
     src.append(f"      kqdb[b] = slot[b] >= 0 ? KQD + ((long)k * nsel + slot[b]) * {6 * nd} : scqd + b * {6 * nd};")
@@ -1135,7 +1155,7 @@ void ocp_tau(int n, const double *Q, const double *QD, const double *QDD, const 
 void ocp_pose(int n, const double *Q, double *OUT);
 void ocp_taujac(int n, const double *Q, const double *QD, const double *QDD, const double *W,
                 double *TAU, double *JQ, double *JQD, double *JQDD, double *JW,
-                long ldq, long ldqd, long ldqdd, long ldw);
+                long ldq, long ldqd, long ldqdd, long ldw, double scale);
 void ocp_kinjac(int n, const double *Q, const double *QD, int nsel, const int *sel, double *KIN,
                 double *KQ, double *KQD);
 """

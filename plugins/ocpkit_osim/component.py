@@ -135,11 +135,10 @@ class SkeletonComponent(Component):
         s = self.scale
         n, nd = q.shape
         if jac:
-            # [∂kin/∂u = 1, ∂kin/∂q̇ = −1 | ∂ID/∂(q, u, u̇)] and ∂ID/∂W written by the compiled
-            # code into buffers reused between calls (the ±1 stay from the first call), then
-            # scaled by −1/scale in place
+            # [∂kin/∂u = 1, ∂kin/∂q̇ = −1 | −∂ID/∂(q, u, u̇) / scale] and −∂ID/∂W / scale written
+            # by the compiled code into buffers reused between calls (the ±1 stay from the first)
             Jz, blocks = self._jac_buffer(n)
-            tau, _ = self.sk.inverse_dynamics_jacobian(q, u, ud, W, out=blocks)
+            tau, _ = self.sk.inverse_dynamics_jacobian(q, u, ud, W, out=blocks, scale=-1.0 / s)
         else:
             tau = self.sk.inverse_dynamics(q, u, ud, W)
         f = np.empty((n, 2 * nd))
@@ -148,12 +147,8 @@ class SkeletonComponent(Component):
         f[:, nd:] /= s
         if not jac:
             return f, {}
-        J = Jz[:, 2 * nd :]
-        ms = -1.0 / s  # (a product: a division per entry costs several times more)
-        np.multiply(J, ms, out=J)
         out = {"z": Jz, GENERALIZED_FORCES: np.full((n, nd), 1.0 / s)}
         if self.sk.nwrench:
-            np.multiply(blocks["wrench"], ms, out=blocks["wrench"])
             out[WRENCH] = blocks["wrench"]
         return f, out
 

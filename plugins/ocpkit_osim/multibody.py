@@ -87,13 +87,14 @@ class Skeleton:
         self._lib.ocp_tau(n, self._ptr(q), self._ptr(qd), self._ptr(qdd), self._ptr(w), self._ptr(tau))
         return tau[0] if single else tau
 
-    def inverse_dynamics_jacobian(self, q, qdot, qddot, wrench=None, out=None):
+    def inverse_dynamics_jacobian(self, q, qdot, qddot, wrench=None, out=None, scale: float = 1.0):
         """Returns (tau (n, ndof), {'q','qdot','qddot','wrench': values (n, nnz)}) with the
         sparsity patterns in self.id_pattern[key] = (rows, cols).
 
         ``out``, optional: a dict of the four value arrays to write into instead of new ones
         (2-D views (n, nnz) with contiguous rows, e.g. column blocks of one larger array); they
-        are the arrays returned."""
+        are the arrays returned.  ``scale``: a factor applied to every Jacobian value (not to
+        tau), e.g. −1/body weight for EOM rows; 1 gives the Jacobian itself."""
         single, n, (q, qd, qdd, w) = self._prep(q, qdot, qddot, wrench)
         tau = np.empty((n, self.ndof))
         keys = ("q", "qdot", "qddot", "wrench")
@@ -116,6 +117,7 @@ class Skeleton:
             self._ptr(tau),
             *ptr,
             *[J[k].strides[0] // 8 for k in keys],
+            float(scale),
         )
         if single:
             return tau[0], {k: v[0] for k, v in J.items()}
