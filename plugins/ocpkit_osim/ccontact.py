@@ -202,6 +202,7 @@ class CompiledSphereContact(SmoothSphereContact):
             joff_body.append(off)
             off += 6 * 2 * self.anc[b].size
         self._nJ = off
+        self._jwbuf = None  # reused wrench Jacobian array (compiled())
         anc_list = [self.anc[self.bodies[i]] for i in self.sbi]
         anc_off = np.cumsum([0] + [a.size for a in anc_list])[:-1]
         self._keep = {
@@ -236,7 +237,8 @@ class CompiledSphereContact(SmoothSphereContact):
 
     def compiled(self, data, jac: bool, dense: bool = False):
         """W (n, nwrench), its Jacobian values (n, nnz) or None, F (n, k, 3) and, with ``dense``,
-        dF/dq, dF/dq̇ (n, k, 3, ndof)."""
+        dF/dq, dF/dq̇ (n, k, 3, ndof).  Without ``dense`` the Jacobian array is reused by the next
+        such call (the model evaluation consumes it at once)."""
         key = ("ssc-c", jac, dense)
         if key in data.cache:
             return data.cache[key]
@@ -245,7 +247,15 @@ class CompiledSphereContact(SmoothSphereContact):
         n = data.n
         nd = self.sk.ndof
         W = np.empty((n, self.sk.nwrench))
-        JW = np.empty((n, self._nJ)) if jac else None
+        JW = None
+        if jac and not dense:
+            # the wrench Jacobian of contribute() is consumed within the model evaluation: one
+            # array reused from call to call
+            if self._jwbuf is None or self._jwbuf.shape[0] != n:
+                self._jwbuf = np.empty((n, self._nJ))
+            JW = self._jwbuf
+        elif jac:
+            JW = np.empty((n, self._nJ))
         F = np.empty((n, self.k, 3))
         dFq = np.empty((n, self.k, 3, nd)) if (jac and dense) else None
         dFu = np.empty((n, self.k, 3, nd)) if (jac and dense) else None

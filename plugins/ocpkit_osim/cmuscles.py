@@ -242,6 +242,7 @@ class CompiledDGFMuscles(DGFMuscles):
         E = paths._maxexp + 1
         if E > 16:
             raise ValueError("polynomial exponents above 15 are not supported by the compiled kernel")
+        self._jbuf = None  # reused Jacobian array of contribute()
         source = _HEADER + path_polynomial_source(paths, "ocp_dgf") + _KERNEL
         self.ffi, self.lib = load_kernels("ocpdgf", source, _CDEF)
         pr, tr = paths.pairs, paths.triples
@@ -316,13 +317,19 @@ class CompiledDGFMuscles(DGFMuscles):
             setattr(t, k, int(v))
         self._t = t
 
-    def compiled(self, z, jac: bool, forces: bool = False):
-        """τ (n, ndof), Jacobian values (n, nnz) or None, tendon forces (n, nm) or None."""
+    def compiled(self, z, jac: bool, forces: bool = False, reuse: bool = False):
+        """τ (n, ndof), Jacobian values (n, nnz) or None, tendon forces (n, nm) or None; with
+        ``reuse`` the Jacobian array is the one of the previous such call (overwritten)."""
         ffi = self.ffi
         z = np.ascontiguousarray(z, dtype=np.float64)
         n = z.shape[0]
         tau = np.empty((n, self.ndof))
-        J = np.empty((n, self.paths.npairs + 2 * self._tab["nqq"])) if jac else None
+        J = None
+        if jac:
+            shape = (n, self.paths.npairs + 2 * self._tab["nqq"])
+            J = self._jbuf if reuse and self._jbuf is not None and self._jbuf.shape == shape else np.empty(shape)
+            if reuse:
+                self._jbuf = J
         FT = np.empty((n, self.nm)) if forces else None
 
         def ptr(a):
@@ -351,7 +358,8 @@ class CompiledDGFMuscles(DGFMuscles):
         return {GENERALIZED_FORCES: Pattern(rows, cols, (self.ndof, self.nz))}
 
     def contribute(self, data: NodeData, jac):
-        tau, J, _ = self.compiled(data.z, jac)
+        # the Jacobian values are consumed within the model evaluation: one array reused
+        tau, J, _ = self.compiled(data.z, jac, reuse=True)
         return {GENERALIZED_FORCES: (tau, J)}
 
     def outputs(self):
