@@ -19,7 +19,7 @@ from ocpkit.model import NodeData, Output
 from ocpkit.sparse import Pattern
 
 from .component import GENERALIZED_FORCES
-from .cpaths import path_polynomial_source
+from .cpaths import LANES_HEADER, POWER_TABLE_SOURCE, path_polynomial_source
 from .muscles import B_ACT, D1, D2, D3, D4, KPE, MIN_NORM_FIBER_LENGTH, DGFMuscles
 
 __all__ = ["CompiledDGFMuscles"]
@@ -49,11 +49,10 @@ _HEADER = (
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-#define OCP_LANES 4
-typedef double vnd __attribute__((vector_size(8 * OCP_LANES)));
-#define VC(c) ((vnd){c, c, c, c})
 """
+    + LANES_HEADER
     + _CDEF
+    + POWER_TABLE_SOURCE
 )
 
 #: the kernel; the path functions ``ocp_dgf_lengths`` / ``ocp_dgf_hessian`` are generated per
@@ -69,7 +68,6 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
     const int nT = nd * E * 3;
     vnd *T4 = aligned_alloc(sizeof(vnd), sizeof(vnd) * (size_t)(nT + nm + np + nt));
     double *buf = malloc(sizeof(double) * (size_t)(2 * nm + 4 * np + nt + 11 * nm + 1));
-    double pw[16];
     if (!T4 || !buf || E > 16) { free(T4); free(buf); return -1; }
     vnd *L4 = T4 + nT, *dL4 = L4 + nm, *d2L4 = dL4 + np;
     double *L = buf, *V = L + nm, *dL = V + nm, *dV = dL + np, *d2L = dV + np;
@@ -78,27 +76,9 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
     double *A = dfl + nm, *B = A + np;
     double *Td = (double *)T4;
     for (int64_t i0 = 0; i0 < n; i0 += OCP_LANES) {
-        /* the power table of OCP_LANES nodes (one per lane; lanes past the last node repeat
-           node i0), their path polynomials, then node by node the rest */
+        /* the power table of OCP_LANES nodes, their path polynomials, then node by node the rest */
         const int nl = n - i0 < OCP_LANES ? (int)(n - i0) : OCP_LANES;
-        for (int l = 0; l < OCP_LANES; ++l) {
-            const double *zl = z + (i0 + (l < nl ? l : 0)) * ldz;
-            for (int j = 0; j < nd; ++j) {
-                const double q = zl[t->iq[j]];
-                const double qc = q < t->lo[j] ? t->lo[j] : (q > t->hi[j] ? t->hi[j] : q);
-                const double dq = q - qc;
-                double *Tj = Td + (size_t)j * E * 3 * OCP_LANES + l;
-                pw[0] = 1.0;
-                for (int k = 1; k < E; ++k) pw[k] = pw[k - 1] * qc;
-                for (int p = 0; p < E; ++p) {
-                    const double pp = (double)p, pm1 = p >= 1 ? pw[p - 1] : 0.0;
-                    Tj[OCP_LANES * 3 * p] = pw[p] + pp * pm1 * dq;
-                    Tj[OCP_LANES * (3 * p + 1)] = pp * pm1;
-                    if (jac)
-                        Tj[OCP_LANES * (3 * p + 2)] = dq == 0.0 ? pp * (pp - 1.0) * (p >= 2 ? pw[p - 2] : 0.0) : 0.0;
-                }
-            }
-        }
+        ocp_power_table(nd, E, t->iq, t->lo, t->hi, z, ldz, i0, nl, jac, Td);
         ocp_dgf_lengths(T4, L4, dL4);
         if (jac) ocp_dgf_hessian(T4, d2L4);
         for (int l = 0; l < nl; ++l) {

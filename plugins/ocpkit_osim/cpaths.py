@@ -3,8 +3,9 @@
 :func:`path_polynomial_source` writes, for one :class:`ocpkit_runmad.muscles.MusclePaths`, C
 functions that evaluate exactly the sums of :meth:`MusclePaths.evaluate` — the length
 polynomials L_m, their first derivatives on ``pairs`` and second derivatives on ``triples`` —
-from the power table ``T[(dof·E + p)·3 + order]`` (several nodes at once, one per SIMD lane) (∂^order P(q_dof, p), with the linear
-extrapolation outside the coordinate ranges of Nitschke et al. 2020).  Coefficients and table
+from the power table ``T[(dof·E + p)·3 + order]`` (∂^order P(q_dof, p), with the linear
+extrapolation outside the coordinate ranges of Nitschke et al. 2020), for :data:`LANES` nodes
+at once (one per SIMD lane; :data:`LANES_HEADER`, :data:`POWER_TABLE_SOURCE`).  Coefficients and table
 offsets are compile-time constants; factors that are identically 1 (exponent 0, value; exponent
 1, first derivative) are left out and entries that are identically 0 are not emitted; the
 products of one muscle share their common prefixes; a mixed second derivative is computed once
@@ -12,12 +13,51 @@ and stored to both ``(a, b)`` and ``(b, a)``.  Results equal the table sums up t
 factors are multiplied in another order).
 
 The source depends on the paths, so it is compiled into the hash-keyed cache
-(:func:`ocpkit.cbuild.load_kernels`) once per path set.
+(:func:`ocpkit.cbuild.load_kernels`) once per path set.  The compiled muscles of the ``osim``
+model (:mod:`ocpkit_osim.cmuscles`) and of runMaD (:mod:`ocpkit_runmad.cmuscles`) both use it.
 """
 
 from __future__ import annotations
 
-__all__ = ["path_polynomial_source"]
+__all__ = ["LANES", "LANES_HEADER", "POWER_TABLE_SOURCE", "path_polynomial_source"]
+
+#: nodes per SIMD vector in the generated path code
+LANES = 4
+#: C definitions the generated code needs: the vector type ``vnd`` and ``VC(c)``
+LANES_HEADER = f"""
+#define OCP_LANES {LANES}
+typedef double vnd __attribute__((vector_size({8 * LANES})));
+#define VC(c) ((vnd){{{", ".join(["c"] * LANES)}}})
+"""
+#: C of ``ocp_power_table``: the power table of the OCP_LANES nodes i0, i0 + 1, … (lanes past
+#: the last node repeat node i0), lane-interleaved: ``Td[OCP_LANES·((dof·E + p)·3 + order) +
+#: lane]``; P(q, p) = q^p inside [lo, hi], outside b^p + p b^(p−1) (q − b) from the nearest
+#: bound b (second derivative 0); the second derivatives only with ``jac``
+POWER_TABLE_SOURCE = r"""
+static void ocp_power_table(int nd, int E, const int32_t *iq, const double *lo, const double *hi,
+                            const double *z, int64_t ldz, int64_t i0, int nl, int jac, double *Td)
+{
+    double pw[16];
+    for (int l = 0; l < OCP_LANES; ++l) {
+        const double *zl = z + (i0 + (l < nl ? l : 0)) * ldz;
+        for (int j = 0; j < nd; ++j) {
+            const double q = zl[iq[j]];
+            const double qc = q < lo[j] ? lo[j] : (q > hi[j] ? hi[j] : q);
+            const double dq = q - qc;
+            double *Tj = Td + (size_t)j * E * 3 * OCP_LANES + l;
+            pw[0] = 1.0;
+            for (int k = 1; k < E; ++k) pw[k] = pw[k - 1] * qc;
+            for (int p = 0; p < E; ++p) {
+                const double pp = (double)p, pm1 = p >= 1 ? pw[p - 1] : 0.0;
+                Tj[OCP_LANES * 3 * p] = pw[p] + pp * pm1 * dq;
+                Tj[OCP_LANES * (3 * p + 1)] = pp * pm1;
+                if (jac)
+                    Tj[OCP_LANES * (3 * p + 2)] = dq == 0.0 ? pp * (pp - 1.0) * (p >= 2 ? pw[p - 2] : 0.0) : 0.0;
+            }
+        }
+    }
+}
+"""
 
 #: statements per generated C function (keeps gcc's time per function small)
 _CHUNK = 600
@@ -28,14 +68,10 @@ def _lit(v: float) -> str:
     return f"({r})" if r.startswith("-") else r
 
 
-def _muscle_entries(paths, m: int, E: int):
+def _muscle_entries(paths, m: int, E: int, pair_of: dict, tri_of: dict):
     """Entries of muscle m: (kind, output index, coefficient, factors) with factors a sorted
     tuple of power-table offsets, kind 'L' (length), 'P' (first) or 'H' (second derivative; the
     output is a list of triple indices holding the same value)."""
-    pair_of = {(int(a), int(d)): k for k, (a, d) in enumerate(paths.pairs)}
-    tri_of: dict = {}
-    for k, (a, d1, d2) in enumerate(paths.triples):
-        tri_of.setdefault((int(a), int(d1), int(d2)), k)
     t0 = int(paths._tstart[m])
     t1 = int(paths._tstart[m + 1]) if m + 1 < paths.nmus else int(paths._tdof.shape[0])
     dofs = list(paths.muscle_dofs[m])
@@ -48,7 +84,7 @@ def _muscle_entries(paths, m: int, E: int):
         def factors(orders):
             f = []
             for s, (e, o) in enumerate(zip(exps, orders)):
-                if o > e:  # derivative of order above the exponent: identically 0 (inside range)
+                if o > e:  # derivative of order above the exponent: identically 0
                     return None
                 if (o == 0 and e == 0) or (o == 1 and e == 1):
                     continue  # identically 1
@@ -150,14 +186,17 @@ def path_polynomial_source(paths, prefix: str) -> str:
     Returns
     -------
     str
-        C code (static functions) in a GCC vector type ``vnd`` of doubles (one node per lane) and
-        a macro ``VC(c)`` (the constant c in every lane), both defined by the including source
-        (with one lane, ``double`` and ``(c)``).  ``T`` is the power table (ndof·E·3 entries,
+        C code (static functions) in the GCC vector type ``vnd`` of doubles (one node per lane)
+        with the macro ``VC(c)`` (the constant c in every lane) of :data:`LANES_HEADER`.  ``T`` is the power table (ndof·E·3 entries,
         E = max exponent + 1); ``L`` (nmus,) m, ``dL`` (npairs,) m/rad or m/m, ``d2L``
         (ntriples,) are overwritten.
     """
     E = int(paths._maxexp) + 1
-    ent = [_muscle_entries(paths, m, E) for m in range(paths.nmus)]
+    pair_of = {(int(a), int(d)): k for k, (a, d) in enumerate(paths.pairs)}
+    tri_of: dict = {}
+    for k, (a, d1, d2) in enumerate(paths.triples):
+        tri_of.setdefault((int(a), int(d1), int(d2)), k)
+    ent = [_muscle_entries(paths, m, E, pair_of, tri_of) for m in range(paths.nmus)]
     arrays = {"L": "L", "P": "dL", "H": "d2L"}
     first = [_emit_block(e, ("L", "P"), arrays, f"m{m}") for m, e in enumerate(ent)]
     second = [_emit_block(e, ("H",), arrays, f"h{m}") for m, e in enumerate(ent)]

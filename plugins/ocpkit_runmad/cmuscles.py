@@ -6,9 +6,10 @@ extrapolation, first and second q-derivatives on the fixed ``pairs`` / ``triples
 :func:`hill_residuals` (contraction and activation residuals with their partials),
 :func:`muscle_generalized_forces` and :func:`muscle_moment_jacobian` (τ and ∂τ/∂s, ∂τ/∂q), and
 writes the residual Jacobian and the τ Jacobian directly in the entry order of the
-:class:`~ocpkit_runmad.components.HillMuscles` patterns.  The polynomial tables and the
-parameters are passed as arrays, so the C source is fixed and compiled once into the cache
-(:func:`ocpkit.cbuild.load_kernels`).  The numpy functions in :mod:`.muscles` remain the
+:class:`~ocpkit_runmad.components.HillMuscles` patterns.  The path polynomials are generated C
+with their coefficients inlined, four nodes per SIMD vector (:mod:`ocpkit_osim.cpaths`, shared
+with the ``osim`` model's muscles), so the source is compiled once per path set into the
+hash-keyed cache (:func:`ocpkit.cbuild.load_kernels`); the parameters are passed as arrays.  The numpy functions in :mod:`.muscles` remain the
 reference; both agree to rounding (≈1e-15 relative).
 """
 
@@ -19,19 +20,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocpkit.cbuild import load_kernels
+from ocpkit_osim.cpaths import LANES_HEADER, POWER_TABLE_SOURCE, path_polynomial_source
 
 from .muscles import CE_DAMPING, LAMBDA0, LAMBDA1, MomentJacobianPattern, MuscleParams, MusclePaths
-
-_SLOTS = 4  # polynomial slots per term (muscles._MAXSLOT)
 
 _CDEF = """
 typedef struct {
     int32_t nm, ndof, nexp, npairs, ntriples, nq;
     const int32_t *iq, *is, *isd, *ia, *iad, *iu;
     const double *lo, *hi;
-    int32_t nL, nP, nT;
-    const int32_t *Lidx, *Lout, *Pidx, *Pout, *Tidx, *Tout;
-    const double *Lcoef, *Pcoef, *Tcoef;
     const int32_t *pair_m, *pair_d;
     int32_t ne;
     const int32_t *e_m, *e_pj, *e_pk, *e_tri, *e_pos;
@@ -45,20 +42,26 @@ int ocp_muscles(const ocp_mus_tables *t, int64_t n, const double *z, int64_t ldz
                 double *f, double *Jz, double *tau, double *Jtau, double *Fsee, double *Pce);
 """
 
-_SOURCE = (
+_HEADER = (
     r"""
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 """
+    + LANES_HEADER
     + _CDEF
-    + r"""
+    + POWER_TABLE_SOURCE
+)
+
+#: the kernel; the path functions ``ocp_mus_lengths`` / ``ocp_mus_hessian`` are generated per
+#: path set (:func:`ocpkit_osim.cpaths.path_polynomial_source`) and precede it
+_KERNEL = (
+    r"""
 static inline double pos_part(double x) { return x < 0.0 ? 0.0 : x; }   /* NaN stays NaN */
 
-/* Per node:  T[(dof*nexp + p)*3 + order] = ∂^order P(q_dof, p) (Nitschke et al. 2020), then the length
-   polynomial entries  out[Xout[e]] += Π_slots T[Xidx[4e + s]] · Xcoef[e]  (X = L, P, T).
-   Hill model per muscle, then τ and its Jacobian.  Jz order: [∂fcon/∂s, ∂fcon/∂ṡ, ∂fcon/∂a,
+/* Per OCP_LANES nodes: the power table ∂^order P(q_dof, p) (Nitschke et al. 2020) and the length
+   polynomials with their first and second derivatives (generated); per node the Hill model, then τ and its Jacobian.  Jz order: [∂fcon/∂s, ∂fcon/∂ṡ, ∂fcon/∂a,
    ∂fcon/∂q (pairs), ∂fact/∂a, ∂fact/∂ȧ, ∂fact/∂u];  Jtau order: [∂τ/∂s (pairs), ∂τ/∂q (nq)]. */
 int ocp_muscles(const ocp_mus_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
                 double *f, double *Jz, double *tau, double *Jtau, double *Fsee, double *Pce)
@@ -66,129 +69,107 @@ int ocp_muscles(const ocp_mus_tables *t, int64_t n, const double *z, int64_t ldz
     const int nm = t->nm, nd = t->ndof, E = t->nexp, np = t->npairs, nt = t->ntriples;
     const int ntab = nd * E * 3;
     const int nJz = 6 * nm + np, nJt = np + t->nq;
-    double *T = calloc((size_t)ntab, sizeof(double));
+    vnd *T4 = aligned_alloc(sizeof(vnd), sizeof(vnd) * (size_t)(ntab + nm + np + nt));
     double *L = malloc(sizeof(double) * (size_t)(nm + np + nt + 4 * nm));
-    double pw[16];
-    if (!T || !L || E > 16) { free(T); free(L); return -1; }
+    if (!T4 || !L || E > 16) { free(T4); free(L); return -1; }
+    vnd *L4 = T4 + ntab, *dL4 = L4 + nm, *d2L4 = dL4 + np;
     double *dL = L + nm, *d2L = dL + np, *dFs = d2L + nt, *dFL = dFs + nm, *Fs = dFL + nm;
     double *dfL = Fs + nm;   /* ∂f_con/∂L */
-    for (int64_t i = 0; i < n; ++i) {
-        const double *zi = z + i * ldz;
-        /* power table */
-        for (int j = 0; j < nd; ++j) {
-            const double q = zi[t->iq[j]];
-            const double qc = q < t->lo[j] ? t->lo[j] : (q > t->hi[j] ? t->hi[j] : q);
-            const double dq = q - qc;
-            double *Tj = T + j * E * 3;
-            pw[0] = 1.0;
-            for (int k = 1; k < E; ++k) pw[k] = pw[k - 1] * qc;
-            for (int p = 0; p < E; ++p) {
-                const double pp = (double)p;
-                const double pm1 = p >= 1 ? pw[p - 1] : 0.0;
-                Tj[3 * p] = pw[p] + pp * pm1 * dq;
-                Tj[3 * p + 1] = pp * pm1;
+    for (int64_t i0 = 0; i0 < n; i0 += OCP_LANES) {
+        /* power table and path polynomials of OCP_LANES nodes, then node by node the rest */
+        const int nl = n - i0 < OCP_LANES ? (int)(n - i0) : OCP_LANES;
+        ocp_power_table(nd, E, t->iq, t->lo, t->hi, z, ldz, i0, nl, jac, (double *)T4);
+        ocp_mus_lengths(T4, L4, dL4);
+        if (jac) ocp_mus_hessian(T4, d2L4);
+        for (int l = 0; l < nl; ++l) {
+            const int64_t i = i0 + l;
+            const double *zi = z + i * ldz;
+            for (int m = 0; m < nm; ++m) L[m] = L4[m][l];
+            for (int p = 0; p < np; ++p) dL[p] = dL4[p][l];
+            if (jac) for (int k = 0; k < nt; ++k) d2L[k] = d2L4[k][l];
+            /* Hill model (muscles.hill_residuals) */
+            double *fi = f + i * 2 * nm, *Ji = jac ? Jz + i * nJz : 0;
+            for (int m = 0; m < nm; ++m) {
+                const double s = zi[t->is[m]], sdot = zi[t->isd[m]], a = zi[t->ia[m]];
+                const double adot = zi[t->iad[m]], u = zi[t->iu[m]];
+                const double W = t->W[m], A = t->A[m], Vmax = t->Vmax[m], c3 = t->c3[m];
+                const double gmax = t->gmax[m], Fmax = t->Fmax[m], Lceopt = t->Lceopt[m];
+                const double b2 = t->b[m] * t->b[m];
+                const double Lp = sqrt(s * s + b2);
+                const int pen = t->pennated[m];
+                const double Lce = pen ? Lp : s;
+                const double cosphi = pen ? s / Lp : 1.0;
+                const double dcos_ds = pen ? b2 / pow(Lp, 3.0) : 0.0;
+                const double v = sdot * cosphi;
+                const double x = (Lce - 1.0) / W;
+                const double F1 = exp(-x * x);
+                const double dF1_dLce = -2.0 * x / W * F1;
+                const double lam = t->lambda0 + t->lambda1 * a;
+                const double Vl = lam * Vmax, c = lam * c3;
+                const int conc = v < 0.0;
+                const double den_c = Vl - v / A, den_e = v + c;
+                double F2, dF2_dv, dF2_da;
+                if (conc) {
+                    F2 = (Vl + v) / den_c;
+                    dF2_dv = Vl * (1.0 + 1.0 / A) / (den_c * den_c);
+                    dF2_da = -v * (1.0 + 1.0 / A) / (den_c * den_c) * (t->lambda1 * Vmax);
+                } else {
+                    F2 = (gmax * v + c) / den_e;
+                    dF2_dv = c * (gmax - 1.0) / (den_e * den_e);
+                    dF2_da = v * (1.0 - gmax) / (den_e * den_e) * (t->lambda1 * c3);
+                }
+                const double d = Lce - t->PEEslack[m];
+                const double dpos = pos_part(d);
+                const double F3 = t->k1PEE[m] * d + t->kPEE[m] * (dpos * dpos);
+                const double dF3_dLce = t->k1PEE[m] + 2.0 * t->kPEE[m] * dpos;
+                const double e = L[m] - s * Lceopt - t->Lslack[m];
+                const double epos = pos_part(e);
+                const double F4 = e / Fmax + t->kSEE[m] * (epos * epos);
+                const double dF4_de = 1.0 / Fmax + 2.0 * t->kSEE[m] * epos;
+                const double F5 = t->damping * sdot;
+                const double act = a * F1 * F2;
+                const double rate = u / t->Tact[m] + (1.0 - u) / t->Tdeact[m];
+                fi[m] = F4 - (act + F3) * cosphi - F5;
+                fi[nm + m] = adot - rate * (u - a);
+                Fs[m] = Fmax * F4;
+                Fsee[i * nm + m] = Fs[m];
+                Pce[i * nm + m] = -Fmax * act * v * Lceopt;
                 if (jac) {
-                    const double pm2 = p >= 2 ? pw[p - 2] : 0.0;
-                    Tj[3 * p + 2] = dq == 0.0 ? pp * (pp - 1.0) * pm2 : 0.0;
+                    const double dF4_ds = -Lceopt * dF4_de;
+                    const double dLce_ds = cosphi;
+                    const double dact_ds = a * (dF1_dLce * dLce_ds * F2 + F1 * dF2_dv * sdot * dcos_ds);
+                    Ji[m] = dF4_ds - (dact_ds + dF3_dLce * dLce_ds) * cosphi - (act + F3) * dcos_ds;
+                    Ji[nm + m] = -a * F1 * dF2_dv * cosphi * cosphi - t->damping;
+                    Ji[2 * nm + m] = -(F1 * F2 + a * F1 * dF2_da) * cosphi;
+                    Ji[3 * nm + np + m] = rate;
+                    Ji[4 * nm + np + m] = 1.0;
+                    Ji[5 * nm + np + m] = -(1.0 / t->Tact[m] - 1.0 / t->Tdeact[m]) * (u - a) - rate;
+                    dFs[m] = Fmax * dF4_ds;
+                    dFL[m] = Fmax * dF4_de;
+                    dfL[m] = dF4_de;
                 }
             }
-        }
-        memset(L, 0, sizeof(double) * (size_t)(nm + np + (jac ? nt : 0)));
-        for (int e = 0; e < t->nL; ++e) {
-            const int32_t *ix = t->Lidx + 4 * e;
-            L[t->Lout[e]] += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * t->Lcoef[e];
-        }
-        for (int e = 0; e < t->nP; ++e) {
-            const int32_t *ix = t->Pidx + 4 * e;
-            dL[t->Pout[e]] += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * t->Pcoef[e];
-        }
-        if (jac)
-            for (int e = 0; e < t->nT; ++e) {
-                const int32_t *ix = t->Tidx + 4 * e;
-                d2L[t->Tout[e]] += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * t->Tcoef[e];
+            /* τ_j = Σ_pairs −∂L_m/∂q_j · F_SEE,m */
+            double *ti = tau + i * nd;
+            for (int j = 0; j < nd; ++j) ti[j] = 0.0;
+            for (int p = 0; p < np; ++p) ti[t->pair_d[p]] += -dL[p] * Fs[t->pair_m[p]];
+            if (!jac) continue;
+            double *Jt = Jtau + i * nJt;
+            for (int p = 0; p < np; ++p) {
+                Ji[3 * nm + p] = dfL[t->pair_m[p]] * dL[p];
+                Jt[p] = -dL[p] * dFs[t->pair_m[p]];
             }
-        /* Hill model (muscles.hill_residuals) */
-        double *fi = f + i * 2 * nm, *Ji = jac ? Jz + i * nJz : 0;
-        for (int m = 0; m < nm; ++m) {
-            const double s = zi[t->is[m]], sdot = zi[t->isd[m]], a = zi[t->ia[m]];
-            const double adot = zi[t->iad[m]], u = zi[t->iu[m]];
-            const double W = t->W[m], A = t->A[m], Vmax = t->Vmax[m], c3 = t->c3[m];
-            const double gmax = t->gmax[m], Fmax = t->Fmax[m], Lceopt = t->Lceopt[m];
-            const double b2 = t->b[m] * t->b[m];
-            const double Lp = sqrt(s * s + b2);
-            const int pen = t->pennated[m];
-            const double Lce = pen ? Lp : s;
-            const double cosphi = pen ? s / Lp : 1.0;
-            const double dcos_ds = pen ? b2 / pow(Lp, 3.0) : 0.0;
-            const double v = sdot * cosphi;
-            const double x = (Lce - 1.0) / W;
-            const double F1 = exp(-x * x);
-            const double dF1_dLce = -2.0 * x / W * F1;
-            const double lam = t->lambda0 + t->lambda1 * a;
-            const double Vl = lam * Vmax, c = lam * c3;
-            const int conc = v < 0.0;
-            const double den_c = Vl - v / A, den_e = v + c;
-            double F2, dF2_dv, dF2_da;
-            if (conc) {
-                F2 = (Vl + v) / den_c;
-                dF2_dv = Vl * (1.0 + 1.0 / A) / (den_c * den_c);
-                dF2_da = -v * (1.0 + 1.0 / A) / (den_c * den_c) * (t->lambda1 * Vmax);
-            } else {
-                F2 = (gmax * v + c) / den_e;
-                dF2_dv = c * (gmax - 1.0) / (den_e * den_e);
-                dF2_da = v * (1.0 - gmax) / (den_e * den_e) * (t->lambda1 * c3);
+            double *Jq = Jt + np;
+            for (int k = 0; k < t->nq; ++k) Jq[k] = 0.0;
+            for (int k = 0; k < t->ne; ++k) {
+                const int m = t->e_m[k];
+                double val = -dL[t->e_pj[k]] * dFL[m] * dL[t->e_pk[k]];
+                if (t->e_tri[k] >= 0) val -= d2L[t->e_tri[k]] * Fs[m];
+                Jq[t->e_pos[k]] += val;
             }
-            const double d = Lce - t->PEEslack[m];
-            const double dpos = pos_part(d);
-            const double F3 = t->k1PEE[m] * d + t->kPEE[m] * (dpos * dpos);
-            const double dF3_dLce = t->k1PEE[m] + 2.0 * t->kPEE[m] * dpos;
-            const double e = L[m] - s * Lceopt - t->Lslack[m];
-            const double epos = pos_part(e);
-            const double F4 = e / Fmax + t->kSEE[m] * (epos * epos);
-            const double dF4_de = 1.0 / Fmax + 2.0 * t->kSEE[m] * epos;
-            const double F5 = t->damping * sdot;
-            const double act = a * F1 * F2;
-            const double rate = u / t->Tact[m] + (1.0 - u) / t->Tdeact[m];
-            fi[m] = F4 - (act + F3) * cosphi - F5;
-            fi[nm + m] = adot - rate * (u - a);
-            Fs[m] = Fmax * F4;
-            Fsee[i * nm + m] = Fs[m];
-            Pce[i * nm + m] = -Fmax * act * v * Lceopt;
-            if (jac) {
-                const double dF4_ds = -Lceopt * dF4_de;
-                const double dLce_ds = cosphi;
-                const double dact_ds = a * (dF1_dLce * dLce_ds * F2 + F1 * dF2_dv * sdot * dcos_ds);
-                Ji[m] = dF4_ds - (dact_ds + dF3_dLce * dLce_ds) * cosphi - (act + F3) * dcos_ds;
-                Ji[nm + m] = -a * F1 * dF2_dv * cosphi * cosphi - t->damping;
-                Ji[2 * nm + m] = -(F1 * F2 + a * F1 * dF2_da) * cosphi;
-                Ji[3 * nm + np + m] = rate;
-                Ji[4 * nm + np + m] = 1.0;
-                Ji[5 * nm + np + m] = -(1.0 / t->Tact[m] - 1.0 / t->Tdeact[m]) * (u - a) - rate;
-                dFs[m] = Fmax * dF4_ds;
-                dFL[m] = Fmax * dF4_de;
-                dfL[m] = dF4_de;
-            }
-        }
-        /* τ_j = Σ_pairs −∂L_m/∂q_j · F_SEE,m */
-        double *ti = tau + i * nd;
-        for (int j = 0; j < nd; ++j) ti[j] = 0.0;
-        for (int p = 0; p < np; ++p) ti[t->pair_d[p]] += -dL[p] * Fs[t->pair_m[p]];
-        if (!jac) continue;
-        double *Jt = Jtau + i * nJt;
-        for (int p = 0; p < np; ++p) {
-            Ji[3 * nm + p] = dfL[t->pair_m[p]] * dL[p];
-            Jt[p] = -dL[p] * dFs[t->pair_m[p]];
-        }
-        double *Jq = Jt + np;
-        for (int k = 0; k < t->nq; ++k) Jq[k] = 0.0;
-        for (int k = 0; k < t->ne; ++k) {
-            const int m = t->e_m[k];
-            double val = -dL[t->e_pj[k]] * dFL[m] * dL[t->e_pk[k]];
-            if (t->e_tri[k] >= 0) val -= d2L[t->e_tri[k]] * Fs[m];
-            Jq[t->e_pos[k]] += val;
         }
     }
-    free(T);
+    free(T4);
     free(L);
     return 0;
 }
@@ -254,32 +235,15 @@ class CompiledMuscles:
     def __init__(
         self, paths: MusclePaths, params: MuscleParams, mj: MomentJacobianPattern, iq, i_s, i_sd, i_a, i_ad, i_u
     ):
-        self.ffi, self.lib = load_kernels("ocpmuscles", _SOURCE, _CDEF)
-        ffi = self.ffi
-        self.nm, self.ndof, self.npairs = paths.nmus, paths.ndof, paths.npairs
-        self.nq = int(mj.dq_rows.size)
         E = paths._maxexp + 1
         if E > 16:
             raise ValueError("polynomial exponents above 15 are not supported by the compiled kernel")
+        source = _HEADER + path_polynomial_source(paths, "ocp_mus") + _KERNEL
+        self.ffi, self.lib = load_kernels("ocpmuscles", source, _CDEF)
+        ffi = self.ffi
+        self.nm, self.ndof, self.npairs = paths.nmus, paths.ndof, paths.npairs
+        self.nq = int(mj.dq_rows.size)
 
-        def table(term_idx, ordr, start, nout):
-            # flat power-table index per slot, coefficient and output entry per term entry
-            idx = (paths._tdof[term_idx] * E + paths._texp[term_idx]) * 3 + ordr
-            out = np.repeat(np.arange(nout), np.diff(np.append(start, term_idx.size)))
-            return _i32(idx.reshape(-1, _SLOTS)), _i32(out), _f64(paths._tcoef[term_idx])
-
-        nterm = paths._tdof.shape[0]
-        Lt = table(np.arange(nterm), np.zeros_like(paths._tdof), paths._tstart, paths.nmus)
-        Pt = (
-            table(paths._p_term, paths._p_ord, paths._p_start, paths.npairs)
-            if paths.npairs
-            else (_i32(np.zeros((0, 4))), _i32([]), _f64([]))
-        )
-        Tt = (
-            table(paths._t_term, paths._t_ord, paths._t_start, paths.ntriples)
-            if paths.ntriples
-            else (_i32(np.zeros((0, 4))), _i32([]), _f64([]))
-        )
         p = params
         keep = {
             "iq": _i32(iq),
@@ -290,15 +254,6 @@ class CompiledMuscles:
             "iu": _i32(i_u),
             "lo": _f64(paths.lo),
             "hi": _f64(paths.hi),
-            "Lidx": Lt[0],
-            "Lout": Lt[1],
-            "Lcoef": Lt[2],
-            "Pidx": Pt[0],
-            "Pout": Pt[1],
-            "Pcoef": Pt[2],
-            "Tidx": Tt[0],
-            "Tout": Tt[1],
-            "Tcoef": Tt[2],
             "pair_m": _i32(paths.pairs[:, 0]),
             "pair_d": _i32(paths.pairs[:, 1]),
             "e_m": _i32(mj._e_mus),
@@ -332,7 +287,6 @@ class CompiledMuscles:
             setattr(t, k, ffi.cast(ctype, ffi.from_buffer(a)) if a.size else ffi.NULL)
         t.nm, t.ndof, t.nexp = self.nm, self.ndof, E
         t.npairs, t.ntriples, t.nq = self.npairs, paths.ntriples, self.nq
-        t.nL, t.nP, t.nT = Lt[1].size, Pt[1].size, Tt[1].size
         t.ne = int(mj._e_mus.size)
         t.lambda0, t.lambda1, t.damping = LAMBDA0, LAMBDA1, CE_DAMPING
         self._keep, self._t = keep, t
