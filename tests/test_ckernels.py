@@ -94,6 +94,51 @@ def test_scatter_add_rejects_bad_out():
         sparse.scatter_add(out, sparse.index_array([0, 1]), np.ones((3, 2)))
 
 
+def test_kernels_take_column_blocks_of_wider_arrays():
+    """Row-strided views (a column block of a wider array) are read and written in place."""
+    rng = np.random.default_rng(4)
+    wide_in, wide_out = rng.normal(size=(4, 9)), np.zeros((4, 7))
+    values, out = wide_in[:, 2:5], wide_out[:, 1:6]
+    assert not values.flags.c_contiguous and not out.flags.c_contiguous
+    m = sparse.index_array([4, 0, 4])
+    sparse.scatter_add(out, m, values)
+    want = np.zeros((4, 5))
+    np.add.at(want, (slice(None), [4, 0, 4]), values)
+    np.testing.assert_array_equal(out, want)
+    assert not wide_out[:, [0, 6]].any()
+    asm = sparse.Assembly(5, [], 1)
+    asm.zero(0, 5)
+    asm.scatter(0, asm.input_slot(0), m)
+    np.testing.assert_array_equal(asm(4, [values]), want)
+
+
+def test_assembly_groups_runs_with_shared_destinations_bit_for_bit():
+    """Consecutive product runs with the same destinations (a chain rule through a channel whose
+    rows share their columns, as a body wrench) are fused in one pass; the sums equal the
+    run-by-run kernel's bit for bit, also with a run of other destinations in between."""
+    rng = np.random.default_rng(5)
+    cnt, E = 23, 14
+    dest = rng.permutation(60)[:cnt]
+    other = rng.permutation(60)[:cnt]
+    pos = np.concatenate([dest] * 6 + [other] + [dest] * 7)
+    count = np.full(E, cnt)
+    bstart = np.arange(E) * cnt
+    a = rng.normal(size=(5, E)) * 10.0 ** rng.uniform(-4, 4, (5, E))
+    b = rng.normal(size=(5, E * cnt))
+    runs = (sparse.index_array(bstart), sparse.index_array(count))
+    want = rng.normal(size=(5, 60))
+    init = want.copy()
+    sparse.product_add(want, sparse.index_array(pos), None, None, a, b, runs)
+    groups, _ = sparse._group_runs(count, pos)
+    assert groups.reshape(-1, 4)[:, 1].tolist() == [6, 1, 7]
+    asm = sparse.Assembly(60, [], 3)
+    asm.zero(0, 60)
+    asm.scatter(0, asm.input_slot(0), sparse.index_array(np.arange(60)))
+    asm.product(0, asm.input_slot(1), asm.input_slot(2), sparse.index_array(pos), None, None, runs)
+    got = asm(5, [init, a, b])
+    np.testing.assert_array_equal(got, want)
+
+
 @pytest.fixture(scope="module")
 def runmad():
     return ocpkit.load_model("runmad")

@@ -3,9 +3,10 @@
 One C call per model evaluation computes, node by node, exactly the equations of
 :meth:`ocpkit_runmad.muscles.MusclePaths.evaluate` (length polynomials, first and second
 q-derivatives on the ``pairs`` / ``triples`` tables), :func:`ocpkit_osim.muscles.tendon_force`
-and the generalised forces τ_j = −Σ_m ∂L_m/∂q_j F_T,m with ∂τ/∂a, ∂τ/∂q, ∂τ/∂q̇.  Tables and
-parameters are passed as arrays, so the C source is fixed and compiled once into the cache
-(:func:`ocpkit.cbuild.load_kernels`).  The numpy :class:`~ocpkit_osim.muscles.DGFMuscles` is the
+and the generalised forces τ_j = −Σ_m ∂L_m/∂q_j F_T,m with ∂τ/∂a, ∂τ/∂q, ∂τ/∂q̇.  The path
+polynomials are generated C with their coefficients inlined (:mod:`ocpkit_osim.cpaths`),
+evaluated for four nodes at once (one per SIMD lane), so the source is compiled once per path set into the hash-keyed cache
+(:func:`ocpkit.cbuild.load_kernels`); the muscle parameters are passed as arrays.  The numpy :class:`~ocpkit_osim.muscles.DGFMuscles` is the
 reference; both agree to rounding (tests/test_osim_model.py).
 """
 
@@ -18,154 +19,183 @@ from ocpkit.model import NodeData, Output
 from ocpkit.sparse import Pattern
 
 from .component import GENERALIZED_FORCES
+from .cpaths import LANES_HEADER, POWER_TABLE_SOURCE, path_polynomial_source
 from .muscles import B_ACT, D1, D2, D3, D4, KPE, MIN_NORM_FIBER_LENGTH, DGFMuscles
 
 __all__ = ["CompiledDGFMuscles"]
-
-_SLOTS = 4
 
 _CDEF = """
 typedef struct {
     int32_t nm, ndof, nexp, npairs, ntriples;
     const int32_t *iq, *iqd, *ia;
     const double *lo, *hi;
-    int32_t nL, nP, nT;
-    const int32_t *Lidx, *Lout, *Pidx, *Pout, *Tidx, *Tout;
-    const double *Lcoef, *Pcoef, *Tcoef;
-    const int32_t *pair_m, *pair_d, *tri_pa, *tri_b, *tri_pos;
+    const int32_t *pair_m, *pair_d, *tri_pa, *tri_b, *tri_pos, *tri_m;
     int32_t ne, nqq;
     const int32_t *e_pa, *e_pb, *e_pos;
-    const double *Fiso, *lopt, *lts, *w, *vmax, *wscale, *damping, *e0, *passive;
+    const double *Fiso, *lts, *w, *damping, *e0, *passive;
     const double *bact, *dfv;
+    const int32_t *iad, *iu;
+    const double *tau_a, *tau_d, *smooth, *ilopt, *vfac, *iwscale;
 } ocp_dgf_tables;
 
 int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
             double *tau, double *J, double *FT);
+int ocp_dgf_act(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac, double *f, double *J);
 """
 
-_SOURCE = (
+_HEADER = (
     r"""
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 """
+    + LANES_HEADER
     + _CDEF
-    + r"""
-/* out[o[e]] += T[ix0] T[ix1] T[ix2] T[ix3] coef[e] for terms e in order, with o sorted (the
-   terms of one output are one run): the run is summed in a register (0 + t1 + t2 + …, the same
-   additions in the same order as through memory) and stored once. */
-static void term_sums(int32_t nterm, const int32_t *restrict idx, const int32_t *restrict o,
-                      const double *restrict coef, const double *restrict T, double *restrict out)
-{
-    int32_t e = 0;
-    while (e < nterm) {
-        const int32_t cur = o[e];
-        double acc = out[cur];
-        for (; e < nterm && o[e] == cur; ++e) {
-            const int32_t *ix = idx + 4 * e;
-            acc += T[ix[0]] * T[ix[1]] * T[ix[2]] * T[ix[3]] * coef[e];
-        }
-        out[cur] = acc;
-    }
-}
+    + POWER_TABLE_SOURCE
+)
 
+#: the kernel; the path functions ``ocp_dgf_lengths`` / ``ocp_dgf_hessian`` are generated per
+#: path set (:func:`ocpkit_osim.cpaths.path_polynomial_source`) and precede it
+_KERNEL = (
+    r"""
 /* J per node: [∂τ/∂a (npairs) | ∂τ/∂q (nqq) | ∂τ/∂q̇ (nqq)] in the CompiledDGFMuscles pattern. */
 int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
             double *tau, double *J, double *FT)
 {
     const int nm = t->nm, nd = t->ndof, E = t->nexp, np = t->npairs, nt = t->ntriples;
     const int nJ = np + 2 * t->nqq;
-    double *T = calloc((size_t)(nd * E * 3), sizeof(double));
-    double *buf = malloc(sizeof(double) * (size_t)(2 * nm + 2 * np + nt + 4 * nm + 1));
-    double pw[16];
-    if (!T || !buf || E > 16) { free(T); free(buf); return -1; }
+    const int nT = nd * E * 3;
+    vnd *T4 = aligned_alloc(sizeof(vnd), sizeof(vnd) * (size_t)(nT + nm + np + nt));
+    double *buf = malloc(sizeof(double) * (size_t)(2 * nm + 4 * np + nt + 11 * nm + 1));
+    if (!T4 || !buf || E > 16) { free(T4); free(buf); return -1; }
+    vnd *L4 = T4 + nT, *dL4 = L4 + nm, *d2L4 = dL4 + np;
     double *L = buf, *V = L + nm, *dL = V + nm, *dV = dL + np, *d2L = dV + np;
     double *F = d2L + nt, *Fa = F + nm, *FL = Fa + nm, *FV = FL + nm;
+    double *ilm = FV + nm, *cs = ilm + nm, *lt = cs + nm, *vt = lt + nm, *xa = vt + nm, *fl = xa + nm, *dfl = fl + nm;
+    double *A = dfl + nm, *B = A + np;
+    double *Td = (double *)T4;
+    for (int64_t i0 = 0; i0 < n; i0 += OCP_LANES) {
+        /* the power table of OCP_LANES nodes, their path polynomials, then node by node the rest */
+        const int nl = n - i0 < OCP_LANES ? (int)(n - i0) : OCP_LANES;
+        ocp_power_table(nd, E, t->iq, t->lo, t->hi, z, ldz, i0, nl, jac, Td);
+        ocp_dgf_lengths(T4, L4, dL4);
+        if (jac) ocp_dgf_hessian(T4, d2L4);
+        for (int l = 0; l < nl; ++l) {
+            const int64_t i = i0 + l;
+            const double *zi = z + i * ldz;
+            for (int m = 0; m < nm; ++m) L[m] = L4[m][l];
+            for (int p = 0; p < np; ++p) dL[p] = dL4[p][l];
+            if (jac) for (int k = 0; k < nt; ++k) d2L[k] = d2L4[k][l];
+            memset(V, 0, sizeof(double) * (size_t)nm);
+            for (int p = 0; p < np; ++p) V[t->pair_m[p]] += dL[p] * zi[t->iqd[t->pair_d[p]]];
+            if (jac) {
+                memset(dV, 0, sizeof(double) * (size_t)np);
+                for (int k = 0; k < nt; ++k) dV[t->tri_pa[k]] += d2L[k] * zi[t->iqd[t->tri_b[k]]];
+            }
+            /* muscles (ocpkit_osim.muscles.tendon_force), in three loops over the muscles whose
+               iterations are independent (the first vectorises; the calls of exp and log of
+               different muscles overlap): geometry, active force-length, the rest */
+            for (int m = 0; m < nm; ++m) {
+                /* reciprocals: 1/l_opt, 1/(v_max l_opt), 1/width scale precomputed */
+                const double w = t->w[m], la = L[m] - t->lts[m];
+                const double lm = sqrt(la * la + w * w), il = 1.0 / lm, c = la * il, l = lm * t->ilopt[m];
+                ilm[m] = il;
+                cs[m] = c;
+                lt[m] = l;
+                vt[m] = V[m] * c * t->vfac[m];
+                xa[m] = (l - 1.0) * t->iwscale[m] + 1.0;
+            }
+            for (int m = 0; m < nm; ++m) {
+                const double x = xa[m];
+                double f = 0.0, df = 0.0;
+                for (int g = 0; g < 3; ++g) {
+                    const double *b = t->bact + 4 * g;
+                    const double den = b[2] + b[3] * x, d = x - b[1], iden = 1.0 / den, id2 = iden * iden;
+                    const double gg = b[0] * exp(-0.5 * d * d * id2);
+                    f += gg;
+                    df += gg * (-d * id2 + d * d * b[3] * id2 * iden);
+                }
+                fl[m] = f;
+                dfl[m] = df * t->iwscale[m];
+            }
+            for (int m = 0; m < nm; ++m) {
+                const double a = zi[t->ia[m]], c = cs[m], v = vt[m], f = fl[m];
+                double fpe = 0.0, dfpe = 0.0;
+                if (t->passive[m] != 0.0) {
+                    const double e0 = t->e0[m], kpe = t->dfv[4];
+                    const double offp = exp(kpe * (t->dfv[5] - 1.0) / e0), denp = exp(kpe) - offp;
+                    const double ex = exp(kpe * (lt[m] - 1.0) / e0);
+                    fpe = (ex - offp) / denp;
+                    dfpe = ex * (kpe / e0) / denp;
+                }
+                const double y = t->dfv[1] * v + t->dfv[2], r = sqrt(y * y + 1.0);
+                const double fv = t->dfv[0] * log(y + r) + t->dfv[3];
+                const double beta = t->damping[m], Fi = t->Fiso[m];
+                const double nf = a * f * fv + fpe + beta * v;
+                F[m] = Fi * nf * c;
+                if (jac) {
+                    const double w = t->w[m], il = ilm[m], vf = t->vfac[m];
+                    const double dfv = t->dfv[0] * t->dfv[1] / r;
+                    const double dcos = w * w * il * il * il;
+                    const double dlt = c * t->ilopt[m], dvtL = V[m] * dcos * vf, dvtV = c * vf;
+                    const double dnfv = a * f * dfv + beta;
+                    const double dnfL = (a * dfl[m] * fv + dfpe) * dlt + dnfv * dvtL;
+                    Fa[m] = Fi * f * fv * c;
+                    FL[m] = Fi * (dnfL * c + nf * dcos);
+                    FV[m] = Fi * dnfv * dvtV * c;
+                }
+            }
+            double *ti = tau + i * nd;
+            memset(ti, 0, sizeof(double) * (size_t)nd);
+            for (int p = 0; p < np; ++p) ti[t->pair_d[p]] -= dL[p] * F[t->pair_m[p]];
+            if (FT) memcpy(FT + i * nm, F, sizeof(double) * (size_t)nm);
+            if (!jac) continue;
+            double *Ji = J + i * nJ, *Jq = Ji + np, *Jqd = Jq + t->nqq;
+            for (int p = 0; p < np; ++p) Ji[p] = -dL[p] * Fa[t->pair_m[p]];
+            memset(Jq, 0, sizeof(double) * (size_t)(2 * t->nqq));
+            /* per pair p of muscle m: ∂F_m/∂q along p (A) and ∂F_m/∂q̇ along p (B) */
+            for (int p = 0; p < np; ++p) {
+                const int m = t->pair_m[p];
+                A[p] = FL[m] * dL[p] + FV[m] * dV[p];
+                B[p] = FV[m] * dL[p];
+            }
+            for (int e = 0; e < t->ne; ++e) {
+                const int pa = t->e_pa[e], pb = t->e_pb[e], pos = t->e_pos[e];
+                Jq[pos] -= dL[pa] * A[pb];
+                Jqd[pos] -= dL[pa] * B[pb];
+            }
+            for (int k = 0; k < nt; ++k) Jq[t->tri_pos[k]] -= d2L[k] * F[t->tri_m[k]];
+        }
+    }
+    free(T4);
+    free(buf);
+    return 0;
+}
+
+/* Activation rows f = ȧ − ȧ(a, e) (ocpkit_osim.muscles.activation_rate) and their Jacobian per
+   node [∂f/∂ȧ = 1 (nm) | ∂f/∂a (nm) | ∂f/∂e (nm)] in the DGFMuscles residual pattern. */
+int ocp_dgf_act(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac, double *f, double *J)
+{
+    const int nm = t->nm;
     for (int64_t i = 0; i < n; ++i) {
         const double *zi = z + i * ldz;
-        for (int j = 0; j < nd; ++j) {
-            const double q = zi[t->iq[j]];
-            const double qc = q < t->lo[j] ? t->lo[j] : (q > t->hi[j] ? t->hi[j] : q);
-            const double dq = q - qc;
-            double *Tj = T + j * E * 3;
-            pw[0] = 1.0;
-            for (int k = 1; k < E; ++k) pw[k] = pw[k - 1] * qc;
-            for (int p = 0; p < E; ++p) {
-                const double pp = (double)p, pm1 = p >= 1 ? pw[p - 1] : 0.0;
-                Tj[3 * p] = pw[p] + pp * pm1 * dq;
-                Tj[3 * p + 1] = pp * pm1;
-                if (jac) Tj[3 * p + 2] = dq == 0.0 ? pp * (pp - 1.0) * (p >= 2 ? pw[p - 2] : 0.0) : 0.0;
-            }
-        }
-        memset(L, 0, sizeof(double) * (size_t)nm);
-        memset(dL, 0, sizeof(double) * (size_t)np);
-        term_sums(t->nL, t->Lidx, t->Lout, t->Lcoef, T, L);
-        term_sums(t->nP, t->Pidx, t->Pout, t->Pcoef, T, dL);
-        memset(V, 0, sizeof(double) * (size_t)nm);
-        for (int p = 0; p < np; ++p) V[t->pair_m[p]] += dL[p] * zi[t->iqd[t->pair_d[p]]];
-        if (jac) {
-            memset(d2L, 0, sizeof(double) * (size_t)nt);
-            memset(dV, 0, sizeof(double) * (size_t)np);
-            term_sums(t->nT, t->Tidx, t->Tout, t->Tcoef, T, d2L);
-            for (int k = 0; k < nt; ++k) dV[t->tri_pa[k]] += d2L[k] * zi[t->iqd[t->tri_b[k]]];
-        }
-        /* muscles (ocpkit_osim.muscles.tendon_force) */
+        double *fi = f + i * nm, *Ji = jac ? J + i * 3 * nm : 0;
         for (int m = 0; m < nm; ++m) {
-            const double a = zi[t->ia[m]], w = t->w[m], lopt = t->lopt[m], s = t->wscale[m];
-            const double la = L[m] - t->lts[m];
-            const double lm = sqrt(la * la + w * w), cs = la / lm, lt = lm / lopt;
-            const double vf = 1.0 / (t->vmax[m] * lopt), vt = V[m] * cs * vf;
-            const double x = (lt - 1.0) / s + 1.0;
-            double fl = 0.0, dfl = 0.0;
-            for (int g = 0; g < 3; ++g) {
-                const double *b = t->bact + 4 * g;
-                const double den = b[2] + b[3] * x, d = x - b[1];
-                const double gg = b[0] * exp(-0.5 * d * d / (den * den));
-                fl += gg;
-                dfl += gg * (-d / (den * den) + d * d * b[3] / (den * den * den));
-            }
-            dfl /= s;
-            double fpe = 0.0, dfpe = 0.0;
-            if (t->passive[m] != 0.0) {
-                const double e0 = t->e0[m], kpe = t->dfv[4];
-                const double offp = exp(kpe * (t->dfv[5] - 1.0) / e0), denp = exp(kpe) - offp;
-                const double ex = exp(kpe * (lt - 1.0) / e0);
-                fpe = (ex - offp) / denp;
-                dfpe = ex * (kpe / e0) / denp;
-            }
-            const double y = t->dfv[1] * vt + t->dfv[2], r = sqrt(y * y + 1.0);
-            const double fv = t->dfv[0] * log(y + r) + t->dfv[3], dfv = t->dfv[0] * t->dfv[1] / r;
-            const double beta = t->damping[m], Fi = t->Fiso[m];
-            const double nf = a * fl * fv + fpe + beta * vt;
-            F[m] = Fi * nf * cs;
-            if (jac) {
-                const double dcos = w * w / (lm * lm * lm);
-                const double dlt = cs / lopt, dvtL = V[m] * dcos * vf, dvtV = cs * vf;
-                const double dnfv = a * fl * dfv + beta;
-                const double dnfL = (a * dfl * fv + dfpe) * dlt + dnfv * dvtL;
-                Fa[m] = Fi * fl * fv * cs;
-                FL[m] = Fi * (dnfL * cs + nf * dcos);
-                FV[m] = Fi * dnfv * dvtV * cs;
-            }
+            const double a = zi[t->ia[m]], e = zi[t->iu[m]], b = t->smooth[m];
+            const double ta = t->tau_a[m], td = t->tau_d[m];
+            const double th = tanh(b * (e - a)), fs = 0.5 + 0.5 * th, s = 0.5 + 1.5 * a;
+            const double k = fs / (ta * s) + (1.0 - fs) * s / td;
+            fi[m] = zi[t->iad[m]] - k * (e - a);
+            if (!jac) continue;
+            const double df = 0.5 * b * (1.0 - th * th);
+            const double dk_df = 1.0 / (ta * s) - s / td;
+            const double dk_ds = -fs / (ta * s * s) + (1.0 - fs) / td;
+            Ji[m] = 1.0;
+            Ji[nm + m] = -((-dk_df * df + dk_ds * 1.5) * (e - a) - k);
+            Ji[2 * nm + m] = -(dk_df * df * (e - a) + k);
         }
-        double *ti = tau + i * nd;
-        memset(ti, 0, sizeof(double) * (size_t)nd);
-        for (int p = 0; p < np; ++p) ti[t->pair_d[p]] -= dL[p] * F[t->pair_m[p]];
-        if (FT) memcpy(FT + i * nm, F, sizeof(double) * (size_t)nm);
-        if (!jac) continue;
-        double *Ji = J + i * nJ, *Jq = Ji + np, *Jqd = Jq + t->nqq;
-        for (int p = 0; p < np; ++p) Ji[p] = -dL[p] * Fa[t->pair_m[p]];
-        memset(Jq, 0, sizeof(double) * (size_t)(2 * t->nqq));
-        for (int e = 0; e < t->ne; ++e) {
-            const int pa = t->e_pa[e], pb = t->e_pb[e], m = t->pair_m[pa], pos = t->e_pos[e];
-            Jq[pos] -= dL[pa] * (FL[m] * dL[pb] + FV[m] * dV[pb]);
-            Jqd[pos] -= dL[pa] * FV[m] * dL[pb];
-        }
-        for (int k = 0; k < nt; ++k) Jq[t->tri_pos[k]] -= d2L[k] * F[t->pair_m[t->tri_pa[k]]];
     }
-    free(T);
-    free(buf);
     return 0;
 }
 """
@@ -183,16 +213,18 @@ def _f64(a) -> np.ndarray:
 class CompiledDGFMuscles(DGFMuscles):
     """:class:`~ocpkit_osim.muscles.DGFMuscles` with the path and force part in one C call.
 
-    Same states, controls, residual rows (activation dynamics, numpy) and outputs; the
+    Same states, controls, residual rows (activation dynamics, also in C) and outputs; the
     ``generalized_forces`` contribution has its own pattern (pairs and their dof products).
     """
 
     def __init__(self, paths, params):
         super().__init__(paths, params)
-        self.ffi, self.lib = load_kernels("ocpdgf", _SOURCE, _CDEF)
         E = paths._maxexp + 1
         if E > 16:
             raise ValueError("polynomial exponents above 15 are not supported by the compiled kernel")
+        self._jbuf = None  # reused Jacobian array of contribute()
+        source = _HEADER + path_polynomial_source(paths, "ocp_dgf") + _KERNEL
+        self.ffi, self.lib = load_kernels("ocpdgf", source, _CDEF)
         pr, tr = paths.pairs, paths.triples
         pair_of = {(int(m), int(d)): k for k, (m, d) in enumerate(pr)}
         # pair-pair products of one muscle -> unique (dof_a, dof_b) entries
@@ -213,48 +245,33 @@ class CompiledDGFMuscles(DGFMuscles):
         tri_pos = np.searchsorted(uk, tkeys)
         tri_pa = np.array([pair_of[(int(m), int(a))] for m, a, _ in tr], int)
 
-        def table(term_idx, ordr, start, nout):
-            idx = (paths._tdof[term_idx] * E + paths._texp[term_idx]) * 3 + ordr
-            out = np.repeat(np.arange(nout), np.diff(np.append(start, term_idx.size)))
-            return _i32(idx.reshape(-1, _SLOTS)), _i32(out), _f64(paths._tcoef[term_idx])
-
-        nterm = paths._tdof.shape[0]
-        empty = (_i32(np.zeros((0, 4))), _i32([]), _f64([]))
-        Lt = table(np.arange(nterm), np.zeros_like(paths._tdof), paths._tstart, paths.nmus)
-        Pt = table(paths._p_term, paths._p_ord, paths._p_start, paths.npairs) if paths.npairs else empty
-        Tt = table(paths._t_term, paths._t_ord, paths._t_start, paths.ntriples) if paths.ntriples else empty
         p = params
         self._keep = {
             "lo": _f64(paths.lo),
             "hi": _f64(paths.hi),
-            "Lidx": Lt[0],
-            "Lout": Lt[1],
-            "Lcoef": Lt[2],
-            "Pidx": Pt[0],
-            "Pout": Pt[1],
-            "Pcoef": Pt[2],
-            "Tidx": Tt[0],
-            "Tout": Tt[1],
-            "Tcoef": Tt[2],
             "pair_m": _i32(pr[:, 0]),
             "pair_d": _i32(pr[:, 1]),
             "tri_pa": _i32(tri_pa),
             "tri_b": _i32(tr[:, 2] if len(tr) else []),
             "tri_pos": _i32(tri_pos),
+            "tri_m": _i32(tr[:, 0] if len(tr) else []),
             "e_pa": _i32(e_pa),
             "e_pb": _i32(e_pb),
             "e_pos": _i32(e_pos),
             "Fiso": _f64(p.Fiso),
-            "lopt": _f64(p.lopt),
             "lts": _f64(p.lts),
             "w": _f64(p.width),
-            "vmax": _f64(p.vmax),
-            "wscale": _f64(p.width_scale),
             "damping": _f64(p.damping),
             "e0": _f64(p.e0),
             "passive": _f64(np.asarray(p.passive_on, float)),
             "bact": _f64(B_ACT),
             "dfv": _f64([D1, D2, D3, D4, KPE, MIN_NORM_FIBER_LENGTH]),
+            "tau_a": _f64(np.broadcast_to(p.tau_a, (self.nm,))),
+            "tau_d": _f64(np.broadcast_to(p.tau_d, (self.nm,))),
+            "smooth": _f64(np.broadcast_to(p.smoothing, (self.nm,))),
+            "ilopt": _f64(1.0 / np.asarray(p.lopt, float)),
+            "vfac": _f64(1.0 / (np.asarray(p.vmax, float) * p.lopt)),
+            "iwscale": _f64(1.0 / np.broadcast_to(np.asarray(p.width_scale, float), (self.nm,))),
         }
         self._tab = dict(
             nm=self.nm,
@@ -262,9 +279,6 @@ class CompiledDGFMuscles(DGFMuscles):
             nexp=E,
             npairs=paths.npairs,
             ntriples=paths.ntriples,
-            nL=Lt[1].size,
-            nP=Pt[1].size,
-            nT=Tt[1].size,
             ne=e_pa.size,
             nqq=uk.size,
         )
@@ -272,7 +286,9 @@ class CompiledDGFMuscles(DGFMuscles):
     def setup(self, ctx):
         super().setup(ctx)
         ffi = self.ffi
-        self._keep.update(iq=_i32(self.i_q), iqd=_i32(self.i_qd), ia=_i32(self.i_a))
+        self._keep.update(
+            iq=_i32(self.i_q), iqd=_i32(self.i_qd), ia=_i32(self.i_a), iad=_i32(self.i_ad), iu=_i32(self.i_u)
+        )
         t = ffi.new("ocp_dgf_tables *")
         for k, a in self._keep.items():
             ctype = "int32_t *" if a.dtype == np.int32 else "double *"
@@ -281,13 +297,19 @@ class CompiledDGFMuscles(DGFMuscles):
             setattr(t, k, int(v))
         self._t = t
 
-    def compiled(self, z, jac: bool, forces: bool = False):
-        """τ (n, ndof), Jacobian values (n, nnz) or None, tendon forces (n, nm) or None."""
+    def compiled(self, z, jac: bool, forces: bool = False, reuse: bool = False):
+        """τ (n, ndof), Jacobian values (n, nnz) or None, tendon forces (n, nm) or None; with
+        ``reuse`` the Jacobian array is the one of the previous such call (overwritten)."""
         ffi = self.ffi
         z = np.ascontiguousarray(z, dtype=np.float64)
         n = z.shape[0]
         tau = np.empty((n, self.ndof))
-        J = np.empty((n, self.paths.npairs + 2 * self._tab["nqq"])) if jac else None
+        J = None
+        if jac:
+            shape = (n, self.paths.npairs + 2 * self._tab["nqq"])
+            J = self._jbuf if reuse and self._jbuf is not None and self._jbuf.shape == shape else np.empty(shape)
+            if reuse:
+                self._jbuf = J
         FT = np.empty((n, self.nm)) if forces else None
 
         def ptr(a):
@@ -297,6 +319,18 @@ class CompiledDGFMuscles(DGFMuscles):
             raise MemoryError("ocp_dgf: out of memory")
         return tau, J, FT
 
+    def residual(self, data: NodeData, inputs, jac):
+        z = np.ascontiguousarray(data.z, dtype=np.float64)
+        n = z.shape[0]
+        f = np.empty((n, self.nm))
+        J = np.empty((n, 3 * self.nm)) if jac else None
+        ffi = self.ffi
+        self.lib.ocp_dgf_act(
+            self._t, n, ffi.from_buffer("double[]", z), z.shape[1], int(bool(jac)), ffi.from_buffer("double[]", f),
+            ffi.from_buffer("double[]", J) if jac else ffi.NULL,
+        )
+        return f, ({"z": J} if jac else {})
+
     def contribution_patterns(self):
         pr = self.paths.pairs
         rows = np.concatenate([pr[:, 1], self._qq_a, self._qq_a])
@@ -304,7 +338,8 @@ class CompiledDGFMuscles(DGFMuscles):
         return {GENERALIZED_FORCES: Pattern(rows, cols, (self.ndof, self.nz))}
 
     def contribute(self, data: NodeData, jac):
-        tau, J, _ = self.compiled(data.z, jac)
+        # the Jacobian values are consumed within the model evaluation: one array reused
+        tau, J, _ = self.compiled(data.z, jac, reuse=True)
         return {GENERALIZED_FORCES: (tau, J)}
 
     def outputs(self):

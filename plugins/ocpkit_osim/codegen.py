@@ -17,7 +17,10 @@ import sympy as sp
 
 from .osim import CubicSpline, Constant, LinearFunction, MultiplierFunction, PolynomialFunction, euler_xyz
 
-GENERATOR_VERSION = "ocpkit_osim-codegen-4"
+GENERATOR_VERSION = "ocpkit_osim-codegen-7"
+#: nodes evaluated together, one per SIMD lane, by the generated tangent (Jacobian) code of the
+#: inverse dynamics (4 doubles: one AVX register; the compiler splits it where AVX is missing)
+LANES = 4
 
 
 # ============================================================================ tape
@@ -755,10 +758,11 @@ class CEmitter:
             lines.append(f"  {lv} = {ref(n)};")
         return lines
 
-    def body_vec(self, roots, assigns2, store):
-        """Two-lane (SSE2) version for tangent code: every primal value and input is read
-        from the interleaved work array (WK(k) = lanes k of node pair); assigns2 is a list of
-        (lvalue lane 0, lvalue lane 1, node)."""
+    def body_vec(self, roots, assigns, store, scale=None):
+        """:data:`LANES`-lane (SIMD) version for tangent code: every primal value and input is
+        read from the interleaved work array (WK(k) = node k of the LANES nodes); assigns is a
+        list of (lvalues, one per lane, node).  With ``scale`` (a work index), every assigned
+        value is multiplied by WK(scale)."""
         t = self.t
         nodes = self.needed(roots, stop=set(store))
 
@@ -774,12 +778,14 @@ class CEmitter:
             op = t.ops[n]
             if op in ("sin", "cos", "spl", "in"):
                 raise RuntimeError("non-arithmetic node in tangent code")
-            lines.append(f"  const v2d x{n} = {self._expr(n, ref)};")
-        for lv0, lv1, n in assigns2:
-            if n in t.val:
-                lines.append(f"  {lv0} = {_lit(t.val[n])}; {lv1} = {_lit(t.val[n])};")
+            lines.append(f"  const vnd x{n} = {self._expr(n, ref)};")
+        sc = "" if scale is None else f" * WK({scale})"
+        for lvs, n in assigns:
+            if n in t.val and scale is None:
+                lines.append("  " + " ".join(f"{lv} = {_lit(t.val[n])};" for lv in lvs))
             else:
-                lines.append(f"  {{ const v2d t_ = {ref(n)}; {lv0} = t_[0]; {lv1} = t_[1]; }}")
+                sets = " ".join(f"{lv} = t_[{L}];" for L, lv in enumerate(lvs))
+                lines.append(f"  {{ const vnd t_ = {ref(n)}{sc}; {sets} }}")
         return lines
 
     def spline_header(self):
@@ -845,9 +851,9 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     hdr = ['#include "ocp_splines.h"', ""]
     vhdr = [
         '#include "ocp_splines.h"',
-        "typedef double v2d __attribute__((vector_size(16)));",
-        "#define VC(c) ((v2d){c, c})",
-        "#define WK(k) (*(const v2d *)(wk + 2 * (k)))",
+        f"typedef double vnd __attribute__((vector_size({8 * LANES})));",
+        f"#define VC(c) ((vnd){{{', '.join(['c'] * LANES)}}})",
+        f"#define WK(k) (*(const vnd *)(wk + {LANES} * (k)))",
         "",
     ]
 
@@ -960,7 +966,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
                     refs.add(e)
         return refs
 
-    # tau jac: two nodes at a time (SSE2 lanes) in the tangent code
+    # tau jac: LANES nodes at a time (SIMD lanes) in the tangent code
     refs = primal_refs(tau_groups, colgroups)
     for grp in tau_groups:  # inputs used directly by tangent code are also packed into wk
         for n in em.needed([e[2] for k in grp for e in colgroups[k]], stop=primal_set):
@@ -974,20 +980,19 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
                     refs.add(e[2])
     store = {n: i for i, n in enumerate(sorted(refs))}
     nwk_tau = max(1, len(store))
-    SIG_V = (
-        "const double *wk, double *Jq0, double *Jqd0, double *Jqdd0, double *Jw0, "
-        "double *Jq1, double *Jqd1, double *Jqdd1, double *Jw1"
+    SIG_V = "const double *wk, " + ", ".join(
+        f"double *{arr}{L}" for L in range(LANES) for arr in ("Jq", "Jqd", "Jqdd", "Jw")
     )
     for gi, grp in enumerate(tau_groups):
-        assigns2, roots = [], []
+        assigns, roots = [], []
         for k in grp:
             arr = k[0]
             for e in colgroups[k]:
                 ix = idx_in_block[(arr, e[0], e[1])]
-                assigns2.append((f"{arr}0[{ix}]", f"{arr}1[{ix}]", e[2]))
+                assigns.append(([f"{arr}{L}[{ix}]" for L in range(LANES)], e[2]))
                 roots.append(e[2])
         lines = vhdr + [f"void ocp_jt_g{gi}({SIG_V}) {{"]
-        lines += em.body_vec(roots, assigns2, store)
+        lines += em.body_vec(roots, assigns, store, scale=nwk_tau)
         lines.append("}")
         files[f"ocp_jt_g{gi}.c"] = "\n".join(lines) + "\n"
         src.append(f"void ocp_jt_g{gi}({SIG_V});")
@@ -996,40 +1001,43 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
         list(store.keys()) + list(mt.tau),
         [(f"pout[{i}]", n) for i, n in enumerate(mt.tau)],
         save=store,
-        save_fmt="wk[2 * {}]",
+        save_fmt=f"wk[{LANES} * {{}}]",
     )
     src.append("}")
-    mirror_lines = [f"    Jqdd{{L}}[{d}] = Jqdd{{L}}[{s_}];" for d, s_ in mirrors]
     src.append(
         "void ocp_taujac(int n, const double *Q, const double *QD, const double *QDD, "
-        "const double *W, double *TAU, double *JQ, double *JQD, double *JQDD, double *JW) {"
+        "const double *W, double *TAU, double *JQ, double *JQD, double *JQDD, double *JW, "
+        "long ldq, long ldqd, long ldqdd, long ldw, double scale) {"
     )
-    src.append(f"  double wk[2 * {nwk_tau}] __attribute__((aligned(16)));")
+    # work slot nwk_tau holds the factor of every Jacobian entry
+    src.append(f"  double wk[{LANES} * {nwk_tau + 1}] __attribute__((aligned({8 * LANES})));")
+    src.append(f"  for (int L = 0; L < {LANES}; ++L) wk[{LANES} * {nwk_tau} + L] = scale;")
     src.append(
         f"  double sT[{nd}], sJq[{max(1, nnz['q'])}], sJqd[{max(1, nnz['qdot'])}], "
         f"sJqdd[{max(1, nnz['qddot'])}], sJw[{max(1, nnz['wrench'])}];"
     )
-    src.append("  for (int k = 0; k < n; k += 2) {")
-    src.append("    const int k1 = (k + 1 < n) ? k + 1 : k;")
-    src.append(f"    ocp_jt_prim(Q + k * {nd}, QD + k * {nd}, QDD + k * {nd}, W + k * {nw}, wk, TAU + k * {nd});")
+    src.append(f"  double *Jq[{LANES}], *Jqd[{LANES}], *Jqdd[{LANES}], *Jw[{LANES}];")
+    src.append(f"  for (int k = 0; k < n; k += {LANES}) {{")
+    # lanes past the last node repeat node k and write to scratch rows
+    src.append(f"    for (int L = 0; L < {LANES}; ++L) {{")
+    src.append("      const int real = k + L < n, kl = real ? k + L : k;")
     src.append(
-        f"    ocp_jt_prim(Q + k1 * {nd}, QD + k1 * {nd}, QDD + k1 * {nd}, W + k1 * {nw}, wk + 1, "
-        f"(k1 > k) ? TAU + k1 * {nd} : sT);"
+        f"      ocp_jt_prim(Q + kl * {nd}, QD + kl * {nd}, QDD + kl * {nd}, W + kl * {nw}, wk + L, "
+        f"real ? TAU + kl * {nd} : sT);"
     )
     src.append(
-        f"    double *Jq0 = JQ + k * {nnz['q']}, *Jqd0 = JQD + k * {nnz['qdot']}, "
-        f"*Jqdd0 = JQDD + k * {nnz['qddot']}, *Jw0 = JW + k * {nnz['wrench']};"
+        "      Jq[L] = real ? JQ + kl * ldq : sJq; Jqd[L] = real ? JQD + kl * ldqd : sJqd; "
+        "Jqdd[L] = real ? JQDD + kl * ldqdd : sJqdd; Jw[L] = real ? JW + kl * ldw : sJw;"
     )
-    src.append(
-        f"    double *Jq1 = (k1 > k) ? JQ + k1 * {nnz['q']} : sJq, "
-        f"*Jqd1 = (k1 > k) ? JQD + k1 * {nnz['qdot']} : sJqd, "
-        f"*Jqdd1 = (k1 > k) ? JQDD + k1 * {nnz['qddot']} : sJqdd, "
-        f"*Jw1 = (k1 > k) ? JW + k1 * {nnz['wrench']} : sJw;"
-    )
+    src.append("    }")
+    args = ", ".join(f"{arr}[{L}]" for L in range(LANES) for arr in ("Jq", "Jqd", "Jqdd", "Jw"))
     for gi in range(len(tau_groups)):
-        src.append(f"    ocp_jt_g{gi}(wk, Jq0, Jqd0, Jqdd0, Jw0, Jq1, Jqd1, Jqdd1, Jw1);")
-    for L in "01":
-        src += [ml.replace("{L}", L) for ml in mirror_lines]
+        src.append(f"    ocp_jt_g{gi}(wk, {args});")
+    if mirrors:
+        src.append(f"    for (int L = 0; L < {LANES}; ++L) {{")
+        src.append("      double *M = Jqdd[L];")
+        src += [f"      M[{d}] = M[{s_}];" for d, s_ in mirrors]
+        src.append("    }")
     src.append("  }")
     src.append("}")
 
@@ -1050,6 +1058,7 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
             a = parent_idx[a]
         anc_of[b] = chain
     refs = set()
+    refs_of = {b: set() for b in range(nb)}  # primal values each body's tangent code reads
     extra_for = {}
     for b in range(nb):
         ex = {}
@@ -1063,12 +1072,15 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
             a_, b_ = t.args[n_]
             for x in (a_,) if t.ops[n_] == "neg" else (a_, b_):
                 if x in primal_set and x not in t.val and t.ops[x] != "in":
-                    refs.add(x)
+                    refs_of[b].add(x)
         for x in roots:
             if x in primal_set and x not in t.val and t.ops[x] != "in":
-                refs.add(x)
+                refs_of[b].add(x)
+        refs |= refs_of[b]
     store = {n_: i for i, n_ in enumerate(sorted(refs))}
     nwk_kin = max(1, len(store))
+    # the loaded bodies and their ancestors: a primal computing only what they need
+    closure = sorted({a for bn in mt.loaded for a in [mt.body_names.index(bn)] + anc_of[mt.body_names.index(bn)]})
     SIG_K = "const double *q, const double *qd, const double *wk, double *const *KQB, double *const *KQDB"
     body_src = {}
     for b in range(nb):
@@ -1091,6 +1103,13 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
     src.append("static void ocp_jk_prim(const double *q, const double *qd, double *wk, double *pout) {")
     src += em.body(list(store.keys()) + list(kin_out), [(f"pout[{i}]", n_) for i, n_ in enumerate(kin_out)], save=store)
     src.append("}")
+    sub_store = {n_: store[n_] for b in closure for n_ in sorted(refs_of[b])}
+    sub_out = [(f"pout[{18 * b + r}]", kin_out[18 * b + r]) for b in closure for r in range(18)]
+    src.append("static void ocp_jk_prim_loaded(const double *q, const double *qd, double *wk, double *pout) {")
+    src += em.body(list(sub_store.keys()) + [x[1] for x in sub_out], sub_out, save=sub_store)
+    src.append("}")
+    flags = ", ".join("1" if b in closure else "0" for b in range(nb))
+    src.append(f"static const int ocp_loaded_closure[{nb}] = {{{flags}}};")
     src.append(f"static const int ocp_parent[{nb}] = {{{', '.join(str(p_) for p_ in parent_idx)}}};")
     src.append(
         "void ocp_kinjac(int n, const double *Q, const double *QD, int nsel, const int *sel, "
@@ -1105,9 +1124,14 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
         "  for (int j = 0; j < nsel; ++j) { slot[sel[j]] = j;"
         " for (int b = sel[j]; b >= 0; b = ocp_parent[b]) need[b] = 1; }"
     )
+    # with only loaded bodies (and ancestors) needed, the shorter primal (KIN rows of the other
+    # bodies are then not written)
+    src.append("  int sub = 1;")
+    src.append(f"  for (int b = 0; b < {nb}; ++b) if (need[b] && !ocp_loaded_closure[b]) sub = 0;")
     src.append("  for (int k = 0; k < n; ++k) {")
     src.append(f"    const double *q = Q + k * {nd}, *qd = QD + k * {nd};")
-    src.append(f"    ocp_jk_prim(q, qd, wk, KIN + k * {18 * nb});")
+    src.append(f"    if (sub) ocp_jk_prim_loaded(q, qd, wk, KIN + k * {18 * nb});")
+    src.append(f"    else ocp_jk_prim(q, qd, wk, KIN + k * {18 * nb});")
     src.append(f"    for (int b = 0; b < {nb}; ++b) {{")
     src.append(f"      kqb[b] = slot[b] >= 0 ? KQ + ((long)k * nsel + slot[b]) * {18 * nd} : scq + b * {18 * nd};")
     src.append(f"      kqdb[b] = slot[b] >= 0 ? KQD + ((long)k * nsel + slot[b]) * {6 * nd} : scqd + b * {6 * nd};")
@@ -1130,7 +1154,8 @@ def generate(model, loaded_bodies=(), target_stmts=2500):
 void ocp_tau(int n, const double *Q, const double *QD, const double *QDD, const double *W, double *TAU);
 void ocp_pose(int n, const double *Q, double *OUT);
 void ocp_taujac(int n, const double *Q, const double *QD, const double *QDD, const double *W,
-                double *TAU, double *JQ, double *JQD, double *JQDD, double *JW);
+                double *TAU, double *JQ, double *JQD, double *JQDD, double *JW,
+                long ldq, long ldqd, long ldqdd, long ldw, double scale);
 void ocp_kinjac(int n, const double *Q, const double *QD, int nsel, const int *sel, double *KIN,
                 double *KQ, double *KQD);
 """

@@ -27,6 +27,7 @@ WRENCH = "wrench"
 #: :meth:`Skeleton.body_kinematics_arrays` ``(pose, Kq, Kqd)`` and the dict form
 #: :meth:`Skeleton.body_kinematics` of all loaded bodies, in ``sk.loaded_bodies`` order, at the
 #: nodes' q and q̇.  A component that reads one lists it in :meth:`~ocpkit.Component.requires`.
+#: The Jacobian arrays ``Kq``, ``Kqd`` are reused by the next evaluation (copy what is kept).
 BODY_KINEMATICS_ARRAYS = "skeleton.loaded_body_kinematics_arrays"
 BODY_KINEMATICS = "skeleton.loaded_body_kinematics"
 
@@ -55,6 +56,8 @@ class SkeletonComponent(Component):
         self.scale = float(scale)
         self.vmax = float(speed_bounds)
         self.q_bounds = bounds  # optional (lo, hi) arrays overriding the coordinate ranges
+        self._kin_ws: dict = {}  # reused body-kinematics Jacobian arrays (provides())
+        self._jbuf = None  # reused residual Jacobian buffer (residual())
 
     @property
     def coordinate_names(self) -> list[str]:
@@ -95,7 +98,10 @@ class SkeletonComponent(Component):
         sk = self.sk
 
         def arrays(data: NodeData):
-            return sk.body_kinematics_arrays(data.z[:, self.iq], data.z[:, self.iu], list(sk.loaded_bodies))
+            # the Jacobian arrays are reused from call to call (valid until the next evaluation)
+            return sk.body_kinematics_arrays(
+                data.z[:, self.iq], data.z[:, self.iu], list(sk.loaded_bodies), workspace=self._kin_ws
+            )
 
         def kinematics(data: NodeData):
             return sk.kinematics_dict(*data.shared(BODY_KINEMATICS_ARRAYS))
@@ -127,30 +133,42 @@ class SkeletonComponent(Component):
         W = inputs.get(WRENCH) if self.sk.nwrench else None
         tau_in = inputs[GENERALIZED_FORCES]
         s = self.scale
+        n, nd = q.shape
         if jac:
-            tau, J = self.sk.inverse_dynamics_jacobian(q, u, ud, W)
+            # [∂kin/∂u = 1, ∂kin/∂q̇ = −1 | −∂ID/∂(q, u, u̇) / scale] and −∂ID/∂W / scale written
+            # by the compiled code into buffers reused between calls (the ±1 stay from the first)
+            Jz, blocks = self._jac_buffer(n)
+            tau, _ = self.sk.inverse_dynamics_jacobian(q, u, ud, W, out=blocks, scale=-1.0 / s)
         else:
             tau = self.sk.inverse_dynamics(q, u, ud, W)
-        n, nd = q.shape
         f = np.empty((n, 2 * nd))
         np.subtract(u, qd, out=f[:, :nd])
         np.subtract(tau_in, tau, out=f[:, nd:])
         f[:, nd:] /= s
         if not jac:
             return f, {}
-        # [∂kin/∂u = 1, ∂kin/∂q̇ = −1, −∂ID/∂(q, u, u̇) / scale], written in place (no temporaries)
-        sizes = [J[k].shape[1] for k in ("q", "qdot", "qddot")]
-        Jz = np.empty((n, 2 * nd + sum(sizes)))
-        Jz[:, :nd] = 1.0
-        Jz[:, nd : 2 * nd] = -1.0
-        c0 = 2 * nd
-        for k, w in zip(("q", "qdot", "qddot"), sizes):
-            np.divide(J[k], -s, out=Jz[:, c0 : c0 + w])
-            c0 += w
         out = {"z": Jz, GENERALIZED_FORCES: np.full((n, nd), 1.0 / s)}
         if self.sk.nwrench:
-            out[WRENCH] = np.divide(J["wrench"], -s)
+            out[WRENCH] = blocks["wrench"]
         return f, out
+
+    def _jac_buffer(self, n):
+        """The reused Jacobian buffers: the ``z`` piece (n, 2 ndof + nnz(ID)) with the ID blocks
+        as column views, and ∂ID/∂W (n, nnz) (both C-contiguous)."""
+        buf = self._jbuf
+        if buf is None or buf[0].shape[0] != n:
+            nd, nnz = self.sk.ndof, self.sk._nnz
+            sizes = [nnz[k] for k in ("q", "qdot", "qddot")]
+            a = np.empty((n, 2 * nd + sum(sizes)))
+            a[:, :nd] = 1.0
+            a[:, nd : 2 * nd] = -1.0
+            blocks, c0 = {}, 2 * nd
+            for k, w in zip(("q", "qdot", "qddot"), sizes):
+                blocks[k] = a[:, c0 : c0 + w]
+                c0 += w
+            blocks["wrench"] = np.empty((n, nnz["wrench"]))
+            buf = self._jbuf = (a, blocks)
+        return buf
 
     def outputs(self):
         return {}
