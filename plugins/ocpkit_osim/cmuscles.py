@@ -57,8 +57,7 @@ _HEADER = (
 
 #: the kernel; the path functions ``ocp_dgf_lengths`` / ``ocp_dgf_hessian`` are generated per
 #: path set (:func:`ocpkit_osim.cpaths.path_polynomial_source`) and precede it
-_KERNEL = (
-    r"""
+_KERNEL = r"""
 /* J per node: [∂τ/∂a (npairs) | ∂τ/∂q (nqq) | ∂τ/∂q̇ (nqq)] in the CompiledDGFMuscles pattern. */
 int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
             double *tau, double *J, double *FT)
@@ -199,7 +198,6 @@ int ocp_dgf_act(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz
     return 0;
 }
 """
-)
 
 
 def _i32(a) -> np.ndarray:
@@ -326,7 +324,12 @@ class CompiledDGFMuscles(DGFMuscles):
         J = np.empty((n, 3 * self.nm)) if jac else None
         ffi = self.ffi
         self.lib.ocp_dgf_act(
-            self._t, n, ffi.from_buffer("double[]", z), z.shape[1], int(bool(jac)), ffi.from_buffer("double[]", f),
+            self._t,
+            n,
+            ffi.from_buffer("double[]", z),
+            z.shape[1],
+            int(bool(jac)),
+            ffi.from_buffer("double[]", f),
             ffi.from_buffer("double[]", J) if jac else ffi.NULL,
         )
         return f, ({"z": J} if jac else {})

@@ -205,12 +205,12 @@ def path_polynomial_source(paths, prefix: str) -> str:
     zero_L = [m for m in range(paths.nmus) if ("L", m) not in seen]
     pairs_seen = {o for e in ent for k, o, _, f in e if k == "P" and f is not None}
     tri_seen = {x for e in ent for k, o, _, f in e if k == "H" and f is not None for x in o}
-    first.append([f"  L[{m}] = VC(0.0);" for m in zero_L] + [
-        f"  dL[{k}] = VC(0.0);" for k in range(paths.npairs) if k not in pairs_seen
-    ])
+    first.append(
+        [f"  L[{m}] = VC(0.0);" for m in zero_L]
+        + [f"  dL[{k}] = VC(0.0);" for k in range(paths.npairs) if k not in pairs_seen]
+    )
     second.append([f"  d2L[{k}] = VC(0.0);" for k in range(paths.ntriples) if k not in tri_seen])
     src = [f"/* polynomial paths: {paths.nmus} muscles, {paths.npairs} pairs, {paths.ntriples} triples */"]
     src += _functions(f"{prefix}_lengths", "const vnd *restrict T, vnd *restrict L, vnd *restrict dL", first)
     src += _functions(f"{prefix}_hessian", "const vnd *restrict T, vnd *restrict d2L", second)
     return "\n".join(src) + "\n"
-

@@ -199,7 +199,12 @@ class Skeleton:
         key = (n, tuple(idx))
         ws = workspace.get(key) if workspace is not None else None
         if ws is None:
-            ws = (np.array(idx, dtype=np.intc), np.empty((n, nb, 18)), np.zeros((n, k, 18, nd)), np.zeros((n, k, 6, nd)))
+            ws = (
+                np.array(idx, dtype=np.intc),
+                np.empty((n, nb, 18)),
+                np.zeros((n, k, 18, nd)),
+                np.zeros((n, k, 6, nd)),
+            )
             if workspace is not None:
                 workspace.clear()  # one size kept: the callbacks of one problem use one n
                 workspace[key] = ws

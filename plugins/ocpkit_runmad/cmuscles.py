@@ -56,8 +56,7 @@ _HEADER = (
 
 #: the kernel; the path functions ``ocp_mus_lengths`` / ``ocp_mus_hessian`` are generated per
 #: path set (:func:`ocpkit_osim.cpaths.path_polynomial_source`) and precede it
-_KERNEL = (
-    r"""
+_KERNEL = r"""
 static inline double pos_part(double x) { return x < 0.0 ? 0.0 : x; }   /* NaN stays NaN */
 
 /* Per OCP_LANES nodes: the power table ∂^order P(q_dof, p) (Nitschke et al. 2020) and the length
@@ -174,7 +173,6 @@ int ocp_muscles(const ocp_mus_tables *t, int64_t n, const double *z, int64_t ldz
     return 0;
 }
 """
-)
 
 
 def _i32(a) -> np.ndarray:

@@ -545,7 +545,9 @@ class Assembly:
             if groups.size // 4 < runs[1].size:
                 self._ops.append((4, groups.size // 4, dst, a, b, index_array(runs[0]), index_array(groups), gpos))
             else:
-                self._ops.append((2, runs[0].size, dst, a, b, index_array(runs[0]), index_array(runs[1]), index_array(pos)))
+                self._ops.append(
+                    (2, runs[0].size, dst, a, b, index_array(runs[0]), index_array(runs[1]), index_array(pos))
+                )
         else:
             self._ops.append((3, pos.size, dst, a, b, index_array(ia), index_array(ib), index_array(pos)))
 
