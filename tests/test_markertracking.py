@@ -312,8 +312,10 @@ def test_first_node_frees_pelvis_rows_and_offset_transcription(model):
 # --------------------------------------------------------------------------- guess and pipeline
 @needs_data
 def test_data_guess_follows_the_trial():
-    """The motion guess: IK coordinates at every node, contact points where the kinematics put
-    them (contact position rows satisfied), each foot's measured GRF over its points."""
+    """The motion guess: IK coordinates at every node, speeds that satisfy the transcription's
+    kinematic rows, contact points where the kinematics put them horizontally and as deep as
+    their share of the measured GRF needs (normal-contact rows satisfied), fibre lengths in
+    equilibrium with their tendons."""
     from ocpkit.results import Result
     from ocpkit.task import load_task
     from ocpkit_markertracking.data import read_trial_csv
@@ -347,21 +349,32 @@ def test_data_guess_follows_the_trial():
     inv = read_trial_csv(P02 / "vcut_inverse.csv.gz")
     knee = inv.window(99, 274, inv.select("angle", ["knee_angle_r"]))[:, 0]
     np.testing.assert_allclose(z[lay.x[:, m.state_names.index("knee_angle_r")]], np.radians(knee), atol=1e-12)
+    # the NLP's own rows: kinematic rows of every node (backward Euler and the first node's
+    # forward difference; central differences violated them by up to 11 rad/s) and every
+    # contact point's normal-force row hold
+    g = nlp.constraints_fn(z)
+    names = [nlp.locate_row(k) for k in range(nlp.m)]
+    names = np.array([b.term.row_names(b)[loc] for b, _, loc in names])
+    kin = np.char.startswith(names, "kin_")
+    normal = np.char.endswith(names, "_normal")
+    assert kin.sum() == 175 * 33 - 6 and normal.sum() == 175 * 16
+    assert np.abs(g[kin]).max() < 1e-9  # central differences: up to 11 rad/s
+    # normal rows: exact but where a point lifts off between two nodes (no height gives the
+    # measured force at the damping of that jump); before, up to 2.8 BW where the kinematics
+    # put a loaded point above the floor
+    assert np.mean(np.abs(g[normal]) < 1e-9) > 0.95 and np.abs(g[normal]).max() < 0.05
     X = z[lay.x]
     f, _ = m.evaluate(X, np.zeros_like(X), z[lay.u], jac=False)
-    rows = [i for i, n in enumerate(m.residual_names) if n.startswith("CP_") and n[-3:] in ("_px", "_py", "_pz")]
-    assert np.abs(f[:, rows]).max() < 1e-12
     meas = read_trial_csv(P02 / "vcut_measured.csv.gz")
     fy = meas.window(99, 274, meas.select("GRF", ["GRF_y_r"]))[:, 0] / 100
     right = m.meta["feet"]["right"]
-    np.testing.assert_allclose(sum(X[:, m.state_names.index(f"{p}_Fy")] for p in right), np.clip(fy, None, 3 * 8))
-    # tendons at slack length: the contraction residual has no series-elastic force
+    grf = sum(X[:, m.state_names.index(f"{p}_Fy")] for p in right)
+    stance = fy > 0.1
+    np.testing.assert_allclose(grf[stance], fy[stance], rtol=1e-12)
+    assert np.abs(grf[~stance] - fy[~stance]).max() < 0.05  # the model's small force above the floor
+    # fibres in equilibrium (at zero fibre speed) wherever the bounds allow it
     con = [i for i, n in enumerate(m.residual_names) if n.startswith("con_")]
-    mus = m.component("muscles")
-    slack = ~((X[:, mus.i_s] <= -1 + 1e-12) | (X[:, mus.i_s] >= 3 - 1e-12))
-    assert slack.mean() > 0.95
-    e = mus.paths.evaluate(X[:, mus.i_q], order=0).L - X[:, mus.i_s] * mus.p.Lceopt - mus.p.Lslack
-    assert np.abs(e[slack]).max() < 1e-12 and len(con) == 92
+    assert len(con) == 92 and np.mean(np.abs(f[:, con]) < 1e-6) > 0.95
 
 
 def test_pipeline_rejects_bad_input(tmp_path):
