@@ -309,6 +309,36 @@ def test_first_node_frees_pelvis_rows_and_offset_transcription(model):
     assert np.count_nonzero(np.delete(d, rows)) == 0
 
 
+@needs_data
+def test_motion_jacobian_has_no_empty_rows_and_sparse_columns(model):
+    """A small motion NLP (backward Euler + first-node dynamics, fixed duration): every
+    constraint row has a structural and a numerical non-zero (the reference's six zeroed
+    first-node rows would be empty and make the Jacobian rank-deficient), and no free variable
+    enters more than two nodes' residuals (a dense free column would fill MUMPS's factor)."""
+    import scipy.sparse as sps
+
+    from ocpkit.plugins import registry
+    from ocpkit.problem import Problem
+    from ocpkit.testing.sampling import sample_point
+    from ocpkit.variables import Variable
+    from ocpkit_markertracking.constraints import FirstNodeDynamics
+
+    prob = Problem(
+        model=model, n_nodes=4, constraints=[FirstNodeDynamics()], duration=Variable("duration", 0.03, 0.03, 0.03)
+    )
+    nlp = registry().get("transcriptions", "backward-euler")().assemble(prob)
+    assert nlp.m == 4 * model.nf - 6
+    r, c = nlp.jacobian_structure()
+    assert np.bincount(r, minlength=nlp.m).min() > 0
+    z = sample_point(nlp, np.random.default_rng(5))
+    J = sps.coo_matrix((nlp.jacobian(z), (r, c)), shape=(nlp.m, nlp.n)).tocsr()
+    assert np.abs(J).max(axis=1).toarray().min() > 0
+    free = nlp.lb < nlp.ub
+    per_col = np.bincount(c, minlength=nlp.n)
+    assert per_col[free].max() <= 2 * model.nf
+    assert not free[nlp.layout.params["duration"]]  # the one dense column is fixed (IPOPT drops it)
+
+
 # --------------------------------------------------------------------------- guess and pipeline
 @needs_data
 def test_data_guess_follows_the_trial():
