@@ -2,6 +2,7 @@
 
 Run:  .venv/bin/python benchmarks/ipopt_split.py GUESS [--task straight-running] [--iters 30]
           [--option KEY=VALUE ...]   (extra IPOPT options, e.g. mumps_pivot_order=2)
+          [--model-option KEY=VALUE ...]  (model options of the task, e.g. cp_offset=-0.0148)
           [--blas LIB]               (load this BLAS globally first: its dgemm_ & co. replace
                                       the ones MUMPS links, e.g. Debian's OpenBLAS)
 
@@ -83,10 +84,18 @@ def main() -> None:
     ap.add_argument("--iters", type=int, default=30)
     ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--blas", metavar="LIB", help="a BLAS library to load with global scope before IPOPT")
+    ap.add_argument(
+        "--model-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a model option of the task (e.g. cp_offset=-0.0148 for a marker-tracking motion)",
+    )
     a = ap.parse_args()
     if a.blas:
         ctypes.CDLL(a.blas, mode=ctypes.RTLD_GLOBAL)  # before cyipopt: its symbols win
-    task = load_task(a.task)
+    mopts = parse_options(a.model_option)
+    task = load_task(a.task, overrides={"model_options": mopts} if mopts else None)
     opts = dict(task.solver_options)
     opts.update(parse_options(a.option))
     opts.update(max_iter=a.iters, print_level=5, print_timing_statistics="yes", sb="yes")
@@ -126,11 +135,12 @@ def main() -> None:
         )
     print(f"MUMPS: {r.extra['linear_solver']['kind']} {r.extra['linear_solver']['path']}")
     print(f"BLAS: {blas_config()}")
-    print(f"{a.task}: {r.iterations} iterations from {a.guess}; seconds per iteration (wall):")
+    print(f"{a.task}: {r.iterations} iterations from {a.guess}; seconds per iteration (wall, CPU):")
     for key, label in ROWS.items():
-        m = re.search(re.escape(key) + r"\.*:\s*[\d.]+ \(sys:\s*[\d.]+ wall:\s*([\d.]+)\)", text)
+        m = re.search(re.escape(key) + r"\.*:\s*([\d.]+) \(sys:\s*([\d.]+) wall:\s*([\d.]+)\)", text)
         if m:
-            print(f"  {label:48s} {float(m.group(1)) / n:8.4f}")
+            cpu = float(m.group(1)) + float(m.group(2))
+            print(f"  {label:48s} {float(m.group(3)) / n:8.4f} {cpu / n:8.4f}")
         else:
             print(f"  {label:48s}     n/a (IPOPT printed no {key!r} line)")
     # the iteration table: regularised iterations (lg(rg) given), line-search trials, restoration
