@@ -255,6 +255,12 @@ def test_motion_terms_on_a_trial_window(model):
     with pytest.raises(Exception, match="window has 175 samples, the problem 10 nodes"):
         p2 = Problem(model=model, n_nodes=10, objectives=[(1.0, TrackMarkers(trial="vcut"))])
         registry().get("transcriptions", "backward-euler")().assemble(p2)
+    # a coarser mesh (continuation stage): 30 nodes on every 6th sample, first and last included
+    g3, mk3 = TrackGRF(trial="vcut"), TrackMarkers(trial="vcut")
+    p3 = Problem(model=model, n_nodes=30, objectives=[(1.0, g3), (1.0, mk3)])
+    registry().get("transcriptions", "backward-euler")().assemble(p3)
+    np.testing.assert_array_equal(g3.bind(p3).y, gb.y[::6])
+    np.testing.assert_array_equal(mk3.bind(p3).y, mb.y[::6])
 
 
 def test_first_node_dynamics_jacobian():

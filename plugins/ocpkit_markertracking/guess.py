@@ -142,7 +142,7 @@ def data_guess(task, standing, nlp=None) -> np.ndarray:
     lay, m = nlp.layout, prob.model
     z = initial_guess(nlp, standing)
     data, trial, window = trial_of(task)
-    start, stop = _window(data, trial, "inverse", window, lay.n_nodes, task.name)
+    start, stop, step = _window(data, trial, "inverse", window, lay.n_nodes, task.name)
     inv = read_trial_csv(data_file(trial_path(data, trial, "inverse")))
     sk = m.skeleton
     X = z[lay.x].copy()
@@ -152,7 +152,7 @@ def data_guess(task, standing, nlp=None) -> np.ndarray:
         typ = "translation" if c in ("pelvis_tx", "pelvis_ty", "pelvis_tz") else "angle"
         hit = [k for k in inv.select(typ) if inv.signals[k].name == c]
         if hit:
-            q[:, j] = inv.window(start, stop, hit)[:, 0] / UNIT_FACTOR[inv.signals[hit[0]].unit]
+            q[:, j] = inv.window(start, stop, hit)[::step, 0] / UNIT_FACTOR[inv.signals[hit[0]].unit]
     T = z[lay.params["duration"]]
     h = T / (lay.n_nodes - 1)
     qd = backward_speeds(q, h)
@@ -168,7 +168,7 @@ def data_guess(task, standing, nlp=None) -> np.ndarray:
         pts = m.meta["feet"][side]
         for a in "xyz":
             col = meas.select("GRF", [f"GRF_{a}_{s}"])
-            F = meas.window(start, stop, col)[:, 0] / UNIT_FACTOR[meas.signals[col[0]].unit] / len(pts)
+            F = meas.window(start, stop, col)[::step, 0] / UNIT_FACTOR[meas.signals[col[0]].unit] / len(pts)
             for p in pts:
                 X[:, names.index(f"{p}_F{a}")] = F
     # normal contact consistent with the contact model (its normal rows hold):

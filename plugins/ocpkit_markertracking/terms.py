@@ -3,7 +3,8 @@
 Each term reads one trial of the data set (``<data>/<trial>_<kind>.csv.gz``) and the samples of
 its ``window``: ``"cycle"`` (10 frames before the first right initial contact up to the frame
 before the second, from ``events.csv``) or one 0-based sample index (standing).  Node i of the
-problem is sample ``start + i``; the node count must equal the window length.
+problem is sample ``start + i``: the node count equals the window length, or, on a coarser
+mesh (a continuation stage), node i is sample ``start + k·i`` with (length − 1)/(N − 1) = k.
 
 Residuals are in the data units (mm, deg, BW%), as in the reference implementation, so the task
 weights are tied to these units.  Every term is the mean of the squared residuals over nodes
@@ -30,16 +31,28 @@ CHECK_MODEL_OPTIONS = {"osim": f"{DATA}/Participant_02.osim", "paths": f"{DATA}/
 UNIT_FACTOR = {"mm": 1000.0, "m": 1.0, "deg": 180.0 / math.pi, "rad": 1.0, "BW%": 100.0, "BW": 1.0}
 
 
-def _window(data: str, trial: str, kind: str, window, n_nodes: int, who: str) -> tuple[int, int]:
+def _window(data: str, trial: str, kind: str, window, n_nodes: int, who: str) -> tuple[int, int, int]:
+    """First and end sample of a term's window and the sample step between nodes.
+
+    One node per sample (step 1), or a coarser mesh whose nodes fall on every ``step``-th
+    sample of the window, first and last included (e.g. 30 nodes on the v-cut's 175 samples:
+    step 6); any other node count is an error.
+    """
     if window == "cycle":
         start, stop = motion_window(data_file(f"{data}/events.csv"), trial, kind)
     elif isinstance(window, int) and not isinstance(window, bool):
         start, stop = window, window + 1
     else:
         raise TaskError(f"{who}: window must be 'cycle' or a sample index; got {window!r}")
-    if stop - start != n_nodes:
-        raise TaskError(f"{who}: trial {trial!r} window has {stop - start} samples, the problem {n_nodes} nodes")
-    return start, stop
+    length = stop - start
+    if length == n_nodes:
+        return start, stop, 1
+    if n_nodes >= 2 and (length - 1) % (n_nodes - 1) == 0:
+        return start, stop, (length - 1) // (n_nodes - 1)
+    raise TaskError(
+        f"{who}: trial {trial!r} window has {length} samples, the problem {n_nodes} nodes "
+        f"(allowed: {length}, or 1 + {length - 1}/k nodes for a whole k)"
+    )
 
 
 class _TrialTerm(Objective):
@@ -50,8 +63,8 @@ class _TrialTerm(Objective):
     def _load(self, problem: Problem):
         path = data_file(trial_path(f"{self.data}", self.trial, self.kind))
         td = read_trial_csv(path)
-        start, stop = _window(self.data, self.trial, self.kind, self.window, problem.layout.n_nodes, self.name)
-        return td, start, stop
+        start, stop, step = _window(self.data, self.trial, self.kind, self.window, problem.layout.n_nodes, self.name)
+        return td, start, stop, step
 
     def _factor(self, td, cols) -> float:
         units = {td.signals[c].unit for c in cols}
@@ -112,7 +125,7 @@ class TrackMarkers(_TrialTerm):
         sk = getattr(m, "skeleton", None)
         if sk is None:
             raise TaskError(f"{self.name}: model {m.name} has no skeleton")
-        td, start, stop = self._load(problem)
+        td, start, stop, step = self._load(problem)
         names = td.names("marker") if self.markers == "all" else list(self.markers)
         names = [n for n in names if n not in self.exclude]
         for n in names:
@@ -121,7 +134,7 @@ class TrackMarkers(_TrialTerm):
         cols = td.select("marker", names)
         if [td.signals[c].direction for c in cols] != list("xyz") * len(names):
             raise MarkerDataError(f"{td.path}: marker axes are not x, y, z for every marker")
-        y = td.window(start, stop, cols)  # (N, 3m)
+        y = td.window(start, stop, cols)[::step]  # (N, 3m)
         bodies = list(dict.fromkeys(sk.markers[n][0] for n in names))
         if "ground" in bodies:
             raise TaskError(f"{self.name}: a marker on ground cannot be tracked")
@@ -233,7 +246,7 @@ class TrackCoordinates(_TrialTerm):
 
     def bind(self, problem: Problem) -> Binding:
         m, lay = problem.model, problem.layout
-        td, start, stop = self._load(problem)
+        td, start, stop, step = self._load(problem)
         names = td.names(self.type) if self.coordinates == "all" else list(self.coordinates)
         names = [n for n in names if n not in self.exclude]
         if not names:
@@ -245,7 +258,7 @@ class TrackCoordinates(_TrialTerm):
                     f"{m.name} (add it to exclude)"
                 )
         cols = td.select(self.type, names)
-        y = td.window(start, stop, cols)
+        y = td.window(start, stop, cols)[::step]
         f = self._factor(td, cols)
         return Binding(
             self,
@@ -309,10 +322,10 @@ class TrackGRF(_TrialTerm):
         feet = m.meta.get("feet")
         if not feet:
             raise TaskError(f"{self.name}: model {m.name} has no contact feet (meta['feet'])")
-        td, start, stop = self._load(problem)
+        td, start, stop, step = self._load(problem)
         names = td.names("GRF") if self.components == "all" else list(self.components)
         cols = td.select("GRF", names)
-        y = td.window(start, stop, cols)
+        y = td.window(start, stop, cols)[::step]
         idx, which = [], []
         for j, nm in enumerate(names):
             parts = nm.split("_")
