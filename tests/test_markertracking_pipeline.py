@@ -60,7 +60,7 @@ def test_the_pipeline_file_holds_the_eight_simulations(capsys):
         else:
             assert t.parent == "standing-" + t.name.rsplit("-", 1)[1]
             assert t.from_params == {"model_options.cp_offset": "cp_offset"}
-            assert t.from_guess == {"type": DATA_GUESS} and t.task == t.name
+            assert t.from_guess is None and t.task == t.name  # the reference's guess
     assert DATA_GUESS in registry().entries["guesses"]
 
 
@@ -175,7 +175,9 @@ def test_a_motion_made_by_the_pipeline_from_its_standing_result(tmp_path):
         u=z0[lay.u].reshape(1, -1),
         names=(sm.state_names, sm.control_names),
     )
-    pt = load_pipeline(find_pipeline("markertracking")).task("vcut-angle")
+    from ocpkit_markertracking.pipeline import load
+
+    pt = load("data").task("vcut-angle")
     task = pt.load(values=resolve_from_params(pt, standing))
     assert task.spec["model_options"]["cp_offset"] == -0.0148
     nlp = task.transcription.assemble(task.problem)
