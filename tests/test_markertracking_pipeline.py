@@ -154,9 +154,10 @@ def test_the_report_section_of_a_standing_result(tmp_path):
 def test_a_motion_made_by_the_pipeline_from_its_standing_result(tmp_path):
     """What the engine does before solving vcut-angle: its model takes the standing result's
     cp_offset (from_params), its start is the data guess built from that result (from_guess).
-    The start then has the trial's IK kinematics and measured GRF: against the data (metrics
-    from the result's own task_spec, as the report computes them) its angle, translation and GRF
-    errors are zero and its marker error is the inverse-kinematics one."""
+    The start then has the trial's IK kinematics and the measured vertical GRF: against the data
+    (metrics from the result's own task_spec, as the report computes them) its angle and
+    translation errors are zero, its GRF error small, and its marker error the
+    inverse-kinematics one."""
     from ocpkit.guess import initial_guess, prepare_guess
     from ocpkit.pipeline import BuiltGuess, resolve_from_params
     from ocpkit.task import load_task, task_spec
@@ -190,6 +191,9 @@ def test_a_motion_made_by_the_pipeline_from_its_standing_result(tmp_path):
         m.state_names, m.control_names, z, task="vcut-angle", task_spec=task_spec(task),
     )  # fmt: skip
     got = metrics_from_spec(res, res.task_spec)
-    assert got["rmse_angle_deg"] < 1e-9 and got["rmse_translation_mm"] < 1e-9 and got["rmse_grf_bw_percent"] < 1e-9
+    assert got["rmse_angle_deg"] < 1e-9 and got["rmse_translation_mm"] < 1e-9
+    # the contact forces are the contact model's at the guessed points: the vertical share of
+    # the measured GRF exactly, the horizontal components only near the measured ones
+    assert got["rmse_grf_bw_percent"] < 1.0
     ik = ik_marker_error("markertracking/Participant_02", "vcut", "cycle")
     assert got["rmse_marker_mm"] == pytest.approx(ik["marker_mm"], rel=1e-9)
