@@ -529,6 +529,7 @@ def readme_block(data: dict[str, Any]) -> str:
             f"{' + '.join(str(r['iterations']) for r in ours3)} iterations{'' if ok else ', not converged'} | "
             "`python benchmarks/moco_3d.py --ocpkit-only` |"
         )
+    moco_cmd = b.get("moco_3d_moco", {}).get("command", "python benchmarks/moco_3d.py --moco-only")
     for r in [r for r in rows3 if r["name"].startswith("Moco")]:
         o = next((x for x in ours3 if x["name"].split()[1] == r["name"].split()[1]), None)
         ge = "≥ " if not r["success"] else ""
@@ -540,7 +541,7 @@ def readme_block(data: dict[str, Any]) -> str:
         lines.append(
             f"| Moco 3-D walking example, Moco's own {r['name'].split()[1]}-driven solve | {_mins(r['wall'])} wall, "
             f"{r['iterations']} iterations{'' if r['success'] else ', stopped unconverged'}{ratio} | "
-            "`python benchmarks/moco_3d.py --moco-only` |"
+            f"`{moco_cmd}` |"
         )
     if "osim_model" in b:
         tm = b["osim_model"]["figures"].get("tuned_malloc") or {}
