@@ -38,6 +38,12 @@ def test_stop_request_then_resume_reaches_same_optimum(tmp_path):
     assert resumed.objective == pytest.approx(full.objective, rel=1e-6)
 
 
+def _default_sigint() -> None:
+    """In the child before exec: Ctrl-C as in a terminal.  A test run started in the background
+    of a non-interactive shell inherits SIGINT ignored, and Python keeps an inherited SIG_IGN."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.skipif(not (data_dir(must_exist=False) / "runmad").is_dir(), reason="no runMaD data")
 def test_ctrl_c_saves_iterate_and_exits_130(tmp_path):
     out = tmp_path / "standing"
@@ -46,6 +52,7 @@ def test_ctrl_c_saves_iterate_and_exits_130(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_default_sigint,
     )
     # wait until IPOPT iterates (progress lines on stderr), then interrupt
     t0 = time.time()
@@ -100,7 +107,14 @@ def test_ctrl_c_during_forked_standing_batch_exits_130_and_resumes(tmp_path):
         "standing",
         "--quiet",
     ]
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    p = subprocess.Popen(
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=_default_sigint,
+    )
     try:
         t0 = time.time()
         while time.time() - t0 < 120 and len(_group_pids(p.pid)) < 3:  # the parent and two starts
@@ -149,7 +163,14 @@ def test_ctrl_c_to_the_parent_stops_both_concurrent_curved_solves_and_saves_them
         "curved-running",
         "curved-running-clear",
     ]
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    p = subprocess.Popen(
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=_default_sigint,
+    )
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(iter(p.stderr.readline, "")), daemon=True)
     reader.start()

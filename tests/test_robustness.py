@@ -293,6 +293,7 @@ def test_signal_saves_the_iterate(tmp_path, sig, code):
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # not an inherited SIG_IGN
     )
     first = p.stderr.readline()
     assert " iter " in first, first  # IPOPT is iterating
