@@ -44,6 +44,19 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+def _start_group(cmd: list[str]) -> subprocess.Popen:
+    """``cmd`` as the leader of its own process group (as a terminal's foreground job), its
+    stderr piped, with a default SIGINT."""
+    return subprocess.Popen(
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=_default_sigint,
+    )
+
+
 @pytest.mark.skipif(not (data_dir(must_exist=False) / "runmad").is_dir(), reason="no runMaD data")
 def test_ctrl_c_saves_iterate_and_exits_130(tmp_path):
     out = tmp_path / "standing"
@@ -107,14 +120,7 @@ def test_ctrl_c_during_forked_standing_batch_exits_130_and_resumes(tmp_path):
         "standing",
         "--quiet",
     ]
-    p = subprocess.Popen(
-        cmd,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        preexec_fn=_default_sigint,
-    )
+    p = _start_group(cmd)
     try:
         t0 = time.time()
         while time.time() - t0 < 120 and len(_group_pids(p.pid)) < 3:  # the parent and two starts
@@ -163,14 +169,7 @@ def test_ctrl_c_to_the_parent_stops_both_concurrent_curved_solves_and_saves_them
         "curved-running",
         "curved-running-clear",
     ]
-    p = subprocess.Popen(
-        cmd,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        preexec_fn=_default_sigint,
-    )
+    p = _start_group(cmd)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(iter(p.stderr.readline, "")), daemon=True)
     reader.start()
