@@ -259,6 +259,22 @@ def render_skeleton(e: dict[str, Any]) -> str:
     return "\n".join(t)
 
 
+def _malloc_table(default: dict[str, Any], tuned: dict[str, Any], wall: str) -> list[str]:
+    """Rows of µs per node, residual and residual + Jacobians, wall and CPU, under glibc's
+    default malloc and :func:`ocpkit.cbuild.tune_malloc`; ``wall``: the suffix of the wall-time
+    keys (``residual<wall>``; the CPU keys are ``residual_cpu_us``)."""
+    t = [
+        "| µs per node | default malloc, wall | CPU | tuned malloc, wall | CPU |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for key, label in (("residual", "residual only"), ("jacobian", "residual + all Jacobians")):
+        t.append(
+            f"| {label} | {_f(default.get(key + wall))} | {_f(default.get(key + '_cpu_us'))} | "
+            f"{_f(tuned.get(key + wall))} | {_f(tuned.get(key + '_cpu_us'))} |"
+        )
+    return t
+
+
 def render_runmad_model(e: dict[str, Any]) -> str:
     f = e["figures"]
     d, tm = f.get("default_malloc") or {}, f.get("tuned_malloc") or {}
@@ -267,12 +283,7 @@ def render_runmad_model(e: dict[str, Any]) -> str:
         f"{f.get('nnz', {}).get('all')} Jacobian non-zeros per node; {f.get('nodes')} nodes per call; "
         f"C flags `{' '.join(f.get('cflags', []))}`.",
         "",
-        "| µs per node | default malloc, wall | CPU | tuned malloc, wall | CPU |",
-        "|---|---:|---:|---:|---:|",
-        f"| residual only | {_f(d.get('residual_us'))} | {_f(d.get('residual_cpu_us'))} | "
-        f"{_f(tm.get('residual_us'))} | {_f(tm.get('residual_cpu_us'))} |",
-        f"| residual + all Jacobians | {_f(d.get('jacobian_us'))} | {_f(d.get('jacobian_cpu_us'))} | "
-        f"{_f(tm.get('jacobian_us'))} | {_f(tm.get('jacobian_cpu_us'))} |",
+        *_malloc_table(d, tm, wall="_us"),
         "",
         "| component (residual + Jacobians, alone) | CPU µs/node |",
         "|---|---:|",
@@ -373,14 +384,8 @@ def render_osim_model(e: dict[str, Any]) -> str:
         f"({f.get('tendon')} tendon), {f.get('nnz_per_node')} Jacobian entries per node; {f.get('nodes')} nodes "
         f"per call, best of {f.get('repeat')} calls.",
         "",
-        "| per node | default malloc, wall | default malloc, CPU | tuned malloc, wall | tuned malloc, CPU |",
-        "|---|---:|---:|---:|---:|",
+        *_malloc_table(dm, tm, wall="_wall_us"),
     ]
-    for key, label in (("residual", "residual"), ("jacobian", "residual + all Jacobians")):
-        t.append(
-            f"| {label} | {_f(dm.get(key + '_wall_us'))} µs | {_f(dm.get(key + '_cpu_us'))} µs | "
-            f"{_f(tm.get(key + '_wall_us'))} µs | {_f(tm.get(key + '_cpu_us'))} µs |"
-        )
     comps = f.get("components") or []
     if comps:
         t += ["", "| component (tuned malloc, with Jacobians) | wall per node | CPU per node |", "|---|---:|---:|"]
