@@ -15,18 +15,22 @@ feet in N) and the wall-time ratio.
 
     .venv/bin/python benchmarks/moco_3d.py [--ocpkit-only] [--moco-only]
         [--studies torque,muscle] [--moco-max-iter N] [--moco-threads N] [--transcription radau3]
-        [--json FILE]
+        [--moco-dir DIR] [--moco-resume DIR/moco_torque_solution.sto --moco-prior JSON] [--json FILE]
 
 Moco may run for hours on a small machine; ``--moco-max-iter`` caps its iterations (a capped
 solve is reported as not converged, with the figures it reached, and its ratio is then a lower
 bound).  ``--moco-threads`` sets the threads of Moco's parallel evaluation (default: Moco's own,
-one per core; ocpkit's solve is one process on one core).  Moco writes its files into a
-temporary folder, not into the repository.
+one per core; ocpkit's solve is one process on one core).  A capped solve can be continued:
+``--moco-resume`` starts the first study from the solution file it wrote into ``--moco-dir``,
+and ``--moco-prior`` (its ``--json`` figures, or report.py's data file) makes the printed row
+the sum of both legs.  Moco writes its files into ``--moco-dir`` (default: a temporary
+folder), not into the repository.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -112,8 +116,19 @@ def _vec(osim, items):
     return v
 
 
-def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = None, threads: int | None = None) -> dict:
-    """Moco's solve of one study ('torque' or 'muscle'); returns the figures."""
+def run_moco(
+    study: str,
+    max_iter: int,
+    work: Path,
+    guess_file: str | None = None,
+    threads: int | None = None,
+    resume: str | None = None,
+) -> dict:
+    """Moco's solve of one study ('torque' or 'muscle'); returns the figures.
+
+    ``resume``: a Moco solution file of this same study (e.g. the ``moco_<study>_solution.sto``
+    a capped solve wrote) to start from, states and controls as they are.
+    """
     import opensim as osim
 
     d = _data_dir()
@@ -215,7 +230,9 @@ def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = Non
             solver.set_parallel(0 if threads == 1 else int(threads))
         solver.resetProblem(problem)
         guess = solver.createGuess()
-        if muscle and guess_file and Path(guess_file).exists():
+        if resume:
+            guess = osim.MocoTrajectory(resume)
+        elif muscle and guess_file and Path(guess_file).exists():
             ig = osim.MocoTrajectory(guess_file)
             guess.insertStatesTrajectory(ig.exportToStatesTable(), True)
             ctab = guess.exportToControlsTable()
@@ -256,6 +273,7 @@ def run_moco(study: str, max_iter: int, work: Path, guess_file: str | None = Non
             "success": ok,
             "status": sol.getStatus(),
             "file": out_file,
+            "resumed_from": Path(resume).name if resume else "",
             **errors(t, q, tg, grf),
         }
     finally:
@@ -336,6 +354,34 @@ def _table(rows):
         )
 
 
+def prior_row(path: str, name: str) -> dict:
+    """The row called ``name`` in a figures JSON (``{"rows": [...]}``) or in report.py's data file."""
+    d = json.loads(Path(path).read_text())
+    rows = d.get("rows") or d.get("benchmarks", {}).get("moco_3d_moco", {}).get("figures", {}).get("rows", [])
+    for r in rows:
+        if r.get("name") == name:
+            return r
+    raise SystemExit(f"{path}: no row {name!r} (rows: {', '.join(r.get('name', '?') for r in rows) or 'none'})")
+
+
+def combine_legs(first: dict, second: dict) -> dict:
+    """One row for a solve made in two legs (a capped solve, then resumed from its iterate): times
+    and iterations summed, the rest from the second leg, both legs kept under ``legs``.  IPOPT's
+    restart re-estimates the multipliers and the barrier, so the total is not exactly what one
+    uninterrupted solve would have taken."""
+    keep = ("wall", "cpu", "iterations", "objective", "success", "status", "coord_rms_deg", "grf_rms_N")
+    legs = [{k: leg.get(k) for k in keep} for leg in (first, second)]
+    out = dict(second)
+    out.update(
+        wall=first["wall"] + second["wall"],
+        cpu=first["cpu"] + second["cpu"],
+        iterations=first["iterations"] + second["iterations"],
+        name=second["name"] + ", 2 legs",
+        legs=legs,
+    )
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ocpkit-only", action="store_true", help="skip Moco")
@@ -349,6 +395,20 @@ def main(argv=None) -> int:
         "--torque-result",
         default=None,
         help="a saved ocpkit torque-driven result folder to start the muscle-driven study from",
+    )
+    ap.add_argument(
+        "--moco-resume",
+        metavar="FILE",
+        default=None,
+        help="start Moco's first study from this Moco solution file of the same study (the file a capped "
+        "solve wrote into --moco-dir), to continue a capped solve",
+    )
+    ap.add_argument(
+        "--moco-prior",
+        metavar="JSON",
+        default=None,
+        help="with --moco-resume: the figures of the capped solve it continues (this script's --json file, or "
+        "benchmarks/report.py's data file); the row printed is then the sum of both legs",
     )
     ap.add_argument("--verbose", action="store_true", help="print IPOPT's iterations of ocpkit's solves")
     ap.add_argument(
@@ -372,8 +432,12 @@ def main(argv=None) -> int:
         gfile = None
         for s in studies:
             print(f"solving Moco {s}-driven tracking (max {args.moco_max_iter} iterations) ...", flush=True)
-            r = run_moco(s, args.moco_max_iter, work, gfile, args.moco_threads)
+            r = run_moco(
+                s, args.moco_max_iter, work, gfile, args.moco_threads, args.moco_resume if s == studies[0] else None
+            )
             gfile = r["file"]
+            if args.moco_resume and args.moco_prior and s == studies[0]:
+                r = combine_legs(prior_row(args.moco_prior, r["name"]), r)
             rows.append(r)
             _table([r])
     if not args.moco_only:

@@ -438,6 +438,19 @@ def render_moco_3d_all(data: dict[str, Any]) -> str:
             )
     if ratios:
         t += ["", "Ratio Moco / ocpkit: " + "; ".join(ratios) + "."]
+    for r in rows:
+        legs = r.get("legs")
+        if legs:
+            a, b2 = legs[0], legs[-1]
+            t += [
+                "",
+                f"{r['name'].split(',')[0]} ran in two legs: {a['iterations']} iterations "
+                f"({_mins(a['wall'])} wall, {_mins(a['cpu'])} CPU, stopped at its cap), then "
+                f"`--moco-resume` from the iterate it wrote, {b2['iterations']} iterations "
+                f"({_mins(b2['wall'])} wall, {_mins(b2['cpu'])} CPU, {'converged' if b2['success'] else 'not converged'}); "
+                "the row sums them. IPOPT's restart re-estimates the multipliers and the barrier parameter, "
+                "so one uninterrupted solve would not take exactly this sum.",
+            ]
     return "\n\n".join(parts) + "\n\n" + "\n".join(t)
 
 

@@ -157,3 +157,29 @@ def test_scrub_replaces_this_machines_paths():
     s = rep.scrub({"a": [f"{rep.ROOT}/docs/x.md", f"{Path.home()}/.cache/ocpkit/y"]})
     assert s == {"a": ["./docs/x.md", "~/.cache/ocpkit/y"]}
     assert rep.scrub_folder({"f": "/some/where/run/task"}, "/some/where/run") == {"f": "DIR/task"}
+
+
+def test_a_moco_solve_in_two_legs_is_summed_and_said_so():
+    """A capped Moco solve continued with ``--moco-resume`` is one row whose times and
+    iterations are the two legs' sums; the ratio uses the sums and the page names both legs."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import moco_3d
+    finally:
+        sys.path.pop(0)
+    first = _row("Moco torque (CasADi, LGR-3)", 3000.0, success=False)
+    second = {**_row("Moco torque (CasADi, LGR-3)", 1000.0), "iterations": 150, "objective": 0.02}
+    both = moco_3d.combine_legs(first, second)
+    assert (both["wall"], both["cpu"], both["iterations"]) == (4000.0, 4000.0, 250)
+    assert both["success"] and both["objective"] == 0.02 and [leg["iterations"] for leg in both["legs"]] == [100, 150]
+    rep = _report_module()
+    entry = {"command": "python benchmarks/moco_3d.py", "machine": {"cores": 2, "cpu": "X", "date": "d", "load": [0]}}
+    data = {
+        "benchmarks": {
+            "moco_3d": {**entry, "figures": {"rows": [_row("ocpkit torque (radau3, 57 intervals)", 50.0)]}},
+            "moco_3d_moco": {**entry, "figures": {"rows": [both]}},
+        }
+    }
+    page = rep.render_moco_3d_all(data)
+    assert "torque-driven **80.0×** in wall time" in page and "lower bound" not in page
+    assert "ran in two legs: 100 iterations" in page and "150 iterations" in page and "converged)" in page
