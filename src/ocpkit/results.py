@@ -253,6 +253,11 @@ class Result:
         For transcriptions with interior points (Hermite–Simpson, Radau): the trajectories at
         every point, ``{"tau": (n_points,), "x": (n_points, nx), "u": (n_points, nu),
         "xdot": (n_points, nx)}`` with τ the normalised time (t = τ·T); None otherwise.
+    multipliers : dict or None
+        IPOPT's multipliers at ``z`` and its barrier parameter, ``{"g": (m,), "x_L": (n,),
+        "x_U": (n,), "mu": float}`` (constraints, lower and upper variable bounds): a solve
+        continued from this result of the same task starts from them
+        (:func:`ocpkit.solver.solve`, warm start); None when not known.
     source : str
         The folder a result read by :meth:`load` came from; empty otherwise.
     """
@@ -279,6 +284,7 @@ class Result:
     extra: dict = field(default_factory=dict)
     task_spec: dict = field(default_factory=dict)
     points: dict | None = None
+    multipliers: dict | None = field(default=None, repr=False, compare=False)
     source: str = field(default="", init=False, repr=False, compare=False)
 
     @property
@@ -372,6 +378,14 @@ class Result:
         if self.points is not None:
             pts = {f"point_{k}": np.asarray(v, float) for k, v in self.points.items()}
             pts["point_time"] = self.point_times()
+        if self.multipliers is not None:
+            mp = self.multipliers
+            pts.update(
+                mult_g=np.asarray(mp["g"], float),
+                mult_x_L=np.asarray(mp["x_L"], float),
+                mult_x_U=np.asarray(mp["x_U"], float),
+                mult_mu=np.array(float(mp["mu"])),
+            )
         np.savez(buf, x=self.x, u=self.u, xdot=self.xdot, z=self.z, time=self.time(), run_id=np.array(run_id), **pts)
         atomic_write_bytes(folder / RESULT_NPZ, buf.getvalue())
         meta = {"run_id": run_id, **self.summary()}
@@ -416,6 +430,16 @@ class Result:
                     if "point_tau" in arr.files
                     else None
                 )
+                mult = (
+                    {
+                        "g": arr["mult_g"],
+                        "x_L": arr["mult_x_L"],
+                        "x_U": arr["mult_x_U"],
+                        "mu": float(arr["mult_mu"]),
+                    }
+                    if "mult_g" in arr.files
+                    else None
+                )
         except FileNotFoundError:
             raise ResultError(f"{npz}: no such file") from None
         except KeyError as e:
@@ -455,6 +479,7 @@ class Result:
                 extra=f.dict("extra", {}),
                 task_spec=f.dict("task_spec", {}),
                 points=points,
+                multipliers=mult,
             )
         except KeyError as e:
             raise ResultError(f"{jp}: missing field {e}") from None
@@ -542,6 +567,14 @@ def _check_arrays(npz: Path, r: "Result") -> None:
         raise ResultError(f"{npz}: array xdot has shape {r.xdot.shape}; expected {r.x.shape}")
     if r.z.ndim != 1:
         raise ResultError(f"{npz}: array z has shape {r.z.shape}; expected a vector")
+    if r.multipliers is not None:
+        for name in ("x_L", "x_U"):
+            a = r.multipliers[name]
+            if a.dtype.kind not in "fiu" or a.shape != r.z.shape:
+                raise ResultError(f"{npz}: array mult_{name} has shape {a.shape}; expected {r.z.shape} (as z)")
+        g = r.multipliers["g"]
+        if g.dtype.kind not in "fiu" or g.ndim != 1:
+            raise ResultError(f"{npz}: array mult_g has shape {g.shape}; expected a vector")
 
 
 def _jsonable(o: Any) -> Any:

@@ -64,19 +64,29 @@ class _Callbacks:
         self.problem = None
         self.last_z: np.ndarray | None = None
         self.interrupted = False
+        self.last_iterate: dict | None = None
+        self.mu: float | None = None
         self.watch: Callable | None = None
         self.task = ""
         self.clock = (time.perf_counter(), time.process_time())
 
-    def current_z(self) -> np.ndarray | None:
-        """A copy of IPOPT's current iterate (unscaled), or None where IPOPT gives no access."""
+    def current_iterate(self) -> dict | None:
+        """Copies of IPOPT's current iterate and multipliers (unscaled): ``{"x", "mult_g",
+        "mult_x_L", "mult_x_U"}``, or None where IPOPT gives no access."""
         try:
             it = self.problem.get_current_iterate(scaled=False) if self.problem is not None else None
         except Exception:  # older IPOPT: no iterate access
             return None
         if it is None or it.get("x") is None:
             return None
-        return np.array(it["x"], dtype=float)
+        return {
+            k: np.array(it[k], dtype=float) for k in ("x", "mult_g", "mult_x_L", "mult_x_U") if it.get(k) is not None
+        }
+
+    def current_z(self) -> np.ndarray | None:
+        """A copy of IPOPT's current iterate (unscaled), or None where IPOPT gives no access."""
+        it = self.current_iterate()
+        return None if it is None else it["x"]
 
     def iterate_result(self) -> Result:
         """The current iterate as a Result (status 5, IPOPT's "user requested stop": not a solution)."""
@@ -123,17 +133,17 @@ class _Callbacks:
         alpha_pr,
         ls_trials,
     ):
-        self.iterations = iter_count
+        self.iterations, self.mu = iter_count, float(mu)
         if self.progress is not None:
             self.progress(iter_count, obj_value, inf_pr, inf_du)
         if self.watch is not None:
             self.watch(iter_count, obj_value, inf_pr, inf_du, self.iterate_result)
         if not self.stop.is_set():
             return True
-        # stopping: keep this iterate (copied only now, not at every iteration)
-        z = self.current_z()
-        if z is not None:
-            self.last_z = z
+        # stopping: keep this iterate and its multipliers (copied only now, not at every iteration)
+        it = self.current_iterate()
+        if it is not None:
+            self.last_z, self.last_iterate = it["x"], it
         return False
 
 
@@ -154,6 +164,34 @@ class _ExactCallbacks(_Callbacks):
         return self.hess(z, lagrange, obj_factor)
 
 
+#: IPOPT options of a warm start (:func:`solve`): start from the saved multipliers and leave the
+#: saved iterate where it is (IPOPT's defaults push it 1e-3 into the interior and reset the
+#: barrier parameter to 0.1, which costs a continued solve many iterations to undo); ``mu_init``
+#: is set to the saved barrier parameter.  Options given to :func:`solve` win.
+WARM_START_OPTIONS: dict[str, Any] = {
+    "warm_start_init_point": "yes",
+    "warm_start_bound_push": 1e-9,
+    "warm_start_bound_frac": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+    "warm_start_slack_bound_frac": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+}
+
+
+def warm_start_from(nlp: NLP, guess, task: str) -> dict | None:
+    """The multipliers to warm-start ``nlp`` from, or None: only a :class:`Result` of the same
+    task (``guess.task == task``) whose multipliers fit this NLP (m constraint and n bound
+    multipliers, the NLP vector of n values) is continued warm; any other guess starts cold."""
+    if not isinstance(guess, Result) or guess.multipliers is None or not task or guess.task != task:
+        return None
+    mp = guess.multipliers
+    if guess.z.shape != (nlp.n,) or np.shape(mp["g"]) != (nlp.m,) or np.shape(mp["x_L"]) != (nlp.n,):
+        return None
+    if not (np.all(np.isfinite(mp["g"])) and np.isfinite(mp["mu"]) and mp["mu"] > 0):
+        return None
+    return mp
+
+
 def solve(
     problem: Problem,
     transcription: Transcription,
@@ -165,6 +203,7 @@ def solve(
     handle_sigint: bool = True,
     watch: Callable | None = None,
     nlp: NLP | None = None,
+    warm_start: bool = True,
 ) -> Result:
     """Transcribe and solve with IPOPT.
 
@@ -188,6 +227,13 @@ def solve(
     nlp : NLP, optional
         ``problem`` already assembled with ``transcription`` (e.g. to build the guess): used
         as is (its call counters and timings are reset), instead of assembling it again.
+    warm_start : bool
+        When ``guess`` is a saved result of this same task with IPOPT's multipliers
+        (:attr:`Result.multipliers`, :func:`warm_start_from`; e.g. an interrupted or unconverged
+        solve being continued), start IPOPT from them and from the saved barrier parameter
+        (:data:`WARM_START_OPTIONS`), so that the continued solve goes on from where the
+        first one stopped instead of starting over; ``False``: always start cold.  The
+        result's ``extra["warm_start"]`` says whether it was.
 
     Notes
     -----
@@ -217,8 +263,12 @@ def solve(
     else:
         z0 = initial_guess(nlp, guess)
     stop = stop if stop is not None else threading.Event()
+    warm = warm_start_from(nlp, guess, task) if warm_start else None
     opts = dict(DEFAULT_OPTIONS)
     opts.update(ipopt_defaults(mumps))
+    if warm is not None:
+        mu_max = float((options or {}).get("mu_max", np.inf))
+        opts.update(WARM_START_OPTIONS, mu_init=max(min(float(warm["mu"]), mu_max), 1e-11))
     opts.update(options or {})
     exact = opts.get("hessian_approximation") == "exact"
     cb = _ExactCallbacks(nlp, progress, stop, z0) if exact else _Callbacks(nlp, progress, stop)
@@ -250,7 +300,15 @@ def solve(
         for sig in (signal.SIGINT, signal.SIGTERM) if sigterm_is_ours() else (signal.SIGINT,):
             old[sig] = signal.signal(sig, _on_signal)
     try:
-        zs, info = prob.solve(z0)
+        if warm is not None:
+            zs, info = prob.solve(
+                z0,
+                lagrange=np.asarray(warm["g"], float),
+                zl=np.asarray(warm["x_L"], float),
+                zu=np.asarray(warm["x_U"], float),
+            )
+        else:
+            zs, info = prob.solve(z0)
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
@@ -267,6 +325,16 @@ def solve(
             zs = cb.last_z
     if status == 1 and "Invalid option" in msg:
         raise SolverError(msg)
+    last = cb.last_iterate if interrupted["flag"] or cb.last_z is not None else None
+    src = last if last is not None else info
+    multipliers = None
+    if cb.mu is not None and all(src.get(k) is not None for k in ("mult_g", "mult_x_L", "mult_x_U")):
+        multipliers = {
+            "g": np.array(src["mult_g"], float),
+            "x_L": np.array(src["mult_x_L"], float),
+            "x_U": np.array(src["mult_x_U"], float),
+            "mu": cb.mu,
+        }
     res = make_result(
         nlp,
         np.asarray(zs, float),
@@ -278,6 +346,8 @@ def solve(
         task,
     )
     res.extra["linear_solver"] = {**mumps.as_dict(), "pivot_order": opts.get("mumps_pivot_order")}
+    res.extra["warm_start"] = warm is not None
+    res.multipliers = multipliers
     return res
 
 
