@@ -111,3 +111,24 @@ def test_missing_optional_module_is_a_one_line_error_naming_the_extra(solved, tm
     assert p.returncode == 2, p.stderr
     (line,) = p.stderr.strip().splitlines()
     assert "pip install 'ocpkit[studies]'" in line
+
+
+def test_a_result_continued_as_is_records_a_task_that_builds_again(solved, tmp_path):
+    """``ocpkit solve --guess DIR --guess-as-is`` (and a pipeline's --resume) start from a
+    result folder: the saved task names that folder, so the task can be built from the saved
+    spec again (reports and metrics do that), not a result guess without a path."""
+    from ocpkit.task import Task, build_task
+
+    f = tmp_path / "long-pendulum.toml"
+    f.write_text(TASK)
+    out = tmp_path / "again"
+    p = subprocess.run(
+        OCPKIT + ["solve", str(f), "--guess", str(solved / "long"), "--guess-as-is", "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    spec = Result.load(out).task_spec
+    assert spec["initial_guess"] == {"type": "result", "path": str(solved / "long")}
+    build_task(Task(name="long-pendulum", spec=spec, source="saved spec"))

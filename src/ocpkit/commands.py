@@ -253,7 +253,7 @@ def cmd_solve(args) -> int:
     if args.guess_as_is:
         if guess is None:
             raise OcpkitError("--guess-as-is needs --guess RESULT_DIR")
-        task.guess = {"type": "result"}
+        task.guess = {"type": "result", "path": str(args.guess)}
 
     def solve_missing(name: str, folder: Path) -> Result:
         print(f"{task.name}: initial guess from task {name!r}: solving it into {folder}", file=sys.stderr)

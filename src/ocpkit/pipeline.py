@@ -451,7 +451,7 @@ def restart_from(
     if "solves" in first.extra:
         return {"skipped": True}
     task = pt.load(values=task_values(pt, out, prev=first))
-    task.guess = {"type": "result"}
+    task.guess = {"type": "result", "path": str(out / parent)}
     print(f"[{label}] {name}: solving again from {parent} …", file=stream, flush=True)
     again = run_task(task, out / name / "restart", guess=Result.load(out / parent), quiet=quiet)
     if again.status == -100:
@@ -516,7 +516,7 @@ def _solve_task(
     guess: Any = prev if prev is not None else source
     if prev is not None:
         # continue from the saved iterate: no offsets (they were applied the first time)
-        task.guess = {"type": "result"}
+        task.guess = {"type": "result", "path": str(folder)}
     elif source is not None and pt.from_guess is not None:
         opts = {o: v for o, v in pt.from_guess.items() if o != "type"}
         guess = BuiltGuess(pt.from_guess["type"], source, opts, where=f"{pt.source}: task {name!r}: ")

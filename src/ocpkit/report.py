@@ -198,7 +198,7 @@ def _started_from(meta: dict) -> str:
     """``; started from straight-running's iterate 224 (objective 12.5415)`` from
     ``extra.initial_guess`` (written by :class:`ocpkit.pipeline.EarlyStart`), or ``""``."""
     g = meta.get("extra", {}).get("initial_guess")
-    if not g:
+    if not isinstance(g, dict) or not g:  # (a plugin may record its own kind of guess there)
         return ""
     return (
         f"; started from {g.get('task')}'s iterate {g.get('iteration')} (objective "
