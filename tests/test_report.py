@@ -350,6 +350,55 @@ def test_a_run_tracking_other_data_is_not_compared_with_the_papers(runs, tmp_pat
     assert "## Agreement with the straight- and curved-running data" not in text
 
 
+PAPER_TASKS = ("standing", "straight-running", "curved-running", "curved-running-clear")
+MARKER_TASKS = tuple(
+    f"{m}-{k}" for m in ("standing", "straight-running", "curved-running", "vcut") for k in ("marker", "angle")
+)
+
+
+def _fake_result(name: str) -> Result:
+    """A one-node stand-in for a solved result of the shipped task ``name`` (its task_spec)."""
+    from ocpkit.task import load_task
+
+    spec = dict(load_task(name, build=False).spec, name=name)
+    x = np.zeros((1, 2))
+    return Result(
+        0, "solved", 10, 1.0, {}, 0.0, 0.0, 0.0, 0.0, x, np.zeros((1, 1)), x.copy(), {}, ["a", "b"], ["c"],
+        np.zeros(3), task=name, model="runmad", task_spec=spec,
+    )  # fmt: skip
+
+
+def test_paper_sections_are_only_for_the_papers_results(tmp_path):
+    """The paper's report sections cover the results of its own problems, not the runMaD results
+    of the marker-tracking tasks (those are ocpkit_markertracking's section's, chosen by their
+    tracking terms): every result belongs to at most one of the two plugins."""
+    from ocpkit_markertracking.report import is_markertracking
+    from ocpkit_nitschke2020.plugin import ocpkit_report_sections as paper_sections
+
+    results = {n: _fake_result(n) for n in PAPER_TASKS + MARKER_TASKS}
+    for n in results:  # what the paper's sections read, for every task alike
+        (tmp_path / n).mkdir()
+        ms = {"starts": 2, "runs": [{"success": True, "metrics": {"on_toes": False}}]}
+        (tmp_path / n / "multistart.json").write_text(json.dumps(ms))
+        m = {"peak_vgrf_r": 2.5, "peak_vgrf_l": 2.4, "peak_vgrf_r_minus_l": 0.1, "radius_min": 3.6, "radius_max": 3.8}
+        (tmp_path / n / "metrics.json").write_text(json.dumps({"metrics": m}))
+    assert paper_sections(out=tmp_path, results={n: results[n] for n in MARKER_TASKS}) is None
+    got = paper_sections(out=tmp_path, results=results)
+    titles = [s.title for s in got]
+    assert titles[:2] == ["Standing: random starts", "Curved running: radius and left/right vertical GRF"]
+    text = "\n".join(s.markdown for s in got)
+    assert all(f"**{n}**" in text and f"| {n} |" in text for n in PAPER_TASKS)
+    assert not any(n in text for n in MARKER_TASKS)
+    from ocpkit_nitschke2020.report import is_paper
+
+    assert [n for n, r in results.items() if is_paper(r)] == list(PAPER_TASKS)
+    assert [n for n, r in results.items() if is_markertracking(r)] == list(MARKER_TASKS)
+    # a variant of a paper's task (e.g. a study's case) is still the paper's
+    variant = _fake_result("curved-running")
+    variant.task_spec["name"] = "straight-2.7"
+    assert is_paper(variant)
+
+
 def test_report_of_empty_or_missing_folder_is_a_one_line_error(tmp_path):
     from ocpkit.errors import OcpkitError
     from ocpkit.report import write_report

@@ -5,7 +5,8 @@ stick figures, the top view, joint angles and GRF against the data, activations;
 ``data_comparison.json`` (RMSE against each data set, :func:`ocpkit_nitschke2020.metrics.data_comparison`).
 Curved running is compared with the straight-running data it tracks *and* the curved-running
 data of the same motion (never tracked).  :func:`sections` (hook ``ocpkit_report_sections``)
-formats what those files and ``metrics.json`` hold; it computes nothing.
+formats what those files and ``metrics.json`` hold for the results of the paper's problems
+(:func:`is_paper`; not, e.g., a marker-tracking result of runMaD); it computes nothing.
 """
 
 from __future__ import annotations
@@ -21,8 +22,30 @@ from .metrics import CURVED_DATA, STRAIGHT_DATA, data_comparison, prescribed_rad
 COMPARISON = "data_comparison.json"
 
 
+#: objective terms of the paper's tasks besides ``track-data`` of the paper's data (``PAPER_DATA``)
+PAPER_TERMS = ("effort", "regularization")
+PAPER_DATA = (STRAIGHT_DATA, CURVED_DATA)
+
+
 def is_runmad(res: Result) -> bool:
     return (res.task_spec.get("model") or res.model) == "runmad"
+
+
+def is_paper(res: Result) -> bool:
+    """Whether ``res`` was solved from one of the paper's problems (or a variant of one, e.g. a
+    study's): a runMaD task whose objectives are effort, regularization and tracking of the
+    paper's data only (``track-data`` of ``PAPER_DATA``).  A runMaD task tracking other data,
+    e.g. a participant's markers (``ocpkit_markertracking``'s terms), is not.  A result from
+    before ``task_spec`` was recorded (no objectives to tell) counts as the paper's."""
+    if not is_runmad(res):
+        return False
+    for o in (res.task_spec or {}).get("objectives", []) or []:
+        term = o.get("term")
+        if term == "track-data" and (o.get("options") or {}).get("file") in PAPER_DATA:
+            continue
+        if term not in PAPER_TERMS:
+            return False
+    return True
 
 
 def tracked_file(spec: dict) -> str | None:
@@ -84,7 +107,9 @@ def _f(x, fmt: str) -> str:
 
 
 def sections(out: Path, results: dict[str, Result]) -> list[Section] | None:
-    runs = {n: r for n, r in results.items() if is_runmad(r)}
+    """The paper's sections of ``out/report.md`` (hook ``ocpkit_report_sections``) for the
+    results of the paper's problems (:func:`is_paper`); None when there is none."""
+    runs = {n: r for n, r in results.items() if is_paper(r)}
     if not runs:
         return None
     out = Path(out)
