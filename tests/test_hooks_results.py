@@ -176,6 +176,44 @@ def test_hook_ocpkit_result_metrics(register, solved):
         result_metrics(res)
 
 
+def test_a_raising_metrics_hook_loses_neither_the_start_nor_the_other_metrics(register, solved, tmp_path):
+    """A plugin whose ocpkit_result_metrics raises gives no metrics, with a warning naming it
+    and the exception; the other plugins' metrics stay, and a multi-start keeps the converged
+    start, the failure in its row (``metrics_error``)."""
+    from ocpkit.postprocess import result_metrics
+    from ocpkit.report import process_result
+    from ocpkit.run import multistart
+
+    class Broken:
+        @ocpkit.hookimpl
+        def ocpkit_result_metrics(self, result, spec):
+            raise ValueError("no column 'q'")
+
+    class Good:
+        @ocpkit.hookimpl
+        def ocpkit_result_metrics(self, result, spec):
+            return {"final_theta": float(result.state("theta")[-1])}
+
+    register(Broken(), "toy-broken-metrics")
+    register(Good(), "toy-good-metrics")
+    line = "toy-broken-metrics: ocpkit_result_metrics: ValueError: no column 'q'"
+    res = Result.load(solved / "pendulum-swingup")
+    with pytest.warns(UserWarning, match=f"metrics of pendulum-swingup: {line}"):
+        assert result_metrics(res) == {"final_theta": pytest.approx(np.pi, abs=1e-6)}
+    problems: list[str] = []
+    assert list(result_metrics(res, problems)) == ["final_theta"] and problems == [line]
+    info = process_result(solved, "pendulum-swingup")
+    assert f"metrics: {line}" in info["errors"] and "final_theta" in info["metrics"]["metrics"]
+    with pytest.warns(UserWarning, match=f"pendulum-swingup start 0: metrics: {line} \\(the start is kept\\)"):
+        ms = multistart("pendulum-swingup", 1, tmp_path / "ms", seed=3, quiet=True)
+    row = ms["runs"][0]
+    assert row["success"] and row["metrics_error"] == line and "final_theta" in row["metrics"]
+    assert ms["converged"] == 1 and ms["best"]["seed"] == 3 and (tmp_path / "ms" / "result.json").exists()
+    with pytest.warns(UserWarning, match="start 0: metrics: "):  # a finished start, read again
+        again = multistart("pendulum-swingup", 1, tmp_path / "ms", seed=3, quiet=True)
+    assert again["runs"][0]["metrics_error"] == line and again["converged"] == 1
+
+
 def test_hook_ocpkit_result_files(register, solved, tmp_path):
     import shutil
 

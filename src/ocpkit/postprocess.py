@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -46,14 +47,27 @@ def model_for(result: Result):
     return _models[key]
 
 
-def result_metrics(result: Result) -> dict[str, float | bool | None]:
+def result_metrics(result: Result, problems: list[str] | None = None) -> dict[str, float | bool | None]:
     """Every plugin's metrics of ``result`` (``ocpkit_result_metrics``), merged; a metric name
-    given by two plugins is a :class:`~ocpkit.errors.PluginError`."""
+    given by two plugins is a :class:`~ocpkit.errors.PluginError`.
+
+    A plugin whose hook raises gives no metrics; the others still do.  Its failure (``"plugin:
+    ocpkit_result_metrics: ExceptionType: message"``) is appended to ``problems`` when the
+    caller passes a list (and reports it), otherwise issued as a warning.
+    """
     out: dict[str, float | bool | None] = {}
     owner: dict[str, str] = {}
     spec = result.task_spec or {}
     for impl in _pm().hook.ocpkit_result_metrics.get_hookimpls():
-        got = impl.function(result=result, spec=spec)
+        try:
+            got = impl.function(result=result, spec=spec)
+        except Exception as e:  # noqa: BLE001 - reported, the other plugins' metrics are kept
+            line = f"{impl.plugin_name}: ocpkit_result_metrics: {type(e).__name__}: {e}"
+            if problems is None:
+                warnings.warn(f"metrics of {result.task or 'a result'}: {line}", stacklevel=2)
+            else:
+                problems.append(line)
+            continue
         if not got:
             continue
         if not isinstance(got, dict):

@@ -230,11 +230,13 @@ def process_result(out: Path, name: str, stream=None) -> dict:
     except Exception as e:  # noqa: BLE001 - unreadable trajectories: report it, keep going
         info["errors"].append(f"result: {e}")
         return info
+    problems: list[str] = []  # a plugin whose hook raised: the other plugins' metrics are kept
     try:
-        metrics = result_metrics(res)
+        metrics = result_metrics(res, problems)
     except Exception as e:  # noqa: BLE001
         info["errors"].append(f"metrics: {type(e).__name__}: {e}")
         metrics = {}
+    info["errors"] += [f"metrics: {p}" for p in problems]
     _write_json(
         folder / METRICS, {"task": res.task, "source": "trajectories.npz", "n_nodes": res.n_nodes, "metrics": metrics}
     )

@@ -11,6 +11,7 @@ import json
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -257,14 +258,13 @@ def add_task_metrics(task: Task, res: Result, nlp=None) -> None:
 
 
 # --------------------------------------------------------------------------- multi-start
-def _solve_start(task_ref: str, overrides: dict | None, seed: int, out: str, quiet: bool) -> dict:
-    """Worker: one random start (top-level so process pools can pickle it)."""
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    task = load_task(task_ref, overrides=overrides)
-    res = run_task(task, Path(out), seed=seed, quiet=True, handle_sigint=False)
-    return {
+def _start_row(res: Result, seed: int, folder: str) -> dict:
+    """The ``multistart.json`` row of a start's result.  A plugin whose metrics hook raises
+    loses only its own metrics, not the start: the failure is the row's ``metrics_error``."""
+    problems: list[str] = []
+    row = {
         "seed": seed,
-        "folder": out,
+        "folder": folder,
         "status": res.status,
         "success": res.success,
         "objective": res.objective,
@@ -272,8 +272,19 @@ def _solve_start(task_ref: str, overrides: dict | None, seed: int, out: str, qui
         "wall_time": res.wall_time,
         "cpu_time": res.cpu_time,
         "callback_time": res.callback_time,
-        "metrics": result_metrics(res),
+        "metrics": result_metrics(res, problems),
     }
+    if problems:
+        row["metrics_error"] = "; ".join(problems)
+    return row
+
+
+def _solve_start(task_ref: str, overrides: dict | None, seed: int, out: str, quiet: bool) -> dict:
+    """Worker: one random start (top-level so process pools can pickle it)."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    task = load_task(task_ref, overrides=overrides)
+    res = run_task(task, Path(out), seed=seed, quiet=True, handle_sigint=False)
+    return _start_row(res, seed, out)
 
 
 def distinct_results(folder: Path, k: int, min_ratio: float = 1.05, exclude=()) -> list[Result]:
@@ -315,6 +326,11 @@ def distinct_results(folder: Path, k: int, min_ratio: float = 1.05, exclude=()) 
     return picked
 
 
+def _warn_metrics(task_ref: str, i: int, row: dict) -> None:
+    if row.get("metrics_error"):
+        warnings.warn(f"{task_ref} start {i}: metrics: {row['metrics_error']} (the start is kept)", stacklevel=3)
+
+
 def multistart(
     task_ref: str,
     n: int,
@@ -330,7 +346,9 @@ def multistart(
     Each start goes to ``out/starts/NNN``; the best converged start is copied to ``out`` and a
     summary written to ``out/multistart.json`` (``wall_time``: this call's seconds, reused
     starts included at no cost).  Finished starts (a result.json present) are
-    not solved again, so an interrupted batch resumes.
+    not solved again, so an interrupted batch resumes.  A plugin's metrics hook that raises
+    for a start loses only that plugin's metrics: the start is kept, its row has
+    ``metrics_error`` and a warning names the start, the plugin and the exception.
     """
     stream = stream or sys.stderr
     t0 = time.perf_counter()
@@ -352,21 +370,8 @@ def multistart(
         for i in range(n):
             folder = starts / f"{i:03d}"
             if (folder / RESULT_JSON).exists():
-                r = Result.load(folder)
-                rows.append(
-                    {
-                        "seed": seed + i,
-                        "folder": str(folder),
-                        "status": r.status,
-                        "success": r.success,
-                        "objective": r.objective,
-                        "iterations": r.iterations,
-                        "wall_time": r.wall_time,
-                        "cpu_time": r.cpu_time,
-                        "callback_time": r.callback_time,
-                        "metrics": result_metrics(r),
-                    }
-                )
+                rows.append(_start_row(Result.load(folder), seed + i, str(folder)))
+                _warn_metrics(task_ref, i, rows[-1])
                 continue
             futs[ex.submit(_solve_start, task_ref, overrides, seed + i, str(folder), True)] = i
         for f in cf.as_completed(futs):
@@ -382,6 +387,7 @@ def multistart(
                     "error": f"{type(e).__name__}: {e}",
                 }
             rows.append(row)
+            _warn_metrics(task_ref, i, row)
             if not quiet:
                 flags = [k for k, v in (row.get("metrics") or {}).items() if v is True]
                 print(
