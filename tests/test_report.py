@@ -184,6 +184,70 @@ def test_grf_mot_loads_and_is_the_model_wrench(runs):
             np.testing.assert_allclose(T[on][:, [0, 2]], 0.0, atol=1e-7)  # free torque is vertical
 
 
+OSIM_MODELS = OSIM.parent.parent / "osim-models"
+MOCO3D = OSIM.parent.parent / "moco3d"
+
+
+@pytest.mark.skipif(not (MOCO3D / "subject_walk_scaled_ContactForceSet.xml").is_file(), reason="no moco3d data")
+def test_grf_mot_takes_the_feet_and_components_from_the_grf_output(tmp_path, monkeypatch):
+    """grf.mot of a model whose ``grf`` output is each foot's force in N (the osim model's contact
+    spheres, ``ground_force_<foot>_v<c>``) holds those forces; runMaD's output (forces and
+    moments in BW) is read from its labels too; an output it cannot describe is a one-line error
+    naming the model and the output, and nothing is written."""
+    import dataclasses
+
+    import ocpkit
+    from ocpkit.errors import OcpkitError
+    from ocpkit_osim.export import export_opensim
+
+    sets = [str(MOCO3D / f"subject_walk_scaled_{s}.xml") for s in ("ContactGeometrySet", "ContactForceSet")]
+    model = ocpkit.load_model(
+        "osim", file=str(OSIM_MODELS / "gait2392_thelen2003muscle.osim"), extra=sets, muscles="none"
+    )
+    o = model.outputs["grf"]
+    assert o.unit == "N" and len(o.labels) == 6
+    sk, n = model.skeleton, 5
+    fk = sk.forward_kinematics(sk.q_default)
+    low = min(
+        float((fk[s.body][0] + fk[s.body][1] @ s.location)[1]) - s.radius for s in model.component("contact").spheres
+    )
+    x = model.neutral_state() + np.zeros((n, model.nx))
+    x[:, model.ctx.x(sk.coordinate_names)] = sk.q_default
+    x[:, model.ctx.x(["pelvis_ty"])[0]] = (
+        sk.q_default[sk.coordinate_names.index("pelvis_ty")] - low + np.linspace(-0.01, 0.05, n)
+    )
+    res = Result(
+        0, "solved", 1, 0.0, {}, 0.0, 0.0, 0.0, 0.0, x, np.zeros((n, model.nu)), np.zeros_like(x),
+        {"duration": 0.4}, model.state_names, model.control_names, np.zeros(1), task="gait2392",
+    )  # fmt: skip
+    files = export_opensim(res, model, tmp_path / "osim")
+    t, cols = _table(files["grf"])
+    y, _ = model.output("grf", res.x, res.xdot, res.u)
+    assert list(cols) == o.labels and len(t) == n  # the force of each foot, no CoP without a moment
+    for i, lab in enumerate(o.labels):
+        np.testing.assert_array_equal(cols[lab], y[:, i])
+    assert np.abs(y).max() > 10.0
+    # runMaD: forces and moments per foot in BW, scaled by the body weight
+    from ocpkit_osim.export import grf_layout
+
+    rm = ocpkit.load_model("runmad")
+    layout, scale = grf_layout(rm)
+    assert scale == rm.meta["body_weight"] and list(layout) == ["r", "l"]
+    assert layout["l"] == {"F": ["GRF_x_l", "GRF_y_l", "GRF_z_l"], "M": ["GRM_x_l", "GRM_y_l", "GRM_z_l"]}
+    # outputs grf.mot cannot describe
+    bad = {
+        "label 'contact_r_fx' is not a force": dataclasses.replace(o, labels=["contact_r_fx"] + o.labels[1:]),
+        "foot 'l' has force components \\['x', 'y'\\], not x, y and z": dataclasses.replace(o, labels=o.labels[:5]),
+        "label 'ground_force_r_vx' repeats": dataclasses.replace(o, labels=o.labels + ["ground_force_r_vx"]),
+        "unit 'lbf' is not N or BW": dataclasses.replace(o, unit="lbf"),
+    }
+    for i, (msg, out) in enumerate(bad.items()):
+        monkeypatch.setitem(model._outputs, "grf", out)
+        with pytest.raises(OcpkitError, match=f"^model '{model.name}', output 'grf': cannot write grf.mot: {msg}") as e:
+            export_opensim(res, model, tmp_path / f"bad{i}")
+        assert "\n" not in str(e.value) and not (tmp_path / f"bad{i}").exists()
+
+
 # --------------------------------------------------------------------------- figures
 def test_figures_exist_and_are_png(runs):
     out = runs["out"]
