@@ -444,7 +444,7 @@ def render_moco_3d_all(data: dict[str, Any]) -> str:
             a, b2 = legs[0], legs[-1]
             t += [
                 "",
-                f"{r['name'].split(',')[0]} ran in two legs: {a['iterations']} iterations "
+                f"{r['name'].removesuffix(', 2 legs')} ran in two legs: {a['iterations']} iterations "
                 f"({_mins(a['wall'])} wall, {_mins(a['cpu'])} CPU, stopped at its cap), then "
                 f"`--moco-resume` from the iterate it wrote, {b2['iterations']} iterations "
                 f"({_mins(b2['wall'])} wall, {_mins(b2['cpu'])} CPU, {'converged' if b2['success'] else 'not converged'}); "
