@@ -404,6 +404,13 @@ def main(argv=None) -> int:
         "solve wrote into --moco-dir), to continue a capped solve",
     )
     ap.add_argument(
+        "--moco-torque-solution",
+        metavar="FILE",
+        default=None,
+        help="with --studies muscle: start Moco's muscle-driven study from this torque-driven Moco solution "
+        "(e.g. DIR/moco_torque_solution.sto of an earlier run) instead of solving the torque-driven study first",
+    )
+    ap.add_argument(
         "--moco-prior",
         metavar="JSON",
         default=None,
@@ -429,7 +436,7 @@ def main(argv=None) -> int:
     if have_osim and not args.ocpkit_only:
         work = Path(args.moco_dir or tempfile.mkdtemp(prefix="moco3d-bench-"))
         work.mkdir(parents=True, exist_ok=True)
-        gfile = None
+        gfile = args.moco_torque_solution
         for s in studies:
             print(f"solving Moco {s}-driven tracking (max {args.moco_max_iter} iterations) ...", flush=True)
             r = run_moco(
