@@ -57,42 +57,6 @@ def _start_group(cmd: list[str]) -> subprocess.Popen:
     )
 
 
-def _ignore_sigint() -> None:
-    """In the child before exec: SIGINT ignored, as ``nohup`` or a background job of a
-    non-interactive shell starts a command."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def test_solve_started_with_sigint_ignored_keeps_ignoring_it(tmp_path):
-    """``ocpkit solve`` started with SIGINT ignored does not install its Ctrl-C handler (as the
-    forked multi-starts and side-by-side tasks of a pipeline keep the inherited SIG_IGN): SIGINT,
-    sent again and again from its first iteration on, does not stop the solve."""
-    out = tmp_path / "swingup"
-    cmd = [sys.executable, "-m", "ocpkit.cli", "solve", "pendulum-swingup", "--out", str(out)]
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, preexec_fn=_ignore_sigint)
-    err: list[str] = []
-    reader = threading.Thread(target=lambda: err.extend(p.stderr), daemon=True)
-    reader.start()
-    try:
-        t0 = time.time()
-        while not any("iter" in ln and "obj" in ln for ln in err) and p.poll() is None and time.time() - t0 < 600:
-            time.sleep(0.01)
-        sent = 0
-        while p.poll() is None and time.time() - t0 < 600:  # until it has finished (a busy machine: slowly)
-            p.send_signal(signal.SIGINT)
-            sent += 1
-            time.sleep(0.02)
-        p.wait(timeout=1)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    reader.join(timeout=5)
-    assert sent > 0, "".join(err)
-    assert p.returncode == 0, "".join(err)
-    meta = json.loads((out / "result.json").read_text())
-    assert meta["status"] == 0 and "interrupted" not in meta["message"]
-
-
 @pytest.mark.skipif(not (data_dir(must_exist=False) / "runmad").is_dir(), reason="no runMaD data")
 def test_ctrl_c_saves_iterate_and_exits_130(tmp_path):
     out = tmp_path / "standing"

@@ -37,8 +37,6 @@ class Terminated(KeyboardInterrupt):
 _last_signal: int | None = None
 #: folders created by :func:`ocpkit.results.ensure_writable_dir` during this command
 _created: list[Path] = []
-#: SIGINT was ignored when this command started (see :func:`sigint_is_ignored`)
-_sigint_ignored = False
 
 
 def note_signal(sig: int) -> None:
@@ -92,24 +90,15 @@ def sigterm_is_ours() -> bool:
     return signal.getsignal(signal.SIGTERM) is _on_sigterm
 
 
-def sigint_is_ignored() -> bool:
-    """True in an ``ocpkit`` command started with SIGINT ignored (an inherited ``SIG_IGN``:
-    ``nohup``, a background job of a non-interactive shell), and in the processes it forks.
-    A solve there leaves SIGINT ignored, as Python does (no KeyboardInterrupt) and with it the
-    forked multi-starts and side-by-side tasks."""
-    return _sigint_ignored
-
-
 def run_command(func: Callable[[list[str]], int], argv: list[str]) -> int:
     """Run ``func(argv)`` (which parses and dispatches) under the exit-code contract.
 
     ``--debug`` is taken out of ``argv`` before ``func`` sees it.
     """
-    global _last_signal, _sigint_ignored
+    global _last_signal
     debug = debug_enabled(argv)
     argv = [a for a in argv if a != "--debug"]
     _last_signal = None
-    _sigint_ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     _created.clear()
     from .results import mark_command_end, mark_command_start
 
@@ -169,7 +158,6 @@ def run_command(func: Callable[[list[str]], int], argv: list[str]) -> int:
         if code not in (OK, NOT_CONVERGED):
             _remove_empty_created()
         _created.clear()
-        _sigint_ignored = False
         mark_command_end()
         if old is not None:
             signal.signal(signal.SIGTERM, old)

@@ -219,8 +219,7 @@ def solve(
     handle_sigint : bool
         Ctrl-C stops IPOPT cleanly and returns the current iterate (status ``-100``); so does
         SIGTERM inside an ``ocpkit`` command (:func:`ocpkit.exits.sigterm_is_ours`;
-        :func:`ocpkit.exits.last_signal` tells which signal).  Not SIGINT in an ``ocpkit``
-        command started with SIGINT ignored (:func:`ocpkit.exits.sigint_is_ignored`).
+        :func:`ocpkit.exits.last_signal` tells which signal).
     watch : callable ``(iter, obj, inf_pr, inf_du, iterate)``, optional
         Called after every iteration; ``iterate()`` returns the current iterate as a Result
         (status 5), e.g. to start a dependent solve from it while this one goes on
@@ -296,11 +295,9 @@ def solve(
             interrupted["flag"], interrupted["signal"] = True, sig
             stop.set()
 
-        from .exits import sigint_is_ignored, sigterm_is_ours
+        from .exits import sigterm_is_ours
 
-        # an ocpkit command started with SIGINT ignored (nohup, a background job) keeps it so
-        sigs = () if sigint_is_ignored() else (signal.SIGINT,)
-        for sig in sigs + ((signal.SIGTERM,) if sigterm_is_ours() else ()):
+        for sig in (signal.SIGINT, signal.SIGTERM) if sigterm_is_ours() else (signal.SIGINT,):
             old[sig] = signal.signal(sig, _on_signal)
     try:
         if warm is not None:
