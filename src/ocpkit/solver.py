@@ -185,7 +185,11 @@ def warm_start_from(nlp: NLP, guess, task: str) -> dict | None:
     if not isinstance(guess, Result) or guess.multipliers is None or not task or guess.task != task:
         return None
     mp = guess.multipliers
-    if guess.z.shape != (nlp.n,) or np.shape(mp["g"]) != (nlp.m,) or np.shape(mp["x_L"]) != (nlp.n,):
+    if (
+        guess.z.shape != (nlp.n,)
+        or np.shape(mp["g"]) != (nlp.m,)
+        or not np.shape(mp["x_L"]) == np.shape(mp["x_U"]) == (nlp.n,)
+    ):
         return None
     if not (np.all(np.isfinite(mp["g"])) and np.isfinite(mp["mu"]) and mp["mu"] > 0):
         return None
@@ -325,8 +329,7 @@ def solve(
             zs = cb.last_z
     if status == 1 and "Invalid option" in msg:
         raise SolverError(msg)
-    last = cb.last_iterate if interrupted["flag"] or cb.last_z is not None else None
-    src = last if last is not None else info
+    src = cb.last_iterate if cb.last_iterate is not None else info  # (set only when a solve is stopped)
     multipliers = None
     if cb.mu is not None and all(src.get(k) is not None for k in ("mult_g", "mult_x_L", "mult_x_U")):
         multipliers = {
