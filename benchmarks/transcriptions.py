@@ -1,7 +1,8 @@
 """Transcriptions compared on the same task as the mesh is refined.
 
 For every transcription and number of mesh intervals N, solves the task (pendulum swing-up by
-default) and prints the objective, IPOPT iterations, wall time, the difference to the reference
+default) and prints the objective, IPOPT iterations, CPU and wall time of the solve (process CPU
+time, user + system: the figure to compare on a shared machine), the difference to the reference
 objective (the finest solution of all: the last transcription at the largest N) and the
 observed order of convergence log2(|ΔJ(N)| / |ΔJ(2N)|) between consecutive meshes.
 
@@ -24,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def solve_one(task_name: str, scheme: str, intervals: int, options: dict | None = None):
-    """Solve ``task_name`` with ``scheme`` on ``intervals`` mesh intervals; returns the Result and wall s."""
+    """Solve ``task_name`` with ``scheme`` on ``intervals`` mesh intervals; returns the Result, CPU s and wall s."""
     from ocpkit.solver import solve
     from ocpkit.task import load_task
 
@@ -40,9 +41,9 @@ def solve_one(task_name: str, scheme: str, intervals: int, options: dict | None 
         guess = reference_guess(task)
     opts = dict(task.solver_options, print_level=0)
     opts.update(options or {})
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     res = solve(task.problem, task.transcription, opts, guess=guess, handle_sigint=False)
-    return res, time.perf_counter() - t0
+    return res, time.process_time() - c0, time.perf_counter() - t0
 
 
 def main(argv=None) -> int:
@@ -58,27 +59,28 @@ def main(argv=None) -> int:
     rows = []
     for s in schemes:
         for n in meshes:
-            res, wall = solve_one(args.task, s, n, opts)
+            res, cpu, wall = solve_one(args.task, s, n, opts)
             rows.append(
                 {
                     "scheme": s,
                     "N": n,
                     "J": res.objective,
                     "iters": res.iterations,
+                    "cpu": cpu,
                     "wall": wall,
                     "ok": res.success,
                     "viol": res.constraint_violation,
                 }
             )
             print(
-                f"  {s:16s} N={n:4d}  J={res.objective:.10f}  {res.iterations:4d} it  {wall:6.2f} s"
+                f"  {s:16s} N={n:4d}  J={res.objective:.10f}  {res.iterations:4d} it  {cpu:6.2f} s CPU  {wall:6.2f} s"
                 f"  {'ok' if res.success else 'NOT CONVERGED'}",
                 flush=True,
             )
     ref = next(r for r in rows if r["scheme"] == schemes[-1] and r["N"] == meshes[-1])["J"]
     print(f"\ntask {args.task}; reference objective J* = {ref:.10f} ({schemes[-1]}, N = {meshes[-1]})\n")
     print(
-        f"{'scheme':16s} {'N':>5s} {'objective':>14s} {'iters':>6s} {'wall s':>7s} {'|J - J*|':>10s} {'order':>6s} ok"
+        f"{'scheme':16s} {'N':>5s} {'objective':>14s} {'iters':>6s} {'cpu s':>7s} {'wall s':>7s} {'|J - J*|':>10s} {'order':>6s} ok"
     )
     for s in schemes:
         prev = None
@@ -89,7 +91,7 @@ def main(argv=None) -> int:
             if prev is not None and prev > 0 and d > 0 and not last:
                 order = f"{math.log2(prev / d):6.2f}"
             print(
-                f"{s:16s} {r['N']:5d} {r['J']:14.10f} {r['iters']:6d} {r['wall']:7.2f} "
+                f"{s:16s} {r['N']:5d} {r['J']:14.10f} {r['iters']:6d} {r['cpu']:7.2f} {r['wall']:7.2f} "
                 f"{'—' if last else f'{d:10.2e}':>10s} {order:>6s} {'yes' if r['ok'] else 'no'}"
             )
             prev = d
