@@ -1,4 +1,5 @@
-"""Hermite–Simpson and Radau (LGR-3) collocation: derivatives, quadrature, convergence, task features."""
+"""Hermite–Simpson, Radau (LGR-3) and trapezoid collocation: derivatives, quadrature, convergence,
+task features, the trapezoid's scaled derivative variables."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from ocpkit.testing import check_nlp, run_checks, sample_point
 from ocpkit.variables import Variable
 
 NEW = ["hermite-simpson", "radau3"]
+WITH_TRAPEZOID = NEW + ["trapezoid"]
 QUIET = {"print_level": 0}
 
 
@@ -27,13 +29,14 @@ def swingup(scheme: str, intervals: int, **over):
 # -- derivatives -------------------------------------------------------------------------------
 
 
-def test_ocpkit_check_passes_for_both():
+def test_ocpkit_check_passes():
+    """`ocpkit check` of the transcriptions (pendulum, free duration)."""
     out = io.StringIO()
-    assert run_checks(NEW, samples=8, stream=out) == 0, out.getvalue()
-    assert out.getvalue().count("PASS") == 2
+    assert run_checks(WITH_TRAPEZOID, samples=8, stream=out) == 0, out.getvalue()
+    assert out.getvalue().count("PASS") == 3
 
 
-@pytest.mark.parametrize("scheme", NEW)
+@pytest.mark.parametrize("scheme", WITH_TRAPEZOID)
 def test_exact_jacobian_and_gradient_with_terms(scheme):
     """The whole NLP with point-aware terms (effort, regularisation, integral effort) and periodicity."""
     reg = ocpkit.plugins.registry()
@@ -161,6 +164,49 @@ def test_all_point_bounds_node_bounds_and_state_derivatives(scheme):
     np.testing.assert_allclose(r.xdot, r.points["xdot"][task.problem.layout.node_points])
 
 
+def test_trapezoid_stores_h_times_xdot():
+    """The trapezoid's derivative variables are δ_i = h·ẋ_i: the result's ẋ satisfies the model at
+    every node and the trapezoid rule, the NLP vector holds h·ẋ; the defect rows have the constant
+    entries −1, 1, −½, −½ in x_i, x_{i+1}, δ_i, δ_{i+1} and none in the duration, which enters
+    the dynamics rows instead (free duration)."""
+    import scipy.sparse as sp
+
+    task, r = swingup("trapezoid", 20)
+    assert r.success
+    lay, m = task.problem.layout, task.problem.model
+    h = r.params["duration"] / 20
+    f, _ = m.evaluate(r.x, r.xdot, r.u, jac=False)
+    assert np.max(np.abs(f)) < 1e-6
+    np.testing.assert_allclose(np.diff(r.x, axis=0), h * (r.xdot[:-1] + r.xdot[1:]) / 2, atol=1e-8)
+    np.testing.assert_allclose(r.z[lay.xdot], h * r.xdot, rtol=1e-12)
+    assert np.max(np.abs(r.xdot)) > 1.0  # ẋ and h·ẋ differ (h = 0.15)
+
+    prob = Problem(model=m, n_nodes=6, duration=Variable("duration", 0.5, 2.0, 1.0))
+    nlp = ocpkit.make("transcriptions", "trapezoid").assemble(prob)
+    lay = nlp.layout
+    z = sample_point(nlp, 0)
+    J = sp.csr_matrix((nlp.jacobian(z), nlp.jacobian_structure()), shape=(nlp.m, nlp.n)).toarray()
+    nd, nx, iT = 6 * m.nf, m.nx, lay.params["duration"]
+    assert nlp.m == nd + 5 * nx  # dynamics at the 6 nodes, then the 5 intervals' defects
+    D = J[nd:]
+    assert not D[:, iT].any()
+    for i in range(5):
+        rows = slice(i * nx, (i + 1) * nx)
+        for cols, v in ((lay.x[i], -1.0), (lay.x[i + 1], 1.0), (lay.xdot[i], -0.5), (lay.xdot[i + 1], -0.5)):
+            np.testing.assert_array_equal(D[rows][:, cols], v * np.eye(nx))
+    assert np.count_nonzero(D) == 5 * 4 * nx
+    # dynamics rows: ∂f/∂δ = (∂f/∂ẋ)/h and ∂f/∂T = −(∂f/∂ẋ)·ẋ/T, with ẋ = δ/h
+    T = z[iT]
+    hh = T / 5
+    xd = z[lay.xdot] / hh
+    _, Jm = m.evaluate(z[lay.x], xd, z[lay.u], jac=True)
+    for i in range(6):
+        Fxd = sp.csr_matrix((Jm[i], (m.pattern.rows, m.pattern.cols)), shape=(m.nf, m.nz)).toarray()[:, nx : 2 * nx]
+        rows = slice(i * m.nf, (i + 1) * m.nf)
+        np.testing.assert_allclose(J[rows][:, lay.xdot[i]], Fxd / hh, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(J[rows, iT], -Fxd @ xd[i] / T, rtol=1e-12, atol=1e-14)
+
+
 PERIODIC = {
     "parameters": [{"name": "speed", "value": 2 * math.pi / 3.0}],
     "constraints": [{"type": "periodic-translation", "options": {"translate": {"speed": ["theta"]}}}],
@@ -186,7 +232,7 @@ def periodic_backward_euler():
     return {n: _periodic("backward-euler", n) for n in (100, 200)}
 
 
-@pytest.mark.parametrize("scheme", NEW)
+@pytest.mark.parametrize("scheme", WITH_TRAPEZOID)
 def test_periodic_task(scheme, periodic_backward_euler):
     """From rest, one full turn per period back to rest (x_N = x_0 + T·(speed, 0), u_N = u_0):
     the scheme's optimum agrees with backward Euler's within backward Euler's discretisation
@@ -225,7 +271,7 @@ def test_guess_from_a_result_on_another_mesh(tmp_path):
         assert warm.iterations < cold.iterations
 
 
-@pytest.mark.parametrize("scheme", NEW)
+@pytest.mark.parametrize("scheme", WITH_TRAPEZOID)
 def test_tracking_places_the_data_at_the_point_times(scheme):
     """track-sto evaluates the reference at every point's time (nodes and interior points)."""
     from scipy.interpolate import make_interp_spline

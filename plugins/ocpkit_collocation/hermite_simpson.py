@@ -4,11 +4,12 @@ OpenSim Moco's default transcription (Hargraves & Paris 1987; Betts, *Practical 
 Optimal Control*, 2010, §4.6.3): on every mesh interval [t_i, t_{i+1}] of length h = T/N the
 states are a cubic Hermite polynomial; its midpoint value x_m and the midpoint control u_m are
 NLP variables ("separated" form).  Because the model is implicit, the state derivative ẋ_p at
-every mesh node and midpoint is an NLP variable too, and the model residual is imposed there:
+every mesh node and midpoint is an NLP variable too, stored scaled by the interval as
+δ_p = h·ẋ_p (:mod:`ocpkit_collocation.scaled`), and the model residual is imposed there:
 
-* dynamics at every point p (nodes and midpoints):  f(x_p, ẋ_p, u_p) = 0
-* Hermite interpolation:  x_m − (x_i + x_{i+1})/2 − h/8·(ẋ_i − ẋ_{i+1}) = 0
-* Simpson quadrature:     x_{i+1} − x_i − h/6·(ẋ_i + 4·ẋ_m + ẋ_{i+1}) = 0
+* dynamics at every point p (nodes and midpoints):  f(x_p, δ_p/h, u_p) = 0
+* Hermite interpolation:  x_m − (x_i + x_{i+1})/2 − (δ_i − δ_{i+1})/8 = 0
+* Simpson quadrature:     x_{i+1} − x_i − (δ_i + 4·δ_m + δ_{i+1})/6 = 0
 * (``interpolate_controls``, Moco's default) u_m − (u_i + u_{i+1})/2 = 0
 
 Integral terms use Simpson's weights h/6·(1, 4, 1) per interval (``Layout.weights``).
@@ -16,11 +17,11 @@ Integral terms use Simpson's weights h/6·(1, 4, 1) per interval (``Layout.weigh
 Variable order (N intervals, P = 2N + 1 points; point 2i is mesh node i, point 2i + 1 the
 midpoint of interval i; τ_p = p/(2N), t_p = τ_p·T)::
 
-    z = [ x_0 … x_{P−1} | u_0 … u_{P−1} | ẋ_0 … ẋ_{P−1} | duration, task parameters… ]
+    z = [ x_0 … x_{P−1} | u_0 … u_{P−1} | δ_0 … δ_{P−1} | duration, task parameters… ]
 
     x_p[j] → p·nx + j
     u_p[j] → P·nx + p·nu + j
-    ẋ_p[j] → P·(nx + nu) + p·nx + j
+    δ_p[j] → P·(nx + nu) + p·nx + j
     parameter k (0 = duration) → P·(2·nx + nu) + k
 
 and back: an index k < P·nx is state ``k % nx`` at point ``k // nx``; an index
@@ -45,8 +46,9 @@ import numpy as np
 
 from ocpkit.errors import TaskError
 from ocpkit.problem import Binding, Constraint, Layout, Problem
-from ocpkit.sparse import Merger, Pattern
-from ocpkit.transcription import Transcription
+from ocpkit.sparse import Pattern
+
+from .scaled import ScaledDerivatives, ScaledDynamics
 
 
 def simpson_weights(n_intervals: int) -> np.ndarray:
@@ -56,52 +58,6 @@ def simpson_weights(n_intervals: int) -> np.ndarray:
     w[2::2] += 1.0
     w[1::2] = 4.0
     return w / (6.0 * n_intervals)
-
-
-class _ScaledDynamics(Constraint):
-    """f(x_p, δ_p/h, u_p) = 0 at every point; local ``[x_p, δ_p, u_p, T]``, h = T/N."""
-
-    name = "dynamics"
-
-    def bind(self, problem: Problem) -> Binding:
-        lay, model = problem.layout, problem.model
-        nx, nu = model.nx, model.nu
-        P = model.pattern
-        ixd = (P.cols >= nx) & (P.cols < 2 * nx)
-        nl = 2 * nx + nu + 1
-        # model columns [x, ẋ, u] map onto local [x, δ, u]; every ẋ entry also depends on T
-        merger = Merger(
-            [Pattern(P.rows, P.cols, (model.nf, nl)), Pattern(P.rows[ixd], np.full(ixd.sum(), nl - 1), (model.nf, nl))]
-        )
-        idx = np.hstack([lay.xp, lay.xdotp, lay.up, np.full((lay.n_points, 1), lay.param("duration"))])
-        return Binding(
-            self,
-            idx,
-            pattern=merger.pattern,
-            model=model,
-            N=lay.n_nodes - 1,
-            merger=merger,
-            ixd=np.nonzero(ixd)[0],
-            xd_col=P.cols[ixd] - nx,
-        )
-
-    def row_names(self, binding):
-        return list(binding.model.residual_names)
-
-    def evaluate(self, binding, V: np.ndarray, jac: bool):
-        model = binding.model
-        nx, nu = model.nx, model.nu
-        T = V[:, -1:]
-        s = binding.N / T  # 1/h
-        xd = V[:, nx : 2 * nx] * s
-        f, J = model.evaluate(V[:, :nx], xd, V[:, 2 * nx : 2 * nx + nu], jac=jac)
-        if not jac:
-            return f, None
-        ixd = binding.ixd
-        Jxd = J[:, ixd]
-        J = np.array(J, float, copy=True)
-        J[:, ixd] = Jxd * s
-        return f, binding.merger.merge([J, -Jxd * xd[:, binding.xd_col] / T])
 
 
 class _HermiteSimpsonDefects(Constraint):
@@ -163,7 +119,7 @@ class _ControlMidpoints(Constraint):
         return r, np.hstack([-0.5 * one, one, -0.5 * one])
 
 
-class HermiteSimpson(Transcription):
+class HermiteSimpson(ScaledDerivatives):
     """Separated Hermite–Simpson collocation with ẋ variables at nodes and midpoints (Moco's default).
 
     Parameters
@@ -174,7 +130,6 @@ class HermiteSimpson(Transcription):
     """
 
     name = "hermite-simpson"
-    with_xdot = True
 
     def __init__(self, interpolate_controls: bool = True):
         self.interpolate_controls = bool(interpolate_controls)
@@ -195,18 +150,7 @@ class HermiteSimpson(Transcription):
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
         m = problem.model
-        out: list[Constraint] = [_ScaledDynamics(), _HermiteSimpsonDefects()]
+        out: list[Constraint] = [ScaledDynamics(), _HermiteSimpsonDefects()]
         if self.interpolate_controls and m.nu:
             out.append(_ControlMidpoints())
         return out
-
-    def _h(self, problem: Problem, z: np.ndarray) -> float:
-        return float(z[problem.layout.params["duration"]]) / (problem.n_nodes - 1)
-
-    def point_state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
-        """ẋ_p = δ_p / h at every point."""
-        return z[problem.layout.xdotp] / self._h(problem, z)
-
-    def derivative_guess(self, problem: Problem, z: np.ndarray) -> np.ndarray:
-        """δ_p = h·ẋ_p with ẋ_p from finite differences of the states (see the base class)."""
-        return super().derivative_guess(problem, z) * self._h(problem, z)

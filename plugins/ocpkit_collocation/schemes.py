@@ -14,6 +14,8 @@ from ocpkit.problem import Binding, Constraint, Problem
 from ocpkit.sparse import Merger, Pattern
 from ocpkit.transcription import Transcription
 
+from .scaled import ScaledDerivatives, ScaledDynamics
+
 
 class _DefectPlan:
     """The local pattern of a :class:`_LinearDefect` for one model, derived from its pattern."""
@@ -165,7 +167,7 @@ class _NodeDynamics(Constraint):
 
 
 class _TrapezoidDefect(Constraint):
-    """x_{i+1} − x_i − h/2·(ẋ_i + ẋ_{i+1}) = 0; local ``[x_i, x_{i+1}, ẋ_i, ẋ_{i+1}, T]``."""
+    """x_{i+1} − x_i − (δ_i + δ_{i+1})/2 = 0 with δ = h·ẋ; local ``[x_i, x_{i+1}, δ_i, δ_{i+1}]``."""
 
     name = "trapezoid-defect"
 
@@ -175,15 +177,12 @@ class _TrapezoidDefect(Constraint):
             raise TaskError(f"{self.name}: needs state-derivative variables and at least 2 nodes")
         nx = problem.model.nx
         e = np.arange(nx)
-        rows = np.tile(e, 5)
-        cols = np.concatenate([e, nx + e, 2 * nx + e, 3 * nx + e, np.full(nx, 4 * nx)])
-        T = np.full((lay.n_nodes - 1, 1), lay.param("duration"))
         return Binding(
             self,
-            np.hstack([lay.x[:-1], lay.x[1:], lay.xdot[:-1], lay.xdot[1:], T]),
-            pattern=Pattern(rows, cols, (nx, 4 * nx + 1)),
+            np.hstack([lay.x[:-1], lay.x[1:], lay.xdot[:-1], lay.xdot[1:]]),
+            pattern=Pattern(np.tile(e, 4), np.arange(4 * nx), (nx, 4 * nx)),
             nx=nx,
-            N=lay.n_nodes - 1,
+            J=np.repeat([-1.0, 1.0, -0.5, -0.5], nx),
             names=list(problem.model.state_names),
         )
 
@@ -192,30 +191,46 @@ class _TrapezoidDefect(Constraint):
 
     def evaluate(self, binding, V: np.ndarray, jac: bool):
         nx = binding.nx
-        N = binding.N
-        x0, x1, d0, d1, T = V[:, :nx], V[:, nx : 2 * nx], V[:, 2 * nx : 3 * nx], V[:, 3 * nx : 4 * nx], V[:, -1:]
-        h = T / N
-        r = x1 - x0 - 0.5 * h * (d0 + d1)
+        x0, x1, d0, d1 = (V[:, k * nx : (k + 1) * nx] for k in range(4))
+        r = x1 - x0 - 0.5 * (d0 + d1)
         if not jac:
             return r, None
-        one = np.ones_like(x0)
-        J = np.hstack([-one, one, -0.5 * h * one, -0.5 * h * one, -0.5 * (d0 + d1) / N])
-        return r, J
+        return r, np.broadcast_to(binding.J, (V.shape[0], binding.J.size)).copy()
 
 
-class Trapezoid(Transcription):
+class Trapezoid(ScaledDerivatives):
     """Implicit trapezoid: f(x_i, ẋ_i, u_i) = 0 at every node and x_{i+1} − x_i = h(ẋ_i + ẋ_{i+1})/2.
 
-    The state derivatives ẋ_i are extra decision variables (the layout's ``xdot`` block).
+    The state derivatives are extra decision variables, stored scaled by the interval as
+    δ_i = h·ẋ_i (h = T/N; :mod:`ocpkit_collocation.scaled`), so the constraints are
+    f(x_i, δ_i/h, u_i) = 0 at every node and x_{i+1} − x_i − (δ_i + δ_{i+1})/2 = 0 per interval.
+    Results report ẋ (:meth:`point_state_derivatives`).
+
+    Variable order (N intervals, N + 1 nodes; parameter 0 is the duration)::
+
+        z = [x_0 … x_N | u_0 … u_N | δ_0 … δ_N | duration, task parameters…]
+
+        x_i[j] → i·nx + j
+        u_i[j] → (N + 1)·nx + i·nu + j
+        δ_i[j] → (N + 1)·(nx + nu) + i·nx + j
+        parameter k → (N + 1)·(2·nx + nu) + k
+
+    Constraint rows (nf model residuals), followed by the task's constraints::
+
+        dynamics   f_r at node i                → i·nf + r                  ((N + 1)·nf rows)
+        defect of interval i, state j           → (N + 1)·nf + i·nx + j     (N·nx rows)
+
+    Back: a row r < (N + 1)·nf is residual ``r % nf`` at node ``r // nf``; a row below
+    (N + 1)·nf + N·nx is the defect of state ``(r − (N + 1)·nf) % nx`` on interval
+    ``(r − (N + 1)·nf) // nx`` (``Layout.locate``, ``NLP.locate_row``).
     """
 
     name = "trapezoid"
-    with_xdot = True
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
         if problem.n_nodes < 2:
             raise TaskError(f"trapezoid: needs at least 2 nodes; got {problem.n_nodes}")
-        return [_NodeDynamics(True), _TrapezoidDefect()]
+        return [ScaledDynamics(), _TrapezoidDefect()]
 
 
 class Static(Transcription):

@@ -46,7 +46,7 @@ class Layout:
     such as ``speed_x`` in declaration order).  The inverse, NLP index k → (block, point, column):
     k < P·nx gives ``("x", k // nx, k % nx)``; then ``("u", (k − P·nx) // nu, (k − P·nx) % nu)``;
     then ``("xdot", …)`` alike; then ``("param", None, name)`` — see :meth:`locate`.  A
-    transcription may store a scaled derivative in the ``xdot`` block (Hermite–Simpson: h·ẋ);
+    transcription may store a scaled derivative in the ``xdot`` block (trapezoid, Hermite–Simpson: h·ẋ);
     :meth:`ocpkit.Transcription.point_state_derivatives` returns ẋ itself.
 
     Attributes
