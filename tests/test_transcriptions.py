@@ -236,23 +236,32 @@ def periodic_backward_euler():
 def test_periodic_task(scheme, periodic_backward_euler):
     """From rest, one full turn per period back to rest (x_N = x_0 + T·(speed, 0), u_N = u_0):
     the scheme's optimum agrees with backward Euler's within backward Euler's discretisation
-    error (estimated by its change from 100 to 200 intervals, first order)."""
+    error (estimated by its change from 100 to 200 intervals, first order).  The high-order
+    schemes are mesh-converged at 20 intervals; the trapezoid (second order) at 40 intervals is
+    close to backward Euler's extrapolated limit, and closer than at 20."""
     J = _periodic(scheme, 20)
     be = periodic_backward_euler
     err200 = abs(be[100] - be[200])
     assert abs(J - be[200]) < 2.0 * err200
-    assert abs(J - _periodic(scheme, 40)) < 0.05 * err200  # and is itself mesh-converged
+    J40 = _periodic(scheme, 40)
+    if scheme == "trapezoid":
+        limit = 2.0 * be[200] - be[100]
+        assert abs(J40 - limit) < 0.25 * err200 < abs(J - limit)
+    else:
+        assert abs(J - J40) < 0.05 * err200  # and is itself mesh-converged
 
 
 def test_guess_from_a_result_on_another_mesh(tmp_path):
-    """A Hermite–Simpson result (saved, loaded) starts Radau and backward Euler on other meshes:
-    every point is interpolated at its own time, and the solves converge faster than from neutral."""
+    """A Hermite–Simpson result (saved, loaded) starts Radau, backward Euler and the trapezoid on
+    other meshes: every point is interpolated at its own time (the trapezoid's derivative
+    variables start at h·ẋ of the interpolated states), and the solves converge faster than from
+    neutral."""
     _, r = swingup("hermite-simpson", 20)
     r.save(tmp_path)
     loaded = ocpkit.results.Result.load(tmp_path)
     assert loaded.points is not None
     np.testing.assert_array_equal(loaded.points["x"], r.points["x"])
-    for scheme, n in (("radau3", 30), ("backward-euler", 120)):
+    for scheme, n in (("radau3", 30), ("backward-euler", 120), ("trapezoid", 40)):
         task = load_task("pendulum-swingup", overrides={"transcription": scheme, "nodes": n + 1})
         from ocpkit.transcription import NLP
 
@@ -262,6 +271,10 @@ def test_guess_from_a_result_on_another_mesh(tmp_path):
         t_old = loaded.points["tau"]
         want = np.interp(lay.tau, t_old, loaded.points["x"][:, 0])
         np.testing.assert_allclose(z[lay.xp[:, 0]], np.clip(want, nlp.lb[lay.xp[:, 0]], nlp.ub[lay.xp[:, 0]]))
+        if lay.xdotp is not None:
+            T = z[lay.params["duration"]]
+            xd = np.gradient(z[lay.xp], lay.times(T), axis=0, edge_order=2)
+            np.testing.assert_allclose(z[lay.xdotp], T / n * xd, rtol=1e-12, atol=1e-14)
         warm = solve(
             task.problem, task.transcription, dict(task.solver_options, **QUIET), guess=loaded, handle_sigint=False
         )
@@ -292,7 +305,7 @@ def test_tracking_places_the_data_at_the_point_times(scheme):
     np.testing.assert_allclose(b.qw[:, 0] / T, lay.weights, rtol=1e-12)
 
 
-@pytest.mark.parametrize("scheme", NEW)
+@pytest.mark.parametrize("scheme", WITH_TRAPEZOID)
 def test_moco2d_tracking_converges(scheme):
     """Moco's 2-D tracking problem on a coarse mesh (25 intervals) from Moco's guess: converged,
     symmetric, with every point's GRF tracked (the mesh refinement to 100 intervals is
@@ -310,6 +323,7 @@ def test_moco2d_tracking_converges(scheme):
     assert res.success, res.status
     assert res.constraint_violation < 1e-4
     assert res.extra["constraint_blocks"]["symmetry"] < 1e-6
-    assert res.points is not None and res.points["x"].shape[0] == task.problem.layout.n_points
+    if task.problem.layout.interior:
+        assert res.points is not None and res.points["x"].shape[0] == task.problem.layout.n_points
     assert 1.0 < res.objective < 2.0
     assert res.terms["state_tracking"]["value"] < 1.0 and res.terms["contact"]["value"] < 1.0
