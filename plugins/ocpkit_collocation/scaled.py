@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ocpkit.errors import TaskError
 from ocpkit.problem import Binding, Constraint, Problem
 from ocpkit.sparse import Merger, Pattern
 from ocpkit.transcription import Transcription
@@ -30,6 +31,8 @@ class ScaledDynamics(Constraint):
 
     def bind(self, problem: Problem) -> Binding:
         lay, model = problem.layout, problem.model
+        if lay is None or lay.xdotp is None:
+            raise TaskError(f"{self.name}: the layout has no state-derivative variables")
         nx, nu = model.nx, model.nu
         P = model.pattern
         ixd = (P.cols >= nx) & (P.cols < 2 * nx)
@@ -80,11 +83,15 @@ class ScaledDerivatives(Transcription):
 
     def interval(self, problem: Problem, z: np.ndarray) -> float:
         """The mesh interval h = T/N (s) of the NLP vector ``z``."""
-        return float(z[problem.layout.params["duration"]]) / (problem.n_nodes - 1)
+        lay = problem.layout
+        assert lay is not None  # set when the problem is assembled
+        return float(z[lay.params["duration"]]) / (problem.n_nodes - 1)
 
     def point_state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
         """ẋ_p = δ_p / h at every point ``(n_points, nx)``."""
-        return z[problem.layout.xdotp] / self.interval(problem, z)
+        lay = problem.layout
+        assert lay is not None and lay.xdotp is not None
+        return z[lay.xdotp] / self.interval(problem, z)
 
     def derivative_guess(self, problem: Problem, z: np.ndarray) -> np.ndarray:
         """δ_p = h·ẋ_p ``(n_points, nx)`` with ẋ_p from finite differences of the states (see the base class)."""

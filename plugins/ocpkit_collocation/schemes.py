@@ -173,7 +173,7 @@ class _TrapezoidDefect(Constraint):
 
     def bind(self, problem: Problem) -> Binding:
         lay = problem.layout
-        if lay.xdot is None or lay.n_nodes < 2:
+        if lay is None or lay.xdot is None or lay.n_nodes < 2:
             raise TaskError(f"{self.name}: needs state-derivative variables and at least 2 nodes")
         nx = problem.model.nx
         e = np.arange(nx)
