@@ -19,7 +19,7 @@ from ocpkit.model import NodeData, Output
 from ocpkit.sparse import Pattern
 
 from .component import GENERALIZED_FORCES
-from .cpaths import LANES_HEADER, POWER_TABLE_SOURCE, path_polynomial_source
+from .cpaths import kernel_source
 from .muscles import B_ACT, D1, D2, D3, D4, KPE, MIN_NORM_FIBER_LENGTH, DGFMuscles
 
 __all__ = ["CompiledDGFMuscles"]
@@ -43,131 +43,112 @@ int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, in
 int ocp_dgf_act(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac, double *f, double *J);
 """
 
-_HEADER = (
-    r"""
-#include <math.h>
-#include <stdint.h>
-#include <stdlib.h>
-#include <string.h>
-"""
-    + LANES_HEADER
-    + _CDEF
-    + POWER_TABLE_SOURCE
-)
-
-#: the kernel; the path functions ``ocp_dgf_lengths`` / ``ocp_dgf_hessian`` are generated per
-#: path set (:func:`ocpkit_osim.cpaths.path_polynomial_source`) and precede it
+#: the kernel; the path values of each node come from ``ocp_dgf_node``, generated per path set
+#: (:func:`ocpkit_osim.cpaths.kernel_source`)
 _KERNEL = r"""
 /* J per node: [∂τ/∂a (npairs) | ∂τ/∂q (nqq) | ∂τ/∂q̇ (nqq)] in the CompiledDGFMuscles pattern. */
 int ocp_dgf(const ocp_dgf_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
             double *tau, double *J, double *FT)
 {
-    const int nm = t->nm, nd = t->ndof, E = t->nexp, np = t->npairs, nt = t->ntriples;
+    const int nm = t->nm, nd = t->ndof, np = t->npairs, nt = t->ntriples;
     const int nJ = np + 2 * t->nqq;
-    const int nT = nd * E * 3;
-    vnd *T4 = aligned_alloc(sizeof(vnd), sizeof(vnd) * (size_t)(nT + nm + np + nt));
-    double *buf = malloc(sizeof(double) * (size_t)(2 * nm + 4 * np + nt + 11 * nm + 1));
-    if (!T4 || !buf || E > 16) { free(T4); free(buf); return -1; }
-    vnd *L4 = T4 + nT, *dL4 = L4 + nm, *d2L4 = dL4 + np;
-    double *L = buf, *V = L + nm, *dL = V + nm, *dV = dL + np, *d2L = dV + np;
-    double *F = d2L + nt, *Fa = F + nm, *FL = Fa + nm, *FV = FL + nm;
+    ocp_paths w;
+    double *buf = malloc(sizeof(double) * (size_t)(12 * nm + 3 * np + 1));
+    if (ocp_paths_init(&w, nd, t->nexp, nm, np, nt, jac, t->iq, t->lo, t->hi) || !buf) {
+        ocp_paths_free(&w);
+        free(buf);
+        return -1;
+    }
+    const double *L = w.L, *dL = w.dL, *d2L = w.d2L;
+    double *V = buf, *dV = V + nm;
+    double *F = dV + np, *Fa = F + nm, *FL = Fa + nm, *FV = FL + nm;
     double *ilm = FV + nm, *cs = ilm + nm, *lt = cs + nm, *vt = lt + nm, *xa = vt + nm, *fl = xa + nm, *dfl = fl + nm;
     double *A = dfl + nm, *B = A + np;
-    double *Td = (double *)T4;
-    for (int64_t i0 = 0; i0 < n; i0 += OCP_LANES) {
-        /* the power table of OCP_LANES nodes, their path polynomials, then node by node the rest */
-        const int nl = n - i0 < OCP_LANES ? (int)(n - i0) : OCP_LANES;
-        ocp_power_table(nd, E, t->iq, t->lo, t->hi, z, ldz, i0, nl, jac, Td);
-        ocp_dgf_lengths(T4, L4, dL4);
-        if (jac) ocp_dgf_hessian(T4, d2L4);
-        for (int l = 0; l < nl; ++l) {
-            const int64_t i = i0 + l;
-            const double *zi = z + i * ldz;
-            for (int m = 0; m < nm; ++m) L[m] = L4[m][l];
-            for (int p = 0; p < np; ++p) dL[p] = dL4[p][l];
-            if (jac) for (int k = 0; k < nt; ++k) d2L[k] = d2L4[k][l];
-            memset(V, 0, sizeof(double) * (size_t)nm);
-            for (int p = 0; p < np; ++p) V[t->pair_m[p]] += dL[p] * zi[t->iqd[t->pair_d[p]]];
-            if (jac) {
-                memset(dV, 0, sizeof(double) * (size_t)np);
-                for (int k = 0; k < nt; ++k) dV[t->tri_pa[k]] += d2L[k] * zi[t->iqd[t->tri_b[k]]];
-            }
-            /* muscles (ocpkit_osim.muscles.tendon_force), in three loops over the muscles whose
-               iterations are independent (the first vectorises; the calls of exp and log of
-               different muscles overlap): geometry, active force-length, the rest */
-            for (int m = 0; m < nm; ++m) {
-                /* reciprocals: 1/l_opt, 1/(v_max l_opt), 1/width scale precomputed */
-                const double w = t->w[m], la = L[m] - t->lts[m];
-                const double lm = sqrt(la * la + w * w), il = 1.0 / lm, c = la * il, l = lm * t->ilopt[m];
-                ilm[m] = il;
-                cs[m] = c;
-                lt[m] = l;
-                vt[m] = V[m] * c * t->vfac[m];
-                xa[m] = (l - 1.0) * t->iwscale[m] + 1.0;
-            }
-            for (int m = 0; m < nm; ++m) {
-                const double x = xa[m];
-                double f = 0.0, df = 0.0;
-                for (int g = 0; g < 3; ++g) {
-                    const double *b = t->bact + 4 * g;
-                    const double den = b[2] + b[3] * x, d = x - b[1], iden = 1.0 / den, id2 = iden * iden;
-                    const double gg = b[0] * exp(-0.5 * d * d * id2);
-                    f += gg;
-                    df += gg * (-d * id2 + d * d * b[3] * id2 * iden);
-                }
-                fl[m] = f;
-                dfl[m] = df * t->iwscale[m];
-            }
-            for (int m = 0; m < nm; ++m) {
-                const double a = zi[t->ia[m]], c = cs[m], v = vt[m], f = fl[m];
-                double fpe = 0.0, dfpe = 0.0;
-                if (t->passive[m] != 0.0) {
-                    const double e0 = t->e0[m], kpe = t->dfv[4];
-                    const double offp = exp(kpe * (t->dfv[5] - 1.0) / e0), denp = exp(kpe) - offp;
-                    const double ex = exp(kpe * (lt[m] - 1.0) / e0);
-                    fpe = (ex - offp) / denp;
-                    dfpe = ex * (kpe / e0) / denp;
-                }
-                const double y = t->dfv[1] * v + t->dfv[2], r = sqrt(y * y + 1.0);
-                const double fv = t->dfv[0] * log(y + r) + t->dfv[3];
-                const double beta = t->damping[m], Fi = t->Fiso[m];
-                const double nf = a * f * fv + fpe + beta * v;
-                F[m] = Fi * nf * c;
-                if (jac) {
-                    const double w = t->w[m], il = ilm[m], vf = t->vfac[m];
-                    const double dfv = t->dfv[0] * t->dfv[1] / r;
-                    const double dcos = w * w * il * il * il;
-                    const double dlt = c * t->ilopt[m], dvtL = V[m] * dcos * vf, dvtV = c * vf;
-                    const double dnfv = a * f * dfv + beta;
-                    const double dnfL = (a * dfl[m] * fv + dfpe) * dlt + dnfv * dvtL;
-                    Fa[m] = Fi * f * fv * c;
-                    FL[m] = Fi * (dnfL * c + nf * dcos);
-                    FV[m] = Fi * dnfv * dvtV * c;
-                }
-            }
-            double *ti = tau + i * nd;
-            memset(ti, 0, sizeof(double) * (size_t)nd);
-            for (int p = 0; p < np; ++p) ti[t->pair_d[p]] -= dL[p] * F[t->pair_m[p]];
-            if (FT) memcpy(FT + i * nm, F, sizeof(double) * (size_t)nm);
-            if (!jac) continue;
-            double *Ji = J + i * nJ, *Jq = Ji + np, *Jqd = Jq + t->nqq;
-            for (int p = 0; p < np; ++p) Ji[p] = -dL[p] * Fa[t->pair_m[p]];
-            memset(Jq, 0, sizeof(double) * (size_t)(2 * t->nqq));
-            /* per pair p of muscle m: ∂F_m/∂q along p (A) and ∂F_m/∂q̇ along p (B) */
-            for (int p = 0; p < np; ++p) {
-                const int m = t->pair_m[p];
-                A[p] = FL[m] * dL[p] + FV[m] * dV[p];
-                B[p] = FV[m] * dL[p];
-            }
-            for (int e = 0; e < t->ne; ++e) {
-                const int pa = t->e_pa[e], pb = t->e_pb[e], pos = t->e_pos[e];
-                Jq[pos] -= dL[pa] * A[pb];
-                Jqd[pos] -= dL[pa] * B[pb];
-            }
-            for (int k = 0; k < nt; ++k) Jq[t->tri_pos[k]] -= d2L[k] * F[t->tri_m[k]];
+    for (int64_t i = 0; i < n; ++i) {
+        /* node i's path values (ocp_dgf_node: OCP_LANES nodes at once) and lengthening speeds */
+        ocp_dgf_node(&w, z, ldz, n, i);
+        const double *zi = z + i * ldz;
+        memset(V, 0, sizeof(double) * (size_t)nm);
+        for (int p = 0; p < np; ++p) V[t->pair_m[p]] += dL[p] * zi[t->iqd[t->pair_d[p]]];
+        if (jac) {
+            memset(dV, 0, sizeof(double) * (size_t)np);
+            for (int k = 0; k < nt; ++k) dV[t->tri_pa[k]] += d2L[k] * zi[t->iqd[t->tri_b[k]]];
         }
+        /* muscles (ocpkit_osim.muscles.tendon_force), in three loops over the muscles whose
+           iterations are independent (the first vectorises; the calls of exp and log of
+           different muscles overlap): geometry, active force-length, the rest */
+        for (int m = 0; m < nm; ++m) {
+            /* reciprocals: 1/l_opt, 1/(v_max l_opt), 1/width scale precomputed */
+            const double w = t->w[m], la = L[m] - t->lts[m];
+            const double lm = sqrt(la * la + w * w), il = 1.0 / lm, c = la * il, l = lm * t->ilopt[m];
+            ilm[m] = il;
+            cs[m] = c;
+            lt[m] = l;
+            vt[m] = V[m] * c * t->vfac[m];
+            xa[m] = (l - 1.0) * t->iwscale[m] + 1.0;
+        }
+        for (int m = 0; m < nm; ++m) {
+            const double x = xa[m];
+            double f = 0.0, df = 0.0;
+            for (int g = 0; g < 3; ++g) {
+                const double *b = t->bact + 4 * g;
+                const double den = b[2] + b[3] * x, d = x - b[1], iden = 1.0 / den, id2 = iden * iden;
+                const double gg = b[0] * exp(-0.5 * d * d * id2);
+                f += gg;
+                df += gg * (-d * id2 + d * d * b[3] * id2 * iden);
+            }
+            fl[m] = f;
+            dfl[m] = df * t->iwscale[m];
+        }
+        for (int m = 0; m < nm; ++m) {
+            const double a = zi[t->ia[m]], c = cs[m], v = vt[m], f = fl[m];
+            double fpe = 0.0, dfpe = 0.0;
+            if (t->passive[m] != 0.0) {
+                const double e0 = t->e0[m], kpe = t->dfv[4];
+                const double offp = exp(kpe * (t->dfv[5] - 1.0) / e0), denp = exp(kpe) - offp;
+                const double ex = exp(kpe * (lt[m] - 1.0) / e0);
+                fpe = (ex - offp) / denp;
+                dfpe = ex * (kpe / e0) / denp;
+            }
+            const double y = t->dfv[1] * v + t->dfv[2], r = sqrt(y * y + 1.0);
+            const double fv = t->dfv[0] * log(y + r) + t->dfv[3];
+            const double beta = t->damping[m], Fi = t->Fiso[m];
+            const double nf = a * f * fv + fpe + beta * v;
+            F[m] = Fi * nf * c;
+            if (jac) {
+                const double w = t->w[m], il = ilm[m], vf = t->vfac[m];
+                const double dfv = t->dfv[0] * t->dfv[1] / r;
+                const double dcos = w * w * il * il * il;
+                const double dlt = c * t->ilopt[m], dvtL = V[m] * dcos * vf, dvtV = c * vf;
+                const double dnfv = a * f * dfv + beta;
+                const double dnfL = (a * dfl[m] * fv + dfpe) * dlt + dnfv * dvtL;
+                Fa[m] = Fi * f * fv * c;
+                FL[m] = Fi * (dnfL * c + nf * dcos);
+                FV[m] = Fi * dnfv * dvtV * c;
+            }
+        }
+        double *ti = tau + i * nd;
+        memset(ti, 0, sizeof(double) * (size_t)nd);
+        for (int p = 0; p < np; ++p) ti[t->pair_d[p]] -= dL[p] * F[t->pair_m[p]];
+        if (FT) memcpy(FT + i * nm, F, sizeof(double) * (size_t)nm);
+        if (!jac) continue;
+        double *Ji = J + i * nJ, *Jq = Ji + np, *Jqd = Jq + t->nqq;
+        for (int p = 0; p < np; ++p) Ji[p] = -dL[p] * Fa[t->pair_m[p]];
+        memset(Jq, 0, sizeof(double) * (size_t)(2 * t->nqq));
+        /* per pair p of muscle m: ∂F_m/∂q along p (A) and ∂F_m/∂q̇ along p (B) */
+        for (int p = 0; p < np; ++p) {
+            const int m = t->pair_m[p];
+            A[p] = FL[m] * dL[p] + FV[m] * dV[p];
+            B[p] = FV[m] * dL[p];
+        }
+        for (int e = 0; e < t->ne; ++e) {
+            const int pa = t->e_pa[e], pb = t->e_pb[e], pos = t->e_pos[e];
+            Jq[pos] -= dL[pa] * A[pb];
+            Jqd[pos] -= dL[pa] * B[pb];
+        }
+        for (int k = 0; k < nt; ++k) Jq[t->tri_pos[k]] -= d2L[k] * F[t->tri_m[k]];
     }
-    free(T4);
+    ocp_paths_free(&w);
     free(buf);
     return 0;
 }
@@ -221,7 +202,7 @@ class CompiledDGFMuscles(DGFMuscles):
         if E > 16:
             raise ValueError("polynomial exponents above 15 are not supported by the compiled kernel")
         self._jbuf = None  # reused Jacobian array of contribute()
-        source = _HEADER + path_polynomial_source(paths, "ocp_dgf") + _KERNEL
+        source = kernel_source(paths, "ocp_dgf", _CDEF, _KERNEL)
         self.ffi, self.lib = load_kernels("ocpdgf", source, _CDEF)
         pr, tr = paths.pairs, paths.triples
         pair_of = {(int(m), int(d)): k for k, (m, d) in enumerate(pr)}

@@ -12,14 +12,17 @@ products of one muscle share their common prefixes; a mixed second derivative is
 and stored to both ``(a, b)`` and ``(b, a)``.  Results equal the table sums up to rounding (the
 factors are multiplied in another order).
 
-The source depends on the paths, so it is compiled into the hash-keyed cache
+:func:`kernel_source` puts a muscle kernel's whole C source together: the headers, the power
+table, these polynomials and ``{prefix}_node``, which hands the kernel's loop over the nodes the
+path values of one node after the other (evaluated :data:`LANES` nodes at once).  The source
+depends on the paths, so it is compiled into the hash-keyed cache
 (:func:`ocpkit.cbuild.load_kernels`) once per path set.  The compiled muscles of the ``osim``
 model (:mod:`ocpkit_osim.cmuscles`) and of runMaD (:mod:`ocpkit_runmad.cmuscles`) both use it.
 """
 
 from __future__ import annotations
 
-__all__ = ["LANES", "LANES_HEADER", "POWER_TABLE_SOURCE", "path_polynomial_source"]
+__all__ = ["LANES", "LANES_HEADER", "POWER_TABLE_SOURCE", "kernel_source", "path_polynomial_source"]
 
 #: nodes per SIMD vector in the generated path code
 LANES = 4
@@ -56,6 +59,42 @@ static void ocp_power_table(int nd, int E, const int32_t *iq, const double *lo, 
             }
         }
     }
+}
+"""
+
+#: C of the node-by-node path values a muscle kernel works with: the workspace ``ocp_paths``
+#: (lane vectors of the power table and the path polynomials; ``L``, ``dL``, ``d2L`` of the
+#: current node), ``ocp_paths_init`` (−1: out of memory, or exponents above 15) and
+#: ``ocp_paths_free``
+PATH_WORKSPACE_SOURCE = r"""
+typedef struct {
+    int nd, E, nm, np, nt, jac;
+    const int32_t *iq;
+    const double *lo, *hi;
+    vnd *T4, *L4, *dL4, *d2L4;   /* power table (nd·E·3), L (nm), dL (np), d2L (nt): one node a lane */
+    double *L, *dL, *d2L;        /* the current node's lane of L4, dL4, d2L4 */
+} ocp_paths;
+
+static void ocp_paths_free(ocp_paths *w)
+{
+    free(w->T4);
+    free(w->L);
+    w->T4 = 0;
+    w->L = 0;
+}
+
+static int ocp_paths_init(ocp_paths *w, int nd, int E, int nm, int np, int nt, int jac, const int32_t *iq,
+                          const double *lo, const double *hi)
+{
+    const int ntab = nd * E * 3;
+    w->nd = nd, w->E = E, w->nm = nm, w->np = np, w->nt = nt, w->jac = jac;
+    w->iq = iq, w->lo = lo, w->hi = hi;
+    w->T4 = aligned_alloc(sizeof(vnd), sizeof(vnd) * (size_t)(ntab + nm + np + nt));
+    w->L = malloc(sizeof(double) * (size_t)(nm + np + nt + 1));
+    if (!w->T4 || !w->L || E > 16) { ocp_paths_free(w); return -1; }
+    w->L4 = w->T4 + ntab, w->dL4 = w->L4 + nm, w->d2L4 = w->dL4 + np;
+    w->dL = w->L + nm, w->d2L = w->dL + np;
+    return 0;
 }
 """
 
@@ -214,3 +253,64 @@ def path_polynomial_source(paths, prefix: str) -> str:
     src += _functions(f"{prefix}_lengths", "const vnd *restrict T, vnd *restrict L, vnd *restrict dL", first)
     src += _functions(f"{prefix}_hessian", "const vnd *restrict T, vnd *restrict d2L", second)
     return "\n".join(src) + "\n"
+
+
+def _node_source(prefix: str) -> str:
+    """C of ``{prefix}_node(w, z, ldz, n, i)``: node i's path values into ``w->L``, ``w->dL`` and
+    (with ``jac``) ``w->d2L``.  Nodes are visited in the order 0, 1, …, n − 1: at the first node
+    of each block of OCP_LANES the power table and the polynomials of the block are evaluated,
+    the other nodes of the block only read their lane."""
+    return rf"""
+static void {prefix}_node(ocp_paths *w, const double *z, int64_t ldz, int64_t n, int64_t i)
+{{
+    const int l = (int)(i % OCP_LANES);
+    if (l == 0) {{
+        const int nl = n - i < OCP_LANES ? (int)(n - i) : OCP_LANES;
+        ocp_power_table(w->nd, w->E, w->iq, w->lo, w->hi, z, ldz, i, nl, w->jac, (double *)w->T4);
+        {prefix}_lengths(w->T4, w->L4, w->dL4);
+        if (w->jac) {prefix}_hessian(w->T4, w->d2L4);
+    }}
+    for (int m = 0; m < w->nm; ++m) w->L[m] = w->L4[m][l];
+    for (int p = 0; p < w->np; ++p) w->dL[p] = w->dL4[p][l];
+    if (w->jac) for (int k = 0; k < w->nt; ++k) w->d2L[k] = w->d2L4[k][l];
+}}
+"""
+
+
+def kernel_source(paths, prefix: str, cdef: str, kernel: str) -> str:
+    """The whole C source of a compiled muscle kernel over the polynomial ``paths``.
+
+    Parameters
+    ----------
+    paths : ocpkit_runmad.muscles.MusclePaths
+        The polynomial paths.
+    prefix : str
+        Prefix of the generated static functions.
+    cdef : str
+        The kernel's C declarations (also given to cffi).
+    kernel : str
+        The kernel's C functions.  They may use, besides the headers ``math.h``, ``stdint.h``,
+        ``stdlib.h`` and ``string.h``: the workspace ``ocp_paths`` with ``ocp_paths_init`` /
+        ``ocp_paths_free`` (:data:`PATH_WORKSPACE_SOURCE`), and ``{prefix}_node(w, z, ldz, n,
+        i)``, which for the nodes i = 0, 1, …, n − 1 in turn (rows of ``z``, ``ldz`` apart)
+        leaves node i's lengths ``w->L`` (nmus,) m, first derivatives ``w->dL`` (npairs,) and,
+        with ``jac``, second derivatives ``w->d2L`` (ntriples,) on the ``pairs`` / ``triples``
+        of ``paths`` (:func:`path_polynomial_source`, :data:`LANES` nodes at once).
+
+    Returns
+    -------
+    str
+        C source for :func:`ocpkit.cbuild.load_kernels` (hash-keyed cache: one build per path
+        set).
+    """
+    head = "\n#include <math.h>\n#include <stdint.h>\n#include <stdlib.h>\n#include <string.h>\n"
+    return (
+        head
+        + LANES_HEADER
+        + cdef
+        + POWER_TABLE_SOURCE
+        + PATH_WORKSPACE_SOURCE
+        + path_polynomial_source(paths, prefix)
+        + _node_source(prefix)
+        + kernel
+    )

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocpkit.cbuild import load_kernels
-from ocpkit_osim.cpaths import LANES_HEADER, POWER_TABLE_SOURCE, path_polynomial_source
+from ocpkit_osim.cpaths import kernel_source
 
 from .muscles import CE_DAMPING, LAMBDA0, LAMBDA1, MomentJacobianPattern, MuscleParams, MusclePaths
 
@@ -42,134 +42,116 @@ int ocp_muscles(const ocp_mus_tables *t, int64_t n, const double *z, int64_t ldz
                 double *f, double *Jz, double *tau, double *Jtau, double *Fsee, double *Pce);
 """
 
-_HEADER = (
-    r"""
-#include <math.h>
-#include <stdint.h>
-#include <stdlib.h>
-#include <string.h>
-"""
-    + LANES_HEADER
-    + _CDEF
-    + POWER_TABLE_SOURCE
-)
-
-#: the kernel; the path functions ``ocp_mus_lengths`` / ``ocp_mus_hessian`` are generated per
-#: path set (:func:`ocpkit_osim.cpaths.path_polynomial_source`) and precede it
+#: the kernel; the path values of each node come from ``ocp_mus_node``, generated per path set
+#: (:func:`ocpkit_osim.cpaths.kernel_source`)
 _KERNEL = r"""
 static inline double pos_part(double x) { return x < 0.0 ? 0.0 : x; }   /* NaN stays NaN */
 
-/* Per OCP_LANES nodes: the power table ∂^order P(q_dof, p) (Nitschke et al. 2020) and the length
-   polynomials with their first and second derivatives (generated); per node the Hill model, then τ and its Jacobian.  Jz order: [∂fcon/∂s, ∂fcon/∂ṡ, ∂fcon/∂a,
+/* Per node: the path values (ocp_mus_node: the power table ∂^order P(q_dof, p) of Nitschke et al.
+   2020 and the generated length polynomials with their first and second derivatives, OCP_LANES
+   nodes at once), the Hill model, then τ and its Jacobian.  Jz order: [∂fcon/∂s, ∂fcon/∂ṡ, ∂fcon/∂a,
    ∂fcon/∂q (pairs), ∂fact/∂a, ∂fact/∂ȧ, ∂fact/∂u];  Jtau order: [∂τ/∂s (pairs), ∂τ/∂q (nq)]. */
 int ocp_muscles(const ocp_mus_tables *t, int64_t n, const double *z, int64_t ldz, int jac,
                 double *f, double *Jz, double *tau, double *Jtau, double *Fsee, double *Pce)
 {
-    const int nm = t->nm, nd = t->ndof, E = t->nexp, np = t->npairs, nt = t->ntriples;
-    const int ntab = nd * E * 3;
+    const int nm = t->nm, nd = t->ndof, np = t->npairs, nt = t->ntriples;
     const int nJz = 6 * nm + np, nJt = np + t->nq;
-    vnd *T4 = aligned_alloc(sizeof(vnd), sizeof(vnd) * (size_t)(ntab + nm + np + nt));
-    double *L = malloc(sizeof(double) * (size_t)(nm + np + nt + 4 * nm));
-    if (!T4 || !L || E > 16) { free(T4); free(L); return -1; }
-    vnd *L4 = T4 + ntab, *dL4 = L4 + nm, *d2L4 = dL4 + np;
-    double *dL = L + nm, *d2L = dL + np, *dFs = d2L + nt, *dFL = dFs + nm, *Fs = dFL + nm;
+    ocp_paths w;
+    double *dFs = malloc(sizeof(double) * (size_t)(4 * nm + 1));
+    if (ocp_paths_init(&w, nd, t->nexp, nm, np, nt, jac, t->iq, t->lo, t->hi) || !dFs) {
+        ocp_paths_free(&w);
+        free(dFs);
+        return -1;
+    }
+    const double *L = w.L, *dL = w.dL, *d2L = w.d2L;
+    double *dFL = dFs + nm, *Fs = dFL + nm;
     double *dfL = Fs + nm;   /* ∂f_con/∂L */
-    for (int64_t i0 = 0; i0 < n; i0 += OCP_LANES) {
-        /* power table and path polynomials of OCP_LANES nodes, then node by node the rest */
-        const int nl = n - i0 < OCP_LANES ? (int)(n - i0) : OCP_LANES;
-        ocp_power_table(nd, E, t->iq, t->lo, t->hi, z, ldz, i0, nl, jac, (double *)T4);
-        ocp_mus_lengths(T4, L4, dL4);
-        if (jac) ocp_mus_hessian(T4, d2L4);
-        for (int l = 0; l < nl; ++l) {
-            const int64_t i = i0 + l;
-            const double *zi = z + i * ldz;
-            for (int m = 0; m < nm; ++m) L[m] = L4[m][l];
-            for (int p = 0; p < np; ++p) dL[p] = dL4[p][l];
-            if (jac) for (int k = 0; k < nt; ++k) d2L[k] = d2L4[k][l];
-            /* Hill model (muscles.hill_residuals) */
-            double *fi = f + i * 2 * nm, *Ji = jac ? Jz + i * nJz : 0;
-            for (int m = 0; m < nm; ++m) {
-                const double s = zi[t->is[m]], sdot = zi[t->isd[m]], a = zi[t->ia[m]];
-                const double adot = zi[t->iad[m]], u = zi[t->iu[m]];
-                const double W = t->W[m], A = t->A[m], Vmax = t->Vmax[m], c3 = t->c3[m];
-                const double gmax = t->gmax[m], Fmax = t->Fmax[m], Lceopt = t->Lceopt[m];
-                const double b2 = t->b[m] * t->b[m];
-                const double Lp = sqrt(s * s + b2);
-                const int pen = t->pennated[m];
-                const double Lce = pen ? Lp : s;
-                const double cosphi = pen ? s / Lp : 1.0;
-                const double dcos_ds = pen ? b2 / pow(Lp, 3.0) : 0.0;
-                const double v = sdot * cosphi;
-                const double x = (Lce - 1.0) / W;
-                const double F1 = exp(-x * x);
-                const double dF1_dLce = -2.0 * x / W * F1;
-                const double lam = t->lambda0 + t->lambda1 * a;
-                const double Vl = lam * Vmax, c = lam * c3;
-                const int conc = v < 0.0;
-                const double den_c = Vl - v / A, den_e = v + c;
-                double F2, dF2_dv, dF2_da;
-                if (conc) {
-                    F2 = (Vl + v) / den_c;
-                    dF2_dv = Vl * (1.0 + 1.0 / A) / (den_c * den_c);
-                    dF2_da = -v * (1.0 + 1.0 / A) / (den_c * den_c) * (t->lambda1 * Vmax);
-                } else {
-                    F2 = (gmax * v + c) / den_e;
-                    dF2_dv = c * (gmax - 1.0) / (den_e * den_e);
-                    dF2_da = v * (1.0 - gmax) / (den_e * den_e) * (t->lambda1 * c3);
-                }
-                const double d = Lce - t->PEEslack[m];
-                const double dpos = pos_part(d);
-                const double F3 = t->k1PEE[m] * d + t->kPEE[m] * (dpos * dpos);
-                const double dF3_dLce = t->k1PEE[m] + 2.0 * t->kPEE[m] * dpos;
-                const double e = L[m] - s * Lceopt - t->Lslack[m];
-                const double epos = pos_part(e);
-                const double F4 = e / Fmax + t->kSEE[m] * (epos * epos);
-                const double dF4_de = 1.0 / Fmax + 2.0 * t->kSEE[m] * epos;
-                const double F5 = t->damping * sdot;
-                const double act = a * F1 * F2;
-                const double rate = u / t->Tact[m] + (1.0 - u) / t->Tdeact[m];
-                fi[m] = F4 - (act + F3) * cosphi - F5;
-                fi[nm + m] = adot - rate * (u - a);
-                Fs[m] = Fmax * F4;
-                Fsee[i * nm + m] = Fs[m];
-                Pce[i * nm + m] = -Fmax * act * v * Lceopt;
-                if (jac) {
-                    const double dF4_ds = -Lceopt * dF4_de;
-                    const double dLce_ds = cosphi;
-                    const double dact_ds = a * (dF1_dLce * dLce_ds * F2 + F1 * dF2_dv * sdot * dcos_ds);
-                    Ji[m] = dF4_ds - (dact_ds + dF3_dLce * dLce_ds) * cosphi - (act + F3) * dcos_ds;
-                    Ji[nm + m] = -a * F1 * dF2_dv * cosphi * cosphi - t->damping;
-                    Ji[2 * nm + m] = -(F1 * F2 + a * F1 * dF2_da) * cosphi;
-                    Ji[3 * nm + np + m] = rate;
-                    Ji[4 * nm + np + m] = 1.0;
-                    Ji[5 * nm + np + m] = -(1.0 / t->Tact[m] - 1.0 / t->Tdeact[m]) * (u - a) - rate;
-                    dFs[m] = Fmax * dF4_ds;
-                    dFL[m] = Fmax * dF4_de;
-                    dfL[m] = dF4_de;
-                }
+    for (int64_t i = 0; i < n; ++i) {
+        ocp_mus_node(&w, z, ldz, n, i);
+        const double *zi = z + i * ldz;
+        /* Hill model (muscles.hill_residuals) */
+        double *fi = f + i * 2 * nm, *Ji = jac ? Jz + i * nJz : 0;
+        for (int m = 0; m < nm; ++m) {
+            const double s = zi[t->is[m]], sdot = zi[t->isd[m]], a = zi[t->ia[m]];
+            const double adot = zi[t->iad[m]], u = zi[t->iu[m]];
+            const double W = t->W[m], A = t->A[m], Vmax = t->Vmax[m], c3 = t->c3[m];
+            const double gmax = t->gmax[m], Fmax = t->Fmax[m], Lceopt = t->Lceopt[m];
+            const double b2 = t->b[m] * t->b[m];
+            const double Lp = sqrt(s * s + b2);
+            const int pen = t->pennated[m];
+            const double Lce = pen ? Lp : s;
+            const double cosphi = pen ? s / Lp : 1.0;
+            const double dcos_ds = pen ? b2 / pow(Lp, 3.0) : 0.0;
+            const double v = sdot * cosphi;
+            const double x = (Lce - 1.0) / W;
+            const double F1 = exp(-x * x);
+            const double dF1_dLce = -2.0 * x / W * F1;
+            const double lam = t->lambda0 + t->lambda1 * a;
+            const double Vl = lam * Vmax, c = lam * c3;
+            const int conc = v < 0.0;
+            const double den_c = Vl - v / A, den_e = v + c;
+            double F2, dF2_dv, dF2_da;
+            if (conc) {
+                F2 = (Vl + v) / den_c;
+                dF2_dv = Vl * (1.0 + 1.0 / A) / (den_c * den_c);
+                dF2_da = -v * (1.0 + 1.0 / A) / (den_c * den_c) * (t->lambda1 * Vmax);
+            } else {
+                F2 = (gmax * v + c) / den_e;
+                dF2_dv = c * (gmax - 1.0) / (den_e * den_e);
+                dF2_da = v * (1.0 - gmax) / (den_e * den_e) * (t->lambda1 * c3);
             }
-            /* τ_j = Σ_pairs −∂L_m/∂q_j · F_SEE,m */
-            double *ti = tau + i * nd;
-            for (int j = 0; j < nd; ++j) ti[j] = 0.0;
-            for (int p = 0; p < np; ++p) ti[t->pair_d[p]] += -dL[p] * Fs[t->pair_m[p]];
-            if (!jac) continue;
-            double *Jt = Jtau + i * nJt;
-            for (int p = 0; p < np; ++p) {
-                Ji[3 * nm + p] = dfL[t->pair_m[p]] * dL[p];
-                Jt[p] = -dL[p] * dFs[t->pair_m[p]];
-            }
-            double *Jq = Jt + np;
-            for (int k = 0; k < t->nq; ++k) Jq[k] = 0.0;
-            for (int k = 0; k < t->ne; ++k) {
-                const int m = t->e_m[k];
-                double val = -dL[t->e_pj[k]] * dFL[m] * dL[t->e_pk[k]];
-                if (t->e_tri[k] >= 0) val -= d2L[t->e_tri[k]] * Fs[m];
-                Jq[t->e_pos[k]] += val;
+            const double d = Lce - t->PEEslack[m];
+            const double dpos = pos_part(d);
+            const double F3 = t->k1PEE[m] * d + t->kPEE[m] * (dpos * dpos);
+            const double dF3_dLce = t->k1PEE[m] + 2.0 * t->kPEE[m] * dpos;
+            const double e = L[m] - s * Lceopt - t->Lslack[m];
+            const double epos = pos_part(e);
+            const double F4 = e / Fmax + t->kSEE[m] * (epos * epos);
+            const double dF4_de = 1.0 / Fmax + 2.0 * t->kSEE[m] * epos;
+            const double F5 = t->damping * sdot;
+            const double act = a * F1 * F2;
+            const double rate = u / t->Tact[m] + (1.0 - u) / t->Tdeact[m];
+            fi[m] = F4 - (act + F3) * cosphi - F5;
+            fi[nm + m] = adot - rate * (u - a);
+            Fs[m] = Fmax * F4;
+            Fsee[i * nm + m] = Fs[m];
+            Pce[i * nm + m] = -Fmax * act * v * Lceopt;
+            if (jac) {
+                const double dF4_ds = -Lceopt * dF4_de;
+                const double dLce_ds = cosphi;
+                const double dact_ds = a * (dF1_dLce * dLce_ds * F2 + F1 * dF2_dv * sdot * dcos_ds);
+                Ji[m] = dF4_ds - (dact_ds + dF3_dLce * dLce_ds) * cosphi - (act + F3) * dcos_ds;
+                Ji[nm + m] = -a * F1 * dF2_dv * cosphi * cosphi - t->damping;
+                Ji[2 * nm + m] = -(F1 * F2 + a * F1 * dF2_da) * cosphi;
+                Ji[3 * nm + np + m] = rate;
+                Ji[4 * nm + np + m] = 1.0;
+                Ji[5 * nm + np + m] = -(1.0 / t->Tact[m] - 1.0 / t->Tdeact[m]) * (u - a) - rate;
+                dFs[m] = Fmax * dF4_ds;
+                dFL[m] = Fmax * dF4_de;
+                dfL[m] = dF4_de;
             }
         }
+        /* τ_j = Σ_pairs −∂L_m/∂q_j · F_SEE,m */
+        double *ti = tau + i * nd;
+        for (int j = 0; j < nd; ++j) ti[j] = 0.0;
+        for (int p = 0; p < np; ++p) ti[t->pair_d[p]] += -dL[p] * Fs[t->pair_m[p]];
+        if (!jac) continue;
+        double *Jt = Jtau + i * nJt;
+        for (int p = 0; p < np; ++p) {
+            Ji[3 * nm + p] = dfL[t->pair_m[p]] * dL[p];
+            Jt[p] = -dL[p] * dFs[t->pair_m[p]];
+        }
+        double *Jq = Jt + np;
+        for (int k = 0; k < t->nq; ++k) Jq[k] = 0.0;
+        for (int k = 0; k < t->ne; ++k) {
+            const int m = t->e_m[k];
+            double val = -dL[t->e_pj[k]] * dFL[m] * dL[t->e_pk[k]];
+            if (t->e_tri[k] >= 0) val -= d2L[t->e_tri[k]] * Fs[m];
+            Jq[t->e_pos[k]] += val;
+        }
     }
-    free(T4);
-    free(L);
+    ocp_paths_free(&w);
+    free(dFs);
     return 0;
 }
 """
@@ -236,7 +218,7 @@ class CompiledMuscles:
         E = paths._maxexp + 1
         if E > 16:
             raise ValueError("polynomial exponents above 15 are not supported by the compiled kernel")
-        source = _HEADER + path_polynomial_source(paths, "ocp_mus") + _KERNEL
+        source = kernel_source(paths, "ocp_mus", _CDEF, _KERNEL)
         self.ffi, self.lib = load_kernels("ocpmuscles", source, _CDEF)
         ffi = self.ffi
         self.nm, self.ndof, self.npairs = paths.nmus, paths.ndof, paths.npairs
