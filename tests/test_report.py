@@ -188,24 +188,21 @@ OSIM_MODELS = OSIM.parent.parent / "osim-models"
 MOCO3D = OSIM.parent.parent / "moco3d"
 
 
-@pytest.mark.skipif(not (MOCO3D / "subject_walk_scaled_ContactForceSet.xml").is_file(), reason="no moco3d data")
-def test_grf_mot_takes_the_feet_and_components_from_the_grf_output(tmp_path, monkeypatch):
-    """grf.mot of a model whose ``grf`` output is each foot's force in N (the osim model's contact
-    spheres, ``ground_force_<foot>_v<c>``) holds those forces; runMaD's output (forces and
-    moments in BW) is read from its labels too; an output it cannot describe is a one-line error
-    naming the model and the output, and nothing is written."""
-    import dataclasses
+NO_MOCO3D = pytest.mark.skipif(
+    not (MOCO3D / "subject_walk_scaled_ContactForceSet.xml").is_file(), reason="no moco3d data"
+)
 
+
+def _gait2392_on_the_ground():
+    """gait2392 with Moco's 3-D foot spheres (its ``grf`` output: each foot's force in N, no
+    moments) and a 5-node result of it standing in its default pose, sunk 1 cm into the ground
+    at the first node and 5 cm above it at the last."""
     import ocpkit
-    from ocpkit.errors import OcpkitError
-    from ocpkit_osim.export import export_opensim
 
     sets = [str(MOCO3D / f"subject_walk_scaled_{s}.xml") for s in ("ContactGeometrySet", "ContactForceSet")]
     model = ocpkit.load_model(
         "osim", file=str(OSIM_MODELS / "gait2392_thelen2003muscle.osim"), extra=sets, muscles="none"
     )
-    o = model.outputs["grf"]
-    assert o.unit == "N" and len(o.labels) == 6
     sk, n = model.skeleton, 5
     fk = sk.forward_kinematics(sk.q_default)
     low = min(
@@ -220,6 +217,25 @@ def test_grf_mot_takes_the_feet_and_components_from_the_grf_output(tmp_path, mon
         0, "solved", 1, 0.0, {}, 0.0, 0.0, 0.0, 0.0, x, np.zeros((n, model.nu)), np.zeros_like(x),
         {"duration": 0.4}, model.state_names, model.control_names, np.zeros(1), task="gait2392",
     )  # fmt: skip
+    return model, res
+
+
+@NO_MOCO3D
+def test_grf_mot_takes_the_feet_and_components_from_the_grf_output(tmp_path, monkeypatch):
+    """grf.mot of a model whose ``grf`` output is each foot's force in N (the osim model's contact
+    spheres, ``ground_force_<foot>_v<c>``) holds those forces; runMaD's output (forces and
+    moments in BW) is read from its labels too; an output it cannot describe is a one-line error
+    naming the model and the output, and nothing is written."""
+    import dataclasses
+
+    import ocpkit
+    from ocpkit.errors import OcpkitError
+    from ocpkit_osim.export import export_opensim
+
+    model, res = _gait2392_on_the_ground()
+    o = model.outputs["grf"]
+    assert o.unit == "N" and len(o.labels) == 6
+    n = res.n_nodes
     files = export_opensim(res, model, tmp_path / "osim")
     t, cols = _table(files["grf"])
     y, _ = model.output("grf", res.x, res.xdot, res.u)
@@ -246,6 +262,56 @@ def test_grf_mot_takes_the_feet_and_components_from_the_grf_output(tmp_path, mon
         with pytest.raises(OcpkitError, match=f"^model '{model.name}', output 'grf': cannot write grf.mot: {msg}") as e:
             export_opensim(res, model, tmp_path / f"bad{i}")
         assert "\n" not in str(e.value) and not (tmp_path / f"bad{i}").exists()
+
+
+@NO_MOCO3D
+def test_animation_draws_the_grf_of_an_output_of_forces_only(tmp_path):
+    """The animation reads the ``grf`` output as grf.mot does (``grf_layout``): the osim model's
+    contact spheres (forces in N, no moments) get an arrow per foot, the force in body weights
+    while F_y ≥ GRF_MIN (none elsewhere), from the ground below the centre of the foot's spheres,
+    not from a made-up centre of pressure; runMaD's arrows (forces and moments in BW) still
+    start at the centre of pressure."""
+    import ocpkit
+    from ocpkit_osim.animate import GRF_MIN, _grf_arrows, animate_skeleton
+
+    model, res = _gait2392_on_the_ground()
+    arrows = _grf_arrows(res, model)
+    assert arrows is not None and list(arrows) == ["r", "l"]
+    y, _ = model.output("grf", res.x, res.xdot, res.u)
+    labels, bw = model.outputs["grf"].labels, model.meta["body_weight"]
+    sk, con = model.skeleton, model.component("contact")
+    for foot, (p, F) in arrows.items():
+        want = y[:, [labels.index(f"ground_force_{foot}_v{c}") for c in "xyz"]] / bw
+        on = want[:, 1] >= GRF_MIN
+        assert on[0] and not on[-1]  # sunk into the ground at the first node, above it at the last
+        np.testing.assert_allclose(F[on], want[on], rtol=1e-12)
+        assert np.isnan(F[~on]).all()
+        spheres = [s for s in con.spheres if s.name in model.meta["feet"][foot]]
+        for i in range(res.n_nodes):
+            fk = sk.forward_kinematics(res.x[i, model.ctx.x(sk.coordinate_names)])
+            c = np.mean([fk[s.body][0] + fk[s.body][1] @ s.location for s in spheres], axis=0)
+            np.testing.assert_allclose(p[i], [c[0], 0.0, c[2]], rtol=0, atol=1e-12)
+    assert animate_skeleton(res, model, tmp_path / "g.gif", fps=10).read_bytes()[:3] == b"GIF"
+    # runMaD: the centre of pressure p = (M_z/F_y, 0, −M_x/F_y) of its forces and moments (BW)
+    from ocpkit.testing.sampling import sample_nodes
+
+    rm = ocpkit.load_model("runmad")
+    x, xd, u = sample_nodes(rm, 6, 1)  # contact-point forces and positions are states
+    x[4:, [i for i, nm in enumerate(rm.state_names) if nm.startswith("CP_") and nm[-3:-1] == "_F"]] = 0.0
+    r = Result(
+        0, "solved", 1, 0.0, {}, 0.0, 0.0, 0.0, 0.0, x, u, xd,
+        {"duration": 0.4}, rm.state_names, rm.control_names, np.zeros(1), task="standing", model="runmad",
+    )  # fmt: skip
+    y, _ = rm.output("grf", r.x, r.xdot, r.u)
+    labels = rm.outputs["grf"].labels
+    for foot, (p, F) in _grf_arrows(r, rm).items():
+        Fy, Mx, Mz = (y[:, labels.index(lab)] for lab in (f"GRF_y_{foot}", f"GRM_x_{foot}", f"GRM_z_{foot}"))
+        on = Fy >= GRF_MIN
+        assert on.any() and not on.all()
+        np.testing.assert_allclose(F[on, 1], Fy[on], rtol=1e-12)
+        cop = np.column_stack([Mz[on] / Fy[on], np.zeros(on.sum()), -Mx[on] / Fy[on]])
+        np.testing.assert_allclose(p[on], cop, rtol=1e-12)
+        assert np.isnan(F[~on]).all()
 
 
 # --------------------------------------------------------------------------- figures

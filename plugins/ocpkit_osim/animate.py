@@ -2,9 +2,12 @@
 Agg backend, nothing displayed), for any model with a ``skeleton`` (runMaD, moco2d, any .osim).
 
 Lines between body origins, parent → child, right side red, left blue; when the model has a
-``grf`` output, the ground reaction force of each foot as an arrow at its centre of pressure
-(0.5 m per body weight; CoP p = (M_z/F_y, 0, −M_x/F_y) from
-:func:`ocpkit_osim.export.ground_reactions`, drawn while F_y ≥ 0.05 BW).  One frame per node.
+``grf`` output, the ground reaction force of each foot as an arrow (0.5 m per body weight, drawn
+while F_y ≥ 0.05 BW), its feet and components read from the output's labels as for ``grf.mot``
+(:func:`ocpkit_osim.export.grf_layout`).  The arrow starts at the centre of pressure
+p = (M_z/F_y, 0, −M_x/F_y) of an output with moments (runMaD); an output of forces only (the
+``osim`` model's contact spheres) has no centre of pressure, and its arrow starts on the ground
+below the centre of the foot's contact spheres (:func:`_grf_arrows`).  One frame per node.
 ``.gif`` is written with ``PillowWriter``; ``.mp4`` with ``FFMpegWriter`` (needs ``ffmpeg`` on
 the PATH).  The file is written to a temporary file beside the target and renamed into place.
 The plugin's ``ocpkit_animation`` hook uses :func:`animate_skeleton` for such models.
@@ -104,26 +107,65 @@ def save_animation(anim, fig, out_path: Path, writer) -> Path:
 
 
 def _grf_arrows(result: Result, model) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
-    """side → (CoP (n, 3), force (n, 3)) in BW, ground frame; None without a ``grf`` output."""
+    """foot → (origin (n, 3) m, force (n, 3) BW) of each foot's GRF arrow, ground frame; None
+    without a ``grf`` output.
+
+    The feet and which labels are their force and moment components are read as for
+    ``grf.mot`` (:func:`ocpkit_osim.export.grf_layout`).  With moments about the ground origin
+    (runMaD) the arrow starts at the centre of pressure p = (M_z/F_y, 0, −M_x/F_y).  An output of
+    forces only (the ``osim`` model's contact spheres) gives no centre of pressure, and none is
+    made up: the arrow starts on the ground plane y = 0 below the mean centre of the foot's
+    contact spheres (``model.meta["feet"]``), i.e. under the foot, not where the force acts.
+    The force is NaN (no arrow) where F_y < ``GRF_MIN`` BW.
+
+    Raises
+    ------
+    OcpkitError
+        If :func:`~ocpkit_osim.export.grf_layout` cannot read the output, the model has no body
+        weight, or a foot of a forces-only output has no contact spheres.
+    """
     if "grf" not in getattr(model, "outputs", {}):
         return None
-    from .export import ground_reactions
+    from .export import grf_layout, ground_reactions
 
+    layout, scale = grf_layout(model)
+    bw = model.meta.get("body_weight")
+    if not bw:
+        raise OcpkitError(f"model {model.name!r}: no body_weight to draw its GRF in body weights")
     g = ground_reactions(result, model)
     out = {}
-    for s in ("r", "l"):
-        try:
-            F = np.column_stack([g[f"GRF_{c}_{s}"] for c in "xyz"])
-            M = np.column_stack([g[f"GRM_{c}_{s}"] for c in "xyz"])
-        except KeyError:
-            return None
-        p = np.zeros_like(F)
+    for foot, parts in layout.items():
+        F = scale / float(bw) * np.column_stack([g[lab] for lab in parts["F"]])
         ok = F[:, 1] >= GRF_MIN
-        p[ok, 0] = M[ok, 2] / F[ok, 1]
-        p[ok, 2] = -M[ok, 0] / F[ok, 1]
-        F = np.where(ok[:, None], F, np.nan)
-        out[s] = (p, F)
+        if "M" in parts:
+            M = scale / float(bw) * np.column_stack([g[lab] for lab in parts["M"]])
+            p = np.zeros_like(F)
+            p[ok, 0] = M[ok, 2] / F[ok, 1]
+            p[ok, 2] = -M[ok, 0] / F[ok, 1]
+        else:
+            p = _below_spheres(result, model, foot)
+        out[foot] = (p, np.where(ok[:, None], F, np.nan))
     return out
+
+
+def _below_spheres(result: Result, model, foot: str) -> np.ndarray:
+    """(n, 3) m: the point on the ground plane y = 0 below the mean centre of ``foot``'s contact
+    spheres (``model.meta["feet"]``, the ``contact`` component's spheres)."""
+    names = (model.meta.get("feet") or {}).get(foot)
+    comps = {c.name: c for c in getattr(model, "components", [])}
+    spheres = {s.name: s for s in getattr(comps.get("contact"), "spheres", [])}
+    if not names or any(nm not in spheres for nm in names):
+        raise OcpkitError(
+            f"model {model.name!r}, output 'grf': foot {foot!r} has a force but no moment and no contact "
+            "spheres: no point to draw its GRF arrow from"
+        )
+    sk = model.skeleton
+    O, R = sk.body_poses(coordinates(result, model))
+    ib = [list(sk.body_names).index(spheres[nm].body) for nm in names]
+    loc = np.array([spheres[nm].location for nm in names], float)  # (k, 3) in the bodies' frames
+    c = (O[:, ib] + np.einsum("nkij,kj->nki", R[:, ib], loc)).mean(axis=1)
+    c[:, 1] = 0.0
+    return c
 
 
 def _plot_coords(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -163,7 +205,8 @@ def _skeleton(result: Result, model, fps: int):
     joints = ax.plot([], [], [], "o", color="k", ms=2.0, **kw)[0]
     grf = {}
     if arrows is not None:
-        for s, col in (("r", RIGHT), ("l", LEFT)):
+        for s in arrows:  # a foot "r" or "…_r" red, "l" or "…_l" blue
+            col = side_colour(f"_{s}")
             grf[s] = (
                 ax.plot([], [], [], "-", color=col, lw=1.5, alpha=0.8, **kw)[0],
                 ax.plot([], [], [], "o", color=col, ms=3, **kw)[0],
@@ -181,7 +224,7 @@ def _skeleton(result: Result, model, fps: int):
             q = p[i] + GRF_SCALE * F[i]
             px, py, pz = _plot_coords(np.stack([p[i], q]))
             shaft.set_data_3d(px, py, pz)
-            tip.set_data_3d(px[:1], py[:1], pz[:1])  # the dot marks the CoP
+            tip.set_data_3d(px[:1], py[:1], pz[:1])  # the dot marks the arrow's origin
         title.set_text(
             f"{result.task or result.model}: t = {t[i]:.3f} s (node {i})" + ("; GRF 0.5 m/BW" if grf else "")
         )
