@@ -529,6 +529,27 @@ def test_paper_sections_are_only_for_the_papers_results(tmp_path):
     assert is_paper(variant)
 
 
+def test_paper_figures_are_only_for_the_papers_results(tmp_path):
+    """The paper's figures (hook ``ocpkit_result_files``) are drawn for a result of its own
+    problems, not for a runMaD result of a marker-tracking task (``is_paper``, as for its
+    report sections): one-node results of the standing tasks, in runMaD's neutral state."""
+    import ocpkit
+    from ocpkit_nitschke2020.plugin import ocpkit_result_files as paper_files
+
+    rm = ocpkit.load_model("runmad")
+    x = rm.neutral_state()[None]
+    for name in ("standing", "standing-marker", "standing-angle"):
+        res = _fake_result(name)
+        res.x, res.xdot, res.u = x, np.zeros_like(x), np.zeros((1, rm.nu))
+        res.state_names, res.control_names = list(rm.state_names), list(rm.control_names)
+        files = paper_files(result=res, folder=tmp_path / name)
+        if name == "standing":
+            assert [f.name for f in files] == ["stick.png", "activations.png"]
+            assert all(f.is_file() and f.stat().st_size > 5000 for f in files)
+        else:
+            assert files is None and not (tmp_path / name).exists()
+
+
 def test_report_of_empty_or_missing_folder_is_a_one_line_error(tmp_path):
     from ocpkit.errors import OcpkitError
     from ocpkit.report import write_report

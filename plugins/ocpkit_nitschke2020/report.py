@@ -1,12 +1,12 @@
 """The paper's result files (figures, data comparison) and report sections.
 
-:func:`result_files` (hook ``ocpkit_result_files``) draws, for each runMaD result, Figs 4–6:
-stick figures, the top view, joint angles and GRF against the data, activations; and writes
-``data_comparison.json`` (RMSE against each data set, :func:`ocpkit_nitschke2020.metrics.data_comparison`).
+:func:`result_files` (hook ``ocpkit_result_files``) draws, for each result of the paper's
+problems (:func:`is_paper`), Figs 4–6: stick figures, the top view, joint angles and GRF
+against the data, activations; and writes ``data_comparison.json`` (RMSE against each data set, :func:`ocpkit_nitschke2020.metrics.data_comparison`).
 Curved running is compared with the straight-running data it tracks *and* the curved-running
 data of the same motion (never tracked).  :func:`sections` (hook ``ocpkit_report_sections``)
 formats what those files and ``metrics.json`` hold for the results of the paper's problems
-(:func:`is_paper`; not, e.g., a marker-tracking result of runMaD); it computes nothing.
+(:func:`is_paper` again: not, e.g., a marker-tracking result of runMaD); it computes nothing.
 """
 
 from __future__ import annotations
@@ -68,7 +68,9 @@ def data_sets(res: Result) -> list[tuple[str, str]]:
 
 
 def result_files(res: Result, folder: Path) -> list[Path] | None:
-    if not is_runmad(res):
+    """The paper's figures and ``data_comparison.json`` of ``res`` in ``folder`` (see the module
+    docstring); None for a result that is not of the paper's problems (:func:`is_paper`)."""
+    if not is_paper(res):
         return None
     from . import figures as F
     from ocpkit.postprocess import model_for
@@ -80,8 +82,8 @@ def result_files(res: Result, folder: Path) -> list[Path] | None:
     if res.n_nodes > 1:
         files.append(F.top_view(res, model, figs / "top.png", radius=radius))
     # the paper's data only for a run that tracks a data file (or a result from before task_spec
-    # was recorded): a runMaD run tracking other data (e.g. a participant's markers) is not
-    # compared with the paper's straight- and curved-running data
+    # was recorded): standing, which tracks none, is not compared with the paper's straight- and
+    # curved-running data
     if res.n_nodes > 1 and (tracked_file(res.task_spec) or not res.task_spec):
         sets = data_sets(res)
         files += [
