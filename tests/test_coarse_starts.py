@@ -54,6 +54,30 @@ def test_distinct_results_skips_near_copies_failures_and_toes(tmp_path, solved):
     assert [r.objective for r in distinct_results(tmp_path, 2)] == [0.9, 1.0]
 
 
+def test_a_start_whose_excluding_metric_is_unknown_is_not_a_distinct_start(tmp_path, solved):
+    """A converged start whose excluding metric could not be computed (its metrics hook raised:
+    ``metrics_error``), was not recorded, or is None is not taken as a parent, and a warning
+    names the start and the metric; another plugin's failure does not matter when the metric
+    itself is known."""
+    _fake_multistart(tmp_path, solved, [(1.0, True, False), (1.2, True, False), (2.0, True, False), (5.0, True, False)])
+    ms = json.loads((tmp_path / "multistart.json").read_text())
+    runs = ms["runs"]
+    runs[0]["metrics"] = {}  # the plugin giving on_toes raised
+    runs[0]["metrics_error"] = "nitschke2020: ocpkit_result_metrics: ValueError: no contact"
+    runs[1]["metrics"] = {"on_toes": None}
+    runs[2]["metrics_error"] = "other: ocpkit_result_metrics: KeyError: 'x'"  # on_toes known: kept
+    (tmp_path / "multistart.json").write_text(json.dumps(ms))
+    with pytest.warns(UserWarning) as rec:
+        got = distinct_results(tmp_path, 3, exclude=["on_toes"])
+    assert [r.objective for r in got] == [2.0, 5.0]
+    msgs = [str(w.message) for w in rec]
+    assert len(msgs) == 2 and all(m.endswith("not taken as a distinct start") for m in msgs)
+    assert "start 000 (seed 0): metric 'on_toes' not recorded (metrics: nitschke2020: " in msgs[0]
+    assert "start 001 (seed 1): metric 'on_toes' is None, not true or false" in msgs[1]
+    # without the exclusion nothing is unknown and every start counts
+    assert [r.objective for r in distinct_results(tmp_path, 2)] == [1.0, 1.2]
+
+
 def test_distinct_results_finds_moved_folders(tmp_path, solved):
     _fake_multistart(tmp_path / "a", solved, [(1.0, True, False), (3.0, True, False)])
     (tmp_path / "a").rename(tmp_path / "b")

@@ -294,7 +294,10 @@ def distinct_results(folder: Path, k: int, min_ratio: float = 1.05, exclude=()) 
 
     ``folder`` holds ``multistart.json`` (see :func:`multistart`).  ``exclude``: metric names
     (:func:`ocpkit.postprocess.result_metrics`, recorded per start); a start for which one of
-    them is true is left out.  Each returned Result has ``extra["source"]`` = its folder.
+    them is true is left out, and so is a start for which one of them is unknown — not recorded
+    (e.g. the metrics hook raised: the row's ``metrics_error``), None, or not true or false —
+    with a warning naming the start and the metric.  Each returned Result has
+    ``extra["source"]`` = its folder.
     """
     folder = Path(folder)
     try:
@@ -302,11 +305,7 @@ def distinct_results(folder: Path, k: int, min_ratio: float = 1.05, exclude=()) 
     except FileNotFoundError:
         raise OcpkitError(f"{folder}: no multistart.json (not a multi-start result folder)") from None
     runs = sorted(
-        (
-            r
-            for r in summary.get("runs", [])
-            if r.get("success") and not any((r.get("metrics") or {}).get(m) is True for m in exclude)
-        ),
+        (r for r in summary.get("runs", []) if r.get("success") and not _excluded(folder, r, exclude)),
         key=lambda r: r["objective"],
     )
     picked: list[Result] = []
@@ -324,6 +323,30 @@ def distinct_results(folder: Path, k: int, min_ratio: float = 1.05, exclude=()) 
         picked.append(res)
         last = row["objective"]
     return picked
+
+
+def _excluded(folder: Path, row: dict, exclude) -> bool:
+    """Whether the metrics of a start's ``multistart.json`` row rule it out as a distinct start:
+    one of the ``exclude`` metrics is true, or one is unknown (then with a warning: a start
+    whose excluding metric could not be computed is not taken as a parent)."""
+    metrics = row.get("metrics") or {}
+    unknown = []
+    for m in exclude:
+        v = metrics.get(m)
+        if v is True:
+            return True
+        if v is not False:
+            unknown.append(f"{m!r} " + ("not recorded" if m not in metrics else f"is {v!r}, not true or false"))
+    if unknown:
+        why = f" (metrics: {row['metrics_error']})" if row.get("metrics_error") else ""
+        start = Path(str(row.get("folder", "?"))).name
+        warnings.warn(
+            f"{folder}: start {start} (seed {row.get('seed')}): metric {'; '.join(unknown)}{why}: "
+            "not taken as a distinct start",
+            stacklevel=3,
+        )
+        return True
+    return False
 
 
 def _warn_metrics(task_ref: str, i: int, row: dict) -> None:
