@@ -130,39 +130,28 @@ class Midpoint(Transcription):
 
 
 class _NodeDynamics(Constraint):
-    """f(x_i, ẋ_i, u_i) = 0 with ẋ_i a decision variable (or zero for :class:`Static`)."""
+    """f(x_i, 0, u_i) = 0 at every node: the model at rest (:class:`Static`, and constraints
+    built on it); local ``[x_i, u_i]``."""
 
-    def __init__(self, with_xdot: bool, name: str = "dynamics"):
-        self.with_xdot, self.name = bool(with_xdot), name
+    def __init__(self, name: str = "equilibrium"):
+        self.name = name
 
     def bind(self, problem: Problem) -> Binding:
         lay, model = problem.layout, problem.model
-        nx, nu = model.nx, model.nu
+        nx = model.nx
         P = model.pattern
-        if self.with_xdot:
-            if lay.xdot is None:
-                raise TaskError(f"{self.name}: the layout has no state-derivative variables")
-            pattern, keep = P, np.arange(P.nnz)  # local = [x, xdot, u] = z
-            idx = np.hstack([lay.x, lay.xdot, lay.u])
-        else:
-            k = (P.cols < nx) | (P.cols >= 2 * nx)
-            cols = np.where(P.cols[k] < nx, P.cols[k], P.cols[k] - nx)
-            pattern, keep = Pattern(P.rows[k], cols, (model.nf, nx + nu)), np.nonzero(k)[0]
-            idx = np.hstack([lay.x, lay.u])
-        return Binding(self, idx, pattern=pattern, model=model, keep=keep)
+        k = (P.cols < nx) | (P.cols >= 2 * nx)  # the model's ẋ columns are dropped
+        cols = np.where(P.cols[k] < nx, P.cols[k], P.cols[k] - nx)
+        pattern = Pattern(P.rows[k], cols, (model.nf, nx + model.nu))
+        return Binding(self, np.hstack([lay.x, lay.u]), pattern=pattern, model=model, keep=np.nonzero(k)[0])
 
     def row_names(self, binding):
         return list(binding.model.residual_names)
 
     def evaluate(self, binding, V: np.ndarray, jac: bool):
-        model = binding.model
-        nx = model.nx
+        nx = binding.model.nx
         x = V[:, :nx]
-        if self.with_xdot:
-            xd, u = V[:, nx : 2 * nx], V[:, 2 * nx :]
-        else:
-            xd, u = np.zeros_like(x), V[:, nx:]
-        f, J = model.evaluate(x, xd, u, jac=jac)
+        f, J = binding.model.evaluate(x, np.zeros_like(x), V[:, nx:], jac=jac)
         return f, (J[:, binding.keep] if jac else None)
 
 
@@ -240,7 +229,7 @@ class Static(Transcription):
     min_nodes = 1
 
     def dynamics(self, problem: Problem) -> list[Constraint]:
-        return [_NodeDynamics(False, "equilibrium")]
+        return [_NodeDynamics("equilibrium")]
 
     def state_derivatives(self, problem: Problem, z: np.ndarray) -> np.ndarray:
         return np.zeros_like(z[problem.layout.x])

@@ -81,7 +81,7 @@ class _OffsetEquilibrium(Constraint):
     def __init__(self, rows: np.ndarray, parameter: str):
         self.name = "equilibrium"
         self.rows, self.parameter = np.asarray(rows, int), parameter
-        self._static = _NodeDynamics(False, "equilibrium")
+        self._static = _NodeDynamics("equilibrium")
 
     def bind(self, problem: Problem) -> Binding:
         lay = problem.layout
