@@ -44,6 +44,12 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+#: s to wait for a started command to reach the state a test interrupts (iterating, starts
+#: forked): a liveness budget, generous because a loaded machine (a CI runner beside other
+#: jobs) can take minutes to load a model and fork; on an idle one it takes seconds
+START_WAIT = 300
+
+
 def _start_group(cmd: list[str]) -> subprocess.Popen:
     """``cmd`` as the leader of its own process group (as a terminal's foreground job), its
     stderr piped, with a default SIGINT."""
@@ -70,7 +76,7 @@ def test_ctrl_c_saves_iterate_and_exits_130(tmp_path):
     # wait until IPOPT iterates (progress lines on stderr), then interrupt
     t0 = time.time()
     seen = False
-    while time.time() - t0 < 120:
+    while time.time() - t0 < START_WAIT:
         line = p.stderr.readline()
         if "iter" in line and "obj" in line:
             seen = True
@@ -123,7 +129,7 @@ def test_ctrl_c_during_forked_standing_batch_exits_130_and_resumes(tmp_path):
     p = _start_group(cmd)
     try:
         t0 = time.time()
-        while time.time() - t0 < 120 and len(_group_pids(p.pid)) < 3:  # the parent and two starts
+        while time.time() - t0 < START_WAIT and len(_group_pids(p.pid)) < 3:  # the parent and two starts
             assert p.poll() is None, p.stderr.read()
             time.sleep(0.2)
         assert len(_group_pids(p.pid)) >= 3, "the batch's starts never ran"
@@ -176,7 +182,7 @@ def test_ctrl_c_to_the_parent_stops_both_concurrent_curved_solves_and_saves_them
     try:
         t0 = time.time()
         iterating = lambda name: any(ln.startswith(f"[{name}] iter") for ln in list(lines))
-        while time.time() - t0 < 180 and not (iterating("curved-running") and iterating("curved-running-clear")):
+        while time.time() - t0 < START_WAIT and not (iterating("curved-running") and iterating("curved-running-clear")):
             assert p.poll() is None, "".join(lines)
             time.sleep(0.2)
         assert iterating("curved-running") and iterating("curved-running-clear"), "".join(lines)
