@@ -44,13 +44,19 @@ def test_the_pipeline_file_holds_the_eight_simulations(capsys):
     assert main(["run", "--list"]) == 0
     assert "markertracking" in capsys.readouterr().out
     pl = load_pipeline(find_pipeline("markertracking"))
-    assert pl.report and tuple(pl.names()) == SIMULATIONS
+    assert pl.report and sorted(pl.names()) == sorted(SIMULATIONS)
+    # the six motions are one stage, longest first (a pool of one solve per CPU)
     assert [[t.name for t in st] for st in pl.stages()] == [
         ["standing-marker"],
         ["standing-angle"],
-        ["straight-running-marker", "straight-running-angle"],
-        ["curved-running-marker", "curved-running-angle"],
-        ["vcut-marker", "vcut-angle"],
+        [
+            "straight-running-marker",
+            "vcut-marker",
+            "vcut-angle",
+            "curved-running-marker",
+            "straight-running-angle",
+            "curved-running-angle",
+        ],
     ]
     for t in pl.tasks:
         if t.name in STANDING:

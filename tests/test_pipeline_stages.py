@@ -144,3 +144,37 @@ def test_solve_together_stops_the_other_solves_when_one_raises(tmp_path):
         solve_together(tmp_path, [("moco2d-tracking", "seed"), ("pendulum-swingup", "missing")], quiet=True)
     got = Result.load(tmp_path / "moco2d-tracking")  # solved for ≈ 10 s when left alone
     assert got.status == -100 and got.iterations < seed.iterations
+
+
+def test_solve_together_runs_at_most_max_workers_solves_at_a_time(tmp_path, monkeypatch):
+    """A stage with more tasks than workers is a pool: the solves run ``max_workers`` at a time,
+    the others wait and start as solves end, and every task gets its result."""
+    import ocpkit.pipeline as pipeline
+    from ocpkit.forking import ForkExecutor
+
+    most: list[int] = []
+
+    class Counting(ForkExecutor):
+        def _start_more(self):
+            super()._start_more()
+            with self._lock:
+                most.append(len(self._running))
+
+    monkeypatch.setattr(pipeline, "ForkExecutor", Counting)
+    names = ["double-integrator", "pendulum-swingup", "moco2d-tracking"]
+    rows = solve_together(tmp_path, [(n, None) for n in names], quiet=True, max_workers=2)
+    assert set(rows) == set(names) and all(rows[n]["success"] for n in names)
+    assert max(most) == 2
+
+
+def test_solve_together_does_not_start_the_waiting_solves_after_a_failure(tmp_path):
+    """With one worker, a failing first solve leaves the solve waiting behind it unstarted (no
+    result written), rather than running it after the stage has already failed."""
+    from ocpkit.errors import OcpkitError
+
+    assert run_task(load_task("double-integrator"), tmp_path / "di0", quiet=True).success
+    with pytest.raises(OcpkitError, match="pendulum-swingup: needs the result of missing"):
+        solve_together(
+            tmp_path, [("pendulum-swingup", "missing"), ("double-integrator", "di0")], quiet=True, max_workers=1
+        )
+    assert not (tmp_path / "double-integrator").exists()

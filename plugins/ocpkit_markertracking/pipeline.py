@@ -3,8 +3,9 @@
 
 1. ``standing-marker`` and ``standing-angle``: best of ``starts`` random starts each (N-pose).
 2. For each motion (straight running, curved running, v-cut): ``<motion>-marker`` from
-   ``standing-marker`` and ``<motion>-angle`` from ``standing-angle``, the two side by side;
-   each motion model carries its standing solution's contact-point offset (the pipeline's
+   ``standing-marker`` and ``<motion>-angle`` from ``standing-angle``; the six are one stage,
+   solved side by side one per CPU at a time, longest first (the file's order); each motion
+   model carries its standing solution's contact-point offset (the pipeline's
    ``from_params``: parameter ``cp_offset`` → model option ``cp_offset``) and starts from the
    guess the pipeline names (``from_guess``, see :data:`GUESSES`).
 3. The report (``report = true``): per simulation ``metrics.json`` (RMSE against markers, GRF,

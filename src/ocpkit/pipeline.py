@@ -5,7 +5,7 @@ validates a file into a :class:`Pipeline`; :func:`run_pipeline` solves it into `
 
 * tasks in file order, grouped into *stages* (:meth:`Pipeline.stages`): one task, or
   consecutive tasks of one ``group``, solved side by side in forked processes
-  (:func:`solve_together`) on two or more CPUs;
+  (:func:`solve_together`) on two or more CPUs, at most one per CPU at a time;
 * a task with ``starts`` is a multi-start batch (:func:`ocpkit.run.multistart`); a task
   starting ``from`` it may take several *distinct* of its solutions for its coarse stage;
 * a task with ``early`` starts from its parent's settled iterate while the parent is still
@@ -29,6 +29,7 @@ import signal
 import sys
 import time
 import tomllib
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -709,10 +710,12 @@ def solve_together(
     executor: ForkExecutor | None = None,
     excludes: dict[str, list] | None = None,
     label: str = "pipeline",
+    max_workers: int | None = None,
 ) -> dict[str, dict]:
     """Solve the pipeline tasks ``jobs`` (``(task, parent)`` pairs, independent of each other; a
-    task given by name is that registered task) at once, each in its own forked process
-    (:class:`~ocpkit.forking.ForkExecutor`).
+    task given by name is that registered task) side by side, each in its own forked process
+    (:class:`~ocpkit.forking.ForkExecutor`), at most ``max_workers`` at a time (default: one per
+    CPU); the others wait in the order given and start as solves end.
 
     Returns ``{name: {"status", "success", "message", "iterations", "wall_time"}}``.  On Ctrl-C
     every solve stops after its current iteration and saves its iterate (status ``-100``), as a
@@ -726,25 +729,36 @@ def solve_together(
     ``running`` (``{name: future}``) are solves already started in ``executor`` (an
     :class:`EarlyStart`'s); ``jobs`` are then submitted to the same executor and all are waited
     for together.  ``excludes``: ``{parent: metric names}`` (a multi-start parent's ``exclude``).
+    On Ctrl-C or a failure the solves still waiting are not started (a later ``--resume`` solves
+    them).
     """
     running = dict(running or {})
     excludes = excludes or {}
     pairs = [(_as_task(t), p) for t, p in jobs]
-    ex = executor if executor is not None else ForkExecutor(max_workers=len(pairs) + len(running))
+    cap = max(1, max_workers or os.cpu_count() or 1)
+    ex = executor if executor is not None else ForkExecutor(max_workers=min(len(pairs) + len(running), cap))
     done: dict[str, dict] = {}
     interrupted = False
     failed: BaseException | None = None
     bg: dict = {}
-    try:
-        futs = {
-            ex.submit(
+    waiting = deque(pairs)  # submitted here as solves end, so none starts once the stage stops
+    futs: dict[cf.Future, str] = {f: n for n, f in running.items()}
+    pending = set(futs)
+
+    def start_more() -> None:
+        nonlocal bg
+        while waiting and len(pending) < cap:
+            t, p = waiting.popleft()
+            f = ex.submit(
                 _task_child, str(out), t, p, quiet, continuation, excludes.get(p) if p is not None else None, label
-            ): t.name
-            for t, p in pairs
-        }
-        futs.update({f: n for n, f in running.items()})
-        bg = {job[0]: ex.submit(*job[1:]) for job in background}  # queued behind the solves
-        pending = set(futs)
+            )
+            futs[f] = t.name
+            pending.add(f)
+        if not waiting and background and not bg:
+            bg = {job[0]: ex.submit(*job[1:]) for job in background}  # queued behind the solves
+
+    try:
+        start_more()
         while pending:
             stopping = interrupted or failed is not None
             try:
@@ -759,10 +773,14 @@ def solve_together(
                     done[futs[f]] = f.result()
                 except BaseException as exc:  # stop the others; they save their iterates
                     failed = failed or exc
-            if (interrupted or failed is not None) and pending:
-                # repeated every second until each solve has seen one: a child still loading
-                # its task ignores SIGINT (see _task_child)
-                ex.send_signal(signal.SIGINT)
+            if interrupted or failed is not None:
+                waiting.clear()  # the solves not started yet are not started
+                if pending:
+                    # repeated every second until each solve has seen one: a child still loading
+                    # its task ignores SIGINT (see _task_child)
+                    ex.send_signal(signal.SIGINT)
+            else:
+                start_more()
         if failed is not None:
             raise failed
         if interrupted:
@@ -895,6 +913,7 @@ def run_pipeline(
         if running or (len(todo) > 1 and cpus > 1):
             print(
                 f"[{label}] {' and '.join(names)} at once"
+                + (f", at most {cpus} at a time" if len(names) > cpus else "")
                 + (f" ({', '.join(running)} already started)" if running else "")
                 + " …",
                 file=stream,
