@@ -15,7 +15,8 @@ feet in N) and the wall-time ratio.
 
     .venv/bin/python benchmarks/moco_3d.py [--ocpkit-only] [--moco-only]
         [--studies torque,muscle] [--moco-max-iter N] [--moco-threads N] [--transcription radau3]
-        [--moco-dir DIR] [--moco-resume DIR/moco_torque_solution.sto --moco-prior JSON] [--json FILE]
+        [--moco-dir DIR] [--moco-resume DIR/moco_torque_solution.sto --moco-prior JSON]
+        [--moco-output-interval N] [--json FILE]
 
 Moco may run for hours on a small machine; ``--moco-max-iter`` caps its iterations (a capped
 solve is reported as not converged, with the figures it reached, and its ratio is then a lower
@@ -24,7 +25,9 @@ one per core; ocpkit's solve is one process on one core).  A capped solve can be
 ``--moco-resume`` starts the first study from the solution file it wrote into ``--moco-dir``,
 and ``--moco-prior`` (its ``--json`` figures, or report.py's data file) makes the printed row
 the sum of both legs.  Moco writes its files into ``--moco-dir`` (default: a temporary
-folder), not into the repository.
+folder), not into the repository; ``--moco-output-interval N`` makes it write its iterate there
+every N iterations too.  Deleting the ``delete_this_to_stop_optimization*.txt`` file Moco puts
+there stops its solve at the next iteration, which then is reported like a capped one.
 """
 
 from __future__ import annotations
@@ -123,11 +126,14 @@ def run_moco(
     guess_file: str | None = None,
     threads: int | None = None,
     resume: str | None = None,
+    output_interval: int = 0,
 ) -> dict:
     """Moco's solve of one study ('torque' or 'muscle'); returns the figures.
 
     ``resume``: a Moco solution file of this same study (e.g. the ``moco_<study>_solution.sto``
     a capped solve wrote) to start from, states and controls as they are.
+    ``output_interval``: Moco's ``output_interval``; > 0 writes the iterate into ``work`` every
+    so many iterations (Moco's own file names), so a long solve leaves its progress on disk.
     """
     import opensim as osim
 
@@ -228,6 +234,8 @@ def run_moco(
         solver.set_optim_max_iterations(int(max_iter))
         if threads is not None:  # Moco's `parallel`: 0 serial, 1 one thread per core, N > 1 N threads
             solver.set_parallel(0 if threads == 1 else int(threads))
+        if output_interval > 0:
+            solver.set_output_interval(int(output_interval))
         solver.resetProblem(problem)
         guess = solver.createGuess()
         if resume:
@@ -421,6 +429,14 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--moco-threads", type=int, default=None, help="threads of Moco's parallel evaluation (default: one per core)"
     )
+    ap.add_argument(
+        "--moco-output-interval",
+        type=int,
+        default=0,
+        metavar="N",
+        help="write Moco's iterate into --moco-dir every N iterations (Moco's output_interval; default 0: "
+        "only the solution at the end)",
+    )
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON (benchmarks/report.py)")
     args = ap.parse_args(argv)
     studies = [s.strip() for s in args.studies.split(",")]
@@ -440,7 +456,13 @@ def main(argv=None) -> int:
         for s in studies:
             print(f"solving Moco {s}-driven tracking (max {args.moco_max_iter} iterations) ...", flush=True)
             r = run_moco(
-                s, args.moco_max_iter, work, gfile, args.moco_threads, args.moco_resume if s == studies[0] else None
+                s,
+                args.moco_max_iter,
+                work,
+                gfile,
+                args.moco_threads,
+                args.moco_resume if s == studies[0] else None,
+                args.moco_output_interval,
             )
             gfile = r["file"]
             if args.moco_resume and args.moco_prior and s == studies[0]:
