@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import copy
 import json
+import shutil
 
 import pytest
 
 from ocpkit.errors import OcpkitError, TaskError
+from ocpkit.results import Result
 from ocpkit.run import distinct_results, run_task
 from ocpkit.task import load_task
 
@@ -174,3 +176,42 @@ def test_fork_executor_runs_every_call_in_its_own_process():
     with pytest.raises(RuntimeError):
         ex2.submit(_pid_after, 0.0)
     assert isinstance(ex2, cf.Executor)
+
+
+def test_a_task_from_a_multistart_parent_starts_from_the_best_start_not_excluded(tmp_path, solved):
+    """With ``exclude`` on its multi-start parent, a pipeline task started from one parent
+    solution takes the best start that no excluding metric rules out (not the parent's overall
+    best, here flagged ``on_toes``), and a parent with no such start is a one-line error."""
+    from ocpkit.pipeline import parse_pipeline, run_pipeline
+
+    out = tmp_path / "out"
+    par = out / "par"
+    _fake_multistart(par, solved, [(0.5, True, True), (1.0, True, False)])
+    far = copy.deepcopy(solved)  # the excluded best start: far from the optimum
+    far.x = 0.3 * far.x
+    far.u = -far.u
+    far.objective = 0.5
+    far.save(par / "starts" / "000")
+    far.save(par)  # a multi-start's folder holds its best start
+    spec = {
+        "name": "p",
+        "tasks": [
+            {"name": "par", "task": "pendulum-swingup", "starts": 2, "exclude": ["on_toes"]},
+            {"name": "child", "task": "pendulum-swingup", "from": "par", "overrides": {"nodes": 26}},
+        ],
+    }
+    assert run_pipeline(parse_pipeline(spec), out, tasks=["child"], resume=True, quiet=True) == 0
+    got = Result.load(out / "child")
+    task = load_task("pendulum-swingup", overrides={"nodes": 26})
+    near = run_task(task, tmp_path / "near", guess=Result.load(par / "starts" / "001"), quiet=True)
+    away = run_task(task, tmp_path / "away", guess=Result.load(par), quiet=True)
+    assert got.iterations == near.iterations != away.iterations
+
+    shutil.copytree(par, tmp_path / "out2" / "par")
+    ms = tmp_path / "out2" / "par" / "multistart.json"
+    rows = json.loads(ms.read_text())
+    for r in rows["runs"]:
+        r["metrics"]["on_toes"] = True
+    ms.write_text(json.dumps(rows))
+    with pytest.raises(OcpkitError, match=r"child: no converged start of par passes exclude = \['on_toes'\]"):
+        run_pipeline(parse_pipeline(spec), tmp_path / "out2", tasks=["child"], resume=True, quiet=True)

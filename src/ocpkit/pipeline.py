@@ -498,8 +498,9 @@ def _solve_task(
     label: str = "pipeline",
 ) -> Result:
     """Solve pipeline task ``pt`` into ``out/<name>`` from ``out/parent`` (or continue its saved
-    unconverged iterate); ``exclude``: metric names ruling out a parent's start as a distinct
-    starting point."""
+    unconverged iterate); ``exclude``: metric names ruling out a multi-start parent's start as a
+    starting point — as one of the distinct starts of a coarse stage, and as the one start the
+    task is started from (then the best start that is not ruled out)."""
     name = pt.name
     folder = out / name
     prev = Result.load(folder) if (folder / RESULT_JSON).exists() else None
@@ -510,6 +511,21 @@ def _solve_task(
         if parent is not None and (prev is None or pt.from_params) and (out / parent / RESULT_JSON).exists()
         else None
     )
+    if source is not None and parent is not None and exclude and (out / parent / "multistart.json").exists():
+        allowed = distinct_results(out / parent, 1, exclude=exclude)  # the best start not ruled out
+        if not allowed:
+            raise OcpkitError(
+                f"{name}: no converged start of {parent} passes exclude = {list(exclude)} "
+                f"({out / parent / 'multistart.json'})"
+            )
+        if allowed[0].objective != source.objective:
+            print(
+                f"[{label}] {name}: from {allowed[0].extra['source']} (objective {allowed[0].objective:.6g}): "
+                f"{parent}'s best start (objective {source.objective:.6g}) is ruled out by exclude",
+                file=stream,
+                flush=True,
+            )
+        source = allowed[0]
     values = task_values(pt, out, source, prev)
     for key, v in values.items():
         print(f"[{label}] {name}: {key} = {v!r} (parameter {pt.from_params[key]} of {pt.parent})", file=stream)
