@@ -928,8 +928,8 @@ def run_pipeline(
         names = [t.name for t in stage if t.name in running or t in todo]
         if running or (len(todo) > 1 and cpus > 1):
             print(
-                f"[{label}] {' and '.join(names)} at once"
-                + (f", at most {cpus} at a time" if len(names) > cpus else "")
+                f"[{label}] "
+                + (f"{', '.join(names)}: {cpus} at a time" if len(names) > cpus else f"{' and '.join(names)} at once")
                 + (f" ({', '.join(running)} already started)" if running else "")
                 + " …",
                 file=stream,
