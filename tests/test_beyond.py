@@ -178,7 +178,7 @@ def test_bad_plots_are_one_line_errors(tmp_path, plots, msg):
 
 
 def test_the_paper_plugin_registers_the_optima_map():
-    """curved-optima: the paper's curved running, unchanged but for perturbed starts, 20 cases
+    """curved-optima: the paper's curved running, unchanged but for perturbed starts, 24 cases
     (two sizes × 10 seeds), its map as a plot of objective against the GRF difference."""
     from ocpkit.study import find_study, load_study
 
