@@ -70,15 +70,31 @@ def run_task(
 
 @dataclass
 class SolveJob:
-    """``ocpkit solve``'s node: a built task solved in this process (Ctrl-C saves its iterate)."""
+    """``ocpkit solve``'s node: a built task solved in this process (Ctrl-C saves its iterate);
+    with coarse stages those are the nodes before it (``stages``, :mod:`ocpkit.engine.stages`)."""
 
     task: Task
     guess: Any = None
     options: dict | None = None
     continuation: bool = True
     guess_from: str | None = None  # the node whose result is the initial guess (initial_guess.task)
+    stages: tuple = ()
+    folder: str = ""  # its folder (its stages' nodes have folders of their own)
+
+    def begin(self, inputs: dict, ctx, starts: bool = True):
+        """The task's :class:`~ocpkit.engine.solve.Staged` for its stage chain."""
+        from .engine.solve import Staged
+
+        guess = inputs[self.guess_from].result if self.guess_from is not None else self.guess
+        out = Path(self.folder or ctx.out)
+        return Staged.begin(self.task, guess, self.options, out=out, quiet=ctx.quiet, stream=ctx.stream, starts=starts)
 
     def __call__(self, inputs: dict, ctx) -> Outcome:
+        if self.stages:
+            from .engine.stages import chain_state
+
+            res = chain_state(self, inputs, ctx, self.stages, len(self.stages)).finish()
+            return Outcome(res, res.success, {}, {".": res})
         guess = self.guess
         if self.guess_from is not None:  # the task's [initial_guess] task, in memory
             guess = inputs[self.guess_from].result
@@ -91,9 +107,12 @@ class SolveJob:
 
 
 def solve_graph(task: Task, out: Path, guess=None, options: dict | None = None, continuation: bool = True) -> Graph:
-    """The graph of ``ocpkit solve``: the task in ``out``; when its ``[initial_guess]`` is
-    another task's result (``type = "task"``) that ``out``'s parent folder does not hold yet,
-    that task first, solved into it (it must converge)."""
+    """The graph of ``ocpkit solve``: the task in ``out`` after its coarse stages (a node each,
+    ``out/continuation/N``); when its ``[initial_guess]`` is another task's result (``type =
+    "task"``) that ``out``'s parent folder does not hold yet, that task first, solved into it
+    (it must converge)."""
+    from .engine.stages import chain_nodes
+
     nodes: list[Node] = []
     needs: tuple = ()
     ref = task.guess.get("task") if task.guess.get("type") == "task" and guess is None else None
@@ -104,7 +123,14 @@ def solve_graph(task: Task, out: Path, guess=None, options: dict | None = None, 
             first = Node(ref, None, done=Outcome(Result.load(out.parent / ref), True))
         nodes.append(first)
         needs = (ref,)
-    nodes.append(Node(out.name, SolveJob(task, guess, options, continuation, ref), needs=needs, place="here"))
+    job = SolveJob(task, guess, options, continuation, ref, folder=str(out))
+    coarse = [int(n) for n in task.spec.get("continuation", {}).get("nodes", [])] if continuation else []
+    chain = chain_nodes(out.name, out, job, coarse, 1, needs, ()) if coarse else []
+    for n in chain:
+        n.place = "here"
+    job.stages = tuple(n.name for n in chain)
+    nodes += chain
+    nodes.append(Node(out.name, job, needs=needs + job.stages, place="here", pin=out.name if chain else ""))
     return Graph("", nodes)
 
 
@@ -113,7 +139,8 @@ def solve(
 ) -> dict[str, Outcome]:
     """``ocpkit solve``: :func:`solve_graph` run by the engine's scheduler in this process, each
     result written into its folder under ``out``'s parent; an interrupted solve's outcome is
-    returned (its iterate written), not raised."""
+    returned (its iterate written), not raised — under ``out``'s name also when it was a coarse
+    stage's (its iterate is then in ``out/continuation/N``)."""
     from .engine.view import LiveView, wanted
 
     out = Path(out)
@@ -121,7 +148,11 @@ def solve(
     view = LiveView() if wanted(sys.stderr, quiet) else None
     graph = solve_graph(task, out, guess, options, continuation)
     scheduler = Scheduler(store, graph, quiet=quiet, raise_interrupted=False, view=view)
-    return scheduler.run()
+    done = scheduler.run()
+    stopped = [o for n, o in done.items() if n.startswith(f"{out.name}/continuation/") and o.interrupted]
+    if out.name not in done and stopped:  # a coarse stage was interrupted: that is the solve's outcome
+        done[out.name] = stopped[0]
+    return done
 
 
 # --------------------------------------------------------------------------- multi-start

@@ -97,9 +97,17 @@ def pipeline_graph(
             if prev is not None and prev.success:
                 node.done = Outcome(prev, True, {"status": prev.status, "skipped": True})
                 node.done.lines = [f"{pt.name}: already converged in {out / pt.name}, skipped"]
+            elif continuation and prev is None and pt.early is None:
+                nodes += _chain(pt, job, node, pl.specs.get(pt.name) or {}, nodes, store, out)
             nodes.append(node)
             here.append(node)
         _place(here, cpus)
+        for task_node in here:  # a stage chain runs where its task runs; its first node says it starts
+            chain = [c for c in nodes if c.pin == task_node.name and c is not task_node and c.done is None]
+            for c in chain:
+                c.place = task_node.place
+            if chain:
+                chain[0].note, task_node.note = task_node.note, ""
         have.update(n.name for n in here)
         before = tuple(n.name for n in here)
     by = {n.name: n for n in nodes}
@@ -126,6 +134,27 @@ def pipeline_graph(
         ends = tuple(n.name for n in nodes if not n.background)
         nodes.append(Node(".", log, needs=ends, after=ends, soft=True, place="here", quiet_skip=True))  # DIR itself
     return Graph(pl.name, nodes, store)
+
+
+def _chain(pt, job: TaskJob, node: Node, spec: dict, nodes: list, store: Store, out: Path) -> list[Node]:
+    """The stage chain of task ``pt`` before its ``node`` (:mod:`ocpkit.engine.stages`): a node per
+    coarse stage, and the distinct starts of the first when it starts from a multi-start batch;
+    ``job`` and ``node`` learn their stages."""
+    from .batch import BestOf
+    from .jobs import distinct_count
+    from .stages import chain_nodes
+
+    coarse = [int(n) for n in spec.get("continuation", {}).get("nodes", [])]
+    if not coarse:
+        return []
+    parent = next((n for n in nodes if n.name == pt.parent), None)
+    batch = parent is not None and (isinstance(parent.job, BestOf) or hasattr(parent.done, "members"))
+    k = distinct_count(pt, spec) if batch else 1
+    chain = chain_nodes(pt.name, out / pt.name, job, coarse, k, node.needs, node.after, store)
+    job.stages = tuple(n.name for n in chain if "/start_" not in n.name)
+    node.needs = node.needs + job.stages
+    node.pin = pt.name
+    return chain
 
 
 def sweep_nodes(pt, out: Path, after: tuple, saved: dict) -> list[Node]:
@@ -264,11 +293,11 @@ def run_pipeline(
         pl, out, starts, seed, resume, tasks, continuation, early_start, report=want_report,
         log=LogJob(log, pl.names(), t0),
     )  # fmt: skip
-    for node in g:  # what the checkpoints hold: said and logged as before
-        if node.done is not None and node.job is not None and node.name in pl.names():
+    for node in g:  # what the checkpoints hold: said (a task's and a converged stage's) and logged as before
+        if node.done is not None and node.job is not None and (node.name in pl.names() or node.pin):
             for line in node.done.lines:
                 print(said + line, file=stream, flush=True)
-            if getattr(node, "row_extra", None) is None:
+            if getattr(node, "row_extra", None) is None and node.name in pl.names():
                 log["tasks"][node.name] = node.done.row
     from .executors import Pool
 

@@ -39,6 +39,8 @@ class Context:
     name: str = ""  # the node's name
     live: Any = None  # the run's LiveView (a node here, on a terminal)
     feed: int | None = None  # the LiveView's pipe (a forked node's progress goes there)
+    chain: dict | None = None  # what the nodes of a stage chain share in memory (ocpkit.engine.stages)
+    fan: bool = False  # a start of a chain's fan-out, forked from the chain's process (Ctrl-C is the chain's)
 
     def say(self, line: str) -> None:
         text = f"[{self.label}] {line}" if self.label else line

@@ -11,7 +11,8 @@ the lower of a solve and its restart, the summary of a study).  Its edges:
 * ``early``: the node is started from the *settled iterate* of another node's solve while that
   solve goes on (docs/pipelines.md, ``early``).
 
-Random multi-starts, study cases and restarts are fan-out and fan-in nodes of the same graph;
+Random multi-starts, distinct coarse starts, continuation stages (:mod:`ocpkit.engine.stages`),
+study cases and restarts are fan-out and fan-in nodes of the same graph;
 :mod:`ocpkit.engine.scheduler` runs any graph, :mod:`ocpkit.engine.build` makes one from a task,
 a pipeline or a study.
 """
@@ -104,6 +105,10 @@ class Node:
         Said when the node starts (e.g. ``"a and b at once …"`` for a stage).
     quiet_skip : bool
         Skipped without a line when a node it needs failed.
+    pin : str
+        The stage chain the node belongs to (:mod:`ocpkit.engine.stages`): the nodes of one pin
+        run one after another in one process (the one its task's solve runs in, ``place``),
+        passing what they built in memory.
     """
 
     name: str
@@ -120,6 +125,7 @@ class Node:
     note: str = ""  # said when the node starts (a stage's first line)
     folder: str = ""  # its folder under the output folder, when not its name (a restart's: its task's)
     quiet_skip: bool = False  # skipped without a line (a restart after a failure)
+    pin: str = ""  # its stage chain: run in one process with the other nodes of this pin
 
 
 class Graph:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 from ..errors import OcpkitError
@@ -71,8 +72,11 @@ class TaskJob:
     name: str = ""
     spec: dict | None = None
     log: str | None = None  # progress lines into this file (study cases)
+    stages: tuple = ()  # its coarse-stage nodes, when they are nodes of its graph
 
-    def __call__(self, inputs: dict, ctx) -> Outcome:
+    def _setup(self, inputs: dict, ctx) -> SimpleNamespace:
+        """What the task is started from: its task (``from_params`` applied), its guess (or
+        distinct guesses for its coarse stage) and where they come from; said once."""
         pt, prev = self.pt, self.prev
         name = self.name or pt.name
         out = Path(self.out)
@@ -107,7 +111,7 @@ class TaskJob:
             opts = {o: v for o, v in pt.from_guess.items() if o != "type"}
             guess = BuiltGuess(pt.from_guess["type"], source, opts, where=f"{pt.source}: task {name!r}: ")
         guesses: list[Any] | None = None
-        k = pt.distinct if pt.distinct is not None else int(task.spec.get("continuation", {}).get("starts", 1))
+        k = distinct_count(pt, task.spec)
         batch = getattr(parent_out, "members", None) is not None
         if parent_out is not None and prev is None and self.continuation and k > 1 and batch:
             found = distinct_from_outcome(parent_out, k, folder, self.exclude or ())  # the best first
@@ -120,30 +124,64 @@ class TaskJob:
                 opts = {o: v for o, v in pt.from_guess.items() if o != "type"}
                 where = f"{pt.source}: task {name!r}: "
                 guesses = [BuiltGuess(pt.from_guess["type"], g, opts, where=where) for g in found]
-        from .solve import solve_task
+        return SimpleNamespace(task=task, guess=guess, guesses=guesses, values=values, source=source, early=early)
 
-        res, writes = solve_task(
-            task,
-            guess=guess if not guesses else None,
-            guesses=guesses,
-            quiet=ctx.quiet,
-            continuation=self.continuation and prev is None,
-            workers=ctx.workers,
-            watch=ctx.watch,
-            handle_sigint=True,
-            out=out / name,
-            stream=ctx.stream,
-            log=Path(self.log) if self.log else None,
-            progress=ctx.progress if (ctx.live is not None or ctx.feed is not None) else None,
-        )
+    def begin(self, inputs: dict, ctx, starts: bool = True):
+        """The task's :class:`~ocpkit.engine.solve.Staged` for its stage chain (in its graph its
+        coarse stages are nodes, :mod:`ocpkit.engine.stages`)."""
+        from .solve import Staged
+
+        s = self._setup(inputs, ctx)
+        if ctx.chain is not None:
+            ctx.chain["setup"] = s
+        return Staged.begin(
+            s.task, guess=s.guess if not s.guesses else None, guesses=s.guesses, quiet=ctx.quiet,
+            continuation=self.continuation and self.prev is None, out=Path(self.out) / (self.name or self.pt.name),
+            stream=ctx.stream, log=Path(self.log) if self.log else None, starts=starts,
+        )  # fmt: skip
+
+    def __call__(self, inputs: dict, ctx) -> Outcome:
+        pt, prev = self.pt, self.prev
+        name = self.name or pt.name
+        out = Path(self.out)
+        if self.stages:  # its coarse stages ran as the nodes before it, in this process
+            from .stages import chain_state
+
+            st = chain_state(self, inputs, ctx, self.stages, len(self.stages))
+            s = (ctx.chain or {}).get("setup") or self._setup(inputs, ctx)
+            res = st.finish(watch=ctx.watch, handle_sigint=True)
+            writes = {".": res}
+        else:
+            s = self._setup(inputs, ctx)
+            from .solve import solve_task
+
+            res, writes = solve_task(
+                s.task,
+                guess=s.guess if not s.guesses else None,
+                guesses=s.guesses,
+                quiet=ctx.quiet,
+                continuation=self.continuation and prev is None,
+                workers=ctx.workers,
+                watch=ctx.watch,
+                handle_sigint=True,
+                out=out / name,
+                stream=ctx.stream,
+                log=Path(self.log) if self.log else None,
+                progress=ctx.progress if (ctx.live is not None or ctx.feed is not None) else None,
+            )
         prov = res.provenance  # how the task was made from its from task
-        if prev is None and early:
-            assert source is not None
-            prov.early = _early_origin(source, str(pt.parent))
-        prov.from_params = dict(values)
+        if prev is None and s.early:
+            assert s.source is not None
+            prov.early = _early_origin(s.source, str(pt.parent))
+        prov.from_params = dict(s.values)
         if pt.from_guess is not None:  # (a continued solve keeps what its first solve recorded)
             prov.from_guess = {**pt.from_guess, "from": pt.parent} if prev is None else prev.provenance.from_guess
         return Outcome(res, res.success, row_of(res), writes)
+
+
+def distinct_count(pt: PipelineTask, spec: dict) -> int:
+    """How many distinct starts of a multi-start parent a task's first coarse stage takes."""
+    return pt.distinct if pt.distinct is not None else int(spec.get("continuation", {}).get("starts", 1))
 
 
 @dataclass
@@ -218,4 +256,6 @@ class ReportPart:
         return Outcome(None, True, {"report": process_result(Path(self.out), self.name)})
 
 
-__all__ = ["EARLY_FOLDER", "PipelineError", "ReportPart", "RestartJob", "TaskJob", "row_of", "task_values"]
+__all__ = [
+    "EARLY_FOLDER", "PipelineError", "ReportPart", "RestartJob", "TaskJob", "distinct_count", "row_of", "task_values",
+]  # fmt: skip

@@ -183,6 +183,9 @@ class Pipeline:
     description: str = ""
     report: bool = False
     source: str = ""
+    #: ``{task name: its task spec}`` of the tasks the last :meth:`plan` read (their coarse
+    #: stages become nodes of the graph)
+    specs: dict = field(default_factory=dict, compare=False, repr=False)
 
     def task(self, name: str) -> PipelineTask:
         for t in self.tasks:
@@ -216,7 +219,8 @@ class Pipeline:
         for pt in (t for st in stages for t in st):
             if pt.starts is None and pt.name in converged:
                 continue
-            kind = pt.load(build=False).spec.get("initial_guess", {}).get("type", "neutral")
+            spec = self.specs[pt.name] = pt.load(build=False).spec
+            kind = spec.get("initial_guess", {}).get("type", "neutral")
             if pt.starts is not None and kind != "random":
                 raise PipelineError(
                     f'{self.source}: task {pt.name!r}: starts needs initial_guess.type = "random" '

@@ -55,6 +55,7 @@ class _State:
     skipped: dict = field(default_factory=dict)  # name -> reason
     running: dict = field(default_factory=dict)  # future -> name
     attempts: dict = field(default_factory=dict)
+    chains: dict = field(default_factory=dict)  # future -> the names of the stage chain it runs
     interrupted: bool = False
     error: BaseException | None = None
 
@@ -233,7 +234,7 @@ class Scheduler:
         if self._stopping():
             return False
         changed = False
-        busy = {st.running[f] for f in st.running}
+        busy = {st.running[f] for f in st.running} | {n for names in st.chains.values() for n in names}
         waiting = []
         for node in self.graph:
             if self._finished(node.name) or node.name in busy:
@@ -278,9 +279,15 @@ class Scheduler:
         st.attempts[node.name] = st.attempts.get(node.name, 0) + 1
         if self.view is not None and not node.background:
             self.view.started(node.name)
-        ctx, inputs = self.context(node, False, store), self._inputs(node)
+        ctx, inputs, job = self.context(node, False, store), self._inputs(node), node.job
+        chain = self._chain(node)
+        if node.pin:  # the rest of its stage chain, as one call in one worker
+            from .stages import ChainJob
+
+            inputs = {d: self.st.outcomes.get(d) for n in chain for d in n.needs if d in self.st.outcomes}
+            job = ChainJob(chain, {n.name: str(store.folder(n.folder or n.name)) for n in chain})
         try:
-            fut = self.executor().submit(_in_child, node.job, inputs, ctx)
+            fut = self.executor().submit(_in_child, job, inputs, ctx)
         except Exception as e:  # noqa: BLE001 - an unusable executor fails the node, loudly
             if node.retries:  # a case: its row says why
                 self._end(store, node, Outcome(row={"error": f"{type(e).__name__}: {e}"}))
@@ -288,30 +295,38 @@ class Scheduler:
             self._failed(node, e)
             return
         st.running[fut] = node.name
+        if node.pin:
+            st.chains[fut] = [n.name for n in chain]
+
+    def _chain(self, node: Node) -> list[Node]:
+        """``node`` and, when it is pinned, the nodes of its stage chain not ended yet (graph order)."""
+        if not node.pin:
+            return [node]
+        return [n for n in self.graph if n.pin == node.pin and not self._finished(n.name)]
 
     def _run_here(self, store: Store, node: Node) -> None:
-        from .early import EarlyStart
+        from .stages import run_chain
 
         if node.note:
             self.say(node.note)
-        ctx = self.context(node, True, store)
-        inputs = self._inputs(node)
-        # the node started early from this one's settled iterate (docs/pipelines.md, early)
-        child = next((n for n in self.graph if n.early is not None and n.early.parent == node.name), None)
-        if child is not None and self.cap > 1 and not self._finished(child.name):
-            self.early = ctx.watch = EarlyStart(self, child)  # (it writes through this run's store)
         try:
-            outcome = node.job(inputs, ctx)
+            run_chain(self._chain(node), _Here(self, store))
         except BaseException as e:
             self._stop_early()
             if isinstance(e, KeyboardInterrupt):
                 self.st.interrupted = True
                 return
             self.st.error = e
-            return
-        if outcome.interrupted:
-            self._stop_early()
-        self._end(store, node, outcome)
+
+    def _here_context(self, node: Node, store) -> Context:
+        from .early import EarlyStart
+
+        ctx = self.context(node, True, store)
+        # the node started early from this one's settled iterate (docs/pipelines.md, early)
+        child = self.graph.early_child(node.name)
+        if child is not None and self.cap > 1 and not self._finished(child.name):
+            self.early = ctx.watch = EarlyStart(self, child)  # (it writes through this run's store)
+        return ctx
 
     def adopt(self, node: Node, future: cf.Future) -> None:
         """Count ``future`` (``node``'s job, started by an :class:`EarlyStart`) as running."""
@@ -338,8 +353,15 @@ class Scheduler:
         for f in finished:
             name = st.running.pop(f)
             node = self.graph[name]
+            st.chains.pop(f, None)
             try:
                 outcome = f.result()
+                if node.pin:  # a stage chain: each of its outcomes, in the order they came
+                    for n, o in outcome.ended:
+                        self._end(store, self.graph[n], o)
+                    if outcome.error is not None:
+                        raise outcome.error
+                    continue
             except BaseException as e:  # noqa: BLE001
                 if node.background:  # a report part that failed: left out, the run goes on
                     self._end(store, node, Outcome(row={"error": f"{type(e).__name__}: {e}"}))
@@ -378,6 +400,33 @@ class Scheduler:
             else:
                 for f in st.running:
                     f.cancel()
+
+
+class _Here:
+    """The host of a stage chain run in the scheduler's process (:func:`~ocpkit.engine.stages.run_chain`)."""
+
+    def __init__(self, sched: Scheduler, store: Store) -> None:
+        self.sched, self.store = sched, store
+
+    def context(self, node: Node) -> Context:
+        return self.sched._here_context(node, self.store)
+
+    def inputs(self, node: Node) -> dict:
+        return self.sched._inputs(node)
+
+    def end(self, node: Node, outcome: Outcome) -> None:
+        if outcome.interrupted:
+            self.sched._stop_early()
+        self.sched._end(self.store, node, outcome)
+
+    def stopping(self) -> bool:
+        return self.sched._stopping()
+
+    def skip(self, node: Node) -> bool:
+        return self.sched._state_of(node) == "skip"
+
+    def skip_node(self, node: Node) -> None:
+        self.sched._skip(node)
 
 
 def status_of(outcome: Outcome | None) -> int | None:
