@@ -53,3 +53,29 @@ def test_the_report_of_a_run_takes_its_results_in_memory(tmp_path, monkeypatch):
     given["b"].objective += 1.0
     write_report(out, tasks=["a", "b"], results=given)
     assert read == ["b"] and (out / "report.md").read_text() == text
+
+
+def test_the_report_parts_made_during_a_run_take_its_results_in_memory(tmp_path, monkeypatch):
+    """The report's background parts (each task's metrics and plugin files, made in their own
+    processes while the run goes on) get the task's result from the graph: no task folder is
+    read during the run.  ``ocpkit report OUT`` then reads them and writes the same report."""
+    out, log = tmp_path / "o", tmp_path / "loads.txt"
+    load = Result.load
+
+    def logged(folder):  # (forked report parts inherit it: each read is a line in the file)
+        with open(log, "a") as f:
+            f.write(f"{Path(folder).name}\n")
+        return load(folder)
+
+    monkeypatch.setattr(Result, "load", staticmethod(logged))
+    assert run_pipeline(parse_pipeline(PIPELINE, "mem.toml"), out, quiet=True, stream=io.StringIO()) == 0
+    read = log.read_text().split() if log.exists() else []
+    assert not {"a", "b"} & set(read), read
+    metrics = {n: (out / n / "metrics.json").read_text() for n in ("a", "b")}
+    text = (out / "report.md").read_text()
+    monkeypatch.setattr(Result, "load", staticmethod(load))
+    for n in ("a", "b"):
+        (out / n / "metrics.json").unlink()
+    report.write_report(out, tasks=["a", "b"])  # from the disk alone
+    assert {n: (out / n / "metrics.json").read_text() for n in ("a", "b")} == metrics
+    assert (out / "report.md").read_text() == text

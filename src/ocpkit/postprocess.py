@@ -163,10 +163,19 @@ def task_report(out: Path, name: str, res: Result | None, meta: dict | None, mul
     return info
 
 
-def process_result(out: Path, name: str, stream=None) -> dict:
+def same_result(res: Result | None, meta: dict | None) -> bool:
+    """Whether the result in memory ``res`` is the one its folder's result.json ``meta`` holds."""
+    if res is None or not isinstance(meta, dict):
+        return False
+    return {k: v for k, v in meta.items() if k != "run_id"} == res.as_json()
+
+
+def process_result(out: Path, name: str, stream=None, result: Result | None = None) -> dict:
     """:func:`task_report` of the result in ``out/name``, its ``metrics.json`` written; an
     unreadable result is one of the returned ``errors`` (a pipeline makes these for finished
-    tasks while later ones are solved)."""
+    tasks while later ones are solved).  ``result``: that result still in memory (the run's
+    graph hands it over), used instead of reading the folder's trajectories when its
+    ``result.json`` says the same (:func:`same_result`); the folder is read otherwise."""
     from .results import RESULT_JSON
 
     folder = Path(out) / name
@@ -176,7 +185,9 @@ def process_result(out: Path, name: str, stream=None) -> dict:
 
         meta = upgrade(meta)  # (a result written before the typed parts: its extra as the parts)
     res = None
-    if meta is not None:
+    if meta is not None and same_result(result, meta):
+        res = result
+    elif meta is not None:
         try:
             res = Result.load(folder)
         except Exception as e:  # noqa: BLE001 - unreadable trajectories: report it, keep going

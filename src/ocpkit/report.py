@@ -23,7 +23,7 @@ import json
 from pathlib import Path
 
 from .hookspecs import Section as Section  # what ocpkit_report_sections returns
-from .postprocess import METRICS, process_result, report_sections, task_reports
+from .postprocess import METRICS, process_result, report_sections, same_result, task_reports
 from .reportmd import MULTISTART, _started_from, render, summary_rows
 from .resultparts import upgrade
 from .results import RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
@@ -52,13 +52,6 @@ def _read_meta(path: Path) -> dict | None:
     the parts (:func:`ocpkit.resultparts.upgrade`)."""
     meta = _read_json(path)
     return upgrade(meta) if isinstance(meta, dict) else meta
-
-
-def _same(res: Result | None, meta: dict | None) -> bool:
-    """Whether the result in memory ``res`` is the one its folder's result.json ``meta`` holds."""
-    if res is None or not isinstance(meta, dict):
-        return False
-    return {k: v for k, v in meta.items() if k != "run_id"} == res.as_json()
 
 
 def _task_names(out: Path, tasks) -> list[str]:
@@ -103,7 +96,7 @@ def write_report(
     unread = {n for n, inf in done.items() if any(e.startswith("result:") for e in inf.get("errors", ()))}
     mem = results or {}
     results = {
-        n: mem[n] if _same(mem.get(n), read[n][0]) else Result.load(out / n)
+        n: mem[n] if same_result(mem.get(n), read[n][0]) else Result.load(out / n)
         for n in names
         if (out / n / RESULT_JSON).exists() and n not in unread
     }

@@ -245,7 +245,9 @@ class RestartJob:
 
 @dataclass
 class ReportPart:
-    """Metrics and the plugins' files of a finished task (made on a CPU a solve left free)."""
+    """Metrics and the plugins' files of a finished task (made on a CPU a solve left free), from
+    its result in memory (the outcome of the node it needs: the task, or its restart); the
+    folder's result.json only confirms it is the one written there."""
 
     out: str
     name: str
@@ -253,7 +255,8 @@ class ReportPart:
     def __call__(self, inputs: dict, ctx) -> Outcome:
         from ..postprocess import process_result
 
-        return Outcome(None, True, {"report": process_result(Path(self.out), self.name)})
+        given = next((o.result for o in inputs.values() if o is not None and isinstance(o.result, Result)), None)
+        return Outcome(None, True, {"report": process_result(Path(self.out), self.name, result=given)})
 
 
 __all__ = [
