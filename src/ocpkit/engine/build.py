@@ -37,6 +37,7 @@ from .graph import Early, Graph, Node, Outcome
 from .jobs import ReportPart, RestartJob, TaskJob
 from .pipelines import PIPELINE_JSON, Pipeline
 from .scheduler import Scheduler
+from .stages import task_chain
 from .store import Store
 
 
@@ -98,7 +99,7 @@ def pipeline_graph(
                 node.done = Outcome(prev, True, {"status": prev.status, "skipped": True})
                 node.done.lines = [f"{pt.name}: already converged in {out / pt.name}, skipped"]
             elif continuation and prev is None and pt.early is None:
-                nodes += _chain(pt, job, node, pl.specs.get(pt.name) or {}, nodes, store, out)
+                nodes += task_chain(pt, job, node, pl.specs.get(pt.name) or {}, nodes, store, out)
             nodes.append(node)
             here.append(node)
         _place(here, cpus)
@@ -134,27 +135,6 @@ def pipeline_graph(
         ends = tuple(n.name for n in nodes if not n.background)
         nodes.append(Node(".", log, needs=ends, after=ends, soft=True, place="here", quiet_skip=True))  # DIR itself
     return Graph(pl.name, nodes, store)
-
-
-def _chain(pt, job: TaskJob, node: Node, spec: dict, nodes: list, store: Store, out: Path) -> list[Node]:
-    """The stage chain of task ``pt`` before its ``node`` (:mod:`ocpkit.engine.stages`): a node per
-    coarse stage, and the distinct starts of the first when it starts from a multi-start batch;
-    ``job`` and ``node`` learn their stages."""
-    from .batch import BestOf
-    from .jobs import distinct_count
-    from .stages import chain_nodes
-
-    coarse = [int(n) for n in spec.get("continuation", {}).get("nodes", [])]
-    if not coarse:
-        return []
-    parent = next((n for n in nodes if n.name == pt.parent), None)
-    batch = parent is not None and (isinstance(parent.job, BestOf) or hasattr(parent.done, "members"))
-    k = distinct_count(pt, spec) if batch else 1
-    chain = chain_nodes(pt.name, out / pt.name, job, coarse, k, node.needs, node.after, store)
-    job.stages = tuple(n.name for n in chain if "/start_" not in n.name)
-    node.needs = node.needs + job.stages
-    node.pin = pt.name
-    return chain
 
 
 def sweep_nodes(pt, out: Path, after: tuple, saved: dict) -> list[Node]:

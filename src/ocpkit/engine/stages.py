@@ -150,6 +150,26 @@ def chain_nodes(
     return nodes
 
 
+def task_chain(pt, job, node: Node, spec: dict, nodes: list, store, out: Path) -> list[Node]:
+    """The stage chain of pipeline task ``pt`` before its ``node`` (whose TaskJob is ``job``): a
+    node per coarse stage, and the distinct starts of the first when ``pt`` starts from a
+    multi-start batch; ``job`` and ``node`` learn their stages (``nodes``: the graph's so far)."""
+    from .batch import BestOf
+    from .jobs import distinct_count
+
+    coarse = [int(n) for n in spec.get("continuation", {}).get("nodes", [])]
+    if not coarse:
+        return []
+    parent = next((n for n in nodes if n.name == pt.parent), None)
+    batch = parent is not None and (isinstance(parent.job, BestOf) or hasattr(parent.done, "members"))
+    k = distinct_count(pt, spec) if batch else 1
+    chain = chain_nodes(pt.name, out / pt.name, job, coarse, k, node.needs, node.after, store)
+    job.stages = tuple(n.name for n in chain if "/start_" not in n.name)
+    node.needs = node.needs + job.stages
+    node.pin = pt.name
+    return chain
+
+
 # ---------------------------------------------------------------------- running a chain
 @dataclass
 class ChainJob:
@@ -273,4 +293,13 @@ def _fan_out(group: list[Node], ctxs: list, host, shared: dict) -> None:
         ex.shutdown(wait=True, cancel_futures=True)
 
 
-__all__ = ["ChainJob", "ChainResult", "StageJob", "StageStartJob", "chain_nodes", "chain_state", "run_chain"]
+__all__ = [
+    "ChainJob",
+    "ChainResult",
+    "StageJob",
+    "StageStartJob",
+    "chain_nodes",
+    "chain_state",
+    "run_chain",
+    "task_chain",
+]
