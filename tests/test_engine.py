@@ -143,8 +143,8 @@ def test_a_pipeline_graph_reaches_the_results_of_the_engines_before_it(builders,
     assert "fp and slow at once" in log.getvalue()
 
 
-def test_distinct_coarse_starts_continue_the_best_as_before(tmp_path):
-    """Two distinct starts of a batch each start the coarse stage; the better continues."""
+def _batch_of_two(tmp_path: Path) -> tuple[Path, float]:
+    """A multi-start folder of two converged starts: a solution and a scaled copy of it."""
     sol = run_task(load_task("pendulum-swingup", overrides={"nodes": 31}), tmp_path / "src", quiet=True)
     out = tmp_path / "run"
     ms = out / "ms"
@@ -153,11 +153,15 @@ def test_distinct_coarse_starts_continue_the_best_as_before(tmp_path):
         r = copy.deepcopy(sol)
         r.x, r.u = f * r.x, f * r.u
         r.save(ms / "starts" / f"{i:03d}")
-        runs.append(
-            {"seed": i, "folder": str(ms / "starts" / f"{i:03d}"), "success": True, "objective": obj, "metrics": {}}
-        )
+        runs.append({"seed": i, "folder": str(ms / "starts" / f"{i:03d}"), "success": True, "objective": obj, "metrics": {}})  # fmt: skip
     sol.save(ms)
     (ms / "multistart.json").write_text(json.dumps({"runs": runs, "starts": 2, "converged": 2}))
+    return out, sol.objective
+
+
+def test_distinct_coarse_starts_continue_the_best_as_before(tmp_path):
+    """Two distinct starts of a batch each start the coarse stage; the better continues."""
+    out, _ = _batch_of_two(tmp_path)
     spec = {
         "name": "d",
         "tasks": [
@@ -174,6 +178,30 @@ def test_distinct_coarse_starts_continue_the_best_as_before(tmp_path):
     assert _got(out, "fp")[:2] == (0, 39) and _got(out, "fp")[2] == pytest.approx(0.045619785638973856, rel=1e-12)
     stage = Result.load(out / "cont").stages[0]
     assert stage.chosen == 1 and [s.iterations for s in stage.starts] == [20, 41]
+
+
+def test_distinct_starts_fan_in_picks_the_best(tmp_path):
+    """Both distinct starts are nodes (written in their folders); the stage's node keeps the
+    usable one with the lower objective, and that one starts the task's own mesh."""
+    out, _ = _batch_of_two(tmp_path)
+    tasks = [
+        {"name": "ms", "task": "pendulum-swingup", "starts": 2, "overrides": {"nodes": 31, "initial_guess": {"type": "random"}}},
+        {"name": "cont", "task": "pendulum-swingup", "from": "ms", "distinct": 2, "overrides": {"nodes": 41, "continuation": {"nodes": [21], "options": {"max_iter": 15}}}},
+    ]  # fmt: skip
+    pl = parse_pipeline({"name": "d", "tasks": tasks}, "d.toml")
+    assert run_pipeline(pl, out, tasks=["cont"], resume=True, quiet=True, stream=io.StringIO()) == 0
+    tried = [Result.load(out / "cont" / "continuation" / "21" / f"start_{k}") for k in (0, 1)]
+    stage = Result.load(out / "cont" / "continuation" / "21")
+    usable = [t.success or t.constraint_violation <= 1e-2 for t in tried]
+    best = min((0, 1), key=lambda k: (not usable[k], tried[k].objective))
+    assert tried[0].objective != tried[1].objective
+    assert np.array_equal(stage.z, tried[best].z) and stage.objective == tried[best].objective
+    rec = stage.stages[0]
+    assert rec.chosen == best and [s.iterations for s in rec.starts] == [t.iterations for t in tried]
+    assert rec.iterations == sum(t.iterations for t in tried)
+    final = Result.load(out / "cont")
+    assert final.success and [s.nodes for s in final.stages] == [21, 41]
+    assert final.stages[0].chosen == best
 
 
 STUDY = 'base = "pendulum-swingup"\nchain = {chain}\n[overrides]\nnodes = 31\n[sweep]\nmode = "list"\n"duration.value" = [3.0, 3.05, 3.1]\n'

@@ -2,19 +2,16 @@
 
 A task with ``[continuation] nodes`` is a chain of nodes — one per coarse stage, then the task
 — pinned to the process its task runs in; the distinct starts of its first stage are a fan-out
-whose fan-in (the stage's node) picks the best.  Each stage is written when its node ends, so
+whose fan-in (the stage's node) picks the best (tests/test_engine.py: test_distinct_starts_fan_in_picks_the_best).  Each stage is written when its node ends, so
 a run stopped between stages resumes from the converged stage without solving it again.
 """
 
 from __future__ import annotations
 
-import copy
 import io
-import json
 import os
 import signal
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,7 +22,7 @@ from ocpkit.engine.stages import StageJob, StageStartJob
 from ocpkit.engine.store import Store
 from ocpkit.pipeline import parse_pipeline, run_pipeline
 from ocpkit.results import RESULT_JSON, Result
-from ocpkit.run import run_task, solve_graph
+from ocpkit.run import solve_graph
 from ocpkit.task import load_task
 
 RANDOM = {"nodes": 31, "initial_guess": {"type": "random"}}
@@ -66,45 +63,6 @@ def test_a_stage_chain_becomes_nodes_pinned_where_its_task_runs(tmp_path):
     task = load_task("pendulum-swingup", overrides={"nodes": 21, "continuation": {"nodes": [11]}})
     g = solve_graph(task, tmp_path / "s" / "out")
     assert [(n.name, n.place, n.pin) for n in g] == [("out/continuation/11", "here", "out"), ("out", "here", "out")]
-
-
-def _batch_of_two(tmp_path: Path) -> tuple[Path, float]:
-    """A multi-start folder of two converged starts: a solution and a scaled copy of it."""
-    sol = run_task(load_task("pendulum-swingup", overrides={"nodes": 31}), tmp_path / "src", quiet=True)
-    out = tmp_path / "run"
-    ms = out / "ms"
-    runs = []
-    for i, (f, obj) in enumerate(((1.0, sol.objective), (0.8, 1.3 * sol.objective))):
-        r = copy.deepcopy(sol)
-        r.x, r.u = f * r.x, f * r.u
-        r.save(ms / "starts" / f"{i:03d}")
-        runs.append({"seed": i, "folder": str(ms / "starts" / f"{i:03d}"), "success": True, "objective": obj, "metrics": {}})  # fmt: skip
-    sol.save(ms)
-    (ms / "multistart.json").write_text(json.dumps({"runs": runs, "starts": 2, "converged": 2}))
-    return out, sol.objective
-
-
-def test_distinct_starts_fan_in_picks_the_best(tmp_path):
-    """Both distinct starts are nodes (written in their folders); the stage's node keeps the
-    usable one with the lower objective, and that one starts the task's own mesh."""
-    out, _ = _batch_of_two(tmp_path)
-    pl = _pipeline(
-        {"name": "ms", "task": "pendulum-swingup", "starts": 2, "overrides": RANDOM},
-        {"name": "cont", "task": "pendulum-swingup", "from": "ms", "distinct": 2, "overrides": {"nodes": 41, "continuation": {"nodes": [21], "options": {"max_iter": 15}}}},
-    )  # fmt: skip
-    assert run_pipeline(pl, out, tasks=["cont"], resume=True, quiet=True, stream=io.StringIO()) == 0
-    tried = [Result.load(out / "cont" / "continuation" / "21" / f"start_{k}") for k in (0, 1)]
-    stage = Result.load(out / "cont" / "continuation" / "21")
-    usable = [t.success or t.constraint_violation <= 1e-2 for t in tried]
-    best = min((0, 1), key=lambda k: (not usable[k], tried[k].objective))
-    assert tried[0].objective != tried[1].objective
-    assert np.array_equal(stage.z, tried[best].z) and stage.objective == tried[best].objective
-    rec = stage.stages[0]
-    assert rec.chosen == best and [s.iterations for s in rec.starts] == [t.iterations for t in tried]
-    assert rec.iterations == sum(t.iterations for t in tried)
-    final = Result.load(out / "cont")
-    assert final.success and [s.nodes for s in final.stages] == [21, 41]
-    assert final.stages[0].chosen == best
 
 
 class _StopAfter:
