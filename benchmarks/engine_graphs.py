@@ -7,8 +7,10 @@ pipeline (a multi-start of 6 random starts, a task from its distinct starts thro
 stage with a guess builder, ``from_params``, two tasks side by side, ``restart_from``), the
 documented example pipeline (docs/pipelines.md), a chained and an unchained study, the Moco 2-D
 early start (tracking from a perturbed solution, prediction from its 5th iterate), ``ocpkit
-solve`` with a coarse stage and with ``--guess``, and two distinct coarse starts through two
-coarse stages (``distinct``) — into ``OUT/<graph>/``, and prints one line per result folder:
+solve`` with a coarse stage and with ``--guess``, two distinct coarse starts through two
+coarse stages (``distinct``), and L-BFGS solves through coarse stages (``lbfgs-stages``: the
+Moco 2-D tracking with a coarse stage alone in the command's process, and beside a pendulum in a
+pool worker) — into ``OUT/<graph>/``, and prints one line per result folder:
 its status, IPOPT iterations, objective and the first 16 hex digits of the SHA-256 of its NLP
 vector ``z`` and of its constraint multipliers.  Run it with each version (the same command, on
 the same machine) and compare the two listings: equal lines are bit-identical results.
@@ -36,7 +38,7 @@ from ocpkit.pipeline import load_pipeline, parse_pipeline, run_pipeline
 from ocpkit.results import Result
 
 ROOT = Path(__file__).resolve().parents[1]
-GRAPHS = ("pipeline", "docs", "study-chained", "study", "early", "solve", "distinct")
+GRAPHS = ("pipeline", "docs", "study-chained", "study", "early", "solve", "distinct", "lbfgs-stages")
 
 
 class Builders:
@@ -109,6 +111,13 @@ def run(name: str, out: Path) -> None:
         subprocess.run([*cli, "pendulum-swingup", "--guess", str(out / "coarse"), "--out", str(out / "guess"), "--quiet"], check=True, capture_output=True)  # fmt: skip
     elif name == "distinct":
         distinct(out)
+    elif name == "lbfgs-stages":
+        tasks = [
+            {"name": "t", "task": "moco2d-tracking", "overrides": {"continuation": {"nodes": [26], "options": {"max_iter": 150}}}},
+            {"name": "a", "task": "pendulum-swingup", "group": "g", "overrides": {"nodes": 41, "continuation": {"nodes": [26]}}},
+            {"name": "b", "task": "moco2d-tracking", "group": "g", "overrides": {"continuation": {"nodes": [21]}, "solver": {"max_iter": 300}}},
+        ]  # fmt: skip
+        run_pipeline(parse_pipeline({"name": "lbfgs", "tasks": tasks}, "lbfgs.toml"), out, **quiet)
 
 
 def distinct(out: Path) -> None:

@@ -195,6 +195,7 @@ def test_distinct_starts_fan_in_picks_the_best(tmp_path):
     usable = [t.success or t.constraint_violation <= 1e-2 for t in tried]
     best = min((0, 1), key=lambda k: (not usable[k], tried[k].objective))
     assert tried[0].objective != tried[1].objective
+    assert [t.task_spec.get("nodes") for t in tried] == [21, 21]  # each start records its mesh's task
     assert np.array_equal(stage.z, tried[best].z) and stage.objective == tried[best].objective
     rec = stage.stages[0]
     assert rec.chosen == best and [s.iterations for s in rec.starts] == [t.iterations for t in tried]

@@ -76,7 +76,10 @@ class StageStartJob:
         st, (sub, sopts) = self.prepare(inputs, ctx)
         if len(st.starts_z) < 2 or self.k >= len(st.starts_z):  # fewer distinct solutions than starts
             return Outcome(None, True, {"unused": True})
+        from ..task import task_spec
+
         r = st.solve_start(sub, sopts, st.starts_z[self.k], self.k, handle_sigint=not ctx.fan)
+        r.task_spec = task_spec(sub)  # (written when the start ends, before the fan-in)
         return Outcome(r, not r.interrupted, {"status": r.status}, {".": r})
 
 
