@@ -18,6 +18,7 @@ from .batch import distinct_from_outcome
 from .early import EARLY_FOLDER
 from .graph import Outcome
 from .pipelines import BuiltGuess, PipelineError, PipelineTask, resolve_from_params
+from .stages import distinct_count
 
 
 def row_of(res: Result) -> dict:
@@ -177,11 +178,6 @@ class TaskJob:
         if pt.from_guess is not None:  # (a continued solve keeps what its first solve recorded)
             prov.from_guess = {**pt.from_guess, "from": pt.parent} if prev is None else prev.provenance.from_guess
         return Outcome(res, res.success, row_of(res), writes)
-
-
-def distinct_count(pt: PipelineTask, spec: dict) -> int:
-    """How many distinct starts of a multi-start parent a task's first coarse stage takes."""
-    return pt.distinct if pt.distinct is not None else int(spec.get("continuation", {}).get("starts", 1))
 
 
 @dataclass

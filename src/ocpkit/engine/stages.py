@@ -39,6 +39,12 @@ def _view(ctx):
     return ctx.progress if (ctx.live is not None or ctx.feed is not None) else None
 
 
+def distinct_count(pt, spec: dict) -> int:
+    """How many distinct starts of a multi-start parent pipeline task ``pt``'s first coarse stage
+    takes (its ``distinct``, else its task's ``[continuation] starts``, else 1)."""
+    return pt.distinct if pt.distinct is not None else int(spec.get("continuation", {}).get("starts", 1))
+
+
 def chain_state(owner, inputs: dict, ctx, stages: tuple, upto: int):
     """The chain's :class:`~ocpkit.engine.solve.Staged` (built by the first of its nodes that
     runs, then shared in memory through ``ctx.chain``); when its earlier stages ended in an
@@ -158,7 +164,6 @@ def task_chain(pt, job, node: Node, spec: dict, nodes: list, store, out: Path) -
     node per coarse stage, and the distinct starts of the first when ``pt`` starts from a
     multi-start batch; ``job`` and ``node`` learn their stages (``nodes``: the graph's so far)."""
     from .batch import BestOf
-    from .jobs import distinct_count
 
     coarse = [int(n) for n in spec.get("continuation", {}).get("nodes", [])]
     if not coarse:
