@@ -309,8 +309,9 @@ class Scheduler:
 
         if node.note:
             self.say(node.note)
+        chain, host = self._chain(node), _Here(self, store)
         try:
-            run_chain(self._chain(node), _Here(self, store))
+            run_chain(chain, host)
         except BaseException as e:
             self._stop_early()
             if isinstance(e, KeyboardInterrupt):
