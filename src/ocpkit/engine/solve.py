@@ -2,8 +2,8 @@
 
 :func:`solve_task` does everything but writing: it returns the result and the coarse-stage
 results to checkpoint, in memory (the node's :class:`~ocpkit.engine.graph.Outcome`); the
-scheduler's store writes them.  :class:`SolveJob` is a solve node's job (plain data: it runs in
-this process, a forked one or on a Dask worker).
+scheduler's store writes them.  Its steps are those of :class:`Staged`, which a task graph runs
+one coarse stage per node instead (:mod:`ocpkit.engine.stages`).
 """
 
 from __future__ import annotations
