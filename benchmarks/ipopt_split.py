@@ -2,6 +2,7 @@
 
 Run:  .venv/bin/python benchmarks/ipopt_split.py GUESS [--task straight-running] [--iters 30]
           [--option KEY=VALUE ...]   (extra IPOPT options, e.g. mumps_pivot_order=2)
+          [--log FILE]               (keep IPOPT's and MUMPS's console output)
           [--model-option KEY=VALUE ...]  (model options of the task, e.g. cp_offset=-0.0148)
           [--transcription-option KEY=VALUE ...]  (e.g. derivatives=variables for radau3)
           [--blas LIB]               (load this BLAS globally first: its dgemm_ & co. replace
@@ -21,7 +22,12 @@ table, how many iterations needed Hessian regularisation (inertia correction), t
 of line-search trials and the restoration-phase iterations.  From IPOPT's detailed output
 (``file_print_level = 7``, written to a temporary file) it prints the MUMPS ordering used and
 the size of the factors (MUMPS ``INFO(9)``, doubles), and it names the BLAS that MUMPS runs on,
-with its build configuration (threaded or not).
+with its build configuration (threaded or not).  From MUMPS's own statistics
+(``mumps_print_level = 2`` unless ``--option`` sets another) it prints the KKT order and
+entries, the ordering MUMPS *effectively* used (``INFOG(7)``: Debian's MUMPS has no METIS, and
+``mumps_pivot_order=5`` silently runs SCOTCH), the estimated operations of a factorisation
+(``RINFOG(1)``), the entries of the factors (``INFOG(29)``), the delayed pivots and MUMPS's own
+timer of each factorisation; ``--log FILE`` keeps the whole console output.
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ import re
 import sys
 import tempfile
 
-from ocpkit.linsolve import openblas_config
+from ocpkit.linsolve import ORDERINGS, openblas_config
 from ocpkit.results import Result
 from ocpkit.solver import solve
 from ocpkit.task import load_task
@@ -78,6 +84,40 @@ def blas_config() -> str:
     return "; ".join(out) or "no OpenBLAS with plain symbols mapped"
 
 
+def mumps_stats(text: str) -> None:
+    """Print what MUMPS itself reports (``mumps_print_level`` ≥ 2) about its factorisations: the
+    KKT order and entries, the ordering it effectively used (INFOG(7): a requested ordering that
+    MUMPS was built without falls back silently), the estimated operations (RINFOG(1)), the
+    entries of the factors (INFOG(29)), the delayed pivots (INFOG(13)) and its own timer of each
+    numerical factorisation."""
+    nnz = re.search(r"JOB, N, NNZ =\s+1\s+(\d+)\s+(\d+)", text)
+    used = re.findall(r"Ordering option effectively used\s*=\s*(\d+)", text)
+    flops = re.findall(r"RINFOG\(1\) Operations during elimination \(estim\)=\s*([\d.]+)D([+-]\d+)", text)
+    entries = [int(v) for v in re.findall(r"INFOG\(29\)\s+Number of entries in factors\s*=\s*(\d+)", text)]
+    delayed = [int(v) for v in re.findall(r"INFOG\(13\)\s+Number of delayed pivots\s*=\s*(\d+)", text)]
+    fact = [float(v) for v in re.findall(r"Elapsed time for factorization\s*=\s*([\d.]+)", text)]
+    if not (nnz or used or fact):
+        print("MUMPS printed no statistics (mumps_print_level < 2?)")
+        return
+    if nnz:
+        print(f"MUMPS: KKT matrix of order {nnz.group(1)} with {nnz.group(2)} entries (one triangle)")
+    if used:
+        names = sorted({ORDERINGS.get(int(u), u) for u in used})
+        print(f"MUMPS: ordering effectively used (INFOG(7)): {', '.join(names)}")
+    if flops:
+        print(
+            f"MUMPS: estimated operations per factorisation (RINFOG(1)): {float(flops[0][0]) * 10 ** int(flops[0][1]):.3g}"
+        )
+    if entries:
+        print(
+            f"MUMPS: entries in the factors (INFOG(29)): {max(entries)}; delayed pivots (INFOG(13)): {max(delayed or [0])}"
+        )
+    if fact:
+        print(
+            f"MUMPS: {len(fact)} numerical factorisations, {sum(fact) / len(fact):.2f} s each (MUMPS's own timer, wall)"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("guess")
@@ -85,6 +125,11 @@ def main() -> None:
     ap.add_argument("--iters", type=int, default=30)
     ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--blas", metavar="LIB", help="a BLAS library to load with global scope before IPOPT")
+    ap.add_argument(
+        "--log",
+        metavar="FILE",
+        help="write IPOPT's console output there, with what MUMPS prints itself (mumps_print_level)",
+    )
     ap.add_argument(
         "--model-option",
         action="append",
@@ -112,6 +157,9 @@ def main() -> None:
     task = load_task(a.task, overrides=over or None)
     opts = dict(task.solver_options)
     opts.update(parse_options(a.option))
+    # mumps_print_level 2: MUMPS prints its own statistics (the ordering it effectively used,
+    # the operations and the entries of each factorisation) to the console, captured below
+    opts.setdefault("mumps_print_level", 2)
     opts.update(max_iter=a.iters, print_level=5, print_timing_statistics="yes", sb="yes")
     detail = tempfile.NamedTemporaryFile(suffix=".ipopt", delete=False)
     detail.close()
@@ -128,6 +176,9 @@ def main() -> None:
             os.close(saved)
         tmp.seek(0)
         text = tmp.read()
+    if a.log:
+        with open(a.log, "w") as f:
+            f.write(text)
     with open(detail.name) as f:
         more = f.read()
     os.unlink(detail.name)
@@ -147,6 +198,7 @@ def main() -> None:
             f"MUMPS pivot_order {order.group(2)} (permuting_scaling {order.group(1)}); "
             f"factors {max(sizes) if sizes else 'n/a'} doubles (INFO(9), largest of {len(sizes)} reports)"
         )
+    mumps_stats(text)
     ls = r.solver_stats.linear_solver
     print(f"MUMPS: {ls['kind']} {ls['path']}")
     print(f"BLAS: {blas_config()}")
