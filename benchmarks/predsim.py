@@ -1,6 +1,7 @@
 """PredSim's reference predictive simulation (Falisse et al. 2022) in ocpkit, beside PredSim's result.
 
 Run:  .venv/bin/python benchmarks/predsim.py [--task predsim] [--out DIR] [--json FILE]
+          [--pipeline predsim]                (run that pipeline, report its --task stage)
           [--reuse DIR]                       (read a solved task folder instead of solving)
           [--transcription-option KEY=VALUE]  (e.g. derivatives=variables)
           [--option KEY=VALUE]                (IPOPT options, e.g. max_iter=300)
@@ -16,7 +17,11 @@ stride frequency, stance, swing and double support, step width and distance per 
 (``R.kinematics``), the ratio of PredSim's 5 630 s to ocpkit's wall time — PredSim's ran on
 other hardware (Windows, IPOPT 3.14.11 with MUMPS 5.4.1, CasADi 3.6.4; ``stats`` of its .mat)
 — and ocpkit's cost terms evaluated at PredSim's own optimum (``w_opt`` on the task's variables)
-beside ocpkit's optimum.  ``--at-reference`` solves nothing: it prints ocpkit's cost terms at
+beside ocpkit's optimum.  ``--pipeline NAME`` runs that pipeline into ``--out`` instead (e.g.
+``predsim``: backward Euler from the data-free guess, then LGR-3 from it) and reports its task
+named ``--task``, with the wall and CPU time of every stage and of the whole pipeline: the times
+that count are the pipeline's, all of it from the data-free guess; with ``--reuse DIR`` and
+``--pipeline``, DIR is the pipeline's folder.  ``--at-reference`` solves nothing: it prints ocpkit's cost terms at
 PredSim's optimum beside PredSim's and their relative differences.  ``--json FILE`` writes the figures (for ``benchmarks/report.py``).
 The CPU time is the figure to compare on a shared machine.
 """
@@ -49,6 +54,29 @@ def _pairs(items):
     return out
 
 
+def pipeline_stages(folder: Path) -> list[dict]:
+    """The solved tasks of a pipeline folder in the order it ran them (``pipeline.json``):
+    name, transcription, iterations, wall and CPU time (s), IPOPT's message."""
+    log = json.loads((folder / "pipeline.json").read_text())
+    out = []
+    for name in log["tasks"]:
+        f = folder / name / "result.json"
+        if not f.is_file():
+            continue
+        r = json.loads(f.read_text())
+        out.append(
+            {
+                "name": name,
+                "transcription": r.get("transcription", ""),
+                "iterations": int(r.get("iterations", 0)),
+                "wall_time": float(r.get("wall_time", 0.0)),
+                "cpu_time": float(r.get("cpu_time", 0.0)),
+                "message": r.get("message", ""),
+            }
+        )
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--task", default="predsim")
@@ -58,6 +86,7 @@ def main(argv=None) -> int:
     ap.add_argument("--transcription-option", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--at-reference", action="store_true", help="only the cost terms at PredSim's optimum")
+    ap.add_argument("--pipeline", help="run this pipeline and report its task --task (times: every stage's)")
     a = ap.parse_args(argv)
 
     from ocpkit.postprocess import result_metrics
@@ -88,7 +117,19 @@ def main(argv=None) -> int:
         if a.json:
             Path(a.json).write_text(json.dumps({"task": task.name, "at_reference": at, "reference": ref}, indent=1))
         return 0
-    if a.reuse:
+    stages: list[dict] = []
+    if a.pipeline:
+        folder = Path(a.reuse or a.out or tempfile.mkdtemp(prefix="predsim-bench-"))
+        if not a.reuse:
+            from ocpkit.plugin import find_pipeline, load_pipeline, run_pipeline
+
+            run_pipeline(load_pipeline(find_pipeline(a.pipeline)), folder)
+        stages = pipeline_stages(folder)
+        if a.task not in {st["name"] for st in stages}:
+            print(f"{folder}: the pipeline has no solved task {a.task!r}", file=sys.stderr)
+            return 2
+        res = Result.load(folder / a.task)
+    elif a.reuse:
         res = Result.load(a.reuse)
     else:
         out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="predsim-bench-")) / task.name
@@ -101,11 +142,24 @@ def main(argv=None) -> int:
         f"  wall {res.wall_time:.1f} s, CPU {res.cpu_time:.1f} s; {res.wall_time / it:.3f} s wall, "
         f"{res.cpu_time / it:.3f} s CPU per iteration"
     )
-    ratio = c["reference_seconds"] / res.wall_time if res.wall_time else None
+    wall, cpu = res.wall_time, res.cpu_time
+    if stages:
+        wall, cpu = sum(st["wall_time"] for st in stages), sum(st["cpu_time"] for st in stages)
+        print(f"  pipeline {a.pipeline}, every stage from the data-free guess on:")
+        for st in stages:
+            print(
+                f"    {st['name']:24s} {st['transcription']:16s} {st['iterations']:5d} iterations  "
+                f"wall {st['wall_time']:8.1f} s  CPU {st['cpu_time']:8.1f} s  {st['message']}"
+            )
+        print(
+            f"    {'total':24s} {'':16s} {sum(st['iterations'] for st in stages):5d} iterations  "
+            f"wall {wall:8.1f} s  CPU {cpu:8.1f} s"
+        )
+    ratio = c["reference_seconds"] / wall if wall else None
     print(
         f"  PredSim's reference: {c['reference_iterations']} iterations, {c['reference_seconds']:.0f} s "
         f"(other hardware); ratio PredSim / ocpkit {ratio:.1f}× wall"
-        + (f", {c['reference_seconds'] / res.cpu_time:.1f}× ocpkit's CPU" if res.cpu_time else "")
+        + (f", {c['reference_seconds'] / cpu:.1f}× ocpkit's CPU" if cpu else "")
     )
     print("\n  cost term (PredSim's label)     ocpkit optimum  PredSim optimum  ocpkit at PredSim's optimum")
     labels = list(dict.fromkeys(list(LABELS.values()) + list(c["costs"])))
@@ -145,7 +199,11 @@ def main(argv=None) -> int:
             "iterations": res.iterations,
             "wall_time": res.wall_time,
             "cpu_time": res.cpu_time,
+            "pipeline_wall_time": wall if stages else None,
+            "pipeline_cpu_time": cpu if stages else None,
             "ratio_wall": ratio,
+            "pipeline": a.pipeline,
+            "stages": stages,
             "metrics": {k: v for k, v in metrics.items() if isinstance(v, (int, float)) or v is None},
             **{k: v for k, v in c.items()},
         }

@@ -52,7 +52,11 @@ BENCHMARKS: dict[str, tuple[str, list[str], str]] = {
     "osim_model": ("osim_model.py", [], "the osim model of Moco's 3-D walking model, per component"),
     "moco_3d": ("moco_3d.py", ["--ocpkit-only"], "Moco's 3-D walking example: ocpkit's two solves"),
     "moco_3d_moco": ("moco_3d.py", ["--moco-only"], "Moco's 3-D walking example: Moco's own two solves (hours)"),
-    "predsim": ("predsim.py", [], "PredSim's reference walking (Falisse et al. 2022), LGR-3 on 50 intervals"),
+    "predsim": (
+        "predsim.py",
+        ["--pipeline", "predsim"],
+        "PredSim's reference walking (Falisse et al. 2022) from the data-free guess: backward Euler, then LGR-3 on 50 intervals",
+    ),
     "predsim_euler": (
         "predsim.py",
         ["--task", "predsim-euler"],
@@ -561,8 +565,26 @@ def render_predsim(e: dict[str, Any]) -> str:
         f"{f['message']}, **{f['iterations']} iterations, {_mins(f['wall_time'])} wall, {_mins(f['cpu_time'])} CPU** "
         f"({_f(f['wall_time'] / it, '.2f')} s wall, {_f(f['cpu_time'] / it, '.2f')} s CPU per iteration). "
         f"PredSim's reference: {f['reference_iterations']} iterations, {_mins(f['reference_seconds'])} in IPOPT on its "
-        f"own (other) hardware; ratio PredSim / ocpkit **{_f(f.get('ratio_wall'), '.1f')}×** wall.",
+        f"own (other) hardware; ratio PredSim / ocpkit **{_f(f.get('ratio_wall'), '.1f')}×** wall"
+        + (" (of the whole pipeline)." if f.get("stages") else "."),
         "",
+    ]
+    if f.get("stages"):
+        t[-1:] = [
+            "",
+            f"Pipeline `{f['pipeline']}`, from the data-free guess: **{_mins(f['pipeline_wall_time'])} wall, "
+            f"{_mins(f['pipeline_cpu_time'])} CPU** in all.",
+            "",
+            "| stage | transcription | iterations | wall | CPU | IPOPT |",
+            "|---|---|---:|---:|---:|---|",
+        ]
+        t += [
+            f"| {st['name']} | {st['transcription']} | {st['iterations']} | {_mins(st['wall_time'])} | "
+            f"{_mins(st['cpu_time'])} | {st['message']} |"
+            for st in f["stages"]
+        ]
+        t.append("")
+    t += [
         "| cost term (PredSim's label) | ocpkit's optimum | PredSim's optimum | ocpkit's terms at PredSim's optimum |",
         "|---|---:|---:|---:|",
     ]

@@ -198,3 +198,55 @@ def test_a_moco_solve_in_two_legs_is_summed_and_said_so():
     page = rep.render_moco_3d_all(data)
     assert "torque-driven **80.0×** in wall time" in page and "lower bound" not in page
     assert "ran in two legs: 100 iterations" in page and "150 iterations" in page and "converged)" in page
+
+
+def test_predsim_section_shows_the_pipelines_stages_and_total():
+    """``benchmarks/predsim.py --pipeline predsim`` figures: the page gives every stage and the
+    pipeline's total beside the LGR-3 task's own iterations; a single solve has no stage table."""
+    rep = _report_module()
+    fig = {
+        "task": "predsim",
+        "transcription": "radau3",
+        "message": "Optimal Solution Found",
+        "iterations": 400,
+        "wall_time": 700.0,
+        "cpu_time": 600.0,
+        "reference_iterations": 895,
+        "reference_seconds": 5630.0,
+        "ratio_wall": 5630.0 / 1000.0,
+        "costs": {"metabolic energy": 170.0},
+        "costs_reference": {"metabolic energy": 165.1},
+        "costs_at_reference": {"metabolic energy": 158.6},
+        "cost_of_transport": 4.3,
+        "cost_of_transport_reference": 4.2,
+        "spatiotemporal": {},
+        "spatiotemporal_reference": {},
+        "pipeline": "predsim",
+        "pipeline_wall_time": 1000.0,
+        "pipeline_cpu_time": 850.0,
+        "stages": [
+            {
+                "name": "predsim-euler",
+                "transcription": "backward-euler",
+                "iterations": 500,
+                "wall_time": 300.0,
+                "cpu_time": 250.0,
+                "message": "Solved To Acceptable Level.",
+            },
+            {
+                "name": "predsim",
+                "transcription": "radau3",
+                "iterations": 400,
+                "wall_time": 700.0,
+                "cpu_time": 600.0,
+                "message": "Optimal Solution Found",
+            },
+        ],
+    }
+    page = rep.render_predsim({"figures": fig})
+    assert "**400 iterations, 11 min 40 s wall, 10 min 00 s CPU**" in page
+    assert "Pipeline `predsim`, from the data-free guess: **16 min 40 s wall, 14 min 10 s CPU** in all." in page
+    assert "| predsim-euler | backward-euler | 500 | 5 min 00 s | 4 min 10 s | Solved To Acceptable Level. |" in page
+    assert "**5.6×** wall (of the whole pipeline)" in page
+    single = rep.render_predsim({"figures": {**fig, "stages": [], "pipeline": None}})
+    assert "| stage |" not in single and "(of the whole pipeline)" not in single

@@ -336,3 +336,60 @@ def test_acceleration_bounds_are_predsims(model, task, nlp, z_ref, ref):
     assert J == pytest.approx(pred["joint accelerations"], rel=1e-6)
     with pytest.raises(Exception, match="no derivative bounds 'jerks'"):
         DerivativeBounds(bounds="jerks").bind(prob)
+
+
+def test_pipeline_predsim_runs_lgr3_from_backward_euler(tmp_path):
+    """``ocpkit run predsim``'s two stages on a coarse mesh: backward Euler from the data-free
+    guess, then the LGR-3 task from its result; the LGR-3 folder holds what the issue asks of a
+    result (metrics.json with the cost of transport and the stride frequency, the full cycle's
+    per-muscle metabolic rates and opensim/states.sto), and ``benchmarks/predsim.py`` adds up the
+    stages' times."""
+    import json
+    import sys
+    import tomllib
+    from pathlib import Path
+
+    from ocpkit.plugin import find_pipeline, load_pipeline, run_pipeline
+
+    src = find_pipeline("predsim")
+    spec = tomllib.loads(src.read_text())
+    first, last = spec["tasks"]
+    assert (first["task"], last["task"], last["from"]) == ("predsim-euler", "predsim", "predsim-euler")
+    assert last.get("overrides") is None  # the LGR-3 stage is the task predsim as it stands: tol 1e-4
+    # the same stages on 4 intervals, every tolerance huge: each stage stops at its first
+    # iterate (what is tested is the chain and the files, not the solves)
+    huge = ", ".join(f"{k} = 1e20" for k in ("tol", "constr_viol_tol", "dual_inf_tol", "compl_inf_tol"))
+    pl = tmp_path / "predsim-small.toml"
+    pl.write_text(
+        src.read_text()
+        .replace('task = "predsim-euler"\noverrides = {', 'task = "predsim-euler"\noverrides = { nodes = 5, ')
+        .replace("solver = {", f"solver = {{ {huge}, ")
+        .replace(
+            'from = "predsim-euler"',
+            f'from = "predsim-euler"\noverrides = {{ nodes = 5, solver = {{ {huge}, max_iter = 3 }} }}',
+        )
+    )
+    out = tmp_path / "out"
+    failures = run_pipeline(load_pipeline(pl), out, quiet=True)  # report = true: metrics.json, files
+    assert failures == 0
+    euler = json.loads((out / "predsim-euler" / "result.json").read_text())
+    lgr = json.loads((out / "predsim" / "result.json").read_text())
+    assert euler["transcription"] == "backward-euler" and euler["success"]
+    assert lgr["transcription"] == "radau3" and lgr["success"] and lgr["n_nodes"] == 5
+    assert lgr["provenance"]["start"]["kind"] == "result" and lgr["provenance"]["start"]["task"] == "predsim-euler"
+    m = json.loads((out / "predsim" / "metrics.json").read_text())["metrics"]
+    assert m["cost_of_transport"] > 0 and m["stride_frequency"] == pytest.approx(1 / (2 * lgr["params"]["duration"]))
+    rates = (out / "predsim" / "opensim" / "metabolic_rates.sto").read_text()
+    states = (out / "predsim" / "opensim" / "states.sto").read_text()
+    cols = states.split("endheader\n", 1)[1].splitlines()[0].split("\t")
+    assert {"pelvis_tx", "knee_angle_r", "knee_angle_l"} <= set(cols)  # OpenSim's coordinate names
+    assert "nRows=8" in states and "nRows=8" in rates  # the full cycle: twice the half cycle's 4 intervals
+    assert rates.split("endheader\n", 1)[1].splitlines()[0].split("\t")[-1] == "total"
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    try:
+        from predsim import pipeline_stages
+    finally:
+        sys.path.pop(0)
+    st = pipeline_stages(out)
+    assert [s["name"] for s in st] == ["predsim-euler", "predsim"]
+    assert st[1]["cpu_time"] == pytest.approx(lgr["cpu_time"]) and st[0]["iterations"] == euler["iterations"]
