@@ -54,12 +54,14 @@ def _pairs(items):
     return out
 
 
-def pipeline_stages(folder: Path) -> list[dict]:
-    """The solved tasks of a pipeline folder in the order it ran them (``pipeline.json``):
-    name, transcription, iterations, wall and CPU time (s), IPOPT's message."""
-    log = json.loads((folder / "pipeline.json").read_text())
+def pipeline_stages(folder: Path, names: list[str] | None = None) -> list[dict]:
+    """The solved tasks of a pipeline folder in the order it ran them (``pipeline.json``, or
+    ``names`` when the run was interrupted before writing it): name, transcription, iterations,
+    wall and CPU time (s), IPOPT's message."""
+    log = folder / "pipeline.json"
+    order = list(json.loads(log.read_text())["tasks"]) if log.is_file() else list(names or [])
     out = []
-    for name in log["tasks"]:
+    for name in order:
         f = folder / name / "result.json"
         if not f.is_file():
             continue
@@ -119,12 +121,13 @@ def main(argv=None) -> int:
         return 0
     stages: list[dict] = []
     if a.pipeline:
-        folder = Path(a.reuse or a.out or tempfile.mkdtemp(prefix="predsim-bench-"))
-        if not a.reuse:
-            from ocpkit.plugin import find_pipeline, load_pipeline, run_pipeline
+        from ocpkit.plugin import find_pipeline, load_pipeline, run_pipeline
 
-            run_pipeline(load_pipeline(find_pipeline(a.pipeline)), folder)
-        stages = pipeline_stages(folder)
+        folder = Path(a.reuse or a.out or tempfile.mkdtemp(prefix="predsim-bench-"))
+        pl = load_pipeline(find_pipeline(a.pipeline))
+        if not a.reuse:
+            run_pipeline(pl, folder)
+        stages = pipeline_stages(folder, [t.name for t in pl.tasks])
         if a.task not in {st["name"] for st in stages}:
             print(f"{folder}: the pipeline has no solved task {a.task!r}", file=sys.stderr)
             return 2

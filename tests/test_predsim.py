@@ -393,3 +393,5 @@ def test_pipeline_predsim_runs_lgr3_from_backward_euler(tmp_path):
     st = pipeline_stages(out)
     assert [s["name"] for s in st] == ["predsim-euler", "predsim"]
     assert st[1]["cpu_time"] == pytest.approx(lgr["cpu_time"]) and st[0]["iterations"] == euler["iterations"]
+    (out / "pipeline.json").unlink()  # a run interrupted before its log: the pipeline's own order
+    assert pipeline_stages(out, ["predsim-euler", "predsim"]) == st
