@@ -184,14 +184,18 @@ class Regularization(Objective):
         # 1/Δτ per difference: N on a uniform node mesh
         inv_dtau = np.full(N, float(N)) if not getattr(lay, "interior", False) else 1.0 / np.diff(lay.tau)
         T = np.full((Z.shape[0] - 1, 1), lay.param("duration"))
-        return Binding(self, np.hstack([Z[:-1], Z[1:], T]), k=cols.size, inv_dtau=inv_dtau, w=w)
+        return Binding(
+            self, np.hstack([Z[:-1], Z[1:], T]), k=cols.size, inv_dtau=inv_dtau, w=w if self.scales else None
+        )
 
     def evaluate(self, binding, V, grad):
         k = binding.k
         d = V[:, k : 2 * k] - V[:, :k]
         T = V[0, -1]
         # (1/(N k)) Σ w (d/h)^2 with h = T/N on nodes
-        c = (binding.inv_dtau / (k * T**2))[:, None] * binding.w[None, :]
+        c = (binding.inv_dtau / (k * T**2))[:, None]
+        if binding.w is not None:  # only with ``scales``: unscaled tasks keep their exact floating-point path
+            c = c * binding.w[None, :]
         val = float(np.sum(c * d * d))
         if not grad:
             return val, None
