@@ -286,9 +286,29 @@ class Library:
             try:
                 self._ffi, self._lib = load_kernels(self.name, source, cdef)
                 self.compiled = True
+                self._bind_calls()
             except BuildError as exc:  # pragma: no cover - depends on the machine
                 warnings.warn(f"{what}: compiled kernel unavailable, using numpy ({exc})", stacklevel=3)
             self.timing["compile"] = time.perf_counter() - t0
+
+    def _bind_calls(self) -> None:
+        """Resolve, once, what every call needs from cffi: the C functions by (function, kind)
+        and cffi's ``from_buffer`` with its array types (looked up by name on every call, this
+        was most of the Python overhead of a small problem's callbacks; the C calls are the
+        same)."""
+        ffi = self._ffi
+        self._from = getattr(ffi, "_backend", ffi).from_buffer
+        self._tdouble, self._tint = ffi.typeof("double[]"), ffi.typeof("int32_t[]")
+        self._null = ffi.NULL
+        self._c = {
+            (name, kind): getattr(self._lib, f"{self.name}_{name}_{kind}")
+            for name, d in self.functions.items()
+            for kind in ("y", "yj") + (("h",) if d.hessian else ())
+        }
+
+    def _dbl(self, a: np.ndarray):
+        """A ``double *`` onto the C-contiguous float64 array ``a`` (NULL when empty)."""
+        return self._from(self._tdouble, a, False) if a.size else self._null
 
     def __reduce__(self):
         return (library, (self.what, list(self._fns.values())))
@@ -352,21 +372,19 @@ class Library:
 
     # -- calls -----------------------------------------------------------------------------
     def _ptrs(self, V, ix, P, D):
-        ffi = self._ffi
         V = np.ascontiguousarray(V, dtype=np.float64)
         P = np.ascontiguousarray(P, dtype=np.float64)
-        pv = ffi.from_buffer("double[]", V)
-        pp = ffi.from_buffer("double[]", P) if P.size else ffi.NULL
+        pv = self._from(self._tdouble, V, False)
+        pp = self._dbl(P)
         if D is not None and D.size:
             D = np.ascontiguousarray(D, dtype=np.float64)
-            pd, ldd = ffi.from_buffer("double[]", D), D.shape[1]
+            pd, ldd = self._from(self._tdouble, D, False), D.shape[1]
         else:
-            pd, ldd = ffi.NULL, 0
+            pd, ldd = self._null, 0
         return V, P, D, pv, pp, pd, ldd
 
     def _ix(self, ix: np.ndarray):
-        ffi = self._ffi
-        return ffi.from_buffer("int32_t[]", ix)
+        return self._from(self._tint, ix, False)
 
     def values(
         self, fname: str, V: np.ndarray, ix: np.ndarray, P: np.ndarray, D: np.ndarray | None = None
@@ -380,9 +398,7 @@ class Library:
         if n == 0 or d.m == 0:
             return Y
         V, P, D, pv, pp, pd, ldd = self._ptrs(V, ix, P, D)
-        getattr(self._lib, f"{self.name}_{fname}_y")(
-            n, pv, V.shape[1], self._ix(ix), pp, pd, ldd, self._ffi.from_buffer("double[]", Y), d.m
-        )
+        self._c[fname, "y"](n, pv, V.shape[1], self._ix(ix), pp, pd, ldd, self._from(self._tdouble, Y, False), d.m)
         return Y
 
     def jacobian(
@@ -401,19 +417,8 @@ class Library:
         if n == 0:
             return Y, J
         V, P, D, pv, pp, pd, ldd = self._ptrs(V, ix, P, D)
-        ffi = self._ffi
-        getattr(self._lib, f"{self.name}_{fname}_yj")(
-            n,
-            pv,
-            V.shape[1],
-            self._ix(ix),
-            pp,
-            pd,
-            ldd,
-            ffi.from_buffer("double[]", J) if J.size else ffi.NULL,
-            d.nnz_j,
-            ffi.from_buffer("double[]", Y) if Y.size else ffi.NULL,
-            d.m,
+        self._c[fname, "yj"](
+            n, pv, V.shape[1], self._ix(ix), pp, pd, ldd, self._dbl(J), d.nnz_j, self._dbl(Y), d.m
         )
         return Y, J
 
@@ -441,8 +446,7 @@ class Library:
         if n == 0 or d.nnz_h == 0:
             return np.zeros((n, d.nnz_h))
         V, P, D, pv, pp, pd, ldd = self._ptrs(V, ix, P, D)
-        ffi = self._ffi
-        getattr(self._lib, f"{self.name}_{fname}_h")(
+        self._c[fname, "h"](
             n,
             pv,
             V.shape[1],
@@ -450,9 +454,9 @@ class Library:
             pp,
             pd,
             ldd,
-            ffi.from_buffer("double[]", L),
+            self._from(self._tdouble, L, False),
             d.m,
-            ffi.from_buffer("double[]", H),
+            self._from(self._tdouble, H, False),
             d.nnz_h,
         )
         return H
