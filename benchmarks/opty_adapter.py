@@ -69,6 +69,9 @@ class OptyDefinition:
         Node time interval (s); a symbol: free (variable duration).
     known_parameters : dict Symbol → float
     known_trajectories : dict function of time → ndarray (N,)
+        or, for θ(x) a function of a state x, a callable of opty's free vector returning
+        ``np.interp(x, xp, fp)`` at the nodes (:func:`interp_table`; opty's ``dθ/dx`` entry
+        is not needed: the spline has its own derivatives)
     instance_constraints : tuple of sympy.Expr
     time : sympy.Symbol
     method : {"backward euler", "midpoint"}
@@ -114,21 +117,39 @@ class OptyDefinition:
                 if d not in xd:
                     raise AdapterError(f"equations of motion: {d} is not the derivative of a state")
         others = {f for f in funcs if f not in set(self.states)}
-        for f in others:
+        # θ(x): a function of one state, given as a callable of the free vector (a table of x)
+        of_state = {f for f in others if len(f.args) == 1 and f.args[0] in set(self.states)}
+        for f in others - of_state:
             if f.args != (t,):
                 raise AdapterError(f"equations of motion: {f} is not a function of time alone (not mapped)")
+        tabled = {}
         for k, v in self.known_trajectories.items():
             if callable(v) and not isinstance(v, np.ndarray):
-                raise AdapterError(f"known trajectory {k}: a function of the free vector (not mapped)")
-            if k not in others:
+                if k in of_state:
+                    tabled[k] = v
+                elif isinstance(k, sp.Derivative) and k.expr in of_state:
+                    continue  # opty's chain rule for θ(x); the spline gives its own derivatives
+                else:
+                    raise AdapterError(
+                        f"known trajectory {k}: a function of the free vector that is not a function of one state "
+                        "(not mapped)"
+                    )
+            elif k not in others:
                 raise AdapterError(f"known trajectory {k} is not an input of the equations of motion")
-        self.inputs_known = tuple(k for k in self.known_trajectories)
-        self.inputs_free = tuple(sorted(others - set(self.inputs_known), key=_fname))
+        for f in of_state - set(tabled):
+            raise AdapterError(f"equations of motion: {f} is a function of a state without a known trajectory")
+        self.inputs_known = tuple(k for k, v in self.known_trajectories.items() if isinstance(v, np.ndarray))
+        self.inputs_free = tuple(sorted(others - set(self.inputs_known) - of_state, key=_fname))
         syms = set().union(*[e.free_symbols for e in self.eom]) - {t}
         self.params_free = tuple(sorted(syms - set(self.known_parameters), key=lambda s: s.name))
         if self.variable:
             if self.h in self.params_free:
                 raise AdapterError(f"the free interval {self.h} also appears in the equations of motion")
+        #: θ(x) → its table: :class:`StateTable` (read from the callable by :func:`interp_table`)
+        self.tables = {
+            f: interp_table(tabled[f], f, self.states.index(f.args[0]), self.N, self.n_free)
+            for f in sorted(tabled, key=str)
+        }
 
     # -- construction from opty's arguments ------------------------------------------------------
     @classmethod
@@ -173,6 +194,7 @@ class OptyDefinition:
             "eom": len(self.eom),
             "inputs_free": len(self.inputs_free),
             "inputs_known": len(self.inputs_known),
+            "state_tables": len(self.tables),
             "params_free": len(self.params_free),
             "params_known": len(self.known_parameters),
             "instance_constraints": len(self.instance_constraints),
@@ -180,6 +202,110 @@ class OptyDefinition:
             "eom_bounds": len(self.eom_bounds),
             "n_free": self.n_free,
         }
+
+
+# -- known trajectories that are tables of a state -------------------------------------------------
+
+
+@dataclass
+class StateTable:
+    """A known trajectory θ(x) of opty's given as ``np.interp(x, xp, fp)`` of the state ``x``
+    (its block ``state`` of the free vector), and the cubic spline ocpkit uses in its place.
+
+    opty evaluates θ at the nodes by linear interpolation of the table (C⁰: its derivative jumps at
+    every point of the table) and takes dθ/dx from a second callable; ocpkit needs a twice
+    differentiable θ for its Jacobian and exact Hessian, so it uses the C² cubic spline through
+    the same points (``scipy.interpolate.CubicSpline``, not-a-knot ends: a maintained,
+    vectorised implementation), which is the same function to within ``spline_vs_linear`` (the
+    largest difference between the two at the midpoints between the table's points) — the
+    benchmark prints it with the row.
+    """
+
+    state: int
+    xp: np.ndarray
+    fp: np.ndarray
+
+    def __post_init__(self):
+        from scipy.interpolate import CubicSpline
+
+        self.spline = CubicSpline(self.xp, self.fp)
+        self.d1, self.d2 = self.spline.derivative(1), self.spline.derivative(2)
+        mid = (self.xp[1:] + self.xp[:-1]) / 2
+        self.spline_vs_linear = float(np.max(np.abs(self.spline(mid) - np.interp(mid, self.xp, self.fp))))
+
+
+def interp_table(fn: Callable, f, state: int, N: int, n_free: int) -> StateTable:
+    """The table of a known trajectory ``fn(free) -> (N,)`` that is ``np.interp`` of a state.
+
+    ``fn`` is called with ``numpy.interp`` recording its arguments, at a free vector whose blocks
+    are all different; it must call ``np.interp`` once, at the block of ``state`` (the state
+    ``f`` is a function of), with plain table arguments, and return that interpolation; a second
+    free vector checks that it returns exactly ``np.interp(x, xp, fp)`` there too.  Anything else
+    is an :class:`AdapterError` naming ``f``."""
+    rng = np.random.default_rng(0)
+    calls: list = []
+    interp = np.interp
+
+    def recording(x, xp, fp, *args, **kwargs):
+        calls.append((np.array(x, float, copy=True), np.array(xp, float), np.array(fp, float), args, kwargs))
+        return interp(x, xp, fp, *args, **kwargs)
+
+    free = rng.uniform(-1.0, 1.0, n_free)
+    np.interp = recording
+    try:
+        out = np.asarray(fn(free), float)
+    finally:
+        np.interp = interp
+    if len(calls) != 1:
+        raise AdapterError(f"known trajectory {f}: its function calls np.interp {len(calls)} times, not once")
+    x, xp, fp, args, kwargs = calls[0]
+    if args or kwargs:
+        raise AdapterError(f"known trajectory {f}: np.interp with left/right/period arguments (not mapped)")
+    block = free[state * N : (state + 1) * N]
+    if x.shape != (N,) or not np.array_equal(x, block):
+        raise AdapterError(f"known trajectory {f}: np.interp is not evaluated at the nodes of {f.args[0]}")
+    if xp.ndim != 1 or xp.shape != fp.shape or xp.size < 4 or np.any(np.diff(xp) <= 0):
+        raise AdapterError(f"known trajectory {f}: its table is not increasing points and values of one size ≥ 4")
+    free2 = rng.uniform(xp[0], xp[-1], n_free)
+    if not np.array_equal(out, interp(block, xp, fp)) or not np.array_equal(
+        np.asarray(fn(free2), float), interp(free2[state * N : (state + 1) * N], xp, fp)
+    ):
+        raise AdapterError(f"known trajectory {f}: its function is not np.interp of the table alone")
+    return StateTable(state, xp, fp)
+
+
+def _table_constraint_class():
+    from ocpkit.plugin import Binding, Constraint, Pattern
+
+    class TableConstraint(Constraint):
+        """θ_k − S(x_k) = 0 at every node: the control θ (a known trajectory of opty's that is a
+        table of the state x) equals the cubic spline S of the table (:class:`StateTable`);
+        vectorised over the nodes, with exact first and second derivatives of the spline."""
+
+        def __init__(self, name: str, table: StateTable, index: Callable):
+            self.name, self._table, self._index = name, table, index
+
+        def bind(self, problem):
+            idx = np.asarray(self._index(problem.layout), dtype=np.int64)  # (N, 2): x, θ
+            return Binding(self, idx, pattern=Pattern(np.array([0, 0]), np.array([0, 1]), (1, 2)))
+
+        def row_names(self, binding):
+            return [self.name]
+
+        def evaluate(self, binding, V, jac):
+            x = V[:, 0]
+            g = (V[:, 1] - self._table.spline(x))[:, None]
+            if not jac:
+                return g, None
+            return g, np.column_stack([-self._table.d1(x), np.ones_like(x)])
+
+        def hessian_pattern(self, binding):
+            return Pattern(np.array([0]), np.array([0]), (2, 2))
+
+        def hessian(self, binding, V, lam):
+            return -lam[:, :1] * self._table.d2(V[:, 0])[:, None]
+
+    return TableConstraint
 
 
 # -- the generated terms --------------------------------------------------------------------------
@@ -450,8 +576,18 @@ class Adapted:
             pnames.append(nm)
             self._pfun[p] = sp.Function(nm)(t)
         self.state_names = names + pnames
-        self.control_names = [_fname(r) for r in d.inputs_free + d.inputs_known]
-        eom = [e.xreplace(self._pfun) for e in d.eom]
+        # a table θ(x) becomes the control θ(t), tied to the spline of x by a constraint per node
+        self._tfun = {}
+        for f in d.tables:
+            nm = _fname(f)
+            while nm in taken:
+                nm += "_table"
+            taken.add(nm)
+            self._tfun[f] = sp.Function(nm)(t)
+        self.control_names = [_fname(r) for r in d.inputs_free + d.inputs_known] + [
+            _fname(f) for f in self._tfun.values()
+        ]
+        eom = [e.xreplace(self._tfun).xreplace(self._pfun) for e in d.eom]
         keep = [k for k in range(len(eom)) if d.eom_bounds.get(k, (0.0, 0.0)) == (0.0, 0.0)]
         bounded = [k for k in range(len(eom)) if k not in keep]
         residuals = {f"eom{k}": eom[k] for k in keep}
@@ -460,7 +596,7 @@ class Adapted:
             "opty",
             residuals,
             states=list(d.states) + list(self._pfun.values()),
-            controls=list(d.inputs_free) + list(d.inputs_known),
+            controls=list(d.inputs_free) + list(d.inputs_known) + list(self._tfun.values()),
             parameters={k: float(v) for k, v in d.known_parameters.items()},
             time=t,
         )
@@ -494,7 +630,8 @@ class Adapted:
         for var, (lo, hi) in d.bounds.items():
             if var in d.inputs_free:
                 cb[_fname(var)] = (float(lo), float(hi), None)
-        for r, vals in d.known_trajectories.items():
+        for r in d.inputs_known:
+            vals = d.known_trajectories[r]
             if vals.shape != (N,):
                 raise AdapterError(f"known trajectory {r}: {vals.shape} values for {N} nodes")
             cb[_fname(r)] = [(float(v), float(v), [k]) for k, v in enumerate(vals)]
@@ -506,6 +643,13 @@ class Adapted:
             )
         if d.instance_constraints:
             cons.append(self._instance_constraint(KC))
+        TC = _table_constraint_class()
+        for f, tab in d.tables.items():
+
+            def index(lay, f=f):
+                return np.column_stack([self._column(f.args[0], lay), self._column(self._tfun[f], lay)])
+
+            cons.append(TC(f"table_{_fname(f)}", tab, index))
         objs = []
         self.exact = callables is None
         if objective is not None:
@@ -516,7 +660,7 @@ class Adapted:
             CO = _callable_class()
             obj, grad, prob = callables
             objs.append((1.0, CO("opty_obj", obj, grad, prob, self)))
-        self._libs += [c._lib for c in cons] + [o._lib for _, o in objs if hasattr(o, "_lib")]
+        self._libs += [c._lib for c in cons if hasattr(c, "_lib")] + [o._lib for _, o in objs if hasattr(o, "_lib")]
         self.problem = Problem(
             model,
             N,
@@ -740,8 +884,10 @@ class Adapted:
         for p in d.params_free:
             z[self._column(p, lay)] = free[k]
             k += 1
-        for r, vals in d.known_trajectories.items():
-            z[self._column(r, lay)] = vals
+        for r in d.inputs_known:
+            z[self._column(r, lay)] = d.known_trajectories[r]
+        for f, tab in d.tables.items():  # θ = S(x) at the nodes: feasible where opty's point is
+            z[self._column(self._tfun[f], lay)] = tab.spline(z[self._column(f.args[0], lay)])
         z[lay.param("duration")] = (free[-1] if d.variable else float(d.h)) * (N - 1)
         return z
 
@@ -760,21 +906,54 @@ class Adapted:
             g[-1] *= self.N - 1
         return g
 
+    def pushed_interval(self, guess_free: np.ndarray, options: dict | None = None) -> np.ndarray:
+        """opty's free vector with a free interval h moved into its bounds as IPOPT moves opty's
+        starting point (``bound_push``, ``bound_frac``; IPOPT's defaults 0.01).
+
+        IPOPT pushes every variable of the start at least min(κ₁·max(1, |bound|), κ₂·(upper −
+        lower)) inside its bounds.  ocpkit's variable is the duration T = (N − 1)·h, whose bounds
+        are (N − 1) times h's: IPOPT would push T by its own, other, distance, so a guess with h
+        on or outside a bound (e.g. a random guess near 0 with h ≥ 0) would start the two sides
+        at different points.  With h pushed here as IPOPT pushes it for opty, T starts at
+        (N − 1) times opty's start, which IPOPT leaves where it is."""
+        d = self.definition
+        free = np.array(guess_free, float, copy=True)
+        if not d.variable or d.h not in d.bounds:
+            return free
+        o = options or {}
+        k1, k2 = float(o.get("bound_push", 1e-2)), float(o.get("bound_frac", 1e-2))
+        lo, hi = (float(v) for v in d.bounds[d.h])
+        width = hi - lo
+        if np.isfinite(lo):
+            free[-1] = max(free[-1], lo + min(k1 * max(1.0, abs(lo)), k2 * width))
+        if np.isfinite(hi):
+            free[-1] = min(free[-1], hi - min(k1 * max(1.0, abs(hi)), k2 * width))
+        return free
+
     def solve(self, guess_free: np.ndarray, options: dict | None = None):
-        """Solve with ocpkit's IPOPT from opty's initial guess; returns an ocpkit Result."""
+        """Solve with ocpkit's IPOPT from opty's initial guess (a free interval moved into its
+        bounds as IPOPT moves it for opty: :meth:`pushed_interval`); returns an ocpkit Result."""
         from ocpkit.solver import solve
 
         return solve(
             self.problem,
             self.transcription,
             options=options,
-            guess=self.to_ocpkit(guess_free),
+            guess=self.to_ocpkit(self.pushed_interval(guess_free, options)),
             nlp=self.nlp,
             handle_sigint=False,
         )
 
 
 # -- one row of the benchmark ------------------------------------------------------------------------
+
+#: IPOPT's own defaults where ocpkit's differ (:data:`ocpkit.solver.DEFAULT_OPTIONS`): opty runs
+#: IPOPT with these (monotone μ; the L-BFGS term by Sherman–Morrison back-solves, not in an
+#: extended KKT matrix)
+IPOPT_DEFAULTS = {"mu_strategy": "monotone", "limited_memory_aug_solver": "sherman-morrison"}
+#: an ocpkit solve stops after min(max(CPU_CAP[0], CPU_CAP[1]·opty's solve CPU), CPU_CAP[2])
+#: seconds of CPU
+CPU_CAP = (60.0, 10.0, 180.0)
 
 #: same optimum: |ΔJ| ≤ SAME_OPTIMUM·max(|J_opty|, 1)
 SAME_OPTIMUM = 1e-4
@@ -813,10 +992,191 @@ def _call(f, prob, free):
     return f(prob, free) if n == 2 else f(free)
 
 
+#: IPOPT's timing table rows read back from its output file (seconds of CPU, user + system)
+IPOPT_TIMERS = {
+    "OverallAlgorithm": "ipopt_total",
+    "PDSystemSolverTotal": "linear_solver",
+    "LinearSystemFactorization": "factorization",
+}
+
+
+def ipopt_timing_options(path: str) -> dict:
+    """IPOPT options that write its iteration table and timing table to ``path``.
+
+    ``print_timing_statistics`` only switches IPOPT's own timers on; both sides of a row get the
+    same options, so the figures are comparable."""
+    return {"print_timing_statistics": "yes", "output_file": path, "file_print_level": 5}
+
+
+def ipopt_timing(path: str) -> dict:
+    """IPOPT's timing table in ``path`` (:func:`ipopt_timing_options`) → ``{key: CPU s}`` with
+    the keys of :data:`IPOPT_TIMERS`, and from its iteration table the counts
+    ``regularised_iterations``, ``restoration_iterations`` and ``line_search_trials`` (of the
+    file's last solve).  A missing file or table: ``{}``."""
+    import re
+
+    try:
+        text = open(path, errors="replace").read()
+    except OSError:
+        return {}
+    start = text.rfind("This is Ipopt")
+    text = text[max(start, 0) :]
+    # the iteration table: iterations with Hessian regularisation (an inertia correction: extra
+    # factorisations), in the restoration phase, and the line-search trials
+    rows = re.findall(r"^\s*\d+(r?)\s+\S+\s+\S+\s+\S+\s+\S+\s+\S+\s+(\S+)\s+\S+\s+\S+\s+(\d+)\s*$", text, re.M)
+    out: dict = {}
+    if rows:
+        out["regularised_iterations"] = sum(1 for _, rg, _ in rows if rg != "-")
+        out["restoration_iterations"] = sum(1 for r, _, _ in rows if r)
+        out["line_search_trials"] = sum(int(k) for _, _, k in rows)
+    text = text[text.rfind("Timing Statistics:") :] if "Timing Statistics:" in text else ""
+    for key, name in IPOPT_TIMERS.items():
+        m = re.search(r"^\s*" + re.escape(key) + r"\.*:\s*([\d.]+) \(sys:\s*([\d.]+) wall:\s*([\d.]+)\)", text, re.M)
+        if m:
+            out[name] = float(m.group(1)) + float(m.group(2))
+    return out
+
+
+class CallbackClock:
+    """CPU time (user + system of the process, :func:`time.process_time`) and calls of each
+    callback kind of an ocpkit NLP during one solve, and of IPOPT's ``solve`` as a whole.
+
+    Installed on the NLP instance (its ``objective``, ``gradient``, ``constraints_fn`` and
+    ``jacobian``), on :class:`ocpkit.hessian.LagrangianHessian`'s ``__call__`` and on
+    ``cyipopt.Problem`` for the duration of a ``with`` block; nothing of the solve changes but the
+    clock readings.  ``seconds`` (by kind) and ``calls`` count only calls from inside
+    ``cyipopt.Problem.solve`` (the solve's own evaluations before and after it are its set-up);
+    ``in_ipopt`` is the CPU seconds inside it, callbacks included.  Read them after the block."""
+
+    KINDS = {"objective": "objective", "gradient": "gradient", "constraints_fn": "constraints", "jacobian": "jacobian"}
+
+    def __init__(self, nlp):
+        self.nlp = nlp
+        self.seconds = {k: 0.0 for k in (*self.KINDS.values(), "hessian")}
+        self.calls = {k: 0 for k in self.seconds}
+        self.in_ipopt = 0.0
+        self.active = False
+
+    def _timed(self, kind, fn):
+        clock = self
+
+        def timed(*args):
+            if not clock.active:  # ocpkit's own evaluations before and after IPOPT: set-up
+                return fn(*args)
+            c0 = time.process_time()
+            try:
+                return fn(*args)
+            finally:
+                clock.seconds[kind] += time.process_time() - c0
+                clock.calls[kind] += 1
+
+        return timed
+
+    def __enter__(self):
+        import cyipopt
+
+        from ocpkit import hessian
+
+        for attr, kind in self.KINDS.items():
+            setattr(self.nlp, attr, self._timed(kind, getattr(type(self.nlp), attr).__get__(self.nlp)))
+        self._hess = hessian.LagrangianHessian.__call__
+        clock, hcall = self, self._hess
+
+        def call(h, *args):
+            if not clock.active:
+                return hcall(h, *args)
+            c0 = time.process_time()
+            try:
+                return hcall(h, *args)
+            finally:
+                clock.seconds["hessian"] += time.process_time() - c0
+                clock.calls["hessian"] += 1
+
+        hessian.LagrangianHessian.__call__ = call  # type: ignore[method-assign]
+        self._problem = cyipopt.Problem
+
+        class TimedProblem(cyipopt.Problem):
+            def solve(self, *args, **kwargs):
+                c0 = time.process_time()
+                clock.active = True
+                try:
+                    return super().solve(*args, **kwargs)
+                finally:
+                    clock.active = False
+                    clock.in_ipopt += time.process_time() - c0
+
+        cyipopt.Problem = TimedProblem
+        return self
+
+    def __exit__(self, *exc):
+        import cyipopt
+
+        from ocpkit import hessian
+
+        for attr in self.KINDS:
+            self.nlp.__dict__.pop(attr, None)
+        hessian.LagrangianHessian.__call__ = self._hess  # type: ignore[method-assign]
+        cyipopt.Problem = self._problem
+        return False
+
+
+def time_split(cpu: float, callbacks: dict, calls: dict, iterations: int, ipopt: dict, in_ipopt: float | None) -> dict:
+    """Where a solve's CPU time went: callbacks by kind, IPOPT's linear solver (MUMPS), the rest
+    of IPOPT, and (``in_ipopt`` given) the solve's own set-up outside IPOPT; each in CPU seconds,
+    and per iteration in ms.
+
+    Parameters
+    ----------
+    cpu : float
+        CPU seconds of the whole solve call.
+    callbacks : dict kind → float
+        CPU seconds in each callback kind.
+    calls : dict kind → int
+    iterations : int
+    ipopt : dict
+        :func:`ipopt_timing` of the solve.
+    in_ipopt : float or None
+        CPU seconds inside IPOPT's ``solve`` (callbacks included); None: all of ``cpu``.
+    """
+    cb = float(sum(callbacks.values()))
+    inside = cpu if in_ipopt is None else in_ipopt
+    lin = ipopt.get("linear_solver")
+    out = {
+        "callbacks": {k: float(v) for k, v in callbacks.items() if v or calls.get(k)},
+        "calls": {k: int(v) for k, v in calls.items() if v},
+        "callback_cpu": cb,
+        "linear_solver_cpu": lin,
+        "ipopt_other_cpu": max(inside - cb - (lin or 0.0), 0.0),
+        "setup_cpu": max(cpu - inside, 0.0),
+    }
+    it = max(int(iterations), 1)
+    for key in ("regularised_iterations", "restoration_iterations", "line_search_trials"):
+        if key in ipopt:
+            out[key] = int(ipopt[key])
+    out["per_iteration_ms"] = {
+        "total": 1e3 * cpu / it,
+        "callbacks": 1e3 * cb / it,
+        "linear_solver": None if lin is None else 1e3 * lin / it,
+        "ipopt_other": 1e3 * out["ipopt_other_cpu"] / it,
+        "setup": 1e3 * out["setup_cpu"] / it,
+    }
+    return out
+
+
 def _solve(ad: Adapted, guess: np.ndarray, options: dict) -> dict:
-    w0, c0 = time.perf_counter(), _cpu()
-    r = ad.solve(guess, options)
-    wall, cpu = time.perf_counter() - w0, _cpu() - c0
+    import os
+    import tempfile
+
+    fd, path = tempfile.mkstemp(prefix="ipopt-timing-", suffix=".txt")
+    os.close(fd)
+    try:
+        with CallbackClock(ad.nlp) as clock:
+            w0, c0 = time.perf_counter(), _cpu()
+            r = ad.solve(guess, dict(options, **ipopt_timing_options(path)))
+            wall, cpu = time.perf_counter() - w0, _cpu() - c0
+        timing = ipopt_timing(path)
+    finally:
+        os.unlink(path)
     return {
         "wall": wall,
         "cpu": cpu,
@@ -825,7 +1185,8 @@ def _solve(ad: Adapted, guess: np.ndarray, options: dict) -> dict:
         "iterations": int(r.iterations),
         "objective": float(r.objective),
         "violation": float(ad.nlp.constraint_violation(r.z)) if hasattr(r, "z") else None,
-        "callback_time": float(r.callback_time),
+        "callback_time": float(sum(clock.seconds.values())),
+        "split": time_split(cpu, clock.seconds, clock.calls, int(r.iterations), timing, clock.in_ipopt),
         "z": r.z if hasattr(r, "z") else None,
     }
 
@@ -856,6 +1217,8 @@ def bench_row(
     restated: str | None = None,
     ipopt_options: str = "ocpkit",
     opty_resolve: Callable | None = None,
+    extra_options: dict | None = None,
+    opty_cpu: float | None = None,
 ) -> dict:
     """Build and solve one ``Problem.solve`` call through ocpkit; the row's figures.
 
@@ -865,7 +1228,16 @@ def bench_row(
     :data:`RESTATED_TOL`), else the row fails.  Solved with L-BFGS and with the exact Hessian
     (the wrapped callables: L-BFGS only) from ``guess`` with the script's IPOPT ``options``,
     over ocpkit's defaults (``ipopt_options="ocpkit"``: adaptive μ) or over IPOPT's defaults as
-    opty uses them (``"opty"``: monotone μ).
+    opty uses them (``"opty"``: monotone μ); ``extra_options`` (the benchmark's
+    ``--ocpkit-option``) go over both, on ocpkit's side only.
+
+    With opty's solve CPU time ``opty_cpu``, every ocpkit solve is stopped after
+    ``min(max(CPU_CAP[0], CPU_CAP[1]·opty_cpu), CPU_CAP[2])`` seconds of CPU (:data:`CPU_CAP`;
+    IPOPT's ``max_cpu_time``, unless the script sets it), and the row's headline solve (the
+    exact Hessian's, else L-BFGS's), where it is slower than opty's or ends elsewhere, is
+    solved again with IPOPT's own defaults (:data:`IPOPT_DEFAULTS`; the row's
+    ``ipopt_defaults``), so that a difference of option defaults is told apart from one of the
+    problem.
 
     Where the exact-Hessian solve ends at another objective than opty's, each side is restarted
     from the other's solution (ocpkit with the exact Hessian from opty's; opty, through
@@ -902,7 +1274,9 @@ def bench_row(
         "cpu": _cpu() - c0,
         **{k: v for k, v in ad.build_time.items() if k != "wall"},
     }
-    out["nlp"] = {"n": int(ad.nlp.n), "m": int(ad.nlp.m)}
+    out["nlp"] = {"n": int(ad.nlp.n), "m": int(ad.nlp.m), "jacobian_nnz": int(ad.nlp.pattern.nnz)}
+    if d.tables:
+        out["tables"] = {str(f): tab.spline_vs_linear for f, tab in d.tables.items()}
     z0 = ad.to_ocpkit(guess)
     J_script = float(_call(obj, opty_problem, np.asarray(guess, float)))
     J_ours = ad.objective(z0)
@@ -938,7 +1312,12 @@ def bench_row(
         return out
     opts = {k: v for k, v in options.items() if k not in ("hessian_approximation", "print_level")}
     if ipopt_options == "opty":  # IPOPT's defaults, as opty runs it: only the derivatives differ
-        opts = {"mu_strategy": "monotone", **opts}
+        opts = {**IPOPT_DEFAULTS, **opts}
+    opts.update(extra_options or {})
+    # a solve that runs away is stopped (IPOPT's status -4) instead of taking the script's time
+    if opty_cpu is not None and "max_cpu_time" not in options:
+        opts["max_cpu_time"] = min(max(CPU_CAP[0], CPU_CAP[1] * float(opty_cpu)), CPU_CAP[2])
+    out["max_cpu_time"] = opts.get("max_cpu_time")
     runs = {"lbfgs": dict(opts, hessian_approximation="limited-memory")}
     if ad.exact:
         runs["exact"] = dict(opts, hessian_approximation="exact")
@@ -968,6 +1347,23 @@ def bench_row(
     for key in ("lbfgs", "exact"):
         if key in out:
             out[key].pop("solution", None)
+    # where ocpkit's defaults give a slower solve or another end than opty's, the same solve
+    # with IPOPT's defaults, as opty runs them (the options that differ are IPOPT_DEFAULTS)
+    if ipopt_options == "ocpkit" and opty_cpu is not None:
+        differ = {k: v for k, v in IPOPT_DEFAULTS.items() if k not in options}
+        again: dict[str, Any] = {}
+        key = "exact" if "exact" in runs else "lbfgs"
+        for key, o in ((key, runs[key]),):
+            r = out[key]
+            same = r["status"] in (0, 1) and abs(r["objective"] - opty_objective) <= SAME_OPTIMUM * max(
+                abs(opty_objective), 1.0
+            )
+            if differ and (r["cpu"] > float(opty_cpu) or not same):
+                r2 = _solve(ad, guess, dict(o, **differ))
+                r2.pop("z")
+                again[key] = r2
+        if again:
+            out["ipopt_defaults"] = {"options": differ, **again}
     if out["check"]["gradient_difference"] > 1e-6 and spec is not None:
         # the script's obj_grad is not the gradient of its obj: opty optimises with it; ocpkit
         # solves with the script's own pair as well (L-BFGS), to compare like with like

@@ -184,32 +184,38 @@ def main() -> int:
             self._bench_arg = arg
             self._bench_ocpkit = None
 
-        # time inside opty's callbacks (the rest of a solve is IPOPT's own work)
-        def _timed(self, fn, *args):
-            t0 = time.perf_counter()
+        # CPU time inside opty's callbacks by kind (the rest of a solve is IPOPT's own work);
+        # counted only during a timed solve (a script's own calls, e.g. for plots, are not)
+        _bench_counting = False
+
+        def _timed(self, kind, fn, *args):
+            if not self._bench_counting:
+                return fn(*args)
+            c0 = time.process_time()
             try:
                 return fn(*args)
             finally:
-                self._bench_cb += time.perf_counter() - t0
+                self._bench_cb[kind] += time.process_time() - c0
+                self._bench_calls[kind] += 1
 
         def objective(self, free):
-            return self._timed(super().objective, free)
+            return self._timed("objective", super().objective, free)
 
         def gradient(self, free):
-            return self._timed(super().gradient, free)
+            return self._timed("gradient", super().gradient, free)
 
         def constraints(self, free):
-            return self._timed(super().constraints, free)
+            return self._timed("constraints", super().constraints, free)
 
         def jacobian(self, free):
-            return self._timed(super().jacobian, free)
+            return self._timed("jacobian", super().jacobian, free)
 
         def _bench_resolve(self, free):
             """opty's solve from another point (not a row): the cross-check of two optima."""
             n0 = len(self.obj_value)
             sol, info = base.solve(self, np.asarray(free, float))
             info = dict(info)
-            info["iterations"] = len(self.obj_value) - n0
+            info["iterations"] = max(len(self.obj_value) - n0 - 1, 0)
             return sol, info
 
         def add_option(self, key, value):
@@ -235,6 +241,7 @@ def main() -> int:
                 "problem": self._bench_index,
                 "solve": self._bench_solves,
                 "row": f"{name}" + (f"#{state['solve']}" if state["solve"] > 1 else ""),
+                "ipopt_defaults": os.environ.get("OPTY_GALLERY_IPOPT", "ocpkit"),
                 "asked": self._bench_asked,
                 "options": {k: v for k, v in self._bench_options.items()},
                 "summary": defn.summary()
@@ -248,7 +255,15 @@ def main() -> int:
                 emit(row)
                 return guess, {"status": 0, "obj_val": float(self.objective(guess)), "status_msg": b"inventory"}
             row["opty_build"] = self._bench_build if self._bench_solves == 1 else None
-            self._bench_cb = 0.0
+            kinds = ("objective", "gradient", "constraints", "jacobian")
+            self._bench_cb = dict.fromkeys(kinds, 0.0)
+            self._bench_calls = dict.fromkeys(kinds, 0)
+            # IPOPT's own timing table (the linear solver's share), the same options as ocpkit's side
+            fd, timing_file = tempfile.mkstemp(prefix="ipopt-timing-", suffix=".txt")
+            os.close(fd)
+            for k, v in oa.ipopt_timing_options(timing_file).items():
+                base.add_option(self, k, v)
+            self._bench_counting = True
             try:
                 with Clock() as c:
                     sol, info = super().solve(free, *args, **kwargs)
@@ -256,6 +271,14 @@ def main() -> int:
                 row["opty"] = {"error": f"{type(exc).__name__}: {exc}"}
                 emit(row)
                 raise
+            finally:
+                self._bench_counting = False
+                base.add_option(self, "print_timing_statistics", "no")
+                base.add_option(self, "output_file", "")
+            ipopt_timing = oa.ipopt_timing(timing_file)
+            os.unlink(timing_file)
+            # IPOPT's iteration count (opty's obj_value also holds iteration 0, the start)
+            iterations = max(len(self.obj_value) - 1, 0)
             row["opty"] = {
                 "wall": c.wall,
                 "cpu": c.cpu,
@@ -264,8 +287,9 @@ def main() -> int:
                 if isinstance(info["status_msg"], bytes)
                 else str(info["status_msg"]),
                 "objective": float(info["obj_val"]),
-                "iterations": len(self.obj_value),
-                "callback_time": self._bench_cb,
+                "iterations": iterations,
+                "callback_time": float(sum(self._bench_cb.values())),
+                "split": oa.time_split(c.cpu, self._bench_cb, self._bench_calls, iterations, ipopt_timing, None),
             }
             self.obj_value.clear()
             # opty's part at once (a timeout during ocpkit's solves keeps it); the full row replaces it
@@ -287,9 +311,11 @@ def main() -> int:
                         options=dict(self._bench_options),
                         opty_solution=np.asarray(sol, float),
                         opty_objective=float(info["obj_val"]),
+                        opty_cpu=c.cpu,
                         restated=opty_gallery.restated(name, self._bench_index),
                         ipopt_options=os.environ.get("OPTY_GALLERY_IPOPT", "ocpkit"),
                         opty_resolve=self._bench_resolve,
+                        extra_options=json.loads(os.environ.get("OPTY_GALLERY_OCPKIT_OPTIONS", "{}")),
                     )
                 except Exception as exc:
                     row["ocpkit"] = {"error": f"{type(exc).__name__}: {exc}", "trace": _trace()}

@@ -199,14 +199,16 @@ def read_rows(path: Path) -> list[dict]:
     rows: list[dict] = []
     for text in path.read_text().splitlines() if path.exists() else []:
         r = json.loads(text)
-        if rows and "row" in r and rows[-1].get("row") == r["row"]:
+        if rows and "row" in r and _key(rows[-1]) == _key(r):
             rows[-1] = r
         else:
             rows.append(r)
     return rows
 
 
-def run_script(script: Path, work: Path, timeout: float, ipopt: str = "ocpkit") -> list[dict]:
+def run_script(
+    script: Path, work: Path, timeout: float, ipopt: str = "ocpkit", extra: dict | None = None
+) -> list[dict]:
     """Run one gallery script through the capture worker in a clean folder; its rows."""
     name = script.stem.removeprefix("plot_")
     d = work / name
@@ -223,6 +225,7 @@ def run_script(script: Path, work: Path, timeout: float, ipopt: str = "ocpkit") 
         OCPKIT_MUMPS="wheel",
         PYTHONHASHSEED="0",
         OPTY_GALLERY_IPOPT=ipopt,
+        OPTY_GALLERY_OCPKIT_OPTIONS=json.dumps(extra or {}),
     )
     out = d / "rows.jsonl"
     t0 = time.perf_counter()
@@ -320,22 +323,106 @@ def line(row: dict) -> str:
     lb, ex = k.get("lbfgs") or {}, k.get("exact") or {}
     dJ = fg.get("exact_dJ", fg.get("lbfgs_dJ"))
     same = fg.get("exact_same", fg.get("lbfgs_same"))
-    return head + (
+    text = head + (
         f"{lb.get('iterations', 0):10d} {_f(lb.get('cpu'), '.2f', 8)} {_f(lb.get('objective'), '.6g', 13)} | "
         f"{ex.get('iterations', 0) if ex else 0:9d} {_f(ex.get('cpu'), '.2f', 8)} {_f(ex.get('objective'), '.6g', 13)} | "
         f"{_f(abs(dJ) if dJ is not None else None, '.1e', 8)} {'yes' if same else 'no':>4s} "
         f"{_f(fg.get('exact_ratio'), '.1f', 6)}× {_f(fg.get('lbfgs_ratio'), '.1f', 6)}×"
         + ("" if ex else "  (wrapped obj: L-BFGS only)")
     )
+    # where the time went: iterations × (callbacks + linear solver + rest of IPOPT) + set-up
+    text += f"\n{'':34s}   split: opty {split_text(o)} | L-BFGS {split_text(lb)}" + (
+        f" | exact {split_text(ex)}" if ex else ""
+    )
+    for key, r in (("exact", ex), ("L-BFGS", lb)):
+        why = reason(o, r) if r else None
+        if why:
+            text += f"\n{'':34s}   slower ({key}): {why}"
+    again = defaults_text(row)
+    if again:
+        text += f"\n{'':34s}   with IPOPT's defaults: {again}"
+    return text
+
+
+def defaults_text(row: dict) -> str:
+    """ocpkit's solves again with IPOPT's defaults (where its own were slower or ended elsewhere):
+    ``L-BFGS: it, CPU s, J (ratio×); exact: …``."""
+    o, again = row.get("opty") or {}, (row.get("ocpkit") or {}).get("ipopt_defaults") or {}
+    parts = []
+    for key, label in (("lbfgs", "L-BFGS"), ("exact", "exact")):
+        r = again.get(key)
+        if r:
+            ratio = f" ({o['cpu'] / r['cpu']:.1f}×)" if o.get("cpu") and r.get("cpu") else ""
+            parts.append(f"{label} {_cell(r)}{ratio}")
+    return "; ".join(parts)
+
+
+def _parts(r: dict) -> dict | None:
+    """CPU seconds of a solve by part: callbacks, linear solver, the rest of IPOPT, set-up."""
+    sp = r.get("split")
+    if not sp:
+        return None
+    return {
+        "callbacks": sp["callback_cpu"],
+        "linear solver": sp.get("linear_solver_cpu") or 0.0,
+        "rest of IPOPT": sp["ipopt_other_cpu"],
+        "set-up": sp["setup_cpu"],
+    }
+
+
+def split_text(r: dict) -> str:
+    """``it × (callbacks + linear solver + rest of IPOPT) ms + set-up s`` of one solve."""
+    p = _parts(r)
+    if p is None:
+        return "—"
+    it = max(int(r.get("iterations") or 0), 1)
+    ms = [1e3 * p[k] / it for k in ("callbacks", "linear solver", "rest of IPOPT")]
+    reg = (r.get("split") or {}).get("regularised_iterations")
+    tag = "" if reg is None else f" [{reg} reg.]"
+    return f"{r.get('iterations', 0)}{tag} × ({ms[0]:.2f} + {ms[1]:.2f} + {ms[2]:.2f}) ms + {p['set-up']:.3f} s"
+
+
+def reason(o: dict, k: dict) -> str | None:
+    """Why the ocpkit solve ``k`` took more CPU time than opty's ``o``, measured: the CPU
+    difference split into the part of the extra (or fewer) iterations at opty's cost per
+    iteration and, at ocpkit's iteration count, each part's extra cost per iteration
+    (callbacks, linear solver, the rest of IPOPT) and ocpkit's set-up; the reason is the
+    largest positive part.  None when ocpkit was not slower or a split is missing."""
+    po, pk = _parts(o), _parts(k)
+    if po is None or pk is None or not (k.get("cpu") and o.get("cpu")) or k["cpu"] <= o["cpu"]:
+        return None
+    io, ik = max(int(o.get("iterations") or 0), 1), max(int(k.get("iterations") or 0), 1)
+    loop_o = sum(v for key, v in po.items() if key != "set-up")
+    share = {"iterations": (ik - io) * loop_o / io}
+    for key in ("callbacks", "linear solver", "rest of IPOPT"):
+        share[key] = ik * (pk[key] / ik - po[key] / io)
+    share["set-up"] = pk["set-up"] - po["set-up"]
+    top = max(share, key=lambda key: share[key])
+    extra = k["cpu"] - o["cpu"]
+    if top == "iterations":
+        what = f"more iterations ({ik} vs {io})"
+    elif top == "set-up":
+        what = f"ocpkit's set-up outside IPOPT ({pk['set-up']:.3f} s)"
+    else:
+        what = f"{top} {1e3 * pk[top] / ik:.2f} vs {1e3 * po[top] / io:.2f} ms per iteration"
+        ro, rk = ((r.get("split") or {}).get("regularised_iterations") for r in (o, k))
+        if top == "linear solver" and ro is not None and rk is not None:
+            what += f" ({rk} of {ik} iterations with an inertia correction, opty {ro} of {io})"
+    return f"{what}: {share[top]:+.3g} of {extra:+.3g} s"
+
+
+def _key(r: dict) -> tuple:
+    """A row's identity: its ``Problem.solve`` call and the IPOPT defaults of ocpkit's side."""
+    return (r.get("row"), r.get("ipopt_defaults", "ocpkit"))
 
 
 def complete(rows: list[dict]) -> list[dict]:
     """Rows with a row's complete version in place of its first part (a worker writes opty's part
     first; a row id seen twice is the same ``Problem.solve``)."""
     out: list[dict] = []
-    where: dict[str, int] = {}
+    where: dict[tuple, int] = {}
     for r in rows:
-        key = r.get("row")
+        key = _key(r) if r.get("row") is not None else None
         if key is not None and key in where:
             out[where[key]] = r
             continue
@@ -345,8 +432,9 @@ def complete(rows: list[dict]) -> list[dict]:
     return out
 
 
-def summary(rows: list[dict]) -> str:
-    rows = complete(rows)
+def summary(rows: list[dict], ipopt_defaults: str = "ocpkit") -> str:
+    """The last line, over the rows whose ocpkit side ran with ``ipopt_defaults``."""
+    rows = [r for r in complete(rows) if r.get("ipopt_defaults", "ocpkit") == ipopt_defaults]
     solved = [r for r in rows if (r.get("opty") or {}).get("cpu") and "error" not in (r.get("ocpkit") or {"error": 1})]
     fg = [figures(r) for r in solved]
     same = sum(1 for f in fg if f.get("exact_same", f.get("lbfgs_same")))
@@ -361,30 +449,175 @@ def summary(rows: list[dict]) -> str:
     )
 
 
-def _from_kept(folder: Path, json_path: str | None, note: str = "") -> int:
-    """Print (and write) the table of an earlier run kept with ``--keep``."""
-    if not folder.is_dir():
-        print(f"opty_gallery: --from {folder}: no such folder")
-        return 2
+def _g(v) -> str:
+    return "–" if v is None else f"{v:.6g}"
+
+
+def _cell(r: dict | None) -> str:
+    """``iterations, CPU s, J`` (and the status where IPOPT did not converge) of one solve."""
+    if not r:
+        return "–"
+    st = r.get("status")
+    tail = "" if st in (0, 1) else f" (status {st})"
+    return f"{r.get('iterations', 0)}, {r['cpu']:.2f}, {_g(r.get('objective'))}{tail}"
+
+
+def _ms(r: dict | None) -> str:
+    p = _parts(r) if r else None
+    if p is None:
+        return "–"
+    it = max(int(r.get("iterations") or 0), 1)  # type: ignore[union-attr]
+    return " + ".join(f"{1e3 * p[k] / it:.1f}" for k in ("callbacks", "linear solver", "rest of IPOPT"))
+
+
+def markdown_row(row: dict) -> str | None:
+    """The row of docs/benchmarks.md's table (None for a row without opty's and ocpkit's figures)."""
+    o, k = row.get("opty") or {}, row.get("ocpkit") or {}
+    if "error" in o or "error" in k or not o.get("cpu") or "skipped" in row or "script_error" in row:
+        return None
+    s, fg = row.get("summary", {}), figures(row)
+    lb, ex = k.get("lbfgs"), k.get("exact")
+    scheme = s.get("method", "").replace("backward euler", "backward Euler") + (
+        ", free T" if s.get("variable_duration") else ""
+    )
+    ob, kb = (row.get("opty_build") or {}).get("cpu"), (k.get("build") or {}).get("cpu")
+    dJ = fg.get("exact_dJ", fg.get("lbfgs_dJ"))
+    ratio = f"{fg['exact_ratio']:.1f}×" if fg.get("exact_ratio") else "–"
+    if fg.get("lbfgs_ratio"):
+        ratio += f" ({fg['lbfgs_ratio']:.1f}×)"
+    why = [f"{key}: {w}" for key, r in (("exact", ex), ("L-BFGS", lb)) if r and (w := reason(o, r))]
+    again = defaults_text(row)
+    if again:
+        why.append(f"with IPOPT's defaults: {again}")
+    name = row.get("row") or row.get("script")
+    if row.get("ipopt_defaults") == "opty":
+        name = f"{name}, IPOPT's defaults"
+    cells = [
+        f"`{name}`",
+        f"{s.get('N', 0)}, {scheme}",
+        f"{'–' if ob is None else f'{ob:.1f}'} / {'–' if kb is None else f'{kb:.1f}'}",
+        _cell(o),
+        _cell(lb),
+        _cell(ex),
+        "–" if dJ is None else f"{abs(dJ):.1e}",
+        ratio,
+        f"{_ms(o)} / {_ms(lb)} / {_ms(ex)}",
+        "; ".join(why) or "–",
+    ]
+    return "| " + " | ".join(cells) + " |"
+
+
+MARKDOWN_HEADER = (
+    "| row | N, scheme | build CPU s: opty / ocpkit | opty: iterations, CPU s, J | ocpkit L-BFGS: iterations, "
+    "CPU s, J | ocpkit exact Hessian: iterations, CPU s, J | \\|ΔJ\\| / max(\\|J\\|, 1) | CPU ratio opty / ocpkit: "
+    "exact (L-BFGS) | ms per iteration, callbacks + linear solver + rest of IPOPT: opty / L-BFGS / exact | "
+    "where ocpkit's solve is slower, the largest part of the difference |\n"
+    "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"
+)
+
+
+def markdown_notes(row: dict) -> list[str]:
+    """The notes of a row under the table: why it has no figures, or the cross-check of two optima."""
+    name = row.get("row") or row.get("script")
+    if row.get("ipopt_defaults") == "opty":
+        name = f"{name}, IPOPT's defaults"
+    if "skipped" in row:
+        return [f"* `{name}`: not run — {row['skipped']}."]
+    if "script_error" in row:
+        return [f"* `{name}`: the script did not finish — {row['script_error']}."]
+    o, k = row.get("opty") or {}, row.get("ocpkit") or {}
+    if "error" in o:
+        return [f"* `{name}`: opty failed — {o['error']}."]
+    if "error" in k:
+        return [
+            f"* `{name}`: ocpkit: {k['error']}; opty: {o.get('iterations')} iterations, {o.get('cpu', 0):.2f} s CPU, "
+            f"J = {_g(o.get('objective'))}."
+        ]
+    out = []
+    ex = k.get("exact") or k.get("lbfgs") or {}
+    cc = k.get("cross_check")
+    if cc:
+        a, b = cc.get("ocpkit_from_opty") or {}, cc.get("opty_from_ocpkit") or {}
+        which = "exact-Hessian" if k.get("exact") else "L-BFGS"
+        text = (
+            f"* `{name}`: ocpkit's {which} solve ends at J = {_g(ex.get('objective'))} (status {ex.get('status')}), "
+            f"opty's at {_g(o.get('objective'))} (status {o.get('status')})."
+        )
+        if a:
+            text += (
+                f" ocpkit started at opty's solution ends at J = {_g(a.get('objective'))} after "
+                f"{a.get('iterations')} iterations (status {a.get('status')})"
+            )
+        if b:
+            text += (
+                f"; opty started at ocpkit's ends at J = {_g(b.get('objective'))} after {b.get('iterations')} "
+                f"iterations (status {b.get('status')})"
+            )
+        out.append(text + ".")
+    w = k.get("wrapped")
+    if w:
+        out.append(
+            f"* `{name}`: the script's `obj_grad` is not the gradient of its `obj` (largest difference at the "
+            f"initial guess {k['check']['gradient_difference']:.1e} of the largest entry); opty solves with it. "
+            f"ocpkit with the script's own pair (L-BFGS): {_cell(w)}."
+        )
+    tables = k.get("tables")
+    if tables:
+        out.append(
+            f"* `{name}`: ocpkit's θ(x) is the cubic spline through the script's np.interp table (opty: linear "
+            f"interpolation); the two differ by at most {max(tables.values()):.1e} between the table's points."
+        )
+    return out
+
+
+def write_markdown(rows: list[dict], path: str, head: str = "") -> None:
+    """The table, its last line and the notes of docs/benchmarks.md's section, into ``path``."""
+    rows = complete(rows)
+    lines = ([head, ""] if head else []) + [MARKDOWN_HEADER]
+    lines += [m for m in (markdown_row(r) for r in rows) if m]
+    lines += ["", summary(rows), ""]
+    notes = [n for r in rows for n in markdown_notes(r)]
+    Path(path).write_text("\n".join(lines + notes) + "\n")
+
+
+def _from_kept(
+    folders: list[Path], json_path: str | None, note: str = "", markdown: str | None = None, head: str = ""
+) -> int:
+    """Print (and write) the table of earlier runs kept with ``--keep``: the first folder's rows,
+    each followed by the same script's rows of the other folders (e.g. a run with
+    ``--ipopt-defaults opty``)."""
+    for folder in folders:
+        if not folder.is_dir():
+            print(f"opty_gallery: --from {folder}: no such folder")
+            return 2
     rows: list[dict] = []
     order = [n for names in GALLERY_ORDER for n in names]
-    kept = {d.name: d for d in folder.iterdir() if d.is_dir()}
     print(HEADER)
     for name in order:
         if name in SKIP:
             rows.append({"script": name, "skipped": SKIP[name]})
-        elif name in kept:
-            rows += read_rows(kept[name] / "rows.jsonl") or [
-                {
-                    "script": name,
-                    "script_error": "no row: the script did not finish in the run's time limit (--timeout)",
-                }
-            ]
-        else:
             continue
+        for i, folder in enumerate(folders):
+            d = folder / name
+            if not d.is_dir():
+                continue
+            rows += read_rows(d / "rows.jsonl") or (
+                []
+                if i
+                else [
+                    {
+                        "script": name,
+                        "script_error": "no row: the script did not finish in the run's time limit (--timeout)",
+                    }
+                ]
+            )
     for r in rows:
         print(line(r))
+    if any(r.get("ipopt_defaults") == "opty" for r in rows):
+        print("with IPOPT's defaults on ocpkit's side: " + summary(rows, "opty"))
     print(summary(rows))
+    if markdown:
+        write_markdown(rows, markdown, head)
     if json_path:
         import report
 
@@ -411,9 +644,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--from",
         dest="from_dir",
+        nargs="+",
         metavar="DIR",
-        help="solve nothing: the table of an earlier run's --keep DIR (its rows, in the gallery's order)",
+        help="solve nothing: the table of earlier runs' --keep DIR (their rows, in the gallery's order; a second "
+        "DIR's rows, e.g. of a run with --ipopt-defaults opty, after the first's of the same script)",
     )
+    ap.add_argument("--markdown", metavar="FILE", help="with --from: write the docs/benchmarks.md table into FILE")
     ap.add_argument("--note", default="", help="with --from: how the kept rows were made (shown with the table)")
     ap.add_argument(
         "--ipopt-defaults",
@@ -422,11 +658,19 @@ def main(argv: list[str] | None = None) -> int:
         help="ocpkit's IPOPT options under the script's: ocpkit's defaults (default: adaptive μ) or IPOPT's as opty "
         "runs them (monotone μ)",
     )
+    ap.add_argument(
+        "--ocpkit-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an IPOPT option of ocpkit's side over all others (e.g. print_level=5 to see its iterations in "
+        "the kept log; limited_memory_aug_solver=sherman-morrison)",
+    )
     a = ap.parse_args(argv)
     sys.path.insert(0, str(HERE))
     rows: list[dict] = []
     if a.from_dir:
-        return _from_kept(Path(a.from_dir), a.json, a.note)
+        return _from_kept([Path(f) for f in a.from_dir], a.json, a.note, a.markdown)
     missing = _opty_missing()
     if missing:
         print(missing)
@@ -446,7 +690,10 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append({"script": name, "skipped": SKIP[name]})
                 print(line(rows[-1]), flush=True)
                 continue
-            for r in run_script(script, tmp / "work", a.timeout, a.ipopt_defaults):
+            from ipopt_split import parse_options
+
+            extra = parse_options(a.ocpkit_option)
+            for r in run_script(script, tmp / "work", a.timeout, a.ipopt_defaults, extra):
                 rows.append(r)
                 print(line(r), flush=True)
             if a.keep:

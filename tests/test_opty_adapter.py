@@ -147,8 +147,10 @@ def test_instance_times_and_bad_input():
     d = _definition("backward euler", False)
     ad = oa.Adapted(d, oa.ObjectiveSpec.namespace()["nodes"](F**2))
     assert [ad._instance_node(tau) for tau in (0.0, 0.12, 0.13, 1.5)] == [0, 0, 1, 6]  # the nearest node
-    with pytest.raises(oa.AdapterError, match="not a function of time alone"):
+    with pytest.raises(oa.AdapterError, match="g\\(x\\(t\\)\\) is a function of a state without a known trajectory"):
         oa.OptyDefinition(sm.Matrix([x.diff(t) - sm.Function("g")(x)]), (x,), 5, 0.1, time=t)
+    with pytest.raises(oa.AdapterError, match="not a function of time alone"):
+        oa.OptyDefinition(sm.Matrix([x.diff(t) - sm.Function("g")(x, t)]), (x,), 5, 0.1, time=t)
     with pytest.raises(oa.AdapterError, match="integration method"):
         oa.OptyDefinition(sm.Matrix([x.diff(t) - F]), (x,), 5, 0.1, time=t, method="trapezoid")
 
@@ -269,3 +271,113 @@ def test_exact_hessian_equals_differences_of_the_lagrangian_gradient(variable):
     Hfd = np.column_stack([(grad_lagrangian(z + e) - grad_lagrangian(z - e)) / (2 * eps) for e in E])
     assert np.abs(Hm - Hfd).max() < 1e-6 * max(1.0, np.abs(Hfd).max())
     assert np.abs(Hfd).max() > 0.1  # not a vacuous comparison
+
+
+# -- a known trajectory that is a table of a state (opty's hilly_race: θ(x) by np.interp) -----------
+
+XP = np.linspace(-2.0, 4.0, 61)
+FP = np.arctan(0.5 * np.cos(1.3 * XP))
+
+
+def _table_definition(method: str = "backward euler", N: int = 9, fn=None) -> oa.OptyDefinition:
+    """ẋ = v cos θ(x), v̇ = F − sin θ(x): θ a table of x, given as opty's scripts give it."""
+    theta = sm.Function("theta")(x)
+    eom = sm.Matrix([x.diff(t) - v * sm.cos(theta), v.diff(t) - F + sm.sin(theta)])
+
+    def calc_theta(free):
+        return np.interp(free[0:N], XP, FP)
+
+    def calc_dtheta(free):  # opty's chain rule: the adapter does not need it
+        return np.interp(free[0:N], XP, np.gradient(FP, XP))
+
+    return oa.OptyDefinition(
+        eom,
+        (x, v),
+        N,
+        0.1,
+        known_trajectories={theta: fn or calc_theta, theta.diff(x): calc_dtheta},
+        instance_constraints=(x.func(0), v.func(0) - 1.0),
+        time=t,
+        method=method,
+    )
+
+
+@pytest.mark.parametrize("method", ["backward euler", "midpoint"])
+def test_a_table_of_a_state_is_a_spline_control_tied_to_it(method):
+    d = _table_definition(method)
+    ((f, tab),) = d.tables.items()
+    assert tab.state == 0 and np.array_equal(tab.xp, XP) and np.array_equal(tab.fp, FP)
+    assert d.inputs_free == (F,) and d.n_free == 3 * d.N  # θ is not in opty's free vector
+    # the spline passes through the table, is C², and is near the linear interpolation between
+    assert np.allclose(tab.spline(XP), FP, atol=1e-14)
+    assert 0.0 < tab.spline_vs_linear < 1e-3
+    ns = oa.ObjectiveSpec.namespace()
+    ad = oa.Adapted(d, ns["nodes"](F**2))
+    free = np.random.default_rng(1).uniform(-1, 2, d.n_free)
+    z = ad.to_ocpkit(free)
+    g = ad.nlp.constraints_fn(z)
+    b = [b for b in ad.nlp.constraints if b.term.name.startswith("table_")][0]
+    r0 = int(ad.nlp.row0[ad.nlp.constraints.index(b)])
+    assert np.abs(g[r0 : r0 + d.N]).max() < 1e-14  # θ = S(x) at opty's point
+    # the equations of motion are opty's discretisation with θ = S(x) at the nodes
+    X, V, Fv = free[: d.N], free[d.N : 2 * d.N], free[2 * d.N :]
+    th = tab.spline(X)
+    if method == "backward euler":
+        xm, vm, fm, tm = X[1:], V[1:], Fv[1:], th[1:]
+    else:
+        xm, vm, fm, tm = ((A[1:] + A[:-1]) / 2 for A in (X, V, Fv, th))
+    want = np.column_stack([np.diff(X) / 0.1 - vm * np.cos(tm), np.diff(V) / 0.1 - fm + np.sin(tm)])
+    eom = np.sort(np.abs(g[np.abs(g) > 1e-12]))
+    assert np.allclose(np.sort(np.abs(want.ravel())), eom[-want.size :] if eom.size >= want.size else eom, rtol=1e-10)
+    # the exact Hessian of the table constraint is the spline's second derivative
+    from ocpkit.hessian import LagrangianHessian
+
+    lam = np.random.default_rng(2).standard_normal(ad.nlp.m)
+    H = LagrangianHessian(ad.nlp)
+    H.setup(z)
+    assert set(H.modes.values()) == {"analytic"}
+    rows, cols = H.structure()
+    Hm = np.zeros((ad.nlp.n, ad.nlp.n))
+    np.add.at(Hm, (rows, cols), H(z, lam, 1.0))
+    Hm = np.tril(Hm) + np.tril(Hm, -1).T
+    jr, jc = ad.nlp.jacobian_structure()
+
+    def grad_lagrangian(z):
+        out = ad.nlp.gradient(z).copy()
+        np.add.at(out, jc, ad.nlp.jacobian(z) * lam[jr])
+        return out
+
+    E = np.eye(ad.nlp.n) * 1e-6
+    Hfd = np.column_stack([(grad_lagrangian(z + e) - grad_lagrangian(z - e)) / 2e-6 for e in E])
+    assert np.abs(Hm - Hfd).max() < 1e-5 * max(1.0, np.abs(Hfd).max())
+    assert np.abs(Hfd).max() > 0.1
+
+
+def test_a_table_that_is_not_np_interp_of_a_state_is_refused():
+    N = 9
+    with pytest.raises(oa.AdapterError, match="theta.*np.interp 0 times"):
+        _table_definition(fn=lambda free: np.cos(free[0:N]))
+    with pytest.raises(oa.AdapterError, match="theta.*not evaluated at the nodes of x"):
+        _table_definition(fn=lambda free: np.interp(free[N : 2 * N], XP, FP))
+    with pytest.raises(oa.AdapterError, match="theta.*not np.interp of the table alone"):
+        _table_definition(fn=lambda free: 2.0 * np.interp(free[0:N], XP, FP))
+
+
+def test_a_free_interval_starts_where_ipopt_starts_optys():
+    """IPOPT pushes opty's h at least min(0.01·max(1, |bound|), 0.01·(upper − lower)) inside its
+    bounds; ocpkit's duration T = (N − 1)·h has other bounds, so the adapter pushes h first."""
+    d = _definition("backward euler", True)  # h in (0.01, 1.0)
+    ad = oa.Adapted(d, oa.ObjectiveSpec.namespace()["nodes"](F**2))
+    free = np.zeros(d.n_free)
+    for h, want in ((0.0, 0.01 + 0.0099), (-3.0, 0.01 + 0.0099), (0.5, 0.5), (2.0, 1.0 - 0.0099)):
+        free[-1] = h
+        got = ad.pushed_interval(free)
+        assert got[-1] == pytest.approx(want) and np.array_equal(got[:-1], free[:-1])
+    free[-1] = 0.0
+    assert ad.pushed_interval(free, {"bound_push": 0.1, "bound_frac": 0.5})[-1] == pytest.approx(0.11)
+    dz = ad.to_ocpkit(ad.pushed_interval(free))[ad.layout.param("duration")]
+    assert dz == pytest.approx((d.N - 1) * 0.0199)
+    fixed = _definition("backward euler", False)
+    adf = oa.Adapted(fixed, oa.ObjectiveSpec.namespace()["nodes"](F**2))
+    g = np.random.default_rng(0).standard_normal(fixed.n_free)
+    assert np.array_equal(adf.pushed_interval(g), g)

@@ -75,3 +75,75 @@ def test_without_opty_one_line_and_exit_2(monkeypatch, capsys):
     assert og.main([]) == 2
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1 and "opty 1.5.0 is not installed" in out[0] and "make bench-setup" in out[0]
+
+
+def _split(iterations, cb, lin, other, setup=0.0, reg=0):
+    cpu = cb + lin + other + setup
+    return {
+        "iterations": iterations,
+        "cpu": cpu,
+        "split": {
+            "callback_cpu": cb,
+            "linear_solver_cpu": lin,
+            "ipopt_other_cpu": other,
+            "setup_cpu": setup,
+            "regularised_iterations": reg,
+        },
+    }
+
+
+def test_the_reason_of_a_slower_solve_is_its_largest_measured_part():
+    opty = _split(100, 0.1, 0.5, 0.4)  # 10 ms per iteration
+    # twice the iterations at the same cost per iteration: the iterations
+    why = og.reason(opty, _split(200, 0.2, 1.0, 0.8))
+    assert why.startswith("more iterations (200 vs 100)") and "+1 of +1 s" in why
+    # the same iterations, the callbacks five times dearer
+    why = og.reason(opty, _split(100, 0.5, 0.5, 0.4))
+    assert why.startswith("callbacks 5.00 vs 1.00 ms per iteration")
+    # fewer iterations but a dearer factorisation with inertia corrections
+    why = og.reason(opty, _split(80, 0.08, 1.6, 0.32, reg=60))
+    assert why.startswith("linear solver 20.00 vs 5.00 ms per iteration (60 of 80 iterations")
+    # set-up outside IPOPT
+    assert og.reason(opty, _split(100, 0.1, 0.5, 0.4, setup=0.5)).startswith("ocpkit's set-up")
+    # not slower, or no split: no reason
+    assert og.reason(opty, _split(50, 0.05, 0.25, 0.2)) is None
+    assert og.reason(opty, {"iterations": 10, "cpu": 5.0}) is None
+
+
+def test_ipopt_timing_reads_the_table_ipopt_writes(tmp_path):
+    """IPOPT's own timing and iteration tables, written by a real (tiny) solve, are read back."""
+    cyipopt = pytest.importorskip("cyipopt")
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import opty_adapter as oa
+    finally:
+        sys.path.pop(0)
+
+    class Rosenbrock:
+        def objective(self, x):
+            return float(100 * (x[1] - x[0] ** 2) ** 2 + (1 - x[0]) ** 2)
+
+        def gradient(self, x):
+            return np.array([-400 * x[0] * (x[1] - x[0] ** 2) - 2 * (1 - x[0]), 200 * (x[1] - x[0] ** 2)])
+
+        def constraints(self, x):
+            return np.array([x[0] + x[1]])
+
+        def jacobian(self, x):
+            return np.array([1.0, 1.0])
+
+        def jacobianstructure(self):
+            return np.array([0, 0]), np.array([0, 1])
+
+    p = cyipopt.Problem(n=2, m=1, problem_obj=Rosenbrock(), lb=[-5, -5], ub=[5, 5], cl=[-10.0], cu=[10.0])
+    path = str(tmp_path / "ipopt.txt")
+    for k, v in dict(oa.ipopt_timing_options(path), hessian_approximation="limited-memory", print_level=0).items():
+        p.add_option(k, v)
+    x, info = p.solve(np.array([-1.2, 1.0]))
+    assert info["status"] == 0
+    t = oa.ipopt_timing(path)
+    assert set(t) >= {"ipopt_total", "linear_solver", "regularised_iterations", "line_search_trials"}
+    assert t["line_search_trials"] >= 1 and t["ipopt_total"] >= t["linear_solver"] >= 0.0
+    assert oa.ipopt_timing(str(tmp_path / "missing.txt")) == {}
