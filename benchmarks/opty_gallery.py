@@ -249,8 +249,10 @@ def run_script(
         why = f"timed out after {timeout:.0f} s" if rc == "timeout" else f"exit {rc}: {tail[0][:200]}"
         if not any("script_error" in r for r in rows):
             rows.append({"script": name, "script_error": why})
+    load = [round(v, 2) for v in os.getloadavg()]  # the machine's load while the script ran
     for r in rows:
         r.setdefault("script_seconds", seconds)
+        r.setdefault("load", load)
     # what --from reads back: the rows as the run saw them (a timeout included)
     with open(out, "w") as fh:
         for r in rows:
@@ -432,6 +434,17 @@ def complete(rows: list[dict]) -> list[dict]:
     return out
 
 
+def load_text(rows: list[dict]) -> str:
+    """``load average (1, 5, 15 min) at the end of each script: a–b, c–d, e–f`` over the rows."""
+    loads = [r["load"] for r in rows if r.get("load")]
+    if not loads:
+        return "load average: not recorded"
+    cols = list(zip(*loads))
+    return "load average (1, 5, 15 min) at the end of each script: " + ", ".join(
+        f"{min(c):.2f}–{max(c):.2f}" for c in cols
+    )
+
+
 def summary(rows: list[dict], ipopt_defaults: str = "ocpkit") -> str:
     """The last line, over the rows whose ocpkit side ran with ``ipopt_defaults``."""
     rows = [r for r in complete(rows) if r.get("ipopt_defaults", "ocpkit") == ipopt_defaults]
@@ -575,7 +588,7 @@ def write_markdown(rows: list[dict], path: str, head: str = "") -> None:
     rows = complete(rows)
     lines = ([head, ""] if head else []) + [MARKDOWN_HEADER]
     lines += [m for m in (markdown_row(r) for r in rows) if m]
-    lines += ["", summary(rows), ""]
+    lines += ["", summary(rows), "", load_text(rows) + ".", ""]
     notes = [n for r in rows for n in markdown_notes(r)]
     Path(path).write_text("\n".join(lines + notes) + "\n")
 
@@ -613,6 +626,7 @@ def _from_kept(
             )
     for r in rows:
         print(line(r))
+    print(load_text(rows))
     if any(r.get("ipopt_defaults") == "opty" for r in rows):
         print("with IPOPT's defaults on ocpkit's side: " + summary(rows, "opty"))
     print(summary(rows))
@@ -698,6 +712,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(line(r), flush=True)
             if a.keep:
                 shutil.copytree(tmp / "work" / name, Path(a.keep) / name, dirs_exist_ok=True)
+    print(load_text(rows))
     print(summary(rows))
     if a.json:
         import report  # the machine's facts as benchmarks/report.py records them, at the end of the run
