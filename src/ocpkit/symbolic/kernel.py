@@ -417,9 +417,7 @@ class Library:
         if n == 0:
             return Y, J
         V, P, D, pv, pp, pd, ldd = self._ptrs(V, ix, P, D)
-        self._c[fname, "yj"](
-            n, pv, V.shape[1], self._ix(ix), pp, pd, ldd, self._dbl(J), d.nnz_j, self._dbl(Y), d.m
-        )
+        self._c[fname, "yj"](n, pv, V.shape[1], self._ix(ix), pp, pd, ldd, self._dbl(J), d.nnz_j, self._dbl(Y), d.m)
         return Y, J
 
     def hessian(
