@@ -499,6 +499,9 @@ def markdown_row(row: dict) -> str | None:
     if fg.get("lbfgs_ratio"):
         ratio += f" ({fg['lbfgs_ratio']:.1f}×)"
     why = [f"{key}: {w}" for key, r in (("exact", ex), ("L-BFGS", lb)) if r and (w := reason(o, r))]
+    head = ex or lb
+    if head and not fg.get("exact_same" if ex else "lbfgs_same"):
+        why.insert(0, "another end than opty's (the notes)")
     again = defaults_text(row)
     if again:
         why.append(f"with IPOPT's defaults: {again}")
