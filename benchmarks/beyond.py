@@ -18,6 +18,23 @@ and the mean angle and vertical-GRF RMSE against the running data of its kind, n
 tracking-based solutions of ``--paper``; ``--figures`` draws the hip, knee and ankle angles and
 the vertical GRF of each prediction against the data into ``FOLDER/beyond-{straight,curved}.png``.
 A task without a result yet is listed as missing; an interrupted one with its saved iterate.
+
+    .venv/bin/python benchmarks/beyond.py speeds DIR [DIR ...] [--figure PNG] [--title TEXT]
+    .venv/bin/python benchmarks/beyond.py mesh DIR
+
+``speeds``: each DIR the output of a chained speed study (``ocpkit study predsim-speeds-up``,
+``predsim-speeds-down`` or ``running-speeds``).  Prints one row per speed (status, iterations,
+CPU time, objective, cost of transport, stride frequency, duration, double support and flight
+in % of the cycle, and the gait they tell: walking has double support and no flight, running
+flight and no double support), then the lowest cost of transport of the converged speeds and,
+where that speed has a converged neighbour on each side, the minimum of the parabola through
+the three; ``--figure`` draws the cost of transport and the two gait fractions against speed.
+
+``mesh``: DIR the output of ``ocpkit study predsim-mesh``.  One row per mesh: intervals, status,
+iterations, CPU time, objective, cost of transport, stride frequency, duration, double support
+and the right leg's peak hip flexion and extension, peak knee flexion and peak ankle dorsi- and
+plantarflexion over the full gait cycle (deg), and each figure's difference from the finest
+converged mesh.
 """
 
 from __future__ import annotations
@@ -333,6 +350,234 @@ def _energy_figure(kind: str, results, path: Path) -> Path:
     return save_png(fig, path, dpi=80)
 
 
+def study_rows(study: Path) -> list[dict]:
+    """One row per case folder of ``study`` that holds a result (``summary.csv``'s row, the
+    metrics computed now), with the swept values and the ``cpu_time`` (s) of its ``result.json``."""
+    from ocpkit.study import row_from_folder
+
+    rows = []
+    for f in sorted(study.glob("case_*")):
+        if (f / "result.json").is_file() and (f / "case.json").is_file():
+            r = row_from_folder(f)
+            r.update(json.loads((f / "case.json").read_text())["values"])
+            r["cpu_time"] = _num(_result_json(f).get("cpu_time"))
+            rows.append({**r, "case": f.name, "folder": str(f)})
+    return rows
+
+
+def gait_fractions(r: dict) -> tuple[float, float]:
+    """Double support and flight of a summary row, in % of the cycle (the predsim plugin's
+    ``double_support``/``flight`` are in %, the paper plugin's ``*_fraction`` in fractions)."""
+    if "double_support" in r or "flight" in r:
+        return _num(r.get("double_support")), _num(r.get("flight"))
+    return 100 * _num(r.get("double_support_fraction")), 100 * _num(r.get("flight_fraction"))
+
+
+def gait_kind(double_support: float, flight: float) -> str:
+    """``walking`` (double support, no flight), ``running`` (flight, no double support),
+    ``both`` (a cycle with each), ``neither`` (one foot always down) or ``–`` (unknown)."""
+    if not (math.isfinite(double_support) and math.isfinite(flight)):
+        return "–"
+    return {(True, False): "walking", (False, True): "running", (True, True): "both"}.get(
+        (double_support > 0, flight > 0), "neither"
+    )
+
+
+def _ok(r: dict) -> bool:
+    return r.get("state") in ("converged", "reused") and math.isfinite(_num(r.get("objective")))
+
+
+def cot_minimum(rows: list[dict]) -> dict:
+    """The converged row with the lowest cost of transport and, when it has a converged speed
+    on each side, the vertex of the parabola through it and those two neighbours: ``speed``,
+    ``cot`` (the sampled minimum), ``interior`` (bool), ``speed_fit``/``cot_fit`` (NaN without
+    neighbours)."""
+    ok = sorted(((_num(r["speed"]), _num(r.get("cost_of_transport"))) for r in rows if _ok(r)), key=lambda p: p[0])
+    ok = [p for p in ok if math.isfinite(p[0]) and math.isfinite(p[1])]
+    if not ok:
+        return {"speed": math.nan, "cot": math.nan, "interior": False, "speed_fit": math.nan, "cot_fit": math.nan}
+    i = min(range(len(ok)), key=lambda k: ok[k][1])
+    out = {
+        "speed": ok[i][0],
+        "cot": ok[i][1],
+        "interior": 0 < i < len(ok) - 1,
+        "speed_fit": math.nan,
+        "cot_fit": math.nan,
+    }
+    if out["interior"]:
+        v, c = np.array([p[0] for p in ok[i - 1 : i + 2]]), np.array([p[1] for p in ok[i - 1 : i + 2]])
+        a, b, c0 = np.polyfit(v, c, 2)
+        if a > 0:
+            out["speed_fit"] = -b / (2 * a)
+            out["cot_fit"] = c0 - b * b / (4 * a)
+    return out
+
+
+def speed_rows(dirs: list[Path]) -> list[dict]:
+    """The rows of the speed studies ``dirs``, by speed; a speed in two studies (the shared
+    start) is kept once, from the first study that has it converged."""
+    seen: dict[float, dict] = {}
+    for d in dirs:
+        for r in study_rows(d):
+            r["speed"] = _num(r.get("speed"))
+            v = round(r["speed"], 6)
+            if v not in seen or (not _ok(seen[v]) and _ok(r)):
+                seen[v] = r
+    return [seen[v] for v in sorted(seen)]
+
+
+def cmd_speeds(a) -> None:
+    rows = speed_rows([Path(d) for d in a.dirs])
+    print(
+        "| speed (m/s) | state | iterations | CPU (s) | objective | COT (J kg⁻¹ m⁻¹) | stride frequency (Hz) "
+        "| duration (s) | double support (%) | flight (%) | gait |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        ds, fl = gait_fractions(r)
+        sf = _num(r.get("stride_frequency"))
+        if not math.isfinite(sf):
+            sf = _num(r.get("step_frequency")) / 2
+        print(
+            f"| {_f(r['speed'], '.2f')} | {r.get('state')} | {_f(_num(r.get('iterations')), '.0f')} "
+            f"| {_f(r['cpu_time'], '.0f')} | {_f(_num(r.get('objective')), '.2f')} "
+            f"| {_f(_num(r.get('cost_of_transport')), '.3f')} | {_f(sf, '.3f')} | {_f(_num(r.get('duration')), '.3f')} "
+            f"| {_f(ds, '.0f')} | {_f(fl, '.0f')} | {gait_kind(ds, fl)} |"
+        )
+    m = cot_minimum(rows)
+    print()
+    print(f"- converged: {sum(_ok(r) for r in rows)} of {len(rows)} speeds")
+    where = "inside the swept range" if m["interior"] else "at an end of the converged speeds: a bound, not a minimum"
+    print(f"- lowest cost of transport: {_f(m['cot'], '.3f')} J kg⁻¹ m⁻¹ at {_f(m['speed'], '.2f')} m/s ({where})")
+    if math.isfinite(m["speed_fit"]):
+        print(
+            f"- parabola through it and its two neighbours: minimum {_f(m['cot_fit'], '.3f')} J kg⁻¹ m⁻¹ "
+            f"at {_f(m['speed_fit'], '.2f')} m/s"
+        )
+    kinds = [(r["speed"], gait_kind(*gait_fractions(r))) for r in rows if _ok(r)]
+    for (v0, k0), (v1, k1) in zip(kinds, kinds[1:]):
+        if k0 != k1:
+            print(f"- the gait changes between {v0:.2f} m/s ({k0}) and {v1:.2f} m/s ({k1})")
+    print(
+        f"- CPU time of the solves, total: {sum(_num(r['cpu_time']) for r in rows if math.isfinite(_num(r['cpu_time']))):.0f} s"
+    )
+    if a.figure:
+        _speeds_figure(rows, m, Path(a.figure), a.title or "")
+        print(f"- figure: {a.figure}")
+
+
+def _speeds_figure(rows, m, path: Path, title: str) -> Path:
+    from ocpkit.plugin import pyplot, save_png
+
+    plt = pyplot()
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(5.0, 5.0), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    ok = [r for r in rows if _ok(r)]
+    bad = [r for r in rows if not _ok(r) and math.isfinite(_num(r.get("cost_of_transport")))]
+    ax.plot([r["speed"] for r in ok], [_num(r["cost_of_transport"]) for r in ok], "o-", color="C0", label="converged")
+    if bad:
+        ax.plot(
+            [r["speed"] for r in bad],
+            [_num(r["cost_of_transport"]) for r in bad],
+            "o",
+            mfc="none",
+            color="C0",
+            label="not converged (last iterate)",
+        )
+    if math.isfinite(m["cot"]):
+        ax.plot(
+            m["speed"],
+            m["cot"],
+            "o",
+            ms=12,
+            mfc="none",
+            color="C3",
+            label=f"lowest: {m['cot']:.2f} at {m['speed']:.2f} m/s",
+        )
+    if math.isfinite(m["speed_fit"]):
+        ax.axvline(m["speed_fit"], color="C3", ls=":", lw=1, label=f"parabola's minimum: {m['speed_fit']:.2f} m/s")
+    ax.set_ylabel("cost of transport (J kg⁻¹ m⁻¹)")
+    ax.legend(fontsize=7)
+    ax.set_title(title, fontsize=8)
+    fr = [gait_fractions(r) for r in ok]
+    bx.plot([r["speed"] for r in ok], [f[0] for f in fr], "s-", color="C1", label="double support")
+    bx.plot([r["speed"] for r in ok], [f[1] for f in fr], "^-", color="C2", label="flight")
+    bx.set_ylabel("% of the cycle")
+    bx.set_xlabel("speed (m/s)")
+    bx.legend(fontsize=7)
+    fig.tight_layout()
+    return save_png(fig, path, dpi=90)
+
+
+MESH_ANGLES = ("hip_flexion_r", "knee_angle_r", "ankle_angle_r")
+
+
+def mesh_angles(folder: Path) -> dict:
+    """The right leg's peak angles (deg) over the full gait cycle of a half-cycle result:
+    ``hip_flexion_max``/``_min``, ``knee_flexion_max`` (the model's knee angle is negative in
+    flexion), ``ankle_max``/``_min`` (dorsiflexion positive)."""
+    from ocpkit.plugin import Result
+
+    from ocpkit_predsim.metrics import gait_cycle
+
+    gc = gait_cycle(Result.load(folder))
+    hip, knee, ankle = (np.degrees(gc.state(n)) for n in MESH_ANGLES)
+    return {
+        "hip_flexion_max": float(hip.max()),
+        "hip_flexion_min": float(hip.min()),
+        "knee_flexion_max": float(-knee.min()),
+        "ankle_max": float(ankle.max()),
+        "ankle_min": float(ankle.min()),
+    }
+
+
+MESH_FIGURES = (
+    ("objective", "objective", ".2f"),
+    ("cost_of_transport", "COT (J kg⁻¹ m⁻¹)", ".3f"),
+    ("stride_frequency", "stride frequency (Hz)", ".3f"),
+    ("duration", "duration (s)", ".3f"),
+    ("double_support", "double support (%)", ".0f"),
+    ("hip_flexion_max", "peak hip flexion (°)", ".1f"),
+    ("hip_flexion_min", "peak hip extension (°)", ".1f"),
+    ("knee_flexion_max", "peak knee flexion (°)", ".1f"),
+    ("ankle_max", "peak dorsiflexion (°)", ".1f"),
+    ("ankle_min", "peak plantarflexion (°)", ".1f"),
+)
+
+
+def cmd_mesh(a) -> None:
+    rows = study_rows(Path(a.dir))
+    for r in rows:
+        r["nodes"] = int(_num(r.get("nodes")))
+        r.update(mesh_angles(Path(r["folder"])))
+    rows.sort(key=lambda r: r["nodes"])
+    fine = next((r for r in reversed(rows) if _ok(r)), None)
+    print("| figure | " + " | ".join(f"{r['nodes'] - 1} intervals" for r in rows) + " |")
+    print("|---|" + "---|" * len(rows))
+    print("| state | " + " | ".join(str(r.get("state")) for r in rows) + " |")
+    print("| iterations | " + " | ".join(_f(_num(r.get("iterations")), ".0f") for r in rows) + " |")
+    print("| CPU (s) | " + " | ".join(_f(r["cpu_time"], ".0f") for r in rows) + " |")
+    for key, label, fmt in MESH_FIGURES:
+        cells = []
+        for r in rows:
+            v = _num(r.get(key))
+            cell = _f(v, fmt)
+            if fine is not None and r is not fine and key != "double_support":
+                ref = _num(fine.get(key))
+                if (
+                    math.isfinite(v)
+                    and math.isfinite(ref)
+                    and ref != 0
+                    and key in ("objective", "cost_of_transport", "stride_frequency", "duration")
+                ):
+                    cell += f" ({100 * (v - ref) / abs(ref):+.1f} %)"
+                elif math.isfinite(v) and math.isfinite(ref):
+                    cell += f" ({v - ref:+.1f})"
+            cells.append(cell)
+        print(f"| {label} | " + " | ".join(cells) + " |")
+    if fine is not None:
+        print(f"\nDifferences in brackets: from the finest converged mesh ({fine['nodes'] - 1} intervals).")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -344,8 +589,14 @@ def main(argv=None) -> None:
     e.add_argument("dir")
     e.add_argument("--paper", help="a folder of `ocpkit paper` (the tracking solutions)")
     e.add_argument("--figures", help="folder for beyond-straight.png and beyond-curved.png")
+    s = sub.add_parser("speeds", help="a speed sweep (ocpkit study predsim-speeds-up/-down, running-speeds)")
+    s.add_argument("dirs", nargs="+", metavar="DIR")
+    s.add_argument("--figure", help="PNG of the cost of transport and the gait fractions against speed")
+    s.add_argument("--title", help="the figure's title")
+    m = sub.add_parser("mesh", help="the mesh convergence (ocpkit study predsim-mesh)")
+    m.add_argument("dir")
     a = ap.parse_args(argv)
-    {"optima": cmd_optima, "energy": cmd_energy}[a.cmd](a)
+    {"optima": cmd_optima, "energy": cmd_energy, "speeds": cmd_speeds, "mesh": cmd_mesh}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -9,13 +9,14 @@ forward by the distance travelled.  As PredSim does (``OCP/OCP_formulation.m``,
 * stance: the vertical ground reaction of a foot above the threshold body mass/3 (PredSim's
   ``model_info.mass/3``, 20.7 for 62 kg), raised by 1 until some point is below it;
 * the cycle starts at the right foot's initial contact (the forward coordinate kept continuous);
-* stance and swing of each foot and double support in % of the cycle; the stride frequency
+* stance and swing of each foot, double support and flight in % of the cycle; the stride frequency
   1/(2T); the step width |mean COP_z,r − mean COP_z,l| over each foot's stance, the centre of
   pressure from each foot's force and moment about the ground origin (COP_x = M_z/F_y,
   COP_z = −M_x/F_y).
 
 Metrics (``ocpkit_result_metrics``): ``stride_frequency`` (Hz), ``stance_r``, ``swing_r``,
-``stance_l``, ``swing_l``, ``double_support`` (% of the cycle), ``step_width`` (m),
+``stance_l``, ``swing_l``, ``double_support`` and ``flight`` (neither foot in stance; % of the
+cycle: walking has double support and no flight, running the reverse), ``step_width`` (m),
 ``distance_per_cycle`` (m), ``speed`` (m/s).  Files (``ocpkit_result_files``):
 ``opensim/states.sto``, ``controls.sto`` and ``grf.mot`` of the full cycle (replacing the osim
 plugin's half-cycle files; the half cycle stays in ``trajectories.npz``) and, with the energy
@@ -190,6 +191,7 @@ def spatiotemporal(gc: GaitCycle) -> dict:
         "stance_l": stance_l,
         "swing_l": 100.0 - stance_l,
         "double_support": 100.0 * float(np.sum(sr & sl)) / n,
+        "flight": 100.0 * float(np.sum(~sr & ~sl)) / n,
         "step_width": width,
         "distance_per_cycle": gc.distance,
         "speed": gc.distance / (2.0 * gc.duration),

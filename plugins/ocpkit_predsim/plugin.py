@@ -61,6 +61,11 @@ def ocpkit_tasks():
 
 
 @hookimpl
+def ocpkit_studies():
+    return {p.stem: p for p in sorted((HERE / "studies").glob("*.toml"))}
+
+
+@hookimpl
 def ocpkit_pipelines():
     return {p.stem: p for p in sorted((HERE / "pipelines").glob("*.toml"))}
 

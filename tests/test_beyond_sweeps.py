@@ -1,0 +1,163 @@
+"""The speed sweeps and the mesh study of docs/beyond.md: the studies the predsim and paper
+plugins register (they load, sweep only what they say, in the order they say, chained where a
+speed starts from its neighbour), the flight phase of PredSim's gait metrics, and the figures
+``benchmarks/beyond.py speeds`` derives from a sweep (the gait, the minimum of the cost of
+transport)."""
+
+from __future__ import annotations
+
+import copy
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ocpkit.task import load_task
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _beyond():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import beyond
+    finally:
+        sys.path.pop(0)
+    return beyond
+
+
+def _without(spec: dict, path: list) -> dict:
+    """``spec`` with the field at ``path`` removed (a deep copy)."""
+    s = copy.deepcopy(spec)
+    d = s
+    for k in path[:-1]:
+        d = d[k]
+    del d[path[-1]]
+    return s
+
+
+@pytest.mark.parametrize(
+    "name, speeds",
+    [("predsim-speeds-up", (1.33, 2.0)), ("predsim-speeds-down", (1.33, 0.8))],
+)
+def test_predsim_speed_studies_chain_from_1_33_and_sweep_only_the_speed(name, speeds):
+    from ocpkit.study import find_study, load_study
+
+    assert find_study(name) == ROOT / "plugins" / "ocpkit_predsim" / "studies" / f"{name}.toml"
+    st = load_study(name)
+    assert st.base == "predsim-euler" and st.chain and st.first == "predsim-euler"
+    ((path, keys, label, values),) = st.params
+    assert path == "constraints.speed.options.speed" and label == "speed"
+    start, end = speeds
+    assert values[0] == start and end in values
+    steps = np.diff(values)
+    assert np.all(steps > 0) if end > start else np.all(steps < 0)  # each speed next to the one before
+    assert np.abs(steps).max() <= 0.5 + 1e-12  # neighbours, not jumps
+    base = load_task("predsim-euler", build=False).spec
+    for c, v in zip(st.cases, values):
+        con = c.spec["constraints"][keys[1]]
+        assert con["type"] == "average-speed" and con["options"]["speed"] == v
+        assert _without(c.spec, keys) == _without(base, keys)  # nothing else changes
+    assert ("speed", "cost_of_transport") in {(p["x"], p["y"]) for p in st.plots}
+
+
+def test_predsim_mesh_study_varies_only_the_node_count_from_the_50_interval_solution():
+    from ocpkit.study import load_study
+
+    st = load_study("predsim-mesh")
+    assert st.base == "predsim-euler" and not st.chain and st.first == "predsim-euler"
+    assert [p[0] for p in st.params] == ["nodes"]
+    assert sorted(c.values["nodes"] for c in st.cases) == [26, 51, 101]  # 25, 50, 100 intervals
+    base = load_task("predsim-euler", build=False).spec
+    assert base["nodes"] == 51  # `first`: the 50-interval solution every case starts from
+    for c in st.cases:
+        assert c.spec["nodes"] == c.values["nodes"]
+        assert {k: v for k, v in c.spec.items() if k != "nodes"} == {k: v for k, v in base.items() if k != "nodes"}
+
+
+def test_running_speed_study_goes_down_from_4_m_s_on_the_energy_task():
+    from ocpkit.study import find_study, load_study
+
+    assert find_study("running-speeds") == ROOT / "plugins" / "ocpkit_nitschke2020" / "studies" / "running-speeds.toml"
+    st = load_study("running-speeds")
+    assert st.base == "straight-running-bhargava" and st.chain and st.first == "straight-running-bhargava"
+    ((path, keys, label, values),) = st.params
+    assert path == "parameters.speed.value" and label == "speed"
+    assert values[0] == 4.0 and 2.5 in values and np.all(np.diff(values) < 0)
+    base = load_task("straight-running-bhargava", build=False).spec
+    assert base["parameters"][keys[1]]["name"] == "speed"  # the periodicity's translation per cycle
+    for c, v in zip(st.cases, values):
+        assert c.spec["parameters"][keys[1]]["value"] == v
+        assert _without(c.spec, keys) == _without(base, keys)
+    assert {("speed", "cost_of_transport"), ("speed", "flight_fraction")} <= {(p["x"], p["y"]) for p in st.plots}
+
+
+def _cycle(stance_r, stance_l, duration=0.5):
+    from ocpkit_predsim.metrics import GaitCycle
+
+    n = len(stance_r)
+    z = np.zeros((n, 3))
+    cop_r, cop_l = z.copy(), z.copy()
+    cop_r[:, 2], cop_l[:, 2] = 0.05, -0.05
+    return GaitCycle(
+        t=np.arange(n) * 2 * duration / n,
+        x=np.zeros((n, 1)),
+        u=np.zeros((n, 0)),
+        state_names=["pelvis_tx"],
+        control_names=[],
+        grf_r=z,
+        grf_l=z,
+        cop_r=cop_r,
+        cop_l=cop_l,
+        stance_r=np.asarray(stance_r, bool),
+        stance_l=np.asarray(stance_l, bool),
+        threshold=20.0,
+        shift=0,
+        distance=1.4,
+        duration=duration,
+    )
+
+
+def test_predsim_gait_metrics_tell_flight_from_double_support():
+    from ocpkit_predsim.metrics import spatiotemporal
+
+    n = 100
+    i = np.arange(n)
+    walk = spatiotemporal(_cycle(i < 60, (i >= 50) | (i < 10)))  # stance 60 %, overlaps of 10 % twice
+    assert walk["double_support"] == pytest.approx(20.0) and walk["flight"] == 0.0
+    run = spatiotemporal(_cycle(i < 35, (i >= 50) & (i < 85)))  # stance 35 %: two flights of 15 %
+    assert run["flight"] == pytest.approx(30.0) and run["double_support"] == 0.0
+    assert run["stance_r"] == pytest.approx(35.0) and run["stride_frequency"] == pytest.approx(1.0)
+
+
+def test_gait_kind_and_fractions_of_either_plugin():
+    b = _beyond()
+    assert b.gait_kind(18.0, 0.0) == "walking" and b.gait_kind(0.0, 30.0) == "running"
+    assert b.gait_kind(0.0, 0.0) == "neither" and b.gait_kind(5.0, 5.0) == "both"
+    assert b.gait_kind(math.nan, 0.0) == "–"
+    assert b.gait_fractions({"double_support": 18.0, "flight": 0.0}) == (18.0, 0.0)  # predsim: %
+    assert b.gait_fractions({"double_support_fraction": 0.0, "flight_fraction": 0.36}) == (
+        0.0,
+        36.0,
+    )  # paper: fractions
+
+
+def test_cot_minimum_is_the_lowest_converged_speed_and_its_parabola():
+    b = _beyond()
+
+    def cot(v):
+        return 3.0 + 2.0 * (v - 1.25) ** 2
+
+    rows = [
+        {"state": "converged", "objective": 1.0, "speed": v, "cost_of_transport": cot(v)} for v in (0.8, 1.1, 1.33, 1.6)
+    ]
+    rows.append({"state": "not-converged", "objective": 1.0, "speed": 1.25, "cost_of_transport": 0.1})  # ignored
+    m = b.cot_minimum(rows)
+    assert m["speed"] == 1.33 and m["cot"] == pytest.approx(cot(1.33)) and m["interior"]
+    # the parabola through 1.1, 1.33, 1.6 of a quadratic is the quadratic: its vertex exactly
+    assert m["speed_fit"] == pytest.approx(1.25) and m["cot_fit"] == pytest.approx(3.0)
+    edge = b.cot_minimum([r for r in rows if r["speed"] >= 1.33])  # falling towards the slowest speed swept
+    assert edge["speed"] == 1.33 and not edge["interior"] and math.isnan(edge["speed_fit"])
+    assert math.isnan(b.cot_minimum([])["speed"])
