@@ -29,13 +29,24 @@ def _beyond():
 
 
 def _without(spec: dict, path: list) -> dict:
-    """``spec`` with the field at ``path`` removed (a deep copy)."""
+    """``spec`` with the field at ``path`` and the solver options removed (a deep copy)."""
     s = copy.deepcopy(spec)
+    s.pop("solver", None)
     d = s
     for k in path[:-1]:
         d = d[k]
     del d[path[-1]]
     return s
+
+
+def _acceptable_keeps_the_task_feasibility(solver: dict, base: dict) -> None:
+    """The predsim studies stop at IPOPT's acceptable level too, but with the task's own
+    constraint tolerance and tol, the objective change as the criterion that replaces the dual
+    infeasibility (docs/beyond.md)."""
+    assert solver["tol"] == base["tol"] and solver["constr_viol_tol"] == base["constr_viol_tol"]
+    assert solver["acceptable_constr_viol_tol"] == base["constr_viol_tol"]
+    assert solver["acceptable_compl_inf_tol"] <= base["tol"]
+    assert 0 < solver["acceptable_obj_change_tol"] <= 1e-5 and solver["acceptable_iter"] >= 10
 
 
 @pytest.mark.parametrize(
@@ -44,6 +55,7 @@ def _without(spec: dict, path: list) -> dict:
 )
 def test_predsim_speed_studies_chain_from_1_33_and_sweep_only_the_speed(name, speeds):
     from ocpkit.study import find_study, load_study
+    from ocpkit.study.files import _first_spec
 
     assert find_study(name) == ROOT / "plugins" / "ocpkit_predsim" / "studies" / f"{name}.toml"
     st = load_study(name)
@@ -60,6 +72,8 @@ def test_predsim_speed_studies_chain_from_1_33_and_sweep_only_the_speed(name, sp
         con = c.spec["constraints"][keys[1]]
         assert con["type"] == "average-speed" and con["options"]["speed"] == v
         assert _without(c.spec, keys) == _without(base, keys)  # nothing else changes
+        _acceptable_keeps_the_task_feasibility(c.spec["solver"], base["solver"])
+    _acceptable_keeps_the_task_feasibility(_first_spec(st)[1]["solver"], base["solver"])
     assert ("speed", "cost_of_transport") in {(p["x"], p["y"]) for p in st.plots}
 
 
@@ -74,7 +88,8 @@ def test_predsim_mesh_study_varies_only_the_node_count_from_the_50_interval_solu
     assert base["nodes"] == 51  # `first`: the 50-interval solution every case starts from
     for c in st.cases:
         assert c.spec["nodes"] == c.values["nodes"]
-        assert {k: v for k, v in c.spec.items() if k != "nodes"} == {k: v for k, v in base.items() if k != "nodes"}
+        assert _without(c.spec, ["nodes"]) == _without(base, ["nodes"])
+        _acceptable_keeps_the_task_feasibility(c.spec["solver"], base["solver"])
 
 
 def test_running_speed_study_goes_down_from_4_m_s_on_the_energy_task():
@@ -91,6 +106,7 @@ def test_running_speed_study_goes_down_from_4_m_s_on_the_energy_task():
     for c, v in zip(st.cases, values):
         assert c.spec["parameters"][keys[1]]["value"] == v
         assert _without(c.spec, keys) == _without(base, keys)
+        assert c.spec["solver"] == base["solver"]  # the energy task's own solver settings
     assert {("speed", "cost_of_transport"), ("speed", "flight_fraction")} <= {(p["x"], p["y"]) for p in st.plots}
 
 
