@@ -29,9 +29,11 @@ def _beyond():
 
 
 def _without(spec: dict, path: list) -> dict:
-    """``spec`` with the field at ``path`` and the solver options removed (a deep copy)."""
+    """``spec`` with the field at ``path``, the solver options and the initial guess removed (a
+    deep copy)."""
     s = copy.deepcopy(spec)
     s.pop("solver", None)
+    s.pop("initial_guess", None)
     d = s
     for k in path[:-1]:
         d = d[k]
@@ -60,8 +62,10 @@ def test_predsim_speed_studies_chain_from_1_33_and_sweep_only_the_speed(name, sp
     assert find_study(name) == ROOT / "plugins" / "ocpkit_predsim" / "studies" / f"{name}.toml"
     st = load_study(name)
     assert st.base == "predsim-euler" and st.chain and st.first == "predsim-euler"
-    ((path, keys, label, values),) = st.params
-    assert path == "constraints.speed.options.speed" and label == "speed"
+    (path, keys, label, values), ts = st.params
+    assert path == "constraints.speed.options.speed" and label == "speed"  # first: names the cases
+    assert ts[0] == "initial_guess.time_scale"
+    np.testing.assert_allclose(ts[3], [1.33 / v for v in values], rtol=1e-5)  # the stride at 1.33 m/s
     start, end = speeds
     assert values[0] == start and end in values
     steps = np.diff(values)
@@ -72,6 +76,7 @@ def test_predsim_speed_studies_chain_from_1_33_and_sweep_only_the_speed(name, sp
         con = c.spec["constraints"][keys[1]]
         assert con["type"] == "average-speed" and con["options"]["speed"] == v
         assert _without(c.spec, keys) == _without(base, keys)  # nothing else changes
+        assert c.spec["initial_guess"] == {**base["initial_guess"], "time_scale": pytest.approx(1.33 / v, rel=1e-5)}
         _acceptable_keeps_the_task_feasibility(c.spec["solver"], base["solver"])
     _acceptable_keeps_the_task_feasibility(_first_spec(st)[1]["solver"], base["solver"])
     assert ("speed", "cost_of_transport") in {(p["x"], p["y"]) for p in st.plots}
@@ -98,8 +103,10 @@ def test_running_speed_study_goes_down_from_4_m_s_on_the_energy_task():
     assert find_study("running-speeds") == ROOT / "plugins" / "ocpkit_nitschke2020" / "studies" / "running-speeds.toml"
     st = load_study("running-speeds")
     assert st.base == "straight-running-bhargava" and st.chain and st.first == "straight-running-bhargava"
-    ((path, keys, label, values),) = st.params
+    (path, keys, label, values), ts = st.params
     assert path == "parameters.speed.value" and label == "speed"
+    assert ts[0] == "initial_guess.time_scale"
+    np.testing.assert_allclose(ts[3], [4.0 / v for v in values], rtol=1e-5)  # the stride at 4 m/s
     assert values[0] == 4.0 and 2.5 in values and np.all(np.diff(values) < 0)
     base = load_task("straight-running-bhargava", build=False).spec
     assert base["parameters"][keys[1]]["name"] == "speed"  # the periodicity's translation per cycle
@@ -107,6 +114,7 @@ def test_running_speed_study_goes_down_from_4_m_s_on_the_energy_task():
         assert c.spec["parameters"][keys[1]]["value"] == v
         assert _without(c.spec, keys) == _without(base, keys)
         assert c.spec["solver"] == base["solver"]  # the energy task's own solver settings
+        assert c.spec["initial_guess"] == {**base["initial_guess"], "time_scale": pytest.approx(4.0 / v, rel=1e-5)}
     assert {("speed", "cost_of_transport"), ("speed", "flight_fraction")} <= {(p["x"], p["y"]) for p in st.plots}
 
 
@@ -177,3 +185,37 @@ def test_cot_minimum_is_the_lowest_converged_speed_and_its_parabola():
     edge = b.cot_minimum([r for r in rows if r["speed"] >= 1.33])  # falling towards the slowest speed swept
     assert edge["speed"] == 1.33 and not edge["interior"] and math.isnan(edge["speed_fit"])
     assert math.isnan(b.cot_minimum([])["speed"])
+
+
+def test_a_chained_time_scale_applies_relative_to_the_source(tmp_path):
+    """A case started from another result gets the ratio of its time scale to the source's
+    (a speed chain with time_scale = v_ref / v starts each case from its neighbour's stride at
+    its own speed); equal scales give none, an outside result the case's own in full."""
+    from ocpkit.guess import spec_from_result
+
+    spec = {"initial_guess": {"type": "task", "task": "x", "time_scale": 0.665, "advance": {"speed": ["a"]}}}
+    g = spec_from_result(spec, tmp_path, {}, 0.83125)["initial_guess"]
+    assert g == {"type": "result", "path": str(tmp_path), "time_scale": pytest.approx(0.665 / 0.83125)}
+    assert "time_scale" not in spec_from_result(spec, tmp_path, {}, 0.665)["initial_guess"]
+    g = spec_from_result(spec, tmp_path, None)["initial_guess"]  # an outside result: in full
+    assert g["time_scale"] == 0.665 and g["advance"] == {"speed": ["a"]}
+    assert spec_from_result({"initial_guess": {}}, tmp_path, {}, 2.0)["initial_guess"]["time_scale"] == 0.5
+
+
+def test_a_speed_chain_hands_each_case_its_neighbours_time_scale(tmp_path):
+    """The study graph of predsim-speeds-up: each case's job starts from the case before it
+    (or `first`) and knows that source's time scale, so the scale it applies is v_before / v."""
+    from ocpkit.guess import spec_from_result
+    from ocpkit.study import load_study
+    from ocpkit.study.runner import study_graph
+
+    st = load_study("predsim-speeds-up")
+    jobs = {n.name: n.job for n in study_graph(st, tmp_path, {})}
+    speeds = [c.values["speed"] for c in st.cases]
+    for i, c in enumerate(st.cases):
+        job = jobs[c.name]
+        src = job.sources[-1]
+        assert src == ("first" if i == 0 else st.cases[i - 1].name)
+        v_before = 1.33 if i == 0 else speeds[i - 1]
+        g = spec_from_result(job.spec, tmp_path, job.offsets.get(src), job.time_scales.get(src, 1.0))["initial_guess"]
+        assert g.get("time_scale", 1.0) == pytest.approx(v_before / speeds[i], rel=1e-5)

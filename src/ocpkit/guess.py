@@ -381,11 +381,19 @@ def guess_offset(spec: dict) -> dict:
     return {k: float(v) for k, v in off.items()}
 
 
-def spec_from_result(spec: dict, folder: Path, src_offset: dict | None) -> dict:
+def guess_time_scale(spec: dict) -> float:
+    """``initial_guess.time_scale`` of a task spec (1.0 when absent)."""
+    ts = guess_table(spec).get("time_scale")
+    return 1.0 if ts is None else float(ts)
+
+
+def spec_from_result(spec: dict, folder: Path, src_offset: dict | None, src_time_scale: float = 1.0) -> dict:
     """``spec`` started from the result in ``folder``.  With ``src_offset`` (the offset the
-    source was itself started with) the offset is applied relative to it and ``advance`` and
-    ``time_scale`` are dropped (the source already moves at the case's speed); without it (an
-    outside result), unchanged."""
+    source was itself started with) the offset is applied relative to it, ``advance`` is
+    dropped (the source already moves) and ``time_scale`` is applied relative to the source's
+    own (``src_time_scale``: the case's scale divided by it, so that a chain over speeds whose
+    cases carry ``time_scale = v_ref / v`` starts each case from its neighbour's stride at its
+    own speed; equal scales, nothing); without it (an outside result), unchanged."""
     spec = copy.deepcopy(spec)
     g = guess_table(spec)
     new: dict[str, Any] = {"type": "result", "path": str(folder)}
@@ -401,5 +409,8 @@ def spec_from_result(spec: dict, folder: Path, src_offset: dict | None) -> dict:
         rel = {k: v for k, v in rel.items() if v != 0.0}
         if rel:
             new["offset"] = rel
+        ts = guess_time_scale(spec) / float(src_time_scale)
+        if ts != 1.0:
+            new["time_scale"] = ts
     spec["initial_guess"] = new
     return spec

@@ -57,7 +57,8 @@ class CaseJob:
     """One case: ``spec`` (the base task ``task`` with the case's values) solved into the node's
     folder, from the last converged of ``sources`` (node names; ``offsets``: the
     ``initial_guess.offset`` each was itself started with, None for an outside result whose
-    offsets apply in full), else from its own ``[initial_guess]``; ``resumed``: continue the
+    offsets apply in full; ``time_scales``: the ``initial_guess.time_scale`` each was started
+    with, default 1), else from its own ``[initial_guess]``; ``resumed``: continue the
     interrupted iterate saved in its folder."""
 
     task: str
@@ -68,6 +69,7 @@ class CaseJob:
     resumed: bool = False
     record: dict = field(default_factory=dict)  # case.json's other fields (study, base, values)
     seed: bool = False  # the study's first run: any result of it starts the cases (converged or not)
+    time_scales: dict = field(default_factory=dict)
 
     def __call__(self, inputs: dict, ctx) -> Outcome:
         from ..run import run_task
@@ -88,7 +90,9 @@ class CaseJob:
             for dep in reversed(self.sources):
                 o = inputs.get(dep)
                 if o is not None and o.ok and o.result is not None:
-                    spec = spec_from_result(spec, Path(o.result.source), self.offsets.get(dep))
+                    spec = spec_from_result(
+                        spec, Path(o.result.source), self.offsets.get(dep), self.time_scales.get(dep, 1.0)
+                    )
                     guess = o.result  # in memory; the spec names its folder
                     break
         case = {**self.record, "spec": spec, "resumed": self.resumed}
@@ -118,13 +122,18 @@ def case_nodes(
     after: tuple = (),
     saved: dict | None = None,
     record: dict | None = None,
+    time_scales: dict | None = None,
 ) -> list[Node]:
     """The nodes of a sweep's cases (``study.files.Case`` objects) under the folder ``under``:
     unchained, each from the last converged of ``sources``; chained, each also from the cases
     before it (and after them).  A case whose checkpoint (``saved``: ``{node name: Result}``)
-    converged is done (``reused``); an interrupted one continues from its iterate."""
+    converged is done (``reused``); an interrupted one continues from its iterate.
+    ``offsets``/``time_scales``: the start each source was made with (:class:`CaseJob`)."""
+    from ..guess import guess_time_scale
+
     saved = saved or {}
     offsets = dict(offsets or {})
+    time_scales = dict(time_scales or {})
     nodes: list[Node] = []
     prev: tuple = ()
     for c in cases:
@@ -132,7 +141,9 @@ def case_nodes(
         res = saved.get(name)
         src = sources + prev if chain else sources
         rec = {**(record or {}), "values": c.values}
-        job = CaseJob(task, c.spec, plugins, src, offsets, res is not None and res.interrupted, rec)
+        job = CaseJob(
+            task, c.spec, plugins, src, offsets, res is not None and res.interrupted, rec, time_scales=time_scales
+        )
         node = Node(name, job, needs=src, soft=True, after=after + (prev[-1:] if chain else ()), retries=1)
         node.batch = under or "cases"
         if res is not None and res.success:
@@ -140,6 +151,7 @@ def case_nodes(
         nodes.append(node)
         if chain:
             offsets[name] = _offset(c.spec)
+            time_scales[name] = guess_time_scale(c.spec)
             prev = prev + (name,)
     return nodes
 

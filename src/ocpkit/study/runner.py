@@ -16,7 +16,7 @@ from ..engine.executors import Pool
 from ..engine.graph import Graph, Node, Outcome
 from ..engine.scheduler import Scheduler
 from ..engine.store import Store
-from ..guess import guess_offset, guess_table
+from ..guess import guess_offset, guess_table, guess_time_scale
 from ..results import INTERRUPTED, RESULT_JSON, Result, atomic_write_bytes, ensure_writable_dir
 from .files import FIRST, Study, _first_spec, _is_result, load_study
 from .summary import plot_pairs, plot_summary, row_from_folder, write_summary
@@ -83,6 +83,7 @@ def study_graph(st: Study, out: Path, saved: dict) -> Graph:
     nodes: list[Node] = []
     sources: tuple = ()
     offsets: dict[str, Any] = {}
+    time_scales: dict[str, float] = {}
     if st.first is not None:
         if _is_result(st.first):
             res = Result.load(Path(st.first).resolve())
@@ -99,6 +100,7 @@ def study_graph(st: Study, out: Path, saved: dict) -> Graph:
                 node.note = f"first: solving {st.first} into {out / FIRST}" + (" (resumed)" if job.resumed else "")
             nodes.append(node)
             offsets[FIRST] = guess_offset(fspec)
+            time_scales[FIRST] = guess_time_scale(fspec)
         sources = (FIRST,)
     after: tuple = ()
     if not st.chain:  # initial guesses from other tasks: solved once, before the cases
@@ -122,7 +124,7 @@ def study_graph(st: Study, out: Path, saved: dict) -> Graph:
             )
         after = tuple(needed)
     rec = {"study": str(st.path), "base": base_ref}
-    nodes += case_nodes(st.cases, base_ref, st.plugins, "", sources, offsets, st.chain, after, saved, rec)
+    nodes += case_nodes(st.cases, base_ref, st.plugins, "", sources, offsets, st.chain, after, saved, rec, time_scales)
     return Graph(st.name, nodes)
 
 
