@@ -43,7 +43,7 @@ nav:
       - API: api.md
   - Applications:
       - Nitschke et al. 2020: nitschke2020.md
-      - "Beyond the paper: optima, energy": beyond.md
+      - "Beyond the paper: optima, energy, speed, mesh": beyond.md
       - The runMaD model: runmad.md
       - Moco 2-D walking: moco2d.md
       - Moco 3-D walking: moco3d.md

@@ -28,7 +28,9 @@ CPU time, objective, cost of transport, stride frequency, duration, double suppo
 in % of the cycle, and the gait they tell: walking has double support and no flight, running
 flight and no double support), then the lowest cost of transport of the converged speeds and,
 where that speed has a converged neighbour on each side, the minimum of the parabola through
-the three; ``--figure`` draws the cost of transport and the two gait fractions against speed.
+the three (``--with-iterates``: also with the last iterates of the cases that stopped at their
+iteration limit); ``--figure`` draws the cost of transport and the two gait fractions against
+speed (the converged speeds, and hollow the iteration-limited iterates; interrupted cases not).
 
 ``mesh``: DIR the output of ``ocpkit study predsim-mesh``.  One row per mesh: intervals, status,
 iterations, CPU time, objective, cost of transport, stride frequency, duration, double support
@@ -387,12 +389,14 @@ def _ok(r: dict) -> bool:
     return r.get("state") in ("converged", "reused") and math.isfinite(_num(r.get("objective")))
 
 
-def cot_minimum(rows: list[dict]) -> dict:
+def cot_minimum(rows: list[dict], with_iterates: bool = False) -> dict:
     """The converged row with the lowest cost of transport and, when it has a converged speed
     on each side, the vertex of the parabola through it and those two neighbours: ``speed``,
     ``cot`` (the sampled minimum), ``interior`` (bool), ``speed_fit``/``cot_fit`` (NaN without
-    neighbours)."""
-    ok = sorted(((_num(r["speed"]), _num(r.get("cost_of_transport"))) for r in rows if _ok(r)), key=lambda p: p[0])
+    neighbours).  ``with_iterates``: the last iterates of cases that stopped at their iteration
+    limit (``not-converged``) count too."""
+    use = [r for r in rows if _ok(r) or (with_iterates and r.get("state") == "not-converged")]
+    ok = sorted(((_num(r["speed"]), _num(r.get("cost_of_transport"))) for r in use), key=lambda p: p[0])
     ok = [p for p in ok if math.isfinite(p[0]) and math.isfinite(p[1])]
     if not ok:
         return {"speed": math.nan, "cot": math.nan, "interior": False, "speed_fit": math.nan, "cot_fit": math.nan}
@@ -472,7 +476,7 @@ def _speeds_figure(rows, m, path: Path, title: str) -> Path:
     plt = pyplot()
     fig, (ax, bx) = plt.subplots(2, 1, figsize=(5.0, 5.0), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
     ok = [r for r in rows if _ok(r)]
-    bad = [r for r in rows if not _ok(r) and math.isfinite(_num(r.get("cost_of_transport")))]
+    bad = [r for r in rows if r.get("state") == "not-converged" and math.isfinite(_num(r.get("cost_of_transport")))]
     ax.plot([r["speed"] for r in ok], [_num(r["cost_of_transport"]) for r in ok], "o-", color="C0", label="converged")
     if bad:
         ax.plot(
@@ -481,7 +485,7 @@ def _speeds_figure(rows, m, path: Path, title: str) -> Path:
             "o",
             mfc="none",
             color="C0",
-            label="not converged (last iterate)",
+            label="not converged (last iterate at the iteration limit)",
         )
     if math.isfinite(m["cot"]):
         ax.plot(
@@ -593,6 +597,9 @@ def main(argv=None) -> None:
     s.add_argument("dirs", nargs="+", metavar="DIR")
     s.add_argument("--figure", help="PNG of the cost of transport and the gait fractions against speed")
     s.add_argument("--title", help="the figure's title")
+    s.add_argument(
+        "--with-iterates", action="store_true", help="also the minimum with the not-converged cases' last iterates"
+    )
     m = sub.add_parser("mesh", help="the mesh convergence (ocpkit study predsim-mesh)")
     m.add_argument("dir")
     a = ap.parse_args(argv)

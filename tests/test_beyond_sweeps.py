@@ -185,6 +185,10 @@ def test_cot_minimum_is_the_lowest_converged_speed_and_its_parabola():
     edge = b.cot_minimum([r for r in rows if r["speed"] >= 1.33])  # falling towards the slowest speed swept
     assert edge["speed"] == 1.33 and not edge["interior"] and math.isnan(edge["speed_fit"])
     assert math.isnan(b.cot_minimum([])["speed"])
+    lim = rows + [{"state": "not-converged", "objective": 1.0, "speed": 2.0, "cost_of_transport": cot(2.0)}]
+    assert b.cot_minimum(lim)["speed_fit"] == pytest.approx(1.25)  # iterates left out by default
+    w = b.cot_minimum(lim, with_iterates=True)  # the 1.25 m/s iterate counts now: the lowest
+    assert w["speed"] == 1.25 and w["cot"] == pytest.approx(0.1)
 
 
 def test_a_chained_time_scale_applies_relative_to_the_source(tmp_path):
