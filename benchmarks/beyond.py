@@ -462,6 +462,17 @@ def cmd_speeds(a) -> None:
     for (v0, k0), (v1, k1) in zip(kinds, kinds[1:]):
         if k0 != k1:
             print(f"- the gait changes between {v0:.2f} m/s ({k0}) and {v1:.2f} m/s ({k1})")
+    if a.with_iterates:
+        w = cot_minimum(rows, with_iterates=True)
+        fit = (
+            f"; parabola's minimum {_f(w['cot_fit'], '.3f')} at {_f(w['speed_fit'], '.2f')} m/s"
+            if math.isfinite(w["speed_fit"])
+            else ""
+        )
+        print(
+            f"- with the last iterates of the iteration-limited speeds: lowest {_f(w['cot'], '.3f')} J kg⁻¹ m⁻¹ "
+            f"at {_f(w['speed'], '.2f')} m/s{fit}"
+        )
     print(
         f"- CPU time of the solves, total: {sum(_num(r['cpu_time']) for r in rows if math.isfinite(_num(r['cpu_time']))):.0f} s"
     )
