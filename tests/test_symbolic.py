@@ -151,6 +151,43 @@ def test_ramp2_is_the_one_sided_quadratic():
     assert check_model(m, x + 1e-3, np.zeros_like(x), np.zeros((61, 0))).ok
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_steep_smooth_max_and_logistic_switch_stay_finite(compiled, monkeypatch):
+    """log(exp(γa) + exp(γb))/γ and 1/(1 + exp(γz)), the smooth maximum and switch of opty's
+    car_in_garage, written out overflow (e^x is ∞ above x ≈ 709; their second derivatives'
+    powers of the sum sooner) where value and slope are ordinary numbers.  The symbolic layer
+    rewrites them to logaddexp and logistic: value, Jacobian and Hessian equal the closed forms
+    to rounding at arguments up to γ|q| = 4000, on either code path."""
+    if not compiled:
+        _core_kernels_loaded()
+        monkeypatch.setenv("OCPKIT_NO_CKERNELS", "1")
+        kernel._memo.clear()
+    q = dynamicsymbols("q")
+    g = 400.0
+    smax = sp.log(sp.exp(g * q) + sp.exp(g * (1 - q))) / g  # max(q, 1 − q)
+    switch = 1 / (1 + sp.exp(g * (q - 0.5)))  # 1 below q = 0.5, 0 above
+    comp = SymbolicComponent(f"steep{compiled}", {"r": q.diff(t) - smax - switch}, states=[Variable("q", -10, 10)])
+    m = Model("steep", [comp])
+    assert comp.library.compiled == compiled
+    qs = np.array([-10.0, -2.0, 0.3, 0.499, 0.5, 0.501, 0.7, 3.0, 10.0])
+    x = qs[:, None]
+    f, J = m.evaluate(x, np.zeros_like(x), np.zeros((len(qs), 0)))
+    H = m.hessian(x, np.zeros_like(x), np.zeros((len(qs), 0)), np.ones((len(qs), 1)))
+    assert np.all(np.isfinite(f)) and np.all(np.isfinite(J)) and np.all(np.isfinite(H))
+    d = g * (2 * qs - 1)  # γ(q − (1 − q))
+    sig = lambda z: 0.5 * (1 + np.tanh(z / 2))  # noqa: E731 (σ without overflow)
+    want_f = -(np.maximum(qs, 1 - qs) + np.log1p(np.exp(-np.abs(d))) / g) - sig(-g * (qs - 0.5))
+    dsmax = 2 * sig(d) - 1
+    dswitch = -g * sig(g * (qs - 0.5)) * sig(-g * (qs - 0.5))
+    np.testing.assert_allclose(f[:, 0], want_f, rtol=1e-12, atol=1e-14)
+    col = list(m.pattern.cols).index(0)  # ∂r/∂q
+    np.testing.assert_allclose(J[:, col], -(dsmax + dswitch), rtol=1e-9, atol=1e-12)
+    s1, s2 = sig(g * (qs - 0.5)), sig(-g * (qs - 0.5))
+    d2 = 4 * g * sig(d) * sig(-d) + (-(g**2)) * s1 * s2 * (s2 - s1)
+    assert H.shape[1] == 1
+    np.testing.assert_allclose(H[:, 0], -d2, rtol=1e-9, atol=1e-9)
+
+
 # -- errors ------------------------------------------------------------------------------------
 
 

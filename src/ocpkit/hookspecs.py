@@ -43,7 +43,7 @@ hookspec = pluggy.HookspecMarker("ocpkit")
 
 #: The version of the plugin contract (these hooks and the names of :mod:`ocpkit.plugin`),
 #: major.minor: a minor release adds, a major release may remove or change (docs/api.md).
-API_VERSION = "1.1"
+API_VERSION = "1.2"
 
 
 @dataclass

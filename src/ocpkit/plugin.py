@@ -105,6 +105,8 @@ if TYPE_CHECKING:  # imported on first use (module __getattr__ below), named her
         SymbolicConstraint,
         SymbolicObjective,
         mechanics_component,
+        logaddexp,
+        logistic,
         mechanics_model,
         ramp2,
     )
@@ -248,6 +250,8 @@ __all__ = [
     "mechanics_model",
     "mechanics_component",
     "ramp2",
+    "logistic",
+    "logaddexp",
 ]
 
 _STRATEGIES = ("states", "controls", "state_derivatives", "node_batches", "nlp_points", "vectors")
@@ -260,6 +264,8 @@ _SYMBOLIC = (
     "mechanics_model",
     "mechanics_component",
     "ramp2",
+    "logistic",
+    "logaddexp",
 )
 
 

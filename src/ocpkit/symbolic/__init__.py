@@ -14,6 +14,9 @@ values, or problem parameters such as ``duration``) and time ``t``, and gets
 * :func:`mechanics_model` / :func:`mechanics_component` — a ``sympy.physics.mechanics`` system
   (``KanesMethod``, ``System``) as the implicit model M(x) ẋ − F(x, r) = 0;
 * :func:`ramp2` — max(x, 0)², the one allowed kink (C¹);
+* :func:`logistic`, :func:`logaddexp` — the logistic switch and the smooth maximum in
+  overflow-free form (``log(exp(a) + exp(b))`` and ``1/(1 + exp(z))`` are rewritten to them
+  before differentiation);
 * :func:`clear_cache` — forget the kernels built in this process (a cold build: with a fresh
   ``$OCPKIT_CACHE``).
 
@@ -63,7 +66,7 @@ task's constraints in order (an instance constraint's o rows in one block).
 """
 
 from .component import SymbolicComponent
-from .expressions import SymbolicError, ramp2
+from .expressions import SymbolicError, logaddexp, logistic, ramp2
 from .kernel import clear_cache
 from .mechanics import mechanics_component, mechanics_model
 from .terms import SymbolicConstraint, SymbolicObjective
@@ -76,5 +79,7 @@ __all__ = [
     "mechanics_model",
     "mechanics_component",
     "ramp2",
+    "logistic",
+    "logaddexp",
     "clear_cache",
 ]

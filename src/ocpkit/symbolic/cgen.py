@@ -8,7 +8,7 @@ import re
 from typing import Any
 
 #: version of the generated code (part of every cache key)
-GENERATOR = "2"
+GENERATOR = "3"
 #: upper bound on the operations (SymPy's ``count_ops`` after cse) of one generated C routine
 CHUNK_OPS = 3000
 
@@ -41,6 +41,12 @@ class _Printer:
             def _print_step(self, expr):
                 return f"ocp_step({self._print(expr.args[0])})"
 
+            def _print_logistic(self, expr):
+                return f"ocp_logistic({self._print(expr.args[0])})"
+
+            def _print_logaddexp(self, expr):
+                return f"ocp_logaddexp({self._print(expr.args[0])}, {self._print(expr.args[1])})"
+
         outer.p = P({"strict": False})
 
     def __call__(self, e) -> str:
@@ -53,6 +59,17 @@ _PRELUDE = r"""
 static inline double ocp_ramp2(double x) { return x > 0.0 ? x * x : 0.0; }
 static inline double ocp_ramp(double x) { return x > 0.0 ? x : 0.0; }
 static inline double ocp_step(double x) { return x > 0.0 ? 1.0 : 0.0; }
+static inline double ocp_logistic(double x)
+{
+    if (x >= 0.0) return 1.0 / (1.0 + exp(-x));
+    const double e = exp(x);
+    return e / (1.0 + e);
+}
+static inline double ocp_logaddexp(double a, double b)
+{
+    const double m = a > b ? a : b;
+    return m + log1p(exp(-fabs(a - b)));
+}
 """
 
 _ARGS = "int64_t n, const double *V, int64_t ldv, const int32_t *ix, const double *P, const double *D, int64_t ldd"

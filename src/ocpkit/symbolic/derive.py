@@ -106,10 +106,13 @@ def _diff(e, a):
 
 def derive(exprs, V, hessian: bool) -> Program:
     """The :class:`Program` of ``exprs`` (m expressions) in the inputs ``V``: values, the sparse
-    Jacobian and, with ``hessian``, the λ-weighted Hessian on the lower triangle."""
+    Jacobian and, with ``hessian``, the λ-weighted Hessian on the lower triangle (of the
+    expressions in overflow-free form, :func:`ocpkit.symbolic.expressions.stable_exp`)."""
     import sympy as sp
 
-    exprs = [sp.sympify(e) for e in exprs]
+    from .expressions import stable_exp
+
+    exprs = [stable_exp(sp.sympify(e)) for e in exprs]
     m = len(exprs)
     lam = [sp.Symbol(f"l{i}") for i in range(m)]
     pos = {v: j for j, v in enumerate(V)}

@@ -16,6 +16,15 @@ and relations are refused with a one-line :class:`SymbolicError` that names the 
 smooth form to use instead.  :class:`ramp2` (max(x, 0)², continuously differentiable, the
 one-sided quadratic of coordinate-limit penalties) is the one non-smooth primitive allowed: its
 first derivative is continuous; its second derivative jumps at 0 (as the penalty's own does).
+
+Overflow-free exponentials (:func:`stable_exp`, applied to every expression before it is
+differentiated): ``log(exp(a) + exp(b) + …)`` — the smooth maximum, and minimum with a minus —
+becomes :class:`logaddexp`, and ``1/(c + exp(z))`` (c > 0, the logistic switch) becomes
+:class:`logistic`; their derivatives are logistic functions of differences of the arguments,
+finite wherever the arguments are.  Written out, a steep smooth maximum
+``log(exp(γa) + exp(γb))/γ`` overflows (eˣ is ∞ above x ≈ 709, and its derivatives' powers of
+the sum sooner) where its value and slope are ordinary numbers; the rewritten one does not.
+Authors may also write the two functions themselves.
 """
 
 from __future__ import annotations
@@ -27,7 +36,7 @@ from sympy.core.function import AppliedUndef
 
 from ..errors import SymbolicError
 
-__all__ = ["SymbolicError", "ramp2", "check_smooth", "scan", "to_plain"]
+__all__ = ["SymbolicError", "ramp2", "logistic", "logaddexp", "stable_exp", "check_smooth", "scan", "to_plain"]
 
 
 class ramp2(sp.Function):
@@ -74,6 +83,118 @@ class step(sp.Function):
 
     def fdiff(self, argindex=1):
         return sp.Integer(0)
+
+
+class logistic(sp.Function):
+    """σ(x) = 1/(1 + e^(−x)), evaluated without overflow; σ′(x) = σ(x)·σ(−x).
+
+    The logistic switch of smooth steps and bounds: ``logistic(γ·(x − a))`` goes from 0 to 1
+    around ``x = a`` with steepness γ.  Its C form branches on the sign of x so that the
+    exponential never exceeds 1.
+    """
+
+    nargs = 1
+
+    @classmethod
+    def eval(cls, x):
+        if x.is_Number:
+            return 1 / (1 + sp.exp(-x))
+
+    def fdiff(self, argindex=1):
+        x = self.args[0]
+        return logistic(x) * logistic(-x)
+
+
+class logaddexp(sp.Function):
+    """log(eᵃ + eᵇ), evaluated without overflow; ∂/∂a = σ(a − b), ∂/∂b = σ(b − a).
+
+    The smooth maximum ``logaddexp(γa, γb)/γ`` (and minimum ``−logaddexp(−γa, −γb)/γ``) of a and
+    b.  Its C form is max(a, b) + log1p(e^(−|a − b|)).
+    """
+
+    nargs = 2
+
+    @classmethod
+    def eval(cls, a, b):
+        if a.is_Number and b.is_Number:
+            return sp.log(sp.exp(a) + sp.exp(b))
+
+    def fdiff(self, argindex=1):
+        a, b = self.args
+        return logistic(a - b) if argindex == 1 else logistic(b - a)
+
+
+def _exponent(term):
+    """``a`` with ``term == exp(a)`` (a positive number c counts as exp(log c), c·exp(a) as
+    exp(a + log c)); None for any other term."""
+    if isinstance(term, sp.exp):
+        return term.args[0]
+    if term.is_Number:
+        return sp.log(term) if term.is_positive else None
+    if term.is_Mul:
+        c, rest = term.as_coeff_Mul()
+        if c.is_positive and isinstance(rest, sp.exp):
+            return rest.args[0] + sp.log(c)
+    return None
+
+
+def _stable_node(e):
+    """One node's rewrite (its arguments already rewritten): see :func:`stable_exp`."""
+    if isinstance(e, sp.log):
+        terms = sp.Add.make_args(e.args[0])
+        if len(terms) >= 2 and any(t.has(sp.exp) for t in terms):
+            ex = [_exponent(t) for t in terms]
+            if all(a is not None for a in ex):
+                out = ex[0]
+                for a in ex[1:]:
+                    out = logaddexp(out, a)
+                return out
+    elif isinstance(e, sp.Pow) and e.exp == -1 and e.base.is_Add:
+        terms = e.base.args
+        if len(terms) == 2:
+            c, z = (terms[0], terms[1]) if terms[0].is_Number else (terms[1], terms[0])
+            a = _exponent(z) if z.has(sp.exp) else None
+            if c.is_Number and c.is_positive and a is not None:
+                # 1/(c + e^a) = (1/c)·σ(log c − a)
+                return logistic(sp.log(c) - a) / c
+    return e
+
+
+def stable_exp(e):
+    """``e`` with its overflow-prone exponentials in overflow-free form.
+
+    ``log(Σ_k c_k·exp(a_k))`` (two or more terms, each an exponential with a positive factor
+    c_k or a positive number) → nested :class:`logaddexp` of ``a_k + log c_k``;
+    ``1/(c + k·exp(z))`` (c, k > 0) → ``logistic(log c − log k − z)/c``.  (SymPy writes
+    ``exp(400.0*(1 - q))`` as ``5.2e173*exp(-400.0*q)``: the factors are taken apart again.)  The values are the same functions
+    (to rounding); every other node is left as it is.
+
+    Parameters
+    ----------
+    e : sympy.Expr
+
+    Returns
+    -------
+    sympy.Expr
+    """
+    if not e.has(sp.exp):
+        return e
+    memo: dict = {}
+
+    def walk(x):
+        got = memo.get(x)
+        if got is not None:
+            return got
+        if x.args and x.has(sp.exp):
+            args = tuple(walk(a) for a in x.args)
+            y = x.func(*args) if args != x.args else x
+            y = _stable_node(y)
+        else:
+            y = x
+        memo[x] = y
+        return y
+
+    return walk(e)
 
 
 _SMOOTH_ABS = "sqrt(x**2 + eps**2) (eps small, e.g. 1e-3 of x's scale)"

@@ -120,12 +120,12 @@ def _canonical(fn: Function):
 
 
 def _derive(exprs, V, hessian: bool):
-    """Jacobian entries ``[(i, j, ∂y_i/∂v_j)]`` and Hessian entries ``[((j, k), Σ_i λ_i
-    ∂²y_i/∂v_j∂v_k)]`` (j ≥ k) in the inputs, λ the symbols ``l0…`` (the numpy fallback's
-    expressions: :func:`ocpkit.symbolic.derive.derive`'s program with its assignments substituted)."""
+    """The values (in their overflow-free form), Jacobian entries ``[(i, j, ∂y_i/∂v_j)]`` and
+    Hessian entries ``[((j, k), Σ_i λ_i ∂²y_i/∂v_j∂v_k)]`` (j ≥ k) in the inputs, λ the symbols
+    ``l0…`` (the numpy fallback's expressions: :func:`ocpkit.symbolic.derive.derive`'s program with its assignments substituted)."""
     prog = derive(exprs, V, hessian)
-    _, jac, hess = prog.expanded()
-    return jac, hess, prog.lam
+    y, jac, hess = prog.expanded()
+    return y, jac, hess, prog.lam
 
 
 def library_key(lib: str, fns: Sequence[Function], canonical: list | None = None) -> str:
@@ -318,8 +318,8 @@ class Library:
         meta = []
         for fn in fns:
             exprs, V, P, D = _canonical(fn)
-            jac, hess, lam = _derive(exprs, V, fn.hessian)
-            self._np[fn.name] = {"exprs": exprs, "V": V, "P": P, "D": D, "jac": jac, "hess": hess, "lam": lam}
+            y, jac, hess, lam = _derive(exprs, V, fn.hessian)
+            self._np[fn.name] = {"exprs": y, "V": V, "P": P, "D": D, "jac": jac, "hess": hess, "lam": lam}
             meta.append(
                 {
                     "name": fn.name,
@@ -473,7 +473,19 @@ def _np_step(x):
     return np.where(np.asarray(x, float) > 0.0, 1.0, 0.0)
 
 
-_NUMPY_FUNCS = {"ramp2": _np_ramp2, "ramp": _np_ramp, "step": _np_step}
+def _np_logistic(x):
+    from scipy.special import expit
+
+    return expit(np.asarray(x, float))
+
+
+_NUMPY_FUNCS = {
+    "ramp2": _np_ramp2,
+    "ramp": _np_ramp,
+    "step": _np_step,
+    "logistic": _np_logistic,
+    "logaddexp": np.logaddexp,
+}
 
 
 def library(what: str, fns: Sequence[Function]) -> Library:
