@@ -185,7 +185,7 @@ def stable_exp(e):
         got = memo.get(x)
         if got is not None:
             return got
-        if x.args and x.has(sp.exp):
+        if x.args:
             args = tuple(walk(a) for a in x.args)
             y = x.func(*args) if args != x.args else x
             y = _stable_node(y)
