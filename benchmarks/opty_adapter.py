@@ -1248,9 +1248,9 @@ def bench_row(
 
     Where the exact-Hessian solve ends at another objective than opty's, each side is restarted
     from the other's solution (ocpkit with the exact Hessian from opty's; opty, through
-    ``opty_resolve(free) -> (solution, info)``, from ocpkit's): a side that stays where it is
-    started (the same objective to 10⁻⁶, few iterations) confirms that point as a KKT point of
-    its problem, i.e. two local optima.
+    ``opty_resolve(free, max_cpu_time) -> (solution, info)``, from ocpkit's; both with the CPU
+    cap of ocpkit's solves): a side that stays where it is started (the same objective to 10⁻⁶,
+    few iterations) confirms that point as a KKT point of its problem, i.e. two local optima.
     """
     out: dict[str, Any] = {}
     spec = None
@@ -1360,7 +1360,7 @@ def bench_row(
         cross["ocpkit_from_opty"] = r
         if opty_resolve is not None and ex.get("solution") is not None:
             w0, c0 = time.perf_counter(), _cpu()
-            sol2, info2 = opty_resolve(ex["solution"])
+            sol2, info2 = opty_resolve(ex["solution"], max_cpu_time=opts.get("max_cpu_time"))
             cross["opty_from_ocpkit"] = {
                 "wall": time.perf_counter() - w0,
                 "cpu": _cpu() - c0,

@@ -210,10 +210,18 @@ def main() -> int:
         def jacobian(self, free):
             return self._timed("jacobian", super().jacobian, free)
 
-        def _bench_resolve(self, free):
-            """opty's solve from another point (not a row): the cross-check of two optima."""
+        def _bench_resolve(self, free, max_cpu_time=None):
+            """opty's solve from another point (not a row): the cross-check of two optima, with
+            IPOPT's ``max_cpu_time`` (the cap of ocpkit's solves) unless the script set one."""
             n0 = len(self.obj_value)
-            sol, info = base.solve(self, np.asarray(free, float))
+            capped = max_cpu_time is not None and "max_cpu_time" not in self._bench_options
+            if capped:
+                base.add_option(self, "max_cpu_time", float(max_cpu_time))
+            try:
+                sol, info = base.solve(self, np.asarray(free, float))
+            finally:
+                if capped:
+                    base.add_option(self, "max_cpu_time", 1e20)  # IPOPT's default
             info = dict(info)
             info["iterations"] = max(len(self.obj_value) - n0 - 1, 0)
             return sol, info
