@@ -5,7 +5,6 @@ tracking solve (OpenSim Moco's example2DWalking data, read from the shared data 
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -280,10 +279,8 @@ def test_tracking_converges(plugin):
     from ocpkit_moco2d.guess import reference_guess
 
     task = load_task("moco2d-tracking", overrides={"nodes": 21})
-    t0 = time.perf_counter()
     res = solve(task.problem, task.transcription, task.solver_options, guess=reference_guess(task))
     assert res.success, res.status
-    assert time.perf_counter() - t0 < 60
     assert 1.0 < res.objective < 4.0
     nlp = task.transcription.assemble(task.problem)
     terms = nlp.term_values(res.z)

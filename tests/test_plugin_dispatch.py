@@ -11,7 +11,7 @@ import sys
 import pytest
 
 import ocpkit
-from ocpkit.plugin import PluginError, Section, hookimpl, override
+from ocpkit.plugin import API_VERSION, PluginError, Section, hookimpl, override
 from ocpkit.plugins import get_plugin_manager, registry
 from ocpkit.postprocess import report_sections, result_metrics
 from ocpkit.results import Result
@@ -227,7 +227,7 @@ def test_override_replaces_a_builtin_on_purpose(register, capsys):
     "attrs, needle",
     [
         ({"ocpkit_requires": ("no-such-plugin",)}, "it requires plugin 'no-such-plugin', which is not installed"),
-        ({"ocpkit_api": ">=2.0"}, "it needs the ocpkit plugin API >=2.0, and this ocpkit has 1.1"),
+        ({"ocpkit_api": ">=2.0"}, f"it needs the ocpkit plugin API >=2.0, and this ocpkit has {API_VERSION}"),
         ({"ocpkit_api": "one point oh"}, "is not a version range"),
         ({"ocpkit_requires": "osim"}, "must be a sequence of plugin names"),
     ],

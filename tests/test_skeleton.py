@@ -294,14 +294,19 @@ def test_body_kinematics_vs_fd(sk):
 
 
 # ----------------------------------------------------------------------------- cache / build
-def test_cache_reload_is_fast(sk):
-    import time
+def test_cache_reload_builds_nothing(sk):
+    """A second skeleton of the same model loads the cached library: no file of its cache
+    folder is written again (no generation, no compilation)."""
+    from pathlib import Path
 
-    t0 = time.perf_counter()
+    def files():
+        return {p.name: (p.stat().st_mtime_ns, p.stat().st_size) for p in Path(sk.libdir).iterdir()}
+
+    before = files()
     m = sk.model
     sk2 = Skeleton.from_osim(m, loaded_bodies=sk.loaded_bodies)
-    assert time.perf_counter() - t0 < 2.0
     assert sk2.libdir == sk.libdir
+    assert files() == before
     q, qd, qdd = _states(sk, 3, seed=9)
     assert np.array_equal(sk2.inverse_dynamics(q, qd, qdd), sk.inverse_dynamics(q, qd, qdd))
 

@@ -8,7 +8,7 @@ import re
 from typing import Any
 
 #: version of the generated code (part of every cache key)
-GENERATOR = "3"
+GENERATOR = "4"
 #: upper bound on the operations (SymPy's ``count_ops`` after cse) of one generated C routine
 CHUNK_OPS = 3000
 
