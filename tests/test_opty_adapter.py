@@ -381,3 +381,40 @@ def test_a_free_interval_starts_where_ipopt_starts_optys():
     adf = oa.Adapted(fixed, oa.ObjectiveSpec.namespace()["nodes"](F**2))
     g = np.random.default_rng(0).standard_normal(fixed.n_free)
     assert np.array_equal(adf.pushed_interval(g), g)
+
+
+def test_the_cross_check_restarts_opty_with_the_cpu_cap_of_ocpkits_solves():
+    """Where ocpkit ends elsewhere than opty, opty is restarted from ocpkit's solution with the
+    CPU cap of ocpkit's solves (min(max(60 s, 10 × opty's), 180 s)), so that a restart that does
+    not converge cannot take the script's whole time."""
+    pytest.importorskip("opty")
+    from opty.utils import create_objective_function
+
+    N = 51
+    d, created = _betts_10_7(N)
+    obj, grad = create_objective_function(created["objective"], d.states, d.inputs_free, (), N, d.h, time_symbol=t)
+    guess = np.zeros(d.n_free)
+    caps: list = []
+
+    def resolve(free, max_cpu_time=None):
+        caps.append(max_cpu_time)
+        return np.asarray(free, float), {"status": 0, "obj_val": float(obj(free)), "iterations": 0}
+
+    row = oa.bench_row(
+        d,
+        script="betts_10_7",
+        problem_index=1,
+        opty_problem=None,
+        obj=obj,
+        obj_grad=grad,
+        created=created,
+        namespace={},
+        guess=guess,
+        options={},
+        opty_solution=guess,
+        opty_objective=1e6,  # "opty ended elsewhere": the cross-check runs
+        opty_resolve=resolve,
+        opty_cpu=2.0,
+    )
+    assert caps == [60.0] and row["max_cpu_time"] == 60.0
+    assert row["cross_check"]["opty_from_ocpkit"]["status"] == 0
