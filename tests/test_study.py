@@ -181,6 +181,26 @@ def test_grid_and_list_local_vs_dask(tmp_path):
         assert (Path(r["folder"]) / "result.json").is_file()
 
 
+def test_a_reused_case_whose_task_changed_is_named(tmp_path):
+    """A rerun reuses converged cases by folder name; when the study's file has changed the
+    task under a case (here its mesh), the rerun says which fields changed and how to solve it
+    again, and still reuses it (the documented behaviour)."""
+    import io
+
+    st = _write(tmp_path / "s.toml", LIST_STUDY.format(chain="false"))
+    first = run_study(st, tmp_path / "o", quiet=True)
+    assert all(r["state"] == "converged" for r in first)
+    buf = io.StringIO()
+    run_study(st, tmp_path / "o", stream=buf)
+    assert "changed" not in buf.getvalue() and buf.getvalue().count(": reused") == 3
+    _write(st, LIST_STUDY.format(chain="false").replace("nodes = 31", "nodes = 33"))
+    buf = io.StringIO()
+    again = run_study(st, tmp_path / "o", stream=buf)
+    assert [r["state"] for r in again] == ["reused"] * 3
+    lines = [ln for ln in buf.getvalue().splitlines() if ": reused" in ln]
+    assert len(lines) == 3 and all("(nodes changed); delete its folder to solve it again" in ln for ln in lines)
+
+
 def test_chain_uses_previous_result_and_rerun_skips(tmp_path):
     chained = _write(tmp_path / "chained.toml", LIST_STUDY.format(chain="true"))
     free = _write(tmp_path / "free.toml", LIST_STUDY.format(chain="false"))

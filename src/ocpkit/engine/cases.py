@@ -159,6 +159,39 @@ def case_nodes(
     return nodes
 
 
+def changed_fields(folder, spec: dict) -> list[str]:
+    """The fields of a case's task ``spec`` (as its study gives it now) that differ from the
+    specification the case in ``folder`` was solved with (its ``case.json``), the initial guess
+    aside (a chained case's names its source), as dotted paths (``solver.max_iter``,
+    ``bounds``); empty when they agree or the folder has no readable ``case.json``.
+
+    A study reuses a converged case by its folder name; this tells a rerun that the study's
+    file has changed under it."""
+    try:
+        old = json.loads((Path(folder) / CASE_JSON).read_text())["spec"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    new = json.loads(json.dumps(spec, default=_fmt_default))
+    if not isinstance(old, dict):
+        return []
+    old, new = dict(old), dict(new)
+    old.pop("initial_guess", None)
+    new.pop("initial_guess", None)
+    return _differences(old, new, "")
+
+
+def _differences(a, b, prefix: str) -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out: list[str] = []
+        for k in sorted(set(a) | set(b), key=str):
+            if k not in a or k not in b:
+                out.append(f"{prefix}{k}")
+            else:
+                out += _differences(a[k], b[k], f"{prefix}{k}.")
+        return out
+    return [] if a == b else [prefix[:-1]]
+
+
 LIMITED = (-1, -4)  # IPOPT: Maximum_Iterations_Exceeded, Maximum_CpuTime_Exceeded
 
 

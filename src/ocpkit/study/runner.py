@@ -11,7 +11,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from ..engine.cases import CASE_JSON, PROGRESS_LOG, CaseJob, build_case, case_nodes, resumable
+from ..engine.cases import CASE_JSON, PROGRESS_LOG, CaseJob, build_case, case_nodes, changed_fields, resumable
 from ..engine.executors import Pool
 from ..engine.graph import Graph, Node, Outcome
 from ..engine.scheduler import Scheduler
@@ -172,12 +172,19 @@ def _run(st: Study, out, executor, quiet, stream, continue_limited=False) -> lis
         else:
             row.update({"state": "failed", "error": o.row.get("error", "")})
         rows[node.name] = row
+        changed = changed_fields(folder, case.spec) if case is not None and row["state"] == "reused" else []
         say(
             f"{row['case']}: {row['state']}"
             + (
                 f" (status {row.get('status')}, {row.get('iterations')} iterations, objective {row.get('objective'):.6g})"
                 if row.get("objective") is not None
                 else f" ({row.get('error')})"
+            )
+            + (
+                f" — solved with another task than the study now gives it ({', '.join(changed)} changed); "
+                "delete its folder to solve it again"
+                if changed
+                else ""
             )
         )
 
