@@ -203,7 +203,11 @@ def test_jacobians_vs_fd(sk):
         _, J = sk.inverse_dynamics_jacobian(q, qd, qdd, w)
         ones = lambda a, m: np.broadcast_to(a, (m, a.size))
         blocks = {
-            "q": (q, lambda X: sk.inverse_dynamics(X, ones(qd, len(X)), ones(qdd, len(X)), ones(w, len(X))), 1e-4, nd),
+            # h = 1e-5 for q: a cubic spline of the model (its knee couplers) has a jump in its
+            # third derivative at a knot, where the stencil's error is O(h), not O(h⁴): at
+            # knee_angle_l = −0.5236, a point Hypothesis drew, 3.8e-5, 3.8e-6 and 3.6e-7 at
+            # h = 1e-3, 1e-4 and 1e-5, and 6.6e-10 at 1e-4 a hundredth of a radian away
+            "q": (q, lambda X: sk.inverse_dynamics(X, ones(qd, len(X)), ones(qdd, len(X)), ones(w, len(X))), 1e-5, nd),
             "qdot": (
                 qd,
                 lambda X: sk.inverse_dynamics(ones(q, len(X)), X, ones(qdd, len(X)), ones(w, len(X))),
